@@ -1,0 +1,225 @@
+//! The single global ARMAX plant model (seed paper, section 3.2):
+//! `y = y_offset + H(z) u + G(z) v`, `T = 20 y`, sampled every 0.1 s.
+//!
+//! Its coefficients are parameters `a1..an`, `bu0..`, `bv0..`, whose number and
+//! defaults come from `resources/parameters.json`. At initialisation the poles are
+//! checked (an unstable model is refused unless `allow_unstable`), and the history
+//! starts either at rest under the initial inputs (`start_in_equilibrium`, the
+//! default) or at zero deviation from the offset, as if u = v = 0 had always held.
+
+use std::path::Path;
+
+use fmu_runtime::{
+    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
+};
+use multimodel::{Armax, InformationVector};
+use serde::Deserialize;
+
+use crate::{DEGC_PER_VOLT, SAMPLE_TIME};
+
+/// `resources/parameters.json` of the ARMAX plant.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmaxConfig {
+    /// Where the coefficients come from (shown in the FMU's documentation).
+    pub source: String,
+    /// Output at zero input (V): the room temperature divided by 20 degC/V.
+    pub y_offset: f64,
+    /// `[a1, ..., an]` of `A(q) = 1 + a1 q^-1 + ...`.
+    pub a: Vec<f64>,
+    /// `[b0, b1, ...]` of the heater path `B_u(q)`.
+    pub b_u: Vec<f64>,
+    /// `[b0, b1, ...]` of the fan path `B_v(q)`.
+    pub b_v: Vec<f64>,
+}
+
+/// Real value references.
+pub mod vr {
+    pub const U: u32 = 0;
+    pub const V: u32 = 1;
+    pub const Y: u32 = 2;
+    pub const T: u32 = 3;
+    pub const Y_OFFSET: u32 = 4;
+    /// The coefficients follow: a1..an, then bu0.., then bv0...
+    pub const FIRST_COEFFICIENT: u32 = 5;
+    /// Boolean value references.
+    pub const START_IN_EQUILIBRIUM: u32 = 0;
+    pub const ALLOW_UNSTABLE: u32 = 1;
+}
+
+/// Where each coefficient sits among the Real value references.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Layout {
+    na: usize,
+    nbu: usize,
+    nbv: usize,
+}
+
+impl Layout {
+    fn of(config: &ArmaxConfig) -> Self {
+        Layout { na: config.a.len(), nbu: config.b_u.len(), nbv: config.b_v.len() }
+    }
+
+    /// `(name, polynomial, value reference)` of every coefficient, in order.
+    fn coefficients(&self) -> impl Iterator<Item = (String, &'static str, u32)> {
+        let named = |prefix: &'static str, polynomial: &'static str, indices: std::ops::Range<usize>| {
+            indices.map(move |i| (format!("{prefix}{i}"), polynomial))
+        };
+        named("a", "denominator A(q)", 1..self.na + 1)
+            .chain(named("bu", "heater numerator B_u(q)", 0..self.nbu))
+            .chain(named("bv", "fan numerator B_v(q)", 0..self.nbv))
+            .zip(vr::FIRST_COEFFICIENT..)
+            .map(|((name, polynomial), vr)| (name, polynomial, vr))
+    }
+
+    fn read(&self, values: &Values) -> Armax {
+        let all = |start: usize, n: usize| (0..n).map(|i| values.real(vr::FIRST_COEFFICIENT + (start + i) as u32)).collect();
+        Armax { a: all(0, self.na), b: vec![all(self.na, self.nbu), all(self.na + self.nbu, self.nbv)] }
+    }
+}
+
+#[derive(Debug)]
+pub struct ArmaxPlant {
+    layout: Layout,
+    /// Which inputs the modelDescription declares as direct feedthrough.
+    declared_feedthrough: [bool; 2],
+    model: Armax,
+    psi: InformationVector,
+    clock: SampleClock,
+}
+
+/// Error found at initialisation.
+#[derive(Debug, thiserror::Error)]
+pub enum ArmaxError {
+    #[error("{name} = {value}: the modelDescription declares y independent of {input} within a step, so {name} must stay 0")]
+    UndeclaredFeedthrough { name: &'static str, value: f64, input: &'static str },
+    #[error("the model is unstable: pole {pole} has modulus {modulus:.4} >= 1 (set allow_unstable to simulate it anyway)")]
+    Unstable { pole: String, modulus: f64 },
+    #[error("the configuration must give at least one coefficient in a, b_u and b_v")]
+    EmptyPolynomial,
+}
+
+impl ArmaxPlant {
+    fn inputs(values: &Values) -> [f64; 2] {
+        [values.real(vr::U), values.real(vr::V)]
+    }
+
+    fn write_outputs(&self, values: &mut Values) {
+        let y = values.real(vr::Y_OFFSET) + self.model.output(&self.psi, &Self::inputs(values));
+        values.set_real(vr::Y, y);
+        values.set_real(vr::T, DEGC_PER_VOLT * y);
+    }
+}
+
+impl Model for ArmaxPlant {
+    const INFO: ModelInfo = ModelInfo {
+        model_name: "ArmaxPlant",
+        model_identifier: "armax_plant",
+        description: "Single global ARMAX model of the air heater (seed paper, section 3.2): y = y_offset + H(z) u + G(z) v, T = 20 y, sample time 0.1 s",
+        sample_time: SAMPLE_TIME,
+        default_stop_time: 300.0,
+        can_handle_variable_communication_step_size: true,
+        single_instance: false,
+    };
+
+    type Config = ArmaxConfig;
+
+    fn variables(config: &ArmaxConfig) -> Vec<Variable> {
+        let feedthrough: Vec<u32> = [(vr::U, &config.b_u), (vr::V, &config.b_v)]
+            .into_iter()
+            .filter(|(_, b)| b.first().is_some_and(|&b0| b0 != 0.0))
+            .map(|(input, _)| input)
+            .collect();
+        let mut variables = vec![
+            Variable::real_input(vr::U, "u", "V", 0.0, "Heater voltage").range(0.0, 2.0),
+            Variable::real_input(vr::V, "v", "V", 4.0, "Fan voltage (measured disturbance)").range(3.0, 5.0),
+            Variable::real_output(vr::Y, "y", "V", "Temperature sensor voltage").depends_on(&feedthrough),
+            Variable::real_output(vr::T, "T", "degC", "Air temperature, 20 y").depends_on(&feedthrough),
+            Variable::real_parameter(vr::Y_OFFSET, "y_offset", "V", config.y_offset, "Output at zero input (room temperature / 20 degC per V)"),
+        ];
+        let defaults = config.a.iter().chain(&config.b_u).chain(&config.b_v);
+        for ((name, polynomial, vr), &start) in Layout::of(config).coefficients().zip(defaults) {
+            let description = format!("Coefficient of the {polynomial}, powers of q^-1");
+            variables.push(Variable::real_parameter(vr, &name, "1", start, &description));
+        }
+        variables.push(Variable::boolean_parameter(
+            vr::START_IN_EQUILIBRIUM,
+            "start_in_equilibrium",
+            true,
+            "Start at rest under the initial inputs (else at zero deviation from y_offset)",
+        ));
+        variables.push(Variable::boolean_parameter(vr::ALLOW_UNSTABLE, "allow_unstable", false, "Simulate the model even if a pole lies on or outside the unit circle"));
+        variables
+    }
+
+    fn new(config: &ArmaxConfig, _resources: &Path) -> ModelResult<Self> {
+        if config.a.is_empty() || config.b_u.is_empty() || config.b_v.is_empty() {
+            return Err(ArmaxError::EmptyPolynomial.into());
+        }
+        let layout = Layout::of(config);
+        let model = Armax { a: config.a.clone(), b: vec![config.b_u.clone(), config.b_v.clone()] };
+        let (ny, nu) = model.lags();
+        Ok(ArmaxPlant {
+            layout,
+            declared_feedthrough: [model.has_feedthrough(0), model.has_feedthrough(1)],
+            psi: InformationVector::zeros(ny, &nu),
+            model,
+            clock: SampleClock::new(SAMPLE_TIME, 0.0),
+        })
+    }
+
+    fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
+        let model = self.layout.read(values);
+        for (input, (name, input_name)) in [("bu0", "u"), ("bv0", "v")].into_iter().enumerate() {
+            if model.has_feedthrough(input) && !self.declared_feedthrough[input] {
+                return Err(ArmaxError::UndeclaredFeedthrough { name, value: model.b[input][0], input: input_name }.into());
+            }
+        }
+        if let Some(pole) = model.unstable_pole() {
+            if !values.boolean(vr::ALLOW_UNSTABLE) {
+                return Err(ArmaxError::Unstable { pole: format!("{:.4}{:+.4}i", pole.re, pole.im), modulus: pole.norm() }.into());
+            }
+        }
+        let inputs = Self::inputs(values);
+        if values.boolean(vr::START_IN_EQUILIBRIUM) {
+            self.psi.fill(model.steady_state(&inputs), &inputs);
+        } else {
+            self.psi.fill(0.0, &[0.0, 0.0]);
+        }
+        self.model = model;
+        self.clock = SampleClock::new(SAMPLE_TIME, start_time);
+        self.write_outputs(values);
+        Ok(())
+    }
+
+    fn calculate_outputs(&mut self, values: &mut Values) {
+        self.write_outputs(values);
+    }
+
+    fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
+        let inputs = Self::inputs(values);
+        for _ in 0..self.clock.advance_to(time + h) {
+            let y = self.model.output(&self.psi, &inputs);
+            self.psi.shift(y, &inputs);
+        }
+        self.write_outputs(values);
+        Ok(StepOutcome::Continue)
+    }
+
+    fn save_state(&self, writer: &mut StateWriter) {
+        writer.put_f64(self.clock.start);
+        writer.put_u64(self.clock.executed);
+        writer.put_f64s(&self.psi.past_outputs);
+        self.psi.past_inputs.iter().for_each(|past| writer.put_f64s(past));
+    }
+
+    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+        self.clock = SampleClock { period: SAMPLE_TIME, start: reader.get_f64()?, executed: reader.get_u64()? };
+        self.psi.past_outputs = reader.get_f64s(self.psi.past_outputs.len())?;
+        for past in &mut self.psi.past_inputs {
+            *past = reader.get_f64s(past.len())?;
+        }
+        self.model = self.layout.read(values);
+        Ok(())
+    }
+}

@@ -1,0 +1,32 @@
+//! Every model's generated modelDescription is valid, round-trips through XML, and
+//! matches the configuration shipped in its resources.
+
+use fmu_runtime::{describe, load_config, Model};
+use model_description::ModelDescription;
+use std::path::Path;
+use thermo_models::ArmaxPlant;
+
+fn resources(file: &str) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("resources").join(file);
+    std::fs::copy(source, dir.path().join(fmu_runtime::PARAMETER_FILE)).unwrap();
+    dir
+}
+
+fn description_of<M: Model>(file: &str) -> ModelDescription {
+    let dir = resources(file);
+    let config = load_config::<M>(dir.path()).unwrap();
+    describe::<M>(&config).unwrap()
+}
+
+#[test]
+fn armax_description_is_valid_and_round_trips() {
+    let description = description_of::<ArmaxPlant>("armax_plant.json");
+    assert_eq!(description.validate(), vec![]);
+    let xml = description.to_xml().unwrap();
+    if std::env::var_os("PRINT_XML").is_some() {
+        println!("{xml}");
+    }
+    assert_eq!(ModelDescription::from_xml(&xml).unwrap(), description);
+    assert_eq!(description.derive_guid().unwrap(), description.guid);
+}

@@ -1,0 +1,600 @@
+//! One FMU instance: the state machine of FMI 2.0 co-simulation, the checks of
+//! every call, logging, and saving and restoring FMU states. Safe code only; the
+//! C boundary in `ffi` turns pointers into the slices and strings used here.
+
+use std::ffi::CString;
+use std::path::Path;
+
+use model_description::{Causality, VariableKind};
+
+use crate::description::describe_table;
+use crate::ffi::{Logger, Status};
+use crate::state::{StateError, StateReader, StateWriter};
+use crate::{load_config, Model, StepOutcome, Values, Variable, LOG_CATEGORIES};
+
+/// The states of a co-simulation slave (FMI 2.0, section 4.2.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Phase {
+    Instantiated,
+    InitializationMode,
+    StepComplete,
+    StepFailed,
+    StepCanceled,
+    Terminated,
+    Error,
+    Fatal,
+}
+
+use Phase::*;
+
+const ALL_BUT_FATAL: &[Phase] =
+    &[Instantiated, InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated, Error];
+const GETTABLE: &[Phase] = &[InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated, Error];
+const SETTABLE: &[Phase] = &[Instantiated, InitializationMode, StepComplete];
+const SAVABLE: &[Phase] = &[Instantiated, InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated];
+const STATUS_QUERY: &[Phase] = &[StepComplete, StepFailed, StepCanceled, Terminated, Error];
+const TERMINABLE: &[Phase] = &[StepComplete, StepFailed, StepCanceled];
+
+impl Phase {
+    fn code(self) -> u64 {
+        self as u64
+    }
+
+    fn from_code(code: u64) -> Option<Self> {
+        [Instantiated, InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated, Error, Fatal]
+            .get(code as usize)
+            .copied()
+    }
+}
+
+/// Why a call was refused. Every one is logged and turns into `fmi2Error`.
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum CallError {
+    #[error("illegal call sequence: {function} is not allowed in state {phase:?}")]
+    IllegalCall { function: &'static str, phase: Phase },
+    #[error("{function}: {message}")]
+    BadArgument { function: &'static str, message: String },
+    #[error("{function}: unknown {kind} value reference {vr}")]
+    UnknownReference { function: &'static str, kind: &'static str, vr: u32 },
+    #[error("{function}: variable {name:?} cannot be set {when}")]
+    NotSettable { function: &'static str, name: String, when: &'static str },
+    #[error("{function}: variable {name:?} must not be NaN")]
+    NotANumber { function: &'static str, name: String },
+    #[error("{function}: variable {name:?} = {value} is outside its range [{min}, {max}]")]
+    OutOfRange { function: &'static str, name: String, value: f64, min: f64, max: f64 },
+    #[error("{function}: {source}")]
+    State { function: &'static str, source: StateError },
+    #[error("{function}: {message}")]
+    Model { function: &'static str, message: String },
+}
+
+pub(crate) type CallResult<T = Status> = Result<T, CallError>;
+
+/// Indices into the variable table, by type and value reference.
+#[derive(Debug, Default)]
+struct Index {
+    real: Vec<usize>,
+    integer: Vec<usize>,
+    boolean: Vec<usize>,
+    string: Vec<usize>,
+}
+
+impl Index {
+    fn new(variables: &[Variable]) -> Self {
+        let mut index = Index::default();
+        for (position, variable) in variables.iter().enumerate() {
+            let list = match variable.scalar.kind {
+                VariableKind::Real(_) => &mut index.real,
+                VariableKind::Integer(_) => &mut index.integer,
+                VariableKind::Boolean(_) => &mut index.boolean,
+                VariableKind::String(_) => &mut index.string,
+            };
+            let vr = variable.scalar.value_reference as usize;
+            if list.len() <= vr {
+                list.resize(vr + 1, usize::MAX);
+            }
+            list[vr] = position;
+        }
+        index
+    }
+}
+
+/// What a master passed to `fmi2Instantiate`, already decoded.
+pub(crate) struct InstantiateArgs<'a> {
+    pub name: &'a str,
+    pub guid: &'a str,
+    pub resources: &'a Path,
+    pub logging_on: bool,
+}
+
+pub(crate) struct Instance<M: Model> {
+    name: CString,
+    logger: Logger,
+    logging_on: bool,
+    categories: Vec<bool>,
+    pub(crate) phase: Phase,
+    variables: Vec<Variable>,
+    index: Index,
+    values: Values,
+    start_values: Values,
+    pub(crate) model: M,
+    guid: String,
+    time: f64,
+    start_time: f64,
+    stop_time: Option<f64>,
+    outputs_stale: bool,
+    last_step_status: Status,
+    terminated_by_model: bool,
+    /// Keeps the strings handed out by `fmi2GetString` alive until the next call.
+    string_buffer: Vec<CString>,
+}
+
+/// Accept a communication point this close to the FMU's own time.
+fn time_tolerance(time: f64) -> f64 {
+    1e-9 * time.abs().max(1.0)
+}
+
+impl<M: Model> Instance<M> {
+    /// Loads the configuration, checks the GUID and creates the model.
+    pub(crate) fn new(args: InstantiateArgs, logger: Logger) -> Result<Self, String> {
+        let config = load_config::<M>(args.resources)?;
+        let variables = M::variables(&config);
+        let description = describe_table(&M::INFO, &variables).map_err(|e| e.to_string())?;
+        if args.guid != description.guid {
+            return Err(format!(
+                "GUID {:?} does not match this FMU's {:?}: the modelDescription.xml is not this binary's",
+                args.guid, description.guid
+            ));
+        }
+        let model = M::new(&config, args.resources).map_err(|e| e.to_string())?;
+        let values = Values::from_starts(&variables);
+        let name = CString::new(args.name).map_err(|_| "instanceName contains a NUL byte".to_owned())?;
+        Ok(Instance {
+            name,
+            logger,
+            logging_on: args.logging_on,
+            categories: vec![true; LOG_CATEGORIES.len()],
+            phase: Instantiated,
+            index: Index::new(&variables),
+            variables,
+            start_values: values.clone(),
+            values,
+            model,
+            guid: description.guid,
+            time: 0.0,
+            start_time: 0.0,
+            stop_time: None,
+            outputs_stale: true,
+            last_step_status: Status::OK,
+            terminated_by_model: false,
+            string_buffer: Vec::new(),
+        })
+    }
+
+    // ---- logging -------------------------------------------------------------------------
+
+    fn category_enabled(&self, category: &str) -> bool {
+        LOG_CATEGORIES
+            .iter()
+            .position(|(name, _)| *name == category)
+            .is_some_and(|i| self.categories[i])
+    }
+
+    /// Errors and fatal errors are always logged unless their category was switched off;
+    /// everything else only with debug logging on.
+    pub(crate) fn log(&self, status: Status, category: &str, message: &str) {
+        let always = matches!(status, Status::Error | Status::Fatal);
+        if (always || self.logging_on) && self.category_enabled(category) {
+            self.logger.emit(&self.name, status, category, message);
+        }
+    }
+
+    pub(crate) fn log_call(&self, message: impl FnOnce() -> String) {
+        if self.logging_on && self.categories[LOG_CATEGORIES.len() - 1] {
+            self.logger.emit(&self.name, Status::OK, "logCalls", &message());
+        }
+    }
+
+    /// Logs a refused call, enters the Error state and makes an owned device safe.
+    pub(crate) fn fail(&mut self, error: &CallError) -> Status {
+        self.log(Status::Error, "logStatusError", &error.to_string());
+        if self.phase != Fatal {
+            self.phase = Error;
+        }
+        self.model.enter_safe_state();
+        Status::Error
+    }
+
+    /// After a caught panic only `fmi2FreeInstance` is allowed.
+    pub(crate) fn fail_fatally(&mut self, function: &str, panic_message: &str) {
+        self.phase = Fatal;
+        self.log(Status::Fatal, "logStatusFatal", &format!("{function}: internal error (panic): {panic_message}"));
+    }
+
+    fn require(&self, function: &'static str, allowed: &[Phase]) -> CallResult<()> {
+        if allowed.contains(&self.phase) {
+            Ok(())
+        } else {
+            Err(CallError::IllegalCall { function, phase: self.phase })
+        }
+    }
+
+    // ---- life cycle ----------------------------------------------------------------------
+
+    pub(crate) fn set_debug_logging(&mut self, on: bool, categories: &[&str]) -> CallResult {
+        self.require("fmi2SetDebugLogging", ALL_BUT_FATAL)?;
+        if categories.is_empty() {
+            self.logging_on = on;
+            self.categories.iter_mut().for_each(|c| *c = on);
+            return Ok(Status::OK);
+        }
+        for &category in categories {
+            let i = LOG_CATEGORIES.iter().position(|(name, _)| *name == category).ok_or_else(|| {
+                CallError::BadArgument { function: "fmi2SetDebugLogging", message: format!("unknown log category {category:?}") }
+            })?;
+            self.categories[i] = on;
+        }
+        if on {
+            self.logging_on = true;
+        }
+        Ok(Status::OK)
+    }
+
+    pub(crate) fn setup_experiment(&mut self, start: f64, stop: Option<f64>) -> CallResult {
+        const F: &str = "fmi2SetupExperiment";
+        self.require(F, &[Instantiated])?;
+        if !start.is_finite() {
+            return Err(CallError::BadArgument { function: F, message: format!("startTime {start} is not finite") });
+        }
+        if let Some(stop) = stop {
+            if stop.is_nan() || stop < start {
+                return Err(CallError::BadArgument { function: F, message: format!("stopTime {stop} is before startTime {start}") });
+            }
+        }
+        self.start_time = start;
+        self.time = start;
+        self.stop_time = stop;
+        Ok(Status::OK)
+    }
+
+    pub(crate) fn enter_initialization_mode(&mut self) -> CallResult {
+        self.require("fmi2EnterInitializationMode", &[Instantiated])?;
+        self.phase = InitializationMode;
+        self.outputs_stale = true;
+        Ok(Status::OK)
+    }
+
+    fn initialize_model(&mut self, function: &'static str) -> CallResult<()> {
+        self.model
+            .initialize(self.start_time, &mut self.values)
+            .map_err(|e| CallError::Model { function, message: e.to_string() })?;
+        self.outputs_stale = false;
+        Ok(())
+    }
+
+    pub(crate) fn exit_initialization_mode(&mut self) -> CallResult {
+        const F: &str = "fmi2ExitInitializationMode";
+        self.require(F, &[InitializationMode])?;
+        self.initialize_model(F)?;
+        self.phase = StepComplete;
+        self.log(Status::OK, "logEvents", &format!("initialised at t = {}", self.time));
+        Ok(Status::OK)
+    }
+
+    pub(crate) fn terminate(&mut self) -> CallResult {
+        self.require("fmi2Terminate", TERMINABLE)?;
+        self.model.enter_safe_state();
+        self.phase = Terminated;
+        self.log(Status::OK, "logEvents", &format!("terminated at t = {}", self.time));
+        Ok(Status::OK)
+    }
+
+    pub(crate) fn reset(&mut self) -> CallResult {
+        self.require("fmi2Reset", ALL_BUT_FATAL)?;
+        self.model.enter_safe_state();
+        self.values = self.start_values.clone();
+        self.phase = Instantiated;
+        self.time = 0.0;
+        self.start_time = 0.0;
+        self.stop_time = None;
+        self.outputs_stale = true;
+        self.last_step_status = Status::OK;
+        self.terminated_by_model = false;
+        self.log(Status::OK, "logEvents", "reset");
+        Ok(Status::OK)
+    }
+
+    // ---- get and set ---------------------------------------------------------------------
+
+    /// Brings the outputs up to date with the inputs before they are read.
+    fn refresh_outputs(&mut self, function: &'static str) -> CallResult<()> {
+        if !self.outputs_stale {
+            return Ok(());
+        }
+        match self.phase {
+            InitializationMode => self.initialize_model(function)?,
+            StepComplete => {
+                self.model.calculate_outputs(&mut self.values);
+                self.outputs_stale = false;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn position(&self, function: &'static str, kind: &'static str, list: &[usize], vr: u32) -> CallResult<usize> {
+        list.get(vr as usize)
+            .copied()
+            .filter(|&p| p != usize::MAX)
+            .ok_or(CallError::UnknownReference { function, kind, vr })
+    }
+
+    fn check_settable(&self, function: &'static str, position: usize) -> CallResult<()> {
+        let variable = &self.variables[position];
+        let initialized = self.phase == StepComplete;
+        if variable.settable(initialized) {
+            return Ok(());
+        }
+        let when = match (variable.scalar.causality, initialized) {
+            (Causality::Parameter, true) => "after initialisation (it is a fixed parameter)",
+            _ => "by the master (it is calculated by the FMU)",
+        };
+        Err(CallError::NotSettable { function, name: variable.scalar.name.clone(), when })
+    }
+
+    pub(crate) fn get_real(&mut self, vrs: &[u32], out: &mut [f64]) -> CallResult {
+        const F: &str = "fmi2GetReal";
+        self.require(F, GETTABLE)?;
+        self.refresh_outputs(F)?;
+        for (&vr, slot) in vrs.iter().zip(out) {
+            self.position(F, "Real", &self.index.real, vr)?;
+            *slot = self.values.reals[vr as usize];
+        }
+        Ok(Status::OK)
+    }
+
+    pub(crate) fn set_real(&mut self, vrs: &[u32], values: &[f64]) -> CallResult {
+        const F: &str = "fmi2SetReal";
+        self.require(F, SETTABLE)?;
+        for (&vr, &value) in vrs.iter().zip(values) {
+            let position = self.position(F, "Real", &self.index.real, vr)?;
+            self.check_settable(F, position)?;
+            let variable = &self.variables[position];
+            if let VariableKind::Real(real) = &variable.scalar.kind {
+                let name = || variable.scalar.name.clone();
+                if value.is_nan() {
+                    return Err(CallError::NotANumber { function: F, name: name() });
+                }
+                let (min, max) = (real.min.unwrap_or(f64::NEG_INFINITY), real.max.unwrap_or(f64::INFINITY));
+                if value < min || value > max {
+                    return Err(CallError::OutOfRange { function: F, name: name(), value, min, max });
+                }
+            }
+            self.values.reals[vr as usize] = value;
+        }
+        self.outputs_stale = true;
+        Ok(Status::OK)
+    }
+
+    pub(crate) fn get_integer(&mut self, vrs: &[u32], out: &mut [i32]) -> CallResult {
+        const F: &str = "fmi2GetInteger";
+        self.require(F, GETTABLE)?;
+        self.refresh_outputs(F)?;
+        for (&vr, slot) in vrs.iter().zip(out) {
+            self.position(F, "Integer", &self.index.integer, vr)?;
+            *slot = self.values.integers[vr as usize];
+        }
+        Ok(Status::OK)
+    }
+
+    pub(crate) fn set_integer(&mut self, vrs: &[u32], values: &[i32]) -> CallResult {
+        const F: &str = "fmi2SetInteger";
+        self.require(F, SETTABLE)?;
+        for (&vr, &value) in vrs.iter().zip(values) {
+            let position = self.position(F, "Integer", &self.index.integer, vr)?;
+            self.check_settable(F, position)?;
+            if let VariableKind::Integer(integer) = &self.variables[position].scalar.kind {
+                let (min, max) = (integer.min.unwrap_or(i32::MIN), integer.max.unwrap_or(i32::MAX));
+                if !(min..=max).contains(&value) {
+                    let name = self.variables[position].scalar.name.clone();
+                    return Err(CallError::OutOfRange { function: F, name, value: value.into(), min: min.into(), max: max.into() });
+                }
+            }
+            self.values.integers[vr as usize] = value;
+        }
+        self.outputs_stale = true;
+        Ok(Status::OK)
+    }
+
+    pub(crate) fn get_boolean(&mut self, vrs: &[u32], out: &mut [bool]) -> CallResult {
+        const F: &str = "fmi2GetBoolean";
+        self.require(F, GETTABLE)?;
+        self.refresh_outputs(F)?;
+        for (&vr, slot) in vrs.iter().zip(out) {
+            self.position(F, "Boolean", &self.index.boolean, vr)?;
+            *slot = self.values.booleans[vr as usize];
+        }
+        Ok(Status::OK)
+    }
+
+    pub(crate) fn set_boolean(&mut self, vrs: &[u32], values: &[bool]) -> CallResult {
+        const F: &str = "fmi2SetBoolean";
+        self.require(F, SETTABLE)?;
+        for (&vr, &value) in vrs.iter().zip(values) {
+            let position = self.position(F, "Boolean", &self.index.boolean, vr)?;
+            self.check_settable(F, position)?;
+            self.values.booleans[vr as usize] = value;
+        }
+        self.outputs_stale = true;
+        Ok(Status::OK)
+    }
+
+    /// The strings stay valid until the next call of this function.
+    pub(crate) fn get_string(&mut self, vrs: &[u32]) -> CallResult<&[CString]> {
+        const F: &str = "fmi2GetString";
+        self.require(F, GETTABLE)?;
+        self.refresh_outputs(F)?;
+        self.string_buffer.clear();
+        for &vr in vrs {
+            self.position(F, "String", &self.index.string, vr)?;
+            let text = self.values.strings[vr as usize].replace('\0', " ");
+            self.string_buffer.push(CString::new(text).expect("NUL bytes were replaced"));
+        }
+        Ok(&self.string_buffer)
+    }
+
+    pub(crate) fn set_string(&mut self, vrs: &[u32], values: &[String]) -> CallResult {
+        const F: &str = "fmi2SetString";
+        self.require(F, SETTABLE)?;
+        for (&vr, value) in vrs.iter().zip(values) {
+            let position = self.position(F, "String", &self.index.string, vr)?;
+            self.check_settable(F, position)?;
+            self.values.strings[vr as usize] = value.clone();
+        }
+        self.outputs_stale = true;
+        Ok(Status::OK)
+    }
+
+    // ---- stepping ------------------------------------------------------------------------
+
+    pub(crate) fn do_step(&mut self, t: f64, h: f64) -> CallResult {
+        const F: &str = "fmi2DoStep";
+        self.require(F, &[StepComplete])?;
+        let bad = |message: String| CallError::BadArgument { function: F, message };
+        if !(h > 0.0 && h.is_finite()) {
+            return Err(bad(format!("communicationStepSize {h} must be positive")));
+        }
+        if !t.is_finite() || (t - self.time).abs() > time_tolerance(self.time) {
+            return Err(bad(format!("currentCommunicationPoint {t} is not the FMU's time {}", self.time)));
+        }
+        let end = t + h;
+        if let Some(stop) = self.stop_time {
+            if end > stop + time_tolerance(stop) {
+                return Err(bad(format!("a step to {end} goes past the stop time {stop}")));
+            }
+        }
+        let outcome = self.model.do_step(t, h, &mut self.values);
+        self.outputs_stale = false;
+        match outcome {
+            Ok(StepOutcome::Continue) => {
+                self.time = end;
+                self.last_step_status = Status::OK;
+                Ok(Status::OK)
+            }
+            Ok(StepOutcome::Terminate(reason)) => {
+                self.time = end;
+                self.phase = StepFailed;
+                self.terminated_by_model = true;
+                self.last_step_status = Status::Discard;
+                self.model.enter_safe_state();
+                self.log(Status::Discard, "logStatusWarning", &format!("{F}: the FMU asks to terminate: {reason}"));
+                Ok(Status::Discard)
+            }
+            Err(e) => {
+                self.last_step_status = Status::Error;
+                Err(CallError::Model { function: F, message: e.to_string() })
+            }
+        }
+    }
+
+    pub(crate) fn do_step_status(&self) -> CallResult<Status> {
+        self.require("fmi2GetStatus", STATUS_QUERY)?;
+        Ok(self.last_step_status)
+    }
+
+    pub(crate) fn last_successful_time(&self) -> CallResult<f64> {
+        self.require("fmi2GetRealStatus", STATUS_QUERY)?;
+        Ok(self.time)
+    }
+
+    pub(crate) fn terminated(&self) -> CallResult<bool> {
+        self.require("fmi2GetBooleanStatus", STATUS_QUERY)?;
+        Ok(self.terminated_by_model)
+    }
+
+    // ---- FMU state -----------------------------------------------------------------------
+
+    pub(crate) fn save_state(&self) -> CallResult<Vec<u8>> {
+        self.require("fmi2GetFMUstate", SAVABLE)?;
+        let mut w = StateWriter::default();
+        w.put_u64(self.phase.code());
+        w.put_f64(self.time);
+        w.put_f64(self.start_time);
+        w.put_bool(self.stop_time.is_some());
+        w.put_f64(self.stop_time.unwrap_or(0.0));
+        w.put_bool(self.outputs_stale);
+        w.put_bool(self.terminated_by_model);
+        w.put_u64(self.last_step_status as u64);
+        w.put_f64s(&self.values.reals);
+        let integers: Vec<f64> = self.values.integers.iter().map(|&i| f64::from(i)).collect();
+        w.put_f64s(&integers);
+        self.values.booleans.iter().for_each(|&b| w.put_bool(b));
+        self.values.strings.iter().for_each(|s| w.put_str(s));
+        self.model.save_state(&mut w);
+        Ok(w.seal(&self.guid))
+    }
+
+    /// Checks that a blob is a state of this model without applying it.
+    pub(crate) fn check_state(&self, blob: &[u8]) -> Result<(), StateError> {
+        StateReader::open(blob, &self.guid).map(|_| ())
+    }
+
+    pub(crate) fn restore_state(&mut self, blob: &[u8]) -> CallResult {
+        const F: &str = "fmi2SetFMUstate";
+        self.require(F, ALL_BUT_FATAL)?;
+        let state_error = |source| CallError::State { function: F, source };
+        let mut r = StateReader::open(blob, &self.guid).map_err(state_error)?;
+        let restored = self.read_runtime_state(&mut r).map_err(state_error)?;
+        let previous_values = std::mem::replace(&mut self.values, restored.values);
+        let model_result = self.model.restore_state(&mut r, &self.values).and_then(|()| r.finish());
+        if let Err(source) = model_result {
+            self.values = previous_values;
+            return Err(state_error(source));
+        }
+        self.phase = restored.phase;
+        self.time = restored.time;
+        self.start_time = restored.start_time;
+        self.stop_time = restored.stop_time;
+        self.outputs_stale = restored.outputs_stale;
+        self.terminated_by_model = restored.terminated_by_model;
+        self.last_step_status = restored.last_step_status;
+        Ok(Status::OK)
+    }
+
+    fn read_runtime_state(&self, r: &mut StateReader) -> Result<RuntimeState, StateError> {
+        let damaged = StateError::Damaged;
+        let phase = Phase::from_code(r.get_u64()?).filter(|p| SAVABLE.contains(p)).ok_or(damaged("unknown state"))?;
+        let time = r.get_f64()?;
+        let start_time = r.get_f64()?;
+        let has_stop = r.get_bool()?;
+        let stop = r.get_f64()?;
+        let outputs_stale = r.get_bool()?;
+        let terminated_by_model = r.get_bool()?;
+        let last_step_status = Status::from_code(r.get_u64()?).ok_or(damaged("unknown step status"))?;
+        let reals = r.get_f64s(self.values.reals.len())?;
+        let integers = r.get_f64s(self.values.integers.len())?.into_iter().map(|x| x as i32).collect();
+        let booleans = (0..self.values.booleans.len()).map(|_| r.get_bool()).collect::<Result<_, _>>()?;
+        let strings = (0..self.values.strings.len()).map(|_| r.get_string()).collect::<Result<_, _>>()?;
+        Ok(RuntimeState {
+            phase,
+            time,
+            start_time,
+            stop_time: has_stop.then_some(stop),
+            outputs_stale,
+            terminated_by_model,
+            last_step_status,
+            values: Values { reals, integers, booleans, strings },
+        })
+    }
+}
+
+struct RuntimeState {
+    phase: Phase,
+    time: f64,
+    start_time: f64,
+    stop_time: Option<f64>,
+    outputs_stale: bool,
+    terminated_by_model: bool,
+    last_step_status: Status,
+    values: Values,
+}

@@ -1,0 +1,165 @@
+//! A model's variable table and the store of its current values.
+//!
+//! Each variable is a [`ScalarVariable`] of the schema plus, for outputs, the
+//! value references of the inputs it depends on within a step. Value references
+//! are dense per type (0, 1, 2, ... among the Reals, among the Booleans, ...), so
+//! the store is four plain vectors indexed by value reference.
+
+use model_description::{
+    BooleanAttributes, Causality, Initial, IntegerAttributes, RealAttributes, ScalarVariable, StringAttributes,
+    VariableKind, Variability,
+};
+
+/// One variable of a model's table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Variable {
+    pub scalar: ScalarVariable,
+    /// For an output: the Real value references of the inputs it depends on directly.
+    pub depends_on: Vec<u32>,
+}
+
+impl Variable {
+    fn new(vr: u32, name: &str, description: &str, causality: Causality, variability: Variability, kind: VariableKind) -> Self {
+        Variable {
+            scalar: ScalarVariable {
+                name: name.to_owned(),
+                value_reference: vr,
+                description: Some(description.to_owned()),
+                causality,
+                variability,
+                initial: None,
+                kind,
+            },
+            depends_on: Vec::new(),
+        }
+    }
+
+    fn real(unit: &str, start: Option<f64>) -> VariableKind {
+        VariableKind::Real(RealAttributes { unit: Some(unit.to_owned()), start, ..RealAttributes::default() })
+    }
+
+    /// A continuous Real input with its start value.
+    pub fn real_input(vr: u32, name: &str, unit: &str, start: f64, description: &str) -> Self {
+        Self::new(vr, name, description, Causality::Input, Variability::Continuous, Self::real(unit, Some(start)))
+    }
+
+    /// A continuous Real output, calculated by the model.
+    pub fn real_output(vr: u32, name: &str, unit: &str, description: &str) -> Self {
+        Self::new(vr, name, description, Causality::Output, Variability::Continuous, Self::real(unit, None))
+    }
+
+    /// A fixed Real parameter (settable before initialisation ends).
+    pub fn real_parameter(vr: u32, name: &str, unit: &str, start: f64, description: &str) -> Self {
+        Self::new(vr, name, description, Causality::Parameter, Variability::Fixed, Self::real(unit, Some(start)))
+    }
+
+    /// A fixed Boolean parameter.
+    pub fn boolean_parameter(vr: u32, name: &str, start: bool, description: &str) -> Self {
+        let kind = VariableKind::Boolean(BooleanAttributes { start: Some(start) });
+        Self::new(vr, name, description, Causality::Parameter, Variability::Fixed, kind)
+    }
+
+    /// A fixed Integer parameter.
+    pub fn integer_parameter(vr: u32, name: &str, start: i32, description: &str) -> Self {
+        let kind = VariableKind::Integer(IntegerAttributes { start: Some(start), ..IntegerAttributes::default() });
+        Self::new(vr, name, description, Causality::Parameter, Variability::Fixed, kind)
+    }
+
+    /// A fixed String parameter.
+    pub fn string_parameter(vr: u32, name: &str, start: &str, description: &str) -> Self {
+        let kind = VariableKind::String(StringAttributes { start: Some(start.to_owned()) });
+        Self::new(vr, name, description, Causality::Parameter, Variability::Fixed, kind)
+    }
+
+    /// Makes a parameter tunable: settable between steps too.
+    pub fn tunable(mut self) -> Self {
+        self.scalar.variability = Variability::Tunable;
+        self
+    }
+
+    /// Declares the closed range `[min, max]` of a Real; values outside it are refused.
+    pub fn range(mut self, min: f64, max: f64) -> Self {
+        if let VariableKind::Real(real) = &mut self.scalar.kind {
+            real.min = Some(min);
+            real.max = Some(max);
+        }
+        self
+    }
+
+    /// Declares a lower bound of a Real only.
+    pub fn min(mut self, min: f64) -> Self {
+        if let VariableKind::Real(real) = &mut self.scalar.kind {
+            real.min = Some(min);
+        }
+        self
+    }
+
+    /// Declares the inputs (Real value references) an output depends on within a step.
+    pub fn depends_on(mut self, inputs: &[u32]) -> Self {
+        self.depends_on = inputs.to_vec();
+        self
+    }
+
+    /// Whether a master may set this variable in the current phase.
+    pub(crate) fn settable(&self, initialized: bool) -> bool {
+        let v = &self.scalar;
+        match v.causality {
+            Causality::Input => true,
+            Causality::Parameter => !initialized || v.variability == Variability::Tunable,
+            _ => !initialized && v.effective_initial() == Some(Initial::Approx),
+        }
+    }
+}
+
+/// The current values of every variable, indexed by value reference within each type.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Values {
+    pub reals: Vec<f64>,
+    pub integers: Vec<i32>,
+    pub booleans: Vec<bool>,
+    pub strings: Vec<String>,
+}
+
+impl Values {
+    /// The store holding every variable's start value (0, false or "" where it has none).
+    pub(crate) fn from_starts(variables: &[Variable]) -> Self {
+        let mut values = Values::default();
+        for variable in variables {
+            let vr = variable.scalar.value_reference as usize;
+            match &variable.scalar.kind {
+                VariableKind::Real(a) => place(&mut values.reals, vr, a.start.unwrap_or(0.0)),
+                VariableKind::Integer(a) => place(&mut values.integers, vr, a.start.unwrap_or(0)),
+                VariableKind::Boolean(a) => place(&mut values.booleans, vr, a.start.unwrap_or(false)),
+                VariableKind::String(a) => place(&mut values.strings, vr, a.start.clone().unwrap_or_default()),
+            }
+        }
+        values
+    }
+
+    pub fn real(&self, vr: u32) -> f64 {
+        self.reals[vr as usize]
+    }
+
+    pub fn set_real(&mut self, vr: u32, value: f64) {
+        self.reals[vr as usize] = value;
+    }
+
+    pub fn integer(&self, vr: u32) -> i32 {
+        self.integers[vr as usize]
+    }
+
+    pub fn boolean(&self, vr: u32) -> bool {
+        self.booleans[vr as usize]
+    }
+
+    pub fn string(&self, vr: u32) -> &str {
+        &self.strings[vr as usize]
+    }
+}
+
+fn place<T: Clone + Default>(store: &mut Vec<T>, index: usize, value: T) {
+    if store.len() <= index {
+        store.resize(index + 1, T::default());
+    }
+    store[index] = value;
+}

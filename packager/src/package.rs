@@ -1,0 +1,159 @@
+//! `cargo xtask package`: build every FMU's library in release, generate and validate
+//! its modelDescription.xml, and zip it with its resources and documentation into
+//! `dist/<modelName>.fmu`. The archive is reproducible: sorted entries, fixed
+//! timestamps and permissions.
+
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use zip::write::SimpleFileOptions;
+use zip::{CompressionMethod, DateTime, ZipWriter};
+
+use crate::documentation::documentation;
+use crate::fmus::{Fmu, FMUS};
+
+#[derive(Debug, thiserror::Error)]
+pub enum PackageError {
+    #[error("cargo build of the FMU libraries failed ({0}); see the compiler messages above")]
+    Build(String),
+    #[error("cargo built no shared library for {0}")]
+    MissingLibrary(&'static str),
+    #[error("{file}: {message}")]
+    Description { file: String, message: String },
+    #[error("the modelDescription of {name} is invalid:\n  {}", problems.join("\n  "))]
+    Invalid { name: String, problems: Vec<String> },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {source}")]
+    Zip { path: PathBuf, source: zip::result::ZipError },
+    #[error("this platform ({0}) has no FMI 2.0 binaries folder")]
+    Platform(String),
+}
+
+/// What one packaged FMU holds.
+pub struct Packaged {
+    pub name: String,
+    pub path: PathBuf,
+    pub variables: usize,
+    pub bytes: u64,
+}
+
+/// The `binaries/` folder of this platform (FMI 2.0, section 2.3).
+fn platform_folder() -> Result<&'static str, PackageError> {
+    match (std::env::consts::OS, std::env::consts::ARCH) {
+        ("linux", "x86_64") => Ok("linux64"),
+        ("linux", "x86") => Ok("linux32"),
+        ("windows", "x86_64") => Ok("win64"),
+        ("macos", "x86_64") => Ok("darwin64"),
+        (os, arch) => Err(PackageError::Platform(format!("{os}/{arch}"))),
+    }
+}
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> PackageError + '_ {
+    move |source| PackageError::Io { path: path.to_owned(), source }
+}
+
+/// Builds the FMU libraries in release; returns the path of each by library name.
+fn build_libraries(root: &Path, fmus: &[Fmu]) -> Result<HashMap<String, PathBuf>, PackageError> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+    let mut command = Command::new(cargo);
+    command.current_dir(root).args(["build", "--release", "--message-format=json-render-diagnostics"]);
+    for fmu in fmus {
+        command.args(["--package", fmu.package]);
+    }
+    let mut child = command
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .map_err(|e| PackageError::Build(format!("cannot run cargo: {e}")))?;
+    let mut libraries = HashMap::new();
+    for line in BufReader::new(child.stdout.take().expect("stdout is piped")).lines() {
+        let line = line.map_err(|e| PackageError::Build(e.to_string()))?;
+        let Ok(message) = serde_json::from_str::<serde_json::Value>(&line) else { continue };
+        if message["reason"] != "compiler-artifact" || !message["target"]["crate_types"].to_string().contains("cdylib") {
+            continue;
+        }
+        let name = message["target"]["name"].as_str().unwrap_or_default().to_owned();
+        let library = message["filenames"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|f| f.as_str())
+            .find(|f| f.ends_with(std::env::consts::DLL_SUFFIX));
+        if let Some(library) = library {
+            libraries.insert(name, PathBuf::from(library));
+        }
+    }
+    let status = child.wait().map_err(|e| PackageError::Build(e.to_string()))?;
+    if !status.success() {
+        return Err(PackageError::Build(status.to_string()));
+    }
+    Ok(libraries)
+}
+
+/// The archive's entries, as (path inside the zip, bytes, executable).
+type Entries = Vec<(String, Vec<u8>, bool)>;
+
+fn write_zip(path: &Path, mut entries: Entries) -> Result<u64, PackageError> {
+    entries.sort_by(|a, b| a.0.cmp(&b.0));
+    // Written beside the target, then renamed: a failure never leaves a damaged .fmu.
+    let partial = path.with_extension("fmu.partial");
+    let file = std::fs::File::create(&partial).map_err(io_error(&partial))?;
+    let mut zip = ZipWriter::new(file);
+    let zip_error = |source| PackageError::Zip { path: path.to_owned(), source };
+    for (name, bytes, executable) in &entries {
+        let options = SimpleFileOptions::default()
+            .compression_method(CompressionMethod::Deflated)
+            .last_modified_time(DateTime::default())
+            .unix_permissions(if *executable { 0o755 } else { 0o644 });
+        zip.start_file(name.as_str(), options).map_err(zip_error)?;
+        zip.write_all(bytes).map_err(io_error(path))?;
+    }
+    zip.finish().map_err(zip_error)?;
+    std::fs::rename(&partial, path).map_err(io_error(path))?;
+    Ok(std::fs::metadata(path).map_err(io_error(path))?.len())
+}
+
+fn package_one(root: &Path, dist: &Path, fmu: &Fmu, library: &Path) -> Result<Packaged, PackageError> {
+    let parameter_path = root.join(fmu.parameter_file);
+    let parameters = std::fs::read_to_string(&parameter_path).map_err(io_error(&parameter_path))?;
+    let description = (fmu.describe)(&parameters, fmu.parameter_file)
+        .map_err(|message| PackageError::Description { file: fmu.parameter_file.to_owned(), message })?;
+    let name = description.model_name.clone();
+    let problems: Vec<String> = description.validate().iter().map(ToString::to_string).collect();
+    if !problems.is_empty() {
+        return Err(PackageError::Invalid { name, problems });
+    }
+    let xml = description
+        .to_xml()
+        .map_err(|e| PackageError::Description { file: fmu.parameter_file.to_owned(), message: e.to_string() })?;
+    let binary = std::fs::read(library).map_err(io_error(library))?;
+    let identifier = &description.co_simulation.model_identifier;
+    let entries = vec![
+        ("modelDescription.xml".to_owned(), xml.into_bytes(), false),
+        (format!("binaries/{}/{identifier}{}", platform_folder()?, std::env::consts::DLL_SUFFIX), binary, true),
+        (format!("resources/{}", fmu_runtime::PARAMETER_FILE), parameters.clone().into_bytes(), false),
+        ("documentation/index.html".to_owned(), documentation(&description, &parameters).into_bytes(), false),
+    ];
+    let path = dist.join(format!("{name}.fmu"));
+    let bytes = write_zip(&path, entries)?;
+    Ok(Packaged { name, path, variables: description.model_variables.variables.len(), bytes })
+}
+
+/// Packages every FMU into `dist`, printing a table of what it built.
+pub fn package(root: &Path, dist: &Path) -> Result<Vec<Packaged>, PackageError> {
+    let libraries = build_libraries(root, FMUS)?;
+    std::fs::create_dir_all(dist).map_err(io_error(dist))?;
+    let mut packaged = Vec::new();
+    for fmu in FMUS {
+        let library = libraries.get(fmu.lib_name).ok_or(PackageError::MissingLibrary(fmu.package))?;
+        packaged.push(package_one(root, dist, fmu, library)?);
+    }
+    println!("{:<28} {:>9} {:>10}  validation", "FMU", "variables", "bytes");
+    for p in &packaged {
+        println!("{:<28} {:>9} {:>10}  ok ({})", format!("{}.fmu", p.name), p.variables, p.bytes, p.path.display());
+    }
+    Ok(packaged)
+}

@@ -1,0 +1,119 @@
+//! `cargo xtask test`: sets up what the tests need on a fresh machine, then runs them all.
+//!
+//! 1. libclang for the `fmi` crate's bindgen (Debian's `libclang-dev`, installed with
+//!    apt-get when missing and running as root), and the compiler's include folder;
+//! 2. a Python virtual environment `.venv` with the pinned `tests/python/requirements.txt`;
+//! 3. `cargo xtask package`, so the tests load the FMUs that ship;
+//! 4. `cargo test --workspace --release`, then `pytest tests/python`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use crate::package::package;
+
+#[derive(Debug, thiserror::Error)]
+pub enum TestError {
+    #[error("{0}")]
+    Setup(String),
+    #[error("{what} failed ({status})")]
+    Failed { what: String, status: String },
+    #[error(transparent)]
+    Package(#[from] crate::package::PackageError),
+}
+
+fn run(what: &str, command: &mut Command) -> Result<(), TestError> {
+    println!("==> {what}");
+    let status = command.status().map_err(|e| TestError::Setup(format!("cannot start {what}: {e}")))?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(TestError::Failed { what: what.to_owned(), status: status.to_string() })
+    }
+}
+
+fn libclang_present() -> bool {
+    if std::env::var_os("LIBCLANG_PATH").is_some() {
+        return true;
+    }
+    let folders = std::fs::read_dir("/usr/lib")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with("llvm-"))
+        .map(|e| e.path().join("lib"))
+        .chain([PathBuf::from("/usr/lib/x86_64-linux-gnu"), PathBuf::from("/usr/lib64")]);
+    folders.into_iter().any(|folder| {
+        std::fs::read_dir(folder)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .any(|e| e.file_name().to_string_lossy().starts_with("libclang") && e.file_name().to_string_lossy().contains(".so"))
+    })
+}
+
+fn is_root() -> bool {
+    Command::new("id").arg("-u").output().is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+}
+
+fn ensure_libclang() -> Result<(), TestError> {
+    if libclang_present() {
+        return Ok(());
+    }
+    if !is_root() {
+        return Err(TestError::Setup(
+            "libclang is missing (the fmi crate's bindgen needs it): install Debian's libclang-dev, or set LIBCLANG_PATH".to_owned(),
+        ));
+    }
+    run("apt-get update", Command::new("apt-get").args(["update", "-qq"]))?;
+    run(
+        "apt-get install libclang-dev",
+        Command::new("apt-get").args(["install", "-y", "-qq", "libclang-dev"]).env("DEBIAN_FRONTEND", "noninteractive"),
+    )
+}
+
+/// The compiler's own include folder (where `stddef.h` lives), for bindgen.
+fn bindgen_clang_args() -> Option<String> {
+    let output = Command::new("gcc").arg("-print-file-name=include").output().ok()?;
+    let folder = String::from_utf8_lossy(&output.stdout).trim().to_owned();
+    Path::new(&folder).is_dir().then(|| format!("-I{folder}"))
+}
+
+/// Creates `.venv` with the pinned requirements, unless it already has exactly them.
+fn ensure_venv(root: &Path) -> Result<PathBuf, TestError> {
+    let venv = root.join(".venv");
+    let python = venv.join("bin/python");
+    let requirements = root.join("tests/python/requirements.txt");
+    let wanted = std::fs::read_to_string(&requirements).map_err(|e| TestError::Setup(format!("{}: {e}", requirements.display())))?;
+    let stamp = venv.join("installed-requirements.txt");
+    if python.exists() && std::fs::read_to_string(&stamp).is_ok_and(|installed| installed == wanted) {
+        return Ok(python);
+    }
+    let system_python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".to_owned());
+    run("create the Python virtual environment .venv", Command::new(&system_python).args(["-m", "venv", "--clear"]).arg(&venv))?;
+    run(
+        "install the pinned Python test requirements",
+        Command::new(&python).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "-r"]).arg(&requirements),
+    )?;
+    std::fs::write(&stamp, wanted).map_err(|e| TestError::Setup(format!("{}: {e}", stamp.display())))?;
+    Ok(python)
+}
+
+pub fn run_all(root: &Path, dist: &Path) -> Result<(), TestError> {
+    ensure_libclang()?;
+    let python = ensure_venv(root)?;
+    println!("==> cargo xtask package");
+    package(root, dist)?;
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+    let mut cargo_test = Command::new(cargo);
+    cargo_test.current_dir(root).args(["test", "--workspace", "--release"]).env("THERMO_DIST", dist);
+    if std::env::var_os("BINDGEN_EXTRA_CLANG_ARGS").is_none() {
+        if let Some(args) = bindgen_clang_args() {
+            cargo_test.env("BINDGEN_EXTRA_CLANG_ARGS", args);
+        }
+    }
+    run("cargo test --workspace --release", &mut cargo_test)?;
+    run(
+        "pytest tests/python",
+        Command::new(&python).current_dir(root).args(["-m", "pytest", "-q", "tests/python"]).env("THERMO_DIST", dist),
+    )
+}
