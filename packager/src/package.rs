@@ -1,4 +1,4 @@
-//! `cargo xtask package`: build every FMU's library in release, generate and validate
+//! `cargo xtask package`: build every FMU's library (profile `fmu`: release with LTO), generate and validate
 //! its modelDescription.xml, and zip it with its resources and documentation into
 //! `dist/<modelName>.fmu`. The archive is reproducible: sorted entries, fixed
 //! timestamps and permissions.
@@ -55,11 +55,11 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> PackageError + '_ {
     move |source| PackageError::Io { path: path.to_owned(), source }
 }
 
-/// Builds the FMU libraries in release; returns the path of each by library name.
+/// Builds the FMU libraries with the `fmu` profile; returns the path of each by library name.
 fn build_libraries(root: &Path, fmus: &[Fmu]) -> Result<HashMap<String, PathBuf>, PackageError> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
     let mut command = Command::new(cargo);
-    command.current_dir(root).args(["build", "--release", "--message-format=json-render-diagnostics"]);
+    command.current_dir(root).args(["build", "--profile", "fmu", "--message-format=json-render-diagnostics"]);
     for fmu in fmus {
         command.args(["--package", fmu.package]);
     }

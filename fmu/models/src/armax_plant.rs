@@ -12,7 +12,7 @@ use std::path::Path;
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
-use multimodel::{Armax, InformationVector};
+use multimodel::{Armax, InformationVector, Regression};
 use serde::Deserialize;
 
 use crate::{DEGC_PER_VOLT, SAMPLE_TIME};
@@ -83,9 +83,11 @@ pub struct ArmaxPlant {
     layout: Layout,
     /// Which inputs the modelDescription declares as direct feedthrough.
     declared_feedthrough: [bool; 2],
-    model: Armax,
+    regression: Regression,
     psi: InformationVector,
-    clock: SampleClock,
+    /// `regression.free_response(psi)`, kept so that each sample computes it once.
+    free_response: f64,
+    clock: SampleClock<2>,
 }
 
 /// Error found at initialisation.
@@ -105,7 +107,8 @@ impl ArmaxPlant {
     }
 
     fn write_outputs(&self, values: &mut Values) {
-        let y = values.real(vr::Y_OFFSET) + self.model.output(&self.psi, &Self::inputs(values));
+        let current = Self::inputs(values);
+        let y = values.real(vr::Y_OFFSET) + self.free_response + self.regression.feedthrough(&self.clock.inputs_in_force(current));
         values.set_real(vr::Y, y);
         values.set_real(vr::T, DEGC_PER_VOLT * y);
     }
@@ -156,14 +159,13 @@ impl Model for ArmaxPlant {
         if config.a.is_empty() || config.b_u.is_empty() || config.b_v.is_empty() {
             return Err(ArmaxError::EmptyPolynomial.into());
         }
-        let layout = Layout::of(config);
         let model = Armax { a: config.a.clone(), b: vec![config.b_u.clone(), config.b_v.clone()] };
-        let (ny, nu) = model.lags();
         Ok(ArmaxPlant {
-            layout,
+            layout: Layout::of(config),
             declared_feedthrough: [model.has_feedthrough(0), model.has_feedthrough(1)],
-            psi: InformationVector::zeros(ny, &nu),
-            model,
+            psi: InformationVector::zeros(&model.lags()),
+            free_response: 0.0,
+            regression: model.regression(&model.lags()),
             clock: SampleClock::new(SAMPLE_TIME, 0.0),
         })
     }
@@ -186,7 +188,8 @@ impl Model for ArmaxPlant {
         } else {
             self.psi.fill(0.0, &[0.0, 0.0]);
         }
-        self.model = model;
+        self.regression = model.regression(&model.lags());
+        self.free_response = self.regression.free_response(&self.psi);
         self.clock = SampleClock::new(SAMPLE_TIME, start_time);
         self.write_outputs(values);
         Ok(())
@@ -197,29 +200,27 @@ impl Model for ArmaxPlant {
     }
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
-        let inputs = Self::inputs(values);
-        for _ in 0..self.clock.advance_to(time + h) {
-            let y = self.model.output(&self.psi, &inputs);
-            self.psi.shift(y, &inputs);
-        }
+        let (regression, psi, free_response) = (&self.regression, &mut self.psi, &mut self.free_response);
+        self.clock.step(time + h, Self::inputs(values), |sampled| {
+            let y = *free_response + regression.feedthrough(sampled);
+            psi.shift(y, sampled);
+            *free_response = regression.free_response(psi);
+        });
         self.write_outputs(values);
         Ok(StepOutcome::Continue)
     }
 
     fn save_state(&self, writer: &mut StateWriter) {
-        writer.put_f64(self.clock.start);
-        writer.put_u64(self.clock.executed);
-        writer.put_f64s(&self.psi.past_outputs);
-        self.psi.past_inputs.iter().for_each(|past| writer.put_f64s(past));
+        self.clock.save(writer);
+        writer.put_f64s(&self.psi.values);
     }
 
     fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
-        self.clock = SampleClock { period: SAMPLE_TIME, start: reader.get_f64()?, executed: reader.get_u64()? };
-        self.psi.past_outputs = reader.get_f64s(self.psi.past_outputs.len())?;
-        for past in &mut self.psi.past_inputs {
-            *past = reader.get_f64s(past.len())?;
-        }
-        self.model = self.layout.read(values);
+        self.clock.restore(reader)?;
+        self.psi.values = reader.get_f64s(self.psi.values.len())?;
+        let model = self.layout.read(values);
+        self.regression = model.regression(&model.lags());
+        self.free_response = self.regression.free_response(&self.psi);
         Ok(())
     }
 }

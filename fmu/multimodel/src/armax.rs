@@ -7,8 +7,10 @@
 //! an ARMAX model shapes the one-step predictor only; a simulation, which is what a
 //! plant FMU computes, uses A and B alone.
 //!
-//! The past values live in an [`InformationVector`] (psi in eq. 2.2) that several models
-//! can share: in the multiple model of eq. 2.7 the past outputs are the blended ones.
+//! The past values live in a flat [`InformationVector`] (psi in eq. 2.2) that several
+//! models can share (in the multiple model of eq. 2.7 the past outputs are the blended
+//! ones); on it a model is a [`Regression`], `y(k) = theta . psi(k-1) + direct . u(k)`,
+//! the same linear form that least squares identifies.
 
 use serde::{Deserialize, Serialize};
 
@@ -21,64 +23,142 @@ pub struct Armax {
     pub b: Vec<Vec<f64>>,
 }
 
-/// The past outputs and inputs, most recent first: `y(k-1), y(k-2), ...` and `u_j(k-1), ...`.
+/// How many past outputs, and past values of each input, an information vector holds.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Lags {
+    pub outputs: usize,
+    pub inputs: Vec<usize>,
+}
+
+impl Lags {
+    /// The smallest lags that hold both (for models sharing one information vector).
+    pub fn union(&self, other: &Lags) -> Lags {
+        let n = self.inputs.len().max(other.inputs.len());
+        let lag = |lags: &Lags, j: usize| lags.inputs.get(j).copied().unwrap_or(0);
+        Lags {
+            outputs: self.outputs.max(other.outputs),
+            inputs: (0..n).map(|j| lag(self, j).max(lag(other, j))).collect(),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.outputs + self.inputs.iter().sum::<usize>()
+    }
+
+    /// Where each input's past values start in the flat vector.
+    fn input_starts(&self) -> Vec<usize> {
+        self.inputs
+            .iter()
+            .scan(self.outputs, |start, &lag| {
+                let this = *start;
+                *start += lag;
+                Some(this)
+            })
+            .collect()
+    }
+}
+
+/// psi(k-1) of eq. 2.2 as one flat vector, most recent first within each part:
+/// `[y(k-1), ..., y(k-ny), u_1(k-1), ..., u_1(k-n1), u_2(k-1), ...]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct InformationVector {
-    pub past_outputs: Vec<f64>,
-    pub past_inputs: Vec<Vec<f64>>,
+    pub values: Vec<f64>,
+    lags: Lags,
+    input_starts: Vec<usize>,
 }
 
 impl InformationVector {
-    /// Zero history of `output_lags` past outputs and `input_lags[j]` past values of input j.
-    pub fn zeros(output_lags: usize, input_lags: &[usize]) -> Self {
-        InformationVector {
-            past_outputs: vec![0.0; output_lags],
-            past_inputs: input_lags.iter().map(|&n| vec![0.0; n]).collect(),
-        }
+    /// Zero history.
+    pub fn zeros(lags: &Lags) -> Self {
+        InformationVector { values: vec![0.0; lags.len()], input_starts: lags.input_starts(), lags: lags.clone() }
+    }
+
+    pub fn lags(&self) -> &Lags {
+        &self.lags
     }
 
     /// The history of a system that has rested at output `y` under constant inputs.
     pub fn fill(&mut self, y: f64, inputs: &[f64]) {
-        self.past_outputs.fill(y);
-        for (past, &u) in self.past_inputs.iter_mut().zip(inputs) {
-            past.fill(u);
+        self.values[..self.lags.outputs].fill(y);
+        for ((&start, &lag), &u) in self.input_starts.iter().zip(&self.lags.inputs).zip(inputs) {
+            self.values[start..start + lag].fill(u);
         }
     }
 
     /// Moves one sample on: `y` and `inputs` become the most recent past values.
+    #[inline]
     pub fn shift(&mut self, y: f64, inputs: &[f64]) {
-        push_front(&mut self.past_outputs, y);
-        for (past, &u) in self.past_inputs.iter_mut().zip(inputs) {
-            push_front(past, u);
+        // One pass over the whole vector moves every value one place on: the oldest value
+        // of each part slides into the head of the next part, which is overwritten with
+        // its new value just below. (A carried value rather than copy_within: for a few
+        // values a memmove call costs more than the move.)
+        let mut carried = 0.0;
+        for slot in &mut self.values {
+            carried = std::mem::replace(slot, carried);
+        }
+        if self.lags.outputs > 0 {
+            self.values[0] = y;
+        }
+        for ((&start, &lag), &u) in self.input_starts.iter().zip(&self.lags.inputs).zip(inputs) {
+            if lag > 0 {
+                self.values[start] = u;
+            }
         }
     }
 }
 
-fn push_front(history: &mut [f64], x: f64) {
-    if let Some(last) = history.len().checked_sub(1) {
-        history.copy_within(0..last, 1);
-        history[0] = x;
+/// A model in regression form on an information vector: `y(k) = theta . psi(k-1) + direct . u(k)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Regression {
+    pub theta: Vec<f64>,
+    pub direct: Vec<f64>,
+}
+
+#[inline]
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    x.iter().zip(y).map(|(x, y)| x * y).sum()
+}
+
+impl Regression {
+    /// The part of `y(k)` fixed by the past.
+    #[inline]
+    pub fn free_response(&self, psi: &InformationVector) -> f64 {
+        dot(&self.theta, &psi.values)
+    }
+
+    /// The direct part of `y(k)`: `sum_j b_j0 u_j(k)`.
+    #[inline]
+    pub fn feedthrough(&self, inputs: &[f64]) -> f64 {
+        dot(&self.direct, inputs)
+    }
+
+    #[inline]
+    pub fn output(&self, psi: &InformationVector, inputs: &[f64]) -> f64 {
+        self.free_response(psi) + self.feedthrough(inputs)
     }
 }
 
 impl Armax {
-    /// How many past outputs and past values of each input the model reads.
-    pub fn lags(&self) -> (usize, Vec<usize>) {
-        (self.a.len(), self.b.iter().map(|b| b.len().saturating_sub(1)).collect())
+    /// The lags the model reads.
+    pub fn lags(&self) -> Lags {
+        Lags { outputs: self.a.len(), inputs: self.b.iter().map(|b| b.len().saturating_sub(1)).collect() }
     }
 
-    /// `y(k)` from the history and the current inputs `u_j(k)` (through `b_j0`).
-    /// The information vector must hold at least [`Armax::lags`] values.
-    pub fn output(&self, psi: &InformationVector, inputs: &[f64]) -> f64 {
-        let autoregressive: f64 = self.a.iter().zip(&psi.past_outputs).map(|(a, y)| a * y).sum();
-        let exogenous: f64 = self
-            .b
-            .iter()
-            .zip(inputs)
-            .zip(&psi.past_inputs)
-            .map(|((b, &u), past)| b[0] * u + b[1..].iter().zip(past).map(|(b, u)| b * u).sum::<f64>())
-            .sum();
-        exogenous - autoregressive
+    /// The model in regression form on an information vector with the given lags,
+    /// which must hold at least the model's own (coefficients beyond them are zero).
+    pub fn regression(&self, lags: &Lags) -> Regression {
+        assert_eq!(lags.union(&self.lags()), *lags, "the information vector is shorter than the model");
+        let mut theta = vec![0.0; lags.len()];
+        for (slot, a) in theta.iter_mut().zip(&self.a) {
+            *slot = -a;
+        }
+        for ((b, &start), &lag) in self.b.iter().zip(&lags.input_starts()).zip(&lags.inputs) {
+            for (slot, b) in theta[start..start + lag].iter_mut().zip(b.iter().skip(1)) {
+                *slot = *b;
+            }
+        }
+        let direct = self.b.iter().map(|b| b.first().copied().unwrap_or(0.0)).collect();
+        Regression { theta, direct }
     }
 
     /// Whether `y(k)` depends on `u_j(k)` directly (`b_j0 != 0`).
@@ -133,11 +213,11 @@ mod tests {
         // y(1) = -a1 y(0) + b_u1 = -0.000616
         // y(2) = -a1 y(1) - a2 y(0) + b_u1 + b_u2 = 1.7722 * -0.000616 - 0.000616 + 0.001445
         let m = paper_single();
-        let (ny, nu) = m.lags();
-        let mut psi = InformationVector::zeros(ny, &nu);
+        let mut psi = InformationVector::zeros(&m.lags());
+        let r = m.regression(&m.lags());
         let mut ys = Vec::new();
         for _ in 0..3 {
-            let y = m.output(&psi, &[1.0, 0.0]);
+            let y = r.output(&psi, &[1.0, 0.0]);
             ys.push(y);
             psi.shift(y, &[1.0, 0.0]);
         }
@@ -150,12 +230,36 @@ mod tests {
     #[test]
     fn rest_is_an_equilibrium() {
         let m = paper_single();
-        let (ny, nu) = m.lags();
-        let mut psi = InformationVector::zeros(ny, &nu);
+        let mut psi = InformationVector::zeros(&m.lags());
         let inputs = [1.3, 4.2];
         let y_rest = m.steady_state(&inputs);
         psi.fill(y_rest, &inputs);
-        assert!((m.output(&psi, &inputs) - y_rest).abs() < 1e-12);
+        assert!((m.regression(&m.lags()).output(&psi, &inputs) - y_rest).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_longer_shared_vector_gives_the_same_output() {
+        // The same model on an information vector padded for a model of higher orders.
+        let m = paper_single();
+        let wide = Lags { outputs: 3, inputs: vec![4, 3] };
+        let (narrow_r, wide_r) = (m.regression(&m.lags()), m.regression(&wide));
+        let (mut narrow, mut wide) = (InformationVector::zeros(&m.lags()), InformationVector::zeros(&wide));
+        for k in 0..50 {
+            let inputs = [(k % 7) as f64 * 0.3, 3.0 + (k % 3) as f64];
+            let (y1, y2) = (narrow_r.output(&narrow, &inputs), wide_r.output(&wide, &inputs));
+            assert_eq!(y1, y2);
+            narrow.shift(y1, &inputs);
+            wide.shift(y2, &inputs);
+        }
+    }
+
+    #[test]
+    fn shift_keeps_each_part_in_order() {
+        let lags = Lags { outputs: 2, inputs: vec![3, 0, 1] };
+        let mut psi = InformationVector::zeros(&lags);
+        psi.shift(1.0, &[10.0, 20.0, 30.0]);
+        psi.shift(2.0, &[11.0, 21.0, 31.0]);
+        assert_eq!(psi.values, vec![2.0, 1.0, 11.0, 10.0, 0.0, 31.0]);
     }
 
     #[test]

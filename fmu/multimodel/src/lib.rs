@@ -5,5 +5,5 @@
 pub mod armax;
 pub mod poles;
 
-pub use armax::{Armax, InformationVector};
+pub use armax::{Armax, InformationVector, Lags, Regression};
 pub use poles::{roots, Complex};

@@ -1,42 +1,95 @@
-//! The sample clock of a discrete-time model inside a co-simulation step.
+//! The sample clock of a discrete-time model inside co-simulation steps.
 //!
-//! Rule for communication steps (the same for every discrete-time FMU here):
-//! the model is sampled at `t_k = t_start + k T`. `fmi2DoStep(t, h)` executes
-//! every sample instant in `(t, t + h]`, with the inputs held at the values set
-//! before the call; between instants the outputs hold. So `h = T` advances one
-//! sample, `h = n T` advances n, and any other `h` advances as many samples as
-//! fall inside the step: the FMU can take any step size, and a master that
-//! steps on the sample grid sees exactly the discrete-time model.
+//! Rule for communication steps (the same for every discrete-time FMU here): the
+//! model is sampled at the instants `t_k = t_start + k T`, and its inputs are
+//! sampled and held (zero-order hold) at those instants: the value in force at
+//! `t_k` is the one the master set for the communication step that starts at or
+//! contains `t_k`. `fmi2DoStep(t, h)` executes every instant in `(t, t + h]`;
+//! between instants the outputs hold. So `h = T` advances one sample, `h = n T`
+//! advances n with the inputs held, and any other `h` advances as many samples as
+//! fall inside the step: the FMU takes any step size, and a master that steps on
+//! the sample grid sees exactly the discrete-time model.
 
-/// The rule above in one sentence, for the FMUs' documentation.
-pub const STEP_RULE: &str = "The model is sampled every T seconds from the start time. A call fmi2DoStep(t, h) \
-executes every sample instant in (t, t + h] with the inputs held at the values set before the call, and the \
-outputs hold between instants: any step size is accepted, and steps of T reproduce the discrete-time model exactly.";
+use crate::state::{StateError, StateReader, StateWriter};
 
-/// Sample instants are matched to step ends within this fraction of T,
-/// so that `0.1 + 0.2` reaches the instant `0.3`.
+/// The rule above in a few sentences, for the FMUs' documentation.
+pub const STEP_RULE: &str = "The model is sampled every T seconds from the start time, and its inputs are \
+sampled and held at those instants (zero-order hold): the value in force at an instant is the one set for the \
+communication step that starts at or contains it. A call fmi2DoStep(t, h) executes every sample instant in \
+(t, t + h]; between instants the outputs hold. Any step size is accepted, and steps of T reproduce the \
+discrete-time model exactly.";
+
+/// Instants are matched to step ends within this fraction of T, so that `0.1 + 0.2`
+/// reaches the instant `0.3`.
 const INSTANT_TOLERANCE: f64 = 1e-6;
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SampleClock {
-    pub period: f64,
-    pub start: f64,
-    /// Sample instants executed since `start`.
-    pub executed: u64,
+/// The clock of a model with `N` inputs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleClock<const N: usize> {
+    period: f64,
+    start: f64,
+    /// Instants executed after `start`.
+    executed: u64,
+    /// The inputs sampled at the last instant.
+    sampled: [f64; N],
+    /// The last instant is the current time, so the inputs in force now are still
+    /// to be sampled (the master sets them after the step that reached the instant).
+    sample_pending: bool,
 }
 
-impl SampleClock {
+impl<const N: usize> SampleClock<N> {
     pub fn new(period: f64, start: f64) -> Self {
-        SampleClock { period, start, executed: 0 }
+        SampleClock { period, start, executed: 0, sampled: [0.0; N], sample_pending: true }
     }
 
-    /// How many sample instants lie in `(last executed, end]`; marks them executed.
-    pub fn advance_to(&mut self, end: f64) -> u64 {
-        let reached = ((end - self.start) / self.period + INSTANT_TOLERANCE).floor();
-        let reached = if reached > 0.0 { reached as u64 } else { 0 };
-        let due = reached.saturating_sub(self.executed);
-        self.executed += due;
-        due
+    /// The inputs the outputs see now: the current ones at an instant, the sampled ones between.
+    #[inline]
+    pub fn inputs_in_force(&self, current: [f64; N]) -> [f64; N] {
+        if self.sample_pending {
+            current
+        } else {
+            self.sampled
+        }
+    }
+
+    /// Executes the instants in `(now, end]`, calling `transition` with the inputs sampled
+    /// at the instant before each; `current` are the inputs set for this step.
+    #[inline]
+    pub fn step(&mut self, end: f64, current: [f64; N], mut transition: impl FnMut(&[f64; N])) {
+        let tolerance = INSTANT_TOLERANCE * self.period;
+        if self.sample_pending {
+            self.sampled = current;
+            self.sample_pending = false;
+        }
+        loop {
+            let instant = self.start + (self.executed + 1) as f64 * self.period;
+            if instant > end + tolerance {
+                break;
+            }
+            transition(&self.sampled);
+            self.executed += 1;
+            if instant < end - tolerance {
+                self.sampled = current;
+            } else {
+                self.sample_pending = true;
+            }
+        }
+    }
+
+    pub fn save(&self, w: &mut StateWriter) {
+        w.put_f64(self.start);
+        w.put_u64(self.executed);
+        w.put_f64s(&self.sampled);
+        w.put_bool(self.sample_pending);
+    }
+
+    pub fn restore(&mut self, r: &mut StateReader) -> Result<(), StateError> {
+        self.start = r.get_f64()?;
+        self.executed = r.get_u64()?;
+        let sampled = r.get_f64s(N)?;
+        self.sampled.copy_from_slice(&sampled);
+        self.sample_pending = r.get_bool()?;
+        Ok(())
     }
 }
 
@@ -44,26 +97,53 @@ impl SampleClock {
 mod tests {
     use super::*;
 
-    #[test]
-    fn steps_on_and_off_the_grid() {
-        let mut clock = SampleClock::new(0.1, 0.0);
-        assert_eq!(clock.advance_to(0.1), 1);
-        assert_eq!(clock.advance_to(0.1 + 0.2), 2); // 0.30000000000000004 reaches instant 3
-        assert_eq!(clock.advance_to(0.35), 0);
-        assert_eq!(clock.advance_to(0.45), 1);
-        assert_eq!(clock.advance_to(1.0), 6);
-        assert_eq!(clock.executed, 10);
+    /// Steps a clock with inputs `u` per communication step; returns the inputs each instant used.
+    fn run(steps: &[(f64, f64)]) -> Vec<f64> {
+        let mut clock = SampleClock::<1>::new(0.1, 0.0);
+        let mut used = Vec::new();
+        let mut t = 0.0;
+        for &(h, u) in steps {
+            t += h;
+            clock.step(t, [u], |sampled| used.push(sampled[0]));
+        }
+        used
     }
 
     #[test]
-    fn accumulated_steps_stay_on_the_grid() {
-        let mut clock = SampleClock::new(0.1, 2.0);
-        let mut t = 2.0;
-        let mut total = 0;
+    fn steps_of_t_use_the_inputs_of_each_step() {
+        assert_eq!(run(&[(0.1, 1.0), (0.1, 2.0), (0.1, 3.0)]), vec![1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn longer_steps_hold_the_inputs() {
+        // 0.1 + 0.2 = 0.30000000000000004 still reaches the instant 0.3.
+        assert_eq!(run(&[(0.1, 1.0), (0.2, 2.0), (0.3, 3.0)]), vec![1.0, 2.0, 2.0, 3.0, 3.0, 3.0]);
+    }
+
+    #[test]
+    fn off_grid_steps_sample_at_the_instants() {
+        // Steps end at 0.25, 0.5, 0.75. Instants 0.1, 0.2 lie in the first step (u = 1 at 0 and 0.1 and 0.2),
+        // 0.3, 0.4, 0.5 in the second (u = 2 in force at 0.3 and 0.4; the instant 0.2 was sampled as 1),
+        // 0.6, 0.7 in the third (u = 3 in force at 0.5 itself, set at the step start 0.5).
+        // The instant k uses the input sampled at instant k-1:
+        // 0.1 <- u(0) = 1, 0.2 <- u(0.1) = 1, 0.3 <- u(0.2) = 1, 0.4 <- u(0.3) = 2, 0.5 <- u(0.4) = 2,
+        // 0.6 <- u(0.5) = 3, 0.7 <- u(0.6) = 3.
+        assert_eq!(run(&[(0.25, 1.0), (0.25, 2.0), (0.25, 3.0)]), vec![1.0, 1.0, 1.0, 2.0, 2.0, 3.0, 3.0]);
+    }
+
+    #[test]
+    fn short_steps_execute_an_instant_only_when_they_reach_it() {
+        assert_eq!(run(&[(0.05, 1.0), (0.05, 2.0), (0.05, 3.0), (0.05, 4.0)]), vec![1.0, 3.0]);
+    }
+
+    #[test]
+    fn ten_thousand_accumulated_steps_stay_on_the_grid() {
+        let mut clock = SampleClock::<0>::new(0.1, 2.0);
+        let (mut t, mut instants) = (2.0, 0);
         for _ in 0..10_000 {
             t += 0.1;
-            total += clock.advance_to(t);
+            clock.step(t, [], |_| instants += 1);
         }
-        assert_eq!(total, 10_000);
+        assert_eq!(instants, 10_000);
     }
 }

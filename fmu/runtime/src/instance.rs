@@ -27,13 +27,36 @@ pub(crate) enum Phase {
 
 use Phase::*;
 
-const ALL_BUT_FATAL: &[Phase] =
-    &[Instantiated, InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated, Error];
-const GETTABLE: &[Phase] = &[InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated, Error];
-const SETTABLE: &[Phase] = &[Instantiated, InitializationMode, StepComplete];
-const SAVABLE: &[Phase] = &[Instantiated, InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated];
-const STATUS_QUERY: &[Phase] = &[StepComplete, StepFailed, StepCanceled, Terminated, Error];
-const TERMINABLE: &[Phase] = &[StepComplete, StepFailed, StepCanceled];
+/// A set of phases, as a bit mask: the states in which a call is allowed.
+#[derive(Clone, Copy)]
+pub(crate) struct Phases(u8);
+
+const fn phases(list: &[Phase]) -> Phases {
+    let mut mask = 0;
+    let mut i = 0;
+    while i < list.len() {
+        mask |= 1 << list[i] as u8;
+        i += 1;
+    }
+    Phases(mask)
+}
+
+impl Phases {
+    fn contains(self, phase: Phase) -> bool {
+        self.0 & (1 << phase as u8) != 0
+    }
+}
+
+const ALL_BUT_FATAL: Phases =
+    phases(&[Instantiated, InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated, Error]);
+const GETTABLE: Phases = phases(&[InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated, Error]);
+const SETTABLE: Phases = phases(&[Instantiated, InitializationMode, StepComplete]);
+const SAVABLE: Phases = phases(&[Instantiated, InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated]);
+const STATUS_QUERY: Phases = phases(&[StepComplete, StepFailed, StepCanceled, Terminated, Error]);
+const TERMINABLE: Phases = phases(&[StepComplete, StepFailed, StepCanceled]);
+const ONLY_INSTANTIATED: Phases = phases(&[Instantiated]);
+const ONLY_INITIALIZATION: Phases = phases(&[InitializationMode]);
+const ONLY_STEP_COMPLETE: Phases = phases(&[StepComplete]);
 
 impl Phase {
     fn code(self) -> u64 {
@@ -70,30 +93,47 @@ pub(crate) enum CallError {
 
 pub(crate) type CallResult<T = Status> = Result<T, CallError>;
 
-/// Indices into the variable table, by type and value reference.
+/// What a set or get of one value reference needs to know, precomputed so the
+/// per-cycle calls touch one small record instead of the variable table.
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    /// Position in the variable table (for messages).
+    position: usize,
+    /// Whether the master may set it before initialisation ends, and after.
+    settable: [bool; 2],
+    min: f64,
+    max: f64,
+}
+
+/// The slots of each type, by value reference.
 #[derive(Debug, Default)]
 struct Index {
-    real: Vec<usize>,
-    integer: Vec<usize>,
-    boolean: Vec<usize>,
-    string: Vec<usize>,
+    real: Vec<Option<Slot>>,
+    integer: Vec<Option<Slot>>,
+    boolean: Vec<Option<Slot>>,
+    string: Vec<Option<Slot>>,
 }
 
 impl Index {
     fn new(variables: &[Variable]) -> Self {
         let mut index = Index::default();
         for (position, variable) in variables.iter().enumerate() {
-            let list = match variable.scalar.kind {
-                VariableKind::Real(_) => &mut index.real,
-                VariableKind::Integer(_) => &mut index.integer,
-                VariableKind::Boolean(_) => &mut index.boolean,
-                VariableKind::String(_) => &mut index.string,
+            let (list, min, max) = match &variable.scalar.kind {
+                VariableKind::Real(r) => (&mut index.real, r.min, r.max),
+                VariableKind::Integer(i) => (&mut index.integer, i.min.map(f64::from), i.max.map(f64::from)),
+                VariableKind::Boolean(_) => (&mut index.boolean, None, None),
+                VariableKind::String(_) => (&mut index.string, None, None),
             };
             let vr = variable.scalar.value_reference as usize;
             if list.len() <= vr {
-                list.resize(vr + 1, usize::MAX);
+                list.resize(vr + 1, None);
             }
-            list[vr] = position;
+            list[vr] = Some(Slot {
+                position,
+                settable: [variable.settable(false), variable.settable(true)],
+                min: min.unwrap_or(f64::NEG_INFINITY),
+                max: max.unwrap_or(f64::INFINITY),
+            });
         }
         index
     }
@@ -189,6 +229,7 @@ impl<M: Model> Instance<M> {
         }
     }
 
+    #[inline]
     pub(crate) fn log_call(&self, message: impl FnOnce() -> String) {
         if self.logging_on && self.categories[LOG_CATEGORIES.len() - 1] {
             self.logger.emit(&self.name, Status::OK, "logCalls", &message());
@@ -211,8 +252,8 @@ impl<M: Model> Instance<M> {
         self.log(Status::Fatal, "logStatusFatal", &format!("{function}: internal error (panic): {panic_message}"));
     }
 
-    fn require(&self, function: &'static str, allowed: &[Phase]) -> CallResult<()> {
-        if allowed.contains(&self.phase) {
+    fn require(&self, function: &'static str, allowed: Phases) -> CallResult<()> {
+        if allowed.contains(self.phase) {
             Ok(())
         } else {
             Err(CallError::IllegalCall { function, phase: self.phase })
@@ -242,7 +283,7 @@ impl<M: Model> Instance<M> {
 
     pub(crate) fn setup_experiment(&mut self, start: f64, stop: Option<f64>) -> CallResult {
         const F: &str = "fmi2SetupExperiment";
-        self.require(F, &[Instantiated])?;
+        self.require(F, ONLY_INSTANTIATED)?;
         if !start.is_finite() {
             return Err(CallError::BadArgument { function: F, message: format!("startTime {start} is not finite") });
         }
@@ -258,7 +299,7 @@ impl<M: Model> Instance<M> {
     }
 
     pub(crate) fn enter_initialization_mode(&mut self) -> CallResult {
-        self.require("fmi2EnterInitializationMode", &[Instantiated])?;
+        self.require("fmi2EnterInitializationMode", ONLY_INSTANTIATED)?;
         self.phase = InitializationMode;
         self.outputs_stale = true;
         Ok(Status::OK)
@@ -274,7 +315,7 @@ impl<M: Model> Instance<M> {
 
     pub(crate) fn exit_initialization_mode(&mut self) -> CallResult {
         const F: &str = "fmi2ExitInitializationMode";
-        self.require(F, &[InitializationMode])?;
+        self.require(F, ONLY_INITIALIZATION)?;
         self.initialize_model(F)?;
         self.phase = StepComplete;
         self.log(Status::OK, "logEvents", &format!("initialised at t = {}", self.time));
@@ -322,24 +363,24 @@ impl<M: Model> Instance<M> {
         Ok(())
     }
 
-    fn position(&self, function: &'static str, kind: &'static str, list: &[usize], vr: u32) -> CallResult<usize> {
-        list.get(vr as usize)
-            .copied()
-            .filter(|&p| p != usize::MAX)
-            .ok_or(CallError::UnknownReference { function, kind, vr })
+    fn slot(function: &'static str, kind: &'static str, list: &[Option<Slot>], vr: u32) -> CallResult<Slot> {
+        list.get(vr as usize).copied().flatten().ok_or(CallError::UnknownReference { function, kind, vr })
     }
 
-    fn check_settable(&self, function: &'static str, position: usize) -> CallResult<()> {
-        let variable = &self.variables[position];
+    fn name(&self, slot: Slot) -> String {
+        self.variables[slot.position].scalar.name.clone()
+    }
+
+    fn check_settable(&self, function: &'static str, slot: Slot) -> CallResult<()> {
         let initialized = self.phase == StepComplete;
-        if variable.settable(initialized) {
+        if slot.settable[usize::from(initialized)] {
             return Ok(());
         }
-        let when = match (variable.scalar.causality, initialized) {
+        let when = match (self.variables[slot.position].scalar.causality, initialized) {
             (Causality::Parameter, true) => "after initialisation (it is a fixed parameter)",
             _ => "by the master (it is calculated by the FMU)",
         };
-        Err(CallError::NotSettable { function, name: variable.scalar.name.clone(), when })
+        Err(CallError::NotSettable { function, name: self.name(slot), when })
     }
 
     pub(crate) fn get_real(&mut self, vrs: &[u32], out: &mut [f64]) -> CallResult {
@@ -347,7 +388,7 @@ impl<M: Model> Instance<M> {
         self.require(F, GETTABLE)?;
         self.refresh_outputs(F)?;
         for (&vr, slot) in vrs.iter().zip(out) {
-            self.position(F, "Real", &self.index.real, vr)?;
+            Self::slot(F, "Real", &self.index.real, vr)?;
             *slot = self.values.reals[vr as usize];
         }
         Ok(Status::OK)
@@ -357,18 +398,13 @@ impl<M: Model> Instance<M> {
         const F: &str = "fmi2SetReal";
         self.require(F, SETTABLE)?;
         for (&vr, &value) in vrs.iter().zip(values) {
-            let position = self.position(F, "Real", &self.index.real, vr)?;
-            self.check_settable(F, position)?;
-            let variable = &self.variables[position];
-            if let VariableKind::Real(real) = &variable.scalar.kind {
-                let name = || variable.scalar.name.clone();
-                if value.is_nan() {
-                    return Err(CallError::NotANumber { function: F, name: name() });
-                }
-                let (min, max) = (real.min.unwrap_or(f64::NEG_INFINITY), real.max.unwrap_or(f64::INFINITY));
-                if value < min || value > max {
-                    return Err(CallError::OutOfRange { function: F, name: name(), value, min, max });
-                }
+            let slot = Self::slot(F, "Real", &self.index.real, vr)?;
+            self.check_settable(F, slot)?;
+            if value.is_nan() {
+                return Err(CallError::NotANumber { function: F, name: self.name(slot) });
+            }
+            if value < slot.min || value > slot.max {
+                return Err(CallError::OutOfRange { function: F, name: self.name(slot), value, min: slot.min, max: slot.max });
             }
             self.values.reals[vr as usize] = value;
         }
@@ -381,7 +417,7 @@ impl<M: Model> Instance<M> {
         self.require(F, GETTABLE)?;
         self.refresh_outputs(F)?;
         for (&vr, slot) in vrs.iter().zip(out) {
-            self.position(F, "Integer", &self.index.integer, vr)?;
+            Self::slot(F, "Integer", &self.index.integer, vr)?;
             *slot = self.values.integers[vr as usize];
         }
         Ok(Status::OK)
@@ -391,14 +427,11 @@ impl<M: Model> Instance<M> {
         const F: &str = "fmi2SetInteger";
         self.require(F, SETTABLE)?;
         for (&vr, &value) in vrs.iter().zip(values) {
-            let position = self.position(F, "Integer", &self.index.integer, vr)?;
-            self.check_settable(F, position)?;
-            if let VariableKind::Integer(integer) = &self.variables[position].scalar.kind {
-                let (min, max) = (integer.min.unwrap_or(i32::MIN), integer.max.unwrap_or(i32::MAX));
-                if !(min..=max).contains(&value) {
-                    let name = self.variables[position].scalar.name.clone();
-                    return Err(CallError::OutOfRange { function: F, name, value: value.into(), min: min.into(), max: max.into() });
-                }
+            let slot = Self::slot(F, "Integer", &self.index.integer, vr)?;
+            self.check_settable(F, slot)?;
+            let value_as_real = f64::from(value);
+            if value_as_real < slot.min || value_as_real > slot.max {
+                return Err(CallError::OutOfRange { function: F, name: self.name(slot), value: value_as_real, min: slot.min, max: slot.max });
             }
             self.values.integers[vr as usize] = value;
         }
@@ -411,7 +444,7 @@ impl<M: Model> Instance<M> {
         self.require(F, GETTABLE)?;
         self.refresh_outputs(F)?;
         for (&vr, slot) in vrs.iter().zip(out) {
-            self.position(F, "Boolean", &self.index.boolean, vr)?;
+            Self::slot(F, "Boolean", &self.index.boolean, vr)?;
             *slot = self.values.booleans[vr as usize];
         }
         Ok(Status::OK)
@@ -421,8 +454,8 @@ impl<M: Model> Instance<M> {
         const F: &str = "fmi2SetBoolean";
         self.require(F, SETTABLE)?;
         for (&vr, &value) in vrs.iter().zip(values) {
-            let position = self.position(F, "Boolean", &self.index.boolean, vr)?;
-            self.check_settable(F, position)?;
+            let slot = Self::slot(F, "Boolean", &self.index.boolean, vr)?;
+            self.check_settable(F, slot)?;
             self.values.booleans[vr as usize] = value;
         }
         self.outputs_stale = true;
@@ -436,7 +469,7 @@ impl<M: Model> Instance<M> {
         self.refresh_outputs(F)?;
         self.string_buffer.clear();
         for &vr in vrs {
-            self.position(F, "String", &self.index.string, vr)?;
+            Self::slot(F, "String", &self.index.string, vr)?;
             let text = self.values.strings[vr as usize].replace('\0', " ");
             self.string_buffer.push(CString::new(text).expect("NUL bytes were replaced"));
         }
@@ -447,8 +480,8 @@ impl<M: Model> Instance<M> {
         const F: &str = "fmi2SetString";
         self.require(F, SETTABLE)?;
         for (&vr, value) in vrs.iter().zip(values) {
-            let position = self.position(F, "String", &self.index.string, vr)?;
-            self.check_settable(F, position)?;
+            let slot = Self::slot(F, "String", &self.index.string, vr)?;
+            self.check_settable(F, slot)?;
             self.values.strings[vr as usize] = value.clone();
         }
         self.outputs_stale = true;
@@ -459,7 +492,7 @@ impl<M: Model> Instance<M> {
 
     pub(crate) fn do_step(&mut self, t: f64, h: f64) -> CallResult {
         const F: &str = "fmi2DoStep";
-        self.require(F, &[StepComplete])?;
+        self.require(F, ONLY_STEP_COMPLETE)?;
         let bad = |message: String| CallError::BadArgument { function: F, message };
         if !(h > 0.0 && h.is_finite()) {
             return Err(bad(format!("communicationStepSize {h} must be positive")));
@@ -563,7 +596,7 @@ impl<M: Model> Instance<M> {
 
     fn read_runtime_state(&self, r: &mut StateReader) -> Result<RuntimeState, StateError> {
         let damaged = StateError::Damaged;
-        let phase = Phase::from_code(r.get_u64()?).filter(|p| SAVABLE.contains(p)).ok_or(damaged("unknown state"))?;
+        let phase = Phase::from_code(r.get_u64()?).filter(|&p| SAVABLE.contains(p)).ok_or(damaged("unknown state"))?;
         let time = r.get_f64()?;
         let start_time = r.get_f64()?;
         let has_stop = r.get_bool()?;

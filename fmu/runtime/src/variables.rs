@@ -136,22 +136,27 @@ impl Values {
         values
     }
 
+    #[inline]
     pub fn real(&self, vr: u32) -> f64 {
         self.reals[vr as usize]
     }
 
+    #[inline]
     pub fn set_real(&mut self, vr: u32, value: f64) {
         self.reals[vr as usize] = value;
     }
 
+    #[inline]
     pub fn integer(&self, vr: u32) -> i32 {
         self.integers[vr as usize]
     }
 
+    #[inline]
     pub fn boolean(&self, vr: u32) -> bool {
         self.booleans[vr as usize]
     }
 
+    #[inline]
     pub fn string(&self, vr: u32) -> &str {
         &self.strings[vr as usize]
     }
