@@ -47,8 +47,15 @@ fn libclang_present() -> bool {
             .into_iter()
             .flatten()
             .flatten()
-            .any(|e| e.file_name().to_string_lossy().starts_with("libclang") && e.file_name().to_string_lossy().contains(".so"))
+            .any(|e| is_libclang(&e.file_name().to_string_lossy()))
     })
+}
+
+/// The C library bindgen loads: `libclang.so`, `libclang-14.so.1`, `libclang.so.14`, but not
+/// the C++ interface `libclang-cpp.so.14` that Debian installs on its own.
+fn is_libclang(file_name: &str) -> bool {
+    let Some(rest) = file_name.strip_prefix("libclang") else { return false };
+    rest.starts_with(".so") || rest.strip_prefix('-').is_some_and(|version| version.starts_with(|c: char| c.is_ascii_digit()))
 }
 
 fn is_root() -> bool {
@@ -116,4 +123,18 @@ pub fn run_all(root: &Path, dist: &Path) -> Result<(), TestError> {
         "pytest tests/python",
         Command::new(&python).current_dir(root).args(["-m", "pytest", "-q", "tests/python"]).env("THERMO_DIST", dist),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::is_libclang;
+
+    #[test]
+    fn recognises_the_c_library_but_not_the_cpp_interface() {
+        assert!(is_libclang("libclang.so"));
+        assert!(is_libclang("libclang.so.14"));
+        assert!(is_libclang("libclang-14.so.1"));
+        assert!(!is_libclang("libclang-cpp.so.14"));
+        assert!(!is_libclang("libclangBasic.a"));
+    }
 }

@@ -1,0 +1,240 @@
+"""The C ABI called directly through ctypes: illegal sequences and bad arguments each
+return fmi2Error with a logged reason, the process survives, and FMU states round-trip."""
+
+import ctypes as C
+import math
+import pathlib
+
+import pytest
+
+from fmi2_ctypes import DISCARD, ERROR, OK, Fmu
+
+T = 0.1
+
+
+@pytest.fixture
+def fmu(armax_fmu):
+    f = Fmu(armax_fmu)
+    yield f
+    f.close()
+
+
+def refused(fmu, status, *fragments):
+    """The call returned fmi2Error and some logged message contains every fragment."""
+    assert status == ERROR, f"status {status}, log: {fmu.log_text()}"
+    assert any(all(f in text for f in fragments) for _, _, text in fmu.messages), fmu.log_text()
+
+
+def test_get_real_before_initialisation(fmu):
+    c = fmu.instantiate()
+    status, _ = fmu.get_real(c, "y")
+    refused(fmu, status, "illegal call sequence", "fmi2GetReal", "Instantiated")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_do_step_at_the_wrong_time(fmu):
+    c = fmu.initialised()
+    refused(fmu, fmu.lib.fmi2DoStep(c, 0.5, T, 1), "currentCommunicationPoint 0.5", "FMU's time 0")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+@pytest.mark.parametrize("h", [0.0, -0.1, math.nan, math.inf])
+def test_do_step_with_a_step_that_is_not_positive(fmu, h):
+    c = fmu.initialised()
+    refused(fmu, fmu.lib.fmi2DoStep(c, 0.0, h, 1), "communicationStepSize", "must be positive")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_do_step_past_the_stop_time(fmu):
+    c = fmu.initialised(stop=0.15)
+    assert fmu.lib.fmi2DoStep(c, 0.0, T, 1) == OK
+    refused(fmu, fmu.lib.fmi2DoStep(c, T, T, 1), "past the stop time 0.15")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_null_component_everywhere(fmu):
+    value = C.c_double()
+    vr = C.c_uint(0)
+    assert fmu.lib.fmi2GetReal(None, C.byref(vr), 1, C.byref(value)) == ERROR
+    assert fmu.lib.fmi2SetReal(None, C.byref(vr), 1, C.byref(value)) == ERROR
+    assert fmu.lib.fmi2DoStep(None, 0.0, T, 1) == ERROR
+    assert fmu.lib.fmi2EnterInitializationMode(None) == ERROR
+    assert fmu.lib.fmi2Reset(None) == ERROR
+    fmu.lib.fmi2FreeInstance(None)
+
+
+def test_null_arrays(fmu):
+    c = fmu.initialised()
+    refused(fmu, fmu.lib.fmi2GetReal(c, None, 1, None), "fmi2GetReal", "vr is NULL")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_unknown_value_reference(fmu):
+    c = fmu.initialised()
+    refused(fmu, fmu.set_real(c, 999, 1.0), "unknown Real value reference 999")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_nan_input(fmu):
+    c = fmu.initialised()
+    refused(fmu, fmu.set_real(c, "u", math.nan), '"u"', "NaN")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+@pytest.mark.parametrize("name, value", [("u", 2.5), ("u", -0.1), ("v", 2.9), ("v", 5.1)])
+def test_input_out_of_range(fmu, name, value):
+    c = fmu.initialised()
+    refused(fmu, fmu.set_real(c, name, value), f'"{name}" = {value}', "outside its range")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_outputs_and_fixed_parameters_cannot_be_set(fmu):
+    c = fmu.initialised()
+    refused(fmu, fmu.set_real(c, "a1", -1.0), '"a1"', "fixed parameter")
+    fmu.lib.fmi2FreeInstance(c)
+    c = fmu.initialised()
+    refused(fmu, fmu.set_real(c, "y", 1.0), '"y"', "calculated by the FMU")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_after_an_error_only_get_reset_and_free(fmu):
+    c = fmu.initialised()
+    assert fmu.set_real(c, "u", math.nan) == ERROR
+    refused(fmu, fmu.lib.fmi2DoStep(c, 0.0, T, 1), "illegal call sequence", "Error")
+    assert fmu.get_real(c, "y")[0] == OK
+    assert fmu.lib.fmi2Reset(c) == OK
+    assert fmu.lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == OK
+    assert fmu.lib.fmi2EnterInitializationMode(c) == OK
+    assert fmu.lib.fmi2ExitInitializationMode(c) == OK
+    assert fmu.lib.fmi2DoStep(c, 0.0, T, 1) == OK
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_instantiate_refusals_are_logged(fmu, tmp_path):
+    assert not fmu.instantiate(guid="{00000000-0000-0000-0000-000000000000}")
+    assert "does not match this FMU's" in fmu.log_text()
+    assert not fmu.instantiate(kind=0)
+    assert "co-simulation (1) only" in fmu.log_text()
+    assert not fmu.instantiate(resources=(tmp_path / "nowhere").as_uri())
+    assert "cannot read" in fmu.log_text() and "parameters.json" in fmu.log_text()
+    assert not fmu.instantiate(resources="/not/a/uri")
+    assert "is not a file: URI" in fmu.log_text()
+    (tmp_path / "parameters.json").write_text('{"source": "x", "y_offset": 1.0, "a": [0.5]}')
+    assert not fmu.instantiate(resources=tmp_path.as_uri())
+    assert "not a valid parameter file" in fmu.log_text() and "b_u" in fmu.log_text()
+
+
+def test_percent_encoded_resource_location(fmu, tmp_path):
+    spaced = tmp_path / "a folder with spaces"
+    spaced.mkdir()
+    shipped = pathlib.Path(fmu.dir.name) / "resources" / "parameters.json"
+    (spaced / "parameters.json").write_bytes(shipped.read_bytes())
+    uri = spaced.as_uri()
+    assert "%20" in uri
+    c = fmu.instantiate(resources=uri)
+    assert c, fmu.log_text()
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_unstable_model_is_refused_naming_the_pole(fmu):
+    c = fmu.instantiate()
+    assert fmu.lib.fmi2EnterInitializationMode(c) == OK
+    # A(z) = z^2 - 2.5 z + 1 = (z - 2)(z - 0.5): pole at 2.
+    assert fmu.set_real(c, "a1", -2.5) == OK and fmu.set_real(c, "a2", 1.0) == OK
+    refused(fmu, fmu.lib.fmi2ExitInitializationMode(c), "unstable", "pole 2.0000", "allow_unstable")
+    fmu.lib.fmi2FreeInstance(c)
+    c = fmu.initialised(reals={"a1": -2.5, "a2": 1.0}, booleans={"allow_unstable": True})
+    assert fmu.lib.fmi2DoStep(c, 0.0, T, 1) == OK
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_undeclared_feedthrough_is_refused(fmu):
+    c = fmu.instantiate()
+    assert fmu.lib.fmi2EnterInitializationMode(c) == OK
+    assert fmu.set_real(c, "bu0", 0.01) == OK
+    refused(fmu, fmu.lib.fmi2ExitInitializationMode(c), "bu0", "independent of u")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_unsupported_functions_log_why(fmu):
+    c = fmu.initialised()
+    refused(fmu, fmu.lib.fmi2EnterEventMode(c), "fmi2EnterEventMode", "co-simulation only")
+    fmu.lib.fmi2FreeInstance(c)
+    c = fmu.initialised()
+    refused(fmu, fmu.lib.fmi2GetDirectionalDerivative(c, None, 0, None, 0, None, None), "providesDirectionalDerivative")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_status_queries_answer_truthfully(fmu):
+    c = fmu.initialised()
+    for k in range(3):
+        assert fmu.lib.fmi2DoStep(c, k * T, T, 1) == OK
+    status, time, terminated = C.c_int(-1), C.c_double(), C.c_int(-1)
+    assert fmu.lib.fmi2GetStatus(c, 0, C.byref(status)) == OK and status.value == OK
+    assert fmu.lib.fmi2GetRealStatus(c, 2, C.byref(time)) == OK and abs(time.value - 0.3) < 1e-12
+    assert fmu.lib.fmi2GetBooleanStatus(c, 3, C.byref(terminated)) == OK and terminated.value == 0
+    assert fmu.lib.fmi2GetStatus(c, 1, C.byref(status)) == DISCARD
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_debug_logging_categories(fmu):
+    c = fmu.instantiate()
+    names = (C.c_char_p * 1)(b"logEvents")
+    assert fmu.lib.fmi2SetDebugLogging(c, 1, 1, names) == OK
+    assert fmu.lib.fmi2EnterInitializationMode(c) == OK
+    assert fmu.lib.fmi2ExitInitializationMode(c) == OK
+    assert any(cat == "logEvents" and "initialised" in text for _, cat, text in fmu.messages)
+    refused(fmu, fmu.lib.fmi2SetDebugLogging(c, 1, 1, (C.c_char_p * 1)(b"logNoSuchThing")), "unknown log category")
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def outputs_after(fmu, c, start_step, steps):
+    ys = []
+    for k in range(start_step, start_step + steps):
+        assert fmu.set_real(c, "u", 1.0 + 0.5 * math.sin(k)) == OK
+        assert fmu.lib.fmi2DoStep(c, k * T, T, 1) == OK
+        ys.append(fmu.get_real(c, "y")[1])
+    return ys
+
+
+def test_fmu_state_round_trips_in_memory_and_serialized(fmu):
+    c = fmu.initialised(booleans={"start_in_equilibrium": False})
+    outputs_after(fmu, c, 0, 50)
+    state = C.c_void_p()
+    assert fmu.lib.fmi2GetFMUstate(c, C.byref(state)) == OK
+    first = outputs_after(fmu, c, 50, 50)
+    assert fmu.lib.fmi2SetFMUstate(c, state) == OK
+    assert outputs_after(fmu, c, 50, 50) == first
+
+    size = C.c_size_t()
+    assert fmu.lib.fmi2SerializedFMUstateSize(c, state, C.byref(size)) == OK
+    buffer = C.create_string_buffer(size.value)
+    assert fmu.lib.fmi2SerializeFMUstate(c, state, buffer, size) == OK
+    assert fmu.lib.fmi2FreeFMUstate(c, C.byref(state)) == OK and state.value is None
+
+    other = fmu.initialised()
+    restored = C.c_void_p()
+    assert fmu.lib.fmi2DeSerializeFMUstate(other, buffer.raw, size, C.byref(restored)) == OK
+    assert fmu.lib.fmi2SetFMUstate(other, restored) == OK
+    assert outputs_after(fmu, other, 50, 50) == first
+    assert fmu.lib.fmi2FreeFMUstate(other, C.byref(restored)) == OK
+    fmu.lib.fmi2FreeInstance(c)
+    fmu.lib.fmi2FreeInstance(other)
+
+
+def test_truncated_and_foreign_state_blobs_are_refused(fmu):
+    c = fmu.initialised()
+    state = C.c_void_p()
+    assert fmu.lib.fmi2GetFMUstate(c, C.byref(state)) == OK
+    size = C.c_size_t()
+    fmu.lib.fmi2SerializedFMUstateSize(c, state, C.byref(size))
+    buffer = C.create_string_buffer(size.value)
+    fmu.lib.fmi2SerializeFMUstate(c, state, buffer, size)
+    fmu.lib.fmi2FreeFMUstate(c, C.byref(state))
+
+    restored = C.c_void_p()
+    refused(fmu, fmu.lib.fmi2DeSerializeFMUstate(c, buffer.raw, size.value - 1, C.byref(restored)), "truncated")
+    assert restored.value is None
+    fmu.lib.fmi2Reset(c)
+    refused(fmu, fmu.lib.fmi2DeSerializeFMUstate(c, b"garbage" * 10, 70, C.byref(restored)), "not one of ours")
+    fmu.lib.fmi2FreeInstance(c)
