@@ -6,7 +6,7 @@
 
 use fmu_runtime::{describe, parse_config, Model};
 use model_description::ModelDescription;
-use thermo_models::ArmaxPlant;
+use thermo_models::{ArmaxPlant, HeatingPlant};
 
 /// One FMU to build and package.
 pub struct Fmu {
@@ -25,9 +25,17 @@ fn describe_model<M: Model>(config_text: &str, origin: &str) -> Result<ModelDesc
     describe::<M>(&config).map_err(|e| e.to_string())
 }
 
-pub const FMUS: &[Fmu] = &[Fmu {
-    package: "armax-plant-fmu",
-    lib_name: "armax_plant",
-    parameter_file: "fmu/models/resources/armax_plant.json",
-    describe: describe_model::<ArmaxPlant>,
-}];
+pub const FMUS: &[Fmu] = &[
+    Fmu {
+        package: "armax-plant-fmu",
+        lib_name: "armax_plant",
+        parameter_file: "fmu/models/resources/armax_plant.json",
+        describe: describe_model::<ArmaxPlant>,
+    },
+    Fmu {
+        package: "heating-plant-fmu",
+        lib_name: "heating_plant",
+        parameter_file: "fmu/models/resources/heating_plant.json",
+        describe: describe_model::<HeatingPlant>,
+    },
+];

@@ -74,7 +74,7 @@ impl Layout {
 
     fn read(&self, values: &Values) -> Armax {
         let all = |start: usize, n: usize| (0..n).map(|i| values.real(vr::FIRST_COEFFICIENT + (start + i) as u32)).collect();
-        Armax { a: all(0, self.na), b: vec![all(self.na, self.nbu), all(self.na + self.nbu, self.nbv)] }
+        Armax { a: all(0, self.na), b: vec![all(self.na, self.nbu), all(self.na + self.nbu, self.nbv)], intercept: 0.0 }
     }
 }
 
@@ -159,7 +159,7 @@ impl Model for ArmaxPlant {
         if config.a.is_empty() || config.b_u.is_empty() || config.b_v.is_empty() {
             return Err(ArmaxError::EmptyPolynomial.into());
         }
-        let model = Armax { a: config.a.clone(), b: vec![config.b_u.clone(), config.b_v.clone()] };
+        let model = Armax { a: config.a.clone(), b: vec![config.b_u.clone(), config.b_v.clone()], intercept: 0.0 };
         Ok(ArmaxPlant {
             layout: Layout::of(config),
             declared_feedthrough: [model.has_feedthrough(0), model.has_feedthrough(1)],

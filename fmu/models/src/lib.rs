@@ -3,8 +3,10 @@
 //! tests use this library to read the models' variable tables and configurations.
 
 pub mod armax_plant;
+pub mod heating_plant;
 
 pub use armax_plant::ArmaxPlant;
+pub use heating_plant::HeatingPlant;
 
 /// The sensor gives 1 V per 20 degC (seed paper, section 2.1): T = 20 y.
 pub const DEGC_PER_VOLT: f64 = 20.0;

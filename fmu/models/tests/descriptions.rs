@@ -4,7 +4,7 @@
 use fmu_runtime::{describe, load_config, Model};
 use model_description::ModelDescription;
 use std::path::Path;
-use thermo_models::ArmaxPlant;
+use thermo_models::{ArmaxPlant, HeatingPlant};
 
 fn resources(file: &str) -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
@@ -19,9 +19,7 @@ fn description_of<M: Model>(file: &str) -> ModelDescription {
     describe::<M>(&config).unwrap()
 }
 
-#[test]
-fn armax_description_is_valid_and_round_trips() {
-    let description = description_of::<ArmaxPlant>("armax_plant.json");
+fn assert_valid_and_round_trips(description: ModelDescription) {
     assert_eq!(description.validate(), vec![]);
     let xml = description.to_xml().unwrap();
     if std::env::var_os("PRINT_XML").is_some() {
@@ -29,4 +27,14 @@ fn armax_description_is_valid_and_round_trips() {
     }
     assert_eq!(ModelDescription::from_xml(&xml).unwrap(), description);
     assert_eq!(description.derive_guid().unwrap(), description.guid);
+}
+
+#[test]
+fn armax_description_is_valid_and_round_trips() {
+    assert_valid_and_round_trips(description_of::<ArmaxPlant>("armax_plant.json"));
+}
+
+#[test]
+fn heating_plant_description_is_valid_and_round_trips() {
+    assert_valid_and_round_trips(description_of::<HeatingPlant>("heating_plant.json"));
 }

@@ -1,6 +1,6 @@
 //! Discrete-time ARMAX models with several inputs, simulated on an information vector.
 //!
-//! A model is `A(q) y(k) = sum_j B_j(q) u_j(k)` with `A(q) = 1 + a1 q^-1 + ... + an q^-n`
+//! A model is `A(q) y(k) = sum_j B_j(q) u_j(k) + c` with `A(q) = 1 + a1 q^-1 + ... + an q^-n`
 //! and `B_j(q) = b_j0 + b_j1 q^-1 + ...` (`q^-1` the delay by one sample). In the
 //! paper's notation (eq. 3.2) `Y = H(z) U + G(z) V` with `H = B_u / A`, `G = B_v / A`.
 //! `y` and `u_j` are deviations from an operating offset. The noise polynomial C of
@@ -16,11 +16,15 @@ use serde::{Deserialize, Serialize};
 
 use crate::poles::{roots, Complex};
 
-/// `A(q) y = sum_j B_j(q) u_j`: `a = [a1, ..., an]`, `b[j] = [b_j0, b_j1, ...]`.
+/// `A(q) y = sum_j B_j(q) u_j + c`: `a = [a1, ..., an]`, `b[j] = [b_j0, b_j1, ...]`, and
+/// the intercept `c` of a local model linearised about an operating point (zero for a
+/// model of deviations).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Armax {
     pub a: Vec<f64>,
     pub b: Vec<Vec<f64>>,
+    #[serde(default)]
+    pub intercept: f64,
 }
 
 /// How many past outputs, and past values of each input, an information vector holds.
@@ -107,11 +111,13 @@ impl InformationVector {
     }
 }
 
-/// A model in regression form on an information vector: `y(k) = theta . psi(k-1) + direct . u(k)`.
+/// A model in regression form on an information vector:
+/// `y(k) = theta . psi(k-1) + direct . u(k) + intercept`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Regression {
     pub theta: Vec<f64>,
     pub direct: Vec<f64>,
+    pub intercept: f64,
 }
 
 #[inline]
@@ -120,10 +126,10 @@ fn dot(x: &[f64], y: &[f64]) -> f64 {
 }
 
 impl Regression {
-    /// The part of `y(k)` fixed by the past.
+    /// The part of `y(k)` fixed by the past (and the intercept).
     #[inline]
     pub fn free_response(&self, psi: &InformationVector) -> f64 {
-        dot(&self.theta, &psi.values)
+        dot(&self.theta, &psi.values) + self.intercept
     }
 
     /// The direct part of `y(k)`: `sum_j b_j0 u_j(k)`.
@@ -158,7 +164,7 @@ impl Armax {
             }
         }
         let direct = self.b.iter().map(|b| b.first().copied().unwrap_or(0.0)).collect();
-        Regression { theta, direct }
+        Regression { theta, direct, intercept: self.intercept }
     }
 
     /// Whether `y(k)` depends on `u_j(k)` directly (`b_j0 != 0`).
@@ -184,7 +190,8 @@ impl Armax {
 
     /// The output at rest under constant inputs.
     pub fn steady_state(&self, inputs: &[f64]) -> f64 {
-        self.static_gains().iter().zip(inputs).map(|(g, u)| g * u).sum()
+        let a_at_one = 1.0 + self.a.iter().sum::<f64>();
+        self.static_gains().iter().zip(inputs).map(|(g, u)| g * u).sum::<f64>() + self.intercept / a_at_one
     }
 }
 
@@ -194,7 +201,7 @@ mod tests {
 
     /// The paper's single ARMAX model (section 3.2) in powers of q^-1.
     fn paper_single() -> Armax {
-        Armax { a: vec![-1.7722, 0.77269], b: vec![vec![0.0, -0.000616, 0.001445], vec![0.0, -0.0048629, 0.004855]] }
+        Armax { a: vec![-1.7722, 0.77269], b: vec![vec![0.0, -0.000616, 0.001445], vec![0.0, -0.0048629, 0.004855]], intercept: 0.0 }
     }
 
     #[test]
@@ -229,7 +236,7 @@ mod tests {
 
     #[test]
     fn rest_is_an_equilibrium() {
-        let m = paper_single();
+        let m = Armax { intercept: 0.0123, ..paper_single() };
         let mut psi = InformationVector::zeros(&m.lags());
         let inputs = [1.3, 4.2];
         let y_rest = m.steady_state(&inputs);

@@ -1,0 +1,372 @@
+//! The heating plant of eq. 3.1, a semi-physical energy balance of the air heater:
+//!
+//! `C dT/dt = rho c_p q(v(t - tau_v)) (T0 - T) + U (T1 - T) + G u(t - tau_u)^2 + Q`
+//!
+//! with a first-order sensor, `tau_s dTs/dt = T - Ts`, and the output `y = Ts / 20 + noise`.
+//! `C` is the heat capacity of heater, wall and sensor, not of the air in the tube
+//! (the air alone gives about a second; the paper's models show 10 to 50 s). The fan
+//! drives the flow `q(v) = q_per_volt (v - v_stall)`. The nonlinearity that the multiple
+//! model exists for is physical: heating power grows with u squared, and the flow both
+//! carries heat away and shortens the time constant `C / (rho c_p q + U)`.
+//!
+//! The plant is sampled every `T` (0.1 s): inputs are held over a sample (zero-order
+//! hold), the delays are whole samples (`round(tau / T)`), and each sample is integrated
+//! with classical Runge-Kutta in fixed substeps.
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+use crate::noise::GaussianNoise;
+
+/// Every quantity of Table 1 with its unit, plus the sensor and the noise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantParameters {
+    /// Heat capacity of heater, wall and sensor (J/K).
+    pub heat_capacity: f64,
+    /// Mass density of air (kg/m3, the same number as Table 1's g/l).
+    pub rho: f64,
+    /// Specific heat capacity of air (J/(kg K); Table 1 gives J/(g K)).
+    pub c_p: f64,
+    /// Volumetric air flow per volt of fan drive above the stall voltage (m3/(s V)).
+    pub q_per_volt: f64,
+    /// Fan voltage below which no air flows (V).
+    pub v_stall: f64,
+    /// Heater conductance referred to the control voltage: heating power G u^2 (1/Ohm = W/V^2).
+    pub g: f64,
+    /// Effective heat transfer coefficient to the equipment (J/(K s) = W/K).
+    pub u_loss: f64,
+    /// Heat added by the fan motor (W).
+    pub q_fan: f64,
+    /// Air temperature of the environment (degC).
+    pub t0: f64,
+    /// Temperature of the equipment (degC).
+    pub t1: f64,
+    /// Transport delay from heater voltage to temperature (s).
+    pub tau_u: f64,
+    /// Transport delay from fan voltage to temperature (s).
+    pub tau_v: f64,
+    /// Time constant of the temperature sensor (s).
+    pub tau_sensor: f64,
+    /// Standard deviation of the measurement noise on y (V); 0 for none.
+    pub noise_std: f64,
+    /// Seed of the measurement noise.
+    pub seed: u64,
+}
+
+impl Default for PlantParameters {
+    /// Physically plausible values for a tabletop air heater (see docs/heating_plant.md).
+    fn default() -> Self {
+        PlantParameters {
+            heat_capacity: 50.0,
+            rho: 1.2,
+            c_p: 1005.0,
+            q_per_volt: 0.00083,
+            v_stall: 1.0,
+            g: 25.0,
+            u_loss: 0.5,
+            q_fan: 1.0,
+            t0: 20.0,
+            t1: 25.0,
+            tau_u: 0.3,
+            tau_v: 0.5,
+            tau_sensor: 2.0,
+            noise_std: 0.0,
+            seed: 1,
+        }
+    }
+}
+
+/// A parameter that makes the plant meaningless.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlantError {
+    #[error("{name} = {value}: {reason}")]
+    Parameter { name: &'static str, value: f64, reason: &'static str },
+}
+
+/// Degrees Celsius per volt of sensor output (1 V per 20 degC).
+pub const DEGC_PER_VOLT: f64 = 20.0;
+
+/// The real parameters in a fixed order, with their units and meaning: the FMU's
+/// parameter table. [`PlantParameters::to_values`] and [`PlantParameters::from_values`]
+/// use this order; the noise seed is an integer and not among them.
+pub const QUANTITIES: [(&str, &str, &str); 14] = [
+    ("C", "J/K", "Heat capacity of heater, wall and sensor (not of the air in the tube)"),
+    ("rho", "kg/m3", "Mass density of air"),
+    ("c_p", "J/(kg.K)", "Specific heat capacity of air"),
+    ("q_per_volt", "m3/(s.V)", "Air flow per volt of fan drive above the stall voltage: q(v) = q_per_volt (v - v_stall)"),
+    ("v_stall", "V", "Fan voltage below which no air flows"),
+    ("G", "W/V2", "Heater conductance referred to the control voltage: heating power G u^2"),
+    ("U", "W/K", "Effective heat transfer coefficient to the equipment"),
+    ("Q", "W", "Heat added through the fan"),
+    ("T0", "degC", "Air temperature of the environment"),
+    ("T1", "degC", "Temperature of the equipment"),
+    ("tau_u", "s", "Transport delay from heater voltage to temperature (whole samples)"),
+    ("tau_v", "s", "Transport delay from fan voltage to temperature (whole samples)"),
+    ("tau_sensor", "s", "Time constant of the temperature sensor"),
+    ("noise_std", "V", "Standard deviation of the measurement noise on y (0: none)"),
+];
+
+/// Runge-Kutta substeps per sample.
+const SUBSTEPS: usize = 10;
+
+impl PlantParameters {
+    /// Checks every parameter; the first bad one is named as in [`QUANTITIES`].
+    pub fn check(&self) -> Result<(), PlantError> {
+        const POSITIVE: [&str; 5] = ["C", "rho", "c_p", "q_per_volt", "tau_sensor"];
+        const NON_NEGATIVE: [&str; 5] = ["G", "U", "tau_u", "tau_v", "noise_std"];
+        for ((name, _, _), value) in QUANTITIES.iter().zip(self.to_values()) {
+            let reason = if !value.is_finite() {
+                Some("must be finite")
+            } else if POSITIVE.contains(name) && value <= 0.0 {
+                Some("must be positive")
+            } else if NON_NEGATIVE.contains(name) && value < 0.0 {
+                Some("must not be negative")
+            } else {
+                None
+            };
+            if let Some(reason) = reason {
+                return Err(PlantError::Parameter { name, value, reason });
+            }
+        }
+        Ok(())
+    }
+
+    /// The real parameters in the order of [`QUANTITIES`].
+    pub fn to_values(&self) -> [f64; 14] {
+        [
+            self.heat_capacity,
+            self.rho,
+            self.c_p,
+            self.q_per_volt,
+            self.v_stall,
+            self.g,
+            self.u_loss,
+            self.q_fan,
+            self.t0,
+            self.t1,
+            self.tau_u,
+            self.tau_v,
+            self.tau_sensor,
+            self.noise_std,
+        ]
+    }
+
+    /// The inverse of [`PlantParameters::to_values`].
+    pub fn from_values(values: [f64; 14], seed: u64) -> Self {
+        let [heat_capacity, rho, c_p, q_per_volt, v_stall, g, u_loss, q_fan, t0, t1, tau_u, tau_v, tau_sensor, noise_std] =
+            values;
+        PlantParameters {
+            heat_capacity,
+            rho,
+            c_p,
+            q_per_volt,
+            v_stall,
+            g,
+            u_loss,
+            q_fan,
+            t0,
+            t1,
+            tau_u,
+            tau_v,
+            tau_sensor,
+            noise_std,
+            seed,
+        }
+    }
+
+    /// The air flow `q(v)` (m3/s), zero below the stall voltage.
+    pub fn flow(&self, v: f64) -> f64 {
+        self.q_per_volt * (v - self.v_stall).max(0.0)
+    }
+
+    /// `dT/dt` of eq. 3.1 at temperature `t` under the (delayed) inputs.
+    fn heating_rate(&self, t: f64, u: f64, v: f64) -> f64 {
+        let convection = self.rho * self.c_p * self.flow(v) * (self.t0 - t);
+        (convection + self.u_loss * (self.t1 - t) + self.g * u * u + self.q_fan) / self.heat_capacity
+    }
+
+    /// The temperature at rest under constant inputs (degC).
+    pub fn steady_temperature(&self, u: f64, v: f64) -> f64 {
+        let conductance = self.rho * self.c_p * self.flow(v);
+        (conductance * self.t0 + self.u_loss * self.t1 + self.g * u * u + self.q_fan) / (conductance + self.u_loss)
+    }
+
+    /// The sensor voltage at rest under constant inputs, without noise (V).
+    pub fn steady_output(&self, u: f64, v: f64) -> f64 {
+        self.steady_temperature(u, v) / DEGC_PER_VOLT
+    }
+
+    /// The thermal time constant at fan voltage `v` (s).
+    pub fn time_constant(&self, v: f64) -> f64 {
+        self.heat_capacity / (self.rho * self.c_p * self.flow(v) + self.u_loss)
+    }
+}
+
+/// The plant's state between samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeatingPlant {
+    parameters: PlantParameters,
+    sample_time: f64,
+    /// Heater-and-air temperature (degC).
+    pub temperature: f64,
+    /// Sensor temperature (degC).
+    pub sensor_temperature: f64,
+    /// The inputs of the last `round(tau / T)` samples, oldest first (empty without delay).
+    delayed_u: VecDeque<f64>,
+    delayed_v: VecDeque<f64>,
+    noise: GaussianNoise,
+    /// The noise on the current output sample.
+    noise_now: f64,
+}
+
+impl HeatingPlant {
+    /// A plant at rest under constant inputs `(u, v)`.
+    pub fn at_rest(parameters: PlantParameters, sample_time: f64, u: f64, v: f64) -> Result<Self, PlantError> {
+        parameters.check()?;
+        let temperature = parameters.steady_temperature(u, v);
+        let samples = |tau: f64| (tau / sample_time).round() as usize;
+        let mut plant = HeatingPlant {
+            delayed_u: VecDeque::from(vec![u; samples(parameters.tau_u)]),
+            delayed_v: VecDeque::from(vec![v; samples(parameters.tau_v)]),
+            noise: GaussianNoise::new(parameters.seed),
+            noise_now: 0.0,
+            parameters,
+            sample_time,
+            temperature,
+            sensor_temperature: temperature,
+        };
+        plant.noise_now = plant.draw_noise();
+        Ok(plant)
+    }
+
+    pub fn parameters(&self) -> &PlantParameters {
+        &self.parameters
+    }
+
+    fn draw_noise(&mut self) -> f64 {
+        if self.parameters.noise_std > 0.0 {
+            self.parameters.noise_std * self.noise.standard_normal()
+        } else {
+            0.0
+        }
+    }
+
+    /// The measured sensor voltage at the current sample (V).
+    pub fn output(&self) -> f64 {
+        self.sensor_temperature / DEGC_PER_VOLT + self.noise_now
+    }
+
+    /// One sample on: `(u, v)` are the inputs applied at the current sample, held for
+    /// `sample_time`; the energy balance sees them `tau_u`, `tau_v` later.
+    pub fn step(&mut self, u: f64, v: f64) {
+        self.delayed_u.push_back(u);
+        self.delayed_v.push_back(v);
+        let (u, v) = (self.delayed_u.pop_front().unwrap_or(u), self.delayed_v.pop_front().unwrap_or(v));
+        let p = &self.parameters;
+        let derivative = |[t, ts]: [f64; 2]| [p.heating_rate(t, u, v), (t - ts) / p.tau_sensor];
+        let dt = self.sample_time / SUBSTEPS as f64;
+        let mut x = [self.temperature, self.sensor_temperature];
+        for _ in 0..SUBSTEPS {
+            let along = |x: [f64; 2], k: [f64; 2], f: f64| [x[0] + f * dt * k[0], x[1] + f * dt * k[1]];
+            let k1 = derivative(x);
+            let k2 = derivative(along(x, k1, 0.5));
+            let k3 = derivative(along(x, k2, 0.5));
+            let k4 = derivative(along(x, k3, 1.0));
+            for i in 0..2 {
+                x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            }
+        }
+        [self.temperature, self.sensor_temperature] = x;
+        self.noise_now = self.draw_noise();
+    }
+
+    /// Everything that changes between samples, as numbers (for an FMU state).
+    pub fn state(&self) -> Vec<f64> {
+        let (noise_state, spare) = self.noise.state();
+        let mut state = vec![self.temperature, self.sensor_temperature, self.noise_now, f64::from_bits(noise_state), spare];
+        state.extend(&self.delayed_u);
+        state.extend(&self.delayed_v);
+        state
+    }
+
+    /// Restores what [`HeatingPlant::state`] gave, for a plant with the same parameters.
+    pub fn set_state(&mut self, state: &[f64]) -> Result<(), String> {
+        let (nu, nv) = (self.delayed_u.len(), self.delayed_v.len());
+        if state.len() != 5 + nu + nv {
+            return Err(format!("a heating-plant state has {} numbers, not {}", 5 + nu + nv, state.len()));
+        }
+        self.temperature = state[0];
+        self.sensor_temperature = state[1];
+        self.noise_now = state[2];
+        self.noise = GaussianNoise::from_state(state[3].to_bits(), state[4]);
+        self.delayed_u = state[5..5 + nu].iter().copied().collect();
+        self.delayed_v = state[5 + nu..].iter().copied().collect();
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rest_is_an_equilibrium() {
+        let p = PlantParameters::default();
+        let mut plant = HeatingPlant::at_rest(p.clone(), 0.1, 1.3, 3.7).unwrap();
+        let y0 = plant.output();
+        for _ in 0..100 {
+            plant.step(1.3, 3.7);
+        }
+        assert!((plant.output() - y0).abs() < 1e-12);
+        // By hand: rho c_p q = 1.2 * 1005 * 0.00083 * 2.7 = 2.70265 W/K; T = (2.70265 * 20 + 0.5 * 25
+        // + 25 * 1.69 + 1) / (2.70265 + 0.5) = 109.8030 / 3.20265 = 34.2851 degC.
+        assert!((p.steady_temperature(1.3, 3.7) - 34.2851).abs() < 1e-3);
+    }
+
+    #[test]
+    fn a_step_follows_the_exact_first_order_response_with_its_delay() {
+        // Without the sensor lag (tau_s tiny) a heater step is first order: after the delay of
+        // 3 samples, T(t) = T_inf + (T_start - T_inf) exp(-t / tau) with tau = C / (rho c_p q + U).
+        let p = PlantParameters { tau_sensor: 1e-4, ..PlantParameters::default() };
+        let mut plant = HeatingPlant::at_rest(p.clone(), 0.1, 0.0, 4.0).unwrap();
+        let (start, end, tau) = (p.steady_temperature(0.0, 4.0), p.steady_temperature(1.5, 4.0), p.time_constant(4.0));
+        for k in 1..=200 {
+            plant.step(1.5, 4.0);
+            let heating_time = (k as f64 - 3.0).max(0.0) * 0.1;
+            let exact = end + (start - end) * (-heating_time / tau).exp();
+            assert!((plant.temperature - exact).abs() < 1e-6, "sample {k}: {} against {exact}", plant.temperature);
+        }
+    }
+
+    #[test]
+    fn the_gain_differs_strongly_between_regimes() {
+        // The steady-state gain dy/du = 2 G u / ((rho c_p q + U) 20) grows with u and falls with v.
+        let p = PlantParameters::default();
+        let gain = |u: f64, v: f64| (p.steady_output(u + 0.01, v) - p.steady_output(u - 0.01, v)) / 0.02;
+        let (low, high) = (gain(0.5, 4.5), gain(1.5, 3.5));
+        assert!(high > 4.0 * low, "{low} {high}");
+    }
+
+    #[test]
+    fn bad_parameters_are_named() {
+        let p = PlantParameters { heat_capacity: -1.0, ..PlantParameters::default() };
+        let error = HeatingPlant::at_rest(p, 0.1, 0.0, 4.0).unwrap_err().to_string();
+        assert!(error.contains("C = -1: must be positive"), "{error}");
+    }
+
+    #[test]
+    fn state_round_trip() {
+        let p = PlantParameters { noise_std: 0.01, ..PlantParameters::default() };
+        let mut plant = HeatingPlant::at_rest(p, 0.1, 1.0, 4.0).unwrap();
+        plant.step(2.0, 3.0);
+        let saved = plant.state();
+        let mut copy = plant.clone();
+        let ahead: Vec<f64> = (0..20).map(|_| { plant.step(0.5, 4.5); plant.output() }).collect();
+        copy.step(1.0, 1.0);
+        copy.set_state(&saved).unwrap();
+        let again: Vec<f64> = (0..20).map(|_| { copy.step(0.5, 4.5); copy.output() }).collect();
+        assert_eq!(ahead, again);
+    }
+}

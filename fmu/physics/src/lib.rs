@@ -1,0 +1,9 @@
+//! The physics of the air heater, free of any FFI: the semi-physical energy balance of
+//! eq. 3.1 with its transport delays ([`heating_plant`]) and the seeded measurement
+//! noise ([`noise`]). The heating-plant FMU and the identification experiments both run it.
+
+pub mod heating_plant;
+pub mod noise;
+
+pub use heating_plant::{HeatingPlant, PlantError, PlantParameters, DEGC_PER_VOLT, QUANTITIES};
+pub use noise::GaussianNoise;
