@@ -1,12 +1,24 @@
 //! The list of FMUs the workspace ships, and how to describe each one.
 //!
 //! Adding an FMU: a model file in `fmu/models/src/`, its parameter file in
-//! `fmu/models/resources/`, a `cdylib` crate under `fmu/` that exports it, and a
-//! line in [`FMUS`].
+//! `fmu/models/resources/` (or a function that generates it), a `cdylib` crate under
+//! `fmu/` that exports it, and a line in [`FMUS`].
 
 use fmu_runtime::{describe, parse_config, Model};
+use identification::pipeline::Identification;
 use model_description::ModelDescription;
-use thermo_models::{ArmaxPlant, HeatingPlant};
+use thermo_models::{ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, NarmaxPlant};
+
+use crate::identified::{narmax_config, single_config, PAPER_NARMAX};
+
+/// Where an FMU's `resources/parameters.json` comes from.
+pub enum Parameters {
+    /// A file, relative to the workspace root.
+    File(&'static str),
+    /// Generated from the identification on the heating plant; the function gets the
+    /// workspace root too, to read any file it builds on.
+    Identified(fn(&Identification, &std::path::Path) -> Result<String, String>),
+}
 
 /// One FMU to build and package.
 pub struct Fmu {
@@ -14,9 +26,11 @@ pub struct Fmu {
     pub package: &'static str,
     /// The library name cargo gives the `cdylib` (`lib<name>.so`).
     pub lib_name: &'static str,
-    /// Its parameter file, relative to the workspace root; shipped as `resources/parameters.json`.
-    pub parameter_file: &'static str,
-    /// The description generated from the model's own table for that parameter file.
+    /// Its `resources/parameters.json`.
+    pub parameters: Parameters,
+    /// Further files for `resources/`: (name there, path from the workspace root).
+    pub extra_resources: &'static [(&'static str, &'static str)],
+    /// The description generated from the model's own table for a parameter file.
     pub describe: fn(&str, &str) -> Result<ModelDescription, String>,
 }
 
@@ -25,17 +39,48 @@ fn describe_model<M: Model>(config_text: &str, origin: &str) -> Result<ModelDesc
     describe::<M>(&config).map_err(|e| e.to_string())
 }
 
+fn to_json(value: &impl serde::Serialize) -> Result<String, String> {
+    serde_json::to_string_pretty(value).map(|text| text + "\n").map_err(|e| e.to_string())
+}
+
+fn identified_narmax(identification: &Identification, root: &std::path::Path) -> Result<String, String> {
+    let path = root.join(PAPER_NARMAX);
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let paper = parse_config::<NarmaxPlant>(&text, PAPER_NARMAX)?;
+    to_json(&narmax_config(identification, &paper))
+}
+
+fn identified_single(identification: &Identification, _root: &std::path::Path) -> Result<String, String> {
+    to_json(&single_config(identification))
+}
+
 pub const FMUS: &[Fmu] = &[
     Fmu {
         package: "armax-plant-fmu",
         lib_name: "armax_plant",
-        parameter_file: "fmu/models/resources/armax_plant.json",
+        parameters: Parameters::File("fmu/models/resources/armax_plant.json"),
+        extra_resources: &[],
         describe: describe_model::<ArmaxPlant>,
     },
     Fmu {
         package: "heating-plant-fmu",
         lib_name: "heating_plant",
-        parameter_file: "fmu/models/resources/heating_plant.json",
+        parameters: Parameters::File(crate::identified::HEATING_PLANT),
+        extra_resources: &[],
         describe: describe_model::<HeatingPlant>,
+    },
+    Fmu {
+        package: "narmax-plant-fmu",
+        lib_name: "narmax_plant",
+        parameters: Parameters::Identified(identified_narmax),
+        extra_resources: &[("paper.json", PAPER_NARMAX)],
+        describe: describe_model::<NarmaxPlant>,
+    },
+    Fmu {
+        package: "identified-armax-plant-fmu",
+        lib_name: "identified_armax_plant",
+        parameters: Parameters::Identified(identified_single),
+        extra_resources: &[],
+        describe: describe_model::<IdentifiedArmaxPlant>,
     },
 ];

@@ -2,6 +2,7 @@
 
 mod documentation;
 mod fmus;
+mod identified;
 mod package;
 mod test_suite;
 

@@ -8,11 +8,13 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
+use identification::pipeline::Identification;
 use zip::write::SimpleFileOptions;
 use zip::{CompressionMethod, DateTime, ZipWriter};
 
 use crate::documentation::documentation;
-use crate::fmus::{Fmu, FMUS};
+use crate::fmus::{Fmu, Parameters, FMUS};
+use crate::identified::{identify_heating_plant, HEATING_PLANT};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PackageError {
@@ -30,6 +32,8 @@ pub enum PackageError {
     Zip { path: PathBuf, source: zip::result::ZipError },
     #[error("this platform ({0}) has no FMI 2.0 binaries folder")]
     Platform(String),
+    #[error("identification on the heating plant failed: {0}")]
+    Identification(String),
 }
 
 /// What one packaged FMU holds.
@@ -116,40 +120,65 @@ fn write_zip(path: &Path, mut entries: Entries) -> Result<u64, PackageError> {
     Ok(std::fs::metadata(path).map_err(io_error(path))?.len())
 }
 
-fn package_one(root: &Path, dist: &Path, fmu: &Fmu, library: &Path) -> Result<Packaged, PackageError> {
-    let parameter_path = root.join(fmu.parameter_file);
-    let parameters = std::fs::read_to_string(&parameter_path).map_err(io_error(&parameter_path))?;
-    let description = (fmu.describe)(&parameters, fmu.parameter_file)
-        .map_err(|message| PackageError::Description { file: fmu.parameter_file.to_owned(), message })?;
+/// The parameter file of an FMU: read, or generated from the identification.
+fn parameter_text(root: &Path, fmu: &Fmu, identification: &Identification) -> Result<(String, String), PackageError> {
+    match fmu.parameters {
+        Parameters::File(file) => {
+            let path = root.join(file);
+            Ok((std::fs::read_to_string(&path).map_err(io_error(&path))?, file.to_owned()))
+        }
+        Parameters::Identified(generate) => {
+            let text = generate(identification, root).map_err(PackageError::Identification)?;
+            Ok((text, format!("the parameters identified for {}", fmu.package)))
+        }
+    }
+}
+
+fn package_one(root: &Path, dist: &Path, fmu: &Fmu, library: &Path, identification: &Identification) -> Result<Packaged, PackageError> {
+    let (parameters, origin) = parameter_text(root, fmu, identification)?;
+    let description = (fmu.describe)(&parameters, &origin)
+        .map_err(|message| PackageError::Description { file: origin.clone(), message })?;
     let name = description.model_name.clone();
     let problems: Vec<String> = description.validate().iter().map(ToString::to_string).collect();
     if !problems.is_empty() {
         return Err(PackageError::Invalid { name, problems });
     }
-    let xml = description
-        .to_xml()
-        .map_err(|e| PackageError::Description { file: fmu.parameter_file.to_owned(), message: e.to_string() })?;
+    let xml = description.to_xml().map_err(|e| PackageError::Description { file: origin, message: e.to_string() })?;
     let binary = std::fs::read(library).map_err(io_error(library))?;
     let identifier = &description.co_simulation.model_identifier;
-    let entries = vec![
+    let mut entries = vec![
         ("modelDescription.xml".to_owned(), xml.into_bytes(), false),
         (format!("binaries/{}/{identifier}{}", platform_folder()?, std::env::consts::DLL_SUFFIX), binary, true),
         (format!("resources/{}", fmu_runtime::PARAMETER_FILE), parameters.clone().into_bytes(), false),
         ("documentation/index.html".to_owned(), documentation(&description, &parameters).into_bytes(), false),
     ];
+    for (name, file) in fmu.extra_resources {
+        let path = root.join(file);
+        entries.push((format!("resources/{name}"), std::fs::read(&path).map_err(io_error(&path))?, false));
+    }
     let path = dist.join(format!("{name}.fmu"));
     let bytes = write_zip(&path, entries)?;
     Ok(Packaged { name, path, variables: description.model_variables.variables.len(), bytes })
+}
+
+/// The heating plant's parameters as its FMU ships them.
+pub fn default_plant(root: &Path) -> Result<thermal_physics::PlantParameters, PackageError> {
+    let path = root.join(HEATING_PLANT);
+    let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
+    let config = fmu_runtime::parse_config::<thermo_models::HeatingPlant>(&text, HEATING_PLANT)
+        .map_err(|message| PackageError::Description { file: HEATING_PLANT.to_owned(), message })?;
+    Ok(config.plant)
 }
 
 /// Packages every FMU into `dist`, printing a table of what it built.
 pub fn package(root: &Path, dist: &Path) -> Result<Vec<Packaged>, PackageError> {
     let libraries = build_libraries(root, FMUS)?;
     std::fs::create_dir_all(dist).map_err(io_error(dist))?;
+    let identification = identify_heating_plant(default_plant(root)?).map_err(PackageError::Identification)?.2;
     let mut packaged = Vec::new();
     for fmu in FMUS {
         let library = libraries.get(fmu.lib_name).ok_or(PackageError::MissingLibrary(fmu.package))?;
-        packaged.push(package_one(root, dist, fmu, library)?);
+        packaged.push(package_one(root, dist, fmu, library, &identification)?);
     }
     println!("{:<28} {:>9} {:>10}  validation", "FMU", "variables", "bytes");
     for p in &packaged {

@@ -1,24 +1,29 @@
 //! The single global ARMAX plant model (seed paper, section 3.2):
 //! `y = y_offset + H(z) u + G(z) v`, `T = 20 y`, sampled every 0.1 s.
 //!
+//! Two FMUs share this model and differ only in their name and default parameters:
+//! [`ArmaxPlant`] with the paper's coefficients, and [`IdentifiedArmaxPlant`] with the
+//! single model that the identification pipeline fits on the heating plant.
+//!
 //! Its coefficients are parameters `a1..an`, `bu0..`, `bv0..`, whose number and
 //! defaults come from `resources/parameters.json`. At initialisation the poles are
 //! checked (an unstable model is refused unless `allow_unstable`), and the history
 //! starts either at rest under the initial inputs (`start_in_equilibrium`, the
 //! default) or at zero deviation from the offset, as if u = v = 0 had always held.
 
+use std::marker::PhantomData;
 use std::path::Path;
 
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
 use multimodel::{Armax, InformationVector, Regression};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::{DEGC_PER_VOLT, SAMPLE_TIME};
 
 /// `resources/parameters.json` of the ARMAX plant.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ArmaxConfig {
     /// Where the coefficients come from (shown in the FMU's documentation).
@@ -78,8 +83,50 @@ impl Layout {
     }
 }
 
+/// What tells the FMUs of this model apart: name, identifier and description.
+pub trait ArmaxVariant: std::fmt::Debug + 'static {
+    const INFO: ModelInfo;
+}
+
+/// The paper's single model (section 3.2).
 #[derive(Debug)]
-pub struct ArmaxPlant {
+pub struct Paper;
+
+/// The single model identified on the heating plant.
+#[derive(Debug)]
+pub struct Identified;
+
+impl ArmaxVariant for Paper {
+    const INFO: ModelInfo = ModelInfo {
+        model_name: "ArmaxPlant",
+        model_identifier: "armax_plant",
+        description: "Single global ARMAX model of the air heater (seed paper, section 3.2): y = y_offset + H(z) u + G(z) v, T = 20 y, sample time 0.1 s",
+        ..IDENTIFIED_INFO
+    };
+}
+
+const IDENTIFIED_INFO: ModelInfo = ModelInfo {
+    model_name: "IdentifiedArmaxPlant",
+    model_identifier: "identified_armax_plant",
+    description: "Single global ARMAX model identified on the heating plant by the pipeline of the seed paper's section 3.2: y = y_offset + H(z) u + G(z) v, T = 20 y, sample time 0.1 s",
+    sample_time: SAMPLE_TIME,
+    default_stop_time: 300.0,
+    can_handle_variable_communication_step_size: true,
+    single_instance: false,
+};
+
+impl ArmaxVariant for Identified {
+    const INFO: ModelInfo = IDENTIFIED_INFO;
+}
+
+/// The ARMAX plant with the paper's coefficients.
+pub type ArmaxPlant = ArmaxModel<Paper>;
+/// The ARMAX plant identified on the heating plant.
+pub type IdentifiedArmaxPlant = ArmaxModel<Identified>;
+
+#[derive(Debug)]
+pub struct ArmaxModel<V: ArmaxVariant> {
+    variant: PhantomData<V>,
     layout: Layout,
     /// Which inputs the modelDescription declares as direct feedthrough.
     declared_feedthrough: [bool; 2],
@@ -101,7 +148,7 @@ pub enum ArmaxError {
     EmptyPolynomial,
 }
 
-impl ArmaxPlant {
+impl<V: ArmaxVariant> ArmaxModel<V> {
     fn inputs(values: &Values) -> [f64; 2] {
         [values.real(vr::U), values.real(vr::V)]
     }
@@ -114,16 +161,8 @@ impl ArmaxPlant {
     }
 }
 
-impl Model for ArmaxPlant {
-    const INFO: ModelInfo = ModelInfo {
-        model_name: "ArmaxPlant",
-        model_identifier: "armax_plant",
-        description: "Single global ARMAX model of the air heater (seed paper, section 3.2): y = y_offset + H(z) u + G(z) v, T = 20 y, sample time 0.1 s",
-        sample_time: SAMPLE_TIME,
-        default_stop_time: 300.0,
-        can_handle_variable_communication_step_size: true,
-        single_instance: false,
-    };
+impl<V: ArmaxVariant> Model for ArmaxModel<V> {
+    const INFO: ModelInfo = V::INFO;
 
     type Config = ArmaxConfig;
 
@@ -160,7 +199,8 @@ impl Model for ArmaxPlant {
             return Err(ArmaxError::EmptyPolynomial.into());
         }
         let model = Armax { a: config.a.clone(), b: vec![config.b_u.clone(), config.b_v.clone()], intercept: 0.0 };
-        Ok(ArmaxPlant {
+        Ok(ArmaxModel {
+            variant: PhantomData,
             layout: Layout::of(config),
             declared_feedthrough: [model.has_feedthrough(0), model.has_feedthrough(1)],
             psi: InformationVector::zeros(&model.lags()),

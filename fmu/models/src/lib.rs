@@ -4,9 +4,11 @@
 
 pub mod armax_plant;
 pub mod heating_plant;
+pub mod narmax_plant;
 
-pub use armax_plant::ArmaxPlant;
+pub use armax_plant::{ArmaxPlant, IdentifiedArmaxPlant};
 pub use heating_plant::HeatingPlant;
+pub use narmax_plant::NarmaxPlant;
 
 /// The sensor gives 1 V per 20 degC (seed paper, section 2.1): T = 20 y.
 pub const DEGC_PER_VOLT: f64 = 20.0;

@@ -4,7 +4,7 @@
 use fmu_runtime::{describe, load_config, Model};
 use model_description::ModelDescription;
 use std::path::Path;
-use thermo_models::{ArmaxPlant, HeatingPlant};
+use thermo_models::{ArmaxPlant, HeatingPlant, NarmaxPlant};
 
 fn resources(file: &str) -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
@@ -37,4 +37,9 @@ fn armax_description_is_valid_and_round_trips() {
 #[test]
 fn heating_plant_description_is_valid_and_round_trips() {
     assert_valid_and_round_trips(description_of::<HeatingPlant>("heating_plant.json"));
+}
+
+#[test]
+fn narmax_description_of_the_paper_set_is_valid_and_round_trips() {
+    assert_valid_and_round_trips(description_of::<NarmaxPlant>("narmax_paper.json"));
 }

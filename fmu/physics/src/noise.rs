@@ -26,7 +26,7 @@ impl GaussianNoise {
     }
 
     /// Uniform in (0, 1]: 53 random bits, never zero (the logarithm below needs that).
-    fn uniform(&mut self) -> f64 {
+    pub fn uniform(&mut self) -> f64 {
         ((self.next_u64() >> 11) + 1) as f64 / (1u64 << 53) as f64
     }
 

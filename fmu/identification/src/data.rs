@@ -1,0 +1,153 @@
+//! Experiment logs: uniformly sampled time, heater voltage u, fan voltage v, output y,
+//! as CSV with a header naming the columns `time`, `u`, `v`, `y` (any order, other
+//! columns ignored).
+
+use std::path::Path;
+
+/// One experiment, sampled every `sample_time`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Experiment {
+    pub time: Vec<f64>,
+    pub u: Vec<f64>,
+    pub v: Vec<f64>,
+    pub y: Vec<f64>,
+}
+
+/// A log that cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: the file is empty (it needs a header line: time,u,v,y)")]
+    Empty { path: String },
+    #[error("{path}: the header has no column {column:?} (it has {header:?})")]
+    MissingColumn { path: String, column: &'static str, header: String },
+    #[error("{path}, line {line}: {found} fields, the header has {expected}")]
+    FieldCount { path: String, line: usize, found: usize, expected: usize },
+    #[error("{path}, line {line}, column {column}: {text:?} is not a number")]
+    NotANumber { path: String, line: usize, column: String, text: String },
+    #[error("{path}, line {line}, column {column}: the value is not finite")]
+    NotFinite { path: String, line: usize, column: String },
+    #[error("{path}: time is not uniformly sampled: step {found} at line {line}, the first step was {expected}")]
+    NonUniformTime { path: String, line: usize, found: f64, expected: f64 },
+    #[error("{path}: fewer than two samples")]
+    TooShort { path: String },
+}
+
+const COLUMNS: [&str; 4] = ["time", "u", "v", "y"];
+
+impl Experiment {
+    pub fn len(&self) -> usize {
+        self.y.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.y.is_empty()
+    }
+
+    /// The sample time (the first step of `time`).
+    pub fn sample_time(&self) -> f64 {
+        self.time[1] - self.time[0]
+    }
+
+    /// Samples `range` of this experiment.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Experiment {
+        Experiment {
+            time: self.time[range.clone()].to_vec(),
+            u: self.u[range.clone()].to_vec(),
+            v: self.v[range.clone()].to_vec(),
+            y: self.y[range].to_vec(),
+        }
+    }
+
+    /// Parses CSV text; `path` names it in errors.
+    pub fn parse_csv(text: &str, path: &str) -> Result<Experiment, DataError> {
+        let path = path.to_owned();
+        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+        let (_, header) = lines.next().ok_or_else(|| DataError::Empty { path: path.clone() })?;
+        let names: Vec<&str> = header.split(',').map(str::trim).collect();
+        let mut positions = [0; 4];
+        for (position, column) in positions.iter_mut().zip(COLUMNS) {
+            *position = names
+                .iter()
+                .position(|&n| n == column)
+                .ok_or_else(|| DataError::MissingColumn { path: path.clone(), column, header: header.to_owned() })?;
+        }
+        let mut columns: [Vec<f64>; 4] = Default::default();
+        for (index, line) in lines {
+            let line_number = index + 1;
+            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+            if fields.len() != names.len() {
+                return Err(DataError::FieldCount { path, line: line_number, found: fields.len(), expected: names.len() });
+            }
+            for ((column, &position), name) in columns.iter_mut().zip(&positions).zip(COLUMNS) {
+                let text = fields[position];
+                let value: f64 = text.parse().map_err(|_| DataError::NotANumber {
+                    path: path.clone(),
+                    line: line_number,
+                    column: name.to_owned(),
+                    text: text.to_owned(),
+                })?;
+                if !value.is_finite() {
+                    return Err(DataError::NotFinite { path, line: line_number, column: name.to_owned() });
+                }
+                column.push(value);
+            }
+        }
+        let [time, u, v, y] = columns;
+        if time.len() < 2 {
+            return Err(DataError::TooShort { path });
+        }
+        let first_step = time[1] - time[0];
+        for (k, pair) in time.windows(2).enumerate() {
+            let step = pair[1] - pair[0];
+            if !(first_step > 0.0) || (step - first_step).abs() > 1e-6 * first_step.abs().max(1e-12) {
+                return Err(DataError::NonUniformTime { path, line: k + 3, found: step, expected: first_step });
+            }
+        }
+        Ok(Experiment { time, u, v, y })
+    }
+
+    pub fn read_csv(path: &Path) -> Result<Experiment, DataError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| DataError::Io { path: name.clone(), source })?;
+        Self::parse_csv(&text, &name)
+    }
+
+    pub fn to_csv(&self) -> String {
+        let mut text = String::from("time,u,v,y\n");
+        for k in 0..self.len() {
+            text.push_str(&format!("{},{},{},{}\n", self.time[k], self.u[k], self.v[k], self.y[k]));
+        }
+        text
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn error_of(text: &str) -> String {
+        Experiment::parse_csv(text, "log.csv").unwrap_err().to_string()
+    }
+
+    #[test]
+    fn reads_columns_in_any_order() {
+        let e = Experiment::parse_csv("y,time,v,u,extra\n1,0,4,0.5,x\n2,0.1,4,0.6,x\n", "log.csv").unwrap();
+        assert_eq!(e.time, vec![0.0, 0.1]);
+        assert_eq!(e.u, vec![0.5, 0.6]);
+        assert_eq!(e.y, vec![1.0, 2.0]);
+        assert_eq!(Experiment::parse_csv(&e.to_csv(), "again").unwrap(), e);
+    }
+
+    #[test]
+    fn clear_errors() {
+        assert!(error_of("").contains("empty"));
+        assert!(error_of("time,u,y\n0,1,2\n").contains("no column \"v\""));
+        assert!(error_of("time,u,v,y\n0,1,4,1\n0.1,x,4,1\n").contains("line 3, column u: \"x\" is not a number"));
+        assert!(error_of("time,u,v,y\n0,1,4,NaN\n").contains("line 2, column y: the value is not finite"));
+        assert!(error_of("time,u,v,y\n0,1,4,1\n0.1,1,4,1\n0.3,1,4,1\n").contains("not uniformly sampled"));
+        assert!(error_of("time,u,v,y\n0,1,4\n").contains("3 fields, the header has 4"));
+        assert!(error_of("time,u,v,y\n0,1,4,1\n").contains("fewer than two samples"));
+    }
+}

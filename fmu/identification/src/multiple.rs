@@ -1,0 +1,198 @@
+//! Multiple models: regimes, local and global learning, simulation, and the search for
+//! the widths of the validity functions.
+//!
+//! Local learning (the paper's way) fits each local model on its own regime's data.
+//! Global learning fits all local models at once on data from every regime with the
+//! validity functions fixed: the one-step prediction `sum_i w_i(t) phi(t)' theta_i` is
+//! linear in all `theta_i` together, so it is one least-squares problem with the row
+//! `[w_1(t) phi(t)', ..., w_N(t) phi(t)']`.
+//!
+//! Simulations run free (output error): the past outputs fed back are the model's own,
+//! blended ones, from an initial history at rest at the first measured sample.
+
+use multimodel::{Armax, InformationVector, Lags, MultipleModel, Regression, Validity};
+
+use crate::arx::{least_squares, regression_rows, Fit, Orders};
+use crate::data::Experiment;
+use crate::metrics::paper_nrmse;
+use crate::IdentificationError;
+
+/// An operating regime: a box in (u, v).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Regime {
+    pub u: [f64; 2],
+    pub v: [f64; 2],
+}
+
+impl Regime {
+    pub fn centre(&self) -> [f64; 2] {
+        [(self.u[0] + self.u[1]) / 2.0, (self.v[0] + self.v[1]) / 2.0]
+    }
+
+    pub fn describe(&self) -> String {
+        format!("u in [{}, {}], v in [{}, {}]", self.u[0], self.u[1], self.v[0], self.v[1])
+    }
+}
+
+/// The paper's four regimes (section 3.3), in the order of H11, H12, H21, H22.
+pub const PAPER_REGIMES: [Regime; 4] = [
+    Regime { u: [0.0, 1.0], v: [3.0, 4.0] },
+    Regime { u: [0.0, 1.0], v: [4.0, 5.0] },
+    Regime { u: [1.0, 2.0], v: [3.0, 4.0] },
+    Regime { u: [1.0, 2.0], v: [4.0, 5.0] },
+];
+
+/// Local learning: one model per regime, each on its own experiment.
+pub fn local_learning(
+    regime_data: &[Experiment],
+    orders: Orders,
+    y_offset: f64,
+) -> Result<Vec<Fit>, IdentificationError> {
+    regime_data
+        .iter()
+        .zip(PAPER_REGIMES.iter().cycle())
+        .enumerate()
+        .map(|(i, (data, regime))| {
+            if data.is_empty() {
+                return Err(IdentificationError::EmptyRegime { regime: i + 1, description: regime.describe() });
+            }
+            crate::arx::fit_armax(&[data], orders, y_offset, &format!("local model {}", i + 1))
+        })
+        .collect()
+}
+
+/// Global learning: every local model at once, ARX orders, validity functions fixed.
+pub fn global_learning(
+    experiments: &[&Experiment],
+    orders: Orders,
+    validity: &Validity,
+    y_offset: f64,
+) -> Result<Vec<Armax>, IdentificationError> {
+    let orders = Orders { nc: 0, ..orders };
+    let (rows, targets, samples) = regression_rows(&orders, experiments, y_offset, None);
+    let n = validity.len();
+    let mut weights = vec![0.0; n];
+    let blended_rows: Vec<Vec<f64>> = rows
+        .iter()
+        .zip(&samples)
+        .map(|(row, &(index, t))| {
+            let data = experiments[index];
+            validity.validity_weights(&[data.u[t], data.v[t]], &mut weights);
+            weights.iter().flat_map(|w| row.iter().map(move |x| w * x)).collect()
+        })
+        .collect();
+    let theta = least_squares(&blended_rows, &targets, "global learning")?;
+    Ok(theta.chunks(orders.parameters()).map(|chunk| orders.model(chunk)).collect())
+}
+
+/// The free-run output of a single model on the inputs of `data`.
+pub fn simulate_single(model: &Armax, data: &Experiment, y_offset: f64) -> Vec<f64> {
+    let regression = model.regression(&model.lags());
+    let mut psi = InformationVector::zeros(&model.lags());
+    psi.fill(data.y[0] - y_offset, &[data.u[0], data.v[0]]);
+    (0..data.len())
+        .map(|k| {
+            let inputs = [data.u[k], data.v[k]];
+            let y = regression.output(&psi, &inputs);
+            psi.shift(y, &inputs);
+            y + y_offset
+        })
+        .collect()
+}
+
+/// The free-run output of a multiple model, scheduled on `(u(k), v(k))`.
+pub fn simulate_multiple(locals: &[Armax], validity: &Validity, data: &Experiment, y_offset: f64) -> Vec<f64> {
+    let model = MultipleModel::new(locals, validity.clone());
+    let mut weights = vec![0.0; locals.len()];
+    simulate_blend(&model.locals, model.lags(), data, y_offset, |k, w| {
+        model.validity.validity_weights(&[data.u[k], data.v[k]], w)
+    }, &mut weights)
+}
+
+fn simulate_blend(
+    locals: &[Regression],
+    lags: &Lags,
+    data: &Experiment,
+    y_offset: f64,
+    mut weights_at: impl FnMut(usize, &mut [f64]),
+    weights: &mut [f64],
+) -> Vec<f64> {
+    let mut psi = InformationVector::zeros(lags);
+    psi.fill(data.y[0] - y_offset, &[data.u[0], data.v[0]]);
+    (0..data.len())
+        .map(|k| {
+            let inputs = [data.u[k], data.v[k]];
+            weights_at(k, weights);
+            let y: f64 = locals.iter().zip(weights.iter()).map(|(local, w)| w * local.output(&psi, &inputs)).sum();
+            psi.shift(y, &inputs);
+            y + y_offset
+        })
+        .collect()
+}
+
+/// The paper's NRMSE of a multiple model for every pair of widths (Fig. 7).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SigmaGrid {
+    pub sigma_u: Vec<f64>,
+    pub sigma_v: Vec<f64>,
+    /// `nrmse[i][j]` at `(sigma_u[i], sigma_v[j])`.
+    pub nrmse: Vec<Vec<f64>>,
+    /// The pair with the lowest NRMSE, and that NRMSE.
+    pub best: (f64, f64, f64),
+}
+
+/// Simulates the multiple model on `data` for every `(sigma_u, sigma_v)` of the grid.
+///
+/// The Gaussian of eq. 4.1 factors into a u part and a v part, so each factor is computed
+/// once per width and sample, and a grid point costs only products and the simulation.
+pub fn sigma_grid(
+    locals: &[Armax],
+    centres: &[[f64; 2]],
+    data: &Experiment,
+    y_offset: f64,
+    sigma_u: &[f64],
+    sigma_v: &[f64],
+) -> SigmaGrid {
+    let factors = |signal: &[f64], axis: usize, sigma: f64| -> Vec<f64> {
+        // factors[k * N + i] = exp(-1/2 ((x_k - c_i) / sigma)^2)
+        signal
+            .iter()
+            .flat_map(|x| centres.iter().map(move |c| (-0.5 * ((x - c[axis]) / sigma).powi(2)).exp()))
+            .collect()
+    };
+    let u_factors: Vec<Vec<f64>> = sigma_u.iter().map(|&s| factors(&data.u, 0, s)).collect();
+    let v_factors: Vec<Vec<f64>> = sigma_v.iter().map(|&s| factors(&data.v, 1, s)).collect();
+    let model = MultipleModel::new(locals, Validity { centres: centres.to_vec(), sigma: [1.0, 1.0] });
+    let n = locals.len();
+    let mut weights = vec![0.0; n];
+    let mut best = (f64::NAN, f64::NAN, f64::INFINITY);
+    let nrmse = u_factors
+        .iter()
+        .zip(sigma_u)
+        .map(|(fu, &su)| {
+            v_factors
+                .iter()
+                .zip(sigma_v)
+                .map(|(fv, &sv)| {
+                    let simulated = simulate_blend(&model.locals, model.lags(), data, y_offset, |k, w| {
+                        let mut total = 0.0;
+                        for i in 0..n {
+                            w[i] = fu[k * n + i] * fv[k * n + i];
+                            total += w[i];
+                        }
+                        for w in w.iter_mut() {
+                            *w /= total;
+                        }
+                    }, &mut weights);
+                    let e = paper_nrmse(&data.y, &simulated);
+                    let e = if e.is_finite() { e } else { f64::INFINITY };
+                    if e < best.2 {
+                        best = (su, sv, e);
+                    }
+                    e
+                })
+                .collect()
+        })
+        .collect();
+    SigmaGrid { sigma_u: sigma_u.to_vec(), sigma_v: sigma_v.to_vec(), nrmse, best }
+}

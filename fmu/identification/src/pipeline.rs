@@ -1,0 +1,168 @@
+//! The paper's identification (sections 3.2 to 4) end to end on the heating plant:
+//! experiments, orders, the single model, local models by local and by global learning,
+//! the sigma search, and every error on validation data that no fit has seen.
+
+use multimodel::{Armax, Validity};
+use thermal_physics::PlantParameters;
+
+use crate::arx::{fit_armax, select_orders, Fit, Orders};
+use crate::data::Experiment;
+use crate::experiments::{random_experiment, FULL_RANGE};
+use crate::metrics::{fit_percent, paper_nrmse};
+use crate::multiple::{global_learning, local_learning, sigma_grid, simulate_multiple, simulate_single, SigmaGrid, PAPER_REGIMES};
+use crate::IdentificationError;
+
+/// What to identify on.
+#[derive(Debug, Clone)]
+pub struct Setting {
+    pub plant: PlantParameters,
+    /// Samples of each experiment (the paper: about 10,000 at 0.1 s).
+    pub samples: usize,
+    /// Output offset the models work in deviations from (V): the room temperature / 20.
+    pub y_offset: f64,
+    /// Orders and delays, or `None` to choose them by Akaike's criterion.
+    pub orders: Option<Orders>,
+    /// The grid of widths searched (Fig. 7).
+    pub sigma_u: Vec<f64>,
+    pub sigma_v: Vec<f64>,
+}
+
+/// 41 widths from 0.1 to 1.1 V.
+pub fn default_sigmas() -> Vec<f64> {
+    (0..41).map(|i| 0.1 + 0.025 * i as f64).collect()
+}
+
+impl Setting {
+    /// The paper's setting on our heating plant, with 0.005 V (0.1 degC) of sensor noise.
+    pub fn paper(plant: PlantParameters) -> Self {
+        Setting {
+            plant: PlantParameters { noise_std: 0.005, ..plant },
+            samples: 10_000,
+            y_offset: 1.0,
+            orders: None,
+            sigma_u: default_sigmas(),
+            sigma_v: default_sigmas(),
+        }
+    }
+}
+
+/// The experiments of one identification.
+#[derive(Debug, Clone)]
+pub struct Experiments {
+    /// Full-range random excitation for the single model (Fig. 3).
+    pub estimation: Experiment,
+    /// One per regime, for local learning.
+    pub regimes: Vec<Experiment>,
+    /// Full-range validation data (Fig. 8).
+    pub validation: Experiment,
+    /// One per regime, for Table 2.
+    pub regime_validation: Vec<Experiment>,
+}
+
+impl Experiments {
+    /// Generates them on the plant, each with its own seed for excitation and noise.
+    pub fn generate(setting: &Setting) -> Result<Self, thermal_physics::PlantError> {
+        let run = |regime, seed: u64| {
+            let plant = PlantParameters { seed: setting.plant.seed.wrapping_add(1000 * seed), ..setting.plant.clone() };
+            random_experiment(&plant, regime, setting.samples, seed)
+        };
+        Ok(Experiments {
+            estimation: run(&FULL_RANGE, 1)?,
+            regimes: PAPER_REGIMES.iter().zip(2..).map(|(r, seed)| run(r, seed)).collect::<Result<_, _>>()?,
+            validation: run(&FULL_RANGE, 10)?,
+            regime_validation: PAPER_REGIMES.iter().zip(11..).map(|(r, seed)| run(r, seed)).collect::<Result<_, _>>()?,
+        })
+    }
+}
+
+/// The paper's NRMSE and the usual fit percent of one simulation.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Errors {
+    pub nrmse: f64,
+    pub fit_percent: f64,
+}
+
+impl Errors {
+    pub fn of(y: &[f64], simulated: &[f64]) -> Self {
+        Errors { nrmse: paper_nrmse(y, simulated), fit_percent: fit_percent(y, simulated) }
+    }
+}
+
+/// Everything the identification found.
+#[derive(Debug, Clone)]
+pub struct Identification {
+    pub orders: Orders,
+    pub y_offset: f64,
+    pub single: Fit,
+    pub local: Vec<Fit>,
+    /// Each local model on its own regime's validation data (Table 2).
+    pub local_errors: Vec<Errors>,
+    pub centres: Vec<[f64; 2]>,
+    pub grid: SigmaGrid,
+    /// Local models of global learning at the sigmas of the grid's best.
+    pub global: Vec<Armax>,
+    pub single_errors: Errors,
+    pub local_learning_errors: Errors,
+    pub global_learning_errors: Errors,
+    /// Simulations on the validation data (Fig. 8).
+    pub single_simulation: Vec<f64>,
+    pub multiple_simulation: Vec<f64>,
+}
+
+impl Identification {
+    /// The validity functions at the chosen widths.
+    pub fn validity(&self) -> Validity {
+        Validity { centres: self.centres.clone(), sigma: [self.grid.best.0, self.grid.best.1] }
+    }
+
+    /// The better of local and global learning on validation data.
+    pub fn best_local_models(&self) -> (&'static str, Vec<Armax>) {
+        if self.global_learning_errors.nrmse < self.local_learning_errors.nrmse {
+            ("global learning", self.global.clone())
+        } else {
+            ("local learning", self.local.iter().map(|f| f.model.clone()).collect())
+        }
+    }
+}
+
+/// Identifies single and multiple models on the experiments.
+pub fn identify(setting: &Setting, data: &Experiments) -> Result<Identification, IdentificationError> {
+    let y_offset = setting.y_offset;
+    let orders = match setting.orders {
+        Some(orders) => orders,
+        None => select_orders(&[&data.estimation], y_offset, 8, 3, 2)?,
+    };
+    let single = fit_armax(&[&data.estimation], orders, y_offset, "single model")?;
+    let local = local_learning(&data.regimes, orders, y_offset)?;
+    let local_models: Vec<Armax> = local.iter().map(|f| f.model.clone()).collect();
+    let local_errors = local_models
+        .iter()
+        .zip(&data.regime_validation)
+        .map(|(model, validation)| Errors::of(&validation.y, &simulate_single(model, validation, y_offset)))
+        .collect();
+    let centres: Vec<[f64; 2]> = PAPER_REGIMES.iter().map(|r| r.centre()).collect();
+    let grid = sigma_grid(&local_models, &centres, &data.validation, y_offset, &setting.sigma_u, &setting.sigma_v);
+    let validity = Validity { centres: centres.clone(), sigma: [grid.best.0, grid.best.1] };
+    let mut all: Vec<&Experiment> = vec![&data.estimation];
+    all.extend(&data.regimes);
+    let global = global_learning(&all, orders, &validity, y_offset)?;
+    let single_simulation = simulate_single(&single.model, &data.validation, y_offset);
+    let multiple_simulation = simulate_multiple(&local_models, &validity, &data.validation, y_offset);
+    let global_simulation = simulate_multiple(&global, &validity, &data.validation, y_offset);
+    let y = &data.validation.y;
+    Ok(Identification {
+        orders,
+        y_offset,
+        single_errors: Errors::of(y, &single_simulation),
+        local_learning_errors: Errors::of(y, &multiple_simulation),
+        global_learning_errors: Errors::of(y, &global_simulation),
+        single,
+        local,
+        local_errors,
+        centres,
+        grid,
+        global,
+        single_simulation,
+        multiple_simulation,
+    })
+}

@@ -1,0 +1,409 @@
+//! The multiple-model NARMAX plant (seed paper, sections 3.3 and 4): N local ARMAX
+//! models blended by Gaussian validity functions on one shared information vector,
+//! `y = y_offset + sum_i w_i(u, v) f_i(psi)` (eq. 2.7, 3.2, 4.1, 4.2), `T = 20 y`.
+//!
+//! Scheduling: the weights of the output at sample k are those of the inputs of the same
+//! sample, `w_i(u(k), v(k))`, the operating point of eq. 4.1 as the paper's Fig. 6 draws
+//! it; so `y` depends on `u` and `v` within a step, through the weights even where no
+//! local model has a direct term. The past outputs in psi are the blended ones.
+//!
+//! The interface has a fixed shape, taken from `resources/parameters.json`: N local
+//! models with up to `na` denominator and `nbu`, `nbv` numerator coefficients each (shorter
+//! models are padded with zeros). Every coefficient, each centre `u_c<i>`, `v_c<i>`,
+//! `sigma_u`, `sigma_v` and `y_offset` is a parameter. `parameter_file` replaces them all
+//! at initialisation with another set of the same shape: a file name in `resources/`
+//! (`paper.json` holds the paper's section 3.3 models verbatim) or an absolute path.
+//! Every local model's poles are checked at initialisation; an unstable one is refused,
+//! naming it and its pole, unless `allow_unstable` is set (the paper's H21 is unstable).
+
+use std::path::{Path, PathBuf};
+
+use fmu_runtime::{
+    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
+};
+use multimodel::{Armax, InformationVector, MultipleModel, Validity};
+use serde::{Deserialize, Serialize};
+
+use crate::{DEGC_PER_VOLT, SAMPLE_TIME};
+
+/// One local model of the parameter file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LocalModelConfig {
+    /// A name for messages (the paper's H11, H12, H21, H22).
+    pub name: String,
+    /// The centre of its validity function.
+    pub u_c: f64,
+    pub v_c: f64,
+    /// `[a1, ...]`, `[b_u0, ...]`, `[b_v0, ...]` in powers of q^-1, and the intercept.
+    pub a: Vec<f64>,
+    pub b_u: Vec<f64>,
+    pub b_v: Vec<f64>,
+    #[serde(default)]
+    pub intercept: f64,
+}
+
+/// `resources/parameters.json` of the NARMAX plant, and any file `parameter_file` names.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NarmaxConfig {
+    /// Where the parameters come from (shown in the FMU's documentation).
+    pub source: String,
+    /// Output at zero deviation (V).
+    pub y_offset: f64,
+    pub sigma_u: f64,
+    pub sigma_v: f64,
+    pub models: Vec<LocalModelConfig>,
+}
+
+/// The fixed shape of the interface.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Shape {
+    models: usize,
+    na: usize,
+    nbu: usize,
+    nbv: usize,
+}
+
+/// Real value references: inputs, outputs, global parameters, then per model.
+mod vr {
+    pub const U: u32 = 0;
+    pub const V: u32 = 1;
+    pub const Y: u32 = 2;
+    pub const T: u32 = 3;
+    /// The weights w1..wN follow T.
+    pub const FIRST_WEIGHT: u32 = 4;
+    /// Boolean and String value references.
+    pub const START_IN_EQUILIBRIUM: u32 = 0;
+    pub const ALLOW_UNSTABLE: u32 = 1;
+    pub const PARAMETER_FILE: u32 = 0;
+}
+
+impl Shape {
+    fn of(config: &NarmaxConfig) -> Self {
+        let longest = |length: fn(&LocalModelConfig) -> usize| config.models.iter().map(length).max().unwrap_or(0);
+        Shape {
+            models: config.models.len(),
+            na: longest(|m| m.a.len()),
+            nbu: longest(|m| m.b_u.len()).max(1),
+            nbv: longest(|m| m.b_v.len()).max(1),
+        }
+    }
+
+    fn y_offset(&self) -> u32 {
+        vr::FIRST_WEIGHT + self.models as u32
+    }
+
+    fn sigma_u(&self) -> u32 {
+        self.y_offset() + 1
+    }
+
+    fn sigma_v(&self) -> u32 {
+        self.y_offset() + 2
+    }
+
+    fn per_model(&self) -> u32 {
+        (3 + self.na + self.nbu + self.nbv) as u32
+    }
+
+    /// The first value reference of model `i`: `u_c, v_c, c, a.., bu.., bv..`.
+    fn model_start(&self, i: usize) -> u32 {
+        self.y_offset() + 3 + i as u32 * self.per_model()
+    }
+
+    /// `(name, unit, description)` of every Real parameter, in value-reference order from
+    /// `y_offset`: the global ones, then each model's `u_c, v_c, c, a.., bu.., bv..`.
+    fn parameters(&self) -> Vec<(String, &'static str, String)> {
+        let mut list = vec![
+            ("y_offset".to_owned(), "V", "Output at zero deviation (room temperature / 20 degC per V)".to_owned()),
+            ("sigma_u".to_owned(), "V", "Width of the validity functions along u (eq. 4.1)".to_owned()),
+            ("sigma_v".to_owned(), "V", "Width of the validity functions along v (eq. 4.1)".to_owned()),
+        ];
+        for n in 1..=self.models {
+            list.push((format!("u_c{n}"), "V", format!("Centre of validity function {n} along u")));
+            list.push((format!("v_c{n}"), "V", format!("Centre of validity function {n} along v")));
+            list.push((format!("m{n}_c"), "V", format!("Intercept of local model {n}")));
+            let coefficient = |prefix: &str, k: usize, polynomial: &str| {
+                (format!("m{n}_{prefix}{k}"), "1", format!("Local model {n}: coefficient of {polynomial}, powers of q^-1"))
+            };
+            list.extend((1..=self.na).map(|k| coefficient("a", k, "A(q)")));
+            list.extend((0..self.nbu).map(|k| coefficient("bu", k, "B_u(q)")));
+            list.extend((0..self.nbv).map(|k| coefficient("bv", k, "B_v(q)")));
+        }
+        list
+    }
+
+    /// Whether a parameter set fits this interface.
+    fn check(&self, config: &NarmaxConfig, origin: &str) -> Result<(), NarmaxError> {
+        let other = Shape::of(config);
+        if other.models != self.models || other.na > self.na || other.nbu > self.nbu || other.nbv > self.nbv {
+            return Err(NarmaxError::Shape {
+                origin: origin.to_owned(),
+                found: format!("{} models, up to {} / {} / {}", other.models, other.na, other.nbu, other.nbv),
+                expected: format!("{} models, up to {} / {} / {}", self.models, self.na, self.nbu, self.nbv),
+            });
+        }
+        Ok(())
+    }
+
+    fn padded(values: &[f64], length: usize) -> impl Iterator<Item = f64> + '_ {
+        values.iter().copied().chain(std::iter::repeat(0.0)).take(length)
+    }
+
+    /// Writes a parameter set into the values (after [`Shape::check`]).
+    fn write(&self, config: &NarmaxConfig, values: &mut Values) {
+        values.set_real(self.y_offset(), config.y_offset);
+        values.set_real(self.sigma_u(), config.sigma_u);
+        values.set_real(self.sigma_v(), config.sigma_v);
+        for (i, model) in config.models.iter().enumerate() {
+            let numbers = [model.u_c, model.v_c, model.intercept]
+                .into_iter()
+                .chain(Self::padded(&model.a, self.na))
+                .chain(Self::padded(&model.b_u, self.nbu))
+                .chain(Self::padded(&model.b_v, self.nbv));
+            for (vr, x) in (self.model_start(i)..).zip(numbers) {
+                values.set_real(vr, x);
+            }
+        }
+    }
+
+    /// The local models and validity functions in the values.
+    fn read(&self, values: &Values) -> (Vec<Armax>, Validity) {
+        let mut locals = Vec::with_capacity(self.models);
+        let mut centres = Vec::with_capacity(self.models);
+        for i in 0..self.models {
+            let start = self.model_start(i);
+            let take = |from: u32, n: usize| (from..from + n as u32).map(|vr| values.real(vr)).collect::<Vec<_>>();
+            centres.push([values.real(start), values.real(start + 1)]);
+            let a_start = start + 3;
+            let (bu_start, bv_start) = (a_start + self.na as u32, a_start + (self.na + self.nbu) as u32);
+            locals.push(Armax {
+                a: take(a_start, self.na),
+                b: vec![take(bu_start, self.nbu), take(bv_start, self.nbv)],
+                intercept: values.real(start + 2),
+            });
+        }
+        (locals, Validity { centres, sigma: [values.real(self.sigma_u()), values.real(self.sigma_v())] })
+    }
+}
+
+/// Error found at initialisation.
+#[derive(Debug, thiserror::Error)]
+pub enum NarmaxError {
+    #[error("local model {index} ({name}) is unstable: pole {pole} has modulus {modulus:.4} >= 1 (set allow_unstable to simulate it anyway)")]
+    Unstable { index: usize, name: String, pole: String, modulus: f64 },
+    #[error("{name} = {value}: the width of the validity functions must be positive")]
+    Sigma { name: &'static str, value: f64 },
+    #[error("{name} = {value} is not a finite number")]
+    NotFinite { name: String, value: f64 },
+    #[error("parameter file {origin} has {found}, this FMU's interface has {expected} (models, na / nbu / nbv)")]
+    Shape { origin: String, found: String, expected: String },
+    #[error("parameter_file {path}: {reason}")]
+    File { path: String, reason: String },
+    #[error("the parameter file has no local models")]
+    NoModels,
+    #[error("at rest under u = {u}, v = {v} the blended model has no equilibrium (1 + sum w_i A_i(1) = 0)")]
+    NoEquilibrium { u: f64, v: f64 },
+}
+
+#[derive(Debug)]
+pub struct NarmaxPlant {
+    shape: Shape,
+    /// Local model names, for messages: those of the shipped set, or of `parameter_file`'s.
+    names: Vec<String>,
+    shipped_names: Vec<String>,
+    resources: PathBuf,
+    model: MultipleModel,
+    psi: InformationVector,
+    /// `f_i(psi) - direct part` of every local model, kept so that each sample computes it once.
+    free_responses: Vec<f64>,
+    weights: Vec<f64>,
+    clock: SampleClock<2>,
+}
+
+impl NarmaxPlant {
+    fn inputs(values: &Values) -> [f64; 2] {
+        [values.real(vr::U), values.real(vr::V)]
+    }
+
+    /// `y(k) - y_offset` for the inputs of the current sample, and the weights into `self.weights`.
+    #[inline]
+    fn blended(model: &MultipleModel, free_responses: &[f64], inputs: &[f64; 2], weights: &mut [f64]) -> f64 {
+        model.validity.validity_weights(inputs, weights);
+        model.locals.iter().zip(free_responses).zip(weights.iter()).map(|((local, free), w)| w * (free + local.feedthrough(inputs))).sum()
+    }
+
+    fn refresh_free_responses(&mut self) {
+        for (free, local) in self.free_responses.iter_mut().zip(&self.model.locals) {
+            *free = local.free_response(&self.psi);
+        }
+    }
+
+    fn write_outputs(&mut self, values: &mut Values) {
+        let inputs = self.clock.inputs_in_force(Self::inputs(values));
+        let y = values.real(self.shape.y_offset()) + Self::blended(&self.model, &self.free_responses, &inputs, &mut self.weights);
+        values.set_real(vr::Y, y);
+        values.set_real(vr::T, DEGC_PER_VOLT * y);
+        for (vr, &w) in (vr::FIRST_WEIGHT..).zip(&self.weights) {
+            values.set_real(vr, w);
+        }
+    }
+
+    /// Loads the set `parameter_file` names, if any, into the values (and its model names).
+    fn load_parameter_file(&mut self, values: &mut Values) -> Result<(), NarmaxError> {
+        let name = values.string(vr::PARAMETER_FILE).to_owned();
+        if name.is_empty() {
+            return Ok(());
+        }
+        let path = if Path::new(&name).is_absolute() { PathBuf::from(&name) } else { self.resources.join(&name) };
+        let file_error = |reason: String| NarmaxError::File { path: path.display().to_string(), reason };
+        let text = std::fs::read_to_string(&path).map_err(|e| file_error(e.to_string()))?;
+        let config: NarmaxConfig = serde_json::from_str(&text).map_err(|e| file_error(e.to_string()))?;
+        self.shape.check(&config, &path.display().to_string())?;
+        self.shape.write(&config, values);
+        self.names = config.models.iter().map(|m| m.name.clone()).collect();
+        Ok(())
+    }
+
+    /// The weighted equilibrium: with constant inputs the weights are constant, and
+    /// `y = sum_i w_i (-A_i'(1) y + B_i(1) . u + c_i)` is linear in y.
+    fn steady_state(locals: &[Armax], weights: &[f64], inputs: &[f64; 2]) -> Option<f64> {
+        let (mut slope, mut constant) = (1.0, 0.0);
+        for (local, w) in locals.iter().zip(weights) {
+            slope += w * local.a.iter().sum::<f64>();
+            let gains: f64 = local.b.iter().zip(inputs).map(|(b, u)| b.iter().sum::<f64>() * u).sum();
+            constant += w * (gains + local.intercept);
+        }
+        (slope.abs() > 1e-12).then(|| constant / slope)
+    }
+}
+
+impl Model for NarmaxPlant {
+    const INFO: ModelInfo = ModelInfo {
+        model_name: "NarmaxPlant",
+        model_identifier: "narmax_plant",
+        description: "Multiple-model NARMAX plant of the air heater (seed paper, sections 3.3 and 4): local ARMAX models blended by Gaussian validity functions of (u, v), T = 20 y, sample time 0.1 s",
+        sample_time: SAMPLE_TIME,
+        default_stop_time: 300.0,
+        can_handle_variable_communication_step_size: true,
+        single_instance: false,
+    };
+
+    type Config = NarmaxConfig;
+
+    fn variables(config: &NarmaxConfig) -> Vec<Variable> {
+        let shape = Shape::of(config);
+        let inputs = [vr::U, vr::V];
+        let mut variables = vec![
+            Variable::real_input(vr::U, "u", "V", 0.0, "Heater voltage").range(0.0, 2.0),
+            Variable::real_input(vr::V, "v", "V", 4.0, "Fan voltage (measured disturbance)").range(3.0, 5.0),
+            Variable::real_output(vr::Y, "y", "V", "Temperature sensor voltage").depends_on(&inputs),
+            Variable::real_output(vr::T, "T", "degC", "Air temperature, 20 y").depends_on(&inputs),
+        ];
+        for i in 0..shape.models {
+            let name = format!("w{}", i + 1);
+            let description = format!("Normalised weight of local model {} (eq. 4.2)", i + 1);
+            variables.push(Variable::real_output(vr::FIRST_WEIGHT + i as u32, &name, "1", &description).depends_on(&inputs));
+        }
+        let mut values = Values { reals: vec![0.0; shape.model_start(shape.models) as usize], ..Values::default() };
+        shape.write(config, &mut values);
+        for ((name, unit, description), vr) in shape.parameters().into_iter().zip(shape.y_offset()..) {
+            let parameter = Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
+            variables.push(if name.starts_with("sigma") { parameter.min(0.0) } else { parameter });
+        }
+        variables.push(Variable::boolean_parameter(vr::START_IN_EQUILIBRIUM, "start_in_equilibrium", true, "Start at rest under the initial inputs (else at zero deviation from y_offset)"));
+        variables.push(Variable::boolean_parameter(vr::ALLOW_UNSTABLE, "allow_unstable", false, "Simulate even if a local model has a pole on or outside the unit circle"));
+        variables.push(Variable::string_parameter(vr::PARAMETER_FILE, "parameter_file", "", "Replace every model parameter at initialisation with this set: a file in resources/ (paper.json: the paper's section 3.3) or an absolute path; empty: the parameters as set"));
+        variables
+    }
+
+    fn new(config: &NarmaxConfig, resources: &Path) -> ModelResult<Self> {
+        if config.models.is_empty() {
+            return Err(NarmaxError::NoModels.into());
+        }
+        let shape = Shape::of(config);
+        let mut values = Values { reals: vec![0.0; shape.model_start(shape.models) as usize], ..Values::default() };
+        shape.write(config, &mut values);
+        let (locals, validity) = shape.read(&values);
+        let model = MultipleModel::new(&locals, validity);
+        Ok(NarmaxPlant {
+            shape,
+            names: config.models.iter().map(|m| m.name.clone()).collect(),
+            shipped_names: config.models.iter().map(|m| m.name.clone()).collect(),
+            resources: resources.to_owned(),
+            psi: InformationVector::zeros(model.lags()),
+            free_responses: vec![0.0; shape.models],
+            weights: vec![0.0; shape.models],
+            model,
+            clock: SampleClock::new(SAMPLE_TIME, 0.0),
+        })
+    }
+
+    fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
+        self.names = self.shipped_names.clone();
+        self.load_parameter_file(values)?;
+        for ((name, _, _), vr) in self.shape.parameters().into_iter().zip(self.shape.y_offset()..) {
+            if !values.real(vr).is_finite() {
+                return Err(NarmaxError::NotFinite { name, value: values.real(vr) }.into());
+            }
+        }
+        for (name, vr) in [("sigma_u", self.shape.sigma_u()), ("sigma_v", self.shape.sigma_v())] {
+            if values.real(vr) <= 0.0 {
+                return Err(NarmaxError::Sigma { name, value: values.real(vr) }.into());
+            }
+        }
+        let (locals, validity) = self.shape.read(values);
+        if !values.boolean(vr::ALLOW_UNSTABLE) {
+            for (index, (local, name)) in locals.iter().zip(&self.names).enumerate() {
+                if let Some(pole) = local.unstable_pole() {
+                    let pole_text = format!("{:.4}{:+.4}i", pole.re, pole.im);
+                    return Err(NarmaxError::Unstable { index: index + 1, name: name.clone(), pole: pole_text, modulus: pole.norm() }.into());
+                }
+            }
+        }
+        self.model = MultipleModel::new(&locals, validity);
+        let inputs = Self::inputs(values);
+        if values.boolean(vr::START_IN_EQUILIBRIUM) {
+            self.model.validity.validity_weights(&inputs, &mut self.weights);
+            let rest = Self::steady_state(&locals, &self.weights, &inputs).ok_or(NarmaxError::NoEquilibrium { u: inputs[0], v: inputs[1] })?;
+            self.psi.fill(rest, &inputs);
+        } else {
+            self.psi.fill(0.0, &[0.0, 0.0]);
+        }
+        self.refresh_free_responses();
+        self.clock = SampleClock::new(SAMPLE_TIME, start_time);
+        self.write_outputs(values);
+        Ok(())
+    }
+
+    fn calculate_outputs(&mut self, values: &mut Values) {
+        self.write_outputs(values);
+    }
+
+    fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
+        let NarmaxPlant { model, psi, free_responses, weights, clock, .. } = self;
+        clock.step(time + h, Self::inputs(values), |sampled| {
+            let y = Self::blended(model, free_responses, sampled, weights);
+            psi.shift(y, sampled);
+            for (free, local) in free_responses.iter_mut().zip(&model.locals) {
+                *free = local.free_response(psi);
+            }
+        });
+        self.write_outputs(values);
+        Ok(StepOutcome::Continue)
+    }
+
+    fn save_state(&self, writer: &mut StateWriter) {
+        self.clock.save(writer);
+        writer.put_f64s(&self.psi.values);
+    }
+
+    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+        self.clock.restore(reader)?;
+        self.psi.values = reader.get_f64s(self.psi.values.len())?;
+        let (locals, validity) = self.shape.read(values);
+        self.model = MultipleModel::new(&locals, validity);
+        self.refresh_free_responses();
+        Ok(())
+    }
+}

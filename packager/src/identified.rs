@@ -1,0 +1,83 @@
+//! The parameter sets that the identification pipeline produces from the heating plant:
+//! the NARMAX plant's local models and the single ARMAX model. `cargo xtask package`
+//! runs the pipeline (deterministic: fixed seeds), so the FMUs always ship what the
+//! current code identifies; `cargo xtask identify` writes the same files with a report.
+
+use identification::pipeline::{identify, Experiments, Identification, Setting};
+use multimodel::Armax;
+use thermo_models::armax_plant::ArmaxConfig;
+use thermo_models::narmax_plant::{LocalModelConfig, NarmaxConfig};
+
+/// The paper's section 3.3 set, which the NARMAX FMU also ships; the identified set is
+/// padded to its shape too, so that either fits the FMU's interface.
+pub const PAPER_NARMAX: &str = "fmu/models/resources/narmax_paper.json";
+
+/// The heating plant's default parameters, as the FMU ships them.
+pub const HEATING_PLANT: &str = "fmu/models/resources/heating_plant.json";
+
+/// Runs the paper's identification on the heating plant with the given parameters.
+pub fn identify_heating_plant(plant: thermal_physics::PlantParameters) -> Result<(Setting, Experiments, Identification), String> {
+    let setting = Setting::paper(plant);
+    let experiments = Experiments::generate(&setting).map_err(|e| format!("heating plant: {e}"))?;
+    let identification = identify(&setting, &experiments).map_err(|e| e.to_string())?;
+    Ok((setting, experiments, identification))
+}
+
+fn padded(x: &[f64], length: usize) -> Vec<f64> {
+    x.iter().copied().chain(std::iter::repeat(0.0)).take(length.max(x.len())).collect()
+}
+
+/// The NARMAX plant's parameter file: the better of local and global learning.
+pub fn narmax_config(identification: &Identification, paper: &NarmaxConfig) -> NarmaxConfig {
+    let (method, locals) = identification.best_local_models();
+    let longest = |f: fn(&LocalModelConfig) -> usize| paper.models.iter().map(f).max().unwrap_or(0);
+    let (na, nbu, nbv) = (longest(|m| m.a.len()), longest(|m| m.b_u.len()), longest(|m| m.b_v.len()));
+    let [sigma_u, sigma_v] = identification.validity().sigma;
+    let o = identification.orders;
+    NarmaxConfig {
+        source: format!(
+            "Identified on the heating plant (resources of HeatingPlant.fmu, 0.005 V sensor noise) by `cargo xtask identify`: \
+             four local ARMAX models (na = {}, nb = {:?}, nk = {:?}, nc = {}) by {method}, sigma_u = {sigma_u:.3}, sigma_v = {sigma_v:.3} \
+             from the validation grid; validation NRMSE {:.4} (single ARMAX: {:.4}).",
+            o.na, o.nb, o.nk, o.nc,
+            identification.local_learning_errors.nrmse.min(identification.global_learning_errors.nrmse),
+            identification.single_errors.nrmse,
+        ),
+        y_offset: identification.y_offset,
+        sigma_u,
+        sigma_v,
+        models: locals
+            .iter()
+            .zip(&identification.centres)
+            .enumerate()
+            .map(|(i, (model, centre)): (usize, (&Armax, &[f64; 2]))| LocalModelConfig {
+                name: format!("M{}", i + 1),
+                u_c: centre[0],
+                v_c: centre[1],
+                a: padded(&model.a, na),
+                b_u: padded(&model.b[0], nbu),
+                b_v: padded(&model.b[1], nbv),
+                intercept: model.intercept,
+            })
+            .collect(),
+    }
+}
+
+/// The identified single model as an ARMAX plant parameter file. Its intercept `c`
+/// becomes part of the offset: `A(q)(y - y0) = B u + c` is `A(q)(y - y0 - c / A(1)) = B u`.
+pub fn single_config(identification: &Identification) -> ArmaxConfig {
+    let model = &identification.single.model;
+    let a_at_one = 1.0 + model.a.iter().sum::<f64>();
+    let o = identification.orders;
+    ArmaxConfig {
+        source: format!(
+            "Identified on the heating plant by `cargo xtask identify` from the full-range experiment (na = {}, nb = {:?}, nk = {:?}, nc = {}, \
+             extended least squares); validation NRMSE {:.4}, fit {:.1} %. y_offset includes the intercept divided by A(1).",
+            o.na, o.nb, o.nk, o.nc, identification.single_errors.nrmse, identification.single_errors.fit_percent,
+        ),
+        y_offset: identification.y_offset + model.intercept / a_at_one,
+        a: model.a.clone(),
+        b_u: model.b[0].clone(),
+        b_v: model.b[1].clone(),
+    }
+}
