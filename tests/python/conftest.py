@@ -19,3 +19,13 @@ def fmu_path(name):
 @pytest.fixture(scope="session")
 def armax_fmu():
     return fmu_path("ArmaxPlant")
+
+
+@pytest.fixture(scope="session")
+def narmax_fmu():
+    return fmu_path("NarmaxPlant")
+
+
+@pytest.fixture(scope="session")
+def heating_fmu():
+    return fmu_path("HeatingPlant")

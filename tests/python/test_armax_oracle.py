@@ -3,9 +3,9 @@ of the paper's H(z) and G(z) (section 3.2), transcribed here independently, in p
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
 from scipy import signal
+
+from slave import Slave
 
 T = 0.1
 DEN = [1.0, -1.7722, 0.77269]
@@ -19,39 +19,6 @@ def oracle(u, v, u0=0.0, v0=0.0, y0=0.0):
     _, yu = signal.dlsim(H, np.asarray(u) - u0)
     _, yv = signal.dlsim(G, np.asarray(v) - v0)
     return y0 + yu[:, 0] + yv[:, 0]
-
-
-class Slave:
-    def __init__(self, fmu_file, booleans=None, start_u=0.0, start_v=4.0, reals=None):
-        self.md = read_model_description(str(fmu_file))
-        self.dir = extract(str(fmu_file))
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="oracle")
-        self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.set(u=start_u, v=start_v)
-        for name, value in (reals or {}).items():
-            self.fmu.setReal([self.vr[name]], [value])
-        for name, value in (booleans or {}).items():
-            self.fmu.setBoolean([self.vr[name]], [value])
-        self.fmu.exitInitializationMode()
-        self.t = 0.0
-
-    def set(self, **values):
-        self.fmu.setReal([self.vr[k] for k in values], list(values.values()))
-
-    def get(self, *names):
-        return self.fmu.getReal([self.vr[k] for k in names])
-
-    def step(self, h):
-        self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
-        self.t += h
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
 
 
 @pytest.fixture
