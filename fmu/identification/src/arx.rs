@@ -147,7 +147,7 @@ pub fn fit_arx(experiments: &[&Experiment], orders: Orders, y_offset: f64, what:
 }
 
 /// Iterations of extended least squares.
-const ELS_ITERATIONS: usize = 30;
+const ELS_ITERATIONS: usize = 50;
 
 /// ARMAX by extended least squares (ARX when `orders.nc == 0`).
 pub fn fit_armax(experiments: &[&Experiment], orders: Orders, y_offset: f64, what: &str) -> Result<Fit, IdentificationError> {
@@ -161,28 +161,53 @@ pub fn fit_armax(experiments: &[&Experiment], orders: Orders, y_offset: f64, wha
     for ((index, t), e) in samples.iter().zip(residuals_of(&rows, &targets, &arx_theta)) {
         residuals[*index][*t] = e;
     }
-    let mut theta = Vec::new();
+    let model_parameters = orders.model_parameters();
+    let mut theta: Vec<f64> = Vec::new();
     for _ in 0..ELS_ITERATIONS {
         let (rows, targets, samples) = regression_rows(&orders, experiments, y_offset, Some(&residuals));
         let next = least_squares(&rows, &targets, what)?;
-        let change = next.iter().zip(&theta).map(|(a, b): (&f64, &f64)| (a - b).abs()).fold(0.0, f64::max);
+        // The predictor filters by 1/C: an estimate with C unstable would make the
+        // residuals diverge, so the iteration stops at the last stable estimate.
+        if !is_stable(&next[model_parameters..]) {
+            break;
+        }
+        let change = if theta.is_empty() {
+            f64::INFINITY
+        } else {
+            next.iter().zip(&theta).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
+        };
         theta = next;
-        for ((index, t), e) in samples.iter().zip(residuals_of(&rows, &targets, &theta)) {
-            residuals[*index][*t] = e;
+        // The new residuals are the prediction errors of the fitted ARMAX predictor, computed
+        // recursively (filtered by 1/C), not the posterior residuals of the stale regressors.
+        let (model_theta, noise) = theta.split_at(model_parameters);
+        for ((index, t), (row, target)) in samples.iter().zip(rows.iter().zip(&targets)) {
+            let predicted: f64 = row[..model_parameters].iter().zip(model_theta).map(|(x, p)| x * p).sum();
+            let past: f64 = noise.iter().enumerate().map(|(j, c)| c * residuals[*index][t - j - 1]).sum();
+            residuals[*index][*t] = target - predicted - past;
         }
         if change < 1e-10 {
             break;
         }
     }
+    if theta.is_empty() {
+        let arx = Orders { nc: 0, ..orders };
+        let mut fallback = fit_arx(experiments, arx, y_offset, what)?;
+        fallback.noise = vec![0.0; orders.nc];
+        return Ok(fallback);
+    }
     let (rows, targets, _) = regression_rows(&orders, experiments, y_offset, Some(&residuals));
     let final_residuals = residuals_of(&rows, &targets, &theta);
-    let model_parameters = orders.model_parameters();
     Ok(Fit {
         model: orders.model(&theta),
         noise: theta[model_parameters..].to_vec(),
         residual_variance: mean_square(&final_residuals),
         samples: rows.len(),
     })
+}
+
+/// Whether all roots of `z^n + c1 z^(n-1) + ... + cn` lie inside the unit circle.
+fn is_stable(c: &[f64]) -> bool {
+    c.iter().all(|x| x.is_finite()) && multimodel::roots(c).iter().all(|root| root.norm() < 1.0)
 }
 
 /// Akaike's criterion of a fit: `N ln V + 2 p`.
