@@ -1,4 +1,5 @@
-//! One co-simulation cycle through the C ABI of a packaged FMU: set two Real inputs,
+//! One co-simulation cycle through the C ABI of the packaged plant FMUs (ArmaxPlant, and
+//! NarmaxPlant with four local models): set two Real inputs,
 //! fmi2DoStep, get two Real outputs, called through function pointers from the loaded
 //! library exactly as a master does. Prints the median and spread over many batches.
 //!
@@ -13,7 +14,14 @@ const BATCHES: usize = 201;
 const CYCLES_PER_BATCH: usize = 20_000;
 
 fn main() {
-    let lib = Library::load(&fmu_file("ArmaxPlant"));
+    for name in ["ArmaxPlant", "NarmaxPlant"] {
+        measure(name);
+    }
+}
+
+/// Every plant FMU has `u`, `v` at Real value references 0, 1 and `y`, `T` at 2, 3.
+fn measure(name: &str) {
+    let lib = Library::load(&fmu_file(name));
     let mut instance = Instance::initialised(&lib, &[]);
     let (inputs, outputs) = ([0u32, 1], [2u32, 3]);
     let mut values = [0.0; 2];
@@ -41,7 +49,7 @@ fn main() {
     per_cycle_ns.sort_by(f64::total_cmp);
     let at = |q: f64| per_cycle_ns[((BATCHES - 1) as f64 * q).round() as usize];
     println!(
-        "ArmaxPlant cycle (fmi2SetReal x2, fmi2DoStep, fmi2GetReal x2) through the C ABI: median {:.1} ns, min {:.1} ns, p90 {:.1} ns ({BATCHES} batches of {CYCLES_PER_BATCH})",
+        "{name} cycle (fmi2SetReal x2, fmi2DoStep, fmi2GetReal x2) through the C ABI: median {:.1} ns, min {:.1} ns, p90 {:.1} ns ({BATCHES} batches of {CYCLES_PER_BATCH})",
         at(0.5),
         at(0.0),
         at(0.9)
