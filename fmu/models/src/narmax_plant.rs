@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
-use multimodel::{Armax, InformationVector, MultipleModel, Validity};
+use multimodel::{Armax, CachedWeights, InformationVector, MultipleModel, Validity};
 use serde::{Deserialize, Serialize};
 
 use crate::{DEGC_PER_VOLT, SAMPLE_TIME};
@@ -217,7 +217,7 @@ pub struct NarmaxPlant {
     psi: InformationVector,
     /// `f_i(psi) - direct part` of every local model, kept so that each sample computes it once.
     free_responses: Vec<f64>,
-    weights: Vec<f64>,
+    weights: CachedWeights,
     clock: SampleClock<2>,
 }
 
@@ -226,11 +226,11 @@ impl NarmaxPlant {
         [values.real(vr::U), values.real(vr::V)]
     }
 
-    /// `y(k) - y_offset` for the inputs of the current sample, and the weights into `self.weights`.
+    /// `y(k) - y_offset` for the inputs of the current sample.
     #[inline]
-    fn blended(model: &MultipleModel, free_responses: &[f64], inputs: &[f64; 2], weights: &mut [f64]) -> f64 {
-        model.validity.validity_weights(inputs, weights);
-        model.locals.iter().zip(free_responses).zip(weights.iter()).map(|((local, free), w)| w * (free + local.feedthrough(inputs))).sum()
+    fn blended(model: &MultipleModel, free_responses: &[f64], inputs: &[f64; 2], weights: &mut CachedWeights) -> f64 {
+        let weights = weights.at(&model.validity, inputs);
+        model.locals.iter().zip(free_responses).zip(weights).map(|((local, free), w)| w * (free + local.feedthrough(inputs))).sum()
     }
 
     fn refresh_free_responses(&mut self) {
@@ -244,7 +244,7 @@ impl NarmaxPlant {
         let y = values.real(self.shape.y_offset()) + Self::blended(&self.model, &self.free_responses, &inputs, &mut self.weights);
         values.set_real(vr::Y, y);
         values.set_real(vr::T, DEGC_PER_VOLT * y);
-        for (vr, &w) in (vr::FIRST_WEIGHT..).zip(&self.weights) {
+        for (vr, &w) in (vr::FIRST_WEIGHT..).zip(self.weights.at(&self.model.validity, &inputs)) {
             values.set_real(vr, w);
         }
     }
@@ -333,7 +333,7 @@ impl Model for NarmaxPlant {
             resources: resources.to_owned(),
             psi: InformationVector::zeros(model.lags()),
             free_responses: vec![0.0; shape.models],
-            weights: vec![0.0; shape.models],
+            weights: CachedWeights::new(shape.models),
             model,
             clock: SampleClock::new(SAMPLE_TIME, 0.0),
         })
@@ -362,10 +362,11 @@ impl Model for NarmaxPlant {
             }
         }
         self.model = MultipleModel::new(&locals, validity);
+        self.weights.invalidate();
         let inputs = Self::inputs(values);
         if values.boolean(vr::START_IN_EQUILIBRIUM) {
-            self.model.validity.validity_weights(&inputs, &mut self.weights);
-            let rest = Self::steady_state(&locals, &self.weights, &inputs).ok_or(NarmaxError::NoEquilibrium { u: inputs[0], v: inputs[1] })?;
+            let weights = self.weights.at(&self.model.validity, &inputs);
+            let rest = Self::steady_state(&locals, weights, &inputs).ok_or(NarmaxError::NoEquilibrium { u: inputs[0], v: inputs[1] })?;
             self.psi.fill(rest, &inputs);
         } else {
             self.psi.fill(0.0, &[0.0, 0.0]);
@@ -403,6 +404,7 @@ impl Model for NarmaxPlant {
         self.psi.values = reader.get_f64s(self.psi.values.len())?;
         let (locals, validity) = self.shape.read(values);
         self.model = MultipleModel::new(&locals, validity);
+        self.weights.invalidate();
         self.refresh_free_responses();
         Ok(())
     }

@@ -11,4 +11,4 @@ pub mod validity;
 pub use armax::{Armax, InformationVector, Lags, Regression};
 pub use multiple::MultipleModel;
 pub use poles::{roots, Complex};
-pub use validity::Validity;
+pub use validity::{CachedWeights, Validity};

@@ -62,6 +62,36 @@ impl Validity {
     }
 }
 
+/// The weights of the last operating point, recomputed only when the point changes (a
+/// sampled model evaluates the same point twice per step: for the step and for the
+/// outputs after it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CachedWeights {
+    point: [f64; 2],
+    weights: Vec<f64>,
+}
+
+impl CachedWeights {
+    pub fn new(regimes: usize) -> Self {
+        CachedWeights { point: [f64::NAN; 2], weights: vec![0.0; regimes] }
+    }
+
+    /// Forgets the cached point (call it when the validity functions change).
+    pub fn invalidate(&mut self) {
+        self.point = [f64::NAN; 2];
+    }
+
+    /// The weights of `validity` at `z`.
+    #[inline]
+    pub fn at(&mut self, validity: &Validity, z: &[f64; 2]) -> &[f64] {
+        if self.point != *z {
+            validity.validity_weights(z, &mut self.weights);
+            self.point = *z;
+        }
+        &self.weights
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -83,6 +113,20 @@ mod tests {
             assert!((w - e / total).abs() < 1e-15, "{w} against {}", e / total);
         }
         assert!((w[0] - 0.8979).abs() < 1e-4, "{w:?}");
+    }
+
+    #[test]
+    fn cached_weights_follow_the_point_and_the_validity() {
+        let (mut validity, mut cache) = (paper(), CachedWeights::new(4));
+        let mut fresh = [0.0; 4];
+        for z in [[0.3, 3.9], [0.3, 3.9], [1.7, 4.1]] {
+            validity.validity_weights(&z, &mut fresh);
+            assert_eq!(cache.at(&validity, &z), fresh);
+        }
+        validity.sigma = [0.2, 0.9];
+        cache.invalidate();
+        validity.validity_weights(&[1.7, 4.1], &mut fresh);
+        assert_eq!(cache.at(&validity, &[1.7, 4.1]), fresh);
     }
 
     #[test]
