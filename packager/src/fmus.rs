@@ -47,7 +47,7 @@ fn identified_narmax(identification: &Identification, root: &std::path::Path) ->
     let path = root.join(PAPER_NARMAX);
     let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     let paper = parse_config::<NarmaxPlant>(&text, PAPER_NARMAX)?;
-    to_json(&narmax_config(identification, &paper))
+    to_json(&narmax_config(identification, &paper)?)
 }
 
 fn identified_single(identification: &Identification, _root: &std::path::Path) -> Result<String, String> {

@@ -28,19 +28,19 @@ fn padded(x: &[f64], length: usize) -> Vec<f64> {
 }
 
 /// The NARMAX plant's parameter file: the better of local and global learning.
-pub fn narmax_config(identification: &Identification, paper: &NarmaxConfig) -> NarmaxConfig {
-    let (method, locals) = identification.best_local_models();
+pub fn narmax_config(identification: &Identification, paper: &NarmaxConfig) -> Result<NarmaxConfig, String> {
+    let (method, locals, validity) = identification.best_local_models().map_err(|e| e.to_string())?;
     let longest = |f: fn(&LocalModelConfig) -> usize| paper.models.iter().map(f).max().unwrap_or(0);
     let (na, nbu, nbv) = (longest(|m| m.a.len()), longest(|m| m.b_u.len()), longest(|m| m.b_v.len()));
-    let [sigma_u, sigma_v] = identification.validity().sigma;
+    let [sigma_u, sigma_v] = validity.sigma;
     let o = identification.orders;
-    NarmaxConfig {
+    Ok(NarmaxConfig {
         source: format!(
             "Identified on the heating plant (resources of HeatingPlant.fmu, 0.005 V sensor noise) by `cargo xtask identify`: \
              four local ARMAX models (na = {}, nb = {:?}, nk = {:?}, nc = {}) by {method}, sigma_u = {sigma_u:.3}, sigma_v = {sigma_v:.3} \
              from the validation grid; validation NRMSE {:.4} (single ARMAX: {:.4}).",
             o.na, o.nb, o.nk, o.nc,
-            identification.local_learning_errors.nrmse.min(identification.global_learning_errors.nrmse),
+            if method == "global learning" { identification.global_learning_errors.nrmse } else { identification.local_learning_errors.nrmse },
             identification.single_errors.nrmse,
         ),
         y_offset: identification.y_offset,
@@ -60,7 +60,7 @@ pub fn narmax_config(identification: &Identification, paper: &NarmaxConfig) -> N
                 intercept: model.intercept,
             })
             .collect(),
-    }
+    })
 }
 
 /// The identified single model as an ARMAX plant parameter file. Its intercept `c`

@@ -210,14 +210,26 @@ fn is_stable(c: &[f64]) -> bool {
     c.iter().all(|x| x.is_finite()) && multimodel::roots(c).iter().all(|root| root.norm() < 1.0)
 }
 
-/// Akaike's criterion of a fit: `N ln V + 2 p`.
-fn aic(fit: &Fit, parameters: usize) -> f64 {
-    fit.samples as f64 * fit.residual_variance.ln() + 2.0 * parameters as f64
+/// Akaike's criterion on the simulation error: `N ln V + 2 p`, with V the mean squared
+/// error of the model run free on the inputs (output error, not one-step prediction: with
+/// measurement noise and slow dynamics the one-step error barely sees the inputs, and
+/// its criterion drifts to the longest delay offered). Infinite for an unstable fit.
+fn simulation_aic(fit: &Fit, experiments: &[&Experiment], y_offset: f64, parameters: usize) -> f64 {
+    let (mut squares, mut samples) = (0.0, 0usize);
+    for data in experiments {
+        let simulated = crate::multiple::simulate_single(&fit.model, data, y_offset);
+        squares += data.y.iter().zip(&simulated).map(|(y, s)| (y - s).powi(2)).sum::<f64>();
+        samples += data.len();
+    }
+    let score = samples as f64 * (squares / samples as f64).ln() + 2.0 * parameters as f64;
+    if score.is_finite() { score } else { f64::INFINITY }
 }
 
-/// Chooses delays, then orders, by Akaike's criterion on ARX fits: first the delays
-/// `nk` (up to `max_delay`) with `na = nb = 2`, then `na` and `nb` (1 to `max_order`) at
-/// those delays. `nc` is kept from `noise_order`.
+/// Chooses delays, then orders, by Akaike's criterion on the simulation error of fits
+/// with the noise order `noise_order` (ELS; plain ARX is biased under measurement noise,
+/// and its bias moves the best delay). First each input's delay `nk` (up to
+/// `max_delay`, the other input's at 1) with `na = nb = 2`, then `na` and `nb` (1 to
+/// `max_order`) at those delays.
 pub fn select_orders(
     experiments: &[&Experiment],
     y_offset: f64,
@@ -225,25 +237,29 @@ pub fn select_orders(
     max_order: usize,
     noise_order: usize,
 ) -> Result<Orders, IdentificationError> {
-    let mut best: Option<(f64, Orders)> = None;
+    let mut best: Option<(f64, Orders)>;
     let consider = |orders: Orders, best: &mut Option<(f64, Orders)>| -> Result<(), IdentificationError> {
-        let fit = fit_arx(experiments, orders, y_offset, "order selection")?;
-        let score = aic(&fit, orders.parameters());
+        let fit = fit_armax(experiments, orders, y_offset, "order selection")?;
+        let score = simulation_aic(&fit, experiments, y_offset, orders.parameters());
         if best.is_none_or(|(b, _)| score < b) {
             *best = Some((score, orders));
         }
         Ok(())
     };
-    for nk_u in 0..=max_delay {
-        for nk_v in 0..=max_delay {
-            consider(Orders { na: 2, nb: [2, 2], nk: [nk_u, nk_v], nc: 0 }, &mut best)?;
+    let mut nk = [1, 1];
+    for input in 0..2 {
+        best = None;
+        for delay in 0..=max_delay {
+            let mut candidate = nk;
+            candidate[input] = delay;
+            consider(Orders { na: 2, nb: [2, 2], nk: candidate, nc: noise_order }, &mut best)?;
         }
+        nk = best.map(|(_, o)| o.nk).unwrap_or(nk);
     }
-    let nk = best.map(|(_, o)| o.nk).unwrap_or([1, 1]);
     best = None;
     for na in 1..=max_order {
         for nb in 1..=max_order {
-            consider(Orders { na, nb: [nb, nb], nk, nc: 0 }, &mut best)?;
+            consider(Orders { na, nb: [nb, nb], nk, nc: noise_order }, &mut best)?;
         }
     }
     let orders = best.map(|(_, o)| o).unwrap_or(Orders { na: 2, nb: [2, 2], nk, nc: 0 });

@@ -26,6 +26,8 @@ pub enum IdentificationError {
     TooFewSamples { what: String, samples: usize, parameters: usize, needed: usize },
     #[error("{what}: the regressors are linearly dependent (the data do not excite the model)")]
     RankDeficient { what: String },
+    #[error("neither local nor global learning gave four stable local models with a finite validation error")]
+    NoStableMultipleModel,
     #[error("regime {regime} ({description}) has no data")]
     EmptyRegime { regime: usize, description: String },
 }

@@ -25,6 +25,8 @@ pub struct Setting {
     /// The grid of widths searched (Fig. 7).
     pub sigma_u: Vec<f64>,
     pub sigma_v: Vec<f64>,
+    /// The coarser grid for global learning, which refits at every point.
+    pub global_sigmas: Vec<f64>,
 }
 
 /// 41 widths from 0.1 to 1.1 V.
@@ -42,6 +44,7 @@ impl Setting {
             orders: None,
             sigma_u: default_sigmas(),
             sigma_v: default_sigmas(),
+            global_sigmas: (2..=10).map(|i| 0.1 * i as f64).collect(),
         }
     }
 }
@@ -98,9 +101,12 @@ pub struct Identification {
     /// Each local model on its own regime's validation data (Table 2).
     pub local_errors: Vec<Errors>,
     pub centres: Vec<[f64; 2]>,
+    /// The sigma search of local learning (Fig. 7).
     pub grid: SigmaGrid,
-    /// Local models of global learning at the sigmas of the grid's best.
+    /// Local models of global learning, and the widths they were fitted for (the best of
+    /// the coarse grid on validation data).
     pub global: Vec<Armax>,
+    pub global_sigma: [f64; 2],
     pub single_errors: Errors,
     pub local_learning_errors: Errors,
     pub global_learning_errors: Errors,
@@ -110,18 +116,31 @@ pub struct Identification {
 }
 
 impl Identification {
-    /// The validity functions at the chosen widths.
-    pub fn validity(&self) -> Validity {
+    /// The validity functions of local learning at its best widths.
+    pub fn local_validity(&self) -> Validity {
         Validity { centres: self.centres.clone(), sigma: [self.grid.best.0, self.grid.best.1] }
     }
 
-    /// The better of local and global learning on validation data.
-    pub fn best_local_models(&self) -> (&'static str, Vec<Armax>) {
-        if self.global_learning_errors.nrmse < self.local_learning_errors.nrmse {
-            ("global learning", self.global.clone())
-        } else {
-            ("local learning", self.local.iter().map(|f| f.model.clone()).collect())
-        }
+    /// The validity functions of global learning.
+    pub fn global_validity(&self) -> Validity {
+        Validity { centres: self.centres.clone(), sigma: self.global_sigma }
+    }
+
+    /// The better of local and global learning on validation data, among the sets whose
+    /// every local model is stable (an FMU refuses an unstable one).
+    pub fn best_local_models(&self) -> Result<(&'static str, Vec<Armax>, Validity), IdentificationError> {
+        let local: Vec<Armax> = self.local.iter().map(|f| f.model.clone()).collect();
+        let stable = |models: &[Armax]| models.iter().all(|m| m.unstable_pole().is_none());
+        let candidates = [
+            ("local learning", local, self.local_learning_errors.nrmse, self.local_validity()),
+            ("global learning", self.global.clone(), self.global_learning_errors.nrmse, self.global_validity()),
+        ];
+        candidates
+            .into_iter()
+            .filter(|(_, models, nrmse, _)| stable(models) && nrmse.is_finite())
+            .min_by(|a, b| a.2.total_cmp(&b.2))
+            .map(|(method, models, _, validity)| (method, models, validity))
+            .ok_or(IdentificationError::NoStableMultipleModel)
     }
 }
 
@@ -130,7 +149,7 @@ pub fn identify(setting: &Setting, data: &Experiments) -> Result<Identification,
     let y_offset = setting.y_offset;
     let orders = match setting.orders {
         Some(orders) => orders,
-        None => select_orders(&[&data.estimation], y_offset, 8, 3, 2)?,
+        None => select_orders(&[&data.estimation], y_offset, 12, 3, 2)?,
     };
     let single = fit_armax(&[&data.estimation], orders, y_offset, "single model")?;
     let local = local_learning(&data.regimes, orders, y_offset)?;
@@ -145,10 +164,9 @@ pub fn identify(setting: &Setting, data: &Experiments) -> Result<Identification,
     let validity = Validity { centres: centres.clone(), sigma: [grid.best.0, grid.best.1] };
     let mut all: Vec<&Experiment> = vec![&data.estimation];
     all.extend(&data.regimes);
-    let global = global_learning(&all, orders, &validity, y_offset)?;
+    let (global, global_sigma, global_simulation) = global_sigma_search(&all, orders, &centres, &setting.global_sigmas, &data.validation, y_offset)?;
     let single_simulation = simulate_single(&single.model, &data.validation, y_offset);
     let multiple_simulation = simulate_multiple(&local_models, &validity, &data.validation, y_offset);
-    let global_simulation = simulate_multiple(&global, &validity, &data.validation, y_offset);
     let y = &data.validation.y;
     Ok(Identification {
         orders,
@@ -162,7 +180,33 @@ pub fn identify(setting: &Setting, data: &Experiments) -> Result<Identification,
         centres,
         grid,
         global,
+        global_sigma,
         single_simulation,
         multiple_simulation,
     })
+}
+
+/// Global learning at every pair of a coarse grid of widths; the pair whose fit simulates
+/// the validation data best, its models and that simulation.
+fn global_sigma_search(
+    experiments: &[&Experiment],
+    orders: Orders,
+    centres: &[[f64; 2]],
+    sigmas: &[f64],
+    validation: &Experiment,
+    y_offset: f64,
+) -> Result<(Vec<Armax>, [f64; 2], Vec<f64>), IdentificationError> {
+    let mut best: Option<(f64, Vec<Armax>, [f64; 2], Vec<f64>)> = None;
+    for &sigma_u in sigmas {
+        for &sigma_v in sigmas {
+            let validity = Validity { centres: centres.to_vec(), sigma: [sigma_u, sigma_v] };
+            let models = global_learning(experiments, orders, &validity, y_offset)?;
+            let simulated = simulate_multiple(&models, &validity, validation, y_offset);
+            let nrmse = paper_nrmse(&validation.y, &simulated);
+            if nrmse.is_finite() && best.as_ref().is_none_or(|b| nrmse < b.0) {
+                best = Some((nrmse, models, [sigma_u, sigma_v], simulated));
+            }
+        }
+    }
+    best.map(|(_, models, sigma, simulated)| (models, sigma, simulated)).ok_or(IdentificationError::NoStableMultipleModel)
 }
