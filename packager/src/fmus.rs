@@ -39,7 +39,8 @@ fn describe_model<M: Model>(config_text: &str, origin: &str) -> Result<ModelDesc
     describe::<M>(&config).map_err(|e| e.to_string())
 }
 
-fn to_json(value: &impl serde::Serialize) -> Result<String, String> {
+/// A parameter file's text.
+pub fn to_json(value: &impl serde::Serialize) -> Result<String, String> {
     serde_json::to_string_pretty(value).map(|text| text + "\n").map_err(|e| e.to_string())
 }
 

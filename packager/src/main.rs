@@ -3,6 +3,8 @@
 mod documentation;
 mod fmus;
 mod identified;
+mod identify;
+mod plots;
 mod package;
 mod test_suite;
 
@@ -31,6 +33,46 @@ enum Task {
         #[arg(long, default_value = "dist")]
         dist: PathBuf,
     },
+    /// Identify single and multiple models (the paper's sections 3.2 to 4): from
+    /// experiments generated on the heating plant, or from logs (CSV: time,u,v,y)
+    Identify {
+        /// Where to write the parameter files, the experiments, the report and its figures
+        #[arg(long, default_value = "dist/identification")]
+        out: PathBuf,
+        /// Heating-plant parameter file (JSON as in the HeatingPlant FMU's resources) to generate the experiments on
+        #[arg(long, conflicts_with = "estimation")]
+        plant: Option<PathBuf>,
+        /// Full-range estimation log (instead of generated experiments)
+        #[arg(long, requires_all = ["validation", "regime"])]
+        estimation: Option<PathBuf>,
+        /// Full-range validation log
+        #[arg(long, requires = "estimation")]
+        validation: Option<PathBuf>,
+        /// One log per regime, in the order of regimes 1 to 4 (give --regime four times)
+        #[arg(long, requires = "estimation")]
+        regime: Vec<PathBuf>,
+        /// Orders instead of the AIC choice: na,nb,nk_u,nk_v,nc
+        #[arg(long, value_parser = parse_orders)]
+        orders: Option<identification::Orders>,
+    },
+}
+
+fn parse_orders(text: &str) -> Result<identification::Orders, String> {
+    let numbers: Vec<usize> = text
+        .split(',')
+        .map(|n| n.trim().parse().map_err(|_| format!("{n:?} is not a whole number")))
+        .collect::<Result<_, _>>()?;
+    match numbers[..] {
+        [na, nb, nk_u, nk_v, nc] if nb > 0 => Ok(identification::Orders { na, nb: [nb, nb], nk: [nk_u, nk_v], nc }),
+        _ => Err("expected na,nb,nk_u,nk_v,nc with nb >= 1, say 2,2,4,6,2".to_owned()),
+    }
+}
+
+fn plant_from_file(file: &std::path::Path) -> Result<thermal_physics::PlantParameters, String> {
+    let text = std::fs::read_to_string(file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let config = fmu_runtime::parse_config::<thermo_models::HeatingPlant>(&text, &file.display().to_string())?;
+    config.plant.check().map_err(|e| format!("{}: {e}", file.display()))?;
+    Ok(config.plant)
 }
 
 fn main() -> ExitCode {
@@ -39,6 +81,16 @@ fn main() -> ExitCode {
     let result = match Cli::parse().task {
         Task::Package { dist } => package::package(&root, &absolute(dist)).map(|_| ()).map_err(|e| e.to_string()),
         Task::Test { dist } => test_suite::run_all(&root, &absolute(dist)).map_err(|e| e.to_string()),
+        Task::Identify { out, plant, estimation, validation, regime, orders } => {
+            let source = match (estimation, validation) {
+                (Some(estimation), Some(validation)) => Ok(identify::Source::Logs { estimation, validation, regimes: regime }),
+                _ => match plant {
+                    Some(file) => plant_from_file(&file).map(identify::Source::Plant),
+                    None => package::default_plant(&root).map(identify::Source::Plant).map_err(|e| e.to_string()),
+                },
+            };
+            source.and_then(|source| identify::run(&root, source, orders, &absolute(out)))
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -210,6 +210,13 @@ fn is_stable(c: &[f64]) -> bool {
     c.iter().all(|x| x.is_finite()) && multimodel::roots(c).iter().all(|root| root.norm() < 1.0)
 }
 
+/// The search of [`select_orders`] in the paper's setting: delays up to 12 samples (1.2 s),
+/// orders up to 3, and a noise model of order 2 (measurement noise on a second-order
+/// plant is ARMAX with C = A).
+pub const MAX_DELAY: usize = 12;
+pub const MAX_ORDER: usize = 3;
+pub const NOISE_ORDER: usize = 2;
+
 /// Akaike's criterion on the simulation error: `N ln V + 2 p`, with V the mean squared
 /// error of the model run free on the inputs (output error, not one-step prediction: with
 /// measurement noise and slow dynamics the one-step error barely sees the inputs, and

@@ -30,7 +30,7 @@ pub enum DataError {
     NotFinite { path: String, line: usize, column: String },
     #[error("{path}: time is not uniformly sampled: step {found} at line {line}, the first step was {expected}")]
     NonUniformTime { path: String, line: usize, found: f64, expected: f64 },
-    #[error("{path}: fewer than two samples")]
+    #[error("{path}: a single sample (a log needs none or at least two)")]
     TooShort { path: String },
 }
 
@@ -43,11 +43,6 @@ impl Experiment {
 
     pub fn is_empty(&self) -> bool {
         self.y.is_empty()
-    }
-
-    /// The sample time (the first step of `time`).
-    pub fn sample_time(&self) -> f64 {
-        self.time[1] - self.time[0]
     }
 
     /// Samples `range` of this experiment.
@@ -95,6 +90,9 @@ impl Experiment {
             }
         }
         let [time, u, v, y] = columns;
+        if time.is_empty() {
+            return Ok(Experiment::default());
+        }
         if time.len() < 2 {
             return Err(DataError::TooShort { path });
         }
@@ -148,6 +146,7 @@ mod tests {
         assert!(error_of("time,u,v,y\n0,1,4,NaN\n").contains("line 2, column y: the value is not finite"));
         assert!(error_of("time,u,v,y\n0,1,4,1\n0.1,1,4,1\n0.3,1,4,1\n").contains("not uniformly sampled"));
         assert!(error_of("time,u,v,y\n0,1,4\n").contains("3 fields, the header has 4"));
-        assert!(error_of("time,u,v,y\n0,1,4,1\n").contains("fewer than two samples"));
+        assert!(error_of("time,u,v,y\n0,1,4,1\n").contains("a single sample"));
+        assert!(Experiment::parse_csv("time,u,v,y\n", "header only").unwrap().is_empty());
     }
 }

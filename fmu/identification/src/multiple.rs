@@ -42,10 +42,11 @@ pub const PAPER_REGIMES: [Regime; 4] = [
     Regime { u: [1.0, 2.0], v: [4.0, 5.0] },
 ];
 
-/// Local learning: one model per regime, each on its own experiment.
+/// Local learning: one model per regime, each on its own experiment, with the given
+/// orders, or (`None`) orders chosen for each regime on its own data.
 pub fn local_learning(
     regime_data: &[Experiment],
-    orders: Orders,
+    orders: Option<Orders>,
     y_offset: f64,
 ) -> Result<Vec<Fit>, IdentificationError> {
     regime_data
@@ -56,6 +57,10 @@ pub fn local_learning(
             if data.is_empty() {
                 return Err(IdentificationError::EmptyRegime { regime: i + 1, description: regime.describe() });
             }
+            let orders = match orders {
+                Some(orders) => orders,
+                None => crate::arx::select_orders(&[data], y_offset, crate::arx::MAX_DELAY, crate::arx::MAX_ORDER, crate::arx::NOISE_ORDER)?,
+            };
             crate::arx::fit_armax(&[data], orders, y_offset, &format!("local model {}", i + 1))
         })
         .collect()

@@ -5,7 +5,7 @@
 use multimodel::{Armax, Validity};
 use thermal_physics::PlantParameters;
 
-use crate::arx::{fit_armax, select_orders, Fit, Orders};
+use crate::arx::{fit_armax, select_orders, Fit, Orders, MAX_DELAY, MAX_ORDER, NOISE_ORDER};
 use crate::data::Experiment;
 use crate::experiments::{random_experiment, FULL_RANGE};
 use crate::metrics::{fit_percent, paper_nrmse};
@@ -78,6 +78,21 @@ impl Experiments {
     }
 }
 
+impl Experiments {
+    /// Experiments from logs: each regime's log is split in halves, the first for local
+    /// learning, the second for its validation (Table 2).
+    pub fn from_logs(estimation: Experiment, validation: Experiment, regimes: Vec<Experiment>) -> Self {
+        let (regimes, regime_validation) = regimes
+            .into_iter()
+            .map(|log| {
+                let half = log.len() / 2;
+                (log.slice(0..half), log.slice(half..log.len()))
+            })
+            .unzip();
+        Experiments { estimation, regimes, validation, regime_validation }
+    }
+}
+
 /// The paper's NRMSE and the usual fit percent of one simulation.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Errors {
@@ -110,9 +125,10 @@ pub struct Identification {
     pub single_errors: Errors,
     pub local_learning_errors: Errors,
     pub global_learning_errors: Errors,
-    /// Simulations on the validation data (Fig. 8).
+    /// Simulations on the validation data (Fig. 8): single, local and global learning.
     pub single_simulation: Vec<f64>,
     pub multiple_simulation: Vec<f64>,
+    pub global_simulation: Vec<f64>,
 }
 
 impl Identification {
@@ -146,13 +162,26 @@ impl Identification {
 
 /// Identifies single and multiple models on the experiments.
 pub fn identify(setting: &Setting, data: &Experiments) -> Result<Identification, IdentificationError> {
+    identify_with_progress(setting, data, &mut |_| {})
+}
+
+/// [`identify`], announcing each stage to `progress` as it starts.
+pub fn identify_with_progress(
+    setting: &Setting,
+    data: &Experiments,
+    progress: &mut dyn FnMut(&'static str),
+) -> Result<Identification, IdentificationError> {
     let y_offset = setting.y_offset;
     let orders = match setting.orders {
         Some(orders) => orders,
-        None => select_orders(&[&data.estimation], y_offset, 12, 3, 2)?,
+        None => {
+            progress("choosing delays and orders (AIC)");
+            select_orders(&[&data.estimation], y_offset, MAX_DELAY, MAX_ORDER, NOISE_ORDER)?
+        }
     };
+    progress("fitting the single and the local models");
     let single = fit_armax(&[&data.estimation], orders, y_offset, "single model")?;
-    let local = local_learning(&data.regimes, orders, y_offset)?;
+    let local = local_learning(&data.regimes, setting.orders, y_offset)?;
     let local_models: Vec<Armax> = local.iter().map(|f| f.model.clone()).collect();
     let local_errors = local_models
         .iter()
@@ -160,10 +189,12 @@ pub fn identify(setting: &Setting, data: &Experiments) -> Result<Identification,
         .map(|(model, validation)| Errors::of(&validation.y, &simulate_single(model, validation, y_offset)))
         .collect();
     let centres: Vec<[f64; 2]> = PAPER_REGIMES.iter().map(|r| r.centre()).collect();
+    progress("searching sigma for local learning");
     let grid = sigma_grid(&local_models, &centres, &data.validation, y_offset, &setting.sigma_u, &setting.sigma_v);
     let validity = Validity { centres: centres.clone(), sigma: [grid.best.0, grid.best.1] };
     let mut all: Vec<&Experiment> = vec![&data.estimation];
     all.extend(&data.regimes);
+    progress("global learning on a grid of sigma");
     let (global, global_sigma, global_simulation) = global_sigma_search(&all, orders, &centres, &setting.global_sigmas, &data.validation, y_offset)?;
     let single_simulation = simulate_single(&single.model, &data.validation, y_offset);
     let multiple_simulation = simulate_multiple(&local_models, &validity, &data.validation, y_offset);
@@ -183,6 +214,7 @@ pub fn identify(setting: &Setting, data: &Experiments) -> Result<Identification,
         global_sigma,
         single_simulation,
         multiple_simulation,
+        global_simulation,
     })
 }
 

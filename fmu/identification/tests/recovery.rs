@@ -80,6 +80,7 @@ fn on_the_heating_plant_the_multiple_model_beats_the_single_one() {
     setting.orders = Some(Orders { na: 2, nb: [2, 2], nk: [4, 6], nc: 2 });
     setting.sigma_u = vec![0.2, 0.4, 0.6];
     setting.sigma_v = vec![0.2, 0.4, 0.6];
+    setting.global_sigmas = vec![0.4, 0.6];
     let data = Experiments::generate(&setting).unwrap();
     let found = identify(&setting, &data).unwrap();
     let best_multiple = found.local_learning_errors.nrmse.min(found.global_learning_errors.nrmse);

@@ -1,0 +1,187 @@
+//! `cargo xtask identify`: the paper's identification (sections 3.2 to 4) from logs or
+//! from experiments generated on the heating plant, writing the parameter files the
+//! NARMAX and ARMAX plant FMUs load, the experiments as CSV, and a report (Markdown
+//! with the paper's Tables 2, 3a, 3b and PNG figures of Fig. 3, 5, 7, 8 and the
+//! steady-state map).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use identification::experiments::steady_state_map;
+use identification::multiple::PAPER_REGIMES;
+use identification::pipeline::{identify_with_progress, Experiments, Identification, Setting};
+use identification::{Experiment, Orders};
+use indicatif::{ProgressBar, ProgressStyle};
+use thermal_physics::PlantParameters;
+
+use crate::fmus::to_json;
+use crate::identified::{narmax_config, single_config, PAPER_NARMAX};
+use crate::plots::{heat_maps, register_font, stacked, Panel};
+
+/// Where the data come from.
+pub enum Source {
+    /// Experiments generated on the heating plant with these parameters.
+    Plant(PlantParameters),
+    /// Logs: the full-range estimation and validation experiments, and one per regime.
+    Logs { estimation: PathBuf, validation: PathBuf, regimes: Vec<PathBuf> },
+}
+
+fn write(path: &Path, text: &str) -> Result<(), String> {
+    std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+fn read_log(path: &Path) -> Result<Experiment, String> {
+    Experiment::read_csv(path).map_err(|e| e.to_string())
+}
+
+/// Runs the identification and writes everything into `out`.
+pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> Result<(), String> {
+    let (plant, experiments) = match source {
+        Source::Plant(plant) => {
+            let setting = Setting::paper(plant.clone());
+            let experiments = Experiments::generate(&setting).map_err(|e| format!("heating plant: {e}"))?;
+            (Some(setting.plant), experiments)
+        }
+        Source::Logs { estimation, validation, regimes } => {
+            if regimes.len() != PAPER_REGIMES.len() {
+                return Err(format!("give one --regime log for each of the {} regimes, not {}", PAPER_REGIMES.len(), regimes.len()));
+            }
+            let regimes = regimes.iter().map(|p| read_log(p)).collect::<Result<Vec<_>, _>>()?;
+            (None, Experiments::from_logs(read_log(&estimation)?, read_log(&validation)?, regimes))
+        }
+    };
+    let setting = Setting { orders, ..Setting::paper(plant.clone().unwrap_or_default()) };
+    let spinner = ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} {msg} ({elapsed})").map_err(|e| e.to_string())?);
+    spinner.enable_steady_tick(Duration::from_millis(120));
+    let identification = identify_with_progress(&setting, &experiments, &mut |stage| spinner.set_message(stage)).map_err(|e| e.to_string());
+    spinner.finish_and_clear();
+    let identification = identification?;
+
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let paper_text = std::fs::read_to_string(root.join(PAPER_NARMAX)).map_err(|e| format!("{PAPER_NARMAX}: {e}"))?;
+    let paper = fmu_runtime::parse_config::<thermo_models::NarmaxPlant>(&paper_text, PAPER_NARMAX)?;
+    write(&out.join("narmax_plant.json"), &to_json(&narmax_config(&identification, &paper)?)?)?;
+    write(&out.join("identified_armax_plant.json"), &to_json(&single_config(&identification))?)?;
+    for (name, data) in [("estimation", &experiments.estimation), ("validation", &experiments.validation)]
+        .into_iter()
+        .chain(experiments.regimes.iter().enumerate().map(|(i, d)| (["regime1", "regime2", "regime3", "regime4"][i], d)))
+    {
+        write(&out.join(format!("{name}.csv")), &data.to_csv())?;
+    }
+    register_font()?;
+    figures(out, &experiments, &identification, plant.as_ref())?;
+    write(&out.join("report.md"), &report(&identification, plant.as_ref()))?;
+    println!("identification written to {}", out.display());
+    println!(
+        "validation NRMSE: single {:.4}, multiple (local learning) {:.4}, multiple (global learning) {:.4}",
+        identification.single_errors.nrmse, identification.local_learning_errors.nrmse, identification.global_learning_errors.nrmse
+    );
+    Ok(())
+}
+
+fn figures(out: &Path, data: &Experiments, found: &Identification, plant: Option<&PlantParameters>) -> Result<(), String> {
+    let e = &data.estimation;
+    stacked(&out.join("fig3_identification_data.png"), &e.time, "time (s)", &[
+        Panel { title: "Fig. 3: heater voltage u", y_label: "u (V)", curves: vec![("u", &e.u)] },
+        Panel { title: "fan voltage v", y_label: "v (V)", curves: vec![("v", &e.v)] },
+        Panel { title: "sensor output y", y_label: "y (V)", curves: vec![("y", &e.y)] },
+    ])?;
+    let v = &data.validation;
+    stacked(&out.join("fig8_validation.png"), &v.time, "time (s)", &[Panel {
+        title: "Fig. 8: validation data and the models run free on its inputs",
+        y_label: "y (V)",
+        curves: vec![
+            ("measured", &v.y),
+            ("single ARMAX", &found.single_simulation),
+            ("multiple, local learning", &found.multiple_simulation),
+            ("multiple, global learning", &found.global_simulation),
+        ],
+    }])?;
+    let grid = &found.grid;
+    heat_maps(
+        &out.join("fig7_nrmse_vs_sigma.png"),
+        &["Fig. 7: log10 NRMSE, local learning".to_owned()],
+        ("sigma_u (V)", "sigma_v (V)"),
+        &grid.sigma_u,
+        &grid.sigma_v,
+        &|_, i, j| grid.nrmse[i][j],
+        true,
+    )?;
+    let validity = found.local_validity();
+    let us: Vec<f64> = (0..=40).map(|i| 0.05 * i as f64).collect();
+    let vs: Vec<f64> = (0..=40).map(|i| 3.0 + 0.05 * i as f64).collect();
+    let titles: Vec<String> = (1..=4).map(|i| format!("Fig. 5: w{i}")).collect();
+    let weight = |panel: usize, i: usize, j: usize| {
+        let mut w = vec![0.0; validity.len()];
+        validity.validity_weights(&[us[i], vs[j]], &mut w);
+        w[panel]
+    };
+    heat_maps(&out.join("fig5_validity_functions.png"), &titles, ("u (V)", "v (V)"), &us, &vs, &weight, false)?;
+    if let Some(plant) = plant {
+        let us: Vec<f64> = (0..=20).map(|i| 0.1 * i as f64).collect();
+        let fans = [3.0, 3.5, 4.0, 4.5, 5.0];
+        let hold = 5.0 * plant.time_constant(3.0);
+        let map = steady_state_map(plant, &us, &fans, hold).map_err(|e| e.to_string())?;
+        let labels = ["v = 3.0 V", "v = 3.5 V", "v = 4.0 V", "v = 4.5 V", "v = 5.0 V"];
+        stacked(&out.join("steady_state_map.png"), &us, "u (V)", &[Panel {
+            title: "Steady-state map of the heating plant (step series, each held 5 time constants)",
+            y_label: "y (V)",
+            curves: labels.iter().zip(&map).map(|(l, ys)| (*l, ys.as_slice())).collect(),
+        }])?;
+    }
+    Ok(())
+}
+
+fn poles_text(model: &multimodel::Armax) -> String {
+    model.poles().iter().map(|p| if p.im.abs() < 1e-12 { format!("{:.4}", p.re) } else { format!("{:.4}{:+.4}i", p.re, p.im) }).collect::<Vec<_>>().join(", ")
+}
+
+fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
+    let mut md = String::new();
+    let o = found.orders;
+    let _ = writeln!(md, "# Identification report\n");
+    match plant {
+        Some(p) => {
+            let _ = writeln!(md, "Data: experiments generated on the heating plant (eq. 3.1), {} V sensor noise, 10,000 samples each at 0.1 s: a full-range estimation experiment (Fig. 3), one per regime, and separate validation experiments with other seeds. No error below is measured on data a fit has seen.\n", p.noise_std);
+        }
+        None => {
+            let _ = writeln!(md, "Data: the logs given; each regime log split in halves (first half fitted, second half for Table 2).\n");
+        }
+    }
+    let _ = writeln!(md, "Model structure (all models): na = {}, nb = {:?}, delays nk = {:?} samples, noise order nc = {} (ARMAX by extended least squares), with an intercept.\n", o.na, o.nb, o.nk, o.nc);
+    let _ = writeln!(md, "## Table 2: local models (local learning), each on its own regime's validation data\n");
+    let _ = writeln!(md, "| model | regime | NRMSE (eq. 3.3) | fit % | poles |\n|---|---|---|---|---|");
+    for (i, ((fit, errors), regime)) in found.local.iter().zip(&found.local_errors).zip(PAPER_REGIMES).enumerate() {
+        let _ = writeln!(md, "| {} | {} | {:.4} | {:.1} | {} |", i + 1, regime.describe(), errors.nrmse, errors.fit_percent, poles_text(&fit.model));
+    }
+    let _ = writeln!(md, "\nThe paper: 0.0801, 0.0973, 0.1006, 0.0253.\n");
+    let _ = writeln!(md, "## Table 3a: widths of the validity functions\n");
+    let _ = writeln!(md, "| | sigma_u | sigma_v |\n|---|---|---|");
+    let _ = writeln!(md, "| local learning, best of the 41 x 41 grid (Fig. 7) | {:.3} | {:.3} |", found.grid.best.0, found.grid.best.1);
+    let _ = writeln!(md, "| global learning, best of its coarse grid (refitted at each point) | {:.3} | {:.3} |", found.global_sigma[0], found.global_sigma[1]);
+    let _ = writeln!(md, "| the paper | 0.43 | 0.40 |\n");
+    let _ = writeln!(md, "## Table 3b: single and multiple models on the validation data\n");
+    let _ = writeln!(md, "| model | NRMSE (eq. 3.3) | fit % |\n|---|---|---|");
+    for (name, e) in [("single ARMAX", &found.single_errors), ("multiple, local learning", &found.local_learning_errors), ("multiple, global learning", &found.global_learning_errors)] {
+        let _ = writeln!(md, "| {name} | {:.4} | {:.1} |", e.nrmse, e.fit_percent);
+    }
+    let _ = writeln!(md, "\nThe paper: single 0.1453, multiple 0.0517. NRMSE (eq. 3.3) divides by the sum of y squared, so with the room-temperature offset in y it is several times smaller than 1 - fit/100.\n");
+    match found.best_local_models() {
+        Ok((method, _, validity)) => {
+            let _ = writeln!(md, "Shipped in NarmaxPlant.fmu: the set from {method}, sigma = ({:.3}, {:.3}).\n", validity.sigma[0], validity.sigma[1]);
+        }
+        Err(e) => {
+            let _ = writeln!(md, "No set can be shipped: {e}.\n");
+        }
+    }
+    let unstable: Vec<String> = found.local.iter().enumerate().filter_map(|(i, f)| f.model.unstable_pole().map(|p| format!("local model {} (pole modulus {:.4})", i + 1, p.norm()))).collect();
+    if !unstable.is_empty() {
+        let _ = writeln!(md, "Unstable local models from local learning: {}. An FMU refuses them.\n", unstable.join(", "));
+    }
+    let _ = writeln!(md, "## Figures\n\n![Fig. 3](fig3_identification_data.png)\n\n![Fig. 5](fig5_validity_functions.png)\n\n![Fig. 7](fig7_nrmse_vs_sigma.png)\n\n![Fig. 8](fig8_validation.png)\n");
+    if plant.is_some() {
+        let _ = writeln!(md, "![steady-state map](steady_state_map.png)");
+    }
+    md
+}
