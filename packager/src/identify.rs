@@ -185,3 +185,20 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
     }
     md
 }
+
+/// Prints the ARX identification of dryer.dat as Markdown.
+pub fn dryer(path: &Path) -> Result<(), String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let log = Experiment::parse_daisy_siso(&text, &path.display().to_string(), 0.08).map_err(|e| e.to_string())?;
+    let search = identification::Search { max_delay: 6, max_order: 3, noise_order: 0, inputs: 1 };
+    let found = identification::pipeline::identify_split(&log, search).map_err(|e| e.to_string())?;
+    let model = &found.fit.model;
+    let list = |x: &[f64]| x.iter().map(|c| format!("{c:.5}")).collect::<Vec<_>>().join(", ");
+    println!("dryer.dat: {} samples at 0.08 s; means removed from each half; ARX estimated on samples 1-{}, validated on {}-{}", log.len(), log.len() / 2, log.len() / 2 + 1, log.len());
+    println!("| orders (AIC on simulation error) | na = {}, nb = {}, delay nk = {} samples |", found.orders.na, found.orders.nb[0], found.orders.nk[0]);
+    println!("| A(q) coefficients a1.. | {} |", list(&model.a));
+    println!("| B(q) coefficients b0.. | {} |", list(&model.b[0]));
+    println!("| poles | {} |", poles_text(model));
+    println!("| validation (second half, run free) | fit {:.1} %, NRMSE (eq. 3.3) {:.4} |", found.validation.fit_percent, found.validation.nrmse);
+    Ok(())
+}

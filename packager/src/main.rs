@@ -55,6 +55,13 @@ enum Task {
         #[arg(long, value_parser = parse_orders)]
         orders: Option<identification::Orders>,
     },
+    /// ARX identification on DaISy's dryer.dat (a real PT326 air heater): estimated on the
+    /// first half, validated on the second; prints orders, delay, parameters, poles and fit
+    Dryer {
+        /// The folder holding dryer.dat (default: $THERMO_DATA_DIR, else ../shared/data beside the checkout)
+        #[arg(long)]
+        data: Option<PathBuf>,
+    },
 }
 
 fn parse_orders(text: &str) -> Result<identification::Orders, String> {
@@ -90,6 +97,12 @@ fn main() -> ExitCode {
                 },
             };
             source.and_then(|source| identify::run(&root, source, orders, &absolute(out)))
+        }
+        Task::Dryer { data } => {
+            let folder = data
+                .or_else(|| std::env::var_os("THERMO_DATA_DIR").map(PathBuf::from))
+                .unwrap_or_else(|| root.join("../shared/data"));
+            identify::dryer(&folder.join("dryer.dat"))
         }
     };
     match result {

@@ -210,12 +210,22 @@ fn is_stable(c: &[f64]) -> bool {
     c.iter().all(|x| x.is_finite()) && multimodel::roots(c).iter().all(|root| root.norm() < 1.0)
 }
 
-/// The search of [`select_orders`] in the paper's setting: delays up to 12 samples (1.2 s),
-/// orders up to 3, and a noise model of order 2 (measurement noise on a second-order
-/// plant is ARMAX with C = A).
-pub const MAX_DELAY: usize = 12;
-pub const MAX_ORDER: usize = 3;
-pub const NOISE_ORDER: usize = 2;
+/// What [`select_orders`] searches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Search {
+    pub max_delay: usize,
+    pub max_order: usize,
+    /// The noise order of every candidate (0: ARX).
+    pub noise_order: usize,
+    /// Inputs the model uses: 2 for (u, v), 1 for u alone (then `nb[1] = 0`).
+    pub inputs: usize,
+}
+
+impl Search {
+    /// The paper's setting: delays up to 12 samples (1.2 s), orders up to 3, and a noise
+    /// model of order 2 (measurement noise on a second-order plant is ARMAX with C = A).
+    pub const PAPER: Search = Search { max_delay: 12, max_order: 3, noise_order: 2, inputs: 2 };
+}
 
 /// Akaike's criterion on the simulation error: `N ln V + 2 p`, with V the mean squared
 /// error of the model run free on the inputs (output error, not one-step prediction: with
@@ -233,42 +243,40 @@ fn simulation_aic(fit: &Fit, experiments: &[&Experiment], y_offset: f64, paramet
 }
 
 /// Chooses delays, then orders, by Akaike's criterion on the simulation error of fits
-/// with the noise order `noise_order` (ELS; plain ARX is biased under measurement noise,
+/// with the noise order of `search` (ELS; plain ARX is biased under measurement noise,
 /// and its bias moves the best delay). First each input's delay `nk` (up to
 /// `max_delay`, the other input's at 1) with `na = nb = 2`, then `na` and `nb` (1 to
 /// `max_order`) at those delays.
-pub fn select_orders(
-    experiments: &[&Experiment],
-    y_offset: f64,
-    max_delay: usize,
-    max_order: usize,
-    noise_order: usize,
-) -> Result<Orders, IdentificationError> {
-    let mut best: Option<(f64, Orders)>;
-    let consider = |orders: Orders, best: &mut Option<(f64, Orders)>| -> Result<(), IdentificationError> {
+pub fn select_orders(experiments: &[&Experiment], y_offset: f64, search: Search) -> Result<Orders, IdentificationError> {
+    let structure = |na: usize, nb: usize, nk: [usize; 2]| {
+        let second = usize::from(search.inputs > 1);
+        Orders { na, nb: [nb, nb * second], nk: [nk[0], nk[1] * second], nc: search.noise_order }
+    };
+    let score = |orders: Orders| -> Result<f64, IdentificationError> {
         let fit = fit_armax(experiments, orders, y_offset, "order selection")?;
-        let score = simulation_aic(&fit, experiments, y_offset, orders.parameters());
-        if best.is_none_or(|(b, _)| score < b) {
-            *best = Some((score, orders));
+        Ok(simulation_aic(&fit, experiments, y_offset, orders.parameters()))
+    };
+    let best_of = |candidates: Vec<Orders>| -> Result<Orders, IdentificationError> {
+        let mut best: Option<(f64, Orders)> = None;
+        for orders in candidates {
+            let s = score(orders)?;
+            if best.is_none_or(|(b, _)| s < b) {
+                best = Some((s, orders));
+            }
         }
-        Ok(())
+        Ok(best.map(|(_, o)| o).unwrap_or(structure(2, 2, [1, 1])))
     };
     let mut nk = [1, 1];
-    for input in 0..2 {
-        best = None;
-        for delay in 0..=max_delay {
-            let mut candidate = nk;
-            candidate[input] = delay;
-            consider(Orders { na: 2, nb: [2, 2], nk: candidate, nc: noise_order }, &mut best)?;
-        }
-        nk = best.map(|(_, o)| o.nk).unwrap_or(nk);
+    for input in 0..search.inputs.min(2) {
+        let candidates = (0..=search.max_delay)
+            .map(|delay| {
+                let mut candidate = nk;
+                candidate[input] = delay;
+                structure(2, 2, candidate)
+            })
+            .collect();
+        nk = best_of(candidates)?.nk;
     }
-    best = None;
-    for na in 1..=max_order {
-        for nb in 1..=max_order {
-            consider(Orders { na, nb: [nb, nb], nk, nc: noise_order }, &mut best)?;
-        }
-    }
-    let orders = best.map(|(_, o)| o).unwrap_or(Orders { na: 2, nb: [2, 2], nk, nc: 0 });
-    Ok(Orders { nc: noise_order, ..orders })
+    let orders = (1..=search.max_order).flat_map(|na| (1..=search.max_order).map(move |nb| (na, nb)));
+    best_of(orders.map(|(na, nb)| structure(na, nb, nk)).collect())
 }

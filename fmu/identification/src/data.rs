@@ -106,6 +106,41 @@ impl Experiment {
         Ok(Experiment { time, u, v, y })
     }
 
+    /// Parses a DaISy single-input file: whitespace-separated columns `u y`, one sample a
+    /// line, sampled every `sample_time`; v is zero (the model then uses u alone).
+    pub fn parse_daisy_siso(text: &str, path: &str, sample_time: f64) -> Result<Experiment, DataError> {
+        let mut experiment = Experiment::default();
+        for (index, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            if fields.len() != 2 {
+                return Err(DataError::FieldCount { path: path.to_owned(), line: index + 1, found: fields.len(), expected: 2 });
+            }
+            let mut numbers = [0.0; 2];
+            for ((number, text), column) in numbers.iter_mut().zip(&fields).zip(["u", "y"]) {
+                *number = text.parse().ok().filter(|x: &f64| x.is_finite()).ok_or_else(|| DataError::NotANumber {
+                    path: path.to_owned(),
+                    line: index + 1,
+                    column: column.to_owned(),
+                    text: (*text).to_owned(),
+                })?;
+            }
+            experiment.time.push(experiment.len() as f64 * sample_time);
+            experiment.u.push(numbers[0]);
+            experiment.v.push(0.0);
+            experiment.y.push(numbers[1]);
+        }
+        Ok(experiment)
+    }
+
+    /// The same experiment with each signal's mean removed.
+    pub fn without_means(&self) -> Experiment {
+        let centred = |x: &[f64]| {
+            let mean = x.iter().sum::<f64>() / x.len().max(1) as f64;
+            x.iter().map(|v| v - mean).collect()
+        };
+        Experiment { time: self.time.clone(), u: centred(&self.u), v: centred(&self.v), y: centred(&self.y) }
+    }
+
     pub fn read_csv(path: &Path) -> Result<Experiment, DataError> {
         let name = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| DataError::Io { path: name.clone(), source })?;

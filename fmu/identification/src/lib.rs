@@ -15,7 +15,7 @@ pub mod metrics;
 pub mod multiple;
 pub mod pipeline;
 
-pub use arx::{fit_armax, fit_arx, select_orders, Orders};
+pub use arx::{fit_armax, fit_arx, select_orders, Orders, Search};
 pub use data::{DataError, Experiment};
 pub use metrics::{fit_percent, paper_nrmse};
 

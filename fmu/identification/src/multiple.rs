@@ -59,7 +59,7 @@ pub fn local_learning(
             }
             let orders = match orders {
                 Some(orders) => orders,
-                None => crate::arx::select_orders(&[data], y_offset, crate::arx::MAX_DELAY, crate::arx::MAX_ORDER, crate::arx::NOISE_ORDER)?,
+                None => crate::arx::select_orders(&[data], y_offset, crate::arx::Search::PAPER)?,
             };
             crate::arx::fit_armax(&[data], orders, y_offset, &format!("local model {}", i + 1))
         })

@@ -5,7 +5,7 @@
 use multimodel::{Armax, Validity};
 use thermal_physics::PlantParameters;
 
-use crate::arx::{fit_armax, select_orders, Fit, Orders, MAX_DELAY, MAX_ORDER, NOISE_ORDER};
+use crate::arx::{fit_armax, select_orders, Fit, Orders, Search};
 use crate::data::Experiment;
 use crate::experiments::{random_experiment, FULL_RANGE};
 use crate::metrics::{fit_percent, paper_nrmse};
@@ -176,7 +176,7 @@ pub fn identify_with_progress(
         Some(orders) => orders,
         None => {
             progress("choosing delays and orders (AIC)");
-            select_orders(&[&data.estimation], y_offset, MAX_DELAY, MAX_ORDER, NOISE_ORDER)?
+            select_orders(&[&data.estimation], y_offset, Search::PAPER)?
         }
     };
     progress("fitting the single and the local models");
@@ -241,4 +241,25 @@ fn global_sigma_search(
         }
     }
     best.map(|(_, models, sigma, simulated)| (models, sigma, simulated)).ok_or(IdentificationError::NoStableMultipleModel)
+}
+
+/// A single model identified on one log: estimated on its first half, validated on its
+/// second, each half with its means removed (the usual practice on DaISy's dryer.dat).
+#[derive(Debug, Clone)]
+pub struct SplitIdentification {
+    pub orders: Orders,
+    pub fit: Fit,
+    pub validation: Errors,
+    pub estimation: Experiment,
+    pub validation_data: Experiment,
+    pub simulated: Vec<f64>,
+}
+
+pub fn identify_split(log: &Experiment, search: Search) -> Result<SplitIdentification, IdentificationError> {
+    let half = log.len() / 2;
+    let (estimation, validation_data) = (log.slice(0..half).without_means(), log.slice(half..log.len()).without_means());
+    let orders = select_orders(&[&estimation], 0.0, search)?;
+    let fit = fit_armax(&[&estimation], orders, 0.0, "single model")?;
+    let simulated = simulate_single(&fit.model, &validation_data, 0.0);
+    Ok(SplitIdentification { orders, validation: Errors::of(&validation_data.y, &simulated), fit, estimation, validation_data, simulated })
 }

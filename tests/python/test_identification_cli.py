@@ -1,0 +1,50 @@
+"""`cargo xtask identify` on logs that numpy generated from a known ARX system: the single
+model it writes equals numpy's least-squares solution on the same regressors, and is close
+to the system that made the data."""
+
+import json
+import pathlib
+import subprocess
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def arx_log(path, n=3000, seed=5):
+    rng = np.random.default_rng(seed)
+    u, v = rng.uniform(0, 2, n), rng.uniform(3, 5, n)
+    e = 0.01 * rng.standard_normal(n)
+    y = np.full(n, 1.0)
+    for t in range(3, n):
+        y[t] = (1.5 * y[t - 1] - 0.7 * y[t - 2] + 0.5 * u[t - 1] + 0.3 * u[t - 2]
+                - 0.2 * v[t - 2] - 0.1 * v[t - 3] + 0.1 + e[t])
+    time = 0.1 * np.arange(n)
+    np.savetxt(path, np.column_stack([time, u, v, y]), delimiter=",", header="time,u,v,y", comments="", fmt="%.17g")
+    return u, v, y
+
+
+def numpy_arx(u, v, y, y_offset=1.0):
+    """Regressors [-y(t-1), -y(t-2), u(t-1), u(t-2), v(t-2), v(t-3), 1] for t >= 3."""
+    d = y - y_offset
+    t = np.arange(3, len(y))
+    phi = np.column_stack([-d[t - 1], -d[t - 2], u[t - 1], u[t - 2], v[t - 2], v[t - 3], np.ones(len(t))])
+    theta, *_ = np.linalg.lstsq(phi, d[t], rcond=None)
+    return theta
+
+
+def test_single_model_equals_numpy_least_squares(tmp_path):
+    log = tmp_path / "arx.csv"
+    u, v, y = arx_log(log)
+    out = tmp_path / "out"
+    regimes = sum([["--regime", str(log)] for _ in range(4)], [])
+    subprocess.run(["cargo", "xtask", "identify", "--out", str(out), "--estimation", str(log), "--validation", str(log),
+                    *regimes, "--orders", "2,2,1,2,0"], cwd=ROOT, check=True)
+    model = json.loads((out / "identified_armax_plant.json").read_text())
+    theta = numpy_arx(u, v, y)
+    found = np.array(model["a"] + model["b_u"][1:] + model["b_v"][2:])
+    np.testing.assert_allclose(found, theta[:6], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(found, [-1.5, 0.7, 0.5, 0.3, -0.2, -0.1], atol=0.02)
+    # The intercept is folded into the offset: y_offset' = 1 + c / A(1).
+    assert abs(model["y_offset"] - (1.0 + theta[6] / (1.0 + theta[0] + theta[1]))) < 1e-9
+    assert (out / "report.md").exists() and (out / "fig8_validation.png").stat().st_size > 1000
