@@ -137,6 +137,15 @@ fn poles_text(model: &multimodel::Armax) -> String {
     model.poles().iter().map(|p| if p.im.abs() < 1e-12 { format!("{:.4}", p.re) } else { format!("{:.4}{:+.4}i", p.re, p.im) }).collect::<Vec<_>>().join(", ")
 }
 
+/// `na`, and per input its delay and number of coefficients, read off the polynomials.
+fn structure(model: &multimodel::Armax) -> String {
+    let input = |b: &[f64]| {
+        let delay = b.iter().take_while(|&&x| x == 0.0).count();
+        format!("nk {delay}, nb {}", b.len() - delay)
+    };
+    format!("na {}; u: {}; v: {}", model.a.len(), input(&model.b[0]), input(&model.b[1]))
+}
+
 fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
     let mut md = String::new();
     let o = found.orders;
@@ -149,11 +158,11 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
             let _ = writeln!(md, "Data: the logs given; each regime log split in halves (first half fitted, second half for Table 2).\n");
         }
     }
-    let _ = writeln!(md, "Model structure (all models): na = {}, nb = {:?}, delays nk = {:?} samples, noise order nc = {} (ARMAX by extended least squares), with an intercept.\n", o.na, o.nb, o.nk, o.nc);
+    let _ = writeln!(md, "Structure of the single model and of the local models of global learning (chosen by AIC on the simulation error of the estimation data, unless given): na = {}, nb = {:?}, delays nk = {:?} samples, noise order nc = {} (ARMAX by extended least squares), with an intercept. Local learning chooses each local model's structure on its own regime's data (Table 2).\n", o.na, o.nb, o.nk, o.nc);
     let _ = writeln!(md, "## Table 2: local models (local learning), each on its own regime's validation data\n");
-    let _ = writeln!(md, "| model | regime | NRMSE (eq. 3.3) | fit % | poles |\n|---|---|---|---|---|");
+    let _ = writeln!(md, "| model | regime | structure | NRMSE (eq. 3.3) | fit % | poles |\n|---|---|---|---|---|---|");
     for (i, ((fit, errors), regime)) in found.local.iter().zip(&found.local_errors).zip(PAPER_REGIMES).enumerate() {
-        let _ = writeln!(md, "| {} | {} | {:.4} | {:.1} | {} |", i + 1, regime.describe(), errors.nrmse, errors.fit_percent, poles_text(&fit.model));
+        let _ = writeln!(md, "| {} | {} | {} | {:.4} | {:.1} | {} |", i + 1, regime.describe(), structure(&fit.model), errors.nrmse, errors.fit_percent, poles_text(&fit.model));
     }
     let _ = writeln!(md, "\nThe paper: 0.0801, 0.0973, 0.1006, 0.0253.\n");
     let _ = writeln!(md, "## Table 3a: widths of the validity functions\n");
