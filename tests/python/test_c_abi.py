@@ -238,3 +238,40 @@ def test_truncated_and_foreign_state_blobs_are_refused(fmu):
     fmu.lib.fmi2Reset(c)
     refused(fmu, fmu.lib.fmi2DeSerializeFMUstate(c, b"garbage" * 10, 70, C.byref(restored)), "not one of ours")
     fmu.lib.fmi2FreeInstance(c)
+
+
+BAD_PARAMETER_FILES = {
+    # FMU: (parameter file text, fragments the logged reason must contain)
+    "HeatingPlant": ('{"source": "x", "plant": {"heat_capacity": -5, "rho": 1.2, "c_p": 1005, "q_per_volt": 0.00083,'
+                     ' "v_stall": 1, "g": 25, "u_loss": 0.5, "q_fan": 1, "t0": 20, "t1": 25, "tau_u": 0.3,'
+                     ' "tau_v": 0.5, "tau_sensor": 2, "noise_std": 0, "seed": 1}}', ["C = -5", "must be positive"]),
+    "NarmaxPlant": ('{"source": "x", "y_offset": 1.0, "sigma_u": 0.4, "models": []}', ["missing field `sigma_v`"]),
+    "IdentifiedArmaxPlant": ('{"source": "x", "y_offset": 1.0, "a": [0.5], "b_u": [0.1], "b_v": [0.0], "extra": 1}',
+                             ["not a valid parameter file", "extra"]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_PARAMETER_FILES))
+def test_bad_parameter_files_make_instantiate_fail_with_a_reason(name, tmp_path):
+    from conftest import fmu_path
+    text, fragments = BAD_PARAMETER_FILES[name]
+    fmu = Fmu(fmu_path(name))
+    try:
+        (tmp_path / "parameters.json").write_text(text)
+        assert not fmu.instantiate(resources=tmp_path.as_uri())
+        assert all(f in fmu.log_text() for f in fragments), fmu.log_text()
+        (tmp_path / "parameters.json").write_text("{ not json")
+        assert not fmu.instantiate(resources=tmp_path.as_uri())
+        assert "not a valid parameter file" in fmu.log_text(), fmu.log_text()
+    finally:
+        fmu.close()
+
+
+def test_a_parameter_file_that_changes_the_interface_is_named_in_the_guid_refusal(narmax_fmu, tmp_path):
+    fmu = Fmu(narmax_fmu)
+    try:
+        (tmp_path / "parameters.json").write_text('{"source": "x", "y_offset": 1.0, "sigma_u": 0.4, "sigma_v": 0.4, "models": []}')
+        assert not fmu.instantiate(resources=tmp_path.as_uri())
+        assert "does not match" in fmu.log_text() and "parameters.json" in fmu.log_text(), fmu.log_text()
+    finally:
+        fmu.close()

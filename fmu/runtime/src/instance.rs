@@ -182,7 +182,7 @@ impl<M: Model> Instance<M> {
         let description = describe_table(&M::INFO, &variables).map_err(|e| e.to_string())?;
         if args.guid != description.guid {
             return Err(format!(
-                "GUID {:?} does not match this FMU's {:?}: the modelDescription.xml is not this binary's",
+                "GUID {:?} does not match this FMU's {:?}: the modelDescription.xml belongs to another build, or resources/parameters.json describes another interface",
                 args.guid, description.guid
             ));
         }
