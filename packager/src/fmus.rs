@@ -7,9 +7,9 @@
 use fmu_runtime::{describe, parse_config, Model};
 use identification::pipeline::Identification;
 use model_description::ModelDescription;
-use thermo_models::{ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, NarmaxPlant};
+use thermo_models::{ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, MultipleModelController, NarmaxPlant, PidController};
 
-use crate::identified::{narmax_config, single_config, PAPER_NARMAX};
+use crate::identified::{multiple_controller_config, narmax_config, pid_config, single_config, PAPER_CONTROLLERS, PAPER_NARMAX};
 
 /// Where an FMU's `resources/parameters.json` comes from.
 pub enum Parameters {
@@ -55,6 +55,14 @@ fn identified_single(identification: &Identification, _root: &std::path::Path) -
     to_json(&single_config(identification))
 }
 
+fn tuned_pid(identification: &Identification, _root: &std::path::Path) -> Result<String, String> {
+    to_json(&pid_config(identification))
+}
+
+fn tuned_multiple_controller(identification: &Identification, _root: &std::path::Path) -> Result<String, String> {
+    to_json(&multiple_controller_config(identification)?)
+}
+
 pub const FMUS: &[Fmu] = &[
     Fmu {
         package: "armax-plant-fmu",
@@ -83,5 +91,19 @@ pub const FMUS: &[Fmu] = &[
         parameters: Parameters::Identified(identified_single),
         extra_resources: &[],
         describe: describe_model::<IdentifiedArmaxPlant>,
+    },
+    Fmu {
+        package: "pid-controller-fmu",
+        lib_name: "pid_controller",
+        parameters: Parameters::Identified(tuned_pid),
+        extra_resources: &[],
+        describe: describe_model::<PidController>,
+    },
+    Fmu {
+        package: "multiple-model-controller-fmu",
+        lib_name: "multiple_model_controller",
+        parameters: Parameters::Identified(tuned_multiple_controller),
+        extra_resources: &[("paper.json", PAPER_CONTROLLERS)],
+        describe: describe_model::<MultipleModelController>,
     },
 ];

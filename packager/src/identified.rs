@@ -5,12 +5,19 @@
 
 use identification::pipeline::{identify, Experiments, Identification, Setting};
 use multimodel::Armax;
+use design::{tune_pid, StepSpec, Tuned};
+use multimodel::PidFilter;
 use thermo_models::armax_plant::ArmaxConfig;
+use thermo_models::controller::{ControllerConfig, LocalControllerConfig};
 use thermo_models::narmax_plant::{LocalModelConfig, NarmaxConfig};
 
 /// The paper's section 3.3 set, which the NARMAX FMU also ships; the identified set is
 /// padded to its shape too, so that either fits the FMU's interface.
 pub const PAPER_NARMAX: &str = "fmu/models/resources/narmax_paper.json";
+
+/// The paper's section 5 controllers D11, D12, D21, D22, which the multiple-model
+/// controller FMU ships as `paper.json`.
+pub const PAPER_CONTROLLERS: &str = "fmu/models/resources/controllers_paper.json";
 
 /// The heating plant's default parameters, as the FMU ships them.
 pub const HEATING_PLANT: &str = "fmu/models/resources/heating_plant.json";
@@ -80,4 +87,61 @@ pub fn single_config(identification: &Identification) -> ArmaxConfig {
         b_u: model.b[0].clone(),
         b_v: model.b[1].clone(),
     }
+}
+
+/// The operating point the single PID is tuned at: mid-range heater, nominal fan.
+pub const NOMINAL: [f64; 2] = [1.0, 4.0];
+
+fn tuned_local(name: String, centre: [f64; 2], tuned: &Tuned) -> LocalControllerConfig {
+    let filter = PidFilter::from_gains(tuned.kp, tuned.ki, tuned.kd, StepSpec::HEATER.sample_time);
+    LocalControllerConfig { name, u_c: centre[0], v_c: centre[1], a: filter.a, b: filter.b }
+}
+
+fn describe_tuning(tuned: &Tuned) -> String {
+    let m = tuned.measures;
+    format!(
+        "Kp = {:.4}, Ki = {:.4} 1/s, Kd = {:.4} s (overshoot {:.1} %, settling {:.1} s on the model)",
+        tuned.kp, tuned.ki, tuned.kd, m.overshoot_percent, m.settling_time
+    )
+}
+
+/// The single PID, tuned on the identified single ARMAX model at [`NOMINAL`].
+pub fn pid_config(identification: &Identification) -> ControllerConfig {
+    let spec = StepSpec::HEATER;
+    let tuned = tune_pid(&identification.single.model, NOMINAL, &spec);
+    ControllerConfig {
+        source: format!(
+            "Tuned by `cargo xtask package` on the single ARMAX model identified on the heating plant, at u = {}, v = {} V: \
+             Nelder-Mead on the IAE of a {} V setpoint step under {} % overshoot and {} s settling bounds (fmu/design). {}.",
+            NOMINAL[0], NOMINAL[1], spec.step, spec.max_overshoot_percent, spec.max_settling_time, describe_tuning(&tuned)
+        ),
+        u_min: spec.limits[0],
+        u_max: spec.limits[1],
+        u_start: 0.0,
+        sigma_u: 0.0,
+        sigma_v: 0.0,
+        controllers: vec![tuned_local("PID".to_owned(), NOMINAL, &tuned)],
+    }
+}
+
+/// The multiple-model controller: one PID tuned on each local model of the shipped NARMAX
+/// set at its regime's centre, blended with that set's validity functions.
+pub fn multiple_controller_config(identification: &Identification) -> Result<ControllerConfig, String> {
+    let spec = StepSpec::HEATER;
+    let (method, locals, validity) = identification.best_local_models().map_err(|e| e.to_string())?;
+    let tuned: Vec<Tuned> = locals.iter().zip(&validity.centres).map(|(model, &centre)| tune_pid(model, centre, &spec)).collect();
+    let details: Vec<String> = tuned.iter().enumerate().map(|(i, t)| format!("D{}: {}", i + 1, describe_tuning(t))).collect();
+    Ok(ControllerConfig {
+        source: format!(
+            "Tuned by `cargo xtask package` on each local model of the NARMAX plant ({method}) at its regime's centre, \
+             as the single PID: {}.",
+            details.join("; ")
+        ),
+        u_min: spec.limits[0],
+        u_max: spec.limits[1],
+        u_start: 0.0,
+        sigma_u: validity.sigma[0],
+        sigma_v: validity.sigma[1],
+        controllers: tuned.iter().zip(&validity.centres).enumerate().map(|(i, (t, &c))| tuned_local(format!("D{}", i + 1), c, t)).collect(),
+    })
 }

@@ -8,7 +8,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use integration_tests::{fmu_file, Instance, Library};
+use master::{fmu_file, Instance, Library};
 
 const BATCHES: usize = 201;
 const CYCLES_PER_BATCH: usize = 20_000;
@@ -21,8 +21,8 @@ fn main() {
 
 /// Every plant FMU has `u`, `v` at Real value references 0, 1 and `y`, `T` at 2, 3.
 fn measure(name: &str) {
-    let lib = Library::load(&fmu_file(name));
-    let mut instance = Instance::initialised(&lib, &[]);
+    let lib = Library::load(&fmu_file(name)).unwrap();
+    let mut instance = Instance::initialised(&lib);
     let (inputs, outputs) = ([0u32, 1], [2u32, 3]);
     let mut values = [0.0; 2];
     let mut t = 0.0;

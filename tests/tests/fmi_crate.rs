@@ -3,7 +3,7 @@
 use fmi::fmi2::import::Fmi2Import;
 use fmi::fmi2::instance::{CoSimulation, Common};
 use fmi::traits::FmiStatus;
-use integration_tests::fmu_file;
+use master::fmu_file;
 
 #[test]
 fn the_fmi_crate_loads_and_steps_the_armax_plant() {

@@ -1,7 +1,7 @@
 //! Several instances of one FMU in one process, each stepped on its own thread,
 //! do not interfere: each gives bit for bit what it gives alone.
 
-use integration_tests::{fmu_file, Instance, Library, OK};
+use master::{fmu_file, Instance, Library, OK};
 
 const U: u32 = 0;
 const V: u32 = 1;
@@ -9,7 +9,7 @@ const Y: u32 = 2;
 
 /// A run of 2000 steps with inputs that depend on the seed; returns y after every step.
 fn run(lib: &Library, seed: u64) -> Vec<f64> {
-    let mut instance = Instance::initialised(lib, &[]);
+    let mut instance = Instance::initialised(lib);
     let mut ys = Vec::with_capacity(2000);
     for k in 0..2000u64 {
         let phase = (k * (seed + 1)) as f64 * 0.01;
@@ -25,7 +25,7 @@ fn run(lib: &Library, seed: u64) -> Vec<f64> {
 
 #[test]
 fn instances_on_threads_do_not_interfere() {
-    let lib = Library::load(&fmu_file("ArmaxPlant"));
+    let lib = Library::load(&fmu_file("ArmaxPlant")).unwrap();
     let alone: Vec<Vec<f64>> = (0..4).map(|seed| run(&lib, seed)).collect();
     assert_ne!(alone[0], alone[1], "different inputs must give different outputs");
     let together: Vec<Vec<f64>> = std::thread::scope(|scope| {

@@ -3,10 +3,12 @@
 //! tests use this library to read the models' variable tables and configurations.
 
 pub mod armax_plant;
+pub mod controller;
 pub mod heating_plant;
 pub mod narmax_plant;
 
 pub use armax_plant::{ArmaxPlant, IdentifiedArmaxPlant};
+pub use controller::{MultipleModelController, PidController};
 pub use heating_plant::HeatingPlant;
 pub use narmax_plant::NarmaxPlant;
 

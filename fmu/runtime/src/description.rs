@@ -29,6 +29,7 @@ fn base_unit(name: &str) -> Option<BaseUnit> {
         "m3/(s.V)" => BaseUnit { kg: -1, m: 1, s: 2, a: 1, ..BaseUnit::default() },
         "W/V2" => si(-1, -2, 3, 2, 0),
         "1/V" => BaseUnit { kg: -1, m: -2, s: 3, a: 1, ..BaseUnit::default() },
+        "1/s" => si(0, 0, -1, 0, 0),
         _ => return None,
     })
 }

@@ -1,0 +1,9 @@
+//! Controller design on identified models, free of any FFI: the measures of a setpoint
+//! step ([`step_response`]) and the tuning of PID gains on a local model under overshoot
+//! and settling bounds ([`tuning`]), the modern equivalent of the paper's NCD blockset.
+
+pub mod step_response;
+pub mod tuning;
+
+pub use step_response::StepMeasures;
+pub use tuning::{tune_pid, StepSpec, Tuned};

@@ -1,0 +1,159 @@
+//! PID tuning on an identified local model: the gains `(Kp, Ki, Kd)` that minimise the
+//! integrated absolute error of a setpoint step, simulated in closed loop on the model
+//! around its operating point with the output saturated, under bounds on overshoot and
+//! settling time (penalised beyond them). The search is Nelder-Mead on the logarithms of
+//! the gains, from a fixed start, so the result is reproducible.
+
+use multimodel::{Armax, InformationVector, MultipleController, PidFilter, Validity};
+
+use crate::step_response::{measure, StepMeasures};
+
+/// The step a design is judged on.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct StepSpec {
+    /// Setpoint step (V of sensor output).
+    pub step: f64,
+    /// Simulated time after the step (s).
+    pub duration: f64,
+    pub max_overshoot_percent: f64,
+    pub max_settling_time: f64,
+    /// Output limits of the controller (V).
+    pub limits: [f64; 2],
+    pub sample_time: f64,
+}
+
+impl StepSpec {
+    /// Our design rule for the heater: +0.2 V (4 degC), 5 % overshoot, 40 s to settle.
+    pub const HEATER: StepSpec = StepSpec {
+        step: 0.2,
+        duration: 100.0,
+        max_overshoot_percent: 5.0,
+        max_settling_time: 40.0,
+        limits: [0.0, 2.0],
+        sample_time: 0.1,
+    };
+}
+
+/// A tuned controller and how its step looks on the model.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Tuned {
+    pub kp: f64,
+    pub ki: f64,
+    pub kd: f64,
+    pub measures: StepMeasures,
+}
+
+/// The closed-loop step response on `model` at rest at `operating = (u0, v0)`: the
+/// output (deviation units of the model) from the step on. A direct term `b_u0` of the
+/// model is applied with a one-sample computational delay (the controller needs y(k)).
+pub fn closed_loop_step(model: &Armax, operating: [f64; 2], filter: PidFilter, spec: &StepSpec) -> Vec<f64> {
+    let [u0, v0] = operating;
+    let regression = model.regression(&model.lags());
+    let mut psi = InformationVector::zeros(&model.lags());
+    let rest = model.steady_state(&[u0, v0]);
+    psi.fill(rest, &[u0, v0]);
+    let validity = Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] };
+    let mut controller = MultipleController::new(vec![filter], validity, spec.limits, u0);
+    let target = rest + spec.step;
+    let mut u = u0;
+    let samples = (spec.duration / spec.sample_time).round() as usize;
+    (0..samples)
+        .map(|_| {
+            let y = regression.output(&psi, &[u, v0]);
+            let e = target - y;
+            u = controller.output(e, &[1.0]).u;
+            controller.advance(e);
+            psi.shift(y, &[u, v0]);
+            y
+        })
+        .collect()
+}
+
+/// The design cost: IAE per unit step, plus penalties beyond the bounds; infinite for a
+/// response that diverges or never settles.
+fn cost(model: &Armax, operating: [f64; 2], gains: [f64; 3], spec: &StepSpec) -> (f64, StepMeasures) {
+    let filter = PidFilter::from_gains(gains[0], gains[1], gains[2], spec.sample_time);
+    let y = closed_loop_step(model, operating, filter, spec);
+    let rest = model.steady_state(&operating);
+    let m = measure(&y, rest, rest + spec.step, spec.sample_time);
+    let mut j = m.iae / spec.step.abs();
+    j += 2.0 * (m.overshoot_percent - spec.max_overshoot_percent).max(0.0);
+    j += if m.settling_time.is_nan() { 1e6 } else { 2.0 * (m.settling_time - spec.max_settling_time).max(0.0) };
+    (if j.is_finite() { j } else { f64::INFINITY }, m)
+}
+
+/// Nelder-Mead minimisation of `f` from `start` with initial steps `scale`.
+fn nelder_mead(f: &dyn Fn(&[f64; 3]) -> f64, start: [f64; 3], scale: f64, iterations: usize) -> [f64; 3] {
+    let mut simplex: Vec<([f64; 3], f64)> = (0..4)
+        .map(|i| {
+            let mut x = start;
+            if i > 0 {
+                x[i - 1] += scale;
+            }
+            (x, f(&x))
+        })
+        .collect();
+    let along = |a: &[f64; 3], b: &[f64; 3], t: f64| -> [f64; 3] { std::array::from_fn(|k| a[k] + t * (b[k] - a[k])) };
+    for _ in 0..iterations {
+        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let centroid: [f64; 3] = std::array::from_fn(|k| simplex[..3].iter().map(|(x, _)| x[k]).sum::<f64>() / 3.0);
+        let worst = simplex[3];
+        let reflected = along(&centroid, &worst.0, -1.0);
+        let fr = f(&reflected);
+        if fr < simplex[0].1 {
+            let expanded = along(&centroid, &worst.0, -2.0);
+            let fe = f(&expanded);
+            simplex[3] = if fe < fr { (expanded, fe) } else { (reflected, fr) };
+        } else if fr < simplex[2].1 {
+            simplex[3] = (reflected, fr);
+        } else {
+            let contracted = along(&centroid, &worst.0, 0.5);
+            let fc = f(&contracted);
+            if fc < worst.1 {
+                simplex[3] = (contracted, fc);
+            } else {
+                let best = simplex[0].0;
+                for vertex in simplex.iter_mut().skip(1) {
+                    vertex.0 = along(&best, &vertex.0, 0.5);
+                    vertex.1 = f(&vertex.0);
+                }
+            }
+        }
+    }
+    simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+    simplex[0].0
+}
+
+/// Tunes a PID with integral action on `model` at `operating` for `spec`.
+pub fn tune_pid(model: &Armax, operating: [f64; 2], spec: &StepSpec) -> Tuned {
+    let gains = |x: &[f64; 3]| [x[0].exp(), x[1].exp(), x[2].exp()];
+    let objective = |x: &[f64; 3]| cost(model, operating, gains(x), spec).0;
+    // Start: Kp = 1, Ki = 0.05 1/s, Kd = 0.1 s.
+    let best = gains(&nelder_mead(&objective, [0.0, 0.05f64.ln(), 0.1f64.ln()], 1.0, 300));
+    let (_, measures) = cost(model, operating, best, spec);
+    Tuned { kp: best[0], ki: best[1], kd: best[2], measures }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nelder_mead_finds_a_quadratic_minimum() {
+        let f = |x: &[f64; 3]| (x[0] - 1.0).powi(2) + 2.0 * (x[1] + 2.0).powi(2) + (x[2] - 0.5).powi(2);
+        let x = nelder_mead(&f, [0.0, 0.0, 0.0], 1.0, 300);
+        assert!((x[0] - 1.0).abs() < 1e-4 && (x[1] + 2.0).abs() < 1e-4 && (x[2] - 0.5).abs() < 1e-4, "{x:?}");
+    }
+
+    #[test]
+    fn a_tuned_loop_on_a_first_order_lag_meets_its_bounds() {
+        // y(k) = 0.98 y(k-1) + 0.02 u(k-1): gain 1, time constant about 5 s.
+        let model = Armax { a: vec![-0.98], b: vec![vec![0.0, 0.02], vec![0.0]], intercept: 0.0 };
+        let spec = StepSpec { limits: [0.0, 5.0], ..StepSpec::HEATER };
+        let tuned = tune_pid(&model, [1.0, 4.0], &spec);
+        let m = tuned.measures;
+        assert!(m.overshoot_percent <= 5.0 + 0.5 && m.settling_time <= 40.0, "{tuned:?}");
+        assert!(m.steady_state_error_percent.abs() < 1.0, "{tuned:?}");
+        assert!(tuned.ki > 0.0);
+    }
+}

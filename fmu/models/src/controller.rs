@@ -1,0 +1,466 @@
+//! The controller FMUs (seed paper, section 5): a single digital PID, and the
+//! multiple-model controller of Fig. 9 that blends N local PIDs by the validity functions
+//! of eq. 4.1, 4.2. Both are [`multimodel::MultipleController`]; the single PID is the case
+//! N = 1 without scheduling.
+//!
+//! Inputs `r` (setpoint, V), `y` (measurement, V) and, for the multiple model, `v` (fan
+//! voltage, V); outputs `u` (saturated into `[u_min, u_max]`), `e = r - y`, the blended
+//! output before saturation `u_unsaturated`, and the weights `w1..wN`.
+//!
+//! Scheduling: the weights of sample k are taken at `(u(k-1), v(k))`, the heater voltage
+//! applied over the last sample and the fan voltage measured now. `u(k)` itself cannot be
+//! used: it is what the weights compute (an algebraic loop), and the heater voltage in
+//! force is the plant's operating point along u.
+//!
+//! Parameters: `u_min`, `u_max`, `u_start` (the signal held before the start, where
+//! every filter starts at rest), each local filter's `a0, a1, a2, b1, b2` (`d<i>_a0` ...
+//! for the multiple model), and for the multiple model `sigma_u`, `sigma_v`, the centres
+//! `u_c<i>`, `v_c<i>` and `parameter_file` (a preset in `resources/`, as `paper.json`
+//! with the paper's D11, D12, D21, D22, or an absolute path, replacing all of them at
+//! initialisation). The single PID also has `Kp`, `Ki`, `Kd`, used instead of the filter
+//! coefficients when `use_gains` is set (mapped by the paper's formulas).
+
+use std::marker::PhantomData;
+use std::path::{Path, PathBuf};
+
+use fmu_runtime::{
+    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
+};
+use multimodel::{CachedWeights, FilterState, MultipleController, PidFilter, Validity};
+use serde::{Deserialize, Serialize};
+
+use crate::SAMPLE_TIME;
+
+/// One local controller of a parameter file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LocalControllerConfig {
+    /// A name for messages (the paper's D11 ... D22).
+    pub name: String,
+    /// The centre of its validity function (ignored by the single PID).
+    #[serde(default)]
+    pub u_c: f64,
+    #[serde(default)]
+    pub v_c: f64,
+    /// `[a0, a1, a2]`, `[b1, b2]` of eq. 5.1.
+    pub a: [f64; 3],
+    pub b: [f64; 2],
+}
+
+/// `resources/parameters.json` of a controller FMU, and any file `parameter_file` names.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// Where the parameters come from (shown in the FMU's documentation).
+    pub source: String,
+    pub u_min: f64,
+    pub u_max: f64,
+    #[serde(default)]
+    pub u_start: f64,
+    /// Widths of the validity functions (the multiple-model controller only).
+    #[serde(default)]
+    pub sigma_u: f64,
+    #[serde(default)]
+    pub sigma_v: f64,
+    pub controllers: Vec<LocalControllerConfig>,
+}
+
+/// What tells the two controller FMUs apart.
+pub trait ControllerKind: std::fmt::Debug + 'static {
+    const INFO: ModelInfo;
+    /// Whether it blends local controllers over `(u(k-1), v(k))`.
+    const SCHEDULED: bool;
+}
+
+#[derive(Debug)]
+pub struct Single;
+
+#[derive(Debug)]
+pub struct Multiple;
+
+impl ControllerKind for Single {
+    const INFO: ModelInfo = ModelInfo {
+        model_name: "PidController",
+        model_identifier: "pid_controller",
+        description: "Digital PID controller of eq. 5.1, D(z) = (a0 + a1 z^-1 + a2 z^-2) / (1 + b1 z^-1 + b2 z^-2), output saturated, unsaturated filter state, conditional-integration anti-windup; sample time 0.1 s",
+        sample_time: SAMPLE_TIME,
+        default_stop_time: 300.0,
+        can_handle_variable_communication_step_size: true,
+        single_instance: false,
+    };
+    const SCHEDULED: bool = false;
+}
+
+impl ControllerKind for Multiple {
+    const INFO: ModelInfo = ModelInfo {
+        model_name: "MultipleModelController",
+        model_identifier: "multiple_model_controller",
+        description: "Multiple-model controller (seed paper, Fig. 9): local digital PID controllers blended by Gaussian validity functions of (u(k-1), v(k)), then saturated; sample time 0.1 s",
+        ..Single::INFO
+    };
+    const SCHEDULED: bool = true;
+}
+
+/// The single PID FMU.
+pub type PidController = Controller<Single>;
+/// The multiple-model controller FMU.
+pub type MultipleModelController = Controller<Multiple>;
+
+/// Value references, laid out for a kind and a number of local controllers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Layout {
+    scheduled: bool,
+    locals: usize,
+}
+
+const R: u32 = 0;
+const Y: u32 = 1;
+/// Booleans and Strings.
+const USE_GAINS: u32 = 0;
+const PARAMETER_FILE: u32 = 0;
+
+impl Layout {
+    fn v(&self) -> u32 {
+        2
+    }
+    fn inputs(&self) -> u32 {
+        if self.scheduled { 3 } else { 2 }
+    }
+    fn u(&self) -> u32 {
+        self.inputs()
+    }
+    fn e(&self) -> u32 {
+        self.inputs() + 1
+    }
+    fn unsaturated(&self) -> u32 {
+        self.inputs() + 2
+    }
+    fn first_weight(&self) -> u32 {
+        self.inputs() + 3
+    }
+    fn weights(&self) -> u32 {
+        if self.scheduled { self.locals as u32 } else { 0 }
+    }
+    /// `u_min, u_max, u_start`, then `sigma_u, sigma_v` when scheduled, then per local
+    /// `[u_c, v_c,] a0, a1, a2, b1, b2`, then `Kp, Ki, Kd` for the single PID.
+    fn first_parameter(&self) -> u32 {
+        self.first_weight() + self.weights()
+    }
+
+    /// `(name, unit, description)` of every Real parameter, in value-reference order.
+    fn parameters(&self) -> Vec<(String, &'static str, String)> {
+        let mut list = vec![
+            ("u_min".to_owned(), "V", "Lower limit of the output u".to_owned()),
+            ("u_max".to_owned(), "V", "Upper limit of the output u".to_owned()),
+            ("u_start".to_owned(), "V", "Signal held before the start: every filter starts at rest there".to_owned()),
+        ];
+        if self.scheduled {
+            list.push(("sigma_u".to_owned(), "V", "Width of the validity functions along u(k-1)".to_owned()));
+            list.push(("sigma_v".to_owned(), "V", "Width of the validity functions along v(k)".to_owned()));
+        }
+        for n in 1..=self.locals {
+            let prefix = if self.scheduled { format!("d{n}_") } else { String::new() };
+            let of = if self.scheduled { format!("local controller {n}") } else { "the controller".to_owned() };
+            if self.scheduled {
+                list.push((format!("u_c{n}"), "V", format!("Centre of validity function {n} along u(k-1)")));
+                list.push((format!("v_c{n}"), "V", format!("Centre of validity function {n} along v(k)")));
+            }
+            for (name, meaning) in [("a0", "numerator, z^0"), ("a1", "numerator, z^-1"), ("a2", "numerator, z^-2"), ("b1", "denominator, z^-1"), ("b2", "denominator, z^-2")] {
+                list.push((format!("{prefix}{name}"), "1", format!("Eq. 5.1 coefficient of {of}: {meaning}")));
+            }
+        }
+        if !self.scheduled {
+            list.push(("Kp".to_owned(), "1", "Proportional gain (used when use_gains is set)".to_owned()));
+            list.push(("Ki".to_owned(), "1/s", "Integral gain (used when use_gains is set)".to_owned()));
+            list.push(("Kd".to_owned(), "s", "Derivative gain (used when use_gains is set)".to_owned()));
+        }
+        list
+    }
+
+    fn sigma(&self) -> u32 {
+        self.first_parameter() + 3
+    }
+
+    /// The first value reference of local `i`'s parameters.
+    fn local_start(&self, i: usize) -> u32 {
+        let per_local = if self.scheduled { 7 } else { 5 };
+        self.first_parameter() + 3 + if self.scheduled { 2 } else { 0 } + (i * per_local) as u32
+    }
+
+    fn gains(&self) -> u32 {
+        self.local_start(self.locals)
+    }
+
+    fn real_count(&self) -> usize {
+        (self.first_parameter() as usize) + self.parameters().len()
+    }
+
+    /// Writes a parameter set into the values.
+    fn write(&self, config: &ControllerConfig, values: &mut Values) {
+        let p = self.first_parameter();
+        values.set_real(p, config.u_min);
+        values.set_real(p + 1, config.u_max);
+        values.set_real(p + 2, config.u_start);
+        if self.scheduled {
+            values.set_real(self.sigma(), config.sigma_u);
+            values.set_real(self.sigma() + 1, config.sigma_v);
+        }
+        for (i, local) in config.controllers.iter().enumerate() {
+            let centre = if self.scheduled { vec![local.u_c, local.v_c] } else { vec![] };
+            let numbers = centre.into_iter().chain(local.a).chain(local.b);
+            for (vr, x) in (self.local_start(i)..).zip(numbers) {
+                values.set_real(vr, x);
+            }
+        }
+        if !self.scheduled {
+            if let Some(local) = config.controllers.first() {
+                let (kp, ki, kd) = gains_of(local.a, SAMPLE_TIME);
+                for (vr, x) in (self.gains()..).zip([kp, ki, kd]) {
+                    values.set_real(vr, x);
+                }
+            }
+        }
+    }
+
+    /// The controller the values describe.
+    fn read(&self, values: &Values) -> (Vec<PidFilter>, Validity, [f64; 2]) {
+        let p = self.first_parameter();
+        let limits = [values.real(p), values.real(p + 1)];
+        let mut filters = Vec::with_capacity(self.locals);
+        let mut centres = Vec::with_capacity(self.locals);
+        for i in 0..self.locals {
+            let mut vr = self.local_start(i);
+            if self.scheduled {
+                centres.push([values.real(vr), values.real(vr + 1)]);
+                vr += 2;
+            } else {
+                centres.push([0.0, 0.0]);
+            }
+            let x = |k: u32| values.real(vr + k);
+            filters.push(PidFilter { a: [x(0), x(1), x(2)], b: [x(3), x(4)] });
+        }
+        if !self.scheduled && values.boolean(USE_GAINS) {
+            let g = |k: u32| values.real(self.gains() + k);
+            filters[0] = PidFilter::from_gains(g(0), g(1), g(2), SAMPLE_TIME);
+        }
+        let sigma = if self.scheduled { [values.real(self.sigma()), values.real(self.sigma() + 1)] } else { [1.0, 1.0] };
+        (filters, Validity { centres, sigma }, limits)
+    }
+}
+
+/// The gains of the paper's form (`b = [-1, 0]`) from its coefficients: `Kd = a2 T`,
+/// `Ki T = a0 + a1 + a2`, `Kp = a0 - Ki T / 2 - Kd / T`.
+pub fn gains_of(a: [f64; 3], sample_time: f64) -> (f64, f64, f64) {
+    let kd = a[2] * sample_time;
+    let ki_t: f64 = a.iter().sum();
+    (a[0] - ki_t / 2.0 - kd / sample_time, ki_t / sample_time, kd)
+}
+
+/// Error found at initialisation.
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerError {
+    #[error("u_min = {u_min} must be below u_max = {u_max}")]
+    Limits { u_min: f64, u_max: f64 },
+    #[error("{name} = {value}: the width of the validity functions must be positive")]
+    Sigma { name: &'static str, value: f64 },
+    #[error("{name} = {value} is not a finite number")]
+    NotFinite { name: String, value: f64 },
+    #[error("parameter file {origin} has {found} local controllers, this FMU's interface has {expected}")]
+    Count { origin: String, found: usize, expected: usize },
+    #[error("parameter_file {path}: {reason}")]
+    File { path: String, reason: String },
+    #[error("the parameter file has no local controller")]
+    NoControllers,
+    #[error("a single PID has exactly one controller in its parameter file, not {0}")]
+    NotSingle(usize),
+}
+
+#[derive(Debug)]
+pub struct Controller<K: ControllerKind> {
+    kind: PhantomData<K>,
+    layout: Layout,
+    resources: PathBuf,
+    controller: MultipleController,
+    weights: CachedWeights,
+    /// The output applied over the last sample: the scheduling point along u.
+    u_previous: f64,
+    clock: SampleClock<3>,
+}
+
+impl<K: ControllerKind> Controller<K> {
+    fn inputs(&self, values: &Values) -> [f64; 3] {
+        let v = if K::SCHEDULED { values.real(self.layout.v()) } else { 0.0 };
+        [values.real(R), values.real(Y), v]
+    }
+
+    /// The output at the inputs `[r, y, v]` of the current sample.
+    #[inline]
+    fn control(controller: &mut MultipleController, weights: &mut CachedWeights, u_previous: f64, [r, y, v]: [f64; 3]) -> (f64, multimodel::ControlOutput) {
+        let e = r - y;
+        let w = weights.at(&controller.validity, &[u_previous, v]);
+        (e, controller.output(e, w))
+    }
+
+    fn write_outputs(&mut self, values: &mut Values) {
+        let inputs = self.clock.inputs_in_force(self.inputs(values));
+        let (e, out) = Self::control(&mut self.controller, &mut self.weights, self.u_previous, inputs);
+        values.set_real(self.layout.u(), out.u);
+        values.set_real(self.layout.e(), e);
+        values.set_real(self.layout.unsaturated(), out.unsaturated);
+        if K::SCHEDULED {
+            let w = self.weights.at(&self.controller.validity, &[self.u_previous, inputs[2]]);
+            for (vr, &w) in (self.layout.first_weight()..).zip(w) {
+                values.set_real(vr, w);
+            }
+        }
+    }
+
+    fn load_parameter_file(&self, values: &mut Values) -> Result<(), ControllerError> {
+        if !K::SCHEDULED {
+            return Ok(());
+        }
+        let name = values.string(PARAMETER_FILE).to_owned();
+        if name.is_empty() {
+            return Ok(());
+        }
+        let path = if Path::new(&name).is_absolute() { PathBuf::from(&name) } else { self.resources.join(&name) };
+        let file_error = |reason: String| ControllerError::File { path: path.display().to_string(), reason };
+        let text = std::fs::read_to_string(&path).map_err(|e| file_error(e.to_string()))?;
+        let config: ControllerConfig = serde_json::from_str(&text).map_err(|e| file_error(e.to_string()))?;
+        if config.controllers.len() != self.layout.locals {
+            return Err(ControllerError::Count { origin: path.display().to_string(), found: config.controllers.len(), expected: self.layout.locals });
+        }
+        self.layout.write(&config, values);
+        Ok(())
+    }
+
+    fn check(&self, values: &Values) -> Result<(), ControllerError> {
+        for ((name, _, _), vr) in self.layout.parameters().into_iter().zip(self.layout.first_parameter()..) {
+            if !values.real(vr).is_finite() {
+                return Err(ControllerError::NotFinite { name, value: values.real(vr) });
+            }
+        }
+        let p = self.layout.first_parameter();
+        let (u_min, u_max) = (values.real(p), values.real(p + 1));
+        if u_min >= u_max {
+            return Err(ControllerError::Limits { u_min, u_max });
+        }
+        if K::SCHEDULED {
+            for (name, vr) in [("sigma_u", self.layout.sigma()), ("sigma_v", self.layout.sigma() + 1)] {
+                if values.real(vr) <= 0.0 {
+                    return Err(ControllerError::Sigma { name, value: values.real(vr) });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl<K: ControllerKind> Model for Controller<K> {
+    const INFO: ModelInfo = K::INFO;
+
+    type Config = ControllerConfig;
+
+    fn variables(config: &ControllerConfig) -> Vec<Variable> {
+        let layout = Layout { scheduled: K::SCHEDULED, locals: config.controllers.len() };
+        let inputs: Vec<u32> = (0..layout.inputs()).collect();
+        let mut variables = vec![
+            Variable::real_input(R, "r", "V", 1.0, "Setpoint, in the unit of y"),
+            Variable::real_input(Y, "y", "V", 1.0, "Measured temperature sensor voltage"),
+        ];
+        if K::SCHEDULED {
+            variables.push(Variable::real_input(layout.v(), "v", "V", 4.0, "Measured fan voltage (scheduling variable)").range(3.0, 5.0));
+        }
+        variables.push(Variable::real_output(layout.u(), "u", "V", "Control signal (heater voltage), saturated into [u_min, u_max]").depends_on(&inputs));
+        variables.push(Variable::real_output(layout.e(), "e", "V", "Control error r - y").depends_on(&inputs[..2]));
+        variables.push(Variable::real_output(layout.unsaturated(), "u_unsaturated", "V", "Blended filter output before saturation (after anti-windup)").depends_on(&inputs));
+        for i in 0..layout.weights() {
+            let description = format!("Normalised weight of local controller {} at (u(k-1), v(k))", i + 1);
+            variables.push(Variable::real_output(layout.first_weight() + i, &format!("w{}", i + 1), "1", &description).depends_on(&[layout.v()]));
+        }
+        let mut values = Values { reals: vec![0.0; layout.real_count()], ..Values::default() };
+        layout.write(config, &mut values);
+        for ((name, unit, description), vr) in layout.parameters().into_iter().zip(layout.first_parameter()..) {
+            let parameter = Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
+            variables.push(if name.starts_with("sigma") { parameter.min(0.0) } else { parameter });
+        }
+        if K::SCHEDULED {
+            variables.push(Variable::string_parameter(PARAMETER_FILE, "parameter_file", "", "Replace every controller parameter at initialisation with this set: a file in resources/ (paper.json: the paper's D11..D22) or an absolute path; empty: the parameters as set"));
+        } else {
+            variables.push(Variable::boolean_parameter(USE_GAINS, "use_gains", false, "Use Kp, Ki, Kd (mapped by the paper's formulas) instead of a0..b2"));
+        }
+        variables
+    }
+
+    fn new(config: &ControllerConfig, resources: &Path) -> ModelResult<Self> {
+        if config.controllers.is_empty() {
+            return Err(ControllerError::NoControllers.into());
+        }
+        if !K::SCHEDULED && config.controllers.len() != 1 {
+            return Err(ControllerError::NotSingle(config.controllers.len()).into());
+        }
+        let layout = Layout { scheduled: K::SCHEDULED, locals: config.controllers.len() };
+        let mut values = Values { reals: vec![0.0; layout.real_count()], booleans: vec![false], ..Values::default() };
+        layout.write(config, &mut values);
+        let (filters, validity, limits) = layout.read(&values);
+        Ok(Controller {
+            kind: PhantomData,
+            layout,
+            resources: resources.to_owned(),
+            weights: CachedWeights::new(filters.len()),
+            controller: MultipleController::new(filters, validity, limits, config.u_start),
+            u_previous: config.u_start,
+            clock: SampleClock::new(SAMPLE_TIME, 0.0),
+        })
+    }
+
+    fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
+        self.load_parameter_file(values)?;
+        self.check(values)?;
+        let (filters, validity, limits) = self.layout.read(values);
+        let u_start = values.real(self.layout.first_parameter() + 2);
+        self.controller = MultipleController::new(filters, validity, limits, u_start);
+        self.weights.invalidate();
+        self.u_previous = u_start;
+        self.clock = SampleClock::new(SAMPLE_TIME, start_time);
+        self.write_outputs(values);
+        Ok(())
+    }
+
+    fn calculate_outputs(&mut self, values: &mut Values) {
+        self.write_outputs(values);
+    }
+
+    fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
+        let current = self.inputs(values);
+        let Controller { controller, weights, u_previous, clock, .. } = self;
+        clock.step(time + h, current, |&sampled| {
+            let (e, out) = Self::control(controller, weights, *u_previous, sampled);
+            controller.advance(e);
+            *u_previous = out.u;
+        });
+        self.write_outputs(values);
+        Ok(StepOutcome::Continue)
+    }
+
+    fn save_state(&self, writer: &mut StateWriter) {
+        self.clock.save(writer);
+        writer.put_f64(self.u_previous);
+        for state in &self.controller.states {
+            writer.put_f64s(&[state.e[0], state.e[1], state.x[0], state.x[1]]);
+        }
+    }
+
+    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+        self.clock.restore(reader)?;
+        self.u_previous = reader.get_f64()?;
+        let (filters, validity, limits) = self.layout.read(values);
+        self.controller = MultipleController::new(filters, validity, limits, 0.0);
+        for state in &mut self.controller.states {
+            let s = reader.get_f64s(4)?;
+            *state = FilterState { e: [s[0], s[1]], x: [s[2], s[3]] };
+        }
+        self.weights.invalidate();
+        Ok(())
+    }
+}
