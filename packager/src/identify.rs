@@ -17,7 +17,7 @@ use thermal_physics::PlantParameters;
 
 use crate::fmus::to_json;
 use crate::identified::{narmax_config, single_config, PAPER_NARMAX};
-use crate::plots::{heat_maps, register_font, stacked, Panel};
+use figures::{heat_maps, register_font, stacked, Panel};
 
 /// Where the data come from.
 pub enum Source {

@@ -4,7 +4,6 @@ mod documentation;
 mod fmus;
 mod identified;
 mod identify;
-mod plots;
 mod package;
 mod test_suite;
 

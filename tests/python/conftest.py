@@ -29,3 +29,13 @@ def narmax_fmu():
 @pytest.fixture(scope="session")
 def heating_fmu():
     return fmu_path("HeatingPlant")
+
+
+@pytest.fixture(scope="session")
+def pid_fmu():
+    return fmu_path("PidController")
+
+
+@pytest.fixture(scope="session")
+def mm_controller_fmu():
+    return fmu_path("MultipleModelController")

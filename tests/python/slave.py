@@ -6,7 +6,10 @@ from fmpy.fmi2 import FMU2Slave
 
 
 class Slave:
-    def __init__(self, fmu_file, booleans=None, start_u=0.0, start_v=4.0, reals=None, strings=None):
+    def __init__(self, fmu_file, booleans=None, start_u=0.0, start_v=4.0, reals=None, strings=None,
+                 set_inputs=True, initialise=True):
+        """A plant's inputs u, v get start_u, start_v unless set_inputs is false; without
+        initialise the slave stays in initialisation mode."""
         self.md = read_model_description(str(fmu_file))
         self.dir = extract(str(fmu_file))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
@@ -15,14 +18,16 @@ class Slave:
         self.fmu.instantiate()
         self.fmu.setupExperiment(startTime=0.0)
         self.fmu.enterInitializationMode()
-        self.set(u=start_u, v=start_v)
+        if set_inputs:
+            self.set(u=start_u, v=start_v)
         for name, value in (reals or {}).items():
             self.fmu.setReal([self.vr[name]], [value])
         for name, value in (booleans or {}).items():
             self.fmu.setBoolean([self.vr[name]], [value])
         for name, value in (strings or {}).items():
             self.fmu.setString([self.vr[name]], [value])
-        self.fmu.exitInitializationMode()
+        if initialise:
+            self.fmu.exitInitializationMode()
         self.t = 0.0
 
     def set(self, **values):

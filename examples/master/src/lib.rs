@@ -25,7 +25,7 @@ pub enum MasterError {
 pub fn dist() -> PathBuf {
     std::env::var_os("THERMO_DIST")
         .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../dist"))
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../dist"))
 }
 
 /// The path of a packaged FMU; panics with advice when it has not been built.

@@ -1,9 +1,12 @@
 //! Controller design on identified models, free of any FFI: the measures of a setpoint
 //! step ([`step_response`]) and the tuning of PID gains on a local model under overshoot
-//! and settling bounds ([`tuning`]), the modern equivalent of the paper's NCD blockset.
+//! and settling bounds ([`tuning`]), the modern equivalent of the paper's NCD blockset, and
+//! the closed-loop poles of a controller on a local model ([`stability`]).
 
+pub mod stability;
 pub mod step_response;
 pub mod tuning;
 
+pub use stability::closed_loop_poles;
 pub use step_response::StepMeasures;
 pub use tuning::{tune_pid, StepSpec, Tuned};

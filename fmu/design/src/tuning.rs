@@ -20,6 +20,8 @@ pub struct StepSpec {
     /// Output limits of the controller (V).
     pub limits: [f64; 2],
     pub sample_time: f64,
+    /// Weight of the control signal's total variation in the cost (s).
+    pub effort_weight: f64,
 }
 
 impl StepSpec {
@@ -31,6 +33,7 @@ impl StepSpec {
         max_settling_time: 40.0,
         limits: [0.0, 2.0],
         sample_time: 0.1,
+        effort_weight: 1.0,
     };
 }
 
@@ -44,9 +47,10 @@ pub struct Tuned {
 }
 
 /// The closed-loop step response on `model` at rest at `operating = (u0, v0)`: the
-/// output (deviation units of the model) from the step on. A direct term `b_u0` of the
-/// model is applied with a one-sample computational delay (the controller needs y(k)).
-pub fn closed_loop_step(model: &Armax, operating: [f64; 2], filter: PidFilter, spec: &StepSpec) -> Vec<f64> {
+/// output (deviation units of the model) and the control signal from the step on. A direct
+/// term `b_u0` of the model is applied with a one-sample computational delay (the
+/// controller needs y(k)).
+pub fn closed_loop_step(model: &Armax, operating: [f64; 2], filter: PidFilter, spec: &StepSpec) -> (Vec<f64>, Vec<f64>) {
     let [u0, v0] = operating;
     let regression = model.regression(&model.lags());
     let mut psi = InformationVector::zeros(&model.lags());
@@ -64,19 +68,22 @@ pub fn closed_loop_step(model: &Armax, operating: [f64; 2], filter: PidFilter, s
             u = controller.output(e, &[1.0]).u;
             controller.advance(e);
             psi.shift(y, &[u, v0]);
-            y
+            (y, u)
         })
-        .collect()
+        .unzip()
 }
 
-/// The design cost: IAE per unit step, plus penalties beyond the bounds; infinite for a
-/// response that diverges or never settles.
+/// The design cost: IAE per unit step, plus the control signal's total variation per unit
+/// step weighted by `effort_weight` (which keeps the gains robust to the model's errors:
+/// an oscillating u costs), plus penalties beyond the bounds; infinite for a response that
+/// diverges or never settles.
 fn cost(model: &Armax, operating: [f64; 2], gains: [f64; 3], spec: &StepSpec) -> (f64, StepMeasures) {
     let filter = PidFilter::from_gains(gains[0], gains[1], gains[2], spec.sample_time);
-    let y = closed_loop_step(model, operating, filter, spec);
+    let (y, u) = closed_loop_step(model, operating, filter, spec);
     let rest = model.steady_state(&operating);
     let m = measure(&y, rest, rest + spec.step, spec.sample_time);
-    let mut j = m.iae / spec.step.abs();
+    let variation: f64 = u.windows(2).map(|w| (w[1] - w[0]).abs()).sum();
+    let mut j = m.iae / spec.step.abs() + spec.effort_weight * variation / spec.step.abs();
     j += 2.0 * (m.overshoot_percent - spec.max_overshoot_percent).max(0.0);
     j += if m.settling_time.is_nan() { 1e6 } else { 2.0 * (m.settling_time - spec.max_settling_time).max(0.0) };
     (if j.is_finite() { j } else { f64::INFINITY }, m)

@@ -1,5 +1,6 @@
-//! The PNG figures of the identification report (the paper's Fig. 3, 5, 7, 8 and the
-//! steady-state map), drawn with plotters. Text needs a TrueType font: DejaVu Sans from
+//! PNG figures for the identification report (the paper's Fig. 3, 5, 7, 8 and the
+//! steady-state map) and the closed-loop example (Fig. 11), drawn with plotters. Text
+//! needs a TrueType font: DejaVu Sans from
 //! the system (Debian's fonts-dejavu-core), or the file named by `THERMO_FONT`.
 
 use std::path::Path;

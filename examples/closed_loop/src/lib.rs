@@ -1,0 +1,189 @@
+//! The paper's closed-loop experiment (section 5, Fig. 10 and 11), run on the packaged
+//! FMUs: the heating plant in the loop with the single PID or the multiple-model controller.
+//!
+//! Scenario [`PAPER`] (300 s, T = 0.1 s): setpoint 1.3 V (26 degC), then 1.7 V at 15 s,
+//! 1.5 V at 120 s and 2.0 V at 160 s; fan voltage 4.0 V with pulses to 4.8 V for 20 s at
+//! 35, 140 and 270 s. [`SETTLING`] holds the same setpoints 150 s each, without
+//! disturbance. Plant and controller start at rest with the heater at 0.8 V.
+//!
+//! Each communication step: read the plant's y(t); give the controller r(t), y(t), v(t)
+//! and read u(t) (the controller has direct feedthrough, the plant has none); give the
+//! plant u(t), v(t); step both from t to t + T.
+
+use std::path::Path;
+
+use design::step_response::{measure, StepMeasures};
+use master::{Instance, Library, MasterError, Start};
+
+pub const SAMPLE_TIME: f64 = 0.1;
+pub const FAN_NOMINAL: f64 = 4.0;
+pub const U_START: f64 = 0.8;
+
+/// A setpoint and disturbance schedule, and the windows its setpoint steps are measured over.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scenario {
+    pub name: &'static str,
+    pub steps: usize,
+    /// `(time, setpoint)`: each holds until the next.
+    pub setpoints: &'static [(f64, f64)],
+    /// `(start, length, fan voltage)` of each disturbance pulse.
+    pub pulses: &'static [(f64, f64, f64)],
+    /// The window of the step to `setpoints[i + 1]` (s); the steady-state error is the
+    /// mean error over its last [`STEADY_STATE_SPAN`].
+    pub windows: &'static [(f64, f64)],
+}
+
+/// The steady-state error is the mean error over the last seconds of each window.
+pub const STEADY_STATE_SPAN: f64 = 5.0;
+
+/// Fig. 10: each step is measured until the next event other than the first disturbance
+/// pulse, which the paper puts 20 s after the first step, so that window includes it.
+/// The second step has only 20 s before the next pulse: not enough for the heater to cool.
+pub const PAPER: Scenario = Scenario {
+    name: "fig10",
+    steps: 3000,
+    setpoints: &[(0.0, 1.3), (15.0, 1.7), (120.0, 1.5), (160.0, 2.0)],
+    pulses: &[(35.0, 20.0, 4.8), (140.0, 20.0, 4.8), (270.0, 20.0, 4.8)],
+    windows: &[(15.0, 120.0), (120.0, 140.0), (160.0, 270.0)],
+};
+
+/// The same setpoints, each held 150 s without disturbance: where the steady state is read.
+pub const SETTLING: Scenario = Scenario {
+    name: "settling",
+    steps: 6150,
+    setpoints: &[(0.0, 1.3), (15.0, 1.7), (165.0, 1.5), (315.0, 2.0)],
+    pulses: &[],
+    windows: &[(15.0, 165.0), (165.0, 315.0), (315.0, 615.0)],
+};
+
+impl Scenario {
+    fn time(k: usize) -> f64 {
+        k as f64 * SAMPLE_TIME + 1e-9
+    }
+
+    /// The setpoint at sample k.
+    pub fn setpoint(&self, k: usize) -> f64 {
+        let t = Self::time(k);
+        self.setpoints.iter().rev().find(|(start, _)| t >= *start).map_or(self.setpoints[0].1, |&(_, r)| r)
+    }
+
+    /// The fan voltage at sample k.
+    pub fn fan(&self, k: usize) -> f64 {
+        let t = Self::time(k);
+        self.pulses.iter().find(|&&(start, length, _)| t >= start && t < start + length).map_or(FAN_NOMINAL, |&(_, _, v)| v)
+    }
+}
+
+/// One controller configuration to run.
+#[derive(Debug, Clone, Copy)]
+pub struct Case {
+    pub name: &'static str,
+    /// `PidController` or `MultipleModelController`.
+    pub controller: &'static str,
+    /// A preset in the controller's resources, if not its default.
+    pub parameter_file: Option<&'static str>,
+}
+
+/// The cases of the experiment. The paper gives no coefficients for its single PID, so
+/// our tuned single PID is the baseline for both multiple-model presets.
+pub const CASES: [Case; 3] = [
+    Case { name: "single_pid", controller: "PidController", parameter_file: None },
+    Case { name: "multiple_model_tuned", controller: "MultipleModelController", parameter_file: None },
+    Case { name: "multiple_model_paper", controller: "MultipleModelController", parameter_file: Some("paper.json") },
+];
+
+/// What one run recorded at every sample.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Trace {
+    pub t: Vec<f64>,
+    pub r: Vec<f64>,
+    pub v: Vec<f64>,
+    pub y: Vec<f64>,
+    pub u: Vec<f64>,
+}
+
+impl Trace {
+    pub fn to_csv(&self) -> String {
+        let mut text = String::from("time,r,v,y,u\n");
+        for k in 0..self.t.len() {
+            text.push_str(&format!("{:.1},{},{},{},{}\n", self.t[k], self.r[k], self.v[k], self.y[k], self.u[k]));
+        }
+        text
+    }
+
+    /// The measures of the scenario's setpoint steps over its windows.
+    pub fn step_measures(&self, scenario: &Scenario) -> Vec<StepMeasures> {
+        let at = |time: f64| (time / SAMPLE_TIME).round() as usize;
+        scenario
+            .windows
+            .iter()
+            .enumerate()
+            .map(|(i, &(from, to))| {
+                let (r0, r1) = (scenario.setpoints[i].1, scenario.setpoints[i + 1].1);
+                let mut m = measure(&self.y[at(from)..at(to)], r0, r1, SAMPLE_TIME);
+                let tail = &self.y[at(to - STEADY_STATE_SPAN)..at(to)];
+                m.steady_state_error_percent = 100.0 * tail.iter().map(|y| r1 - y).sum::<f64>() / tail.len() as f64 / (r1 - r0).abs();
+                m
+            })
+            .collect()
+    }
+}
+
+/// The loaded FMUs of one case.
+pub struct Loop {
+    plant: Library,
+    controller: Library,
+    parameter_file: Option<&'static str>,
+}
+
+impl Loop {
+    pub fn load(dist: &Path, case: &Case) -> Result<Loop, MasterError> {
+        Ok(Loop {
+            plant: Library::load(&dist.join("HeatingPlant.fmu"))?,
+            controller: Library::load(&dist.join(format!("{}.fmu", case.controller)))?,
+            parameter_file: case.parameter_file,
+        })
+    }
+
+    /// Runs a scenario once.
+    pub fn run(&self, scenario: &Scenario) -> Result<Trace, MasterError> {
+        let (p, c) = (&self.plant, &self.controller);
+        let mut plant = Instance::with_parameters(p, "plant", 0.0, &[("u", Start::Real(U_START)), ("v", Start::Real(FAN_NOMINAL))])?;
+        let y_vr = [p.value_reference("Real", "y")?];
+        let plant_inputs = [p.value_reference("Real", "u")?, p.value_reference("Real", "v")?];
+        let mut y = [0.0];
+        plant.get(&y_vr, &mut y)?;
+        let scheduled = c.value_reference("Real", "v").is_ok();
+        let mut start = vec![("r", Start::Real(scenario.setpoint(0))), ("y", Start::Real(y[0])), ("u_start", Start::Real(U_START))];
+        if scheduled {
+            start.push(("v", Start::Real(FAN_NOMINAL)));
+        }
+        if let Some(file) = self.parameter_file {
+            start.push(("parameter_file", Start::String(file.to_owned())));
+        }
+        let mut controller = Instance::with_parameters(c, "controller", 0.0, &start)?;
+        let mut controller_inputs = vec![c.value_reference("Real", "r")?, c.value_reference("Real", "y")?];
+        if scheduled {
+            controller_inputs.push(c.value_reference("Real", "v")?);
+        }
+        let u_vr = [c.value_reference("Real", "u")?];
+        let mut trace = Trace::default();
+        let mut u = [0.0];
+        for k in 0..scenario.steps {
+            let t = k as f64 * SAMPLE_TIME;
+            let (r, v) = (scenario.setpoint(k), scenario.fan(k));
+            plant.get(&y_vr, &mut y)?;
+            controller.set(&controller_inputs, &[r, y[0], v][..controller_inputs.len()])?;
+            controller.get(&u_vr, &mut u)?;
+            plant.set(&plant_inputs, &[u[0], v])?;
+            controller.step(t, SAMPLE_TIME)?;
+            plant.step(t, SAMPLE_TIME)?;
+            trace.t.push(t);
+            trace.r.push(r);
+            trace.v.push(v);
+            trace.y.push(y[0]);
+            trace.u.push(u[0]);
+        }
+        Ok(trace)
+    }
+}

@@ -1,0 +1,77 @@
+//! `cargo run --release -p closed-loop`: the closed-loop experiment of Fig. 10 and 11 (and
+//! the settling scenario) for every case, writing `<scenario>_<case>.csv`,
+//! `<scenario>.png` (Fig. 11) and `table.md` into `--out`.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use closed_loop::{Loop, Scenario, Trace, CASES, PAPER, SETTLING};
+use figures::{register_font, stacked, Panel};
+
+#[derive(Parser)]
+#[command(about = "The paper's closed-loop experiment (Fig. 10, 11) on the packaged FMUs")]
+struct Cli {
+    /// Where the packaged FMUs are
+    #[arg(long, default_value = "dist")]
+    dist: PathBuf,
+    /// Where to write the CSV files, the figure and the table
+    #[arg(long, default_value = "dist/closed_loop")]
+    out: PathBuf,
+}
+
+fn table(scenario: &Scenario, traces: &[(&str, Trace)]) -> String {
+    let mut md = String::from("| controller | step (window) | overshoot % | rise time s | settling time s | steady-state error % | IAE V s | ISE V^2 s |\n|---|---|---|---|---|---|---|---|\n");
+    for (name, trace) in traces {
+        for (i, m) in trace.step_measures(scenario).iter().enumerate() {
+            let (from, to, window) = (scenario.setpoints[i].1, scenario.setpoints[i + 1].1, scenario.windows[i]);
+            let _ = writeln!(
+                md,
+                "| {name} | {from} -> {to} V ({} to {} s) | {:.1} | {:.1} | {:.1} | {:.2} | {:.3} | {:.4} |",
+                window.0, window.1, m.overshoot_percent, m.rise_time, m.settling_time, m.steady_state_error_percent, m.iae, m.ise
+            );
+        }
+    }
+    md
+}
+
+fn run(cli: &Cli) -> Result<(), String> {
+    std::fs::create_dir_all(&cli.out).map_err(|e| format!("{}: {e}", cli.out.display()))?;
+    register_font()?;
+    let mut tables = String::new();
+    for scenario in [&PAPER, &SETTLING] {
+        let mut traces = Vec::new();
+        for case in &CASES {
+            let trace = Loop::load(&cli.dist, case).and_then(|l| l.run(scenario)).map_err(|e| format!("{}: {e}", case.name))?;
+            let path = cli.out.join(format!("{}_{}.csv", scenario.name, case.name));
+            std::fs::write(&path, trace.to_csv()).map_err(|e| format!("{}: {e}", path.display()))?;
+            traces.push((case.name, trace));
+        }
+        let t = traces[0].1.t.clone();
+        let mut outputs: Vec<(&str, &[f64])> = traces.iter().map(|(n, tr)| (*n, tr.y.as_slice())).collect();
+        outputs.push(("setpoint r", &traces[0].1.r));
+        let inputs: Vec<(&str, &[f64])> = traces.iter().map(|(n, tr)| (*n, tr.u.as_slice())).collect();
+        let title = format!("closed-loop responses on the heating plant, scenario {}", scenario.name);
+        stacked(&cli.out.join(format!("{}.png", scenario.name)), &t, "time (s)", &[
+            Panel { title: &title, y_label: "y (V)", curves: outputs },
+            Panel { title: "control signal", y_label: "u (V)", curves: inputs },
+            Panel { title: "fan voltage (disturbance)", y_label: "v (V)", curves: vec![("v", &traces[0].1.v)] },
+        ])?;
+        tables.push_str(&format!("\n## Scenario {}\n\n{}", scenario.name, table(scenario, &traces)));
+    }
+    std::fs::write(cli.out.join("table.md"), &tables).map_err(|e| e.to_string())?;
+    print!("{tables}");
+    println!("written to {}", cli.out.display());
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(&Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,51 @@
+"""The closed-loop experiment of Fig. 10/11 in two masters: the fmpy script
+(examples/closed_loop.py) and the Rust master (examples/closed_loop) agree to 1e-9; with the
+tuned presets every setpoint is reached with a steady-state error under 1 % of the step;
+every shipped preset gives a stable loop."""
+
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import DIST, ROOT
+
+sys.path.insert(0, str(ROOT / "examples"))
+import closed_loop  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def rust_results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("closed_loop_rust")
+    subprocess.run(["cargo", "run", "--release", "--quiet", "-p", "closed-loop", "--", "--dist", str(DIST), "--out", str(out)],
+                   cwd=ROOT, check=True)
+    return out
+
+
+@pytest.mark.parametrize("scenario", sorted(closed_loop.SCENARIOS))
+@pytest.mark.parametrize("case, controller, preset", closed_loop.CASES)
+def test_fmpy_and_the_rust_master_agree(rust_results, scenario, case, controller, preset):
+    fmpy_columns = closed_loop.run(DIST, controller, preset, closed_loop.SCENARIOS[scenario])
+    rust_columns = np.loadtxt(rust_results / f"{scenario}_{case}.csv", delimiter=",", skiprows=1)
+    assert rust_columns.shape == fmpy_columns.shape
+    np.testing.assert_allclose(rust_columns, fmpy_columns, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("case, controller, preset", [c for c in closed_loop.CASES if c[2] is None])
+def test_tuned_presets_reach_every_setpoint(case, controller, preset):
+    scenario = closed_loop.SCENARIOS["settling"]
+    for (r0, r1, start, end), m in closed_loop.step_table(scenario, closed_loop.run(DIST, controller, preset, scenario)):
+        assert abs(m["steady_state_error"]) < 1.0, (case, r0, r1, m)
+
+
+@pytest.mark.parametrize("case, controller, preset", closed_loop.CASES)
+def test_every_shipped_preset_gives_a_stable_loop(case, controller, preset):
+    # Stable: at the end of each 150 s hold the output has come to rest (peak to peak over the
+    # last 20 s below 1 mV, 0.02 degC) and the control signal too.
+    scenario = closed_loop.SCENARIOS["settling"]
+    columns = closed_loop.run(DIST, controller, preset, scenario)
+    for _, end in scenario["windows"]:
+        tail = columns[int(round((end - 20.0) / closed_loop.T)):int(round(end / closed_loop.T))]
+        assert np.ptp(tail[:, 3]) < 1e-3 and np.ptp(tail[:, 4]) < 1e-2, (case, end, np.ptp(tail[:, 3]), np.ptp(tail[:, 4]))
