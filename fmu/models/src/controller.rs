@@ -23,6 +23,8 @@
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 
+use crate::parameter_set::{self, ParameterError};
+
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
@@ -261,14 +263,10 @@ pub fn gains_of(a: [f64; 3], sample_time: f64) -> (f64, f64, f64) {
 pub enum ControllerError {
     #[error("u_min = {u_min} must be below u_max = {u_max}")]
     Limits { u_min: f64, u_max: f64 },
-    #[error("{name} = {value}: the width of the validity functions must be positive")]
-    Sigma { name: &'static str, value: f64 },
-    #[error("{name} = {value} is not a finite number")]
-    NotFinite { name: String, value: f64 },
+    #[error(transparent)]
+    Parameter(#[from] ParameterError),
     #[error("parameter file {origin} has {found} local controllers, this FMU's interface has {expected}")]
     Count { origin: String, found: usize, expected: usize },
-    #[error("parameter_file {path}: {reason}")]
-    File { path: String, reason: String },
     #[error("the parameter file has no local controller")]
     NoControllers,
     #[error("a single PID has exactly one controller in its parameter file, not {0}")]
@@ -319,38 +317,23 @@ impl<K: ControllerKind> Controller<K> {
         if !K::SCHEDULED {
             return Ok(());
         }
-        let name = values.string(PARAMETER_FILE).to_owned();
-        if name.is_empty() {
+        let Some((config, path)) = parameter_set::read::<ControllerConfig>(&self.resources, values.string(PARAMETER_FILE))? else {
             return Ok(());
-        }
-        let path = if Path::new(&name).is_absolute() { PathBuf::from(&name) } else { self.resources.join(&name) };
-        let file_error = |reason: String| ControllerError::File { path: path.display().to_string(), reason };
-        let text = std::fs::read_to_string(&path).map_err(|e| file_error(e.to_string()))?;
-        let config: ControllerConfig = serde_json::from_str(&text).map_err(|e| file_error(e.to_string()))?;
+        };
         if config.controllers.len() != self.layout.locals {
-            return Err(ControllerError::Count { origin: path.display().to_string(), found: config.controllers.len(), expected: self.layout.locals });
+            return Err(ControllerError::Count { origin: path, found: config.controllers.len(), expected: self.layout.locals });
         }
         self.layout.write(&config, values);
         Ok(())
     }
 
     fn check(&self, values: &Values) -> Result<(), ControllerError> {
-        for ((name, _, _), vr) in self.layout.parameters().into_iter().zip(self.layout.first_parameter()..) {
-            if !values.real(vr).is_finite() {
-                return Err(ControllerError::NotFinite { name, value: values.real(vr) });
-            }
-        }
+        let names = self.layout.parameters();
+        parameter_set::check(values, self.layout.first_parameter(), names.iter().map(|(name, _, _)| name.as_str()))?;
         let p = self.layout.first_parameter();
         let (u_min, u_max) = (values.real(p), values.real(p + 1));
         if u_min >= u_max {
             return Err(ControllerError::Limits { u_min, u_max });
-        }
-        if K::SCHEDULED {
-            for (name, vr) in [("sigma_u", self.layout.sigma()), ("sigma_v", self.layout.sigma() + 1)] {
-                if values.real(vr) <= 0.0 {
-                    return Err(ControllerError::Sigma { name, value: values.real(vr) });
-                }
-            }
         }
         Ok(())
     }

@@ -6,6 +6,7 @@ pub mod armax_plant;
 pub mod controller;
 pub mod heating_plant;
 pub mod narmax_plant;
+mod parameter_set;
 
 pub use armax_plant::{ArmaxPlant, IdentifiedArmaxPlant};
 pub use controller::{MultipleModelController, PidController};

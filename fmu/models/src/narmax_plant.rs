@@ -18,6 +18,8 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::parameter_set::{self, ParameterError};
+
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
@@ -192,14 +194,10 @@ impl Shape {
 pub enum NarmaxError {
     #[error("local model {index} ({name}) is unstable: pole {pole} has modulus {modulus:.4} >= 1 (set allow_unstable to simulate it anyway)")]
     Unstable { index: usize, name: String, pole: String, modulus: f64 },
-    #[error("{name} = {value}: the width of the validity functions must be positive")]
-    Sigma { name: &'static str, value: f64 },
-    #[error("{name} = {value} is not a finite number")]
-    NotFinite { name: String, value: f64 },
+    #[error(transparent)]
+    Parameter(#[from] ParameterError),
     #[error("parameter file {origin} has {found}, this FMU's interface has {expected} (models, na / nbu / nbv)")]
     Shape { origin: String, found: String, expected: String },
-    #[error("parameter_file {path}: {reason}")]
-    File { path: String, reason: String },
     #[error("the parameter file has no local models")]
     NoModels,
     #[error("at rest under u = {u}, v = {v} the blended model has no equilibrium (1 + sum w_i A_i(1) = 0)")]
@@ -251,15 +249,10 @@ impl NarmaxPlant {
 
     /// Loads the set `parameter_file` names, if any, into the values (and its model names).
     fn load_parameter_file(&mut self, values: &mut Values) -> Result<(), NarmaxError> {
-        let name = values.string(vr::PARAMETER_FILE).to_owned();
-        if name.is_empty() {
+        let Some((config, path)) = parameter_set::read::<NarmaxConfig>(&self.resources, values.string(vr::PARAMETER_FILE))? else {
             return Ok(());
-        }
-        let path = if Path::new(&name).is_absolute() { PathBuf::from(&name) } else { self.resources.join(&name) };
-        let file_error = |reason: String| NarmaxError::File { path: path.display().to_string(), reason };
-        let text = std::fs::read_to_string(&path).map_err(|e| file_error(e.to_string()))?;
-        let config: NarmaxConfig = serde_json::from_str(&text).map_err(|e| file_error(e.to_string()))?;
-        self.shape.check(&config, &path.display().to_string())?;
+        };
+        self.shape.check(&config, &path)?;
         self.shape.write(&config, values);
         self.names = config.models.iter().map(|m| m.name.clone()).collect();
         Ok(())
@@ -342,16 +335,8 @@ impl Model for NarmaxPlant {
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
         self.names = self.shipped_names.clone();
         self.load_parameter_file(values)?;
-        for ((name, _, _), vr) in self.shape.parameters().into_iter().zip(self.shape.y_offset()..) {
-            if !values.real(vr).is_finite() {
-                return Err(NarmaxError::NotFinite { name, value: values.real(vr) }.into());
-            }
-        }
-        for (name, vr) in [("sigma_u", self.shape.sigma_u()), ("sigma_v", self.shape.sigma_v())] {
-            if values.real(vr) <= 0.0 {
-                return Err(NarmaxError::Sigma { name, value: values.real(vr) }.into());
-            }
-        }
+        let names = self.shape.parameters();
+        parameter_set::check(values, self.shape.y_offset(), names.iter().map(|(name, _, _)| name.as_str())).map_err(NarmaxError::from)?;
         let (locals, validity) = self.shape.read(values);
         if !values.boolean(vr::ALLOW_UNSTABLE) {
             for (index, (local, name)) in locals.iter().zip(&self.names).enumerate() {
