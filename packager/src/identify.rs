@@ -63,7 +63,7 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
     let paper = fmu_runtime::parse_config::<thermo_models::NarmaxPlant>(&paper_text, PAPER_NARMAX)?;
     write(&out.join("narmax_plant.json"), &to_json(&narmax_config(&identification, &paper)?)?)?;
     write(&out.join("identified_armax_plant.json"), &to_json(&single_config(&identification))?)?;
-    for (name, data) in [("estimation", &experiments.estimation), ("validation", &experiments.validation)]
+    for (name, data) in [("estimation", &experiments.estimation), ("selection", &experiments.selection), ("validation", &experiments.validation)]
         .into_iter()
         .chain(experiments.regimes.iter().enumerate().map(|(i, d)| (["regime1", "regime2", "regime3", "regime4"][i], d)))
     {
@@ -152,10 +152,10 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
     let _ = writeln!(md, "# Identification report\n");
     match plant {
         Some(p) => {
-            let _ = writeln!(md, "Data: experiments generated on the heating plant (eq. 3.1), {} V sensor noise, 10,000 samples each at 0.1 s: a full-range estimation experiment (Fig. 3), one per regime, and separate validation experiments with other seeds. No error below is measured on data a fit has seen.\n", p.noise_std);
+            let _ = writeln!(md, "Data: experiments generated on the heating plant (eq. 3.1), {} V sensor noise, 10,000 samples each at 0.1 s: a full-range estimation experiment (Fig. 3), one per regime, a full-range selection experiment on which the widths of the validity functions and the choice between local and global learning are made (Fig. 7), and separate validation experiments with other seeds. No error below is measured on data a fit or a choice has seen.\n", p.noise_std);
         }
         None => {
-            let _ = writeln!(md, "Data: the logs given; each regime log split in halves (first half fitted, second half for Table 2).\n");
+            let _ = writeln!(md, "Data: the logs given; each regime log split in halves (first half fitted, second half for Table 2), and the validation log too (first half for choosing the widths, second half for the errors).\n");
         }
     }
     let _ = writeln!(md, "Structure of the single model and of the local models of global learning (chosen by AIC on the simulation error of the estimation data, unless given): na = {}, nb = {:?}, delays nk = {:?} samples, noise order nc = {} (ARMAX by extended least squares), with an intercept. Local learning chooses each local model's structure on its own regime's data (Table 2).\n", o.na, o.nb, o.nk, o.nc);

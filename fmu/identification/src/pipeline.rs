@@ -1,6 +1,7 @@
 //! The paper's identification (sections 3.2 to 4) end to end on the heating plant:
 //! experiments, orders, the single model, local models by local and by global learning,
-//! the sigma search, and every error on validation data that no fit has seen.
+//! the sigma search on selection data, and every error on validation data that no fit
+//! and no choice has seen.
 
 use multimodel::{Armax, Validity};
 use thermal_physics::PlantParameters;
@@ -56,7 +57,9 @@ pub struct Experiments {
     pub estimation: Experiment,
     /// One per regime, for local learning.
     pub regimes: Vec<Experiment>,
-    /// Full-range validation data (Fig. 8).
+    /// Full-range data the widths of the validity functions are chosen on (Fig. 7).
+    pub selection: Experiment,
+    /// Full-range validation data (Fig. 8), used by no fit and no choice.
     pub validation: Experiment,
     /// One per regime, for Table 2.
     pub regime_validation: Vec<Experiment>,
@@ -72,6 +75,7 @@ impl Experiments {
         Ok(Experiments {
             estimation: run(&FULL_RANGE, 1)?,
             regimes: PAPER_REGIMES.iter().zip(2..).map(|(r, seed)| run(r, seed)).collect::<Result<_, _>>()?,
+            selection: run(&FULL_RANGE, 20)?,
             validation: run(&FULL_RANGE, 10)?,
             regime_validation: PAPER_REGIMES.iter().zip(11..).map(|(r, seed)| run(r, seed)).collect::<Result<_, _>>()?,
         })
@@ -80,8 +84,11 @@ impl Experiments {
 
 impl Experiments {
     /// Experiments from logs: each regime's log is split in halves, the first for local
-    /// learning, the second for its validation (Table 2).
+    /// learning, the second for its validation (Table 2); the validation log is split the
+    /// same way, its first half for choosing the widths, its second for the errors.
     pub fn from_logs(estimation: Experiment, validation: Experiment, regimes: Vec<Experiment>) -> Self {
+        let half = validation.len() / 2;
+        let (selection, validation) = (validation.slice(0..half), validation.slice(half..validation.len()));
         let (regimes, regime_validation) = regimes
             .into_iter()
             .map(|log| {
@@ -89,7 +96,7 @@ impl Experiments {
                 (log.slice(0..half), log.slice(half..log.len()))
             })
             .unzip();
-        Experiments { estimation, regimes, validation, regime_validation }
+        Experiments { estimation, regimes, selection, validation, regime_validation }
     }
 }
 
@@ -122,6 +129,8 @@ pub struct Identification {
     /// the coarse grid on validation data).
     pub global: Vec<Armax>,
     pub global_sigma: [f64; 2],
+    /// The NRMSE of global learning on the selection data at those widths.
+    pub global_selection_nrmse: f64,
     pub single_errors: Errors,
     pub local_learning_errors: Errors,
     pub global_learning_errors: Errors,
@@ -142,14 +151,15 @@ impl Identification {
         Validity { centres: self.centres.clone(), sigma: self.global_sigma }
     }
 
-    /// The better of local and global learning on validation data, among the sets whose
-    /// every local model is stable (an FMU refuses an unstable one).
+    /// The better of local and global learning on the selection data (the validation data
+    /// judge neither this choice nor the widths), among the sets whose every local model is
+    /// stable (an FMU refuses an unstable one).
     pub fn best_local_models(&self) -> Result<(&'static str, Vec<Armax>, Validity), IdentificationError> {
         let local: Vec<Armax> = self.local.iter().map(|f| f.model.clone()).collect();
         let stable = |models: &[Armax]| models.iter().all(|m| m.unstable_pole().is_none());
         let candidates = [
-            ("local learning", local, self.local_learning_errors.nrmse, self.local_validity()),
-            ("global learning", self.global.clone(), self.global_learning_errors.nrmse, self.global_validity()),
+            ("local learning", local, self.grid.best.2, self.local_validity()),
+            ("global learning", self.global.clone(), self.global_selection_nrmse, self.global_validity()),
         ];
         candidates
             .into_iter()
@@ -190,12 +200,13 @@ pub fn identify_with_progress(
         .collect();
     let centres: Vec<[f64; 2]> = PAPER_REGIMES.iter().map(|r| r.centre()).collect();
     progress("searching sigma for local learning");
-    let grid = sigma_grid(&local_models, &centres, &data.validation, y_offset, &setting.sigma_u, &setting.sigma_v);
+    let grid = sigma_grid(&local_models, &centres, &data.selection, y_offset, &setting.sigma_u, &setting.sigma_v);
     let validity = Validity { centres: centres.clone(), sigma: [grid.best.0, grid.best.1] };
     let mut all: Vec<&Experiment> = vec![&data.estimation];
     all.extend(&data.regimes);
     progress("global learning on a grid of sigma");
-    let (global, global_sigma, global_simulation) = global_sigma_search(&all, orders, &centres, &setting.global_sigmas, &data.validation, y_offset)?;
+    let (global, global_sigma, global_selection_nrmse) = global_sigma_search(&all, orders, &centres, &setting.global_sigmas, &data.selection, y_offset)?;
+    let global_simulation = simulate_multiple(&global, &Validity { centres: centres.clone(), sigma: global_sigma }, &data.validation, y_offset);
     let single_simulation = simulate_single(&single.model, &data.validation, y_offset);
     let multiple_simulation = simulate_multiple(&local_models, &validity, &data.validation, y_offset);
     let y = &data.validation.y;
@@ -212,6 +223,7 @@ pub fn identify_with_progress(
         grid,
         global,
         global_sigma,
+        global_selection_nrmse,
         single_simulation,
         multiple_simulation,
         global_simulation,
@@ -219,28 +231,28 @@ pub fn identify_with_progress(
 }
 
 /// Global learning at every pair of a coarse grid of widths; the pair whose fit simulates
-/// the validation data best, its models and that simulation.
+/// the selection data best, its models, and that NRMSE.
 fn global_sigma_search(
     experiments: &[&Experiment],
     orders: Orders,
     centres: &[[f64; 2]],
     sigmas: &[f64],
-    validation: &Experiment,
+    selection: &Experiment,
     y_offset: f64,
-) -> Result<(Vec<Armax>, [f64; 2], Vec<f64>), IdentificationError> {
-    let mut best: Option<(f64, Vec<Armax>, [f64; 2], Vec<f64>)> = None;
+) -> Result<(Vec<Armax>, [f64; 2], f64), IdentificationError> {
+    let mut best: Option<(f64, Vec<Armax>, [f64; 2])> = None;
     for &sigma_u in sigmas {
         for &sigma_v in sigmas {
             let validity = Validity { centres: centres.to_vec(), sigma: [sigma_u, sigma_v] };
             let models = global_learning(experiments, orders, &validity, y_offset)?;
-            let simulated = simulate_multiple(&models, &validity, validation, y_offset);
-            let nrmse = paper_nrmse(&validation.y, &simulated);
+            let simulated = simulate_multiple(&models, &validity, selection, y_offset);
+            let nrmse = paper_nrmse(&selection.y, &simulated);
             if nrmse.is_finite() && best.as_ref().is_none_or(|b| nrmse < b.0) {
-                best = Some((nrmse, models, [sigma_u, sigma_v], simulated));
+                best = Some((nrmse, models, [sigma_u, sigma_v]));
             }
         }
     }
-    best.map(|(_, models, sigma, simulated)| (models, sigma, simulated)).ok_or(IdentificationError::NoStableMultipleModel)
+    best.map(|(nrmse, models, sigma)| (models, sigma, nrmse)).ok_or(IdentificationError::NoStableMultipleModel)
 }
 
 /// A single model identified on one log: estimated on its first half, validated on its
