@@ -45,7 +45,7 @@ pub fn narmax_config(identification: &Identification, paper: &NarmaxConfig) -> R
         source: format!(
             "Identified on the heating plant (resources of HeatingPlant.fmu, 0.005 V sensor noise) by `cargo xtask identify`: \
              four local ARMAX models (na = {}, nb = {:?}, nk = {:?}, nc = {}) by {method}, sigma_u = {sigma_u:.3}, sigma_v = {sigma_v:.3} \
-             from the validation grid; validation NRMSE {:.4} (single ARMAX: {:.4}).",
+             chosen on the selection experiment; validation NRMSE {:.4} (single ARMAX: {:.4}).",
             o.na, o.nb, o.nk, o.nc,
             if method == "global learning" { identification.global_learning_errors.nrmse } else { identification.local_learning_errors.nrmse },
             identification.single_errors.nrmse,
