@@ -124,17 +124,25 @@ pub fn pid_config(identification: &Identification) -> ControllerConfig {
     }
 }
 
-/// The multiple-model controller: one PID tuned on each local model of the shipped NARMAX
-/// set at its regime's centre, blended with that set's validity functions.
+/// The multiple-model controller: one PID tuned on each local model of local learning at
+/// its regime's centre (each a linearisation of the plant in its regime, which is what a
+/// local design needs; the local models of global learning fit well only together, in the
+/// blend), blended with the widths of the shipped NARMAX set. Local learning's own widths
+/// are narrow along v, and a controller that switches abruptly between local gains that
+/// differ several times, scheduled on its own last output, cycles on the plant.
 pub fn multiple_controller_config(identification: &Identification) -> Result<ControllerConfig, String> {
     let spec = StepSpec::HEATER;
-    let (method, locals, validity) = identification.best_local_models().map_err(|e| e.to_string())?;
+    let locals: Vec<multimodel::Armax> = identification.local.iter().map(|f| f.model.clone()).collect();
+    if let Some(i) = locals.iter().position(|m| m.unstable_pole().is_some()) {
+        return Err(format!("local model {} of local learning is unstable: no controller can be tuned on it", i + 1));
+    }
+    let validity = identification.global_validity();
     let tuned: Vec<Tuned> = locals.iter().zip(&validity.centres).map(|(model, &centre)| tune_pid(model, centre, &spec)).collect();
     let details: Vec<String> = tuned.iter().enumerate().map(|(i, t)| format!("D{}: {}", i + 1, describe_tuning(t))).collect();
     Ok(ControllerConfig {
         source: format!(
-            "Tuned by `cargo xtask package` on each local model of the NARMAX plant ({method}) at its regime's centre, \
-             as the single PID: {}.",
+            "Tuned by `cargo xtask package` on each local model of local learning at its regime's centre, \
+             blended with the widths of the NARMAX plant's set, as the single PID: {}.",
             details.join("; ")
         ),
         u_min: spec.limits[0],

@@ -2,7 +2,8 @@
 //! integrated absolute error of a setpoint step, simulated in closed loop on the model
 //! around its operating point with the output saturated, under bounds on overshoot and
 //! settling time (penalised beyond them). The search is Nelder-Mead on the logarithms of
-//! the gains, from a fixed start, so the result is reproducible.
+//! the gains, from a fixed start and restarted once from its result, so the result is
+//! reproducible.
 
 use multimodel::{Armax, InformationVector, MultipleController, PidFilter, Validity};
 
@@ -22,10 +23,13 @@ pub struct StepSpec {
     pub sample_time: f64,
     /// Weight of the control signal's total variation in the cost (s).
     pub effort_weight: f64,
+    /// Perturbations the design must also survive: (extra input delay in samples, gain factor).
+    pub robustness: &'static [(usize, f64)],
 }
 
 impl StepSpec {
-    /// Our design rule for the heater: +0.2 V (4 degC), 5 % overshoot, 40 s to settle.
+    /// Our design rule for the heater: +0.2 V (4 degC), 5 % overshoot, 40 s to settle, also
+    /// with 0.5 s more delay and with 1.5 times the gain.
     pub const HEATER: StepSpec = StepSpec {
         step: 0.2,
         duration: 100.0,
@@ -34,6 +38,7 @@ impl StepSpec {
         limits: [0.0, 2.0],
         sample_time: 0.1,
         effort_weight: 1.0,
+        robustness: &[(5, 1.0), (0, 1.5)],
     };
 }
 
@@ -85,7 +90,10 @@ fn cost(model: &Armax, operating: [f64; 2], gains: [f64; 3], spec: &StepSpec) ->
     let variation: f64 = u.windows(2).map(|w| (w[1] - w[0]).abs()).sum();
     let mut j = m.iae / spec.step.abs() + spec.effort_weight * variation / spec.step.abs();
     j += 2.0 * (m.overshoot_percent - spec.max_overshoot_percent).max(0.0);
-    j += if m.settling_time.is_nan() { 1e6 } else { 2.0 * (m.settling_time - spec.max_settling_time).max(0.0) };
+    // A response that has not settled by the end counts as settling at the end: the
+    // penalty stays graded, so the search can still tell better from worse.
+    let settling = if m.settling_time.is_nan() { spec.duration } else { m.settling_time };
+    j += 2.0 * (settling - spec.max_settling_time).max(0.0);
     (if j.is_finite() { j } else { f64::INFINITY }, m)
 }
 
@@ -131,12 +139,27 @@ fn nelder_mead(f: &dyn Fn(&[f64; 3]) -> f64, start: [f64; 3], scale: f64, iterat
     simplex[0].0
 }
 
-/// Tunes a PID with integral action on `model` at `operating` for `spec`.
+/// The model with its heater path delayed by `samples` more and its gain scaled by `gain`:
+/// the errors an identified model of a delayed, nonlinear plant is likely to have.
+fn perturbed(model: &Armax, samples: usize, gain: f64) -> Armax {
+    let mut b = model.b.clone();
+    b[0] = std::iter::repeat_n(0.0, samples).chain(b[0].iter().map(|x| x * gain)).collect();
+    Armax { b, ..model.clone() }
+}
+
+/// Tunes a PID with integral action on `model` at `operating` for `spec`. The cost is the
+/// worst over the model and [`StepSpec::robustness`] perturbations of it, so that the
+/// gains hold up on the real plant, whose delays and gains the model only approximates.
 pub fn tune_pid(model: &Armax, operating: [f64; 2], spec: &StepSpec) -> Tuned {
     let gains = |x: &[f64; 3]| [x[0].exp(), x[1].exp(), x[2].exp()];
-    let objective = |x: &[f64; 3]| cost(model, operating, gains(x), spec).0;
-    // Start: Kp = 1, Ki = 0.05 1/s, Kd = 0.1 s.
-    let best = gains(&nelder_mead(&objective, [0.0, 0.05f64.ln(), 0.1f64.ln()], 1.0, 300));
+    let models: Vec<Armax> = std::iter::once(model.clone())
+        .chain(spec.robustness.iter().map(|&(samples, gain)| perturbed(model, samples, gain)))
+        .collect();
+    let objective = |x: &[f64; 3]| models.iter().map(|m| cost(m, operating, gains(x), spec).0).fold(0.0, f64::max);
+    // Start: Kp = 1, Ki = 0.05 1/s, Kd = 0.1 s; then a restart from the result, with a fresh
+    // simplex, so that one collapsed early does not end the search.
+    let first = nelder_mead(&objective, [0.0, 0.05f64.ln(), 0.1f64.ln()], 1.0, 300);
+    let best = gains(&nelder_mead(&objective, first, 0.5, 300));
     let (_, measures) = cost(model, operating, best, spec);
     Tuned { kp: best[0], ki: best[1], kd: best[2], measures }
 }

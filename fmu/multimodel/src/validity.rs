@@ -38,11 +38,6 @@ impl Validity {
         -0.5 * sum
     }
 
-    /// `rho_i(z)` of eq. 4.1, unnormalised.
-    pub fn validity(&self, i: usize, z: &[f64; 2]) -> f64 {
-        self.exponent(&self.centres[i], z).exp()
-    }
-
     /// The normalised weights `w_i(z)` of eq. 4.2 into `weights` (one per regime); they sum to one.
     #[inline]
     pub fn validity_weights(&self, z: &[f64; 2], weights: &mut [f64]) {
@@ -134,7 +129,7 @@ mod tests {
         // At u = 100 every rho underflows to 0 in f64; the weights still sum to one and
         // favour the regimes with the nearer centre (u_c = 1.5), equally.
         let validity = paper();
-        assert_eq!(validity.validity(2, &[100.0, 4.0]), 0.0);
+        assert_eq!(validity.exponent(&validity.centres[2], &[100.0, 4.0]).exp(), 0.0);
         let mut w = [0.0; 4];
         validity.validity_weights(&[100.0, 4.0], &mut w);
         assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-15);

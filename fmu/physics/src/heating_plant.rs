@@ -193,11 +193,6 @@ impl PlantParameters {
         (conductance * self.t0 + self.u_loss * self.t1 + self.g * u * u + self.q_fan) / (conductance + self.u_loss)
     }
 
-    /// The sensor voltage at rest under constant inputs, without noise (V).
-    pub fn steady_output(&self, u: f64, v: f64) -> f64 {
-        self.steady_temperature(u, v) / DEGC_PER_VOLT
-    }
-
     /// The thermal time constant at fan voltage `v` (s).
     pub fn time_constant(&self, v: f64) -> f64 {
         self.heat_capacity / (self.rho * self.c_p * self.flow(v) + self.u_loss)
@@ -342,9 +337,9 @@ mod tests {
 
     #[test]
     fn the_gain_differs_strongly_between_regimes() {
-        // The steady-state gain dy/du = 2 G u / ((rho c_p q + U) 20) grows with u and falls with v.
+        // The steady-state gain dT/du = 2 G u / (rho c_p q + U) grows with u and falls with v.
         let p = PlantParameters::default();
-        let gain = |u: f64, v: f64| (p.steady_output(u + 0.01, v) - p.steady_output(u - 0.01, v)) / 0.02;
+        let gain = |u: f64, v: f64| (p.steady_temperature(u + 0.01, v) - p.steady_temperature(u - 0.01, v)) / 0.02;
         let (low, high) = (gain(0.5, 4.5), gain(1.5, 3.5));
         assert!(high > 4.0 * low, "{low} {high}");
     }

@@ -71,12 +71,6 @@ impl Variable {
         Self::new(vr, name, description, Causality::Parameter, Variability::Fixed, kind)
     }
 
-    /// Makes a parameter tunable: settable between steps too.
-    pub fn tunable(mut self) -> Self {
-        self.scalar.variability = Variability::Tunable;
-        self
-    }
-
     /// Declares the closed range `[min, max]` of a Real; values outside it are refused.
     pub fn range(mut self, min: f64, max: f64) -> Self {
         if let VariableKind::Real(real) = &mut self.scalar.kind {
