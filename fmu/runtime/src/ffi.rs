@@ -213,7 +213,10 @@ pub unsafe fn instantiate<M: Model>(
             return Err(format!("{} allows only one instance per process, and one exists", M::INFO.model_name));
         }
         let args = InstantiateArgs { name: &name, guid: &guid, resources: &resources, logging_on: logging_on != 0 };
-        match Instance::<M>::new(args, logger) {
+        // A panic while the model is created must release the single-instance flag too.
+        let created = catch_unwind(AssertUnwindSafe(|| Instance::<M>::new(args, logger)))
+            .unwrap_or_else(|payload| Err(format!("internal error (panic): {}", panic_text(payload.as_ref()))));
+        match created {
             Ok(instance) => {
                 instance.log(Status::OK, "logEvents", &format!("instantiated from {}", resources.display()));
                 Ok(Box::into_raw(Box::new(Handle { magic: HANDLE_MAGIC, instance })) as Component)
