@@ -15,9 +15,10 @@ use crate::identified::{multiple_controller_config, narmax_config, pid_config, s
 pub enum Parameters {
     /// A file, relative to the workspace root.
     File(&'static str),
-    /// Generated from the identification on the heating plant; the function gets the
-    /// workspace root too, to read any file it builds on.
-    Identified(fn(&Identification, &std::path::Path) -> Result<String, String>),
+    /// Generated from the identification on the heating plant (identified models, or
+    /// controllers tuned on them); the function gets the workspace root too, to read any
+    /// file it builds on.
+    Generated(fn(&Identification, &std::path::Path) -> Result<String, String>),
 }
 
 /// One FMU to build and package.
@@ -45,10 +46,7 @@ pub fn to_json(value: &impl serde::Serialize) -> Result<String, String> {
 }
 
 fn identified_narmax(identification: &Identification, root: &std::path::Path) -> Result<String, String> {
-    let path = root.join(PAPER_NARMAX);
-    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let paper = parse_config::<NarmaxPlant>(&text, PAPER_NARMAX)?;
-    to_json(&narmax_config(identification, &paper)?)
+    to_json(&narmax_config(identification, root)?)
 }
 
 fn identified_single(identification: &Identification, _root: &std::path::Path) -> Result<String, String> {
@@ -81,28 +79,28 @@ pub const FMUS: &[Fmu] = &[
     Fmu {
         package: "narmax-plant-fmu",
         lib_name: "narmax_plant",
-        parameters: Parameters::Identified(identified_narmax),
+        parameters: Parameters::Generated(identified_narmax),
         extra_resources: &[("paper.json", PAPER_NARMAX)],
         describe: describe_model::<NarmaxPlant>,
     },
     Fmu {
         package: "identified-armax-plant-fmu",
         lib_name: "identified_armax_plant",
-        parameters: Parameters::Identified(identified_single),
+        parameters: Parameters::Generated(identified_single),
         extra_resources: &[],
         describe: describe_model::<IdentifiedArmaxPlant>,
     },
     Fmu {
         package: "pid-controller-fmu",
         lib_name: "pid_controller",
-        parameters: Parameters::Identified(tuned_pid),
+        parameters: Parameters::Generated(tuned_pid),
         extra_resources: &[],
         describe: describe_model::<PidController>,
     },
     Fmu {
         package: "multiple-model-controller-fmu",
         lib_name: "multiple_model_controller",
-        parameters: Parameters::Identified(tuned_multiple_controller),
+        parameters: Parameters::Generated(tuned_multiple_controller),
         extra_resources: &[("paper.json", PAPER_CONTROLLERS)],
         describe: describe_model::<MultipleModelController>,
     },

@@ -22,12 +22,19 @@ pub const PAPER_CONTROLLERS: &str = "fmu/models/resources/controllers_paper.json
 /// The heating plant's default parameters, as the FMU ships them.
 pub const HEATING_PLANT: &str = "fmu/models/resources/heating_plant.json";
 
+/// Reads and checks a heating-plant parameter file (as the HeatingPlant FMU ships it).
+pub fn read_plant(path: &std::path::Path) -> Result<thermal_physics::PlantParameters, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let config = fmu_runtime::parse_config::<thermo_models::HeatingPlant>(&text, &path.display().to_string())?;
+    config.plant.check().map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(config.plant)
+}
+
 /// Runs the paper's identification on the heating plant with the given parameters.
-pub fn identify_heating_plant(plant: thermal_physics::PlantParameters) -> Result<(Setting, Experiments, Identification), String> {
+pub fn identify_heating_plant(plant: thermal_physics::PlantParameters) -> Result<Identification, String> {
     let setting = Setting::paper(plant);
     let experiments = Experiments::generate(&setting).map_err(|e| format!("heating plant: {e}"))?;
-    let identification = identify(&setting, &experiments).map_err(|e| e.to_string())?;
-    Ok((setting, experiments, identification))
+    identify(&setting, &experiments).map_err(|e| e.to_string())
 }
 
 fn padded(x: &[f64], length: usize) -> Vec<f64> {
@@ -35,7 +42,10 @@ fn padded(x: &[f64], length: usize) -> Vec<f64> {
 }
 
 /// The NARMAX plant's parameter file: the better of local and global learning.
-pub fn narmax_config(identification: &Identification, paper: &NarmaxConfig) -> Result<NarmaxConfig, String> {
+pub fn narmax_config(identification: &Identification, root: &std::path::Path) -> Result<NarmaxConfig, String> {
+    let path = root.join(PAPER_NARMAX);
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let paper = fmu_runtime::parse_config::<thermo_models::NarmaxPlant>(&text, PAPER_NARMAX)?;
     let (method, locals, validity) = identification.best_local_models().map_err(|e| e.to_string())?;
     let longest = |f: fn(&LocalModelConfig) -> usize| paper.models.iter().map(f).max().unwrap_or(0);
     let (na, nbu, nbv) = (longest(|m| m.a.len()), longest(|m| m.b_u.len()), longest(|m| m.b_v.len()));

@@ -16,7 +16,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use thermal_physics::PlantParameters;
 
 use crate::fmus::to_json;
-use crate::identified::{narmax_config, single_config, PAPER_NARMAX};
+use crate::identified::{narmax_config, single_config};
 use figures::{heat_maps, register_font, stacked, Panel};
 
 /// Where the data come from.
@@ -37,11 +37,15 @@ fn read_log(path: &Path) -> Result<Experiment, String> {
 
 /// Runs the identification and writes everything into `out`.
 pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> Result<(), String> {
+    let plant = match &source {
+        Source::Plant(plant) => plant.clone(),
+        Source::Logs { .. } => PlantParameters::default(),
+    };
+    let setting = Setting { orders, ..Setting::paper(plant) };
     let (plant, experiments) = match source {
-        Source::Plant(plant) => {
-            let setting = Setting::paper(plant.clone());
+        Source::Plant(_) => {
             let experiments = Experiments::generate(&setting).map_err(|e| format!("heating plant: {e}"))?;
-            (Some(setting.plant), experiments)
+            (Some(setting.plant.clone()), experiments)
         }
         Source::Logs { estimation, validation, regimes } => {
             if regimes.len() != PAPER_REGIMES.len() {
@@ -51,7 +55,6 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
             (None, Experiments::from_logs(read_log(&estimation)?, read_log(&validation)?, regimes))
         }
     };
-    let setting = Setting { orders, ..Setting::paper(plant.clone().unwrap_or_default()) };
     let spinner = ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} {msg} ({elapsed})").map_err(|e| e.to_string())?);
     spinner.enable_steady_tick(Duration::from_millis(120));
     let identification = identify_with_progress(&setting, &experiments, &mut |stage| spinner.set_message(stage)).map_err(|e| e.to_string());
@@ -59,9 +62,7 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
     let identification = identification?;
 
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
-    let paper_text = std::fs::read_to_string(root.join(PAPER_NARMAX)).map_err(|e| format!("{PAPER_NARMAX}: {e}"))?;
-    let paper = fmu_runtime::parse_config::<thermo_models::NarmaxPlant>(&paper_text, PAPER_NARMAX)?;
-    write(&out.join("narmax_plant.json"), &to_json(&narmax_config(&identification, &paper)?)?)?;
+    write(&out.join("narmax_plant.json"), &to_json(&narmax_config(&identification, root)?)?)?;
     write(&out.join("identified_armax_plant.json"), &to_json(&single_config(&identification))?)?;
     for (name, data) in [("estimation", &experiments.estimation), ("selection", &experiments.selection), ("validation", &experiments.validation)]
         .into_iter()
@@ -134,7 +135,7 @@ fn figures(out: &Path, data: &Experiments, found: &Identification, plant: Option
 }
 
 fn poles_text(model: &multimodel::Armax) -> String {
-    model.poles().iter().map(|p| if p.im.abs() < 1e-12 { format!("{:.4}", p.re) } else { format!("{:.4}{:+.4}i", p.re, p.im) }).collect::<Vec<_>>().join(", ")
+    model.poles().iter().map(multimodel::pole_text).collect::<Vec<_>>().join(", ")
 }
 
 /// `na`, and per input its delay and number of coefficients, read off the polynomials.

@@ -74,13 +74,6 @@ fn parse_orders(text: &str) -> Result<identification::Orders, String> {
     }
 }
 
-fn plant_from_file(file: &std::path::Path) -> Result<thermal_physics::PlantParameters, String> {
-    let text = std::fs::read_to_string(file).map_err(|e| format!("{}: {e}", file.display()))?;
-    let config = fmu_runtime::parse_config::<thermo_models::HeatingPlant>(&text, &file.display().to_string())?;
-    config.plant.check().map_err(|e| format!("{}: {e}", file.display()))?;
-    Ok(config.plant)
-}
-
 fn main() -> ExitCode {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().expect("packager/ is inside the workspace").to_owned();
     let absolute = |dist: PathBuf| if dist.is_absolute() { dist } else { root.join(dist) };
@@ -90,10 +83,10 @@ fn main() -> ExitCode {
         Task::Identify { out, plant, estimation, validation, regime, orders } => {
             let source = match (estimation, validation) {
                 (Some(estimation), Some(validation)) => Ok(identify::Source::Logs { estimation, validation, regimes: regime }),
-                _ => match plant {
-                    Some(file) => plant_from_file(&file).map(identify::Source::Plant),
-                    None => package::default_plant(&root).map(identify::Source::Plant).map_err(|e| e.to_string()),
-                },
+                _ => {
+                    let file = plant.unwrap_or_else(|| root.join(identified::HEATING_PLANT));
+                    identified::read_plant(&file).map(identify::Source::Plant)
+                }
             };
             source.and_then(|source| identify::run(&root, source, orders, &absolute(out)))
         }

@@ -14,7 +14,7 @@ use zip::{CompressionMethod, DateTime, ZipWriter};
 
 use crate::documentation::documentation;
 use crate::fmus::{Fmu, Parameters, FMUS};
-use crate::identified::{identify_heating_plant, HEATING_PLANT};
+use crate::identified::{identify_heating_plant, read_plant, HEATING_PLANT};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PackageError {
@@ -127,7 +127,7 @@ fn parameter_text(root: &Path, fmu: &Fmu, identification: &Identification) -> Re
             let path = root.join(file);
             Ok((std::fs::read_to_string(&path).map_err(io_error(&path))?, file.to_owned()))
         }
-        Parameters::Identified(generate) => {
+        Parameters::Generated(generate) => {
             let text = generate(identification, root).map_err(PackageError::Identification)?;
             Ok((text, format!("the parameters identified for {}", fmu.package)))
         }
@@ -161,20 +161,12 @@ fn package_one(root: &Path, dist: &Path, fmu: &Fmu, library: &Path, identificati
     Ok(Packaged { name, path, variables: description.model_variables.variables.len(), bytes })
 }
 
-/// The heating plant's parameters as its FMU ships them.
-pub fn default_plant(root: &Path) -> Result<thermal_physics::PlantParameters, PackageError> {
-    let path = root.join(HEATING_PLANT);
-    let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
-    let config = fmu_runtime::parse_config::<thermo_models::HeatingPlant>(&text, HEATING_PLANT)
-        .map_err(|message| PackageError::Description { file: HEATING_PLANT.to_owned(), message })?;
-    Ok(config.plant)
-}
-
 /// Packages every FMU into `dist`, printing a table of what it built.
 pub fn package(root: &Path, dist: &Path) -> Result<Vec<Packaged>, PackageError> {
     let libraries = build_libraries(root, FMUS)?;
     std::fs::create_dir_all(dist).map_err(io_error(dist))?;
-    let identification = identify_heating_plant(default_plant(root)?).map_err(PackageError::Identification)?.2;
+    let plant = read_plant(&root.join(HEATING_PLANT)).map_err(|message| PackageError::Description { file: HEATING_PLANT.to_owned(), message })?;
+    let identification = identify_heating_plant(plant).map_err(PackageError::Identification)?;
     let mut packaged = Vec::new();
     for fmu in FMUS {
         let library = libraries.get(fmu.lib_name).ok_or(PackageError::MissingLibrary(fmu.package))?;

@@ -16,26 +16,13 @@ def fmu_path(name):
     return path
 
 
-@pytest.fixture(scope="session")
-def armax_fmu():
-    return fmu_path("ArmaxPlant")
-
-
-@pytest.fixture(scope="session")
-def narmax_fmu():
-    return fmu_path("NarmaxPlant")
-
-
-@pytest.fixture(scope="session")
-def heating_fmu():
-    return fmu_path("HeatingPlant")
-
-
-@pytest.fixture(scope="session")
-def pid_fmu():
-    return fmu_path("PidController")
-
-
-@pytest.fixture(scope="session")
-def mm_controller_fmu():
-    return fmu_path("MultipleModelController")
+# One session fixture per packaged FMU, giving the path of dist/<Name>.fmu.
+FMU_FIXTURES = {
+    "armax_fmu": "ArmaxPlant",
+    "narmax_fmu": "NarmaxPlant",
+    "heating_fmu": "HeatingPlant",
+    "pid_fmu": "PidController",
+    "mm_controller_fmu": "MultipleModelController",
+}
+for _fixture, _fmu in FMU_FIXTURES.items():
+    globals()[_fixture] = pytest.fixture(scope="session", name=_fixture)(lambda fmu=_fmu: fmu_path(fmu))

@@ -43,8 +43,7 @@ def oracle(params, u, v, sigma_u, sigma_v):
 def run(fmu_file, u, v, reals, booleans=None, strings=None):
     slave = Slave(fmu_file, start_u=u[0], start_v=v[0], reals=reals,
                   booleans={"start_in_equilibrium": False, **(booleans or {})}, strings=strings)
-    n = len(slave.md.modelVariables and [x for x in slave.md.modelVariables if x.name.startswith("w")])
-    names = ["y"] + [f"w{i + 1}" for i in range(n)]
+    names = ["y"] + sorted((n for n in slave.vr if n[0] == "w" and n[1:].isdigit()), key=lambda n: int(n[1:]))
     ys, ws = [], []
     for uk, vk in zip(u, v):
         slave.set(u=uk, v=vk)

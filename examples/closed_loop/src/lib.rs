@@ -120,10 +120,7 @@ impl Trace {
             .enumerate()
             .map(|(i, &(from, to))| {
                 let (r0, r1) = (scenario.setpoints[i].1, scenario.setpoints[i + 1].1);
-                let mut m = measure(&self.y[at(from)..at(to)], r0, r1, SAMPLE_TIME);
-                let tail = &self.y[at(to - STEADY_STATE_SPAN)..at(to)];
-                m.steady_state_error_percent = 100.0 * tail.iter().map(|y| r1 - y).sum::<f64>() / tail.len() as f64 / (r1 - r0).abs();
-                m
+                measure(&self.y[at(from)..at(to)], r0, r1, SAMPLE_TIME, STEADY_STATE_SPAN)
             })
             .collect()
     }

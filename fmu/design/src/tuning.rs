@@ -5,7 +5,7 @@
 //! the gains, from a fixed start and restarted once from its result, so the result is
 //! reproducible.
 
-use multimodel::{Armax, InformationVector, MultipleController, PidFilter, Validity};
+use multimodel::{Armax, InformationVector, MultipleController, PidFilter};
 
 use crate::step_response::{measure, StepMeasures};
 
@@ -61,8 +61,7 @@ pub fn closed_loop_step(model: &Armax, operating: [f64; 2], filter: PidFilter, s
     let mut psi = InformationVector::zeros(&model.lags());
     let rest = model.steady_state(&[u0, v0]);
     psi.fill(rest, &[u0, v0]);
-    let validity = Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] };
-    let mut controller = MultipleController::new(vec![filter], validity, spec.limits, u0);
+    let mut controller = MultipleController::new(vec![filter], spec.limits, u0);
     let target = rest + spec.step;
     let mut u = u0;
     let samples = (spec.duration / spec.sample_time).round() as usize;
@@ -86,7 +85,7 @@ fn cost(model: &Armax, operating: [f64; 2], gains: [f64; 3], spec: &StepSpec) ->
     let filter = PidFilter::from_gains(gains[0], gains[1], gains[2], spec.sample_time);
     let (y, u) = closed_loop_step(model, operating, filter, spec);
     let rest = model.steady_state(&operating);
-    let m = measure(&y, rest, rest + spec.step, spec.sample_time);
+    let m = measure(&y, rest, rest + spec.step, spec.sample_time, spec.duration / 10.0);
     let variation: f64 = u.windows(2).map(|w| (w[1] - w[0]).abs()).sum();
     let mut j = m.iae / spec.step.abs() + spec.effort_weight * variation / spec.step.abs();
     j += 2.0 * (m.overshoot_percent - spec.max_overshoot_percent).max(0.0);

@@ -47,24 +47,17 @@ fn main() {
         println!("numpy: skipped ({} is missing; `cargo xtask test` creates it)", python.display());
         return;
     }
-    let folder = tempfile_folder();
+    let folder = tempfile::tempdir().expect("a temporary folder");
     let files = [("estimation", &data.estimation), ("validation", &data.validation)]
         .into_iter()
         .chain(data.regimes.iter().enumerate().map(|(i, r)| (["regime1", "regime2", "regime3", "regime4"][i], r)));
     for (name, experiment) in files {
-        std::fs::write(folder.join(format!("{name}.csv")), experiment.to_csv()).unwrap();
+        std::fs::write(folder.path().join(format!("{name}.csv")), experiment.to_csv()).unwrap();
     }
     let status = Command::new(python)
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/paper_setting.py"))
-        .arg(&folder)
+        .arg(folder.path())
         .status()
         .expect("python runs");
     assert!(status.success(), "the numpy implementation failed");
-    std::fs::remove_dir_all(&folder).ok();
-}
-
-fn tempfile_folder() -> std::path::PathBuf {
-    let folder = std::env::temp_dir().join(format!("paper-setting-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&folder).unwrap();
-    folder
 }

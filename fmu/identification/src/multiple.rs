@@ -10,7 +10,7 @@
 //! Simulations run free (output error): the past outputs fed back are the model's own,
 //! blended ones, from an initial history at rest at the first measured sample.
 
-use multimodel::{Armax, InformationVector, Lags, MultipleModel, Regression, Validity};
+use multimodel::{Armax, InformationVector, MultipleModel, Validity};
 
 use crate::arx::{least_squares, regression_rows, Fit, Orders};
 use crate::data::Experiment;
@@ -92,43 +92,27 @@ pub fn global_learning(
 
 /// The free-run output of a single model on the inputs of `data`.
 pub fn simulate_single(model: &Armax, data: &Experiment, y_offset: f64) -> Vec<f64> {
-    let regression = model.regression(&model.lags());
-    let mut psi = InformationVector::zeros(&model.lags());
-    psi.fill(data.y[0] - y_offset, &[data.u[0], data.v[0]]);
-    (0..data.len())
-        .map(|k| {
-            let inputs = [data.u[k], data.v[k]];
-            let y = regression.output(&psi, &inputs);
-            psi.shift(y, &inputs);
-            y + y_offset
-        })
-        .collect()
+    simulate(&MultipleModel::new(std::slice::from_ref(model)), data, y_offset, |_, w| w[0] = 1.0)
 }
 
 /// The free-run output of a multiple model, scheduled on `(u(k), v(k))`.
 pub fn simulate_multiple(locals: &[Armax], validity: &Validity, data: &Experiment, y_offset: f64) -> Vec<f64> {
-    let model = MultipleModel::new(locals, validity.clone());
-    let mut weights = vec![0.0; locals.len()];
-    simulate_blend(&model.locals, model.lags(), data, y_offset, |k, w| {
-        model.validity.validity_weights(&[data.u[k], data.v[k]], w)
-    }, &mut weights)
+    simulate(&MultipleModel::new(locals), data, y_offset, |k, w| validity.validity_weights(&[data.u[k], data.v[k]], w))
 }
 
-fn simulate_blend(
-    locals: &[Regression],
-    lags: &Lags,
-    data: &Experiment,
-    y_offset: f64,
-    mut weights_at: impl FnMut(usize, &mut [f64]),
-    weights: &mut [f64],
-) -> Vec<f64> {
-    let mut psi = InformationVector::zeros(lags);
+/// The free run of `model` on the inputs of `data`, from rest at the first sample, with
+/// the weights that `weights_at(k, w)` writes for each sample.
+fn simulate(model: &MultipleModel, data: &Experiment, y_offset: f64, mut weights_at: impl FnMut(usize, &mut [f64])) -> Vec<f64> {
+    let n = model.locals.len();
+    let (mut weights, mut free) = (vec![0.0; n], vec![0.0; n]);
+    let mut psi = InformationVector::zeros(model.lags());
     psi.fill(data.y[0] - y_offset, &[data.u[0], data.v[0]]);
     (0..data.len())
         .map(|k| {
             let inputs = [data.u[k], data.v[k]];
-            weights_at(k, weights);
-            let y: f64 = locals.iter().zip(weights.iter()).map(|(local, w)| w * local.output(&psi, &inputs)).sum();
+            weights_at(k, &mut weights);
+            model.free_responses(&psi, &mut free);
+            let y = model.output(&free, &inputs, &weights);
             psi.shift(y, &inputs);
             y + y_offset
         })
@@ -167,9 +151,8 @@ pub fn sigma_grid(
     };
     let u_factors: Vec<Vec<f64>> = sigma_u.iter().map(|&s| factors(&data.u, 0, s)).collect();
     let v_factors: Vec<Vec<f64>> = sigma_v.iter().map(|&s| factors(&data.v, 1, s)).collect();
-    let model = MultipleModel::new(locals, Validity { centres: centres.to_vec(), sigma: [1.0, 1.0] });
+    let model = MultipleModel::new(locals);
     let n = locals.len();
-    let mut weights = vec![0.0; n];
     let mut best = (f64::NAN, f64::NAN, f64::INFINITY);
     let nrmse = u_factors
         .iter()
@@ -179,7 +162,7 @@ pub fn sigma_grid(
                 .iter()
                 .zip(sigma_v)
                 .map(|(fv, &sv)| {
-                    let simulated = simulate_blend(&model.locals, model.lags(), data, y_offset, |k, w| {
+                    let simulated = simulate(&model, data, y_offset, |k, w| {
                         let mut total = 0.0;
                         for i in 0..n {
                             w[i] = fu[k * n + i] * fv[k * n + i];
@@ -188,7 +171,7 @@ pub fn sigma_grid(
                         for w in w.iter_mut() {
                             *w /= total;
                         }
-                    }, &mut weights);
+                    });
                     let e = paper_nrmse(&data.y, &simulated);
                     let e = if e.is_finite() { e } else { f64::INFINITY };
                     if e < best.2 {

@@ -17,7 +17,7 @@ use std::path::Path;
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
-use multimodel::{Armax, InformationVector, Regression};
+use multimodel::{pole_text, Armax, InformationVector, Regression};
 use serde::{Deserialize, Serialize};
 
 use crate::{DEGC_PER_VOLT, SAMPLE_TIME};
@@ -152,13 +152,6 @@ impl<V: ArmaxVariant> ArmaxModel<V> {
     fn inputs(values: &Values) -> [f64; 2] {
         [values.real(vr::U), values.real(vr::V)]
     }
-
-    fn write_outputs(&self, values: &mut Values) {
-        let current = Self::inputs(values);
-        let y = values.real(vr::Y_OFFSET) + self.free_response + self.regression.feedthrough(&self.clock.inputs_in_force(current));
-        values.set_real(vr::Y, y);
-        values.set_real(vr::T, DEGC_PER_VOLT * y);
-    }
 }
 
 impl<V: ArmaxVariant> Model for ArmaxModel<V> {
@@ -219,7 +212,7 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
         }
         if let Some(pole) = model.unstable_pole() {
             if !values.boolean(vr::ALLOW_UNSTABLE) {
-                return Err(ArmaxError::Unstable { pole: format!("{:.4}{:+.4}i", pole.re, pole.im), modulus: pole.norm() }.into());
+                return Err(ArmaxError::Unstable { pole: pole_text(&pole), modulus: pole.norm() }.into());
             }
         }
         let inputs = Self::inputs(values);
@@ -231,12 +224,14 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
         self.regression = model.regression(&model.lags());
         self.free_response = self.regression.free_response(&self.psi);
         self.clock = SampleClock::new(SAMPLE_TIME, start_time);
-        self.write_outputs(values);
         Ok(())
     }
 
     fn calculate_outputs(&mut self, values: &mut Values) {
-        self.write_outputs(values);
+        let current = Self::inputs(values);
+        let y = values.real(vr::Y_OFFSET) + self.free_response + self.regression.feedthrough(&self.clock.inputs_in_force(current));
+        values.set_real(vr::Y, y);
+        values.set_real(vr::T, DEGC_PER_VOLT * y);
     }
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
@@ -246,7 +241,6 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
             psi.shift(y, sampled);
             *free_response = regression.free_response(psi);
         });
-        self.write_outputs(values);
         Ok(StepOutcome::Continue)
     }
 

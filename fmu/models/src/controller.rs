@@ -224,8 +224,8 @@ impl Layout {
         }
     }
 
-    /// The controller the values describe.
-    fn read(&self, values: &Values) -> (Vec<PidFilter>, Validity, [f64; 2]) {
+    /// The controller the values describe, at rest at `u_start`.
+    fn build(&self, values: &Values) -> Scheduled {
         let p = self.first_parameter();
         let limits = [values.real(p), values.real(p + 1)];
         let mut filters = Vec::with_capacity(self.locals);
@@ -246,7 +246,13 @@ impl Layout {
             filters[0] = PidFilter::from_gains(g(0), g(1), g(2), SAMPLE_TIME);
         }
         let sigma = if self.scheduled { [values.real(self.sigma()), values.real(self.sigma() + 1)] } else { [1.0, 1.0] };
-        (filters, Validity { centres, sigma }, limits)
+        let u_start = values.real(p + 2);
+        Scheduled {
+            weights: CachedWeights::new(filters.len()),
+            controller: MultipleController::new(filters, limits, u_start),
+            validity: Validity { centres, sigma },
+            u_previous: u_start,
+        }
     }
 }
 
@@ -278,39 +284,47 @@ pub struct Controller<K: ControllerKind> {
     kind: PhantomData<K>,
     layout: Layout,
     resources: PathBuf,
+    scheduled: Scheduled,
+    clock: SampleClock<3>,
+}
+
+/// The local controllers with their validity functions and scheduling point.
+#[derive(Debug)]
+struct Scheduled {
     controller: MultipleController,
+    validity: Validity,
     weights: CachedWeights,
     /// The output applied over the last sample: the scheduling point along u.
     u_previous: f64,
-    clock: SampleClock<3>,
+}
+
+impl Scheduled {
+    /// The error and the output at the inputs `[r, y, v]` of the current sample.
+    #[inline]
+    fn output(&mut self, [r, y, v]: [f64; 3]) -> (f64, multimodel::ControlOutput) {
+        let e = r - y;
+        let w = self.weights.at(&self.validity, &[self.u_previous, v]);
+        (e, self.controller.output(e, w))
+    }
+
+    /// The weights at the fan voltage `v` of the current sample.
+    fn weights(&mut self, v: f64) -> &[f64] {
+        self.weights.at(&self.validity, &[self.u_previous, v])
+    }
+
+    /// Commits the current sample.
+    #[inline]
+    fn advance(&mut self, inputs: [f64; 3]) {
+        let (e, out) = self.output(inputs);
+        self.controller.advance(e);
+        self.u_previous = out.u;
+    }
 }
 
 impl<K: ControllerKind> Controller<K> {
     fn inputs(&self, values: &Values) -> [f64; 3] {
         let v = if K::SCHEDULED { values.real(self.layout.v()) } else { 0.0 };
         [values.real(R), values.real(Y), v]
-    }
-
-    /// The output at the inputs `[r, y, v]` of the current sample.
-    #[inline]
-    fn control(controller: &mut MultipleController, weights: &mut CachedWeights, u_previous: f64, [r, y, v]: [f64; 3]) -> (f64, multimodel::ControlOutput) {
-        let e = r - y;
-        let w = weights.at(&controller.validity, &[u_previous, v]);
-        (e, controller.output(e, w))
-    }
-
-    fn write_outputs(&mut self, values: &mut Values) {
-        let inputs = self.clock.inputs_in_force(self.inputs(values));
-        let (e, out) = Self::control(&mut self.controller, &mut self.weights, self.u_previous, inputs);
-        values.set_real(self.layout.u(), out.u);
-        values.set_real(self.layout.e(), e);
-        values.set_real(self.layout.unsaturated(), out.unsaturated);
-        if K::SCHEDULED {
-            let w = self.weights.at(&self.controller.validity, &[self.u_previous, inputs[2]]);
-            for (vr, &w) in (self.layout.first_weight()..).zip(w) {
-                values.set_real(vr, w);
-            }
-        }
     }
 
     fn load_parameter_file(&self, values: &mut Values) -> Result<(), ControllerError> {
@@ -385,14 +399,11 @@ impl<K: ControllerKind> Model for Controller<K> {
         let layout = Layout { scheduled: K::SCHEDULED, locals: config.controllers.len() };
         let mut values = Values { reals: vec![0.0; layout.real_count()], booleans: vec![false], ..Values::default() };
         layout.write(config, &mut values);
-        let (filters, validity, limits) = layout.read(&values);
         Ok(Controller {
             kind: PhantomData,
+            scheduled: layout.build(&values),
             layout,
             resources: resources.to_owned(),
-            weights: CachedWeights::new(filters.len()),
-            controller: MultipleController::new(filters, validity, limits, config.u_start),
-            u_previous: config.u_start,
             clock: SampleClock::new(SAMPLE_TIME, 0.0),
         })
     }
@@ -400,50 +411,47 @@ impl<K: ControllerKind> Model for Controller<K> {
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
         self.load_parameter_file(values)?;
         self.check(values)?;
-        let (filters, validity, limits) = self.layout.read(values);
-        let u_start = values.real(self.layout.first_parameter() + 2);
-        self.controller = MultipleController::new(filters, validity, limits, u_start);
-        self.weights.invalidate();
-        self.u_previous = u_start;
+        self.scheduled = self.layout.build(values);
         self.clock = SampleClock::new(SAMPLE_TIME, start_time);
-        self.write_outputs(values);
         Ok(())
     }
 
     fn calculate_outputs(&mut self, values: &mut Values) {
-        self.write_outputs(values);
+        let inputs = self.clock.inputs_in_force(self.inputs(values));
+        let (e, out) = self.scheduled.output(inputs);
+        values.set_real(self.layout.u(), out.u);
+        values.set_real(self.layout.e(), e);
+        values.set_real(self.layout.unsaturated(), out.unsaturated);
+        if K::SCHEDULED {
+            for (vr, &w) in (self.layout.first_weight()..).zip(self.scheduled.weights(inputs[2])) {
+                values.set_real(vr, w);
+            }
+        }
     }
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
         let current = self.inputs(values);
-        let Controller { controller, weights, u_previous, clock, .. } = self;
-        clock.step(time + h, current, |&sampled| {
-            let (e, out) = Self::control(controller, weights, *u_previous, sampled);
-            controller.advance(e);
-            *u_previous = out.u;
-        });
-        self.write_outputs(values);
+        let Controller { scheduled, clock, .. } = self;
+        clock.step(time + h, current, |&sampled| scheduled.advance(sampled));
         Ok(StepOutcome::Continue)
     }
 
     fn save_state(&self, writer: &mut StateWriter) {
         self.clock.save(writer);
-        writer.put_f64(self.u_previous);
-        for state in &self.controller.states {
+        writer.put_f64(self.scheduled.u_previous);
+        for state in &self.scheduled.controller.states {
             writer.put_f64s(&[state.e[0], state.e[1], state.x[0], state.x[1]]);
         }
     }
 
     fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
         self.clock.restore(reader)?;
-        self.u_previous = reader.get_f64()?;
-        let (filters, validity, limits) = self.layout.read(values);
-        self.controller = MultipleController::new(filters, validity, limits, 0.0);
-        for state in &mut self.controller.states {
+        self.scheduled = self.layout.build(values);
+        self.scheduled.u_previous = reader.get_f64()?;
+        for state in &mut self.scheduled.controller.states {
             let s = reader.get_f64s(4)?;
             *state = FilterState { e: [s[0], s[1]], x: [s[2], s[3]] };
         }
-        self.weights.invalidate();
         Ok(())
     }
 }

@@ -48,14 +48,6 @@ fn parameters(values: &Values) -> PlantParameters {
     PlantParameters::from_values(reals, values.integer(vr::SEED) as u32 as u64)
 }
 
-impl HeatingPlant {
-    fn write_outputs(&self, values: &mut Values) {
-        let y = self.plant.output();
-        values.set_real(vr::Y, y);
-        values.set_real(vr::T, DEGC_PER_VOLT * y);
-    }
-}
-
 impl Model for HeatingPlant {
     const INFO: ModelInfo = ModelInfo {
         model_name: "HeatingPlant",
@@ -94,18 +86,18 @@ impl Model for HeatingPlant {
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
         self.plant = Plant::at_rest(parameters(values), SAMPLE_TIME, values.real(vr::U), values.real(vr::V))?;
         self.clock = SampleClock::new(SAMPLE_TIME, start_time);
-        self.write_outputs(values);
         Ok(())
     }
 
     fn calculate_outputs(&mut self, values: &mut Values) {
-        self.write_outputs(values);
+        let y = self.plant.output();
+        values.set_real(vr::Y, y);
+        values.set_real(vr::T, DEGC_PER_VOLT * y);
     }
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
         let plant = &mut self.plant;
         self.clock.step(time + h, [values.real(vr::U), values.real(vr::V)], |&[u, v]| plant.step(u, v));
-        self.write_outputs(values);
         Ok(StepOutcome::Continue)
     }
 

@@ -23,7 +23,7 @@ use crate::parameter_set::{self, ParameterError};
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
-use multimodel::{Armax, CachedWeights, InformationVector, MultipleModel, Validity};
+use multimodel::{blended_steady_state, pole_text, Armax, CachedWeights, InformationVector, MultipleModel, Validity};
 use serde::{Deserialize, Serialize};
 
 use crate::{DEGC_PER_VOLT, SAMPLE_TIME};
@@ -212,8 +212,9 @@ pub struct NarmaxPlant {
     shipped_names: Vec<String>,
     resources: PathBuf,
     model: MultipleModel,
+    validity: Validity,
     psi: InformationVector,
-    /// `f_i(psi) - direct part` of every local model, kept so that each sample computes it once.
+    /// The local models' free responses on `psi`, kept so that each sample computes them once.
     free_responses: Vec<f64>,
     weights: CachedWeights,
     clock: SampleClock<2>,
@@ -222,29 +223,6 @@ pub struct NarmaxPlant {
 impl NarmaxPlant {
     fn inputs(values: &Values) -> [f64; 2] {
         [values.real(vr::U), values.real(vr::V)]
-    }
-
-    /// `y(k) - y_offset` for the inputs of the current sample.
-    #[inline]
-    fn blended(model: &MultipleModel, free_responses: &[f64], inputs: &[f64; 2], weights: &mut CachedWeights) -> f64 {
-        let weights = weights.at(&model.validity, inputs);
-        model.locals.iter().zip(free_responses).zip(weights).map(|((local, free), w)| w * (free + local.feedthrough(inputs))).sum()
-    }
-
-    fn refresh_free_responses(&mut self) {
-        for (free, local) in self.free_responses.iter_mut().zip(&self.model.locals) {
-            *free = local.free_response(&self.psi);
-        }
-    }
-
-    fn write_outputs(&mut self, values: &mut Values) {
-        let inputs = self.clock.inputs_in_force(Self::inputs(values));
-        let y = values.real(self.shape.y_offset()) + Self::blended(&self.model, &self.free_responses, &inputs, &mut self.weights);
-        values.set_real(vr::Y, y);
-        values.set_real(vr::T, DEGC_PER_VOLT * y);
-        for (vr, &w) in (vr::FIRST_WEIGHT..).zip(self.weights.at(&self.model.validity, &inputs)) {
-            values.set_real(vr, w);
-        }
     }
 
     /// Loads the set `parameter_file` names, if any, into the values (and its model names).
@@ -256,18 +234,6 @@ impl NarmaxPlant {
         self.shape.write(&config, values);
         self.names = config.models.iter().map(|m| m.name.clone()).collect();
         Ok(())
-    }
-
-    /// The weighted equilibrium: with constant inputs the weights are constant, and
-    /// `y = sum_i w_i (-A_i'(1) y + B_i(1) . u + c_i)` is linear in y.
-    fn steady_state(locals: &[Armax], weights: &[f64], inputs: &[f64; 2]) -> Option<f64> {
-        let (mut slope, mut constant) = (1.0, 0.0);
-        for (local, w) in locals.iter().zip(weights) {
-            slope += w * local.a.iter().sum::<f64>();
-            let gains: f64 = local.b.iter().zip(inputs).map(|(b, u)| b.iter().sum::<f64>() * u).sum();
-            constant += w * (gains + local.intercept);
-        }
-        (slope.abs() > 1e-12).then(|| constant / slope)
     }
 }
 
@@ -318,7 +284,7 @@ impl Model for NarmaxPlant {
         let mut values = Values { reals: vec![0.0; shape.model_start(shape.models) as usize], ..Values::default() };
         shape.write(config, &mut values);
         let (locals, validity) = shape.read(&values);
-        let model = MultipleModel::new(&locals, validity);
+        let model = MultipleModel::new(&locals);
         Ok(NarmaxPlant {
             shape,
             names: config.models.iter().map(|m| m.name.clone()).collect(),
@@ -328,6 +294,7 @@ impl Model for NarmaxPlant {
             free_responses: vec![0.0; shape.models],
             weights: CachedWeights::new(shape.models),
             model,
+            validity,
             clock: SampleClock::new(SAMPLE_TIME, 0.0),
         })
     }
@@ -341,41 +308,44 @@ impl Model for NarmaxPlant {
         if !values.boolean(vr::ALLOW_UNSTABLE) {
             for (index, (local, name)) in locals.iter().zip(&self.names).enumerate() {
                 if let Some(pole) = local.unstable_pole() {
-                    let pole_text = format!("{:.4}{:+.4}i", pole.re, pole.im);
-                    return Err(NarmaxError::Unstable { index: index + 1, name: name.clone(), pole: pole_text, modulus: pole.norm() }.into());
+                    return Err(NarmaxError::Unstable { index: index + 1, name: name.clone(), pole: pole_text(&pole), modulus: pole.norm() }.into());
                 }
             }
         }
-        self.model = MultipleModel::new(&locals, validity);
+        self.model = MultipleModel::new(&locals);
+        self.validity = validity;
         self.weights.invalidate();
         let inputs = Self::inputs(values);
         if values.boolean(vr::START_IN_EQUILIBRIUM) {
-            let weights = self.weights.at(&self.model.validity, &inputs);
-            let rest = Self::steady_state(&locals, weights, &inputs).ok_or(NarmaxError::NoEquilibrium { u: inputs[0], v: inputs[1] })?;
+            let weights = self.weights.at(&self.validity, &inputs);
+            let rest = blended_steady_state(&locals, weights, &inputs).ok_or(NarmaxError::NoEquilibrium { u: inputs[0], v: inputs[1] })?;
             self.psi.fill(rest, &inputs);
         } else {
             self.psi.fill(0.0, &[0.0, 0.0]);
         }
-        self.refresh_free_responses();
+        self.model.free_responses(&self.psi, &mut self.free_responses);
         self.clock = SampleClock::new(SAMPLE_TIME, start_time);
-        self.write_outputs(values);
         Ok(())
     }
 
     fn calculate_outputs(&mut self, values: &mut Values) {
-        self.write_outputs(values);
+        let inputs = self.clock.inputs_in_force(Self::inputs(values));
+        let weights = self.weights.at(&self.validity, &inputs);
+        let y = values.real(self.shape.y_offset()) + self.model.output(&self.free_responses, &inputs, weights);
+        values.set_real(vr::Y, y);
+        values.set_real(vr::T, DEGC_PER_VOLT * y);
+        for (vr, &w) in (vr::FIRST_WEIGHT..).zip(weights) {
+            values.set_real(vr, w);
+        }
     }
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
-        let NarmaxPlant { model, psi, free_responses, weights, clock, .. } = self;
+        let NarmaxPlant { model, validity, psi, free_responses, weights, clock, .. } = self;
         clock.step(time + h, Self::inputs(values), |sampled| {
-            let y = Self::blended(model, free_responses, sampled, weights);
+            let y = model.output(free_responses, sampled, weights.at(validity, sampled));
             psi.shift(y, sampled);
-            for (free, local) in free_responses.iter_mut().zip(&model.locals) {
-                *free = local.free_response(psi);
-            }
+            model.free_responses(psi, free_responses);
         });
-        self.write_outputs(values);
         Ok(StepOutcome::Continue)
     }
 
@@ -388,9 +358,10 @@ impl Model for NarmaxPlant {
         self.clock.restore(reader)?;
         self.psi.values = reader.get_f64s(self.psi.values.len())?;
         let (locals, validity) = self.shape.read(values);
-        self.model = MultipleModel::new(&locals, validity);
+        self.model = MultipleModel::new(&locals);
+        self.validity = validity;
         self.weights.invalidate();
-        self.refresh_free_responses();
+        self.model.free_responses(&self.psi, &mut self.free_responses);
         Ok(())
     }
 }

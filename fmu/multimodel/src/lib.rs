@@ -11,7 +11,7 @@ pub mod poles;
 pub mod validity;
 
 pub use armax::{Armax, InformationVector, Lags, Regression};
-pub use multiple::MultipleModel;
+pub use multiple::{blended_steady_state, MultipleModel};
 pub use pid::{ControlOutput, FilterState, MultipleController, PidFilter};
-pub use poles::{roots, Complex};
+pub use poles::{pole_text, roots, Complex};
 pub use validity::{CachedWeights, Validity};

@@ -1,28 +1,28 @@
 //! The multiple model of eq. 2.7: N local models on one shared information vector,
-//! blended by the validity weights of the operating point.
+//! blended by weights of the operating point.
 //!
-//! `y(k) = sum_i w_i(z(k)) f_i(psi(k-1), u(k))`, where `f_i` is local model `i` in
-//! regression form and the past outputs in `psi` are the blended ones (not each local
-//! model's own). The operating point `z(k)` is whatever the caller schedules on; the
-//! plant schedules on its inputs of the same instant, `(u(k), v(k))`.
+//! `y(k) = sum_i w_i f_i(psi(k-1), u(k))`, where `f_i` is local model `i` in regression
+//! form and the past outputs in `psi` are the blended ones (not each local model's own).
+//! The weights come from the caller: the validity functions of eq. 4.1, 4.2
+//! ([`crate::Validity`]) at whatever point it schedules on, or any others (a grid search
+//! computes them its own way). Each sample splits into the free responses, fixed by the
+//! past, and the blend with the inputs of the sample, so a model that needs the output
+//! twice per sample computes the free responses once.
 
 use crate::armax::{Armax, InformationVector, Lags, Regression};
-use crate::validity::Validity;
 
-/// N local models blended over a 2-D operating point.
+/// N local models on one shared information vector.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MultipleModel {
     pub locals: Vec<Regression>,
-    pub validity: Validity,
     lags: Lags,
 }
 
 impl MultipleModel {
-    /// Local models (any orders) and one validity function each.
-    pub fn new(locals: &[Armax], validity: Validity) -> Self {
-        assert_eq!(locals.len(), validity.len(), "one validity function per local model");
+    /// Local models of any orders.
+    pub fn new(locals: &[Armax]) -> Self {
         let lags = locals.iter().map(Armax::lags).fold(Lags { outputs: 0, inputs: vec![] }, |all, l| all.union(&l));
-        MultipleModel { locals: locals.iter().map(|m| m.regression(&lags)).collect(), validity, lags }
+        MultipleModel { locals: locals.iter().map(|m| m.regression(&lags)).collect(), lags }
     }
 
     /// The lags of the shared information vector.
@@ -30,20 +30,52 @@ impl MultipleModel {
         &self.lags
     }
 
-    /// `y(k)` of eq. 2.7, with the normalised weights of `z` written into `weights`.
+    /// Each local model's part of `y(k)` fixed by the past, into `out`.
     #[inline]
-    pub fn output(&self, psi: &InformationVector, inputs: &[f64], z: &[f64; 2], weights: &mut [f64]) -> f64 {
-        self.validity.validity_weights(z, weights);
-        self.locals.iter().zip(weights.iter()).map(|(local, w)| w * local.output(psi, inputs)).sum()
+    pub fn free_responses(&self, psi: &InformationVector, out: &mut [f64]) {
+        for (free, local) in out.iter_mut().zip(&self.locals) {
+            *free = local.free_response(psi);
+        }
     }
+
+    /// `y(k)` of eq. 2.7 from the free responses and the inputs of the sample.
+    #[inline]
+    pub fn output(&self, free_responses: &[f64], inputs: &[f64], weights: &[f64]) -> f64 {
+        self.locals
+            .iter()
+            .zip(free_responses)
+            .zip(weights)
+            .map(|((local, free), w)| w * (free + local.feedthrough(inputs)))
+            .sum()
+    }
+}
+
+/// The output at rest under constant inputs of local models blended with constant
+/// weights: `y = sum_i w_i (-(A_i(1) - 1) y + B_i(1) . u + c_i)` is linear in y. `None`
+/// when it has no solution (`1 + sum_i w_i (A_i(1) - 1) = 0`).
+pub fn blended_steady_state(locals: &[Armax], weights: &[f64], inputs: &[f64]) -> Option<f64> {
+    let (mut slope, mut constant) = (1.0, 0.0);
+    for (local, w) in locals.iter().zip(weights) {
+        slope += w * local.a.iter().sum::<f64>();
+        let gains: f64 = local.b.iter().zip(inputs).map(|(b, u)| b.iter().sum::<f64>() * u).sum();
+        constant += w * (gains + local.intercept);
+    }
+    (slope.abs() > 1e-12).then(|| constant / slope)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Validity;
 
     fn first_order(a: f64, b: f64, intercept: f64) -> Armax {
         Armax { a: vec![a], b: vec![vec![0.0, b], vec![0.0]], intercept }
+    }
+
+    fn output(model: &MultipleModel, psi: &InformationVector, inputs: &[f64], weights: &[f64]) -> f64 {
+        let mut free = vec![0.0; model.locals.len()];
+        model.free_responses(psi, &mut free);
+        model.output(&free, inputs, weights)
     }
 
     #[test]
@@ -53,11 +85,13 @@ mod tests {
         // Centres (0, 0) and (1, 0), sigma 1: at z = (0, 0) rho = 1, e^-0.5, so
         // y = (1.9 + 1.5 e^-0.5) / (1 + e^-0.5).
         let locals = [first_order(-0.9, 0.1, 0.0), first_order(-0.5, 0.3, 0.2)];
-        let model = MultipleModel::new(&locals, Validity { centres: vec![[0.0, 0.0], [1.0, 0.0]], sigma: [1.0, 1.0] });
+        let model = MultipleModel::new(&locals);
+        let validity = Validity { centres: vec![[0.0, 0.0], [1.0, 0.0]], sigma: [1.0, 1.0] };
         let mut psi = InformationVector::zeros(model.lags());
         psi.shift(2.0, &[1.0, 0.0]);
         let mut w = [0.0; 2];
-        let y = model.output(&psi, &[5.0, 0.0], &[0.0, 0.0], &mut w);
+        validity.validity_weights(&[0.0, 0.0], &mut w);
+        let y = output(&model, &psi, &[5.0, 0.0], &w);
         let r = (-0.5f64).exp();
         assert!((y - (1.9 + 1.5 * r) / (1.0 + r)).abs() < 1e-15, "{y}");
     }
@@ -65,20 +99,30 @@ mod tests {
     #[test]
     fn equal_local_models_blend_into_themselves() {
         let m = first_order(-0.8, 0.2, 0.05);
-        let model = MultipleModel::new(&[m.clone(), m.clone(), m.clone()], Validity {
-            centres: vec![[0.0, 3.0], [1.0, 4.0], [2.0, 5.0]],
-            sigma: [0.3, 0.2],
-        });
+        let model = MultipleModel::new(&[m.clone(), m.clone(), m.clone()]);
+        let validity = Validity { centres: vec![[0.0, 3.0], [1.0, 4.0], [2.0, 5.0]], sigma: [0.3, 0.2] };
         let single = m.regression(&m.lags());
         let (mut psi_multiple, mut psi_single) = (InformationVector::zeros(model.lags()), InformationVector::zeros(&m.lags()));
         let mut w = [0.0; 3];
         for k in 0..40 {
             let inputs = [(k % 5) as f64 * 0.4, 0.0];
-            let y = model.output(&psi_multiple, &inputs, &[inputs[0], 4.0], &mut w);
+            validity.validity_weights(&[inputs[0], 4.0], &mut w);
+            let y = output(&model, &psi_multiple, &inputs, &w);
             let expected = single.output(&psi_single, &inputs);
             assert!((y - expected).abs() < 1e-14);
             psi_multiple.shift(y, &inputs);
             psi_single.shift(expected, &inputs);
         }
+    }
+
+    #[test]
+    fn the_blended_rest_is_an_equilibrium() {
+        let locals = [first_order(-0.9, 0.1, 0.0), first_order(-0.5, 0.3, 0.2)];
+        let model = MultipleModel::new(&locals);
+        let (weights, inputs) = ([0.3, 0.7], [1.5, 0.0]);
+        let rest = blended_steady_state(&locals, &weights, &inputs).unwrap();
+        let mut psi = InformationVector::zeros(model.lags());
+        psi.fill(rest, &inputs);
+        assert!((output(&model, &psi, &inputs, &weights) - rest).abs() < 1e-14);
     }
 }

@@ -17,8 +17,6 @@
 //! The multiple-model controller runs N local filters on the same error and blends their
 //! unsaturated outputs with the validity weights, `x = sum_i w_i x_i`, then saturates.
 
-use crate::validity::Validity;
-
 /// The coefficients of eq. 5.1.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PidFilter {
@@ -86,12 +84,11 @@ pub struct ControlOutput {
     pub unsaturated: f64,
 }
 
-/// N local controllers blended by validity functions of the operating point (N = 1: a
-/// single PID, whose weight is 1 everywhere).
+/// N local controllers blended by the weights the caller gives for each sample (the
+/// validity functions at its scheduling point; N = 1 with weight 1: a single PID).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MultipleController {
     pub locals: Vec<PidFilter>,
-    pub validity: Validity,
     pub limits: [f64; 2],
     pub states: Vec<FilterState>,
     /// The local outputs of the current sample, after anti-windup.
@@ -100,9 +97,9 @@ pub struct MultipleController {
 
 impl MultipleController {
     /// Every local filter at rest with output `x0` (the signal held before the start).
-    pub fn new(locals: Vec<PidFilter>, validity: Validity, limits: [f64; 2], x0: f64) -> Self {
+    pub fn new(locals: Vec<PidFilter>, limits: [f64; 2], x0: f64) -> Self {
         let n = locals.len();
-        MultipleController { states: vec![FilterState::at_rest(x0); n], outputs: vec![0.0; n], locals, validity, limits }
+        MultipleController { states: vec![FilterState::at_rest(x0); n], outputs: vec![0.0; n], locals, limits }
     }
 
     /// The output for error `e` with the weights `weights` (of the scheduling point);
@@ -142,7 +139,7 @@ mod tests {
     use super::*;
 
     fn single(filter: PidFilter, limits: [f64; 2]) -> MultipleController {
-        MultipleController::new(vec![filter], Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] }, limits, 0.0)
+        MultipleController::new(vec![filter], limits, 0.0)
     }
 
     fn run(controller: &mut MultipleController, errors: &[f64]) -> Vec<ControlOutput> {

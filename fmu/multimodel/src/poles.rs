@@ -15,6 +15,15 @@ pub fn roots(c: &[f64]) -> Vec<Complex<f64>> {
     companion.complex_eigenvalues().iter().copied().collect()
 }
 
+/// A pole as text: `0.9978` when real, `0.4505+0.0447i` when complex.
+pub fn pole_text(pole: &Complex<f64>) -> String {
+    if pole.im.abs() < 1e-12 {
+        format!("{:.4}", pole.re)
+    } else {
+        format!("{:.4}{:+.4}i", pole.re, pole.im)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -54,6 +54,8 @@ const SETTABLE: Phases = phases(&[Instantiated, InitializationMode, StepComplete
 const SAVABLE: Phases = phases(&[Instantiated, InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated]);
 const STATUS_QUERY: Phases = phases(&[StepComplete, StepFailed, StepCanceled, Terminated, Error]);
 const TERMINABLE: Phases = phases(&[StepComplete, StepFailed, StepCanceled]);
+/// The phases of an initialised model, where outputs can be calculated.
+const STEPPED: Phases = phases(&[StepComplete, StepFailed, StepCanceled, Terminated]);
 const ONLY_INSTANTIATED: Phases = phases(&[Instantiated]);
 const ONLY_INITIALIZATION: Phases = phases(&[InitializationMode]);
 const ONLY_STEP_COMPLETE: Phases = phases(&[StepComplete]);
@@ -239,6 +241,11 @@ impl<M: Model> Instance<M> {
     /// Logs a refused call, enters the Error state and makes an owned device safe.
     pub(crate) fn fail(&mut self, error: &CallError) -> Status {
         self.log(Status::Error, "logStatusError", &error.to_string());
+        // In Error the master may still read the outputs: bring them up to date while the
+        // model is known to be initialised.
+        if STEPPED.contains(self.phase) {
+            self.calculate_outputs();
+        }
         if self.phase != Fatal {
             self.phase = Error;
         }
@@ -309,8 +316,15 @@ impl<M: Model> Instance<M> {
         self.model
             .initialize(self.start_time, &mut self.values)
             .map_err(|e| CallError::Model { function, message: e.to_string() })?;
-        self.outputs_stale = false;
+        self.outputs_stale = true;
         Ok(())
+    }
+
+    fn calculate_outputs(&mut self) {
+        if self.outputs_stale {
+            self.model.calculate_outputs(&mut self.values);
+            self.outputs_stale = false;
+        }
     }
 
     pub(crate) fn exit_initialization_mode(&mut self) -> CallResult {
@@ -347,18 +361,18 @@ impl<M: Model> Instance<M> {
 
     // ---- get and set ---------------------------------------------------------------------
 
-    /// Brings the outputs up to date with the inputs before they are read.
+    /// Brings the outputs up to date before they are read. Outputs are calculated only
+    /// here, when read: a step or a set input only marks them stale, so a master that sets
+    /// inputs before it reads (every closed loop) pays for one calculation per step.
     fn refresh_outputs(&mut self, function: &'static str) -> CallResult<()> {
         if !self.outputs_stale {
             return Ok(());
         }
-        match self.phase {
-            InitializationMode => self.initialize_model(function)?,
-            StepComplete => {
-                self.model.calculate_outputs(&mut self.values);
-                self.outputs_stale = false;
-            }
-            _ => {}
+        if self.phase == InitializationMode {
+            self.initialize_model(function)?;
+        }
+        if self.phase == InitializationMode || STEPPED.contains(self.phase) {
+            self.calculate_outputs();
         }
         Ok(())
     }
@@ -507,7 +521,7 @@ impl<M: Model> Instance<M> {
             }
         }
         let outcome = self.model.do_step(t, h, &mut self.values);
-        self.outputs_stale = false;
+        self.outputs_stale = true;
         match outcome {
             Ok(StepOutcome::Continue) => {
                 self.time = end;

@@ -83,15 +83,17 @@ pub trait Model: Sized + 'static {
     /// A new instance; `resources` is the unzipped `resources/` folder.
     fn new(config: &Self::Config, resources: &Path) -> ModelResult<Self>;
 
-    /// (Re)builds the internal state from the current parameters and inputs and
-    /// computes the outputs. Called on leaving initialisation mode, and when the
-    /// master reads outputs during initialisation mode. An error refuses initialisation.
+    /// (Re)builds the internal state from the current parameters and inputs. Called on
+    /// leaving initialisation mode, and when the master reads outputs during
+    /// initialisation mode. An error refuses initialisation.
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()>;
 
-    /// Recomputes the outputs after the master has set inputs between steps.
+    /// Writes the outputs for the current state and inputs. The runtime calls it when the
+    /// master reads an output that an initialisation, a step or a set input made stale.
     fn calculate_outputs(&mut self, values: &mut Values);
 
-    /// Advances from `time` to `time + h` (both already checked); may block to keep real time.
+    /// Advances the state from `time` to `time + h` (both already checked); may block to
+    /// keep real time. The outputs are calculated afterwards, when read.
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome>;
 
     /// Writes the internal state that is not in `values`.
