@@ -67,7 +67,7 @@ def run(dist, controller_name, parameter_file, scenario):
     """One run; returns the columns t, r, v, y, u."""
     dist = pathlib.Path(dist)
     plant = Slave(dist / "HeatingPlant.fmu", "plant")
-    plant.set(u=U_START, v=FAN_NOMINAL)
+    plant.set(u_start=U_START, v_start=FAN_NOMINAL, u=U_START, v=FAN_NOMINAL)
     plant.fmu.exitInitializationMode()
     controller = Slave(dist / f"{controller_name}.fmu", "controller")
     scheduled = "v" in controller.vr

@@ -12,7 +12,7 @@ const RUNS: usize = 51;
 fn main() {
     let dist = master::dist();
     for case in &CASES {
-        let l = Loop::load(&dist, case).expect("the FMUs load");
+        let l = Loop::load(&dist, "HeatingPlant", case).expect("the FMUs load");
         let mut times: Vec<f64> = (0..RUNS)
             .map(|_| {
                 let start = Instant::now();

@@ -1,10 +1,12 @@
 //! The paper's closed-loop experiment (section 5, Fig. 10 and 11), run on the packaged
-//! FMUs: the heating plant in the loop with the single PID or the multiple-model controller.
+//! FMUs: a plant (the heating plant by default) in the loop with the single PID or the
+//! multiple-model controller.
 //!
 //! Scenario [`PAPER`] (300 s, T = 0.1 s): setpoint 1.3 V (26 degC), then 1.7 V at 15 s,
 //! 1.5 V at 120 s and 2.0 V at 160 s; fan voltage 4.0 V with pulses to 4.8 V for 20 s at
 //! 35, 140 and 270 s. [`SETTLING`] holds the same setpoints 150 s each, without
-//! disturbance. Plant and controller start at rest with the heater at 0.8 V.
+//! disturbance. Plant and controller start at rest with the heater at 0.8 V (the plant's
+//! `u_start`, `v_start` and the controller's `u_start`).
 //!
 //! Each communication step: read the plant's y(t); give the controller r(t), y(t), v(t)
 //! and read u(t) (the controller has direct feedthrough, the plant has none); give the
@@ -134,9 +136,10 @@ pub struct Loop {
 }
 
 impl Loop {
-    pub fn load(dist: &Path, case: &Case) -> Result<Loop, MasterError> {
+    /// `plant` names the plant FMU in `dist` (`HeatingPlant`, `NarmaxPlant`, `ArmaxPlant`, ...).
+    pub fn load(dist: &Path, plant: &str, case: &Case) -> Result<Loop, MasterError> {
         Ok(Loop {
-            plant: Library::load(&dist.join("HeatingPlant.fmu"))?,
+            plant: Library::load(&dist.join(format!("{plant}.fmu")))?,
             controller: Library::load(&dist.join(format!("{}.fmu", case.controller)))?,
             parameter_file: case.parameter_file,
         })
@@ -145,7 +148,8 @@ impl Loop {
     /// Runs a scenario once.
     pub fn run(&self, scenario: &Scenario) -> Result<Trace, MasterError> {
         let (p, c) = (&self.plant, &self.controller);
-        let mut plant = Instance::with_parameters(p, "plant", 0.0, &[("u", Start::Real(U_START)), ("v", Start::Real(FAN_NOMINAL))])?;
+        let rest = [("u_start", U_START), ("v_start", FAN_NOMINAL), ("u", U_START), ("v", FAN_NOMINAL)];
+        let mut plant = Instance::with_parameters(p, "plant", 0.0, &rest.map(|(name, value)| (name, Start::Real(value))))?;
         let y_vr = [p.value_reference("Real", "y")?];
         let plant_inputs = [p.value_reference("Real", "u")?, p.value_reference("Real", "v")?];
         let mut y = [0.0];

@@ -19,6 +19,9 @@ struct Cli {
     /// Where to write the CSV files, the figure and the table
     #[arg(long, default_value = "dist/closed_loop")]
     out: PathBuf,
+    /// The plant FMU in the loop
+    #[arg(long, default_value = "HeatingPlant")]
+    plant: String,
 }
 
 fn table(scenario: &Scenario, traces: &[(&str, Trace)]) -> String {
@@ -43,7 +46,7 @@ fn run(cli: &Cli) -> Result<(), String> {
     for scenario in [&PAPER, &SETTLING] {
         let mut traces = Vec::new();
         for case in &CASES {
-            let trace = Loop::load(&cli.dist, case).and_then(|l| l.run(scenario)).map_err(|e| format!("{}: {e}", case.name))?;
+            let trace = Loop::load(&cli.dist, &cli.plant, case).and_then(|l| l.run(scenario)).map_err(|e| format!("{}: {e}", case.name))?;
             let path = cli.out.join(format!("{}_{}.csv", scenario.name, case.name));
             std::fs::write(&path, trace.to_csv()).map_err(|e| format!("{}: {e}", path.display()))?;
             traces.push((case.name, trace));
@@ -52,7 +55,7 @@ fn run(cli: &Cli) -> Result<(), String> {
         let mut outputs: Vec<(&str, &[f64])> = traces.iter().map(|(n, tr)| (*n, tr.y.as_slice())).collect();
         outputs.push(("setpoint r", &traces[0].1.r));
         let inputs: Vec<(&str, &[f64])> = traces.iter().map(|(n, tr)| (*n, tr.u.as_slice())).collect();
-        let title = format!("closed-loop responses on the heating plant, scenario {}", scenario.name);
+        let title = format!("closed-loop responses on {}, scenario {}", cli.plant, scenario.name);
         stacked(&cli.out.join(format!("{}.png", scenario.name)), &t, "time (s)", &[
             Panel { title: &title, y_label: "y (V)", curves: outputs },
             Panel { title: "control signal", y_label: "u (V)", curves: inputs },

@@ -8,8 +8,10 @@
 //! Its coefficients are parameters `a1..an`, `bu0..`, `bv0..`, whose number and
 //! defaults come from `resources/parameters.json`. At initialisation the poles are
 //! checked (an unstable model is refused unless `allow_unstable`), and the history
-//! starts either at rest under the initial inputs (`start_in_equilibrium`, the
+//! starts either at rest under `u_start`, `v_start` (`start_in_equilibrium`, the
 //! default) or at zero deviation from the offset, as if u = v = 0 had always held.
+//! The initial state comes from parameters, so the outputs depend on an input at
+//! initialisation only through a direct term (`bu0`, `bv0`), as within a step.
 
 use std::marker::PhantomData;
 use std::path::Path;
@@ -20,7 +22,7 @@ use fmu_runtime::{
 use multimodel::{pole_text, Armax, InformationVector, Regression};
 use serde::{Deserialize, Serialize};
 
-use crate::{DEGC_PER_VOLT, SAMPLE_TIME};
+use crate::{operating_point, operating_point_parameters, DEGC_PER_VOLT, SAMPLE_TIME};
 
 /// `resources/parameters.json` of the ARMAX plant.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -45,8 +47,10 @@ pub mod vr {
     pub const Y: u32 = 2;
     pub const T: u32 = 3;
     pub const Y_OFFSET: u32 = 4;
+    /// `u_start`, `v_start`.
+    pub const U_START: u32 = 5;
     /// The coefficients follow: a1..an, then bu0.., then bv0...
-    pub const FIRST_COEFFICIENT: u32 = 5;
+    pub const FIRST_COEFFICIENT: u32 = 7;
     /// Boolean value references.
     pub const START_IN_EQUILIBRIUM: u32 = 0;
     pub const ALLOW_UNSTABLE: u32 = 1;
@@ -172,6 +176,7 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
             Variable::real_output(vr::T, "T", "degC", "Air temperature, 20 y").depends_on(&feedthrough),
             Variable::real_parameter(vr::Y_OFFSET, "y_offset", "V", config.y_offset, "Output at zero input (room temperature / 20 degC per V)"),
         ];
+        variables.extend(operating_point_parameters(vr::U_START));
         let defaults = config.a.iter().chain(&config.b_u).chain(&config.b_v);
         for ((name, polynomial, vr), &start) in Layout::of(config).coefficients().zip(defaults) {
             let description = format!("Coefficient of the {polynomial}, powers of q^-1");
@@ -181,7 +186,7 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
             vr::START_IN_EQUILIBRIUM,
             "start_in_equilibrium",
             true,
-            "Start at rest under the initial inputs (else at zero deviation from y_offset)",
+            "Start at rest under u_start and v_start (else at zero deviation from y_offset)",
         ));
         variables.push(Variable::boolean_parameter(vr::ALLOW_UNSTABLE, "allow_unstable", false, "Simulate the model even if a pole lies on or outside the unit circle"));
         variables
@@ -215,9 +220,9 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
                 return Err(ArmaxError::Unstable { pole: pole_text(&pole), modulus: pole.norm() }.into());
             }
         }
-        let inputs = Self::inputs(values);
         if values.boolean(vr::START_IN_EQUILIBRIUM) {
-            self.psi.fill(model.steady_state(&inputs), &inputs);
+            let rest = operating_point(values, vr::U_START);
+            self.psi.fill(model.steady_state(&rest), &rest);
         } else {
             self.psi.fill(0.0, &[0.0, 0.0]);
         }

@@ -4,7 +4,9 @@
 //! Inputs `u`, `v`, outputs `y` (sensor voltage with optional noise) and `T = 20 y`.
 //! Every quantity of Table 1 is a parameter with its unit, defaults from
 //! `resources/parameters.json`; `seed` seeds the measurement noise. The plant starts at
-//! rest under the initial inputs and is sampled every 0.1 s by the runtime's clock rule.
+//! rest under `u_start`, `v_start` and is sampled every 0.1 s by the runtime's clock rule;
+//! its outputs lag the heater and fan by whole samples, so they depend on no input, at
+//! initialisation or within a step.
 
 use std::path::Path;
 
@@ -14,7 +16,7 @@ use fmu_runtime::{
 use serde::Deserialize;
 use thermal_physics::{HeatingPlant as Plant, PlantParameters, QUANTITIES};
 
-use crate::{DEGC_PER_VOLT, SAMPLE_TIME};
+use crate::{operating_point, operating_point_parameters, DEGC_PER_VOLT, SAMPLE_TIME};
 
 /// `resources/parameters.json` of the heating plant.
 #[derive(Debug, Clone, Deserialize)]
@@ -33,6 +35,8 @@ pub mod vr {
     pub const T: u32 = 3;
     /// The parameters of `thermal_physics::QUANTITIES` follow, in that order.
     pub const FIRST_PARAMETER: u32 = 4;
+    /// Then `u_start` and `v_start`.
+    pub const U_START: u32 = FIRST_PARAMETER + thermal_physics::QUANTITIES.len() as u32;
     /// Integer value reference of the noise seed.
     pub const SEED: u32 = 0;
 }
@@ -71,6 +75,7 @@ impl Model for HeatingPlant {
         for (((name, unit, description), start), vr) in QUANTITIES.iter().zip(config.plant.to_values()).zip(vr::FIRST_PARAMETER..) {
             variables.push(Variable::real_parameter(vr, name, unit, start, description));
         }
+        variables.extend(operating_point_parameters(vr::U_START));
         let seed = i32::try_from(config.plant.seed).unwrap_or(i32::MAX);
         variables.push(Variable::integer_parameter(vr::SEED, "seed", seed, "Seed of the measurement noise"));
         variables
@@ -84,7 +89,8 @@ impl Model for HeatingPlant {
     }
 
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
-        self.plant = Plant::at_rest(parameters(values), SAMPLE_TIME, values.real(vr::U), values.real(vr::V))?;
+        let [u, v] = operating_point(values, vr::U_START);
+        self.plant = Plant::at_rest(parameters(values), SAMPLE_TIME, u, v)?;
         self.clock = SampleClock::new(SAMPLE_TIME, start_time);
         Ok(())
     }

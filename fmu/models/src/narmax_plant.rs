@@ -1,6 +1,8 @@
 //! The multiple-model NARMAX plant (seed paper, sections 3.3 and 4): N local ARMAX
 //! models blended by Gaussian validity functions on one shared information vector,
 //! `y = y_offset + sum_i w_i(u, v) f_i(psi)` (eq. 2.7, 3.2, 4.1, 4.2), `T = 20 y`.
+//! It starts at rest under `u_start`, `v_start` (parameters), unless
+//! `start_in_equilibrium` is false.
 //!
 //! Scheduling: the weights of the output at sample k are those of the inputs of the same
 //! sample, `w_i(u(k), v(k))`, the operating point of eq. 4.1 as the paper's Fig. 6 draws
@@ -26,7 +28,7 @@ use fmu_runtime::{
 use multimodel::{blended_steady_state, pole_text, Armax, CachedWeights, InformationVector, MultipleModel, Validity};
 use serde::{Deserialize, Serialize};
 
-use crate::{DEGC_PER_VOLT, SAMPLE_TIME};
+use crate::{operating_point, operating_point_parameters, DEGC_PER_VOLT, SAMPLE_TIME};
 
 /// One local model of the parameter file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -111,6 +113,11 @@ impl Shape {
     /// The first value reference of model `i`: `u_c, v_c, c, a.., bu.., bv..`.
     fn model_start(&self, i: usize) -> u32 {
         self.y_offset() + 3 + i as u32 * self.per_model()
+    }
+
+    /// `u_start`, `v_start` follow the last model.
+    fn u_start(&self) -> u32 {
+        self.model_start(self.models)
     }
 
     /// `(name, unit, description)` of every Real parameter, in value-reference order from
@@ -270,7 +277,8 @@ impl Model for NarmaxPlant {
             let parameter = Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
             variables.push(if name.starts_with("sigma") { parameter.min(0.0) } else { parameter });
         }
-        variables.push(Variable::boolean_parameter(vr::START_IN_EQUILIBRIUM, "start_in_equilibrium", true, "Start at rest under the initial inputs (else at zero deviation from y_offset)"));
+        variables.extend(operating_point_parameters(shape.u_start()));
+        variables.push(Variable::boolean_parameter(vr::START_IN_EQUILIBRIUM, "start_in_equilibrium", true, "Start at rest under u_start and v_start (else at zero deviation from y_offset)"));
         variables.push(Variable::boolean_parameter(vr::ALLOW_UNSTABLE, "allow_unstable", false, "Simulate even if a local model has a pole on or outside the unit circle"));
         variables.push(Variable::string_parameter(vr::PARAMETER_FILE, "parameter_file", "", "Replace every model parameter at initialisation with this set: a file in resources/ (paper.json: the paper's section 3.3) or an absolute path; empty: the parameters as set"));
         variables
@@ -315,11 +323,11 @@ impl Model for NarmaxPlant {
         self.model = MultipleModel::new(&locals);
         self.validity = validity;
         self.weights.invalidate();
-        let inputs = Self::inputs(values);
         if values.boolean(vr::START_IN_EQUILIBRIUM) {
-            let weights = self.weights.at(&self.validity, &inputs);
-            let rest = blended_steady_state(&locals, weights, &inputs).ok_or(NarmaxError::NoEquilibrium { u: inputs[0], v: inputs[1] })?;
-            self.psi.fill(rest, &inputs);
+            let start = operating_point(values, self.shape.u_start());
+            let weights = self.weights.at(&self.validity, &start);
+            let rest = blended_steady_state(&locals, weights, &start).ok_or(NarmaxError::NoEquilibrium { u: start[0], v: start[1] })?;
+            self.psi.fill(rest, &start);
         } else {
             self.psi.fill(0.0, &[0.0, 0.0]);
         }

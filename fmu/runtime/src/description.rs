@@ -94,22 +94,31 @@ pub(crate) fn describe_table(info: &ModelInfo, variables: &[Variable]) -> Result
             (is_real_input && v.scalar.value_reference == vr).then_some(index)
         })
     };
+    // At initialisation an output depends on the same inputs as within a step (every model
+    // here starts from parameters, not from its initial inputs), and may depend on any of
+    // the other knowns there, the parameters (initial = exact).
+    let parameters: Vec<u32> = (1u32..)
+        .zip(variables)
+        .filter(|(_, v)| v.scalar.effective_initial() == Some(model_description::Initial::Exact))
+        .map(|(index, _)| index)
+        .collect();
     let mut outputs = Vec::new();
+    let mut initial_unknowns = Vec::new();
     for (index, variable) in (1u32..).zip(variables) {
         if variable.scalar.causality != model_description::Causality::Output {
             continue;
         }
-        let mut dependencies = variable
+        let mut inputs = variable
             .depends_on
             .iter()
             .map(|&vr| input_index(vr).ok_or(TableError::BadDependency { name: variable.scalar.name.clone(), vr }))
             .collect::<Result<Vec<_>, _>>()?;
-        dependencies.sort_unstable();
-        outputs.push(Unknown { index, dependencies: Some(dependencies) });
+        inputs.sort_unstable();
+        let mut knowns = [inputs.as_slice(), &parameters].concat();
+        knowns.sort_unstable();
+        outputs.push(Unknown { index, dependencies: Some(inputs) });
+        initial_unknowns.push(Unknown { index, dependencies: Some(knowns) });
     }
-    // Outputs are calculated from the parameters and inputs at initialisation:
-    // their initial dependencies are left undeclared ("on all knowns"), which is exact enough.
-    let initial_unknowns = outputs.iter().map(|o| Unknown { index: o.index, dependencies: None }).collect();
 
     let mut description = ModelDescription {
         fmi_version: "2.0".to_owned(),

@@ -83,8 +83,8 @@ pub(crate) enum CallError {
     UnknownReference { function: &'static str, kind: &'static str, vr: u32 },
     #[error("{function}: variable {name:?} cannot be set {when}")]
     NotSettable { function: &'static str, name: String, when: &'static str },
-    #[error("{function}: variable {name:?} must not be NaN")]
-    NotANumber { function: &'static str, name: String },
+    #[error("{function}: variable {name:?} = {value} is not a finite number")]
+    NotFinite { function: &'static str, name: String, value: f64 },
     #[error("{function}: variable {name:?} = {value} is outside its range [{min}, {max}]")]
     OutOfRange { function: &'static str, name: String, value: f64, min: f64, max: f64 },
     #[error("{function}: {source}")]
@@ -103,6 +103,8 @@ struct Slot {
     position: usize,
     /// Whether the master may set it before initialisation ends, and after.
     settable: [bool; 2],
+    /// An input a hair outside its range is clamped into it; a parameter is refused.
+    is_input: bool,
     min: f64,
     max: f64,
 }
@@ -133,6 +135,7 @@ impl Index {
             list[vr] = Some(Slot {
                 position,
                 settable: [variable.settable(false), variable.settable(true)],
+                is_input: variable.scalar.causality == Causality::Input,
                 min: min.unwrap_or(f64::NEG_INFINITY),
                 max: max.unwrap_or(f64::INFINITY),
             });
@@ -165,10 +168,24 @@ pub(crate) struct Instance<M: Model> {
     start_time: f64,
     stop_time: Option<f64>,
     outputs_stale: bool,
+    /// The Real inputs already clamped once (each is warned about only the first time).
+    clamp_warned: Vec<bool>,
     last_step_status: Status,
     terminated_by_model: bool,
     /// Keeps the strings handed out by `fmi2GetString` alive until the next call.
     string_buffer: Vec<CString>,
+}
+
+/// How far past its declared range an input is clamped instead of refused, relative to
+/// the range's largest bound (at least 1): a hair, as a solver's finite-difference
+/// perturbation (about 1.5e-8 of the value) or a rounding, not a wrong connection.
+const RANGE_TOLERANCE: f64 = 1e-6;
+
+/// Whether `value` is outside `[min, max]` by no more than the tolerance.
+fn within_a_hair(value: f64, min: f64, max: f64) -> bool {
+    let scale = [1.0, min.abs(), max.abs()].into_iter().filter(|b| b.is_finite()).fold(1.0, f64::max);
+    let tolerance = RANGE_TOLERANCE * scale;
+    value >= min - tolerance && value <= max + tolerance
 }
 
 /// Accept a communication point this close to the FMU's own time.
@@ -189,7 +206,8 @@ impl<M: Model> Instance<M> {
             ));
         }
         let model = M::new(&config, args.resources).map_err(|e| e.to_string())?;
-        let values = Values::from_starts(&variables);
+        let start_values = Values::from_starts(&variables);
+        let reals = start_values.reals.len();
         let name = CString::new(args.name).map_err(|_| "instanceName contains a NUL byte".to_owned())?;
         Ok(Instance {
             name,
@@ -199,14 +217,15 @@ impl<M: Model> Instance<M> {
             phase: Instantiated,
             index: Index::new(&variables),
             variables,
-            start_values: values.clone(),
-            values,
+            values: start_values.clone(),
+            start_values,
             model,
             guid: description.guid,
             time: 0.0,
             start_time: 0.0,
             stop_time: None,
             outputs_stale: true,
+            clamp_warned: vec![false; reals],
             last_step_status: Status::OK,
             terminated_by_model: false,
             string_buffer: Vec::new(),
@@ -222,10 +241,10 @@ impl<M: Model> Instance<M> {
             .is_some_and(|i| self.categories[i])
     }
 
-    /// Errors and fatal errors are always logged unless their category was switched off;
-    /// everything else only with debug logging on.
+    /// Warnings, discards, errors and fatal errors are always logged unless their category
+    /// was switched off; everything else only with debug logging on.
     pub(crate) fn log(&self, status: Status, category: &str, message: &str) {
-        let always = matches!(status, Status::Error | Status::Fatal);
+        let always = matches!(status, Status::Warning | Status::Discard | Status::Error | Status::Fatal);
         if (always || self.logging_on) && self.category_enabled(category) {
             self.logger.emit(&self.name, status, category, message);
         }
@@ -353,6 +372,7 @@ impl<M: Model> Instance<M> {
         self.start_time = 0.0;
         self.stop_time = None;
         self.outputs_stale = true;
+        self.clamp_warned.iter_mut().for_each(|warned| *warned = false);
         self.last_step_status = Status::OK;
         self.terminated_by_model = false;
         self.log(Status::OK, "logEvents", "reset");
@@ -408,19 +428,33 @@ impl<M: Model> Instance<M> {
         Ok(Status::OK)
     }
 
+    /// Sets Reals. NaN and infinite values are refused for every variable, a parameter
+    /// outside its range is refused, and an input a hair outside its range (see
+    /// [`RANGE_TOLERANCE`]) is clamped into it, with one message of status `fmi2Warning`
+    /// the first time. The call itself returns `fmi2OK`: a solver that perturbs an input
+    /// (OMSimulator's KINSOL) treats any other status as a failed evaluation.
     pub(crate) fn set_real(&mut self, vrs: &[u32], values: &[f64]) -> CallResult {
         const F: &str = "fmi2SetReal";
         self.require(F, SETTABLE)?;
         for (&vr, &value) in vrs.iter().zip(values) {
             let slot = Self::slot(F, "Real", &self.index.real, vr)?;
             self.check_settable(F, slot)?;
-            if value.is_nan() {
-                return Err(CallError::NotANumber { function: F, name: self.name(slot) });
+            if !value.is_finite() {
+                return Err(CallError::NotFinite { function: F, name: self.name(slot), value });
             }
+            let mut accepted = value;
             if value < slot.min || value > slot.max {
-                return Err(CallError::OutOfRange { function: F, name: self.name(slot), value, min: slot.min, max: slot.max });
+                let out_of_range = CallError::OutOfRange { function: F, name: self.name(slot), value, min: slot.min, max: slot.max };
+                if !(slot.is_input && within_a_hair(value, slot.min, slot.max)) {
+                    return Err(out_of_range);
+                }
+                accepted = value.clamp(slot.min, slot.max);
+                if !std::mem::replace(&mut self.clamp_warned[vr as usize], true) {
+                    let message = format!("{out_of_range}; clamped to {accepted} (said once per input)");
+                    self.log(Status::Warning, "logStatusWarning", &message);
+                }
             }
-            self.values.reals[vr as usize] = value;
+            self.values.reals[vr as usize] = accepted;
         }
         self.outputs_stale = true;
         Ok(Status::OK)

@@ -1,7 +1,7 @@
 //! A model's variable table and the store of its current values.
 //!
 //! Each variable is a [`ScalarVariable`] of the schema plus, for outputs, the
-//! value references of the inputs it depends on within a step. Value references
+//! value references of the inputs it depends on within a step (and so at initialisation). Value references
 //! are dense per type (0, 1, 2, ... among the Reals, among the Booleans, ...), so
 //! the store is four plain vectors indexed by value reference.
 
