@@ -8,8 +8,9 @@ from fmpy.fmi2 import FMU2Slave
 class Slave:
     def __init__(self, fmu_file, booleans=None, start_u=0.0, start_v=4.0, reals=None, strings=None,
                  set_inputs=True, initialise=True):
-        """A plant's inputs u, v get start_u, start_v unless set_inputs is false; without
-        initialise the slave stays in initialisation mode."""
+        """A plant's inputs u, v get start_u, start_v unless set_inputs is false, and so do
+        its u_start, v_start (the plant starts at rest there); without initialise the slave
+        stays in initialisation mode."""
         self.md = read_model_description(str(fmu_file))
         self.dir = extract(str(fmu_file))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
@@ -20,6 +21,8 @@ class Slave:
         self.fmu.enterInitializationMode()
         if set_inputs:
             self.set(u=start_u, v=start_v)
+            if "u_start" in self.vr:
+                self.set(u_start=start_u, v_start=start_v)
         for name, value in (reals or {}).items():
             self.fmu.setReal([self.vr[name]], [value])
         for name, value in (booleans or {}).items():

@@ -126,7 +126,7 @@ def test_a_preset_with_another_number_of_controllers_is_refused(mm_controller_fm
 
 
 def test_nan_and_infinite_parameters_are_refused(pid_fmu, capfd):
-    refused(pid_fmu, capfd, ["a1 = inf is not a finite number"], a1=float("inf"))
+    refused(pid_fmu, capfd, ['"a1" = inf is not a finite number'], a1=float("inf"))
     slave = Slave(pid_fmu, set_inputs=False, initialise=False)
     with pytest.raises(Exception):
         slave.fmu.setReal([slave.vr["a0"]], [float("nan")])

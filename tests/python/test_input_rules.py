@@ -1,0 +1,159 @@
+"""The rules for input values, and the truth of the declared dependencies, on every FMU in
+dist/ through the C ABI (ctypes):
+
+- an input a hair outside its declared range (a solver's finite-difference perturbation) is
+  clamped into it with one logged fmi2Warning, and the run goes on; further outside, it is
+  refused, and so is a parameter outside its range;
+- NaN and infinite values are refused for every Real input and parameter, naming it;
+- the dependencies that ModelStructure declares, in InitialUnknowns and in Outputs, are the
+  ones the outputs show when each input is perturbed (so the XML cannot lie)."""
+
+import math
+
+import pytest
+
+from conftest import DIST
+from fmi2_ctypes import ERROR, OK, WARNING, Fmu
+
+FMUS = sorted(DIST.glob("*.fmu"))
+# Where inputs with no declared range are set: a setpoint and a measurement near it, so that
+# a controller's output is not saturated and feels every input.
+UNDECLARED_BASE = {"r": 1.5, "y": 1.497}
+PERTURBATION = 1e-3
+
+
+@pytest.fixture(params=FMUS, ids=lambda f: f.name)
+def fmu(request):
+    f = Fmu(request.param)
+    yield f
+    f.close()
+
+
+def real_variables(fmu, causality):
+    return [v for v in fmu.description.modelVariables if v.causality == causality and v.type == "Real"]
+
+
+def base_point(fmu):
+    """A value inside its range for every Real input."""
+    point = {}
+    for v in real_variables(fmu, "input"):
+        if v.min is not None and v.max is not None:
+            point[v.name] = (float(v.min) + float(v.max)) / 2
+        else:
+            point[v.name] = UNDECLARED_BASE.get(v.name, float(v.start or 0.0))
+    return point
+
+
+def in_initialization_mode(fmu, inputs):
+    c = fmu.instantiate()
+    assert c, fmu.log_text()
+    assert fmu.lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == OK
+    assert fmu.lib.fmi2EnterInitializationMode(c) == OK
+    for name, value in inputs.items():
+        assert fmu.set_real(c, name, value) == OK, fmu.log_text()
+    return c
+
+
+def outputs(fmu, c):
+    values = {}
+    for v in real_variables(fmu, "output"):
+        status, values[v.name] = fmu.get_real(c, v.name)
+        assert status == OK, fmu.log_text()
+    return values
+
+
+def declared(unknowns):
+    """{output name: the names of the inputs among its dependencies}."""
+    return {u.variable.name: {d.name for d in (u.dependencies or []) if d.causality == "input"} for u in unknowns
+            if u.variable.type == "Real"}
+
+
+def observed(fmu, prepare):
+    """{output name: the inputs whose perturbation moves it}, each from a fresh instance that
+    `prepare(fmu, inputs)` brings to the point of reading."""
+    base_inputs = base_point(fmu)
+    c = prepare(fmu, base_inputs)
+    base = outputs(fmu, c)
+    fmu.lib.fmi2FreeInstance(c)
+    moved = {name: set() for name in base}
+    for name in base_inputs:
+        c = prepare(fmu, base_inputs)
+        assert fmu.set_real(c, name, base_inputs[name] + PERTURBATION) == OK, fmu.log_text()
+        for output, value in outputs(fmu, c).items():
+            if abs(value - base[output]) > 1e-12:
+                moved[output].add(name)
+        fmu.lib.fmi2FreeInstance(c)
+    return moved
+
+
+def after_one_step(fmu, inputs):
+    c = in_initialization_mode(fmu, inputs)
+    assert fmu.lib.fmi2ExitInitializationMode(c) == OK, fmu.log_text()
+    assert fmu.lib.fmi2DoStep(c, 0.0, 0.1, 1) == OK, fmu.log_text()
+    return c
+
+
+def test_initial_unknowns_declare_the_dependencies_the_outputs_show(fmu):
+    assert observed(fmu, in_initialization_mode) == declared(fmu.description.initialUnknowns)
+
+
+def test_outputs_declare_the_dependencies_the_outputs_show(fmu):
+    assert observed(fmu, after_one_step) == declared(fmu.description.outputs)
+
+
+def bounded_inputs(fmu):
+    return [v for v in real_variables(fmu, "input") if v.max is not None]
+
+
+def test_an_input_a_hair_past_its_range_is_clamped_with_one_warning(fmu):
+    if not bounded_inputs(fmu):
+        pytest.skip("no input with a declared range")
+    for variable in bounded_inputs(fmu):
+        c = in_initialization_mode(fmu, base_point(fmu))
+        assert fmu.lib.fmi2ExitInitializationMode(c) == OK, fmu.log_text()
+        fmu.messages.clear()
+        high = float(variable.max)
+        # As OMSimulator's KINSOL perturbs: by about 1.5e-8 of the value.
+        assert fmu.set_real(c, variable.name, high * (1 + 1.5e-8) + 1e-8) == OK, fmu.log_text()
+        warnings = [m for s, _, m in fmu.messages if s == WARNING]
+        assert len(warnings) == 1 and f'"{variable.name}"' in warnings[0] and "clamped" in warnings[0], fmu.messages
+        # Once per input: the next clamp is silent, and the run goes on.
+        assert fmu.set_real(c, variable.name, high + 1e-8) == OK
+        assert fmu.lib.fmi2DoStep(c, 0.0, 0.1, 1) == OK, fmu.log_text()
+        assert len([m for s, _, m in fmu.messages if s == WARNING]) == 1, fmu.messages
+        assert all(math.isfinite(value) for value in outputs(fmu, c).values())
+        fmu.lib.fmi2FreeInstance(c)
+
+
+def test_an_input_well_past_its_range_is_refused(fmu):
+    if not bounded_inputs(fmu):
+        pytest.skip("no input with a declared range")
+    variable = bounded_inputs(fmu)[0]
+    c = in_initialization_mode(fmu, base_point(fmu))
+    assert fmu.set_real(c, variable.name, float(variable.max) + 1e-3) == ERROR
+    assert f'"{variable.name}"' in fmu.log_text() and "outside its range" in fmu.log_text()
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_a_parameter_past_its_range_is_refused(fmu):
+    bounded = [v for v in real_variables(fmu, "parameter") if v.max is not None or v.min is not None]
+    if not bounded:
+        pytest.skip("no parameter with a declared range")
+    variable = bounded[0]
+    value = float(variable.max) + 1e-9 if variable.max is not None else float(variable.min) - 1e-9
+    c = fmu.instantiate()
+    assert fmu.set_real(c, variable.name, value) == ERROR
+    assert f'"{variable.name}"' in fmu.log_text() and "outside its range" in fmu.log_text()
+    fmu.lib.fmi2FreeInstance(c)
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
+def test_non_finite_values_are_refused_for_every_input_and_parameter(fmu, value):
+    for variable in real_variables(fmu, "input") + real_variables(fmu, "parameter"):
+        c = fmu.instantiate()
+        assert c, fmu.log_text()
+        fmu.messages.clear()
+        assert fmu.set_real(c, variable.name, value) == ERROR, variable.name
+        text = fmu.log_text()
+        assert f'"{variable.name}"' in text and "is not a finite number" in text, text
+        fmu.lib.fmi2FreeInstance(c)
