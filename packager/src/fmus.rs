@@ -7,7 +7,7 @@
 use fmu_runtime::{describe, parse_config, Model};
 use identification::pipeline::Identification;
 use model_description::ModelDescription;
-use thermo_models::{ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, MultipleModelController, NarmaxPlant, PidController};
+use thermo_models::{ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, MultipleModelController, NarmaxPlant, PidController, Scenario};
 
 use crate::identified::{multiple_controller_config, narmax_config, pid_config, single_config, PAPER_CONTROLLERS, PAPER_NARMAX};
 
@@ -103,5 +103,12 @@ pub const FMUS: &[Fmu] = &[
         parameters: Parameters::Generated(tuned_multiple_controller),
         extra_resources: &[("paper.json", PAPER_CONTROLLERS)],
         describe: describe_model::<MultipleModelController>,
+    },
+    Fmu {
+        package: "scenario-fmu",
+        lib_name: "scenario",
+        parameters: Parameters::File("fmu/models/resources/scenario.json"),
+        extra_resources: &[],
+        describe: describe_model::<Scenario>,
     },
 ];

@@ -5,6 +5,7 @@ mod fmus;
 mod identified;
 mod identify;
 mod package;
+mod ssp;
 mod test_suite;
 
 use std::path::PathBuf;

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use identification::pipeline::Identification;
+use model_description::ModelDescription;
 use zip::write::SimpleFileOptions;
 use zip::{CompressionMethod, DateTime, ZipWriter};
 
@@ -40,7 +41,7 @@ pub enum PackageError {
 pub struct Packaged {
     pub name: String,
     pub path: PathBuf,
-    pub variables: usize,
+    pub description: ModelDescription,
     pub bytes: u64,
 }
 
@@ -100,10 +101,13 @@ fn build_libraries(root: &Path, fmus: &[Fmu]) -> Result<HashMap<String, PathBuf>
 /// The archive's entries, as (path inside the zip, bytes, executable).
 type Entries = Vec<(String, Vec<u8>, bool)>;
 
-fn write_zip(path: &Path, mut entries: Entries) -> Result<u64, PackageError> {
+/// Writes a reproducible zip (an FMU, an SSP); returns its size in bytes.
+pub fn write_zip(path: &Path, mut entries: Entries) -> Result<u64, PackageError> {
     entries.sort_by(|a, b| a.0.cmp(&b.0));
-    // Written beside the target, then renamed: a failure never leaves a damaged .fmu.
-    let partial = path.with_extension("fmu.partial");
+    // Written beside the target, then renamed: a failure never leaves a damaged archive.
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = PathBuf::from(partial);
     let file = std::fs::File::create(&partial).map_err(io_error(&partial))?;
     let mut zip = ZipWriter::new(file);
     let zip_error = |source| PackageError::Zip { path: path.to_owned(), source };
@@ -158,7 +162,7 @@ fn package_one(root: &Path, dist: &Path, fmu: &Fmu, library: &Path, identificati
     }
     let path = dist.join(format!("{name}.fmu"));
     let bytes = write_zip(&path, entries)?;
-    Ok(Packaged { name, path, variables: description.model_variables.variables.len(), bytes })
+    Ok(Packaged { name, path, description, bytes })
 }
 
 /// Packages every FMU into `dist`, printing a table of what it built.
@@ -174,7 +178,10 @@ pub fn package(root: &Path, dist: &Path) -> Result<Vec<Packaged>, PackageError> 
     }
     println!("{:<28} {:>9} {:>10}  validation", "FMU", "variables", "bytes");
     for p in &packaged {
-        println!("{:<28} {:>9} {:>10}  ok ({})", format!("{}.fmu", p.name), p.variables, p.bytes, p.path.display());
+        let variables = p.description.model_variables.variables.len();
+        println!("{:<28} {:>9} {:>10}  ok ({})", format!("{}.fmu", p.name), variables, p.bytes, p.path.display());
     }
+    let ssp = crate::ssp::write_closed_loop(dist, &packaged)?;
+    println!("{:<28} {:>9} {:>10}  connectors checked ({})", crate::ssp::FILE, "", std::fs::metadata(&ssp).map_or(0, |m| m.len()), ssp.display());
     Ok(packaged)
 }

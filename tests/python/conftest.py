@@ -26,3 +26,22 @@ FMU_FIXTURES = {
 }
 for _fixture, _fmu in FMU_FIXTURES.items():
     globals()[_fixture] = pytest.fixture(scope="session", name=_fixture)(lambda fmu=_fmu: fmu_path(fmu))
+
+
+@pytest.fixture(scope="session")
+def rust_closed_loop(tmp_path_factory):
+    """A function of a plant name giving the folder where the Rust master (examples/closed_loop)
+    wrote its closed-loop results with that plant, run once per plant."""
+    import subprocess
+
+    folders = {}
+
+    def run(plant):
+        if plant not in folders:
+            out = tmp_path_factory.mktemp(f"rust_closed_loop_{plant}")
+            subprocess.run(["cargo", "run", "--release", "--quiet", "-p", "closed-loop", "--", "--dist", str(DIST),
+                            "--plant", plant, "--out", str(out)], cwd=ROOT, check=True, capture_output=True)
+            folders[plant] = out
+        return folders[plant]
+
+    return run

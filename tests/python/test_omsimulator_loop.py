@@ -6,8 +6,6 @@ depends on u within a step, so OMSimulator solves the loop each step (KINSOL), w
 Rust master reads the plant before the controller; the two reach the same steady-state
 errors."""
 
-import subprocess
-
 import numpy as np
 import pytest
 
@@ -20,17 +18,6 @@ WINDOWS = [(15.0, 120.0), (120.0, 140.0), (160.0, 270.0)]
 T = 0.1
 
 
-@pytest.fixture(scope="module")
-def rust_results(tmp_path_factory):
-    results = {}
-    for plant in PLANTS:
-        out = tmp_path_factory.mktemp(f"rust_{plant}")
-        subprocess.run(["cargo", "run", "--release", "--quiet", "-p", "closed-loop", "--", "--dist", str(DIST), "--plant", plant,
-                        "--out", str(out)], cwd=ROOT, check=True, capture_output=True)
-        results[plant] = out
-    return results
-
-
 def steady_state_errors(columns):
     """The mean error r - y over the last 5 s of each step window."""
     return [np.mean(columns[int(end / T) - 50:int(end / T), 1] - columns[int(end / T) - 50:int(end / T), 3]) for _, end in WINDOWS]
@@ -38,13 +25,13 @@ def steady_state_errors(columns):
 
 @pytest.mark.parametrize("controller, case", CONTROLLERS, ids=[c for c, _ in CONTROLLERS])
 @pytest.mark.parametrize("plant", PLANTS)
-def test_omsimulator_closes_the_loop_as_the_rust_master(rust_results, tmp_path, plant, controller, case):
+def test_omsimulator_closes_the_loop_as_the_rust_master(rust_closed_loop, tmp_path, plant, controller, case):
     out = tmp_path / "omsimulator.csv"
     output = run_omsimulator_script([ROOT / "examples" / "omsimulator_loop.py", "--dist", DIST, "--plant", plant,
                                      "--controller", controller, "--out", out], cwd=tmp_path)
     assert not error_lines(output), output
     theirs = np.loadtxt(out, delimiter=",", skiprows=1)
-    ours = np.loadtxt(rust_results[plant] / f"fig10_{case}.csv", delimiter=",", skiprows=1)
+    ours = np.loadtxt(rust_closed_loop(plant) / f"fig10_{case}.csv", delimiter=",", skiprows=1)
     assert theirs.shape == ours.shape
     if plant == "NarmaxPlant":
         assert "Alg. loop" in output

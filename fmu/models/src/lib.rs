@@ -6,12 +6,14 @@ pub mod armax_plant;
 pub mod controller;
 pub mod heating_plant;
 pub mod narmax_plant;
+pub mod scenario;
 mod parameter_set;
 
 pub use armax_plant::{ArmaxPlant, IdentifiedArmaxPlant};
 pub use controller::{MultipleModelController, PidController};
 pub use heating_plant::HeatingPlant;
 pub use narmax_plant::NarmaxPlant;
+pub use scenario::Scenario;
 
 /// The sensor gives 1 V per 20 degC (seed paper, section 2.1): T = 20 y.
 pub const DEGC_PER_VOLT: f64 = 20.0;
