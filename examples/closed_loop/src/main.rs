@@ -22,6 +22,27 @@ struct Cli {
     /// The plant FMU in the loop
     #[arg(long, default_value = "HeatingPlant")]
     plant: String,
+    /// Instead of the experiment: time the Fig. 10 loop of each case this many times
+    /// (instantiation and 3000 steps) and print the median wall time of each
+    #[arg(long, value_name = "RUNS")]
+    time: Option<usize>,
+}
+
+/// The median wall time of `runs` runs of the Fig. 10 loop, per case.
+fn time_loops(cli: &Cli, runs: usize) -> Result<(), String> {
+    for case in &CASES {
+        let l = Loop::load(&cli.dist, &cli.plant, case).map_err(|e| format!("{}: {e}", case.name))?;
+        let mut seconds: Vec<f64> = (0..runs.max(1))
+            .map(|_| {
+                let start = std::time::Instant::now();
+                l.run(&PAPER).map(|_| start.elapsed().as_secs_f64())
+            })
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("{}: {e}", case.name))?;
+        seconds.sort_by(f64::total_cmp);
+        println!("{} {} median {:.6} s over {} runs", cli.plant, case.name, seconds[seconds.len() / 2], seconds.len());
+    }
+    Ok(())
 }
 
 fn table(scenario: &Scenario, traces: &[(&str, Trace)]) -> String {
@@ -40,6 +61,9 @@ fn table(scenario: &Scenario, traces: &[(&str, Trace)]) -> String {
 }
 
 fn run(cli: &Cli) -> Result<(), String> {
+    if let Some(runs) = cli.time {
+        return time_loops(cli, runs);
+    }
     std::fs::create_dir_all(&cli.out).map_err(|e| format!("{}: {e}", cli.out.display()))?;
     register_font()?;
     let mut tables = String::new();
