@@ -7,6 +7,7 @@
 use fmu_runtime::{describe, parse_config, Model};
 use identification::pipeline::Identification;
 use model_description::ModelDescription;
+use hw_bridge::HwBridge;
 use thermo_models::{ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, MultipleModelController, NarmaxPlant, PidController};
 
 use crate::identified::{multiple_controller_config, narmax_config, pid_config, single_config, PAPER_CONTROLLERS, PAPER_NARMAX};
@@ -54,7 +55,7 @@ fn identified_single(identification: &Identification, _root: &std::path::Path) -
 }
 
 fn tuned_pid(identification: &Identification, _root: &std::path::Path) -> Result<String, String> {
-    to_json(&pid_config(identification))
+    to_json(&pid_config(identification)?)
 }
 
 fn tuned_multiple_controller(identification: &Identification, _root: &std::path::Path) -> Result<String, String> {
@@ -103,5 +104,12 @@ pub const FMUS: &[Fmu] = &[
         parameters: Parameters::Generated(tuned_multiple_controller),
         extra_resources: &[("paper.json", PAPER_CONTROLLERS)],
         describe: describe_model::<MultipleModelController>,
+    },
+    Fmu {
+        package: "hw-bridge-fmu",
+        lib_name: "hw_bridge",
+        parameters: Parameters::File("hw_bridge/resources/hw_bridge.json"),
+        extra_resources: &[("heating_plant.json", crate::identified::HEATING_PLANT)],
+        describe: describe_model::<HwBridge>,
     },
 ];

@@ -4,9 +4,8 @@
 //! current code identifies; `cargo xtask identify` writes the same files with a report.
 
 use identification::pipeline::{identify, Experiments, Identification, Setting};
-use multimodel::Armax;
-use design::{tune_pid, StepSpec, Tuned};
-use multimodel::PidFilter;
+use design::{tune_in_loop, tune_pid, LoopSpec, PlantModel, Scenario, StepSpec};
+use multimodel::{Armax, Blending, PidFilter, Schedule, ScheduledController, Scheduling, SteadyStateMap, Validity};
 use thermo_models::armax_plant::ArmaxConfig;
 use thermo_models::controller::{ControllerConfig, LocalControllerConfig};
 use thermo_models::narmax_plant::{LocalModelConfig, NarmaxConfig};
@@ -99,67 +98,122 @@ pub fn single_config(identification: &Identification) -> ArmaxConfig {
     }
 }
 
-/// The operating point the single PID is tuned at: mid-range heater, nominal fan.
+/// The operating point the single PID's first design is made at: mid-range heater, nominal fan.
 pub const NOMINAL: [f64; 2] = [1.0, 4.0];
 
-fn tuned_local(name: String, centre: [f64; 2], tuned: &Tuned) -> LocalControllerConfig {
-    let filter = PidFilter::from_gains(tuned.kp, tuned.ki, tuned.kd, StepSpec::HEATER.sample_time);
+/// The setpoints of the tuning scenarios (V): reachable with margin at every fan voltage
+/// (the heating plant at u = 2 V holds 2.15 V at v = 5 V).
+pub const SETPOINT_RANGE: [f64; 2] = [1.2, 1.85];
+
+/// The seeds of the tuning scenarios; tests judge on others.
+pub const TUNING_SEEDS: [u64; 4] = [1, 2, 3, 4];
+
+/// The tuning scenarios: four of four setpoint steps each, with a fan pulse after each step.
+pub fn tuning_scenarios() -> Vec<Scenario> {
+    TUNING_SEEDS.iter().map(|&seed| Scenario::generate(seed, 4, SETPOINT_RANGE, StepSpec::HEATER.sample_time)).collect()
+}
+
+/// The multiple-model controller's shipped choices.
+pub const BLENDING: Blending = Blending::Increments;
+pub const SCHEDULING: Scheduling = Scheduling::Measurement;
+pub const FEEDFORWARD: bool = true;
+
+/// The identified multiple model that the controllers are tuned in closed loop with: the
+/// set the NARMAX FMU ships.
+pub fn plant_model(identification: &Identification) -> Result<PlantModel, String> {
+    let (_, locals, validity) = identification.best_local_models().map_err(|e| e.to_string())?;
+    Ok(PlantModel { locals, validity, y_offset: identification.y_offset })
+}
+
+fn tuned_local(name: String, centre: [f64; 2], gains: [f64; 3]) -> LocalControllerConfig {
+    let filter = PidFilter::from_gains(gains[0], gains[1], gains[2], StepSpec::HEATER.sample_time);
     LocalControllerConfig { name, u_c: centre[0], v_c: centre[1], a: filter.a, b: filter.b }
 }
 
-fn describe_tuning(tuned: &Tuned) -> String {
-    let m = tuned.measures;
+fn describe_gains(gains: &[f64; 3]) -> String {
+    format!("Kp = {:.4}, Ki = {:.4} 1/s, Kd = {:.4} s", gains[0], gains[1], gains[2])
+}
+
+fn describe_tuning(spec: &LoopSpec, cost: f64) -> String {
     format!(
-        "Kp = {:.4}, Ki = {:.4} 1/s, Kd = {:.4} s (overshoot {:.1} %, settling {:.1} s on the model)",
-        tuned.kp, tuned.ki, tuned.kd, m.overshoot_percent, m.settling_time
+        "tuned together in closed loop with the identified multiple model (the NARMAX FMU's set) on {} scenarios of generated setpoint steps in {:?} V with fan pulses (seeds {:?}), \
+         worst of the model, {} more samples of delay and {} times the heater gain; cost per step: IAE / step + {} s x total variation of u / step + 2 per % overshoot beyond {} %; nominal cost {:.2}",
+        TUNING_SEEDS.len(), SETPOINT_RANGE, TUNING_SEEDS, spec.robustness[0].0, spec.robustness[1].1, spec.effort_weight, spec.max_overshoot_percent, cost
     )
 }
 
-/// The single PID, tuned on the identified single ARMAX model at [`NOMINAL`].
-pub fn pid_config(identification: &Identification) -> ControllerConfig {
-    let spec = StepSpec::HEATER;
-    let tuned = tune_pid(&identification.single.model, NOMINAL, &spec);
-    ControllerConfig {
+/// The single PID: a first design on the identified single ARMAX model at [`NOMINAL`]
+/// ([`tune_pid`]), then tuned in closed loop with the multiple model on the same scenarios
+/// as the multiple-model controller.
+pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, String> {
+    let step = StepSpec::HEATER;
+    let first = tune_pid(&identification.single.model, NOMINAL, &step);
+    let model = plant_model(identification)?;
+    let spec = LoopSpec::HEATER;
+    let validity = Validity { centres: vec![NOMINAL], sigma: [1.0, 1.0] };
+    let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false };
+    let build = |filters: Vec<PidFilter>, start: [f64; 2]| ScheduledController::new(filters, step.limits, Blending::Outputs, validity.clone(), schedule, start).ok();
+    let (gains, cost) = tune_in_loop(&model, &tuning_scenarios(), &spec, &[[first.kp, first.ki, first.kd]], &build);
+    Ok(ControllerConfig {
         source: format!(
-            "Tuned by `cargo xtask package` on the single ARMAX model identified on the heating plant, at u = {}, v = {} V: \
-             Nelder-Mead on the IAE of a {} V setpoint step under {} % overshoot and {} s settling bounds (fmu/design). {}.",
-            NOMINAL[0], NOMINAL[1], spec.step, spec.max_overshoot_percent, spec.max_settling_time, describe_tuning(&tuned)
+            "Tuned by `cargo xtask package`: first on the single ARMAX model identified on the heating plant at u = {}, v = {} V, then {}. {}.",
+            NOMINAL[0], NOMINAL[1], describe_tuning(&spec, cost), describe_gains(&gains[0])
         ),
-        u_min: spec.limits[0],
-        u_max: spec.limits[1],
+        u_min: step.limits[0],
+        u_max: step.limits[1],
         u_start: 0.0,
         sigma_u: 0.0,
         sigma_v: 0.0,
-        controllers: vec![tuned_local("PID".to_owned(), NOMINAL, &tuned)],
-    }
+        blending: Blending::Outputs,
+        scheduling: Scheduling::PreviousOutput,
+        feedforward: false,
+        steady_state: SteadyStateMap::default(),
+        controllers: vec![tuned_local("PID".to_owned(), NOMINAL, gains[0])],
+    })
 }
 
-/// The multiple-model controller: one PID tuned on each local model of local learning at
-/// its regime's centre (each a linearisation of the plant in its regime, which is what a
-/// local design needs; the local models of global learning fit well only together, in the
-/// blend), blended with the widths of the shipped NARMAX set. Local learning's own widths
-/// are narrow along v, and a controller that switches abruptly between local gains that
-/// differ several times, scheduled on its own last output, cycles on the plant.
+/// The multiple-model controller: a first design of each local PID on the local model that
+/// local learning fits for its regime, at the regime's centre (each a linearisation of the
+/// plant there); then all four tuned together in closed loop with the multiple model, in
+/// the shipped blending, scheduling and feedforward, with the NARMAX set's widths and the
+/// steady-state map fitted to the same model.
 pub fn multiple_controller_config(identification: &Identification) -> Result<ControllerConfig, String> {
-    let spec = StepSpec::HEATER;
+    let step = StepSpec::HEATER;
     let locals: Vec<multimodel::Armax> = identification.local.iter().map(|f| f.model.clone()).collect();
     if let Some(i) = locals.iter().position(|m| m.unstable_pole().is_some()) {
         return Err(format!("local model {} of local learning is unstable: no controller can be tuned on it", i + 1));
     }
-    let validity = identification.global_validity();
-    let tuned: Vec<Tuned> = locals.iter().zip(&validity.centres).map(|(model, &centre)| tune_pid(model, centre, &spec)).collect();
-    let details: Vec<String> = tuned.iter().enumerate().map(|(i, t)| format!("D{}: {}", i + 1, describe_tuning(t))).collect();
+    let model = plant_model(identification)?;
+    let (map, map_error) = model.fit_steady_state_map(step.limits)?;
+    let validity = model.validity.clone();
+    let first: Vec<[f64; 3]> = locals
+        .iter()
+        .zip(&validity.centres)
+        .map(|(local, &centre)| {
+            let t = tune_pid(local, centre, &step);
+            [t.kp, t.ki, t.kd]
+        })
+        .collect();
+    let spec = LoopSpec::HEATER;
+    let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD };
+    let build = |filters: Vec<PidFilter>, start: [f64; 2]| ScheduledController::new(filters, step.limits, BLENDING, validity.clone(), schedule, start).ok();
+    let (gains, cost) = tune_in_loop(&model, &tuning_scenarios(), &spec, &first, &build);
+    let details: Vec<String> = gains.iter().enumerate().map(|(i, g)| format!("D{}: {}", i + 1, describe_gains(g))).collect();
     Ok(ControllerConfig {
         source: format!(
-            "Tuned by `cargo xtask package` on each local model of local learning at its regime's centre, \
-             blended with the widths of the NARMAX plant's set, as the single PID: {}.",
-            details.join("; ")
+            "Tuned by `cargo xtask package`: first each local PID on its local model of local learning at its regime's centre, then {}. \
+             Blending {}, scheduling {}, feedforward {}; widths of the NARMAX set; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
+            describe_tuning(&spec, cost), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, map_error, details.join("; ")
         ),
-        u_min: spec.limits[0],
-        u_max: spec.limits[1],
+        u_min: step.limits[0],
+        u_max: step.limits[1],
         u_start: 0.0,
         sigma_u: validity.sigma[0],
         sigma_v: validity.sigma[1],
-        controllers: tuned.iter().zip(&validity.centres).enumerate().map(|(i, (t, &c))| tuned_local(format!("D{}", i + 1), c, t)).collect(),
+        blending: BLENDING,
+        scheduling: SCHEDULING,
+        feedforward: FEEDFORWARD,
+        steady_state: map,
+        controllers: gains.iter().zip(&validity.centres).enumerate().map(|(i, (g, &c))| tuned_local(format!("D{}", i + 1), c, *g)).collect(),
     })
 }

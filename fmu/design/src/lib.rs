@@ -1,12 +1,18 @@
 //! Controller design on identified models, free of any FFI: the measures of a setpoint
 //! step ([`step_response`]) and the tuning of PID gains on a local model under overshoot
 //! and settling bounds ([`tuning`]), the modern equivalent of the paper's NCD blockset, and
-//! the closed-loop poles of a controller on a local model ([`stability`]).
+//! the closed-loop poles of a controller on a local model ([`stability`]); scenarios that
+//! cross the regimes ([`scenario`]) and the tuning of all local controllers together in
+//! closed loop with the identified multiple model ([`loop_tuning`]).
 
+pub mod loop_tuning;
+pub mod scenario;
 pub mod stability;
 pub mod step_response;
 pub mod tuning;
 
 pub use stability::closed_loop_poles;
 pub use step_response::StepMeasures;
+pub use loop_tuning::{simulate, tune_in_loop, LoopSpec, PlantModel};
+pub use scenario::{window_measures, Scenario, WindowMeasures};
 pub use tuning::{tune_pid, StepSpec, Tuned};

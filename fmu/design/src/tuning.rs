@@ -5,7 +5,7 @@
 //! the gains, from a fixed start and restarted once from its result, so the result is
 //! reproducible.
 
-use multimodel::{Armax, InformationVector, MultipleController, PidFilter};
+use multimodel::{Armax, Blending, InformationVector, MultipleController, PidFilter};
 
 use crate::step_response::{measure, StepMeasures};
 
@@ -61,7 +61,7 @@ pub fn closed_loop_step(model: &Armax, operating: [f64; 2], filter: PidFilter, s
     let mut psi = InformationVector::zeros(&model.lags());
     let rest = model.steady_state(&[u0, v0]);
     psi.fill(rest, &[u0, v0]);
-    let mut controller = MultipleController::new(vec![filter], spec.limits, u0);
+    let mut controller = MultipleController::new(vec![filter], spec.limits, u0, Blending::Outputs).expect("the outputs form runs any filter");
     let target = rest + spec.step;
     let mut u = u0;
     let samples = (spec.duration / spec.sample_time).round() as usize;
@@ -69,8 +69,8 @@ pub fn closed_loop_step(model: &Armax, operating: [f64; 2], filter: PidFilter, s
         .map(|_| {
             let y = regression.output(&psi, &[u, v0]);
             let e = target - y;
-            u = controller.output(e, &[1.0]).u;
-            controller.advance(e);
+            u = controller.output(e, &[1.0], 0.0).u;
+            controller.advance(e, 0.0);
             psi.shift(y, &[u, v0]);
             (y, u)
         })
@@ -97,36 +97,38 @@ fn cost(model: &Armax, operating: [f64; 2], gains: [f64; 3], spec: &StepSpec) ->
 }
 
 /// Nelder-Mead minimisation of `f` from `start` with initial steps `scale`.
-fn nelder_mead(f: &dyn Fn(&[f64; 3]) -> f64, start: [f64; 3], scale: f64, iterations: usize) -> [f64; 3] {
-    let mut simplex: Vec<([f64; 3], f64)> = (0..4)
+pub fn nelder_mead(f: &dyn Fn(&[f64]) -> f64, start: &[f64], scale: f64, iterations: usize) -> Vec<f64> {
+    let n = start.len();
+    let mut simplex: Vec<(Vec<f64>, f64)> = (0..=n)
         .map(|i| {
-            let mut x = start;
+            let mut x = start.to_vec();
             if i > 0 {
                 x[i - 1] += scale;
             }
-            (x, f(&x))
+            let fx = f(&x);
+            (x, fx)
         })
         .collect();
-    let along = |a: &[f64; 3], b: &[f64; 3], t: f64| -> [f64; 3] { std::array::from_fn(|k| a[k] + t * (b[k] - a[k])) };
+    let along = |a: &[f64], b: &[f64], t: f64| -> Vec<f64> { a.iter().zip(b).map(|(a, b)| a + t * (b - a)).collect() };
     for _ in 0..iterations {
         simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
-        let centroid: [f64; 3] = std::array::from_fn(|k| simplex[..3].iter().map(|(x, _)| x[k]).sum::<f64>() / 3.0);
-        let worst = simplex[3];
+        let centroid: Vec<f64> = (0..n).map(|k| simplex[..n].iter().map(|(x, _)| x[k]).sum::<f64>() / n as f64).collect();
+        let worst = simplex[n].clone();
         let reflected = along(&centroid, &worst.0, -1.0);
         let fr = f(&reflected);
         if fr < simplex[0].1 {
             let expanded = along(&centroid, &worst.0, -2.0);
             let fe = f(&expanded);
-            simplex[3] = if fe < fr { (expanded, fe) } else { (reflected, fr) };
-        } else if fr < simplex[2].1 {
-            simplex[3] = (reflected, fr);
+            simplex[n] = if fe < fr { (expanded, fe) } else { (reflected, fr) };
+        } else if fr < simplex[n - 1].1 {
+            simplex[n] = (reflected, fr);
         } else {
             let contracted = along(&centroid, &worst.0, 0.5);
             let fc = f(&contracted);
             if fc < worst.1 {
-                simplex[3] = (contracted, fc);
+                simplex[n] = (contracted, fc);
             } else {
-                let best = simplex[0].0;
+                let best = simplex[0].0.clone();
                 for vertex in simplex.iter_mut().skip(1) {
                     vertex.0 = along(&best, &vertex.0, 0.5);
                     vertex.1 = f(&vertex.0);
@@ -135,7 +137,7 @@ fn nelder_mead(f: &dyn Fn(&[f64; 3]) -> f64, start: [f64; 3], scale: f64, iterat
         }
     }
     simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
-    simplex[0].0
+    simplex.swap_remove(0).0
 }
 
 /// The model with its heater path delayed by `samples` more and its gain scaled by `gain`:
@@ -150,15 +152,15 @@ fn perturbed(model: &Armax, samples: usize, gain: f64) -> Armax {
 /// worst over the model and [`StepSpec::robustness`] perturbations of it, so that the
 /// gains hold up on the real plant, whose delays and gains the model only approximates.
 pub fn tune_pid(model: &Armax, operating: [f64; 2], spec: &StepSpec) -> Tuned {
-    let gains = |x: &[f64; 3]| [x[0].exp(), x[1].exp(), x[2].exp()];
+    let gains = |x: &[f64]| [x[0].exp(), x[1].exp(), x[2].exp()];
     let models: Vec<Armax> = std::iter::once(model.clone())
         .chain(spec.robustness.iter().map(|&(samples, gain)| perturbed(model, samples, gain)))
         .collect();
-    let objective = |x: &[f64; 3]| models.iter().map(|m| cost(m, operating, gains(x), spec).0).fold(0.0, f64::max);
+    let objective = |x: &[f64]| models.iter().map(|m| cost(m, operating, gains(x), spec).0).fold(0.0, f64::max);
     // Start: Kp = 1, Ki = 0.05 1/s, Kd = 0.1 s; then a restart from the result, with a fresh
     // simplex, so that one collapsed early does not end the search.
-    let first = nelder_mead(&objective, [0.0, 0.05f64.ln(), 0.1f64.ln()], 1.0, 300);
-    let best = gains(&nelder_mead(&objective, first, 0.5, 300));
+    let first = nelder_mead(&objective, &[0.0, 0.05f64.ln(), 0.1f64.ln()], 1.0, 300);
+    let best = gains(&nelder_mead(&objective, &first, 0.5, 300));
     let (_, measures) = cost(model, operating, best, spec);
     Tuned { kp: best[0], ki: best[1], kd: best[2], measures }
 }
@@ -169,8 +171,8 @@ mod tests {
 
     #[test]
     fn nelder_mead_finds_a_quadratic_minimum() {
-        let f = |x: &[f64; 3]| (x[0] - 1.0).powi(2) + 2.0 * (x[1] + 2.0).powi(2) + (x[2] - 0.5).powi(2);
-        let x = nelder_mead(&f, [0.0, 0.0, 0.0], 1.0, 300);
+        let f = |x: &[f64]| (x[0] - 1.0).powi(2) + 2.0 * (x[1] + 2.0).powi(2) + (x[2] - 0.5).powi(2);
+        let x = nelder_mead(&f, &[0.0, 0.0, 0.0], 1.0, 300);
         assert!((x[0] - 1.0).abs() < 1e-4 && (x[1] + 2.0).abs() < 1e-4 && (x[2] - 0.5).abs() < 1e-4, "{x:?}");
     }
 

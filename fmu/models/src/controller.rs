@@ -1,24 +1,27 @@
 //! The controller FMUs (seed paper, section 5): a single digital PID, and the
 //! multiple-model controller of Fig. 9 that blends N local PIDs by the validity functions
-//! of eq. 4.1, 4.2. Both are [`multimodel::MultipleController`]; the single PID is the case
-//! N = 1 without scheduling.
+//! of eq. 4.1, 4.2. Both are [`multimodel::ScheduledController`]; the single PID is the case
+//! N = 1 without scheduling, blended in the outputs form.
 //!
 //! Inputs `r` (setpoint, V), `y` (measurement, V) and, for the multiple model, `v` (fan
 //! voltage, V); outputs `u` (saturated into `[u_min, u_max]`), `e = r - y`, the blended
 //! output before saturation `u_unsaturated`, and the weights `w1..wN`.
 //!
-//! Scheduling: the weights of sample k are taken at `(u(k-1), v(k))`, the heater voltage
-//! applied over the last sample and the fan voltage measured now. `u(k)` itself cannot be
-//! used: it is what the weights compute (an algebraic loop), and the heater voltage in
-//! force is the plant's operating point along u.
+//! The multiple model's choices (Integer and Boolean parameters, see
+//! [`multimodel::pid`] and [`multimodel::scheduling`]): `blending` 0 = outputs (the
+//! paper's), 1 = increments (velocity form), 2 = gains; `scheduling` 0 = at `(u(k-1),
+//! v(k))` (the paper's), 1 = at the measurement `(u_ss(y, v), v)`, 2 = at the setpoint
+//! `(u_ss(r, v), v)`; `feedforward`, static from `v` through the steady-state map
+//! `y_ss(u, v) = sum_p (ss_c<p>0 + ss_c<p>1 v) u^p`.
 //!
 //! Parameters: `u_min`, `u_max`, `u_start` (the signal held before the start, where
 //! every filter starts at rest), each local filter's `a0, a1, a2, b1, b2` (`d<i>_a0` ...
-//! for the multiple model), and for the multiple model `sigma_u`, `sigma_v`, the centres
-//! `u_c<i>`, `v_c<i>` and `parameter_file` (a preset in `resources/`, as `paper.json`
-//! with the paper's D11, D12, D21, D22, or an absolute path, replacing all of them at
-//! initialisation). The single PID also has `Kp`, `Ki`, `Kd`, used instead of the filter
-//! coefficients when `use_gains` is set (mapped by the paper's formulas).
+//! for the multiple model), and for the multiple model `sigma_u`, `sigma_v`, the map's
+//! `ss_c00..ss_c21`, the centres `u_c<i>`, `v_c<i>` and `parameter_file` (a preset in
+//! `resources/`, as `paper.json` with the paper's D11, D12, D21, D22, or an absolute path,
+//! replacing all of them at initialisation). The single PID also has `Kp`, `Ki`, `Kd`, used
+//! instead of the filter coefficients when `use_gains` is set (mapped by the paper's
+//! formulas).
 
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
@@ -28,7 +31,7 @@ use crate::parameter_set::{self, ParameterError};
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
-use multimodel::{CachedWeights, FilterState, MultipleController, PidFilter, Validity};
+use multimodel::{Blending, BlendingError, FilterState, PidFilter, Schedule, ScheduledController, Scheduling, SharedState, SteadyStateMap, Validity};
 use serde::{Deserialize, Serialize};
 
 use crate::SAMPLE_TIME;
@@ -64,13 +67,25 @@ pub struct ControllerConfig {
     pub sigma_u: f64,
     #[serde(default)]
     pub sigma_v: f64,
+    /// How the local controllers are blended (the multiple-model controller only).
+    #[serde(default)]
+    pub blending: Blending,
+    /// Where the weights are taken.
+    #[serde(default)]
+    pub scheduling: Scheduling,
+    /// Static feedforward from the fan voltage through `steady_state`.
+    #[serde(default)]
+    pub feedforward: bool,
+    /// The plant's steady-state map, for scheduling on y or r and for the feedforward.
+    #[serde(default)]
+    pub steady_state: SteadyStateMap,
     pub controllers: Vec<LocalControllerConfig>,
 }
 
 /// What tells the two controller FMUs apart.
 pub trait ControllerKind: std::fmt::Debug + 'static {
     const INFO: ModelInfo;
-    /// Whether it blends local controllers over `(u(k-1), v(k))`.
+    /// Whether it blends local controllers over an operating point.
     const SCHEDULED: bool;
 }
 
@@ -97,7 +112,7 @@ impl ControllerKind for Multiple {
     const INFO: ModelInfo = ModelInfo {
         model_name: "MultipleModelController",
         model_identifier: "multiple_model_controller",
-        description: "Multiple-model controller (seed paper, Fig. 9): local digital PID controllers blended by Gaussian validity functions of (u(k-1), v(k)), then saturated; sample time 0.1 s",
+        description: "Multiple-model controller (seed paper, Fig. 9): local digital PID controllers blended by Gaussian validity functions of the operating point (outputs, increments or gains blended; scheduled at u(k-1), at y or at r, with v), optional feedforward from v, then saturated; sample time 0.1 s",
         ..Single::INFO
     };
     const SCHEDULED: bool = true;
@@ -117,9 +132,17 @@ struct Layout {
 
 const R: u32 = 0;
 const Y: u32 = 1;
-/// Booleans and Strings.
+/// Booleans: `use_gains` of the single PID, `feedforward` of the multiple model.
 const USE_GAINS: u32 = 0;
+const FEEDFORWARD: u32 = 0;
+/// Integers (the multiple model).
+const BLENDING: u32 = 0;
+const SCHEDULING: u32 = 1;
+/// Strings.
 const PARAMETER_FILE: u32 = 0;
+
+/// The steady-state map's coefficients as parameters, `ss_c<p><q>` of `u^p v^q`.
+const MAP_TERMS: [(usize, usize); 6] = [(0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (2, 1)];
 
 impl Layout {
     fn v(&self) -> u32 {
@@ -143,7 +166,7 @@ impl Layout {
     fn weights(&self) -> u32 {
         if self.scheduled { self.locals as u32 } else { 0 }
     }
-    /// `u_min, u_max, u_start`, then `sigma_u, sigma_v` when scheduled, then per local
+    /// `u_min, u_max, u_start`, then `sigma_u, sigma_v, ss_c00..ss_c21` when scheduled, then per local
     /// `[u_c, v_c,] a0, a1, a2, b1, b2`, then `Kp, Ki, Kd` for the single PID.
     fn first_parameter(&self) -> u32 {
         self.first_weight() + self.weights()
@@ -159,6 +182,9 @@ impl Layout {
         if self.scheduled {
             list.push(("sigma_u".to_owned(), "V", "Width of the validity functions along u(k-1)".to_owned()));
             list.push(("sigma_v".to_owned(), "V", "Width of the validity functions along v(k)".to_owned()));
+            for (p, q) in MAP_TERMS {
+                list.push((format!("ss_c{p}{q}"), "1", format!("Steady-state map y_ss(u, v): coefficient of u^{p} v^{q}")));
+            }
         }
         for n in 1..=self.locals {
             let prefix = if self.scheduled { format!("d{n}_") } else { String::new() };
@@ -183,10 +209,14 @@ impl Layout {
         self.first_parameter() + 3
     }
 
+    fn map(&self) -> u32 {
+        self.sigma() + 2
+    }
+
     /// The first value reference of local `i`'s parameters.
     fn local_start(&self, i: usize) -> u32 {
         let per_local = if self.scheduled { 7 } else { 5 };
-        self.first_parameter() + 3 + if self.scheduled { 2 } else { 0 } + (i * per_local) as u32
+        self.first_parameter() + 3 + if self.scheduled { 2 + MAP_TERMS.len() as u32 } else { 0 } + (i * per_local) as u32
     }
 
     fn gains(&self) -> u32 {
@@ -195,6 +225,11 @@ impl Layout {
 
     fn real_count(&self) -> usize {
         (self.first_parameter() as usize) + self.parameters().len()
+    }
+
+    /// An empty store with room for every value.
+    fn store(&self) -> Values {
+        Values { reals: vec![0.0; self.real_count()], integers: vec![0; 2], booleans: vec![false], ..Values::default() }
     }
 
     /// Writes a parameter set into the values.
@@ -206,6 +241,12 @@ impl Layout {
         if self.scheduled {
             values.set_real(self.sigma(), config.sigma_u);
             values.set_real(self.sigma() + 1, config.sigma_v);
+            for ((p, q), vr) in MAP_TERMS.into_iter().zip(self.map()..) {
+                values.set_real(vr, config.steady_state.c[p][q]);
+            }
+            values.integers[BLENDING as usize] = Blending::ALL.iter().position(|&b| b == config.blending).unwrap_or(0) as i32;
+            values.integers[SCHEDULING as usize] = Scheduling::ALL.iter().position(|&s| s == config.scheduling).unwrap_or(0) as i32;
+            values.booleans[FEEDFORWARD as usize] = config.feedforward;
         }
         for (i, local) in config.controllers.iter().enumerate() {
             let centre = if self.scheduled { vec![local.u_c, local.v_c] } else { vec![] };
@@ -216,7 +257,7 @@ impl Layout {
         }
         if !self.scheduled {
             if let Some(local) = config.controllers.first() {
-                let (kp, ki, kd) = gains_of(local.a, SAMPLE_TIME);
+                let (kp, ki, kd) = PidFilter { a: local.a, b: local.b }.gains(SAMPLE_TIME);
                 for (vr, x) in (self.gains()..).zip([kp, ki, kd]) {
                     values.set_real(vr, x);
                 }
@@ -224,8 +265,38 @@ impl Layout {
         }
     }
 
-    /// The controller the values describe, at rest at `u_start`.
-    fn build(&self, values: &Values) -> Scheduled {
+    /// The steady-state map the values describe.
+    fn steady_state(&self, values: &Values) -> SteadyStateMap {
+        let mut map = SteadyStateMap { c: [[0.0; 2]; 3] };
+        if self.scheduled {
+            for ((p, q), vr) in MAP_TERMS.into_iter().zip(self.map()..) {
+                map.c[p][q] = values.real(vr);
+            }
+        }
+        map
+    }
+
+    /// The blending form, scheduling and feedforward the values choose (the single PID:
+    /// outputs, previous output, none); an error names a choice out of range.
+    fn choices(&self, values: &Values) -> Result<(Blending, Schedule), ControllerError> {
+        if !self.scheduled {
+            let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: self.steady_state(values), feedforward: false };
+            return Ok((Blending::Outputs, schedule));
+        }
+        fn choose<T: Copy>(name: &'static str, value: i32, all: &[T], names: fn(T) -> &'static str) -> Result<T, ControllerError> {
+            usize::try_from(value).ok().and_then(|i| all.get(i).copied()).ok_or_else(|| ControllerError::Choice {
+                name,
+                value,
+                choices: all.iter().enumerate().map(|(i, &c)| format!("{i} ({})", names(c))).collect::<Vec<_>>().join(", "),
+            })
+        }
+        let blending = choose("blending", values.integer(BLENDING), &Blending::ALL, Blending::name)?;
+        let scheduling = choose("scheduling", values.integer(SCHEDULING), &Scheduling::ALL, Scheduling::name)?;
+        Ok((blending, Schedule { scheduling, map: self.steady_state(values), feedforward: values.boolean(FEEDFORWARD) }))
+    }
+
+    /// The controller the values describe, at rest at `u_start` and the fan's start value.
+    fn build(&self, values: &Values) -> Result<ScheduledController, ControllerError> {
         let p = self.first_parameter();
         let limits = [values.real(p), values.real(p + 1)];
         let mut filters = Vec::with_capacity(self.locals);
@@ -246,22 +317,11 @@ impl Layout {
             filters[0] = PidFilter::from_gains(g(0), g(1), g(2), SAMPLE_TIME);
         }
         let sigma = if self.scheduled { [values.real(self.sigma()), values.real(self.sigma() + 1)] } else { [1.0, 1.0] };
-        let u_start = values.real(p + 2);
-        Scheduled {
-            weights: CachedWeights::new(filters.len()),
-            controller: MultipleController::new(filters, limits, u_start),
-            validity: Validity { centres, sigma },
-            u_previous: u_start,
-        }
+        let (blending, schedule) = self.choices(values)?;
+        let v_start = if self.scheduled { values.real(self.v()) } else { 0.0 };
+        let start = [values.real(p + 2), v_start];
+        Ok(ScheduledController::new(filters, limits, blending, Validity { centres, sigma }, schedule, start)?)
     }
-}
-
-/// The gains of the paper's form (`b = [-1, 0]`) from its coefficients: `Kd = a2 T`,
-/// `Ki T = a0 + a1 + a2`, `Kp = a0 - Ki T / 2 - Kd / T`.
-pub fn gains_of(a: [f64; 3], sample_time: f64) -> (f64, f64, f64) {
-    let kd = a[2] * sample_time;
-    let ki_t: f64 = a.iter().sum();
-    (a[0] - ki_t / 2.0 - kd / sample_time, ki_t / sample_time, kd)
 }
 
 /// Error found at initialisation.
@@ -277,6 +337,12 @@ pub enum ControllerError {
     NoControllers,
     #[error("a single PID has exactly one controller in its parameter file, not {0}")]
     NotSingle(usize),
+    #[error("{name} = {value} is not one of {choices}")]
+    Choice { name: &'static str, value: i32, choices: String },
+    #[error(transparent)]
+    Blending(#[from] BlendingError),
+    #[error("scheduling = {scheduling} and feedforward need a steady-state map (ss_c00..ss_c21) that rises along u over [u_min, u_max]; at v = {v} V it does not")]
+    Map { scheduling: &'static str, v: f64 },
 }
 
 #[derive(Debug)]
@@ -284,41 +350,8 @@ pub struct Controller<K: ControllerKind> {
     kind: PhantomData<K>,
     layout: Layout,
     resources: PathBuf,
-    scheduled: Scheduled,
+    scheduled: ScheduledController,
     clock: SampleClock<3>,
-}
-
-/// The local controllers with their validity functions and scheduling point.
-#[derive(Debug)]
-struct Scheduled {
-    controller: MultipleController,
-    validity: Validity,
-    weights: CachedWeights,
-    /// The output applied over the last sample: the scheduling point along u.
-    u_previous: f64,
-}
-
-impl Scheduled {
-    /// The error and the output at the inputs `[r, y, v]` of the current sample.
-    #[inline]
-    fn output(&mut self, [r, y, v]: [f64; 3]) -> (f64, multimodel::ControlOutput) {
-        let e = r - y;
-        let w = self.weights.at(&self.validity, &[self.u_previous, v]);
-        (e, self.controller.output(e, w))
-    }
-
-    /// The weights at the fan voltage `v` of the current sample.
-    fn weights(&mut self, v: f64) -> &[f64] {
-        self.weights.at(&self.validity, &[self.u_previous, v])
-    }
-
-    /// Commits the current sample.
-    #[inline]
-    fn advance(&mut self, inputs: [f64; 3]) {
-        let (e, out) = self.output(inputs);
-        self.controller.advance(e);
-        self.u_previous = out.u;
-    }
 }
 
 impl<K: ControllerKind> Controller<K> {
@@ -349,6 +382,16 @@ impl<K: ControllerKind> Controller<K> {
         if u_min >= u_max {
             return Err(ControllerError::Limits { u_min, u_max });
         }
+        let (_, schedule) = self.layout.choices(values)?;
+        if schedule.scheduling != Scheduling::PreviousOutput || schedule.feedforward {
+            let rises = |v: f64| {
+                let [c1, c2] = [schedule.map.c[1][0] + schedule.map.c[1][1] * v, schedule.map.c[2][0] + schedule.map.c[2][1] * v];
+                c1 + 2.0 * c2 * u_min > 0.0 && c1 + 2.0 * c2 * u_max > 0.0
+            };
+            if let Some(v) = [3.0, 5.0].into_iter().find(|&v| !rises(v)) {
+                return Err(ControllerError::Map { scheduling: schedule.scheduling.name(), v });
+            }
+        }
         Ok(())
     }
 }
@@ -368,14 +411,15 @@ impl<K: ControllerKind> Model for Controller<K> {
         if K::SCHEDULED {
             variables.push(Variable::real_input(layout.v(), "v", "V", 4.0, "Measured fan voltage (scheduling variable)").range(3.0, 5.0));
         }
+        // Scheduling on y or r makes the weights, and so u, depend on every input.
         variables.push(Variable::real_output(layout.u(), "u", "V", "Control signal (heater voltage), saturated into [u_min, u_max]").depends_on(&inputs));
         variables.push(Variable::real_output(layout.e(), "e", "V", "Control error r - y").depends_on(&inputs[..2]));
         variables.push(Variable::real_output(layout.unsaturated(), "u_unsaturated", "V", "Blended filter output before saturation (after anti-windup)").depends_on(&inputs));
         for i in 0..layout.weights() {
-            let description = format!("Normalised weight of local controller {} at (u(k-1), v(k))", i + 1);
-            variables.push(Variable::real_output(layout.first_weight() + i, &format!("w{}", i + 1), "1", &description).depends_on(&[layout.v()]));
+            let description = format!("Normalised weight of local controller {} at the scheduling point", i + 1);
+            variables.push(Variable::real_output(layout.first_weight() + i, &format!("w{}", i + 1), "1", &description).depends_on(&inputs));
         }
-        let mut values = Values { reals: vec![0.0; layout.real_count()], ..Values::default() };
+        let mut values = layout.store();
         layout.write(config, &mut values);
         for ((name, unit, description), vr) in layout.parameters().into_iter().zip(layout.first_parameter()..) {
             let parameter = Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
@@ -383,6 +427,11 @@ impl<K: ControllerKind> Model for Controller<K> {
         }
         if K::SCHEDULED {
             variables.push(Variable::string_parameter(PARAMETER_FILE, "parameter_file", "", "Replace every controller parameter at initialisation with this set: a file in resources/ (paper.json: the paper's D11..D22) or an absolute path; empty: the parameters as set"));
+            let blending = values.integers[BLENDING as usize];
+            variables.push(Variable::integer_parameter(BLENDING, "blending", blending, "How the local controllers are blended: 0 their outputs, each with its own past (the paper's), 1 their increments on the shared applied output (velocity form), 2 their gains on one shared integral"));
+            let scheduling = values.integers[SCHEDULING as usize];
+            variables.push(Variable::integer_parameter(SCHEDULING, "scheduling", scheduling, "Where the weights are taken along u: 0 the last output u(k-1) (the paper's), 1 u_ss(y, v) of the measurement, 2 u_ss(r, v) of the setpoint"));
+            variables.push(Variable::boolean_parameter(FEEDFORWARD, "feedforward", values.booleans[FEEDFORWARD as usize], "Static feedforward from v through the steady-state map at the setpoint"));
         } else {
             variables.push(Variable::boolean_parameter(USE_GAINS, "use_gains", false, "Use Kp, Ki, Kd (mapped by the paper's formulas) instead of a0..b2"));
         }
@@ -397,11 +446,11 @@ impl<K: ControllerKind> Model for Controller<K> {
             return Err(ControllerError::NotSingle(config.controllers.len()).into());
         }
         let layout = Layout { scheduled: K::SCHEDULED, locals: config.controllers.len() };
-        let mut values = Values { reals: vec![0.0; layout.real_count()], booleans: vec![false], ..Values::default() };
+        let mut values = layout.store();
         layout.write(config, &mut values);
         Ok(Controller {
             kind: PhantomData,
-            scheduled: layout.build(&values),
+            scheduled: layout.build(&values)?,
             layout,
             resources: resources.to_owned(),
             clock: SampleClock::new(SAMPLE_TIME, 0.0),
@@ -411,7 +460,7 @@ impl<K: ControllerKind> Model for Controller<K> {
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
         self.load_parameter_file(values)?;
         self.check(values)?;
-        self.scheduled = self.layout.build(values);
+        self.scheduled = self.layout.build(values)?;
         self.clock = SampleClock::new(SAMPLE_TIME, start_time);
         Ok(())
     }
@@ -423,7 +472,7 @@ impl<K: ControllerKind> Model for Controller<K> {
         values.set_real(self.layout.e(), e);
         values.set_real(self.layout.unsaturated(), out.unsaturated);
         if K::SCHEDULED {
-            for (vr, &w) in (self.layout.first_weight()..).zip(self.scheduled.weights(inputs[2])) {
+            for (vr, &w) in (self.layout.first_weight()..).zip(self.scheduled.weights(inputs)) {
                 values.set_real(vr, w);
             }
         }
@@ -438,19 +487,23 @@ impl<K: ControllerKind> Model for Controller<K> {
 
     fn save_state(&self, writer: &mut StateWriter) {
         self.clock.save(writer);
-        writer.put_f64(self.scheduled.u_previous);
-        for state in &self.scheduled.controller.states {
+        let s = &self.scheduled;
+        let shared = s.controller.shared;
+        writer.put_f64s(&[s.u_previous, s.v_previous, s.feedforward, shared.e[0], shared.e[1], shared.u, shared.integral, shared.feedforward]);
+        for state in &s.controller.states {
             writer.put_f64s(&[state.e[0], state.e[1], state.x[0], state.x[1]]);
         }
     }
 
-    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+    fn restore_state(&mut self, reader: &mut StateReader, _values: &Values) -> Result<(), StateError> {
         self.clock.restore(reader)?;
-        self.scheduled = self.layout.build(values);
-        self.scheduled.u_previous = reader.get_f64()?;
-        for state in &mut self.scheduled.controller.states {
-            let s = reader.get_f64s(4)?;
-            *state = FilterState { e: [s[0], s[1]], x: [s[2], s[3]] };
+        let s = &mut self.scheduled;
+        let x = reader.get_f64s(8)?;
+        (s.u_previous, s.v_previous, s.feedforward) = (x[0], x[1], x[2]);
+        s.controller.shared = SharedState { e: [x[3], x[4]], u: x[5], integral: x[6], feedforward: x[7] };
+        for state in &mut s.controller.states {
+            let f = reader.get_f64s(4)?;
+            *state = FilterState { e: [f[0], f[1]], x: [f[2], f[3]] };
         }
         Ok(())
     }

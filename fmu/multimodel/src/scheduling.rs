@@ -1,0 +1,192 @@
+//! The multiple-model controller around its blend: where the weights are taken
+//! ([`Scheduling`]), the steady-state map that expresses a temperature as the heater
+//! voltage holding it ([`SteadyStateMap`]), and the optional static feedforward from the
+//! measured fan voltage through that map. [`ScheduledController`] is what the controller
+//! FMU runs and what the closed-loop tuning simulates.
+//!
+//! Scheduling points along the heater axis (the validity functions' first coordinate):
+//! - **previous output**, `u(k-1)` (the paper's): the controller's own last output, so a
+//!   saturated heater moves the weights;
+//! - **measurement**, `u_ss(y(k), v(k))`: the heater voltage that would hold the measured
+//!   temperature at the measured fan voltage in steady state;
+//! - **setpoint**, `u_ss(r(k), v(k))`: the same for the setpoint.
+//!
+//! Along the fan axis it is always `v(k)`.
+//!
+//! Feedforward: the level `f` is the sum of `u_ss(r(k), v(k)) - u_ss(r(k), v(k-1))` over
+//! the samples, the change of the steady-state heater voltage that the fan's changes call
+//! for at the current setpoint; it moves only when `v` moves.
+
+use crate::pid::{Blending, BlendingError, ControlOutput, MultipleController, PidFilter};
+use crate::validity::{CachedWeights, Validity};
+
+/// Where the weights of a sample are taken along the heater axis.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scheduling {
+    #[default]
+    PreviousOutput,
+    Measurement,
+    Setpoint,
+}
+
+impl Scheduling {
+    /// Every choice, with its number as an FMU parameter (`scheduling`).
+    pub const ALL: [Scheduling; 3] = [Scheduling::PreviousOutput, Scheduling::Measurement, Scheduling::Setpoint];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Scheduling::PreviousOutput => "previous_output",
+            Scheduling::Measurement => "measurement",
+            Scheduling::Setpoint => "setpoint",
+        }
+    }
+}
+
+/// The plant's output at rest, `y_ss(u, v) = sum_p (c[p][0] + c[p][1] v) u^p` for
+/// `p = 0, 1, 2` (quadratic in the heater voltage, whose power goes with u^2; linear in the
+/// fan voltage), and its inverse along u.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SteadyStateMap {
+    pub c: [[f64; 2]; 3],
+}
+
+impl SteadyStateMap {
+    /// `y_ss(u, v)`.
+    pub fn output(&self, u: f64, v: f64) -> f64 {
+        let [c0, c1, c2] = self.coefficients(v);
+        c0 + u * (c1 + u * c2)
+    }
+
+    fn coefficients(&self, v: f64) -> [f64; 3] {
+        self.c.map(|[a, b]| a + b * v)
+    }
+
+    /// The heater voltage on the rising branch of `y_ss(., v)` that holds `y`, clamped into
+    /// `limits` (at the vertex when `y` is beyond the branch's reach):
+    /// `u = 2 (y - c0) / (c1 + sqrt(c1^2 - 4 c2 (c0 - y)))`, the root that stays finite as
+    /// `c2` goes to zero.
+    pub fn heater_voltage(&self, y: f64, v: f64, [low, high]: [f64; 2]) -> f64 {
+        let [c0, c1, c2] = self.coefficients(v);
+        let discriminant = (c1 * c1 - 4.0 * c2 * (c0 - y)).max(0.0);
+        let denominator = c1 + discriminant.sqrt();
+        let u = if denominator.abs() > 1e-12 { 2.0 * (y - c0) / denominator } else { low };
+        if u.is_nan() { low } else { u.clamp(low, high) }
+    }
+}
+
+/// How a multiple-model controller is scheduled and fed forward.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Schedule {
+    pub scheduling: Scheduling,
+    pub map: SteadyStateMap,
+    pub feedforward: bool,
+}
+
+/// The blended controller with its validity functions, scheduling and feedforward.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScheduledController {
+    pub controller: MultipleController,
+    pub validity: Validity,
+    pub schedule: Schedule,
+    weights: CachedWeights,
+    /// The output applied over the last sample.
+    pub u_previous: f64,
+    /// The fan voltage of the last sample.
+    pub v_previous: f64,
+    /// The feedforward level of the last sample.
+    pub feedforward: f64,
+}
+
+impl ScheduledController {
+    /// At rest with output `u_start` and fan voltage `v_start`.
+    pub fn new(
+        locals: Vec<PidFilter>,
+        limits: [f64; 2],
+        blending: Blending,
+        validity: Validity,
+        schedule: Schedule,
+        [u_start, v_start]: [f64; 2],
+    ) -> Result<Self, BlendingError> {
+        Ok(ScheduledController {
+            weights: CachedWeights::new(locals.len()),
+            controller: MultipleController::new(locals, limits, u_start, blending)?,
+            validity,
+            schedule,
+            u_previous: u_start,
+            v_previous: v_start,
+            feedforward: 0.0,
+        })
+    }
+
+    /// The scheduling point `(along u, v)` at the inputs `[r, y, v]` of the current sample.
+    #[inline]
+    fn point(&self, [r, y, v]: [f64; 3]) -> [f64; 2] {
+        let limits = self.controller.limits;
+        let along_u = match self.schedule.scheduling {
+            Scheduling::PreviousOutput => self.u_previous,
+            Scheduling::Measurement => self.schedule.map.heater_voltage(y, v, limits),
+            Scheduling::Setpoint => self.schedule.map.heater_voltage(r, v, limits),
+        };
+        [along_u, v]
+    }
+
+    /// The weights at the inputs `[r, y, v]` of the current sample.
+    #[inline]
+    pub fn weights(&mut self, inputs: [f64; 3]) -> &[f64] {
+        let point = self.point(inputs);
+        self.weights.at(&self.validity, &point)
+    }
+
+    /// The feedforward level at the inputs of the current sample.
+    #[inline]
+    fn feedforward_level(&self, [r, _, v]: [f64; 3]) -> f64 {
+        if !self.schedule.feedforward || v == self.v_previous {
+            return self.feedforward;
+        }
+        let (map, limits) = (&self.schedule.map, self.controller.limits);
+        self.feedforward + map.heater_voltage(r, v, limits) - map.heater_voltage(r, self.v_previous, limits)
+    }
+
+    /// The error and the output at the inputs `[r, y, v]` of the current sample.
+    #[inline]
+    pub fn output(&mut self, inputs: [f64; 3]) -> (f64, ControlOutput) {
+        let e = inputs[0] - inputs[1];
+        let feedforward = self.feedforward_level(inputs);
+        let point = self.point(inputs);
+        let ScheduledController { controller, weights, validity, .. } = self;
+        (e, controller.output(e, weights.at(validity, &point), feedforward))
+    }
+
+    /// Commits the current sample.
+    #[inline]
+    pub fn advance(&mut self, inputs: [f64; 3]) {
+        let feedforward = self.feedforward_level(inputs);
+        let (e, out) = self.output(inputs);
+        self.controller.advance(e, feedforward);
+        self.u_previous = out.u;
+        self.v_previous = inputs[2];
+        self.feedforward = feedforward;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_map_and_its_inverse_by_hand() {
+        // y = 1 + 0.1 v + (0.2 - 0.02 v) u + 0.3 u^2: at v = 4, y = 1.4 + 0.12 u + 0.3 u^2, so
+        // u = 1 gives 1.82 and u = 2 gives 2.84; back from 1.82 at v = 4 is u = 1.
+        let map = SteadyStateMap { c: [[1.0, 0.1], [0.2, -0.02], [0.3, 0.0]] };
+        assert!((map.output(1.0, 4.0) - 1.82).abs() < 1e-12);
+        assert!((map.output(2.0, 4.0) - 2.84).abs() < 1e-12);
+        assert!((map.heater_voltage(1.82, 4.0, [0.0, 2.0]) - 1.0).abs() < 1e-12);
+        // Beyond the reach of [0, 2]: clamped.
+        assert_eq!(map.heater_voltage(5.0, 4.0, [0.0, 2.0]), 2.0);
+        assert_eq!(map.heater_voltage(0.0, 4.0, [0.0, 2.0]), 0.0);
+        // A linear map (c2 = 0): u = (y - c0) / c1 = (1.6 - 1.4) / 0.12.
+        let linear = SteadyStateMap { c: [[1.0, 0.1], [0.2, -0.02], [0.0, 0.0]] };
+        assert!((linear.heater_voltage(1.6, 4.0, [0.0, 2.0]) - 0.2 / 0.12).abs() < 1e-12);
+    }
+}
