@@ -1,7 +1,25 @@
-//! The hardware bridge: the Advantech PCL-818HG card as an FMU, with its register-level
-//! emulator, comedi and port-I/O backends (DESIGN.md section 6).
+//! The hardware bridge: the Advantech PCL-818HG card as an FMI 2.0 co-simulation FMU
+//! that keeps real time (DESIGN.md section 6, issue 7).
 //!
-//! Not built yet. The runtime already provides what it will need: the
-//! `Model::enter_safe_state` hook (terminate, reset, free, errors, panics),
-//! blocking inside `do_step`, `StepOutcome::Terminate` for safety trips, and
-//! `ModelInfo::single_instance`.
+//! - [`ports`]: byte-wide port I/O at `base + offset`, the one thing a card backend needs;
+//! - [`ranges`]: volts to and from 12-bit codes for every HG input range and both D/A ranges;
+//! - [`card`]: the card's register protocol (one A/D read, one D/A write, digital out);
+//! - [`emulator`]: a register-level emulator of the card wired to the heating plant;
+//! - [`backends`]: emulated, raw port I/O through a device file, and comedi;
+//! - [`rig`]: the backend shared with the watchdog, with the heater's safety latch;
+//! - [`pacing`]: absolute-deadline sleeping and lateness statistics;
+//! - [`watchdog`], [`lock`]: the heater goes off when the master goes away; one process per card;
+//! - [`model`]: the FMU itself, [`HwBridge`].
+
+pub mod backends;
+pub mod card;
+pub mod emulator;
+pub mod lock;
+pub mod model;
+pub mod pacing;
+pub mod ports;
+pub mod ranges;
+pub mod rig;
+pub mod watchdog;
+
+pub use model::HwBridge;

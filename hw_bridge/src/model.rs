@@ -1,0 +1,525 @@
+//! The `HwBridge` FMU: heater command `u` out through the D/A, the temperature sensor
+//! `y` and the fan voltage `v` in through the A/D, paced to the wall clock.
+//!
+//! Each sample instant of a step (the runtime's clock rule): write `u` to the D/A, sleep
+//! to the instant's absolute deadline (real time on), let the emulated rig advance one
+//! sample, read `y` and `v`. Lateness, overruns and the heater's state are outputs. The
+//! heater goes to 0 V on terminate, reset, free, every error, a caught panic, the overrun
+//! limit, over-temperature, an implausible sensor reading, and when the watchdog sees
+//! no step within its timeout.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use fmu_runtime::{Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable};
+use model_description::{Causality, VariableKind, Variability};
+use serde::Deserialize;
+use thermal_physics::{HeatingPlant, PlantParameters};
+
+use crate::backends::{Backend, BackendChoice, ComediSettings};
+use crate::card;
+use crate::emulator::{Access, EmulatorSettings, Fault, Wiring};
+use crate::lock::DeviceLock;
+use crate::pacing::{self, FifoScheduling, Lateness, Pacer};
+use crate::ranges::{InputRange, OutputRange};
+use crate::rig::{self, Rig, SharedRig};
+use crate::watchdog::Watchdog;
+
+/// The sensor gives 1 V per 20 degC.
+pub const DEGC_PER_VOLT: f64 = 20.0;
+
+/// `resources/parameters.json` of the FMU.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HwBridgeConfig {
+    /// What the FMU is and where its defaults come from (shown in its documentation).
+    pub source: String,
+    /// The file in `resources/` with the emulated rig's plant, in the heating plant's format.
+    pub emulated_plant: String,
+}
+
+/// The heating plant's parameter file: the emulator takes its `plant`.
+#[derive(Debug, Deserialize)]
+struct PlantFile {
+    plant: PlantParameters,
+}
+
+/// Value references, per type.
+pub mod vr {
+    // Reals
+    pub const U: u32 = 0;
+    pub const FAN_SETTING: u32 = 1;
+    pub const Y: u32 = 2;
+    pub const T: u32 = 3;
+    pub const V: u32 = 4;
+    pub const LATENESS: u32 = 5;
+    pub const LATENESS_MAX: u32 = 6;
+    pub const SAMPLE_TIME: u32 = 7;
+    pub const REAL_TIME_FACTOR: u32 = 8;
+    pub const MAX_LATENESS: u32 = 9;
+    pub const OVER_TEMPERATURE: u32 = 10;
+    pub const SENSOR_MIN: u32 = 11;
+    pub const SENSOR_MAX: u32 = 12;
+    pub const WATCHDOG_TIMEOUT: u32 = 13;
+    pub const CONVERSION_TIMEOUT: u32 = 14;
+    pub const EMULATOR_CONVERSION_DELAY: u32 = 15;
+    // Integers
+    pub const OVERRUNS: u32 = 0;
+    pub const BASE_ADDRESS: u32 = 1;
+    pub const SENSOR_CHANNEL: u32 = 2;
+    pub const FAN_CHANNEL: u32 = 3;
+    pub const SENSOR_RANGE: u32 = 4;
+    pub const FAN_RANGE: u32 = 5;
+    pub const DA_RANGE: u32 = 6;
+    pub const OVERRUN_LIMIT: u32 = 7;
+    pub const REALTIME_PRIORITY: u32 = 8;
+    pub const EMULATOR_STUCK_BIT: u32 = 9;
+    pub const COMEDI_AI_SUBDEVICE: u32 = 10;
+    pub const COMEDI_AO_SUBDEVICE: u32 = 11;
+    pub const COMEDI_AO_CHANNEL: u32 = 12;
+    pub const COMEDI_AO_RANGE: u32 = 13;
+    // Booleans
+    pub const HEATER_ON: u32 = 0;
+    pub const REAL_TIME: u32 = 1;
+    pub const LOCK_MEMORY: u32 = 2;
+    // Strings
+    pub const BACKEND: u32 = 0;
+    pub const DEVICE: u32 = 1;
+    pub const COMEDI_LIBRARY: u32 = 2;
+    pub const EMULATOR_FAULT: u32 = 3;
+    pub const TRACE_FILE: u32 = 4;
+    pub const LOCK_DIR: u32 = 5;
+}
+
+/// An Integer or Boolean output, discrete as the standard requires.
+fn discrete_output(mut variable: Variable) -> Variable {
+    variable.scalar.causality = Causality::Output;
+    variable.scalar.variability = Variability::Discrete;
+    match &mut variable.scalar.kind {
+        VariableKind::Integer(integer) => integer.start = None,
+        VariableKind::Boolean(boolean) => boolean.start = None,
+        _ => {}
+    }
+    variable
+}
+
+/// The parameters, checked, as initialisation reads them.
+#[derive(Debug, Clone)]
+struct Settings {
+    sample_time: f64,
+    real_time: bool,
+    /// Wall-clock seconds per sample.
+    wall_period: f64,
+    max_lateness: f64,
+    overrun_limit: u32,
+    over_temperature: f64,
+    plausible: (f64, f64),
+    watchdog_timeout: Duration,
+    sensor: (u8, InputRange),
+    fan: (u8, InputRange),
+    output_range: OutputRange,
+    realtime_priority: i32,
+    lock_memory: bool,
+}
+
+fn integer(values: &Values, vr: u32, name: &str, min: i64, max: i64) -> ModelResult<i64> {
+    let value = i64::from(values.integer(vr));
+    if value < min || value > max {
+        return Err(format!("parameter {name} = {value} is outside [{min}, {max}]").into());
+    }
+    Ok(value)
+}
+
+impl Settings {
+    fn read(values: &Values) -> ModelResult<Settings> {
+        let channel = |vr, name| -> ModelResult<u8> { Ok(card::channel(integer(values, vr, name, 0, 15)?)?) };
+        let input_range = |vr, name| -> ModelResult<InputRange> { Ok(InputRange::from_code(integer(values, vr, name, 0, 9)?)?) };
+        let sensor = (channel(vr::SENSOR_CHANNEL, "sensor_channel")?, input_range(vr::SENSOR_RANGE, "sensor_range")?);
+        let fan = (channel(vr::FAN_CHANNEL, "fan_channel")?, input_range(vr::FAN_RANGE, "fan_range")?);
+        if sensor.0 == fan.0 {
+            return Err(format!("sensor_channel and fan_channel are both {}", sensor.0).into());
+        }
+        let plausible = (values.real(vr::SENSOR_MIN), values.real(vr::SENSOR_MAX));
+        if plausible.0 >= plausible.1 {
+            return Err(format!("the plausible sensor range [sensor_min, sensor_max] = [{}, {}] V is empty", plausible.0, plausible.1).into());
+        }
+        let sample_time = values.real(vr::SAMPLE_TIME);
+        Ok(Settings {
+            sample_time,
+            real_time: values.boolean(vr::REAL_TIME),
+            wall_period: sample_time / values.real(vr::REAL_TIME_FACTOR),
+            max_lateness: values.real(vr::MAX_LATENESS),
+            overrun_limit: integer(values, vr::OVERRUN_LIMIT, "overrun_limit", 0, i64::from(i32::MAX))? as u32,
+            over_temperature: values.real(vr::OVER_TEMPERATURE),
+            plausible,
+            watchdog_timeout: Duration::from_secs_f64(values.real(vr::WATCHDOG_TIMEOUT)),
+            sensor,
+            fan,
+            output_range: OutputRange::from_code(integer(values, vr::DA_RANGE, "da_range", 0, 1)?)?,
+            realtime_priority: integer(values, vr::REALTIME_PRIORITY, "realtime_priority", 0, 99)? as i32,
+            lock_memory: values.boolean(vr::LOCK_MEMORY),
+        })
+    }
+}
+
+/// The `device` parameter, or the backend's usual device when it is empty.
+fn device(values: &Values, usual: &str) -> String {
+    let device = values.string(vr::DEVICE);
+    if device.is_empty() { usual } else { device }.to_owned()
+}
+
+fn unsigned(values: &Values, vr: u32, name: &str) -> ModelResult<u32> {
+    Ok(integer(values, vr, name, 0, i64::from(i32::MAX))? as u32)
+}
+
+#[derive(Debug)]
+pub struct HwBridge {
+    plant: PlantParameters,
+    settings: Option<Settings>,
+    rig: Option<SharedRig>,
+    watchdog: Option<Watchdog>,
+    fifo: Option<FifoScheduling>,
+    clock: SampleClock<2>,
+    /// Samples taken since initialisation.
+    samples: u64,
+    /// The deadlines, from the first step on, and the sample they count from.
+    pacer: Option<(Pacer, u64)>,
+    lateness: Lateness,
+    /// The last measurement: sensor and fan voltage (V).
+    measured: (f64, f64),
+    /// The inputs sampled at the instants of the current step.
+    instants: Vec<[f64; 2]>,
+    warnings: Vec<String>,
+}
+
+impl HwBridge {
+    /// The emulator's trace of port accesses, oldest first (`None` on another backend).
+    pub fn trace(&self) -> Option<Vec<Access>> {
+        self.rig.as_ref().and_then(|rig| rig::lock(rig).backend().emulator().map(|e| e.trace()))
+    }
+
+    /// The warnings given so far (SCHED_FIFO or mlockall refused, fan_setting ignored).
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// Until the runtime lets a model log warnings, they go to standard error as well.
+    fn warn(&mut self, message: String) {
+        eprintln!("HwBridge warning: {message}");
+        self.warnings.push(message);
+    }
+
+    /// Heater off for `reason`, watchdog stopped, normal scheduling again. The rig stays
+    /// (latched) so that its outputs and trace can still be read.
+    fn shut_down(&mut self, reason: &str) {
+        self.watchdog = None;
+        let failed = self.rig.as_ref().and_then(|rig| rig::lock(rig).heater_off(reason).err());
+        if let Some(e) = failed {
+            self.warn(format!("turning the heater off failed: {e}"));
+        }
+        self.fifo = None;
+    }
+
+    fn choice(&self, values: &Values, settings: &Settings) -> ModelResult<BackendChoice> {
+        Ok(match values.string(vr::BACKEND) {
+            "emulated" => {
+                let trace_file = match values.string(vr::TRACE_FILE) {
+                    "" => None,
+                    path => Some(std::fs::File::create(path).map_err(|e| format!("cannot create trace_file {path}: {e}"))?),
+                };
+                // The plant starts at rest with the heater at u and the fan at its setting, as HeatingPlant does.
+                let u = settings.output_range.span();
+                let u = u.to_volts(u.to_code(values.real(vr::U), "u")?);
+                let fan = values.real(vr::FAN_SETTING);
+                BackendChoice::Emulated(EmulatorSettings {
+                    plant: HeatingPlant::at_rest(self.plant.clone(), settings.sample_time, u, fan)?,
+                    wiring: Wiring { sensor_channel: settings.sensor.0, fan_channel: settings.fan.0 },
+                    output_range: settings.output_range,
+                    conversion_delay: Duration::from_secs_f64(values.real(vr::EMULATOR_CONVERSION_DELAY)),
+                    fault: Fault::parse(values.string(vr::EMULATOR_FAULT), i64::from(values.integer(vr::EMULATOR_STUCK_BIT)))?,
+                    fan_setting: fan,
+                    trace_file,
+                })
+            }
+            "port" => BackendChoice::Port {
+                device: device(values, "/dev/port"),
+                base_address: integer(values, vr::BASE_ADDRESS, "base_address", 0, 0xFFFF)? as u64,
+            },
+            "comedi" => BackendChoice::Comedi(ComediSettings {
+                library: values.string(vr::COMEDI_LIBRARY).to_owned(),
+                device: device(values, "/dev/comedi0"),
+                ai_subdevice: unsigned(values, vr::COMEDI_AI_SUBDEVICE, "comedi_ai_subdevice")?,
+                ao_subdevice: unsigned(values, vr::COMEDI_AO_SUBDEVICE, "comedi_ao_subdevice")?,
+                ao_channel: unsigned(values, vr::COMEDI_AO_CHANNEL, "comedi_ao_channel")?,
+                ao_range: unsigned(values, vr::COMEDI_AO_RANGE, "comedi_ao_range")?,
+            }),
+            other => return Err(crate::backends::BackendError::Unknown(other.to_owned()).into()),
+        })
+    }
+
+    /// Opens the card (and its lock), with the heater off.
+    fn open(&self, values: &Values, settings: &Settings) -> ModelResult<Rig> {
+        let choice = self.choice(values, settings)?;
+        let lock = match choice.lock_name() {
+            Some(name) => {
+                let backend = values.string(vr::BACKEND).to_owned();
+                let device = device(values, if backend == "port" { "/dev/port" } else { "/dev/comedi0" });
+                let dir = PathBuf::from(values.string(vr::LOCK_DIR));
+                Some(DeviceLock::acquire(&dir, &name).map_err(|reason| format!("backend {backend}: cannot open {device}: {reason}"))?)
+            }
+            None => None,
+        };
+        let timeout = Duration::from_secs_f64(values.real(vr::CONVERSION_TIMEOUT));
+        let backend = Backend::open(choice, settings.output_range, timeout)?;
+        Ok(Rig::new(backend, settings.output_range, lock)?)
+    }
+
+    /// Reads the sensor and the fan, and checks the reading.
+    fn measure(&mut self, rig: &mut Rig, settings: &Settings) -> ModelResult<Option<String>> {
+        let y = rig.read(settings.sensor.0, settings.sensor.1)?;
+        let v = rig.read(settings.fan.0, settings.fan.1)?;
+        self.measured = (y, v);
+        let (min, max) = settings.plausible;
+        if !(min..=max).contains(&y) {
+            return Ok(Some(format!(
+                "implausible sensor reading y = {y} V on A/D channel {}, outside [sensor_min, sensor_max] = [{min}, {max}] V (sensor unplugged or broken?)",
+                settings.sensor.0
+            )));
+        }
+        let temperature = DEGC_PER_VOLT * y;
+        if temperature > settings.over_temperature {
+            return Ok(Some(format!("over-temperature: T = {temperature} degC exceeds over_temperature = {} degC", settings.over_temperature)));
+        }
+        Ok(None)
+    }
+
+    /// One sample instant: `u` out, sleep to the deadline, the rig advances, `y` and `v` in.
+    fn sample(&mut self, rig: &SharedRig, settings: &Settings, [u, fan]: [f64; 2]) -> ModelResult<StepOutcome> {
+        rig::lock(rig).write_heater(u)?;
+        if settings.real_time {
+            let (pacer, first) = *self.pacer.get_or_insert_with(|| (Pacer::starting_now(settings.wall_period), self.samples));
+            self.lateness.record(pacer.wait_for(self.samples + 1 - first), settings.max_lateness);
+        }
+        let mut rig = rig::lock(rig);
+        if let Some(emulator) = rig.backend_mut().emulator_mut() {
+            emulator.advance(fan);
+        }
+        self.samples += 1;
+        if let Some(reason) = self.measure(&mut rig, settings)? {
+            return Ok(StepOutcome::Terminate(reason));
+        }
+        if self.lateness.overruns > settings.overrun_limit {
+            return Ok(StepOutcome::Terminate(format!(
+                "{} overruns (samples more than max_lateness = {} s late) exceed overrun_limit = {}; the last sample was {} s late",
+                self.lateness.overruns, settings.max_lateness, settings.overrun_limit, self.lateness.last
+            )));
+        }
+        Ok(StepOutcome::Continue)
+    }
+
+    fn run_instants(&mut self, rig: &SharedRig, settings: &Settings) -> ModelResult<StepOutcome> {
+        let instants = std::mem::take(&mut self.instants);
+        let mut outcome = Ok(StepOutcome::Continue);
+        for &inputs in &instants {
+            outcome = self.sample(rig, settings, inputs);
+            if !matches!(outcome, Ok(StepOutcome::Continue)) {
+                break;
+            }
+        }
+        self.instants = instants;
+        outcome
+    }
+}
+
+impl Model for HwBridge {
+    const INFO: ModelInfo = ModelInfo {
+        model_name: "HwBridge",
+        model_identifier: "hw_bridge",
+        description: "The Advantech PCL-818HG card on the air heater rig (heater u through the D/A, sensor y and fan v through the A/D), paced to the wall clock; backends emulated (default: a register-level emulator wired to the heating plant), port and comedi",
+        sample_time: 0.1,
+        default_stop_time: 300.0,
+        can_handle_variable_communication_step_size: true,
+        single_instance: true,
+    };
+
+    type Config = HwBridgeConfig;
+
+    fn variables(_config: &HwBridgeConfig) -> Vec<Variable> {
+        use Variable as V;
+        vec![
+            V::real_input(vr::U, "u", "V", 0.0, "Heater command, written to the D/A (clamped into its range)").range(0.0, 10.0),
+            V::real_input(vr::FAN_SETTING, "fan_setting", "V", 4.0, "The emulated rig's fan knob (emulated backend only; a real rig's fan is set by hand)").range(3.0, 5.0),
+            V::real_output(vr::Y, "y", "V", "Temperature sensor voltage read on the A/D (1 V per 20 degC)"),
+            V::real_output(vr::T, "T", "degC", "Measured temperature, 20 y"),
+            V::real_output(vr::V, "v", "V", "Fan voltage read on the A/D"),
+            V::real_output(vr::LATENESS, "lateness", "s", "How late the last sample was taken after its deadline (wall clock)"),
+            V::real_output(vr::LATENESS_MAX, "lateness_max", "s", "The largest lateness since initialisation"),
+            V::real_parameter(vr::SAMPLE_TIME, "sample_time", "s", 0.1, "Sample time T of the loop").range(1e-4, 10.0),
+            V::real_parameter(vr::REAL_TIME_FACTOR, "real_time_factor", "1", 1.0, "Simulated seconds per wall-clock second (1: wall clock; 10: ten times faster)").range(0.01, 1000.0),
+            V::real_parameter(vr::MAX_LATENESS, "max_lateness", "s", 0.01, "A sample later than this (wall clock) is an overrun").range(0.0, 10.0),
+            V::real_parameter(vr::OVER_TEMPERATURE, "over_temperature", "degC", 80.0, "Above this measured temperature the heater is turned off and the run ends"),
+            V::real_parameter(vr::SENSOR_MIN, "sensor_min", "V", 0.25, "Lowest plausible sensor voltage (5 degC)"),
+            V::real_parameter(vr::SENSOR_MAX, "sensor_max", "V", 6.0, "Highest plausible sensor voltage (120 degC); an unplugged input reads full scale"),
+            V::real_parameter(vr::WATCHDOG_TIMEOUT, "watchdog_timeout", "s", 1.0, "The heater goes off when no fmi2DoStep follows the last one within this time (wall clock)").range(1e-3, 3600.0),
+            V::real_parameter(vr::CONVERSION_TIMEOUT, "conversion_timeout", "s", 1e-3, "How long an A/D read waits for INT before it fails").range(1e-6, 1.0),
+            V::real_parameter(vr::EMULATOR_CONVERSION_DELAY, "emulator_conversion_delay", "s", 1e-5, "Emulated card: INT comes this long after the trigger").range(0.0, 1.0),
+            discrete_output(V::integer_parameter(vr::OVERRUNS, "overruns", 0, "Samples later than max_lateness since initialisation")),
+            V::integer_parameter(vr::BASE_ADDRESS, "base_address", 0x300, "Port backend: the card's I/O base address"),
+            V::integer_parameter(vr::SENSOR_CHANNEL, "sensor_channel", 0, "A/D channel of the temperature sensor"),
+            V::integer_parameter(vr::FAN_CHANNEL, "fan_channel", 1, "A/D channel of the fan voltage"),
+            V::integer_parameter(vr::SENSOR_RANGE, "sensor_range", 4, "HG input range code of the sensor channel (4: 0 to 10 V)"),
+            V::integer_parameter(vr::FAN_RANGE, "fan_range", 4, "HG input range code of the fan channel (4: 0 to 10 V)"),
+            V::integer_parameter(vr::DA_RANGE, "da_range", 0, "D/A range: 0 for 0 to 5 V (internal reference), 1 for 0 to 10 V"),
+            V::integer_parameter(vr::OVERRUN_LIMIT, "overrun_limit", 10, "More overruns than this turn the heater off and end the run"),
+            V::integer_parameter(vr::REALTIME_PRIORITY, "realtime_priority", 0, "1 to 99: run the master's stepping thread under SCHED_FIFO at this priority (0: normal scheduling)"),
+            V::integer_parameter(vr::EMULATOR_STUCK_BIT, "emulator_stuck_bit", 15, "Emulated card, fault stuck_bit: the data word's bit (0 to 15) that reads 1"),
+            V::integer_parameter(vr::COMEDI_AI_SUBDEVICE, "comedi_ai_subdevice", 0, "Comedi backend: analog input subdevice"),
+            V::integer_parameter(vr::COMEDI_AO_SUBDEVICE, "comedi_ao_subdevice", 1, "Comedi backend: analog output subdevice"),
+            V::integer_parameter(vr::COMEDI_AO_CHANNEL, "comedi_ao_channel", 0, "Comedi backend: analog output channel of the heater"),
+            V::integer_parameter(vr::COMEDI_AO_RANGE, "comedi_ao_range", 0, "Comedi backend: range index of the analog output"),
+            discrete_output(V::boolean_parameter(vr::HEATER_ON, "heater_on", false, "Whether the D/A holds a nonzero heater voltage now")),
+            V::boolean_parameter(vr::REAL_TIME, "real_time", true, "Sleep to each sample's wall-clock deadline (off: as fast as the master steps)"),
+            V::boolean_parameter(vr::LOCK_MEMORY, "lock_memory", false, "mlockall the process's memory (warns when refused)"),
+            V::string_parameter(vr::BACKEND, "backend", "emulated", "emulated (the register-level emulator with the heating plant), port or comedi"),
+            V::string_parameter(vr::DEVICE, "device", "", "Device file; empty for the backend's usual one (/dev/port, /dev/comedi0)"),
+            V::string_parameter(vr::COMEDI_LIBRARY, "comedi_library", "libcomedi.so.0", "Comedi backend: the library loaded at run time"),
+            V::string_parameter(vr::EMULATOR_FAULT, "emulator_fault", "none", "Emulated card: none, int_stuck_low, wrong_channel, stuck_bit, sensor_unplugged or overheating"),
+            V::string_parameter(vr::TRACE_FILE, "trace_file", "", "Emulated card: write every port access to this CSV file (empty: none)"),
+            V::string_parameter(vr::LOCK_DIR, "lock_dir", "/tmp", "Folder of the lock file per device (port and comedi backends)"),
+        ]
+    }
+
+    fn new(config: &HwBridgeConfig, resources: &Path) -> ModelResult<Self> {
+        let path = resources.join(&config.emulated_plant);
+        let text = std::fs::read_to_string(&path).map_err(|e| format!("cannot read the emulated plant {}: {e}", path.display()))?;
+        let plant = serde_json::from_str::<PlantFile>(&text).map_err(|e| format!("{} is not a heating-plant parameter file: {e}", path.display()))?.plant;
+        plant.check()?;
+        Ok(HwBridge {
+            plant,
+            settings: None,
+            rig: None,
+            watchdog: None,
+            fifo: None,
+            clock: SampleClock::new(0.1, 0.0),
+            samples: 0,
+            pacer: None,
+            lateness: Lateness::default(),
+            measured: (0.0, 0.0),
+            instants: Vec::new(),
+            warnings: Vec::new(),
+        })
+    }
+
+    fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
+        self.shut_down("the FMU is initialised again");
+        self.rig = None;
+        self.settings = None;
+        let settings = Settings::read(values)?;
+        let rig = Arc::new(Mutex::new(self.open(values, &settings)?));
+        self.rig = Some(Arc::clone(&rig));
+        if let Some(reason) = self.measure(&mut rig::lock(&rig), &settings)? {
+            return Err(reason.into());
+        }
+        self.watchdog = Some(Watchdog::start(Arc::clone(&rig), settings.watchdog_timeout).map_err(|e| format!("cannot start the watchdog thread: {e}"))?);
+        if settings.realtime_priority > 0 {
+            match pacing::raise_to_fifo(settings.realtime_priority) {
+                Ok(guard) => self.fifo = Some(guard),
+                Err(message) => self.warn(message),
+            }
+        }
+        if settings.lock_memory {
+            if let Err(message) = pacing::lock_memory() {
+                self.warn(message);
+            }
+        }
+        let backend = rig::lock(&rig).backend().name();
+        if backend != "emulated" {
+            self.warn(format!("the input fan_setting is ignored by the {backend} backend: the rig's fan is set by hand and read on A/D channel {}", settings.fan.0));
+        }
+        self.clock = SampleClock::new(settings.sample_time, start_time);
+        self.samples = 0;
+        self.pacer = None;
+        self.lateness = Lateness::default();
+        self.settings = Some(settings);
+        Ok(())
+    }
+
+    fn calculate_outputs(&mut self, values: &mut Values) {
+        let (y, v) = self.measured;
+        values.set_real(vr::Y, y);
+        values.set_real(vr::T, DEGC_PER_VOLT * y);
+        values.set_real(vr::V, v);
+        values.set_real(vr::LATENESS, self.lateness.last);
+        values.set_real(vr::LATENESS_MAX, self.lateness.max);
+        values.integers[vr::OVERRUNS as usize] = i32::try_from(self.lateness.overruns).unwrap_or(i32::MAX);
+        values.booleans[vr::HEATER_ON as usize] = self.rig.as_ref().is_some_and(|rig| rig::lock(rig).heater_on());
+    }
+
+    fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
+        let (Some(rig), Some(settings)) = (self.rig.clone(), self.settings.clone()) else {
+            return Err("the card is not open".into());
+        };
+        if let Some(reason) = rig::lock(&rig).halted() {
+            return Ok(StepOutcome::Terminate(reason.to_owned()));
+        }
+        if let Some(watchdog) = &self.watchdog {
+            watchdog.step_begins();
+        }
+        let mut instants = std::mem::take(&mut self.instants);
+        instants.clear();
+        self.clock.step(time + h, [values.real(vr::U), values.real(vr::FAN_SETTING)], |&inputs| instants.push(inputs));
+        self.instants = instants;
+        let outcome = self.run_instants(&rig, &settings);
+        match &outcome {
+            Ok(StepOutcome::Continue) => {
+                if let Some(watchdog) = &self.watchdog {
+                    watchdog.step_ends();
+                }
+            }
+            Ok(StepOutcome::Terminate(reason)) => self.shut_down(reason),
+            Err(error) => self.shut_down(&error.to_string()),
+        }
+        outcome
+    }
+
+    fn save_state(&self, writer: &mut StateWriter) {
+        self.clock.save(writer);
+        writer.put_u64(self.samples);
+        writer.put_f64s(&[self.lateness.last, self.lateness.max, f64::from(self.lateness.overruns), self.measured.0, self.measured.1]);
+        let plant = self.rig.as_ref().and_then(|rig| rig::lock(rig).backend().emulator().map(|e| e.plant().state()));
+        writer.put_bool(plant.is_some());
+        if let Some(state) = plant {
+            writer.put_u64(state.len() as u64);
+            writer.put_f64s(&state);
+        }
+    }
+
+    fn restore_state(&mut self, reader: &mut StateReader, _values: &Values) -> Result<(), StateError> {
+        self.clock.restore(reader)?;
+        self.samples = reader.get_u64()?;
+        let numbers = reader.get_f64s(5)?;
+        self.lateness = Lateness { last: numbers[0], max: numbers[1], overruns: numbers[2] as u32 };
+        self.measured = (numbers[3], numbers[4]);
+        self.pacer = None;
+        if reader.get_bool()? {
+            let length = reader.get_u64()? as usize;
+            let state = reader.get_f64s(length)?;
+            let rig = self.rig.as_ref().ok_or(StateError::Damaged("it holds an emulated plant, and no emulated card is open"))?;
+            let mut rig = rig::lock(rig);
+            let emulator = rig.backend_mut().emulator_mut().ok_or(StateError::Damaged("it holds an emulated plant, and the open card is real"))?;
+            emulator.plant_mut().set_state(&state).map_err(|_| StateError::Damaged("its emulated plant state has the wrong length"))?;
+        }
+        Ok(())
+    }
+
+    fn enter_safe_state(&mut self) {
+        self.shut_down("the FMU was terminated, reset, freed or failed");
+    }
+}
+
+impl Drop for HwBridge {
+    fn drop(&mut self) {
+        self.shut_down("the FMU was freed");
+    }
+}

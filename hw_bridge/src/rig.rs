@@ -1,0 +1,95 @@
+//! The open card as the FMU and its watchdog share it: the backend, the code the
+//! heater's D/A holds, and the safety latch. Once the heater has been turned off for a
+//! reason, the latch refuses every further access, so the last D/A write is code 0 and
+//! nothing is written after it until the FMU opens the card again.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use crate::backends::{Backend, BackendError};
+use crate::lock::DeviceLock;
+use crate::ranges::{InputRange, OutputRange};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RigError {
+    #[error("the heater was turned off ({0}); the card is not touched again until the FMU is initialised anew")]
+    Halted(String),
+    #[error(transparent)]
+    Backend(#[from] BackendError),
+}
+
+#[derive(Debug)]
+pub struct Rig {
+    backend: Backend,
+    output_range: OutputRange,
+    heater_code: u16,
+    /// Why the heater was turned off for good, once it was.
+    halted: Option<String>,
+    /// Held as long as the card is open.
+    _lock: Option<DeviceLock>,
+}
+
+/// The rig behind the mutex that the watchdog thread shares.
+pub type SharedRig = Arc<Mutex<Rig>>;
+
+/// Locks the rig even if a panic poisoned the mutex: turning the heater off must always work.
+pub fn lock(rig: &SharedRig) -> MutexGuard<'_, Rig> {
+    rig.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+impl Rig {
+    /// Takes over an open card and writes 0 V to the heater.
+    pub fn new(backend: Backend, output_range: OutputRange, lock: Option<DeviceLock>) -> Result<Rig, RigError> {
+        let mut rig = Rig { backend, output_range, heater_code: 0, halted: None, _lock: lock };
+        rig.heater_code = rig.backend.write_volts(0.0, output_range)?;
+        Ok(rig)
+    }
+
+    fn check(&self) -> Result<(), RigError> {
+        match &self.halted {
+            Some(reason) => Err(RigError::Halted(reason.clone())),
+            None => Ok(()),
+        }
+    }
+
+    pub fn write_heater(&mut self, volts: f64) -> Result<(), RigError> {
+        self.check()?;
+        self.heater_code = self.backend.write_volts(volts, self.output_range)?;
+        Ok(())
+    }
+
+    pub fn read(&mut self, channel: u8, range: InputRange) -> Result<f64, RigError> {
+        self.check()?;
+        Ok(self.backend.read_volts(channel, range)?)
+    }
+
+    /// Turns the heater off for `reason` and latches; a second call does nothing. Returns
+    /// the error of the D/A write if that failed (the latch holds all the same).
+    pub fn heater_off(&mut self, reason: &str) -> Result<(), BackendError> {
+        if self.halted.is_some() {
+            return Ok(());
+        }
+        self.halted = Some(reason.to_owned());
+        let written = self.backend.write_volts(0.0, self.output_range);
+        if let Ok(code) = written {
+            self.heater_code = code;
+        }
+        written.map(|_| ())
+    }
+
+    /// Whether the D/A holds a nonzero code.
+    pub fn heater_on(&self) -> bool {
+        self.heater_code != 0
+    }
+
+    pub fn halted(&self) -> Option<&str> {
+        self.halted.as_deref()
+    }
+
+    pub fn backend(&self) -> &Backend {
+        &self.backend
+    }
+
+    pub fn backend_mut(&mut self) -> &mut Backend {
+        &mut self.backend
+    }
+}
