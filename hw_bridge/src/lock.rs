@@ -32,7 +32,7 @@ impl DeviceLock {
             return Err(format!("the card is in use: {} is held by {who}", path.display()));
         }
         let pid = std::process::id();
-        let written = file.set_len(0).and_then(|()| file.rewind()).and_then(|()| write!(file, "{pid}\n"));
+        let written = file.set_len(0).and_then(|()| file.rewind()).and_then(|()| writeln!(file, "{pid}"));
         written.map_err(|e| format!("cannot write the lock file {}: {e}", path.display()))?;
         Ok(DeviceLock { file, path })
     }

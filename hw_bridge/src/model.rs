@@ -232,7 +232,7 @@ impl HwBridge {
                 let u = settings.output_range.span();
                 let u = u.to_volts(u.to_code(values.real(vr::U), "u")?);
                 let fan = values.real(vr::FAN_SETTING);
-                BackendChoice::Emulated(EmulatorSettings {
+                BackendChoice::Emulated(Box::new(EmulatorSettings {
                     plant: HeatingPlant::at_rest(self.plant.clone(), settings.sample_time, u, fan)?,
                     wiring: Wiring { sensor_channel: settings.sensor.0, fan_channel: settings.fan.0 },
                     output_range: settings.output_range,
@@ -240,7 +240,7 @@ impl HwBridge {
                     fault: Fault::parse(values.string(vr::EMULATOR_FAULT), i64::from(values.integer(vr::EMULATOR_STUCK_BIT)))?,
                     fan_setting: fan,
                     trace_file,
-                })
+                }))
             }
             "port" => BackendChoice::Port {
                 device: device(values, "/dev/port"),
@@ -330,6 +330,38 @@ impl HwBridge {
         self.instants = instants;
         outcome
     }
+
+    /// Opens the card, takes the first sample and starts the watchdog.
+    fn open_and_check(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
+        let settings = Settings::read(values)?;
+        let rig = Arc::new(Mutex::new(self.open(values, &settings)?));
+        self.rig = Some(Arc::clone(&rig));
+        if let Some(reason) = self.measure(&mut rig::lock(&rig), &settings)? {
+            return Err(reason.into());
+        }
+        self.watchdog = Some(Watchdog::start(Arc::clone(&rig), settings.watchdog_timeout).map_err(|e| format!("cannot start the watchdog thread: {e}"))?);
+        if settings.realtime_priority > 0 {
+            match pacing::raise_to_fifo(settings.realtime_priority) {
+                Ok(guard) => self.fifo = Some(guard),
+                Err(message) => self.warn(message),
+            }
+        }
+        if settings.lock_memory {
+            if let Err(message) = pacing::lock_memory() {
+                self.warn(message);
+            }
+        }
+        let backend = rig::lock(&rig).backend().name();
+        if backend != "emulated" {
+            self.warn(format!("the input fan_setting is ignored by the {backend} backend: the rig's fan is set by hand and read on A/D channel {}", settings.fan.0));
+        }
+        self.clock = SampleClock::new(settings.sample_time, start_time);
+        self.samples = 0;
+        self.pacer = None;
+        self.lateness = Lateness::default();
+        self.settings = Some(settings);
+        Ok(())
+    }
 }
 
 impl Model for HwBridge {
@@ -415,34 +447,11 @@ impl Model for HwBridge {
         self.shut_down("the FMU is initialised again");
         self.rig = None;
         self.settings = None;
-        let settings = Settings::read(values)?;
-        let rig = Arc::new(Mutex::new(self.open(values, &settings)?));
-        self.rig = Some(Arc::clone(&rig));
-        if let Some(reason) = self.measure(&mut rig::lock(&rig), &settings)? {
-            return Err(reason.into());
+        let initialised = self.open_and_check(start_time, values);
+        if let Err(error) = &initialised {
+            self.shut_down(&error.to_string());
         }
-        self.watchdog = Some(Watchdog::start(Arc::clone(&rig), settings.watchdog_timeout).map_err(|e| format!("cannot start the watchdog thread: {e}"))?);
-        if settings.realtime_priority > 0 {
-            match pacing::raise_to_fifo(settings.realtime_priority) {
-                Ok(guard) => self.fifo = Some(guard),
-                Err(message) => self.warn(message),
-            }
-        }
-        if settings.lock_memory {
-            if let Err(message) = pacing::lock_memory() {
-                self.warn(message);
-            }
-        }
-        let backend = rig::lock(&rig).backend().name();
-        if backend != "emulated" {
-            self.warn(format!("the input fan_setting is ignored by the {backend} backend: the rig's fan is set by hand and read on A/D channel {}", settings.fan.0));
-        }
-        self.clock = SampleClock::new(settings.sample_time, start_time);
-        self.samples = 0;
-        self.pacer = None;
-        self.lateness = Lateness::default();
-        self.settings = Some(settings);
-        Ok(())
+        initialised
     }
 
     fn calculate_outputs(&mut self, values: &mut Values) {

@@ -32,7 +32,7 @@ pub enum BackendError {
 /// Which backend to open, with what only it needs.
 #[derive(Debug)]
 pub enum BackendChoice {
-    Emulated(EmulatorSettings),
+    Emulated(Box<EmulatorSettings>),
     Port { device: String, base_address: u64 },
     Comedi(ComediSettings),
 }
@@ -53,7 +53,7 @@ impl BackendChoice {
 /// An open card.
 #[derive(Debug)]
 pub enum Backend {
-    Emulated(Card<EmulatedRig>),
+    Emulated(Box<Card<EmulatedRig>>),
     Port(Card<DevicePort>),
     Comedi(Comedi),
 }
@@ -62,7 +62,7 @@ impl Backend {
     /// Opens the chosen backend; `conversion_timeout` bounds each wait for an A/D conversion.
     pub fn open(choice: BackendChoice, output_range: OutputRange, conversion_timeout: Duration) -> Result<Backend, BackendError> {
         Ok(match choice {
-            BackendChoice::Emulated(settings) => Backend::Emulated(Card::new(EmulatedRig::new(settings), conversion_timeout)),
+            BackendChoice::Emulated(settings) => Backend::Emulated(Box::new(Card::new(EmulatedRig::new(*settings), conversion_timeout))),
             BackendChoice::Port { device, base_address } => Backend::Port(Card::new(DevicePort::open(&device, base_address)?, conversion_timeout)),
             BackendChoice::Comedi(settings) => Backend::Comedi(Comedi::open(settings, output_range)?),
         })
