@@ -14,6 +14,7 @@ import pytest
 
 from conftest import DIST
 from fmi2_ctypes import ERROR, OK, WARNING, Fmu
+from judges import WALL_CLOCK_OUTPUTS
 
 FMUS = sorted(DIST.glob("*.fmu"))
 # Where inputs with no declared range are set: a setpoint and a measurement near it, so that
@@ -57,6 +58,8 @@ def in_initialization_mode(fmu, inputs):
 def outputs(fmu, c):
     values = {}
     for v in real_variables(fmu, "output"):
+        if v.name in WALL_CLOCK_OUTPUTS:
+            continue
         status, values[v.name] = fmu.get_real(c, v.name)
         assert status == OK, fmu.log_text()
     return values
@@ -65,7 +68,7 @@ def outputs(fmu, c):
 def declared(unknowns):
     """{output name: the names of the inputs among its dependencies}."""
     return {u.variable.name: {d.name for d in (u.dependencies or []) if d.causality == "input"} for u in unknowns
-            if u.variable.type == "Real"}
+            if u.variable.type == "Real" and u.variable.name not in WALL_CLOCK_OUTPUTS}
 
 
 def observed(fmu, prepare):

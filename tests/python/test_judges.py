@@ -11,10 +11,11 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 
 from conftest import DIST
-from judges import FMU_CHECK, FMUSIM, OMSIMULATOR, error_lines, read_omsimulator_csv, tool
+from judges import FMU_CHECK, FMUSIM, OMSIMULATOR, WALL_CLOCK_OUTPUTS, error_lines, read_omsimulator_csv, tool
 
 FMUS = sorted(DIST.glob("*.fmu"))
-STOP, STEP = 20.0, 0.1
+# HwBridge keeps real time by default: each run of it takes STOP seconds.
+STOP, STEP = 10.0, 0.1
 # Plausible ranges for the inputs that declare none (a controller's setpoint and measurement).
 UNDECLARED_INPUT_RANGE = (1.0, 2.0)
 
@@ -24,7 +25,9 @@ def real_inputs(fmu):
 
 
 def real_outputs(fmu):
-    return [v.name for v in read_model_description(str(fmu)).modelVariables if v.causality == "output" and v.type == "Real"]
+    """The Real outputs that are functions of the inputs."""
+    return [v.name for v in read_model_description(str(fmu)).modelVariables
+            if v.causality == "output" and v.type == "Real" and v.name not in WALL_CLOCK_OUTPUTS]
 
 
 def random_inputs(fmu, seed=7):
