@@ -1,7 +1,9 @@
 //! The C boundary: FMI 2.0 C types and one generic function per `fmi2*` entry point.
 //!
 //! This is the only module with `unsafe` code. Every entry point here
-//! 1. checks the component pointer (NULL or not one of ours: `fmi2Error`),
+//! 1. looks the component up among the live instances (NULL, freed, foreign or garbage:
+//!    `fmi2Error`, never a dereference): the component a master holds is a handle into
+//!    the table of live instances, and an `fmi2FMUstate` one into the table of saved states,
 //! 2. turns C pointers and lengths into slices and strings (NULL where data is needed: `fmi2Error`),
 //! 3. runs the safe [`Instance`] method inside `catch_unwind`: a panic is logged,
 //!    the instance becomes Fatal, its device is made safe, and `fmi2Fatal` is returned,
@@ -10,9 +12,11 @@
 //! [`export_fmi2!`](crate::export_fmi2) defines the unprefixed `extern "C"` symbols
 //! that forward to these functions.
 
+use std::collections::BTreeMap;
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 use crate::instance::{CallError, CallResult, InstantiateArgs, Instance};
 use crate::resources::resource_path;
@@ -86,24 +90,101 @@ impl Logger {
     }
 }
 
-/// What a component pointer points to: a magic number, then the instance.
-#[repr(C)]
-struct Handle<M: Model> {
-    magic: u64,
-    instance: Instance<M>,
-}
-
-const HANDLE_MAGIC: u64 = 0x5448_4552_4d4f_464d;
-const FREED_MAGIC: u64 = 0xdead_dead_dead_dead;
-
 /// Set while an instance of a single-instance model exists in this process.
 static SINGLE_INSTANCE_TAKEN: AtomicBool = AtomicBool::new(false);
 
-/// SAFETY: `c` must be NULL or a pointer returned by [`instantiate`] for the same `M`
-/// and not yet freed; the magic number catches NULL and most foreign pointers.
-unsafe fn handle<'a, M: Model>(c: Component) -> Option<&'a mut Handle<M>> {
-    let handle = (c as *mut Handle<M>).as_mut()?;
-    (handle.magic == HANDLE_MAGIC).then_some(handle)
+// ---- the table of live instances -------------------------------------------------------------
+
+/// How many instances may be alive at once in one process.
+const INSTANCE_SLOTS: usize = 1024;
+/// A handle is `generation << HALF | (slot + 1)`: never NULL, and a slot's generation
+/// moves on when its instance is freed, so an old handle names nothing.
+const HALF: u32 = usize::BITS / 2;
+
+struct Slot {
+    instance: AtomicPtr<c_void>,
+    generation: AtomicUsize,
+}
+
+static SLOTS: [Slot; INSTANCE_SLOTS] =
+    [const { Slot { instance: AtomicPtr::new(std::ptr::null_mut()), generation: AtomicUsize::new(0) } }; INSTANCE_SLOTS];
+
+fn decode(c: Component) -> Option<(&'static Slot, usize)> {
+    let handle = c as usize;
+    let index = (handle & ((1 << HALF) - 1)).checked_sub(1)?;
+    Some((SLOTS.get(index)?, handle >> HALF))
+}
+
+/// Files a new instance; `None` when every slot is taken.
+fn register(instance: *mut c_void) -> Option<Component> {
+    SLOTS.iter().enumerate().find_map(|(index, slot)| {
+        slot.instance.compare_exchange(std::ptr::null_mut(), instance, Ordering::AcqRel, Ordering::Acquire).ok()?;
+        let generation = slot.generation.load(Ordering::Acquire) & ((1 << HALF) - 1);
+        Some(((generation << HALF) | (index + 1)) as Component)
+    })
+}
+
+/// The live instance a component names.
+fn lookup(c: Component) -> Option<*mut c_void> {
+    let (slot, generation) = decode(c)?;
+    let instance = slot.instance.load(Ordering::Acquire);
+    (!instance.is_null() && slot.generation.load(Ordering::Acquire) & ((1 << HALF) - 1) == generation).then_some(instance)
+}
+
+/// Takes an instance out of the table; its handle names nothing from now on.
+fn unregister(c: Component) -> Option<*mut c_void> {
+    let (slot, generation) = decode(c)?;
+    lookup(c)?;
+    slot.generation.compare_exchange(generation, generation + 1, Ordering::AcqRel, Ordering::Acquire).ok()?;
+    Some(slot.instance.swap(std::ptr::null_mut(), Ordering::AcqRel))
+}
+
+/// SAFETY: a live instance of this library is always an `Instance<M>` (one model per
+/// library), and the standard forbids concurrent calls on one instance.
+unsafe fn instance_of<'a, M: Model>(c: Component) -> Option<&'a mut Instance<M>> {
+    lookup(c).and_then(|p| (p as *mut Instance<M>).as_mut())
+}
+
+// ---- the table of saved FMU states --------------------------------------------------------------
+
+/// The saved states alive in this process, by handle, with the instance that owns each
+/// (freed with it, as the standard has `fmi2FreeInstance` free all it allocated).
+struct States {
+    next: usize,
+    saved: BTreeMap<usize, (usize, Vec<u8>)>,
+}
+
+static STATES: Mutex<States> = Mutex::new(States { next: 1, saved: BTreeMap::new() });
+
+fn states() -> std::sync::MutexGuard<'static, States> {
+    STATES.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+fn unknown_state(function: &'static str, state: FmuState) -> CallError {
+    CallError::BadArgument { function, message: format!("FMUstate {state:p} is not a state of this FMU (freed, or never returned by it)") }
+}
+
+/// A copy of a saved state's bytes.
+fn saved_state(function: &'static str, state: FmuState) -> CallResult<Vec<u8>> {
+    if state.is_null() {
+        return Err(null_argument(function, "FMUstate"));
+    }
+    states().saved.get(&(state as usize)).map(|(_, blob)| blob.clone()).ok_or_else(|| unknown_state(function, state))
+}
+
+/// Stores a state in `*slot`: a new one when it is NULL, else over the one it names.
+fn store_state(function: &'static str, owner: Component, slot: &mut FmuState, blob: Vec<u8>) -> CallResult<()> {
+    let mut table = states();
+    if slot.is_null() {
+        let handle = table.next;
+        table.next += 1;
+        table.saved.insert(handle, (owner as usize, blob));
+        *slot = handle as FmuState;
+        return Ok(());
+    }
+    let entry = table.saved.get_mut(&(*slot as usize)).ok_or_else(|| unknown_state(function, *slot))?;
+    *entry = (owner as usize, blob);
+    Ok(())
 }
 
 fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
@@ -116,8 +197,7 @@ fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
 
 /// Runs one call on an instance: checks, panic guard, error logging.
 unsafe fn call<M: Model>(c: Component, function: &'static str, body: impl FnOnce(&mut Instance<M>) -> CallResult) -> Status {
-    let Some(handle) = handle::<M>(c) else { return Status::Error };
-    let instance = &mut handle.instance;
+    let Some(instance) = instance_of::<M>(c) else { return Status::Error };
     let outcome = catch_unwind(AssertUnwindSafe(|| {
         instance.log_call(|| function.to_owned());
         match body(instance) {
@@ -219,12 +299,15 @@ pub unsafe fn instantiate<M: Model>(
         match created {
             Ok(instance) => {
                 instance.log(Status::OK, "logEvents", &format!("instantiated from {}", resources.display()));
-                Ok(Box::into_raw(Box::new(Handle { magic: HANDLE_MAGIC, instance })) as Component)
+                let pointer = Box::into_raw(Box::new(instance));
+                register(pointer as *mut c_void).ok_or_else(|| {
+                    drop(Box::from_raw(pointer));
+                    release_single_instance::<M>();
+                    format!("{INSTANCE_SLOTS} instances of this FMU are alive in this process: free one first")
+                })
             }
             Err(message) => {
-                if M::INFO.single_instance {
-                    SINGLE_INSTANCE_TAKEN.store(false, Ordering::SeqCst);
-                }
+                release_single_instance::<M>();
                 Err(message)
             }
         }
@@ -236,19 +319,26 @@ pub unsafe fn instantiate<M: Model>(
     }
 }
 
-/// # Safety
-/// `c` as returned by [`instantiate`], not used again afterwards.
-pub unsafe fn free_instance<M: Model>(c: Component) {
-    let Some(handle) = handle::<M>(c) else { return };
-    handle.magic = FREED_MAGIC;
-    let mut boxed = Box::from_raw(handle as *mut Handle<M>);
-    let _ = catch_unwind(AssertUnwindSafe(|| {
-        boxed.instance.model.enter_safe_state();
-        drop(boxed);
-    }));
+fn release_single_instance<M: Model>() {
     if M::INFO.single_instance {
         SINGLE_INSTANCE_TAKEN.store(false, Ordering::SeqCst);
     }
+}
+
+/// Frees an instance and the states it saved; a component that names no live instance
+/// (NULL, freed already, foreign) is ignored.
+///
+/// # Safety
+/// Arguments as the FMI 2.0 standard defines them.
+pub unsafe fn free_instance<M: Model>(c: Component) {
+    let Some(pointer) = unregister(c) else { return };
+    let mut boxed = Box::from_raw(pointer as *mut Instance<M>);
+    let _ = catch_unwind(AssertUnwindSafe(|| {
+        boxed.model.enter_safe_state();
+        drop(boxed);
+    }));
+    states().saved.retain(|_, (owner, _)| *owner != c as usize);
+    release_single_instance::<M>();
 }
 
 // ---- life cycle -------------------------------------------------------------------------------
@@ -470,45 +560,30 @@ pub unsafe fn unsupported<M: Model>(c: Component, function: &'static str, reason
 
 // ---- FMU state ---------------------------------------------------------------------------------
 
-/// An `fmi2FMUstate`: a sealed state blob.
-struct SavedState(Vec<u8>);
-
 /// # Safety
 /// Arguments as the FMI 2.0 standard defines them.
 pub unsafe fn get_fmu_state<M: Model>(c: Component, state: *mut FmuState) -> Status {
     call::<M>(c, "fmi2GetFMUstate", |instance| {
-        let slot = state.as_mut().ok_or_else(|| null_argument("fmi2GetFMUstate", "FMUstate"))?;
-        let blob = instance.save_state()?;
-        store_state(slot, blob);
+        const F: &str = "fmi2GetFMUstate";
+        let slot = state.as_mut().ok_or_else(|| null_argument(F, "FMUstate"))?;
+        store_state(F, c, slot, instance.save_state()?)?;
         Ok(Status::OK)
     })
-}
-
-unsafe fn store_state(slot: &mut FmuState, blob: Vec<u8>) {
-    match (*slot as *mut SavedState).as_mut() {
-        Some(existing) => existing.0 = blob,
-        None => *slot = Box::into_raw(Box::new(SavedState(blob))) as FmuState,
-    }
 }
 
 /// # Safety
 /// Arguments as the FMI 2.0 standard defines them.
 pub unsafe fn set_fmu_state<M: Model>(c: Component, state: FmuState) -> Status {
-    call::<M>(c, "fmi2SetFMUstate", |instance| {
-        let saved = (state as *const SavedState).as_ref().ok_or_else(|| null_argument("fmi2SetFMUstate", "FMUstate"))?;
-        instance.restore_state(&saved.0)
-    })
+    call::<M>(c, "fmi2SetFMUstate", |instance| instance.restore_state(&saved_state("fmi2SetFMUstate", state)?))
 }
 
 /// # Safety
 /// Arguments as the FMI 2.0 standard defines them.
 pub unsafe fn free_fmu_state<M: Model>(c: Component, state: *mut FmuState) -> Status {
     call::<M>(c, "fmi2FreeFMUstate", |_| {
-        if let Some(slot) = state.as_mut() {
-            if !slot.is_null() {
-                drop(Box::from_raw(*slot as *mut SavedState));
-                *slot = std::ptr::null_mut();
-            }
+        if let Some(slot) = state.as_mut().filter(|slot| !slot.is_null()) {
+            states().saved.remove(&(*slot as usize)).ok_or_else(|| unknown_state("fmi2FreeFMUstate", *slot))?;
+            *slot = std::ptr::null_mut();
         }
         Ok(Status::OK)
     })
@@ -519,8 +594,8 @@ pub unsafe fn free_fmu_state<M: Model>(c: Component, state: *mut FmuState) -> St
 pub unsafe fn serialized_fmu_state_size<M: Model>(c: Component, state: FmuState, size: *mut usize) -> Status {
     call::<M>(c, "fmi2SerializedFMUstateSize", |_| {
         const F: &str = "fmi2SerializedFMUstateSize";
-        let saved = (state as *const SavedState).as_ref().ok_or_else(|| null_argument(F, "FMUstate"))?;
-        *size.as_mut().ok_or_else(|| null_argument(F, "size"))? = saved.0.len();
+        let blob = saved_state(F, state)?;
+        *size.as_mut().ok_or_else(|| null_argument(F, "size"))? = blob.len();
         Ok(Status::OK)
     })
 }
@@ -530,12 +605,12 @@ pub unsafe fn serialized_fmu_state_size<M: Model>(c: Component, state: FmuState,
 pub unsafe fn serialize_fmu_state<M: Model>(c: Component, state: FmuState, bytes: *mut c_char, size: usize) -> Status {
     call::<M>(c, "fmi2SerializeFMUstate", |_| {
         const F: &str = "fmi2SerializeFMUstate";
-        let saved = (state as *const SavedState).as_ref().ok_or_else(|| null_argument(F, "FMUstate"))?;
-        if size < saved.0.len() {
-            return Err(CallError::BadArgument { function: F, message: format!("buffer of {size} bytes is smaller than the state ({} bytes)", saved.0.len()) });
+        let blob = saved_state(F, state)?;
+        if size < blob.len() {
+            return Err(CallError::BadArgument { function: F, message: format!("buffer of {size} bytes is smaller than the state ({} bytes)", blob.len()) });
         }
-        let out = slice_mut(bytes as *mut u8, saved.0.len()).ok_or_else(|| null_argument(F, "serializedState"))?;
-        out.copy_from_slice(&saved.0);
+        let out = slice_mut(bytes as *mut u8, blob.len()).ok_or_else(|| null_argument(F, "serializedState"))?;
+        out.copy_from_slice(&blob);
         Ok(Status::OK)
     })
 }
@@ -548,7 +623,7 @@ pub unsafe fn deserialize_fmu_state<M: Model>(c: Component, bytes: *const c_char
         let blob = slice(bytes as *const u8, size).ok_or_else(|| null_argument(F, "serializedState"))?;
         let slot = state.as_mut().ok_or_else(|| null_argument(F, "FMUstate"))?;
         instance.check_state(blob).map_err(|source| CallError::State { function: F, source })?;
-        store_state(slot, blob.to_vec());
+        store_state(F, c, slot, blob.to_vec())?;
         Ok(Status::OK)
     })
 }

@@ -188,6 +188,11 @@ fn within_a_hair(value: f64, min: f64, max: f64) -> bool {
     value >= min - tolerance && value <= max + tolerance
 }
 
+/// The most sample periods one `fmi2DoStep` may span. A longer step is refused, so that
+/// every call returns within a bound (a step of 1e300 s would otherwise sample for ever);
+/// 10^6 periods are about a second of computation for the heating plant.
+const MAX_SAMPLES_PER_STEP: f64 = 1e6;
+
 /// Accept a communication point this close to the FMU's own time.
 fn time_tolerance(time: f64) -> f64 {
     1e-9 * time.abs().max(1.0)
@@ -544,6 +549,12 @@ impl<M: Model> Instance<M> {
         let bad = |message: String| CallError::BadArgument { function: F, message };
         if !(h > 0.0 && h.is_finite()) {
             return Err(bad(format!("communicationStepSize {h} must be positive")));
+        }
+        if h > MAX_SAMPLES_PER_STEP * M::INFO.sample_time {
+            return Err(bad(format!(
+                "communicationStepSize {h} s spans more than {MAX_SAMPLES_PER_STEP} sample periods of {} s, which would not return in reasonable time: take shorter steps",
+                M::INFO.sample_time
+            )));
         }
         if !t.is_finite() || (t - self.time).abs() > time_tolerance(self.time) {
             return Err(bad(format!("currentCommunicationPoint {t} is not the FMU's time {}", self.time)));
