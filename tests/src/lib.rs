@@ -1,3 +1,10 @@
 //! The workspace's cross-crate tests and benchmarks (in `tests/` and `benches/`): the
 //! packaged FMUs loaded by real importers, the `fmi` crate and the libloading master of
-//! `examples/master`. This library itself is empty; the Python (fmpy) suite is in `python/`.
+//! `examples/master`, and the random-call tester of the C boundary, whose parts live here:
+//! [`raw`] (every `fmi2*` function, called with raw arguments), [`state_machine`] (the
+//! standard's states and what each allows) and [`random_calls`] (sequences, checks,
+//! shrinking). The Python (fmpy) suite is in `python/`.
+
+pub mod random_calls;
+pub mod raw;
+pub mod state_machine;

@@ -496,7 +496,7 @@ pub unsafe fn get_status<M: Model>(c: Component, kind: c_int, value: *mut Status
                 *slot = instance.do_step_status()?;
                 Ok(Status::OK)
             }
-            _ => Ok(status_not_available(instance, "fmi2GetStatus", kind)),
+            _ => instance.status_not_available("fmi2GetStatus", kind),
         }
     })
 }
@@ -511,7 +511,7 @@ pub unsafe fn get_real_status<M: Model>(c: Component, kind: c_int, value: *mut f
                 *slot = instance.last_successful_time()?;
                 Ok(Status::OK)
             }
-            _ => Ok(status_not_available(instance, "fmi2GetRealStatus", kind)),
+            _ => instance.status_not_available("fmi2GetRealStatus", kind),
         }
     })
 }
@@ -526,7 +526,7 @@ pub unsafe fn get_boolean_status<M: Model>(c: Component, kind: c_int, value: *mu
                 *slot = c_int::from(instance.terminated()?);
                 Ok(Status::OK)
             }
-            _ => Ok(status_not_available(instance, "fmi2GetBooleanStatus", kind)),
+            _ => instance.status_not_available("fmi2GetBooleanStatus", kind),
         }
     })
 }
@@ -534,20 +534,13 @@ pub unsafe fn get_boolean_status<M: Model>(c: Component, kind: c_int, value: *mu
 /// # Safety
 /// Arguments as the FMI 2.0 standard defines them.
 pub unsafe fn get_integer_status<M: Model>(c: Component, kind: c_int) -> Status {
-    call::<M>(c, "fmi2GetIntegerStatus", |instance| Ok(status_not_available(instance, "fmi2GetIntegerStatus", kind)))
+    call::<M>(c, "fmi2GetIntegerStatus", |instance| instance.status_not_available("fmi2GetIntegerStatus", kind))
 }
 
 /// # Safety
 /// Arguments as the FMI 2.0 standard defines them.
 pub unsafe fn get_string_status<M: Model>(c: Component, kind: c_int) -> Status {
-    call::<M>(c, "fmi2GetStringStatus", |instance| Ok(status_not_available(instance, "fmi2GetStringStatus", kind)))
-}
-
-/// The standard's answer to a status this FMU does not have: `fmi2Discard`.
-fn status_not_available<M: Model>(instance: &Instance<M>, function: &str, kind: c_int) -> Status {
-    let why = if kind == PENDING_STATUS { "steps are never asynchronous here" } else { "not provided by this function" };
-    instance.log(Status::Discard, "logStatusWarning", &format!("{function}: status kind {kind} is not available: {why}"));
-    Status::Discard
+    call::<M>(c, "fmi2GetStringStatus", |instance| instance.status_not_available("fmi2GetStringStatus", kind))
 }
 
 /// An optional function this FMU does not provide: logged, `fmi2Error`.

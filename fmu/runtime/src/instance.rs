@@ -246,11 +246,14 @@ impl<M: Model> Instance<M> {
             .is_some_and(|i| self.categories[i])
     }
 
-    /// Warnings, discards, errors and fatal errors are always logged unless their category
-    /// was switched off; everything else only with debug logging on.
+    /// Errors and fatal errors are always logged: their status promises the master a logged
+    /// reason (FMI 2.0, section 2.1.3), whatever debug logging was switched off. Warnings and
+    /// discards are logged unless their category was switched off; the rest only with debug
+    /// logging on.
     pub(crate) fn log(&self, status: Status, category: &str, message: &str) {
-        let always = matches!(status, Status::Warning | Status::Discard | Status::Error | Status::Fatal);
-        if (always || self.logging_on) && self.category_enabled(category) {
+        let promised = matches!(status, Status::Error | Status::Fatal);
+        let notable = matches!(status, Status::Warning | Status::Discard);
+        if promised || ((notable || self.logging_on) && self.category_enabled(category)) {
             self.logger.emit(&self.name, status, category, message);
         }
     }
@@ -597,6 +600,15 @@ impl<M: Model> Instance<M> {
     pub(crate) fn last_successful_time(&self) -> CallResult<f64> {
         self.require("fmi2GetRealStatus", STATUS_QUERY)?;
         Ok(self.time)
+    }
+
+    /// The standard's answer to a status kind this FMU does not have: `fmi2Discard`, in the
+    /// states where a status may be asked at all.
+    pub(crate) fn status_not_available(&self, function: &'static str, kind: i32) -> CallResult<Status> {
+        self.require(function, STATUS_QUERY)?;
+        let why = if kind == crate::ffi::PENDING_STATUS { "steps are never asynchronous here" } else { "not provided by this function" };
+        self.log(Status::Discard, "logStatusWarning", &format!("{function}: status kind {kind} is not available: {why}"));
+        Ok(Status::Discard)
     }
 
     pub(crate) fn terminated(&self) -> CallResult<bool> {
