@@ -304,6 +304,8 @@ impl<'a> Tester<'a> {
             1 => return f64::INFINITY,
             2 => return -1e308,
             3 if v.max.is_finite() => return v.max * (1.0 + 1.5e-8),
+            // Huge but finite: within the range of a parameter that declares none.
+            4 => return 1e12,
             _ => {}
         }
         let start = if let Start::Real(s) = v.start { s } else { 0.0 };

@@ -14,7 +14,7 @@ use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
 use serde::Deserialize;
-use thermal_physics::{HeatingPlant as Plant, PlantParameters, QUANTITIES};
+use thermal_physics::{HeatingPlant as Plant, PlantParameters, DELAYS, MAX_DELAY, NON_NEGATIVE, POSITIVE, QUANTITIES};
 
 use crate::{operating_point, operating_point_parameters, DEGC_PER_VOLT, SAMPLE_TIME};
 
@@ -73,7 +73,16 @@ impl Model for HeatingPlant {
             Variable::real_output(vr::T, "T", "degC", "Measured air temperature, 20 y"),
         ];
         for (((name, unit, description), start), vr) in QUANTITIES.iter().zip(config.plant.to_values()).zip(vr::FIRST_PARAMETER..) {
-            variables.push(Variable::real_parameter(vr, name, unit, start, description));
+            // The declared ranges refuse a bad value when it is set; initialisation checks the
+            // rest (a positive quantity set to 0).
+            let parameter = Variable::real_parameter(vr, name, unit, start, description);
+            variables.push(if DELAYS.contains(name) {
+                parameter.range(0.0, MAX_DELAY)
+            } else if POSITIVE.contains(name) || NON_NEGATIVE.contains(name) {
+                parameter.min(0.0)
+            } else {
+                parameter
+            });
         }
         variables.extend(operating_point_parameters(vr::U_START));
         let seed = i32::try_from(config.plant.seed).unwrap_or(i32::MAX);

@@ -108,14 +108,20 @@ pub const QUANTITIES: [(&str, &str, &str); 14] = [
     ("noise_std", "V", "Standard deviation of the measurement noise on y (0: none)"),
 ];
 
+/// The longest transport delay a plant accepts (s): its buffers hold one value per sample.
+pub const MAX_DELAY: f64 = 3600.0;
+/// The quantities that must be positive, and those that must not be negative.
+pub const POSITIVE: [&str; 5] = ["C", "rho", "c_p", "q_per_volt", "tau_sensor"];
+pub const NON_NEGATIVE: [&str; 5] = ["G", "U", "tau_u", "tau_v", "noise_std"];
+/// The transport delays, at most [`MAX_DELAY`].
+pub const DELAYS: [&str; 2] = ["tau_u", "tau_v"];
+
 /// Runge-Kutta substeps per sample.
 const SUBSTEPS: usize = 10;
 
 impl PlantParameters {
     /// Checks every parameter; the first bad one is named as in [`QUANTITIES`].
     pub fn check(&self) -> Result<(), PlantError> {
-        const POSITIVE: [&str; 5] = ["C", "rho", "c_p", "q_per_volt", "tau_sensor"];
-        const NON_NEGATIVE: [&str; 5] = ["G", "U", "tau_u", "tau_v", "noise_std"];
         for ((name, _, _), value) in QUANTITIES.iter().zip(self.to_values()) {
             let reason = if !value.is_finite() {
                 Some("must be finite")
@@ -123,6 +129,8 @@ impl PlantParameters {
                 Some("must be positive")
             } else if NON_NEGATIVE.contains(name) && value < 0.0 {
                 Some("must not be negative")
+            } else if DELAYS.contains(name) && value > MAX_DELAY {
+                Some("must be at most 3600 s (one buffer entry per sample)")
             } else {
                 None
             };

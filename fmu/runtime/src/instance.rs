@@ -634,7 +634,12 @@ impl<M: Model> Instance<M> {
         w.put_f64s(&integers);
         self.values.booleans.iter().for_each(|&b| w.put_bool(b));
         self.values.strings.iter().for_each(|s| w.put_str(s));
-        self.model.save_state(&mut w);
+        // The model's own state exists from initialisation on; before it, the values are
+        // the whole state (initialisation rebuilds the rest from them, and they may not yet
+        // be a valid set of parameters).
+        if STEPPED.contains(self.phase) {
+            self.model.save_state(&mut w);
+        }
         Ok(w.seal(&self.guid))
     }
 
@@ -650,7 +655,8 @@ impl<M: Model> Instance<M> {
         let mut r = StateReader::open(blob, &self.guid).map_err(state_error)?;
         let restored = self.read_runtime_state(&mut r).map_err(state_error)?;
         let previous_values = std::mem::replace(&mut self.values, restored.values);
-        let model_result = self.model.restore_state(&mut r, &self.values).and_then(|()| r.finish());
+        let model_result = if STEPPED.contains(restored.phase) { self.model.restore_state(&mut r, &self.values) } else { Ok(()) }
+            .and_then(|()| r.finish());
         if let Err(source) = model_result {
             self.values = previous_values;
             return Err(state_error(source));
