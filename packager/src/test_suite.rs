@@ -1,7 +1,8 @@
 //! `cargo xtask test`: sets up what the tests need on a fresh machine, then runs them all.
 //!
-//! 1. libclang for the `fmi` crate's bindgen (Debian's `libclang-dev`, installed with
-//!    apt-get when missing and running as root), and the compiler's include folder;
+//! 1. libclang for the `fmi` crate's bindgen (Debian's `libclang-dev`) and valgrind for the
+//!    memory check, each installed with apt-get when missing and running as root, and the
+//!    compiler's include folder;
 //! 2. a Python virtual environment `.venv` with the pinned `tests/python/requirements.txt`;
 //! 3. `cargo xtask package`, so the tests load the FMUs that ship;
 //! 4. `cargo test --workspace --release`, then `pytest tests/python`.
@@ -62,20 +63,34 @@ fn is_root() -> bool {
     Command::new("id").arg("-u").output().is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
 }
 
-fn ensure_libclang() -> Result<(), TestError> {
-    if libclang_present() {
+/// Installs a Debian package with apt-get when `present` says it is missing (as root; else
+/// the error says what to install). `apt-get update` runs once, before the first install.
+fn ensure_debian_package(package: &str, what_for: &str, present: bool, updated: &mut bool) -> Result<(), TestError> {
+    if present {
         return Ok(());
     }
     if !is_root() {
-        return Err(TestError::Setup(
-            "libclang is missing (the fmi crate's bindgen needs it): install Debian's libclang-dev, or set LIBCLANG_PATH".to_owned(),
-        ));
+        return Err(TestError::Setup(format!("{package} is missing ({what_for}): install Debian's {package}")));
     }
-    run("apt-get update", Command::new("apt-get").args(["update", "-qq"]))?;
+    if !*updated {
+        run("apt-get update", Command::new("apt-get").args(["update", "-qq"]))?;
+        *updated = true;
+    }
     run(
-        "apt-get install libclang-dev",
-        Command::new("apt-get").args(["install", "-y", "-qq", "libclang-dev"]).env("DEBIAN_FRONTEND", "noninteractive"),
+        &format!("apt-get install {package}"),
+        Command::new("apt-get").args(["install", "-y", "-qq", package]).env("DEBIAN_FRONTEND", "noninteractive"),
     )
+}
+
+fn valgrind_present() -> bool {
+    Command::new("valgrind").arg("--version").output().is_ok_and(|o| o.status.success())
+}
+
+/// libclang for the `fmi` crate's bindgen (or `LIBCLANG_PATH`), and valgrind for the memory check.
+fn ensure_system_packages() -> Result<(), TestError> {
+    let mut updated = false;
+    ensure_debian_package("libclang-dev", "the fmi crate's bindgen needs libclang; or set LIBCLANG_PATH", libclang_present(), &mut updated)?;
+    ensure_debian_package("valgrind", "the memory check of the C boundary runs under valgrind memcheck", valgrind_present(), &mut updated)
 }
 
 /// The compiler's own include folder (where `stddef.h` lives), for bindgen.
@@ -106,7 +121,7 @@ fn ensure_venv(root: &Path) -> Result<PathBuf, TestError> {
 }
 
 pub fn run_all(root: &Path, dist: &Path) -> Result<(), TestError> {
-    ensure_libclang()?;
+    ensure_system_packages()?;
     let python = ensure_venv(root)?;
     println!("==> cargo xtask package");
     package(root, dist)?;

@@ -99,6 +99,12 @@ pub struct RawFmu {
     _dir: tempfile::TempDir,
 }
 
+// SAFETY: after loading, the functions, the callbacks and the strings are only read; the
+// log is behind a mutex. Distinct instances of an FMU may be driven from distinct threads
+// (the FMUs declare nothing else), which is what the tests do.
+unsafe impl Send for RawFmu {}
+unsafe impl Sync for RawFmu {}
+
 impl RawFmu {
     pub fn load(fmu: &Path) -> Result<RawFmu, String> {
         let fail = |e: &dyn std::fmt::Display| format!("{}: {e}", fmu.display());

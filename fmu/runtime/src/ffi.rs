@@ -160,6 +160,17 @@ fn states() -> std::sync::MutexGuard<'static, States> {
     STATES.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
+impl States {
+    /// Forgets states; an empty table gives its memory back (so that nothing of it is
+    /// left when the library is unloaded).
+    fn forget(&mut self, keep: impl FnMut(&usize, &mut (usize, Vec<u8>)) -> bool) {
+        self.saved.retain(keep);
+        if self.saved.is_empty() {
+            self.saved = BTreeMap::new();
+        }
+    }
+}
+
 fn unknown_state(function: &'static str, state: FmuState) -> CallError {
     CallError::BadArgument { function, message: format!("FMUstate {state:p} is not a state of this FMU (freed, or never returned by it)") }
 }
@@ -337,7 +348,7 @@ pub unsafe fn free_instance<M: Model>(c: Component) {
         boxed.model.enter_safe_state();
         drop(boxed);
     }));
-    states().saved.retain(|_, (owner, _)| *owner != c as usize);
+    states().forget(|_, (owner, _)| *owner != c as usize);
     release_single_instance::<M>();
 }
 
@@ -575,7 +586,12 @@ pub unsafe fn set_fmu_state<M: Model>(c: Component, state: FmuState) -> Status {
 pub unsafe fn free_fmu_state<M: Model>(c: Component, state: *mut FmuState) -> Status {
     call::<M>(c, "fmi2FreeFMUstate", |_| {
         if let Some(slot) = state.as_mut().filter(|slot| !slot.is_null()) {
-            states().saved.remove(&(*slot as usize)).ok_or_else(|| unknown_state("fmi2FreeFMUstate", *slot))?;
+            let handle = *slot as usize;
+            let mut table = states();
+            if !table.saved.contains_key(&handle) {
+                return Err(unknown_state("fmi2FreeFMUstate", *slot));
+            }
+            table.forget(|&h, _| h != handle);
             *slot = std::ptr::null_mut();
         }
         Ok(Status::OK)
