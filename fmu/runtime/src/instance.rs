@@ -168,6 +168,8 @@ pub(crate) struct Instance<M: Model> {
     start_time: f64,
     stop_time: Option<f64>,
     outputs_stale: bool,
+    /// The Real outputs: (value reference, position in the table).
+    real_outputs: Vec<(u32, usize)>,
     /// The Real inputs already clamped once (each is warned about only the first time).
     clamp_warned: Vec<bool>,
     last_step_status: Status,
@@ -193,6 +195,14 @@ fn within_a_hair(value: f64, min: f64, max: f64) -> bool {
 /// 10^6 periods are about a second of computation for the heating plant.
 const MAX_SAMPLES_PER_STEP: f64 = 1e6;
 
+fn real_outputs(variables: &[Variable]) -> Vec<(u32, usize)> {
+    (0..)
+        .zip(variables)
+        .filter(|(_, v)| v.scalar.causality == Causality::Output && matches!(v.scalar.kind, VariableKind::Real(_)))
+        .map(|(position, v)| (v.scalar.value_reference, position))
+        .collect()
+}
+
 /// Accept a communication point this close to the FMU's own time.
 fn time_tolerance(time: f64) -> f64 {
     1e-9 * time.abs().max(1.0)
@@ -212,6 +222,7 @@ impl<M: Model> Instance<M> {
         }
         let model = M::new(&config, args.resources).map_err(|e| e.to_string())?;
         let start_values = Values::from_starts(&variables);
+        let real_outputs = real_outputs(&variables);
         let reals = start_values.reals.len();
         let name = CString::new(args.name).map_err(|_| "instanceName contains a NUL byte".to_owned())?;
         Ok(Instance {
@@ -230,6 +241,7 @@ impl<M: Model> Instance<M> {
             start_time: 0.0,
             stop_time: None,
             outputs_stale: true,
+            real_outputs,
             clamp_warned: vec![false; reals],
             last_step_status: Status::OK,
             terminated_by_model: false,
@@ -271,7 +283,7 @@ impl<M: Model> Instance<M> {
         // In Error the master may still read the outputs: bring them up to date while the
         // model is known to be initialised.
         if STEPPED.contains(self.phase) {
-            self.calculate_outputs();
+            let _ = self.calculate_outputs("fmi2GetReal");
         }
         if self.phase != Fatal {
             self.phase = Error;
@@ -347,10 +359,24 @@ impl<M: Model> Instance<M> {
         Ok(())
     }
 
-    fn calculate_outputs(&mut self) {
-        if self.outputs_stale {
-            self.model.calculate_outputs(&mut self.values);
-            self.outputs_stale = false;
+    /// Brings the outputs up to date. A master is never handed a non-finite output: one
+    /// (parameters or inputs that make the model overflow) is an error naming it.
+    fn calculate_outputs(&mut self, function: &'static str) -> CallResult<()> {
+        if !self.outputs_stale {
+            return Ok(());
+        }
+        self.model.calculate_outputs(&mut self.values);
+        self.outputs_stale = false;
+        match self.real_outputs.iter().find(|&&(vr, _)| !self.values.reals[vr as usize].is_finite()) {
+            Some(&(vr, position)) => Err(CallError::Model {
+                function,
+                message: format!(
+                    "output {:?} = {} is not finite: the parameters or inputs make the model overflow",
+                    self.variables[position].scalar.name,
+                    self.values.reals[vr as usize]
+                ),
+            }),
+            None => Ok(()),
         }
     }
 
@@ -400,7 +426,7 @@ impl<M: Model> Instance<M> {
             self.initialize_model(function)?;
         }
         if self.phase == InitializationMode || STEPPED.contains(self.phase) {
-            self.calculate_outputs();
+            self.calculate_outputs(function)?;
         }
         Ok(())
     }
