@@ -89,9 +89,15 @@ impl<P: PortIo> Card<P> {
         self.write("MUX", reg::MUX, (channel << 4) | channel)?;
         self.write("status", reg::STATUS, 0)?;
         self.write("trigger", reg::AD_LOW_TRIGGER, 0)?;
+        // The deadline is checked before each read, so the last read comes after it even if
+        // the thread was preempted in between: a late wake-up is not a missing INT.
         let deadline = Instant::now() + self.conversion_timeout;
-        while self.read("status", reg::STATUS)? & STATUS_INT == 0 {
-            if Instant::now() > deadline {
+        loop {
+            let expired = Instant::now() > deadline;
+            if self.read("status", reg::STATUS)? & STATUS_INT != 0 {
+                break;
+            }
+            if expired {
                 return Err(CardError::ConversionTimeout { channel, timeout: self.conversion_timeout });
             }
             std::hint::spin_loop();

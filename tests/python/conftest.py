@@ -23,6 +23,7 @@ FMU_FIXTURES = {
     "heating_fmu": "HeatingPlant",
     "pid_fmu": "PidController",
     "mm_controller_fmu": "MultipleModelController",
+    "hw_bridge_fmu": "HwBridge",
 }
 for _fixture, _fmu in FMU_FIXTURES.items():
     globals()[_fixture] = pytest.fixture(scope="session", name=_fixture)(lambda fmu=_fmu: fmu_path(fmu))

@@ -1,0 +1,125 @@
+"""The closed loop in real time with fmpy, which has no real-time mode: the multiple-model
+controller FMU and HwBridge.fmu (emulated PCL-818HG card with the heating plant inside)
+on the paper's Fig. 10 scenario, the fan pulses played through the bridge's `fan_setting`.
+HwBridge keeps the time: each fmi2DoStep sleeps to its sample's absolute deadline.
+
+    .venv/bin/python examples/real_time_loop.py [--dist dist] [--out dist/real_time_loop_fmpy]
+        [--real-time-factor 1] [--stop-time 300]
+
+Writes loop.csv, loop.png (setpoint, temperature, heater and fan voltage, weights) and
+pacing.md (p50, p99, max lateness, overruns, wall time against simulated time / factor).
+"""
+
+import argparse
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import closed_loop  # noqa: E402
+from closed_loop import FAN_NOMINAL, SCENARIOS, T, U_START, Slave, fan, setpoint  # noqa: E402
+
+COLUMNS = ["t", "r", "fan_setting", "v", "y", "u", "w1", "w2", "w3", "w4", "lateness", "overruns"]
+
+
+def run(dist, factor, steps, bridge_parameters=None, progress=None):
+    """One run from rest at u = U_START; returns (columns, wall seconds of the stepping loop)."""
+    dist = pathlib.Path(dist)
+    scenario = SCENARIOS["fig10"]
+    bridge = Slave(dist / "HwBridge.fmu", "bridge")
+    bridge.set(u=U_START, fan_setting=FAN_NOMINAL, real_time_factor=factor, **(bridge_parameters or {}))
+    bridge.fmu.exitInitializationMode()
+    controller = Slave(dist / "MultipleModelController.fmu", "controller")
+    controller.set(r=setpoint(scenario, 0), y=bridge.get("y"), v=bridge.get("v"), u_start=U_START)
+    controller.fmu.exitInitializationMode()
+    weights = [controller.vr[f"w{i}"] for i in range(1, 5)]
+    rows = []
+    started = time.perf_counter()
+    for k in range(steps):
+        t = k * T
+        r, fan_k = setpoint(scenario, k), fan(scenario, k)
+        y, v = bridge.get("y"), bridge.get("v")
+        controller.set(r=r, y=y, v=v)
+        u = controller.get("u")
+        w = controller.fmu.getReal(weights)
+        controller.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
+        bridge.set(u=u, fan_setting=fan_k)
+        bridge.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
+        overruns = bridge.fmu.getInteger([bridge.vr["overruns"]])[0]
+        rows.append((t, r, fan_k, v, y, u, *w, bridge.get("lateness"), overruns))
+        if progress:
+            progress(k + 1, steps)
+    wall = time.perf_counter() - started
+    controller.close()
+    bridge.close()
+    return np.array(rows), wall
+
+
+def pacing(columns, wall, factor):
+    """The pacing statistics of a run (lateness in s)."""
+    lateness = columns[:, COLUMNS.index("lateness")]
+    simulated = len(columns) * T
+    return dict(p50=float(np.percentile(lateness, 50, method="inverted_cdf")),
+                p99=float(np.percentile(lateness, 99, method="inverted_cdf")),
+                max=float(lateness.max()), overruns=int(columns[-1, COLUMNS.index("overruns")]),
+                wall=wall, expected_wall=simulated / factor)
+
+
+def bar(done, total, width=40):
+    filled = width * done // total
+    print(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} samples", end="" if done < total else "\n", flush=True)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--dist", default="dist")
+    parser.add_argument("--out", default="dist/real_time_loop_fmpy")
+    parser.add_argument("--real-time-factor", type=float, default=1.0, help="simulated seconds per wall-clock second")
+    parser.add_argument("--stop-time", type=float, default=SCENARIOS["fig10"]["steps"] * T)
+    args = parser.parse_args()
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    steps = int(round(args.stop_time / T))
+    columns, wall = run(args.dist, args.real_time_factor, steps, progress=bar)
+    np.savetxt(out / "loop.csv", columns, delimiter=",", header=",".join(COLUMNS), comments="")
+    stats = pacing(columns, wall, args.real_time_factor)
+    (out / "pacing.md").write_text(
+        "| p50 lateness (ms) | p99 lateness (ms) | max lateness (ms) | overruns | wall time (s) | simulated / factor (s) |\n"
+        "|---|---|---|---|---|---|\n"
+        f"| {1e3 * stats['p50']:.3f} | {1e3 * stats['p99']:.3f} | {1e3 * stats['max']:.3f} | {stats['overruns']} | {stats['wall']:.2f} | {stats['expected_wall']:.2f} |\n")
+    plot(out / "loop.png", columns, stats)
+    print((out / "pacing.md").read_text())
+
+
+def plot(path, columns, stats):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    c = {name: columns[:, i] for i, name in enumerate(COLUMNS)}
+    figure, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
+    axes[0].plot(c["t"], 20 * c["r"], label="setpoint")
+    axes[0].plot(c["t"], 20 * c["y"], label="temperature")
+    axes[0].set_ylabel("degC")
+    axes[1].plot(c["t"], c["u"], label="heater u")
+    axes[1].plot(c["t"], c["v"], label="fan v (measured)")
+    axes[1].set_ylabel("V")
+    for i in range(1, 5):
+        axes[2].plot(c["t"], c[f"w{i}"], label=f"w{i}")
+    axes[2].set_ylabel("weight")
+    axes[3].plot(c["t"], 1e3 * c["lateness"], label="lateness")
+    axes[3].set_ylabel("ms")
+    axes[3].set_xlabel("t (s)")
+    axes[3].set_title(f"p50 {1e3 * stats['p50']:.3f} ms, p99 {1e3 * stats['p99']:.3f} ms, max {1e3 * stats['max']:.3f} ms, "
+                      f"{stats['overruns']} overruns", fontsize=9)
+    for axis in axes:
+        axis.legend(loc="upper right", fontsize=8)
+        axis.grid(True)
+    figure.suptitle("Multiple-model controller and HwBridge (emulated card) in real time, fmpy master")
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+
+
+if __name__ == "__main__":
+    main()

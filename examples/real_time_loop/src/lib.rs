@@ -1,0 +1,141 @@
+//! The closed loop in real time in a Rust master: the multiple-model controller FMU and
+//! HwBridge.fmu (the emulated PCL-818HG card with the heating plant inside) on the paper's
+//! Fig. 10 scenario ([`closed_loop::PAPER`]), the fan pulses played through the bridge's
+//! `fan_setting`. The bridge keeps the time: each `fmi2DoStep` sleeps to its sample's
+//! absolute deadline, `real_time_factor` times faster than the wall clock.
+//!
+//! Each communication step: read the bridge's y(t) and measured v(t); give the controller
+//! r(t), y(t), v(t) and read u(t) and its weights; give the bridge u(t) and the fan knob;
+//! step both from t to t + T.
+
+use std::path::Path;
+use std::time::Instant;
+
+use closed_loop::{Scenario, FAN_NOMINAL, SAMPLE_TIME, U_START};
+use hw_bridge::pacing::quantile;
+use master::{Instance, Library, MasterError, Start};
+
+/// The bridge's default `max_lateness` (s): a later sample is an overrun.
+pub const MAX_LATENESS: f64 = 0.01;
+
+/// What one run recorded at every sample.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Record {
+    pub t: Vec<f64>,
+    pub r: Vec<f64>,
+    pub fan_setting: Vec<f64>,
+    /// The fan voltage measured by the bridge.
+    pub v: Vec<f64>,
+    pub y: Vec<f64>,
+    pub u: Vec<f64>,
+    pub weights: [Vec<f64>; 4],
+    /// The bridge's lateness of the sample the step ended on (s).
+    pub lateness: Vec<f64>,
+    /// Wall-clock seconds of the stepping loop.
+    pub wall: f64,
+}
+
+/// The pacing statistics of a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pacing {
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+    /// Samples later than [`MAX_LATENESS`] (counted from the lateness output: the master
+    /// crate reads Reals only).
+    pub overruns: usize,
+    pub wall: f64,
+    /// Simulated time divided by the real-time factor.
+    pub expected_wall: f64,
+}
+
+impl Record {
+    pub fn to_csv(&self) -> String {
+        let mut text = String::from("time,r,fan_setting,v,y,u,w1,w2,w3,w4,lateness\n");
+        for k in 0..self.t.len() {
+            let w = &self.weights;
+            text.push_str(&format!(
+                "{:.1},{},{},{},{},{},{},{},{},{},{}\n",
+                self.t[k], self.r[k], self.fan_setting[k], self.v[k], self.y[k], self.u[k], w[0][k], w[1][k], w[2][k], w[3][k], self.lateness[k]
+            ));
+        }
+        text
+    }
+
+    pub fn pacing(&self, factor: f64) -> Pacing {
+        Pacing {
+            p50: quantile(&self.lateness, 0.5),
+            p99: quantile(&self.lateness, 0.99),
+            max: self.lateness.iter().copied().fold(0.0, f64::max),
+            overruns: self.lateness.iter().filter(|&&l| l > MAX_LATENESS).count(),
+            wall: self.wall,
+            expected_wall: self.t.len() as f64 * SAMPLE_TIME / factor,
+        }
+    }
+
+    /// Integral of the absolute tracking error (V s).
+    pub fn iae(&self) -> f64 {
+        self.r.iter().zip(&self.y).map(|(r, y)| (r - y).abs()).sum::<f64>() * SAMPLE_TIME
+    }
+}
+
+/// The two loaded FMUs.
+pub struct RealTimeLoop {
+    bridge: Library,
+    controller: Library,
+}
+
+impl RealTimeLoop {
+    pub fn load(dist: &Path) -> Result<RealTimeLoop, MasterError> {
+        Ok(RealTimeLoop {
+            bridge: Library::load(&dist.join("HwBridge.fmu"))?,
+            controller: Library::load(&dist.join("MultipleModelController.fmu"))?,
+        })
+    }
+
+    /// Runs the scenario's first `scenario.steps` samples at `factor` times the wall clock;
+    /// `progress` hears of each sample done.
+    pub fn run(&self, scenario: &Scenario, factor: f64, mut progress: impl FnMut(usize)) -> Result<Record, MasterError> {
+        let (b, c) = (&self.bridge, &self.controller);
+        let start = [("u", Start::Real(U_START)), ("fan_setting", Start::Real(FAN_NOMINAL)), ("real_time_factor", Start::Real(factor))];
+        let mut bridge = Instance::with_parameters(b, "bridge", 0.0, &start)?;
+        let measured = [b.value_reference("Real", "y")?, b.value_reference("Real", "v")?];
+        let lateness_vr = [b.value_reference("Real", "lateness")?];
+        let bridge_inputs = [b.value_reference("Real", "u")?, b.value_reference("Real", "fan_setting")?];
+        let mut yv = [0.0; 2];
+        bridge.get(&measured, &mut yv)?;
+        let controller_start = [("r", Start::Real(scenario.setpoint(0))), ("y", Start::Real(yv[0])), ("v", Start::Real(yv[1])), ("u_start", Start::Real(U_START))];
+        let mut controller = Instance::with_parameters(c, "controller", 0.0, &controller_start)?;
+        let controller_inputs = [c.value_reference("Real", "r")?, c.value_reference("Real", "y")?, c.value_reference("Real", "v")?];
+        let controller_outputs = ["u", "w1", "w2", "w3", "w4"].map(|name| c.value_reference("Real", name));
+        let controller_outputs: Vec<u32> = controller_outputs.into_iter().collect::<Result<_, _>>()?;
+        let mut out = [0.0; 5];
+        let mut lateness = [0.0];
+        let mut record = Record::default();
+        let started = Instant::now();
+        for k in 0..scenario.steps {
+            let t = k as f64 * SAMPLE_TIME;
+            let (r, fan) = (scenario.setpoint(k), scenario.fan(k));
+            bridge.get(&measured, &mut yv)?;
+            controller.set(&controller_inputs, &[r, yv[0], yv[1]])?;
+            controller.get(&controller_outputs, &mut out)?;
+            bridge.set(&bridge_inputs, &[out[0], fan])?;
+            controller.step(t, SAMPLE_TIME)?;
+            bridge.step(t, SAMPLE_TIME)?;
+            bridge.get(&lateness_vr, &mut lateness)?;
+            record.t.push(t);
+            record.r.push(r);
+            record.fan_setting.push(fan);
+            record.v.push(yv[1]);
+            record.y.push(yv[0]);
+            record.u.push(out[0]);
+            for (w, &x) in record.weights.iter_mut().zip(&out[1..]) {
+                w.push(x);
+            }
+            record.lateness.push(lateness[0]);
+            progress(k + 1);
+        }
+        record.wall = started.elapsed().as_secs_f64();
+        Ok(record)
+    }
+}

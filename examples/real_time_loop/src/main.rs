@@ -1,0 +1,79 @@
+//! `cargo run --release -p real-time-loop`: the multiple-model controller and HwBridge.fmu
+//! (emulated card) in real time on Fig. 10's scenario, with a progress bar; writes
+//! `loop.csv`, `loop.png` and `pacing.md` into `--out`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use closed_loop::{Scenario, PAPER, SAMPLE_TIME};
+use figures::{register_font, stacked, Panel};
+use indicatif::{ProgressBar, ProgressStyle};
+use real_time_loop::{Pacing, Record, RealTimeLoop};
+
+#[derive(Parser)]
+#[command(about = "The closed loop in real time: MultipleModelController.fmu and HwBridge.fmu (emulated card), Fig. 10")]
+struct Cli {
+    /// Where the packaged FMUs are
+    #[arg(long, default_value = "dist")]
+    dist: PathBuf,
+    /// Where to write loop.csv, loop.png and pacing.md
+    #[arg(long, default_value = "dist/real_time_loop")]
+    out: PathBuf,
+    /// Simulated seconds per wall-clock second (1: wall clock)
+    #[arg(long, default_value_t = 1.0)]
+    real_time_factor: f64,
+    /// How much of the 300 s scenario to run (s)
+    #[arg(long, default_value_t = 300.0)]
+    stop_time: f64,
+}
+
+fn pacing_table(p: &Pacing) -> String {
+    format!(
+        "| p50 lateness (ms) | p99 lateness (ms) | max lateness (ms) | overruns | wall time (s) | simulated / factor (s) |\n|---|---|---|---|---|---|\n| {:.3} | {:.3} | {:.3} | {} | {:.2} | {:.2} |\n",
+        1e3 * p.p50, 1e3 * p.p99, 1e3 * p.max, p.overruns, p.wall, p.expected_wall
+    )
+}
+
+fn plot(cli: &Cli, record: &Record) -> Result<(), String> {
+    register_font()?;
+    let degc = |v: &[f64]| v.iter().map(|x| 20.0 * x).collect::<Vec<_>>();
+    let (setpoint, temperature) = (degc(&record.r), degc(&record.y));
+    let lateness: Vec<f64> = record.lateness.iter().map(|l| 1e3 * l).collect();
+    let w = &record.weights;
+    stacked(&cli.out.join("loop.png"), &record.t, "time (s)", &[
+        Panel { title: "setpoint and temperature (HwBridge, emulated card)", y_label: "degC", curves: vec![("setpoint", &setpoint), ("temperature", &temperature)] },
+        Panel { title: "heater and fan voltage", y_label: "V", curves: vec![("heater u", &record.u), ("fan v (measured)", &record.v)] },
+        Panel { title: "validity weights", y_label: "weight", curves: vec![("w1", &w[0]), ("w2", &w[1]), ("w3", &w[2]), ("w4", &w[3])] },
+        Panel { title: "lateness of each sample", y_label: "ms", curves: vec![("lateness", &lateness)] },
+    ])
+}
+
+fn run(cli: &Cli) -> Result<(), String> {
+    std::fs::create_dir_all(&cli.out).map_err(|e| format!("{}: {e}", cli.out.display()))?;
+    let steps = (cli.stop_time / SAMPLE_TIME).round() as usize;
+    let scenario = Scenario { steps: steps.min(PAPER.steps), ..PAPER };
+    let bar = ProgressBar::new(scenario.steps as u64);
+    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {elapsed} of ~{duration}").map_err(|e| e.to_string())?);
+    let record = RealTimeLoop::load(&cli.dist)
+        .and_then(|l| l.run(&scenario, cli.real_time_factor, |k| bar.set_position(k as u64)))
+        .map_err(|e| e.to_string())?;
+    bar.finish();
+    std::fs::write(cli.out.join("loop.csv"), record.to_csv()).map_err(|e| e.to_string())?;
+    let table = pacing_table(&record.pacing(cli.real_time_factor));
+    std::fs::write(cli.out.join("pacing.md"), &table).map_err(|e| e.to_string())?;
+    plot(cli, &record)?;
+    print!("{table}");
+    println!("written to {}", cli.out.display());
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(&Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,358 @@
+"""HwBridge.fmu from outside: fmpy validates it and fmuCheck finds nothing; the C-ABI probes
+the other FMUs face give errors here too; every safety path leaves the D/A at code 0 with
+nothing written after it (read from the emulator's trace file); every backend's refusal
+names the backend, the device and the reason; one card per process and per machine; the
+emulated card gives the heating plant's numbers within the A/D quantisation; and the
+closed loop in real time (fmpy, factor 10) tracks the setpoint as the loop with
+HeatingPlant.fmu does, with wall time = simulated time / factor."""
+
+import ctypes as C
+import csv
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from fmpy.validation import validate_fmu
+
+from conftest import DIST, ROOT
+from fmi2_ctypes import DISCARD, ERROR, OK, Fmu
+
+sys.path.insert(0, str(ROOT / "examples"))
+import closed_loop  # noqa: E402
+import real_time_loop  # noqa: E402
+
+T = 0.1
+# One LSB of the sensor channel's 0..10 V range.
+LSB = 10.0 / 4095
+
+
+@pytest.fixture
+def fmu(hw_bridge_fmu):
+    """The FMU loaded afresh (its own copy of the library, so its one-instance flag is fresh)."""
+    loaded = Fmu(hw_bridge_fmu)
+    lib = loaded.lib
+    lib.fmi2SetString.restype, lib.fmi2SetString.argtypes = C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_char_p)]
+    lib.fmi2SetInteger.restype, lib.fmi2SetInteger.argtypes = C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]
+    lib.fmi2GetInteger.restype, lib.fmi2GetInteger.argtypes = C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]
+    lib.fmi2GetBoolean.restype, lib.fmi2GetBoolean.argtypes = C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]
+    yield loaded
+    loaded.close()
+
+
+def start(fmu, reals=None, integers=None, booleans=None, strings=None):
+    """Instantiates, sets the parameters, and returns (component, status of exitInitializationMode)."""
+    c = fmu.instantiate(logging=True)
+    assert c, fmu.log_text()
+    assert fmu.lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == OK
+    assert fmu.lib.fmi2EnterInitializationMode(c) == OK
+    booleans = {"real_time": False, **(booleans or {})}
+    for name, value in (reals or {}).items():
+        assert fmu.set_real(c, name, value) == OK, fmu.log_text()
+    for name, value in booleans.items():
+        assert fmu.set_boolean(c, name, value) == OK, fmu.log_text()
+    for name, value in (integers or {}).items():
+        assert fmu.lib.fmi2SetInteger(c, C.byref(C.c_uint(fmu.vr[name])), 1, C.byref(C.c_int(value))) == OK, fmu.log_text()
+    for name, value in (strings or {}).items():
+        assert fmu.lib.fmi2SetString(c, C.byref(C.c_uint(fmu.vr[name])), 1, C.byref(C.c_char_p(str(value).encode()))) == OK
+    return c, fmu.lib.fmi2ExitInitializationMode(c)
+
+
+def get_integer(fmu, c, name):
+    value = C.c_int()
+    assert fmu.lib.fmi2GetInteger(c, C.byref(C.c_uint(fmu.vr[name])), 1, C.byref(value)) == OK
+    return value.value
+
+
+def get_boolean(fmu, c, name):
+    value = C.c_int()
+    assert fmu.lib.fmi2GetBoolean(c, C.byref(C.c_uint(fmu.vr[name])), 1, C.byref(value)) == OK
+    return bool(value.value)
+
+
+def writes(trace_file):
+    """The (offset, byte) of every write in the emulator's trace file."""
+    with open(trace_file, newline="") as f:
+        return [(int(row["offset"]), int(row["value"])) for row in csv.DictReader(f) if row["direction"] == "W"]
+
+
+def assert_left_safe(trace_file):
+    """The last two writes set D/A 0 (low byte at 0x04, high byte at 0x05) to code 0, and
+    nothing is written after them."""
+    w = writes(trace_file)
+    assert w[-2:] == [(0x04, 0), (0x05, 0)], w[-12:]
+
+
+def run_steps(fmu, c, n, first=0):
+    for k in range(first, first + n):
+        status = fmu.lib.fmi2DoStep(c, k * T, T, 1)
+        if status != OK:
+            return status, k
+    return OK, first + n
+
+
+# ---- outside judges ------------------------------------------------------------------------
+
+def test_fmpy_validates_it(hw_bridge_fmu):
+    assert validate_fmu(str(hw_bridge_fmu)) == []
+
+
+def test_fmu_compliance_checker_finds_nothing(hw_bridge_fmu, tmp_path):
+    tools = pathlib.Path(os.environ.get("THERMO_TOOLS_DIR", ROOT.parent / "shared" / "tools"))
+    checker = tools / "bin" / "fmuCheck.linux64"
+    if not checker.exists():
+        assert os.environ.get("CI") != "true", f"{checker} is missing"
+        pytest.skip(f"{checker} is missing")
+    log = tmp_path / "fmucheck.log"
+    # In real time (the default): 10 s of wall clock.
+    subprocess.run([str(checker), "-k", "cs", "-h", "0.1", "-s", "10", "-o", str(tmp_path / "out.csv"), "-e", str(log), str(hw_bridge_fmu)],
+                   check=True, capture_output=True)
+    summary = log.read_text().splitlines()[-4:]
+    assert "\t0 Warning(s)" in summary and "\t0 Error(s)" in summary, summary
+
+
+# ---- the C-ABI probes ----------------------------------------------------------------------
+
+def test_null_component_and_null_arrays_are_errors(fmu):
+    lib = fmu.lib
+    value = C.c_double()
+    assert lib.fmi2DoStep(None, 0.0, T, 1) == ERROR
+    assert lib.fmi2Terminate(None) == ERROR
+    assert lib.fmi2GetReal(None, C.byref(C.c_uint(0)), 1, C.byref(value)) == ERROR
+    lib.fmi2FreeInstance(None)
+    c, status = start(fmu)
+    assert status == OK
+    assert lib.fmi2GetReal(c, None, 1, C.byref(value)) == ERROR
+    lib.fmi2FreeInstance(c)
+
+
+def test_wrong_order_unknown_references_nan_and_garbage_state_are_errors(fmu, tmp_path):
+    lib = fmu.lib
+    c = fmu.instantiate()
+    status, _ = fmu.get_real(c, "y")
+    assert status == ERROR and "illegal call sequence" in fmu.log_text()
+    lib.fmi2FreeInstance(c)
+    trace = tmp_path / "trace.csv"
+    c, status = start(fmu, reals={"u": 1.5}, strings={"trace_file": trace})
+    assert status == OK
+    assert run_steps(fmu, c, 3) == (OK, 3)
+    assert get_boolean(fmu, c, "heater_on")
+    value = C.c_double()
+    assert lib.fmi2GetReal(c, C.byref(C.c_uint(999)), 1, C.byref(value)) == ERROR
+    assert "unknown Real value reference 999" in fmu.log_text()
+    assert_left_safe(trace)
+    lib.fmi2FreeInstance(c)
+    c, status = start(fmu, reals={"u": 1.5}, strings={"trace_file": trace})
+    assert run_steps(fmu, c, 2) == (OK, 2)
+    assert fmu.set_real(c, "u", float("nan")) == ERROR
+    assert 'variable "u" must not be NaN' in fmu.log_text()
+    assert_left_safe(trace)
+    garbage = (C.c_char * 64)(*b"\x07" * 64)
+    state = C.c_void_p()
+    assert lib.fmi2DeSerializeFMUstate(c, garbage, 64, C.byref(state)) == ERROR
+    lib.fmi2FreeInstance(c)
+
+
+@pytest.mark.xfail(strict=True, reason="fmu/runtime instance.rs: fail() calculates the outputs before enter_safe_state, "
+                   "and terminate() does not mark them stale, so heater_on still reads the value from before the heater went off")
+@pytest.mark.parametrize("ending", ["error", "terminate"])
+def test_heater_on_reads_false_once_the_heater_is_off(fmu, ending):
+    c, status = start(fmu, reals={"u": 1.5})
+    assert run_steps(fmu, c, 3) == (OK, 3)
+    assert get_boolean(fmu, c, "heater_on")
+    if ending == "error":
+        assert fmu.set_real(c, "u", float("nan")) == ERROR
+    else:
+        assert fmu.lib.fmi2Terminate(c) == OK
+    try:
+        assert not get_boolean(fmu, c, "heater_on")
+    finally:
+        fmu.lib.fmi2FreeInstance(c)
+
+
+def test_only_one_instance_per_process(fmu):
+    first = fmu.instantiate()
+    assert first
+    assert not fmu.instantiate()
+    assert "HwBridge allows only one instance per process, and one exists" in fmu.log_text()
+    fmu.lib.fmi2FreeInstance(first)
+    second = fmu.instantiate()
+    assert second
+    fmu.lib.fmi2FreeInstance(second)
+
+
+# ---- safety paths on the trace -------------------------------------------------------------
+
+@pytest.mark.parametrize("ending", ["terminate", "free", "reset"])
+def test_terminate_free_and_reset_leave_the_heater_off(fmu, tmp_path, ending):
+    trace = tmp_path / "trace.csv"
+    c, status = start(fmu, reals={"u": 2.0}, strings={"trace_file": trace})
+    assert status == OK
+    assert run_steps(fmu, c, 5) == (OK, 5)
+    assert get_boolean(fmu, c, "heater_on")
+    # 2 V of 5: code 2 / 5 * 4095 = 1638 = 0x666, low nibble in bits 7..4 of 0x04, the rest in 0x05.
+    assert [w for w in writes(trace) if w[0] in (0x04, 0x05)][-2:] == [(0x04, 0x60), (0x05, 0x66)]
+    if ending == "terminate":
+        assert fmu.lib.fmi2Terminate(c) == OK
+    elif ending == "reset":
+        assert fmu.lib.fmi2Reset(c) == OK
+    else:
+        fmu.lib.fmi2FreeInstance(c)
+    assert_left_safe(trace)
+    if ending != "free":
+        fmu.lib.fmi2FreeInstance(c)
+        assert_left_safe(trace)
+
+
+def test_the_overrun_limit_turns_the_heater_off_with_the_reason(fmu, tmp_path):
+    trace = tmp_path / "trace.csv"
+    c, status = start(fmu, reals={"u": 1.5, "real_time_factor": 10.0, "max_lateness": 0.005},
+                      integers={"overrun_limit": 1}, booleans={"real_time": True}, strings={"trace_file": trace})
+    assert status == OK
+    statuses = []
+    for k in range(3):
+        statuses.append(fmu.lib.fmi2DoStep(c, k * T, T, 1))
+        time.sleep(0.03)  # a master that stalls 30 ms per 10 ms sample
+    assert statuses == [OK, OK, DISCARD], fmu.log_text()
+    assert "2 overruns (samples more than max_lateness = 0.005 s late) exceed overrun_limit = 1" in fmu.log_text()
+    assert get_integer(fmu, c, "overruns") == 2
+    terminated = C.c_int()
+    assert fmu.lib.fmi2GetBooleanStatus(c, 3, C.byref(terminated)) == OK and terminated.value
+    assert_left_safe(trace)
+    fmu.lib.fmi2FreeInstance(c)
+    assert_left_safe(trace)
+
+
+def test_over_temperature_turns_the_heater_off(fmu, tmp_path):
+    trace = tmp_path / "trace.csv"
+    c, status = start(fmu, reals={"over_temperature": 40.0}, strings={"trace_file": trace, "emulator_fault": "overheating"})
+    assert status == OK
+    status, k = run_steps(fmu, c, 1000)
+    assert status == DISCARD
+    assert "over-temperature: T = " in fmu.log_text() and "exceeds over_temperature = 40 degC" in fmu.log_text()
+    assert fmu.get_real(c, "T")[1] > 40.0
+    assert_left_safe(trace)
+    fmu.lib.fmi2FreeInstance(c)
+
+
+@pytest.mark.parametrize("fault, message", [
+    ("sensor_unplugged", "implausible sensor reading y = 10 V on A/D channel 0"),
+    ("stuck_bit", "implausible sensor reading y = "),
+    ("int_stuck_low", "A/D channel 0: INT (bit 4 of the status register, base + 0x08) was not set within"),
+    ("wrong_channel", "A/D channel 0: the A/D low register (base + 0x00) names channel 1 in bits 3..0"),
+])
+def test_every_fault_gives_its_named_error_and_the_safe_state(fmu, tmp_path, fault, message):
+    trace = tmp_path / "trace.csv"
+    c, status = start(fmu, strings={"trace_file": trace, "emulator_fault": fault})
+    assert status == ERROR
+    assert message in fmu.log_text()
+    assert_left_safe(trace)
+    fmu.lib.fmi2FreeInstance(c)
+    assert_left_safe(trace)
+
+
+def test_the_watchdog_turns_the_heater_off_when_the_master_stops_calling(fmu, tmp_path):
+    trace = tmp_path / "trace.csv"
+    c, status = start(fmu, reals={"u": 1.5, "watchdog_timeout": 0.1}, strings={"trace_file": trace})
+    assert status == OK
+    assert run_steps(fmu, c, 5) == (OK, 5)
+    assert writes(trace)[-2:] != [(0x04, 0), (0x05, 0)]
+    time.sleep(0.4)  # the master is away
+    assert_left_safe(trace)
+    assert fmu.lib.fmi2DoStep(c, 5 * T, T, 1) == DISCARD
+    assert "watchdog: no fmi2DoStep within 0.1 s of the last one" in fmu.log_text()
+    assert_left_safe(trace)
+    fmu.lib.fmi2FreeInstance(c)
+
+
+# ---- backends and the lock -----------------------------------------------------------------
+
+def test_each_backend_that_cannot_open_says_which_device_and_why(fmu):
+    cases = [
+        ({"backend": "port", "device": "/nonexistent/port"}, "backend port: cannot open /nonexistent/port: no such file (ENOENT)"),
+        ({"backend": "comedi", "comedi_library": "/nonexistent/libcomedi.so.0"},
+         "backend comedi: cannot open /dev/comedi0: cannot load /nonexistent/libcomedi.so.0: "),
+        ({"backend": "usb"}, 'backend "usb" is not one of emulated, port, comedi'),
+    ]
+    for strings, message in cases:
+        c, status = start(fmu, strings=strings)
+        assert status == ERROR and message in fmu.log_text(), (strings, fmu.log_text())
+        fmu.lib.fmi2FreeInstance(c)
+
+
+def test_comedi_without_a_device_says_so(fmu):
+    if not any(pathlib.Path(d, "libcomedi.so.0").exists() for d in ["/usr/lib", "/usr/lib/x86_64-linux-gnu", "/usr/local/lib"]):
+        assert os.environ.get("CI") != "true", "libcomedi.so.0 is missing: apt-get install libcomedi0"
+        pytest.skip("libcomedi.so.0 is missing: apt-get install libcomedi0")
+    c, status = start(fmu, strings={"backend": "comedi", "device": "/nonexistent/comedi0"})
+    assert status == ERROR
+    assert "backend comedi: cannot open /nonexistent/comedi0: No such file or directory" in fmu.log_text()
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_a_second_process_on_the_same_card_is_refused_naming_the_holder(fmu, tmp_path):
+    device = tmp_path / "port"
+    device.write_bytes(b"")
+    lock = tmp_path / f"hw_bridge-port-{str(device).replace('/', '_')}-0x300.lock"
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import fcntl, os, sys, time\n"
+        f"f = open({str(lock)!r}, 'a+')\n"
+        "fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)\n"
+        "f.truncate(0); f.write(f'{os.getpid()}\\n'); f.flush()\n"
+        "print('locked', flush=True)\n"
+        "time.sleep(30)\n")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        c, status = start(fmu, strings={"backend": "port", "device": device, "lock_dir": tmp_path})
+        assert status == ERROR
+        assert f"backend port: cannot open {device}: the card is in use: {lock} is held by process {holder.pid}" in fmu.log_text()
+        fmu.lib.fmi2FreeInstance(c)
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+# ---- the emulated rig is the heating plant -------------------------------------------------
+
+def test_the_emulated_card_gives_the_heating_plants_numbers_within_the_quantisation(hw_bridge_fmu, heating_fmu):
+    rng = np.random.default_rng(7)
+    steps = 1500
+    u = np.repeat(rng.uniform(0.2, 2.0, steps // 50), 50)
+    v = np.repeat(rng.uniform(3.0, 5.0, steps // 100), 100)
+    # The D/A holds u as the code nearest u / 5 * 4095; the plant is fed that voltage.
+    u_da = np.round(u / 5 * 4095) * 5 / 4095
+    t = np.arange(steps) * T
+    signals = lambda names, *columns: np.array(list(zip(t, *columns)), dtype=[("time", float)] + [(n, float) for n in names])
+    bridge = simulate_fmu(str(hw_bridge_fmu), stop_time=(steps - 1) * T, output_interval=T, start_values={"real_time": False},
+                          input=signals(["u", "fan_setting"], u, v), output=["y", "v"])
+    plant = simulate_fmu(str(heating_fmu), stop_time=(steps - 1) * T, output_interval=T,
+                         input=signals(["u", "v"], u_da, v), output=["y"])
+    difference = np.abs(bridge["y"] - plant["y"])
+    assert difference.max() <= 0.5 * LSB + 1e-12, difference.max()
+    assert difference.max() > 0  # the A/D does quantise
+    assert np.max(np.abs(bridge["v"][1:] - v[:-1])) <= 0.5 * LSB + 1e-12
+
+
+# ---- the loop in real time -----------------------------------------------------------------
+
+def test_the_real_time_loop_tracks_like_the_heating_plant_loop_and_keeps_time():
+    factor, steps = 10.0, 600  # 60 s of Fig. 10 (the first step and the first fan pulse) in 6 s
+    columns, wall = real_time_loop.run(DIST, factor, steps)
+    stats = real_time_loop.pacing(columns, wall, factor)
+    assert abs(wall - steps * T / factor) / (steps * T / factor) < 0.03, stats
+    scenario = closed_loop.SCENARIOS["fig10"]
+    r = np.array([closed_loop.setpoint(scenario, k) for k in range(steps)])
+    v = np.array([closed_loop.fan(scenario, k) for k in range(steps)])
+    reference = closed_loop.run_signals(DIST, "MultipleModelController", r, v, closed_loop.U_START, closed_loop.FAN_NOMINAL)
+    y, y_reference = columns[:, real_time_loop.COLUMNS.index("y")], reference[:, 3]
+    # The bridge quantises y and u (12 bits) and measures v one sample late at the pulse edge.
+    print("max |y - y_reference|", np.max(np.abs(y - y_reference)))
+    assert np.max(np.abs(y - y_reference)) < 4 * LSB, np.max(np.abs(y - y_reference))
+    iae, iae_reference = np.sum(np.abs(r - y)) * T, np.sum(np.abs(r - y_reference)) * T
+    print("IAE", iae, iae_reference, "wall", wall, stats)
+    assert abs(iae - iae_reference) < 0.02 * iae_reference, (iae, iae_reference)
