@@ -3,10 +3,15 @@ plant FMU in the loop with each controller FMU, the same scenarios and cases as 
 master (examples/closed_loop). Writes <scenario>_<case>.csv, <scenario>.png and table.md.
 
     .venv/bin/python examples/closed_loop.py [--dist dist] [--out dist/closed_loop_fmpy]
+
+Also random scenarios (`random_scenario`, drawn here with numpy, independently of the Rust
+generator the tuning uses) run in either master order, judged per step window.
 """
 
 import argparse
+import json
 import pathlib
+import zipfile
 
 import numpy as np
 from fmpy import extract, read_model_description
@@ -64,32 +69,115 @@ class Slave:
 
 
 def run(dist, controller_name, parameter_file, scenario):
-    """One run; returns the columns t, r, v, y, u."""
+    """One run of a named scenario; returns the columns t, r, v, y, u."""
+    steps = range(scenario["steps"])
+    r = np.array([setpoint(scenario, k) for k in steps])
+    v = np.array([fan(scenario, k) for k in steps])
+    return run_signals(dist, controller_name, r, v, U_START, FAN_NOMINAL, parameter_file=parameter_file)
+
+
+def run_signals(dist, controller_name, r, v, u_start, v_start, order="before", parameter_file=None, integers=None, booleans=None):
+    """The loop on setpoint and fan signals, from rest at (u_start, v_start). Order "before":
+    each step the controller's u is read before the controller steps (u(k) from y(k));
+    "after": the controller steps first and u is read after (u(k + 1) from y(k), one sample
+    later). Returns the columns t, r, v, y, u."""
     dist = pathlib.Path(dist)
     plant = Slave(dist / "HeatingPlant.fmu", "plant")
-    plant.set(u=U_START, v=FAN_NOMINAL)
+    plant.set(u=u_start, v=v_start)
     plant.fmu.exitInitializationMode()
     controller = Slave(dist / f"{controller_name}.fmu", "controller")
     scheduled = "v" in controller.vr
-    controller.set(r=setpoint(scenario, 0), y=plant.get("y"), u_start=U_START)
+    controller.set(r=r[0], y=plant.get("y"), u_start=u_start)
     if scheduled:
-        controller.set(v=FAN_NOMINAL)
+        controller.set(v=v_start)
     if parameter_file:
         controller.fmu.setString([controller.vr["parameter_file"]], [parameter_file])
+    for name, value in (integers or {}).items():
+        controller.fmu.setInteger([controller.vr[name]], [value])
+    for name, value in (booleans or {}).items():
+        controller.fmu.setBoolean([controller.vr[name]], [value])
     controller.fmu.exitInitializationMode()
     rows = []
-    for k in range(scenario["steps"]):
-        t, r, v = k * T, setpoint(scenario, k), fan(scenario, k)
+    for k, (rk, vk) in enumerate(zip(r, v)):
+        t = k * T
         y = plant.get("y")
-        controller.set(r=r, y=y, **({"v": v} if scheduled else {}))
-        u = controller.get("u")
-        plant.set(u=u, v=v)
-        controller.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
+        controller.set(r=rk, y=y, **({"v": vk} if scheduled else {}))
+        if order == "before":
+            u = controller.get("u")
+            controller.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
+        else:
+            controller.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
+            u = controller.get("u")
+        plant.set(u=u, v=vk)
         plant.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
-        rows.append((t, r, v, y, u))
+        rows.append((t, rk, vk, y, u))
     controller.close()
     plant.close()
     return np.array(rows)
+
+
+# Random scenarios: the rules of fmu/design/src/scenario.rs, drawn with numpy's generator.
+SETPOINT_RANGE = (1.2, 1.85)
+LEAD_IN = 40.0
+MIN_STEP = 0.1
+
+
+def random_scenario(seed, steps=4):
+    """Setpoints uniform in SETPOINT_RANGE, each at least MIN_STEP from the last, held 60 to
+    90 s after a LEAD_IN at the first; fan nominal uniform in [3.5, 4.5] V; one pulse per
+    hold, 20 to 40 s after the step, 10 to 20 s long, up or down by 0.4 to 0.8 V (kept in
+    [3, 5] V). Returns r, v per sample and the windows (first, end, r0, r1) in samples."""
+    rng = np.random.default_rng(seed)
+    at = lambda seconds: int(round(seconds / T))
+    nominal = rng.uniform(3.5, 4.5)
+    levels = [rng.uniform(*SETPOINT_RANGE)]
+    starts, pulses, start = [0], [], at(LEAD_IN)
+    for _ in range(steps):
+        while abs(candidate := rng.uniform(*SETPOINT_RANGE)) and abs(candidate - levels[-1]) < MIN_STEP:
+            pass
+        levels.append(candidate)
+        starts.append(start)
+        hold = at(rng.uniform(60.0, 90.0))
+        pulse = start + at(20.0 + rng.uniform(0.0, 20.0))
+        pulses.append((pulse, at(rng.uniform(10.0, 20.0)), float(np.clip(nominal + rng.choice([-1, 1]) * rng.uniform(0.4, 0.8), 3.0, 5.0))))
+        start += hold
+    r, v = np.empty(start), np.full(start, nominal)
+    for (first, level), end in zip(zip(starts, levels), starts[1:] + [start]):
+        r[first:end] = level
+    for first, length, level in pulses:
+        v[first:first + length] = level
+    windows = [(first, end, levels[i], levels[i + 1]) for i, (first, end) in enumerate(zip(starts[1:], starts[2:] + [start]))]
+    return r, v, windows
+
+
+def heater_voltage_at_rest(dist, y, v):
+    """The heater voltage that holds y at fan v on the heating plant, from its parameters
+    (eq. 3.1 at rest: T = (G T0 + u_loss T1 + g u^2 + q_fan) / (G + u_loss), G = rho c_p q(v),
+    q(v) = q_per_volt (v - v_stall); 1 V of y per 20 degC)."""
+    with zipfile.ZipFile(pathlib.Path(dist) / "HeatingPlant.fmu") as archive:
+        p = json.loads(archive.read("resources/parameters.json"))["plant"]
+    conductance = p["rho"] * p["c_p"] * p["q_per_volt"] * max(v - p["v_stall"], 0.0)
+    heat = 20.0 * y * (conductance + p["u_loss"]) - conductance * p["t0"] - p["u_loss"] * p["t1"] - p["q_fan"]
+    return float(np.clip(np.sqrt(max(heat, 0.0) / p["g"]), 0.0, 2.0))
+
+
+def judge(columns, windows):
+    """Per step window: IAE (V s), peak past the new setpoint (% of the step), total
+    variation of u (V); and the scenario's total variation of u over all windows."""
+    y, u = columns[:, 3], columns[:, 4]
+    rows = []
+    for first, end, r0, r1 in windows:
+        progress = (y[first:end] - r0) / (r1 - r0)
+        rows.append(dict(r0=r0, r1=r1, iae=np.sum(np.abs(r1 - y[first:end])) * T,
+                         overshoot=100 * max(progress.max() - 1.0, 0.0), variation=np.sum(np.abs(np.diff(u[first:end])))))
+    return rows
+
+
+def run_random(dist, controller_name, seed, order="before", **options):
+    """One random scenario in the loop: the columns and the per-window measures."""
+    r, v, windows = random_scenario(seed)
+    columns = run_signals(dist, controller_name, r, v, heater_voltage_at_rest(dist, r[0], v[0]), v[0], order=order, **options)
+    return columns, judge(columns, windows)
 
 
 def measures(y, r0, r1, tail):

@@ -113,9 +113,11 @@ pub fn tuning_scenarios() -> Vec<Scenario> {
     TUNING_SEEDS.iter().map(|&seed| Scenario::generate(seed, 4, SETPOINT_RANGE, StepSpec::HEATER.sample_time)).collect()
 }
 
-/// The multiple-model controller's shipped choices.
-pub const BLENDING: Blending = Blending::Increments;
-pub const SCHEDULING: Scheduling = Scheduling::Measurement;
+/// The multiple-model controller's shipped choices, the best of the comparison in
+/// docs/control.md: the gains blended on one shared integral (bumpless, keeps the
+/// proportional part through saturation), scheduled at (u(k-1), v(k)), with feedforward.
+pub const BLENDING: Blending = Blending::Gains;
+pub const SCHEDULING: Scheduling = Scheduling::PreviousOutput;
 pub const FEEDFORWARD: bool = true;
 
 /// The identified multiple model that the controllers are tuned in closed loop with: the
@@ -142,22 +144,28 @@ fn describe_tuning(spec: &LoopSpec, cost: f64) -> String {
     )
 }
 
-/// The single PID: a first design on the identified single ARMAX model at [`NOMINAL`]
-/// ([`tune_pid`]), then tuned in closed loop with the multiple model on the same scenarios
-/// as the multiple-model controller.
-pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, String> {
+/// The single PID's gains: a first design on the identified single ARMAX model at
+/// [`NOMINAL`] ([`tune_pid`]), then tuned in closed loop with the multiple model on the
+/// tuning scenarios; with the nominal cost.
+fn pid_in_loop(identification: &Identification, model: &PlantModel) -> ([f64; 3], f64) {
     let step = StepSpec::HEATER;
     let first = tune_pid(&identification.single.model, NOMINAL, &step);
-    let model = plant_model(identification)?;
-    let spec = LoopSpec::HEATER;
     let validity = Validity { centres: vec![NOMINAL], sigma: [1.0, 1.0] };
     let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false };
     let build = |filters: Vec<PidFilter>, start: [f64; 2]| ScheduledController::new(filters, step.limits, Blending::Outputs, validity.clone(), schedule, start).ok();
-    let (gains, cost) = tune_in_loop(&model, &tuning_scenarios(), &spec, &[[first.kp, first.ki, first.kd]], &build);
+    let (gains, cost) = tune_in_loop(model, &tuning_scenarios(), &LoopSpec::HEATER, &[[first.kp, first.ki, first.kd]], &build);
+    (gains[0], cost)
+}
+
+/// The single PID, tuned in closed loop with the multiple model on the same scenarios as
+/// the multiple-model controller ([`pid_in_loop`]).
+pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, String> {
+    let step = StepSpec::HEATER;
+    let (gains, cost) = pid_in_loop(identification, &plant_model(identification)?);
     Ok(ControllerConfig {
         source: format!(
             "Tuned by `cargo xtask package`: first on the single ARMAX model identified on the heating plant at u = {}, v = {} V, then {}. {}.",
-            NOMINAL[0], NOMINAL[1], describe_tuning(&spec, cost), describe_gains(&gains[0])
+            NOMINAL[0], NOMINAL[1], describe_tuning(&LoopSpec::HEATER, cost), describe_gains(&gains)
         ),
         u_min: step.limits[0],
         u_max: step.limits[1],
@@ -168,32 +176,23 @@ pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, S
         scheduling: Scheduling::PreviousOutput,
         feedforward: false,
         steady_state: SteadyStateMap::default(),
-        controllers: vec![tuned_local("PID".to_owned(), NOMINAL, gains[0])],
+        controllers: vec![tuned_local("PID".to_owned(), NOMINAL, gains)],
     })
 }
 
-/// The multiple-model controller: a first design of each local PID on the local model that
-/// local learning fits for its regime, at the regime's centre (each a linearisation of the
-/// plant there); then all four tuned together in closed loop with the multiple model, in
-/// the shipped blending, scheduling and feedforward, with the NARMAX set's widths and the
-/// steady-state map fitted to the same model.
+/// The multiple-model controller: every local PID starts from the single PID's gains
+/// (so the search starts where the single PID ends), then all four are tuned together in
+/// closed loop with the multiple model, in the shipped blending, scheduling and
+/// feedforward, with the NARMAX set's widths and the steady-state map fitted to the same
+/// model. (A start from a design of each local PID on its local model of local learning
+/// ended at a higher cost than the single PID's.)
 pub fn multiple_controller_config(identification: &Identification) -> Result<ControllerConfig, String> {
     let step = StepSpec::HEATER;
-    let locals: Vec<multimodel::Armax> = identification.local.iter().map(|f| f.model.clone()).collect();
-    if let Some(i) = locals.iter().position(|m| m.unstable_pole().is_some()) {
-        return Err(format!("local model {} of local learning is unstable: no controller can be tuned on it", i + 1));
-    }
     let model = plant_model(identification)?;
     let (map, map_error) = model.fit_steady_state_map(step.limits)?;
     let validity = model.validity.clone();
-    let first: Vec<[f64; 3]> = locals
-        .iter()
-        .zip(&validity.centres)
-        .map(|(local, &centre)| {
-            let t = tune_pid(local, centre, &step);
-            [t.kp, t.ki, t.kd]
-        })
-        .collect();
+    let (single, _) = pid_in_loop(identification, &model);
+    let first = vec![single; validity.centres.len()];
     let spec = LoopSpec::HEATER;
     let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD };
     let build = |filters: Vec<PidFilter>, start: [f64; 2]| ScheduledController::new(filters, step.limits, BLENDING, validity.clone(), schedule, start).ok();
@@ -201,7 +200,7 @@ pub fn multiple_controller_config(identification: &Identification) -> Result<Con
     let details: Vec<String> = gains.iter().enumerate().map(|(i, g)| format!("D{}: {}", i + 1, describe_gains(g))).collect();
     Ok(ControllerConfig {
         source: format!(
-            "Tuned by `cargo xtask package`: first each local PID on its local model of local learning at its regime's centre, then {}. \
+            "Tuned by `cargo xtask package`: every local PID from the single PID's gains, then {}. \
              Blending {}, scheduling {}, feedforward {}; widths of the NARMAX set; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
             describe_tuning(&spec, cost), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, map_error, details.join("; ")
         ),

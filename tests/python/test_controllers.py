@@ -1,7 +1,7 @@
 """The controller FMUs through fmpy: the single PID against scipy.signal.lfilter of eq. 5.1,
 saturation and the unsaturated state, the multiple-model controller's weights against numpy's
-eq. 4.1/4.2 at (u(k-1), v(k)), equal local controllers against the single PID, and bad
-parameters refused at initialisation with a logged reason."""
+eq. 4.1/4.2 at (u(k-1), v(k)) (scheduling = 0), equal local controllers against the single
+PID, and bad parameters refused at initialisation with a logged reason."""
 
 import json
 import zipfile
@@ -16,9 +16,12 @@ from slave import Slave
 N = 1000
 
 
-def run(fmu_file, e, v=None, reals=None, strings=None, booleans=None):
+def run(fmu_file, e, v=None, reals=None, strings=None, booleans=None, integers=None):
     """Drives r = e, y = 0 (so the error is e); returns u, u_unsaturated and any weights."""
-    slave = Slave(fmu_file, reals={"r": e[0], "y": 0.0, **(reals or {})}, strings=strings, booleans=booleans, set_inputs=False)
+    slave = Slave(fmu_file, reals={"r": e[0], "y": 0.0, **(reals or {})}, strings=strings, booleans=booleans, set_inputs=False, initialise=False)
+    for name, value in (integers or {}).items():
+        slave.fmu.setInteger([slave.vr[name]], [value])
+    slave.fmu.exitInitializationMode()
     weights = sorted((n for n in slave.vr if n.startswith("w") and n[1:].isdigit()), key=lambda n: int(n[1:]))
     us, xs, ws = [], [], []
     for k, ek in enumerate(e):
@@ -76,10 +79,11 @@ def shipped(fmu_file, name="parameters.json"):
 
 
 def test_multiple_model_weights_are_eq_4_1_at_the_previous_output_and_the_fan(mm_controller_fmu):
+    # scheduling = 0: the paper's scheduling point (u(k-1), v(k)).
     rng = np.random.default_rng(4)
     e, v = rng.normal(0.0, 0.05, N), rng.uniform(3.0, 5.0, N)
     sigma_u, sigma_v = rng.uniform(0.2, 1.0, 2)
-    u, _, w = run(mm_controller_fmu, e, v=v, reals={"sigma_u": sigma_u, "sigma_v": sigma_v})
+    u, _, w = run(mm_controller_fmu, e, v=v, reals={"sigma_u": sigma_u, "sigma_v": sigma_v}, integers={"scheduling": 0})
     params = shipped(mm_controller_fmu)
     centres = np.array([[c["u_c"], c["v_c"]] for c in params["controllers"]])
     u_previous = np.concatenate([[params["u_start"]], u[:-1]])
@@ -88,10 +92,14 @@ def test_multiple_model_weights_are_eq_4_1_at_the_previous_output_and_the_fan(mm
     np.testing.assert_allclose(w, rho / rho.sum(axis=1, keepdims=True), rtol=0, atol=1e-12)
 
 
-def test_equal_local_controllers_equal_the_single_pid(mm_controller_fmu, pid_fmu, tmp_path):
+@pytest.mark.parametrize("blending", ["outputs", "gains"])
+def test_equal_local_controllers_equal_the_single_pid(mm_controller_fmu, pid_fmu, tmp_path, blending):
+    # Without feedforward, the blend of equal controllers is that controller, in the paper's
+    # form and in the gains form (one shared integral, the same conditional integration).
     rng = np.random.default_rng(5)
     e, v = rng.normal(0.0, 0.05, N), rng.uniform(3.0, 5.0, N)
     params = shipped(mm_controller_fmu)
+    params["blending"], params["feedforward"] = blending, False
     for c in params["controllers"]:
         c["a"], c["b"] = A, B
     preset = tmp_path / "equal.json"

@@ -13,6 +13,6 @@ pub mod tuning;
 
 pub use stability::closed_loop_poles;
 pub use step_response::StepMeasures;
-pub use loop_tuning::{simulate, tune_in_loop, LoopSpec, PlantModel};
+pub use loop_tuning::{loop_cost, simulate, tune_in_loop, Build, LoopSpec, PlantModel};
 pub use scenario::{window_measures, Scenario, WindowMeasures};
 pub use tuning::{tune_pid, StepSpec, Tuned};

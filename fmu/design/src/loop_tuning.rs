@@ -44,25 +44,26 @@ impl PlantModel {
         PlantModel { locals: locals.collect(), ..self.clone() }
     }
 
-    /// The least-squares fit of [`SteadyStateMap`] to the model's steady state on a grid of
-    /// 21 x 11 points of `u` in `limits` and `v` in `[3, 5]`; with its largest error (V).
-    pub fn fit_steady_state_map(&self, [low, high]: [f64; 2]) -> Result<(SteadyStateMap, f64), String> {
-        let mut rows = Vec::new();
-        let mut targets = Vec::new();
+    /// The least-squares fit of [`SteadyStateMap`] (`u^2` on its terms) to the model's
+    /// steady state on a grid of 21 x 11 points of `u` in `limits` and `v` in `[3, 5]`;
+    /// with the largest error of the fitted heater voltage on the grid (V).
+    pub fn fit_steady_state_map(&self, limits @ [low, high]: [f64; 2]) -> Result<(SteadyStateMap, f64), String> {
+        let mut points = Vec::new();
         for i in 0..=20 {
             let u = low + (high - low) * i as f64 / 20.0;
             for j in 0..=10 {
                 let v = 3.0 + 2.0 * j as f64 / 10.0;
                 let y = self.steady_state(u, v).ok_or_else(|| format!("the multiple model has no steady state at u = {u}, v = {v}"))?;
-                rows.extend([1.0, v, u, u * v, u * u, u * u * v]);
-                targets.push(y);
+                points.push((u, v, y));
             }
         }
-        let a = nalgebra::DMatrix::from_row_slice(targets.len(), 6, &rows);
-        let b = nalgebra::DVector::from_vec(targets);
-        let x = a.clone().svd(true, true).solve(&b, 1e-12).map_err(|e| format!("steady-state map fit: {e}"))?;
-        let largest = (&a * &x - &b).amax();
-        Ok((SteadyStateMap { c: [[x[0], x[1]], [x[2], x[3]], [x[4], x[5]]] }, largest))
+        let rows: Vec<f64> = points.iter().flat_map(|&(_, v, y)| SteadyStateMap::terms(y, v)).collect();
+        let a = nalgebra::DMatrix::from_row_slice(points.len(), 5, &rows);
+        let b = nalgebra::DVector::from_iterator(points.len(), points.iter().map(|&(u, _, _)| u * u));
+        let x = a.svd(true, true).solve(&b, 1e-12).map_err(|e| format!("steady-state map fit: {e}"))?;
+        let map = SteadyStateMap { c: [x[0], x[1], x[2], x[3], x[4]] };
+        let largest = points.iter().map(|&(u, v, y)| (map.heater_voltage(y, v, limits) - u).abs()).fold(0.0, f64::max);
+        Ok((map, largest))
     }
 
     /// The heater voltage in `limits` that holds `y` at fan `v` (bisection on the model's
@@ -171,46 +172,52 @@ pub fn run_cost(scenario: &Scenario, y: &[f64], u: &[f64], spec: &LoopSpec) -> f
     if cost.is_finite() { cost } else { f64::INFINITY }
 }
 
-/// Tunes `(Kp, Ki, Kd)` of every local controller together: `build` makes the controller
-/// from one filter per local, at rest at the `(u, v)` it is given (`None`: it cannot be
-/// built); `start` holds the start gains. Returns the gains and the nominal cost.
-pub fn tune_in_loop(
-    model: &PlantModel,
-    scenarios: &[Scenario],
-    spec: &LoopSpec,
-    start: &[[f64; 3]],
-    build: &dyn Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController>,
-) -> (Vec<[f64; 3]>, f64) {
-    let models: Vec<(PlantModel, usize)> = std::iter::once((model.clone(), 0))
-        .chain(spec.robustness.iter().map(|&(delay, gain)| (model.with_heater_gain(gain), delay)))
-        .collect();
-    let rest: Vec<[f64; 2]> = scenarios
-        .iter()
-        .map(|s| [model.heater_voltage_at_rest(s.setpoints[0].1, s.fan(0), [0.0, 2.0]), s.fan(0)])
-        .collect();
-    let gains = |x: &[f64]| -> Vec<[f64; 3]> { x.chunks(3).map(|g| [g[0].exp(), g[1].exp(), g[2].exp()]).collect() };
-    let cost_on = |x: &[f64], models: &[(PlantModel, usize)]| -> f64 {
-        let filters: Vec<PidFilter> = gains(x).iter().map(|g| PidFilter::from_gains(g[0], g[1], g[2], spec.sample_time)).collect();
-        let mut worst: f64 = 0.0;
-        for (m, delay) in models {
-            let mut total = 0.0;
-            for (scenario, &at_rest) in scenarios.iter().zip(&rest) {
-                let Some(controller) = build(filters.clone(), at_rest) else { return f64::INFINITY };
-                let (y, u) = simulate(m, *delay, controller, scenario);
-                total += run_cost(scenario, &y, &u, spec);
-            }
-            worst = worst.max(total);
+/// A controller from one filter per local, at rest at the `(u, v)` it is given (`None`: it
+/// cannot be built).
+pub type Build<'a> = &'a dyn Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController>;
+
+/// The model and its robustness perturbations: (model, extra delay).
+fn perturbations(model: &PlantModel, spec: &LoopSpec) -> Vec<(PlantModel, usize)> {
+    std::iter::once((model.clone(), 0)).chain(spec.robustness.iter().map(|&(delay, gain)| (model.with_heater_gain(gain), delay))).collect()
+}
+
+/// The cost of the controller `build` makes from `filters`: the sum over `scenarios`, the
+/// worst over `models` (with their extra delays).
+fn cost_on(models: &[(PlantModel, usize)], scenarios: &[Scenario], spec: &LoopSpec, filters: &[PidFilter], build: Build) -> f64 {
+    let mut worst: f64 = 0.0;
+    for (m, delay) in models {
+        let mut total = 0.0;
+        for scenario in scenarios {
+            let at_rest = [models[0].0.heater_voltage_at_rest(scenario.setpoints[0].1, scenario.fan(0), [0.0, 2.0]), scenario.fan(0)];
+            let Some(controller) = build(filters.to_vec(), at_rest) else { return f64::INFINITY };
+            let (y, u) = simulate(m, *delay, controller, scenario);
+            total += run_cost(scenario, &y, &u, spec);
         }
-        worst
-    };
-    let objective = |x: &[f64]| cost_on(x, &models);
+        worst = worst.max(total);
+    }
+    worst
+}
+
+/// The cost of a controller on the model alone and the worst over the model and its
+/// perturbations.
+pub fn loop_cost(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec, filters: &[PidFilter], build: Build) -> (f64, f64) {
+    let models = perturbations(model, spec);
+    (cost_on(&models[..1], scenarios, spec, filters, build), cost_on(&models, scenarios, spec, filters, build))
+}
+
+/// Tunes `(Kp, Ki, Kd)` of every local controller together: `build` makes the controller;
+/// `start` holds the start gains. Returns the gains and the nominal cost.
+pub fn tune_in_loop(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec, start: &[[f64; 3]], build: Build) -> (Vec<[f64; 3]>, f64) {
+    let models = perturbations(model, spec);
+    let gains = |x: &[f64]| -> Vec<[f64; 3]> { x.chunks(3).map(|g| [g[0].exp(), g[1].exp(), g[2].exp()]).collect() };
+    let filters = |x: &[f64]| -> Vec<PidFilter> { gains(x).iter().map(|g| PidFilter::from_gains(g[0], g[1], g[2], spec.sample_time)).collect() };
+    let objective = |x: &[f64]| cost_on(&models, scenarios, spec, &filters(x), build);
     let x0: Vec<f64> = start.iter().flat_map(|g| g.map(|x| x.max(1e-4).ln())).collect();
     let first = nelder_mead(&objective, &x0, 0.3, spec.iterations);
     let best = nelder_mead(&objective, &first, 0.15, spec.iterations);
-    let nominal = cost_on(&best, &models[..1]);
+    let nominal = cost_on(&models[..1], scenarios, spec, &filters(&best), build);
     (gains(&best), nominal)
 }
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -223,11 +230,20 @@ mod tests {
     }
 
     #[test]
-    fn the_fitted_map_of_a_linear_model_is_exact() {
-        // Gain 1 and offset 1: y_ss = 1 + u, so c = [[1, 0], [1, 0], [0, 0]].
+    fn the_fitted_map_of_a_linear_model_by_hand() {
+        // y_ss = 1 + u, so the fit regresses u^2 = x^2 on x = y - 1 = u over the grid
+        // x = 0, 0.1, ..., 2 (the same at every v): E[x] = 1, E[x^2] = 28.7 / 21, E[x^3] =
+        // 44.1 / 21 = 2.1, slope = (E[x^3] - E[x] E[x^2]) / (E[x^2] - E[x]^2) = 2, intercept
+        // E[x^2] - 2 E[x] = -0.6333. So u^2 = 2 y - 2.6333: c = [-2.6333, 0, 0, 2, 0].
         let (map, largest) = first_order().fit_steady_state_map([0.0, 2.0]).unwrap();
-        assert!(largest < 1e-9, "{largest}");
-        assert!((map.c[0][0] - 1.0).abs() < 1e-9 && (map.c[1][0] - 1.0).abs() < 1e-9 && map.c[2][0].abs() < 1e-9, "{map:?}");
+        let expected = [28.7 / 21.0 - 2.0 - 2.0, 0.0, 0.0, 2.0, 0.0];
+        for (c, e) in map.c.iter().zip(expected) {
+            assert!((c - e).abs() < 1e-8, "{map:?}");
+        }
+        // The worst point is u = 0 (y = 1), where u^2 = -0.6333 clamps to 0: no error; at
+        // u = 0.1, sqrt(0.2 - 0.6333) clamps to 0 too: error 0.1; the largest is at u = 0.3,
+        // sqrt(0.6 - 0.6333) -> 0, error 0.3.
+        assert!((largest - 0.3).abs() < 1e-9, "{largest}");
         assert!((first_order().heater_voltage_at_rest(1.7, 4.0, [0.0, 2.0]) - 0.7).abs() < 1e-9);
     }
 

@@ -12,14 +12,14 @@
 //! paper's), 1 = increments (velocity form), 2 = gains; `scheduling` 0 = at `(u(k-1),
 //! v(k))` (the paper's), 1 = at the measurement `(u_ss(y, v), v)`, 2 = at the setpoint
 //! `(u_ss(r, v), v)`; `feedforward`, static from `v` through the steady-state map
-//! `y_ss(u, v) = sum_p (ss_c<p>0 + ss_c<p>1 v) u^p`.
+//! `u_ss(y, v)^2 = ss_1 + ss_v v + ss_v2 v^2 + ss_y y + ss_yv y v`.
 //!
 //! Parameters: `u_min`, `u_max`, `u_start` (the signal held before the start, where
 //! every filter starts at rest), each local filter's `a0, a1, a2, b1, b2` (`d<i>_a0` ...
 //! for the multiple model), and for the multiple model `sigma_u`, `sigma_v`, the map's
-//! `ss_c00..ss_c21`, the centres `u_c<i>`, `v_c<i>` and `parameter_file` (a preset in
+//! `ss_1..ss_yv`, the centres `u_c<i>`, `v_c<i>` and `parameter_file` (a preset in
 //! `resources/`, as `paper.json` with the paper's D11, D12, D21, D22, or an absolute path,
-//! replacing all of them at initialisation). The single PID also has `Kp`, `Ki`, `Kd`, used
+//! replacing all of them but `u_start` at initialisation). The single PID also has `Kp`, `Ki`, `Kd`, used
 //! instead of the filter coefficients when `use_gains` is set (mapped by the paper's
 //! formulas).
 
@@ -141,8 +141,9 @@ const SCHEDULING: u32 = 1;
 /// Strings.
 const PARAMETER_FILE: u32 = 0;
 
-/// The steady-state map's coefficients as parameters, `ss_c<p><q>` of `u^p v^q`.
-const MAP_TERMS: [(usize, usize); 6] = [(0, 0), (0, 1), (1, 0), (1, 1), (2, 0), (2, 1)];
+/// The steady-state map's coefficients as parameters: `u_ss(y, v)^2 = ss_1 + ss_v v +
+/// ss_v2 v^2 + ss_y y + ss_yv y v` (ss_1 is in V^2, a unit the runtime does not define: "1").
+const MAP_TERMS: [(&str, &str); 5] = [("ss_1", "1"), ("ss_v", "V"), ("ss_v2", "1"), ("ss_y", "V"), ("ss_yv", "1")];
 
 impl Layout {
     fn v(&self) -> u32 {
@@ -166,7 +167,7 @@ impl Layout {
     fn weights(&self) -> u32 {
         if self.scheduled { self.locals as u32 } else { 0 }
     }
-    /// `u_min, u_max, u_start`, then `sigma_u, sigma_v, ss_c00..ss_c21` when scheduled, then per local
+    /// `u_min, u_max, u_start`, then `sigma_u, sigma_v, ss_1..ss_yv` when scheduled, then per local
     /// `[u_c, v_c,] a0, a1, a2, b1, b2`, then `Kp, Ki, Kd` for the single PID.
     fn first_parameter(&self) -> u32 {
         self.first_weight() + self.weights()
@@ -182,8 +183,9 @@ impl Layout {
         if self.scheduled {
             list.push(("sigma_u".to_owned(), "V", "Width of the validity functions along u(k-1)".to_owned()));
             list.push(("sigma_v".to_owned(), "V", "Width of the validity functions along v(k)".to_owned()));
-            for (p, q) in MAP_TERMS {
-                list.push((format!("ss_c{p}{q}"), "1", format!("Steady-state map y_ss(u, v): coefficient of u^{p} v^{q}")));
+            for (i, (name, unit)) in MAP_TERMS.into_iter().enumerate() {
+                let term = ["1", "v", "v^2", "y", "y v"][i];
+                list.push((name.to_owned(), unit, format!("Steady-state map u_ss(y, v)^2: coefficient of {term}")));
             }
         }
         for n in 1..=self.locals {
@@ -241,8 +243,8 @@ impl Layout {
         if self.scheduled {
             values.set_real(self.sigma(), config.sigma_u);
             values.set_real(self.sigma() + 1, config.sigma_v);
-            for ((p, q), vr) in MAP_TERMS.into_iter().zip(self.map()..) {
-                values.set_real(vr, config.steady_state.c[p][q]);
+            for (&c, vr) in config.steady_state.c.iter().zip(self.map()..) {
+                values.set_real(vr, c);
             }
             values.integers[BLENDING as usize] = Blending::ALL.iter().position(|&b| b == config.blending).unwrap_or(0) as i32;
             values.integers[SCHEDULING as usize] = Scheduling::ALL.iter().position(|&s| s == config.scheduling).unwrap_or(0) as i32;
@@ -267,10 +269,10 @@ impl Layout {
 
     /// The steady-state map the values describe.
     fn steady_state(&self, values: &Values) -> SteadyStateMap {
-        let mut map = SteadyStateMap { c: [[0.0; 2]; 3] };
+        let mut map = SteadyStateMap::default();
         if self.scheduled {
-            for ((p, q), vr) in MAP_TERMS.into_iter().zip(self.map()..) {
-                map.c[p][q] = values.real(vr);
+            for (c, vr) in map.c.iter_mut().zip(self.map()..) {
+                *c = values.real(vr);
             }
         }
         map
@@ -341,7 +343,7 @@ pub enum ControllerError {
     Choice { name: &'static str, value: i32, choices: String },
     #[error(transparent)]
     Blending(#[from] BlendingError),
-    #[error("scheduling = {scheduling} and feedforward need a steady-state map (ss_c00..ss_c21) that rises along u over [u_min, u_max]; at v = {v} V it does not")]
+    #[error("scheduling = {scheduling} and feedforward need a steady-state map u_ss(y, v) that rises with y (ss_y + ss_yv v > 0); at v = {v} V it does not")]
     Map { scheduling: &'static str, v: f64 },
 }
 
@@ -370,7 +372,11 @@ impl<K: ControllerKind> Controller<K> {
         if config.controllers.len() != self.layout.locals {
             return Err(ControllerError::Count { origin: path, found: config.controllers.len(), expected: self.layout.locals });
         }
+        // u_start is where the loop starts, the master's to say: the set keeps it.
+        let u_start = self.layout.first_parameter() + 2;
+        let held = values.real(u_start);
         self.layout.write(&config, values);
+        values.set_real(u_start, held);
         Ok(())
     }
 
@@ -384,11 +390,7 @@ impl<K: ControllerKind> Controller<K> {
         }
         let (_, schedule) = self.layout.choices(values)?;
         if schedule.scheduling != Scheduling::PreviousOutput || schedule.feedforward {
-            let rises = |v: f64| {
-                let [c1, c2] = [schedule.map.c[1][0] + schedule.map.c[1][1] * v, schedule.map.c[2][0] + schedule.map.c[2][1] * v];
-                c1 + 2.0 * c2 * u_min > 0.0 && c1 + 2.0 * c2 * u_max > 0.0
-            };
-            if let Some(v) = [3.0, 5.0].into_iter().find(|&v| !rises(v)) {
+            if let Some(v) = [3.0, 5.0].into_iter().find(|&v| !schedule.map.rises_at(v)) {
                 return Err(ControllerError::Map { scheduling: schedule.scheduling.name(), v });
             }
         }
@@ -426,7 +428,7 @@ impl<K: ControllerKind> Model for Controller<K> {
             variables.push(if name.starts_with("sigma") { parameter.min(0.0) } else { parameter });
         }
         if K::SCHEDULED {
-            variables.push(Variable::string_parameter(PARAMETER_FILE, "parameter_file", "", "Replace every controller parameter at initialisation with this set: a file in resources/ (paper.json: the paper's D11..D22) or an absolute path; empty: the parameters as set"));
+            variables.push(Variable::string_parameter(PARAMETER_FILE, "parameter_file", "", "Replace every controller parameter but u_start at initialisation with this set: a file in resources/ (paper.json: the paper's D11..D22) or an absolute path; empty: the parameters as set"));
             let blending = values.integers[BLENDING as usize];
             variables.push(Variable::integer_parameter(BLENDING, "blending", blending, "How the local controllers are blended: 0 their outputs, each with its own past (the paper's), 1 their increments on the shared applied output (velocity form), 2 their gains on one shared integral"));
             let scheduling = values.integers[SCHEDULING as usize];

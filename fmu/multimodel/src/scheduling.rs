@@ -8,7 +8,7 @@
 //! - **previous output**, `u(k-1)` (the paper's): the controller's own last output, so a
 //!   saturated heater moves the weights;
 //! - **measurement**, `u_ss(y(k), v(k))`: the heater voltage that would hold the measured
-//!   temperature at the measured fan voltage in steady state;
+//!   temperature at the measured fan voltage in steady state ([`SteadyStateMap`]);
 //! - **setpoint**, `u_ss(r(k), v(k))`: the same for the setpoint.
 //!
 //! Along the fan axis it is always `v(k)`.
@@ -43,35 +43,29 @@ impl Scheduling {
     }
 }
 
-/// The plant's output at rest, `y_ss(u, v) = sum_p (c[p][0] + c[p][1] v) u^p` for
-/// `p = 0, 1, 2` (quadratic in the heater voltage, whose power goes with u^2; linear in the
-/// fan voltage), and its inverse along u.
+/// The heater voltage that holds the output `y` at rest at fan voltage `v`, in the form of
+/// the heating plant's energy balance at rest (heating power `g u^2` against losses that
+/// grow with the flow, which grows with `v`): `u_ss(y, v)^2 = c . [1, v, v^2, y, y v]`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SteadyStateMap {
-    pub c: [[f64; 2]; 3],
+    pub c: [f64; 5],
 }
 
 impl SteadyStateMap {
-    /// `y_ss(u, v)`.
-    pub fn output(&self, u: f64, v: f64) -> f64 {
-        let [c0, c1, c2] = self.coefficients(v);
-        c0 + u * (c1 + u * c2)
+    /// The terms the coefficients multiply.
+    pub fn terms(y: f64, v: f64) -> [f64; 5] {
+        [1.0, v, v * v, y, y * v]
     }
 
-    fn coefficients(&self, v: f64) -> [f64; 3] {
-        self.c.map(|[a, b]| a + b * v)
-    }
-
-    /// The heater voltage on the rising branch of `y_ss(., v)` that holds `y`, clamped into
-    /// `limits` (at the vertex when `y` is beyond the branch's reach):
-    /// `u = 2 (y - c0) / (c1 + sqrt(c1^2 - 4 c2 (c0 - y)))`, the root that stays finite as
-    /// `c2` goes to zero.
+    /// `u_ss(y, v)`, clamped into `limits` (at the lower limit where `u^2` would be negative).
     pub fn heater_voltage(&self, y: f64, v: f64, [low, high]: [f64; 2]) -> f64 {
-        let [c0, c1, c2] = self.coefficients(v);
-        let discriminant = (c1 * c1 - 4.0 * c2 * (c0 - y)).max(0.0);
-        let denominator = c1 + discriminant.sqrt();
-        let u = if denominator.abs() > 1e-12 { 2.0 * (y - c0) / denominator } else { low };
-        if u.is_nan() { low } else { u.clamp(low, high) }
+        let square: f64 = self.c.iter().zip(Self::terms(y, v)).map(|(c, x)| c * x).sum();
+        square.max(0.0).sqrt().clamp(low, high)
+    }
+
+    /// Whether `u_ss` rises with `y` at fan voltage `v` (`c_y + c_yv v > 0`).
+    pub fn rises_at(&self, v: f64) -> bool {
+        self.c[3] + self.c[4] * v > 0.0
     }
 }
 
@@ -175,18 +169,14 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_map_and_its_inverse_by_hand() {
-        // y = 1 + 0.1 v + (0.2 - 0.02 v) u + 0.3 u^2: at v = 4, y = 1.4 + 0.12 u + 0.3 u^2, so
-        // u = 1 gives 1.82 and u = 2 gives 2.84; back from 1.82 at v = 4 is u = 1.
-        let map = SteadyStateMap { c: [[1.0, 0.1], [0.2, -0.02], [0.3, 0.0]] };
-        assert!((map.output(1.0, 4.0) - 1.82).abs() < 1e-12);
-        assert!((map.output(2.0, 4.0) - 2.84).abs() < 1e-12);
-        assert!((map.heater_voltage(1.82, 4.0, [0.0, 2.0]) - 1.0).abs() < 1e-12);
-        // Beyond the reach of [0, 2]: clamped.
-        assert_eq!(map.heater_voltage(5.0, 4.0, [0.0, 2.0]), 2.0);
-        assert_eq!(map.heater_voltage(0.0, 4.0, [0.0, 2.0]), 0.0);
-        // A linear map (c2 = 0): u = (y - c0) / c1 = (1.6 - 1.4) / 0.12.
-        let linear = SteadyStateMap { c: [[1.0, 0.1], [0.2, -0.02], [0.0, 0.0]] };
-        assert!((linear.heater_voltage(1.6, 4.0, [0.0, 2.0]) - 0.2 / 0.12).abs() < 1e-12);
+    fn the_map_by_hand() {
+        // u^2 = (y - 1)(2 + 0.5 v) = -2 - 0.5 v + 2 y + 0.5 y v: at y = 1.5, v = 4,
+        // u^2 = 0.5 * 4 = 2, u = sqrt 2.
+        let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
+        assert!((map.heater_voltage(1.5, 4.0, [0.0, 2.0]) - 2f64.sqrt()).abs() < 1e-12);
+        // Below ambient: u^2 < 0, the lower limit; far above: the upper one.
+        assert_eq!(map.heater_voltage(0.9, 4.0, [0.0, 2.0]), 0.0);
+        assert_eq!(map.heater_voltage(3.0, 4.0, [0.0, 2.0]), 2.0);
+        assert!(map.rises_at(3.0) && !SteadyStateMap { c: [0.0, 0.0, 0.0, 1.0, -0.5] }.rises_at(3.0));
     }
 }
