@@ -5,7 +5,10 @@ master (examples/closed_loop). Writes <scenario>_<case>.csv, <scenario>.png and 
     .venv/bin/python examples/closed_loop.py [--dist dist] [--out dist/closed_loop_fmpy]
 
 Also random scenarios (`random_scenario`, drawn here with numpy, independently of the Rust
-generator the tuning uses) run in either master order, judged per step window.
+generator the tuning uses) run in either master order, judged per step window:
+
+    .venv/bin/python examples/closed_loop.py --random   # the shipped presets: random.md, random_<seed>.png
+    .venv/bin/python examples/closed_loop.py --compare dist/forms   # parameter files of `--bin forms`: compare.md
 """
 
 import argparse
@@ -204,16 +207,96 @@ def step_table(scenario, columns):
     return rows
 
 
+JUDGE_SEEDS = list(range(101, 109))
+ORDERS = ["before", "after"]
+
+
+def against_pid(dist, options, seeds=JUDGE_SEEDS, orders=ORDERS):
+    """The multiple-model controller with `options` against the PID FMU: per (order, seed)
+    the per-window measures of both."""
+    return {(order, seed): (run_random(dist, "PidController", seed, order=order)[1],
+                            run_random(dist, "MultipleModelController", seed, order=order, **options)[1])
+            for order in orders for seed in seeds}
+
+
+def summary(results):
+    """The issue's target, counted: windows with a lower IAE, with a peak no higher, the
+    largest IAE ratio and peak excess, the largest ratio of a scenario's total variation."""
+    pairs = [(p, m) for pid, mm in results.values() for p, m in zip(pid, mm)]
+    tv = [sum(m["variation"] for m in mm) / sum(p["variation"] for p in pid) for pid, mm in results.values()]
+    return dict(windows=len(pairs), iae_lower=sum(m["iae"] < p["iae"] for p, m in pairs),
+                iae_ratio_max=max(m["iae"] / p["iae"] for p, m in pairs),
+                iae_ratio_mean=float(np.mean([m["iae"] / p["iae"] for p, m in pairs])),
+                peak_no_higher=sum(m["overshoot"] <= p["overshoot"] for p, m in pairs),
+                peak_excess_max=max(m["overshoot"] - p["overshoot"] for p, m in pairs), tv_ratio_max=max(tv))
+
+
+def compare(dist, directory, out):
+    """Every parameter file in `directory` against the PID, both orders: compare.md."""
+    lines = ["| variant | order | IAE lower (windows) | IAE ratio mean, max | peak no higher (windows) | peak excess max (% of step) | TV ratio max |",
+             "|---|---|---|---|---|---|---|"]
+    for preset in sorted(pathlib.Path(directory).glob("*.json")):
+        for order in ORDERS:
+            s = summary(against_pid(dist, dict(parameter_file=str(preset.resolve())), orders=[order]))
+            lines.append(f"| {preset.stem} | {order} | {s['iae_lower']}/{s['windows']} | {s['iae_ratio_mean']:.2f}, {s['iae_ratio_max']:.2f} | "
+                         f"{s['peak_no_higher']}/{s['windows']} | {s['peak_excess_max']:.1f} | {s['tv_ratio_max']:.2f} |")
+    (out / "compare.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def random_report(dist, out, plt):
+    """The shipped presets on JUDGE_SEEDS, both orders: random.md (per step, per scenario,
+    the target counted) and random_<seed>.png for the first two seeds."""
+    results = against_pid(dist, {})
+    steps = ["| order | seed | step | IAE PID | IAE MM | peak PID % | peak MM % | TV PID | TV MM |", "|---|---|---|---|---|---|---|---|---|"]
+    scenarios = ["| order | seed | IAE PID | IAE MM | TV PID | TV MM | TV ratio |", "|---|---|---|---|---|---|---|"]
+    for (order, seed), (pid, mm) in results.items():
+        for p, m in zip(pid, mm):
+            steps.append(f"| {order} | {seed} | {p['r0']:.3f} -> {p['r1']:.3f} V | {p['iae']:.3f} | {m['iae']:.3f} | {p['overshoot']:.1f} | "
+                         f"{m['overshoot']:.1f} | {p['variation']:.2f} | {m['variation']:.2f} |")
+        tv = [sum(w["variation"] for w in x) for x in (pid, mm)]
+        scenarios.append(f"| {order} | {seed} | {sum(w['iae'] for w in pid):.3f} | {sum(w['iae'] for w in mm):.3f} | {tv[0]:.2f} | {tv[1]:.2f} | {tv[1] / tv[0]:.2f} |")
+    s = summary(results)
+    target = (f"IAE lower on {s['iae_lower']}/{s['windows']} windows (ratio mean {s['iae_ratio_mean']:.2f}, max {s['iae_ratio_max']:.2f}); "
+              f"peak no higher on {s['peak_no_higher']}/{s['windows']} (largest excess {s['peak_excess_max']:.1f} % of the step); "
+              f"total variation at most {s['tv_ratio_max']:.2f} times the PID's")
+    (out / "random.md").write_text("\n".join(["## Per scenario", "", *scenarios, "", "## Per step", "", *steps, "", target, ""]))
+    print(target)
+    for seed in JUDGE_SEEDS[:2]:
+        figure, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+        for name, controller in [("single PID", "PidController"), ("multiple model", "MultipleModelController")]:
+            columns, _ = run_random(dist, controller, seed)
+            axes[0].plot(columns[:, 0], columns[:, 3], label=name)
+            axes[1].plot(columns[:, 0], columns[:, 4], label=name)
+        axes[0].plot(columns[:, 0], columns[:, 1], "k--", label="setpoint r")
+        axes[2].plot(columns[:, 0], columns[:, 2], label="v")
+        for axis, label in zip(axes, ["y (V)", "u (V)", "v (V)"]):
+            axis.set_ylabel(label)
+            axis.legend(loc="best")
+            axis.grid(True)
+        axes[0].set_title(f"random scenario {seed} on the heating plant (fmpy, u read before the controller steps)")
+        axes[2].set_xlabel("time (s)")
+        figure.tight_layout()
+        figure.savefig(out / f"random_{seed}.png", dpi=90)
+        plt.close(figure)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dist", default="dist")
     parser.add_argument("--out", default="dist/closed_loop_fmpy")
+    parser.add_argument("--random", action="store_true", help="judge the shipped presets on random scenarios")
+    parser.add_argument("--compare", metavar="DIR", help="judge every parameter file in DIR against the PID")
     args = parser.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    if args.compare:
+        return compare(args.dist, args.compare, out)
+    if args.random:
+        return random_report(args.dist, out, plt)
     table = []
     for scenario_name, scenario in SCENARIOS.items():
         figure, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)

@@ -4,8 +4,8 @@
 //! current code identifies; `cargo xtask identify` writes the same files with a report.
 
 use identification::pipeline::{identify, Experiments, Identification, Setting};
-use design::{tune_in_loop, tune_pid, LoopSpec, PlantModel, Scenario, StepSpec};
-use multimodel::{Armax, Blending, PidFilter, Schedule, ScheduledController, Scheduling, SteadyStateMap, Validity};
+use design::{tune_blend, tune_pid, tune_single, LoopSpec, PlantModel, Scenario, StepSpec, SETPOINT_RANGE, TUNING_SEEDS};
+use multimodel::{Armax, Blending, PidFilter, Schedule, Scheduling, SteadyStateMap};
 use thermo_models::armax_plant::ArmaxConfig;
 use thermo_models::controller::{ControllerConfig, LocalControllerConfig};
 use thermo_models::narmax_plant::{LocalModelConfig, NarmaxConfig};
@@ -101,16 +101,8 @@ pub fn single_config(identification: &Identification) -> ArmaxConfig {
 /// The operating point the single PID's first design is made at: mid-range heater, nominal fan.
 pub const NOMINAL: [f64; 2] = [1.0, 4.0];
 
-/// The setpoints of the tuning scenarios (V): reachable with margin at every fan voltage
-/// (the heating plant at u = 2 V holds 2.15 V at v = 5 V).
-pub const SETPOINT_RANGE: [f64; 2] = [1.2, 1.85];
-
-/// The seeds of the tuning scenarios; tests judge on others.
-pub const TUNING_SEEDS: [u64; 4] = [1, 2, 3, 4];
-
-/// The tuning scenarios: four of four setpoint steps each, with a fan pulse after each step.
-pub fn tuning_scenarios() -> Vec<Scenario> {
-    TUNING_SEEDS.iter().map(|&seed| Scenario::generate(seed, 4, SETPOINT_RANGE, StepSpec::HEATER.sample_time)).collect()
+fn tuning_scenarios() -> Vec<Scenario> {
+    design::tuning_scenarios(StepSpec::HEATER.sample_time)
 }
 
 /// The multiple-model controller's shipped choices, the best of the comparison in
@@ -150,11 +142,7 @@ fn describe_tuning(spec: &LoopSpec, cost: f64) -> String {
 fn pid_in_loop(identification: &Identification, model: &PlantModel) -> ([f64; 3], f64) {
     let step = StepSpec::HEATER;
     let first = tune_pid(&identification.single.model, NOMINAL, &step);
-    let validity = Validity { centres: vec![NOMINAL], sigma: [1.0, 1.0] };
-    let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false };
-    let build = |filters: Vec<PidFilter>, start: [f64; 2]| ScheduledController::new(filters, step.limits, Blending::Outputs, validity.clone(), schedule, start).ok();
-    let (gains, cost) = tune_in_loop(model, &tuning_scenarios(), &LoopSpec::HEATER, &[[first.kp, first.ki, first.kd]], &build);
-    (gains[0], cost)
+    tune_single(model, &tuning_scenarios(), &LoopSpec::HEATER, [first.kp, first.ki, first.kd], step.limits)
 }
 
 /// The single PID, tuned in closed loop with the multiple model on the same scenarios as
@@ -192,11 +180,9 @@ pub fn multiple_controller_config(identification: &Identification) -> Result<Con
     let (map, map_error) = model.fit_steady_state_map(step.limits)?;
     let validity = model.validity.clone();
     let (single, _) = pid_in_loop(identification, &model);
-    let first = vec![single; validity.centres.len()];
     let spec = LoopSpec::HEATER;
     let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD };
-    let build = |filters: Vec<PidFilter>, start: [f64; 2]| ScheduledController::new(filters, step.limits, BLENDING, validity.clone(), schedule, start).ok();
-    let (gains, cost) = tune_in_loop(&model, &tuning_scenarios(), &spec, &first, &build);
+    let (gains, cost) = tune_blend(&model, &tuning_scenarios(), &spec, single, step.limits, BLENDING, schedule);
     let details: Vec<String> = gains.iter().enumerate().map(|(i, g)| format!("D{}: {}", i + 1, describe_gains(g))).collect();
     Ok(ControllerConfig {
         source: format!(

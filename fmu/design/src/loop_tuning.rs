@@ -12,7 +12,7 @@
 
 use std::collections::VecDeque;
 
-use multimodel::{blended_steady_state, Armax, CachedWeights, InformationVector, MultipleModel, PidFilter, ScheduledController, SteadyStateMap, Validity};
+use multimodel::{blended_steady_state, Armax, Blending, CachedWeights, InformationVector, MultipleModel, PidFilter, Schedule, ScheduledController, Scheduling, SteadyStateMap, Validity};
 
 use crate::scenario::{window_measures, Scenario};
 use crate::tuning::nelder_mead;
@@ -218,6 +218,25 @@ pub fn tune_in_loop(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec,
     let nominal = cost_on(&models[..1], scenarios, spec, &filters(&best), build);
     (gains(&best), nominal)
 }
+/// A single PID tuned in the loop from the gains `start`: one local controller, no
+/// scheduling (its centre is irrelevant), outputs form. Returns its gains and nominal cost.
+pub fn tune_single(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec, start: [f64; 3], limits: [f64; 2]) -> ([f64; 3], f64) {
+    let validity = Validity { centres: vec![[1.0, 4.0]], sigma: [1.0, 1.0] };
+    let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false };
+    let build = |filters: Vec<PidFilter>, at_rest: [f64; 2]| ScheduledController::new(filters, limits, Blending::Outputs, validity.clone(), schedule, at_rest).ok();
+    let (gains, cost) = tune_in_loop(model, scenarios, spec, &[start], &build);
+    (gains[0], cost)
+}
+
+/// The local controllers of a multiple-model controller with the model's validity
+/// functions, tuned together in the loop in `blending` and `schedule`, every one from the
+/// gains `start`. Returns their gains and the nominal cost.
+pub fn tune_blend(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec, start: [f64; 3], limits: [f64; 2], blending: Blending, schedule: Schedule) -> (Vec<[f64; 3]>, f64) {
+    let validity = &model.validity;
+    let build = |filters: Vec<PidFilter>, at_rest: [f64; 2]| ScheduledController::new(filters, limits, blending, validity.clone(), schedule, at_rest).ok();
+    tune_in_loop(model, scenarios, spec, &vec![start; validity.len()], &build)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

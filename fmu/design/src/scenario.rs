@@ -17,6 +17,18 @@ pub const MIN_STEP: f64 = 0.1;
 /// The time at the first setpoint before the first step (s), unmeasured.
 pub const LEAD_IN: f64 = 40.0;
 
+/// The setpoints of the tuning scenarios (V): reachable with margin at every fan voltage
+/// (the heating plant at u = 2 V holds 2.15 V at v = 5 V).
+pub const SETPOINT_RANGE: [f64; 2] = [1.2, 1.85];
+
+/// The seeds of the tuning scenarios; the tests judge on others.
+pub const TUNING_SEEDS: [u64; 4] = [1, 2, 3, 4];
+
+/// The tuning scenarios: four of four setpoint steps each, with a fan pulse after each step.
+pub fn tuning_scenarios(sample_time: f64) -> Vec<Scenario> {
+    TUNING_SEEDS.iter().map(|&seed| Scenario::generate(seed, 4, SETPOINT_RANGE, sample_time)).collect()
+}
+
 /// A setpoint and fan schedule, sampled.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Scenario {
