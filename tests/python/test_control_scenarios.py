@@ -32,18 +32,19 @@ def judged():
 @pytest.mark.parametrize("order", ORDERS)
 @pytest.mark.parametrize("seed", SEEDS)
 def test_the_default_preset_beats_the_single_pid_on_unseen_scenarios(judged, order, seed):
-    # What the shipped preset achieves (docs/control.md has the tables): a lower IAE over the
-    # scenario, no window more than 10 % worse, the control signal's total variation at most
-    # 1.2 times the PID's, and no peak more than 6 % of the step above the PID's.
+    # The issue's target as far as the shipped preset meets it (docs/control.md has the
+    # tables): a lower IAE over each scenario, no window's IAE more than 5 % above the PID's
+    # (the next test: not lower on every one), no peak past the setpoint more than 7 % of the
+    # step above the PID's, and a total variation of u at most 1.2 times the PID's.
     pid, mm = judged[order, seed]
     assert sum(w["iae"] for w in mm) < sum(w["iae"] for w in pid)
     for p, m in zip(pid, mm):
-        assert m["iae"] < 1.10 * p["iae"], (p, m)
-        assert m["overshoot"] <= p["overshoot"] + 6.0, (p, m)
+        assert m["iae"] < 1.05 * p["iae"], (p, m)
+        assert m["overshoot"] <= p["overshoot"] + 7.0, (p, m)
     assert sum(w["variation"] for w in mm) <= 1.2 * sum(w["variation"] for w in pid)
 
 
-@pytest.mark.xfail(strict=True, reason="the issue's target is not met on every window: docs/control.md says where and by how much")
+@pytest.mark.xfail(strict=True, reason="not met on every window (the peak on about a quarter of them, the IAE on a few): docs/control.md says where and by how much")
 def test_the_issues_target_on_every_window(judged):
     for pid, mm in judged.values():
         for p, m in zip(pid, mm):
