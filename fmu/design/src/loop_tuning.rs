@@ -198,13 +198,6 @@ fn cost_on(models: &[(PlantModel, usize)], scenarios: &[Scenario], spec: &LoopSp
     worst
 }
 
-/// The cost of a controller on the model alone and the worst over the model and its
-/// perturbations.
-pub fn loop_cost(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec, filters: &[PidFilter], build: Build) -> (f64, f64) {
-    let models = perturbations(model, spec);
-    (cost_on(&models[..1], scenarios, spec, filters, build), cost_on(&models, scenarios, spec, filters, build))
-}
-
 /// Tunes `(Kp, Ki, Kd)` of every local controller together: `build` makes the controller;
 /// `start` holds the start gains. Returns the gains and the nominal cost.
 pub fn tune_in_loop(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec, start: &[[f64; 3]], build: Build) -> (Vec<[f64; 3]>, f64) {
