@@ -40,7 +40,7 @@ fn padded(x: &[f64], length: usize) -> Vec<f64> {
     x.iter().copied().chain(std::iter::repeat(0.0)).take(length.max(x.len())).collect()
 }
 
-/// The NARMAX plant's parameter file: the better of local and global learning.
+/// The NARMAX plant's parameter file: the multiple model the selection data chose.
 pub fn narmax_config(identification: &Identification, root: &std::path::Path) -> Result<NarmaxConfig, String> {
     let path = root.join(PAPER_NARMAX);
     let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -53,18 +53,18 @@ pub fn narmax_config(identification: &Identification, root: &std::path::Path) ->
     Ok(NarmaxConfig {
         source: format!(
             "Identified on the heating plant (resources of HeatingPlant.fmu, 0.005 V sensor noise) by `cargo xtask identify`: \
-             four local ARMAX models (na = {}, nb = {:?}, nk = {:?}, nc = {}) by {method}, sigma_u = {sigma_u:.3}, sigma_v = {sigma_v:.3} \
-             chosen on the selection experiment; validation NRMSE {:.4} (single ARMAX: {:.4}).",
-            o.na, o.nb, o.nk, o.nc,
-            if method == "global learning" { identification.global_learning_errors.nrmse } else { identification.local_learning_errors.nrmse },
-            identification.single_errors.nrmse,
+             {} local ARX models (na = {}, nb = {:?}, nk = {:?}) by {method}, sigma_u = {sigma_u:.3}, sigma_v = {sigma_v:.3}; \
+             the grid, the widths and the end of the refinement chosen on the selection experiments; validation NRMSE {:.4} (single ARMAX: {:.4}).",
+            locals.len(), o.na, o.nb, o.nk,
+            identification.multiple_errors.nrmse,
+            identification.refined_single_errors.nrmse,
         ),
         y_offset: identification.y_offset,
         sigma_u,
         sigma_v,
         models: locals
             .iter()
-            .zip(&identification.centres)
+            .zip(&validity.centres)
             .enumerate()
             .map(|(i, (model, centre)): (usize, (&Armax, &[f64; 2]))| LocalModelConfig {
                 name: format!("M{}", i + 1),
@@ -82,14 +82,15 @@ pub fn narmax_config(identification: &Identification, root: &std::path::Path) ->
 /// The identified single model as an ARMAX plant parameter file. Its intercept `c`
 /// becomes part of the offset: `A(q)(y - y0) = B u + c` is `A(q)(y - y0 - c / A(1)) = B u`.
 pub fn single_config(identification: &Identification) -> ArmaxConfig {
-    let model = &identification.single.model;
+    let model = &identification.refined_single;
     let a_at_one = 1.0 + model.a.iter().sum::<f64>();
     let o = identification.orders;
     ArmaxConfig {
         source: format!(
-            "Identified on the heating plant by `cargo xtask identify` from the full-range experiment (na = {}, nb = {:?}, nk = {:?}, nc = {}, \
-             extended least squares); validation NRMSE {:.4}, fit {:.1} %. y_offset includes the intercept divided by A(1).",
-            o.na, o.nb, o.nk, o.nc, identification.single_errors.nrmse, identification.single_errors.fit_percent,
+            "Identified on the heating plant by `cargo xtask identify` (na = {}, nb = {:?}, nk = {:?}, nc = {}): extended least squares on the full-range experiment, \
+             then refined on the simulation error with the same data and refinement as the multiple model; validation NRMSE {:.4}, fit {:.1} %. \
+             y_offset includes the intercept divided by A(1).",
+            o.na, o.nb, o.nk, o.nc, identification.refined_single_errors.nrmse, identification.refined_single_errors.fit_percent,
         ),
         y_offset: identification.y_offset + model.intercept / a_at_one,
         a: model.a.clone(),

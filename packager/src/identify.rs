@@ -55,10 +55,17 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
             (None, Experiments::from_logs(read_log(&estimation)?, read_log(&validation)?, regimes))
         }
     };
-    let spinner = ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} {msg} ({elapsed})").map_err(|e| e.to_string())?);
-    spinner.enable_steady_tick(Duration::from_millis(120));
-    let identification = identify_with_progress(&setting, &experiments, &mut |stage| spinner.set_message(stage)).map_err(|e| e.to_string());
-    spinner.finish_and_clear();
+    let stages = stage_count(&setting);
+    let bar = ProgressBar::new(stages).with_style(ProgressStyle::with_template("[{pos}/{len}] {spinner} {msg} ({elapsed})").map_err(|e| e.to_string())?);
+    bar.enable_steady_tick(Duration::from_millis(120));
+    let identification = identify_with_progress(&setting, &experiments, &mut |stage| {
+        if !bar.message().is_empty() {
+            bar.inc(1);
+        }
+        bar.set_message(stage.to_owned());
+    })
+    .map_err(|e| e.to_string());
+    bar.finish_and_clear();
     let identification = identification?;
 
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
@@ -75,10 +82,33 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
     write(&out.join("report.md"), &report(&identification, plant.as_ref()))?;
     println!("identification written to {}", out.display());
     println!(
-        "validation NRMSE: single {:.4}, multiple (local learning) {:.4}, multiple (global learning) {:.4}",
-        identification.single_errors.nrmse, identification.local_learning_errors.nrmse, identification.global_learning_errors.nrmse
+        "validation NRMSE: single {:.4} (refined {:.4}), multiple: local learning {:.4}, shipped {:.4}",
+        identification.single_errors.nrmse,
+        identification.refined_single_errors.nrmse,
+        identification.local_learning_errors.nrmse,
+        identification.multiple_errors.nrmse
     );
+    if !identification.shape_errors.is_empty() {
+        print!("{}", shape_table(&identification));
+    }
     Ok(())
+}
+
+/// The stages [`identify_with_progress`] announces: orders (when chosen), the fits, the
+/// sigma grid, the single model's refinement and one per candidate grid.
+fn stage_count(setting: &Setting) -> u64 {
+    (usize::from(setting.orders.is_none()) + 3 + setting.grids.len()) as u64
+}
+
+/// The shipped single and multiple models on each validation experiment of another shape,
+/// as Markdown.
+fn shape_table(found: &Identification) -> String {
+    let mut md = String::from("| validation experiment | single NRMSE | multiple NRMSE | multiple / single |\n|---|---|---|---|\n");
+    for s in &found.shape_errors {
+        let _ = writeln!(md, "| {} | {:.4} | {:.4} | {:.2} |", s.shape, s.single.nrmse, s.multiple.nrmse, s.ratio());
+    }
+    let _ = writeln!(md, "| mean of the ratios | | | {:.2} |", found.mean_shape_ratio());
+    md
 }
 
 fn figures(out: &Path, data: &Experiments, found: &Identification, plant: Option<&PlantParameters>) -> Result<(), String> {
@@ -94,9 +124,9 @@ fn figures(out: &Path, data: &Experiments, found: &Identification, plant: Option
         y_label: "y (V)",
         curves: vec![
             ("measured", &v.y),
-            ("single ARMAX", &found.single_simulation),
-            ("multiple, local learning", &found.multiple_simulation),
-            ("multiple, global learning", &found.global_simulation),
+            ("single ARMAX (shipped)", &found.single_simulation),
+            ("multiple, local learning", &found.local_simulation),
+            ("multiple (shipped)", &found.multiple_simulation),
         ],
     }])?;
     let grid = &found.grid;
@@ -153,7 +183,7 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
     let _ = writeln!(md, "# Identification report\n");
     match plant {
         Some(p) => {
-            let _ = writeln!(md, "Data: experiments generated on the heating plant (eq. 3.1), {} V sensor noise, 10,000 samples each at 0.1 s: a full-range estimation experiment (Fig. 3), one per regime, a full-range selection experiment on which the widths of the validity functions and the choice between local and global learning are made (Fig. 7), and separate validation experiments with other seeds. No error below is measured on data a fit or a choice has seen.\n", p.noise_std);
+            let _ = writeln!(md, "Data: experiments generated on the heating plant (eq. 3.1), {} V sensor noise, 10,000 samples each at 0.1 s: a full-range estimation experiment (Fig. 3), one per regime, broadband full-range experiments (heater levels held 0.1 to 20 s, log-uniform), full-range selection experiments (one like Fig. 3, one broadband) on which the widths, the grid of local models and the stopping of the refinement are chosen, and separate validation experiments with other seeds: one like Fig. 3 and {} of other shapes (6,000 samples each). No error below is measured on data a fit or a choice has seen.\n", p.noise_std, found.shape_errors.len());
         }
         None => {
             let _ = writeln!(md, "Data: the logs given; each regime log split in halves (first half fitted, second half for Table 2), and the validation log too (first half for choosing the widths, second half for the errors).\n");
@@ -169,12 +199,30 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
     let _ = writeln!(md, "## Table 3a: widths of the validity functions\n");
     let _ = writeln!(md, "| | sigma_u | sigma_v |\n|---|---|---|");
     let _ = writeln!(md, "| local learning, best of the 41 x 41 grid (Fig. 7) | {:.3} | {:.3} |", found.grid.best.0, found.grid.best.1);
-    let _ = writeln!(md, "| global learning, best of its coarse grid (refitted at each point) | {:.3} | {:.3} |", found.global_sigma[0], found.global_sigma[1]);
+    for c in &found.candidates {
+        let _ = writeln!(md, "| global learning on the {} grid, refined (Levenberg-Marquardt) | {:.3} | {:.3} |", c.describe(), c.validity.sigma[0], c.validity.sigma[1]);
+    }
     let _ = writeln!(md, "| the paper | 0.43 | 0.40 |\n");
     let _ = writeln!(md, "## Table 3b: single and multiple models on the validation data\n");
     let _ = writeln!(md, "| model | NRMSE (eq. 3.3) | fit % |\n|---|---|---|");
-    for (name, e) in [("single ARMAX", &found.single_errors), ("multiple, local learning", &found.local_learning_errors), ("multiple, global learning", &found.global_learning_errors)] {
+    for (name, e) in [
+        ("single ARMAX, extended least squares", &found.single_errors),
+        ("single ARMAX, refined on the simulation error (shipped)", &found.refined_single_errors),
+        ("multiple, local learning", &found.local_learning_errors),
+        ("multiple, global learning refined, chosen grid (shipped)", &found.multiple_errors),
+    ] {
         let _ = writeln!(md, "| {name} | {:.4} | {:.1} |", e.nrmse, e.fit_percent);
+    }
+    let _ = writeln!(md, "\n## Candidate grids of local models (selection data)\n");
+    let _ = writeln!(md, "| grid | parameters | selection MSE, least squares | selection MSE, refined | AIC | chosen |\n|---|---|---|---|---|---|");
+    for (i, c) in found.candidates.iter().enumerate() {
+        let chosen = if found.chosen == Some(i) { "yes" } else { "" };
+        let _ = writeln!(md, "| {} | {} | {:.3e} | {:.3e} | {:.0} | {chosen} |", c.describe(), c.parameters, c.start_selection_mse, c.selection_mse, c.score);
+    }
+    if !found.shape_errors.is_empty() {
+        let _ = writeln!(md, "\n## Validation experiments of other shapes (shipped models, run free)\n");
+        let _ = writeln!(md, "{}", shape_table(found));
+        let _ = writeln!(md, "The target of issue 9: every ratio at most 0.5, their mean at most 0.36.\n");
     }
     let _ = writeln!(md, "\nThe paper: single 0.1453, multiple 0.0517. NRMSE (eq. 3.3) divides by the sum of y squared, so with the room-temperature offset in y it is several times smaller than 1 - fit/100.\n");
     match found.best_local_models() {

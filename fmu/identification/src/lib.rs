@@ -1,11 +1,15 @@
 //! Identification of single and multiple models from experiment logs, free of any FFI:
 //!
 //! - [`data`]: experiment logs (time, u, v, y) read from and written to CSV;
-//! - [`experiments`]: the paper's experiments generated on the heating plant;
+//! - [`experiments`]: the paper's experiments generated on the heating plant, broadband
+//!   estimation data and validation experiments of other shapes;
 //! - [`arx`]: ARX by least squares (QR) and ARMAX by extended least squares, orders and
 //!   delays given or chosen by Akaike's criterion;
 //! - [`multiple`]: local models fitted per regime ("local learning") or jointly under fixed
 //!   validity functions ("global learning"), simulation, and the search for sigma;
+//! - [`refine`]: the output-error refinement of a blended model by Levenberg-Marquardt;
+//! - [`pipeline`]: the whole identification, the choice of the shipped models on
+//!   selection data and their errors on validation data;
 //! - [`metrics`]: the paper's NRMSE (eq. 3.3) and the usual fit percent.
 
 pub mod arx;
@@ -14,6 +18,7 @@ pub mod experiments;
 pub mod metrics;
 pub mod multiple;
 pub mod pipeline;
+pub mod refine;
 
 pub use arx::{fit_armax, fit_arx, select_orders, Orders, Search};
 pub use data::{DataError, Experiment};

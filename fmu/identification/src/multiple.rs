@@ -42,6 +42,16 @@ pub const PAPER_REGIMES: [Regime; 4] = [
     Regime { u: [1.0, 2.0], v: [4.0, 5.0] },
 ];
 
+/// The centres of an `n_u` x `n_v` grid of equal cells over `range` (u outer, v inner),
+/// and the spacing of the centres along each axis.
+pub fn grid_centres([n_u, n_v]: [usize; 2], range: &Regime) -> (Vec<[f64; 2]>, [f64; 2]) {
+    let spacing = [(range.u[1] - range.u[0]) / n_u as f64, (range.v[1] - range.v[0]) / n_v as f64];
+    let centres = (0..n_u)
+        .flat_map(|i| (0..n_v).map(move |j| [range.u[0] + (i as f64 + 0.5) * spacing[0], range.v[0] + (j as f64 + 0.5) * spacing[1]]))
+        .collect();
+    (centres, spacing)
+}
+
 /// Local learning: one model per regime, each on its own experiment, with the given
 /// orders, or (`None`) orders chosen for each regime on its own data.
 pub fn local_learning(

@@ -1,16 +1,19 @@
 //! The paper's identification (sections 3.2 to 4) end to end on the heating plant:
-//! experiments, orders, the single model, local models by local and by global learning,
-//! the sigma search on selection data, and every error on validation data that no fit
-//! and no choice has seen.
+//! experiments, orders, the single model, local models by local learning (the paper's
+//! way, with the sigma search of Fig. 7) and by global learning refined on the
+//! simulation error for each candidate grid of local models, the choice of the shipped
+//! multiple model on selection data, and every error on validation data (of several
+//! shapes) that no fit and no choice has seen.
 
 use multimodel::{Armax, Validity};
 use thermal_physics::PlantParameters;
 
 use crate::arx::{fit_armax, select_orders, Fit, Orders, Search};
 use crate::data::Experiment;
-use crate::experiments::{random_experiment, FULL_RANGE};
+use crate::experiments::{broadband_experiment, random_experiment, shaped_experiment, Fan, Shape, FULL_RANGE};
 use crate::metrics::{fit_percent, paper_nrmse};
-use crate::multiple::{global_learning, local_learning, sigma_grid, simulate_multiple, simulate_single, SigmaGrid, PAPER_REGIMES};
+use crate::multiple::{global_learning, grid_centres, local_learning, sigma_grid, simulate_multiple, simulate_single, SigmaGrid, PAPER_REGIMES};
+use crate::refine::{refine, simulation_mse};
 use crate::IdentificationError;
 
 /// What to identify on.
@@ -26,8 +29,12 @@ pub struct Setting {
     /// The grid of widths searched (Fig. 7).
     pub sigma_u: Vec<f64>,
     pub sigma_v: Vec<f64>,
-    /// The coarser grid for global learning, which refits at every point.
-    pub global_sigmas: Vec<f64>,
+    /// The candidate grids of local models for global learning, (along u, along v).
+    pub grids: Vec<[usize; 2]>,
+    /// Broadband estimation experiments added to the paper's (0: the paper's data only).
+    pub broadband: usize,
+    /// Samples of each validation experiment of another shape.
+    pub shape_samples: usize,
 }
 
 /// 41 widths from 0.1 to 1.1 V.
@@ -45,7 +52,9 @@ impl Setting {
             orders: None,
             sigma_u: default_sigmas(),
             sigma_v: default_sigmas(),
-            global_sigmas: (2..=10).map(|i| 0.1 * i as f64).collect(),
+            grids: vec![[2, 2], [3, 2], [3, 3]],
+            broadband: 4,
+            shape_samples: 6000,
         }
     }
 }
@@ -57,27 +66,54 @@ pub struct Experiments {
     pub estimation: Experiment,
     /// One per regime, for local learning.
     pub regimes: Vec<Experiment>,
+    /// Broadband full-range excitation (every hold time from 0.1 to 20 s) for the
+    /// refinement on the simulation error.
+    pub broadband: Vec<Experiment>,
     /// Full-range data the widths of the validity functions are chosen on (Fig. 7).
     pub selection: Experiment,
+    /// Further selection data (broadband), for the choices of global learning.
+    pub broadband_selection: Vec<Experiment>,
     /// Full-range validation data (Fig. 8), used by no fit and no choice.
     pub validation: Experiment,
     /// One per regime, for Table 2.
     pub regime_validation: Vec<Experiment>,
+    /// Validation experiments of other shapes, used by no fit and no choice.
+    pub shapes: Vec<ShapedValidation>,
+}
+
+/// One validation experiment of another shape than the estimation data.
+#[derive(Debug, Clone)]
+pub struct ShapedValidation {
+    pub shape: Shape,
+    pub fan: Fan,
+    pub data: Experiment,
+}
+
+impl ShapedValidation {
+    pub fn describe(&self) -> String {
+        format!("{}, {}", self.shape.describe(), self.fan.describe())
+    }
 }
 
 impl Experiments {
     /// Generates them on the plant, each with its own seed for excitation and noise.
     pub fn generate(setting: &Setting) -> Result<Self, thermal_physics::PlantError> {
-        let run = |regime, seed: u64| {
-            let plant = PlantParameters { seed: setting.plant.seed.wrapping_add(1000 * seed), ..setting.plant.clone() };
-            random_experiment(&plant, regime, setting.samples, seed)
-        };
+        let plant = |seed: u64| PlantParameters { seed: setting.plant.seed.wrapping_add(1000 * seed), ..setting.plant.clone() };
+        let run = |regime, seed: u64| random_experiment(&plant(seed), regime, setting.samples, seed);
+        let broadband = |seed: u64| broadband_experiment(&plant(seed), setting.samples, seed);
+        let shapes = Shape::ALL.iter().flat_map(|&shape| Fan::ALL.iter().map(move |&fan| (shape, fan)));
         Ok(Experiments {
             estimation: run(&FULL_RANGE, 1)?,
             regimes: PAPER_REGIMES.iter().zip(2..).map(|(r, seed)| run(r, seed)).collect::<Result<_, _>>()?,
+            broadband: (0..setting.broadband as u64).map(|i| broadband(30 + i)).collect::<Result<_, _>>()?,
             selection: run(&FULL_RANGE, 20)?,
+            broadband_selection: (0..setting.broadband.min(1) as u64).map(|_| broadband(21)).collect::<Result<_, _>>()?,
             validation: run(&FULL_RANGE, 10)?,
             regime_validation: PAPER_REGIMES.iter().zip(11..).map(|(r, seed)| run(r, seed)).collect::<Result<_, _>>()?,
+            shapes: shapes
+                .zip(60..)
+                .map(|((shape, fan), seed)| shaped_experiment(&plant(seed), shape, fan, setting.shape_samples, seed).map(|data| ShapedValidation { shape, fan, data }))
+                .collect::<Result<_, _>>()?,
         })
     }
 }
@@ -96,7 +132,7 @@ impl Experiments {
                 (log.slice(0..half), log.slice(half..log.len()))
             })
             .unzip();
-        Experiments { estimation, regimes, selection, validation, regime_validation }
+        Experiments { estimation, regimes, broadband: vec![], selection, broadband_selection: vec![], validation, regime_validation, shapes: vec![] }
     }
 }
 
@@ -113,31 +149,76 @@ impl Errors {
     }
 }
 
+/// A multiple model that global learning and the refinement found for one grid of
+/// local models, and how it did on the selection data.
+#[derive(Debug, Clone)]
+pub struct Candidate {
+    /// Local models along u and along v.
+    pub grid: [usize; 2],
+    pub locals: Vec<Armax>,
+    pub validity: Validity,
+    /// Mean squared simulation error on the selection data, of the least-squares start and
+    /// of the refined model.
+    pub start_selection_mse: f64,
+    pub selection_mse: f64,
+    /// Free parameters: every local model's coefficients and the two widths.
+    pub parameters: usize,
+    /// Akaike's criterion on the selection data: `n ln(mse) + 2 parameters`.
+    pub score: f64,
+}
+
+impl Candidate {
+    pub fn describe(&self) -> String {
+        format!("{} x {}", self.grid[0], self.grid[1])
+    }
+}
+
+/// The shipped single and multiple models on one validation experiment of another shape.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ShapeErrors {
+    pub shape: String,
+    pub single: Errors,
+    pub multiple: Errors,
+}
+
+impl ShapeErrors {
+    /// The multiple model's NRMSE over the single model's.
+    pub fn ratio(&self) -> f64 {
+        self.multiple.nrmse / self.single.nrmse
+    }
+}
+
 /// Everything the identification found.
 #[derive(Debug, Clone)]
 pub struct Identification {
     pub orders: Orders,
     pub y_offset: f64,
+    /// The single model by extended least squares on the estimation experiment.
     pub single: Fit,
+    /// The shipped single model: `single` refined on the simulation error with the same
+    /// data and the same refinement as the multiple models.
+    pub refined_single: Armax,
     pub local: Vec<Fit>,
     /// Each local model on its own regime's validation data (Table 2).
     pub local_errors: Vec<Errors>,
     pub centres: Vec<[f64; 2]>,
     /// The sigma search of local learning (Fig. 7).
     pub grid: SigmaGrid,
-    /// Local models of global learning, and the widths they were fitted for (the best of
-    /// the coarse grid on validation data).
-    pub global: Vec<Armax>,
-    pub global_sigma: [f64; 2],
-    /// The NRMSE of global learning on the selection data at those widths.
-    pub global_selection_nrmse: f64,
+    /// Global learning refined on the simulation error, one per candidate grid.
+    pub candidates: Vec<Candidate>,
+    /// The candidate of lowest score with every local model stable, if any.
+    pub chosen: Option<usize>,
     pub single_errors: Errors,
+    pub refined_single_errors: Errors,
     pub local_learning_errors: Errors,
-    pub global_learning_errors: Errors,
-    /// Simulations on the validation data (Fig. 8): single, local and global learning.
+    /// The chosen candidate on the validation data.
+    pub multiple_errors: Errors,
+    /// The shipped single and multiple models on each validation experiment of another shape.
+    pub shape_errors: Vec<ShapeErrors>,
+    /// Simulations on the validation data (Fig. 8): single (shipped), local learning, chosen.
     pub single_simulation: Vec<f64>,
+    pub local_simulation: Vec<f64>,
     pub multiple_simulation: Vec<f64>,
-    pub global_simulation: Vec<f64>,
 }
 
 impl Identification {
@@ -146,27 +227,17 @@ impl Identification {
         Validity { centres: self.centres.clone(), sigma: [self.grid.best.0, self.grid.best.1] }
     }
 
-    /// The validity functions of global learning.
-    pub fn global_validity(&self) -> Validity {
-        Validity { centres: self.centres.clone(), sigma: self.global_sigma }
+    /// The shipped multiple model: the candidate of global learning that the selection
+    /// data chose (the validation data judge neither this choice nor the widths).
+    pub fn best_local_models(&self) -> Result<(String, Vec<Armax>, Validity), IdentificationError> {
+        let chosen = self.chosen.map(|i| &self.candidates[i]).ok_or(IdentificationError::NoStableMultipleModel)?;
+        let method = format!("global learning on a {} grid, refined on the simulation error", chosen.describe());
+        Ok((method, chosen.locals.clone(), chosen.validity.clone()))
     }
 
-    /// The better of local and global learning on the selection data (the validation data
-    /// judge neither this choice nor the widths), among the sets whose every local model is
-    /// stable (an FMU refuses an unstable one).
-    pub fn best_local_models(&self) -> Result<(&'static str, Vec<Armax>, Validity), IdentificationError> {
-        let local: Vec<Armax> = self.local.iter().map(|f| f.model.clone()).collect();
-        let stable = |models: &[Armax]| models.iter().all(|m| m.unstable_pole().is_none());
-        let candidates = [
-            ("local learning", local, self.grid.best.2, self.local_validity()),
-            ("global learning", self.global.clone(), self.global_selection_nrmse, self.global_validity()),
-        ];
-        candidates
-            .into_iter()
-            .filter(|(_, models, nrmse, _)| stable(models) && nrmse.is_finite())
-            .min_by(|a, b| a.2.total_cmp(&b.2))
-            .map(|(method, models, _, validity)| (method, models, validity))
-            .ok_or(IdentificationError::NoStableMultipleModel)
+    /// The mean over the validation shapes of the multiple model's NRMSE over the single model's.
+    pub fn mean_shape_ratio(&self) -> f64 {
+        self.shape_errors.iter().map(ShapeErrors::ratio).sum::<f64>() / self.shape_errors.len() as f64
     }
 }
 
@@ -179,7 +250,7 @@ pub fn identify(setting: &Setting, data: &Experiments) -> Result<Identification,
 pub fn identify_with_progress(
     setting: &Setting,
     data: &Experiments,
-    progress: &mut dyn FnMut(&'static str),
+    progress: &mut dyn FnMut(&str),
 ) -> Result<Identification, IdentificationError> {
     let y_offset = setting.y_offset;
     let orders = match setting.orders {
@@ -201,58 +272,102 @@ pub fn identify_with_progress(
     let centres: Vec<[f64; 2]> = PAPER_REGIMES.iter().map(|r| r.centre()).collect();
     progress("searching sigma for local learning");
     let grid = sigma_grid(&local_models, &centres, &data.selection, y_offset, &setting.sigma_u, &setting.sigma_v);
+    let mut estimation: Vec<&Experiment> = vec![&data.estimation];
+    estimation.extend(&data.regimes);
+    estimation.extend(&data.broadband);
+    let mut selection = vec![&data.selection];
+    selection.extend(&data.broadband_selection);
+    progress("refining the single model on the simulation error");
+    let one = Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] };
+    let refined_single = refine(std::slice::from_ref(&single.model), &one, orders, &estimation, &selection, y_offset).locals.remove(0);
+    let candidates = setting
+        .grids
+        .iter()
+        .map(|&grid| {
+            progress(&format!("global learning on a {} x {} grid, refined on the simulation error", grid[0], grid[1]));
+            candidate(grid, orders, &estimation, &selection, y_offset)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let chosen = candidates
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.score.is_finite() && c.locals.iter().all(|m| m.unstable_pole().is_none()))
+        .min_by(|a, b| a.1.score.total_cmp(&b.1.score))
+        .map(|(i, _)| i);
+    let shipped = chosen.map(|i| &candidates[i]);
+    let simulate_shipped = |data: &Experiment| match shipped {
+        Some(c) => simulate_multiple(&c.locals, &c.validity, data, y_offset),
+        None => vec![f64::NAN; data.len()],
+    };
+    let shape_errors = data
+        .shapes
+        .iter()
+        .map(|s| ShapeErrors {
+            shape: s.describe(),
+            single: Errors::of(&s.data.y, &simulate_single(&refined_single, &s.data, y_offset)),
+            multiple: Errors::of(&s.data.y, &simulate_shipped(&s.data)),
+        })
+        .collect();
     let validity = Validity { centres: centres.clone(), sigma: [grid.best.0, grid.best.1] };
-    let mut all: Vec<&Experiment> = vec![&data.estimation];
-    all.extend(&data.regimes);
-    progress("global learning on a grid of sigma");
-    let (global, global_sigma, global_selection_nrmse) = global_sigma_search(&all, orders, &centres, &setting.global_sigmas, &data.selection, y_offset)?;
-    let global_simulation = simulate_multiple(&global, &Validity { centres: centres.clone(), sigma: global_sigma }, &data.validation, y_offset);
-    let single_simulation = simulate_single(&single.model, &data.validation, y_offset);
-    let multiple_simulation = simulate_multiple(&local_models, &validity, &data.validation, y_offset);
     let y = &data.validation.y;
+    let single_simulation = simulate_single(&refined_single, &data.validation, y_offset);
+    let local_simulation = simulate_multiple(&local_models, &validity, &data.validation, y_offset);
+    let multiple_simulation = simulate_shipped(&data.validation);
     Ok(Identification {
         orders,
         y_offset,
-        single_errors: Errors::of(y, &single_simulation),
-        local_learning_errors: Errors::of(y, &multiple_simulation),
-        global_learning_errors: Errors::of(y, &global_simulation),
+        single_errors: Errors::of(y, &simulate_single(&single.model, &data.validation, y_offset)),
+        refined_single_errors: Errors::of(y, &single_simulation),
+        local_learning_errors: Errors::of(y, &local_simulation),
+        multiple_errors: Errors::of(y, &multiple_simulation),
         single,
+        refined_single,
         local,
         local_errors,
         centres,
         grid,
-        global,
-        global_sigma,
-        global_selection_nrmse,
+        candidates,
+        chosen,
+        shape_errors,
         single_simulation,
+        local_simulation,
         multiple_simulation,
-        global_simulation,
     })
 }
 
-/// Global learning at every pair of a coarse grid of widths; the pair whose fit simulates
-/// the selection data best, its models, and that NRMSE.
-fn global_sigma_search(
-    experiments: &[&Experiment],
-    orders: Orders,
-    centres: &[[f64; 2]],
-    sigmas: &[f64],
-    selection: &Experiment,
-    y_offset: f64,
-) -> Result<(Vec<Armax>, [f64; 2], f64), IdentificationError> {
-    let mut best: Option<(f64, Vec<Armax>, [f64; 2])> = None;
-    for &sigma_u in sigmas {
-        for &sigma_v in sigmas {
-            let validity = Validity { centres: centres.to_vec(), sigma: [sigma_u, sigma_v] };
-            let models = global_learning(experiments, orders, &validity, y_offset)?;
-            let simulated = simulate_multiple(&models, &validity, selection, y_offset);
-            let nrmse = paper_nrmse(&selection.y, &simulated);
-            if nrmse.is_finite() && best.as_ref().is_none_or(|b| nrmse < b.0) {
-                best = Some((nrmse, models, [sigma_u, sigma_v]));
-            }
-        }
-    }
-    best.map(|(nrmse, models, sigma)| (models, sigma, nrmse)).ok_or(IdentificationError::NoStableMultipleModel)
+/// The widths global learning starts from, as fractions of the spacing of the centres
+/// along each axis: every pair is fitted by least squares, and the pair whose fit
+/// simulates the selection data best starts the refinement (the simulation error has
+/// local minima in the widths).
+const START_WIDTHS: [f64; 3] = [0.4, 0.7, 1.0];
+
+/// Global learning on a grid of local models (least squares under each pair of
+/// [`START_WIDTHS`]), the best start on `selection` refined on the simulation error of
+/// `estimation`, widths included; scored on `selection`.
+pub fn candidate(grid: [usize; 2], orders: Orders, estimation: &[&Experiment], selection: &[&Experiment], y_offset: f64) -> Result<Candidate, IdentificationError> {
+    let (centres, spacing) = grid_centres(grid, &FULL_RANGE);
+    let starts = START_WIDTHS.iter().flat_map(|&fu| START_WIDTHS.iter().map(move |&fv| [fu * spacing[0], fv * spacing[1]]));
+    let fits = starts
+        .map(|sigma| {
+            let validity = Validity { centres: centres.clone(), sigma };
+            let start = global_learning(estimation, orders, &validity, y_offset)?;
+            Ok((simulation_mse(&start, &validity, selection, y_offset), start, validity))
+        })
+        .collect::<Result<Vec<_>, IdentificationError>>()?;
+    let (_, start, validity) = fits.into_iter().min_by(|a, b| a.0.total_cmp(&b.0)).expect("START_WIDTHS is not empty");
+    let refined = refine(&start, &validity, orders, estimation, selection, y_offset);
+    let parameters = refined.locals.len() * (orders.na + orders.nb[0] + orders.nb[1] + 1) + 2;
+    let samples: usize = selection.iter().map(|s| s.len()).sum();
+    let score = samples as f64 * refined.selection_end.ln() + 2.0 * parameters as f64;
+    Ok(Candidate {
+        grid,
+        locals: refined.locals,
+        validity: refined.validity,
+        start_selection_mse: refined.selection_start,
+        selection_mse: refined.selection_end,
+        parameters,
+        score: if score.is_finite() { score } else { f64::INFINITY },
+    })
 }
 
 /// A single model identified on one log: estimated on its first half, validated on its

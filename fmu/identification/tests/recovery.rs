@@ -1,12 +1,10 @@
 //! Identification recovers what generated the data: a known ARX system exactly without
 //! noise; a known ARMAX system under coloured noise, where plain least squares is biased
-//! and extended least squares is not; and on the heating plant the multiple model beats
-//! the single one on validation data.
+//! and extended least squares is not (the heating plant: `tests/refinement.rs`).
 
-use identification::pipeline::{identify, Experiments, Setting};
 use identification::{fit_armax, fit_arx, Experiment, Orders};
 use multimodel::Armax;
-use thermal_physics::{GaussianNoise, PlantParameters};
+use thermal_physics::GaussianNoise;
 
 /// y(t) = 1.5 y(t-1) - 0.7 y(t-2) + 0.5 u(t-1) + 0.3 u(t-2) - 0.2 v(t-2) + 0.1 + e(t) + c1 e(t-1),
 /// with u, v white in [0, 2], [3, 5]; returns the data (y_offset 0).
@@ -71,18 +69,4 @@ fn too_few_samples_and_flat_data_get_clear_errors() {
     let flat = Experiment { time: (0..100).map(f64::from).collect(), u: vec![1.0; 100], v: vec![4.0; 100], y: vec![2.0; 100] };
     let error = fit_arx(&[&flat], ORDERS, 0.0, "flat").unwrap_err().to_string();
     assert!(error.contains("linearly dependent"), "{error}");
-}
-
-#[test]
-fn on_the_heating_plant_the_multiple_model_beats_the_single_one() {
-    // Orders fixed (the selection is tested by running it in the packager) to keep this quick.
-    let mut setting = Setting::paper(PlantParameters::default());
-    setting.orders = Some(Orders { na: 2, nb: [2, 2], nk: [4, 6], nc: 2 });
-    setting.sigma_u = vec![0.2, 0.4, 0.6];
-    setting.sigma_v = vec![0.2, 0.4, 0.6];
-    setting.global_sigmas = vec![0.4, 0.6];
-    let data = Experiments::generate(&setting).unwrap();
-    let found = identify(&setting, &data).unwrap();
-    let best_multiple = found.local_learning_errors.nrmse.min(found.global_learning_errors.nrmse);
-    assert!(best_multiple < 0.75 * found.single_errors.nrmse, "multiple {best_multiple}, single {}", found.single_errors.nrmse);
 }
