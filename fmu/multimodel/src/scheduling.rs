@@ -179,4 +179,50 @@ mod tests {
         assert_eq!(map.heater_voltage(3.0, 4.0, [0.0, 2.0]), 2.0);
         assert!(map.rises_at(3.0) && !SteadyStateMap { c: [0.0, 0.0, 0.0, 1.0, -0.5] }.rises_at(3.0));
     }
+
+    fn at_rest(blending: Blending, scheduling: Scheduling, feedforward: bool) -> ScheduledController {
+        // Two local PIs on the map u^2 = (y - 1)(2 + 0.5 v), centres at u = 0.5 and 1.5.
+        let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
+        let locals = vec![PidFilter::from_gains(1.0, 0.5, 0.0, 0.1), PidFilter::from_gains(3.0, 0.1, 0.0, 0.1)];
+        let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
+        ScheduledController::new(locals, [0.0, 2.0], blending, validity, Schedule { scheduling, map, feedforward }, [1.0, 4.0]).unwrap()
+    }
+
+    fn step(c: &mut ScheduledController, inputs: [f64; 3]) -> f64 {
+        let (_, out) = c.output(inputs);
+        c.advance(inputs);
+        out.u
+    }
+
+    #[test]
+    fn the_feedforward_moves_u_by_the_maps_change_when_v_moves() {
+        // At zero error (r = y = 1.5) the feedback rests at u_start = 1; the fan from 4 to
+        // 5 V adds u_ss(1.5, 5) - u_ss(1.5, 4) = sqrt(0.5 * 4.5) - sqrt(0.5 * 4) = 1.5 -
+        // sqrt 2, and back at 4 V it is gone again. Without feedforward nothing moves.
+        for blending in Blending::ALL {
+            let mut c = at_rest(blending, Scheduling::PreviousOutput, true);
+            assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12);
+            let up = step(&mut c, [1.5, 1.5, 5.0]);
+            assert!((up - (1.0 + 1.5 - 2f64.sqrt())).abs() < 1e-12, "{blending:?}: {up}");
+            assert!((step(&mut c, [1.5, 1.5, 5.0]) - up).abs() < 1e-12);
+            assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12, "{blending:?}");
+            let mut off = at_rest(blending, Scheduling::PreviousOutput, false);
+            assert!((step(&mut off, [1.5, 1.5, 5.0]) - 1.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn the_scheduling_point_follows_its_variable() {
+        // At y = 1.5, v = 4: u_ss = sqrt 2 = 1.414, near the second centre; at r = 1.1,
+        // u_ss = sqrt(0.4) = 0.632, near the first; u(k-1) = u_start = 1, halfway.
+        let inputs = [1.1, 1.5, 4.0];
+        let w = |scheduling| at_rest(Blending::Gains, scheduling, false).weights(inputs).to_vec();
+        let by_hand = |u: f64| {
+            let rho = [(-0.5 * ((u - 0.5) / 0.5f64).powi(2)).exp(), (-0.5 * ((u - 1.5) / 0.5f64).powi(2)).exp()];
+            rho[1] / (rho[0] + rho[1])
+        };
+        assert!((w(Scheduling::Measurement)[1] - by_hand(2f64.sqrt())).abs() < 1e-12);
+        assert!((w(Scheduling::Setpoint)[1] - by_hand(0.4f64.sqrt())).abs() < 1e-12);
+        assert!((w(Scheduling::PreviousOutput)[1] - 0.5).abs() < 1e-12);
+    }
 }
