@@ -16,6 +16,7 @@ import sys
 import time
 
 import numpy as np
+from fmpy.fmi1 import FMICallException
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import closed_loop  # noqa: E402
@@ -30,6 +31,9 @@ def run(dist, factor, steps, bridge_parameters=None, progress=None):
     scenario = SCENARIOS["fig10"]
     bridge = Slave(dist / "HwBridge.fmu", "bridge")
     bridge.set(u=U_START, fan_setting=FAN_NOMINAL, real_time_factor=factor, **(bridge_parameters or {}))
+    # Log the bridge's warnings and errors (a limit that ends the run says why), not every call.
+    bridge.fmu.setDebugLogging(False, [])
+    bridge.fmu.setDebugLogging(True, ["logStatusWarning", "logStatusError"])
     bridge.fmu.exitInitializationMode()
     controller = Slave(dist / "MultipleModelController.fmu", "controller")
     controller.set(r=setpoint(scenario, 0), y=bridge.get("y"), v=bridge.get("v"), u_start=U_START)
@@ -46,7 +50,11 @@ def run(dist, factor, steps, bridge_parameters=None, progress=None):
         w = controller.fmu.getReal(weights)
         controller.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
         bridge.set(u=u, fan_setting=fan_k)
-        bridge.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
+        try:
+            bridge.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
+        except FMICallException as refused:
+            print(f"\nHwBridge ended the run at t = {t:.1f} s ({refused}; its log above says why)")
+            break
         overruns = bridge.fmu.getInteger([bridge.vr["overruns"]])[0]
         rows.append((t, r, fan_k, v, y, u, *w, bridge.get("lateness"), overruns))
         if progress:

@@ -46,20 +46,18 @@ fn bare_loop(period: f64, samples: usize) -> Lateness {
 }
 
 /// The FMU in real time, T = 0.1 s at `0.1 / period` times the wall clock; each step sets u,
-/// steps, and reads the lateness of its sample.
-fn fmu_loop(lib: &Library, period: f64, samples: usize, limit: f64) -> Lateness {
-    let start = [("real_time_factor", Start::Real(0.1 / period)), ("max_lateness", Start::Real(limit)), ("u", Start::Real(1.0))];
+/// steps, and reads the lateness of its sample. Its own overrun limit is kept out of the way
+/// (`max_lateness` 10 s: the master crate sets no Integers, so `overrun_limit` stays 10);
+/// overruns are counted here from the lateness, with the same limit as the bare loop's.
+fn fmu_loop(lib: &Library, period: f64, samples: usize) -> Lateness {
+    let start = [("real_time_factor", Start::Real(0.1 / period)), ("max_lateness", Start::Real(10.0)), ("u", Start::Real(1.0))];
     let mut bridge = Instance::with_parameters(lib, "bench", 0.0, &start).unwrap_or_else(|e| panic!("{e}"));
     let (u, lateness) = (lib.value_reference("Real", "u").unwrap(), lib.value_reference("Real", "lateness").unwrap());
     let mut late = [0.0];
     let mut all = Vec::with_capacity(samples);
     for k in 0..samples {
         bridge.set(&[u], &[1.0]).unwrap();
-        // Past the overrun limit the FMU ends the run: count what was measured until then.
-        if bridge.do_step(k as f64 * 0.1, 0.1) != master::OK {
-            println!("(the FMU stopped the run at sample {k}: {})", bridge.messages().join(" | "));
-            break;
-        }
+        assert_eq!(bridge.do_step(k as f64 * 0.1, 0.1), master::OK, "sample {k}");
         bridge.get(&[lateness], &mut late).unwrap();
         all.push(late[0]);
     }
@@ -133,7 +131,7 @@ fn main() {
         for (rate, period, seconds, limit) in RATES {
             let samples = (seconds / period) as usize;
             bare_loop(period, samples).row(policy, rate, "bare clock_nanosleep", limit);
-            fmu_loop(&lib, period, samples, limit).row(policy, rate, "HwBridge.fmu", limit);
+            fmu_loop(&lib, period, samples).row(policy, rate, "HwBridge.fmu", limit);
         }
     }
 }

@@ -351,8 +351,6 @@ def test_the_real_time_loop_tracks_like_the_heating_plant_loop_and_keeps_time():
     reference = closed_loop.run_signals(DIST, "MultipleModelController", r, v, closed_loop.U_START, closed_loop.FAN_NOMINAL)
     y, y_reference = columns[:, real_time_loop.COLUMNS.index("y")], reference[:, 3]
     # The bridge quantises y and u (12 bits) and measures v one sample late at the pulse edge.
-    print("max |y - y_reference|", np.max(np.abs(y - y_reference)))
     assert np.max(np.abs(y - y_reference)) < 4 * LSB, np.max(np.abs(y - y_reference))
     iae, iae_reference = np.sum(np.abs(r - y)) * T, np.sum(np.abs(r - y_reference)) * T
-    print("IAE", iae, iae_reference, "wall", wall, stats)
     assert abs(iae - iae_reference) < 0.02 * iae_reference, (iae, iae_reference)
