@@ -4,7 +4,7 @@
 //! current code identifies; `cargo xtask identify` writes the same files with a report.
 
 use identification::pipeline::{identify, Experiments, Identification, Setting};
-use design::{tune_blend, tune_pid, tune_single, LoopSpec, PlantModel, Scenario, StepSpec, SETPOINT_RANGE, TUNING_SEEDS};
+use design::{controller_validity, tune_blend, tune_pid, tune_single, LoopSpec, PlantModel, Scenario, StepSpec, SETPOINT_RANGE, TUNING_SEEDS};
 use multimodel::{Armax, Blending, PidFilter, Schedule, Scheduling, SteadyStateMap};
 use thermo_models::armax_plant::ArmaxConfig;
 use thermo_models::controller::{ControllerConfig, LocalControllerConfig};
@@ -131,7 +131,7 @@ fn describe_gains(gains: &[f64; 3]) -> String {
 
 fn describe_tuning(spec: &LoopSpec, cost: f64) -> String {
     format!(
-        "tuned together in closed loop with the identified multiple model (the NARMAX FMU's set) on {} scenarios of generated setpoint steps in {:?} V with fan pulses (seeds {:?}), \
+        "tuned in closed loop with the identified multiple model (the NARMAX FMU's set) on {} scenarios of generated setpoint steps in {:?} V with fan pulses (seeds {:?}), \
          worst of the model, {} more samples of delay and {} times the heater gain; cost per step: IAE / step + {} s x total variation of u / step + 2 per % overshoot beyond {} %; nominal cost {:.2}",
         TUNING_SEEDS.len(), SETPOINT_RANGE, TUNING_SEEDS, spec.robustness[0].0, spec.robustness[1].1, spec.effort_weight, spec.max_overshoot_percent, cost
     )
@@ -169,27 +169,27 @@ pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, S
     })
 }
 
-/// The multiple-model controller: every local PID starts from the single PID's gains
-/// (so the search starts where the single PID ends), then all four are tuned together in
-/// closed loop with the multiple model, in the shipped blending, scheduling and
-/// feedforward, with the NARMAX set's widths and the steady-state map fitted to the same
-/// model. (A start from a design of each local PID on its local model of local learning
+/// The multiple-model controller: four local PIDs on the paper's regimes
+/// ([`controller_validity`]); every one starts from the single PID's gains (so the search
+/// starts where the single PID ends), then all four are tuned together in closed loop with
+/// the multiple model, in the shipped blending, scheduling and feedforward, with the
+/// steady-state map fitted to the same model. (A start from a design of each local PID on its local model of local learning
 /// ended at a higher cost than the single PID's.)
 pub fn multiple_controller_config(identification: &Identification) -> Result<ControllerConfig, String> {
     let step = StepSpec::HEATER;
     let model = plant_model(identification)?;
     let (map, map_error) = model.fit_steady_state_map(step.limits)?;
-    let validity = model.validity.clone();
+    let validity = controller_validity();
     let (single, _) = pid_in_loop(identification, &model);
     let spec = LoopSpec::HEATER;
     let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD };
-    let (gains, cost) = tune_blend(&model, &tuning_scenarios(), &spec, single, step.limits, BLENDING, schedule);
+    let (gains, cost) = tune_blend(&model, &tuning_scenarios(), &spec, single, step.limits, &validity, BLENDING, schedule);
     let details: Vec<String> = gains.iter().enumerate().map(|(i, g)| format!("D{}: {}", i + 1, describe_gains(g))).collect();
     Ok(ControllerConfig {
         source: format!(
             "Tuned by `cargo xtask package`: every local PID from the single PID's gains, then {}. \
-             Blending {}, scheduling {}, feedforward {}; widths of the NARMAX set; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
-            describe_tuning(&spec, cost), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, map_error, details.join("; ")
+             Blending {}, scheduling {}, feedforward {}; the paper's four regimes, sigma_u = {}, sigma_v = {}; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
+            describe_tuning(&spec, cost), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, validity.sigma[0], validity.sigma[1], map_error, details.join("; ")
         ),
         u_min: step.limits[0],
         u_max: step.limits[1],

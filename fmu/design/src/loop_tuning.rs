@@ -221,11 +221,28 @@ pub fn tune_single(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec, 
     (gains[0], cost)
 }
 
-/// The local controllers of a multiple-model controller with the model's validity
-/// functions, tuned together in the loop in `blending` and `schedule`, every one from the
-/// gains `start`. Returns their gains and the nominal cost.
-pub fn tune_blend(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec, start: [f64; 3], limits: [f64; 2], blending: Blending, schedule: Schedule) -> (Vec<[f64; 3]>, f64) {
-    let validity = &model.validity;
+/// The validity functions of the multiple-model controller: the paper's four regimes
+/// (Fig. 9), centred in the boxes u in [0, 1] or [1, 2] V by v in [3, 4] or [4, 5] V, whatever
+/// grid the identified plant model has, so that the paper's D11..D22 fit the same interface;
+/// widths 1.0 V along u and 0.2 V along v (the widths with which the first pass blended them).
+pub fn controller_validity() -> Validity {
+    Validity { centres: vec![[0.5, 3.5], [0.5, 4.5], [1.5, 3.5], [1.5, 4.5]], sigma: [1.0, 0.2] }
+}
+
+/// The local controllers of a multiple-model controller blended by `validity`, tuned
+/// together in the loop in `blending` and `schedule`, every one from the gains `start`.
+/// Returns their gains and the nominal cost.
+#[allow(clippy::too_many_arguments)]
+pub fn tune_blend(
+    model: &PlantModel,
+    scenarios: &[Scenario],
+    spec: &LoopSpec,
+    start: [f64; 3],
+    limits: [f64; 2],
+    validity: &Validity,
+    blending: Blending,
+    schedule: Schedule,
+) -> (Vec<[f64; 3]>, f64) {
     let build = |filters: Vec<PidFilter>, at_rest: [f64; 2]| ScheduledController::new(filters, limits, blending, validity.clone(), schedule, at_rest).ok();
     tune_in_loop(model, scenarios, spec, &vec![start; validity.len()], &build)
 }

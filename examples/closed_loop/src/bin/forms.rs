@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use design::{tune_blend, tune_pid, tune_single, tuning_scenarios, LoopSpec, PlantModel, StepSpec};
+use design::{controller_validity, tune_blend, tune_pid, tune_single, tuning_scenarios, LoopSpec, PlantModel, StepSpec};
 use identification::pipeline::{identify, Experiments, Setting};
 use multimodel::{Blending, PidFilter, Schedule, Scheduling};
 use thermo_models::controller::{ControllerConfig, LocalControllerConfig};
@@ -42,8 +42,9 @@ fn run(cli: &Cli) -> Result<(), String> {
     let setting = Setting::paper(plant);
     let experiments = Experiments::generate(&setting).map_err(|e| e.to_string())?;
     let identification = identify(&setting, &experiments).map_err(|e| e.to_string())?;
-    let (_, locals, validity) = identification.best_local_models().map_err(|e| e.to_string())?;
-    let model = PlantModel { locals, validity: validity.clone(), y_offset: identification.y_offset };
+    let (_, locals, plant_validity) = identification.best_local_models().map_err(|e| e.to_string())?;
+    let model = PlantModel { locals, validity: plant_validity, y_offset: identification.y_offset };
+    let validity = controller_validity();
     let (step, spec, scenarios) = (StepSpec::HEATER, LoopSpec::HEATER, tuning_scenarios(StepSpec::HEATER.sample_time));
     let (map, _) = model.fit_steady_state_map(step.limits)?;
     let first = tune_pid(&identification.single.model, [1.0, 4.0], &step);
@@ -80,7 +81,7 @@ fn run(cli: &Cli) -> Result<(), String> {
     println!("single PID: nominal cost {single_cost:.2}");
     for (blending, scheduling, feedforward) in VARIANTS {
         let schedule = Schedule { scheduling, map, feedforward };
-        let (gains, cost) = tune_blend(&model, &scenarios, &spec, single, step.limits, blending, schedule);
+        let (gains, cost) = tune_blend(&model, &scenarios, &spec, single, step.limits, &validity, blending, schedule);
         let name = format!("{}_{}_{}", blending.name(), scheduling.name(), if feedforward { "feedforward" } else { "feedback" });
         write(&name, &gains, blending, schedule, cost)?;
     }
