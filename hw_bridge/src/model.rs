@@ -8,7 +8,7 @@
 //! limit, over-temperature, an implausible sensor reading, and when the watchdog sees
 //! no step within its timeout.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -190,7 +190,6 @@ pub struct HwBridge {
     measured: (f64, f64),
     /// The inputs sampled at the instants of the current step.
     instants: Vec<[f64; 2]>,
-    warnings: Vec<String>,
 }
 
 impl HwBridge {
@@ -199,15 +198,10 @@ impl HwBridge {
         self.rig.as_ref().and_then(|rig| rig::lock(rig).backend().emulator().map(|e| e.trace()))
     }
 
-    /// The warnings given so far (SCHED_FIFO or mlockall refused, fan_setting ignored).
-    pub fn warnings(&self) -> &[String] {
-        &self.warnings
-    }
-
-    /// Until the runtime lets a model log warnings, they go to standard error as well.
-    fn warn(&mut self, message: String) {
+    /// SCHED_FIFO or mlockall refused, fan_setting ignored, a failed heater-off write: the
+    /// runtime gives a model no logger yet, so these go to standard error.
+    fn warn(&self, message: String) {
         eprintln!("HwBridge warning: {message}");
-        self.warnings.push(message);
     }
 
     /// Heater off for `reason`, watchdog stopped, normal scheduling again. The rig stays
@@ -262,12 +256,10 @@ impl HwBridge {
     fn open(&self, values: &Values, settings: &Settings) -> ModelResult<Rig> {
         let choice = self.choice(values, settings)?;
         let lock = match choice.lock_name() {
-            Some(name) => {
-                let backend = values.string(vr::BACKEND).to_owned();
-                let device = device(values, if backend == "port" { "/dev/port" } else { "/dev/comedi0" });
-                let dir = PathBuf::from(values.string(vr::LOCK_DIR));
-                Some(DeviceLock::acquire(&dir, &name).map_err(|reason| format!("backend {backend}: cannot open {device}: {reason}"))?)
-            }
+            Some(name) => Some(
+                DeviceLock::acquire(Path::new(values.string(vr::LOCK_DIR)), &name)
+                    .map_err(|reason| format!("backend {}: cannot open {}: {reason}", choice.name(), choice.device()))?,
+            ),
             None => None,
         };
         let timeout = Duration::from_secs_f64(values.real(vr::CONVERSION_TIMEOUT));
@@ -351,7 +343,7 @@ impl HwBridge {
                 self.warn(message);
             }
         }
-        let backend = rig::lock(&rig).backend().name();
+        let backend = values.string(vr::BACKEND);
         if backend != "emulated" {
             self.warn(format!("the input fan_setting is ignored by the {backend} backend: the rig's fan is set by hand and read on A/D channel {}", settings.fan.0));
         }
@@ -439,7 +431,6 @@ impl Model for HwBridge {
             lateness: Lateness::default(),
             measured: (0.0, 0.0),
             instants: Vec::new(),
-            warnings: Vec::new(),
         })
     }
 

@@ -175,6 +175,25 @@ def test_heater_on_reads_false_once_the_heater_is_off(fmu, ending):
         fmu.lib.fmi2FreeInstance(c)
 
 
+def test_an_fmu_state_returns_the_emulated_rig_to_where_it_was(fmu):
+    lib = fmu.lib
+    c, status = start(fmu, reals={"u": 0.5})
+    assert status == OK
+    assert fmu.set_real(c, "u", 1.8) == OK
+    assert run_steps(fmu, c, 20) == (OK, 20)
+    state = C.c_void_p()
+    assert lib.fmi2GetFMUstate(c, C.byref(state)) == OK
+    ys = []
+    for attempt in range(2):
+        assert run_steps(fmu, c, 30, first=20) == (OK, 50)
+        ys.append(fmu.get_real(c, "y")[1])
+        assert lib.fmi2SetFMUstate(c, state) == OK, fmu.log_text()
+    # The tube warmed in between (u = 1.8 V from rest at 0.5 V), and the second run repeats the first.
+    assert ys[0] == ys[1] and ys[0] > fmu.get_real(c, "y")[1]
+    assert lib.fmi2FreeFMUstate(c, C.byref(state)) == OK
+    lib.fmi2FreeInstance(c)
+
+
 def test_only_one_instance_per_process(fmu):
     first = fmu.instantiate()
     assert first

@@ -38,6 +38,24 @@ pub enum BackendChoice {
 }
 
 impl BackendChoice {
+    /// The backend's name, as the `backend` parameter gives it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            BackendChoice::Emulated(_) => "emulated",
+            BackendChoice::Port { .. } => "port",
+            BackendChoice::Comedi(_) => "comedi",
+        }
+    }
+
+    /// The device it opens.
+    pub fn device(&self) -> &str {
+        match self {
+            BackendChoice::Emulated(_) => "the emulated card",
+            BackendChoice::Port { device, .. } => device,
+            BackendChoice::Comedi(settings) => &settings.device,
+        }
+    }
+
     /// The name of the lock file for the device, or `None` for the emulator (its card is
     /// private to the process).
     pub fn lock_name(&self) -> Option<String> {
@@ -66,14 +84,6 @@ impl Backend {
             BackendChoice::Port { device, base_address } => Backend::Port(Card::new(DevicePort::open(&device, base_address)?, conversion_timeout)),
             BackendChoice::Comedi(settings) => Backend::Comedi(Comedi::open(settings, output_range)?),
         })
-    }
-
-    pub fn name(&self) -> &'static str {
-        match self {
-            Backend::Emulated(_) => "emulated",
-            Backend::Port(_) => "port",
-            Backend::Comedi(_) => "comedi",
-        }
     }
 
     /// One A/D conversion of `channel` in `range` (V).
