@@ -4,7 +4,7 @@ on the paper's Fig. 10 scenario, the fan pulses played through the bridge's `fan
 HwBridge keeps the time: each fmi2DoStep sleeps to its sample's absolute deadline.
 
     .venv/bin/python examples/real_time_loop.py [--dist dist] [--out dist/real_time_loop_fmpy]
-        [--real-time-factor 1] [--stop-time 300]
+        [--real-time-factor 1] [--max-lateness 0.01] [--stop-time 300]
 
 Writes loop.csv, loop.png (setpoint, temperature, heater and fan voltage, weights) and
 pacing.md (p50, p99, max lateness, overruns, wall time against simulated time / factor).
@@ -85,12 +85,14 @@ def main():
     parser.add_argument("--dist", default="dist")
     parser.add_argument("--out", default="dist/real_time_loop_fmpy")
     parser.add_argument("--real-time-factor", type=float, default=1.0, help="simulated seconds per wall-clock second")
+    parser.add_argument("--max-lateness", type=float, default=0.01,
+                        help="the bridge's max_lateness (wall-clock s): more than overrun_limit (10) later samples end the run")
     parser.add_argument("--stop-time", type=float, default=SCENARIOS["fig10"]["steps"] * T)
     args = parser.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     steps = int(round(args.stop_time / T))
-    columns, wall = run(args.dist, args.real_time_factor, steps, progress=bar)
+    columns, wall = run(args.dist, args.real_time_factor, steps, bridge_parameters={"max_lateness": args.max_lateness}, progress=bar)
     np.savetxt(out / "loop.csv", columns, delimiter=",", header=",".join(COLUMNS), comments="")
     stats = pacing(columns, wall, args.real_time_factor)
     (out / "pacing.md").write_text(

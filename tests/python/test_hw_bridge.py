@@ -361,7 +361,8 @@ def test_the_emulated_card_gives_the_heating_plants_numbers_within_the_quantisat
 
 def test_the_real_time_loop_tracks_like_the_heating_plant_loop_and_keeps_time():
     factor, steps = 10.0, 600  # 60 s of Fig. 10 (the first step and the first fan pulse) in 6 s
-    columns, wall = real_time_loop.run(DIST, factor, steps)
+    # Overruns are not what this test is about: a loaded machine must not end the run.
+    columns, wall = real_time_loop.run(DIST, factor, steps, bridge_parameters={"max_lateness": 1.0})
     stats = real_time_loop.pacing(columns, wall, factor)
     assert abs(wall - steps * T / factor) / (steps * T / factor) < 0.03, stats
     scenario = closed_loop.SCENARIOS["fig10"]

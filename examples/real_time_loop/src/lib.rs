@@ -15,9 +15,6 @@ use closed_loop::{Scenario, FAN_NOMINAL, SAMPLE_TIME, U_START};
 use hw_bridge::pacing::quantile;
 use master::{Instance, Library, MasterError, Start};
 
-/// The bridge's default `max_lateness` (s): a later sample is an overrun.
-pub const MAX_LATENESS: f64 = 0.01;
-
 /// What one run recorded at every sample.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Record {
@@ -41,8 +38,8 @@ pub struct Pacing {
     pub p50: f64,
     pub p99: f64,
     pub max: f64,
-    /// Samples later than [`MAX_LATENESS`] (counted from the lateness output: the master
-    /// crate reads Reals only).
+    /// Samples later than the `max_lateness` of the run (counted from the lateness
+    /// output: the master crate reads Reals only).
     pub overruns: usize,
     pub wall: f64,
     /// Simulated time divided by the real-time factor.
@@ -62,12 +59,12 @@ impl Record {
         text
     }
 
-    pub fn pacing(&self, factor: f64) -> Pacing {
+    pub fn pacing(&self, factor: f64, max_lateness: f64) -> Pacing {
         Pacing {
             p50: quantile(&self.lateness, 0.5),
             p99: quantile(&self.lateness, 0.99),
             max: self.lateness.iter().copied().fold(0.0, f64::max),
-            overruns: self.lateness.iter().filter(|&&l| l > MAX_LATENESS).count(),
+            overruns: self.lateness.iter().filter(|&&l| l > max_lateness).count(),
             wall: self.wall,
             expected_wall: self.t.len() as f64 * SAMPLE_TIME / factor,
         }
@@ -93,11 +90,16 @@ impl RealTimeLoop {
         })
     }
 
-    /// Runs the scenario's first `scenario.steps` samples at `factor` times the wall clock;
-    /// `progress` hears of each sample done.
-    pub fn run(&self, scenario: &Scenario, factor: f64, mut progress: impl FnMut(usize)) -> Result<Record, MasterError> {
+    /// Runs the scenario's first `scenario.steps` samples at `factor` times the wall clock,
+    /// with the bridge's `max_lateness` (s); `progress` hears of each sample done.
+    pub fn run(&self, scenario: &Scenario, factor: f64, max_lateness: f64, mut progress: impl FnMut(usize)) -> Result<Record, MasterError> {
         let (b, c) = (&self.bridge, &self.controller);
-        let start = [("u", Start::Real(U_START)), ("fan_setting", Start::Real(FAN_NOMINAL)), ("real_time_factor", Start::Real(factor))];
+        let start = [
+            ("u", Start::Real(U_START)),
+            ("fan_setting", Start::Real(FAN_NOMINAL)),
+            ("real_time_factor", Start::Real(factor)),
+            ("max_lateness", Start::Real(max_lateness)),
+        ];
         let mut bridge = Instance::with_parameters(b, "bridge", 0.0, &start)?;
         let measured = [b.value_reference("Real", "y")?, b.value_reference("Real", "v")?];
         let lateness_vr = [b.value_reference("Real", "lateness")?];

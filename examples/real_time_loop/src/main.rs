@@ -23,6 +23,10 @@ struct Cli {
     /// Simulated seconds per wall-clock second (1: wall clock)
     #[arg(long, default_value_t = 1.0)]
     real_time_factor: f64,
+    /// The bridge's max_lateness (wall-clock s): a later sample is an overrun, and more
+    /// than its overrun_limit (10) end the run with the heater off
+    #[arg(long, default_value_t = 0.01)]
+    max_lateness: f64,
     /// How much of the 300 s scenario to run (s)
     #[arg(long, default_value_t = 300.0)]
     stop_time: f64,
@@ -56,11 +60,11 @@ fn run(cli: &Cli) -> Result<(), String> {
     let bar = ProgressBar::new(scenario.steps as u64);
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {elapsed} of ~{duration}").map_err(|e| e.to_string())?);
     let record = RealTimeLoop::load(&cli.dist)
-        .and_then(|l| l.run(&scenario, cli.real_time_factor, |k| bar.set_position(k as u64)))
+        .and_then(|l| l.run(&scenario, cli.real_time_factor, cli.max_lateness, |k| bar.set_position(k as u64)))
         .map_err(|e| e.to_string())?;
     bar.finish();
     std::fs::write(cli.out.join("loop.csv"), record.to_csv()).map_err(|e| e.to_string())?;
-    let table = pacing_table(&record.pacing(cli.real_time_factor));
+    let table = pacing_table(&record.pacing(cli.real_time_factor, cli.max_lateness));
     std::fs::write(cli.out.join("pacing.md"), &table).map_err(|e| e.to_string())?;
     plot(cli, &record)?;
     print!("{table}");

@@ -14,8 +14,10 @@ fn the_real_time_loop_tracks_like_the_heating_plant_loop_and_keeps_time() {
     // 60 s of Fig. 10: the first setpoint step and the first fan pulse, in 6 s.
     let scenario = Scenario { steps: 600, ..PAPER };
     let factor = 10.0;
-    let record = RealTimeLoop::load(&dist).unwrap().run(&scenario, factor, |_| {}).unwrap();
-    let pacing = record.pacing(factor);
+    // Overruns are not what this test is about: a loaded machine must not end the run.
+    let max_lateness = 1.0;
+    let record = RealTimeLoop::load(&dist).unwrap().run(&scenario, factor, max_lateness, |_| {}).unwrap();
+    let pacing = record.pacing(factor, max_lateness);
     assert!((pacing.wall - pacing.expected_wall).abs() < 0.03 * pacing.expected_wall, "{pacing:?}");
     let multiple_model = CASES.iter().find(|c| c.name == "multiple_model_tuned").unwrap();
     let reference = Loop::load(&dist, multiple_model).unwrap().run(&scenario).unwrap();
