@@ -148,6 +148,14 @@ mod tests {
     }
 
     #[test]
+    fn a_refused_scheduler_says_why() {
+        // Priority 0 is outside SCHED_FIFO's 1..99 for everyone, root included: EINVAL.
+        let refusal = raise_to_fifo(0).unwrap_err();
+        assert!(refusal.starts_with("SCHED_FIFO at priority 0 refused (Invalid argument"), "{refusal}");
+        assert!(refusal.ends_with("running under the normal scheduler"));
+    }
+
+    #[test]
     fn nearest_rank_quantiles() {
         // Nearest rank of 1..=100: p50 is the 50th value, p99 the 99th.
         let samples: Vec<f64> = (1..=100).rev().map(f64::from).collect();
