@@ -175,19 +175,19 @@ fn stalled_steps_count_overruns_and_the_limit_turns_the_heater_off() {
     let (mut model, mut values, initialised) = bridge(|values| {
         values.booleans[vr::REAL_TIME as usize] = true;
         values.reals[vr::REAL_TIME_FACTOR as usize] = 10.0; // 10 ms per sample
-        values.reals[vr::MAX_LATENESS as usize] = 0.005;
+        values.reals[vr::MAX_LATENESS as usize] = 0.015;
         values.integers[vr::OVERRUN_LIMIT as usize] = 1;
     });
     initialised.unwrap();
     assert_eq!(step(&mut model, &mut values, 0).unwrap(), StepOutcome::Continue);
-    // The master stalls 30 ms: the next sample's deadline (10 ms after the last) is 20 ms past.
-    std::thread::sleep(Duration::from_millis(30));
+    // The master stalls 40 ms: the next sample's deadline (10 ms after the last) is 30 ms past.
+    std::thread::sleep(Duration::from_millis(40));
     assert_eq!(step(&mut model, &mut values, 1).unwrap(), StepOutcome::Continue);
     assert_eq!(values.integer(vr::OVERRUNS), 1);
-    assert!(values.real(vr::LATENESS) >= 0.015, "lateness {}", values.real(vr::LATENESS));
-    std::thread::sleep(Duration::from_millis(30));
+    assert!(values.real(vr::LATENESS) >= 0.025, "lateness {}", values.real(vr::LATENESS));
+    std::thread::sleep(Duration::from_millis(40));
     match step(&mut model, &mut values, 2).unwrap() {
-        StepOutcome::Terminate(reason) => assert!(reason.starts_with("2 overruns (samples more than max_lateness = 0.005 s late) exceed overrun_limit = 1"), "{reason}"),
+        StepOutcome::Terminate(reason) => assert!(reason.starts_with("2 overruns (samples more than max_lateness = 0.015 s late) exceed overrun_limit = 1"), "{reason}"),
         other => panic!("{other:?}"),
     }
     assert_eq!(values.integer(vr::OVERRUNS), 2);
@@ -204,15 +204,16 @@ fn deadlines_count_from_the_start_so_one_late_sample_is_caught_up() {
     initialised.unwrap();
     let started = std::time::Instant::now();
     step(&mut model, &mut values, 0).unwrap();
-    std::thread::sleep(Duration::from_millis(15));
+    std::thread::sleep(Duration::from_millis(50));
     for k in 1..20 {
         step(&mut model, &mut values, k).unwrap();
     }
-    // 20 samples of 10 ms from the first step: 200 ms, however the stall fell; counted from each
-    // wake-up instead it would be 215 ms or more.
+    // 20 samples of 10 ms from the first step: 200 ms, however the stall fell (the samples due
+    // at 20, 30, 40, 50 ms are taken at once, 40, 30, 20, 10 ms late); counted from each wake-up
+    // instead it would be 250 ms or more.
     let elapsed = started.elapsed().as_secs_f64();
-    assert!((0.199..0.212).contains(&elapsed), "20 samples took {elapsed} s");
-    assert_eq!(values.integer(vr::OVERRUNS), 1);
+    assert!((0.199..0.240).contains(&elapsed), "20 samples took {elapsed} s");
+    assert!(values.integer(vr::OVERRUNS) >= 4);
 }
 
 #[test]

@@ -230,15 +230,15 @@ def test_terminate_free_and_reset_leave_the_heater_off(fmu, tmp_path, ending):
 
 def test_the_overrun_limit_turns_the_heater_off_with_the_reason(fmu, tmp_path):
     trace = tmp_path / "trace.csv"
-    c, status = start(fmu, reals={"u": 1.5, "real_time_factor": 10.0, "max_lateness": 0.005},
+    c, status = start(fmu, reals={"u": 1.5, "real_time_factor": 10.0, "max_lateness": 0.015},
                       integers={"overrun_limit": 1}, booleans={"real_time": True}, strings={"trace_file": trace})
     assert status == OK
     statuses = []
     for k in range(3):
         statuses.append(fmu.lib.fmi2DoStep(c, k * T, T, 1))
-        time.sleep(0.03)  # a master that stalls 30 ms per 10 ms sample
+        time.sleep(0.04)  # a master that stalls 40 ms per 10 ms sample
     assert statuses == [OK, OK, DISCARD], fmu.log_text()
-    assert "2 overruns (samples more than max_lateness = 0.005 s late) exceed overrun_limit = 1" in fmu.log_text()
+    assert "2 overruns (samples more than max_lateness = 0.015 s late) exceed overrun_limit = 1" in fmu.log_text()
     assert get_integer(fmu, c, "overruns") == 2
     terminated = C.c_int()
     assert fmu.lib.fmi2GetBooleanStatus(c, 3, C.byref(terminated)) == OK and terminated.value
