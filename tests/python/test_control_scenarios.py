@@ -44,7 +44,7 @@ def test_the_default_preset_beats_the_single_pid_on_unseen_scenarios(judged, ord
     assert sum(w["variation"] for w in mm) <= 1.2 * sum(w["variation"] for w in pid)
 
 
-@pytest.mark.xfail(strict=True, reason="not met on every window (the peak on about a quarter of them, the IAE on a few): docs/control.md says where and by how much")
+@pytest.mark.xfail(strict=True, reason="not met on every window (the peak on many, the IAE on a few): docs/control.md says where and by how much")
 def test_the_issues_target_on_every_window(judged):
     for pid, mm in judged.values():
         for p, m in zip(pid, mm):
