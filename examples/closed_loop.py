@@ -136,8 +136,9 @@ def random_scenario(seed, steps=4):
     levels = [rng.uniform(*SETPOINT_RANGE)]
     starts, pulses, start = [0], [], at(LEAD_IN)
     for _ in range(steps):
-        while abs(candidate := rng.uniform(*SETPOINT_RANGE)) and abs(candidate - levels[-1]) < MIN_STEP:
-            pass
+        candidate = rng.uniform(*SETPOINT_RANGE)
+        while abs(candidate - levels[-1]) < MIN_STEP:
+            candidate = rng.uniform(*SETPOINT_RANGE)
         levels.append(candidate)
         starts.append(start)
         hold = at(rng.uniform(60.0, 90.0))
