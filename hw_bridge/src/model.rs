@@ -8,7 +8,7 @@
 //! limit, over-temperature, an implausible sensor reading, and when the watchdog sees
 //! no step within its timeout.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -64,6 +64,8 @@ pub mod vr {
     pub const WATCHDOG_TIMEOUT: u32 = 13;
     pub const CONVERSION_TIMEOUT: u32 = 14;
     pub const EMULATOR_CONVERSION_DELAY: u32 = 15;
+    pub const EMULATOR_U_START: u32 = 16;
+    pub const EMULATOR_V_START: u32 = 17;
     // Integers
     pub const OVERRUNS: u32 = 0;
     pub const BASE_ADDRESS: u32 = 1;
@@ -190,7 +192,6 @@ pub struct HwBridge {
     measured: (f64, f64),
     /// The inputs sampled at the instants of the current step.
     instants: Vec<[f64; 2]>,
-    warnings: Vec<String>,
 }
 
 impl HwBridge {
@@ -199,15 +200,10 @@ impl HwBridge {
         self.rig.as_ref().and_then(|rig| rig::lock(rig).backend().emulator().map(|e| e.trace()))
     }
 
-    /// The warnings given so far (SCHED_FIFO or mlockall refused, fan_setting ignored).
-    pub fn warnings(&self) -> &[String] {
-        &self.warnings
-    }
-
-    /// Until the runtime lets a model log warnings, they go to standard error as well.
-    fn warn(&mut self, message: String) {
+    /// SCHED_FIFO or mlockall refused, fan_setting ignored, a failed heater-off write: the
+    /// runtime gives a model no logger yet, so these go to standard error.
+    fn warn(&self, message: String) {
         eprintln!("HwBridge warning: {message}");
-        self.warnings.push(message);
     }
 
     /// Heater off for `reason`, watchdog stopped, normal scheduling again. The rig stays
@@ -228,10 +224,11 @@ impl HwBridge {
                     "" => None,
                     path => Some(std::fs::File::create(path).map_err(|e| format!("cannot create trace_file {path}: {e}"))?),
                 };
-                // The plant starts at rest with the heater at u and the fan at its setting, as HeatingPlant does.
+                // The emulated rig starts at rest under parameters, as HeatingPlant does under
+                // u_start and v_start, so that the first readings depend on no input.
                 let u = settings.output_range.span();
-                let u = u.to_volts(u.to_code(values.real(vr::U), "u")?);
-                let fan = values.real(vr::FAN_SETTING);
+                let u = u.to_volts(u.to_code(values.real(vr::EMULATOR_U_START), "emulator_u_start")?);
+                let fan = values.real(vr::EMULATOR_V_START);
                 BackendChoice::Emulated(Box::new(EmulatorSettings {
                     plant: HeatingPlant::at_rest(self.plant.clone(), settings.sample_time, u, fan)?,
                     wiring: Wiring { sensor_channel: settings.sensor.0, fan_channel: settings.fan.0 },
@@ -262,12 +259,10 @@ impl HwBridge {
     fn open(&self, values: &Values, settings: &Settings) -> ModelResult<Rig> {
         let choice = self.choice(values, settings)?;
         let lock = match choice.lock_name() {
-            Some(name) => {
-                let backend = values.string(vr::BACKEND).to_owned();
-                let device = device(values, if backend == "port" { "/dev/port" } else { "/dev/comedi0" });
-                let dir = PathBuf::from(values.string(vr::LOCK_DIR));
-                Some(DeviceLock::acquire(&dir, &name).map_err(|reason| format!("backend {backend}: cannot open {device}: {reason}"))?)
-            }
+            Some(name) => Some(
+                DeviceLock::acquire(Path::new(values.string(vr::LOCK_DIR)), &name)
+                    .map_err(|reason| format!("backend {}: cannot open {}: {reason}", choice.name(), choice.device()))?,
+            ),
             None => None,
         };
         let timeout = Duration::from_secs_f64(values.real(vr::CONVERSION_TIMEOUT));
@@ -351,7 +346,7 @@ impl HwBridge {
                 self.warn(message);
             }
         }
-        let backend = rig::lock(&rig).backend().name();
+        let backend = values.string(vr::BACKEND);
         if backend != "emulated" {
             self.warn(format!("the input fan_setting is ignored by the {backend} backend: the rig's fan is set by hand and read on A/D channel {}", settings.fan.0));
         }
@@ -396,6 +391,8 @@ impl Model for HwBridge {
             V::real_parameter(vr::WATCHDOG_TIMEOUT, "watchdog_timeout", "s", 1.0, "The heater goes off when no fmi2DoStep follows the last one within this time (wall clock)").range(1e-3, 3600.0),
             V::real_parameter(vr::CONVERSION_TIMEOUT, "conversion_timeout", "s", 1e-3, "How long an A/D read waits for INT before it fails").range(1e-6, 1.0),
             V::real_parameter(vr::EMULATOR_CONVERSION_DELAY, "emulator_conversion_delay", "s", 1e-5, "Emulated card: INT comes this long after the trigger").range(0.0, 1.0),
+            V::real_parameter(vr::EMULATOR_U_START, "emulator_u_start", "V", 0.0, "Emulated rig: the heater voltage it rests under before the start").range(0.0, 2.0),
+            V::real_parameter(vr::EMULATOR_V_START, "emulator_v_start", "V", 4.0, "Emulated rig: the fan voltage it rests under before the start").range(3.0, 5.0),
             discrete_output(V::integer_parameter(vr::OVERRUNS, "overruns", 0, "Samples later than max_lateness since initialisation")),
             V::integer_parameter(vr::BASE_ADDRESS, "base_address", 0x300, "Port backend: the card's I/O base address"),
             V::integer_parameter(vr::SENSOR_CHANNEL, "sensor_channel", 0, "A/D channel of the temperature sensor"),
@@ -439,7 +436,6 @@ impl Model for HwBridge {
             lateness: Lateness::default(),
             measured: (0.0, 0.0),
             instants: Vec::new(),
-            warnings: Vec::new(),
         })
     }
 

@@ -4,8 +4,8 @@
 //! current code identifies; `cargo xtask identify` writes the same files with a report.
 
 use identification::pipeline::{identify, Experiments, Identification, Setting};
-use design::{tune_in_loop, tune_pid, LoopSpec, PlantModel, Scenario, StepSpec};
-use multimodel::{Armax, Blending, PidFilter, Schedule, ScheduledController, Scheduling, SteadyStateMap, Validity};
+use design::{controller_validity, tune_blend, tune_pid, tune_single, LoopSpec, PlantModel, Scenario, StepSpec, SETPOINT_RANGE, TUNING_SEEDS};
+use multimodel::{Armax, Blending, PidFilter, Schedule, Scheduling, SteadyStateMap};
 use thermo_models::armax_plant::ArmaxConfig;
 use thermo_models::controller::{ControllerConfig, LocalControllerConfig};
 use thermo_models::narmax_plant::{LocalModelConfig, NarmaxConfig};
@@ -40,7 +40,7 @@ fn padded(x: &[f64], length: usize) -> Vec<f64> {
     x.iter().copied().chain(std::iter::repeat(0.0)).take(length.max(x.len())).collect()
 }
 
-/// The NARMAX plant's parameter file: the better of local and global learning.
+/// The NARMAX plant's parameter file: the multiple model the selection data chose.
 pub fn narmax_config(identification: &Identification, root: &std::path::Path) -> Result<NarmaxConfig, String> {
     let path = root.join(PAPER_NARMAX);
     let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -53,18 +53,18 @@ pub fn narmax_config(identification: &Identification, root: &std::path::Path) ->
     Ok(NarmaxConfig {
         source: format!(
             "Identified on the heating plant (resources of HeatingPlant.fmu, 0.005 V sensor noise) by `cargo xtask identify`: \
-             four local ARMAX models (na = {}, nb = {:?}, nk = {:?}, nc = {}) by {method}, sigma_u = {sigma_u:.3}, sigma_v = {sigma_v:.3} \
-             chosen on the selection experiment; validation NRMSE {:.4} (single ARMAX: {:.4}).",
-            o.na, o.nb, o.nk, o.nc,
-            if method == "global learning" { identification.global_learning_errors.nrmse } else { identification.local_learning_errors.nrmse },
-            identification.single_errors.nrmse,
+             {} local ARX models (na = {}, nb = {:?}, nk = {:?}) by {method}, sigma_u = {sigma_u:.3}, sigma_v = {sigma_v:.3}; \
+             the grid, the widths and the end of the refinement chosen on the selection experiments; validation NRMSE {:.4} (single ARMAX: {:.4}).",
+            locals.len(), o.na, o.nb, o.nk,
+            identification.multiple_errors.nrmse,
+            identification.refined_single_errors.nrmse,
         ),
         y_offset: identification.y_offset,
         sigma_u,
         sigma_v,
         models: locals
             .iter()
-            .zip(&identification.centres)
+            .zip(&validity.centres)
             .enumerate()
             .map(|(i, (model, centre)): (usize, (&Armax, &[f64; 2]))| LocalModelConfig {
                 name: format!("M{}", i + 1),
@@ -82,14 +82,15 @@ pub fn narmax_config(identification: &Identification, root: &std::path::Path) ->
 /// The identified single model as an ARMAX plant parameter file. Its intercept `c`
 /// becomes part of the offset: `A(q)(y - y0) = B u + c` is `A(q)(y - y0 - c / A(1)) = B u`.
 pub fn single_config(identification: &Identification) -> ArmaxConfig {
-    let model = &identification.single.model;
+    let model = &identification.refined_single;
     let a_at_one = 1.0 + model.a.iter().sum::<f64>();
     let o = identification.orders;
     ArmaxConfig {
         source: format!(
-            "Identified on the heating plant by `cargo xtask identify` from the full-range experiment (na = {}, nb = {:?}, nk = {:?}, nc = {}, \
-             extended least squares); validation NRMSE {:.4}, fit {:.1} %. y_offset includes the intercept divided by A(1).",
-            o.na, o.nb, o.nk, o.nc, identification.single_errors.nrmse, identification.single_errors.fit_percent,
+            "Identified on the heating plant by `cargo xtask identify` (na = {}, nb = {:?}, nk = {:?}, nc = {}): extended least squares on the full-range experiment, \
+             then refined on the simulation error with the same data and refinement as the multiple model; validation NRMSE {:.4}, fit {:.1} %. \
+             y_offset includes the intercept divided by A(1).",
+            o.na, o.nb, o.nk, o.nc, identification.refined_single_errors.nrmse, identification.refined_single_errors.fit_percent,
         ),
         y_offset: identification.y_offset + model.intercept / a_at_one,
         a: model.a.clone(),
@@ -101,21 +102,15 @@ pub fn single_config(identification: &Identification) -> ArmaxConfig {
 /// The operating point the single PID's first design is made at: mid-range heater, nominal fan.
 pub const NOMINAL: [f64; 2] = [1.0, 4.0];
 
-/// The setpoints of the tuning scenarios (V): reachable with margin at every fan voltage
-/// (the heating plant at u = 2 V holds 2.15 V at v = 5 V).
-pub const SETPOINT_RANGE: [f64; 2] = [1.2, 1.85];
-
-/// The seeds of the tuning scenarios; tests judge on others.
-pub const TUNING_SEEDS: [u64; 4] = [1, 2, 3, 4];
-
-/// The tuning scenarios: four of four setpoint steps each, with a fan pulse after each step.
-pub fn tuning_scenarios() -> Vec<Scenario> {
-    TUNING_SEEDS.iter().map(|&seed| Scenario::generate(seed, 4, SETPOINT_RANGE, StepSpec::HEATER.sample_time)).collect()
+fn tuning_scenarios() -> Vec<Scenario> {
+    design::tuning_scenarios(StepSpec::HEATER.sample_time)
 }
 
-/// The multiple-model controller's shipped choices.
-pub const BLENDING: Blending = Blending::Increments;
-pub const SCHEDULING: Scheduling = Scheduling::Measurement;
+/// The multiple-model controller's shipped choices, the best of the comparison in
+/// docs/control.md: the gains blended on one shared integral (bumpless, keeps the
+/// proportional part through saturation), scheduled at (u(k-1), v(k)), with feedforward.
+pub const BLENDING: Blending = Blending::Gains;
+pub const SCHEDULING: Scheduling = Scheduling::PreviousOutput;
 pub const FEEDFORWARD: bool = true;
 
 /// The identified multiple model that the controllers are tuned in closed loop with: the
@@ -136,28 +131,30 @@ fn describe_gains(gains: &[f64; 3]) -> String {
 
 fn describe_tuning(spec: &LoopSpec, cost: f64) -> String {
     format!(
-        "tuned together in closed loop with the identified multiple model (the NARMAX FMU's set) on {} scenarios of generated setpoint steps in {:?} V with fan pulses (seeds {:?}), \
+        "tuned in closed loop with the identified multiple model (the NARMAX FMU's set) on {} scenarios of generated setpoint steps in {:?} V with fan pulses (seeds {:?}), \
          worst of the model, {} more samples of delay and {} times the heater gain; cost per step: IAE / step + {} s x total variation of u / step + 2 per % overshoot beyond {} %; nominal cost {:.2}",
         TUNING_SEEDS.len(), SETPOINT_RANGE, TUNING_SEEDS, spec.robustness[0].0, spec.robustness[1].1, spec.effort_weight, spec.max_overshoot_percent, cost
     )
 }
 
-/// The single PID: a first design on the identified single ARMAX model at [`NOMINAL`]
-/// ([`tune_pid`]), then tuned in closed loop with the multiple model on the same scenarios
-/// as the multiple-model controller.
-pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, String> {
+/// The single PID's gains: a first design on the identified single ARMAX model at
+/// [`NOMINAL`] ([`tune_pid`]), then tuned in closed loop with the multiple model on the
+/// tuning scenarios; with the nominal cost.
+fn pid_in_loop(identification: &Identification, model: &PlantModel) -> ([f64; 3], f64) {
     let step = StepSpec::HEATER;
     let first = tune_pid(&identification.single.model, NOMINAL, &step);
-    let model = plant_model(identification)?;
-    let spec = LoopSpec::HEATER;
-    let validity = Validity { centres: vec![NOMINAL], sigma: [1.0, 1.0] };
-    let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false };
-    let build = |filters: Vec<PidFilter>, start: [f64; 2]| ScheduledController::new(filters, step.limits, Blending::Outputs, validity.clone(), schedule, start).ok();
-    let (gains, cost) = tune_in_loop(&model, &tuning_scenarios(), &spec, &[[first.kp, first.ki, first.kd]], &build);
+    tune_single(model, &tuning_scenarios(), &LoopSpec::HEATER, [first.kp, first.ki, first.kd], step.limits)
+}
+
+/// The single PID, tuned in closed loop with the multiple model on the same scenarios as
+/// the multiple-model controller ([`pid_in_loop`]).
+pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, String> {
+    let step = StepSpec::HEATER;
+    let (gains, cost) = pid_in_loop(identification, &plant_model(identification)?);
     Ok(ControllerConfig {
         source: format!(
             "Tuned by `cargo xtask package`: first on the single ARMAX model identified on the heating plant at u = {}, v = {} V, then {}. {}.",
-            NOMINAL[0], NOMINAL[1], describe_tuning(&spec, cost), describe_gains(&gains[0])
+            NOMINAL[0], NOMINAL[1], describe_tuning(&LoopSpec::HEATER, cost), describe_gains(&gains)
         ),
         u_min: step.limits[0],
         u_max: step.limits[1],
@@ -168,42 +165,31 @@ pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, S
         scheduling: Scheduling::PreviousOutput,
         feedforward: false,
         steady_state: SteadyStateMap::default(),
-        controllers: vec![tuned_local("PID".to_owned(), NOMINAL, gains[0])],
+        controllers: vec![tuned_local("PID".to_owned(), NOMINAL, gains)],
     })
 }
 
-/// The multiple-model controller: a first design of each local PID on the local model that
-/// local learning fits for its regime, at the regime's centre (each a linearisation of the
-/// plant there); then all four tuned together in closed loop with the multiple model, in
-/// the shipped blending, scheduling and feedforward, with the NARMAX set's widths and the
-/// steady-state map fitted to the same model.
+/// The multiple-model controller: four local PIDs on the paper's regimes
+/// ([`controller_validity`]); every one starts from the single PID's gains (so the search
+/// starts where the single PID ends), then all four are tuned together in closed loop with
+/// the multiple model, in the shipped blending, scheduling and feedforward, with the
+/// steady-state map fitted to the same model. (A start from a design of each local PID on its local model of local learning
+/// ended at a higher cost than the single PID's.)
 pub fn multiple_controller_config(identification: &Identification) -> Result<ControllerConfig, String> {
     let step = StepSpec::HEATER;
-    let locals: Vec<multimodel::Armax> = identification.local.iter().map(|f| f.model.clone()).collect();
-    if let Some(i) = locals.iter().position(|m| m.unstable_pole().is_some()) {
-        return Err(format!("local model {} of local learning is unstable: no controller can be tuned on it", i + 1));
-    }
     let model = plant_model(identification)?;
     let (map, map_error) = model.fit_steady_state_map(step.limits)?;
-    let validity = model.validity.clone();
-    let first: Vec<[f64; 3]> = locals
-        .iter()
-        .zip(&validity.centres)
-        .map(|(local, &centre)| {
-            let t = tune_pid(local, centre, &step);
-            [t.kp, t.ki, t.kd]
-        })
-        .collect();
+    let validity = controller_validity();
+    let (single, _) = pid_in_loop(identification, &model);
     let spec = LoopSpec::HEATER;
     let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD };
-    let build = |filters: Vec<PidFilter>, start: [f64; 2]| ScheduledController::new(filters, step.limits, BLENDING, validity.clone(), schedule, start).ok();
-    let (gains, cost) = tune_in_loop(&model, &tuning_scenarios(), &spec, &first, &build);
+    let (gains, cost) = tune_blend(&model, &tuning_scenarios(), &spec, single, step.limits, &validity, BLENDING, schedule);
     let details: Vec<String> = gains.iter().enumerate().map(|(i, g)| format!("D{}: {}", i + 1, describe_gains(g))).collect();
     Ok(ControllerConfig {
         source: format!(
-            "Tuned by `cargo xtask package`: first each local PID on its local model of local learning at its regime's centre, then {}. \
-             Blending {}, scheduling {}, feedforward {}; widths of the NARMAX set; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
-            describe_tuning(&spec, cost), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, map_error, details.join("; ")
+            "Tuned by `cargo xtask package`: every local PID from the single PID's gains, then {}. \
+             Blending {}, scheduling {}, feedforward {}; the paper's four regimes, sigma_u = {}, sigma_v = {}; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
+            describe_tuning(&spec, cost), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, validity.sigma[0], validity.sigma[1], map_error, details.join("; ")
         ),
         u_min: step.limits[0],
         u_max: step.limits[1],

@@ -8,7 +8,7 @@
 //! - **previous output**, `u(k-1)` (the paper's): the controller's own last output, so a
 //!   saturated heater moves the weights;
 //! - **measurement**, `u_ss(y(k), v(k))`: the heater voltage that would hold the measured
-//!   temperature at the measured fan voltage in steady state;
+//!   temperature at the measured fan voltage in steady state ([`SteadyStateMap`]);
 //! - **setpoint**, `u_ss(r(k), v(k))`: the same for the setpoint.
 //!
 //! Along the fan axis it is always `v(k)`.
@@ -43,35 +43,29 @@ impl Scheduling {
     }
 }
 
-/// The plant's output at rest, `y_ss(u, v) = sum_p (c[p][0] + c[p][1] v) u^p` for
-/// `p = 0, 1, 2` (quadratic in the heater voltage, whose power goes with u^2; linear in the
-/// fan voltage), and its inverse along u.
+/// The heater voltage that holds the output `y` at rest at fan voltage `v`, in the form of
+/// the heating plant's energy balance at rest (heating power `g u^2` against losses that
+/// grow with the flow, which grows with `v`): `u_ss(y, v)^2 = c . [1, v, v^2, y, y v]`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SteadyStateMap {
-    pub c: [[f64; 2]; 3],
+    pub c: [f64; 5],
 }
 
 impl SteadyStateMap {
-    /// `y_ss(u, v)`.
-    pub fn output(&self, u: f64, v: f64) -> f64 {
-        let [c0, c1, c2] = self.coefficients(v);
-        c0 + u * (c1 + u * c2)
+    /// The terms the coefficients multiply.
+    pub fn terms(y: f64, v: f64) -> [f64; 5] {
+        [1.0, v, v * v, y, y * v]
     }
 
-    fn coefficients(&self, v: f64) -> [f64; 3] {
-        self.c.map(|[a, b]| a + b * v)
-    }
-
-    /// The heater voltage on the rising branch of `y_ss(., v)` that holds `y`, clamped into
-    /// `limits` (at the vertex when `y` is beyond the branch's reach):
-    /// `u = 2 (y - c0) / (c1 + sqrt(c1^2 - 4 c2 (c0 - y)))`, the root that stays finite as
-    /// `c2` goes to zero.
+    /// `u_ss(y, v)`, clamped into `limits` (at the lower limit where `u^2` would be negative).
     pub fn heater_voltage(&self, y: f64, v: f64, [low, high]: [f64; 2]) -> f64 {
-        let [c0, c1, c2] = self.coefficients(v);
-        let discriminant = (c1 * c1 - 4.0 * c2 * (c0 - y)).max(0.0);
-        let denominator = c1 + discriminant.sqrt();
-        let u = if denominator.abs() > 1e-12 { 2.0 * (y - c0) / denominator } else { low };
-        if u.is_nan() { low } else { u.clamp(low, high) }
+        let square: f64 = self.c.iter().zip(Self::terms(y, v)).map(|(c, x)| c * x).sum();
+        square.max(0.0).sqrt().clamp(low, high)
+    }
+
+    /// Whether `u_ss` rises with `y` at fan voltage `v` (`c_y + c_yv v > 0`).
+    pub fn rises_at(&self, v: f64) -> bool {
+        self.c[3] + self.c[4] * v > 0.0
     }
 }
 
@@ -175,18 +169,60 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_map_and_its_inverse_by_hand() {
-        // y = 1 + 0.1 v + (0.2 - 0.02 v) u + 0.3 u^2: at v = 4, y = 1.4 + 0.12 u + 0.3 u^2, so
-        // u = 1 gives 1.82 and u = 2 gives 2.84; back from 1.82 at v = 4 is u = 1.
-        let map = SteadyStateMap { c: [[1.0, 0.1], [0.2, -0.02], [0.3, 0.0]] };
-        assert!((map.output(1.0, 4.0) - 1.82).abs() < 1e-12);
-        assert!((map.output(2.0, 4.0) - 2.84).abs() < 1e-12);
-        assert!((map.heater_voltage(1.82, 4.0, [0.0, 2.0]) - 1.0).abs() < 1e-12);
-        // Beyond the reach of [0, 2]: clamped.
-        assert_eq!(map.heater_voltage(5.0, 4.0, [0.0, 2.0]), 2.0);
-        assert_eq!(map.heater_voltage(0.0, 4.0, [0.0, 2.0]), 0.0);
-        // A linear map (c2 = 0): u = (y - c0) / c1 = (1.6 - 1.4) / 0.12.
-        let linear = SteadyStateMap { c: [[1.0, 0.1], [0.2, -0.02], [0.0, 0.0]] };
-        assert!((linear.heater_voltage(1.6, 4.0, [0.0, 2.0]) - 0.2 / 0.12).abs() < 1e-12);
+    fn the_map_by_hand() {
+        // u^2 = (y - 1)(2 + 0.5 v) = -2 - 0.5 v + 2 y + 0.5 y v: at y = 1.5, v = 4,
+        // u^2 = 0.5 * 4 = 2, u = sqrt 2.
+        let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
+        assert!((map.heater_voltage(1.5, 4.0, [0.0, 2.0]) - 2f64.sqrt()).abs() < 1e-12);
+        // Below ambient: u^2 < 0, the lower limit; far above: the upper one.
+        assert_eq!(map.heater_voltage(0.9, 4.0, [0.0, 2.0]), 0.0);
+        assert_eq!(map.heater_voltage(3.0, 4.0, [0.0, 2.0]), 2.0);
+        assert!(map.rises_at(3.0) && !SteadyStateMap { c: [0.0, 0.0, 0.0, 1.0, -0.5] }.rises_at(3.0));
+    }
+
+    fn at_rest(blending: Blending, scheduling: Scheduling, feedforward: bool) -> ScheduledController {
+        // Two local PIs on the map u^2 = (y - 1)(2 + 0.5 v), centres at u = 0.5 and 1.5.
+        let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
+        let locals = vec![PidFilter::from_gains(1.0, 0.5, 0.0, 0.1), PidFilter::from_gains(3.0, 0.1, 0.0, 0.1)];
+        let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
+        ScheduledController::new(locals, [0.0, 2.0], blending, validity, Schedule { scheduling, map, feedforward }, [1.0, 4.0]).unwrap()
+    }
+
+    fn step(c: &mut ScheduledController, inputs: [f64; 3]) -> f64 {
+        let (_, out) = c.output(inputs);
+        c.advance(inputs);
+        out.u
+    }
+
+    #[test]
+    fn the_feedforward_moves_u_by_the_maps_change_when_v_moves() {
+        // At zero error (r = y = 1.5) the feedback rests at u_start = 1; the fan from 4 to
+        // 5 V adds u_ss(1.5, 5) - u_ss(1.5, 4) = sqrt(0.5 * 4.5) - sqrt(0.5 * 4) = 1.5 -
+        // sqrt 2, and back at 4 V it is gone again. Without feedforward nothing moves.
+        for blending in Blending::ALL {
+            let mut c = at_rest(blending, Scheduling::PreviousOutput, true);
+            assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12);
+            let up = step(&mut c, [1.5, 1.5, 5.0]);
+            assert!((up - (1.0 + 1.5 - 2f64.sqrt())).abs() < 1e-12, "{blending:?}: {up}");
+            assert!((step(&mut c, [1.5, 1.5, 5.0]) - up).abs() < 1e-12);
+            assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12, "{blending:?}");
+            let mut off = at_rest(blending, Scheduling::PreviousOutput, false);
+            assert!((step(&mut off, [1.5, 1.5, 5.0]) - 1.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn the_scheduling_point_follows_its_variable() {
+        // At y = 1.5, v = 4: u_ss = sqrt 2 = 1.414, near the second centre; at r = 1.1,
+        // u_ss = sqrt(0.4) = 0.632, near the first; u(k-1) = u_start = 1, halfway.
+        let inputs = [1.1, 1.5, 4.0];
+        let w = |scheduling| at_rest(Blending::Gains, scheduling, false).weights(inputs).to_vec();
+        let by_hand = |u: f64| {
+            let rho = [(-0.5 * ((u - 0.5) / 0.5f64).powi(2)).exp(), (-0.5 * ((u - 1.5) / 0.5f64).powi(2)).exp()];
+            rho[1] / (rho[0] + rho[1])
+        };
+        assert!((w(Scheduling::Measurement)[1] - by_hand(2f64.sqrt())).abs() < 1e-12);
+        assert!((w(Scheduling::Setpoint)[1] - by_hand(0.4f64.sqrt())).abs() < 1e-12);
+        assert!((w(Scheduling::PreviousOutput)[1] - 0.5).abs() < 1e-12);
     }
 }
