@@ -192,6 +192,8 @@ pub struct HwBridge {
     measured: (f64, f64),
     /// The inputs sampled at the instants of the current step.
     instants: Vec<[f64; 2]>,
+    /// Warnings for the master, logged by the runtime as `fmi2Warning`.
+    warnings: Vec<String>,
 }
 
 impl HwBridge {
@@ -200,10 +202,10 @@ impl HwBridge {
         self.rig.as_ref().and_then(|rig| rig::lock(rig).backend().emulator().map(|e| e.trace()))
     }
 
-    /// SCHED_FIFO or mlockall refused, fan_setting ignored, a failed heater-off write: the
-    /// runtime gives a model no logger yet, so these go to standard error.
-    fn warn(&self, message: String) {
-        eprintln!("HwBridge warning: {message}");
+    /// SCHED_FIFO or mlockall refused, fan_setting ignored, a failed heater-off write:
+    /// for the master's log, through the runtime.
+    fn warn(&mut self, message: String) {
+        self.warnings.push(message);
     }
 
     /// Heater off for `reason`, watchdog stopped, normal scheduling again. The rig stays
@@ -329,6 +331,10 @@ impl HwBridge {
     /// Opens the card, takes the first sample and starts the watchdog.
     fn open_and_check(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
         let settings = Settings::read(values)?;
+        let backend = values.string(vr::BACKEND);
+        if backend != "emulated" {
+            self.warn(format!("the input fan_setting is ignored by the {backend} backend: the rig's fan is set by hand and read on A/D channel {}", settings.fan.0));
+        }
         let rig = Arc::new(Mutex::new(self.open(values, &settings)?));
         self.rig = Some(Arc::clone(&rig));
         if let Some(reason) = self.measure(&mut rig::lock(&rig), &settings)? {
@@ -345,10 +351,6 @@ impl HwBridge {
             if let Err(message) = pacing::lock_memory() {
                 self.warn(message);
             }
-        }
-        let backend = values.string(vr::BACKEND);
-        if backend != "emulated" {
-            self.warn(format!("the input fan_setting is ignored by the {backend} backend: the rig's fan is set by hand and read on A/D channel {}", settings.fan.0));
         }
         self.clock = SampleClock::new(settings.sample_time, start_time);
         self.samples = 0;
@@ -436,6 +438,7 @@ impl Model for HwBridge {
             lateness: Lateness::default(),
             measured: (0.0, 0.0),
             instants: Vec::new(),
+            warnings: Vec::new(),
         })
     }
 
@@ -520,6 +523,10 @@ impl Model for HwBridge {
 
     fn enter_safe_state(&mut self) {
         self.shut_down("the FMU was terminated, reset, freed or failed");
+    }
+
+    fn take_warnings(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.warnings)
     }
 }
 

@@ -21,7 +21,7 @@ from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
 from conftest import DIST, ROOT
-from fmi2_ctypes import DISCARD, ERROR, OK, Fmu
+from fmi2_ctypes import DISCARD, ERROR, OK, WARNING, Fmu
 
 sys.path.insert(0, str(ROOT / "examples"))
 import closed_loop  # noqa: E402
@@ -150,7 +150,7 @@ def test_wrong_order_unknown_references_nan_and_garbage_state_are_errors(fmu, tm
     c, status = start(fmu, reals={"u": 1.5}, strings={"trace_file": trace})
     assert run_steps(fmu, c, 2) == (OK, 2)
     assert fmu.set_real(c, "u", float("nan")) == ERROR
-    assert 'variable "u" must not be NaN' in fmu.log_text()
+    assert 'variable "u" = NaN is not a finite number' in fmu.log_text()
     assert_left_safe(trace)
     garbage = (C.c_char * 64)(*b"\x07" * 64)
     state = C.c_void_p()
@@ -158,8 +158,6 @@ def test_wrong_order_unknown_references_nan_and_garbage_state_are_errors(fmu, tm
     lib.fmi2FreeInstance(c)
 
 
-@pytest.mark.xfail(strict=True, reason="fmu/runtime instance.rs: fail() calculates the outputs before enter_safe_state, "
-                   "and terminate() does not mark them stale, so heater_on still reads the value from before the heater went off")
 @pytest.mark.parametrize("ending", ["error", "terminate"])
 def test_heater_on_reads_false_once_the_heater_is_off(fmu, ending):
     c, status = start(fmu, reals={"u": 1.5})
@@ -302,6 +300,19 @@ def test_each_backend_that_cannot_open_says_which_device_and_why(fmu):
         c, status = start(fmu, strings=strings)
         assert status == ERROR and message in fmu.log_text(), (strings, fmu.log_text())
         fmu.lib.fmi2FreeInstance(c)
+
+
+def test_the_models_warnings_reach_the_masters_logger(fmu, tmp_path):
+    # The port backend opens an ordinary file as its device; the input fan_setting then means
+    # nothing (a real rig's fan is set by hand), which the master hears as an fmi2Warning,
+    # whatever the card then answers.
+    device = tmp_path / "port"
+    device.write_bytes(bytes(0x400))
+    fmu.messages.clear()
+    c, _ = start(fmu, strings={"backend": "port", "device": str(device)})
+    warnings = [m for s, _, m in fmu.messages if s == WARNING]
+    assert any("fan_setting is ignored by the port backend" in m for m in warnings), fmu.messages
+    fmu.lib.fmi2FreeInstance(c)
 
 
 def test_comedi_without_a_device_says_so(fmu):

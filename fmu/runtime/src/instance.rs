@@ -280,16 +280,25 @@ impl<M: Model> Instance<M> {
     /// Logs a refused call, enters the Error state and makes an owned device safe.
     pub(crate) fn fail(&mut self, error: &CallError) -> Status {
         self.log(Status::Error, "logStatusError", &error.to_string());
-        // In Error the master may still read the outputs: bring them up to date while the
-        // model is known to be initialised.
+        self.model.enter_safe_state();
+        self.log_model_warnings();
+        // In Error the master may still read the outputs: bring them up to date, the device
+        // already safe, while the model is known to be initialised.
         if STEPPED.contains(self.phase) {
+            self.outputs_stale = true;
             let _ = self.calculate_outputs("fmi2GetReal");
         }
         if self.phase != Fatal {
             self.phase = Error;
         }
-        self.model.enter_safe_state();
         Status::Error
+    }
+
+    /// Logs what the model has to warn of.
+    fn log_model_warnings(&mut self) {
+        for warning in self.model.take_warnings() {
+            self.log(Status::Warning, "logStatusWarning", &warning);
+        }
     }
 
     /// After a caught panic only `fmi2FreeInstance` is allowed.
@@ -352,9 +361,9 @@ impl<M: Model> Instance<M> {
     }
 
     fn initialize_model(&mut self, function: &'static str) -> CallResult<()> {
-        self.model
-            .initialize(self.start_time, &mut self.values)
-            .map_err(|e| CallError::Model { function, message: e.to_string() })?;
+        let initialised = self.model.initialize(self.start_time, &mut self.values);
+        self.log_model_warnings();
+        initialised.map_err(|e| CallError::Model { function, message: e.to_string() })?;
         self.outputs_stale = true;
         Ok(())
     }
@@ -392,6 +401,8 @@ impl<M: Model> Instance<M> {
     pub(crate) fn terminate(&mut self) -> CallResult {
         self.require("fmi2Terminate", TERMINABLE)?;
         self.model.enter_safe_state();
+        self.log_model_warnings();
+        self.outputs_stale = true;
         self.phase = Terminated;
         self.log(Status::OK, "logEvents", &format!("terminated at t = {}", self.time));
         Ok(Status::OK)
@@ -400,6 +411,7 @@ impl<M: Model> Instance<M> {
     pub(crate) fn reset(&mut self) -> CallResult {
         self.require("fmi2Reset", ALL_BUT_FATAL)?;
         self.model.enter_safe_state();
+        self.log_model_warnings();
         self.values = self.start_values.clone();
         self.phase = Instantiated;
         self.time = 0.0;
@@ -595,6 +607,7 @@ impl<M: Model> Instance<M> {
             }
         }
         let outcome = self.model.do_step(t, h, &mut self.values);
+        self.log_model_warnings();
         self.outputs_stale = true;
         match outcome {
             Ok(StepOutcome::Continue) => {

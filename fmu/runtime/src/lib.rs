@@ -105,6 +105,13 @@ pub trait Model: Sized + 'static {
     /// Puts the outputs of an owned device into a safe state (heater off). Called on
     /// terminate, reset, free, every error and every caught panic. Must not panic.
     fn enter_safe_state(&mut self) {}
+
+    /// What the model has to warn the master of since it was last asked (a real-time
+    /// priority refused, an input it ignores). The runtime logs each with status
+    /// `fmi2Warning` after initialisation, each step, terminate, reset and every error.
+    fn take_warnings(&mut self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 /// Reads and parses a model's configuration from a `resources/` folder.
