@@ -1,8 +1,8 @@
 //! `cargo xtask test`: sets up what the tests need on a fresh machine, then runs them all.
 //!
-//! 1. libclang for the `fmi` crate's bindgen (Debian's `libclang-dev`) and valgrind for the
-//!    memory check, each installed with apt-get when missing and running as root, and the
-//!    compiler's include folder;
+//! 1. libclang for the `fmi` crate's bindgen (Debian's `libclang-dev`), valgrind for the
+//!    memory check and libcomedi0 for the comedi backend, each installed with apt-get when
+//!    missing and running as root, and the compiler's include folder;
 //! 2. a Python virtual environment `.venv` with the pinned `tests/python/requirements.txt`;
 //! 3. `cargo xtask package`, so the tests load the FMUs that ship;
 //! 4. `cargo test --workspace --release`, then `pytest tests/python`.
@@ -86,11 +86,18 @@ fn valgrind_present() -> bool {
     Command::new("valgrind").arg("--version").output().is_ok_and(|o| o.status.success())
 }
 
-/// libclang for the `fmi` crate's bindgen (or `LIBCLANG_PATH`), and valgrind for the memory check.
+fn libcomedi_present() -> bool {
+    ["/usr/lib/x86_64-linux-gnu", "/usr/lib64", "/usr/lib"].iter().any(|folder| Path::new(folder).join("libcomedi.so.0").exists())
+}
+
+/// libclang for the `fmi` crate's bindgen (or `LIBCLANG_PATH`), valgrind for the memory
+/// check, and libcomedi for the hardware bridge's comedi backend (tested to where a device
+/// would be needed).
 fn ensure_system_packages() -> Result<(), TestError> {
     let mut updated = false;
     ensure_debian_package("libclang-dev", "the fmi crate's bindgen needs libclang; or set LIBCLANG_PATH", libclang_present(), &mut updated)?;
-    ensure_debian_package("valgrind", "the memory check of the C boundary runs under valgrind memcheck", valgrind_present(), &mut updated)
+    ensure_debian_package("valgrind", "the memory check of the C boundary runs under valgrind memcheck", valgrind_present(), &mut updated)?;
+    ensure_debian_package("libcomedi0", "the hardware bridge's comedi backend loads libcomedi.so.0", libcomedi_present(), &mut updated)
 }
 
 /// The compiler's own include folder (where `stddef.h` lives), for bindgen.

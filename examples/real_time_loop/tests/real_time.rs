@@ -20,7 +20,7 @@ fn the_real_time_loop_tracks_like_the_heating_plant_loop_and_keeps_time() {
     let pacing = record.pacing(factor, max_lateness);
     assert!((pacing.wall - pacing.expected_wall).abs() < 0.03 * pacing.expected_wall, "{pacing:?}");
     let multiple_model = CASES.iter().find(|c| c.name == "multiple_model_tuned").unwrap();
-    let reference = Loop::load(&dist, multiple_model).unwrap().run(&scenario).unwrap();
+    let reference = Loop::load(&dist, "HeatingPlant", multiple_model).unwrap().run(&scenario).unwrap();
     let worst = record.y.iter().zip(&reference.y).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     // The bridge quantises y and u (12 bits) and measures v one sample late at the pulse edges.
     assert!(worst < 4.0 * LSB, "y differs from the HeatingPlant loop by {worst} V");
