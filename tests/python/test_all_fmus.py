@@ -21,7 +21,9 @@ def test_fmpy_validates(fmu):
 
 @pytest.mark.parametrize("fmu", FMUS, ids=lambda f: f.name)
 def test_fmpy_simulates(fmu):
-    result = simulate_fmu(str(fmu), stop_time=20.0, output_interval=0.1)
+    # HwBridge keeps real time unless told not to: 20 s of its emulated rig as fast as it goes.
+    start = {"real_time": False} if fmu.name == "HwBridge.fmu" else {}
+    result = simulate_fmu(str(fmu), stop_time=20.0, output_interval=0.1, start_values=start)
     assert len(result) >= 200
     for name in result.dtype.names:
         assert np.all(np.isfinite(result[name])), name
