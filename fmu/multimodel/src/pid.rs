@@ -201,7 +201,7 @@ impl MultipleController {
     #[inline]
     pub fn output(&mut self, e: f64, weights: &[f64], feedforward: f64) -> ControlOutput {
         let unsaturated = match self.blending {
-            Blending::Outputs => self.blend_outputs(e, weights) + feedforward,
+            Blending::Outputs => self.blend_outputs(e, weights, feedforward),
             Blending::Increments => self.blend_increments(e, weights) + feedforward - self.shared.feedforward,
             Blending::Gains => self.blend_gains(e, weights, feedforward),
         };
@@ -214,7 +214,7 @@ impl MultipleController {
         (x > self.limits[1] && integral > 0.0) || (x < self.limits[0] && integral < 0.0)
     }
 
-    fn blend_outputs(&mut self, e: f64, weights: &[f64]) -> f64 {
+    fn blend_outputs(&mut self, e: f64, weights: &[f64], feedforward: f64) -> f64 {
         let mut blended = 0.0;
         let mut integral = 0.0;
         for (((local, state), out), w) in self.locals.iter().zip(&self.states).zip(&mut self.outputs).zip(weights) {
@@ -222,14 +222,14 @@ impl MultipleController {
             blended += w * *out;
             integral += w * local.integral_increment(state.e[0], e);
         }
-        if self.winding_up(blended, integral) {
+        if self.winding_up(blended + feedforward, integral) {
             blended = 0.0;
             for (((local, state), out), w) in self.locals.iter().zip(&self.states).zip(&mut self.outputs).zip(weights) {
                 *out -= local.integral_increment(state.e[0], e);
                 blended += w * *out;
             }
         }
-        blended
+        blended + feedforward
     }
 
     fn blend_increments(&self, e: f64, weights: &[f64]) -> f64 {
