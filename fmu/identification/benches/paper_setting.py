@@ -1,7 +1,9 @@
 """The paper's identification setting in numpy, for comparison with the Rust benchmark:
 ARX (na = 2, nb = 2, delays 4 and 6, intercept) by least squares for the single model and
 the four local models, then the 41 x 41 sigma grid, every grid point simulated at once as a
-vector (the loop runs over the 10,000 samples, not over the grid)."""
+vector (the loop runs over the 10,000 samples, not over the grid); and global learning on
+the full 41 x 41 grid: the normal equations of every grid point of a row of sigma_u at
+once (batched matrix products), solved together, then every grid point simulated at once."""
 
 import sys
 import time
@@ -19,28 +21,42 @@ def load(folder, name):
     return data[:, 1], data[:, 2], data[:, 3]
 
 
-def fit(u, v, y):
+def regressors(u, v, y):
+    """[-d(t-1), -d(t-2), u(t-4), u(t-5), v(t-6), v(t-7), 1] and the targets d(t), with the
+    points (u(t), v(t)) of the rows."""
     d = y - Y_OFFSET
     start = max(NA, NK[0] + NB - 1, NK[1] + NB - 1)
     t = np.arange(start, len(y))
     columns = [-d[t - j] for j in range(1, NA + 1)]
     columns += [u[t - NK[0] - k] for k in range(NB)] + [v[t - NK[1] - k] for k in range(NB)]
-    phi = np.column_stack(columns + [np.ones(len(t))])
-    theta, *_ = np.linalg.lstsq(phi, d[t], rcond=None)
+    return np.column_stack(columns + [np.ones(len(t))]), d[t], u[t], v[t]
+
+
+def fit(u, v, y):
+    phi, target, _, _ = regressors(u, v, y)
+    theta, *_ = np.linalg.lstsq(phi, target, rcond=None)
     return theta
 
 
-def grid(models, u, v, y):
-    n = len(y)
+def grid_points():
     su, sv = np.meshgrid(SIGMAS, SIGMAS, indexing="ij")
-    su, sv = su.ravel(), sv.ravel()
-    # weights[k]: (grid points, models) at sample k
+    return su.ravel(), sv.ravel()
+
+
+def weights(u, v, su, sv):
+    """(samples, grid points, models)"""
     fu = np.exp(-0.5 * ((u[:, None, None] - CENTRES[None, None, :, 0]) / su[None, :, None]) ** 2)
     fv = np.exp(-0.5 * ((v[:, None, None] - CENTRES[None, None, :, 1]) / sv[None, :, None]) ** 2)
     rho = fu * fv
-    weights = rho / rho.sum(axis=2, keepdims=True)
-    a = models[:, :NA]
-    bu, bv, c = models[:, NA:NA + NB], models[:, NA + NB:NA + 2 * NB], models[:, -1]
+    return rho / rho.sum(axis=2, keepdims=True)
+
+
+def simulate(models, u, v, y, su, sv):
+    """The NRMSE of every grid point; models: (grid points, local models, parameters)."""
+    n = len(y)
+    w = weights(u, v, su, sv)
+    a = models[:, :, :NA]
+    bu, bv, c = models[:, :, NA:NA + NB], models[:, :, NA + NB:NA + 2 * NB], models[:, :, -1]
     # Past inputs as at rest at the first sample, past outputs the first measured one.
     pad = max(NK) + NB
     up, vp = np.concatenate([np.full(pad, u[0]), u]), np.concatenate([np.full(pad, v[0]), v])
@@ -48,13 +64,37 @@ def grid(models, u, v, y):
     out = np.empty((len(su), n))
     for k in range(n):
         inputs = bu @ up[pad + k - NK[0] - np.arange(NB)] + bv @ vp[pad + k - NK[1] - np.arange(NB)] + c
-        local = inputs[None, :] - past @ a.T
-        yk = (weights[k] * local).sum(axis=1)
+        local = inputs - np.einsum("gil,gl->gi", a, past)
+        yk = (w[k] * local).sum(axis=1)
         past = np.column_stack([yk, past[:, :-1]])
         out[:, k] = yk + Y_OFFSET
-    nrmse = np.sqrt(((out - y[None, :]) ** 2).sum(axis=1) / (y ** 2).sum())
+    return np.sqrt(((out - y[None, :]) ** 2).sum(axis=1) / (y ** 2).sum())
+
+
+def best_of(nrmse, su, sv):
     best = int(np.argmin(nrmse))
     return su[best], sv[best], nrmse[best]
+
+
+def local_grid(models, u, v, y):
+    su, sv = grid_points()
+    return best_of(simulate(np.broadcast_to(models, (len(su),) + models.shape), u, v, y, su, sv), su, sv)
+
+
+def global_grid(estimation, validation):
+    """Global learning at every grid point: rows [w_1 phi', ..., w_4 phi'], solved by the
+    normal equations of a whole row of sigma_u at once."""
+    phi, target, u, v = regressors(*estimation)
+    su, sv = grid_points()
+    models = np.empty((len(su), len(CENTRES), phi.shape[1]))
+    for row in range(len(SIGMAS)):
+        points = slice(row * len(SIGMAS), (row + 1) * len(SIGMAS))
+        w = weights(u, v, su[points], sv[points])  # (rows, points, models)
+        z = (w[:, :, :, None] * phi[:, None, None, :]).reshape(len(target), len(SIGMAS), -1).transpose(1, 0, 2)
+        gram = z.transpose(0, 2, 1) @ z
+        right = z.transpose(0, 2, 1) @ target
+        models[points] = np.linalg.solve(gram, right[:, :, None])[:, :, 0].reshape(len(SIGMAS), len(CENTRES), -1)
+    return best_of(simulate(models, *validation, su, sv), su, sv)
 
 
 def main(folder):
@@ -62,9 +102,14 @@ def main(folder):
     start = time.perf_counter()
     fit(*data["estimation"])
     models = np.array([fit(*data[f"regime{i}"]) for i in range(1, 5)])
-    best = grid(models, *data["validation"])
+    best = local_grid(models, *data["validation"])
     elapsed = time.perf_counter() - start
-    print(f"numpy: paper setting (same computation, grid vectorised): {elapsed:.3f} s; "
+    print(f"numpy: local learning (same computation, grid vectorised): {elapsed:.3f} s; "
+          f"best sigma ({best[0]:.3f}, {best[1]:.3f}), NRMSE {best[2]:.6f}")
+    start = time.perf_counter()
+    best = global_grid(data["estimation"], data["validation"])
+    elapsed = time.perf_counter() - start
+    print(f"numpy: global learning (same computation, fits and grid vectorised): {elapsed:.3f} s; "
           f"best sigma ({best[0]:.3f}, {best[1]:.3f}), NRMSE {best[2]:.6f}")
 
 

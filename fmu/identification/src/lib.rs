@@ -6,7 +6,9 @@
 //! - [`arx`]: ARX by least squares (QR) and ARMAX by extended least squares, orders and
 //!   delays given or chosen by Akaike's criterion;
 //! - [`multiple`]: local models fitted per regime ("local learning") or jointly under fixed
-//!   validity functions ("global learning"), simulation, and the search for sigma;
+//!   validity functions ("global learning"), and simulation;
+//! - [`sigma_search`]: the grid of widths (Fig. 7) for local and for global learning,
+//!   several grid points per SIMD lane, rows on all cores;
 //! - [`refine`]: the output-error refinement of a blended model by Levenberg-Marquardt;
 //! - [`pipeline`]: the whole identification, the choice of the shipped models on
 //!   selection data and their errors on validation data;
@@ -19,6 +21,7 @@ pub mod metrics;
 pub mod multiple;
 pub mod pipeline;
 pub mod refine;
+pub mod sigma_search;
 
 pub use arx::{fit_armax, fit_arx, select_orders, Orders, Search};
 pub use data::{DataError, Experiment};

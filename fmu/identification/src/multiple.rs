@@ -1,5 +1,4 @@
-//! Multiple models: regimes, local and global learning, simulation, and the search for
-//! the widths of the validity functions.
+//! Multiple models: regimes, grids of centres, local and global learning, and simulation.
 //!
 //! Local learning (the paper's way) fits each local model on its own regime's data.
 //! Global learning fits all local models at once on data from every regime with the
@@ -14,7 +13,6 @@ use multimodel::{Armax, InformationVector, MultipleModel, Validity};
 
 use crate::arx::{least_squares, regression_rows, Fit, Orders};
 use crate::data::Experiment;
-use crate::metrics::paper_nrmse;
 use crate::IdentificationError;
 
 /// An operating regime: a box in (u, v).
@@ -127,70 +125,4 @@ fn simulate(model: &MultipleModel, data: &Experiment, y_offset: f64, mut weights
             y + y_offset
         })
         .collect()
-}
-
-/// The paper's NRMSE of a multiple model for every pair of widths (Fig. 7).
-#[derive(Debug, Clone, PartialEq)]
-pub struct SigmaGrid {
-    pub sigma_u: Vec<f64>,
-    pub sigma_v: Vec<f64>,
-    /// `nrmse[i][j]` at `(sigma_u[i], sigma_v[j])`.
-    pub nrmse: Vec<Vec<f64>>,
-    /// The pair with the lowest NRMSE, and that NRMSE.
-    pub best: (f64, f64, f64),
-}
-
-/// Simulates the multiple model on `data` for every `(sigma_u, sigma_v)` of the grid.
-///
-/// The Gaussian of eq. 4.1 factors into a u part and a v part, so each factor is computed
-/// once per width and sample, and a grid point costs only products and the simulation.
-pub fn sigma_grid(
-    locals: &[Armax],
-    centres: &[[f64; 2]],
-    data: &Experiment,
-    y_offset: f64,
-    sigma_u: &[f64],
-    sigma_v: &[f64],
-) -> SigmaGrid {
-    let factors = |signal: &[f64], axis: usize, sigma: f64| -> Vec<f64> {
-        // factors[k * N + i] = exp(-1/2 ((x_k - c_i) / sigma)^2)
-        signal
-            .iter()
-            .flat_map(|x| centres.iter().map(move |c| (-0.5 * ((x - c[axis]) / sigma).powi(2)).exp()))
-            .collect()
-    };
-    let u_factors: Vec<Vec<f64>> = sigma_u.iter().map(|&s| factors(&data.u, 0, s)).collect();
-    let v_factors: Vec<Vec<f64>> = sigma_v.iter().map(|&s| factors(&data.v, 1, s)).collect();
-    let model = MultipleModel::new(locals);
-    let n = locals.len();
-    let mut best = (f64::NAN, f64::NAN, f64::INFINITY);
-    let nrmse = u_factors
-        .iter()
-        .zip(sigma_u)
-        .map(|(fu, &su)| {
-            v_factors
-                .iter()
-                .zip(sigma_v)
-                .map(|(fv, &sv)| {
-                    let simulated = simulate(&model, data, y_offset, |k, w| {
-                        let mut total = 0.0;
-                        for i in 0..n {
-                            w[i] = fu[k * n + i] * fv[k * n + i];
-                            total += w[i];
-                        }
-                        for w in w.iter_mut() {
-                            *w /= total;
-                        }
-                    });
-                    let e = paper_nrmse(&data.y, &simulated);
-                    let e = if e.is_finite() { e } else { f64::INFINITY };
-                    if e < best.2 {
-                        best = (su, sv, e);
-                    }
-                    e
-                })
-                .collect()
-        })
-        .collect();
-    SigmaGrid { sigma_u: sigma_u.to_vec(), sigma_v: sigma_v.to_vec(), nrmse, best }
 }

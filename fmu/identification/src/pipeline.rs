@@ -12,7 +12,8 @@ use crate::arx::{fit_armax, select_orders, Fit, Orders, Search};
 use crate::data::Experiment;
 use crate::experiments::{broadband_experiment, random_experiment, shaped_experiment, Fan, Shape, FULL_RANGE};
 use crate::metrics::{fit_percent, paper_nrmse};
-use crate::multiple::{global_learning, grid_centres, local_learning, sigma_grid, simulate_multiple, simulate_single, SigmaGrid, PAPER_REGIMES};
+use crate::multiple::{global_learning, grid_centres, local_learning, simulate_multiple, simulate_single, PAPER_REGIMES};
+use crate::sigma_search::{sigma_grid, SigmaGrid};
 use crate::refine::{refine, simulation_mse};
 use crate::IdentificationError;
 
