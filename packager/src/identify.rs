@@ -103,11 +103,20 @@ fn stage_count(setting: &Setting) -> u64 {
 /// The shipped single and multiple models on each validation experiment of another shape,
 /// as Markdown.
 fn shape_table(found: &Identification) -> String {
-    let mut md = String::from("| validation experiment | single NRMSE | multiple NRMSE | multiple / single |\n|---|---|---|---|\n");
+    let names: Vec<String> = found.candidates.iter().map(|c| c.describe()).collect();
+    let mut md = format!(
+        "| validation experiment | single NRMSE | {} | shipped / single |\n|---|---|{}---|\n",
+        names.iter().map(|n| format!("{n} NRMSE")).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(names.len())
+    );
     for s in &found.shape_errors {
-        let _ = writeln!(md, "| {} | {:.4} | {:.4} | {:.2} |", s.shape, s.single.nrmse, s.multiple.nrmse, s.ratio());
+        let candidates: Vec<String> = s.candidates.iter().map(|e| format!("{e:.4}")).collect();
+        let _ = writeln!(md, "| {} | {:.4} | {} | {:.2} |", s.shape, s.single.nrmse, candidates.join(" | "), s.ratio());
     }
-    let _ = writeln!(md, "| mean of the ratios | | | {:.2} |", found.mean_shape_ratio());
+    let means: Vec<String> = (0..names.len())
+        .map(|i| format!("{:.2}", found.shape_errors.iter().map(|s| s.candidates[i] / s.single.nrmse).sum::<f64>() / found.shape_errors.len() as f64))
+        .collect();
+    let _ = writeln!(md, "| mean ratio to single | 1 | {} | {:.2} |", means.join(" | "), found.mean_shape_ratio());
     md
 }
 
@@ -214,9 +223,14 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
         let _ = writeln!(md, "| {name} | {:.4} | {:.1} |", e.nrmse, e.fit_percent);
     }
     let _ = writeln!(md, "\n## Candidate grids of local models (selection data)\n");
-    let _ = writeln!(md, "| grid | parameters | selection MSE, least squares | selection MSE, refined | AIC | chosen |\n|---|---|---|---|---|---|");
+    let _ = writeln!(md, "| grid | parameters | selection MSE, least squares | selection MSE, refined | AIC | |\n|---|---|---|---|---|---|");
     for (i, c) in found.candidates.iter().enumerate() {
-        let chosen = if found.chosen == Some(i) { "yes" } else { "" };
+        let chosen = match (found.chosen == Some(i), found.data_choice == Some(i)) {
+            (true, true) => "chosen and shipped",
+            (true, false) => "shipped (the largest allowed)",
+            (false, true) => "the data's choice (not shipped: too many local models for the FMUs' paper sets)",
+            (false, false) => "",
+        };
         let _ = writeln!(md, "| {} | {} | {:.3e} | {:.3e} | {:.0} | {chosen} |", c.describe(), c.parameters, c.start_selection_mse, c.selection_mse, c.score);
     }
     if !found.shape_errors.is_empty() {

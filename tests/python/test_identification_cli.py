@@ -1,12 +1,14 @@
 """`cargo xtask identify` on logs that numpy generated from a known ARX system: the single
-model it writes equals numpy's least-squares solution on the same regressors, and is close
-to the system that made the data."""
+model it writes is the least-squares fit refined on the simulation (output) error, and
+equals scipy's output-error fit from numpy's least-squares start on the same data; both
+are close to the system that made the data."""
 
 import json
 import pathlib
 import subprocess
 
 import numpy as np
+from scipy.optimize import least_squares
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -33,7 +35,26 @@ def numpy_arx(u, v, y, y_offset=1.0):
     return theta
 
 
-def test_single_model_equals_numpy_least_squares(tmp_path):
+def simulate(theta, u, v, y0, y_offset=1.0):
+    """The model run free from rest at the first sample: past outputs y0 - y_offset, past
+    inputs the first ones; theta = [a1, a2, bu1, bu2, bv2, bv3, c]."""
+    a1, a2, bu1, bu2, bv2, bv3, c = theta
+    at = lambda x, k: x[max(k, 0)]
+    d = np.empty(len(u))
+    past = [y0 - y_offset, y0 - y_offset]
+    for k in range(len(u)):
+        d[k] = (-a1 * past[0] - a2 * past[1] + bu1 * at(u, k - 1) + bu2 * at(u, k - 2)
+                + bv2 * at(v, k - 2) + bv3 * at(v, k - 3) + c)
+        past = [d[k], past[0]]
+    return d + y_offset
+
+
+def output_error_fit(start, experiments):
+    residuals = lambda theta: np.concatenate([y - simulate(theta, u, v, y[0]) for u, v, y in experiments])
+    return least_squares(residuals, start, method="lm", xtol=1e-14, ftol=1e-14, gtol=1e-14).x
+
+
+def test_single_model_is_the_output_error_fit_from_numpy_least_squares(tmp_path):
     log = tmp_path / "arx.csv"
     u, v, y = arx_log(log)
     out = tmp_path / "out"
@@ -41,10 +62,13 @@ def test_single_model_equals_numpy_least_squares(tmp_path):
     subprocess.run(["cargo", "xtask", "identify", "--out", str(out), "--estimation", str(log), "--validation", str(log),
                     *regimes, "--orders", "2,2,1,2,0"], cwd=ROOT, check=True)
     model = json.loads((out / "identified_armax_plant.json").read_text())
-    theta = numpy_arx(u, v, y)
+    # The estimation data: the estimation log and each regime log's first half.
+    half = len(y) // 2
+    experiments = [(u, v, y)] + [(u[:half], v[:half], y[:half])] * 4
+    theta = output_error_fit(numpy_arx(u, v, y), experiments)
     found = np.array(model["a"] + model["b_u"][1:] + model["b_v"][2:])
-    np.testing.assert_allclose(found, theta[:6], rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(found, [-1.5, 0.7, 0.5, 0.3, -0.2, -0.1], atol=0.02)
+    np.testing.assert_allclose(found, theta[:6], rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(found, [-1.5, 0.7, 0.5, 0.3, -0.2, -0.1], atol=0.03)
     # The intercept is folded into the offset: y_offset' = 1 + c / A(1).
-    assert abs(model["y_offset"] - (1.0 + theta[6] / (1.0 + theta[0] + theta[1]))) < 1e-9
+    assert abs(model["y_offset"] - (1.0 + theta[6] / (1.0 + theta[0] + theta[1]))) < 1e-6
     assert (out / "report.md").exists() and (out / "fig8_validation.png").stat().st_size > 1000

@@ -36,6 +36,11 @@ pub struct Setting {
     pub broadband: usize,
     /// Samples of each validation experiment of another shape.
     pub shape_samples: usize,
+    /// The most local models the shipped multiple model may have. The NARMAX and the
+    /// multiple-model controller FMUs take their interface from the shipped set and refuse
+    /// a parameter file of another number of models, and their paper sets (`paper.json`)
+    /// have four: a larger choice of the data is reported, not shipped.
+    pub max_shipped_models: usize,
 }
 
 /// 41 widths from 0.1 to 1.1 V.
@@ -56,6 +61,7 @@ impl Setting {
             grids: vec![[2, 2], [3, 2], [3, 3]],
             broadband: 4,
             shape_samples: 6000,
+            max_shipped_models: 4,
         }
     }
 }
@@ -180,6 +186,8 @@ pub struct ShapeErrors {
     pub shape: String,
     pub single: Errors,
     pub multiple: Errors,
+    /// The NRMSE of every candidate, in the order of [`Identification::candidates`].
+    pub candidates: Vec<f64>,
 }
 
 impl ShapeErrors {
@@ -208,6 +216,9 @@ pub struct Identification {
     /// Global learning refined on the simulation error, one per candidate grid.
     pub candidates: Vec<Candidate>,
     /// The candidate of lowest score with every local model stable, if any.
+    pub data_choice: Option<usize>,
+    /// The shipped candidate: of lowest score among those with every local model stable
+    /// and at most [`Setting::max_shipped_models`] local models.
     pub chosen: Option<usize>,
     pub single_errors: Errors,
     pub refined_single_errors: Errors,
@@ -289,12 +300,15 @@ pub fn identify_with_progress(
             candidate(grid, orders, &estimation, &selection, y_offset)
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let chosen = candidates
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| c.score.is_finite() && c.locals.iter().all(|m| m.unstable_pole().is_none()))
-        .min_by(|a, b| a.1.score.total_cmp(&b.1.score))
-        .map(|(i, _)| i);
+    let best = |largest: usize| {
+        candidates
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.score.is_finite() && c.locals.len() <= largest && c.locals.iter().all(|m| m.unstable_pole().is_none()))
+            .min_by(|a, b| a.1.score.total_cmp(&b.1.score))
+            .map(|(i, _)| i)
+    };
+    let (data_choice, chosen) = (best(usize::MAX), best(setting.max_shipped_models));
     let shipped = chosen.map(|i| &candidates[i]);
     let simulate_shipped = |data: &Experiment| match shipped {
         Some(c) => simulate_multiple(&c.locals, &c.validity, data, y_offset),
@@ -307,6 +321,7 @@ pub fn identify_with_progress(
             shape: s.describe(),
             single: Errors::of(&s.data.y, &simulate_single(&refined_single, &s.data, y_offset)),
             multiple: Errors::of(&s.data.y, &simulate_shipped(&s.data)),
+            candidates: candidates.iter().map(|c| paper_nrmse(&s.data.y, &simulate_multiple(&c.locals, &c.validity, &s.data, y_offset))).collect(),
         })
         .collect();
     let validity = Validity { centres: centres.clone(), sigma: [grid.best.0, grid.best.1] };
@@ -328,6 +343,7 @@ pub fn identify_with_progress(
         centres,
         grid,
         candidates,
+        data_choice,
         chosen,
         shape_errors,
         single_simulation,

@@ -201,10 +201,16 @@ pub fn simulation_mse(locals: &[Armax], validity: &Validity, experiments: &[&Exp
     if mse.is_finite() { mse } else { f64::INFINITY }
 }
 
+/// How many of the local models have a pole on or outside the unit circle.
+fn unstable(locals: &[Armax]) -> usize {
+    locals.iter().filter(|m| m.unstable_pole().is_some()).count()
+}
+
 /// Refines `locals` (all of `orders`) under `validity` on the free-run error of
 /// `estimation`, keeping the iterate best on `selection`. The widths are refined too
-/// when there is more than one local model. Iterates with an unstable local model are
-/// refused (an FMU refuses them).
+/// when there is more than one local model. A step that makes more local models unstable
+/// than the current iterate has is refused (an FMU refuses an unstable local model; a
+/// start with one may still be refined towards a stable set).
 pub fn refine(
     locals: &[Armax],
     validity: &Validity,
@@ -235,9 +241,7 @@ pub fn refine(
         };
         let candidate: Vec<f64> = p.iter().zip(step.iter()).map(|(p, s)| p + s).collect();
         let (models, _) = layout.unpack(&candidate, sigma);
-        let next = models
-            .iter()
-            .all(|m| m.unstable_pole().is_none())
+        let next = (unstable(&models) <= unstable(&layout.unpack(&p, sigma).0))
             .then(|| normal_equations_all(&layout, &candidate, sigma, estimation, y_offset))
             .filter(|next| next.squares < normal.squares);
         if let Some(next) = next {
