@@ -96,12 +96,24 @@ def after_one_step(fmu, inputs):
     return c
 
 
+def assert_declared_as_shown(fmu, shown, declared_dependencies):
+    """Every dependency an output shows is declared (no master misses a loop the model has),
+    and every declared one shows (no master sees a loop the model does not have); except
+    that a scheduled controller declares its weights on every input that its `scheduling`
+    parameter may pick, while the default shows only the ones it picks."""
+    for output, inputs in declared_dependencies.items():
+        assert shown[output] <= inputs, (output, shown[output], inputs)
+        if not ("scheduling" in fmu.vr and output.startswith("w")):
+            assert shown[output] == inputs, (output, shown[output], inputs)
+    assert set(shown) == set(declared_dependencies)
+
+
 def test_initial_unknowns_declare_the_dependencies_the_outputs_show(fmu):
-    assert observed(fmu, in_initialization_mode) == declared(fmu.description.initialUnknowns)
+    assert_declared_as_shown(fmu, observed(fmu, in_initialization_mode), declared(fmu.description.initialUnknowns))
 
 
 def test_outputs_declare_the_dependencies_the_outputs_show(fmu):
-    assert observed(fmu, after_one_step) == declared(fmu.description.outputs)
+    assert_declared_as_shown(fmu, observed(fmu, after_one_step), declared(fmu.description.outputs))
 
 
 def bounded_inputs(fmu):
