@@ -50,6 +50,22 @@ def fan(scenario, k):
     return next((v for start, length, v in scenario["pulses"] if start <= t < start + length), FAN_NOMINAL)
 
 
+def finish_figure(figure, axes, columns, title, path, dpi):
+    """The setpoint and the fan voltage of the last run, labels, legends and grid; saved to path."""
+    import matplotlib.pyplot as plt
+    axes[0].plot(columns[:, 0], columns[:, 1], "k--", label="setpoint r")
+    axes[2].plot(columns[:, 0], columns[:, 2], label="v")
+    for axis, label in zip(axes, ["y (V)", "u (V)", "v (V)"]):
+        axis.set_ylabel(label)
+        axis.legend(loc="best")
+        axis.grid(True)
+    axes[0].set_title(title)
+    axes[2].set_xlabel("time (s)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=dpi)
+    plt.close(figure)
+
+
 class Slave:
     def __init__(self, fmu_file, name):
         self.md = read_model_description(str(fmu_file))
@@ -269,17 +285,8 @@ def random_report(dist, out, plt):
             columns, _ = run_random(dist, controller, seed)
             axes[0].plot(columns[:, 0], columns[:, 3], label=name)
             axes[1].plot(columns[:, 0], columns[:, 4], label=name)
-        axes[0].plot(columns[:, 0], columns[:, 1], "k--", label="setpoint r")
-        axes[2].plot(columns[:, 0], columns[:, 2], label="v")
-        for axis, label in zip(axes, ["y (V)", "u (V)", "v (V)"]):
-            axis.set_ylabel(label)
-            axis.legend(loc="best")
-            axis.grid(True)
-        axes[0].set_title(f"random scenario {seed} on the heating plant (fmpy, u read before the controller steps)")
-        axes[2].set_xlabel("time (s)")
-        figure.tight_layout()
-        figure.savefig(out / f"random_{seed}.png", dpi=90)
-        plt.close(figure)
+        finish_figure(figure, axes, columns, f"random scenario {seed} on the heating plant (fmpy, u read before the controller steps)",
+                      out / f"random_{seed}.png", dpi=90)
 
 
 def main():
@@ -311,17 +318,8 @@ def main():
             for (r0, r1, start, end), m in step_table(scenario, columns):
                 table.append(f"| {case} | {r0} -> {r1} V ({start} to {end} s) | {m['overshoot']:.1f} | {m['rise']:.1f} | "
                              f"{m['settling']:.1f} | {m['steady_state_error']:.2f} | {m['iae']:.3f} | {m['ise']:.4f} |")
-        axes[0].plot(columns[:, 0], columns[:, 1], "k--", label="setpoint r")
-        axes[2].plot(columns[:, 0], columns[:, 2], label="v")
-        for axis, label in zip(axes, ["y (V)", "u (V)", "v (V)"]):
-            axis.set_ylabel(label)
-            axis.legend(loc="best")
-            axis.grid(True)
-        axes[0].set_title(f"closed-loop responses on the heating plant, scenario {scenario_name} (fmpy)")
-        axes[2].set_xlabel("time (s)")
-        figure.tight_layout()
-        figure.savefig(out / f"{scenario_name}.png", dpi=100)
-        plt.close(figure)
+        finish_figure(figure, axes, columns, f"closed-loop responses on the heating plant, scenario {scenario_name} (fmpy)",
+                      out / f"{scenario_name}.png", dpi=100)
     (out / "table.md").write_text("\n".join(table) + "\n")
     print("\n".join(table))
     print(f"written to {out}")
