@@ -51,24 +51,62 @@ def weights(u, v, su, sv):
     return rho / rho.sum(axis=2, keepdims=True)
 
 
-def simulate(models, u, v, y, su, sv):
-    """The NRMSE of every grid point; models: (grid points, local models, parameters)."""
-    n = len(y)
-    w = weights(u, v, su, sv)
-    a = models[:, :, :NA]
-    bu, bv, c = models[:, :, NA:NA + NB], models[:, :, NA + NB:NA + 2 * NB], models[:, :, -1]
-    # Past inputs as at rest at the first sample, past outputs the first measured one.
-    pad = max(NK) + NB
-    up, vp = np.concatenate([np.full(pad, u[0]), u]), np.concatenate([np.full(pad, v[0]), v])
-    past = np.full((len(su), NA), y[0] - Y_OFFSET)
-    out = np.empty((len(su), n))
-    for k in range(n):
-        inputs = bu @ up[pad + k - NK[0] - np.arange(NB)] + bv @ vp[pad + k - NK[1] - np.arange(NB)] + c
-        local = inputs - np.einsum("gil,gl->gi", a, past)
-        yk = (w[k] * local).sum(axis=1)
-        past = np.column_stack([yk, past[:, :-1]])
-        out[:, k] = yk + Y_OFFSET
+class GridWeights:
+    """The weights of the whole 41 x 41 grid at one sample, from the separable factors of
+    eq. 4.1: each factor computed once per width and sample, their products per sample."""
+
+    def __init__(self, u, v):
+        self.fu = np.exp(-0.5 * ((u[:, None, None] - CENTRES[None, None, :, 0]) / SIGMAS[None, :, None]) ** 2)
+        self.fv = np.exp(-0.5 * ((v[:, None, None] - CENTRES[None, None, :, 1]) / SIGMAS[None, :, None]) ** 2)
+
+    def at(self, k):
+        rho = (self.fu[k][:, None, :] * self.fv[k][None, :, :]).reshape(-1, len(CENTRES))
+        return rho / rho.sum(axis=1, keepdims=True)
+
+
+def lagged_inputs(u, v):
+    """[u(k-4), u(k-5), v(k-6), v(k-7), 1] for every k, the inputs before the first sample
+    at their first value (the simulation starts at rest)."""
+    index = lambda lag: np.maximum(np.arange(len(u)) - lag, 0)
+    columns = [u[index(NK[0] + j)] for j in range(NB)] + [v[index(NK[1] + j)] for j in range(NB)]
+    return np.column_stack(columns + [np.ones(len(u))])
+
+
+def nrmse_of(out, y):
     return np.sqrt(((out - y[None, :]) ** 2).sum(axis=1) / (y ** 2).sum())
+
+
+def simulate_shared(models, u, v, y, su, sv):
+    """The NRMSE of every grid point for one set of local models (models, parameters): the
+    input-driven part of every local model computed once for all samples, the loop over
+    the samples carrying only the blended past outputs of all grid points."""
+    w = GridWeights(u, v)
+    driven = lagged_inputs(u, v) @ models[:, NA:].T  # (samples, models)
+    a = models[:, :NA].T  # (NA, models)
+    past = np.full((len(su), NA), y[0] - Y_OFFSET)
+    out = np.empty((len(su), len(y)))
+    for k in range(len(y)):
+        yk = np.einsum("gi,gi->g", w.at(k), driven[k] - past @ a)
+        past[:, 1:] = past[:, :-1]
+        past[:, 0] = yk
+        out[:, k] = yk
+    return nrmse_of(out + Y_OFFSET, y)
+
+
+def simulate(models, u, v, y, su, sv):
+    """The NRMSE of every grid point for its own local models (grid points, models, parameters)."""
+    w = GridWeights(u, v)
+    x = lagged_inputs(u, v)
+    a, b = models[:, :, :NA], models[:, :, NA:]
+    past = np.full((len(su), NA), y[0] - Y_OFFSET)
+    out = np.empty((len(su), len(y)))
+    for k in range(len(y)):
+        local = b @ x[k] - np.einsum("gil,gl->gi", a, past)
+        yk = np.einsum("gi,gi->g", w.at(k), local)
+        past[:, 1:] = past[:, :-1]
+        past[:, 0] = yk
+        out[:, k] = yk
+    return nrmse_of(out + Y_OFFSET, y)
 
 
 def best_of(nrmse, su, sv):
@@ -78,7 +116,7 @@ def best_of(nrmse, su, sv):
 
 def local_grid(models, u, v, y):
     su, sv = grid_points()
-    return best_of(simulate(np.broadcast_to(models, (len(su),) + models.shape), u, v, y, su, sv), su, sv)
+    return best_of(simulate_shared(models, u, v, y, su, sv), su, sv)
 
 
 def global_grid(estimation, validation):
