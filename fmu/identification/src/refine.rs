@@ -30,8 +30,6 @@ pub struct Refined {
     /// The mean squared simulation error on the selection data at the start and at the end.
     pub selection_start: f64,
     pub selection_end: f64,
-    /// Levenberg-Marquardt iterations run (accepted or not).
-    pub iterations: usize,
 }
 
 /// The largest number of Levenberg-Marquardt iterations.
@@ -227,9 +225,9 @@ pub fn refine(
     let mut best = (selection_start, p.clone());
     let mut normal = normal_equations_all(&layout, &p, sigma, estimation, y_offset);
     let mut lambda = 1e-3;
-    let mut iterations = 0;
-    while iterations < MAX_ITERATIONS && normal.squares.is_finite() {
-        iterations += 1;
+    // A start whose simulation diverges gives no gradient to follow.
+    let iterations = if normal.squares.is_finite() { MAX_ITERATIONS } else { 0 };
+    for _ in 0..iterations {
         let mut system = normal.matrix();
         for i in 0..system.nrows() {
             system[(i, i)] *= 1.0 + lambda;
@@ -265,7 +263,7 @@ pub fn refine(
         }
     }
     let (locals, validity) = layout.unpack(&best.1, sigma);
-    Refined { locals, validity, selection_start, selection_end: best.0, iterations }
+    Refined { locals, validity, selection_start, selection_end: best.0 }
 }
 
 #[cfg(test)]
