@@ -98,8 +98,9 @@ static SINGLE_INSTANCE_TAKEN: AtomicBool = AtomicBool::new(false);
 /// How many instances may be alive at once in one process.
 const INSTANCE_SLOTS: usize = 1024;
 /// A handle is `generation << HALF | (slot + 1)`: never NULL, and a slot's generation
-/// moves on when its instance is freed, so an old handle names nothing.
+/// moves on (modulo `GENERATIONS`) when its instance is freed, so an old handle names nothing.
 const HALF: u32 = usize::BITS / 2;
+const GENERATIONS: usize = 1 << HALF;
 
 struct Slot {
     instance: AtomicPtr<c_void>,
@@ -111,7 +112,7 @@ static SLOTS: [Slot; INSTANCE_SLOTS] =
 
 fn decode(c: Component) -> Option<(&'static Slot, usize)> {
     let handle = c as usize;
-    let index = (handle & ((1 << HALF) - 1)).checked_sub(1)?;
+    let index = (handle % GENERATIONS).checked_sub(1)?;
     Some((SLOTS.get(index)?, handle >> HALF))
 }
 
@@ -119,7 +120,7 @@ fn decode(c: Component) -> Option<(&'static Slot, usize)> {
 fn register(instance: *mut c_void) -> Option<Component> {
     SLOTS.iter().enumerate().find_map(|(index, slot)| {
         slot.instance.compare_exchange(std::ptr::null_mut(), instance, Ordering::AcqRel, Ordering::Acquire).ok()?;
-        let generation = slot.generation.load(Ordering::Acquire) & ((1 << HALF) - 1);
+        let generation = slot.generation.load(Ordering::Acquire);
         Some(((generation << HALF) | (index + 1)) as Component)
     })
 }
@@ -128,14 +129,14 @@ fn register(instance: *mut c_void) -> Option<Component> {
 fn lookup(c: Component) -> Option<*mut c_void> {
     let (slot, generation) = decode(c)?;
     let instance = slot.instance.load(Ordering::Acquire);
-    (!instance.is_null() && slot.generation.load(Ordering::Acquire) & ((1 << HALF) - 1) == generation).then_some(instance)
+    (!instance.is_null() && slot.generation.load(Ordering::Acquire) == generation).then_some(instance)
 }
 
 /// Takes an instance out of the table; its handle names nothing from now on.
 fn unregister(c: Component) -> Option<*mut c_void> {
     let (slot, generation) = decode(c)?;
     lookup(c)?;
-    slot.generation.compare_exchange(generation, generation + 1, Ordering::AcqRel, Ordering::Acquire).ok()?;
+    slot.generation.compare_exchange(generation, (generation + 1) % GENERATIONS, Ordering::AcqRel, Ordering::Acquire).ok()?;
     Some(slot.instance.swap(std::ptr::null_mut(), Ordering::AcqRel))
 }
 
