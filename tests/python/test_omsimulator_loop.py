@@ -6,21 +6,25 @@ depends on u within a step, so OMSimulator solves the loop each step (KINSOL), w
 Rust master reads the plant before the controller; the two reach the same steady-state
 errors."""
 
+import sys
+
 import numpy as np
 import pytest
 
 from conftest import DIST, ROOT
 from judges import error_lines, run_omsimulator_script
 
+sys.path.insert(0, str(ROOT / "examples"))
+import closed_loop  # noqa: E402
+
 PLANTS = ["HeatingPlant", "ArmaxPlant", "NarmaxPlant"]
 CONTROLLERS = [("PidController", "single_pid"), ("MultipleModelController", "multiple_model_tuned")]
-WINDOWS = [(15.0, 120.0), (120.0, 140.0), (160.0, 270.0)]
-T = 0.1
 
 
 def steady_state_errors(columns):
-    """The mean error r - y over the last 5 s of each step window."""
-    return [np.mean(columns[int(end / T) - 50:int(end / T), 1] - columns[int(end / T) - 50:int(end / T), 3]) for _, end in WINDOWS]
+    """The steady-state error of each step window of Fig. 10, in % of the step (the fmpy
+    example's measure: the mean error over the last 5 s of the window)."""
+    return [m["steady_state_error"] for _, m in closed_loop.step_table(closed_loop.SCENARIOS["fig10"], columns)]
 
 
 @pytest.mark.parametrize("controller, case", CONTROLLERS, ids=[c for c, _ in CONTROLLERS])
@@ -35,6 +39,7 @@ def test_omsimulator_closes_the_loop_as_the_rust_master(rust_closed_loop, tmp_pa
     assert theirs.shape == ours.shape
     if plant == "NarmaxPlant":
         assert "Alg. loop" in output
-        np.testing.assert_allclose(steady_state_errors(theirs), steady_state_errors(ours), rtol=0, atol=5e-5)
+        # 5e-5 V on the smallest step of Fig. 10 (0.2 V) is 0.025 % of it.
+        np.testing.assert_allclose(steady_state_errors(theirs), steady_state_errors(ours), rtol=0, atol=0.025)
     else:
         np.testing.assert_allclose(theirs, ours, rtol=0, atol=1e-9)

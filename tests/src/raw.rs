@@ -105,6 +105,13 @@ pub struct RawFmu {
 unsafe impl Send for RawFmu {}
 unsafe impl Sync for RawFmu {}
 
+/// The packaged FMUs in `dist`, by file name.
+pub fn packaged(dist: &Path) -> std::io::Result<Vec<std::path::PathBuf>> {
+    let mut paths: Vec<_> = std::fs::read_dir(dist)?.flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "fmu")).collect();
+    paths.sort();
+    Ok(paths)
+}
+
 impl RawFmu {
     pub fn load(fmu: &Path) -> Result<RawFmu, String> {
         let fail = |e: &dyn std::fmt::Display| format!("{}: {e}", fmu.display());

@@ -5,12 +5,11 @@
 
 use std::process::Command;
 
-use integration_tests::raw::{Component, RawFmu};
+use integration_tests::raw::{packaged, Component, RawFmu};
 
 fn fmus() -> Vec<RawFmu> {
     let dist = master::dist();
-    let mut paths: Vec<_> = std::fs::read_dir(&dist).expect("dist/ exists").flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "fmu")).collect();
-    paths.sort();
+    let paths = packaged(&dist).expect("dist/ exists: run `cargo xtask package`");
     assert!(paths.len() >= 6, "no FMUs in {}", dist.display());
     paths.iter().map(|p| RawFmu::load(p).unwrap()).collect()
 }

@@ -4,7 +4,7 @@
 //! integration-tests --bin random-calls`.
 
 use integration_tests::random_calls::run;
-use integration_tests::raw::RawFmu;
+use integration_tests::raw::{packaged, RawFmu};
 
 const SEED: u64 = 2026_12_13;
 const CALLS: u64 = 100_000;
@@ -12,8 +12,7 @@ const CALLS: u64 = 100_000;
 #[test]
 fn random_call_sequences_follow_the_state_machine_on_every_fmu() {
     let dist = master::dist();
-    let mut fmus: Vec<_> = std::fs::read_dir(&dist).expect("dist/ exists: run `cargo xtask package`").flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "fmu")).collect();
-    fmus.sort();
+    let fmus = packaged(&dist).expect("dist/ exists: run `cargo xtask package`");
     assert!(fmus.len() >= 6, "no FMUs in {}", dist.display());
     let mut failures = Vec::new();
     for path in &fmus {
@@ -44,9 +43,7 @@ fn risky_calls_return_within_a_bound() {
         }),
     ];
     let dist = master::dist();
-    let mut paths: Vec<_> = std::fs::read_dir(&dist).unwrap().flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "fmu")).collect();
-    paths.sort();
-    for path in paths {
+    for path in packaged(&dist).unwrap() {
         let fmu: &'static RawFmu = Box::leak(Box::new(RawFmu::load(&path).unwrap()));
         for (name, risky) in RISKY {
             let c = fmu.instantiate(None) as usize;

@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use integration_tests::random_calls::run;
-use integration_tests::raw::RawFmu;
+use integration_tests::raw::{packaged, RawFmu};
 
 #[derive(Parser)]
 #[command(about = "Random fmi2 call sequences on the packaged FMUs, checked against the FMI 2.0 state machine")]
@@ -33,12 +33,10 @@ struct Cli {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let dist = cli.dist.unwrap_or_else(master::dist);
-    let Ok(entries) = std::fs::read_dir(&dist) else {
+    let Ok(paths) = packaged(&dist) else {
         eprintln!("error: cannot read {}: run `cargo xtask package` first", dist.display());
         return ExitCode::from(2);
     };
-    let mut paths: Vec<PathBuf> = entries.flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "fmu")).collect();
-    paths.sort();
     let mut found = 0;
     for path in paths {
         let fmu = match RawFmu::load(&path) {
