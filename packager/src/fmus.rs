@@ -8,8 +8,10 @@ use fmu_runtime::{describe, parse_config, Model};
 use identification::pipeline::Identification;
 use model_description::ModelDescription;
 use hw_bridge::HwBridge;
+use scope::Scope;
 use thermo_models::{ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, MultipleModelController, NarmaxPlant, PidController, Scenario};
 
+use crate::vendor::NpmPackage;
 use crate::identified::{multiple_controller_config, narmax_config, pid_config, single_config, PAPER_CONTROLLERS, PAPER_NARMAX};
 
 /// Where an FMU's `resources/parameters.json` comes from.
@@ -119,4 +121,33 @@ pub const FMUS: &[Fmu] = &[
         extra_resources: &[("heating_plant.json", crate::identified::HEATING_PLANT)],
         describe: describe_model::<HwBridge>,
     },
+    Fmu {
+        package: "scope-fmu",
+        lib_name: "scope",
+        parameters: Parameters::File("scope/resources/scope.json"),
+        extra_resources: &[(scope::page::TEMPLATE, "scope/resources/scope.html")],
+        describe: describe_model::<Scope>,
+    },
 ];
+
+/// Files from an npm package for the `resources/` of the FMU whose library is `lib_name`,
+/// vendored by `cargo xtask package` (`vendor.rs`).
+pub struct Vendored {
+    pub lib_name: &'static str,
+    pub package: NpmPackage,
+}
+
+/// uPlot for the Scope's page: its script, style and licence.
+pub const VENDORED: &[Vendored] = &[Vendored {
+    lib_name: "scope",
+    package: NpmPackage {
+        name: "uplot",
+        version: "1.6.32",
+        integrity: "sha512-KIMVnG68zvu5XXUbC4LQEPnhwOxBuLyW1AHtpm6IKTXImkbLgkMy+jabjLgSLMasNuGGzQm/ep3tOkyTxpiQIw==",
+        files: &[
+            (scope::page::SCRIPT, "package/dist/uPlot.iife.min.js"),
+            (scope::page::STYLE, "package/dist/uPlot.min.css"),
+            ("uPlot.LICENSE", "package/LICENSE"),
+        ],
+    },
+}];

@@ -7,6 +7,7 @@ mod identify;
 mod package;
 mod ssp;
 mod test_suite;
+mod vendor;
 
 use std::path::PathBuf;
 use std::process::ExitCode;

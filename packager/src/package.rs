@@ -14,7 +14,7 @@ use zip::write::SimpleFileOptions;
 use zip::{CompressionMethod, DateTime, ZipWriter};
 
 use crate::documentation::documentation;
-use crate::fmus::{Fmu, Parameters, FMUS};
+use crate::fmus::{Fmu, Parameters, FMUS, VENDORED};
 use crate::identified::{identify_heating_plant, read_plant, HEATING_PLANT};
 
 #[derive(Debug, thiserror::Error)]
@@ -35,6 +35,8 @@ pub enum PackageError {
     Platform(String),
     #[error("identification on the heating plant failed: {0}")]
     Identification(String),
+    #[error(transparent)]
+    Vendor(#[from] crate::vendor::VendorError),
 }
 
 /// What one packaged FMU holds.
@@ -159,6 +161,11 @@ fn package_one(root: &Path, dist: &Path, fmu: &Fmu, library: &Path, identificati
     for (name, file) in fmu.extra_resources {
         let path = root.join(file);
         entries.push((format!("resources/{name}"), std::fs::read(&path).map_err(io_error(&path))?, false));
+    }
+    for vendored in VENDORED.iter().filter(|v| v.lib_name == fmu.lib_name) {
+        for (name, bytes) in vendored.package.vendor(&crate::vendor::cache_folder(root))? {
+            entries.push((format!("resources/{name}"), bytes, false));
+        }
     }
     let path = dist.join(format!("{name}.fmu"));
     let bytes = write_zip(&path, entries)?;

@@ -1,0 +1,214 @@
+//! The `Scope` FMU: inputs `in1` .. `in8`, each with a label, a unit and the plot it is
+//! drawn in, and a page that plots them live. With `port` 0 (the default) it does
+//! nothing, so that adding it to a loop changes nothing until asked. Otherwise
+//! initialisation listens on `bind_address:port` (loopback unless `allow_remote`), sizes
+//! the ring buffer for `history` seconds and starts the server; each `fmi2DoStep(t, h)`
+//! records the inputs at `t` into the ring (one copy under a briefly held lock, nothing
+//! else on the master's thread). Terminate, reset, free and every error stop the server
+//! and free the port.
+
+use std::net::{IpAddr, SocketAddr};
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+
+use fmu_runtime::{Model, ModelInfo, ModelResult, StateError, StateReader, StateWriter, StepOutcome, Values, Variable};
+use model_description::VariableKind;
+use serde::Deserialize;
+
+use crate::http::{Server, ServerSettings, SharedRing};
+use crate::page::{Channel, PageAssets, PageConfig};
+use crate::ring::{lock, Ring};
+use crate::{Sample, CHANNELS};
+
+/// The step the ring buffer is sized for: `history` seconds of it (the loops' T).
+pub const SAMPLE_TIME: f64 = 0.1;
+/// The longest history (s): 36,001 samples of 80 bytes at 0.1 s.
+pub const MAX_HISTORY: f64 = 3600.0;
+
+/// `resources/parameters.json` of the scope.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScopeConfig {
+    /// Where the plotting library comes from (shown in the FMU's documentation).
+    pub source: String,
+    /// The defaults of the parameters `title` and `history`.
+    pub title: String,
+    pub history: f64,
+}
+
+/// Value references, dense per type.
+mod vr {
+    use crate::CHANNELS;
+    /// Reals: `in1` .. `in8` are 0 .. 7.
+    pub const HISTORY: u32 = CHANNELS as u32;
+    /// Integers: `plot1` .. `plot8` follow.
+    pub const PORT: u32 = 0;
+    pub const PLOT: u32 = 1;
+    /// Boolean.
+    pub const ALLOW_REMOTE: u32 = 0;
+    /// Strings: `label1` .. `label8`, then `unit1` .. `unit8`, follow.
+    pub const TITLE: u32 = 0;
+    pub const BIND_ADDRESS: u32 = 1;
+    pub const LABEL: u32 = 2;
+    pub const UNIT: u32 = LABEL + CHANNELS as u32;
+}
+
+/// Why initialisation refuses the parameters.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SettingsError {
+    #[error("bind_address {0:?} is not an IP address (say 127.0.0.1 or ::1)")]
+    NotAnAddress(String),
+    #[error("bind_address {0} is not a loopback address: the scope would show the loop to the network; set allow_remote = true to allow it (the page stays read-only)")]
+    Remote(IpAddr),
+}
+
+/// The parameters, checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    /// `None`: the scope is off.
+    pub address: Option<SocketAddr>,
+    pub page: PageConfig,
+}
+
+impl Settings {
+    pub fn read(values: &Values) -> Result<Settings, SettingsError> {
+        let channels = (0..CHANNELS as u32)
+            .map(|k| Channel {
+                label: values.string(vr::LABEL + k).to_owned(),
+                unit: values.string(vr::UNIT + k).to_owned(),
+                plot: values.integer(vr::PLOT + k) as u8, // 0 to 8, by its declared range
+            })
+            .collect();
+        let page = PageConfig { title: values.string(vr::TITLE).to_owned(), history: values.real(vr::HISTORY), channels };
+        let port = values.integer(vr::PORT) as u16; // 0 to 65535, by its declared range
+        if port == 0 {
+            return Ok(Settings { address: None, page });
+        }
+        let text = values.string(vr::BIND_ADDRESS).trim();
+        let ip: IpAddr = text.parse().map_err(|_| SettingsError::NotAnAddress(text.to_owned()))?;
+        if !ip.is_loopback() && !values.boolean(vr::ALLOW_REMOTE) {
+            return Err(SettingsError::Remote(ip));
+        }
+        Ok(Settings { address: Some(SocketAddr::new(ip, port)), page })
+    }
+
+    /// Ring capacity: `history` seconds at [`SAMPLE_TIME`], and the sample at its start.
+    pub fn ring_capacity(&self) -> usize {
+        (self.page.history / SAMPLE_TIME).ceil() as usize + 1
+    }
+}
+
+/// A live scope.
+#[derive(Debug)]
+pub struct Scope {
+    assets: PageAssets,
+    /// While on: the ring the server reads, and the server.
+    live: Option<(SharedRing, Server)>,
+}
+
+impl Scope {
+    /// Where it listens, while on.
+    pub fn address(&self) -> Option<SocketAddr> {
+        self.live.as_ref().map(|(_, server)| server.address())
+    }
+}
+
+fn integer_range(mut variable: Variable, min: i32, max: i32) -> Variable {
+    if let VariableKind::Integer(integer) = &mut variable.scalar.kind {
+        integer.min = Some(min);
+        integer.max = Some(max);
+    }
+    variable
+}
+
+/// An input whose unit is a parameter: the description declares none.
+fn unitless_input(k: u32) -> Variable {
+    let mut variable = Variable::real_input(k, &format!("in{}", k + 1), "1", 0.0, &format!("Signal {}: drawn as label{0} in unit{0} on plot plot{0}", k + 1));
+    if let VariableKind::Real(real) = &mut variable.scalar.kind {
+        real.unit = None;
+    }
+    variable
+}
+
+impl Model for Scope {
+    const INFO: ModelInfo = ModelInfo {
+        model_name: "Scope",
+        model_identifier: "scope",
+        description: "A live scope: serves a web page that plots its inputs in1..in8 as the loop runs (port 0, the default, is off)",
+        sample_time: SAMPLE_TIME,
+        default_stop_time: 300.0,
+        can_handle_variable_communication_step_size: true,
+        single_instance: false,
+    };
+
+    type Config = ScopeConfig;
+
+    fn variables(config: &ScopeConfig) -> Vec<Variable> {
+        let mut variables: Vec<Variable> = (0..CHANNELS as u32).map(unitless_input).collect();
+        variables.push(
+            Variable::real_parameter(vr::HISTORY, "history", "s", config.history, "Seconds of simulated time kept for a browser that connects later, and shown (a ring buffer of history / 0.1 s samples, sized at initialisation)")
+                .range(1.0, MAX_HISTORY),
+        );
+        variables.push(integer_range(
+            Variable::integer_parameter(vr::PORT, "port", 0, "TCP port of the page, http://<bind_address>:<port>/; 0 switches the scope off"),
+            0,
+            i32::from(u16::MAX),
+        ));
+        for k in 0..CHANNELS as u32 {
+            let n = k + 1;
+            variables.push(integer_range(Variable::integer_parameter(vr::PLOT + k, &format!("plot{n}"), 1, &format!("The plot in{n} is drawn in (inputs with the same number share one); 0 hides it")), 0, CHANNELS as i32));
+        }
+        variables.push(Variable::boolean_parameter(vr::ALLOW_REMOTE, "allow_remote", false, "Allow a bind_address other than loopback (the page is read-only all the same)"));
+        variables.push(Variable::string_parameter(vr::TITLE, "title", &config.title, "The page's title"));
+        variables.push(Variable::string_parameter(vr::BIND_ADDRESS, "bind_address", "127.0.0.1", "IP address to listen on; anything but loopback needs allow_remote"));
+        for k in 0..CHANNELS as u32 {
+            let n = k + 1;
+            variables.push(Variable::string_parameter(vr::LABEL + k, &format!("label{n}"), &format!("in{n}"), &format!("Name of in{n} on the page")));
+        }
+        for k in 0..CHANNELS as u32 {
+            let n = k + 1;
+            variables.push(Variable::string_parameter(vr::UNIT + k, &format!("unit{n}"), "", &format!("Unit of in{n} on the page (text)")));
+        }
+        variables
+    }
+
+    fn new(_config: &ScopeConfig, resources: &Path) -> ModelResult<Self> {
+        Ok(Scope { assets: PageAssets::load(resources)?, live: None })
+    }
+
+    fn initialize(&mut self, _start_time: f64, values: &mut Values) -> ModelResult<()> {
+        self.enter_safe_state();
+        let settings = Settings::read(values)?;
+        let Some(address) = settings.address else { return Ok(()) };
+        let ring: SharedRing = Arc::new(Mutex::new(Ring::with_capacity(settings.ring_capacity())));
+        let server = Server::start(ServerSettings::new(address, self.assets.page(&settings.page).into()), ring.clone())?;
+        self.live = Some((ring, server));
+        Ok(())
+    }
+
+    fn calculate_outputs(&mut self, _values: &mut Values) {}
+
+    #[inline]
+    fn do_step(&mut self, time: f64, _h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
+        if let Some((ring, _)) = &self.live {
+            let mut sample = Sample { time, values: [0.0; CHANNELS] };
+            sample.values.copy_from_slice(&values.reals[..CHANNELS]);
+            lock(ring).push(sample);
+        }
+        Ok(StepOutcome::Continue)
+    }
+
+    /// A scope has no state of its own to save: what it recorded stays on the page.
+    fn save_state(&self, _writer: &mut StateWriter) {}
+
+    fn restore_state(&mut self, _reader: &mut StateReader, _values: &Values) -> Result<(), StateError> {
+        Ok(())
+    }
+
+    /// Stops the server and frees the port (terminate, reset, free, errors).
+    fn enter_safe_state(&mut self) {
+        if let Some((_, mut server)) = self.live.take() {
+            server.stop();
+        }
+    }
+}
