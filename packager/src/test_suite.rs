@@ -1,8 +1,9 @@
 //! `cargo xtask test`: sets up what the tests need on a fresh machine, then runs them all.
 //!
 //! 1. libclang for the `fmi` crate's bindgen (Debian's `libclang-dev`), valgrind for the
-//!    memory check and libcomedi0 for the comedi backend, each installed with apt-get when
-//!    missing and running as root, and the compiler's include folder;
+//!    memory check, libcomedi0 for the comedi backend, npm (the packaging vendors the
+//!    Scope's plotting library) and chromium (the Scope's page in a real browser), each
+//!    installed with apt-get when missing and running as root, and the compiler's include folder;
 //! 2. a Python virtual environment `.venv` with the pinned `tests/python/requirements.txt`;
 //! 3. `cargo xtask package`, so the tests load the FMUs that ship;
 //! 4. `cargo test --workspace --release`, then `pytest tests/python`.
@@ -82,8 +83,9 @@ fn ensure_debian_package(package: &str, what_for: &str, present: bool, updated: 
     )
 }
 
-fn valgrind_present() -> bool {
-    Command::new("valgrind").arg("--version").output().is_ok_and(|o| o.status.success())
+/// Whether `program --version` runs.
+fn runs(program: &str) -> bool {
+    Command::new(program).arg("--version").output().is_ok_and(|o| o.status.success())
 }
 
 fn libcomedi_present() -> bool {
@@ -91,13 +93,16 @@ fn libcomedi_present() -> bool {
 }
 
 /// libclang for the `fmi` crate's bindgen (or `LIBCLANG_PATH`), valgrind for the memory
-/// check, and libcomedi for the hardware bridge's comedi backend (tested to where a device
-/// would be needed).
+/// check, libcomedi for the hardware bridge's comedi backend (tested to where a device
+/// would be needed), npm for `cargo xtask package` to vendor uPlot into the Scope FMU, and
+/// chromium, in which the Scope's page is tested.
 fn ensure_system_packages() -> Result<(), TestError> {
     let mut updated = false;
     ensure_debian_package("libclang-dev", "the fmi crate's bindgen needs libclang; or set LIBCLANG_PATH", libclang_present(), &mut updated)?;
-    ensure_debian_package("valgrind", "the memory check of the C boundary runs under valgrind memcheck", valgrind_present(), &mut updated)?;
-    ensure_debian_package("libcomedi0", "the hardware bridge's comedi backend loads libcomedi.so.0", libcomedi_present(), &mut updated)
+    ensure_debian_package("valgrind", "the memory check of the C boundary runs under valgrind memcheck", runs("valgrind"), &mut updated)?;
+    ensure_debian_package("libcomedi0", "the hardware bridge's comedi backend loads libcomedi.so.0", libcomedi_present(), &mut updated)?;
+    ensure_debian_package("npm", "cargo xtask package vendors the Scope's plotting library with npm pack", runs("npm"), &mut updated)?;
+    ensure_debian_package("chromium", "the Scope's page is tested in headless chromium", runs("chromium"), &mut updated)
 }
 
 /// The compiler's own include folder (where `stddef.h` lives), for bindgen.

@@ -1,0 +1,505 @@
+"""Scope.fmu: the live page in a real browser, and its server without one.
+
+In Debian's chromium (headless, driven through the DevTools protocol) the page plots the
+closed loop of Fig. 10 (Scenario, HeatingPlant, MultipleModelController from dist/) while
+an fmpy master runs it, and the test reads the page's state through its hook
+`window.scopeState()`: the series grow, and their latest values are exactly what the master
+fed in. A screenshot is written to dist/scope.png.
+
+Without a browser, a raw socket reads the event stream: it carries exactly the samples
+recorded (all of them when the master is slower than the frames, the last of each frame
+when it is faster, and a late client's backlog holds every sample kept); a second client
+and one that never reads do not hold the master up; a bind address other than loopback
+without allow_remote, and a port in use, are refused with their reason in the log; the
+port is free again after terminate, reset and free; port 0 listens nowhere.
+"""
+
+import ctypes as C
+import json
+import os
+import pathlib
+import shutil
+import socket
+import subprocess
+import tempfile
+import threading
+import time
+import urllib.request
+
+import pytest
+
+from conftest import DIST, fmu_path
+from fmi2_ctypes import ERROR, OK, Fmu
+from slave import Slave
+
+T = 0.1
+CLOSED_LOOP = dict(label=["r", "y", "u", "v", "w1", "w2", "w3", "w4"], unit=["V", "V", "V", "V", "", "", "", ""],
+                   plot=[1, 1, 2, 2, 3, 3, 3, 3])
+
+
+@pytest.fixture(scope="module")
+def scope_fmu():
+    return fmu_path("Scope")
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def scope(fmu_file, port, title="Scope under test", history=None, channels=None, strings=None, booleans=None):
+    """An initialised Scope on `port` (fmpy); channels: a dict of lists label, unit, plot."""
+    s = Slave(fmu_file, set_inputs=False, initialise=False)
+    s.fmu.setInteger([s.vr["port"]], [port])
+    s.fmu.setString([s.vr["title"]], [title])
+    if history is not None:
+        s.fmu.setReal([s.vr["history"]], [history])
+    for k in range(8):
+        for kind in ("label", "unit"):
+            if channels:
+                s.fmu.setString([s.vr[f"{kind}{k + 1}"]], [channels[kind][k]])
+        if channels:
+            s.fmu.setInteger([s.vr[f"plot{k + 1}"]], [channels["plot"][k]])
+    for name, value in (strings or {}).items():
+        s.fmu.setString([s.vr[name]], [value])
+    for name, value in (booleans or {}).items():
+        s.fmu.setBoolean([s.vr[name]], [value])
+    s.fmu.exitInitializationMode()
+    return s
+
+
+def record(s, values):
+    """Feeds the scope one sample at its current time and steps it; returns (time, values)."""
+    s.fmu.setReal([s.vr[f"in{k + 1}"] for k in range(8)], list(values))
+    t = s.t
+    s.step(T)
+    return t, list(values)
+
+
+def listening(port):
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=1).close()
+        return True
+    except OSError:
+        return False
+
+
+class EventStream:
+    """A raw-socket reader of /events in a thread of its own: `rows` by sequence number."""
+
+    def __init__(self, port, read=True, receive_buffer=None):
+        self.socket = socket.socket()
+        if receive_buffer:
+            self.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer)
+        self.socket.connect(("127.0.0.1", port))
+        self.socket.sendall(b"GET /events HTTP/1.1\r\nHost: scope\r\n\r\n")
+        self.messages = []  # each a list of rows [seq, t, in1..in8]
+        self.head = b""
+        self.closed = threading.Event()
+        self.thread = threading.Thread(target=self._read, daemon=True)
+        if read:
+            self.thread.start()
+
+    def _read(self):
+        buffer = b""
+        while True:
+            try:
+                chunk = self.socket.recv(65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            buffer += chunk
+            if not self.head and b"\r\n\r\n" in buffer:
+                self.head, buffer = buffer.split(b"\r\n\r\n", 1)
+            while self.head and b"\n\n" in buffer:
+                event, buffer = buffer.split(b"\n\n", 1)
+                data = [line[6:] for line in event.split(b"\n") if line.startswith(b"data: ")]
+                if data and not event.startswith(b"retry:"):
+                    self.messages.append(json.loads(data[0]))
+        self.closed.set()
+
+    def rows(self):
+        return [row for message in list(self.messages) for row in message]
+
+    def wait_for(self, seq, timeout=10.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(row[0] == seq for row in self.rows()):
+                return
+            time.sleep(0.01)
+        raise AssertionError(f"sample {seq} did not arrive within {timeout} s; last rows {self.rows()[-3:]}")
+
+    def close(self):
+        self.socket.close()
+
+
+def test_the_page_and_stream_are_served_and_nothing_else_is_written(scope_fmu):
+    port = free_port()
+    s = scope(scope_fmu, port)
+    with urllib.request.urlopen(f"http://127.0.0.1:{port}/") as response:
+        page = response.read().decode()
+        assert response.headers["Content-Type"] == "text/html; charset=utf-8"
+        assert "default-src 'none'" in response.headers["Content-Security-Policy"]
+    # Self-contained: uPlot inlined, no script or style fetched from anywhere.
+    assert "https://github.com/leeoniya/uPlot (v1.6.32)" in page and "src=" not in page and "<link" not in page
+    assert '"title":"Scope under test"' in page
+    request = urllib.request.Request(f"http://127.0.0.1:{port}/", data=b"x", method="POST")
+    with pytest.raises(urllib.error.HTTPError) as refused:
+        urllib.request.urlopen(request)
+    assert refused.value.code == 405 and b"read-only" in refused.value.read()
+    with pytest.raises(urllib.error.HTTPError) as missing:
+        urllib.request.urlopen(f"http://127.0.0.1:{port}/etc/passwd")
+    assert missing.value.code == 404
+    s.close()
+
+
+def test_the_event_stream_carries_exactly_the_recorded_samples_after_decimation(scope_fmu):
+    port = free_port()
+    s = scope(scope_fmu, port)
+    early = EventStream(port)
+    time.sleep(0.2)
+    recorded = []
+    # Slower than the frames (30 a second): every sample is sent, once, in order.
+    for k in range(15):
+        recorded.append(record(s, [k, -k, 0.1 * k, 1e-7, 2.5e300, -0.0, k / 3, 1.0]))
+        time.sleep(0.06)
+    early.wait_for(14)
+    slow = early.rows()
+    assert [row[0] for row in slow] == list(range(15))
+    for seq, t, *values in slow:
+        assert (t, values) == recorded[seq]
+    # Faster than the frames: at most one sample per frame, each exactly as recorded, the
+    # last one always.
+    started = time.monotonic()
+    for k in range(15, 3015):
+        recorded.append(record(s, [k, k * 0.5, 1.0 / (k + 1), 0, 0, 0, 0, -k]))
+    early.wait_for(3014)
+    elapsed = time.monotonic() - started
+    fast = early.rows()[15:]
+    seqs = [row[0] for row in fast]
+    assert seqs == sorted(set(seqs)) and seqs[-1] == 3014
+    assert len(fast) <= 30 * elapsed + 2, (len(fast), elapsed)
+    assert len(fast) < 3000 / 10, "the fast part is decimated"
+    for seq, t, *values in fast:
+        assert (t, values) == recorded[seq]
+    # A client that joins later gets every sample kept first (history 600 s = 6001 samples).
+    late = EventStream(port)
+    late.wait_for(3014)
+    backlog = late.rows()
+    assert [row[0] for row in backlog] == list(range(3015))
+    assert [(t, values) for _, t, *values in backlog] == recorded
+    for stream in (early, late):
+        assert b"Content-Type: text/event-stream" in stream.head
+        stream.close()
+    s.close()
+
+
+def test_a_second_client_and_one_that_never_reads_do_not_hold_the_master_up(scope_fmu):
+    port = free_port()
+    # The longest history: 36001 samples kept; with values of 17 digits a backlog of about
+    # 7 MB, more than the largest send buffer of the kernel (net.ipv4.tcp_wmem, 4 MiB).
+    s = scope(scope_fmu, port, history=3600.0)
+    reader = EventStream(port)
+    long_values = lambda k: [k, k / 7, 1 / (k + 3), k / 11, k / 13, k / 17, k / 19, k / 23]
+    for k in range(36001):
+        record(s, long_values(k))
+    # It asks for the stream and never reads (a 4 KiB receive window): its backlog fills the
+    # server's send buffer, the write times out, and the server drops it.
+    stalled = EventStream(port, read=False, receive_buffer=4096)
+    half_open = socket.create_connection(("127.0.0.1", port))  # sends no request at all
+    second = EventStream(port)
+    started = time.monotonic()
+    for k in range(36001, 36001 + 3000):
+        record(s, long_values(k))
+        time.sleep(0.001)
+    stepped = time.monotonic() - started
+    reader.wait_for(39000)
+    second.wait_for(39000)
+    assert reader.rows()[-1][2:] == long_values(39000) and second.rows()[-1][2:] == long_values(39000)
+    # The reading clients got frames all through the stall, not only at the end.
+    frames = len(reader.messages)
+    assert frames >= 10 * stepped, (frames, stepped)
+    # The server dropped the client that never reads: its socket ends while the scope runs.
+    stalled.thread.start()
+    assert stalled.closed.wait(15), "the stalled client was not dropped"
+    assert sum(map(len, stalled.messages)) < 36001, "it cannot have received the whole backlog"
+    for stream in (reader, second, stalled):
+        stream.close()
+    half_open.close()
+    s.close()
+
+
+class Library(Fmu):
+    """The C ABI through ctypes, with the logged messages, plus Integer and String setters."""
+
+    def __init__(self, fmu_file):
+        super().__init__(fmu_file)
+        self.lib.fmi2SetInteger.argtypes = [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]
+        self.lib.fmi2SetString.argtypes = [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_char_p)]
+        self.lib.fmi2SetInteger.restype = self.lib.fmi2SetString.restype = C.c_int
+
+    def start(self, integers=None, strings=None, booleans=None):
+        """An instance in initialisation mode with the parameters set; returns it and the
+        status of fmi2ExitInitializationMode."""
+        c = self.instantiate()
+        assert self.lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == OK
+        assert self.lib.fmi2EnterInitializationMode(c) == OK
+        for name, value in (integers or {}).items():
+            assert self.lib.fmi2SetInteger(c, C.byref(C.c_uint(self.vr[name])), 1, C.byref(C.c_int(value))) == OK
+        for name, value in (strings or {}).items():
+            assert self.lib.fmi2SetString(c, C.byref(C.c_uint(self.vr[name])), 1, C.byref(C.c_char_p(value.encode()))) == OK
+        for name, value in (booleans or {}).items():
+            assert self.set_boolean(c, name, value) == OK
+        return c, self.lib.fmi2ExitInitializationMode(c)
+
+
+@pytest.fixture
+def library(scope_fmu):
+    loaded = Library(scope_fmu)
+    yield loaded
+    loaded.close()
+
+
+def test_a_bind_address_other_than_loopback_is_refused_unless_allow_remote(library):
+    port = free_port()
+    c, status = library.start(integers={"port": port}, strings={"bind_address": "0.0.0.0"})
+    assert status == ERROR
+    assert "bind_address 0.0.0.0 is not a loopback address" in library.log_text() and "allow_remote" in library.log_text()
+    assert not listening(port)
+    library.lib.fmi2FreeInstance(c)
+    c, status = library.start(integers={"port": port}, strings={"bind_address": "localhost"})
+    assert status == ERROR and 'bind_address "localhost" is not an IP address' in library.log_text()
+    library.lib.fmi2FreeInstance(c)
+    # Allowed: it listens on every interface (reached here through loopback only).
+    c, status = library.start(integers={"port": port}, strings={"bind_address": "0.0.0.0"}, booleans={"allow_remote": True})
+    assert status == OK, library.log_text()
+    assert listening(port)
+    library.lib.fmi2FreeInstance(c)
+    # IPv6 loopback needs nothing.
+    c, status = library.start(integers={"port": port}, strings={"bind_address": "::1"})
+    assert status == OK, library.log_text()
+    with socket.create_connection(("::1", port), timeout=1):
+        pass
+    library.lib.fmi2FreeInstance(c)
+
+
+def test_a_port_in_use_is_refused_naming_it(library):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        c, status = library.start(integers={"port": port})
+        assert status == ERROR
+        assert f"port {port} on 127.0.0.1 is in use" in library.log_text(), library.log_text()
+        library.lib.fmi2FreeInstance(c)
+
+
+def bindable(port):
+    """Whether a server (SO_REUSEADDR, as every server sets) can listen on the port now."""
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+            s.listen()
+            return True
+        except OSError:
+            return False
+
+
+@pytest.mark.parametrize("ending", ["fmi2FreeInstance", "fmi2Terminate", "fmi2Reset"])
+def test_the_port_is_free_again_when_the_scope_ends(library, ending):
+    port = free_port()
+    c, status = library.start(integers={"port": port})
+    assert status == OK, library.log_text()
+    assert not bindable(port)
+    streams = [EventStream(port), EventStream(port)]  # open connections at the end
+    time.sleep(0.2)
+    if ending == "fmi2FreeInstance":
+        library.lib.fmi2FreeInstance(c)
+    else:
+        assert getattr(library.lib, ending)(c) == OK
+    # At once: the call returns after the port is closed and the clients are let go.
+    assert not listening(port) and bindable(port)
+    for stream in streams:
+        assert stream.closed.wait(2)
+        stream.close()
+    # And another scope can take it.
+    again, status = library.start(integers={"port": port})
+    assert status == OK, library.log_text()
+    library.lib.fmi2FreeInstance(again)
+    if ending != "fmi2FreeInstance":
+        library.lib.fmi2FreeInstance(c)
+
+
+def listening_sockets_of_this_process():
+    """The inodes of this process's sockets that listen (state 0A in /proc/net/tcp{,6})."""
+    ours = set()
+    for fd in pathlib.Path("/proc/self/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            ours.add(target[8:-1])
+    listening_inodes = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in pathlib.Path(table).read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[3] == "0A":
+                listening_inodes.add(fields[9])
+    return ours & listening_inodes
+
+
+def test_port_zero_listens_nowhere_and_records_nothing(scope_fmu):
+    before = listening_sockets_of_this_process()
+    s = Slave(scope_fmu, set_inputs=False)  # every parameter at its default: port 0
+    for k in range(100):
+        record(s, [k] * 8)
+    assert listening_sockets_of_this_process() == before
+    s.close()
+
+
+# ---- the browser ---------------------------------------------------------------------------
+
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                  "--hide-scrollbars", "--window-size=1280,1000", "--remote-debugging-port=0"]
+
+
+def chromium_binary():
+    binary = shutil.which("chromium")
+    if not binary:
+        message = "Debian's chromium is missing (cargo xtask test installs it)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(message + " under CI=true")
+        pytest.skip(message)
+    return binary
+
+
+class Browser:
+    """Headless chromium on one page, driven through the DevTools protocol."""
+
+    def __init__(self, url):
+        import websocket
+
+        self.profile = tempfile.TemporaryDirectory()
+        self.process = subprocess.Popen([chromium_binary(), *CHROMIUM_FLAGS, f"--user-data-dir={self.profile.name}", url],
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        active = pathlib.Path(self.profile.name) / "DevToolsActivePort"
+        deadline = time.monotonic() + 30
+        while not (active.exists() and active.read_text().strip()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        devtools_port = int(active.read_text().split()[0])
+        targets = json.load(urllib.request.urlopen(f"http://127.0.0.1:{devtools_port}/json/list"))
+        page = next(t for t in targets if t["type"] == "page")
+        self.ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=30, suppress_origin=True)
+        self.next_id = 0
+
+    def call(self, method, **params):
+        self.next_id += 1
+        self.ws.send(json.dumps({"id": self.next_id, "method": method, "params": params}))
+        while True:
+            reply = json.loads(self.ws.recv())
+            if reply.get("id") == self.next_id:
+                assert "error" not in reply, reply
+                return reply["result"]
+
+    def evaluate(self, expression):
+        result = self.call("Runtime.evaluate", expression=expression, returnByValue=True)
+        assert "exceptionDetails" not in result, result
+        return result["result"].get("value")
+
+    def state(self):
+        return self.evaluate("window.scopeState ? window.scopeState() : null")
+
+    def wait(self, condition, what, timeout=20.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            state = self.state()
+            if state and condition(state):
+                return state
+            time.sleep(0.05)
+        raise AssertionError(f"the page did not show {what} within {timeout} s: {self.state()}")
+
+    def screenshot(self, path):
+        import base64
+
+        path.write_bytes(base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"]))
+
+    def close(self):
+        self.ws.close()
+        self.process.terminate()
+        self.process.wait(10)
+        self.profile.cleanup()
+
+
+class ClosedLoop:
+    """Fig. 10 in fmpy: Scenario gives r and v, the multiple-model controller reads r, y, v
+    and gives u and its weights, the heating plant gives y; the scope gets r, y, u, v, w1..w4."""
+
+    def __init__(self, port):
+        self.scenario = Slave(fmu_path("Scenario"), set_inputs=False)
+        self.plant = Slave(fmu_path("HeatingPlant"), start_u=0.8, start_v=4.0)
+        r, v = self.scenario.get("r", "v")
+        self.controller = Slave(fmu_path("MultipleModelController"), set_inputs=False, initialise=False)
+        self.controller.set(r=r, y=self.plant.get("y")[0], v=v, u_start=0.8)
+        self.controller.fmu.exitInitializationMode()
+        self.scope = scope(fmu_path("Scope"), port, title="Fig. 10 closed loop (fmpy)", channels=CLOSED_LOOP)
+        self.k = 0
+        self.fed = None
+
+    def run(self, steps, pause=0.0):
+        for _ in range(steps):
+            r, v = self.scenario.get("r", "v")
+            y = self.plant.get("y")[0]
+            self.controller.set(r=r, y=y, v=v)
+            u, *weights = self.controller.get("u", "w1", "w2", "w3", "w4")
+            self.plant.set(u=u, v=v)
+            self.fed = (self.scope.t, [r, y, u, v, *weights])
+            record(self.scope, self.fed[1])
+            for slave in (self.controller, self.plant, self.scenario):
+                slave.step(T)
+            self.k += 1
+            time.sleep(pause)
+
+    def close(self):
+        for slave in (self.scope, self.controller, self.plant, self.scenario):
+            slave.close()
+
+
+def test_chromium_plots_the_closed_loop_live_with_the_values_the_master_fed(scope_fmu):
+    chromium_binary()
+    port = free_port()
+    loop = ClosedLoop(port)
+    browser = Browser(f"http://127.0.0.1:{port}/")
+    try:
+        browser.wait(lambda s: s["connected"], "a connected stream")
+        first = None
+        for part in range(3):
+            # 1000 samples (100 s of the scenario) at about 2 ms each: about 70 frames.
+            loop.run(1000, pause=0.002)
+            t, values = loop.fed
+            state = browser.wait(lambda s: s["time"] == t and s["drawn"] == s["rows"], f"t = {t} drawn")
+            assert state["plots"] == 3 and [c["label"] for c in state["series"]] == CLOSED_LOOP["label"]
+            assert [c["latest"] for c in state["series"]] == values, "exactly the values fed in"
+            assert all(c["length"] == state["rows"] for c in state["series"])
+            if first is None:
+                first = state
+            else:
+                assert state["rows"] > previous["rows"], "the series grow"
+            previous = state
+        assert 3 * 30 < previous["rows"] < 3000, "decimated to frames, about 30 a second"
+        # The CSV download holds the same rows; its last line is what was fed last.
+        lines = browser.evaluate("window.scopeCsv()").strip().split("\n")
+        assert lines[0] == "time,r (V),y (V),u (V),v (V),w1,w2,w3,w4" and len(lines) == previous["rows"] + 1
+        assert [float(x) for x in lines[-1].split(",")] == [t, *values]
+        browser.screenshot(DIST / "scope.png")
+        # Ending the run ends the stream; the page keeps what it holds.
+        loop.close()
+        state = browser.wait(lambda s: not s["connected"], "the end of the stream")
+        assert state["rows"] == previous["rows"]
+    finally:
+        browser.close()
+    assert (DIST / "scope.png").stat().st_size > 20_000
