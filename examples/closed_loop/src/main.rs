@@ -1,6 +1,7 @@
 //! `cargo run --release -p closed-loop`: the closed-loop experiment of Fig. 10 and 11 (and
 //! the settling scenario) for every case, writing `<scenario>_<case>.csv`,
-//! `<scenario>.png` (Fig. 11) and `table.md` into `--out`.
+//! `<scenario>.png` (Fig. 11) and `table.md` into `--out`. With `--scope PORT`, instead,
+//! the Fig. 10 loop with Scope.fmu attached, to watch live in a browser.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -9,6 +10,8 @@ use std::process::ExitCode;
 use clap::Parser;
 use closed_loop::{Loop, Scenario, Trace, CASES, PAPER, SETTLING};
 use figures::{register_font, stacked, Panel};
+
+mod watch;
 
 #[derive(Parser)]
 #[command(about = "The paper's closed-loop experiment (Fig. 10, 11) on the packaged FMUs")]
@@ -26,6 +29,13 @@ struct Cli {
     /// (instantiation and 3000 steps) and print the median wall time of each
     #[arg(long, value_name = "RUNS")]
     time: Option<usize>,
+    /// Instead of the experiment: the Fig. 10 loop of the tuned multiple-model controller
+    /// with Scope.fmu on this port, to watch at http://127.0.0.1:PORT/
+    #[arg(long, value_name = "PORT", value_parser = clap::value_parser!(u16).range(1..))]
+    scope: Option<u16>,
+    /// With --scope: simulated seconds per wall-clock second (0: as fast as it goes)
+    #[arg(long, default_value_t = 10.0)]
+    scope_speed: f64,
 }
 
 /// The median wall time of `runs` runs of the Fig. 10 loop, per case.
@@ -63,6 +73,9 @@ fn table(scenario: &Scenario, traces: &[(&str, Trace)]) -> String {
 fn run(cli: &Cli) -> Result<(), String> {
     if let Some(runs) = cli.time {
         return time_loops(cli, runs);
+    }
+    if let Some(port) = cli.scope {
+        return watch::watch(&cli.dist, &cli.plant, port, cli.scope_speed).map_err(|e| e.to_string());
     }
     std::fs::create_dir_all(&cli.out).map_err(|e| format!("{}: {e}", cli.out.display()))?;
     register_font()?;

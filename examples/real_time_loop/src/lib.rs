@@ -91,8 +91,9 @@ impl RealTimeLoop {
     }
 
     /// Runs the scenario's first `scenario.steps` samples at `factor` times the wall clock,
-    /// with the bridge's `max_lateness` (s); `progress` hears of each sample done.
-    pub fn run(&self, scenario: &Scenario, factor: f64, max_lateness: f64, mut progress: impl FnMut(usize)) -> Result<Record, MasterError> {
+    /// with the bridge's `max_lateness` (s); `progress` sees the record after each sample
+    /// (a progress bar, a scope), and an error it returns ends the run.
+    pub fn run(&self, scenario: &Scenario, factor: f64, max_lateness: f64, mut progress: impl FnMut(&Record) -> Result<(), MasterError>) -> Result<Record, MasterError> {
         let (b, c) = (&self.bridge, &self.controller);
         let start = [
             ("emulator_u_start", Start::Real(U_START)),
@@ -137,7 +138,7 @@ impl RealTimeLoop {
                 w.push(x);
             }
             record.lateness.push(lateness[0]);
-            progress(k + 1);
+            progress(&record)?;
         }
         record.wall = started.elapsed().as_secs_f64();
         Ok(record)

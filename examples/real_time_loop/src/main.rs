@@ -1,6 +1,7 @@
 //! `cargo run --release -p real-time-loop`: the multiple-model controller and HwBridge.fmu
 //! (emulated card) in real time on Fig. 10's scenario, with a progress bar; writes
-//! `loop.csv`, `loop.png` and `pacing.md` into `--out`.
+//! `loop.csv`, `loop.png` and `pacing.md` into `--out`; with `--scope PORT`, Scope.fmu
+//! shows the loop, its lateness and overruns live in a browser.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,7 +10,10 @@ use clap::Parser;
 use closed_loop::{Scenario, PAPER, SAMPLE_TIME};
 use figures::{register_font, stacked, Panel};
 use indicatif::{ProgressBar, ProgressStyle};
+use master::Library;
 use real_time_loop::{Pacing, Record, RealTimeLoop};
+
+mod watch;
 
 #[derive(Parser)]
 #[command(about = "The closed loop in real time: MultipleModelController.fmu and HwBridge.fmu (emulated card), Fig. 10")]
@@ -30,6 +34,9 @@ struct Cli {
     /// How much of the 300 s scenario to run (s)
     #[arg(long, default_value_t = 300.0)]
     stop_time: f64,
+    /// Attach Scope.fmu on this port: watch the loop at http://127.0.0.1:PORT/
+    #[arg(long, value_name = "PORT", value_parser = clap::value_parser!(u16).range(1..))]
+    scope: Option<u16>,
 }
 
 fn pacing_table(p: &Pacing) -> String {
@@ -59,8 +66,18 @@ fn run(cli: &Cli) -> Result<(), String> {
     let scenario = Scenario { steps: steps.min(PAPER.steps), ..PAPER };
     let bar = ProgressBar::new(scenario.steps as u64);
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {elapsed} of ~{duration}").map_err(|e| e.to_string())?);
+    let scope_library = cli.scope.map(|_| Library::load(&cli.dist.join("Scope.fmu"))).transpose().map_err(|e| e.to_string())?;
+    let mut scope = match (&scope_library, cli.scope) {
+        (Some(library), Some(port)) => Some(watch::Watch::start(library, port, cli.max_lateness).map_err(|e| e.to_string())?),
+        _ => None,
+    };
     let record = RealTimeLoop::load(&cli.dist)
-        .and_then(|l| l.run(&scenario, cli.real_time_factor, cli.max_lateness, |k| bar.set_position(k as u64)))
+        .and_then(|l| {
+            l.run(&scenario, cli.real_time_factor, cli.max_lateness, |record| {
+                bar.set_position(record.t.len() as u64);
+                scope.as_mut().map_or(Ok(()), |scope| scope.record(record))
+            })
+        })
         .map_err(|e| e.to_string())?;
     bar.finish();
     std::fs::write(cli.out.join("loop.csv"), record.to_csv()).map_err(|e| e.to_string())?;

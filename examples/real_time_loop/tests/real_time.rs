@@ -16,7 +16,7 @@ fn the_real_time_loop_tracks_like_the_heating_plant_loop_and_keeps_time() {
     let factor = 10.0;
     // Overruns are not what this test is about: a loaded machine must not end the run.
     let max_lateness = 1.0;
-    let record = RealTimeLoop::load(&dist).unwrap().run(&scenario, factor, max_lateness, |_| {}).unwrap();
+    let record = RealTimeLoop::load(&dist).unwrap().run(&scenario, factor, max_lateness, |_| Ok(())).unwrap();
     let pacing = record.pacing(factor, max_lateness);
     assert!((pacing.wall - pacing.expected_wall).abs() < 0.03 * pacing.expected_wall, "{pacing:?}");
     let multiple_model = CASES.iter().find(|c| c.name == "multiple_model_tuned").unwrap();
