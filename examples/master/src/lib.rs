@@ -80,6 +80,7 @@ pub struct Library {
     exit_initialization_mode: unsafe extern "C" fn(Component) -> c_int,
     pub set_real: unsafe extern "C" fn(Component, *const u32, usize, *const f64) -> c_int,
     pub get_real: unsafe extern "C" fn(Component, *const u32, usize, *mut f64) -> c_int,
+    set_integer: unsafe extern "C" fn(Component, *const u32, usize, *const c_int) -> c_int,
     set_boolean: unsafe extern "C" fn(Component, *const u32, usize, *const c_int) -> c_int,
     set_string: unsafe extern "C" fn(Component, *const u32, usize, *const *const c_char) -> c_int,
     pub do_step: unsafe extern "C" fn(Component, f64, f64, c_int) -> c_int,
@@ -118,6 +119,7 @@ impl Library {
                 exit_initialization_mode: symbol!("fmi2ExitInitializationMode"),
                 set_real: symbol!("fmi2SetReal"),
                 get_real: symbol!("fmi2GetReal"),
+                set_integer: symbol!("fmi2SetInteger"),
                 set_boolean: symbol!("fmi2SetBoolean"),
                 set_string: symbol!("fmi2SetString"),
                 do_step: symbol!("fmi2DoStep"),
@@ -131,7 +133,7 @@ impl Library {
         }
     }
 
-    /// The value reference of a variable of the given type (`Real`, `Boolean`, `String`).
+    /// The value reference of a variable of the given type (`Real`, `Integer`, `Boolean`, `String`).
     pub fn value_reference(&self, kind: &'static str, name: &str) -> Result<u32, MasterError> {
         match self.variables.get(name) {
             Some(&(found, vr)) if found == kind => Ok(vr),
@@ -144,6 +146,7 @@ impl Library {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Start {
     Real(f64),
+    Integer(i32),
     Boolean(bool),
     String(String),
 }
@@ -173,6 +176,7 @@ impl<'a> Instance<'a> {
             for (variable, value) in values {
                 let status = match value {
                     Start::Real(x) => (lib.set_real)(instance.c, &lib.value_reference("Real", variable)?, 1, x),
+                    Start::Integer(i) => (lib.set_integer)(instance.c, &lib.value_reference("Integer", variable)?, 1, i),
                     Start::Boolean(b) => (lib.set_boolean)(instance.c, &lib.value_reference("Boolean", variable)?, 1, &c_int::from(*b)),
                     Start::String(s) => {
                         let text = CString::new(s.as_str()).map_err(|e| MasterError::Load { path: lib.name.clone(), reason: e.to_string() })?;
