@@ -78,9 +78,11 @@ fn run(fmu: &RawFmu, seed: u64) -> Vec<f64> {
 
 #[test]
 fn eight_instances_on_eight_threads_give_what_each_gives_alone() {
-    // Every FMU that allows several instances and has inputs to tell the runs apart.
-    let has_inputs = |f: &RawFmu| f.description.model_variables.variables.iter().any(|v| v.causality == model_description::Causality::Input);
-    for fmu in fmus().iter().filter(|f| !f.description.co_simulation.can_be_instantiated_only_once_per_process && has_inputs(f)) {
+    // Every FMU that allows several instances and has inputs and outputs to tell the runs
+    // apart (the Scope has no outputs).
+    let has = |f: &RawFmu, causality| f.description.model_variables.variables.iter().any(|v| v.causality == causality);
+    let told_apart = |f: &RawFmu| has(f, model_description::Causality::Input) && has(f, model_description::Causality::Output);
+    for fmu in fmus().iter().filter(|f| !f.description.co_simulation.can_be_instantiated_only_once_per_process && told_apart(f)) {
         let alone: Vec<Vec<f64>> = (0..8).map(|seed| run(fmu, seed)).collect();
         assert_ne!(alone[0], alone[1], "{}: different inputs must give different outputs", fmu.name);
         let together: Vec<Vec<f64>> = std::thread::scope(|scope| {
