@@ -9,6 +9,10 @@ generator the tuning uses) run in either master order, judged per step window:
 
     .venv/bin/python examples/closed_loop.py --random   # the shipped presets: random.md, random_<seed>.png
     .venv/bin/python examples/closed_loop.py --compare dist/forms   # parameter files of `--bin forms`: compare.md
+
+Watch the Fig. 10 loop live (Scope.fmu; open the address it prints in a browser):
+
+    .venv/bin/python examples/closed_loop.py --scope 8080 [--scope-speed 10]
 """
 
 import argparse
@@ -95,11 +99,14 @@ def run(dist, controller_name, parameter_file, scenario):
     return run_signals(dist, controller_name, r, v, U_START, FAN_NOMINAL, parameter_file=parameter_file)
 
 
-def run_signals(dist, controller_name, r, v, u_start, v_start, order="before", parameter_file=None, integers=None, booleans=None):
+def run_signals(dist, controller_name, r, v, u_start, v_start, order="before", parameter_file=None, integers=None, booleans=None,
+                observe=None):
     """The loop on setpoint and fan signals, from rest at (u_start, v_start). Order "before":
     each step the controller's u is read before the controller steps (u(k) from y(k));
     "after": the controller steps first and u is read after (u(k + 1) from y(k), one sample
-    later). Returns the columns t, r, v, y, u."""
+    later). `observe(t, r, v, y, controller)` sees each step once the controller has its
+    inputs, before anything steps.
+    Returns the columns t, r, v, y, u."""
     dist = pathlib.Path(dist)
     plant = Slave(dist / "HeatingPlant.fmu", "plant")
     plant.set(u_start=u_start, v_start=v_start, u=u_start, v=v_start)
@@ -121,6 +128,8 @@ def run_signals(dist, controller_name, r, v, u_start, v_start, order="before", p
         t = k * T
         y = plant.get("y")
         controller.set(r=rk, y=y, **({"v": vk} if scheduled else {}))
+        if observe:
+            observe(t, rk, vk, y, controller)
         if order == "before":
             u = controller.get("u")
             controller.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
@@ -133,6 +142,49 @@ def run_signals(dist, controller_name, r, v, u_start, v_start, order="before", p
     controller.close()
     plant.close()
     return np.array(rows)
+
+
+# The live scope: Scope.fmu's inputs in1..in8 as (label, unit, plot).
+SCOPE_CHANNELS = [("r", "V", 1), ("y", "V", 1), ("u", "V", 2), ("v", "V", 2), ("w1", "", 3), ("w2", "", 3), ("w3", "", 3), ("w4", "", 3)]
+
+
+def scope_slave(dist, port, title, channels):
+    """Scope.fmu initialised on `port` with `channels` (label, unit, plot) for its first inputs,
+    the others hidden; prints the page's address."""
+    scope = Slave(pathlib.Path(dist) / "Scope.fmu", "scope")
+    scope.fmu.setInteger([scope.vr["port"]], [port])
+    scope.fmu.setString([scope.vr["title"]], [title])
+    for k in range(1, 9):
+        label, unit, plot = channels[k - 1] if k <= len(channels) else ("", "", 0)
+        scope.fmu.setString([scope.vr[f"label{k}"], scope.vr[f"unit{k}"]], [label, unit])
+        scope.fmu.setInteger([scope.vr[f"plot{k}"]], [plot])
+    scope.fmu.exitInitializationMode()
+    print(f"watch the loop at http://127.0.0.1:{port}/")
+    return scope
+
+
+def watch(dist, port, speed):
+    """Fig. 10 with the tuned multiple-model controller and Scope.fmu on `port` (r, y, u, v
+    and the weights), paced at `speed` times the wall clock (0: as fast as it goes)."""
+    import time
+
+    scope = scope_slave(dist, port, "Fig. 10 closed loop (fmpy)", SCOPE_CHANNELS)
+    inputs = [scope.vr[f"in{k}"] for k in range(1, 9)]
+    started = time.monotonic()
+
+    def observe(t, r, v, y, controller):
+        u, *weights = controller.fmu.getReal([controller.vr[name] for name in ("u", "w1", "w2", "w3", "w4")])
+        scope.fmu.setReal(inputs, [r, y, u, v, *weights])
+        scope.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
+        if speed > 0:
+            time.sleep(max(0.0, started + (t + T) / speed - time.monotonic()))
+
+    scenario = SCENARIOS["fig10"]
+    steps = range(scenario["steps"])
+    run_signals(dist, "MultipleModelController", np.array([setpoint(scenario, k) for k in steps]),
+                np.array([fan(scenario, k) for k in steps]), U_START, FAN_NOMINAL, observe=observe)
+    scope.close()
+    print(f"done in {time.monotonic() - started:.1f} s; the page keeps what it shows")
 
 
 # Random scenarios: the rules of fmu/design/src/scenario.rs, drawn with numpy's generator.
@@ -295,7 +347,11 @@ def main():
     parser.add_argument("--out", default="dist/closed_loop_fmpy")
     parser.add_argument("--random", action="store_true", help="judge the shipped presets on random scenarios")
     parser.add_argument("--compare", metavar="DIR", help="judge every parameter file in DIR against the PID")
+    parser.add_argument("--scope", type=int, metavar="PORT", help="instead: watch Fig. 10 live on Scope.fmu at http://127.0.0.1:PORT/")
+    parser.add_argument("--scope-speed", type=float, default=10.0, help="with --scope: simulated seconds per wall-clock second (0: unpaced)")
     args = parser.parse_args()
+    if args.scope:
+        return watch(args.dist, args.scope, args.scope_speed)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     import matplotlib

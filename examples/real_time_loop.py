@@ -8,6 +8,8 @@ HwBridge keeps the time: each fmi2DoStep sleeps to its sample's absolute deadlin
 
 Writes loop.csv, loop.png (setpoint, temperature, heater and fan voltage, weights) and
 pacing.md (p50, p99, max lateness, overruns, wall time against simulated time / factor).
+With --scope PORT, Scope.fmu shows the loop, its lateness and overruns live at
+http://127.0.0.1:PORT/.
 """
 
 import argparse
@@ -20,13 +22,18 @@ from fmpy.fmi1 import FMICallException
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import closed_loop  # noqa: E402
-from closed_loop import FAN_NOMINAL, SCENARIOS, T, U_START, Slave, fan, setpoint  # noqa: E402
+from closed_loop import FAN_NOMINAL, SCENARIOS, T, U_START, Slave, fan, scope_slave, setpoint  # noqa: E402
 
 COLUMNS = ["t", "r", "fan_setting", "v", "y", "u", "w1", "w2", "w3", "w4", "lateness", "overruns"]
 
 
-def run(dist, factor, steps, bridge_parameters=None, progress=None):
-    """One run from rest at u = U_START; returns (columns, wall seconds of the stepping loop)."""
+# Scope.fmu's inputs with --scope: (label, unit, plot).
+SCOPE_CHANNELS = [("r", "V", 1), ("y", "V", 1), ("u", "V", 2), ("v", "V", 2), ("lateness", "ms", 3), ("overruns", "", 4)]
+
+
+def run(dist, factor, steps, bridge_parameters=None, progress=None, observe=None):
+    """One run from rest at u = U_START; returns (columns, wall seconds of the stepping loop).
+    `observe(row)` sees each sample's row (COLUMNS) after both FMUs stepped."""
     dist = pathlib.Path(dist)
     scenario = SCENARIOS["fig10"]
     bridge = Slave(dist / "HwBridge.fmu", "bridge")
@@ -58,12 +65,21 @@ def run(dist, factor, steps, bridge_parameters=None, progress=None):
             break
         overruns = bridge.fmu.getInteger([bridge.vr["overruns"]])[0]
         rows.append((t, r, fan_k, v, y, u, *w, bridge.get("lateness"), overruns))
+        if observe:
+            observe(rows[-1])
         if progress:
             progress(k + 1, steps)
     wall = time.perf_counter() - started
     controller.close()
     bridge.close()
     return np.array(rows), wall
+
+
+def watch(scope, row):
+    """Feeds one row to the scope: r, y, u, v, lateness (ms), overruns."""
+    c = dict(zip(COLUMNS, row))
+    scope.fmu.setReal([scope.vr[f"in{k}"] for k in range(1, 7)], [c["r"], c["y"], c["u"], c["v"], 1e3 * c["lateness"], c["overruns"]])
+    scope.fmu.doStep(currentCommunicationPoint=c["t"], communicationStepSize=T)
 
 
 def pacing(columns, wall, factor):
@@ -89,11 +105,16 @@ def main():
     parser.add_argument("--max-lateness", type=float, default=0.01,
                         help="the bridge's max_lateness (wall-clock s): more than overrun_limit (10) later samples end the run")
     parser.add_argument("--stop-time", type=float, default=SCENARIOS["fig10"]["steps"] * T)
+    parser.add_argument("--scope", type=int, metavar="PORT", help="attach Scope.fmu: watch the loop at http://127.0.0.1:PORT/")
     args = parser.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     steps = int(round(args.stop_time / T))
-    columns, wall = run(args.dist, args.real_time_factor, steps, bridge_parameters={"max_lateness": args.max_lateness}, progress=bar)
+    scope = scope_slave(args.dist, args.scope, "Real-time loop: HwBridge (emulated card), fmpy", SCOPE_CHANNELS) if args.scope else None
+    columns, wall = run(args.dist, args.real_time_factor, steps, bridge_parameters={"max_lateness": args.max_lateness}, progress=bar,
+                        observe=scope and (lambda row: watch(scope, row)))
+    if scope:
+        scope.close()
     np.savetxt(out / "loop.csv", columns, delimiter=",", header=",".join(COLUMNS), comments="")
     stats = pacing(columns, wall, args.real_time_factor)
     (out / "pacing.md").write_text(

@@ -4,8 +4,9 @@
 //! client's bounded queue without waiting. Each connection has a thread that reads its
 //! request and writes the page or the stream, with socket timeouts; a client whose queue
 //! is full (a slow or vanished browser) is dropped, never waited for. Only `GET` and `HEAD`
-//! are answered: the page is read-only. Stopping shuts every socket, joins every thread
-//! and closes the port before [`Server::stop`] returns.
+//! are answered: the page is read-only. Stopping sends a last frame (the last sample),
+//! gives the clients a moment to write it, shuts every socket, joins every thread and
+//! closes the port before [`Server::stop`] returns.
 
 use std::io::{self, Read, Write};
 use std::net::{IpAddr, Shutdown, SocketAddr, TcpListener, TcpStream};
@@ -29,6 +30,9 @@ const MAX_CONNECTIONS: usize = 16;
 const MAX_HEAD: usize = 8 * 1024;
 /// Samples per message of a new client's backlog (one lock of the ring each).
 const BACKLOG_CHUNK: usize = 1024;
+/// On stop, how long clients may take to write what they were sent before their sockets
+/// are shut (a stalled one delays the stop by this much at most).
+const FINAL_WRITES: Duration = Duration::from_millis(100);
 /// A stream without new samples gets a comment this often, so that a vanished browser is
 /// noticed and its thread ends.
 const KEEP_ALIVE: Duration = Duration::from_secs(1);
@@ -178,8 +182,19 @@ fn run_frames(listener: &TcpListener, shared: &Arc<Shared>, stop: &AtomicBool) {
     }
     // Registrations still pending are discarded, later ones fail: no thread waits for a frame.
     drop(registrations);
-    for client in clients {
-        let _ = client.socket.shutdown(Shutdown::Both);
+    // A last frame, so that a page ends on the last sample recorded; dropping the queues
+    // lets each client's thread end once it has written what it holds, for a moment.
+    if let Some(row) = decimator.frame(&lock(&shared.ring)) {
+        let text: Arc<str> = events::samples_event([row]).into();
+        clients.retain(|client| deliver(client, &text));
+    }
+    let sockets: Vec<TcpStream> = clients.into_iter().map(|client| client.socket).collect();
+    let grace = Instant::now() + FINAL_WRITES;
+    while connections.iter().any(|c| !c.thread.is_finished()) && Instant::now() < grace {
+        thread::sleep(Duration::from_millis(1));
+    }
+    for socket in sockets {
+        let _ = socket.shutdown(Shutdown::Both);
     }
     for connection in connections {
         let _ = connection.socket.shutdown(Shutdown::Both);

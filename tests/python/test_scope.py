@@ -503,3 +503,34 @@ def test_chromium_plots_the_closed_loop_live_with_the_values_the_master_fed(scop
     finally:
         browser.close()
     assert (DIST / "scope.png").stat().st_size > 20_000
+
+
+def test_the_fmpy_example_feeds_the_scope_the_loop_it_runs_unchanged():
+    """examples/closed_loop.py --scope: the stream carries r, y, u, v and the weights of the
+    same loop as without the scope (the scope changes nothing in it)."""
+    import sys
+
+    from conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "examples"))
+    import closed_loop
+
+    port = free_port()
+    example = subprocess.Popen([sys.executable, str(ROOT / "examples" / "closed_loop.py"), "--dist", str(DIST),
+                                "--scope", str(port), "--scope-speed", "100"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert example.stdout.readline().strip() == f"watch the loop at http://127.0.0.1:{port}/"
+        stream = EventStream(port)
+        stream.wait_for(2999, timeout=30)
+        assert example.wait(30) == 0
+    finally:
+        example.kill()
+    rows = stream.rows()
+    # The backlog and the frames: every sample up to the client's arrival, then one per frame.
+    seqs = [row[0] for row in rows]
+    assert seqs == sorted(set(seqs)) and seqs[:10] == list(range(10))
+    reference = closed_loop.run(DIST, "MultipleModelController", None, closed_loop.SCENARIOS["fig10"])  # t, r, v, y, u
+    for seq, t, r, y, u, v, *weights in rows:
+        assert (t, r, v, y, u) == tuple(reference[seq]), seq
+        assert abs(sum(weights) - 1.0) < 1e-12, "the validity weights of the controller"
+    stream.close()
