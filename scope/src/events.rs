@@ -44,8 +44,11 @@ mod tests {
         let b = Sample { time: 15.0, values: [7.0; 8] };
         let text = samples_event([(41, a), (42, b)]);
         let data = text.strip_prefix("data: ").and_then(|t| t.strip_suffix("\n\n")).expect("one data line");
-        // serde_json parses independently of the formatting above.
-        let rows: Vec<Vec<f64>> = serde_json::from_str(data).unwrap();
+        // JSON, as serde_json reads it; the numbers read back exactly by `str::parse` (which
+        // rounds correctly; serde_json's default float parsing may be an ulp off).
+        serde_json::from_str::<Vec<Vec<serde_json::Value>>>(data).unwrap();
+        let inner = data.strip_prefix("[[").and_then(|d| d.strip_suffix("]]")).unwrap();
+        let rows: Vec<Vec<f64>> = inner.split("],[").map(|row| row.split(',').map(|x| x.parse().unwrap()).collect()).collect();
         let mut expected_a = vec![41.0, a.time];
         expected_a.extend(a.values);
         assert_eq!(rows, vec![expected_a, [vec![42.0, 15.0], vec![7.0; 8]].concat()]);
