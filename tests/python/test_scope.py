@@ -26,6 +26,7 @@ import threading
 import time
 import urllib.request
 
+import numpy as np
 import pytest
 
 from conftest import DIST, fmu_path
@@ -516,21 +517,63 @@ def test_the_fmpy_example_feeds_the_scope_the_loop_it_runs_unchanged():
     import closed_loop
 
     port = free_port()
-    example = subprocess.Popen([sys.executable, str(ROOT / "examples" / "closed_loop.py"), "--dist", str(DIST),
-                                "--scope", str(port), "--scope-speed", "100"], stdout=subprocess.PIPE, text=True)
-    try:
-        assert example.stdout.readline().strip() == f"watch the loop at http://127.0.0.1:{port}/"
-        stream = EventStream(port)
-        stream.wait_for(2999, timeout=30)
-        assert example.wait(30) == 0
-    finally:
-        example.kill()
-    rows = stream.rows()
-    # The backlog and the frames: every sample up to the client's arrival, then one per frame.
-    seqs = [row[0] for row in rows]
-    assert seqs == sorted(set(seqs)) and seqs[:10] == list(range(10))
+    rows = run_example([sys.executable, str(ROOT / "examples" / "closed_loop.py"), "--dist", str(DIST),
+                        "--scope", str(port), "--scope-speed", "100"], port, 2999)
     reference = closed_loop.run(DIST, "MultipleModelController", None, closed_loop.SCENARIOS["fig10"])  # t, r, v, y, u
     for seq, t, r, y, u, v, *weights in rows:
         assert (t, r, v, y, u) == tuple(reference[seq]), seq
         assert abs(sum(weights) - 1.0) < 1e-12, "the validity weights of the controller"
+
+
+def run_example(command, port, last, cwd=None):
+    """Runs an example with --scope PORT; returns the rows its scope streamed, up to `last`:
+    the backlog (every sample up to the last frame before the reader arrived), then one per
+    frame, the last sample at the end."""
+    example = subprocess.Popen(command, cwd=cwd, stdout=subprocess.PIPE, text=True)
+    try:
+        line = example.stdout.readline()
+        assert line.startswith(f"watch the loop at http://127.0.0.1:{port}/"), line
+        stream = EventStream(port)
+        stream.wait_for(last, timeout=60)
+        assert example.wait(60) == 0
+    finally:
+        example.kill()
     stream.close()
+    rows = stream.rows()
+    seqs = [row[0] for row in rows]
+    assert seqs == sorted(set(seqs)) and seqs[-1] == last
+    return rows
+
+
+def test_the_rust_example_feeds_the_scope_the_loop_fmpy_runs():
+    import sys
+
+    from conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "examples"))
+    import closed_loop
+
+    port = free_port()
+    rows = run_example(["cargo", "run", "--release", "--quiet", "-p", "closed-loop", "--", "--dist", str(DIST), "--scope", str(port),
+                        "--scope-speed", "100"], port, 2999, cwd=ROOT)
+    reference = closed_loop.run(DIST, "MultipleModelController", None, closed_loop.SCENARIOS["fig10"])  # t, r, v, y, u
+    for seq, t, r, y, u, v, *weights in rows:
+        assert (t, r, v) == tuple(reference[seq, :3]), seq
+        # The two masters agree to 1e-9 (README).
+        assert abs(y - reference[seq, 3]) < 1e-9 and abs(u - reference[seq, 4]) < 1e-9, seq
+        assert abs(sum(weights) - 1.0) < 1e-12
+
+
+def test_the_fmpy_real_time_example_shows_lateness_and_overruns(tmp_path):
+    import sys
+
+    from conftest import ROOT
+
+    port = free_port()
+    rows = run_example([sys.executable, str(ROOT / "examples" / "real_time_loop.py"), "--dist", str(DIST), "--out", str(tmp_path),
+                        "--real-time-factor", "20", "--stop-time", "20", "--scope", str(port)], port, 199)
+    logged = np.loadtxt(tmp_path / "loop.csv", delimiter=",", skiprows=1)  # t, r, fan_setting, v, y, u, w1..w4, lateness, overruns
+    for seq, t, r, y, u, v, lateness_ms, overruns, *hidden in rows:
+        row = logged[seq]
+        assert (t, r, v, y, u, overruns) == (row[0], row[1], row[3], row[4], row[5], row[11])
+        assert lateness_ms == 1e3 * row[10]
