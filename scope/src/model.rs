@@ -106,13 +106,6 @@ pub struct Scope {
     live: Option<(SharedRing, Server)>,
 }
 
-impl Scope {
-    /// Where it listens, while on.
-    pub fn address(&self) -> Option<SocketAddr> {
-        self.live.as_ref().map(|(_, server)| server.address())
-    }
-}
-
 fn integer_range(mut variable: Variable, min: i32, max: i32) -> Variable {
     if let VariableKind::Integer(integer) = &mut variable.scalar.kind {
         integer.min = Some(min);
