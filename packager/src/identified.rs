@@ -45,7 +45,8 @@ pub fn narmax_config(identification: &Identification, root: &std::path::Path) ->
     let path = root.join(PAPER_NARMAX);
     let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     let paper = fmu_runtime::parse_config::<thermo_models::NarmaxPlant>(&text, PAPER_NARMAX)?;
-    let (method, locals, validity) = identification.best_local_models().map_err(|e| e.to_string())?;
+    let shipped = identification.shipped_model().map_err(|e| e.to_string())?;
+    let (method, validity) = (&shipped.method, &shipped.validity);
     let longest = |f: fn(&LocalModelConfig) -> usize| paper.models.iter().map(f).max().unwrap_or(0);
     let (na, nbu, nbv) = (longest(|m| m.a.len()), longest(|m| m.b_u.len()), longest(|m| m.b_v.len()));
     let [sigma_u, sigma_v] = validity.sigma;
@@ -54,15 +55,18 @@ pub fn narmax_config(identification: &Identification, root: &std::path::Path) ->
         source: format!(
             "Identified on the heating plant (resources of HeatingPlant.fmu, 0.005 V sensor noise) by `cargo xtask identify`: \
              {} local ARX models (na = {}, nb = {:?}, nk = {:?}) by {method}, sigma_u = {sigma_u:.3}, sigma_v = {sigma_v:.3}; \
-             the grid, the widths and the end of the refinement chosen on the selection experiments; validation NRMSE {:.4} (single ARMAX: {:.4}).",
-            locals.len(), o.na, o.nb, o.nk,
+             the grid, the scheduling, the widths and the end of the refinement chosen on the selection experiments; validation NRMSE {:.4} (single ARMAX: {:.4}).",
+            shipped.locals.len(), o.na, o.nb, o.nk,
             identification.multiple_errors.nrmse,
             identification.refined_single_errors.nrmse,
         ),
         y_offset: identification.y_offset,
         sigma_u,
         sigma_v,
-        models: locals
+        scheduling_delay_u: shipped.delays.u,
+        scheduling_delay_v: shipped.delays.v,
+        models: shipped
+            .locals
             .iter()
             .zip(&validity.centres)
             .enumerate()
@@ -116,8 +120,8 @@ pub const FEEDFORWARD: bool = true;
 /// The identified multiple model that the controllers are tuned in closed loop with: the
 /// set the NARMAX FMU ships.
 pub fn plant_model(identification: &Identification) -> Result<PlantModel, String> {
-    let (_, locals, validity) = identification.best_local_models().map_err(|e| e.to_string())?;
-    Ok(PlantModel { locals, validity, y_offset: identification.y_offset })
+    let shipped = identification.shipped_model().map_err(|e| e.to_string())?;
+    Ok(PlantModel { locals: shipped.locals, validity: shipped.validity, delays: shipped.delays, y_offset: identification.y_offset })
 }
 
 fn tuned_local(name: String, centre: [f64; 2], gains: [f64; 3]) -> LocalControllerConfig {

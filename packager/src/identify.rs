@@ -12,6 +12,7 @@ use identification::experiments::steady_state_map;
 use identification::multiple::PAPER_REGIMES;
 use identification::pipeline::{identify_with_progress, Experiments, Identification, Setting};
 use identification::{Experiment, Orders};
+use multimodel::SchedulingDelays;
 use indicatif::{ProgressBar, ProgressStyle};
 use thermal_physics::PlantParameters;
 
@@ -101,20 +102,28 @@ fn stage_count(setting: &Setting) -> u64 {
 }
 
 /// The shipped single and multiple models on each validation experiment of another shape,
-/// as Markdown.
+/// with the best candidate of each grid (its scheduling chosen on the selection data) and
+/// the shipped grid scheduled as the paper does, as Markdown.
 fn shape_table(found: &Identification) -> String {
-    let names: Vec<String> = found.candidates.iter().map(|c| c.describe()).collect();
+    let mut columns = found.best_per_grid();
+    let paper_scheduling = found.chosen.and_then(|chosen| {
+        let grid = found.candidates[chosen].grid;
+        found.candidates.iter().position(|c| c.grid == grid && c.delays == SchedulingDelays::SAME_SAMPLE)
+    });
+    columns.extend(paper_scheduling.filter(|i| !columns.contains(i)));
+    let names: Vec<String> = columns.iter().map(|&i| found.candidates[i].describe()).collect();
     let mut md = format!(
         "| validation experiment | single NRMSE | {} | shipped / single |\n|---|---|{}---|\n",
         names.iter().map(|n| format!("{n} NRMSE")).collect::<Vec<_>>().join(" | "),
         "---|".repeat(names.len())
     );
     for s in &found.shape_errors {
-        let candidates: Vec<String> = s.candidates.iter().map(|e| format!("{e:.4}")).collect();
+        let candidates: Vec<String> = columns.iter().map(|&i| format!("{:.4}", s.candidates[i])).collect();
         let _ = writeln!(md, "| {} | {:.4} | {} | {:.2} |", s.shape, s.single.nrmse, candidates.join(" | "), s.ratio());
     }
-    let means: Vec<String> = (0..names.len())
-        .map(|i| format!("{:.2}", found.shape_errors.iter().map(|s| s.candidates[i] / s.single.nrmse).sum::<f64>() / found.shape_errors.len() as f64))
+    let means: Vec<String> = columns
+        .iter()
+        .map(|&i| format!("{:.2}", found.shape_errors.iter().map(|s| s.candidates[i] / s.single.nrmse).sum::<f64>() / found.shape_errors.len() as f64))
         .collect();
     let _ = writeln!(md, "| mean ratio to single | 1 | {} | {:.2} |", means.join(" | "), found.mean_shape_ratio());
     md
@@ -222,14 +231,15 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
     ] {
         let _ = writeln!(md, "| {name} | {:.4} | {:.1} |", e.nrmse, e.fit_percent);
     }
-    let _ = writeln!(md, "\n## Candidate grids of local models (selection data)\n");
-    let _ = writeln!(md, "| grid | parameters | selection MSE, least squares | selection MSE, refined | AIC | |\n|---|---|---|---|---|---|");
+    let _ = writeln!(md, "\n## Candidate multiple models (selection data)\n");
+    let _ = writeln!(md, "| grid, scheduling | parameters | selection MSE, least squares | selection MSE, refined | AIC | |\n|---|---|---|---|---|---|");
     for (i, c) in found.candidates.iter().enumerate() {
-        let chosen = match (found.chosen == Some(i), found.data_choice == Some(i)) {
-            (true, true) => "chosen and shipped",
-            (true, false) => "shipped (the largest allowed)",
-            (false, true) => "the data's choice (not shipped: too many local models for the FMUs' paper sets)",
-            (false, false) => "",
+        let chosen = if found.chosen == Some(i) {
+            "chosen and shipped"
+        } else if !c.usable() {
+            "a local model unstable"
+        } else {
+            ""
         };
         let _ = writeln!(md, "| {} | {} | {:.3e} | {:.3e} | {:.0} | {chosen} |", c.describe(), c.parameters, c.start_selection_mse, c.selection_mse, c.score);
     }
@@ -239,9 +249,9 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
         let _ = writeln!(md, "The target of issue 9: every ratio at most 0.5, their mean at most 0.36.\n");
     }
     let _ = writeln!(md, "\nThe paper: single 0.1453, multiple 0.0517. NRMSE (eq. 3.3) divides by the sum of y squared, so with the room-temperature offset in y it is several times smaller than 1 - fit/100.\n");
-    match found.best_local_models() {
-        Ok((method, _, validity)) => {
-            let _ = writeln!(md, "Shipped in NarmaxPlant.fmu: the set from {method}, sigma = ({:.3}, {:.3}).\n", validity.sigma[0], validity.sigma[1]);
+    match found.shipped_model() {
+        Ok(shipped) => {
+            let _ = writeln!(md, "Shipped in NarmaxPlant.fmu: the set from {}, sigma = ({:.3}, {:.3}).\n", shipped.method, shipped.validity.sigma[0], shipped.validity.sigma[1]);
         }
         Err(e) => {
             let _ = writeln!(md, "No set can be shipped: {e}.\n");

@@ -12,17 +12,19 @@
 
 use std::collections::VecDeque;
 
-use multimodel::{blended_steady_state, Armax, Blending, CachedWeights, InformationVector, MultipleModel, PidFilter, Schedule, ScheduledController, Scheduling, SteadyStateMap, Validity};
+use multimodel::{blended_steady_state, Armax, Blending, PidFilter, Schedule, ScheduledController, ScheduledModel, Scheduling, SchedulingDelays, SteadyStateMap, Validity};
 
 use crate::scenario::{window_measures, Scenario};
 use crate::tuning::nelder_mead;
 
-/// The identified multiple model: local models, their validity functions over `(u, v)`
-/// (scheduled at the inputs of the same sample), and the output offset.
+/// The identified multiple model: local models, their validity functions over `(u, v)`,
+/// where they are scheduled (as the NARMAX FMU, through [`ScheduledModel`]), and the
+/// output offset.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantModel {
     pub locals: Vec<Armax>,
     pub validity: Validity,
+    pub delays: SchedulingDelays,
     pub y_offset: f64,
 }
 
@@ -82,37 +84,34 @@ impl PlantModel {
 }
 
 /// The model in a loop: its state, with `delay` extra samples on the heater input.
-struct Simulated<'a> {
-    model: &'a PlantModel,
-    blend: MultipleModel,
-    psi: InformationVector,
-    free: Vec<f64>,
-    weights: CachedWeights,
+struct Simulated {
+    y_offset: f64,
+    blend: ScheduledModel,
     delayed: VecDeque<f64>,
 }
 
-impl<'a> Simulated<'a> {
-    fn at_rest(model: &'a PlantModel, delay: usize, u: f64, v: f64) -> Self {
-        let blend = MultipleModel::new(&model.locals);
-        let mut psi = InformationVector::zeros(blend.lags());
-        psi.fill(model.steady_state(u, v).unwrap_or(model.y_offset) - model.y_offset, &[u, v]);
-        let mut free = vec![0.0; model.locals.len()];
-        blend.free_responses(&psi, &mut free);
-        Simulated { model, blend, psi, free, weights: CachedWeights::new(model.locals.len()), delayed: std::iter::repeat_n(u, delay + 1).collect() }
+impl Simulated {
+    fn at_rest(model: &PlantModel, delay: usize, u: f64, v: f64) -> Self {
+        let rest = model.steady_state(u, v).unwrap_or(model.y_offset) - model.y_offset;
+        let blend = ScheduledModel::at_rest(&model.locals, model.validity.clone(), model.delays, rest, [u, v]);
+        Simulated { y_offset: model.y_offset, blend, delayed: std::iter::repeat_n(u, delay + 1).collect() }
     }
 
-    /// The output of the current sample, the heater input held from the last.
+    /// The inputs of the current sample: the heater input held from the last.
+    fn inputs(&self, v: f64) -> [f64; 2] {
+        [*self.delayed.back().expect("never empty"), v]
+    }
+
+    /// The output of the current sample.
     fn output(&mut self, v: f64) -> f64 {
-        let inputs = [*self.delayed.back().expect("never empty"), v];
-        let w = self.weights.at(&self.model.validity, &inputs);
-        self.model.y_offset + self.blend.output(&self.free, &inputs, w)
+        let inputs = self.inputs(v);
+        self.y_offset + self.blend.output(inputs)
     }
 
     /// Moves on with the heater voltage `u` applied from now.
     fn advance(&mut self, y: f64, u: f64, v: f64) {
-        let applied = *self.delayed.back().expect("never empty");
-        self.psi.shift(y - self.model.y_offset, &[applied, v]);
-        self.blend.free_responses(&self.psi, &mut self.free);
+        let inputs = self.inputs(v);
+        self.blend.advance(y - self.y_offset, inputs);
         self.delayed.push_front(u);
         self.delayed.pop_back();
     }
@@ -255,7 +254,7 @@ mod tests {
     fn first_order() -> PlantModel {
         // y(k) = 0.95 y(k-1) + 0.05 u(k-1) (+ 1 V offset): gain 1 everywhere.
         let m = Armax { a: vec![-0.95], b: vec![vec![0.0, 0.05], vec![0.0, 0.0]], intercept: 0.0 };
-        PlantModel { locals: vec![m.clone(), m], validity: Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [1.0, 1.0] }, y_offset: 1.0 }
+        PlantModel { locals: vec![m.clone(), m], validity: Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [1.0, 1.0] }, delays: SchedulingDelays::SAME_SAMPLE, y_offset: 1.0 }
     }
 
     #[test]

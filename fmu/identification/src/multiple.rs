@@ -6,10 +6,12 @@
 //! linear in all `theta_i` together, so it is one least-squares problem with the row
 //! `[w_1(t) phi(t)', ..., w_N(t) phi(t)']`.
 //!
-//! Simulations run free (output error): the past outputs fed back are the model's own,
-//! blended ones, from an initial history at rest at the first measured sample.
+//! The weights of sample k are taken at `(u(k - d_u), v(k - d_v))` ([`SchedulingDelays`];
+//! zero delays are the paper's). Simulations run free (output error): the past outputs
+//! fed back are the model's own, blended ones, from an initial history at rest at the
+//! first measured sample.
 
-use multimodel::{Armax, InformationVector, MultipleModel, Validity};
+use multimodel::{Armax, ScheduledModel, SchedulingDelays, Validity};
 
 use crate::arx::{least_squares, regression_rows, Fit, Orders};
 use crate::data::Experiment;
@@ -74,11 +76,13 @@ pub fn local_learning(
         .collect()
 }
 
-/// Global learning: every local model at once, ARX orders, validity functions fixed.
+/// Global learning: every local model at once, ARX orders, validity functions fixed,
+/// scheduled with `delays`.
 pub fn global_learning(
     experiments: &[&Experiment],
     orders: Orders,
     validity: &Validity,
+    delays: SchedulingDelays,
     y_offset: f64,
 ) -> Result<Vec<Armax>, IdentificationError> {
     let orders = Orders { nc: 0, ..orders };
@@ -90,7 +94,7 @@ pub fn global_learning(
         .zip(&samples)
         .map(|(row, &(index, t))| {
             let data = experiments[index];
-            validity.validity_weights(&[data.u[t], data.v[t]], &mut weights);
+            validity.validity_weights(&delays.point(&data.u, &data.v, t), &mut weights);
             weights.iter().flat_map(|w| row.iter().map(move |x| w * x)).collect()
         })
         .collect();
@@ -100,28 +104,19 @@ pub fn global_learning(
 
 /// The free-run output of a single model on the inputs of `data`.
 pub fn simulate_single(model: &Armax, data: &Experiment, y_offset: f64) -> Vec<f64> {
-    simulate(&MultipleModel::new(std::slice::from_ref(model)), data, y_offset, |_, w| w[0] = 1.0)
+    let one = Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] };
+    simulate_multiple(std::slice::from_ref(model), &one, SchedulingDelays::SAME_SAMPLE, data, y_offset)
 }
 
-/// The free-run output of a multiple model, scheduled on `(u(k), v(k))`.
-pub fn simulate_multiple(locals: &[Armax], validity: &Validity, data: &Experiment, y_offset: f64) -> Vec<f64> {
-    simulate(&MultipleModel::new(locals), data, y_offset, |k, w| validity.validity_weights(&[data.u[k], data.v[k]], w))
-}
-
-/// The free run of `model` on the inputs of `data`, from rest at the first sample, with
-/// the weights that `weights_at(k, w)` writes for each sample.
-fn simulate(model: &MultipleModel, data: &Experiment, y_offset: f64, mut weights_at: impl FnMut(usize, &mut [f64])) -> Vec<f64> {
-    let n = model.locals.len();
-    let (mut weights, mut free) = (vec![0.0; n], vec![0.0; n]);
-    let mut psi = InformationVector::zeros(model.lags());
-    psi.fill(data.y[0] - y_offset, &[data.u[0], data.v[0]]);
+/// The free-run output of a multiple model scheduled with `delays` on the inputs of
+/// `data`, from rest at the first sample.
+pub fn simulate_multiple(locals: &[Armax], validity: &Validity, delays: SchedulingDelays, data: &Experiment, y_offset: f64) -> Vec<f64> {
+    let mut model = ScheduledModel::at_rest(locals, validity.clone(), delays, data.y[0] - y_offset, [data.u[0], data.v[0]]);
     (0..data.len())
         .map(|k| {
             let inputs = [data.u[k], data.v[k]];
-            weights_at(k, &mut weights);
-            model.free_responses(&psi, &mut free);
-            let y = model.output(&free, &inputs, &weights);
-            psi.shift(y, &inputs);
+            let y = model.output(inputs);
+            model.advance(y, inputs);
             y + y_offset
         })
         .collect()

@@ -5,7 +5,7 @@
 //! multiple model on selection data, and every error on validation data (of several
 //! shapes) that no fit and no choice has seen.
 
-use multimodel::{Armax, Validity};
+use multimodel::{Armax, SchedulingDelays, Validity};
 use thermal_physics::PlantParameters;
 
 use crate::arx::{fit_armax, select_orders, Fit, Orders, Search};
@@ -32,16 +32,24 @@ pub struct Setting {
     pub sigma_v: Vec<f64>,
     /// The candidate grids of local models for global learning, (along u, along v).
     pub grids: Vec<[usize; 2]>,
+    /// The candidate scheduling delays of global learning, tried on every grid.
+    pub scheduling: Vec<SchedulingDelays>,
     /// Broadband estimation experiments added to the paper's (0: the paper's data only).
     pub broadband: usize,
     /// Samples of each validation experiment of another shape.
     pub shape_samples: usize,
-    /// The most local models the shipped multiple model may have. The NARMAX and the
-    /// multiple-model controller FMUs take their interface from the shipped set and refuse
-    /// a parameter file of another number of models, and their paper sets (`paper.json`)
-    /// have four: a larger choice of the data is reported, not shipped.
-    pub max_shipped_models: usize,
 }
+
+/// The scheduling delays global learning tries on every grid: the paper's (the inputs of
+/// the same sample) and the heater voltage 3, 6, 9 and 12 samples back (the heating plant's
+/// transport delay is 0.3 s, its sensor lags by 2 s), the fan voltage of the same sample.
+pub const SCHEDULING_DELAYS: [SchedulingDelays; 5] = [
+    SchedulingDelays { u: 0, v: 0 },
+    SchedulingDelays { u: 3, v: 0 },
+    SchedulingDelays { u: 6, v: 0 },
+    SchedulingDelays { u: 9, v: 0 },
+    SchedulingDelays { u: 12, v: 0 },
+];
 
 /// 41 widths from 0.1 to 1.1 V.
 pub fn default_sigmas() -> Vec<f64> {
@@ -59,9 +67,9 @@ impl Setting {
             sigma_u: default_sigmas(),
             sigma_v: default_sigmas(),
             grids: vec![[2, 2], [3, 2], [3, 3]],
+            scheduling: SCHEDULING_DELAYS.to_vec(),
             broadband: 4,
             shape_samples: 6000,
-            max_shipped_models: 4,
         }
     }
 }
@@ -162,6 +170,8 @@ impl Errors {
 pub struct Candidate {
     /// Local models along u and along v.
     pub grid: [usize; 2],
+    /// Where the weights are taken.
+    pub delays: SchedulingDelays,
     pub locals: Vec<Armax>,
     pub validity: Validity,
     /// Mean squared simulation error on the selection data, of the least-squares start and
@@ -176,8 +186,29 @@ pub struct Candidate {
 
 impl Candidate {
     pub fn describe(&self) -> String {
-        format!("{} x {}", self.grid[0], self.grid[1])
+        format!("{} x {}, {}", self.grid[0], self.grid[1], describe_scheduling(self.delays))
     }
+
+    /// Every local model is stable and the selection error finite.
+    pub fn usable(&self) -> bool {
+        self.score.is_finite() && self.locals.iter().all(|m| m.unstable_pole().is_none())
+    }
+}
+
+/// `w(u(k-3), v(k-1))` and the like.
+pub fn describe_scheduling(delays: SchedulingDelays) -> String {
+    let at = |name: &str, d: usize| if d == 0 { format!("{name}(k)") } else { format!("{name}(k-{d})") };
+    format!("w({}, {})", at("u", delays.u), at("v", delays.v))
+}
+
+/// The shipped multiple model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShippedModel {
+    /// How it was found, for the parameter file.
+    pub method: String,
+    pub locals: Vec<Armax>,
+    pub validity: Validity,
+    pub delays: SchedulingDelays,
 }
 
 /// The shipped single and multiple models on one validation experiment of another shape.
@@ -213,12 +244,10 @@ pub struct Identification {
     pub centres: Vec<[f64; 2]>,
     /// The sigma search of local learning (Fig. 7).
     pub grid: SigmaGrid,
-    /// Global learning refined on the simulation error, one per candidate grid.
+    /// Global learning refined on the simulation error, one per candidate grid and
+    /// scheduling, grid by grid in the order of [`Setting::grids`].
     pub candidates: Vec<Candidate>,
-    /// The candidate of lowest score with every local model stable, if any.
-    pub data_choice: Option<usize>,
-    /// The shipped candidate: of lowest score among those with every local model stable
-    /// and at most [`Setting::max_shipped_models`] local models.
+    /// The shipped candidate: of lowest score among those with every local model stable.
     pub chosen: Option<usize>,
     pub single_errors: Errors,
     pub refined_single_errors: Errors,
@@ -241,10 +270,24 @@ impl Identification {
 
     /// The shipped multiple model: the candidate of global learning that the selection
     /// data chose (the validation data judge neither this choice nor the widths).
-    pub fn best_local_models(&self) -> Result<(String, Vec<Armax>, Validity), IdentificationError> {
+    pub fn shipped_model(&self) -> Result<ShippedModel, IdentificationError> {
         let chosen = self.chosen.map(|i| &self.candidates[i]).ok_or(IdentificationError::NoStableMultipleModel)?;
-        let method = format!("global learning on a {} grid, refined on the simulation error", chosen.describe());
-        Ok((method, chosen.locals.clone(), chosen.validity.clone()))
+        let method = format!("global learning on a {} x {} grid scheduled at {}, refined on the simulation error", chosen.grid[0], chosen.grid[1], describe_scheduling(chosen.delays));
+        Ok(ShippedModel { method, locals: chosen.locals.clone(), validity: chosen.validity.clone(), delays: chosen.delays })
+    }
+
+    /// Of each grid, the usable candidate of lowest score (the scheduling the selection
+    /// data chose for that grid), in the order of the grids.
+    pub fn best_per_grid(&self) -> Vec<usize> {
+        let mut best: Vec<usize> = Vec::new();
+        for (i, c) in self.candidates.iter().enumerate().filter(|(_, c)| c.usable()) {
+            match best.iter_mut().find(|b| self.candidates[**b].grid == c.grid) {
+                Some(b) if self.candidates[*b].score > c.score => *b = i,
+                Some(_) => {}
+                None => best.push(i),
+            }
+        }
+        best
     }
 
     /// The mean over the validation shapes of the multiple model's NRMSE over the single model's.
@@ -291,27 +334,18 @@ pub fn identify_with_progress(
     selection.extend(&data.broadband_selection);
     progress("refining the single model on the simulation error");
     let one = Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] };
-    let refined_single = refine(std::slice::from_ref(&single.model), &one, orders, &estimation, &selection, y_offset).locals.remove(0);
-    let candidates = setting
-        .grids
-        .iter()
-        .map(|&grid| {
-            progress(&format!("global learning on a {} x {} grid, refined on the simulation error", grid[0], grid[1]));
-            candidate(grid, orders, &estimation, &selection, y_offset)
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let best = |largest: usize| {
-        candidates
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| c.score.is_finite() && c.locals.len() <= largest && c.locals.iter().all(|m| m.unstable_pole().is_none()))
-            .min_by(|a, b| a.1.score.total_cmp(&b.1.score))
-            .map(|(i, _)| i)
-    };
-    let (data_choice, chosen) = (best(usize::MAX), best(setting.max_shipped_models));
+    let refined_single = refine(std::slice::from_ref(&single.model), &one, SchedulingDelays::SAME_SAMPLE, orders, &estimation, &selection, y_offset).locals.remove(0);
+    let mut candidates = Vec::with_capacity(setting.grids.len() * setting.scheduling.len());
+    for &grid in &setting.grids {
+        progress(&format!("global learning on a {} x {} grid, each scheduling refined on the simulation error", grid[0], grid[1]));
+        for &delays in &setting.scheduling {
+            candidates.push(candidate(grid, delays, orders, &estimation, &selection, y_offset)?);
+        }
+    }
+    let chosen = candidates.iter().enumerate().filter(|(_, c)| c.usable()).min_by(|a, b| a.1.score.total_cmp(&b.1.score)).map(|(i, _)| i);
     let shipped = chosen.map(|i| &candidates[i]);
     let simulate_shipped = |data: &Experiment| match shipped {
-        Some(c) => simulate_multiple(&c.locals, &c.validity, data, y_offset),
+        Some(c) => simulate_multiple(&c.locals, &c.validity, c.delays, data, y_offset),
         None => vec![f64::NAN; data.len()],
     };
     let shape_errors = data
@@ -321,13 +355,13 @@ pub fn identify_with_progress(
             shape: s.describe(),
             single: Errors::of(&s.data.y, &simulate_single(&refined_single, &s.data, y_offset)),
             multiple: Errors::of(&s.data.y, &simulate_shipped(&s.data)),
-            candidates: candidates.iter().map(|c| paper_nrmse(&s.data.y, &simulate_multiple(&c.locals, &c.validity, &s.data, y_offset))).collect(),
+            candidates: candidates.iter().map(|c| paper_nrmse(&s.data.y, &simulate_multiple(&c.locals, &c.validity, c.delays, &s.data, y_offset))).collect(),
         })
         .collect();
     let validity = Validity { centres: centres.clone(), sigma: [grid.best.0, grid.best.1] };
     let y = &data.validation.y;
     let single_simulation = simulate_single(&refined_single, &data.validation, y_offset);
-    let local_simulation = simulate_multiple(&local_models, &validity, &data.validation, y_offset);
+    let local_simulation = simulate_multiple(&local_models, &validity, SchedulingDelays::SAME_SAMPLE, &data.validation, y_offset);
     let multiple_simulation = simulate_shipped(&data.validation);
     Ok(Identification {
         orders,
@@ -343,7 +377,6 @@ pub fn identify_with_progress(
         centres,
         grid,
         candidates,
-        data_choice,
         chosen,
         shape_errors,
         single_simulation,
@@ -358,26 +391,34 @@ pub fn identify_with_progress(
 /// local minima in the widths).
 const START_WIDTHS: [f64; 3] = [0.4, 0.7, 1.0];
 
-/// Global learning on a grid of local models (least squares under each pair of
-/// [`START_WIDTHS`]), the best start on `selection` refined on the simulation error of
-/// `estimation`, widths included; scored on `selection`.
-pub fn candidate(grid: [usize; 2], orders: Orders, estimation: &[&Experiment], selection: &[&Experiment], y_offset: f64) -> Result<Candidate, IdentificationError> {
+/// Global learning on a grid of local models scheduled with `delays` (least squares under
+/// each pair of [`START_WIDTHS`]), the best start on `selection` refined on the simulation
+/// error of `estimation`, widths included; scored on `selection`.
+pub fn candidate(
+    grid: [usize; 2],
+    delays: SchedulingDelays,
+    orders: Orders,
+    estimation: &[&Experiment],
+    selection: &[&Experiment],
+    y_offset: f64,
+) -> Result<Candidate, IdentificationError> {
     let (centres, spacing) = grid_centres(grid, &FULL_RANGE);
     let starts = START_WIDTHS.iter().flat_map(|&fu| START_WIDTHS.iter().map(move |&fv| [fu * spacing[0], fv * spacing[1]]));
     let fits = starts
         .map(|sigma| {
             let validity = Validity { centres: centres.clone(), sigma };
-            let start = global_learning(estimation, orders, &validity, y_offset)?;
-            Ok((simulation_mse(&start, &validity, selection, y_offset), start, validity))
+            let start = global_learning(estimation, orders, &validity, delays, y_offset)?;
+            Ok((simulation_mse(&start, &validity, delays, selection, y_offset), start, validity))
         })
         .collect::<Result<Vec<_>, IdentificationError>>()?;
     let (_, start, validity) = fits.into_iter().min_by(|a, b| a.0.total_cmp(&b.0)).expect("START_WIDTHS is not empty");
-    let refined = refine(&start, &validity, orders, estimation, selection, y_offset);
+    let refined = refine(&start, &validity, delays, orders, estimation, selection, y_offset);
     let parameters = refined.locals.len() * (orders.na + orders.nb[0] + orders.nb[1] + 1) + 2;
     let samples: usize = selection.iter().map(|s| s.len()).sum();
     let score = samples as f64 * refined.selection_end.ln() + 2.0 * parameters as f64;
     Ok(Candidate {
         grid,
+        delays,
         locals: refined.locals,
         validity: refined.validity,
         start_selection_mse: refined.selection_start,

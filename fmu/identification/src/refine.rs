@@ -4,7 +4,7 @@
 //!
 //! The model is the one the NARMAX FMU runs: every local model has the same orders,
 //! `d(k) = sum_i w_i(k) phi(k)' theta_i` with `d = y - y_offset`, the weights of
-//! `(u(k), v(k))`, and the past outputs in `phi(k)` the model's own blended ones. The
+//! `(u(k - d_u), v(k - d_v))` (fixed delays), and the past outputs in `phi(k)` the model's own blended ones. The
 //! Jacobian of the simulation comes from the sensitivity recursion
 //! `s(k) = w_i(k) phi(k) + sum_l alpha_l(k) s(k-l)`, where `alpha_l(k) = -sum_i w_i(k) a_il`
 //! is the blended coefficient of `d(k-l)`; for a width,
@@ -14,7 +14,7 @@
 //! accepts, the one whose simulation error on the selection experiment is lowest (the
 //! start included), so it never makes the selection error worse than the start.
 
-use multimodel::{Armax, Validity};
+use multimodel::{Armax, SchedulingDelays, Validity};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -41,6 +41,7 @@ pub const MAX_ITERATIONS: usize = 100;
 struct Layout {
     orders: Orders,
     centres: Vec<[f64; 2]>,
+    delays: SchedulingDelays,
     free_widths: bool,
 }
 
@@ -132,7 +133,8 @@ fn normal_equations(layout: &Layout, p: &[f64], sigma: [f64; 2], data: &Experime
             phi[o.na + o.nb[0] + m] = input(&data.v, k, o.nk[1] + m);
         }
         phi[per - 1] = 1.0;
-        validity.validity_weights(&[data.u[k], data.v[k]], &mut w);
+        let z = layout.delays.point(&data.u, &data.v, k);
+        validity.validity_weights(&z, &mut w);
         let mut d = 0.0;
         for i in 0..n {
             f[i] = phi.iter().zip(&p[i * per..(i + 1) * per]).map(|(x, t)| x * t).sum();
@@ -144,7 +146,6 @@ fn normal_equations(layout: &Layout, p: &[f64], sigma: [f64; 2], data: &Experime
             }
         }
         if layout.free_widths {
-            let z = [data.u[k], data.v[k]];
             for axis in 0..2 {
                 let g = |i: usize| ((z[axis] - validity.centres[i][axis]) / validity.sigma[axis]).powi(2);
                 let mean: f64 = (0..n).map(|i| w[i] * g(i)).sum();
@@ -190,9 +191,9 @@ fn normal_equations_all(layout: &Layout, p: &[f64], sigma: [f64; 2], experiments
 
 /// The mean squared simulation error of a blended model over the experiments (infinite
 /// if it diverges).
-pub fn simulation_mse(locals: &[Armax], validity: &Validity, experiments: &[&Experiment], y_offset: f64) -> f64 {
+pub fn simulation_mse(locals: &[Armax], validity: &Validity, delays: SchedulingDelays, experiments: &[&Experiment], y_offset: f64) -> f64 {
     let (squares, samples) = experiments.iter().fold((0.0, 0), |(squares, samples), data| {
-        let simulated = simulate_multiple(locals, validity, data, y_offset);
+        let simulated = simulate_multiple(locals, validity, delays, data, y_offset);
         (squares + data.y.iter().zip(&simulated).map(|(y, s)| (y - s).powi(2)).sum::<f64>(), samples + data.len())
     });
     let mse = squares / samples as f64;
@@ -204,7 +205,7 @@ fn unstable(locals: &[Armax]) -> usize {
     locals.iter().filter(|m| m.unstable_pole().is_some()).count()
 }
 
-/// Refines `locals` (all of `orders`) under `validity` on the free-run error of
+/// Refines `locals` (all of `orders`) under `validity`, scheduled with `delays`, on the free-run error of
 /// `estimation`, keeping the iterate best on `selection`. The widths are refined too
 /// when there is more than one local model. A step that makes more local models unstable
 /// than the current iterate has is refused (an FMU refuses an unstable local model; a
@@ -212,16 +213,17 @@ fn unstable(locals: &[Armax]) -> usize {
 pub fn refine(
     locals: &[Armax],
     validity: &Validity,
+    delays: SchedulingDelays,
     orders: Orders,
     estimation: &[&Experiment],
     selection: &[&Experiment],
     y_offset: f64,
 ) -> Refined {
     let orders = Orders { nc: 0, ..orders };
-    let layout = Layout { orders, centres: validity.centres.clone(), free_widths: locals.len() > 1 };
+    let layout = Layout { orders, centres: validity.centres.clone(), delays, free_widths: locals.len() > 1 };
     let sigma = validity.sigma;
     let mut p = layout.pack(locals, sigma);
-    let selection_start = simulation_mse(locals, validity, selection, y_offset);
+    let selection_start = simulation_mse(locals, validity, delays, selection, y_offset);
     let mut best = (selection_start, p.clone());
     let mut normal = normal_equations_all(&layout, &p, sigma, estimation, y_offset);
     let mut lambda = 1e-3;
@@ -248,7 +250,7 @@ pub fn refine(
             normal = next;
             lambda = (lambda / 3.0).max(1e-9);
             let (models, validity) = layout.unpack(&p, sigma);
-            let on_selection = simulation_mse(&models, &validity, selection, y_offset);
+            let on_selection = simulation_mse(&models, &validity, delays, selection, y_offset);
             if on_selection < best.0 {
                 best = (on_selection, p.clone());
             }
@@ -274,7 +276,8 @@ mod tests {
     fn the_sensitivities_are_the_derivatives_of_the_simulation_error() {
         // -2 J'e is the gradient of e'e: compared with central differences of e'e itself.
         let orders = Orders { na: 2, nb: [2, 1], nk: [1, 2], nc: 0 };
-        let layout = Layout { orders, centres: vec![[0.5, 3.5], [1.5, 4.5], [1.0, 3.0]], free_widths: true };
+        let delays = SchedulingDelays { u: 3, v: 1 };
+        let layout = Layout { orders, centres: vec![[0.5, 3.5], [1.5, 4.5], [1.0, 3.0]], delays, free_widths: true };
         let locals: Vec<Armax> = (0..3)
             .map(|i| {
                 let x = i as f64;

@@ -1,20 +1,25 @@
 //! The multiple-model NARMAX plant (seed paper, sections 3.3 and 4): N local ARMAX
 //! models blended by Gaussian validity functions on one shared information vector,
-//! `y = y_offset + sum_i w_i(u, v) f_i(psi)` (eq. 2.7, 3.2, 4.1, 4.2), `T = 20 y`.
+//! `y = y_offset + sum_i w_i(z(k)) f_i(psi)` (eq. 2.7, 3.2, 4.1, 4.2), `T = 20 y`.
 //! It starts at rest under `u_start`, `v_start` (parameters), unless
 //! `start_in_equilibrium` is false.
 //!
-//! Scheduling: the weights of the output at sample k are those of the inputs of the same
-//! sample, `w_i(u(k), v(k))`, the operating point of eq. 4.1 as the paper's Fig. 6 draws
-//! it; so `y` depends on `u` and `v` within a step, through the weights even where no
-//! local model has a direct term. The past outputs in psi are the blended ones.
+//! Scheduling: the weights of the output at sample k are taken at
+//! `z(k) = (u(k - scheduling_delay_u), v(k - scheduling_delay_v))` (Integer parameters, in
+//! samples; [`multimodel::ScheduledModel`] runs the blend). With both delays 0 it is the
+//! paper's `w_i(u(k), v(k))`, the operating point of eq. 4.1 as its Fig. 6 draws it, and
+//! `y` depends on `u` and `v` within a step through the weights even where no local
+//! model has a direct term. The past outputs in psi are the blended ones.
 //!
 //! The interface has a fixed shape, taken from `resources/parameters.json`: N local
 //! models with up to `na` denominator and `nbu`, `nbv` numerator coefficients each (shorter
 //! models are padded with zeros). Every coefficient, each centre `u_c<i>`, `v_c<i>`,
-//! `sigma_u`, `sigma_v` and `y_offset` is a parameter. `parameter_file` replaces them all
-//! at initialisation with another set of the same shape: a file name in `resources/`
-//! (`paper.json` holds the paper's section 3.3 models verbatim) or an absolute path.
+//! `sigma_u`, `sigma_v`, `y_offset` and the scheduling delays is a parameter.
+//! `parameter_file` replaces them all at initialisation with another set that fits the
+//! shape: a file name in `resources/` (`paper.json` holds the paper's section 3.3 models
+//! verbatim, scheduled at the same sample) or an absolute path. A set of fewer models than
+//! the interface fills the first ones; the parameters of the others read 0, and so do
+//! their weights.
 //! Every local model's poles are checked at initialisation; an unstable one is refused,
 //! naming it and its pole, unless `allow_unstable` is set (the paper's H21 is unstable).
 
@@ -25,7 +30,7 @@ use crate::parameter_set::{self, ParameterError};
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
-use multimodel::{blended_steady_state, pole_text, Armax, CachedWeights, InformationVector, MultipleModel, Validity};
+use multimodel::{blended_steady_state, pole_text, Armax, ScheduledModel, SchedulingDelays, Validity};
 use serde::{Deserialize, Serialize};
 
 use crate::{operating_point, operating_point_parameters, DEGC_PER_VOLT, SAMPLE_TIME};
@@ -57,8 +62,16 @@ pub struct NarmaxConfig {
     pub y_offset: f64,
     pub sigma_u: f64,
     pub sigma_v: f64,
+    /// Samples back along u and v at which the weights are taken (absent: 0, the paper's).
+    #[serde(default)]
+    pub scheduling_delay_u: usize,
+    #[serde(default)]
+    pub scheduling_delay_v: usize,
     pub models: Vec<LocalModelConfig>,
 }
+
+/// The longest scheduling delay accepted (samples): 10 s.
+pub const MAX_SCHEDULING_DELAY: usize = 100;
 
 /// The fixed shape of the interface.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,7 +90,9 @@ mod vr {
     pub const T: u32 = 3;
     /// The weights w1..wN follow T.
     pub const FIRST_WEIGHT: u32 = 4;
-    /// Boolean and String value references.
+    /// Integer, Boolean and String value references.
+    pub const SCHEDULING_DELAY_U: u32 = 0;
+    pub const SCHEDULING_DELAY_V: u32 = 1;
     pub const START_IN_EQUILIBRIUM: u32 = 0;
     pub const ALLOW_UNSTABLE: u32 = 1;
     pub const PARAMETER_FILE: u32 = 0;
@@ -142,10 +157,10 @@ impl Shape {
         list
     }
 
-    /// Whether a parameter set fits this interface.
+    /// Whether a parameter set fits this interface (it may have fewer models).
     fn check(&self, config: &NarmaxConfig, origin: &str) -> Result<(), NarmaxError> {
         let other = Shape::of(config);
-        if other.models != self.models || other.na > self.na || other.nbu > self.nbu || other.nbv > self.nbv {
+        if other.models > self.models || other.na > self.na || other.nbu > self.nbu || other.nbv > self.nbv {
             return Err(NarmaxError::Shape {
                 origin: origin.to_owned(),
                 found: format!("{} models, up to {} / {} / {}", other.models, other.na, other.nbu, other.nbv),
@@ -159,11 +174,18 @@ impl Shape {
         values.iter().copied().chain(std::iter::repeat(0.0)).take(length)
     }
 
-    /// Writes a parameter set into the values (after [`Shape::check`]).
+    /// Writes a parameter set into the values (after [`Shape::check`]); the models it
+    /// does not have read 0.
     fn write(&self, config: &NarmaxConfig, values: &mut Values) {
         values.set_real(self.y_offset(), config.y_offset);
         values.set_real(self.sigma_u(), config.sigma_u);
         values.set_real(self.sigma_v(), config.sigma_v);
+        let delay = |d: usize| i32::try_from(d).unwrap_or(i32::MAX);
+        values.integers[vr::SCHEDULING_DELAY_U as usize] = delay(config.scheduling_delay_u);
+        values.integers[vr::SCHEDULING_DELAY_V as usize] = delay(config.scheduling_delay_v);
+        for vr in self.model_start(config.models.len())..self.u_start() {
+            values.set_real(vr, 0.0);
+        }
         for (i, model) in config.models.iter().enumerate() {
             let numbers = [model.u_c, model.v_c, model.intercept]
                 .into_iter()
@@ -176,11 +198,11 @@ impl Shape {
         }
     }
 
-    /// The local models and validity functions in the values.
-    fn read(&self, values: &Values) -> (Vec<Armax>, Validity) {
-        let mut locals = Vec::with_capacity(self.models);
-        let mut centres = Vec::with_capacity(self.models);
-        for i in 0..self.models {
+    /// The first `models` local models and their validity functions in the values.
+    fn read(&self, values: &Values, models: usize) -> (Vec<Armax>, Validity) {
+        let mut locals = Vec::with_capacity(models);
+        let mut centres = Vec::with_capacity(models);
+        for i in 0..models {
             let start = self.model_start(i);
             let take = |from: u32, n: usize| (from..from + n as u32).map(|vr| values.real(vr)).collect::<Vec<_>>();
             centres.push([values.real(start), values.real(start + 1)]);
@@ -203,27 +225,26 @@ pub enum NarmaxError {
     Unstable { index: usize, name: String, pole: String, modulus: f64 },
     #[error(transparent)]
     Parameter(#[from] ParameterError),
-    #[error("parameter file {origin} has {found}, this FMU's interface has {expected} (models, na / nbu / nbv)")]
+    #[error("parameter file {origin} has {found}, this FMU's interface has at most {expected} (models, na / nbu / nbv)")]
     Shape { origin: String, found: String, expected: String },
     #[error("the parameter file has no local models")]
     NoModels,
     #[error("at rest under u = {u}, v = {v} the blended model has no equilibrium (1 + sum w_i A_i(1) = 0)")]
     NoEquilibrium { u: f64, v: f64 },
+    #[error("{name} = {value}: a scheduling delay is a whole number of samples from 0 to {MAX_SCHEDULING_DELAY}")]
+    SchedulingDelay { name: &'static str, value: i32 },
 }
 
 #[derive(Debug)]
 pub struct NarmaxPlant {
     shape: Shape,
+    /// Local models in use: all of the interface's, or as many as `parameter_file`'s set has.
+    models: usize,
     /// Local model names, for messages: those of the shipped set, or of `parameter_file`'s.
     names: Vec<String>,
     shipped_names: Vec<String>,
     resources: PathBuf,
-    model: MultipleModel,
-    validity: Validity,
-    psi: InformationVector,
-    /// The local models' free responses on `psi`, kept so that each sample computes them once.
-    free_responses: Vec<f64>,
-    weights: CachedWeights,
+    blend: ScheduledModel,
     clock: SampleClock<2>,
 }
 
@@ -239,8 +260,25 @@ impl NarmaxPlant {
         };
         self.shape.check(&config, &path)?;
         self.shape.write(&config, values);
+        self.models = config.models.len();
         self.names = config.models.iter().map(|m| m.name.clone()).collect();
         Ok(())
+    }
+
+    /// The scheduling delays in the values.
+    fn delays(values: &Values) -> Result<SchedulingDelays, NarmaxError> {
+        let delay = |name: &'static str, vr: u32| {
+            let value = values.integer(vr);
+            usize::try_from(value).ok().filter(|&d| d <= MAX_SCHEDULING_DELAY).ok_or(NarmaxError::SchedulingDelay { name, value })
+        };
+        Ok(SchedulingDelays { u: delay("scheduling_delay_u", vr::SCHEDULING_DELAY_U)?, v: delay("scheduling_delay_v", vr::SCHEDULING_DELAY_V)? })
+    }
+
+    /// The blend the values describe, at zero history.
+    fn blend(&self, values: &Values) -> Result<(Vec<Armax>, ScheduledModel), NarmaxError> {
+        let (locals, validity) = self.shape.read(values, self.models);
+        let blend = ScheduledModel::at_rest(&locals, validity, Self::delays(values)?, 0.0, [0.0, 0.0]);
+        Ok((locals, blend))
     }
 }
 
@@ -268,16 +306,20 @@ impl Model for NarmaxPlant {
         ];
         for i in 0..shape.models {
             let name = format!("w{}", i + 1);
-            let description = format!("Normalised weight of local model {} (eq. 4.2)", i + 1);
+            let description = format!("Normalised weight of local model {} (eq. 4.2; 0 where the parameter set has fewer models)", i + 1);
             variables.push(Variable::real_output(vr::FIRST_WEIGHT + i as u32, &name, "1", &description).depends_on(&inputs));
         }
-        let mut values = Values { reals: vec![0.0; shape.model_start(shape.models) as usize], ..Values::default() };
+        let mut values = Values { reals: vec![0.0; shape.model_start(shape.models) as usize], integers: vec![0; 2], ..Values::default() };
         shape.write(config, &mut values);
         for ((name, unit, description), vr) in shape.parameters().into_iter().zip(shape.y_offset()..) {
             let parameter = Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
             variables.push(if name.starts_with("sigma") { parameter.min(0.0) } else { parameter });
         }
         variables.extend(operating_point_parameters(shape.u_start()));
+        for (vr, axis) in [(vr::SCHEDULING_DELAY_U, "u"), (vr::SCHEDULING_DELAY_V, "v")] {
+            let description = format!("The weights of sample k are taken at {axis}(k - scheduling_delay_{axis}), in samples (0: the same sample's, the paper's; at most {MAX_SCHEDULING_DELAY})");
+            variables.push(Variable::integer_parameter(vr, &format!("scheduling_delay_{axis}"), values.integers[vr as usize], &description));
+        }
         variables.push(Variable::boolean_parameter(vr::START_IN_EQUILIBRIUM, "start_in_equilibrium", true, "Start at rest under u_start and v_start (else at zero deviation from y_offset)"));
         variables.push(Variable::boolean_parameter(vr::ALLOW_UNSTABLE, "allow_unstable", false, "Simulate even if a local model has a pole on or outside the unit circle"));
         variables.push(Variable::string_parameter(vr::PARAMETER_FILE, "parameter_file", "", "Replace every model parameter at initialisation with this set: a file in resources/ (paper.json: the paper's section 3.3) or an absolute path; empty: the parameters as set"));
@@ -289,30 +331,27 @@ impl Model for NarmaxPlant {
             return Err(NarmaxError::NoModels.into());
         }
         let shape = Shape::of(config);
-        let mut values = Values { reals: vec![0.0; shape.model_start(shape.models) as usize], ..Values::default() };
+        let mut values = Values { reals: vec![0.0; shape.model_start(shape.models) as usize], integers: vec![0; 2], ..Values::default() };
         shape.write(config, &mut values);
-        let (locals, validity) = shape.read(&values);
-        let model = MultipleModel::new(&locals);
+        let (locals, validity) = shape.read(&values, shape.models);
         Ok(NarmaxPlant {
             shape,
+            models: shape.models,
             names: config.models.iter().map(|m| m.name.clone()).collect(),
             shipped_names: config.models.iter().map(|m| m.name.clone()).collect(),
             resources: resources.to_owned(),
-            psi: InformationVector::zeros(model.lags()),
-            free_responses: vec![0.0; shape.models],
-            weights: CachedWeights::new(shape.models),
-            model,
-            validity,
+            blend: ScheduledModel::at_rest(&locals, validity, SchedulingDelays::SAME_SAMPLE, 0.0, [0.0, 0.0]),
             clock: SampleClock::new(SAMPLE_TIME, 0.0),
         })
     }
 
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
         self.names = self.shipped_names.clone();
+        self.models = self.shape.models;
         self.load_parameter_file(values)?;
         let names = self.shape.parameters();
         parameter_set::check(values, self.shape.y_offset(), names.iter().map(|(name, _, _)| name.as_str())).map_err(NarmaxError::from)?;
-        let (locals, validity) = self.shape.read(values);
+        let (locals, mut blend) = self.blend(values)?;
         if !values.boolean(vr::ALLOW_UNSTABLE) {
             for (index, (local, name)) in locals.iter().zip(&self.names).enumerate() {
                 if let Some(pole) = local.unstable_pole() {
@@ -320,56 +359,50 @@ impl Model for NarmaxPlant {
                 }
             }
         }
-        self.model = MultipleModel::new(&locals);
-        self.validity = validity;
-        self.weights.invalidate();
         if values.boolean(vr::START_IN_EQUILIBRIUM) {
             let start = operating_point(values, self.shape.u_start());
-            let weights = self.weights.at(&self.validity, &start);
-            let rest = blended_steady_state(&locals, weights, &start).ok_or(NarmaxError::NoEquilibrium { u: start[0], v: start[1] })?;
-            self.psi.fill(rest, &start);
-        } else {
-            self.psi.fill(0.0, &[0.0, 0.0]);
+            let weights = blend.weights(start).to_vec();
+            let rest = blended_steady_state(&locals, &weights, &start).ok_or(NarmaxError::NoEquilibrium { u: start[0], v: start[1] })?;
+            blend.rest(rest, start);
         }
-        self.model.free_responses(&self.psi, &mut self.free_responses);
+        self.blend = blend;
         self.clock = SampleClock::new(SAMPLE_TIME, start_time);
         Ok(())
     }
 
     fn calculate_outputs(&mut self, values: &mut Values) {
         let inputs = self.clock.inputs_in_force(Self::inputs(values));
-        let weights = self.weights.at(&self.validity, &inputs);
-        let y = values.real(self.shape.y_offset()) + self.model.output(&self.free_responses, &inputs, weights);
+        let y = values.real(self.shape.y_offset()) + self.blend.output(inputs);
         values.set_real(vr::Y, y);
         values.set_real(vr::T, DEGC_PER_VOLT * y);
-        for (vr, &w) in (vr::FIRST_WEIGHT..).zip(weights) {
+        let weights = self.blend.weights(inputs).iter().copied().chain(std::iter::repeat(0.0));
+        for (vr, w) in (vr::FIRST_WEIGHT..vr::FIRST_WEIGHT + self.shape.models as u32).zip(weights) {
             values.set_real(vr, w);
         }
     }
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
-        let NarmaxPlant { model, validity, psi, free_responses, weights, clock, .. } = self;
+        let NarmaxPlant { blend, clock, .. } = self;
         clock.step(time + h, Self::inputs(values), |sampled| {
-            let y = model.output(free_responses, sampled, weights.at(validity, sampled));
-            psi.shift(y, sampled);
-            model.free_responses(psi, free_responses);
+            let y = blend.output(*sampled);
+            blend.advance(y, *sampled);
         });
         Ok(StepOutcome::Continue)
     }
 
     fn save_state(&self, writer: &mut StateWriter) {
         self.clock.save(writer);
-        writer.put_f64s(&self.psi.values);
+        writer.put_f64s(&self.blend.state());
     }
 
     fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
         self.clock.restore(reader)?;
-        self.psi.values = reader.get_f64s(self.psi.values.len())?;
-        let (locals, validity) = self.shape.read(values);
-        self.model = MultipleModel::new(&locals);
-        self.validity = validity;
-        self.weights.invalidate();
-        self.model.free_responses(&self.psi, &mut self.free_responses);
+        let (_, mut blend) = self.blend(values).map_err(|_| StateError::Damaged("scheduling delays out of range"))?;
+        let state = reader.get_f64s(blend.state_len())?;
+        if !blend.set_state(&state) {
+            return Err(StateError::Damaged("the NARMAX history does not fit the model"));
+        }
+        self.blend = blend;
         Ok(())
     }
 }

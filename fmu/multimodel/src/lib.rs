@@ -13,8 +13,8 @@ pub mod scheduling;
 pub mod validity;
 
 pub use armax::{Armax, InformationVector, Lags, Regression};
-pub use multiple::{blended_steady_state, MultipleModel};
+pub use multiple::{blended_steady_state, MultipleModel, ScheduledModel};
 pub use pid::{Blending, BlendingError, ControlOutput, FilterState, MultipleController, PidFilter, SharedState};
 pub use scheduling::{Schedule, ScheduledController, Scheduling, SteadyStateMap};
 pub use poles::{pole_text, roots, Complex};
-pub use validity::{CachedWeights, Validity};
+pub use validity::{CachedWeights, PointHistory, SchedulingDelays, Validity};

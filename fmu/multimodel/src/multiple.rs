@@ -8,8 +8,13 @@
 //! computes them its own way). Each sample splits into the free responses, fixed by the
 //! past, and the blend with the inputs of the sample, so a model that needs the output
 //! twice per sample computes the free responses once.
+//!
+//! [`ScheduledModel`] is the blended plant model as the NARMAX FMU, the identification and
+//! the closed-loop tuning all run it: the weights of the validity functions at the
+//! operating point of [`SchedulingDelays`], the past outputs the blended ones.
 
 use crate::armax::{Armax, InformationVector, Lags, Regression};
+use crate::validity::{CachedWeights, PointHistory, SchedulingDelays, Validity};
 
 /// N local models on one shared information vector.
 #[derive(Debug, Clone, PartialEq)]
@@ -63,10 +68,97 @@ pub fn blended_steady_state(locals: &[Armax], weights: &[f64], inputs: &[f64]) -
     (slope.abs() > 1e-12).then(|| constant / slope)
 }
 
+/// A blended plant model with its state: local models, validity functions scheduled at
+/// `(u(k - d_u), v(k - d_v))`, and the past outputs and inputs. Outputs are deviations
+/// from the caller's offset.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScheduledModel {
+    model: MultipleModel,
+    pub validity: Validity,
+    history: PointHistory,
+    psi: InformationVector,
+    free: Vec<f64>,
+    weights: CachedWeights,
+}
+
+impl ScheduledModel {
+    /// At rest at output `y` under `inputs`.
+    pub fn at_rest(locals: &[Armax], validity: Validity, delays: SchedulingDelays, y: f64, inputs: [f64; 2]) -> Self {
+        let model = MultipleModel::new(locals);
+        let mut scheduled = ScheduledModel {
+            psi: InformationVector::zeros(model.lags()),
+            free: vec![0.0; locals.len()],
+            weights: CachedWeights::new(locals.len()),
+            history: PointHistory::at_rest(delays, inputs),
+            model,
+            validity,
+        };
+        scheduled.rest(y, inputs);
+        scheduled
+    }
+
+    /// Puts the model at rest at output `y` under `inputs`.
+    pub fn rest(&mut self, y: f64, inputs: [f64; 2]) {
+        self.psi.fill(y, &inputs);
+        self.history = PointHistory::at_rest(self.history.delays, inputs);
+        self.weights.invalidate();
+        self.model.free_responses(&self.psi, &mut self.free);
+    }
+
+    pub fn delays(&self) -> SchedulingDelays {
+        self.history.delays
+    }
+
+    /// The weights of the sample whose inputs are `inputs`.
+    #[inline]
+    pub fn weights(&mut self, inputs: [f64; 2]) -> &[f64] {
+        let point = self.history.point(inputs);
+        self.weights.at(&self.validity, &point)
+    }
+
+    /// The output of the sample whose inputs are `inputs`.
+    #[inline]
+    pub fn output(&mut self, inputs: [f64; 2]) -> f64 {
+        let point = self.history.point(inputs);
+        let ScheduledModel { model, validity, free, weights, .. } = self;
+        model.output(free, &inputs, weights.at(validity, &point))
+    }
+
+    /// Commits the sample whose inputs are `inputs`, with `y` its output (the model's own,
+    /// or another the caller feeds back); the next sample follows.
+    #[inline]
+    pub fn advance(&mut self, y: f64, inputs: [f64; 2]) {
+        self.psi.shift(y, &inputs);
+        self.history.push(inputs);
+        self.model.free_responses(&self.psi, &mut self.free);
+    }
+
+    /// The state as numbers (for an FMU state): the information vector, then the past inputs.
+    pub fn state(&self) -> Vec<f64> {
+        self.psi.values.iter().copied().chain(self.history.values()).collect()
+    }
+
+    /// The length of [`ScheduledModel::state`].
+    pub fn state_len(&self) -> usize {
+        self.psi.values.len() + self.history.values().len()
+    }
+
+    /// Restores what [`ScheduledModel::state`] gave; `false` when the count does not fit.
+    pub fn set_state(&mut self, state: &[f64]) -> bool {
+        let n = self.psi.values.len();
+        if state.len() != self.state_len() || !self.history.set_values(&state[n..]) {
+            return false;
+        }
+        self.psi.values.copy_from_slice(&state[..n]);
+        self.weights.invalidate();
+        self.model.free_responses(&self.psi, &mut self.free);
+        true
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Validity;
 
     fn first_order(a: f64, b: f64, intercept: f64) -> Armax {
         Armax { a: vec![a], b: vec![vec![0.0, b], vec![0.0]], intercept }
@@ -124,5 +216,37 @@ mod tests {
         let mut psi = InformationVector::zeros(model.lags());
         psi.fill(rest, &inputs);
         assert!((output(&model, &psi, &inputs, &weights) - rest).abs() < 1e-14);
+    }
+
+    #[test]
+    fn a_delayed_schedule_weighs_the_sample_by_the_inputs_it_names() {
+        // Two first-order models, centres u = 0 and u = 1 (v ignored: sigma_v huge), u
+        // delayed by 2: from rest at y = 0, u = 0, the inputs u = 1, 1, 1. The weights of
+        // samples 1 and 2 are those of u = 0 (w = (1, e^-0.5) / (1 + e^-0.5) for sigma 1),
+        // of sample 3 those of u = 1. Each output is sum_i w_i (-a_i y(k-1) + b_i u(k-1)).
+        let locals = [first_order(-0.9, 0.1, 0.0), first_order(-0.5, 0.3, 0.0)];
+        let validity = Validity { centres: vec![[0.0, 0.0], [1.0, 0.0]], sigma: [1.0, 1e9] };
+        let delays = SchedulingDelays { u: 2, v: 0 };
+        let mut model = ScheduledModel::at_rest(&locals, validity, delays, 0.0, [0.0, 0.0]);
+        let r = (-0.5f64).exp();
+        let (near_zero, near_one) = ([1.0 / (1.0 + r), r / (1.0 + r)], [r / (1.0 + r), 1.0 / (1.0 + r)]);
+        let (mut y, mut u_past) = (0.0, 0.0);
+        for (k, w) in [near_zero, near_zero, near_one].iter().enumerate() {
+            let inputs = [1.0, 0.0];
+            assert_eq!(model.weights(inputs).len(), 2);
+            for (got, expected) in model.weights(inputs).to_vec().iter().zip(w) {
+                assert!((got - expected).abs() < 1e-15, "sample {k}");
+            }
+            let expected = w[0] * (0.9 * y + 0.1 * u_past) + w[1] * (0.5 * y + 0.3 * u_past);
+            let out = model.output(inputs);
+            assert!((out - expected).abs() < 1e-15, "sample {k}: {out} against {expected}");
+            let saved = model.state();
+            model.advance(out, inputs);
+            let mut restored = ScheduledModel::at_rest(&locals, model.validity.clone(), delays, 5.0, [2.0, 0.0]);
+            assert!(restored.set_state(&model.state()) && restored.state() == model.state());
+            assert_eq!(restored.output([0.3, 0.0]), model.output([0.3, 0.0]));
+            assert!(!restored.set_state(&saved[1..]));
+            (y, u_past) = (out, 1.0);
+        }
     }
 }

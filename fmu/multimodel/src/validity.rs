@@ -5,6 +5,13 @@
 //! `c_i` of regime `i`, and `w_i = rho_i / sum_j rho_j`. The weights are computed with
 //! the largest exponent subtracted first, which leaves the ratios unchanged and keeps
 //! them defined far from every centre, where each `rho_i` underflows to zero.
+//!
+//! A blended plant model takes the operating point of sample k some samples back along
+//! each axis ([`SchedulingDelays`]): `z(k) = (u(k - d_u), v(k - d_v))`, so that its weights
+//! can follow the plant's regime, which an input changes only after the plant's delay;
+//! [`PointHistory`] keeps the past inputs that point needs.
+
+use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
@@ -87,6 +94,70 @@ impl CachedWeights {
     }
 }
 
+/// How many samples back a blended plant model takes its operating point along u and
+/// along v; zero along both is the paper's `w_i(u(k), v(k))`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SchedulingDelays {
+    pub u: usize,
+    pub v: usize,
+}
+
+impl SchedulingDelays {
+    /// The paper's: the inputs of the same sample.
+    pub const SAME_SAMPLE: SchedulingDelays = SchedulingDelays { u: 0, v: 0 };
+
+    /// The operating point of sample `k` of a record that rested at its first inputs
+    /// before it started.
+    #[inline]
+    pub fn point(&self, u: &[f64], v: &[f64], k: usize) -> [f64; 2] {
+        [u[k.saturating_sub(self.u)], v[k.saturating_sub(self.v)]]
+    }
+}
+
+/// The inputs of the last samples, as many as [`SchedulingDelays`] reach back, most
+/// recent first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointHistory {
+    pub delays: SchedulingDelays,
+    past: VecDeque<[f64; 2]>,
+}
+
+impl PointHistory {
+    /// The history of inputs held at `inputs`.
+    pub fn at_rest(delays: SchedulingDelays, inputs: [f64; 2]) -> Self {
+        PointHistory { delays, past: std::iter::repeat_n(inputs, delays.u.max(delays.v)).collect() }
+    }
+
+    /// The operating point of the sample whose inputs are `inputs`.
+    #[inline]
+    pub fn point(&self, inputs: [f64; 2]) -> [f64; 2] {
+        let at = |delay: usize, axis: usize| if delay == 0 { inputs[axis] } else { self.past[delay - 1][axis] };
+        [at(self.delays.u, 0), at(self.delays.v, 1)]
+    }
+
+    /// Moves one sample on: `inputs` become the most recent past ones.
+    #[inline]
+    pub fn push(&mut self, inputs: [f64; 2]) {
+        if self.past.pop_back().is_some() {
+            self.past.push_front(inputs);
+        }
+    }
+
+    /// The past inputs as numbers (for an FMU state), most recent first.
+    pub fn values(&self) -> Vec<f64> {
+        self.past.iter().flatten().copied().collect()
+    }
+
+    /// Restores what [`PointHistory::values`] gave; `false` when the count does not fit.
+    pub fn set_values(&mut self, values: &[f64]) -> bool {
+        if values.len() != 2 * self.past.len() {
+            return false;
+        }
+        self.past = values.chunks(2).map(|pair| [pair[0], pair[1]]).collect();
+        true
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -134,5 +205,30 @@ mod tests {
         validity.validity_weights(&[100.0, 4.0], &mut w);
         assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-15);
         assert!((w[2] - 0.5).abs() < 1e-12 && (w[3] - 0.5).abs() < 1e-12, "{w:?}");
+    }
+
+    #[test]
+    fn the_history_gives_the_delayed_inputs() {
+        // Delays 2 along u, 1 along v, at rest at (0.5, 4); then inputs (1, 3), (2, 5), (0, 4):
+        // the points are (0.5, 4), (0.5, 3)... by the definition z(k) = (u(k-2), v(k-1)).
+        let delays = SchedulingDelays { u: 2, v: 1 };
+        let mut history = PointHistory::at_rest(delays, [0.5, 4.0]);
+        let inputs = [[1.0, 3.0], [2.0, 5.0], [0.0, 4.0], [1.5, 3.5]];
+        let expected = [[0.5, 4.0], [0.5, 3.0], [1.0, 5.0], [2.0, 4.0]];
+        let u: Vec<f64> = std::iter::once(0.5).chain(inputs.iter().map(|x| x[0])).collect();
+        let v: Vec<f64> = std::iter::once(4.0).chain(inputs.iter().map(|x| x[1])).collect();
+        for (k, (x, e)) in inputs.iter().zip(expected).enumerate() {
+            assert_eq!(history.point(*x), e, "sample {k}");
+            // The same point from a record whose sample 0 is the rest.
+            assert_eq!(delays.point(&u, &v, k + 1), e);
+            history.push(*x);
+        }
+        let mut restored = PointHistory::at_rest(delays, [0.0, 0.0]);
+        assert!(restored.set_values(&history.values()) && restored == history);
+        assert!(!restored.set_values(&[1.0]));
+        // No delay: the inputs themselves, and nothing to keep.
+        let same = PointHistory::at_rest(SchedulingDelays::SAME_SAMPLE, [0.5, 4.0]);
+        assert_eq!(same.point([1.2, 3.3]), [1.2, 3.3]);
+        assert!(same.values().is_empty());
     }
 }
