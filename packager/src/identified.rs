@@ -50,7 +50,10 @@ pub fn narmax_config(identification: &Identification, root: &std::path::Path) ->
     let longest = |f: fn(&LocalModelConfig) -> usize| paper.models.iter().map(f).max().unwrap_or(0);
     let (na, nbu, nbv) = (longest(|m| m.a.len()), longest(|m| m.b_u.len()), longest(|m| m.b_v.len()));
     let [sigma_u, sigma_v] = validity.sigma;
-    let o = identification.orders;
+    if shipped.locals.len() < paper.models.len() {
+        return Err(format!("the identified set has {} local models, fewer than {PAPER_NARMAX} ({}): the FMU's interface could not select it", shipped.locals.len(), paper.models.len()));
+    }
+    let o = shipped.orders;
     Ok(NarmaxConfig {
         source: format!(
             "Identified on the heating plant (resources of HeatingPlant.fmu, 0.005 V sensor noise) by `cargo xtask identify`: \

@@ -96,9 +96,10 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
 }
 
 /// The stages [`identify_with_progress`] announces: orders (when chosen), the fits, the
-/// sigma grid, the single model's refinement and one per candidate grid.
+/// sigma grid, the single model's refinement, the scheduled structure (when chosen) and
+/// one per candidate grid.
 fn stage_count(setting: &Setting) -> u64 {
-    (usize::from(setting.orders.is_none()) + 3 + setting.grids.len()) as u64
+    (usize::from(setting.orders.is_none()) + usize::from(setting.scheduled_orders.is_none()) + 3 + setting.grids.len()) as u64
 }
 
 /// The shipped single and multiple models on each validation experiment of another shape,
@@ -207,7 +208,11 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
             let _ = writeln!(md, "Data: the logs given; each regime log split in halves (first half fitted, second half for Table 2), and the validation log too (first half for choosing the widths, second half for the errors).\n");
         }
     }
-    let _ = writeln!(md, "Structure of the single model and of the local models of global learning (chosen by AIC on the simulation error of the estimation data, unless given): na = {}, nb = {:?}, delays nk = {:?} samples, noise order nc = {} (ARMAX by extended least squares), with an intercept. Local learning chooses each local model's structure on its own regime's data (Table 2).\n", o.na, o.nb, o.nk, o.nc);
+    let _ = writeln!(md, "Structure of the single model and of the local models of global learning scheduled as the paper does, at w(u(k), v(k)) (chosen by AIC on the simulation error of the estimation data, unless given): na = {}, nb = {:?}, delays nk = {:?} samples, noise order nc = {} (ARMAX by extended least squares), with an intercept. Local learning chooses each local model's structure on its own regime's data (Table 2).\n", o.na, o.nb, o.nk, o.nc);
+    if let Some(c) = found.candidates.iter().find(|c| c.delays != SchedulingDelays::SAME_SAMPLE) {
+        let s = c.orders;
+        let _ = writeln!(md, "Structure of the local models scheduled at their heater delay, w(u(k - nk_u), v(k)) (one heater coefficient, so that the blend of their heater terms is a static nonlinearity of the heater voltage whose heat arrives; na and nk_u chosen by AIC on the simulation error of a 2 x 2 blend on the selection data, from the same delays and orders as the single model's search): na = {}, nb = {:?}, delays nk = {:?} samples, with an intercept.\n", s.na, s.nb, s.nk);
+    }
     let _ = writeln!(md, "## Table 2: local models (local learning), each on its own regime's validation data\n");
     let _ = writeln!(md, "| model | regime | structure | NRMSE (eq. 3.3) | fit % | poles |\n|---|---|---|---|---|---|");
     for (i, ((fit, errors), regime)) in found.local.iter().zip(&found.local_errors).zip(PAPER_REGIMES).enumerate() {

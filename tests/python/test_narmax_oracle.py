@@ -1,6 +1,7 @@
-"""The NarmaxPlant FMU, driven by fmpy with random u, v and random sigma_u, sigma_v,
-against an independent numpy implementation of eq. 2.7, 3.2, 4.1 and 4.2 on the
-parameter sets the FMU ships in its resources."""
+"""The NarmaxPlant FMU, driven by fmpy with random u, v, random sigma_u, sigma_v and random
+scheduling delays, against an independent numpy implementation of eq. 2.7, 3.2, 4.1 and
+4.2 with the weights of sample k taken at (u(k - d_u), v(k - d_v)), on the parameter sets
+the FMU ships in its resources."""
 
 import json
 import zipfile
@@ -18,15 +19,19 @@ def shipped_set(fmu_file, name):
         return json.loads(archive.read(f"resources/{name}"))
 
 
-def oracle(params, u, v, sigma_u, sigma_v):
-    """Zero initial history; the shared past outputs are the blended ones (eq. 2.7)."""
+def oracle(params, u, v, sigma_u, sigma_v, delay_u=0, delay_v=0, interface_models=None):
+    """Zero initial history (inputs and outputs 0 before the start); the shared past outputs
+    are the blended ones (eq. 2.7); the weights of sample k at (u(k - delay_u), v(k - delay_v));
+    weights 0 for the interface's models the set does not have."""
     models = params["models"]
     centres = np.array([[m["u_c"], m["v_c"]] for m in models])
     y_dev = np.zeros(len(u))
-    weights = np.zeros((len(u), len(models)))
+    weights = np.zeros((len(u), interface_models or len(models)))
     past = lambda x, k, lag: x[k - lag] if k - lag >= 0 else 0.0
     for k in range(len(u)):
-        rho = np.exp(-0.5 * (((u[k] - centres[:, 0]) / sigma_u) ** 2 + ((v[k] - centres[:, 1]) / sigma_v) ** 2))
+        z = past(u, k, delay_u), past(v, k, delay_v)
+        exponent = -0.5 * (((z[0] - centres[:, 0]) / sigma_u) ** 2 + ((z[1] - centres[:, 1]) / sigma_v) ** 2)
+        rho = np.exp(exponent - exponent.max())
         w = rho / rho.sum()
         local = []
         for m in models:
@@ -36,14 +41,21 @@ def oracle(params, u, v, sigma_u, sigma_v):
             f += sum(b * past(v, k, j) for j, b in enumerate(m["b_v"]))
             local.append(f)
         y_dev[k] = w @ np.array(local)
-        weights[k] = w
+        weights[k, :len(models)] = w
     return params["y_offset"] + y_dev, weights
 
 
-def run(fmu_file, u, v, reals, booleans=None, strings=None):
+def weight_names(slave):
+    return sorted((n for n in slave.vr if n[0] == "w" and n[1:].isdigit()), key=lambda n: int(n[1:]))
+
+
+def run(fmu_file, u, v, reals, booleans=None, strings=None, integers=None):
     slave = Slave(fmu_file, start_u=u[0], start_v=v[0], reals=reals,
-                  booleans={"start_in_equilibrium": False, **(booleans or {})}, strings=strings)
-    names = ["y"] + sorted((n for n in slave.vr if n[0] == "w" and n[1:].isdigit()), key=lambda n: int(n[1:]))
+                  booleans={"start_in_equilibrium": False, **(booleans or {})}, strings=strings, initialise=False)
+    for name, value in (integers or {}).items():
+        slave.fmu.setInteger([slave.vr[name]], [value])
+    slave.fmu.exitInitializationMode()
+    names = ["y"] + weight_names(slave)
     ys, ws = [], []
     for uk, vk in zip(u, v):
         slave.set(u=uk, v=vk)
@@ -55,13 +67,25 @@ def run(fmu_file, u, v, reals, booleans=None, strings=None):
     return np.array(ys), np.array(ws)
 
 
+def test_the_shipped_scheduling_delays_are_the_shipped_sets(narmax_fmu):
+    from fmpy import read_model_description
+    starts = {v.name: v.start for v in read_model_description(str(narmax_fmu)).modelVariables}
+    params = shipped_set(narmax_fmu, "parameters.json")
+    assert int(starts["scheduling_delay_u"]) == params.get("scheduling_delay_u", 0)
+    assert int(starts["scheduling_delay_v"]) == params.get("scheduling_delay_v", 0)
+
+
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_identified_set_matches_numpy(narmax_fmu, seed):
     rng = np.random.default_rng(seed)
     u, v = rng.uniform(0.0, 2.0, N_STEPS), rng.uniform(3.0, 5.0, N_STEPS)
     sigma_u, sigma_v = rng.uniform(0.1, 1.0, 2)
-    y, w = run(narmax_fmu, u, v, reals={"sigma_u": sigma_u, "sigma_v": sigma_v})
-    expected_y, expected_w = oracle(shipped_set(narmax_fmu, "parameters.json"), u, v, sigma_u, sigma_v)
+    params = shipped_set(narmax_fmu, "parameters.json")
+    # Seed 1 keeps the shipped delays; the others set random ones as Integer parameters.
+    delays = (params.get("scheduling_delay_u", 0), params.get("scheduling_delay_v", 0)) if seed == 1 else tuple(int(d) for d in rng.integers(0, 15, 2))
+    integers = {} if seed == 1 else {"scheduling_delay_u": delays[0], "scheduling_delay_v": delays[1]}
+    y, w = run(narmax_fmu, u, v, reals={"sigma_u": sigma_u, "sigma_v": sigma_v}, integers=integers)
+    expected_y, expected_w = oracle(params, u, v, sigma_u, sigma_v, *delays)
     np.testing.assert_allclose(w, expected_w, rtol=0, atol=1e-12)
     np.testing.assert_allclose(w.sum(axis=1), 1.0, rtol=0, atol=1e-12)
     np.testing.assert_allclose(y, expected_y, rtol=0, atol=1e-9)
@@ -69,13 +93,32 @@ def test_identified_set_matches_numpy(narmax_fmu, seed):
 
 def test_paper_set_selected_by_parameter_file_matches_numpy(narmax_fmu):
     # The paper's H21 is unstable, so it runs only with allow_unstable, and only briefly.
+    # paper.json has no scheduling delays (the paper's u(k), v(k)) and four models: where
+    # the interface has more, their weights read 0.
     rng = np.random.default_rng(4)
     u, v = rng.uniform(0.0, 2.0, 200), rng.uniform(3.0, 5.0, 200)
     params = shipped_set(narmax_fmu, "paper.json")
+    interface = len(shipped_set(narmax_fmu, "parameters.json")["models"])
     y, w = run(narmax_fmu, u, v, reals={}, booleans={"allow_unstable": True}, strings={"parameter_file": "paper.json"})
-    expected_y, expected_w = oracle(params, u, v, params["sigma_u"], params["sigma_v"])
+    expected_y, expected_w = oracle(params, u, v, params["sigma_u"], params["sigma_v"], interface_models=interface)
+    assert w.shape == (200, interface)
     np.testing.assert_allclose(w, expected_w, rtol=0, atol=1e-12)
     np.testing.assert_allclose(y, expected_y, rtol=1e-9, atol=1e-9)
+
+
+def test_a_smaller_set_fills_the_first_models_and_the_others_read_zero(narmax_fmu, tmp_path):
+    # The shipped set without its last model, from a file with scheduling delays of its own.
+    params = shipped_set(narmax_fmu, "parameters.json")
+    smaller = dict(params, models=params["models"][:-1], scheduling_delay_u=4, scheduling_delay_v=2)
+    path = tmp_path / "smaller.json"
+    path.write_text(json.dumps(smaller))
+    rng = np.random.default_rng(5)
+    u, v = rng.uniform(0.0, 2.0, 300), rng.uniform(3.0, 5.0, 300)
+    y, w = run(narmax_fmu, u, v, reals={}, strings={"parameter_file": str(path)})
+    expected_y, expected_w = oracle(smaller, u, v, smaller["sigma_u"], smaller["sigma_v"], 4, 2, interface_models=len(params["models"]))
+    assert (w[:, -1] == 0).all()
+    np.testing.assert_allclose(w, expected_w, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(y, expected_y, rtol=0, atol=1e-9)
 
 
 def test_paper_set_is_refused_naming_h21_and_its_pole(narmax_fmu, capfd):
@@ -89,13 +132,23 @@ def test_paper_set_is_refused_naming_h21_and_its_pole(narmax_fmu, capfd):
     assert "H21" in out and "1.3238" in out, out
 
 
-def test_a_bad_parameter_file_is_refused_with_its_name(narmax_fmu, tmp_path, capfd):
+def test_a_parameter_file_with_more_models_than_the_interface_is_refused_with_its_name(narmax_fmu, tmp_path, capfd):
     from fmpy import simulate_fmu
-    bad = tmp_path / "three models.json"
-    params = shipped_set(narmax_fmu, "paper.json")
-    params["models"] = params["models"][:3]
+    params = shipped_set(narmax_fmu, "parameters.json")
+    count = len(params["models"]) + 1
+    params["models"] = params["models"] + params["models"][:1]
+    bad = tmp_path / "too many models.json"
     bad.write_text(json.dumps(params))
     with pytest.raises(Exception):
         simulate_fmu(str(narmax_fmu), stop_time=1.0, start_values={"parameter_file": str(bad)})
     out = capfd.readouterr().out
-    assert "three models.json" in out and "3 models" in out, out
+    assert "too many models.json" in out and f"{count} models" in out, out
+
+
+@pytest.mark.parametrize("name,value", [("scheduling_delay_u", -1), ("scheduling_delay_v", 101)])
+def test_a_scheduling_delay_out_of_range_is_refused_naming_it(narmax_fmu, capfd, name, value):
+    from fmpy import simulate_fmu
+    with pytest.raises(Exception):
+        simulate_fmu(str(narmax_fmu), stop_time=1.0, start_values={name: value})
+    out = capfd.readouterr().out
+    assert f"{name} = {value}" in out, out

@@ -25,31 +25,24 @@ pub struct Setting {
     pub samples: usize,
     /// Output offset the models work in deviations from (V): the room temperature / 20.
     pub y_offset: f64,
-    /// Orders and delays, or `None` to choose them by Akaike's criterion.
+    /// Orders and delays of the single model (and of the multiple models scheduled as the
+    /// paper does), or `None` to choose them by Akaike's criterion.
     pub orders: Option<Orders>,
+    /// Orders and delays of the local models scheduled at their heater delay (`nb_u = 1`),
+    /// or `None` to choose them by Akaike's criterion ([`scheduled_structure`]).
+    pub scheduled_orders: Option<Orders>,
+    /// The orders and delays both searches try.
+    pub search: Search,
     /// The grid of widths searched (Fig. 7).
     pub sigma_u: Vec<f64>,
     pub sigma_v: Vec<f64>,
     /// The candidate grids of local models for global learning, (along u, along v).
     pub grids: Vec<[usize; 2]>,
-    /// The candidate scheduling delays of global learning, tried on every grid.
-    pub scheduling: Vec<SchedulingDelays>,
     /// Broadband estimation experiments added to the paper's (0: the paper's data only).
     pub broadband: usize,
     /// Samples of each validation experiment of another shape.
     pub shape_samples: usize,
 }
-
-/// The scheduling delays global learning tries on every grid: the paper's (the inputs of
-/// the same sample) and the heater voltage 3, 6, 9 and 12 samples back (the heating plant's
-/// transport delay is 0.3 s, its sensor lags by 2 s), the fan voltage of the same sample.
-pub const SCHEDULING_DELAYS: [SchedulingDelays; 5] = [
-    SchedulingDelays { u: 0, v: 0 },
-    SchedulingDelays { u: 3, v: 0 },
-    SchedulingDelays { u: 6, v: 0 },
-    SchedulingDelays { u: 9, v: 0 },
-    SchedulingDelays { u: 12, v: 0 },
-];
 
 /// 41 widths from 0.1 to 1.1 V.
 pub fn default_sigmas() -> Vec<f64> {
@@ -64,10 +57,11 @@ impl Setting {
             samples: 10_000,
             y_offset: 1.0,
             orders: None,
+            scheduled_orders: None,
+            search: Search { max_delay: 24, ..Search::PAPER },
             sigma_u: default_sigmas(),
             sigma_v: default_sigmas(),
             grids: vec![[2, 2], [3, 2], [3, 3]],
-            scheduling: SCHEDULING_DELAYS.to_vec(),
             broadband: 4,
             shape_samples: 6000,
         }
@@ -170,6 +164,8 @@ impl Errors {
 pub struct Candidate {
     /// Local models along u and along v.
     pub grid: [usize; 2],
+    /// The local models' orders and delays.
+    pub orders: Orders,
     /// Where the weights are taken.
     pub delays: SchedulingDelays,
     pub locals: Vec<Armax>,
@@ -209,6 +205,8 @@ pub struct ShippedModel {
     pub locals: Vec<Armax>,
     pub validity: Validity,
     pub delays: SchedulingDelays,
+    /// The local models' orders and delays.
+    pub orders: Orders,
 }
 
 /// The shipped single and multiple models on one validation experiment of another shape.
@@ -273,7 +271,7 @@ impl Identification {
     pub fn shipped_model(&self) -> Result<ShippedModel, IdentificationError> {
         let chosen = self.chosen.map(|i| &self.candidates[i]).ok_or(IdentificationError::NoStableMultipleModel)?;
         let method = format!("global learning on a {} x {} grid scheduled at {}, refined on the simulation error", chosen.grid[0], chosen.grid[1], describe_scheduling(chosen.delays));
-        Ok(ShippedModel { method, locals: chosen.locals.clone(), validity: chosen.validity.clone(), delays: chosen.delays })
+        Ok(ShippedModel { method, locals: chosen.locals.clone(), validity: chosen.validity.clone(), delays: chosen.delays, orders: chosen.orders })
     }
 
     /// Of each grid, the usable candidate of lowest score (the scheduling the selection
@@ -312,7 +310,7 @@ pub fn identify_with_progress(
         Some(orders) => orders,
         None => {
             progress("choosing delays and orders (AIC)");
-            select_orders(&[&data.estimation], y_offset, Search::PAPER)?
+            select_orders(&[&data.estimation], y_offset, setting.search)?
         }
     };
     progress("fitting the single and the local models");
@@ -335,10 +333,18 @@ pub fn identify_with_progress(
     progress("refining the single model on the simulation error");
     let one = Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] };
     let refined_single = refine(std::slice::from_ref(&single.model), &one, SchedulingDelays::SAME_SAMPLE, orders, &estimation, &selection, y_offset).locals.remove(0);
-    let mut candidates = Vec::with_capacity(setting.grids.len() * setting.scheduling.len());
+    let scheduled_orders = match setting.scheduled_orders {
+        Some(orders) => orders,
+        None => {
+            progress("choosing the delays and orders of the local models scheduled at their heater delay (AIC)");
+            scheduled_structure(orders, setting.search, &estimation, &selection, y_offset)?
+        }
+    };
+    let schedulings = [(SchedulingDelays::SAME_SAMPLE, orders), (SchedulingDelays { u: scheduled_orders.nk[0], v: 0 }, scheduled_orders)];
+    let mut candidates = Vec::new();
     for &grid in &setting.grids {
         progress(&format!("global learning on a {} x {} grid, each scheduling refined on the simulation error", grid[0], grid[1]));
-        for &delays in &setting.scheduling {
+        for (delays, orders) in schedulings {
             candidates.push(candidate(grid, delays, orders, &estimation, &selection, y_offset)?);
         }
     }
@@ -413,11 +419,13 @@ pub fn candidate(
         .collect::<Result<Vec<_>, IdentificationError>>()?;
     let (_, start, validity) = fits.into_iter().min_by(|a, b| a.0.total_cmp(&b.0)).expect("START_WIDTHS is not empty");
     let refined = refine(&start, &validity, delays, orders, estimation, selection, y_offset);
-    let parameters = refined.locals.len() * (orders.na + orders.nb[0] + orders.nb[1] + 1) + 2;
+    let orders = Orders { nc: 0, ..orders };
+    let parameters = refined.locals.len() * orders.parameters() + 2;
     let samples: usize = selection.iter().map(|s| s.len()).sum();
     let score = samples as f64 * refined.selection_end.ln() + 2.0 * parameters as f64;
     Ok(Candidate {
         grid,
+        orders,
         delays,
         locals: refined.locals,
         validity: refined.validity,
@@ -426,6 +434,45 @@ pub fn candidate(
         parameters,
         score: if score.is_finite() { score } else { f64::INFINITY },
     })
+}
+
+/// The grid on which [`scheduled_structure`] compares structures, and the widths there
+/// (as fractions of the spacing of the centres).
+const STRUCTURE_GRID: [usize; 2] = [2, 2];
+const STRUCTURE_WIDTHS: [f64; 2] = [0.7, 0.7];
+
+/// The orders and delays of local models scheduled at their heater delay: one heater
+/// coefficient (`nb_u = 1`) at delay `nk_u`, the weights at `u(k - nk_u)`, so that the
+/// blend of the local models' heater terms, `sum_i w_i (b_i u(k - nk_u) + c_i)`, is a
+/// static nonlinearity of the heater voltage whose heat is arriving (the heating power is
+/// `G u^2`); the fan terms as the single model's (`fan`). Chosen as [`select_orders`]
+/// chooses the single model's, by Akaike's criterion on the simulation error, but of the
+/// blend on the [`STRUCTURE_GRID`] fitted by global learning on `estimation` and run on
+/// `selection`: first `nk_u` (up to `search.max_delay`) with `na = 2`, then `na` (1 to
+/// `search.max_order`) at that delay.
+pub fn scheduled_structure(fan: Orders, search: Search, estimation: &[&Experiment], selection: &[&Experiment], y_offset: f64) -> Result<Orders, IdentificationError> {
+    let (centres, spacing) = grid_centres(STRUCTURE_GRID, &FULL_RANGE);
+    let validity = Validity { centres, sigma: [STRUCTURE_WIDTHS[0] * spacing[0], STRUCTURE_WIDTHS[1] * spacing[1]] };
+    let samples: usize = selection.iter().map(|s| s.len()).sum();
+    let score = |orders: Orders| -> Result<f64, IdentificationError> {
+        let delays = SchedulingDelays { u: orders.nk[0], v: 0 };
+        let locals = global_learning(estimation, orders, &validity, delays, y_offset)?;
+        let score = samples as f64 * simulation_mse(&locals, &validity, delays, selection, y_offset).ln() + 2.0 * (locals.len() * orders.parameters()) as f64;
+        Ok(if score.is_finite() { score } else { f64::INFINITY })
+    };
+    let structure = |na: usize, nk_u: usize| Orders { na, nb: [1, fan.nb[1]], nk: [nk_u, fan.nk[1]], nc: 0 };
+    let best_of = |candidates: &mut dyn Iterator<Item = Orders>| -> Result<Orders, IdentificationError> {
+        let mut best: Option<(f64, Orders)> = None;
+        for orders in candidates {
+            let s = score(orders)?;
+            if best.is_none_or(|(b, _)| s < b) {
+                best = Some((s, orders));
+            }
+        }
+        Ok(best.map(|(_, o)| o).expect("a search offers at least one structure"))
+    };
+    let nk_u = best_of(&mut (0..=search.max_delay).map(|nk| structure(2, nk)))?.nk[0];
+    best_of(&mut (1..=search.max_order).map(|na| structure(na, nk_u)))
 }
 
 /// A single model identified on one log: estimated on its first half, validated on its

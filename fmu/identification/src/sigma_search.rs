@@ -327,6 +327,7 @@ mod tests {
     use crate::experiments::{random_experiment, FULL_RANGE};
     use crate::metrics::paper_nrmse;
     use crate::multiple::{global_learning, simulate_multiple, PAPER_REGIMES};
+    use multimodel::SchedulingDelays;
 
     const ORDERS: Orders = Orders { na: 2, nb: [2, 1], nk: [4, 2], nc: 0 };
 
@@ -349,7 +350,7 @@ mod tests {
         let grid = sigma_grid(&locals, &centres(), &selection, 1.0, &SIGMA_U, &SIGMA_V);
         for (i, &su) in SIGMA_U.iter().enumerate() {
             for (j, &sv) in SIGMA_V.iter().enumerate() {
-                let expected = paper_nrmse(&selection.y, &simulate_multiple(&locals, &Validity { centres: centres(), sigma: [su, sv] }, &selection, 1.0));
+                let expected = paper_nrmse(&selection.y, &simulate_multiple(&locals, &Validity { centres: centres(), sigma: [su, sv] }, SchedulingDelays::SAME_SAMPLE, &selection, 1.0));
                 assert!((grid.nrmse[i][j] - expected).abs() <= 1e-12 * expected, "({su}, {sv}): {} against {expected}", grid.nrmse[i][j]);
             }
         }
@@ -364,8 +365,8 @@ mod tests {
         for (i, &su) in SIGMA_U.iter().enumerate() {
             for (j, &sv) in SIGMA_V.iter().enumerate() {
                 let validity = Validity { centres: centres(), sigma: [su, sv] };
-                let models = global_learning(&[&estimation], ORDERS, &validity, 1.0).unwrap();
-                let expected = paper_nrmse(&selection.y, &simulate_multiple(&models, &validity, &selection, 1.0));
+                let models = global_learning(&[&estimation], ORDERS, &validity, SchedulingDelays::SAME_SAMPLE, 1.0).unwrap();
+                let expected = paper_nrmse(&selection.y, &simulate_multiple(&models, &validity, SchedulingDelays::SAME_SAMPLE, &selection, 1.0));
                 assert!((grid.nrmse[i][j] - expected).abs() <= 1e-6 * expected, "({su}, {sv}): {} against {expected}", grid.nrmse[i][j]);
             }
         }

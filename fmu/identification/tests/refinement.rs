@@ -6,11 +6,11 @@
 //! experiments whose seeds the pipeline never uses.
 
 use identification::experiments::{shaped_experiment, Fan, Shape, FULL_RANGE};
-use identification::multiple::{global_learning, grid_centres, simulate_multiple};
+use identification::multiple::{global_learning, grid_centres, simulate_multiple, simulate_single};
 use identification::pipeline::{candidate, identify, Experiments, Setting};
 use identification::refine::{refine, simulation_mse};
 use identification::{paper_nrmse, Experiment, Orders};
-use multimodel::{blended_steady_state, Armax, Validity};
+use multimodel::{blended_steady_state, Armax, SchedulingDelays, Validity};
 use thermal_physics::{GaussianNoise, PlantParameters};
 
 const ORDERS: Orders = Orders { na: 2, nb: [1, 1], nk: [1, 1], nc: 0 };
@@ -28,8 +28,8 @@ fn true_locals() -> Vec<Armax> {
 }
 
 /// Random levels of u in [0, 2] and v in [3, 5], held 0.2 to 5 s, and the output of the
-/// blend run free on them (y_offset 0).
-fn blended_data(locals: &[Armax], validity: &Validity, samples: usize, seed: u64) -> Experiment {
+/// blend scheduled with `delays` run free on them (y_offset 0).
+fn blended_data(locals: &[Armax], validity: &Validity, delays: SchedulingDelays, samples: usize, seed: u64) -> Experiment {
     let mut rng = GaussianNoise::new(seed);
     let mut levels = |[low, high]: [f64; 2]| {
         let mut x = Vec::with_capacity(samples);
@@ -48,7 +48,7 @@ fn blended_data(locals: &[Armax], validity: &Validity, samples: usize, seed: u64
     validity.validity_weights(&[u[0], v[0]], &mut weights);
     let rest = blended_steady_state(locals, &weights, &[u[0], v[0]]).unwrap();
     let mut data = Experiment { time: (0..samples).map(|k| 0.1 * k as f64).collect(), u, v, y: vec![rest; samples] };
-    data.y = simulate_multiple(locals, validity, &data, 0.0);
+    data.y = simulate_multiple(locals, validity, delays, &data, 0.0);
     assert!((data.y[0] - rest).abs() < 1e-12);
     data
 }
@@ -58,16 +58,23 @@ fn flat(m: &Armax) -> Vec<f64> {
 }
 
 #[test]
-fn a_blend_of_known_local_models_is_recovered_exactly_with_its_number_of_models() {
+fn a_blend_of_known_local_models_is_recovered_exactly_with_its_number_of_models_and_scheduling() {
+    // The truth is scheduled at (u(k-3), v(k)); the candidates are the three grids at the
+    // same sample's inputs and three samples back.
     let (centres, _) = grid_centres([3, 2], &FULL_RANGE);
     let truth = Validity { centres, sigma: [0.5, 0.8] };
+    let delays = SchedulingDelays { u: 3, v: 0 };
     let locals = true_locals();
-    let estimation = [blended_data(&locals, &truth, 6000, 1), blended_data(&locals, &truth, 6000, 2)];
-    let selection = blended_data(&locals, &truth, 4000, 3);
+    let estimation = [blended_data(&locals, &truth, delays, 6000, 1), blended_data(&locals, &truth, delays, 6000, 2)];
+    let selection = blended_data(&locals, &truth, delays, 4000, 3);
     let estimation: Vec<&Experiment> = estimation.iter().collect();
-    let candidates: Vec<_> = [[2, 2], [3, 2], [3, 3]].iter().map(|&g| candidate(g, ORDERS, &estimation, &[&selection], 0.0).unwrap()).collect();
+    let candidates: Vec<_> = [[2, 2], [3, 2], [3, 3]]
+        .iter()
+        .flat_map(|&g| [SchedulingDelays::SAME_SAMPLE, delays].map(|d| candidate(g, d, ORDERS, &estimation, &[&selection], 0.0).unwrap()))
+        .collect();
     let chosen = candidates.iter().min_by(|a, b| a.score.total_cmp(&b.score)).unwrap();
-    assert_eq!(chosen.grid, [3, 2], "scores {:?}", candidates.iter().map(|c| (c.grid, c.score)).collect::<Vec<_>>());
+    let scores: Vec<_> = candidates.iter().map(|c| (c.describe(), c.score)).collect();
+    assert_eq!((chosen.grid, chosen.delays), ([3, 2], delays), "scores {scores:?}");
     for (found, true_sigma) in chosen.validity.sigma.iter().zip(truth.sigma) {
         assert!((found - true_sigma).abs() < 1e-6, "widths {:?}, mse {}", chosen.validity.sigma, chosen.selection_mse);
     }
@@ -85,16 +92,17 @@ fn the_refinement_lowers_the_selection_error_and_never_raises_it() {
     let truth = Validity { centres: centres.clone(), sigma: [0.5, 0.8] };
     let mut rng = GaussianNoise::new(9);
     let mut noisy = |seed| {
-        let mut data = blended_data(&true_locals(), &truth, 5000, seed);
+        let mut data = blended_data(&true_locals(), &truth, SchedulingDelays::SAME_SAMPLE, 5000, seed);
         data.y.iter_mut().for_each(|y| *y += 0.002 * rng.standard_normal());
         data
     };
     let (estimation, selection) = (noisy(4), noisy(5));
     let start_validity = Validity { centres, sigma: [0.3, 1.2] };
-    let start = global_learning(&[&estimation], ORDERS, &start_validity, 0.0).unwrap();
-    let refined = refine(&start, &start_validity, ORDERS, &[&estimation], &[&selection], 0.0);
-    let before = simulation_mse(&start, &start_validity, &[&selection], 0.0);
-    let after = simulation_mse(&refined.locals, &refined.validity, &[&selection], 0.0);
+    let same = SchedulingDelays::SAME_SAMPLE;
+    let start = global_learning(&[&estimation], ORDERS, &start_validity, same, 0.0).unwrap();
+    let refined = refine(&start, &start_validity, same, ORDERS, &[&estimation], &[&selection], 0.0);
+    let before = simulation_mse(&start, &start_validity, same, &[&selection], 0.0);
+    let after = simulation_mse(&refined.locals, &refined.validity, same, &[&selection], 0.0);
     assert_eq!((refined.selection_start, refined.selection_end), (before, after));
     assert!(after < 0.5 * before, "selection MSE {before} -> {after}");
     // Near the noise floor (0.002^2 = 4e-6) once the widths are found.
@@ -105,9 +113,9 @@ fn the_refinement_lowers_the_selection_error_and_never_raises_it() {
     // offset that the estimation data do not have.
     let mut shifted = selection.clone();
     shifted.y.iter_mut().for_each(|y| *y += 0.01);
-    let again = refine(&refined.locals, &refined.validity, ORDERS, &[&estimation], &[&shifted], 0.0);
+    let again = refine(&refined.locals, &refined.validity, same, ORDERS, &[&estimation], &[&shifted], 0.0);
     assert!(again.selection_end <= again.selection_start, "{} -> {}", again.selection_start, again.selection_end);
-    assert_eq!(again.selection_end, simulation_mse(&again.locals, &again.validity, &[&shifted], 0.0));
+    assert_eq!(again.selection_end, simulation_mse(&again.locals, &again.validity, same, &[&shifted], 0.0));
 }
 
 fn shuffled(data: &Experiment, seed: u64) -> Experiment {
@@ -141,7 +149,7 @@ fn the_chosen_model_depends_on_selection_data_only() {
         s.data = shuffled(&s.data, 3 + i as u64);
     }
     let again = identify(&setting, &scrambled).unwrap();
-    assert_eq!(found.best_local_models().unwrap(), again.best_local_models().unwrap());
+    assert_eq!(found.shipped_model().unwrap(), again.shipped_model().unwrap());
     assert_eq!(found.refined_single, again.refined_single);
     assert_ne!(found.multiple_errors, again.multiple_errors, "the validation errors do see the shuffle");
 }
@@ -151,13 +159,13 @@ fn on_unseen_seeds_the_multiple_model_beats_the_single_one_by_the_target_margin(
     let setting = setting();
     let data = Experiments::generate(&setting).unwrap();
     let found = identify(&setting, &data).unwrap();
-    let (_, locals, validity) = found.best_local_models().unwrap();
+    let shipped = found.shipped_model().unwrap();
     // Seeds 4001 and 4002 are used by no experiment of the pipeline (it uses 1 to 71).
     for (shape, fan, seed) in [(Shape::Ramps, Fan::Constant(4.0), 4001), (Shape::Fig3, Fan::Constant(3.6), 4002)] {
         let plant = PlantParameters { seed, ..setting.plant.clone() };
         let e = shaped_experiment(&plant, shape, fan, 6000, seed).unwrap();
-        let single = paper_nrmse(&e.y, &simulate_multiple(std::slice::from_ref(&found.refined_single), &Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] }, &e, 1.0));
-        let multiple = paper_nrmse(&e.y, &simulate_multiple(&locals, &validity, &e, 1.0));
+        let single = paper_nrmse(&e.y, &simulate_single(&found.refined_single, &e, 1.0));
+        let multiple = paper_nrmse(&e.y, &simulate_multiple(&shipped.locals, &shipped.validity, shipped.delays, &e, 1.0));
         assert!(multiple <= 0.5 * single, "{shape:?}, {fan:?}: multiple {multiple:.4}, single {single:.4}");
     }
 }
