@@ -152,3 +152,28 @@ def test_a_scheduling_delay_out_of_range_is_refused_naming_it(narmax_fmu, capfd,
         simulate_fmu(str(narmax_fmu), stop_time=1.0, start_values={name: value})
     out = capfd.readouterr().out
     assert f"{name} = {value}" in out, out
+
+
+@pytest.mark.parametrize("parameter_file", ["", "paper.json"])
+def test_at_rest_the_output_stays_at_the_blends_equilibrium(narmax_fmu, parameter_file):
+    # Under constant inputs equal to u_start, v_start the FMU starts at the blend's rest and
+    # stays there. numpy solves the rest by hand: with the weights w_i at (u_start, v_start)
+    # (every past input is the start's), y_dev = sum_i w_i (-A_i(1) + 1) y_dev + sum_i w_i
+    # (B_u,i(1) u + B_v,i(1) v + c_i), linear in y_dev.
+    u_start, v_start = 1.3, 3.7
+    params = shipped_set(narmax_fmu, parameter_file or "parameters.json")
+    centres = np.array([[m["u_c"], m["v_c"]] for m in params["models"]])
+    rho = np.exp(-0.5 * (((u_start - centres[:, 0]) / params["sigma_u"]) ** 2 + ((v_start - centres[:, 1]) / params["sigma_v"]) ** 2))
+    w = rho / rho.sum()
+    slope = 1 + sum(wi * sum(m["a"]) for wi, m in zip(w, params["models"]))
+    driven = sum(wi * (sum(m["b_u"]) * u_start + sum(m["b_v"]) * v_start + m.get("intercept", 0.0)) for wi, m in zip(w, params["models"]))
+    rest = params["y_offset"] + driven / slope
+    slave = Slave(narmax_fmu, start_u=u_start, start_v=v_start, booleans={"allow_unstable": True},
+                  strings={"parameter_file": parameter_file})
+    ys = []
+    # The paper's blend there is unstable (H21): a short run, before rounding errors grow.
+    for _ in range(30 if parameter_file else 300):
+        ys.append(slave.get("y")[0])
+        slave.step(0.1)
+    slave.close()
+    np.testing.assert_allclose(ys, rest, rtol=0, atol=1e-9)

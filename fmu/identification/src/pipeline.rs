@@ -6,6 +6,7 @@
 //! shapes) that no fit and no choice has seen.
 
 use multimodel::{Armax, SchedulingDelays, Validity};
+use rayon::prelude::*;
 use thermal_physics::PlantParameters;
 
 use crate::arx::{fit_armax, select_orders, Fit, Orders, Search};
@@ -344,9 +345,8 @@ pub fn identify_with_progress(
     let mut candidates = Vec::new();
     for &grid in &setting.grids {
         progress(&format!("global learning on a {} x {} grid, each scheduling refined on the simulation error", grid[0], grid[1]));
-        for (delays, orders) in schedulings {
-            candidates.push(candidate(grid, delays, orders, &estimation, &selection, y_offset)?);
-        }
+        let fitted: Result<Vec<_>, _> = schedulings.par_iter().map(|&(delays, orders)| candidate(grid, delays, orders, &estimation, &selection, y_offset)).collect();
+        candidates.extend(fitted?);
     }
     let chosen = candidates.iter().enumerate().filter(|(_, c)| c.usable()).min_by(|a, b| a.1.score.total_cmp(&b.1.score)).map(|(i, _)| i);
     let shipped = chosen.map(|i| &candidates[i]);

@@ -361,6 +361,8 @@ impl Model for NarmaxPlant {
         }
         if values.boolean(vr::START_IN_EQUILIBRIUM) {
             let start = operating_point(values, self.shape.u_start());
+            // At rest every past input is the start's, and so is the scheduling point.
+            blend.rest(0.0, start);
             let weights = blend.weights(start).to_vec();
             let rest = blended_steady_state(&locals, &weights, &start).ok_or(NarmaxError::NoEquilibrium { u: start[0], v: start[1] })?;
             blend.rest(rest, start);
