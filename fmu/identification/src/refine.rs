@@ -183,10 +183,10 @@ fn normal_equations(layout: &Layout, p: &[f64], sigma: [f64; 2], data: &Experime
 }
 
 fn normal_equations_all(layout: &Layout, p: &[f64], sigma: [f64; 2], experiments: &[&Experiment], y_offset: f64) -> Normal {
-    experiments
-        .par_iter()
-        .map(|data| normal_equations(layout, p, sigma, data, y_offset))
-        .reduce(|| Normal::zeros(layout.len()), Normal::add)
+    // Each experiment on its own thread, summed in their order: the same sums, to the bit,
+    // however the threads ran.
+    let each: Vec<Normal> = experiments.par_iter().map(|data| normal_equations(layout, p, sigma, data, y_offset)).collect();
+    each.into_iter().fold(Normal::zeros(layout.len()), Normal::add)
 }
 
 /// The mean squared simulation error of a blended model over the experiments (infinite
