@@ -112,10 +112,13 @@ impl InformationVector {
 }
 
 /// A model in regression form on an information vector:
-/// `y(k) = theta . psi(k-1) + direct . u(k) + intercept`.
+/// `y(k) = theta . psi(k-1) + direct . u(k) + intercept`, with only the nonzero entries of
+/// `theta` kept (a model with long delays, or on the information vector of models with
+/// longer ones, has mostly zeros there).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Regression {
-    pub theta: Vec<f64>,
+    /// `(place in psi, coefficient)` of every nonzero entry of `theta`, in order.
+    pub terms: Vec<(usize, f64)>,
     pub direct: Vec<f64>,
     pub intercept: f64,
 }
@@ -129,7 +132,7 @@ impl Regression {
     /// The part of `y(k)` fixed by the past (and the intercept).
     #[inline]
     pub fn free_response(&self, psi: &InformationVector) -> f64 {
-        dot(&self.theta, &psi.values) + self.intercept
+        self.terms.iter().map(|&(place, c)| c * psi.values[place]).sum::<f64>() + self.intercept
     }
 
     /// The direct part of `y(k)`: `sum_j b_j0 u_j(k)`.
@@ -164,7 +167,8 @@ impl Armax {
             }
         }
         let direct = self.b.iter().map(|b| b.first().copied().unwrap_or(0.0)).collect();
-        Regression { theta, direct, intercept: self.intercept }
+        let terms = theta.into_iter().enumerate().filter(|&(_, c)| c != 0.0).collect();
+        Regression { terms, direct, intercept: self.intercept }
     }
 
     /// Whether `y(k)` depends on `u_j(k)` directly (`b_j0 != 0`).
