@@ -12,6 +12,7 @@ use identification::experiments::steady_state_map;
 use identification::multiple::PAPER_REGIMES;
 use identification::pipeline::{identify_with_progress, Experiments, Identification, Setting};
 use identification::{Experiment, Orders};
+use multimodel::SchedulingDelays;
 use indicatif::{ProgressBar, ProgressStyle};
 use thermal_physics::PlantParameters;
 
@@ -95,26 +96,35 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
 }
 
 /// The stages [`identify_with_progress`] announces: orders (when chosen), the fits, the
-/// sigma grid, the single model's refinement and one per candidate grid.
+/// sigma grid, the single model's refinement, the scheduled structure (when chosen) and
+/// one per candidate grid.
 fn stage_count(setting: &Setting) -> u64 {
-    (usize::from(setting.orders.is_none()) + 3 + setting.grids.len()) as u64
+    (usize::from(setting.orders.is_none()) + usize::from(setting.scheduled_orders.is_none()) + 3 + setting.grids.len()) as u64
 }
 
 /// The shipped single and multiple models on each validation experiment of another shape,
-/// as Markdown.
+/// with the best candidate of each grid (its scheduling chosen on the selection data) and
+/// the shipped grid scheduled as the paper does, as Markdown.
 fn shape_table(found: &Identification) -> String {
-    let names: Vec<String> = found.candidates.iter().map(|c| c.describe()).collect();
+    let mut columns = found.best_per_grid();
+    let paper_scheduling = found.chosen.and_then(|chosen| {
+        let grid = found.candidates[chosen].grid;
+        found.candidates.iter().position(|c| c.grid == grid && c.delays == SchedulingDelays::SAME_SAMPLE)
+    });
+    columns.extend(paper_scheduling.filter(|i| !columns.contains(i)));
+    let names: Vec<String> = columns.iter().map(|&i| found.candidates[i].describe()).collect();
     let mut md = format!(
         "| validation experiment | single NRMSE | {} | shipped / single |\n|---|---|{}---|\n",
         names.iter().map(|n| format!("{n} NRMSE")).collect::<Vec<_>>().join(" | "),
         "---|".repeat(names.len())
     );
     for s in &found.shape_errors {
-        let candidates: Vec<String> = s.candidates.iter().map(|e| format!("{e:.4}")).collect();
+        let candidates: Vec<String> = columns.iter().map(|&i| format!("{:.4}", s.candidates[i])).collect();
         let _ = writeln!(md, "| {} | {:.4} | {} | {:.2} |", s.shape, s.single.nrmse, candidates.join(" | "), s.ratio());
     }
-    let means: Vec<String> = (0..names.len())
-        .map(|i| format!("{:.2}", found.shape_errors.iter().map(|s| s.candidates[i] / s.single.nrmse).sum::<f64>() / found.shape_errors.len() as f64))
+    let means: Vec<String> = columns
+        .iter()
+        .map(|&i| format!("{:.2}", found.shape_errors.iter().map(|s| s.candidates[i] / s.single.nrmse).sum::<f64>() / found.shape_errors.len() as f64))
         .collect();
     let _ = writeln!(md, "| mean ratio to single | 1 | {} | {:.2} |", means.join(" | "), found.mean_shape_ratio());
     md
@@ -198,7 +208,11 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
             let _ = writeln!(md, "Data: the logs given; each regime log split in halves (first half fitted, second half for Table 2), and the validation log too (first half for choosing the widths, second half for the errors).\n");
         }
     }
-    let _ = writeln!(md, "Structure of the single model and of the local models of global learning (chosen by AIC on the simulation error of the estimation data, unless given): na = {}, nb = {:?}, delays nk = {:?} samples, noise order nc = {} (ARMAX by extended least squares), with an intercept. Local learning chooses each local model's structure on its own regime's data (Table 2).\n", o.na, o.nb, o.nk, o.nc);
+    let _ = writeln!(md, "Structure of the single model and of the local models of global learning scheduled as the paper does, at w(u(k), v(k)) (chosen by AIC on the simulation error of the estimation data, unless given): na = {}, nb = {:?}, delays nk = {:?} samples, noise order nc = {} (ARMAX by extended least squares), with an intercept. Local learning chooses each local model's structure on its own regime's data (Table 2).\n", o.na, o.nb, o.nk, o.nc);
+    if let Some(c) = found.candidates.iter().find(|c| c.delays != SchedulingDelays::SAME_SAMPLE) {
+        let s = c.orders;
+        let _ = writeln!(md, "Structure of the local models scheduled at their heater delay, w(u(k - nk_u), v(k)) (one heater coefficient, so that the blend of their heater terms is a static nonlinearity of the heater voltage whose heat arrives; na and nk_u chosen by AIC on the simulation error of a 2 x 2 blend on the selection data, from the same delays and orders as the single model's search): na = {}, nb = {:?}, delays nk = {:?} samples, with an intercept.\n", s.na, s.nb, s.nk);
+    }
     let _ = writeln!(md, "## Table 2: local models (local learning), each on its own regime's validation data\n");
     let _ = writeln!(md, "| model | regime | structure | NRMSE (eq. 3.3) | fit % | poles |\n|---|---|---|---|---|---|");
     for (i, ((fit, errors), regime)) in found.local.iter().zip(&found.local_errors).zip(PAPER_REGIMES).enumerate() {
@@ -222,14 +236,15 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
     ] {
         let _ = writeln!(md, "| {name} | {:.4} | {:.1} |", e.nrmse, e.fit_percent);
     }
-    let _ = writeln!(md, "\n## Candidate grids of local models (selection data)\n");
-    let _ = writeln!(md, "| grid | parameters | selection MSE, least squares | selection MSE, refined | AIC | |\n|---|---|---|---|---|---|");
+    let _ = writeln!(md, "\n## Candidate multiple models (selection data)\n");
+    let _ = writeln!(md, "| grid, scheduling | parameters | selection MSE, least squares | selection MSE, refined | AIC | |\n|---|---|---|---|---|---|");
     for (i, c) in found.candidates.iter().enumerate() {
-        let chosen = match (found.chosen == Some(i), found.data_choice == Some(i)) {
-            (true, true) => "chosen and shipped",
-            (true, false) => "shipped (the largest allowed)",
-            (false, true) => "the data's choice (not shipped: too many local models for the FMUs' paper sets)",
-            (false, false) => "",
+        let chosen = if found.chosen == Some(i) {
+            "chosen and shipped"
+        } else if !c.usable() {
+            "a local model unstable"
+        } else {
+            ""
         };
         let _ = writeln!(md, "| {} | {} | {:.3e} | {:.3e} | {:.0} | {chosen} |", c.describe(), c.parameters, c.start_selection_mse, c.selection_mse, c.score);
     }
@@ -239,9 +254,9 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
         let _ = writeln!(md, "The target of issue 9: every ratio at most 0.5, their mean at most 0.36.\n");
     }
     let _ = writeln!(md, "\nThe paper: single 0.1453, multiple 0.0517. NRMSE (eq. 3.3) divides by the sum of y squared, so with the room-temperature offset in y it is several times smaller than 1 - fit/100.\n");
-    match found.best_local_models() {
-        Ok((method, _, validity)) => {
-            let _ = writeln!(md, "Shipped in NarmaxPlant.fmu: the set from {method}, sigma = ({:.3}, {:.3}).\n", validity.sigma[0], validity.sigma[1]);
+    match found.shipped_model() {
+        Ok(shipped) => {
+            let _ = writeln!(md, "Shipped in NarmaxPlant.fmu: the set from {}, sigma = ({:.3}, {:.3}).\n", shipped.method, shipped.validity.sigma[0], shipped.validity.sigma[1]);
         }
         Err(e) => {
             let _ = writeln!(md, "No set can be shipped: {e}.\n");

@@ -5,7 +5,8 @@
 //! multiple model on selection data, and every error on validation data (of several
 //! shapes) that no fit and no choice has seen.
 
-use multimodel::{Armax, Validity};
+use multimodel::{Armax, SchedulingDelays, Validity};
+use rayon::prelude::*;
 use thermal_physics::PlantParameters;
 
 use crate::arx::{fit_armax, select_orders, Fit, Orders, Search};
@@ -25,8 +26,14 @@ pub struct Setting {
     pub samples: usize,
     /// Output offset the models work in deviations from (V): the room temperature / 20.
     pub y_offset: f64,
-    /// Orders and delays, or `None` to choose them by Akaike's criterion.
+    /// Orders and delays of the single model (and of the multiple models scheduled as the
+    /// paper does), or `None` to choose them by Akaike's criterion.
     pub orders: Option<Orders>,
+    /// Orders and delays of the local models scheduled at their heater delay (`nb_u = 1`),
+    /// or `None` to choose them by Akaike's criterion ([`scheduled_structure`]).
+    pub scheduled_orders: Option<Orders>,
+    /// The orders and delays both searches try.
+    pub search: Search,
     /// The grid of widths searched (Fig. 7).
     pub sigma_u: Vec<f64>,
     pub sigma_v: Vec<f64>,
@@ -36,11 +43,6 @@ pub struct Setting {
     pub broadband: usize,
     /// Samples of each validation experiment of another shape.
     pub shape_samples: usize,
-    /// The most local models the shipped multiple model may have. The NARMAX and the
-    /// multiple-model controller FMUs take their interface from the shipped set and refuse
-    /// a parameter file of another number of models, and their paper sets (`paper.json`)
-    /// have four: a larger choice of the data is reported, not shipped.
-    pub max_shipped_models: usize,
 }
 
 /// 41 widths from 0.1 to 1.1 V.
@@ -56,12 +58,13 @@ impl Setting {
             samples: 10_000,
             y_offset: 1.0,
             orders: None,
+            scheduled_orders: None,
+            search: Search { max_delay: 24, ..Search::PAPER },
             sigma_u: default_sigmas(),
             sigma_v: default_sigmas(),
             grids: vec![[2, 2], [3, 2], [3, 3]],
             broadband: 4,
             shape_samples: 6000,
-            max_shipped_models: 4,
         }
     }
 }
@@ -162,6 +165,10 @@ impl Errors {
 pub struct Candidate {
     /// Local models along u and along v.
     pub grid: [usize; 2],
+    /// The local models' orders and delays.
+    pub orders: Orders,
+    /// Where the weights are taken.
+    pub delays: SchedulingDelays,
     pub locals: Vec<Armax>,
     pub validity: Validity,
     /// Mean squared simulation error on the selection data, of the least-squares start and
@@ -176,8 +183,31 @@ pub struct Candidate {
 
 impl Candidate {
     pub fn describe(&self) -> String {
-        format!("{} x {}", self.grid[0], self.grid[1])
+        format!("{} x {}, {}", self.grid[0], self.grid[1], describe_scheduling(self.delays))
     }
+
+    /// Every local model is stable and the selection error finite.
+    pub fn usable(&self) -> bool {
+        self.score.is_finite() && self.locals.iter().all(|m| m.unstable_pole().is_none())
+    }
+}
+
+/// `w(u(k-3), v(k-1))` and the like.
+pub fn describe_scheduling(delays: SchedulingDelays) -> String {
+    let at = |name: &str, d: usize| if d == 0 { format!("{name}(k)") } else { format!("{name}(k-{d})") };
+    format!("w({}, {})", at("u", delays.u), at("v", delays.v))
+}
+
+/// The shipped multiple model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShippedModel {
+    /// How it was found, for the parameter file.
+    pub method: String,
+    pub locals: Vec<Armax>,
+    pub validity: Validity,
+    pub delays: SchedulingDelays,
+    /// The local models' orders and delays.
+    pub orders: Orders,
 }
 
 /// The shipped single and multiple models on one validation experiment of another shape.
@@ -213,12 +243,10 @@ pub struct Identification {
     pub centres: Vec<[f64; 2]>,
     /// The sigma search of local learning (Fig. 7).
     pub grid: SigmaGrid,
-    /// Global learning refined on the simulation error, one per candidate grid.
+    /// Global learning refined on the simulation error, one per candidate grid and
+    /// scheduling, grid by grid in the order of [`Setting::grids`].
     pub candidates: Vec<Candidate>,
-    /// The candidate of lowest score with every local model stable, if any.
-    pub data_choice: Option<usize>,
-    /// The shipped candidate: of lowest score among those with every local model stable
-    /// and at most [`Setting::max_shipped_models`] local models.
+    /// The shipped candidate: of lowest score among those with every local model stable.
     pub chosen: Option<usize>,
     pub single_errors: Errors,
     pub refined_single_errors: Errors,
@@ -241,10 +269,24 @@ impl Identification {
 
     /// The shipped multiple model: the candidate of global learning that the selection
     /// data chose (the validation data judge neither this choice nor the widths).
-    pub fn best_local_models(&self) -> Result<(String, Vec<Armax>, Validity), IdentificationError> {
+    pub fn shipped_model(&self) -> Result<ShippedModel, IdentificationError> {
         let chosen = self.chosen.map(|i| &self.candidates[i]).ok_or(IdentificationError::NoStableMultipleModel)?;
-        let method = format!("global learning on a {} grid, refined on the simulation error", chosen.describe());
-        Ok((method, chosen.locals.clone(), chosen.validity.clone()))
+        let method = format!("global learning on a {} x {} grid scheduled at {}, refined on the simulation error", chosen.grid[0], chosen.grid[1], describe_scheduling(chosen.delays));
+        Ok(ShippedModel { method, locals: chosen.locals.clone(), validity: chosen.validity.clone(), delays: chosen.delays, orders: chosen.orders })
+    }
+
+    /// Of each grid, the usable candidate of lowest score (the scheduling the selection
+    /// data chose for that grid), in the order of the grids.
+    pub fn best_per_grid(&self) -> Vec<usize> {
+        let mut best: Vec<usize> = Vec::new();
+        for (i, c) in self.candidates.iter().enumerate().filter(|(_, c)| c.usable()) {
+            match best.iter_mut().find(|b| self.candidates[**b].grid == c.grid) {
+                Some(b) if self.candidates[*b].score > c.score => *b = i,
+                Some(_) => {}
+                None => best.push(i),
+            }
+        }
+        best
     }
 
     /// The mean over the validation shapes of the multiple model's NRMSE over the single model's.
@@ -269,7 +311,7 @@ pub fn identify_with_progress(
         Some(orders) => orders,
         None => {
             progress("choosing delays and orders (AIC)");
-            select_orders(&[&data.estimation], y_offset, Search::PAPER)?
+            select_orders(&[&data.estimation], y_offset, setting.search)?
         }
     };
     progress("fitting the single and the local models");
@@ -291,27 +333,25 @@ pub fn identify_with_progress(
     selection.extend(&data.broadband_selection);
     progress("refining the single model on the simulation error");
     let one = Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] };
-    let refined_single = refine(std::slice::from_ref(&single.model), &one, orders, &estimation, &selection, y_offset).locals.remove(0);
-    let candidates = setting
-        .grids
-        .iter()
-        .map(|&grid| {
-            progress(&format!("global learning on a {} x {} grid, refined on the simulation error", grid[0], grid[1]));
-            candidate(grid, orders, &estimation, &selection, y_offset)
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let best = |largest: usize| {
-        candidates
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| c.score.is_finite() && c.locals.len() <= largest && c.locals.iter().all(|m| m.unstable_pole().is_none()))
-            .min_by(|a, b| a.1.score.total_cmp(&b.1.score))
-            .map(|(i, _)| i)
+    let refined_single = refine(std::slice::from_ref(&single.model), &one, SchedulingDelays::SAME_SAMPLE, orders, &estimation, &selection, y_offset).locals.remove(0);
+    let scheduled_orders = match setting.scheduled_orders {
+        Some(orders) => orders,
+        None => {
+            progress("choosing the delays and orders of the local models scheduled at their heater delay (AIC)");
+            scheduled_structure(orders, setting.search, &estimation, &selection, y_offset)?
+        }
     };
-    let (data_choice, chosen) = (best(usize::MAX), best(setting.max_shipped_models));
+    let schedulings = [(SchedulingDelays::SAME_SAMPLE, orders), (SchedulingDelays { u: scheduled_orders.nk[0], v: 0 }, scheduled_orders)];
+    let mut candidates = Vec::new();
+    for &grid in &setting.grids {
+        progress(&format!("global learning on a {} x {} grid, each scheduling refined on the simulation error", grid[0], grid[1]));
+        let fitted: Result<Vec<_>, _> = schedulings.par_iter().map(|&(delays, orders)| candidate(grid, delays, orders, &estimation, &selection, y_offset)).collect();
+        candidates.extend(fitted?);
+    }
+    let chosen = candidates.iter().enumerate().filter(|(_, c)| c.usable()).min_by(|a, b| a.1.score.total_cmp(&b.1.score)).map(|(i, _)| i);
     let shipped = chosen.map(|i| &candidates[i]);
     let simulate_shipped = |data: &Experiment| match shipped {
-        Some(c) => simulate_multiple(&c.locals, &c.validity, data, y_offset),
+        Some(c) => simulate_multiple(&c.locals, &c.validity, c.delays, data, y_offset),
         None => vec![f64::NAN; data.len()],
     };
     let shape_errors = data
@@ -321,13 +361,13 @@ pub fn identify_with_progress(
             shape: s.describe(),
             single: Errors::of(&s.data.y, &simulate_single(&refined_single, &s.data, y_offset)),
             multiple: Errors::of(&s.data.y, &simulate_shipped(&s.data)),
-            candidates: candidates.iter().map(|c| paper_nrmse(&s.data.y, &simulate_multiple(&c.locals, &c.validity, &s.data, y_offset))).collect(),
+            candidates: candidates.iter().map(|c| paper_nrmse(&s.data.y, &simulate_multiple(&c.locals, &c.validity, c.delays, &s.data, y_offset))).collect(),
         })
         .collect();
     let validity = Validity { centres: centres.clone(), sigma: [grid.best.0, grid.best.1] };
     let y = &data.validation.y;
     let single_simulation = simulate_single(&refined_single, &data.validation, y_offset);
-    let local_simulation = simulate_multiple(&local_models, &validity, &data.validation, y_offset);
+    let local_simulation = simulate_multiple(&local_models, &validity, SchedulingDelays::SAME_SAMPLE, &data.validation, y_offset);
     let multiple_simulation = simulate_shipped(&data.validation);
     Ok(Identification {
         orders,
@@ -343,7 +383,6 @@ pub fn identify_with_progress(
         centres,
         grid,
         candidates,
-        data_choice,
         chosen,
         shape_errors,
         single_simulation,
@@ -358,26 +397,36 @@ pub fn identify_with_progress(
 /// local minima in the widths).
 const START_WIDTHS: [f64; 3] = [0.4, 0.7, 1.0];
 
-/// Global learning on a grid of local models (least squares under each pair of
-/// [`START_WIDTHS`]), the best start on `selection` refined on the simulation error of
-/// `estimation`, widths included; scored on `selection`.
-pub fn candidate(grid: [usize; 2], orders: Orders, estimation: &[&Experiment], selection: &[&Experiment], y_offset: f64) -> Result<Candidate, IdentificationError> {
+/// Global learning on a grid of local models scheduled with `delays` (least squares under
+/// each pair of [`START_WIDTHS`]), the best start on `selection` refined on the simulation
+/// error of `estimation`, widths included; scored on `selection`.
+pub fn candidate(
+    grid: [usize; 2],
+    delays: SchedulingDelays,
+    orders: Orders,
+    estimation: &[&Experiment],
+    selection: &[&Experiment],
+    y_offset: f64,
+) -> Result<Candidate, IdentificationError> {
     let (centres, spacing) = grid_centres(grid, &FULL_RANGE);
     let starts = START_WIDTHS.iter().flat_map(|&fu| START_WIDTHS.iter().map(move |&fv| [fu * spacing[0], fv * spacing[1]]));
     let fits = starts
         .map(|sigma| {
             let validity = Validity { centres: centres.clone(), sigma };
-            let start = global_learning(estimation, orders, &validity, y_offset)?;
-            Ok((simulation_mse(&start, &validity, selection, y_offset), start, validity))
+            let start = global_learning(estimation, orders, &validity, delays, y_offset)?;
+            Ok((simulation_mse(&start, &validity, delays, selection, y_offset), start, validity))
         })
         .collect::<Result<Vec<_>, IdentificationError>>()?;
     let (_, start, validity) = fits.into_iter().min_by(|a, b| a.0.total_cmp(&b.0)).expect("START_WIDTHS is not empty");
-    let refined = refine(&start, &validity, orders, estimation, selection, y_offset);
-    let parameters = refined.locals.len() * (orders.na + orders.nb[0] + orders.nb[1] + 1) + 2;
+    let refined = refine(&start, &validity, delays, orders, estimation, selection, y_offset);
+    let orders = Orders { nc: 0, ..orders };
+    let parameters = refined.locals.len() * orders.parameters() + 2;
     let samples: usize = selection.iter().map(|s| s.len()).sum();
     let score = samples as f64 * refined.selection_end.ln() + 2.0 * parameters as f64;
     Ok(Candidate {
         grid,
+        orders,
+        delays,
         locals: refined.locals,
         validity: refined.validity,
         start_selection_mse: refined.selection_start,
@@ -385,6 +434,45 @@ pub fn candidate(grid: [usize; 2], orders: Orders, estimation: &[&Experiment], s
         parameters,
         score: if score.is_finite() { score } else { f64::INFINITY },
     })
+}
+
+/// The grid on which [`scheduled_structure`] compares structures, and the widths there
+/// (as fractions of the spacing of the centres).
+const STRUCTURE_GRID: [usize; 2] = [2, 2];
+const STRUCTURE_WIDTHS: [f64; 2] = [0.7, 0.7];
+
+/// The orders and delays of local models scheduled at their heater delay: one heater
+/// coefficient (`nb_u = 1`) at delay `nk_u`, the weights at `u(k - nk_u)`, so that the
+/// blend of the local models' heater terms, `sum_i w_i (b_i u(k - nk_u) + c_i)`, is a
+/// static nonlinearity of the heater voltage whose heat is arriving (the heating power is
+/// `G u^2`); the fan terms as the single model's (`fan`). Chosen as [`select_orders`]
+/// chooses the single model's, by Akaike's criterion on the simulation error, but of the
+/// blend on the [`STRUCTURE_GRID`] fitted by global learning on `estimation` and run on
+/// `selection`: first `nk_u` (up to `search.max_delay`) with `na = 2`, then `na` (1 to
+/// `search.max_order`) at that delay.
+pub fn scheduled_structure(fan: Orders, search: Search, estimation: &[&Experiment], selection: &[&Experiment], y_offset: f64) -> Result<Orders, IdentificationError> {
+    let (centres, spacing) = grid_centres(STRUCTURE_GRID, &FULL_RANGE);
+    let validity = Validity { centres, sigma: [STRUCTURE_WIDTHS[0] * spacing[0], STRUCTURE_WIDTHS[1] * spacing[1]] };
+    let samples: usize = selection.iter().map(|s| s.len()).sum();
+    let score = |orders: Orders| -> Result<f64, IdentificationError> {
+        let delays = SchedulingDelays { u: orders.nk[0], v: 0 };
+        let locals = global_learning(estimation, orders, &validity, delays, y_offset)?;
+        let score = samples as f64 * simulation_mse(&locals, &validity, delays, selection, y_offset).ln() + 2.0 * (locals.len() * orders.parameters()) as f64;
+        Ok(if score.is_finite() { score } else { f64::INFINITY })
+    };
+    let structure = |na: usize, nk_u: usize| Orders { na, nb: [1, fan.nb[1]], nk: [nk_u, fan.nk[1]], nc: 0 };
+    let best_of = |candidates: &mut dyn Iterator<Item = Orders>| -> Result<Orders, IdentificationError> {
+        let mut best: Option<(f64, Orders)> = None;
+        for orders in candidates {
+            let s = score(orders)?;
+            if best.is_none_or(|(b, _)| s < b) {
+                best = Some((s, orders));
+            }
+        }
+        Ok(best.map(|(_, o)| o).expect("a search offers at least one structure"))
+    };
+    let nk_u = best_of(&mut (0..=search.max_delay).map(|nk| structure(2, nk)))?.nk[0];
+    best_of(&mut (1..=search.max_order).map(|na| structure(na, nk_u)))
 }
 
 /// A single model identified on one log: estimated on its first half, validated on its
