@@ -107,6 +107,9 @@ class Fmu:
     def set_boolean(self, c, name, value):
         return self.lib.fmi2SetBoolean(c, C.byref(C.c_uint(self.vr[name])), 1, C.byref(C.c_int(int(value))))
 
+    def set_integer(self, c, name, value):
+        return self.lib.fmi2SetInteger(c, C.byref(C.c_uint(self.vr[name])), 1, C.byref(C.c_int(value)))
+
     def get_real(self, c, name):
         value = C.c_double()
         status = self.lib.fmi2GetReal(c, C.byref(C.c_uint(self.vr[name])), 1, C.byref(value))

@@ -100,10 +100,12 @@ def assert_declared_as_shown(fmu, shown, declared_dependencies):
     """Every dependency an output shows is declared (no master misses a loop the model has),
     and every declared one shows (no master sees a loop the model does not have); except
     that a scheduled controller declares its weights on every input that its `scheduling`
-    parameter may pick, while the default shows only the ones it picks."""
+    parameter may pick, while the default shows only the ones it picks, and so do the NARMAX
+    plant's outputs, whose inputs within a step its scheduling delays and parameter file pick
+    (paper.json: the same sample's)."""
     for output, inputs in declared_dependencies.items():
         assert shown[output] <= inputs, (output, shown[output], inputs)
-        if not ("scheduling" in fmu.vr and output.startswith("w")):
+        if not ("scheduling" in fmu.vr and output.startswith("w")) and "scheduling_delay_u" not in fmu.vr:
             assert shown[output] == inputs, (output, shown[output], inputs)
     assert set(shown) == set(declared_dependencies)
 
@@ -114,6 +116,29 @@ def test_initial_unknowns_declare_the_dependencies_the_outputs_show(fmu):
 
 def test_outputs_declare_the_dependencies_the_outputs_show(fmu):
     assert_declared_as_shown(fmu, observed(fmu, after_one_step), declared(fmu.description.outputs))
+
+
+def test_the_narmax_plant_scheduled_on_the_same_sample_shows_every_declared_dependency():
+    """The NARMAX plant declares `u` and `v` for every output because a parameter may
+    schedule its weights on the same sample's inputs (paper.json does); scheduled so, with
+    the shipped local models, every declared dependency shows."""
+    fmu = Fmu(DIST / "NarmaxPlant.fmu")
+
+    def same_sample(prepare):
+        def scheduled(fmu, inputs):
+            c = fmu.instantiate()
+            for name in ("scheduling_delay_u", "scheduling_delay_v"):
+                assert fmu.set_integer(c, name, 0) == OK, fmu.log_text()
+            fmu.lib.fmi2FreeInstance(c)
+            return prepare(fmu, inputs)
+        return scheduled
+
+    try:
+        for prepare, unknowns in ((in_initialization_mode, fmu.description.initialUnknowns), (after_one_step, fmu.description.outputs)):
+            shown, declared_dependencies = observed(fmu, same_sample(prepare)), declared(unknowns)
+            assert shown == declared_dependencies, (shown, declared_dependencies)
+    finally:
+        fmu.close()
 
 
 def bounded_inputs(fmu):

@@ -42,8 +42,8 @@ fn run(cli: &Cli) -> Result<(), String> {
     let setting = Setting::paper(plant);
     let experiments = Experiments::generate(&setting).map_err(|e| e.to_string())?;
     let identification = identify(&setting, &experiments).map_err(|e| e.to_string())?;
-    let (_, locals, plant_validity) = identification.best_local_models().map_err(|e| e.to_string())?;
-    let model = PlantModel { locals, validity: plant_validity, y_offset: identification.y_offset };
+    let shipped = identification.shipped_model().map_err(|e| e.to_string())?;
+    let model = PlantModel { locals: shipped.locals, validity: shipped.validity, delays: shipped.delays, y_offset: identification.y_offset };
     let validity = controller_validity();
     let (step, spec, scenarios) = (StepSpec::HEATER, LoopSpec::HEATER, tuning_scenarios(StepSpec::HEATER.sample_time));
     let (map, _) = model.fit_steady_state_map(step.limits)?;
