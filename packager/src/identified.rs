@@ -4,7 +4,9 @@
 //! current code identifies; `cargo xtask identify` writes the same files with a report.
 
 use identification::pipeline::{identify, Experiments, Identification, Setting};
-use design::{controller_validity, tune_blend, tune_pid, tune_single, LoopSpec, PlantModel, Scenario, StepSpec, SETPOINT_RANGE, TUNING_SEEDS};
+use std::sync::Mutex;
+
+use design::{blended, controller_validity, single_pid, tune_pid, AgainstReference, LoopSpec, Measures, PlantModel, Scenario, StepSpec, TuningCases, SETPOINT_RANGE, TUNING_SEEDS};
 use multimodel::{Armax, Blending, PidFilter, Schedule, Scheduling, SteadyStateMap};
 use thermo_models::armax_plant::ArmaxConfig;
 use thermo_models::controller::{ControllerConfig, LocalControllerConfig};
@@ -107,10 +109,12 @@ fn tuning_scenarios() -> Vec<Scenario> {
 }
 
 /// The multiple-model controller's shipped choices, the best of the comparison in
-/// docs/control.md: the gains blended on one shared integral (bumpless, keeps the
-/// proportional part through saturation), scheduled at (u(k-1), v(k)), with feedforward.
-pub const BLENDING: Blending = Blending::Gains;
-pub const SCHEDULING: Scheduling = Scheduling::PreviousOutput;
+/// docs/control.md (`cargo run --release -p closed-loop --bin forms`, judged on selection
+/// scenarios of their own): the local outputs blended (the paper's Fig. 9), the weights at
+/// the setpoint through the steady-state map, with feedforward from the fan voltage; its
+/// local controllers tuned against the single PID's runs.
+pub const BLENDING: Blending = Blending::Outputs;
+pub const SCHEDULING: Scheduling = Scheduling::Setpoint;
 pub const FEEDFORWARD: bool = true;
 
 /// The identified multiple model that the controllers are tuned in closed loop with: the
@@ -137,24 +141,60 @@ fn describe_tuning(spec: &LoopSpec, cost: f64) -> String {
     )
 }
 
-/// The single PID's gains: a first design on the identified single ARMAX model at
-/// [`NOMINAL`] ([`tune_pid`]), then tuned in closed loop with the multiple model on the
-/// tuning scenarios; with the nominal cost.
-fn pid_in_loop(identification: &Identification, model: &PlantModel) -> ([f64; 3], f64) {
+fn describe_against(against: &AgainstReference) -> String {
+    format!(
+        "plus, on the model, against the single PID's runs: {} per unit of a window's IAE ratio beyond {}, {} per % of a window's peak beyond the PID's less {} %, {} per unit of a scenario's total-variation ratio beyond {}",
+        against.iae_weight, against.iae_ratio_bound, against.peak_weight, against.peak_margin, against.variation_weight, against.variation_ratio_bound
+    )
+}
+
+/// The single PID as the tuning gives it: its gains, nominal cost, and its window measures
+/// on the tuning cases (which the multiple-model controller is tuned against).
+#[derive(Debug, Clone, PartialEq)]
+struct TunedPid {
+    gains: [f64; 3],
+    cost: f64,
+    measures: Measures,
+}
+
+/// The single PID's tuning for the last (plant model, single model) it was asked for:
+/// `cargo xtask package` makes the two controller FMUs' parameter files one after the
+/// other, and both need it, so it is tuned once.
+static LAST_PID: Mutex<Option<((PlantModel, Armax), TunedPid)>> = Mutex::new(None);
+
+/// The single PID: first designs on the identified single ARMAX models (the refined one
+/// that the IdentifiedArmaxPlant FMU ships, and the least-squares fit it was refined from)
+/// at [`NOMINAL`] ([`tune_pid`]), then tuned in closed loop with the multiple model on the
+/// tuning scenarios from each; the better of the two.
+fn pid_in_loop(identification: &Identification, model: &PlantModel) -> Result<TunedPid, String> {
+    let key = (model.clone(), identification.refined_single.clone());
+    let mut last = LAST_PID.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    if let Some((_, tuned)) = last.as_ref().filter(|(k, _)| *k == key) {
+        return Ok(tuned.clone());
+    }
     let step = StepSpec::HEATER;
-    let first = tune_pid(&identification.single.model, NOMINAL, &step);
-    tune_single(model, &tuning_scenarios(), &LoopSpec::HEATER, [first.kp, first.ki, first.kd], step.limits)
+    let starts = [&identification.refined_single, &identification.single.model].map(|single| {
+        let first = tune_pid(single, NOMINAL, &step);
+        [first.kp, first.ki, first.kd]
+    });
+    let cases = TuningCases::new(model, &tuning_scenarios(), &LoopSpec::HEATER);
+    let (gains, cost) = cases.tune_single(&starts, step.limits);
+    let filter = PidFilter::from_gains(gains[0], gains[1], gains[2], step.sample_time);
+    let measures = cases.measures(&[filter], &single_pid(step.limits)).ok_or("the tuned single PID cannot be built")?;
+    let tuned = TunedPid { gains, cost, measures };
+    *last = Some((key, tuned.clone()));
+    Ok(tuned)
 }
 
 /// The single PID, tuned in closed loop with the multiple model on the same scenarios as
 /// the multiple-model controller ([`pid_in_loop`]).
 pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, String> {
     let step = StepSpec::HEATER;
-    let (gains, cost) = pid_in_loop(identification, &plant_model(identification)?);
+    let pid = pid_in_loop(identification, &plant_model(identification)?)?;
     Ok(ControllerConfig {
         source: format!(
-            "Tuned by `cargo xtask package`: first on the single ARMAX model identified on the heating plant at u = {}, v = {} V, then {}. {}.",
-            NOMINAL[0], NOMINAL[1], describe_tuning(&LoopSpec::HEATER, cost), describe_gains(&gains)
+            "Tuned by `cargo xtask package`: first on the single ARMAX models identified on the heating plant (refined and least squares) at u = {}, v = {} V, then {} (from each, the better kept). {}.",
+            NOMINAL[0], NOMINAL[1], describe_tuning(&LoopSpec::HEATER, pid.cost), describe_gains(&pid.gains)
         ),
         u_min: step.limits[0],
         u_max: step.limits[1],
@@ -165,7 +205,7 @@ pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, S
         scheduling: Scheduling::PreviousOutput,
         feedforward: false,
         steady_state: SteadyStateMap::default(),
-        controllers: vec![tuned_local("PID".to_owned(), NOMINAL, gains)],
+        controllers: vec![tuned_local("PID".to_owned(), NOMINAL, pid.gains)],
     })
 }
 
@@ -173,23 +213,26 @@ pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, S
 /// ([`controller_validity`]); every one starts from the single PID's gains (so the search
 /// starts where the single PID ends), then all four are tuned together in closed loop with
 /// the multiple model, in the shipped blending, scheduling and feedforward, with the
-/// steady-state map fitted to the same model. (A start from a design of each local PID on its local model of local learning
-/// ended at a higher cost than the single PID's.)
+/// steady-state map fitted to the same model, on the same cost as the single PID plus the
+/// penalties against the single PID's runs on the same cases ([`AgainstReference`]). (A
+/// start from a design of each local PID on its local model of local learning ended at a
+/// higher cost than the single PID's.)
 pub fn multiple_controller_config(identification: &Identification) -> Result<ControllerConfig, String> {
     let step = StepSpec::HEATER;
     let model = plant_model(identification)?;
     let (map, map_error) = model.fit_steady_state_map(step.limits)?;
     let validity = controller_validity();
-    let (single, _) = pid_in_loop(identification, &model);
+    let pid = pid_in_loop(identification, &model)?;
     let spec = LoopSpec::HEATER;
     let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD };
-    let (gains, cost) = tune_blend(&model, &tuning_scenarios(), &spec, single, step.limits, &validity, BLENDING, schedule);
+    let cases = TuningCases::new(&model, &tuning_scenarios(), &spec);
+    let (gains, cost) = cases.tune(&vec![pid.gains; validity.len()], &blended(step.limits, validity.clone(), BLENDING, schedule), Some(&pid.measures));
     let details: Vec<String> = gains.iter().enumerate().map(|(i, g)| format!("D{}: {}", i + 1, describe_gains(g))).collect();
     Ok(ControllerConfig {
         source: format!(
-            "Tuned by `cargo xtask package`: every local PID from the single PID's gains, then {}. \
+            "Tuned by `cargo xtask package`: every local PID from the single PID's gains, then {}; {}. \
              Blending {}, scheduling {}, feedforward {}; the paper's four regimes, sigma_u = {}, sigma_v = {}; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
-            describe_tuning(&spec, cost), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, validity.sigma[0], validity.sigma[1], map_error, details.join("; ")
+            describe_tuning(&spec, cost), describe_against(&spec.against), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, validity.sigma[0], validity.sigma[1], map_error, details.join("; ")
         ),
         u_min: step.limits[0],
         u_max: step.limits[1],

@@ -13,6 +13,6 @@ pub mod tuning;
 
 pub use stability::closed_loop_poles;
 pub use step_response::StepMeasures;
-pub use loop_tuning::{controller_validity, simulate, tune_blend, tune_in_loop, tune_single, Build, LoopSpec, PlantModel};
+pub use loop_tuning::{blended, controller_validity, run_loop, simulate, single_pid, AgainstReference, Build, LoopPlant, LoopSpec, Measures, PlantModel, TuningCases};
 pub use scenario::{tuning_scenarios, window_measures, Scenario, WindowMeasures, SETPOINT_RANGE, TUNING_SEEDS};
 pub use tuning::{tune_pid, StepSpec, Tuned};

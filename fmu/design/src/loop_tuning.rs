@@ -14,7 +14,7 @@ use std::collections::VecDeque;
 
 use multimodel::{blended_steady_state, Armax, Blending, CachedWeights, InformationVector, MultipleModel, PidFilter, Schedule, ScheduledController, Scheduling, SteadyStateMap, Validity};
 
-use crate::scenario::{window_measures, Scenario};
+use crate::scenario::{window_measures, Scenario, WindowMeasures};
 use crate::tuning::nelder_mead;
 
 /// The identified multiple model: local models, their validity functions over `(u, v)`
@@ -118,13 +118,28 @@ impl<'a> Simulated<'a> {
     }
 }
 
-/// One closed-loop run on `model` with `delay` extra samples: the output and the control
-/// signal at every sample. The loop starts at rest at the first setpoint; each sample the
-/// controller sees `r(k), y(k), v(k)` and its `u(k)` acts from the next sample on (the
+/// A plant in the closed loop: the output of the current sample, then one sample on.
+pub trait LoopPlant {
+    /// The output of the current sample at fan voltage `v`.
+    fn output(&mut self, v: f64) -> f64;
+    /// Moves on with the heater voltage `u` applied from now (`y`, `v`: the current sample's).
+    fn advance(&mut self, y: f64, u: f64, v: f64);
+}
+
+impl LoopPlant for Simulated<'_> {
+    fn output(&mut self, v: f64) -> f64 {
+        Simulated::output(self, v)
+    }
+
+    fn advance(&mut self, y: f64, u: f64, v: f64) {
+        Simulated::advance(self, y, u, v)
+    }
+}
+
+/// One closed-loop run: the output and the control signal at every sample. Each sample
+/// the controller sees `r(k), y(k), v(k)` and its `u(k)` acts from the next sample on (the
 /// heating plant has no feedthrough).
-pub fn simulate(model: &PlantModel, delay: usize, mut controller: ScheduledController, scenario: &Scenario) -> (Vec<f64>, Vec<f64>) {
-    let u0 = controller.u_previous;
-    let mut plant = Simulated::at_rest(model, delay, u0, scenario.fan(0));
+pub fn run_loop(plant: &mut impl LoopPlant, mut controller: ScheduledController, scenario: &Scenario) -> (Vec<f64>, Vec<f64>) {
     let mut ys = Vec::with_capacity(scenario.samples);
     let mut us = Vec::with_capacity(scenario.samples);
     for k in 0..scenario.samples {
@@ -140,6 +155,54 @@ pub fn simulate(model: &PlantModel, delay: usize, mut controller: ScheduledContr
     (ys, us)
 }
 
+/// One closed-loop run on `model` with `delay` extra samples, starting at rest at the
+/// controller's `u_start` and the scenario's first fan voltage ([`run_loop`]).
+pub fn simulate(model: &PlantModel, delay: usize, controller: ScheduledController, scenario: &Scenario) -> (Vec<f64>, Vec<f64>) {
+    let mut plant = Simulated::at_rest(model, delay, controller.u_previous, scenario.fan(0));
+    run_loop(&mut plant, controller, scenario)
+}
+
+/// How a run is judged against a reference controller's run on the same model and
+/// scenario, window by window (the target: a lower IAE and a peak no higher on
+/// every window, at most 1.2 times the total variation): the penalties added to the cost.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct AgainstReference {
+    /// Each window's IAE ratio to the reference's beyond this bound costs `iae_weight` per unit.
+    pub iae_ratio_bound: f64,
+    pub iae_weight: f64,
+    /// Each window's peak past the setpoint beyond the reference's minus this margin (% of
+    /// the step) costs `peak_weight` per %.
+    pub peak_margin: f64,
+    pub peak_weight: f64,
+    /// The scenario's total variation ratio to the reference's beyond this bound costs
+    /// `variation_weight` per unit.
+    pub variation_ratio_bound: f64,
+    pub variation_weight: f64,
+    /// Whether the penalties apply on the robustness perturbations too, or on the model only.
+    pub on_perturbations: bool,
+}
+
+impl AgainstReference {
+    /// With margins for the model's errors: the IAE at most 0.95 times the reference's, the
+    /// peak 0.5 % of the step below it, the total variation at most the reference's.
+    pub const HEATER: AgainstReference =
+        AgainstReference { iae_ratio_bound: 0.95, iae_weight: 100.0, peak_margin: 0.5, peak_weight: 10.0, variation_ratio_bound: 1.0, variation_weight: 100.0, on_perturbations: false };
+
+    /// The penalty of one scenario's windows `run` against the reference's `reference`.
+    pub fn penalty(&self, run: &[WindowMeasures], reference: &[WindowMeasures]) -> f64 {
+        let windows: f64 = run
+            .iter()
+            .zip(reference)
+            .map(|(m, p)| {
+                self.iae_weight * (m.step.iae / p.step.iae - self.iae_ratio_bound).max(0.0)
+                    + self.peak_weight * (m.step.overshoot_percent - p.step.overshoot_percent + self.peak_margin).max(0.0)
+            })
+            .sum();
+        let variation = |w: &[WindowMeasures]| w.iter().map(|m| m.variation).sum::<f64>();
+        windows + self.variation_weight * (variation(run) / variation(reference) - self.variation_ratio_bound).max(0.0)
+    }
+}
+
 /// What the closed-loop tuning judges.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct LoopSpec {
@@ -151,74 +214,137 @@ pub struct LoopSpec {
     pub robustness: &'static [(usize, f64)],
     /// Nelder-Mead iterations of each of the two passes.
     pub iterations: usize,
+    /// The penalties against a reference controller, when the tuning is given one.
+    pub against: AgainstReference,
 }
 
 impl LoopSpec {
     /// Our rule for the heater: 5 % overshoot, control variation weighted 1 s, also with
     /// 0.5 s more delay and with 1.5 times the heater gain.
-    pub const HEATER: LoopSpec = LoopSpec { sample_time: 0.1, max_overshoot_percent: 5.0, effort_weight: 1.0, robustness: &[(5, 1.0), (0, 1.5)], iterations: 400 };
+    pub const HEATER: LoopSpec =
+        LoopSpec { sample_time: 0.1, max_overshoot_percent: 5.0, effort_weight: 1.0, robustness: &[(5, 1.0), (0, 1.5)], iterations: 400, against: AgainstReference::HEATER };
 }
 
-/// The cost of one run: the sum over its windows.
-pub fn run_cost(scenario: &Scenario, y: &[f64], u: &[f64], spec: &LoopSpec) -> f64 {
-    let cost: f64 = window_measures(scenario, y, u, spec.sample_time, 5.0)
+/// The cost of one run's windows on their own: the sum over them of the IAE per unit
+/// step, the total variation per unit step weighted by `effort_weight`, and 2 per % of
+/// overshoot beyond the bound.
+pub fn run_cost(scenario: &Scenario, measures: &[WindowMeasures], spec: &LoopSpec) -> f64 {
+    measures
         .iter()
         .zip(scenario.windows())
         .map(|(m, (_, [r0, r1]))| {
             let step = (r1 - r0).abs();
             m.step.iae / step + spec.effort_weight * m.variation / step + 2.0 * (m.step.overshoot_percent - spec.max_overshoot_percent).max(0.0)
         })
-        .sum();
-    if cost.is_finite() { cost } else { f64::INFINITY }
+        .sum()
 }
 
 /// A controller from one filter per local, at rest at the `(u, v)` it is given (`None`: it
 /// cannot be built).
 pub type Build<'a> = &'a dyn Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController>;
 
-/// The model and its robustness perturbations: (model, extra delay).
-fn perturbations(model: &PlantModel, spec: &LoopSpec) -> Vec<(PlantModel, usize)> {
-    std::iter::once((model.clone(), 0)).chain(spec.robustness.iter().map(|&(delay, gain)| (model.with_heater_gain(gain), delay))).collect()
+/// The window measures of a controller on every tuning case: `[case][scenario][window]`.
+pub type Measures = Vec<Vec<Vec<WindowMeasures>>>;
+
+/// The cases a controller is tuned on: the model and its robustness perturbations (with
+/// their extra delays), each on every scenario, starting at rest at the first setpoint.
+pub struct TuningCases {
+    models: Vec<(PlantModel, usize)>,
+    scenarios: Vec<Scenario>,
+    /// The heater voltage at rest at each scenario's first setpoint and fan voltage (on the model).
+    starts: Vec<[f64; 2]>,
+    spec: LoopSpec,
 }
 
-/// The cost of the controller `build` makes from `filters`: the sum over `scenarios`, the
-/// worst over `models` (with their extra delays).
-fn cost_on(models: &[(PlantModel, usize)], scenarios: &[Scenario], spec: &LoopSpec, filters: &[PidFilter], build: Build) -> f64 {
-    let mut worst: f64 = 0.0;
-    for (m, delay) in models {
-        let mut total = 0.0;
-        for scenario in scenarios {
-            let at_rest = [models[0].0.heater_voltage_at_rest(scenario.setpoints[0].1, scenario.fan(0), [0.0, 2.0]), scenario.fan(0)];
-            let Some(controller) = build(filters.to_vec(), at_rest) else { return f64::INFINITY };
-            let (y, u) = simulate(m, *delay, controller, scenario);
-            total += run_cost(scenario, &y, &u, spec);
-        }
-        worst = worst.max(total);
+impl TuningCases {
+    pub fn new(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec) -> Self {
+        let models = std::iter::once((model.clone(), 0)).chain(spec.robustness.iter().map(|&(delay, gain)| (model.with_heater_gain(gain), delay))).collect();
+        let starts = scenarios.iter().map(|s| [model.heater_voltage_at_rest(s.setpoints[0].1, s.fan(0), [0.0, 2.0]), s.fan(0)]).collect();
+        TuningCases { models, scenarios: scenarios.to_vec(), starts, spec: *spec }
     }
-    worst
+
+    /// The window measures of the controller `build` makes from `filters` on every case
+    /// (`None`: it cannot be built).
+    pub fn measures(&self, filters: &[PidFilter], build: Build) -> Option<Measures> {
+        self.models
+            .iter()
+            .map(|(model, delay)| {
+                self.scenarios
+                    .iter()
+                    .zip(&self.starts)
+                    .map(|(scenario, &start)| {
+                        let (y, u) = simulate(model, *delay, build(filters.to_vec(), start)?, scenario);
+                        Some(window_measures(scenario, &y, &u, self.spec.sample_time, 5.0))
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// The cost of `measures` on the cases `cases` (indices): per case the sum over its
+    /// scenarios of [`run_cost`] and, with a reference, [`AgainstReference::penalty`]; the
+    /// worst over the cases.
+    fn cost(&self, measures: &Measures, reference: Option<&Measures>, cases: usize) -> f64 {
+        let worst = (0..cases)
+            .map(|c| {
+                (0..self.scenarios.len())
+                    .map(|s| {
+                        let own = run_cost(&self.scenarios[s], &measures[c][s], &self.spec);
+                        let judged = c == 0 || self.spec.against.on_perturbations;
+                        own + reference.filter(|_| judged).map_or(0.0, |r| self.spec.against.penalty(&measures[c][s], &r[c][s]))
+                    })
+                    .sum::<f64>()
+            })
+            .fold(0.0, f64::max);
+        if worst.is_finite() { worst } else { f64::INFINITY }
+    }
+
+    /// Tunes `(Kp, Ki, Kd)` of every local controller together: `build` makes the
+    /// controller; `start` holds the start gains; with `reference`, the penalties against
+    /// that controller's measures on the same cases. Returns the gains and the nominal
+    /// cost (on the model alone).
+    pub fn tune(&self, start: &[[f64; 3]], build: Build, reference: Option<&Measures>) -> (Vec<[f64; 3]>, f64) {
+        let t = self.spec.sample_time;
+        let gains = |x: &[f64]| -> Vec<[f64; 3]> { x.chunks(3).map(|g| [g[0].exp(), g[1].exp(), g[2].exp()]).collect() };
+        let filters = |x: &[f64]| -> Vec<PidFilter> { gains(x).iter().map(|g| PidFilter::from_gains(g[0], g[1], g[2], t)).collect() };
+        let cost = |x: &[f64], cases: usize| self.measures(&filters(x), build).map_or(f64::INFINITY, |m| self.cost(&m, reference, cases));
+        let objective = |x: &[f64]| cost(x, self.models.len());
+        let x0: Vec<f64> = start.iter().flat_map(|g| g.map(|x| x.max(1e-4).ln())).collect();
+        let first = nelder_mead(&objective, &x0, 0.3, self.spec.iterations);
+        let best = nelder_mead(&objective, &first, 0.15, self.spec.iterations);
+        let nominal = cost(&best, 1);
+        (gains(&best), nominal)
+    }
 }
 
-/// Tunes `(Kp, Ki, Kd)` of every local controller together: `build` makes the controller;
-/// `start` holds the start gains. Returns the gains and the nominal cost.
-pub fn tune_in_loop(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec, start: &[[f64; 3]], build: Build) -> (Vec<[f64; 3]>, f64) {
-    let models = perturbations(model, spec);
-    let gains = |x: &[f64]| -> Vec<[f64; 3]> { x.chunks(3).map(|g| [g[0].exp(), g[1].exp(), g[2].exp()]).collect() };
-    let filters = |x: &[f64]| -> Vec<PidFilter> { gains(x).iter().map(|g| PidFilter::from_gains(g[0], g[1], g[2], spec.sample_time)).collect() };
-    let objective = |x: &[f64]| cost_on(&models, scenarios, spec, &filters(x), build);
-    let x0: Vec<f64> = start.iter().flat_map(|g| g.map(|x| x.max(1e-4).ln())).collect();
-    let first = nelder_mead(&objective, &x0, 0.3, spec.iterations);
-    let best = nelder_mead(&objective, &first, 0.15, spec.iterations);
-    let nominal = cost_on(&models[..1], scenarios, spec, &filters(&best), build);
-    (gains(&best), nominal)
-}
-/// A single PID tuned in the loop from the gains `start`: one local controller, no
-/// scheduling (its centre is irrelevant), outputs form. Returns its gains and nominal cost.
-pub fn tune_single(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec, start: [f64; 3], limits: [f64; 2]) -> ([f64; 3], f64) {
+/// A single PID: one local controller, no scheduling (its centre is irrelevant), outputs form.
+pub fn single_pid(limits: [f64; 2]) -> impl Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController> {
     let validity = Validity { centres: vec![[1.0, 4.0]], sigma: [1.0, 1.0] };
     let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false };
-    let build = |filters: Vec<PidFilter>, at_rest: [f64; 2]| ScheduledController::new(filters, limits, Blending::Outputs, validity.clone(), schedule, at_rest).ok();
-    let (gains, cost) = tune_in_loop(model, scenarios, spec, &[start], &build);
-    (gains[0], cost)
+    move |filters, at_rest| ScheduledController::new(filters, limits, Blending::Outputs, validity.clone(), schedule, at_rest).ok()
+}
+
+impl TuningCases {
+    /// The single PID tuned from each of `starts` ([`TuningCases::tune`], [`single_pid`]):
+    /// the gains of the lowest cost, with that cost. (Nelder-Mead finds a local minimum; the
+    /// single PID is the reference the multiple-model controller is judged against, so it
+    /// gets the best of several starts.)
+    pub fn tune_single(&self, starts: &[[f64; 3]], limits: [f64; 2]) -> ([f64; 3], f64) {
+        let build = single_pid(limits);
+        starts
+            .iter()
+            .map(|&start| {
+                let (gains, cost) = self.tune(&[start], &build, None);
+                (gains[0], cost)
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("at least one start")
+    }
+}
+
+/// A multiple-model controller blended by `validity` in `blending` and `schedule`.
+pub fn blended(limits: [f64; 2], validity: Validity, blending: Blending, schedule: Schedule) -> impl Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController> {
+    move |filters, at_rest| ScheduledController::new(filters, limits, blending, validity.clone(), schedule, at_rest).ok()
 }
 
 /// The validity functions of the multiple-model controller: the paper's four regimes
@@ -227,24 +353,6 @@ pub fn tune_single(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec, 
 /// widths 1.0 V along u and 0.2 V along v (the widths with which the first pass blended them).
 pub fn controller_validity() -> Validity {
     Validity { centres: vec![[0.5, 3.5], [0.5, 4.5], [1.5, 3.5], [1.5, 4.5]], sigma: [1.0, 0.2] }
-}
-
-/// The local controllers of a multiple-model controller blended by `validity`, tuned
-/// together in the loop in `blending` and `schedule`, every one from the gains `start`.
-/// Returns their gains and the nominal cost.
-#[allow(clippy::too_many_arguments)]
-pub fn tune_blend(
-    model: &PlantModel,
-    scenarios: &[Scenario],
-    spec: &LoopSpec,
-    start: [f64; 3],
-    limits: [f64; 2],
-    validity: &Validity,
-    blending: Blending,
-    schedule: Schedule,
-) -> (Vec<[f64; 3]>, f64) {
-    let build = |filters: Vec<PidFilter>, at_rest: [f64; 2]| ScheduledController::new(filters, limits, blending, validity.clone(), schedule, at_rest).ok();
-    tune_in_loop(model, scenarios, spec, &vec![start; validity.len()], &build)
 }
 
 #[cfg(test)]

@@ -1,21 +1,25 @@
 //! `cargo run --release -p closed-loop --bin forms -- --out DIR`: the comparison of blending
-//! forms, scheduling points and feedforward. Identifies the heating plant as `cargo xtask
-//! package` does, tunes the single PID and then, from it, the local controllers of each
-//! variant in the loop with the multiple model (fmu/design), and writes each as a parameter
-//! file of the multiple-model controller FMU, for `examples/closed_loop.py --compare DIR` to
-//! judge on the heating plant against the PID FMU.
+//! forms, scheduling points, feedforward and tuning costs. Identifies the heating plant as
+//! `cargo xtask package` does, tunes the single PID and then, from it, the local
+//! controllers of each variant in the loop with the multiple model (fmu/design); judges
+//! each against the PID on the heating plant itself (the "real process") on selection
+//! scenarios that neither the tuning nor the judgement of docs/control.md uses; and writes
+//! each as a parameter file of the multiple-model controller FMU, for
+//! `examples/closed_loop.py --compare DIR` to judge in fmpy.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Instant;
 
 use clap::Parser;
-use design::{controller_validity, tune_blend, tune_pid, tune_single, tuning_scenarios, LoopSpec, PlantModel, StepSpec};
+use design::{blended, controller_validity, run_loop, single_pid, tune_pid, tuning_scenarios, window_measures, Build, LoopPlant, LoopSpec, PlantModel, Scenario, StepSpec, TuningCases, WindowMeasures, SETPOINT_RANGE};
 use identification::pipeline::{identify, Experiments, Setting};
 use multimodel::{Blending, PidFilter, Schedule, Scheduling};
+use thermal_physics::{HeatingPlant, PlantParameters, DEGC_PER_VOLT};
 use thermo_models::controller::{ControllerConfig, LocalControllerConfig};
 
 #[derive(Parser)]
-#[command(about = "Tune each blending form, scheduling point and feedforward choice in the loop; write them as parameter files")]
+#[command(about = "Tune each blending form, scheduling point, feedforward choice and tuning cost in the loop; judge them on the heating plant; write them as parameter files")]
 struct Cli {
     /// The heating plant's parameter file
     #[arg(long, default_value = "fmu/models/resources/heating_plant.json")]
@@ -25,40 +29,143 @@ struct Cli {
     out: PathBuf,
 }
 
-/// The variants compared: (blending, scheduling, feedforward).
-const VARIANTS: [(Blending, Scheduling, bool); 7] = [
-    (Blending::Outputs, Scheduling::PreviousOutput, true),
-    (Blending::Increments, Scheduling::PreviousOutput, true),
-    (Blending::Gains, Scheduling::PreviousOutput, true),
-    (Blending::Gains, Scheduling::Measurement, true),
-    (Blending::Gains, Scheduling::Setpoint, true),
-    (Blending::Gains, Scheduling::PreviousOutput, false),
-    (Blending::Outputs, Scheduling::PreviousOutput, false),
+/// The seeds of the selection scenarios (the Rust generator's; the tuning uses 1 to 4, the
+/// judgement numpy's 101 to 108 and 201 to 206).
+const SELECTION_SEEDS: std::ops::RangeInclusive<u64> = 11..=26;
+
+/// A variant compared: (blending, scheduling, feedforward, tuned against the single PID's
+/// runs). The first is the previous default (the cost on its own).
+type Variant = (Blending, Scheduling, bool, bool);
+
+const VARIANTS: [Variant; 7] = [
+    (Blending::Gains, Scheduling::PreviousOutput, true, false),
+    (Blending::Gains, Scheduling::PreviousOutput, true, true),
+    (Blending::Gains, Scheduling::Setpoint, true, true),
+    (Blending::Increments, Scheduling::Setpoint, true, true),
+    (Blending::Outputs, Scheduling::PreviousOutput, true, true),
+    (Blending::Outputs, Scheduling::Setpoint, true, true),
+    (Blending::Outputs, Scheduling::Setpoint, false, true),
 ];
+
+/// The heating plant in the loop.
+struct Heater(HeatingPlant);
+
+impl LoopPlant for Heater {
+    fn output(&mut self, _v: f64) -> f64 {
+        self.0.output()
+    }
+
+    fn advance(&mut self, _y: f64, u: f64, v: f64) {
+        self.0.step(u, v)
+    }
+}
+
+/// The heater voltage in [0, 2] V that holds `y` at fan `v` on the plant (bisection).
+fn heater_at_rest(plant: &PlantParameters, y: f64, v: f64) -> f64 {
+    let (mut low, mut high) = (0.0, 2.0);
+    for _ in 0..60 {
+        let mid = 0.5 * (low + high);
+        if plant.steady_temperature(mid, v) / DEGC_PER_VOLT < y {
+            low = mid;
+        } else {
+            high = mid;
+        }
+    }
+    0.5 * (low + high)
+}
+
+/// The window measures of the controller `build` makes from `filters` on the heating plant,
+/// per scenario, each from rest at its first setpoint.
+fn on_heater(plant: &PlantParameters, scenarios: &[Scenario], filters: &[PidFilter], build: Build) -> Result<Vec<Vec<WindowMeasures>>, String> {
+    scenarios
+        .iter()
+        .map(|s| {
+            let v0 = s.fan(0);
+            let u0 = heater_at_rest(plant, s.setpoints[0].1, v0);
+            let controller = build(filters.to_vec(), [u0, v0]).ok_or("the controller cannot be built")?;
+            let mut heater = Heater(HeatingPlant::at_rest(plant.clone(), LoopSpec::HEATER.sample_time, u0, v0).map_err(|e| e.to_string())?);
+            let (y, u) = run_loop(&mut heater, controller, s);
+            Ok(window_measures(s, &y, &u, LoopSpec::HEATER.sample_time, 5.0))
+        })
+        .collect()
+}
+
+/// The target counted against the PID: windows with a lower IAE (ratio mean and
+/// max), with a peak no higher (largest excess), the largest total-variation ratio.
+fn summary(pid: &[Vec<WindowMeasures>], mm: &[Vec<WindowMeasures>]) -> String {
+    let pairs: Vec<(&WindowMeasures, &WindowMeasures)> = pid.iter().flatten().zip(mm.iter().flatten()).collect();
+    let ratios: Vec<f64> = pairs.iter().map(|(p, m)| m.step.iae / p.step.iae).collect();
+    let excess = pairs.iter().map(|(p, m)| m.step.overshoot_percent - p.step.overshoot_percent).fold(f64::NEG_INFINITY, f64::max);
+    let variation = |w: &[WindowMeasures]| w.iter().map(|m| m.variation).sum::<f64>();
+    let tv = pid.iter().zip(mm).map(|(p, m)| variation(m) / variation(p)).fold(0.0, f64::max);
+    format!(
+        "IAE lower on {}/{} windows (ratio mean {:.3}, max {:.3}); peak no higher on {}/{} (largest excess {:.2} % of the step); TV ratio max {:.2}",
+        ratios.iter().filter(|&&r| r < 1.0).count(),
+        pairs.len(),
+        ratios.iter().sum::<f64>() / ratios.len() as f64,
+        ratios.iter().copied().fold(0.0, f64::max),
+        pairs.iter().filter(|(p, m)| m.step.overshoot_percent <= p.step.overshoot_percent).count(),
+        pairs.len(),
+        excess,
+        tv
+    )
+}
+
+fn filters_of(gains: &[[f64; 3]]) -> Vec<PidFilter> {
+    gains.iter().map(|g| PidFilter::from_gains(g[0], g[1], g[2], LoopSpec::HEATER.sample_time)).collect()
+}
 
 fn run(cli: &Cli) -> Result<(), String> {
     let text = std::fs::read_to_string(&cli.plant).map_err(|e| format!("{}: {e}", cli.plant.display()))?;
     let plant = fmu_runtime::parse_config::<thermo_models::HeatingPlant>(&text, &cli.plant.display().to_string())?.plant;
-    let setting = Setting::paper(plant);
+    let clock = Instant::now();
+    let setting = Setting::paper(plant.clone());
     let experiments = Experiments::generate(&setting).map_err(|e| e.to_string())?;
     let identification = identify(&setting, &experiments).map_err(|e| e.to_string())?;
+    println!("identification: {:.1} s", clock.elapsed().as_secs_f64());
     let (_, locals, plant_validity) = identification.best_local_models().map_err(|e| e.to_string())?;
     let model = PlantModel { locals, validity: plant_validity, y_offset: identification.y_offset };
     let validity = controller_validity();
-    let (step, spec, scenarios) = (StepSpec::HEATER, LoopSpec::HEATER, tuning_scenarios(StepSpec::HEATER.sample_time));
+    let (step, spec) = (StepSpec::HEATER, LoopSpec::HEATER);
+    let cases = TuningCases::new(&model, &tuning_scenarios(step.sample_time), &spec);
+    let selection: Vec<Scenario> = SELECTION_SEEDS.map(|seed| Scenario::generate(seed, 4, SETPOINT_RANGE, step.sample_time)).collect();
     let (map, _) = model.fit_steady_state_map(step.limits)?;
-    let first = tune_pid(&identification.single.model, [1.0, 4.0], &step);
-    let (single, single_cost) = tune_single(&model, &scenarios, &spec, [first.kp, first.ki, first.kd], step.limits);
+    let clock = Instant::now();
+    let starts = [&identification.refined_single, &identification.single.model].map(|single| {
+        let first = tune_pid(single, [1.0, 4.0], &step);
+        [first.kp, first.ki, first.kd]
+    });
+    let pid = single_pid(step.limits);
+    let (single, single_cost) = cases.tune_single(&starts, step.limits);
+    let single = [single];
+    println!("single PID: {:.1} s, nominal cost {single_cost:.2}, gains {:?}", clock.elapsed().as_secs_f64(), single[0]);
+    let reference = cases.measures(&filters_of(&single), &pid).ok_or("the single PID cannot be built")?;
+    let pid_on_heater = on_heater(&plant, &selection, &filters_of(&single), &pid)?;
     std::fs::create_dir_all(&cli.out).map_err(|e| format!("{}: {e}", cli.out.display()))?;
-    let write = |name: &str, gains: &[[f64; 3]], blending: Blending, schedule: Schedule, cost: f64| -> Result<(), String> {
-        let controllers = gains
+    let mut table = vec!["| variant | judged | against the single PID |".to_owned(), "|---|---|---|".to_owned()];
+    for (blending, scheduling, feedforward, against) in VARIANTS {
+        let clock = Instant::now();
+        let schedule = Schedule { scheduling, map, feedforward };
+        let build = blended(step.limits, validity.clone(), blending, schedule);
+        let (gains, cost) = cases.tune(&vec![single[0]; validity.len()], &build, against.then_some(&reference));
+        let name = format!(
+            "{}_{}_{}{}",
+            blending.name(),
+            scheduling.name(),
+            if feedforward { "feedforward" } else { "feedback" },
+            if against { "_against_pid" } else { "" }
+        );
+        let judged = on_heater(&plant, &selection, &filters_of(&gains), &build)?;
+        let on_model = cases.measures(&filters_of(&gains), &build).ok_or("the tuned controller cannot be built")?;
+        println!("{name}: tuned in {:.1} s, nominal cost {cost:.2}", clock.elapsed().as_secs_f64());
+        table.push(format!("| {name} | on the model (tuning scenarios) | {} |", summary(&reference[0], &on_model[0])));
+        table.push(format!("| {name} | on the heating plant (selection scenarios) | {} |", summary(&pid_on_heater, &judged)));
+        println!("{}\n{}", table[table.len() - 2], table[table.len() - 1]);
+        let controllers = filters_of(&gains)
             .iter()
             .zip(&validity.centres)
             .enumerate()
-            .map(|(i, (g, c))| {
-                let f = PidFilter::from_gains(g[0], g[1], g[2], step.sample_time);
-                LocalControllerConfig { name: format!("D{}", i + 1), u_c: c[0], v_c: c[1], a: f.a, b: f.b }
-            })
+            .map(|(i, (f, c))| LocalControllerConfig { name: format!("D{}", i + 1), u_c: c[0], v_c: c[1], a: f.a, b: f.b })
             .collect();
         let config = ControllerConfig {
             source: format!("examples/closed_loop forms: {name}, nominal tuning cost {cost:.2}"),
@@ -68,23 +175,17 @@ fn run(cli: &Cli) -> Result<(), String> {
             sigma_u: validity.sigma[0],
             sigma_v: validity.sigma[1],
             blending,
-            scheduling: schedule.scheduling,
-            feedforward: schedule.feedforward,
-            steady_state: schedule.map,
+            scheduling,
+            feedforward,
+            steady_state: map,
             controllers,
         };
         let path = cli.out.join(format!("{name}.json"));
         std::fs::write(&path, serde_json::to_string_pretty(&config).map_err(|e| e.to_string())?).map_err(|e| format!("{}: {e}", path.display()))?;
-        println!("{name}: nominal cost {cost:.2}");
-        Ok(())
-    };
-    println!("single PID: nominal cost {single_cost:.2}");
-    for (blending, scheduling, feedforward) in VARIANTS {
-        let schedule = Schedule { scheduling, map, feedforward };
-        let (gains, cost) = tune_blend(&model, &scenarios, &spec, single, step.limits, &validity, blending, schedule);
-        let name = format!("{}_{}_{}", blending.name(), scheduling.name(), if feedforward { "feedforward" } else { "feedback" });
-        write(&name, &gains, blending, schedule, cost)?;
     }
+    let path = cli.out.join("selection.md");
+    std::fs::write(&path, table.join("\n") + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    println!("written to {}", cli.out.display());
     Ok(())
 }
 
