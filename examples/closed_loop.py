@@ -8,7 +8,7 @@ Also random scenarios (`random_scenario`, drawn here with numpy, independently o
 generator the tuning uses) run in either master order, judged per step window:
 
     .venv/bin/python examples/closed_loop.py --random   # the shipped presets: random.md, random_<seed>.png
-    .venv/bin/python examples/closed_loop.py --compare dist/forms   # parameter files of `--bin forms`: compare.md
+    .venv/bin/python examples/closed_loop.py --compare dist/forms   # parameter files of `--bin forms` on seeds of their own: compare.md
 """
 
 import argparse
@@ -225,6 +225,9 @@ def step_table(scenario, columns):
 
 
 JUDGE_SEEDS = list(range(101, 109))
+# The seeds `--compare` judges variants on: neither the judgement of the shipped presets
+# (JUDGE_SEEDS, the tests' 201 to 206) nor the tuning (the Rust generator's 1 to 4).
+COMPARE_SEEDS = list(range(301, 309))
 ORDERS = ["before", "after"]
 
 
@@ -249,12 +252,12 @@ def summary(results):
 
 
 def compare(dist, directory, out):
-    """Every parameter file in `directory` against the PID, both orders: compare.md."""
+    """Every parameter file in `directory` against the PID on COMPARE_SEEDS, both orders: compare.md."""
     lines = ["| variant | order | IAE lower (windows) | IAE ratio mean, max | peak no higher (windows) | peak excess max (% of step) | TV ratio max |",
              "|---|---|---|---|---|---|---|"]
     for preset in sorted(pathlib.Path(directory).glob("*.json")):
         for order in ORDERS:
-            s = summary(against_pid(dist, dict(parameter_file=str(preset.resolve())), orders=[order]))
+            s = summary(against_pid(dist, dict(parameter_file=str(preset.resolve())), seeds=COMPARE_SEEDS, orders=[order]))
             lines.append(f"| {preset.stem} | {order} | {s['iae_lower']}/{s['windows']} | {s['iae_ratio_mean']:.2f}, {s['iae_ratio_max']:.2f} | "
                          f"{s['peak_no_higher']}/{s['windows']} | {s['peak_excess_max']:.1f} | {s['tv_ratio_max']:.2f} |")
     (out / "compare.md").write_text("\n".join(lines) + "\n")
@@ -263,7 +266,8 @@ def compare(dist, directory, out):
 
 def random_report(dist, out, plt):
     """The shipped presets on JUDGE_SEEDS, both orders: random.md (per step, per scenario,
-    the target counted) and random_<seed>.png for the first two seeds."""
+    the target counted) and random_<seed>.png for the first two seeds and every seed where
+    the target is missed on a window."""
     results = against_pid(dist, {})
     steps = ["| order | seed | step | IAE PID | IAE MM | peak PID % | peak MM % | TV PID | TV MM |", "|---|---|---|---|---|---|---|---|---|"]
     scenarios = ["| order | seed | IAE PID | IAE MM | TV PID | TV MM | TV ratio |", "|---|---|---|---|---|---|---|"]
@@ -279,7 +283,9 @@ def random_report(dist, out, plt):
               f"total variation at most {s['tv_ratio_max']:.2f} times the PID's")
     (out / "random.md").write_text("\n".join(["## Per scenario", "", *scenarios, "", "## Per step", "", *steps, "", target, ""]))
     print(target)
-    for seed in JUDGE_SEEDS[:2]:
+    missed = [seed for (order, seed), (pid, mm) in results.items() if order == "before"
+              and any(m["iae"] >= p["iae"] or m["overshoot"] > p["overshoot"] for p, m in zip(pid, mm))]
+    for seed in sorted(set(JUDGE_SEEDS[:2] + missed)):
         figure, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
         for name, controller in [("single PID", "PidController"), ("multiple model", "MultipleModelController")]:
             columns, _ = run_random(dist, controller, seed)

@@ -34,17 +34,18 @@ def judged():
 def test_the_default_preset_beats_the_single_pid_on_unseen_scenarios(judged, order, seed):
     # The issue's target as far as the shipped preset meets it (docs/control.md has the
     # tables): a lower IAE over each scenario, no window's IAE more than 5 % above the PID's
-    # (the next test: not lower on every one), no peak past the setpoint more than 7 % of the
+    # (the next test: not lower on every one), no peak past the setpoint more than 2 % of the
     # step above the PID's, and a total variation of u at most 1.2 times the PID's.
     pid, mm = judged[order, seed]
     assert sum(w["iae"] for w in mm) < sum(w["iae"] for w in pid)
     for p, m in zip(pid, mm):
         assert m["iae"] < 1.05 * p["iae"], (p, m)
-        assert m["overshoot"] <= p["overshoot"] + 7.0, (p, m)
+        assert m["overshoot"] <= p["overshoot"] + 2.0, (p, m)
     assert sum(w["variation"] for w in mm) <= 1.2 * sum(w["variation"] for w in pid)
 
 
-@pytest.mark.xfail(strict=True, reason="not met on every window (the peak on many, the IAE on a few): docs/control.md says where and by how much")
+@pytest.mark.xfail(strict=True, reason="not met on every window: on these seeds the peak is higher on 2 of 48 windows (by up to 0.8 % of the step), "
+                   "on the judge seeds of docs/control.md the IAE on 2 of 64 (by up to 5 %)")
 def test_the_issues_target_on_every_window(judged):
     for pid, mm in judged.values():
         for p, m in zip(pid, mm):

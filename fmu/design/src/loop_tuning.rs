@@ -6,9 +6,11 @@
 //! The cost of a set of gains is the worst, over the model and its robustness perturbations
 //! (more input delay, more heater gain), of the sum over every step window of every
 //! scenario of: the IAE per unit step, the total variation of u per unit step weighted by
-//! `effort_weight` (s), and 2 per % of overshoot beyond the bound. The search is
-//! Nelder-Mead on the logarithms of the gains, from a start the caller gives (the local
-//! designs), restarted once from its result.
+//! `effort_weight` (s), and 2 per % of overshoot beyond the bound. Given a reference
+//! controller's runs on the same cases (the single PID's), the runs on the model also pay
+//! for every window whose IAE or peak is not enough below the reference's and for a total
+//! variation above it ([`AgainstReference`]). The search is Nelder-Mead on the logarithms
+//! of the gains, from a start the caller gives, restarted once from its result.
 
 use std::collections::VecDeque;
 
@@ -302,17 +304,18 @@ impl TuningCases {
     /// Tunes `(Kp, Ki, Kd)` of every local controller together: `build` makes the
     /// controller; `start` holds the start gains; with `reference`, the penalties against
     /// that controller's measures on the same cases. Returns the gains and the nominal
-    /// cost (on the model alone).
+    /// cost (on the model alone, without the penalties against the reference, so that it
+    /// compares with the reference's own).
     pub fn tune(&self, start: &[[f64; 3]], build: Build, reference: Option<&Measures>) -> (Vec<[f64; 3]>, f64) {
         let t = self.spec.sample_time;
         let gains = |x: &[f64]| -> Vec<[f64; 3]> { x.chunks(3).map(|g| [g[0].exp(), g[1].exp(), g[2].exp()]).collect() };
         let filters = |x: &[f64]| -> Vec<PidFilter> { gains(x).iter().map(|g| PidFilter::from_gains(g[0], g[1], g[2], t)).collect() };
-        let cost = |x: &[f64], cases: usize| self.measures(&filters(x), build).map_or(f64::INFINITY, |m| self.cost(&m, reference, cases));
-        let objective = |x: &[f64]| cost(x, self.models.len());
+        let cost = |x: &[f64], reference: Option<&Measures>, cases: usize| self.measures(&filters(x), build).map_or(f64::INFINITY, |m| self.cost(&m, reference, cases));
+        let objective = |x: &[f64]| cost(x, reference, self.models.len());
         let x0: Vec<f64> = start.iter().flat_map(|g| g.map(|x| x.max(1e-4).ln())).collect();
         let first = nelder_mead(&objective, &x0, 0.3, self.spec.iterations);
         let best = nelder_mead(&objective, &first, 0.15, self.spec.iterations);
-        let nominal = cost(&best, 1);
+        let nominal = cost(&best, None, 1);
         (gains(&best), nominal)
     }
 }
@@ -325,20 +328,23 @@ pub fn single_pid(limits: [f64; 2]) -> impl Fn(Vec<PidFilter>, [f64; 2]) -> Opti
 }
 
 impl TuningCases {
-    /// The single PID tuned from each of `starts` ([`TuningCases::tune`], [`single_pid`]):
-    /// the gains of the lowest cost, with that cost. (Nelder-Mead finds a local minimum; the
-    /// single PID is the reference the multiple-model controller is judged against, so it
-    /// gets the best of several starts.)
+    /// The single PID tuned from each of `starts` ([`TuningCases::tune`], [`single_pid`]),
+    /// one thread each: the gains of the lowest cost, with that cost. (Nelder-Mead finds a
+    /// local minimum; the single PID is the reference the multiple-model controller is
+    /// judged against, so it gets the best of several starts.)
     pub fn tune_single(&self, starts: &[[f64; 3]], limits: [f64; 2]) -> ([f64; 3], f64) {
-        let build = single_pid(limits);
-        starts
-            .iter()
-            .map(|&start| {
-                let (gains, cost) = self.tune(&[start], &build, None);
-                (gains[0], cost)
-            })
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .expect("at least one start")
+        std::thread::scope(|scope| {
+            let runs: Vec<_> = starts
+                .iter()
+                .map(|&start| {
+                    scope.spawn(move || {
+                        let (gains, cost) = self.tune(&[start], &single_pid(limits), None);
+                        (gains[0], cost)
+                    })
+                })
+                .collect();
+            runs.into_iter().map(|run| run.join().expect("a tuning thread panicked")).min_by(|a, b| a.1.total_cmp(&b.1)).expect("at least one start")
+        })
     }
 }
 
@@ -382,6 +388,25 @@ mod tests {
         // sqrt(0.6 - 0.6333) -> 0, error 0.3.
         assert!((largest - 0.3).abs() < 1e-9, "{largest}");
         assert!((first_order().heater_voltage_at_rest(1.7, 4.0, [0.0, 2.0]) - 0.7).abs() < 1e-9);
+    }
+
+    fn window(iae: f64, overshoot_percent: f64, variation: f64) -> WindowMeasures {
+        let step = crate::StepMeasures { overshoot_percent, rise_time: 0.0, settling_time: 0.0, steady_state_error_percent: 0.0, iae, ise: 0.0 };
+        WindowMeasures { step, variation }
+    }
+
+    #[test]
+    fn the_penalty_against_a_reference_by_hand() {
+        // Reference windows (IAE, peak %, TV): (1.0, 0, 1), (2.0, 3, 1); the run: (0.9, 1, 1.5),
+        // (2.0, 2, 1.5). Window 1: IAE ratio 0.9 is below 0.95, no cost; peak 1 - 0 + 0.5 =
+        // 1.5 % at 10 per %: 15. Window 2: ratio 1.0, (1.0 - 0.95) * 100 = 5; peak 2 - 3 + 0.5
+        // < 0, no cost. Total variation 3 against 2: (1.5 - 1) * 100 = 50. In all 70.
+        let reference = [window(1.0, 0.0, 1.0), window(2.0, 3.0, 1.0)];
+        let run = [window(0.9, 1.0, 1.5), window(2.0, 2.0, 1.5)];
+        assert!((AgainstReference::HEATER.penalty(&run, &reference) - 70.0).abs() < 1e-9);
+        // The reference against itself pays the margins: the IAE bound, 2 * (1 - 0.95) * 100 =
+        // 10, and the peak margin, 2 * 0.5 % * 10 = 10.
+        assert!((AgainstReference::HEATER.penalty(&reference, &reference) - 20.0).abs() < 1e-9);
     }
 
     #[test]

@@ -12,7 +12,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::Parser;
-use design::{blended, controller_validity, run_loop, single_pid, tune_pid, tuning_scenarios, window_measures, Build, LoopPlant, LoopSpec, PlantModel, Scenario, StepSpec, TuningCases, WindowMeasures, SETPOINT_RANGE};
+use design::{blended, controller_validity, run_loop, single_pid, tune_pid, window_measures, Build, LoopPlant, LoopSpec, PlantModel, Scenario, StepSpec, TuningCases, WindowMeasures, SETPOINT_RANGE};
 use identification::pipeline::{identify, Experiments, Setting};
 use multimodel::{Blending, PidFilter, Schedule, Scheduling};
 use thermal_physics::{HeatingPlant, PlantParameters, DEGC_PER_VOLT};
@@ -27,11 +27,23 @@ struct Cli {
     /// Where to write the parameter files
     #[arg(long, default_value = "dist/forms")]
     out: PathBuf,
+    /// Tune on the scenarios of seeds 1 to this (the shipped tuning: 4)
+    #[arg(long, default_value_t = design::TUNING_SEEDS.len() as u64)]
+    tuning_seeds: u64,
+    /// Judge on this many selection scenarios, from seed 11
+    #[arg(long, default_value_t = 40)]
+    selection_seeds: u64,
+    /// Nelder-Mead iterations of each pass (the shipped tuning: LoopSpec::HEATER's)
+    #[arg(long, default_value_t = LoopSpec::HEATER.iterations)]
+    iterations: usize,
+    /// Only the variants whose name contains this
+    #[arg(long, default_value = "")]
+    only: String,
 }
 
-/// The seeds of the selection scenarios (the Rust generator's; the tuning uses 1 to 4, the
-/// judgement numpy's 101 to 108 and 201 to 206).
-const SELECTION_SEEDS: std::ops::RangeInclusive<u64> = 11..=26;
+/// The first seed of the selection scenarios (the Rust generator's; the tuning uses 1 to 4,
+/// the judgement numpy's 101 to 108 and 201 to 206).
+const FIRST_SELECTION_SEED: u64 = 11;
 
 /// A variant compared: (blending, scheduling, feedforward, tuned against the single PID's
 /// runs). The first is the previous default (the cost on its own).
@@ -126,9 +138,10 @@ fn run(cli: &Cli) -> Result<(), String> {
     let (_, locals, plant_validity) = identification.best_local_models().map_err(|e| e.to_string())?;
     let model = PlantModel { locals, validity: plant_validity, y_offset: identification.y_offset };
     let validity = controller_validity();
-    let (step, spec) = (StepSpec::HEATER, LoopSpec::HEATER);
-    let cases = TuningCases::new(&model, &tuning_scenarios(step.sample_time), &spec);
-    let selection: Vec<Scenario> = SELECTION_SEEDS.map(|seed| Scenario::generate(seed, 4, SETPOINT_RANGE, step.sample_time)).collect();
+    let (step, spec) = (StepSpec::HEATER, LoopSpec { iterations: cli.iterations, ..LoopSpec::HEATER });
+    let scenarios = |seeds: std::ops::Range<u64>| -> Vec<Scenario> { seeds.map(|seed| Scenario::generate(seed, 4, SETPOINT_RANGE, step.sample_time)).collect() };
+    let cases = TuningCases::new(&model, &scenarios(1..1 + cli.tuning_seeds), &spec);
+    let selection = scenarios(FIRST_SELECTION_SEED..FIRST_SELECTION_SEED + cli.selection_seeds);
     let (map, _) = model.fit_steady_state_map(step.limits)?;
     let clock = Instant::now();
     let starts = [&identification.refined_single, &identification.single.model].map(|single| {
@@ -144,10 +157,6 @@ fn run(cli: &Cli) -> Result<(), String> {
     std::fs::create_dir_all(&cli.out).map_err(|e| format!("{}: {e}", cli.out.display()))?;
     let mut table = vec!["| variant | judged | against the single PID |".to_owned(), "|---|---|---|".to_owned()];
     for (blending, scheduling, feedforward, against) in VARIANTS {
-        let clock = Instant::now();
-        let schedule = Schedule { scheduling, map, feedforward };
-        let build = blended(step.limits, validity.clone(), blending, schedule);
-        let (gains, cost) = cases.tune(&vec![single[0]; validity.len()], &build, against.then_some(&reference));
         let name = format!(
             "{}_{}_{}{}",
             blending.name(),
@@ -155,6 +164,13 @@ fn run(cli: &Cli) -> Result<(), String> {
             if feedforward { "feedforward" } else { "feedback" },
             if against { "_against_pid" } else { "" }
         );
+        if !name.contains(&cli.only) {
+            continue;
+        }
+        let clock = Instant::now();
+        let schedule = Schedule { scheduling, map, feedforward };
+        let build = blended(step.limits, validity.clone(), blending, schedule);
+        let (gains, cost) = cases.tune(&vec![single[0]; validity.len()], &build, against.then_some(&reference));
         let judged = on_heater(&plant, &selection, &filters_of(&gains), &build)?;
         let on_model = cases.measures(&filters_of(&gains), &build).ok_or("the tuned controller cannot be built")?;
         println!("{name}: tuned in {:.1} s, nominal cost {cost:.2}", clock.elapsed().as_secs_f64());
