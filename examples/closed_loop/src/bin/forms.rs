@@ -12,7 +12,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::Parser;
-use design::{blended, controller_validity, run_loop, single_pid, tune_pid, window_measures, Build, LoopPlant, LoopSpec, PlantModel, Scenario, StepSpec, TuningCases, WindowMeasures, SETPOINT_RANGE};
+use design::{blended, AgainstReference, controller_validity, run_loop, single_pid, tune_pid, window_measures, Build, LoopPlant, LoopSpec, PlantModel, Scenario, StepSpec, TuningCases, WindowMeasures, SETPOINT_RANGE};
 use identification::pipeline::{identify, Experiments, Setting};
 use multimodel::{Blending, PidFilter, Schedule, Scheduling};
 use thermal_physics::{HeatingPlant, PlantParameters, DEGC_PER_VOLT};
@@ -36,6 +36,9 @@ struct Cli {
     /// Nelder-Mead iterations of each pass (the shipped tuning: LoopSpec::HEATER's)
     #[arg(long, default_value_t = LoopSpec::HEATER.iterations)]
     iterations: usize,
+    /// Apply the penalties against the single PID on the robustness perturbations too
+    #[arg(long)]
+    penalties_on_perturbations: bool,
     /// Only the variants whose name contains this
     #[arg(long, default_value = "")]
     only: String,
@@ -138,7 +141,8 @@ fn run(cli: &Cli) -> Result<(), String> {
     let (_, locals, plant_validity) = identification.best_local_models().map_err(|e| e.to_string())?;
     let model = PlantModel { locals, validity: plant_validity, y_offset: identification.y_offset };
     let validity = controller_validity();
-    let (step, spec) = (StepSpec::HEATER, LoopSpec { iterations: cli.iterations, ..LoopSpec::HEATER });
+    let against = AgainstReference { on_perturbations: cli.penalties_on_perturbations, ..AgainstReference::HEATER };
+    let (step, spec) = (StepSpec::HEATER, LoopSpec { iterations: cli.iterations, against, ..LoopSpec::HEATER });
     let scenarios = |seeds: std::ops::Range<u64>| -> Vec<Scenario> { seeds.map(|seed| Scenario::generate(seed, 4, SETPOINT_RANGE, step.sample_time)).collect() };
     let cases = TuningCases::new(&model, &scenarios(1..1 + cli.tuning_seeds), &spec);
     let selection = scenarios(FIRST_SELECTION_SEED..FIRST_SELECTION_SEED + cli.selection_seeds);
