@@ -116,6 +116,10 @@ fn tuning_scenarios() -> Vec<Scenario> {
 pub const BLENDING: Blending = Blending::Outputs;
 pub const SCHEDULING: Scheduling = Scheduling::Setpoint;
 pub const FEEDFORWARD: bool = true;
+/// The feedforward's scale, chosen on the same selection scenarios (`forms
+/// --feedforward-gain`): a full feedforward also cancels the fan pulses that push the
+/// temperature toward a new setpoint, which costs IAE where the single PID lets them help.
+pub const FEEDFORWARD_GAIN: f64 = 0.85;
 
 /// The identified multiple model that the controllers are tuned in closed loop with: the
 /// set the NARMAX FMU ships.
@@ -204,6 +208,7 @@ pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, S
         blending: Blending::Outputs,
         scheduling: Scheduling::PreviousOutput,
         feedforward: false,
+        feedforward_gain: 1.0,
         steady_state: SteadyStateMap::default(),
         controllers: vec![tuned_local("PID".to_owned(), NOMINAL, pid.gains)],
     })
@@ -224,15 +229,15 @@ pub fn multiple_controller_config(identification: &Identification) -> Result<Con
     let validity = controller_validity();
     let pid = pid_in_loop(identification, &model)?;
     let spec = LoopSpec::HEATER;
-    let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD };
+    let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD, feedforward_gain: FEEDFORWARD_GAIN };
     let cases = TuningCases::new(&model, &tuning_scenarios(), &spec);
     let (gains, cost) = cases.tune(&vec![pid.gains; validity.len()], &blended(step.limits, validity.clone(), BLENDING, schedule), Some(&pid.measures));
     let details: Vec<String> = gains.iter().enumerate().map(|(i, g)| format!("D{}: {}", i + 1, describe_gains(g))).collect();
     Ok(ControllerConfig {
         source: format!(
             "Tuned by `cargo xtask package`: every local PID from the single PID's gains, then {}; {}. \
-             Blending {}, scheduling {}, feedforward {}; the paper's four regimes, sigma_u = {}, sigma_v = {}; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
-            describe_tuning(&spec, cost), describe_against(&spec.against), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, validity.sigma[0], validity.sigma[1], map_error, details.join("; ")
+             Blending {}, scheduling {}, feedforward {} (gain {}); the paper's four regimes, sigma_u = {}, sigma_v = {}; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
+            describe_tuning(&spec, cost), describe_against(&spec.against), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, FEEDFORWARD_GAIN, validity.sigma[0], validity.sigma[1], map_error, details.join("; ")
         ),
         u_min: step.limits[0],
         u_max: step.limits[1],
@@ -242,6 +247,7 @@ pub fn multiple_controller_config(identification: &Identification) -> Result<Con
         blending: BLENDING,
         scheduling: SCHEDULING,
         feedforward: FEEDFORWARD,
+        feedforward_gain: FEEDFORWARD_GAIN,
         steady_state: map,
         controllers: gains.iter().zip(&validity.centres).enumerate().map(|(i, (g, &c))| tuned_local(format!("D{}", i + 1), c, *g)).collect(),
     })

@@ -44,8 +44,8 @@ def test_the_default_preset_beats_the_single_pid_on_unseen_scenarios(judged, ord
     assert sum(w["variation"] for w in mm) <= 1.2 * sum(w["variation"] for w in pid)
 
 
-@pytest.mark.xfail(strict=True, reason="not met on every window: on these seeds the peak is higher on 2 of 48 windows (by up to 0.8 % of the step), "
-                   "on the judge seeds of docs/control.md the IAE on 2 of 64 (by up to 5 %)")
+@pytest.mark.xfail(strict=True, reason="not met on every window: on these seeds the peak is higher on 2 of 48 windows (by up to 0.3 % of the step); "
+                   "on the judge seeds of docs/control.md the IAE is higher on 2 of 64 (by up to 5 %) and the peak on 2 (by 0.03 %)")
 def test_the_issues_target_on_every_window(judged):
     for pid, mm in judged.values():
         for p, m in zip(pid, mm):
@@ -90,6 +90,29 @@ def test_a_step_in_v_at_rest_moves_u_only_in_the_blend_of_outputs(blending, bump
         assert abs(u_after - u_before) < 1e-3, (u_before, u_after)
     else:
         assert abs(u_after - u_before) > 1e-3, (u_before, u_after)
+
+
+@pytest.mark.parametrize("gain", [0.6, 1.0])
+def test_the_feedforward_moves_u_by_its_gain_times_the_maps_change(gain):
+    # At rest at zero error (every local filter at u_start, so no blend can move u), a step
+    # of the fan from 3.8 to 4.6 V moves u in that sample by gain * (u_ss(r, 4.6) -
+    # u_ss(r, 3.8)), u_ss from the shipped map's coefficients with numpy, clamped into
+    # [u_min, u_max]; and it stays there while the fan does.
+    params = shipped()
+    c = np.array(params["steady_state"]["c"])
+    u_ss = lambda y, v: float(np.clip(np.sqrt(max(np.dot(c, [1.0, v, v * v, y, y * v]), 0.0)), params["u_min"], params["u_max"]))
+    r = 1.5
+    slave = controller(reals={"r": r, "y": r, "v": 3.8, "u_start": 1.0, "feedforward_gain": gain}, booleans={"feedforward": True})
+    us = []
+    for v in [3.8] * 20 + [4.6] * 5:
+        slave.set(r=r, y=r, v=v)
+        us.append(slave.get("u")[0])
+        slave.step(0.1)
+    slave.close()
+    expected = gain * (u_ss(r, 4.6) - u_ss(r, 3.8))
+    assert abs(expected) > 0.05
+    np.testing.assert_allclose(us[:20], 1.0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.subtract(us[20:], 1.0), expected, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("scheduling", [1, 2])
@@ -168,3 +191,10 @@ def test_a_blending_out_of_range_is_refused(capfd):
 
 def test_scheduling_on_the_measurement_needs_a_rising_map(capfd):
     refused(capfd, ["scheduling = measurement", "rises with y", "at v = 3 V"], integers={"scheduling": 1}, reals={"ss_y": 0.0, "ss_yv": 0.0})
+
+
+def test_a_negative_feedforward_gain_is_refused(capfd):
+    with pytest.raises(Exception):
+        controller(reals={"feedforward_gain": -0.5})
+    out = capfd.readouterr().out
+    assert 'variable "feedforward_gain" = -0.5 is outside its range [0, inf]' in out, out

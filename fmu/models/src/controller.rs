@@ -17,7 +17,7 @@
 //! Parameters: `u_min`, `u_max`, `u_start` (the signal held before the start, where
 //! every filter starts at rest), each local filter's `a0, a1, a2, b1, b2` (`d<i>_a0` ...
 //! for the multiple model), and for the multiple model `sigma_u`, `sigma_v`, the map's
-//! `ss_1..ss_yv`, the centres `u_c<i>`, `v_c<i>` and `parameter_file` (a preset in
+//! `ss_1..ss_yv`, the feedforward's scale `feedforward_gain`, the centres `u_c<i>`, `v_c<i>` and `parameter_file` (a preset in
 //! `resources/`, as `paper.json` with the paper's D11, D12, D21, D22, or an absolute path,
 //! replacing all of them but `u_start` at initialisation). The single PID also has `Kp`, `Ki`, `Kd`, used
 //! instead of the filter coefficients when `use_gains` is set (mapped by the paper's
@@ -76,10 +76,17 @@ pub struct ControllerConfig {
     /// Static feedforward from the fan voltage through `steady_state`.
     #[serde(default)]
     pub feedforward: bool,
+    /// The feedforward's scale (1: the map's change itself).
+    #[serde(default = "unit_gain")]
+    pub feedforward_gain: f64,
     /// The plant's steady-state map, for scheduling on y or r and for the feedforward.
     #[serde(default)]
     pub steady_state: SteadyStateMap,
     pub controllers: Vec<LocalControllerConfig>,
+}
+
+fn unit_gain() -> f64 {
+    1.0
 }
 
 /// What tells the two controller FMUs apart.
@@ -167,7 +174,7 @@ impl Layout {
     fn weights(&self) -> u32 {
         if self.scheduled { self.locals as u32 } else { 0 }
     }
-    /// `u_min, u_max, u_start`, then `sigma_u, sigma_v, ss_1..ss_yv` when scheduled, then per local
+    /// `u_min, u_max, u_start`, then `sigma_u, sigma_v, ss_1..ss_yv, feedforward_gain` when scheduled, then per local
     /// `[u_c, v_c,] a0, a1, a2, b1, b2`, then `Kp, Ki, Kd` for the single PID.
     fn first_parameter(&self) -> u32 {
         self.first_weight() + self.weights()
@@ -187,6 +194,7 @@ impl Layout {
                 let term = ["1", "v", "v^2", "y", "y v"][i];
                 list.push((name.to_owned(), unit, format!("Steady-state map u_ss(y, v)^2: coefficient of {term}")));
             }
+            list.push(("feedforward_gain".to_owned(), "1", "Scale of the feedforward: each change of its level is the map's change times this".to_owned()));
         }
         for n in 1..=self.locals {
             let prefix = if self.scheduled { format!("d{n}_") } else { String::new() };
@@ -215,10 +223,14 @@ impl Layout {
         self.sigma() + 2
     }
 
+    fn feedforward_gain(&self) -> u32 {
+        self.map() + MAP_TERMS.len() as u32
+    }
+
     /// The first value reference of local `i`'s parameters.
     fn local_start(&self, i: usize) -> u32 {
         let per_local = if self.scheduled { 7 } else { 5 };
-        self.first_parameter() + 3 + if self.scheduled { 2 + MAP_TERMS.len() as u32 } else { 0 } + (i * per_local) as u32
+        self.first_parameter() + 3 + if self.scheduled { 2 + MAP_TERMS.len() as u32 + 1 } else { 0 } + (i * per_local) as u32
     }
 
     fn gains(&self) -> u32 {
@@ -246,6 +258,7 @@ impl Layout {
             for (&c, vr) in config.steady_state.c.iter().zip(self.map()..) {
                 values.set_real(vr, c);
             }
+            values.set_real(self.feedforward_gain(), config.feedforward_gain);
             values.integers[BLENDING as usize] = Blending::ALL.iter().position(|&b| b == config.blending).unwrap_or(0) as i32;
             values.integers[SCHEDULING as usize] = Scheduling::ALL.iter().position(|&s| s == config.scheduling).unwrap_or(0) as i32;
             values.booleans[FEEDFORWARD as usize] = config.feedforward;
@@ -282,7 +295,7 @@ impl Layout {
     /// outputs, previous output, none); an error names a choice out of range.
     fn choices(&self, values: &Values) -> Result<(Blending, Schedule), ControllerError> {
         if !self.scheduled {
-            let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: self.steady_state(values), feedforward: false };
+            let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: self.steady_state(values), feedforward: false, feedforward_gain: 1.0 };
             return Ok((Blending::Outputs, schedule));
         }
         fn choose<T: Copy>(name: &'static str, value: i32, all: &[T], names: fn(T) -> &'static str) -> Result<T, ControllerError> {
@@ -294,7 +307,8 @@ impl Layout {
         }
         let blending = choose("blending", values.integer(BLENDING), &Blending::ALL, Blending::name)?;
         let scheduling = choose("scheduling", values.integer(SCHEDULING), &Scheduling::ALL, Scheduling::name)?;
-        Ok((blending, Schedule { scheduling, map: self.steady_state(values), feedforward: values.boolean(FEEDFORWARD) }))
+        let schedule = Schedule { scheduling, map: self.steady_state(values), feedforward: values.boolean(FEEDFORWARD), feedforward_gain: values.real(self.feedforward_gain()) };
+        Ok((blending, schedule))
     }
 
     /// The controller the values describe, at rest at `u_start` and the fan's start value.
@@ -425,7 +439,7 @@ impl<K: ControllerKind> Model for Controller<K> {
         layout.write(config, &mut values);
         for ((name, unit, description), vr) in layout.parameters().into_iter().zip(layout.first_parameter()..) {
             let parameter = Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
-            variables.push(if name.starts_with("sigma") { parameter.min(0.0) } else { parameter });
+            variables.push(if name.starts_with("sigma") || name == "feedforward_gain" { parameter.min(0.0) } else { parameter });
         }
         if K::SCHEDULED {
             variables.push(Variable::string_parameter(PARAMETER_FILE, "parameter_file", "", "Replace every controller parameter but u_start at initialisation with this set: a file in resources/ (paper.json: the paper's D11..D22) or an absolute path; empty: the parameters as set"));
@@ -433,7 +447,7 @@ impl<K: ControllerKind> Model for Controller<K> {
             variables.push(Variable::integer_parameter(BLENDING, "blending", blending, "How the local controllers are blended: 0 their outputs, each with its own past (the paper's), 1 their increments on the shared applied output (velocity form), 2 their gains on one shared integral"));
             let scheduling = values.integers[SCHEDULING as usize];
             variables.push(Variable::integer_parameter(SCHEDULING, "scheduling", scheduling, "Where the weights are taken along u: 0 the last output u(k-1) (the paper's), 1 u_ss(y, v) of the measurement, 2 u_ss(r, v) of the setpoint"));
-            variables.push(Variable::boolean_parameter(FEEDFORWARD, "feedforward", values.booleans[FEEDFORWARD as usize], "Static feedforward from v through the steady-state map at the setpoint"));
+            variables.push(Variable::boolean_parameter(FEEDFORWARD, "feedforward", values.booleans[FEEDFORWARD as usize], "Static feedforward from v through the steady-state map at the setpoint, scaled by feedforward_gain"));
         } else {
             variables.push(Variable::boolean_parameter(USE_GAINS, "use_gains", false, "Use Kp, Ki, Kd (mapped by the paper's formulas) instead of a0..b2"));
         }

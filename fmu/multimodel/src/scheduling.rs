@@ -13,9 +13,10 @@
 //!
 //! Along the fan axis it is always `v(k)`.
 //!
-//! Feedforward: the level `f` is the sum of `u_ss(r(k), v(k)) - u_ss(r(k), v(k-1))` over
-//! the samples, the change of the steady-state heater voltage that the fan's changes call
-//! for at the current setpoint; it moves only when `v` moves.
+//! Feedforward: the level `f` is the sum of `g_ff (u_ss(r(k), v(k)) - u_ss(r(k), v(k-1)))`
+//! over the samples, the change of the steady-state heater voltage that the fan's changes
+//! call for at the current setpoint, scaled by the feedforward gain `g_ff`; it moves only
+//! when `v` moves.
 
 use crate::pid::{Blending, BlendingError, ControlOutput, MultipleController, PidFilter};
 use crate::validity::{CachedWeights, Validity};
@@ -75,6 +76,8 @@ pub struct Schedule {
     pub scheduling: Scheduling,
     pub map: SteadyStateMap,
     pub feedforward: bool,
+    /// The feedforward's scale: each change of the level is the map's change times this.
+    pub feedforward_gain: f64,
 }
 
 /// The blended controller with its validity functions, scheduling and feedforward.
@@ -139,7 +142,7 @@ impl ScheduledController {
             return self.feedforward;
         }
         let (map, limits) = (&self.schedule.map, self.controller.limits);
-        self.feedforward + map.heater_voltage(r, v, limits) - map.heater_voltage(r, self.v_previous, limits)
+        self.feedforward + self.schedule.feedforward_gain * (map.heater_voltage(r, v, limits) - map.heater_voltage(r, self.v_previous, limits))
     }
 
     /// The error and the output at the inputs `[r, y, v]` of the current sample.
@@ -185,7 +188,7 @@ mod tests {
         let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
         let locals = vec![PidFilter::from_gains(1.0, 0.5, 0.0, 0.1), PidFilter::from_gains(3.0, 0.1, 0.0, 0.1)];
         let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
-        ScheduledController::new(locals, [0.0, 2.0], blending, validity, Schedule { scheduling, map, feedforward }, [1.0, 4.0]).unwrap()
+        ScheduledController::new(locals, [0.0, 2.0], blending, validity, Schedule { scheduling, map, feedforward, feedforward_gain: 1.0 }, [1.0, 4.0]).unwrap()
     }
 
     fn step(c: &mut ScheduledController, inputs: [f64; 3]) -> f64 {
@@ -208,6 +211,11 @@ mod tests {
             assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12, "{blending:?}");
             let mut off = at_rest(blending, Scheduling::PreviousOutput, false);
             assert!((step(&mut off, [1.5, 1.5, 5.0]) - 1.0).abs() < 1e-12);
+            // With a feedforward gain of 0.6, 0.6 times the same change.
+            let mut scaled = at_rest(blending, Scheduling::PreviousOutput, true);
+            scaled.schedule.feedforward_gain = 0.6;
+            step(&mut scaled, [1.5, 1.5, 4.0]);
+            assert!((step(&mut scaled, [1.5, 1.5, 5.0]) - (1.0 + 0.6 * (1.5 - 2f64.sqrt()))).abs() < 1e-12, "{blending:?}");
         }
     }
 

@@ -39,6 +39,9 @@ struct Cli {
     /// Apply the penalties against the single PID on the robustness perturbations too
     #[arg(long)]
     penalties_on_perturbations: bool,
+    /// The feedforward's scale (the shipped one: packager's FEEDFORWARD_GAIN)
+    #[arg(long, default_value_t = 0.85)]
+    feedforward_gain: f64,
     /// Only the variants whose name contains this
     #[arg(long, default_value = "")]
     only: String,
@@ -172,7 +175,7 @@ fn run(cli: &Cli) -> Result<(), String> {
             continue;
         }
         let clock = Instant::now();
-        let schedule = Schedule { scheduling, map, feedforward };
+        let schedule = Schedule { scheduling, map, feedforward, feedforward_gain: cli.feedforward_gain };
         let build = blended(step.limits, validity.clone(), blending, schedule);
         let (gains, cost) = cases.tune(&vec![single[0]; validity.len()], &build, against.then_some(&reference));
         let judged = on_heater(&plant, &selection, &filters_of(&gains), &build)?;
@@ -197,6 +200,7 @@ fn run(cli: &Cli) -> Result<(), String> {
             blending,
             scheduling,
             feedforward,
+            feedforward_gain: cli.feedforward_gain,
             steady_state: map,
             controllers,
         };
