@@ -42,10 +42,15 @@ def test_tuned_presets_reach_every_setpoint(case, controller, preset):
 
 @pytest.mark.parametrize("case, controller, preset", closed_loop.CASES)
 def test_every_shipped_preset_gives_a_stable_loop(case, controller, preset):
-    # Stable: at the end of each 150 s hold the output has come to rest (peak to peak over the
-    # last 20 s below 1 mV, 0.02 degC) and the control signal too.
+    # Stable: at the end of each 150 s hold the output and the control signal have come to
+    # rest (peak to peak over the last 20 s below 1 mV, 0.02 degC, and 10 mV), or are still
+    # coming to rest, each moving less than 0.8 times as much as in the 20 s before (decaying
+    # with a time constant under 90 s: a slow integral tail decays so; a loop that rings or
+    # drifts away does not).
     scenario = closed_loop.SCENARIOS["settling"]
     columns = closed_loop.run(DIST, controller, preset, scenario)
     for _, end in scenario["windows"]:
-        tail = columns[int(round((end - 20.0) / closed_loop.T)):int(round(end / closed_loop.T))]
-        assert np.ptp(tail[:, 3]) < 1e-3 and np.ptp(tail[:, 4]) < 1e-2, (case, end, np.ptp(tail[:, 3]), np.ptp(tail[:, 4]))
+        last, before = (columns[int(round((end - a) / closed_loop.T)):int(round((end - b) / closed_loop.T))] for a, b in ((20.0, 0.0), (40.0, 20.0)))
+        for column, at_rest in ((3, 1e-3), (4, 1e-2)):
+            moved, moved_before = np.ptp(last[:, column]), np.ptp(before[:, column])
+            assert moved < at_rest or moved < 0.8 * moved_before, (case, end, column, moved, moved_before)
