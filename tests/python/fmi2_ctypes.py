@@ -40,6 +40,7 @@ SIGNATURES = {
     "fmi2SetReal": (C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_double)]),
     "fmi2GetBoolean": (C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]),
     "fmi2SetBoolean": (C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]),
+    "fmi2SetInteger": (C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]),
     "fmi2DoStep": (C.c_int, [C.c_void_p, C.c_double, C.c_double, C.c_int]),
     "fmi2GetStatus": (C.c_int, [C.c_void_p, C.c_int, C.POINTER(C.c_int)]),
     "fmi2GetRealStatus": (C.c_int, [C.c_void_p, C.c_int, C.POINTER(C.c_double)]),

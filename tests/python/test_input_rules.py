@@ -45,11 +45,12 @@ def base_point(fmu):
     return point
 
 
-def in_initialization_mode(fmu, inputs):
+def in_initialization_mode(fmu, inputs, before_initialization_ends=lambda c: None):
     c = fmu.instantiate()
     assert c, fmu.log_text()
     assert fmu.lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == OK
     assert fmu.lib.fmi2EnterInitializationMode(c) == OK
+    before_initialization_ends(c)
     for name, value in inputs.items():
         assert fmu.set_real(c, name, value) == OK, fmu.log_text()
     return c
@@ -89,8 +90,8 @@ def observed(fmu, prepare):
     return moved
 
 
-def after_one_step(fmu, inputs):
-    c = in_initialization_mode(fmu, inputs)
+def after_one_step(fmu, inputs, before_initialization_ends=lambda c: None):
+    c = in_initialization_mode(fmu, inputs, before_initialization_ends)
     assert fmu.lib.fmi2ExitInitializationMode(c) == OK, fmu.log_text()
     assert fmu.lib.fmi2DoStep(c, 0.0, 0.1, 1) == OK, fmu.log_text()
     return c
@@ -124,14 +125,12 @@ def test_the_narmax_plant_scheduled_on_the_same_sample_shows_every_declared_depe
     the shipped local models, every declared dependency shows."""
     fmu = Fmu(DIST / "NarmaxPlant.fmu")
 
+    def on_the_same_sample(c):
+        for name in ("scheduling_delay_u", "scheduling_delay_v"):
+            assert fmu.set_integer(c, name, 0) == OK, fmu.log_text()
+
     def same_sample(prepare):
-        def scheduled(fmu, inputs):
-            c = fmu.instantiate()
-            for name in ("scheduling_delay_u", "scheduling_delay_v"):
-                assert fmu.set_integer(c, name, 0) == OK, fmu.log_text()
-            fmu.lib.fmi2FreeInstance(c)
-            return prepare(fmu, inputs)
-        return scheduled
+        return lambda fmu, inputs: prepare(fmu, inputs, on_the_same_sample)
 
     try:
         for prepare, unknowns in ((in_initialization_mode, fmu.description.initialUnknowns), (after_one_step, fmu.description.outputs)):
