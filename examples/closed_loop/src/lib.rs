@@ -147,6 +147,18 @@ impl Loop {
 
     /// Runs a scenario once.
     pub fn run(&self, scenario: &Scenario) -> Result<Trace, MasterError> {
+        self.run_observed(scenario, &[], |_, _| Ok(()))
+    }
+
+    /// Runs a scenario once, and after each step hands `observe` the sample just taken
+    /// (`k`, then `t, r, y, u, v` as in the trace) and the controller's outputs named in
+    /// `also`, read with `u`.
+    pub fn run_observed(
+        &self,
+        scenario: &Scenario,
+        also: &[&str],
+        mut observe: impl FnMut(usize, (&[f64; 5], &[f64])) -> Result<(), MasterError>,
+    ) -> Result<Trace, MasterError> {
         let (p, c) = (&self.plant, &self.controller);
         let rest = [("u_start", U_START), ("v_start", FAN_NOMINAL), ("u", U_START), ("v", FAN_NOMINAL)];
         let mut plant = Instance::with_parameters(p, "plant", 0.0, &rest.map(|(name, value)| (name, Start::Real(value))))?;
@@ -167,23 +179,25 @@ impl Loop {
         if scheduled {
             controller_inputs.push(c.value_reference("Real", "v")?);
         }
-        let u_vr = [c.value_reference("Real", "u")?];
+        let outputs = std::iter::once("u").chain(also.iter().copied()).map(|name| c.value_reference("Real", name)).collect::<Result<Vec<_>, _>>()?;
         let mut trace = Trace::default();
-        let mut u = [0.0];
+        let mut read = vec![0.0; outputs.len()];
         for k in 0..scenario.steps {
             let t = k as f64 * SAMPLE_TIME;
             let (r, v) = (scenario.setpoint(k), scenario.fan(k));
             plant.get(&y_vr, &mut y)?;
             controller.set(&controller_inputs, &[r, y[0], v][..controller_inputs.len()])?;
-            controller.get(&u_vr, &mut u)?;
-            plant.set(&plant_inputs, &[u[0], v])?;
+            controller.get(&outputs, &mut read)?;
+            let u = read[0];
+            plant.set(&plant_inputs, &[u, v])?;
             controller.step(t, SAMPLE_TIME)?;
             plant.step(t, SAMPLE_TIME)?;
             trace.t.push(t);
             trace.r.push(r);
             trace.v.push(v);
             trace.y.push(y[0]);
-            trace.u.push(u[0]);
+            trace.u.push(u);
+            observe(k, (&[t, r, y[0], u, v], &read[1..]))?;
         }
         Ok(trace)
     }
