@@ -2,7 +2,7 @@
 //! drawn in, and a page that plots them live. With `port` 0 (the default) it does
 //! nothing, so that adding it to a loop changes nothing until asked. Otherwise
 //! initialisation listens on `bind_address:port` (loopback unless `allow_remote`), sizes
-//! the ring buffer for `history` seconds and starts the server; each `fmi2DoStep(t, h)`
+//! the ring buffer for `history` seconds of steps of `step_size` and starts the server; each `fmi2DoStep(t, h)`
 //! records the inputs at `t` into the ring (one copy under a briefly held lock, nothing
 //! else on the master's thread). Terminate, reset, free and every error stop the server
 //! and free the port.
@@ -20,10 +20,12 @@ use crate::page::{Channel, PageAssets, PageConfig};
 use crate::ring::{lock, Ring};
 use crate::{Sample, CHANNELS};
 
-/// The step the ring buffer is sized for: `history` seconds of it (the loops' T).
+/// The default of `step_size`, the communication step the ring buffer is sized for (the loops' T).
 pub const SAMPLE_TIME: f64 = 0.1;
-/// The longest history (s): 36,001 samples of 80 bytes at 0.1 s.
+/// The longest history (s).
 pub const MAX_HISTORY: f64 = 3600.0;
+/// The most samples the ring keeps (72 MB): `history / step_size` beyond it is refused.
+pub const MAX_SAMPLES: usize = 1_000_000;
 
 /// `resources/parameters.json` of the scope.
 #[derive(Debug, Clone, Deserialize)]
@@ -41,6 +43,7 @@ mod vr {
     use crate::CHANNELS;
     /// Reals: `in1` .. `in8` are 0 .. 7.
     pub const HISTORY: u32 = CHANNELS as u32;
+    pub const STEP_SIZE: u32 = HISTORY + 1;
     /// Integers: `plot1` .. `plot8` follow.
     pub const PORT: u32 = 0;
     pub const PLOT: u32 = 1;
@@ -60,6 +63,8 @@ pub enum SettingsError {
     NotAnAddress(String),
     #[error("bind_address {0} is not a loopback address: the scope would show the loop to the network; set allow_remote = true to allow it (the page stays read-only)")]
     Remote(IpAddr),
+    #[error("history = {history} s at step_size = {step_size} s is {samples} samples, more than the scope keeps ({MAX_SAMPLES}): shorten history or lengthen step_size")]
+    TooLong { history: f64, step_size: f64, samples: f64 },
 }
 
 /// The parameters, checked.
@@ -68,6 +73,8 @@ pub struct Settings {
     /// `None`: the scope is off.
     pub address: Option<SocketAddr>,
     pub page: PageConfig,
+    /// The communication step the ring is sized for (s).
+    pub step_size: f64,
 }
 
 impl Settings {
@@ -80,21 +87,26 @@ impl Settings {
             })
             .collect();
         let page = PageConfig { title: values.string(vr::TITLE).to_owned(), history: values.real(vr::HISTORY), channels };
+        let step_size = values.real(vr::STEP_SIZE);
         let port = values.integer(vr::PORT) as u16; // 0 to 65535, by its declared range
         if port == 0 {
-            return Ok(Settings { address: None, page });
+            return Ok(Settings { address: None, page, step_size });
+        }
+        let samples = (page.history / step_size).ceil() + 1.0;
+        if samples > MAX_SAMPLES as f64 {
+            return Err(SettingsError::TooLong { history: page.history, step_size, samples });
         }
         let text = values.string(vr::BIND_ADDRESS).trim();
         let ip: IpAddr = text.parse().map_err(|_| SettingsError::NotAnAddress(text.to_owned()))?;
         if !ip.is_loopback() && !values.boolean(vr::ALLOW_REMOTE) {
             return Err(SettingsError::Remote(ip));
         }
-        Ok(Settings { address: Some(SocketAddr::new(ip, port)), page })
+        Ok(Settings { address: Some(SocketAddr::new(ip, port)), page, step_size })
     }
 
-    /// Ring capacity: `history` seconds at [`SAMPLE_TIME`], and the sample at its start.
+    /// Ring capacity: `history` seconds of steps of `step_size`, and the sample at its start.
     pub fn ring_capacity(&self) -> usize {
-        (self.page.history / SAMPLE_TIME).ceil() as usize + 1
+        (self.page.history / self.step_size).ceil() as usize + 1
     }
 }
 
@@ -139,8 +151,12 @@ impl Model for Scope {
     fn variables(config: &ScopeConfig) -> Vec<Variable> {
         let mut variables: Vec<Variable> = (0..CHANNELS as u32).map(unitless_input).collect();
         variables.push(
-            Variable::real_parameter(vr::HISTORY, "history", "s", config.history, "Seconds of simulated time kept for a browser that connects later, and shown (a ring buffer of history / 0.1 s samples, sized at initialisation)")
+            Variable::real_parameter(vr::HISTORY, "history", "s", config.history, "Seconds of simulated time kept for a browser that connects later, and shown (a ring buffer of history / step_size samples, sized at initialisation)")
                 .range(1.0, MAX_HISTORY),
+        );
+        variables.push(
+            Variable::real_parameter(vr::STEP_SIZE, "step_size", "s", SAMPLE_TIME, "The master's communication step, which the ring buffer is sized for: a finer step keeps proportionally less than history")
+                .range(1e-4, 10.0),
         );
         variables.push(integer_range(
             Variable::integer_parameter(vr::PORT, "port", 0, "TCP port of the page, http://<bind_address>:<port>/; 0 switches the scope off"),

@@ -49,13 +49,14 @@ def free_port():
         return s.getsockname()[1]
 
 
-def scope(fmu_file, port, title="Scope under test", history=None, channels=None, strings=None, booleans=None):
+def scope(fmu_file, port, title="Scope under test", history=None, channels=None, strings=None, booleans=None, step_size=None):
     """An initialised Scope on `port` (fmpy); channels: a dict of lists label, unit, plot."""
     s = Slave(fmu_file, set_inputs=False, initialise=False)
     s.fmu.setInteger([s.vr["port"]], [port])
     s.fmu.setString([s.vr["title"]], [title])
-    if history is not None:
-        s.fmu.setReal([s.vr["history"]], [history])
+    for name, value in (("history", history), ("step_size", step_size)):
+        if value is not None:
+            s.fmu.setReal([s.vr[name]], [value])
     for k in range(8):
         for kind in ("label", "unit"):
             if channels:
@@ -70,11 +71,11 @@ def scope(fmu_file, port, title="Scope under test", history=None, channels=None,
     return s
 
 
-def record(s, values):
-    """Feeds the scope one sample at its current time and steps it; returns (time, values)."""
+def record(s, values, h=T):
+    """Feeds the scope one sample at its current time and steps it by h; returns (time, values)."""
     s.fmu.setReal([s.vr[f"in{k + 1}"] for k in range(8)], list(values))
     t = s.t
-    s.step(T)
+    s.step(h)
     return t, list(values)
 
 
@@ -197,6 +198,31 @@ def test_the_event_stream_carries_exactly_the_recorded_samples_after_decimation(
     s.close()
 
 
+def test_the_history_is_kept_at_the_masters_step(scope_fmu):
+    # history 1 s at step_size 0.01 s: the ring keeps 1 / 0.01 + 1 = 101 samples, so a client
+    # that joins after 300 steps of 0.01 s gets samples 199 to 299, as recorded.
+    port = free_port()
+    s = scope(scope_fmu, port, history=1.0, step_size=0.01)
+    recorded = [record(s, [k, 0, 0, 0, 0, 0, 0, -k], h=0.01) for k in range(300)]
+    late = EventStream(port)
+    late.wait_for(299)
+    backlog = late.rows()
+    assert [row[0] for row in backlog] == list(range(199, 300))
+    assert [(t, values) for _, t, *values in backlog] == recorded[199:]
+    late.close()
+    s.close()
+
+
+def test_a_history_too_long_for_its_step_is_refused_naming_both(library):
+    # 3600 s at 1e-4 s would be 36,000,001 samples (2.6 GB); the scope keeps at most 10^6.
+    port = free_port()
+    c, status = library.start(integers={"port": port}, reals={"history": 3600.0, "step_size": 1e-4})
+    assert status == ERROR
+    assert "history = 3600 s at step_size = 0.0001 s is 36000001 samples, more than the scope keeps (1000000)" in library.log_text()
+    assert not listening(port)
+    library.lib.fmi2FreeInstance(c)
+
+
 def test_a_second_client_and_one_that_never_reads_do_not_hold_the_master_up(scope_fmu):
     port = free_port()
     # The longest history: 36001 samples kept; with values of 17 digits a backlog of about
@@ -241,12 +267,14 @@ class Library(Fmu):
         self.lib.fmi2SetString.argtypes = [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_char_p)]
         self.lib.fmi2SetInteger.restype = self.lib.fmi2SetString.restype = C.c_int
 
-    def start(self, integers=None, strings=None, booleans=None):
+    def start(self, integers=None, strings=None, booleans=None, reals=None):
         """An instance in initialisation mode with the parameters set; returns it and the
         status of fmi2ExitInitializationMode."""
         c = self.instantiate()
         assert self.lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == OK
         assert self.lib.fmi2EnterInitializationMode(c) == OK
+        for name, value in (reals or {}).items():
+            assert self.set_real(c, name, value) == OK
         for name, value in (integers or {}).items():
             assert self.lib.fmi2SetInteger(c, C.byref(C.c_uint(self.vr[name])), 1, C.byref(C.c_int(value))) == OK
         for name, value in (strings or {}).items():
