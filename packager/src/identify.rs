@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use identification::experiments::steady_state_map;
-use identification::multiple::PAPER_REGIMES;
-use identification::pipeline::{identify_with_progress, Experiments, Identification, Setting};
+use identification::multiple::{Sharing, PAPER_REGIMES};
+use identification::pipeline::{describe_scheduling, identify_with_progress, Experiments, Identification, Setting};
 use identification::{Experiment, Orders};
 use multimodel::SchedulingDelays;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -96,22 +96,16 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
 }
 
 /// The stages [`identify_with_progress`] announces: orders (when chosen), the fits, the
-/// sigma grid, the single model's refinement, the scheduled structure (when chosen) and
-/// one per candidate grid.
+/// sigma grid, the single model's refinement, the scheduled structure (when chosen), one
+/// per candidate grid, the shared structure (when chosen) and the shared candidates.
 fn stage_count(setting: &Setting) -> u64 {
-    (usize::from(setting.orders.is_none()) + usize::from(setting.scheduled_orders.is_none()) + 3 + setting.grids.len()) as u64
+    (usize::from(setting.orders.is_none()) + usize::from(setting.scheduled_orders.is_none()) + usize::from(setting.shared_structure.is_none()) + 4 + setting.grids.len()) as u64
 }
 
 /// The shipped single and multiple models on each validation experiment of another shape,
-/// with the best candidate of each grid (its scheduling chosen on the selection data) and
-/// the shipped grid scheduled as the paper does, as Markdown.
+/// with every candidate, as Markdown.
 fn shape_table(found: &Identification) -> String {
-    let mut columns = found.best_per_grid();
-    let paper_scheduling = found.chosen.and_then(|chosen| {
-        let grid = found.candidates[chosen].grid;
-        found.candidates.iter().position(|c| c.grid == grid && c.delays == SchedulingDelays::SAME_SAMPLE)
-    });
-    columns.extend(paper_scheduling.filter(|i| !columns.contains(i)));
+    let columns: Vec<usize> = (0..found.candidates.len()).collect();
     let names: Vec<String> = columns.iter().map(|&i| found.candidates[i].describe()).collect();
     let mut md = format!(
         "| validation experiment | single NRMSE | {} | shipped / single |\n|---|---|{}---|\n",
@@ -212,6 +206,9 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
     if let Some(c) = found.candidates.iter().find(|c| c.delays != SchedulingDelays::SAME_SAMPLE) {
         let s = c.orders;
         let _ = writeln!(md, "Structure of the local models scheduled at their heater delay, w(u(k - nk_u), v(k)) (one heater coefficient, so that the blend of their heater terms is a static nonlinearity of the heater voltage whose heat arrives; na and nk_u chosen by AIC on the simulation error of a 2 x 2 blend on the selection data, from the same delays and orders as the single model's search): na = {}, nb = {:?}, delays nk = {:?} samples, with an intercept.\n", s.na, s.nb, s.nk);
+    }
+    if let Some(c) = found.candidates.iter().find(|c| c.sharing != Sharing::None) {
+        let _ = writeln!(md, "Structure of the second-order local models sharing their denominators along u, scheduled at {} (the local models of one fan level share A(q), so that the blend's poles move with the fan only and its heater terms are a static nonlinearity of u(k - nk_u); started by instrumental variables on the free run of the best model scheduled at its heater delay; nk_u, then the fan's scheduling delay, chosen by AIC on the simulation error of a 2 x 2 blend on the selection data): na = {}, nb = {:?}, delays nk = {:?} samples, with an intercept.\n", describe_scheduling(c.delays), c.orders.na, c.orders.nb, c.orders.nk);
     }
     let _ = writeln!(md, "## Table 2: local models (local learning), each on its own regime's validation data\n");
     let _ = writeln!(md, "| model | regime | structure | NRMSE (eq. 3.3) | fit % | poles |\n|---|---|---|---|---|---|");

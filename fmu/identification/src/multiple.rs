@@ -12,6 +12,7 @@
 //! first measured sample.
 
 use multimodel::{Armax, ScheduledModel, SchedulingDelays, Validity};
+use nalgebra::{DMatrix, DVector};
 
 use crate::arx::{least_squares, regression_rows, Fit, Orders};
 use crate::data::Experiment;
@@ -76,6 +77,45 @@ pub fn local_learning(
         .collect()
 }
 
+/// Which coefficients the local models of a grid share.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub enum Sharing {
+    /// Every local model has coefficients of its own.
+    #[default]
+    None,
+    /// The local models of one fan level (one column of the grid along u, `fan_levels`
+    /// columns, u outer as in [`grid_centres`]) share their denominator, so that the blend's
+    /// poles move with the fan voltage only and its heater terms `sum_i w_i (b_i u + c_i)`
+    /// are a static nonlinearity of the heater voltage, as the plant's energy balance has it.
+    DenominatorsAlongU { fan_levels: usize },
+}
+
+impl Sharing {
+    /// For each coefficient of the blend (local model by local model, in regressor order),
+    /// the free parameter it is; and the number of free parameters.
+    pub fn map(&self, orders: &Orders, models: usize) -> (Vec<usize>, usize) {
+        let per = orders.na + orders.nb[0] + orders.nb[1] + 1;
+        let shared = match *self {
+            Sharing::None => 0,
+            Sharing::DenominatorsAlongU { fan_levels } => fan_levels * orders.na,
+        };
+        let mut own = shared;
+        let mut map = Vec::with_capacity(models * per);
+        for i in 0..models {
+            for j in 0..per {
+                map.push(match *self {
+                    Sharing::DenominatorsAlongU { fan_levels } if j < orders.na => (i % fan_levels) * orders.na + j,
+                    _ => {
+                        own += 1;
+                        own - 1
+                    }
+                });
+            }
+        }
+        (map, own)
+    }
+}
+
 /// Global learning: every local model at once, ARX orders, validity functions fixed,
 /// scheduled with `delays`.
 pub fn global_learning(
@@ -85,21 +125,71 @@ pub fn global_learning(
     delays: SchedulingDelays,
     y_offset: f64,
 ) -> Result<Vec<Armax>, IdentificationError> {
+    global_learning_with(experiments, orders, validity, delays, Sharing::None, None, y_offset)
+}
+
+/// [`global_learning`] with coefficients shared as `sharing` says, by least squares or,
+/// given `instruments` (the free-run output of an auxiliary model on each experiment), by
+/// instrumental variables: the normal equations `Z' Phi theta = Z' y` with `Z` the rows
+/// built on the auxiliary model's outputs, which the measurement noise does not enter, so
+/// that the denominator is not biased by the noise as least squares' is (which matters
+/// for poles near one, where a biased start leads the refinement into a poor minimum).
+pub fn global_learning_with(
+    experiments: &[&Experiment],
+    orders: Orders,
+    validity: &Validity,
+    delays: SchedulingDelays,
+    sharing: Sharing,
+    instruments: Option<&[Vec<f64>]>,
+    y_offset: f64,
+) -> Result<Vec<Armax>, IdentificationError> {
     let orders = Orders { nc: 0, ..orders };
-    let (rows, targets, samples) = regression_rows(&orders, experiments, y_offset, None);
-    let n = validity.len();
-    let mut weights = vec![0.0; n];
-    let blended_rows: Vec<Vec<f64>> = rows
-        .iter()
-        .zip(&samples)
-        .map(|(row, &(index, t))| {
-            let data = experiments[index];
-            validity.validity_weights(&delays.point(&data.u, &data.v, t), &mut weights);
-            weights.iter().flat_map(|w| row.iter().map(move |x| w * x)).collect()
-        })
-        .collect();
-    let theta = least_squares(&blended_rows, &targets, "global learning")?;
+    let (map, free) = sharing.map(&orders, validity.len());
+    let blended = |experiments: &[&Experiment]| -> (Vec<Vec<f64>>, Vec<f64>) {
+        let (rows, targets, samples) = regression_rows(&orders, experiments, y_offset, None);
+        let mut weights = vec![0.0; validity.len()];
+        let rows = rows
+            .iter()
+            .zip(&samples)
+            .map(|(row, &(index, t))| {
+                let data = experiments[index];
+                validity.validity_weights(&delays.point(&data.u, &data.v, t), &mut weights);
+                let mut shared = vec![0.0; free];
+                for (index, x) in map.iter().zip(weights.iter().flat_map(|w| row.iter().map(move |x| w * x))) {
+                    shared[*index] += x;
+                }
+                shared
+            })
+            .collect();
+        (rows, targets)
+    };
+    let (rows, targets) = blended(experiments);
+    let free_theta = match instruments {
+        None => least_squares(&rows, &targets, "global learning")?,
+        Some(outputs) => {
+            let auxiliary: Vec<Experiment> = experiments.iter().zip(outputs).map(|(d, y)| Experiment { y: y.clone(), ..(*d).clone() }).collect();
+            let (z_rows, _) = blended(&auxiliary.iter().collect::<Vec<_>>());
+            instrumental_variables(&z_rows, &rows, &targets, "global learning by instrumental variables")?
+        }
+    };
+    let theta: Vec<f64> = map.iter().map(|&i| free_theta[i]).collect();
     Ok(theta.chunks(orders.parameters()).map(|chunk| orders.model(chunk)).collect())
+}
+
+/// Solves `Z' Phi theta = Z' y`; refuses a singular `Z' Phi`.
+fn instrumental_variables(z: &[Vec<f64>], phi: &[Vec<f64>], y: &[f64], what: &str) -> Result<Vec<f64>, IdentificationError> {
+    let n = phi.first().map_or(0, Vec::len);
+    let (mut zp, mut zy) = (DMatrix::<f64>::zeros(n, n), DVector::<f64>::zeros(n));
+    for ((z, phi), y) in z.iter().zip(phi).zip(y) {
+        for a in 0..n {
+            zy[a] += z[a] * y;
+            for b in 0..n {
+                zp[(a, b)] += z[a] * phi[b];
+            }
+        }
+    }
+    let solution = zp.full_piv_lu().solve(&zy).filter(|x| x.iter().all(|v| v.is_finite()));
+    Ok(solution.ok_or_else(|| IdentificationError::RankDeficient { what: what.to_owned() })?.iter().copied().collect())
 }
 
 /// The free-run output of a single model on the inputs of `data`.

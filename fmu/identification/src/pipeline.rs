@@ -13,7 +13,7 @@ use crate::arx::{fit_armax, select_orders, Fit, Orders, Search};
 use crate::data::Experiment;
 use crate::experiments::{broadband_experiment, random_experiment, shaped_experiment, Fan, Shape, FULL_RANGE};
 use crate::metrics::{fit_percent, paper_nrmse};
-use crate::multiple::{global_learning, grid_centres, local_learning, simulate_multiple, simulate_single, PAPER_REGIMES};
+use crate::multiple::{global_learning, global_learning_with, grid_centres, local_learning, simulate_multiple, simulate_single, Sharing, PAPER_REGIMES};
 use crate::sigma_search::{sigma_grid, SigmaGrid};
 use crate::refine::{refine, simulation_mse};
 use crate::IdentificationError;
@@ -32,6 +32,9 @@ pub struct Setting {
     /// Orders and delays of the local models scheduled at their heater delay (`nb_u = 1`),
     /// or `None` to choose them by Akaike's criterion ([`scheduled_structure`]).
     pub scheduled_orders: Option<Orders>,
+    /// Orders and scheduling delays of the second-order local models sharing their
+    /// denominators along u, or `None` to choose them by Akaike's criterion ([`shared_structure`]).
+    pub shared_structure: Option<(Orders, SchedulingDelays)>,
     /// The orders and delays both searches try.
     pub search: Search,
     /// The grid of widths searched (Fig. 7).
@@ -59,6 +62,7 @@ impl Setting {
             y_offset: 1.0,
             orders: None,
             scheduled_orders: None,
+            shared_structure: None,
             search: Search { max_delay: 24, ..Search::PAPER },
             sigma_u: default_sigmas(),
             sigma_v: default_sigmas(),
@@ -169,6 +173,8 @@ pub struct Candidate {
     pub orders: Orders,
     /// Where the weights are taken.
     pub delays: SchedulingDelays,
+    /// Which coefficients the local models share.
+    pub sharing: Sharing,
     pub locals: Vec<Armax>,
     pub validity: Validity,
     /// Mean squared simulation error on the selection data, of the least-squares start and
@@ -183,7 +189,8 @@ pub struct Candidate {
 
 impl Candidate {
     pub fn describe(&self) -> String {
-        format!("{} x {}, {}", self.grid[0], self.grid[1], describe_scheduling(self.delays))
+        let shared = if self.sharing == Sharing::None { "" } else { ", second order, denominators shared along u" };
+        format!("{} x {}, {}{shared}", self.grid[0], self.grid[1], describe_scheduling(self.delays))
     }
 
     /// Every local model is stable and the selection error finite.
@@ -271,7 +278,7 @@ impl Identification {
     /// data chose (the validation data judge neither this choice nor the widths).
     pub fn shipped_model(&self) -> Result<ShippedModel, IdentificationError> {
         let chosen = self.chosen.map(|i| &self.candidates[i]).ok_or(IdentificationError::NoStableMultipleModel)?;
-        let method = format!("global learning on a {} x {} grid scheduled at {}, refined on the simulation error", chosen.grid[0], chosen.grid[1], describe_scheduling(chosen.delays));
+        let method = format!("global learning on the {} grid, refined on the simulation error", chosen.describe());
         Ok(ShippedModel { method, locals: chosen.locals.clone(), validity: chosen.validity.clone(), delays: chosen.delays, orders: chosen.orders })
     }
 
@@ -333,7 +340,7 @@ pub fn identify_with_progress(
     selection.extend(&data.broadband_selection);
     progress("refining the single model on the simulation error");
     let one = Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] };
-    let refined_single = refine(std::slice::from_ref(&single.model), &one, SchedulingDelays::SAME_SAMPLE, orders, &estimation, &selection, y_offset).locals.remove(0);
+    let refined_single = refine(std::slice::from_ref(&single.model), &one, SchedulingDelays::SAME_SAMPLE, orders, Sharing::None, &estimation, &selection, y_offset).locals.remove(0);
     let scheduled_orders = match setting.scheduled_orders {
         Some(orders) => orders,
         None => {
@@ -345,7 +352,28 @@ pub fn identify_with_progress(
     let mut candidates = Vec::new();
     for &grid in &setting.grids {
         progress(&format!("global learning on a {} x {} grid, each scheduling refined on the simulation error", grid[0], grid[1]));
-        let fitted: Result<Vec<_>, _> = schedulings.par_iter().map(|&(delays, orders)| candidate(grid, delays, orders, &estimation, &selection, y_offset)).collect();
+        let fitted: Result<Vec<_>, _> = schedulings.par_iter().map(|&(delays, orders)| candidate(grid, delays, orders, Sharing::None, None, &estimation, &selection, y_offset)).collect();
+        candidates.extend(fitted?);
+    }
+    // The second-order local models sharing their denominators along u start from
+    // instrumental variables: the free run of the best first-order blend scheduled at its
+    // heater delay on the estimation experiments.
+    let auxiliary = candidates.iter().filter(|c| c.usable() && c.delays != SchedulingDelays::SAME_SAMPLE).min_by(|a, b| a.score.total_cmp(&b.score));
+    if let Some(auxiliary) = auxiliary {
+        let instruments: Vec<Vec<f64>> = estimation.iter().map(|d| simulate_multiple(&auxiliary.locals, &auxiliary.validity, auxiliary.delays, d, y_offset)).collect();
+        let (shared_orders, shared_delays) = match setting.shared_structure {
+            Some(structure) => structure,
+            None => {
+                progress("choosing the delays of the second-order local models sharing their denominators (AIC)");
+                shared_structure(setting.search, &estimation, &selection, &instruments, y_offset)?
+            }
+        };
+        progress("global learning of second-order local models sharing their denominators along u, on every grid, refined on the simulation error");
+        let fitted: Result<Vec<_>, _> = setting
+            .grids
+            .par_iter()
+            .map(|&grid| candidate(grid, shared_delays, shared_orders, Sharing::DenominatorsAlongU { fan_levels: grid[1] }, Some(&instruments), &estimation, &selection, y_offset))
+            .collect();
         candidates.extend(fitted?);
     }
     let chosen = candidates.iter().enumerate().filter(|(_, c)| c.usable()).min_by(|a, b| a.1.score.total_cmp(&b.1.score)).map(|(i, _)| i);
@@ -397,13 +425,17 @@ pub fn identify_with_progress(
 /// local minima in the widths).
 const START_WIDTHS: [f64; 3] = [0.4, 0.7, 1.0];
 
-/// Global learning on a grid of local models scheduled with `delays` (least squares under
+/// Global learning on a grid of local models scheduled with `delays`, sharing coefficients
+/// as `sharing` says (least squares, or instrumental variables on `instruments`, under
 /// each pair of [`START_WIDTHS`]), the best start on `selection` refined on the simulation
 /// error of `estimation`, widths included; scored on `selection`.
+#[allow(clippy::too_many_arguments)]
 pub fn candidate(
     grid: [usize; 2],
     delays: SchedulingDelays,
     orders: Orders,
+    sharing: Sharing,
+    instruments: Option<&[Vec<f64>]>,
     estimation: &[&Experiment],
     selection: &[&Experiment],
     y_offset: f64,
@@ -413,20 +445,21 @@ pub fn candidate(
     let fits = starts
         .map(|sigma| {
             let validity = Validity { centres: centres.clone(), sigma };
-            let start = global_learning(estimation, orders, &validity, delays, y_offset)?;
+            let start = global_learning_with(estimation, orders, &validity, delays, sharing, instruments, y_offset)?;
             Ok((simulation_mse(&start, &validity, delays, selection, y_offset), start, validity))
         })
         .collect::<Result<Vec<_>, IdentificationError>>()?;
     let (_, start, validity) = fits.into_iter().min_by(|a, b| a.0.total_cmp(&b.0)).expect("START_WIDTHS is not empty");
-    let refined = refine(&start, &validity, delays, orders, estimation, selection, y_offset);
+    let refined = refine(&start, &validity, delays, orders, sharing, estimation, selection, y_offset);
     let orders = Orders { nc: 0, ..orders };
-    let parameters = refined.locals.len() * orders.parameters() + 2;
+    let parameters = sharing.map(&orders, refined.locals.len()).1 + 2;
     let samples: usize = selection.iter().map(|s| s.len()).sum();
     let score = samples as f64 * refined.selection_end.ln() + 2.0 * parameters as f64;
     Ok(Candidate {
         grid,
         orders,
         delays,
+        sharing,
         locals: refined.locals,
         validity: refined.validity,
         start_selection_mse: refined.selection_start,
@@ -473,6 +506,34 @@ pub fn scheduled_structure(fan: Orders, search: Search, estimation: &[&Experimen
     };
     let nk_u = best_of(&mut (0..=search.max_delay).map(|nk| structure(2, nk)))?.nk[0];
     best_of(&mut (1..=search.max_order).map(|na| structure(na, nk_u)))
+}
+
+/// The orders and scheduling delays of second-order local models sharing their
+/// denominators along u (the plant has two lags, heater-and-air and sensor, and its
+/// poles move with the fan's flow only): `na = 2`, one heater coefficient at delay `nk_u`
+/// with the weights at `u(k - nk_u)`, so that the blend's heater terms are a static
+/// nonlinearity of the heater voltage whose heat enters, and no fan coefficient (the fan
+/// acts through the poles and intercepts that the weights of `v(k - d_v)` blend). Chosen
+/// by Akaike's criterion on the simulation error on `selection` of the blend on the
+/// [`STRUCTURE_GRID`], fitted by instrumental variables on `instruments` (unrefined):
+/// first `nk_u` with `d_v = 0`, then `d_v`, each up to `search.max_delay`.
+pub fn shared_structure(search: Search, estimation: &[&Experiment], selection: &[&Experiment], instruments: &[Vec<f64>], y_offset: f64) -> Result<(Orders, SchedulingDelays), IdentificationError> {
+    let (centres, spacing) = grid_centres(STRUCTURE_GRID, &FULL_RANGE);
+    let validity = Validity { centres, sigma: [STRUCTURE_WIDTHS[0] * spacing[0], STRUCTURE_WIDTHS[1] * spacing[1]] };
+    let sharing = Sharing::DenominatorsAlongU { fan_levels: STRUCTURE_GRID[1] };
+    let structure = |nk_u: usize, d_v: usize| (Orders { na: 2, nb: [1, 0], nk: [nk_u, 0], nc: 0 }, SchedulingDelays { u: nk_u, v: d_v });
+    // Every structure searched has the same number of parameters: the criterion orders them as the error does.
+    let error = |(orders, delays): (Orders, SchedulingDelays)| -> Result<f64, IdentificationError> {
+        let locals = global_learning_with(estimation, orders, &validity, delays, sharing, Some(instruments), y_offset)?;
+        Ok(simulation_mse(&locals, &validity, delays, selection, y_offset))
+    };
+    let best_of = |candidates: Vec<(Orders, SchedulingDelays)>| -> Result<(Orders, SchedulingDelays), IdentificationError> {
+        let errors = candidates.par_iter().map(|&c| error(c)).collect::<Result<Vec<f64>, _>>()?;
+        let best = errors.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i).expect("a search offers at least one structure");
+        Ok(candidates[best])
+    };
+    let nk_u = best_of((1..=search.max_delay).map(|nk| structure(nk, 0)).collect())?.0.nk[0];
+    best_of((0..=search.max_delay).map(|d_v| structure(nk_u, d_v)).collect())
 }
 
 /// A single model identified on one log: estimated on its first half, validated on its

@@ -20,7 +20,7 @@ use rayon::prelude::*;
 
 use crate::arx::Orders;
 use crate::data::Experiment;
-use crate::multiple::simulate_multiple;
+use crate::multiple::{simulate_multiple, Sharing};
 
 /// What a refinement found.
 #[derive(Debug, Clone, PartialEq)]
@@ -43,15 +43,61 @@ struct Layout {
     centres: Vec<[f64; 2]>,
     delays: SchedulingDelays,
     free_widths: bool,
+    /// For each coefficient of the full vector, the free parameter it is ([`Sharing`]),
+    /// and the number of free coefficients.
+    shared: (Vec<usize>, usize),
 }
 
 impl Layout {
+    fn new(orders: Orders, centres: Vec<[f64; 2]>, delays: SchedulingDelays, free_widths: bool, sharing: Sharing) -> Self {
+        let shared = sharing.map(&orders, centres.len());
+        Layout { orders, centres, delays, free_widths, shared }
+    }
+
     fn per_model(&self) -> usize {
         self.orders.na + self.orders.nb[0] + self.orders.nb[1] + 1
     }
 
+    /// The length of the full vector (every local model's coefficients, then the widths).
     fn len(&self) -> usize {
         self.centres.len() * self.per_model() + if self.free_widths { 2 } else { 0 }
+    }
+
+    /// The length of the free vector.
+    fn free_len(&self) -> usize {
+        self.shared.1 + if self.free_widths { 2 } else { 0 }
+    }
+
+    /// The free parameter of each entry of the full vector.
+    fn free_index(&self, full: usize) -> usize {
+        let coefficients = self.shared.0.len();
+        if full < coefficients { self.shared.0[full] } else { self.shared.1 + full - coefficients }
+    }
+
+    /// The free vector of a full one whose shared entries agree.
+    fn to_free(&self, p: &[f64]) -> Vec<f64> {
+        let mut q = vec![0.0; self.free_len()];
+        for (i, x) in p.iter().enumerate() {
+            q[self.free_index(i)] = *x;
+        }
+        q
+    }
+
+    fn to_full(&self, q: &[f64]) -> Vec<f64> {
+        (0..self.len()).map(|i| q[self.free_index(i)]).collect()
+    }
+
+    /// `J'J` and `J'e` of the free parameters from those of the full vector.
+    fn contract(&self, normal: &Normal) -> (DMatrix<f64>, DVector<f64>) {
+        let full = normal.matrix();
+        let (mut jtj, mut jte) = (DMatrix::zeros(self.free_len(), self.free_len()), DVector::zeros(self.free_len()));
+        for i in 0..self.len() {
+            jte[self.free_index(i)] += normal.jte[i];
+            for j in 0..self.len() {
+                jtj[(self.free_index(i), self.free_index(j))] += full[(i, j)];
+            }
+        }
+        (jtj, jte)
     }
 
     fn pack(&self, locals: &[Armax], sigma: [f64; 2]) -> Vec<f64> {
@@ -205,51 +251,54 @@ fn unstable(locals: &[Armax]) -> usize {
     locals.iter().filter(|m| m.unstable_pole().is_some()).count()
 }
 
-/// Refines `locals` (all of `orders`) under `validity`, scheduled with `delays`, on the free-run error of
+/// Refines `locals` (all of `orders`, sharing coefficients as `sharing` says) under
+/// `validity`, scheduled with `delays`, on the free-run error of
 /// `estimation`, keeping the iterate best on `selection`. The widths are refined too
 /// when there is more than one local model. A step that makes more local models unstable
 /// than the current iterate has is refused (an FMU refuses an unstable local model; a
 /// start with one may still be refined towards a stable set).
+#[allow(clippy::too_many_arguments)]
 pub fn refine(
     locals: &[Armax],
     validity: &Validity,
     delays: SchedulingDelays,
     orders: Orders,
+    sharing: Sharing,
     estimation: &[&Experiment],
     selection: &[&Experiment],
     y_offset: f64,
 ) -> Refined {
     let orders = Orders { nc: 0, ..orders };
-    let layout = Layout { orders, centres: validity.centres.clone(), delays, free_widths: locals.len() > 1 };
+    let layout = Layout::new(orders, validity.centres.clone(), delays, locals.len() > 1, sharing);
     let sigma = validity.sigma;
-    let mut p = layout.pack(locals, sigma);
+    let mut p = layout.to_free(&layout.pack(locals, sigma));
     let selection_start = simulation_mse(locals, validity, delays, selection, y_offset);
     let mut best = (selection_start, p.clone());
-    let mut normal = normal_equations_all(&layout, &p, sigma, estimation, y_offset);
+    let mut normal = normal_equations_all(&layout, &layout.to_full(&p), sigma, estimation, y_offset);
     let mut lambda = 1e-3;
     // A start whose simulation diverges gives no gradient to follow.
     let iterations = if normal.squares.is_finite() { MAX_ITERATIONS } else { 0 };
     for _ in 0..iterations {
-        let mut system = normal.matrix();
+        let (mut system, jte) = layout.contract(&normal);
         for i in 0..system.nrows() {
             system[(i, i)] *= 1.0 + lambda;
             system[(i, i)] += 1e-12;
         }
-        let Some(step) = system.cholesky().map(|c| c.solve(&normal.jte)) else {
+        let Some(step) = system.cholesky().map(|c| c.solve(&jte)) else {
             lambda *= 10.0;
             continue;
         };
         let candidate: Vec<f64> = p.iter().zip(step.iter()).map(|(p, s)| p + s).collect();
-        let (models, _) = layout.unpack(&candidate, sigma);
-        let next = (unstable(&models) <= unstable(&layout.unpack(&p, sigma).0))
-            .then(|| normal_equations_all(&layout, &candidate, sigma, estimation, y_offset))
+        let (models, _) = layout.unpack(&layout.to_full(&candidate), sigma);
+        let next = (unstable(&models) <= unstable(&layout.unpack(&layout.to_full(&p), sigma).0))
+            .then(|| normal_equations_all(&layout, &layout.to_full(&candidate), sigma, estimation, y_offset))
             .filter(|next| next.squares < normal.squares);
         if let Some(next) = next {
             let relative = (normal.squares - next.squares) / normal.squares;
             p = candidate;
             normal = next;
             lambda = (lambda / 3.0).max(1e-9);
-            let (models, validity) = layout.unpack(&p, sigma);
+            let (models, validity) = layout.unpack(&layout.to_full(&p), sigma);
             let on_selection = simulation_mse(&models, &validity, delays, selection, y_offset);
             if on_selection < best.0 {
                 best = (on_selection, p.clone());
@@ -264,7 +313,7 @@ pub fn refine(
             }
         }
     }
-    let (locals, validity) = layout.unpack(&best.1, sigma);
+    let (locals, validity) = layout.unpack(&layout.to_full(&best.1), sigma);
     Refined { locals, validity, selection_start, selection_end: best.0 }
 }
 
@@ -277,7 +326,7 @@ mod tests {
         // -2 J'e is the gradient of e'e: compared with central differences of e'e itself.
         let orders = Orders { na: 2, nb: [2, 1], nk: [1, 2], nc: 0 };
         let delays = SchedulingDelays { u: 3, v: 1 };
-        let layout = Layout { orders, centres: vec![[0.5, 3.5], [1.5, 4.5], [1.0, 3.0]], delays, free_widths: true };
+        let layout = Layout::new(orders, vec![[0.5, 3.5], [1.5, 4.5], [1.0, 3.0]], delays, true, Sharing::None);
         let locals: Vec<Armax> = (0..3)
             .map(|i| {
                 let x = i as f64;

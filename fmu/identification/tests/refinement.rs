@@ -6,7 +6,7 @@
 //! experiments whose seeds the pipeline never uses.
 
 use identification::experiments::{shaped_experiment, Fan, Shape, FULL_RANGE};
-use identification::multiple::{global_learning, grid_centres, simulate_multiple, simulate_single};
+use identification::multiple::{global_learning, grid_centres, simulate_multiple, simulate_single, Sharing};
 use identification::pipeline::{candidate, identify, Experiments, Setting};
 use identification::refine::{refine, simulation_mse};
 use identification::{paper_nrmse, Experiment, Orders};
@@ -70,7 +70,7 @@ fn a_blend_of_known_local_models_is_recovered_exactly_with_its_number_of_models_
     let estimation: Vec<&Experiment> = estimation.iter().collect();
     let candidates: Vec<_> = [[2, 2], [3, 2], [3, 3]]
         .iter()
-        .flat_map(|&g| [SchedulingDelays::SAME_SAMPLE, delays].map(|d| candidate(g, d, ORDERS, &estimation, &[&selection], 0.0).unwrap()))
+        .flat_map(|&g| [SchedulingDelays::SAME_SAMPLE, delays].map(|d| candidate(g, d, ORDERS, Sharing::None, None, &estimation, &[&selection], 0.0).unwrap()))
         .collect();
     let chosen = candidates.iter().min_by(|a, b| a.score.total_cmp(&b.score)).unwrap();
     let scores: Vec<_> = candidates.iter().map(|c| (c.describe(), c.score)).collect();
@@ -100,7 +100,7 @@ fn the_refinement_lowers_the_selection_error_and_never_raises_it() {
     let start_validity = Validity { centres, sigma: [0.3, 1.2] };
     let same = SchedulingDelays::SAME_SAMPLE;
     let start = global_learning(&[&estimation], ORDERS, &start_validity, same, 0.0).unwrap();
-    let refined = refine(&start, &start_validity, same, ORDERS, &[&estimation], &[&selection], 0.0);
+    let refined = refine(&start, &start_validity, same, ORDERS, Sharing::None, &[&estimation], &[&selection], 0.0);
     let before = simulation_mse(&start, &start_validity, same, &[&selection], 0.0);
     let after = simulation_mse(&refined.locals, &refined.validity, same, &[&selection], 0.0);
     assert_eq!((refined.selection_start, refined.selection_end), (before, after));
@@ -113,7 +113,7 @@ fn the_refinement_lowers_the_selection_error_and_never_raises_it() {
     // offset that the estimation data do not have.
     let mut shifted = selection.clone();
     shifted.y.iter_mut().for_each(|y| *y += 0.01);
-    let again = refine(&refined.locals, &refined.validity, same, ORDERS, &[&estimation], &[&shifted], 0.0);
+    let again = refine(&refined.locals, &refined.validity, same, ORDERS, Sharing::None, &[&estimation], &[&shifted], 0.0);
     assert!(again.selection_end <= again.selection_start, "{} -> {}", again.selection_start, again.selection_end);
     assert_eq!(again.selection_end, simulation_mse(&again.locals, &again.validity, same, &[&shifted], 0.0));
 }
