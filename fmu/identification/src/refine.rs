@@ -323,14 +323,17 @@ mod tests {
 
     #[test]
     fn the_sensitivities_are_the_derivatives_of_the_simulation_error() {
-        // -2 J'e is the gradient of e'e: compared with central differences of e'e itself.
+        // -2 J'e is the gradient of e'e: compared with central differences of e'e itself,
+        // in every parameter, and with the denominators shared (four models on a 2 x 2
+        // grid, two fan levels) in every free parameter, where a shared coefficient moves
+        // in every local model that shares it.
         let orders = Orders { na: 2, nb: [2, 1], nk: [1, 2], nc: 0 };
         let delays = SchedulingDelays { u: 3, v: 1 };
-        let layout = Layout::new(orders, vec![[0.5, 3.5], [1.5, 4.5], [1.0, 3.0]], delays, true, Sharing::None);
-        let locals: Vec<Armax> = (0..3)
+        let centres = vec![[0.5, 3.5], [0.5, 4.5], [1.5, 3.5], [1.5, 4.5]];
+        let locals: Vec<Armax> = (0..4)
             .map(|i| {
                 let x = i as f64;
-                Armax { a: vec![-1.2 + 0.1 * x, 0.3], b: vec![vec![0.0, 0.05, 0.02 * x], vec![0.0, 0.0, -0.01]], intercept: 0.02 * x }
+                Armax { a: vec![-1.2 + 0.1 * (i % 2) as f64, 0.3], b: vec![vec![0.0, 0.05, 0.02 * x], vec![0.0, 0.0, -0.01]], intercept: 0.02 * x }
             })
             .collect();
         let sigma = [0.6, 0.7];
@@ -340,18 +343,22 @@ mod tests {
         let v: Vec<f64> = (0..n).map(|k| 3.0 + 2.0 * ((k / 13) as f64 * 0.37).fract()).collect();
         let y: Vec<f64> = (0..n).map(|k| 1.0 + 0.3 * (k as f64 * 0.05).sin()).collect();
         let data = Experiment { time: (0..n).map(|k| k as f64).collect(), u, v, y };
-        let p = layout.pack(&locals, sigma);
-        let normal = normal_equations(&layout, &p, sigma, &data, 1.0);
-        for i in 0..p.len() {
-            let h = 1e-6;
-            let cost = |delta: f64| {
-                let mut q = p.clone();
-                q[i] += delta;
-                normal_equations(&layout, &q, sigma, &data, 1.0).squares
-            };
-            let numeric = (cost(h) - cost(-h)) / (2.0 * h);
-            let analytic = -2.0 * normal.jte[i];
-            assert!((numeric - analytic).abs() <= 1e-5 * (1.0 + analytic.abs()), "parameter {i}: {numeric} against {analytic}");
+        for sharing in [Sharing::None, Sharing::DenominatorsAlongU { fan_levels: 2 }] {
+            let layout = Layout::new(orders, centres.clone(), delays, true, sharing);
+            let q = layout.to_free(&layout.pack(&locals, sigma));
+            assert_eq!(layout.to_full(&q), layout.pack(&locals, sigma));
+            let (_, jte) = layout.contract(&normal_equations(&layout, &layout.to_full(&q), sigma, &data, 1.0));
+            for i in 0..q.len() {
+                let h = 1e-6;
+                let cost = |delta: f64| {
+                    let mut q = q.clone();
+                    q[i] += delta;
+                    normal_equations(&layout, &layout.to_full(&q), sigma, &data, 1.0).squares
+                };
+                let numeric = (cost(h) - cost(-h)) / (2.0 * h);
+                let analytic = -2.0 * jte[i];
+                assert!((numeric - analytic).abs() <= 1e-5 * (1.0 + analytic.abs()), "{sharing:?}, parameter {i}: {numeric} against {analytic}");
+            }
         }
     }
 }
