@@ -7,9 +7,9 @@ models run free on the same inputs through fmpy, NRMSE of eq. 3.3 against the pl
 output.
 
 Issue 9's target: the multiple model's NRMSE at most half the single model's on every
-shape, at most 0.36 of it on average. The mean holds (measured 2026-12-14: 0.24) and so
-does every shape but the fast steps, which stay above half at 4.75 V and with a random
-fan (0.56 and 0.59; 0.28 at 3.25 V): the full target is a strict xfail."""
+shape, at most 0.36 of it on average. Measured 2026-12-14 (fourth pass: second-order
+local models sharing their denominators along u): Fig. 3 0.13 to 0.15, held steps 0.16
+to 0.25, fast steps 0.15 to 0.34, ramps 0.06 to 0.10; mean 0.17."""
 
 import numpy as np
 import pytest
@@ -84,15 +84,10 @@ def ratios():
     return found
 
 
-@pytest.mark.parametrize("shape", ["fig3", "held", "ramps"])
+@pytest.mark.parametrize("shape", SHAPES)
 def test_the_multiple_model_halves_the_error_at_every_fan_setting(ratios, shape):
     assert all(ratios[shape, fan] <= 0.5 for fan in FANS), {fan: ratios[shape, fan] for fan in FANS}
 
 
 def test_the_mean_ratio_meets_the_target(ratios):
     assert np.mean(list(ratios.values())) <= 0.36, ratios
-
-
-@pytest.mark.xfail(strict=True, reason="fast heater steps at 4.75 V and with a random fan: 0.56 and 0.59 of the single model's error")
-def test_the_full_target_on_every_shape(ratios):
-    assert max(ratios.values()) <= 0.5, ratios
