@@ -203,7 +203,7 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
         }
     }
     let _ = writeln!(md, "Structure of the single model and of the local models of global learning scheduled as the paper does, at w(u(k), v(k)) (chosen by AIC on the simulation error of the estimation data, unless given): na = {}, nb = {:?}, delays nk = {:?} samples, noise order nc = {} (ARMAX by extended least squares), with an intercept. Local learning chooses each local model's structure on its own regime's data (Table 2).\n", o.na, o.nb, o.nk, o.nc);
-    if let Some(c) = found.candidates.iter().find(|c| c.delays != SchedulingDelays::SAME_SAMPLE) {
+    if let Some(c) = found.candidates.iter().find(|c| c.delays != SchedulingDelays::SAME_SAMPLE && c.sharing == Sharing::None) {
         let s = c.orders;
         let _ = writeln!(md, "Structure of the local models scheduled at their heater delay, w(u(k - nk_u), v(k)) (one heater coefficient, so that the blend of their heater terms is a static nonlinearity of the heater voltage whose heat arrives; na and nk_u chosen by AIC on the simulation error of a 2 x 2 blend on the selection data, from the same delays and orders as the single model's search): na = {}, nb = {:?}, delays nk = {:?} samples, with an intercept.\n", s.na, s.nb, s.nk);
     }
@@ -220,7 +220,7 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
     let _ = writeln!(md, "| | sigma_u | sigma_v |\n|---|---|---|");
     let _ = writeln!(md, "| local learning, best of the 41 x 41 grid (Fig. 7) | {:.3} | {:.3} |", found.grid.best.0, found.grid.best.1);
     for c in &found.candidates {
-        let _ = writeln!(md, "| global learning on the {} grid, refined (Levenberg-Marquardt) | {:.3} | {:.3} |", c.describe(), c.validity.sigma[0], c.validity.sigma[1]);
+        let _ = writeln!(md, "| global learning, {}, refined (Levenberg-Marquardt) | {:.3} | {:.3} |", c.describe(), c.validity.sigma[0], c.validity.sigma[1]);
     }
     let _ = writeln!(md, "| the paper | 0.43 | 0.40 |\n");
     let _ = writeln!(md, "## Table 3b: single and multiple models on the validation data\n");
@@ -234,7 +234,7 @@ fn report(found: &Identification, plant: Option<&PlantParameters>) -> String {
         let _ = writeln!(md, "| {name} | {:.4} | {:.1} |", e.nrmse, e.fit_percent);
     }
     let _ = writeln!(md, "\n## Candidate multiple models (selection data)\n");
-    let _ = writeln!(md, "| grid, scheduling | parameters | selection MSE, least squares | selection MSE, refined | AIC | |\n|---|---|---|---|---|---|");
+    let _ = writeln!(md, "| grid, scheduling | parameters | selection MSE, start (least squares; instrumental variables for second order) | selection MSE, refined | AIC | |\n|---|---|---|---|---|---|");
     for (i, c) in found.candidates.iter().enumerate() {
         let chosen = if found.chosen == Some(i) {
             "chosen and shipped"

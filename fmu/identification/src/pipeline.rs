@@ -278,22 +278,8 @@ impl Identification {
     /// data chose (the validation data judge neither this choice nor the widths).
     pub fn shipped_model(&self) -> Result<ShippedModel, IdentificationError> {
         let chosen = self.chosen.map(|i| &self.candidates[i]).ok_or(IdentificationError::NoStableMultipleModel)?;
-        let method = format!("global learning on the {} grid, refined on the simulation error", chosen.describe());
+        let method = format!("global learning on a {}, refined on the simulation error", chosen.describe().replacen(',', " grid,", 1));
         Ok(ShippedModel { method, locals: chosen.locals.clone(), validity: chosen.validity.clone(), delays: chosen.delays, orders: chosen.orders })
-    }
-
-    /// Of each grid, the usable candidate of lowest score (the scheduling the selection
-    /// data chose for that grid), in the order of the grids.
-    pub fn best_per_grid(&self) -> Vec<usize> {
-        let mut best: Vec<usize> = Vec::new();
-        for (i, c) in self.candidates.iter().enumerate().filter(|(_, c)| c.usable()) {
-            match best.iter_mut().find(|b| self.candidates[**b].grid == c.grid) {
-                Some(b) if self.candidates[*b].score > c.score => *b = i,
-                Some(_) => {}
-                None => best.push(i),
-            }
-        }
-        best
     }
 
     /// The mean over the validation shapes of the multiple model's NRMSE over the single model's.
