@@ -4,7 +4,9 @@
 //! Global learning fits all local models at once on data from every regime with the
 //! validity functions fixed: the one-step prediction `sum_i w_i(t) phi(t)' theta_i` is
 //! linear in all `theta_i` together, so it is one least-squares problem with the row
-//! `[w_1(t) phi(t)', ..., w_N(t) phi(t)']`.
+//! `[w_1(t) phi(t)', ..., w_N(t) phi(t)']`. Local models may share coefficients ([`Sharing`]: a shared
+//! coefficient's column is the sum of its copies'), and the problem may be solved by
+//! instrumental variables instead of least squares ([`global_learning_with`]).
 //!
 //! The weights of sample k are taken at `(u(k - d_u), v(k - d_v))` ([`SchedulingDelays`];
 //! zero delays are the paper's). Simulations run free (output error): the past outputs
