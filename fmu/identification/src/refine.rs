@@ -246,17 +246,23 @@ pub fn simulation_mse(locals: &[Armax], validity: &Validity, delays: SchedulingD
     if mse.is_finite() { mse } else { f64::INFINITY }
 }
 
-/// How many of the local models have a pole on or outside the unit circle.
-fn unstable(locals: &[Armax]) -> usize {
-    locals.iter().filter(|m| m.unstable_pole().is_some()).count()
+/// The largest pole modulus a refined local model may have: a time constant of 100 s at
+/// T = 0.1 s, five times the heater's slowest (about 20 s, pole 0.995). Without it the
+/// refinement of shared denominators stopped with the low-fan models' pole at 1 - 3e-12,
+/// each of them alone an integrator with no steady state, though their blend was fine.
+pub const MAX_POLE_MODULUS: f64 = 0.999;
+
+/// How many of the local models have a pole beyond [`MAX_POLE_MODULUS`].
+fn beyond_pole_margin(locals: &[Armax]) -> usize {
+    locals.iter().filter(|m| m.poles().iter().any(|p| p.norm() > MAX_POLE_MODULUS)).count()
 }
 
 /// Refines `locals` (all of `orders`, sharing coefficients as `sharing` says) under
 /// `validity`, scheduled with `delays`, on the free-run error of
 /// `estimation`, keeping the iterate best on `selection`. The widths are refined too
-/// when there is more than one local model. A step that makes more local models unstable
-/// than the current iterate has is refused (an FMU refuses an unstable local model; a
-/// start with one may still be refined towards a stable set).
+/// when there is more than one local model. A step that gives more local models a pole
+/// beyond [`MAX_POLE_MODULUS`] than the current iterate has is refused (an FMU refuses an
+/// unstable local model; a start with one may still be refined towards a stable set).
 #[allow(clippy::too_many_arguments)]
 pub fn refine(
     locals: &[Armax],
@@ -290,7 +296,7 @@ pub fn refine(
         };
         let candidate: Vec<f64> = p.iter().zip(step.iter()).map(|(p, s)| p + s).collect();
         let (models, _) = layout.unpack(&layout.to_full(&candidate), sigma);
-        let next = (unstable(&models) <= unstable(&layout.unpack(&layout.to_full(&p), sigma).0))
+        let next = (beyond_pole_margin(&models) <= beyond_pole_margin(&layout.unpack(&layout.to_full(&p), sigma).0))
             .then(|| normal_equations_all(&layout, &layout.to_full(&candidate), sigma, estimation, y_offset))
             .filter(|next| next.squares < normal.squares);
         if let Some(next) = next {
