@@ -118,11 +118,11 @@ fn tuning_scenarios() -> Vec<Scenario> {
 /// The multiple-model controller's shipped choices, the variant with the fewest misses
 /// against the single PID on the selection scenarios (`cargo run --release -p closed-loop
 /// --bin forms`, docs/control.md): the local gains blended on one shared integral
-/// (bumpless, as issue 12 asks of the default), the weights at `(u(k-1), v(k))`, with
-/// feedforward from the fan voltage; its local controllers tuned against the single PID's
+/// (bumpless, as issue 12 asks of the default), the weights at the setpoint through the
+/// steady-state map, `(u_ss(r(k), v(k)), v(k))`, with feedforward from the fan voltage; its local controllers tuned against the single PID's
 /// runs.
 pub const BLENDING: Blending = Blending::Gains;
-pub const SCHEDULING: Scheduling = Scheduling::PreviousOutput;
+pub const SCHEDULING: Scheduling = Scheduling::Setpoint;
 pub const FEEDFORWARD: bool = true;
 /// The feedforward's scale, chosen on the same selection scenarios (`forms
 /// --feedforward-gain`): a full feedforward also cancels the fan pulses that push the

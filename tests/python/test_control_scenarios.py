@@ -44,13 +44,21 @@ def test_the_default_preset_beats_the_single_pid_on_unseen_scenarios(judged, ord
     assert sum(w["variation"] for w in mm) <= 1.2 * sum(w["variation"] for w in pid)
 
 
-@pytest.mark.xfail(strict=True, reason="not met on every window: on these seeds the IAE is higher than the PID's on 2 of 48 windows "
-                   "(by up to 2.9 %) and the peak on 2 (by up to 0.19 % of the step); on the judge seeds of docs/control.md the IAE "
-                   "on 4 of 64 (by up to 11 %), the peak on none")
-def test_the_issues_target_on_every_window(judged):
-    for pid, mm in judged.values():
-        for p, m in zip(pid, mm):
-            assert m["iae"] < p["iae"] and m["overshoot"] <= p["overshoot"]
+def every_window_meets_the_target(judgement):
+    return all(m["iae"] < p["iae"] and m["overshoot"] <= p["overshoot"] for pid, mm in judgement.values() for p, m in zip(pid, mm))
+
+
+def test_the_issues_target_on_every_window_of_these_seeds(judged):
+    assert every_window_meets_the_target(judged)
+
+
+@pytest.mark.xfail(strict=True, reason="not met on every window of the judge seeds of docs/control.md (101 to 108, both orders): "
+                   "the IAE is higher than the PID's on 4 of 64 windows (by up to 11 %), the peak on 6 (by up to 2.4 % of the step)")
+def test_the_issues_target_on_every_window_of_the_judge_seeds():
+    judgement = {(order, seed): (closed_loop.run_random(DIST, "PidController", seed, order=order)[1],
+                                 closed_loop.run_random(DIST, "MultipleModelController", seed, order=order)[1])
+                 for order in ORDERS for seed in closed_loop.JUDGE_SEEDS}
+    assert every_window_meets_the_target(judgement)
 
 
 def controller(reals=None, integers=None, booleans=None, initialise=True):
