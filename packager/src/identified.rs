@@ -124,10 +124,12 @@ fn tuning_scenarios() -> Vec<Scenario> {
 pub const BLENDING: Blending = Blending::Gains;
 pub const SCHEDULING: Scheduling = Scheduling::Setpoint;
 pub const FEEDFORWARD: bool = true;
-/// The feedforward's scale, chosen on the same selection scenarios (`forms
-/// --feedforward-gain`): a full feedforward also cancels the fan pulses that push the
-/// temperature toward a new setpoint, which costs IAE where the single PID lets them help.
-pub const FEEDFORWARD_GAIN: f64 = 0.85;
+/// The feedforward's scale, chosen on the same selection scenarios (`forms --only
+/// gains_setpoint --feedforward-gain G`, G from 0.2 to 1: 0.4 had the fewest misses, 8 of
+/// 160 against 20 at 0.85): a full feedforward also cancels the fan pulses that push the
+/// temperature toward a new setpoint, which costs IAE where the single PID lets them help,
+/// and its peaks on down steps were higher than the PID's.
+pub const FEEDFORWARD_GAIN: f64 = 0.4;
 
 /// The identified multiple model that the controllers are tuned in closed loop with: the
 /// set the NARMAX FMU ships.

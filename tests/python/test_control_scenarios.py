@@ -53,7 +53,7 @@ def test_the_issues_target_on_every_window_of_these_seeds(judged):
 
 
 @pytest.mark.xfail(strict=True, reason="not met on every window of the judge seeds of docs/control.md (101 to 108, both orders): "
-                   "the IAE is higher than the PID's on 4 of 64 windows (by up to 11 %), the peak on 6 (by up to 2.4 % of the step)")
+                   "the IAE is higher than the PID's on 6 of 64 windows (by up to 5.5 %), the peak on none")
 def test_the_issues_target_on_every_window_of_the_judge_seeds():
     judgement = {(order, seed): (closed_loop.run_random(DIST, "PidController", seed, order=order)[1],
                                  closed_loop.run_random(DIST, "MultipleModelController", seed, order=order)[1])
@@ -79,11 +79,15 @@ def shipped(name="parameters.json"):
 @pytest.mark.parametrize("blending, bumpless", [(0, False), (1, True), (2, True)])
 def test_a_step_in_v_at_rest_moves_u_only_in_the_blend_of_outputs(blending, bumpless):
     # An error pulse makes the local controllers integrate differently; then zero error for
-    # 5 s (at rest), and a step of the fan from 3.5 to 4.5 V moves the weights. The velocity
-    # and gains forms share one past, so u moves by less than 1 mV in that sample; the blend
-    # of outputs jumps (which shows the test can fail). Feedforward off.
+    # 5 s (at rest), and a step of the fan from 3.5 to 4.5 V moves the weights from D1, D3
+    # (the fan's lower regimes) to D2, D4. The velocity and gains forms share one past, so
+    # u moves by less than 1 mV in that sample; the blend of outputs jumps (which shows the
+    # test can fail). So that it does whatever gains the tuning ships, D1 and D3 run at
+    # twice the shipped gains (their coefficients a0..a2 doubled; eq. 5.1 is linear in
+    # Kp, Ki, Kd), in every form alike. Feedforward off.
     y = 1.5
-    slave = controller(reals={"r": y, "y": y, "v": 3.5, "u_start": 1.0}, integers={"blending": blending}, booleans={"feedforward": False})
+    doubled = {f"d{i}_a{j}": 2.0 * shipped()["controllers"][i - 1]["a"][j] for i in (1, 3) for j in range(3)}
+    slave = controller(reals={"r": y, "y": y, "v": 3.5, "u_start": 1.0, **doubled}, integers={"blending": blending}, booleans={"feedforward": False})
     e = np.concatenate([np.full(50, 0.05), np.zeros(50)])
     for ek in e:
         slave.set(r=y + ek, y=y, v=3.5)

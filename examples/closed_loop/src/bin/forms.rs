@@ -40,7 +40,7 @@ struct Cli {
     #[arg(long)]
     penalties_on_perturbations: bool,
     /// The feedforward's scale (the shipped one: packager's FEEDFORWARD_GAIN)
-    #[arg(long, default_value_t = 0.85)]
+    #[arg(long, default_value_t = 0.4)]
     feedforward_gain: f64,
     /// Only the variants whose name contains this
     #[arg(long, default_value = "")]
