@@ -5,14 +5,13 @@
 //! `fmu/` that exports it, and a line in [`FMUS`].
 
 use fmu_runtime::{describe, parse_config, Model};
-use identification::pipeline::Identification;
 use model_description::ModelDescription;
 use hw_bridge::HwBridge;
 use scope::Scope;
 use thermo_models::{ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, MultipleModelController, NarmaxPlant, PidController, Scenario};
 
 use crate::vendor::NpmPackage;
-use crate::identified::{multiple_controller_config, narmax_config, pid_config, single_config, PAPER_CONTROLLERS, PAPER_NARMAX};
+use crate::identified::{multiple_controller_config, narmax_config, pid_config, single_config, Design, PAPER_CONTROLLERS, PAPER_NARMAX};
 
 /// Where an FMU's `resources/parameters.json` comes from.
 pub enum Parameters {
@@ -21,7 +20,7 @@ pub enum Parameters {
     /// Generated from the identification on the heating plant (identified models, or
     /// controllers tuned on them); the function gets the workspace root too, to read any
     /// file it builds on.
-    Generated(fn(&Identification, &std::path::Path) -> Result<String, String>),
+    Generated(fn(&Design, &std::path::Path) -> Result<String, String>),
 }
 
 /// One FMU to build and package.
@@ -48,20 +47,20 @@ pub fn to_json(value: &impl serde::Serialize) -> Result<String, String> {
     serde_json::to_string_pretty(value).map(|text| text + "\n").map_err(|e| e.to_string())
 }
 
-fn identified_narmax(identification: &Identification, root: &std::path::Path) -> Result<String, String> {
-    to_json(&narmax_config(identification, root)?)
+fn identified_narmax(design: &Design, root: &std::path::Path) -> Result<String, String> {
+    to_json(&narmax_config(&design.identification, root)?)
 }
 
-fn identified_single(identification: &Identification, _root: &std::path::Path) -> Result<String, String> {
-    to_json(&single_config(identification))
+fn identified_single(design: &Design, _root: &std::path::Path) -> Result<String, String> {
+    to_json(&single_config(&design.identification))
 }
 
-fn tuned_pid(identification: &Identification, _root: &std::path::Path) -> Result<String, String> {
-    to_json(&pid_config(identification)?)
+fn tuned_pid(design: &Design, _root: &std::path::Path) -> Result<String, String> {
+    to_json(&pid_config(design)?)
 }
 
-fn tuned_multiple_controller(identification: &Identification, _root: &std::path::Path) -> Result<String, String> {
-    to_json(&multiple_controller_config(identification)?)
+fn tuned_multiple_controller(design: &Design, _root: &std::path::Path) -> Result<String, String> {
+    to_json(&multiple_controller_config(design)?)
 }
 
 pub const FMUS: &[Fmu] = &[

@@ -4,7 +4,7 @@
 //! current code identifies; `cargo xtask identify` writes the same files with a report.
 
 use identification::pipeline::{identify, Experiments, Identification, Setting};
-use std::sync::Mutex;
+use std::sync::OnceLock;
 
 use design::{blended, controller_validity, single_pid, tune_pid, AgainstReference, LoopSpec, Measures, PlantModel, Scenario, StepSpec, TuningCases, SETPOINT_RANGE, TUNING_SEEDS};
 use multimodel::{Armax, Blending, PidFilter, Schedule, Scheduling, SteadyStateMap};
@@ -171,40 +171,47 @@ struct TunedPid {
     measures: Measures,
 }
 
-/// The single PID's tuning for the last (plant model, single model) it was asked for:
-/// `cargo xtask package` makes the two controller FMUs' parameter files one after the
-/// other, and both need it, so it is tuned once.
-static LAST_PID: Mutex<Option<((PlantModel, Armax), TunedPid)>> = Mutex::new(None);
+/// What the controllers' parameter files are made from: the identification, and the single
+/// PID tuned in closed loop on it ([`tune_single_pid`]), once, when the first of the two
+/// controller files that need it is made.
+pub struct Design {
+    pub identification: Identification,
+    single_pid: OnceLock<Result<TunedPid, String>>,
+}
+
+impl Design {
+    pub fn new(identification: Identification) -> Self {
+        Design { identification, single_pid: OnceLock::new() }
+    }
+
+    fn single_pid(&self) -> Result<&TunedPid, String> {
+        self.single_pid.get_or_init(|| tune_single_pid(&self.identification)).as_ref().map_err(Clone::clone)
+    }
+}
 
 /// The single PID: first designs on the identified single ARMAX models (the refined one
 /// that the IdentifiedArmaxPlant FMU ships, and the least-squares fit it was refined from)
 /// at [`NOMINAL`] ([`tune_pid`]), then tuned in closed loop with the multiple model on the
 /// tuning scenarios from each; the better of the two.
-fn pid_in_loop(identification: &Identification, model: &PlantModel) -> Result<TunedPid, String> {
-    let key = (model.clone(), identification.refined_single.clone());
-    let mut last = LAST_PID.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-    if let Some((_, tuned)) = last.as_ref().filter(|(k, _)| *k == key) {
-        return Ok(tuned.clone());
-    }
+fn tune_single_pid(identification: &Identification) -> Result<TunedPid, String> {
+    let model = plant_model(identification)?;
     let step = StepSpec::HEATER;
     let starts = [&identification.refined_single, &identification.single.model].map(|single| {
         let first = tune_pid(single, NOMINAL, &step);
         [first.kp, first.ki, first.kd]
     });
-    let cases = TuningCases::new(model, &tuning_scenarios(), &LoopSpec::HEATER);
+    let cases = TuningCases::new(&model, &tuning_scenarios(), &LoopSpec::HEATER);
     let (gains, cost) = cases.tune_single(&starts, step.limits);
     let filter = PidFilter::from_gains(gains[0], gains[1], gains[2], step.sample_time);
     let measures = cases.measures(&[filter], &single_pid(step.limits)).ok_or("the tuned single PID cannot be built")?;
-    let tuned = TunedPid { gains, cost, measures };
-    *last = Some((key, tuned.clone()));
-    Ok(tuned)
+    Ok(TunedPid { gains, cost, measures })
 }
 
 /// The single PID, tuned in closed loop with the multiple model on the same scenarios as
-/// the multiple-model controller ([`pid_in_loop`]).
-pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, String> {
+/// the multiple-model controller ([`tune_single_pid`]).
+pub fn pid_config(design: &Design) -> Result<ControllerConfig, String> {
     let step = StepSpec::HEATER;
-    let pid = pid_in_loop(identification, &plant_model(identification)?)?;
+    let pid = design.single_pid()?;
     Ok(ControllerConfig {
         source: format!(
             "Tuned by `cargo xtask package`: first on the single ARMAX models identified on the heating plant (refined and least squares) at u = {}, v = {} V, then {} (from each, the better kept). {}.",
@@ -232,12 +239,12 @@ pub fn pid_config(identification: &Identification) -> Result<ControllerConfig, S
 /// penalties against the single PID's runs on the same cases ([`AgainstReference`]). (A
 /// start from a design of each local PID on its local model of local learning ended at a
 /// higher cost than the single PID's.)
-pub fn multiple_controller_config(identification: &Identification) -> Result<ControllerConfig, String> {
+pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, String> {
     let step = StepSpec::HEATER;
-    let model = plant_model(identification)?;
+    let model = plant_model(&design.identification)?;
     let (map, map_error) = model.fit_steady_state_map(step.limits)?;
     let validity = controller_validity();
-    let pid = pid_in_loop(identification, &model)?;
+    let pid = design.single_pid()?;
     let spec = LoopSpec::HEATER;
     let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD, feedforward_gain: FEEDFORWARD_GAIN };
     let cases = TuningCases::new(&model, &tuning_scenarios(), &spec);

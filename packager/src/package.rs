@@ -8,14 +8,13 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-use identification::pipeline::Identification;
 use model_description::ModelDescription;
 use zip::write::SimpleFileOptions;
 use zip::{CompressionMethod, DateTime, ZipWriter};
 
 use crate::documentation::documentation;
 use crate::fmus::{Fmu, Parameters, FMUS, VENDORED};
-use crate::identified::{identify_heating_plant, read_plant, HEATING_PLANT};
+use crate::identified::{identify_heating_plant, read_plant, Design, HEATING_PLANT};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PackageError {
@@ -127,21 +126,21 @@ pub fn write_zip(path: &Path, mut entries: Entries) -> Result<u64, PackageError>
 }
 
 /// The parameter file of an FMU: read, or generated from the identification.
-fn parameter_text(root: &Path, fmu: &Fmu, identification: &Identification) -> Result<(String, String), PackageError> {
+fn parameter_text(root: &Path, fmu: &Fmu, design: &Design) -> Result<(String, String), PackageError> {
     match fmu.parameters {
         Parameters::File(file) => {
             let path = root.join(file);
             Ok((std::fs::read_to_string(&path).map_err(io_error(&path))?, file.to_owned()))
         }
         Parameters::Generated(generate) => {
-            let text = generate(identification, root).map_err(PackageError::Identification)?;
+            let text = generate(design, root).map_err(PackageError::Identification)?;
             Ok((text, format!("the parameters identified for {}", fmu.package)))
         }
     }
 }
 
-fn package_one(root: &Path, dist: &Path, fmu: &Fmu, library: &Path, identification: &Identification) -> Result<Packaged, PackageError> {
-    let (parameters, origin) = parameter_text(root, fmu, identification)?;
+fn package_one(root: &Path, dist: &Path, fmu: &Fmu, library: &Path, design: &Design) -> Result<Packaged, PackageError> {
+    let (parameters, origin) = parameter_text(root, fmu, design)?;
     let description = (fmu.describe)(&parameters, &origin)
         .map_err(|message| PackageError::Description { file: origin.clone(), message })?;
     let name = description.model_name.clone();
@@ -177,11 +176,11 @@ pub fn package(root: &Path, dist: &Path) -> Result<Vec<Packaged>, PackageError> 
     let libraries = build_libraries(root, FMUS)?;
     std::fs::create_dir_all(dist).map_err(io_error(dist))?;
     let plant = read_plant(&root.join(HEATING_PLANT)).map_err(|message| PackageError::Description { file: HEATING_PLANT.to_owned(), message })?;
-    let identification = identify_heating_plant(plant).map_err(PackageError::Identification)?;
+    let design = Design::new(identify_heating_plant(plant).map_err(PackageError::Identification)?);
     let mut packaged = Vec::new();
     for fmu in FMUS {
         let library = libraries.get(fmu.lib_name).ok_or(PackageError::MissingLibrary(fmu.package))?;
-        packaged.push(package_one(root, dist, fmu, library, &identification)?);
+        packaged.push(package_one(root, dist, fmu, library, &design)?);
     }
     println!("{:<28} {:>9} {:>10}  validation", "FMU", "variables", "bytes");
     for p in &packaged {

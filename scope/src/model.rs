@@ -12,7 +12,6 @@ use std::path::Path;
 use std::sync::{Arc, Mutex};
 
 use fmu_runtime::{Model, ModelInfo, ModelResult, StateError, StateReader, StateWriter, StepOutcome, Values, Variable};
-use model_description::VariableKind;
 use serde::Deserialize;
 
 use crate::http::{Server, ServerSettings, SharedRing};
@@ -118,23 +117,6 @@ pub struct Scope {
     live: Option<(SharedRing, Server)>,
 }
 
-fn integer_range(mut variable: Variable, min: i32, max: i32) -> Variable {
-    if let VariableKind::Integer(integer) = &mut variable.scalar.kind {
-        integer.min = Some(min);
-        integer.max = Some(max);
-    }
-    variable
-}
-
-/// An input whose unit is a parameter: the description declares none.
-fn unitless_input(k: u32) -> Variable {
-    let mut variable = Variable::real_input(k, &format!("in{}", k + 1), "1", 0.0, &format!("Signal {}: drawn as label{0} in unit{0} on plot plot{0}", k + 1));
-    if let VariableKind::Real(real) = &mut variable.scalar.kind {
-        real.unit = None;
-    }
-    variable
-}
-
 impl Model for Scope {
     const INFO: ModelInfo = ModelInfo {
         model_name: "Scope",
@@ -149,7 +131,10 @@ impl Model for Scope {
     type Config = ScopeConfig;
 
     fn variables(config: &ScopeConfig) -> Vec<Variable> {
-        let mut variables: Vec<Variable> = (0..CHANNELS as u32).map(unitless_input).collect();
+        // The inputs' units are parameters (`unit1` ..), so the description declares none.
+        let mut variables: Vec<Variable> = (0..CHANNELS as u32)
+            .map(|k| Variable::real_input(k, &format!("in{}", k + 1), "", 0.0, &format!("Signal {}: drawn as label{0} in unit{0} on plot plot{0}", k + 1)))
+            .collect();
         variables.push(
             Variable::real_parameter(vr::HISTORY, "history", "s", config.history, "Seconds of simulated time kept for a browser that connects later, and shown (a ring buffer of history / step_size samples, sized at initialisation)")
                 .range(1.0, MAX_HISTORY),
@@ -158,14 +143,10 @@ impl Model for Scope {
             Variable::real_parameter(vr::STEP_SIZE, "step_size", "s", SAMPLE_TIME, "The master's communication step, which the ring buffer is sized for: a finer step keeps proportionally less than history")
                 .range(1e-4, 10.0),
         );
-        variables.push(integer_range(
-            Variable::integer_parameter(vr::PORT, "port", 0, "TCP port of the page, http://<bind_address>:<port>/; 0 switches the scope off"),
-            0,
-            i32::from(u16::MAX),
-        ));
+        variables.push(Variable::integer_parameter(vr::PORT, "port", 0, "TCP port of the page, http://<bind_address>:<port>/; 0 switches the scope off").integer_range(0, i32::from(u16::MAX)));
         for k in 0..CHANNELS as u32 {
             let n = k + 1;
-            variables.push(integer_range(Variable::integer_parameter(vr::PLOT + k, &format!("plot{n}"), 1, &format!("The plot in{n} is drawn in (inputs with the same number share one); 0 hides it")), 0, CHANNELS as i32));
+            variables.push(Variable::integer_parameter(vr::PLOT + k, &format!("plot{n}"), 1, &format!("The plot in{n} is drawn in (inputs with the same number share one); 0 hides it")).integer_range(0, CHANNELS as i32));
         }
         variables.push(Variable::boolean_parameter(vr::ALLOW_REMOTE, "allow_remote", false, "Allow a bind_address other than loopback (the page is read-only all the same)"));
         variables.push(Variable::string_parameter(vr::TITLE, "title", &config.title, "The page's title"));

@@ -202,3 +202,18 @@ impl Loop {
         Ok(trace)
     }
 }
+
+/// Scope.fmu (docs/scope.md) instantiated and initialised on `port`, with `channels`
+/// (label, unit, plot) on its first inputs and the others hidden; with the value
+/// references of those inputs.
+pub fn live_scope<'a>(lib: &'a Library, port: u16, title: &str, channels: &[(&str, &str, i32)]) -> Result<(Instance<'a>, Vec<u32>), MasterError> {
+    let mut start = vec![("port".to_owned(), Start::Integer(i32::from(port))), ("title".to_owned(), Start::String(title.to_owned()))];
+    for k in 1..=8 {
+        let (label, unit, plot) = channels.get(k - 1).copied().unwrap_or(("", "", 0));
+        start.extend([(format!("label{k}"), Start::String(label.to_owned())), (format!("unit{k}"), Start::String(unit.to_owned())), (format!("plot{k}"), Start::Integer(plot))]);
+    }
+    let start: Vec<(&str, Start)> = start.iter().map(|(name, value)| (name.as_str(), value.clone())).collect();
+    let scope = Instance::with_parameters(lib, "scope", 0.0, &start)?;
+    let inputs = (1..=channels.len()).map(|k| lib.value_reference("Real", &format!("in{k}"))).collect::<Result<_, _>>()?;
+    Ok((scope, inputs))
+}

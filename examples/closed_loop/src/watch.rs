@@ -7,33 +7,19 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use closed_loop::{Loop, CASES, PAPER, SAMPLE_TIME};
-use master::{Instance, Library, MasterError, Start};
+use closed_loop::{live_scope, Loop, CASES, PAPER, SAMPLE_TIME};
+use master::{Library, MasterError};
 
 /// The scope's inputs `in1` .. `in8`: label, unit, plot.
 const CHANNELS: [(&str, &str, i32); 8] =
     [("r", "V", 1), ("y", "V", 1), ("u", "V", 2), ("v", "V", 2), ("w1", "", 3), ("w2", "", 3), ("w3", "", 3), ("w4", "", 3)];
-
-/// The scope's start values for `port`.
-fn scope_start(port: u16, title: &str) -> Vec<(String, Start)> {
-    let mut start = vec![("port".to_owned(), Start::Integer(i32::from(port))), ("title".to_owned(), Start::String(title.to_owned()))];
-    for (k, (label, unit, plot)) in CHANNELS.iter().enumerate().map(|(i, c)| (i + 1, c)) {
-        start.push((format!("label{k}"), Start::String((*label).to_owned())));
-        start.push((format!("unit{k}"), Start::String((*unit).to_owned())));
-        start.push((format!("plot{k}"), Start::Integer(*plot)));
-    }
-    start
-}
 
 /// Runs the loop once with the scope on `port`; `speed` 0 runs it as fast as it goes.
 pub fn watch(dist: &Path, plant_name: &str, port: u16, speed: f64) -> Result<(), MasterError> {
     let tuned = CASES.iter().find(|case| case.name == "multiple_model_tuned").expect("a shipped case");
     let closed_loop = Loop::load(dist, plant_name, tuned)?;
     let s = Library::load(&dist.join("Scope.fmu"))?;
-    let scope_values = scope_start(port, &format!("Fig. 10 closed loop, {plant_name} (Rust master)"));
-    let scope_values: Vec<(&str, Start)> = scope_values.iter().map(|(name, value)| (name.as_str(), value.clone())).collect();
-    let mut scope = Instance::with_parameters(&s, "scope", 0.0, &scope_values)?;
-    let scope_inputs = (1..=8).map(|k| s.value_reference("Real", &format!("in{k}"))).collect::<Result<Vec<_>, _>>()?;
+    let (mut scope, scope_inputs) = live_scope(&s, port, &format!("Fig. 10 closed loop, {plant_name} (Rust master)"), &CHANNELS)?;
     println!("watch the loop at http://127.0.0.1:{port}/ ({} s of the scenario at {speed} times the wall clock)", PAPER.steps as f64 * SAMPLE_TIME);
     let started = Instant::now();
     closed_loop.run_observed(&PAPER, &["w1", "w2", "w3", "w4"], |k, (&[t, r, y, u, v], weights)| {

@@ -34,8 +34,9 @@ impl Variable {
         }
     }
 
+    /// A Real's attributes; an empty `unit` declares none (its unit is then a parameter's, or none).
     fn real(unit: &str, start: Option<f64>) -> VariableKind {
-        VariableKind::Real(RealAttributes { unit: Some(unit.to_owned()), start, ..RealAttributes::default() })
+        VariableKind::Real(RealAttributes { unit: (!unit.is_empty()).then(|| unit.to_owned()), start, ..RealAttributes::default() })
     }
 
     /// A continuous Real input with its start value.
@@ -76,6 +77,15 @@ impl Variable {
         if let VariableKind::Real(real) = &mut self.scalar.kind {
             real.min = Some(min);
             real.max = Some(max);
+        }
+        self
+    }
+
+    /// Declares the closed range `[min, max]` of an Integer; values outside it are refused.
+    pub fn integer_range(mut self, min: i32, max: i32) -> Self {
+        if let VariableKind::Integer(integer) = &mut self.scalar.kind {
+            integer.min = Some(min);
+            integer.max = Some(max);
         }
         self
     }
