@@ -8,6 +8,7 @@ Also random scenarios (`random_scenario`, drawn here with numpy, independently o
 generator the tuning uses) run in either master order, judged per step window:
 
     .venv/bin/python examples/closed_loop.py --random   # the shipped presets: random.md, random_<seed>.png
+    .venv/bin/python examples/closed_loop.py --random --seeds 401:441 --out dist/fresh   # on other seeds
     .venv/bin/python examples/closed_loop.py --compare dist/forms   # parameter files of `--bin forms` on seeds of their own: compare.md
 
 Watch the Fig. 10 loop live (Scope.fmu; open the address it prints in a browser):
@@ -316,11 +317,11 @@ def compare(dist, directory, out):
     print("\n".join(lines))
 
 
-def random_report(dist, out, plt):
-    """The shipped presets on JUDGE_SEEDS, both orders: random.md (per step, per scenario,
-    the target counted) and random_<seed>.png for the first two seeds and every seed where
-    the target is missed on a window."""
-    results = against_pid(dist, {})
+def random_report(dist, out, plt, seeds=JUDGE_SEEDS):
+    """The shipped presets on `seeds`, both orders: random.md (per step, per scenario, the
+    target counted) and random_<seed>.png for the first two seeds and every seed where the
+    target is missed on a window."""
+    results = against_pid(dist, {}, seeds=seeds)
     steps = ["| order | seed | step | IAE PID | IAE MM | peak PID % | peak MM % | TV PID | TV MM |", "|---|---|---|---|---|---|---|---|---|"]
     scenarios = ["| order | seed | IAE PID | IAE MM | TV PID | TV MM | TV ratio |", "|---|---|---|---|---|---|---|"]
     for (order, seed), (pid, mm) in results.items():
@@ -337,7 +338,7 @@ def random_report(dist, out, plt):
     print(target)
     missed = [seed for (order, seed), (pid, mm) in results.items() if order == "before"
               and any(m["iae"] >= p["iae"] or m["overshoot"] > p["overshoot"] for p, m in zip(pid, mm))]
-    for seed in sorted(set(JUDGE_SEEDS[:2] + missed)):
+    for seed in sorted(set(seeds[:2] + missed)):
         figure, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
         for name, controller in [("single PID", "PidController"), ("multiple model", "MultipleModelController")]:
             columns, _ = run_random(dist, controller, seed)
@@ -352,6 +353,7 @@ def main():
     parser.add_argument("--dist", default="dist")
     parser.add_argument("--out", default="dist/closed_loop_fmpy")
     parser.add_argument("--random", action="store_true", help="judge the shipped presets on random scenarios")
+    parser.add_argument("--seeds", metavar="FIRST:END", help="with --random: the seeds FIRST to END - 1 instead of the judge seeds 101 to 108")
     parser.add_argument("--compare", metavar="DIR", help="judge every parameter file in DIR against the PID")
     parser.add_argument("--scope", type=int, metavar="PORT", help="instead: watch Fig. 10 live on Scope.fmu at http://127.0.0.1:PORT/")
     parser.add_argument("--scope-speed", type=float, default=10.0, help="with --scope: simulated seconds per wall-clock second (0: unpaced)")
@@ -366,7 +368,8 @@ def main():
     if args.compare:
         return compare(args.dist, args.compare, out)
     if args.random:
-        return random_report(args.dist, out, plt)
+        seeds = list(range(*map(int, args.seeds.split(":")))) if args.seeds else JUDGE_SEEDS
+        return random_report(args.dist, out, plt, seeds)
     table = []
     for scenario_name, scenario in SCENARIOS.items():
         figure, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)

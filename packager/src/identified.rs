@@ -124,12 +124,15 @@ fn tuning_scenarios() -> Vec<Scenario> {
 pub const BLENDING: Blending = Blending::Gains;
 pub const SCHEDULING: Scheduling = Scheduling::Setpoint;
 pub const FEEDFORWARD: bool = true;
-/// The feedforward's scale, chosen on the same selection scenarios (`forms --only
-/// gains_setpoint --feedforward-gain G`, G from 0.2 to 1: 0.4 had the fewest misses, 8 of
-/// 160 against 20 at 0.85): a full feedforward also cancels the fan pulses that push the
-/// temperature toward a new setpoint, which costs IAE where the single PID lets them help,
-/// and its peaks on down steps were higher than the PID's.
-pub const FEEDFORWARD_GAIN: f64 = 0.4;
+/// The fan feedforward's scale and the setpoint feedforward's, chosen together on the
+/// same selection scenarios (`forms --only gains_setpoint --feedforward-gain G
+/// --setpoint-feedforward-gain G_R`, docs/control.md): (0.5, 0.2) had the fewest misses, 4
+/// of 160, against 8 for (0.4, 0), the best without the setpoint's. A full fan feedforward
+/// also cancels the fan pulses that push the temperature toward a new setpoint, which the
+/// single PID lets help; a setpoint share beyond 0.2 puts the heater voltage above its new
+/// rest while the plant's slow parts still heat, and the peaks rise.
+pub const FEEDFORWARD_GAIN: f64 = 0.5;
+pub const SETPOINT_FEEDFORWARD_GAIN: f64 = 0.2;
 
 /// The identified multiple model that the controllers are tuned in closed loop with: the
 /// set the NARMAX FMU ships.
@@ -226,6 +229,7 @@ pub fn pid_config(design: &Design) -> Result<ControllerConfig, String> {
         scheduling: Scheduling::PreviousOutput,
         feedforward: false,
         feedforward_gain: 1.0,
+        setpoint_feedforward_gain: 0.0,
         steady_state: SteadyStateMap::default(),
         controllers: vec![tuned_local("PID".to_owned(), NOMINAL, pid.gains)],
     })
@@ -246,15 +250,15 @@ pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, S
     let validity = controller_validity();
     let pid = design.single_pid()?;
     let spec = LoopSpec::HEATER;
-    let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD, feedforward_gain: FEEDFORWARD_GAIN };
+    let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD, feedforward_gain: FEEDFORWARD_GAIN, setpoint_feedforward_gain: SETPOINT_FEEDFORWARD_GAIN };
     let cases = TuningCases::new(&model, &tuning_scenarios(), &spec);
     let (gains, cost) = cases.tune(&vec![pid.gains; validity.len()], &blended(step.limits, validity.clone(), BLENDING, schedule), Some(&pid.measures));
     let details: Vec<String> = gains.iter().enumerate().map(|(i, g)| format!("D{}: {}", i + 1, describe_gains(g))).collect();
     Ok(ControllerConfig {
         source: format!(
             "Tuned by `cargo xtask package`: every local PID from the single PID's gains, then {}; {}. \
-             Blending {}, scheduling {}, feedforward {} (gain {}); the paper's four regimes, sigma_u = {}, sigma_v = {}; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
-            describe_tuning(&spec, cost), describe_against(&spec.against), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, FEEDFORWARD_GAIN, validity.sigma[0], validity.sigma[1], map_error, details.join("; ")
+             Blending {}, scheduling {}, feedforward {} (gain {}), setpoint feedforward gain {}; the paper's four regimes, sigma_u = {}, sigma_v = {}; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
+            describe_tuning(&spec, cost), describe_against(&spec.against), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, FEEDFORWARD_GAIN, SETPOINT_FEEDFORWARD_GAIN, validity.sigma[0], validity.sigma[1], map_error, details.join("; ")
         ),
         u_min: step.limits[0],
         u_max: step.limits[1],
@@ -265,6 +269,7 @@ pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, S
         scheduling: SCHEDULING,
         feedforward: FEEDFORWARD,
         feedforward_gain: FEEDFORWARD_GAIN,
+        setpoint_feedforward_gain: SETPOINT_FEEDFORWARD_GAIN,
         steady_state: map,
         controllers: gains.iter().zip(&validity.centres).enumerate().map(|(i, (g, &c))| tuned_local(format!("D{}", i + 1), c, *g)).collect(),
     })

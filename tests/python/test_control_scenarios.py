@@ -53,7 +53,7 @@ def test_the_issues_target_on_every_window_of_these_seeds(judged):
 
 
 @pytest.mark.xfail(strict=True, reason="not met on every window of the judge seeds of docs/control.md (101 to 108, both orders): "
-                   "the IAE is higher than the PID's on 6 of 64 windows (by up to 5.5 %), the peak on none")
+                   "the IAE is higher than the PID's on 2 of 64 windows (both seed 106's last step, by 0.6 %), the peak on none")
 def test_the_issues_target_on_every_window_of_the_judge_seeds():
     judgement = {(order, seed): (closed_loop.run_random(DIST, "PidController", seed, order=order)[1],
                                  closed_loop.run_random(DIST, "MultipleModelController", seed, order=order)[1])
@@ -126,6 +126,68 @@ def test_the_feedforward_moves_u_by_its_gain_times_the_maps_change(gain):
     assert abs(expected) > 0.05
     np.testing.assert_allclose(us[:20], 1.0, rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.subtract(us[20:], 1.0), expected, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("gain", [0.2, 0.5])
+def test_the_setpoint_feedforward_moves_u_by_its_gain_times_the_maps_change(gain):
+    # The shipped preset in open loop (y held at 1.5 V, fan at 4.2 V), a setpoint step from
+    # 1.5 to 1.6 V, run with the setpoint feedforward at `gain` and at 0, fan feedforward
+    # off: everything else (the weights at the setpoint, the shared integral, the
+    # proportional part) is the same in both, so from the step on u differs by exactly
+    # gain * (u_ss(1.6, 4.2) - u_ss(1.5, 4.2)), u_ss from the shipped map with numpy.
+    params = shipped()
+    c = np.array(params["steady_state"]["c"])
+    u_ss = lambda y, v: float(np.clip(np.sqrt(max(np.dot(c, [1.0, v, v * v, y, y * v]), 0.0)), params["u_min"], params["u_max"]))
+
+    def run(g):
+        slave = controller(reals={"r": 1.5, "y": 1.5, "v": 4.2, "u_start": 1.0, "setpoint_feedforward_gain": g}, booleans={"feedforward": False})
+        us = []
+        for r in [1.5] * 10 + [1.6] * 5:
+            slave.set(r=r, y=1.5, v=4.2)
+            us.append(slave.get("u")[0])
+            slave.step(0.1)
+        slave.close()
+        return np.array(us)
+
+    with_feedforward, without = run(gain), run(0.0)
+    expected = gain * (u_ss(1.6, 4.2) - u_ss(1.5, 4.2))
+    assert expected > 0.01
+    assert without.max() < params["u_max"] - 0.1  # unsaturated, so the difference is the level alone
+    np.testing.assert_allclose(with_feedforward[:10], without[:10], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(with_feedforward[10:] - without[10:], expected, rtol=0, atol=1e-9)
+
+
+def test_an_fmu_state_keeps_the_setpoint_the_feedforward_moves_from():
+    # The shipped preset in open loop; its state is taken just before a setpoint step, the
+    # step is run, the state restored, and the step run again: u is the same to the bit,
+    # and so in a second instance the serialized state is restored into. Had the state
+    # lost the last sample's setpoint, the restored run would miss the setpoint
+    # feedforward's share of the step, 0.2 * (u_ss(1.6, 4.2) - u_ss(1.5, 4.2)), 24 mV here.
+    def steps(slave, setpoints):
+        us = []
+        for r in setpoints:
+            slave.set(r=r, y=1.5, v=4.2)
+            us.append(slave.get("u")[0])
+            slave.step(0.1)
+        return us
+
+    slave = controller(reals={"r": 1.5, "y": 1.5, "v": 4.2, "u_start": 1.0})
+    steps(slave, [1.5] * 10)
+    state, t = slave.fmu.getFMUstate(), slave.t
+    first = steps(slave, [1.6] * 5)
+    slave.fmu.setFMUstate(state)
+    slave.t = t
+    assert steps(slave, [1.6] * 5) == first
+    blob = slave.fmu.serializeFMUstate(state)
+    slave.fmu.freeFMUstate(state)
+    other = controller(reals={"r": 1.5, "y": 1.5, "v": 4.2, "u_start": 1.0})
+    restored = other.fmu.deSerializeFMUstate(blob)
+    other.fmu.setFMUstate(restored)
+    other.t = t
+    assert steps(other, [1.6] * 5) == first
+    other.fmu.freeFMUstate(restored)
+    slave.close()
+    other.close()
 
 
 @pytest.mark.parametrize("scheduling", [1, 2])

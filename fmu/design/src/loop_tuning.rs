@@ -325,7 +325,7 @@ impl TuningCases {
 /// A single PID: one local controller, no scheduling (its centre is irrelevant), outputs form.
 pub fn single_pid(limits: [f64; 2]) -> impl Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController> {
     let validity = Validity { centres: vec![[1.0, 4.0]], sigma: [1.0, 1.0] };
-    let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false, feedforward_gain: 1.0 };
+    let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 };
     move |filters, at_rest| ScheduledController::new(filters, limits, Blending::Outputs, validity.clone(), schedule, at_rest).ok()
 }
 
@@ -418,7 +418,7 @@ mod tests {
         // y = 1 + 0.5 + 1.9 - y: y = 1.7.
         let scenario = Scenario { samples: 3000, setpoints: vec![(0, 1.5), (10, 1.9)], fan_nominal: 4.0, pulses: vec![] };
         let filter = PidFilter::from_gains(1.0, 0.0, 0.0, 0.1);
-        let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false, feedforward_gain: 1.0 };
+        let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 };
         let model = first_order();
         let controller = ScheduledController::new(vec![filter; 2], [0.0, 2.0], Blending::Outputs, model.validity.clone(), schedule, [0.5, 4.0]).unwrap();
         let (y, _) = simulate(&model, Perturbation::NONE, controller, &scenario);

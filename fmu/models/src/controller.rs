@@ -12,12 +12,14 @@
 //! paper's), 1 = increments (velocity form), 2 = gains; `scheduling` 0 = at `(u(k-1),
 //! v(k))` (the paper's), 1 = at the measurement `(u_ss(y, v), v)`, 2 = at the setpoint
 //! `(u_ss(r, v), v)`; `feedforward`, static from `v` through the steady-state map
-//! `u_ss(y, v)^2 = ss_1 + ss_v v + ss_v2 v^2 + ss_y y + ss_yv y v`.
+//! `u_ss(y, v)^2 = ss_1 + ss_v v + ss_v2 v^2 + ss_y y + ss_yv y v`, and a static
+//! feedforward from the setpoint through the same map, scaled by
+//! `setpoint_feedforward_gain` (0: none).
 //!
 //! Parameters: `u_min`, `u_max`, `u_start` (the signal held before the start, where
 //! every filter starts at rest), each local filter's `a0, a1, a2, b1, b2` (`d<i>_a0` ...
 //! for the multiple model), and for the multiple model `sigma_u`, `sigma_v`, the map's
-//! `ss_1..ss_yv`, the feedforward's scale `feedforward_gain`, the centres `u_c<i>`, `v_c<i>` and `parameter_file` (a preset in
+//! `ss_1..ss_yv`, the feedforwards' scales `feedforward_gain` and `setpoint_feedforward_gain`, the centres `u_c<i>`, `v_c<i>` and `parameter_file` (a preset in
 //! `resources/`, as `paper.json` with the paper's D11, D12, D21, D22, or an absolute path,
 //! replacing all of them but `u_start` at initialisation). The single PID also has `Kp`, `Ki`, `Kd`, used
 //! instead of the filter coefficients when `use_gains` is set (mapped by the paper's
@@ -79,6 +81,9 @@ pub struct ControllerConfig {
     /// The feedforward's scale (1: the map's change itself).
     #[serde(default = "unit_gain")]
     pub feedforward_gain: f64,
+    /// The setpoint feedforward's scale (0, the default: none).
+    #[serde(default)]
+    pub setpoint_feedforward_gain: f64,
     /// The plant's steady-state map, for scheduling on y or r and for the feedforward.
     #[serde(default)]
     pub steady_state: SteadyStateMap,
@@ -174,7 +179,8 @@ impl Layout {
     fn weights(&self) -> u32 {
         if self.scheduled { self.locals as u32 } else { 0 }
     }
-    /// `u_min, u_max, u_start`, then `sigma_u, sigma_v, ss_1..ss_yv, feedforward_gain` when scheduled, then per local
+    /// `u_min, u_max, u_start`, then `sigma_u, sigma_v, ss_1..ss_yv, feedforward_gain,
+    /// setpoint_feedforward_gain` when scheduled, then per local
     /// `[u_c, v_c,] a0, a1, a2, b1, b2`, then `Kp, Ki, Kd` for the single PID.
     fn first_parameter(&self) -> u32 {
         self.first_weight() + self.weights()
@@ -194,7 +200,8 @@ impl Layout {
                 let term = ["1", "v", "v^2", "y", "y v"][i];
                 list.push((name.to_owned(), unit, format!("Steady-state map u_ss(y, v)^2: coefficient of {term}")));
             }
-            list.push(("feedforward_gain".to_owned(), "1", "Scale of the feedforward: each change of its level is the map's change times this".to_owned()));
+            list.push(("feedforward_gain".to_owned(), "1", "Scale of the feedforward from v: each change of its level is the map's change times this".to_owned()));
+            list.push(("setpoint_feedforward_gain".to_owned(), "1", "Scale of the feedforward from r (0: none): each change of r adds the map's change of u_ss(r, v) times this".to_owned()));
         }
         for n in 1..=self.locals {
             let prefix = if self.scheduled { format!("d{n}_") } else { String::new() };
@@ -227,10 +234,14 @@ impl Layout {
         self.map() + MAP_TERMS.len() as u32
     }
 
+    fn setpoint_feedforward_gain(&self) -> u32 {
+        self.feedforward_gain() + 1
+    }
+
     /// The first value reference of local `i`'s parameters.
     fn local_start(&self, i: usize) -> u32 {
         let per_local = if self.scheduled { 7 } else { 5 };
-        self.first_parameter() + 3 + if self.scheduled { 2 + MAP_TERMS.len() as u32 + 1 } else { 0 } + (i * per_local) as u32
+        self.first_parameter() + 3 + if self.scheduled { 2 + MAP_TERMS.len() as u32 + 2 } else { 0 } + (i * per_local) as u32
     }
 
     fn gains(&self) -> u32 {
@@ -259,6 +270,7 @@ impl Layout {
                 values.set_real(vr, c);
             }
             values.set_real(self.feedforward_gain(), config.feedforward_gain);
+            values.set_real(self.setpoint_feedforward_gain(), config.setpoint_feedforward_gain);
             values.integers[BLENDING as usize] = Blending::ALL.iter().position(|&b| b == config.blending).unwrap_or(0) as i32;
             values.integers[SCHEDULING as usize] = Scheduling::ALL.iter().position(|&s| s == config.scheduling).unwrap_or(0) as i32;
             values.booleans[FEEDFORWARD as usize] = config.feedforward;
@@ -295,7 +307,7 @@ impl Layout {
     /// outputs, previous output, none); an error names a choice out of range.
     fn choices(&self, values: &Values) -> Result<(Blending, Schedule), ControllerError> {
         if !self.scheduled {
-            let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: self.steady_state(values), feedforward: false, feedforward_gain: 1.0 };
+            let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: self.steady_state(values), feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 };
             return Ok((Blending::Outputs, schedule));
         }
         fn choose<T: Copy>(name: &'static str, value: i32, all: &[T], names: fn(T) -> &'static str) -> Result<T, ControllerError> {
@@ -307,7 +319,13 @@ impl Layout {
         }
         let blending = choose("blending", values.integer(BLENDING), &Blending::ALL, Blending::name)?;
         let scheduling = choose("scheduling", values.integer(SCHEDULING), &Scheduling::ALL, Scheduling::name)?;
-        let schedule = Schedule { scheduling, map: self.steady_state(values), feedforward: values.boolean(FEEDFORWARD), feedforward_gain: values.real(self.feedforward_gain()) };
+        let schedule = Schedule {
+            scheduling,
+            map: self.steady_state(values),
+            feedforward: values.boolean(FEEDFORWARD),
+            feedforward_gain: values.real(self.feedforward_gain()),
+            setpoint_feedforward_gain: values.real(self.setpoint_feedforward_gain()),
+        };
         Ok((blending, schedule))
     }
 
@@ -403,7 +421,7 @@ impl<K: ControllerKind> Controller<K> {
             return Err(ControllerError::Limits { u_min, u_max });
         }
         let (_, schedule) = self.layout.choices(values)?;
-        if schedule.scheduling != Scheduling::PreviousOutput || schedule.feedforward {
+        if schedule.scheduling != Scheduling::PreviousOutput || schedule.feedforward || schedule.setpoint_feedforward_gain != 0.0 {
             if let Some(v) = [3.0, 5.0].into_iter().find(|&v| !schedule.map.rises_at(v)) {
                 return Err(ControllerError::Map { scheduling: schedule.scheduling.name(), v });
             }
@@ -439,7 +457,7 @@ impl<K: ControllerKind> Model for Controller<K> {
         layout.write(config, &mut values);
         for ((name, unit, description), vr) in layout.parameters().into_iter().zip(layout.first_parameter()..) {
             let parameter = Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
-            variables.push(if name.starts_with("sigma") || name == "feedforward_gain" { parameter.min(0.0) } else { parameter });
+            variables.push(if name.starts_with("sigma") || name.ends_with("feedforward_gain") { parameter.min(0.0) } else { parameter });
         }
         if K::SCHEDULED {
             variables.push(Variable::string_parameter(PARAMETER_FILE, "parameter_file", "", "Replace every controller parameter but u_start at initialisation with this set: a file in resources/ (paper.json: the paper's D11..D22) or an absolute path; empty: the parameters as set"));
@@ -505,7 +523,9 @@ impl<K: ControllerKind> Model for Controller<K> {
         self.clock.save(writer);
         let s = &self.scheduled;
         let shared = s.controller.shared;
-        writer.put_f64s(&[s.u_previous, s.v_previous, s.feedforward, shared.e[0], shared.e[1], shared.u, shared.integral, shared.feedforward]);
+        // The setpoint of the last sample is NaN before the first.
+        let r_previous = s.r_previous.unwrap_or(f64::NAN);
+        writer.put_f64s(&[s.u_previous, s.v_previous, r_previous, s.feedforward, shared.e[0], shared.e[1], shared.u, shared.integral, shared.feedforward]);
         for state in &s.controller.states {
             writer.put_f64s(&[state.e[0], state.e[1], state.x[0], state.x[1]]);
         }
@@ -514,9 +534,9 @@ impl<K: ControllerKind> Model for Controller<K> {
     fn restore_state(&mut self, reader: &mut StateReader, _values: &Values) -> Result<(), StateError> {
         self.clock.restore(reader)?;
         let s = &mut self.scheduled;
-        let x = reader.get_f64s(8)?;
-        (s.u_previous, s.v_previous, s.feedforward) = (x[0], x[1], x[2]);
-        s.controller.shared = SharedState { e: [x[3], x[4]], u: x[5], integral: x[6], feedforward: x[7] };
+        let x = reader.get_f64s(9)?;
+        (s.u_previous, s.v_previous, s.r_previous, s.feedforward) = (x[0], x[1], Some(x[2]).filter(|r| !r.is_nan()), x[3]);
+        s.controller.shared = SharedState { e: [x[4], x[5]], u: x[6], integral: x[7], feedforward: x[8] };
         for state in &mut s.controller.states {
             let f = reader.get_f64s(4)?;
             *state = FilterState { e: [f[0], f[1]], x: [f[2], f[3]] };

@@ -13,10 +13,15 @@
 //!
 //! Along the fan axis it is always `v(k)`.
 //!
-//! Feedforward: the level `f` is the sum of `g_ff (u_ss(r(k), v(k)) - u_ss(r(k), v(k-1)))`
-//! over the samples, the change of the steady-state heater voltage that the fan's changes
-//! call for at the current setpoint, scaled by the feedforward gain `g_ff`; it moves only
-//! when `v` moves.
+//! Feedforward: the level `f` is the sum over the samples of the changes of the
+//! steady-state heater voltage that the measured fan voltage and the setpoint call for:
+//! `g_ff (u_ss(r(k), v(k)) - u_ss(r(k), v(k-1)))` for the fan (at the current setpoint,
+//! scaled by the feedforward gain `g_ff`, when `feedforward` is on), and
+//! `g_r (u_ss(r(k), v(k-1)) - u_ss(r(k-1), v(k-1)))` for the setpoint (scaled by the
+//! setpoint feedforward gain `g_r`, 0 for none). It moves only when `v` or `r` moves. With
+//! `g_r < 1` the feedback's integral has to make up only the rest of a step's change of
+//! the steady-state heater voltage, which it does at the cost of an area of error of that
+//! rest over `K_I`.
 
 use crate::pid::{Blending, BlendingError, ControlOutput, MultipleController, PidFilter};
 use crate::validity::{CachedWeights, Validity};
@@ -76,8 +81,10 @@ pub struct Schedule {
     pub scheduling: Scheduling,
     pub map: SteadyStateMap,
     pub feedforward: bool,
-    /// The feedforward's scale: each change of the level is the map's change times this.
+    /// The fan feedforward's scale: each change of the level is the map's change times this.
     pub feedforward_gain: f64,
+    /// The setpoint feedforward's scale (0: none), whether or not `feedforward` is on.
+    pub setpoint_feedforward_gain: f64,
 }
 
 /// The blended controller with its validity functions, scheduling and feedforward.
@@ -91,6 +98,8 @@ pub struct ScheduledController {
     pub u_previous: f64,
     /// The fan voltage of the last sample.
     pub v_previous: f64,
+    /// The setpoint of the last sample (`None` before the first).
+    pub r_previous: Option<f64>,
     /// The feedforward level of the last sample.
     pub feedforward: f64,
 }
@@ -112,6 +121,7 @@ impl ScheduledController {
             schedule,
             u_previous: u_start,
             v_previous: v_start,
+            r_previous: None,
             feedforward: 0.0,
         })
     }
@@ -138,11 +148,19 @@ impl ScheduledController {
     /// The feedforward level at the inputs of the current sample.
     #[inline]
     fn feedforward_level(&self, [r, _, v]: [f64; 3]) -> f64 {
-        if !self.schedule.feedforward || v == self.v_previous {
-            return self.feedforward;
+        let (schedule, limits) = (&self.schedule, self.controller.limits);
+        let u_ss = |r, v| schedule.map.heater_voltage(r, v, limits);
+        let mut level = self.feedforward;
+        match self.r_previous {
+            Some(r_previous) if schedule.setpoint_feedforward_gain != 0.0 && r != r_previous => {
+                level += schedule.setpoint_feedforward_gain * (u_ss(r, self.v_previous) - u_ss(r_previous, self.v_previous));
+            }
+            _ => {}
         }
-        let (map, limits) = (&self.schedule.map, self.controller.limits);
-        self.feedforward + self.schedule.feedforward_gain * (map.heater_voltage(r, v, limits) - map.heater_voltage(r, self.v_previous, limits))
+        if schedule.feedforward && v != self.v_previous {
+            level += schedule.feedforward_gain * (u_ss(r, v) - u_ss(r, self.v_previous));
+        }
+        level
     }
 
     /// The error and the output at the inputs `[r, y, v]` of the current sample.
@@ -163,6 +181,7 @@ impl ScheduledController {
         self.controller.advance(e, feedforward);
         self.u_previous = out.u;
         self.v_previous = inputs[2];
+        self.r_previous = Some(inputs[0]);
         self.feedforward = feedforward;
     }
 }
@@ -188,7 +207,7 @@ mod tests {
         let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
         let locals = vec![PidFilter::from_gains(1.0, 0.5, 0.0, 0.1), PidFilter::from_gains(3.0, 0.1, 0.0, 0.1)];
         let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
-        ScheduledController::new(locals, [0.0, 2.0], blending, validity, Schedule { scheduling, map, feedforward, feedforward_gain: 1.0 }, [1.0, 4.0]).unwrap()
+        ScheduledController::new(locals, [0.0, 2.0], blending, validity, Schedule { scheduling, map, feedforward, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 }, [1.0, 4.0]).unwrap()
     }
 
     fn step(c: &mut ScheduledController, inputs: [f64; 3]) -> f64 {
@@ -217,6 +236,31 @@ mod tests {
             step(&mut scaled, [1.5, 1.5, 4.0]);
             assert!((step(&mut scaled, [1.5, 1.5, 5.0]) - (1.0 + 0.6 * (1.5 - 2f64.sqrt()))).abs() < 1e-12, "{blending:?}");
         }
+    }
+
+    #[test]
+    fn the_setpoint_feedforward_moves_u_by_its_gain_times_the_maps_change_when_r_moves() {
+        // Two equal local controllers with Kp = 0 (pure integrators, Ki = 0.3 1/s), so the
+        // weights do not matter and a setpoint step shows the feedforward plus the
+        // integral's trapezoid step, Ki T (e(k) + e(k-1)) / 2.
+        // At v = 4, u_ss(1.5, 4) = sqrt 2 and u_ss(1.7, 4) = sqrt(0.7 * 4) = sqrt 2.8, so the
+        // level adds 0.25 (sqrt 2.8 - sqrt 2) at g_r = 0.25.
+        let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
+        let locals = vec![PidFilter::from_gains(0.0, 0.3, 0.0, 0.1); 2];
+        let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
+        let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.25 };
+        let mut c = ScheduledController::new(locals, [0.0, 2.0], Blending::Gains, validity, schedule, [1.0, 4.0]).unwrap();
+        // At rest, r = y = 1.5: u stays at u_start = 1 (the first sample has no previous r).
+        assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12);
+        assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12);
+        // e = 0.2 after e = 0: the integral's step is 0.3 * 0.1 * 0.2 / 2 = 0.003.
+        let feedforward = 0.25 * (2.8f64.sqrt() - 2f64.sqrt());
+        let up = step(&mut c, [1.7, 1.5, 4.0]);
+        assert!((up - (1.0 + feedforward + 0.003)).abs() < 1e-12, "{up}");
+        // Back to r = y = 1.5 the level returns: u = 1 + the integral's two steps (0.003,
+        // then 0.3 * 0.1 * (0 + 0.2) / 2 = 0.003) and nothing of the feedforward.
+        let back = step(&mut c, [1.5, 1.5, 4.0]);
+        assert!((back - 1.006).abs() < 1e-9, "{back}");
     }
 
     #[test]

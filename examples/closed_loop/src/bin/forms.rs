@@ -40,8 +40,14 @@ struct Cli {
     #[arg(long)]
     penalties_on_perturbations: bool,
     /// The feedforward's scale (the shipped one: packager's FEEDFORWARD_GAIN)
-    #[arg(long, default_value_t = 0.4)]
+    #[arg(long, default_value_t = 0.5)]
     feedforward_gain: f64,
+    /// The setpoint feedforward's scale, 0 for none (the shipped one: packager's SETPOINT_FEEDFORWARD_GAIN)
+    #[arg(long, default_value_t = 0.2)]
+    setpoint_feedforward_gain: f64,
+    /// Print every selection window where the variant misses the target against the PID
+    #[arg(long)]
+    misses: bool,
     /// Only the variants whose name contains this
     #[arg(long, default_value = "")]
     only: String,
@@ -129,6 +135,26 @@ fn summary(pid: &[Vec<WindowMeasures>], mm: &[Vec<WindowMeasures>]) -> String {
     )
 }
 
+/// Each window of `scenarios` where `mm` has an IAE no lower than `pid`'s, or a higher peak.
+fn print_misses(scenarios: &[Scenario], pid: &[Vec<WindowMeasures>], mm: &[Vec<WindowMeasures>]) {
+    for (seed, (s, (p, m))) in (FIRST_SELECTION_SEED..).zip(scenarios.iter().zip(pid.iter().zip(mm))) {
+        for ((_, [r0, r1]), (p, m)) in s.windows().iter().zip(p.iter().zip(m)) {
+            let iae = m.step.iae >= p.step.iae;
+            if iae || m.step.overshoot_percent > p.step.overshoot_percent {
+                println!(
+                    "  miss ({}): seed {seed}, {r0:.3} -> {r1:.3} V, fan {:.2} V: IAE {:.3} against the PID's {:.3} V s, peak {:.2} against {:.2} %",
+                    if iae { "IAE" } else { "peak" },
+                    s.fan_nominal,
+                    m.step.iae,
+                    p.step.iae,
+                    m.step.overshoot_percent,
+                    p.step.overshoot_percent
+                );
+            }
+        }
+    }
+}
+
 fn filters_of(gains: &[[f64; 3]]) -> Vec<PidFilter> {
     gains.iter().map(|g| PidFilter::from_gains(g[0], g[1], g[2], LoopSpec::HEATER.sample_time)).collect()
 }
@@ -175,12 +201,15 @@ fn run(cli: &Cli) -> Result<(), String> {
             continue;
         }
         let clock = Instant::now();
-        let schedule = Schedule { scheduling, map, feedforward, feedforward_gain: cli.feedforward_gain };
+        let schedule = Schedule { scheduling, map, feedforward, feedforward_gain: cli.feedforward_gain, setpoint_feedforward_gain: cli.setpoint_feedforward_gain };
         let build = blended(step.limits, validity.clone(), blending, schedule);
         let (gains, cost) = cases.tune(&vec![single[0]; validity.len()], &build, against.then_some(&reference));
         let judged = on_heater(&plant, &selection, &filters_of(&gains), &build)?;
         let on_model = cases.measures(&filters_of(&gains), &build).ok_or("the tuned controller cannot be built")?;
         println!("{name}: tuned in {:.1} s, nominal cost {cost:.2}", clock.elapsed().as_secs_f64());
+        if cli.misses {
+            print_misses(&selection, &pid_on_heater, &judged);
+        }
         table.push(format!("| {name} | on the model (tuning scenarios) | {} |", summary(&reference[0], &on_model[0])));
         table.push(format!("| {name} | on the heating plant (selection scenarios) | {} |", summary(&pid_on_heater, &judged)));
         println!("{}\n{}", table[table.len() - 2], table[table.len() - 1]);
@@ -201,6 +230,7 @@ fn run(cli: &Cli) -> Result<(), String> {
             scheduling,
             feedforward,
             feedforward_gain: cli.feedforward_gain,
+            setpoint_feedforward_gain: cli.setpoint_feedforward_gain,
             steady_state: map,
             controllers,
         };
