@@ -9,6 +9,7 @@ generator the tuning uses) run in either master order, judged per step window:
 
     .venv/bin/python examples/closed_loop.py --random   # the shipped presets: random.md, random_<seed>.png
     .venv/bin/python examples/closed_loop.py --random --seeds 401:441 --out dist/fresh   # on other seeds
+    .venv/bin/python examples/closed_loop.py --random --family broad --seeds 501:531 --out dist/broad   # a broader family
     .venv/bin/python examples/closed_loop.py --compare dist/forms   # parameter files of `--bin forms` on seeds of their own: compare.md
 
 Watch the Fig. 10 loop live (Scope.fmu; open the address it prints in a browser):
@@ -214,13 +215,56 @@ def random_scenario(seed, steps=4):
         pulse = start + at(20.0 + rng.uniform(0.0, 20.0))
         pulses.append((pulse, at(rng.uniform(10.0, 20.0)), float(np.clip(nominal + rng.choice([-1, 1]) * rng.uniform(0.4, 0.8), 3.0, 5.0))))
         start += hold
-    r, v = np.empty(start), np.full(start, nominal)
-    for (first, level), end in zip(zip(starts, levels), starts[1:] + [start]):
+    return signals(levels, starts, pulses, start, nominal)
+
+
+def broad_scenario(seed, dist, steps=4):
+    """A broader family than `random_scenario`, of which the tuning and the choice of the
+    default saw nothing alike: fan nominal uniform in [3, 5] V; setpoints uniform in [1.1,
+    2.0] V, kept where the plant holds them at rest with 0.3 to 1.9 V of heater voltage at
+    that fan voltage (the reachable range, with room to act), each at least 0.08 V from the
+    last, held 50 to 100 s; one pulse per hold at any time from 5 s after the step to 15 s
+    before the next, 5 to 25 s long, up or down by 0.2 to 1.0 V (kept in [3, 5] V)."""
+    rng = np.random.default_rng(seed)
+    at = lambda seconds: int(round(seconds / T))
+    nominal = rng.uniform(3.0, 5.0)
+
+    def reachable():
+        while True:
+            y = rng.uniform(1.1, 2.0)
+            if 0.3 <= heater_voltage_at_rest(dist, y, nominal) <= 1.9:
+                return y
+
+    levels = [reachable()]
+    starts, pulses, start = [0], [], at(LEAD_IN)
+    for _ in range(steps):
+        candidate = reachable()
+        while abs(candidate - levels[-1]) < 0.08:
+            candidate = reachable()
+        levels.append(candidate)
+        starts.append(start)
+        hold = at(rng.uniform(50.0, 100.0))
+        pulse = start + at(rng.uniform(5.0, hold * T - 15.0))
+        pulses.append((pulse, at(rng.uniform(5.0, 25.0)), float(np.clip(nominal + rng.choice([-1, 1]) * rng.uniform(0.2, 1.0), 3.0, 5.0))))
+        start += hold
+    return signals(levels, starts, pulses, start, nominal)
+
+
+def signals(levels, starts, pulses, samples, nominal):
+    """r and v per sample and the step windows (first, end, r0, r1), from the setpoint
+    `levels` from the samples `starts`, the pulses (first, samples, fan voltage) and the
+    nominal fan voltage."""
+    r, v = np.empty(samples), np.full(samples, nominal)
+    for (first, level), end in zip(zip(starts, levels), starts[1:] + [samples]):
         r[first:end] = level
     for first, length, level in pulses:
         v[first:first + length] = level
-    windows = [(first, end, levels[i], levels[i + 1]) for i, (first, end) in enumerate(zip(starts[1:], starts[2:] + [start]))]
+    windows = [(first, end, levels[i], levels[i + 1]) for i, (first, end) in enumerate(zip(starts[1:], starts[2:] + [samples]))]
     return r, v, windows
+
+
+# The families of random scenarios, by name: each draws (r, v, windows) for (seed, dist).
+FAMILIES = {"judge": lambda seed, dist: random_scenario(seed), "broad": broad_scenario}
 
 
 def heater_voltage_at_rest(dist, y, v):
@@ -246,9 +290,10 @@ def judge(columns, windows):
     return rows
 
 
-def run_random(dist, controller_name, seed, order="before", **options):
-    """One random scenario in the loop: the columns and the per-window measures."""
-    r, v, windows = random_scenario(seed)
+def run_random(dist, controller_name, seed, order="before", family="judge", **options):
+    """One random scenario of `family` (FAMILIES) in the loop: the columns and the
+    per-window measures."""
+    r, v, windows = FAMILIES[family](seed, dist)
     columns = run_signals(dist, controller_name, r, v, heater_voltage_at_rest(dist, r[0], v[0]), v[0], order=order, **options)
     return columns, judge(columns, windows)
 
@@ -284,11 +329,11 @@ COMPARE_SEEDS = list(range(301, 309))
 ORDERS = ["before", "after"]
 
 
-def against_pid(dist, options, seeds=JUDGE_SEEDS, orders=ORDERS):
-    """The multiple-model controller with `options` against the PID FMU: per (order, seed)
-    the per-window measures of both."""
-    return {(order, seed): (run_random(dist, "PidController", seed, order=order)[1],
-                            run_random(dist, "MultipleModelController", seed, order=order, **options)[1])
+def against_pid(dist, options, seeds=JUDGE_SEEDS, orders=ORDERS, family="judge"):
+    """The multiple-model controller with `options` against the PID FMU on scenarios of
+    `family`: per (order, seed) the per-window measures of both."""
+    return {(order, seed): (run_random(dist, "PidController", seed, order=order, family=family)[1],
+                            run_random(dist, "MultipleModelController", seed, order=order, family=family, **options)[1])
             for order in orders for seed in seeds}
 
 
@@ -317,11 +362,11 @@ def compare(dist, directory, out):
     print("\n".join(lines))
 
 
-def random_report(dist, out, plt, seeds=JUDGE_SEEDS):
-    """The shipped presets on `seeds`, both orders: random.md (per step, per scenario, the
-    target counted) and random_<seed>.png for the first two seeds and every seed where the
-    target is missed on a window."""
-    results = against_pid(dist, {}, seeds=seeds)
+def random_report(dist, out, plt, seeds=JUDGE_SEEDS, family="judge"):
+    """The shipped presets on `seeds` of `family`, both orders: random.md (per step, per
+    scenario, the target counted) and random_<seed>.png for the first two seeds and every
+    seed where the target is missed on a window."""
+    results = against_pid(dist, {}, seeds=seeds, family=family)
     steps = ["| order | seed | step | IAE PID | IAE MM | peak PID % | peak MM % | TV PID | TV MM |", "|---|---|---|---|---|---|---|---|---|"]
     scenarios = ["| order | seed | IAE PID | IAE MM | TV PID | TV MM | TV ratio |", "|---|---|---|---|---|---|---|"]
     for (order, seed), (pid, mm) in results.items():
@@ -341,7 +386,7 @@ def random_report(dist, out, plt, seeds=JUDGE_SEEDS):
     for seed in sorted(set(seeds[:2] + missed)):
         figure, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
         for name, controller in [("single PID", "PidController"), ("multiple model", "MultipleModelController")]:
-            columns, _ = run_random(dist, controller, seed)
+            columns, _ = run_random(dist, controller, seed, family=family)
             axes[0].plot(columns[:, 0], columns[:, 3], label=name)
             axes[1].plot(columns[:, 0], columns[:, 4], label=name)
         finish_figure(figure, axes, columns, f"random scenario {seed} on the heating plant (fmpy, u read before the controller steps)",
@@ -354,6 +399,7 @@ def main():
     parser.add_argument("--out", default="dist/closed_loop_fmpy")
     parser.add_argument("--random", action="store_true", help="judge the shipped presets on random scenarios")
     parser.add_argument("--seeds", metavar="FIRST:END", help="with --random: the seeds FIRST to END - 1 instead of the judge seeds 101 to 108")
+    parser.add_argument("--family", choices=sorted(FAMILIES), default="judge", help="with --random: the judge seeds' generator or the broader one")
     parser.add_argument("--compare", metavar="DIR", help="judge every parameter file in DIR against the PID")
     parser.add_argument("--scope", type=int, metavar="PORT", help="instead: watch Fig. 10 live on Scope.fmu at http://127.0.0.1:PORT/")
     parser.add_argument("--scope-speed", type=float, default=10.0, help="with --scope: simulated seconds per wall-clock second (0: unpaced)")
@@ -369,7 +415,7 @@ def main():
         return compare(args.dist, args.compare, out)
     if args.random:
         seeds = list(range(*map(int, args.seeds.split(":")))) if args.seeds else JUDGE_SEEDS
-        return random_report(args.dist, out, plt, seeds)
+        return random_report(args.dist, out, plt, seeds, args.family)
     table = []
     for scenario_name, scenario in SCENARIOS.items():
         figure, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
