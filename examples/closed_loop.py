@@ -223,8 +223,9 @@ def broad_scenario(seed, dist, steps=4):
     default saw nothing alike: fan nominal uniform in [3, 5] V; setpoints uniform in [1.1,
     2.0] V, kept where the plant holds them at rest with 0.3 to 1.9 V of heater voltage at
     that fan voltage (the reachable range, with room to act), each at least 0.08 V from the
-    last, held 50 to 100 s; one pulse per hold at any time from 5 s after the step to 15 s
-    before the next, 5 to 25 s long, up or down by 0.2 to 1.0 V (kept in [3, 5] V)."""
+    last, held 50 to 100 s; one pulse per hold, starting at any time from 5 s after the step
+    to 15 s before the next (so a long one can run into the next hold), 5 to 25 s long, up
+    or down by 0.2 to 1.0 V (kept in [3, 5] V)."""
     rng = np.random.default_rng(seed)
     at = lambda seconds: int(round(seconds / T))
     nominal = rng.uniform(3.0, 5.0)
@@ -404,6 +405,8 @@ def main():
     parser.add_argument("--scope", type=int, metavar="PORT", help="instead: watch Fig. 10 live on Scope.fmu at http://127.0.0.1:PORT/")
     parser.add_argument("--scope-speed", type=float, default=10.0, help="with --scope: simulated seconds per wall-clock second (0: unpaced)")
     args = parser.parse_args()
+    if (args.seeds or args.family != "judge") and not args.random:
+        parser.error("--seeds and --family go with --random")
     if args.scope:
         return watch(args.dist, args.scope, args.scope_speed)
     out = pathlib.Path(args.out)

@@ -126,8 +126,9 @@ pub const SCHEDULING: Scheduling = Scheduling::Setpoint;
 pub const FEEDFORWARD: bool = true;
 /// The fan feedforward's scale and the setpoint feedforward's, chosen together on the
 /// same selection scenarios (`forms --only gains_setpoint --feedforward-gain G
-/// --setpoint-feedforward-gain G_R`, docs/control.md): (0.5, 0.2) had the fewest misses, 4
-/// of 160, against 8 for (0.4, 0), the best without the setpoint's. A full fan feedforward
+/// --setpoint-feedforward-gain G_R`, docs/control.md): (0.5, 0.2) and (0.5, 0.15) had the
+/// fewest misses, 4 of 160, against 8 for (0.4, 0), the best without the setpoint's;
+/// (0.5, 0.2) has the lower mean IAE ratio and the smaller worst peak excess. A full fan feedforward
 /// also cancels the fan pulses that push the temperature toward a new setpoint, which the
 /// single PID lets help; a setpoint share beyond 0.2 puts the heater voltage above its new
 /// rest while the plant's slow parts still heat, and the peaks rise.

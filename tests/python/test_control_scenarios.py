@@ -128,19 +128,22 @@ def test_the_feedforward_moves_u_by_its_gain_times_the_maps_change(gain):
     np.testing.assert_allclose(np.subtract(us[20:], 1.0), expected, rtol=0, atol=1e-9)
 
 
+@pytest.mark.parametrize("blending", [0, 1, 2])
 @pytest.mark.parametrize("gain", [0.2, 0.5])
-def test_the_setpoint_feedforward_moves_u_by_its_gain_times_the_maps_change(gain):
-    # The shipped preset in open loop (y held at 1.5 V, fan at 4.2 V), a setpoint step from
-    # 1.5 to 1.6 V, run with the setpoint feedforward at `gain` and at 0, fan feedforward
-    # off: everything else (the weights at the setpoint, the shared integral, the
-    # proportional part) is the same in both, so from the step on u differs by exactly
+def test_the_setpoint_feedforward_moves_u_by_its_gain_times_the_maps_change(gain, blending):
+    # The shipped preset in open loop (y held at 1.5 V, fan at 4.2 V), in each blending
+    # form, a setpoint step from 1.5 to 1.6 V, run with the setpoint feedforward at `gain`
+    # and at 0, fan feedforward off: everything else (the weights at the setpoint, the
+    # filters' or the shared past, the proportional part) is the same in both while neither
+    # run saturates, so from the step on u differs by exactly
     # gain * (u_ss(1.6, 4.2) - u_ss(1.5, 4.2)), u_ss from the shipped map with numpy.
     params = shipped()
     c = np.array(params["steady_state"]["c"])
     u_ss = lambda y, v: float(np.clip(np.sqrt(max(np.dot(c, [1.0, v, v * v, y, y * v]), 0.0)), params["u_min"], params["u_max"]))
 
     def run(g):
-        slave = controller(reals={"r": 1.5, "y": 1.5, "v": 4.2, "u_start": 1.0, "setpoint_feedforward_gain": g}, booleans={"feedforward": False})
+        slave = controller(reals={"r": 1.5, "y": 1.5, "v": 4.2, "u_start": 1.0, "setpoint_feedforward_gain": g}, integers={"blending": blending},
+                           booleans={"feedforward": False})
         us = []
         for r in [1.5] * 10 + [1.6] * 5:
             slave.set(r=r, y=1.5, v=4.2)
@@ -152,7 +155,9 @@ def test_the_setpoint_feedforward_moves_u_by_its_gain_times_the_maps_change(gain
     with_feedforward, without = run(gain), run(0.0)
     expected = gain * (u_ss(1.6, 4.2) - u_ss(1.5, 4.2))
     assert expected > 0.01
-    assert without.max() < params["u_max"] - 0.1  # unsaturated, so the difference is the level alone
+    # Neither run saturates (the one with feedforward is at most `expected` above), so the
+    # difference is the level alone.
+    assert without.max() + expected < params["u_max"] and without.min() > params["u_min"]
     np.testing.assert_allclose(with_feedforward[:10], without[:10], rtol=0, atol=1e-12)
     np.testing.assert_allclose(with_feedforward[10:] - without[10:], expected, rtol=0, atol=1e-9)
 
@@ -161,7 +166,8 @@ def test_an_fmu_state_keeps_the_setpoint_the_feedforward_moves_from():
     # The shipped preset in open loop; its state is taken just before a setpoint step, the
     # step is run, the state restored, and the step run again: u is the same to the bit,
     # and so in a second instance the serialized state is restored into. Had the state
-    # lost the last sample's setpoint, the restored run would miss the setpoint
+    # lost the feedforward's reference setpoint (the first sample's), the restored run
+    # would take the step's setpoint as its reference and miss the setpoint
     # feedforward's share of the step, 0.2 * (u_ss(1.6, 4.2) - u_ss(1.5, 4.2)), 24 mV here.
     def steps(slave, setpoints):
         us = []
@@ -268,8 +274,19 @@ def test_scheduling_on_the_measurement_needs_a_rising_map(capfd):
     refused(capfd, ["scheduling = measurement", "rises with y", "at v = 3 V"], integers={"scheduling": 1}, reals={"ss_y": 0.0, "ss_yv": 0.0})
 
 
-def test_a_negative_feedforward_gain_is_refused(capfd):
+@pytest.mark.parametrize("name", ["feedforward_gain", "setpoint_feedforward_gain"])
+def test_a_negative_feedforward_gain_is_refused(capfd, name, tmp_path):
+    # Set by the master: refused by fmi2SetReal against the declared range.
     with pytest.raises(Exception):
-        controller(reals={"feedforward_gain": -0.5})
+        controller(reals={name: -0.5})
     out = capfd.readouterr().out
-    assert 'variable "feedforward_gain" = -0.5 is outside its range [0, inf]' in out, out
+    assert f'variable "{name}" = -0.5 is outside its range [0, inf]' in out, out
+    # From a parameter file, which no range guards: refused at initialisation.
+    preset = tmp_path / "negative.json"
+    preset.write_text(json.dumps({**shipped(), name: -0.5}))
+    slave = controller(initialise=False)
+    slave.fmu.setString([slave.vr["parameter_file"]], [str(preset)])
+    with pytest.raises(Exception):
+        slave.fmu.exitInitializationMode()
+    out = capfd.readouterr().out
+    assert f"{name} = -0.5: a feedforward's scale must not be negative" in out, out

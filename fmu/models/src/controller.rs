@@ -78,7 +78,7 @@ pub struct ControllerConfig {
     /// Static feedforward from the fan voltage through `steady_state`.
     #[serde(default)]
     pub feedforward: bool,
-    /// The feedforward's scale (1: the map's change itself).
+    /// The fan feedforward's scale (1: the map's change itself).
     #[serde(default = "unit_gain")]
     pub feedforward_gain: f64,
     /// The setpoint feedforward's scale (0, the default: none).
@@ -241,7 +241,8 @@ impl Layout {
     /// The first value reference of local `i`'s parameters.
     fn local_start(&self, i: usize) -> u32 {
         let per_local = if self.scheduled { 7 } else { 5 };
-        self.first_parameter() + 3 + if self.scheduled { 2 + MAP_TERMS.len() as u32 + 2 } else { 0 } + (i * per_local) as u32
+        let first = if self.scheduled { self.setpoint_feedforward_gain() + 1 } else { self.first_parameter() + 3 };
+        first + (i * per_local) as u32
     }
 
     fn gains(&self) -> u32 {
@@ -375,7 +376,7 @@ pub enum ControllerError {
     Choice { name: &'static str, value: i32, choices: String },
     #[error(transparent)]
     Blending(#[from] BlendingError),
-    #[error("scheduling = {scheduling} and feedforward need a steady-state map u_ss(y, v) that rises with y (ss_y + ss_yv v > 0); at v = {v} V it does not")]
+    #[error("scheduling = {scheduling}, feedforward and setpoint_feedforward_gain > 0 need a steady-state map u_ss(y, v) that rises with y (ss_y + ss_yv v > 0); at v = {v} V it does not")]
     Map { scheduling: &'static str, v: f64 },
 }
 
@@ -523,9 +524,9 @@ impl<K: ControllerKind> Model for Controller<K> {
         self.clock.save(writer);
         let s = &self.scheduled;
         let shared = s.controller.shared;
-        // The setpoint of the last sample is NaN before the first.
-        let r_previous = s.r_previous.unwrap_or(f64::NAN);
-        writer.put_f64s(&[s.u_previous, s.v_previous, r_previous, s.feedforward, shared.e[0], shared.e[1], shared.u, shared.integral, shared.feedforward]);
+        // The feedforward's reference setpoint is NaN before the first sample.
+        let r_reference = s.r_reference.unwrap_or(f64::NAN);
+        writer.put_f64s(&[s.u_previous, r_reference, s.v_reference, shared.e[0], shared.e[1], shared.u, shared.integral, shared.feedforward]);
         for state in &s.controller.states {
             writer.put_f64s(&[state.e[0], state.e[1], state.x[0], state.x[1]]);
         }
@@ -534,9 +535,9 @@ impl<K: ControllerKind> Model for Controller<K> {
     fn restore_state(&mut self, reader: &mut StateReader, _values: &Values) -> Result<(), StateError> {
         self.clock.restore(reader)?;
         let s = &mut self.scheduled;
-        let x = reader.get_f64s(9)?;
-        (s.u_previous, s.v_previous, s.r_previous, s.feedforward) = (x[0], x[1], Some(x[2]).filter(|r| !r.is_nan()), x[3]);
-        s.controller.shared = SharedState { e: [x[4], x[5]], u: x[6], integral: x[7], feedforward: x[8] };
+        let x = reader.get_f64s(8)?;
+        (s.u_previous, s.r_reference, s.v_reference) = (x[0], Some(x[1]).filter(|r| !r.is_nan()), x[2]);
+        s.controller.shared = SharedState { e: [x[3], x[4]], u: x[5], integral: x[6], feedforward: x[7] };
         for state in &mut s.controller.states {
             let f = reader.get_f64s(4)?;
             *state = FilterState { e: [f[0], f[1]], x: [f[2], f[3]] };

@@ -16,6 +16,8 @@ pub enum ParameterError {
     NotFinite { name: String, value: f64 },
     #[error("{name} = {value}: the width of the validity functions must be positive")]
     Sigma { name: String, value: f64 },
+    #[error("{name} = {value}: a feedforward's scale must not be negative")]
+    NegativeGain { name: String, value: f64 },
 }
 
 /// The set `name` names, if any: a file in `resources` or an absolute path; with the
@@ -33,7 +35,8 @@ pub fn read<C: DeserializeOwned>(resources: &Path, name: &str) -> Result<Option<
 }
 
 /// Checks the Real parameters from value reference `first` on, named in order by
-/// `names`: every one finite, and those named `sigma...` positive.
+/// `names`: every one finite, those named `sigma...` positive and those named
+/// `...feedforward_gain` not negative.
 pub fn check<'a>(values: &Values, first: u32, names: impl IntoIterator<Item = &'a str>) -> Result<(), ParameterError> {
     for (name, vr) in names.into_iter().zip(first..) {
         let value = values.real(vr);
@@ -42,6 +45,9 @@ pub fn check<'a>(values: &Values, first: u32, names: impl IntoIterator<Item = &'
         }
         if name.starts_with("sigma") && value <= 0.0 {
             return Err(ParameterError::Sigma { name: name.to_owned(), value });
+        }
+        if name.ends_with("feedforward_gain") && value < 0.0 {
+            return Err(ParameterError::NegativeGain { name: name.to_owned(), value });
         }
     }
     Ok(())

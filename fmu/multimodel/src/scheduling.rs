@@ -1,8 +1,8 @@
 //! The multiple-model controller around its blend: where the weights are taken
 //! ([`Scheduling`]), the steady-state map that expresses a temperature as the heater
-//! voltage holding it ([`SteadyStateMap`]), and the optional static feedforward from the
-//! measured fan voltage through that map. [`ScheduledController`] is what the controller
-//! FMU runs and what the closed-loop tuning simulates.
+//! voltage holding it ([`SteadyStateMap`]), and the optional static feedforwards from the
+//! measured fan voltage and from the setpoint through that map. [`ScheduledController`] is
+//! what the controller FMU runs and what the closed-loop tuning simulates.
 //!
 //! Scheduling points along the heater axis (the validity functions' first coordinate):
 //! - **previous output**, `u(k-1)` (the paper's): the controller's own last output, so a
@@ -13,15 +13,15 @@
 //!
 //! Along the fan axis it is always `v(k)`.
 //!
-//! Feedforward: the level `f` is the sum over the samples of the changes of the
-//! steady-state heater voltage that the measured fan voltage and the setpoint call for:
-//! `g_ff (u_ss(r(k), v(k)) - u_ss(r(k), v(k-1)))` for the fan (at the current setpoint,
-//! scaled by the feedforward gain `g_ff`, when `feedforward` is on), and
-//! `g_r (u_ss(r(k), v(k-1)) - u_ss(r(k-1), v(k-1)))` for the setpoint (scaled by the
-//! setpoint feedforward gain `g_r`, 0 for none). It moves only when `v` or `r` moves. With
-//! `g_r < 1` the feedback's integral has to make up only the rest of a step's change of
-//! the steady-state heater voltage, which it does at the cost of an area of error of that
-//! rest over `K_I`.
+//! Feedforward: the level `f` is a function of the setpoint and the fan voltage alone,
+//! 0 where the loop started (the first sample's setpoint `r_0` and the fan's start value
+//! `v_0`):
+//! `f(r, v) = g_r (u_ss(r, v_0) - u_ss(r_0, v_0)) + g_ff (u_ss(r, v) - u_ss(r, v_0))`,
+//! the change of the steady-state heater voltage that the setpoint calls for, scaled by the
+//! setpoint feedforward gain `g_r` (0 for none), and the change that the fan calls for at
+//! the current setpoint, scaled by the feedforward gain `g_ff` (when `feedforward` is on).
+//! So it moves only when `r` or `v` moves, and returns to the same value whenever they do.
+//! The feedback removes what the static map and the gains below 1 leave.
 
 use crate::pid::{Blending, BlendingError, ControlOutput, MultipleController, PidFilter};
 use crate::validity::{CachedWeights, Validity};
@@ -81,9 +81,9 @@ pub struct Schedule {
     pub scheduling: Scheduling,
     pub map: SteadyStateMap,
     pub feedforward: bool,
-    /// The fan feedforward's scale: each change of the level is the map's change times this.
+    /// The fan feedforward's scale `g_ff`.
     pub feedforward_gain: f64,
-    /// The setpoint feedforward's scale (0: none), whether or not `feedforward` is on.
+    /// The setpoint feedforward's scale `g_r` (0: none), whether or not `feedforward` is on.
     pub setpoint_feedforward_gain: f64,
 }
 
@@ -96,12 +96,10 @@ pub struct ScheduledController {
     weights: CachedWeights,
     /// The output applied over the last sample.
     pub u_previous: f64,
-    /// The fan voltage of the last sample.
-    pub v_previous: f64,
-    /// The setpoint of the last sample (`None` before the first).
-    pub r_previous: Option<f64>,
-    /// The feedforward level of the last sample.
-    pub feedforward: f64,
+    /// Where the feedforward level is 0: the first sample's setpoint (`None` before it)
+    /// and the fan voltage at rest at the start.
+    pub r_reference: Option<f64>,
+    pub v_reference: f64,
 }
 
 impl ScheduledController {
@@ -120,9 +118,8 @@ impl ScheduledController {
             validity,
             schedule,
             u_previous: u_start,
-            v_previous: v_start,
-            r_previous: None,
-            feedforward: 0.0,
+            r_reference: None,
+            v_reference: v_start,
         })
     }
 
@@ -145,44 +142,47 @@ impl ScheduledController {
         self.weights.at(&self.validity, &point)
     }
 
-    /// The feedforward level at the inputs of the current sample.
+    /// The feedforward level `f(r, v)` at the inputs of the current sample.
     #[inline]
     fn feedforward_level(&self, [r, _, v]: [f64; 3]) -> f64 {
         let (schedule, limits) = (&self.schedule, self.controller.limits);
         let u_ss = |r, v| schedule.map.heater_voltage(r, v, limits);
-        let mut level = self.feedforward;
-        match self.r_previous {
-            Some(r_previous) if schedule.setpoint_feedforward_gain != 0.0 && r != r_previous => {
-                level += schedule.setpoint_feedforward_gain * (u_ss(r, self.v_previous) - u_ss(r_previous, self.v_previous));
-            }
-            _ => {}
+        let (r0, v0) = (self.r_reference.unwrap_or(r), self.v_reference);
+        let mut level = 0.0;
+        if schedule.setpoint_feedforward_gain != 0.0 {
+            level += schedule.setpoint_feedforward_gain * (u_ss(r, v0) - u_ss(r0, v0));
         }
-        if schedule.feedforward && v != self.v_previous {
-            level += schedule.feedforward_gain * (u_ss(r, v) - u_ss(r, self.v_previous));
+        if schedule.feedforward {
+            level += schedule.feedforward_gain * (u_ss(r, v) - u_ss(r, v0));
         }
         level
+    }
+
+    /// The error, the output and the feedforward level at the inputs `[r, y, v]` of the
+    /// current sample.
+    #[inline]
+    fn sample(&mut self, inputs: [f64; 3]) -> (f64, ControlOutput, f64) {
+        let e = inputs[0] - inputs[1];
+        let feedforward = self.feedforward_level(inputs);
+        let point = self.point(inputs);
+        let ScheduledController { controller, weights, validity, .. } = self;
+        (e, controller.output(e, weights.at(validity, &point), feedforward), feedforward)
     }
 
     /// The error and the output at the inputs `[r, y, v]` of the current sample.
     #[inline]
     pub fn output(&mut self, inputs: [f64; 3]) -> (f64, ControlOutput) {
-        let e = inputs[0] - inputs[1];
-        let feedforward = self.feedforward_level(inputs);
-        let point = self.point(inputs);
-        let ScheduledController { controller, weights, validity, .. } = self;
-        (e, controller.output(e, weights.at(validity, &point), feedforward))
+        let (e, out, _) = self.sample(inputs);
+        (e, out)
     }
 
     /// Commits the current sample.
     #[inline]
     pub fn advance(&mut self, inputs: [f64; 3]) {
-        let feedforward = self.feedforward_level(inputs);
-        let (e, out) = self.output(inputs);
+        let (e, out, feedforward) = self.sample(inputs);
         self.controller.advance(e, feedforward);
         self.u_previous = out.u;
-        self.v_previous = inputs[2];
-        self.r_previous = Some(inputs[0]);
-        self.feedforward = feedforward;
+        self.r_reference.get_or_insert(inputs[0]);
     }
 }
 
@@ -261,6 +261,30 @@ mod tests {
         // then 0.3 * 0.1 * (0 + 0.2) / 2 = 0.003) and nothing of the feedforward.
         let back = step(&mut c, [1.5, 1.5, 4.0]);
         assert!((back - 1.006).abs() < 1e-9, "{back}");
+    }
+
+    #[test]
+    fn the_feedforward_level_is_a_function_of_r_and_v_whatever_the_path() {
+        // Local controllers without gains, so u = u_start + f. On the map
+        // u_ss(y, v) = sqrt((y - 1)(2 + 0.5 v)), from (r_0, v_0) = (1.5, 4), with g_r = 0.25
+        // and g_ff = 0.6: f(r, v) = 0.25 (u_ss(r, 4) - sqrt 2) + 0.6 (u_ss(r, v) - u_ss(r, 4)).
+        // Setpoint and fan move apart and in the same sample, in every form; the level at
+        // each point is that function of the point alone, and back at (1.5, 4) it is 0.
+        let u_ss = |y: f64, v: f64| ((y - 1.0) * (2.0 + 0.5 * v)).sqrt();
+        let f = |r: f64, v: f64| 0.25 * (u_ss(r, 4.0) - 2f64.sqrt()) + 0.6 * (u_ss(r, v) - u_ss(r, 4.0));
+        let path = [[1.5, 4.0], [1.7, 4.0], [1.7, 4.6], [1.4, 4.6], [1.6, 3.5], [1.6, 4.0], [1.7, 4.6], [1.5, 4.0]];
+        for blending in Blending::ALL {
+            let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
+            let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: true, feedforward_gain: 0.6, setpoint_feedforward_gain: 0.25 };
+            let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
+            let mut c = ScheduledController::new(vec![PidFilter::from_gains(0.0, 0.0, 0.0, 0.1); 2], [0.0, 2.0], blending, validity, schedule, [1.0, 4.0]).unwrap();
+            for [r, v] in path {
+                // r = y: no error, only the level moves u.
+                let u = step(&mut c, [r, r, v]);
+                assert!((u - (1.0 + f(r, v))).abs() < 1e-12, "{blending:?} at ({r}, {v}): {u}");
+            }
+            assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12, "{blending:?}");
+        }
     }
 
     #[test]

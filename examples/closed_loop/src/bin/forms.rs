@@ -39,7 +39,7 @@ struct Cli {
     /// Apply the penalties against the single PID on the robustness perturbations too
     #[arg(long)]
     penalties_on_perturbations: bool,
-    /// The feedforward's scale (the shipped one: packager's FEEDFORWARD_GAIN)
+    /// The fan feedforward's scale (the shipped one: packager's FEEDFORWARD_GAIN)
     #[arg(long, default_value_t = 0.5)]
     feedforward_gain: f64,
     /// The setpoint feedforward's scale, 0 for none (the shipped one: packager's SETPOINT_FEEDFORWARD_GAIN)
@@ -139,11 +139,15 @@ fn summary(pid: &[Vec<WindowMeasures>], mm: &[Vec<WindowMeasures>]) -> String {
 fn print_misses(scenarios: &[Scenario], pid: &[Vec<WindowMeasures>], mm: &[Vec<WindowMeasures>]) {
     for (seed, (s, (p, m))) in (FIRST_SELECTION_SEED..).zip(scenarios.iter().zip(pid.iter().zip(mm))) {
         for ((_, [r0, r1]), (p, m)) in s.windows().iter().zip(p.iter().zip(m)) {
-            let iae = m.step.iae >= p.step.iae;
-            if iae || m.step.overshoot_percent > p.step.overshoot_percent {
+            let (iae, peak) = (m.step.iae >= p.step.iae, m.step.overshoot_percent > p.step.overshoot_percent);
+            if iae || peak {
                 println!(
                     "  miss ({}): seed {seed}, {r0:.3} -> {r1:.3} V, fan {:.2} V: IAE {:.3} against the PID's {:.3} V s, peak {:.2} against {:.2} %",
-                    if iae { "IAE" } else { "peak" },
+                    match (iae, peak) {
+                        (true, true) => "IAE and peak",
+                        (true, false) => "IAE",
+                        _ => "peak",
+                    },
                     s.fan_nominal,
                     m.step.iae,
                     p.step.iae,
@@ -201,7 +205,9 @@ fn run(cli: &Cli) -> Result<(), String> {
             continue;
         }
         let clock = Instant::now();
-        let schedule = Schedule { scheduling, map, feedforward, feedforward_gain: cli.feedforward_gain, setpoint_feedforward_gain: cli.setpoint_feedforward_gain };
+        // A feedback variant has neither feedforward.
+        let setpoint_feedforward_gain = if feedforward { cli.setpoint_feedforward_gain } else { 0.0 };
+        let schedule = Schedule { scheduling, map, feedforward, feedforward_gain: cli.feedforward_gain, setpoint_feedforward_gain };
         let build = blended(step.limits, validity.clone(), blending, schedule);
         let (gains, cost) = cases.tune(&vec![single[0]; validity.len()], &build, against.then_some(&reference));
         let judged = on_heater(&plant, &selection, &filters_of(&gains), &build)?;
@@ -230,7 +236,7 @@ fn run(cli: &Cli) -> Result<(), String> {
             scheduling,
             feedforward,
             feedforward_gain: cli.feedforward_gain,
-            setpoint_feedforward_gain: cli.setpoint_feedforward_gain,
+            setpoint_feedforward_gain,
             steady_state: map,
             controllers,
         };
