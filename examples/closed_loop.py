@@ -24,6 +24,7 @@ import zipfile
 
 import numpy as np
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 T = 0.1
@@ -152,7 +153,8 @@ SCOPE_CHANNELS = [("r", "V", 1), ("y", "V", 1), ("u", "V", 2), ("v", "V", 2), ("
 
 def scope_slave(dist, port, title, channels):
     """Scope.fmu initialised on `port` with `channels` (label, unit, plot) for its first inputs,
-    the others hidden; prints the page's address."""
+    the others hidden; prints the page's address. If the scope refuses (a port in use, say),
+    exits with status 1 after the scope's own message, which fmpy's logger has printed."""
     scope = Slave(pathlib.Path(dist) / "Scope.fmu", "scope")
     scope.fmu.setInteger([scope.vr["port"]], [port])
     scope.fmu.setString([scope.vr["title"]], [title])
@@ -160,7 +162,11 @@ def scope_slave(dist, port, title, channels):
         label, unit, plot = channels[k - 1] if k <= len(channels) else ("", "", 0)
         scope.fmu.setString([scope.vr[f"label{k}"], scope.vr[f"unit{k}"]], [label, unit])
         scope.fmu.setInteger([scope.vr[f"plot{k}"]], [plot])
-    scope.fmu.exitInitializationMode()
+    try:
+        scope.fmu.exitInitializationMode()
+    except FMICallException:
+        scope.fmu.freeInstance()
+        raise SystemExit(f"error: Scope.fmu did not start on port {port} (its message is above)")
     print(f"watch the loop at http://127.0.0.1:{port}/")
     return scope
 

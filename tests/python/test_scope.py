@@ -553,6 +553,27 @@ def test_the_fmpy_example_feeds_the_scope_the_loop_it_runs_unchanged():
         assert abs(sum(weights) - 1.0) < 1e-12, "the validity weights of the controller"
 
 
+@pytest.mark.parametrize("example", ["closed_loop.py", "real_time_loop.py"])
+def test_an_fmpy_example_on_a_port_in_use_exits_with_the_scopes_message(example):
+    """--scope on a port another socket holds: exit status 1, the scope's message naming the
+    port, and no Python traceback."""
+    import sys
+
+    from conftest import ROOT
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        done = subprocess.run([sys.executable, str(ROOT / "examples" / example), "--dist", str(DIST), "--scope", str(port)],
+                              capture_output=True, text=True, timeout=120)
+    output = done.stdout + done.stderr
+    assert done.returncode == 1, output
+    assert f"port {port} on 127.0.0.1 is in use" in output, output
+    assert f"Scope.fmu did not start on port {port}" in done.stderr, output
+    assert "Traceback" not in output, output
+
+
 def run_example(command, port, last, cwd=None):
     """Runs an example with --scope PORT; returns the rows its scope streamed, up to `last`:
     the backlog (every sample up to the last frame before the reader arrived), then one per
