@@ -18,6 +18,7 @@ Watch the Fig. 10 loop live (Scope.fmu; open the address it prints in a browser)
 """
 
 import argparse
+import functools
 import json
 import pathlib
 import zipfile
@@ -206,22 +207,9 @@ def random_scenario(seed, steps=4):
     90 s after a LEAD_IN at the first; fan nominal uniform in [3.5, 4.5] V; one pulse per
     hold, 20 to 40 s after the step, 10 to 20 s long, up or down by 0.4 to 0.8 V (kept in
     [3, 5] V). Returns r, v per sample and the windows (first, end, r0, r1) in samples."""
-    rng = np.random.default_rng(seed)
-    at = lambda seconds: int(round(seconds / T))
-    nominal = rng.uniform(3.5, 4.5)
-    levels = [rng.uniform(*SETPOINT_RANGE)]
-    starts, pulses, start = [0], [], at(LEAD_IN)
-    for _ in range(steps):
-        candidate = rng.uniform(*SETPOINT_RANGE)
-        while abs(candidate - levels[-1]) < MIN_STEP:
-            candidate = rng.uniform(*SETPOINT_RANGE)
-        levels.append(candidate)
-        starts.append(start)
-        hold = at(rng.uniform(60.0, 90.0))
-        pulse = start + at(20.0 + rng.uniform(0.0, 20.0))
-        pulses.append((pulse, at(rng.uniform(10.0, 20.0)), float(np.clip(nominal + rng.choice([-1, 1]) * rng.uniform(0.4, 0.8), 3.0, 5.0))))
-        start += hold
-    return signals(levels, starts, pulses, start, nominal)
+    return draw_scenario(seed, steps, nominal=(3.5, 4.5), setpoint=lambda rng, nominal: rng.uniform(*SETPOINT_RANGE), min_step=MIN_STEP,
+                         hold=(60.0, 90.0), pulse_start=lambda rng, hold: 20.0 + rng.uniform(0.0, 20.0), pulse_length=(10.0, 20.0),
+                         pulse_change=(0.4, 0.8))
 
 
 def broad_scenario(seed, dist, steps=4):
@@ -232,29 +220,38 @@ def broad_scenario(seed, dist, steps=4):
     last, held 50 to 100 s; one pulse per hold, starting at any time from 5 s after the step
     to 15 s before the next (so a long one can run into the next hold), 5 to 25 s long, up
     or down by 0.2 to 1.0 V (kept in [3, 5] V)."""
-    rng = np.random.default_rng(seed)
-    at = lambda seconds: int(round(seconds / T))
-    nominal = rng.uniform(3.0, 5.0)
-
-    def reachable():
+    def reachable(rng, nominal):
         while True:
             y = rng.uniform(1.1, 2.0)
             if 0.3 <= heater_voltage_at_rest(dist, y, nominal) <= 1.9:
                 return y
 
-    levels = [reachable()]
+    return draw_scenario(seed, steps, nominal=(3.0, 5.0), setpoint=reachable, min_step=0.08, hold=(50.0, 100.0),
+                         pulse_start=lambda rng, hold: rng.uniform(5.0, hold - 15.0), pulse_length=(5.0, 25.0), pulse_change=(0.2, 1.0))
+
+
+def draw_scenario(seed, steps, nominal, setpoint, min_step, hold, pulse_start, pulse_length, pulse_change):
+    """A random scenario from numpy's generator seeded with `seed`: the fan's nominal
+    voltage uniform in `nominal`; the setpoints from `setpoint(rng, nominal)`, each at least
+    `min_step` from the last, the first held for LEAD_IN, the others for uniform `hold`
+    seconds; one pulse per hold, `pulse_start(rng, hold seconds)` after the step, uniform
+    `pulse_length` seconds long, up or down by uniform `pulse_change` (kept in [3, 5] V)."""
+    rng = np.random.default_rng(seed)
+    at = lambda seconds: int(round(seconds / T))
+    fan = rng.uniform(*nominal)
+    levels = [setpoint(rng, fan)]
     starts, pulses, start = [0], [], at(LEAD_IN)
     for _ in range(steps):
-        candidate = reachable()
-        while abs(candidate - levels[-1]) < 0.08:
-            candidate = reachable()
+        candidate = setpoint(rng, fan)
+        while abs(candidate - levels[-1]) < min_step:
+            candidate = setpoint(rng, fan)
         levels.append(candidate)
         starts.append(start)
-        hold = at(rng.uniform(50.0, 100.0))
-        pulse = start + at(rng.uniform(5.0, hold * T - 15.0))
-        pulses.append((pulse, at(rng.uniform(5.0, 25.0)), float(np.clip(nominal + rng.choice([-1, 1]) * rng.uniform(0.2, 1.0), 3.0, 5.0))))
-        start += hold
-    return signals(levels, starts, pulses, start, nominal)
+        held = at(rng.uniform(*hold))
+        pulse = start + at(pulse_start(rng, held * T))
+        pulses.append((pulse, at(rng.uniform(*pulse_length)), float(np.clip(fan + rng.choice([-1, 1]) * rng.uniform(*pulse_change), 3.0, 5.0))))
+        start += held
+    return signals(levels, starts, pulses, start, fan)
 
 
 def signals(levels, starts, pulses, samples, nominal):
@@ -274,12 +271,18 @@ def signals(levels, starts, pulses, samples, nominal):
 FAMILIES = {"judge": lambda seed, dist: random_scenario(seed), "broad": broad_scenario}
 
 
+@functools.lru_cache
+def plant_parameters(dist):
+    """The heating plant's parameters, from the FMU in `dist`."""
+    with zipfile.ZipFile(pathlib.Path(dist) / "HeatingPlant.fmu") as archive:
+        return json.loads(archive.read("resources/parameters.json"))["plant"]
+
+
 def heater_voltage_at_rest(dist, y, v):
     """The heater voltage that holds y at fan v on the heating plant, from its parameters
     (eq. 3.1 at rest: T = (G T0 + u_loss T1 + g u^2 + q_fan) / (G + u_loss), G = rho c_p q(v),
     q(v) = q_per_volt (v - v_stall); 1 V of y per 20 degC)."""
-    with zipfile.ZipFile(pathlib.Path(dist) / "HeatingPlant.fmu") as archive:
-        p = json.loads(archive.read("resources/parameters.json"))["plant"]
+    p = plant_parameters(str(dist))
     conductance = p["rho"] * p["c_p"] * p["q_per_volt"] * max(v - p["v_stall"], 0.0)
     heat = 20.0 * y * (conductance + p["u_loss"]) - conductance * p["t0"] - p["u_loss"] * p["t1"] - p["q_fan"]
     return float(np.clip(np.sqrt(max(heat, 0.0) / p["g"]), 0.0, 2.0))

@@ -16,7 +16,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Instant;
 
-use closed_loop::{FAN_NOMINAL, PAPER, SAMPLE_TIME, U_START};
+use closed_loop::{Loop, CASES, PAPER, SAMPLE_TIME};
 use master::{fmu_file, Instance, Library, Start};
 
 /// Batches of steps are timed for at least this long (and at least 101 of them), so
@@ -101,48 +101,33 @@ fn step_costs(scope_lib: &Library, reference: &Library) {
     }
 }
 
-/// One Fig. 10 loop; with a scope, it gets r, y, u, v and the weights each step.
-fn closed_loop(plant_lib: &Library, controller_lib: &Library, scope: Option<&mut Instance>) {
-    let (p, c) = (plant_lib, controller_lib);
-    let rest = [("u_start", U_START), ("v_start", FAN_NOMINAL), ("u", U_START), ("v", FAN_NOMINAL)];
-    let mut plant = Instance::with_parameters(p, "plant", 0.0, &rest.map(|(n, x)| (n, Start::Real(x)))).unwrap();
-    let y_vr = [p.value_reference("Real", "y").unwrap()];
-    let plant_inputs = [p.value_reference("Real", "u").unwrap(), p.value_reference("Real", "v").unwrap()];
-    let mut y = [0.0];
-    plant.get(&y_vr, &mut y).unwrap();
-    let start = [("r", PAPER.setpoint(0)), ("y", y[0]), ("v", FAN_NOMINAL), ("u_start", U_START)];
-    let mut controller = Instance::with_parameters(c, "controller", 0.0, &start.map(|(n, x)| (n, Start::Real(x)))).unwrap();
-    let inputs = ["r", "y", "v"].map(|n| c.value_reference("Real", n).unwrap());
-    let outputs = ["u", "w1", "w2", "w3", "w4"].map(|n| c.value_reference("Real", n).unwrap());
-    let scope_inputs: Vec<u32> = (0..8).collect(); // in1..in8
+/// One Fig. 10 loop, the closed-loop example's own ([`Loop::run_observed`]); with a scope,
+/// it gets r, y, u, v and the weights each step.
+fn closed_loop(fig10: &Loop, scope: Option<(&mut Instance, &[u32])>) {
     let mut scope = scope;
-    let mut out = [0.0; 5];
-    for k in 0..PAPER.steps {
-        let t = k as f64 * SAMPLE_TIME;
-        let (r, v) = (PAPER.setpoint(k), PAPER.fan(k));
-        plant.get(&y_vr, &mut y).unwrap();
-        controller.set(&inputs, &[r, y[0], v]).unwrap();
-        controller.get(&outputs, &mut out).unwrap();
-        plant.set(&plant_inputs, &[out[0], v]).unwrap();
-        controller.step(t, SAMPLE_TIME).unwrap();
-        plant.step(t, SAMPLE_TIME).unwrap();
-        if let Some(scope) = scope.as_deref_mut() {
-            scope.set(&scope_inputs, &[r, y[0], out[0], v, out[1], out[2], out[3], out[4]]).unwrap();
-            scope.step(t, SAMPLE_TIME).unwrap();
-        }
-    }
+    fig10
+        .run_observed(&PAPER, &["w1", "w2", "w3", "w4"], |_, (&[t, r, y, u, v], w)| {
+            if let Some((scope, inputs)) = scope.as_mut() {
+                scope.set(inputs, &[r, y, u, v, w[0], w[1], w[2], w[3]])?;
+                scope.step(t, SAMPLE_TIME)?;
+            }
+            Ok(())
+        })
+        .unwrap();
 }
 
 fn loop_costs(scope_lib: &Library) {
-    let plant = Library::load(&fmu_file("HeatingPlant")).unwrap();
-    let controller = Library::load(&fmu_file("MultipleModelController")).unwrap();
+    let tuned = CASES.iter().find(|case| case.name == "multiple_model_tuned").expect("a shipped case");
+    let dist = fmu_file("HeatingPlant").parent().expect("a dist folder").to_owned();
+    let fig10 = Loop::load(&dist, "HeatingPlant", tuned).unwrap();
+    let scope_inputs: Vec<u32> = (1..=8).map(|k| scope_lib.value_reference("Real", &format!("in{k}")).unwrap()).collect();
     let mut times = [(); 3].map(|_| Vec::new());
     for _ in 0..LOOP_RUNS {
         for (variant, times) in times.iter_mut().enumerate() {
             let mut instance = (variant > 0).then(|| scope(scope_lib, PORT));
             let reader = (variant == 2).then(|| Reader::connect(PORT));
             let start = Instant::now();
-            closed_loop(&plant, &controller, instance.as_mut());
+            closed_loop(&fig10, instance.as_mut().map(|scope| (scope, scope_inputs.as_slice())));
             times.push(start.elapsed().as_secs_f64());
             drop(instance);
             reader.map(Reader::finish);

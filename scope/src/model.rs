@@ -72,8 +72,9 @@ pub struct Settings {
     /// `None`: the scope is off.
     pub address: Option<SocketAddr>,
     pub page: PageConfig,
-    /// The communication step the ring is sized for (s).
-    pub step_size: f64,
+    /// The ring's samples: `history` seconds of steps of `step_size`, and the sample at its
+    /// start (0 when the scope is off).
+    pub capacity: usize,
 }
 
 impl Settings {
@@ -89,7 +90,7 @@ impl Settings {
         let step_size = values.real(vr::STEP_SIZE);
         let port = values.integer(vr::PORT) as u16; // 0 to 65535, by its declared range
         if port == 0 {
-            return Ok(Settings { address: None, page, step_size });
+            return Ok(Settings { address: None, page, capacity: 0 });
         }
         let samples = (page.history / step_size).ceil() + 1.0;
         if samples > MAX_SAMPLES as f64 {
@@ -100,13 +101,16 @@ impl Settings {
         if !ip.is_loopback() && !values.boolean(vr::ALLOW_REMOTE) {
             return Err(SettingsError::Remote(ip));
         }
-        Ok(Settings { address: Some(SocketAddr::new(ip, port)), page, step_size })
+        Ok(Settings { address: Some(SocketAddr::new(ip, port)), page, capacity: samples as usize })
     }
+}
 
-    /// Ring capacity: `history` seconds of steps of `step_size`, and the sample at its start.
-    pub fn ring_capacity(&self) -> usize {
-        (self.page.history / self.step_size).ceil() as usize + 1
-    }
+/// A running scope: the settings it was started with, its ring and its server.
+#[derive(Debug)]
+struct Live {
+    settings: Settings,
+    ring: SharedRing,
+    server: Server,
 }
 
 /// A live scope.
@@ -114,7 +118,7 @@ impl Settings {
 pub struct Scope {
     assets: PageAssets,
     /// While on: the ring the server reads, and the server.
-    live: Option<(SharedRing, Server)>,
+    live: Option<Live>,
 }
 
 impl Model for Scope {
@@ -166,21 +170,28 @@ impl Model for Scope {
         Ok(Scope { assets: PageAssets::load(resources)?, live: None })
     }
 
+    /// Starts the server, or keeps it if it runs with the same settings: the runtime
+    /// initialises again on every read in initialisation mode after a write, and a master
+    /// that sets and reads there would otherwise restart the server (and reload the page)
+    /// each time.
     fn initialize(&mut self, _start_time: f64, values: &mut Values) -> ModelResult<()> {
+        // Bad settings stop a scope that runs, as every error does.
+        let settings = Settings::read(values).inspect_err(|_| self.enter_safe_state())?;
+        if self.live.as_ref().is_some_and(|live| live.settings == settings) {
+            return Ok(());
+        }
         self.enter_safe_state();
-        let settings = Settings::read(values)?;
         let Some(address) = settings.address else { return Ok(()) };
-        let ring: SharedRing = Arc::new(Mutex::new(Ring::with_capacity(settings.ring_capacity())));
+        let ring: SharedRing = Arc::new(Mutex::new(Ring::with_capacity(settings.capacity)));
         let server = Server::start(ServerSettings::new(address, self.assets.page(&settings.page).into()), ring.clone())?;
-        self.live = Some((ring, server));
+        self.live = Some(Live { settings, ring, server });
         Ok(())
     }
 
     fn calculate_outputs(&mut self, _values: &mut Values) {}
 
-    #[inline]
     fn do_step(&mut self, time: f64, _h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
-        if let Some((ring, _)) = &self.live {
+        if let Some(Live { ring, .. }) = &self.live {
             let mut sample = Sample { time, values: [0.0; CHANNELS] };
             sample.values.copy_from_slice(&values.reals[..CHANNELS]);
             lock(ring).push(sample);
@@ -197,7 +208,7 @@ impl Model for Scope {
 
     /// Stops the server and frees the port (terminate, reset, free, errors).
     fn enter_safe_state(&mut self) {
-        if let Some((_, mut server)) = self.live.take() {
+        if let Some(Live { mut server, .. }) = self.live.take() {
             server.stop();
         }
     }

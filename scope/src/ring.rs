@@ -17,7 +17,8 @@ impl<T: Copy + Default> Ring<T> {
         Ring { slots: vec![T::default(); capacity.max(1)], pushed: 0 }
     }
 
-    pub fn capacity(&self) -> usize {
+    #[cfg(test)]
+    fn capacity(&self) -> usize {
         self.slots.len()
     }
 

@@ -137,6 +137,29 @@ class EventStream:
         self.socket.close()
 
 
+def test_reads_and_writes_in_initialisation_mode_keep_the_server_running(scope_fmu):
+    """The runtime initialises the model again on a read in initialisation mode after a
+    write (as a master solving its initial system does); a scope with unchanged settings
+    keeps its server: a client connected after the first read stays connected through
+    more writes and reads, and gets the first step's sample."""
+    port = free_port()
+    s = Slave(scope_fmu, set_inputs=False, initialise=False)
+    s.fmu.setInteger([s.vr["port"]], [port])
+    s.fmu.getReal([s.vr["in1"]])  # initialises: the server starts
+    stream = EventStream(port)
+    time.sleep(0.2)
+    for k in range(3):
+        s.fmu.setReal([s.vr["in1"]], [float(k)])
+        s.fmu.getReal([s.vr["in1"]])
+    time.sleep(0.2)
+    assert not stream.closed.is_set(), "the server restarted and dropped the client"
+    s.fmu.exitInitializationMode()
+    record(s, [0.5] * 8)
+    stream.wait_for(0)
+    stream.close()
+    s.close()
+
+
 def test_the_page_and_stream_are_served_and_nothing_else_is_written(scope_fmu):
     port = free_port()
     s = scope(scope_fmu, port)

@@ -23,9 +23,7 @@ pub fn watch(dist: &Path, plant_name: &str, port: u16, speed: f64) -> Result<(),
     println!("watch the loop at http://127.0.0.1:{port}/ ({} s of the scenario at {speed} times the wall clock)", PAPER.steps as f64 * SAMPLE_TIME);
     let started = Instant::now();
     closed_loop.run_observed(&PAPER, &["w1", "w2", "w3", "w4"], |k, (&[t, r, y, u, v], weights)| {
-        let mut signals = vec![r, y, u, v];
-        signals.extend_from_slice(weights);
-        scope.set(&scope_inputs, &signals)?;
+        scope.set(&scope_inputs, &[r, y, u, v, weights[0], weights[1], weights[2], weights[3]])?;
         scope.step(t, SAMPLE_TIME)?;
         if speed > 0.0 {
             let deadline = started + Duration::from_secs_f64((k + 1) as f64 * SAMPLE_TIME / speed);

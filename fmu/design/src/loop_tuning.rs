@@ -14,7 +14,7 @@
 
 use std::collections::VecDeque;
 
-use multimodel::{blended_steady_state, Armax, Blending, PidFilter, Schedule, ScheduledController, ScheduledModel, Scheduling, SchedulingDelays, SteadyStateMap, Validity};
+use multimodel::{equilibrium, Armax, Blending, PidFilter, Schedule, ScheduledController, ScheduledModel, Scheduling, SchedulingDelays, SteadyStateMap, Validity};
 
 use crate::scenario::{window_measures, Scenario, WindowMeasures};
 use crate::tuning::nelder_mead;
@@ -33,9 +33,7 @@ pub struct PlantModel {
 impl PlantModel {
     /// The output at rest under constant `(u, v)`.
     pub fn steady_state(&self, u: f64, v: f64) -> Option<f64> {
-        let mut w = vec![0.0; self.locals.len()];
-        self.validity.validity_weights(&[u, v], &mut w);
-        blended_steady_state(&self.locals, &w, &[u, v]).map(|y| y + self.y_offset)
+        equilibrium(&self.locals, &self.validity, [u, v]).map(|y| y + self.y_offset)
     }
 
     /// The least-squares fit of [`SteadyStateMap`] (`u^2` on its terms) to the model's

@@ -10,7 +10,7 @@ use identification::multiple::{global_learning, grid_centres, simulate_multiple,
 use identification::pipeline::{candidate, identify, Experiments, Setting};
 use identification::refine::{refine, simulation_mse};
 use identification::{paper_nrmse, Experiment, Orders};
-use multimodel::{blended_steady_state, Armax, SchedulingDelays, Validity};
+use multimodel::{equilibrium, Armax, SchedulingDelays, Validity};
 use thermal_physics::{GaussianNoise, PlantParameters};
 
 const ORDERS: Orders = Orders { na: 2, nb: [1, 1], nk: [1, 1], nc: 0 };
@@ -44,9 +44,7 @@ fn blended_data(locals: &[Armax], validity: &Validity, delays: SchedulingDelays,
     let (u, v) = (levels(FULL_RANGE.u), levels(FULL_RANGE.v));
     // The simulation starts with its history at the first sample's output: at rest there,
     // the blend's equilibrium under the first inputs, so that the data are exactly the model's.
-    let mut weights = vec![0.0; locals.len()];
-    validity.validity_weights(&[u[0], v[0]], &mut weights);
-    let rest = blended_steady_state(locals, &weights, &[u[0], v[0]]).unwrap();
+    let rest = equilibrium(locals, validity, [u[0], v[0]]).unwrap();
     let mut data = Experiment { time: (0..samples).map(|k| 0.1 * k as f64).collect(), u, v, y: vec![rest; samples] };
     data.y = simulate_multiple(locals, validity, delays, &data, 0.0);
     assert!((data.y[0] - rest).abs() < 1e-12);

@@ -30,7 +30,7 @@ use crate::parameter_set::{self, ParameterError};
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
-use multimodel::{blended_steady_state, pole_text, Armax, ScheduledModel, SchedulingDelays, Validity};
+use multimodel::{equilibrium, pole_text, Armax, ScheduledModel, SchedulingDelays, Validity};
 use serde::{Deserialize, Serialize};
 
 use crate::{operating_point, operating_point_parameters, DEGC_PER_VOLT, SAMPLE_TIME};
@@ -238,9 +238,8 @@ pub enum NarmaxError {
 #[derive(Debug)]
 pub struct NarmaxPlant {
     shape: Shape,
-    /// Local models in use: all of the interface's, or as many as `parameter_file`'s set has.
-    models: usize,
-    /// Local model names, for messages: those of the shipped set, or of `parameter_file`'s.
+    /// Local model names, for messages: those of the shipped set, or of `parameter_file`'s
+    /// (as many as the models in use: all of the interface's, or as many as that set has).
     names: Vec<String>,
     shipped_names: Vec<String>,
     resources: PathBuf,
@@ -260,7 +259,6 @@ impl NarmaxPlant {
         };
         self.shape.check(&config, &path)?;
         self.shape.write(&config, values);
-        self.models = config.models.len();
         self.names = config.models.iter().map(|m| m.name.clone()).collect();
         Ok(())
     }
@@ -276,7 +274,7 @@ impl NarmaxPlant {
 
     /// The blend the values describe, at zero history.
     fn blend(&self, values: &Values) -> Result<(Vec<Armax>, ScheduledModel), NarmaxError> {
-        let (locals, validity) = self.shape.read(values, self.models);
+        let (locals, validity) = self.shape.read(values, self.names.len());
         let blend = ScheduledModel::at_rest(&locals, validity, Self::delays(values)?, 0.0, [0.0, 0.0]);
         Ok((locals, blend))
     }
@@ -336,7 +334,6 @@ impl Model for NarmaxPlant {
         let (locals, validity) = shape.read(&values, shape.models);
         Ok(NarmaxPlant {
             shape,
-            models: shape.models,
             names: config.models.iter().map(|m| m.name.clone()).collect(),
             shipped_names: config.models.iter().map(|m| m.name.clone()).collect(),
             resources: resources.to_owned(),
@@ -347,7 +344,6 @@ impl Model for NarmaxPlant {
 
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
         self.names = self.shipped_names.clone();
-        self.models = self.shape.models;
         self.load_parameter_file(values)?;
         let names = self.shape.parameters();
         parameter_set::check(values, self.shape.y_offset(), names.iter().map(|(name, _, _)| name.as_str())).map_err(NarmaxError::from)?;
@@ -361,10 +357,7 @@ impl Model for NarmaxPlant {
         }
         if values.boolean(vr::START_IN_EQUILIBRIUM) {
             let start = operating_point(values, self.shape.u_start());
-            // At rest every past input is the start's, and so is the scheduling point.
-            blend.rest(0.0, start);
-            let weights = blend.weights(start).to_vec();
-            let rest = blended_steady_state(&locals, &weights, &start).ok_or(NarmaxError::NoEquilibrium { u: start[0], v: start[1] })?;
+            let rest = equilibrium(&locals, &blend.validity, start).ok_or(NarmaxError::NoEquilibrium { u: start[0], v: start[1] })?;
             blend.rest(rest, start);
         }
         self.blend = blend;

@@ -68,6 +68,15 @@ pub fn blended_steady_state(locals: &[Armax], weights: &[f64], inputs: &[f64]) -
     (slope.abs() > 1e-12).then(|| constant / slope)
 }
 
+/// The blend's output at rest under constant `inputs` (`None`: it has no equilibrium
+/// there). At rest every past input is the present one, so whatever the scheduling delays
+/// the weights are the validity functions' at `inputs`.
+pub fn equilibrium(locals: &[Armax], validity: &Validity, inputs: [f64; 2]) -> Option<f64> {
+    let mut weights = vec![0.0; locals.len()];
+    validity.validity_weights(&inputs, &mut weights);
+    blended_steady_state(locals, &weights, &inputs)
+}
+
 /// A blended plant model with its state: local models, validity functions scheduled at
 /// `(u(k - d_u), v(k - d_v))`, and the past outputs and inputs. Outputs are deviations
 /// from the caller's offset.
@@ -105,10 +114,6 @@ impl ScheduledModel {
         self.model.free_responses(&self.psi, &mut self.free);
     }
 
-    pub fn delays(&self) -> SchedulingDelays {
-        self.history.delays
-    }
-
     /// The weights of the sample whose inputs are `inputs`.
     #[inline]
     pub fn weights(&mut self, inputs: [f64; 2]) -> &[f64] {
@@ -140,7 +145,7 @@ impl ScheduledModel {
 
     /// The length of [`ScheduledModel::state`].
     pub fn state_len(&self) -> usize {
-        self.psi.values.len() + self.history.values().len()
+        self.psi.values.len() + self.history.value_count()
     }
 
     /// Restores what [`ScheduledModel::state`] gave; `false` when the count does not fit.

@@ -146,14 +146,18 @@ impl ScheduledController {
     #[inline]
     fn feedforward_level(&self, [r, _, v]: [f64; 3]) -> f64 {
         let (schedule, limits) = (&self.schedule, self.controller.limits);
+        if !schedule.feedforward && schedule.setpoint_feedforward_gain == 0.0 {
+            return 0.0;
+        }
         let u_ss = |r, v| schedule.map.heater_voltage(r, v, limits);
         let (r0, v0) = (self.r_reference.unwrap_or(r), self.v_reference);
+        let at_start_fan = u_ss(r, v0);
         let mut level = 0.0;
         if schedule.setpoint_feedforward_gain != 0.0 {
-            level += schedule.setpoint_feedforward_gain * (u_ss(r, v0) - u_ss(r0, v0));
+            level += schedule.setpoint_feedforward_gain * (at_start_fan - u_ss(r0, v0));
         }
         if schedule.feedforward {
-            level += schedule.feedforward_gain * (u_ss(r, v) - u_ss(r, v0));
+            level += schedule.feedforward_gain * (u_ss(r, v) - at_start_fan);
         }
         level
     }

@@ -143,6 +143,11 @@ impl PointHistory {
         }
     }
 
+    /// How many numbers [`PointHistory::values`] gives.
+    pub fn value_count(&self) -> usize {
+        2 * self.past.len()
+    }
+
     /// The past inputs as numbers (for an FMU state), most recent first.
     pub fn values(&self) -> Vec<f64> {
         self.past.iter().flatten().copied().collect()
