@@ -165,6 +165,27 @@ impl Settings {
     }
 }
 
+/// The values of every parameter (each type's variables after its inputs and outputs):
+/// what the card was opened with.
+#[derive(Debug, PartialEq)]
+struct Parameters {
+    reals: Vec<f64>,
+    integers: Vec<i32>,
+    booleans: Vec<bool>,
+    strings: Vec<String>,
+}
+
+impl Parameters {
+    fn of(values: &Values) -> Parameters {
+        Parameters {
+            reals: values.reals[vr::SAMPLE_TIME as usize..].to_vec(),
+            integers: values.integers[vr::BASE_ADDRESS as usize..].to_vec(),
+            booleans: values.booleans[vr::REAL_TIME as usize..].to_vec(),
+            strings: values.strings.clone(),
+        }
+    }
+}
+
 /// The `device` parameter, or the backend's usual device when it is empty.
 fn device(values: &Values, usual: &str) -> String {
     let device = values.string(vr::DEVICE);
@@ -179,6 +200,8 @@ fn unsigned(values: &Values, vr: u32, name: &str) -> ModelResult<u32> {
 pub struct HwBridge {
     plant: PlantParameters,
     settings: Option<Settings>,
+    /// The parameters the open card was opened with (`None`: none is open).
+    opened_with: Option<Parameters>,
     rig: Option<SharedRig>,
     watchdog: Option<Watchdog>,
     fifo: Option<FifoScheduling>,
@@ -429,6 +452,7 @@ impl Model for HwBridge {
         Ok(HwBridge {
             plant,
             settings: None,
+            opened_with: None,
             rig: None,
             watchdog: None,
             fifo: None,
@@ -442,13 +466,25 @@ impl Model for HwBridge {
         })
     }
 
+    /// Opens the card, or keeps it if it is open, with the same parameters and not shut
+    /// down: the runtime initialises again on every read in initialisation mode after a
+    /// write, and a master that sets the inputs and reads the outputs there (OMSimulator's
+    /// initial solve) would otherwise close and reopen the card, its lock and its
+    /// watchdog each time. No sample is taken in initialisation mode, so the inputs change
+    /// nothing the card was opened with.
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
+        let parameters = Parameters::of(values);
+        if self.watchdog.is_some() && self.opened_with.as_ref() == Some(&parameters) {
+            return Ok(());
+        }
         self.shut_down("the FMU is initialised again");
         self.rig = None;
         self.settings = None;
+        self.opened_with = None;
         let initialised = self.open_and_check(start_time, values);
-        if let Err(error) = &initialised {
-            self.shut_down(&error.to_string());
+        match &initialised {
+            Ok(()) => self.opened_with = Some(parameters),
+            Err(error) => self.shut_down(&error.to_string()),
         }
         initialised
     }

@@ -205,6 +205,39 @@ def test_only_one_instance_per_process(fmu):
 
 # ---- safety paths on the trace -------------------------------------------------------------
 
+def threads():
+    """The Linux thread ids of this process."""
+    return {int(t.name) for t in pathlib.Path("/proc/self/task").iterdir()}
+
+
+def test_reads_after_writes_in_initialisation_mode_keep_the_card_open(fmu):
+    # The runtime initialises the model again on each read in initialisation mode after a
+    # write (as OMSimulator's initial solve does). With the same parameters the card stays
+    # open: the same watchdog thread, the one thread the card's opening started, seen by
+    # the kernel's thread id. A changed parameter opens it again, with a new one.
+    c = fmu.instantiate(logging=True)
+    assert fmu.lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == OK
+    assert fmu.lib.fmi2EnterInitializationMode(c) == OK
+    assert fmu.set_boolean(c, "real_time", False) == OK
+    before = threads()
+    assert fmu.get_real(c, "y")[0] == OK
+    watchdog = threads() - before
+    assert len(watchdog) == 1, watchdog
+    for u in (0.5, 1.0, 1.5):
+        assert fmu.set_real(c, "u", u) == OK
+        assert fmu.get_real(c, "y")[0] == OK
+        assert threads() - before == watchdog
+    assert fmu.set_real(c, "sensor_max", 7.0) == OK
+    assert fmu.get_real(c, "y")[0] == OK
+    reopened = threads() - before
+    assert len(reopened) == 1 and reopened != watchdog, (watchdog, reopened)
+    assert fmu.lib.fmi2ExitInitializationMode(c) == OK, fmu.log_text()
+    assert threads() - before == reopened
+    assert run_steps(fmu, c, 3) == (OK, 3)
+    fmu.lib.fmi2FreeInstance(c)
+    assert threads() - before == set()
+
+
 @pytest.mark.parametrize("ending", ["terminate", "free", "reset"])
 def test_terminate_free_and_reset_leave_the_heater_off(fmu, tmp_path, ending):
     trace = tmp_path / "trace.csv"
