@@ -13,6 +13,7 @@ use multimodel::Armax;
 use nalgebra::{DMatrix, DVector};
 
 use crate::data::Experiment;
+use crate::metrics::{akaike, lowest};
 use crate::IdentificationError;
 
 /// Orders and delays: `na` past outputs; per input (u, v) `nb` coefficients from delay
@@ -238,8 +239,7 @@ fn simulation_aic(fit: &Fit, experiments: &[&Experiment], y_offset: f64, paramet
         squares += data.y.iter().zip(&simulated).map(|(y, s)| (y - s).powi(2)).sum::<f64>();
         samples += data.len();
     }
-    let score = samples as f64 * (squares / samples as f64).ln() + 2.0 * parameters as f64;
-    if score.is_finite() { score } else { f64::INFINITY }
+    akaike(samples, squares / samples as f64, parameters)
 }
 
 /// Chooses delays, then orders, by Akaike's criterion on the simulation error of fits
@@ -257,14 +257,8 @@ pub fn select_orders(experiments: &[&Experiment], y_offset: f64, search: Search)
         Ok(simulation_aic(&fit, experiments, y_offset, orders.parameters()))
     };
     let best_of = |candidates: Vec<Orders>| -> Result<Orders, IdentificationError> {
-        let mut best: Option<(f64, Orders)> = None;
-        for orders in candidates {
-            let s = score(orders)?;
-            if best.is_none_or(|(b, _)| s < b) {
-                best = Some((s, orders));
-            }
-        }
-        Ok(best.map(|(_, o)| o).unwrap_or(structure(2, 2, [1, 1])))
+        let scored = candidates.into_iter().map(|orders| Ok((score(orders)?, orders))).collect::<Result<Vec<_>, IdentificationError>>()?;
+        Ok(lowest(scored).unwrap_or(structure(2, 2, [1, 1])))
     };
     let mut nk = [1, 1];
     for input in 0..search.inputs.min(2) {

@@ -1,4 +1,5 @@
-//! How well a model's output `yhat` matches the measured `y`.
+//! How well a model's output `yhat` matches the measured `y`, and how structures are
+//! compared by Akaike's criterion.
 
 /// The paper's NRMSE (eq. 3.3): `sqrt(sum (y - yhat)^2 / sum y^2)`. It divides by the
 /// sum of y squared, not by the variance, so an offset in y (room temperature) makes it
@@ -17,6 +18,25 @@ pub fn fit_percent(y: &[f64], yhat: &[f64]) -> f64 {
     100.0 * (1.0 - (error / spread).sqrt())
 }
 
+/// Akaike's criterion `N ln V + 2 p` of a model with mean squared error `mse` over
+/// `samples` samples and `parameters` parameters; infinite where it is not finite (an
+/// unstable fit).
+pub fn akaike(samples: usize, mse: f64, parameters: usize) -> f64 {
+    let score = samples as f64 * mse.ln() + 2.0 * parameters as f64;
+    if score.is_finite() { score } else { f64::INFINITY }
+}
+
+/// The first of the scored candidates with the lowest score (`None` without candidates).
+pub fn lowest<T>(scored: impl IntoIterator<Item = (f64, T)>) -> Option<T> {
+    let mut best: Option<(f64, T)> = None;
+    for (score, candidate) in scored {
+        if best.as_ref().is_none_or(|(b, _)| score.total_cmp(b).is_lt()) {
+            best = Some((score, candidate));
+        }
+    }
+    best.map(|(_, candidate)| candidate)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -27,5 +47,17 @@ mod tests {
         let (y, yhat) = ([1.0, 2.0, 3.0], [1.0, 2.0, 4.0]);
         assert!((paper_nrmse(&y, &yhat) - (1.0f64 / 14.0).sqrt()).abs() < 1e-15);
         assert!((fit_percent(&y, &yhat) - 100.0 * (1.0 - (0.5f64).sqrt())).abs() < 1e-12);
+    }
+
+    #[test]
+    fn akaike_and_the_lowest_by_hand() {
+        // 100 samples, V = e^-2, 3 parameters: 100 * (-2) + 6 = -194. V = 0 gives -inf, not a score.
+        assert!((akaike(100, (-2.0f64).exp(), 3) + 194.0).abs() < 1e-9);
+        assert_eq!(akaike(100, 0.0, 3), f64::INFINITY);
+        assert_eq!(akaike(100, f64::NAN, 3), f64::INFINITY);
+        // The first of two equal lowest wins; NaN loses to anything.
+        assert_eq!(lowest([(2.0, 'a'), (1.0, 'b'), (1.0, 'c'), (f64::NAN, 'd')]), Some('b'));
+        assert_eq!(lowest([(f64::NAN, 'a'), (f64::INFINITY, 'b')]), Some('b'));
+        assert_eq!(lowest(Vec::<(f64, char)>::new()), None);
     }
 }

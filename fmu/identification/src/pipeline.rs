@@ -12,7 +12,7 @@ use thermal_physics::PlantParameters;
 use crate::arx::{fit_armax, select_orders, Fit, Orders, Search};
 use crate::data::Experiment;
 use crate::experiments::{broadband_experiment, random_experiment, shaped_experiment, Fan, Shape, FULL_RANGE};
-use crate::metrics::{fit_percent, paper_nrmse};
+use crate::metrics::{akaike, fit_percent, lowest, paper_nrmse};
 use crate::multiple::{global_learning, global_learning_with, grid_centres, local_learning, simulate_multiple, simulate_single, Sharing, PAPER_REGIMES};
 use crate::sigma_search::{sigma_grid, SigmaGrid};
 use crate::refine::{refine, simulation_mse};
@@ -440,7 +440,6 @@ pub fn candidate(
     let orders = Orders { nc: 0, ..orders };
     let parameters = sharing.map(&orders, refined.locals.len()).1 + 2;
     let samples: usize = selection.iter().map(|s| s.len()).sum();
-    let score = samples as f64 * refined.selection_end.ln() + 2.0 * parameters as f64;
     Ok(Candidate {
         grid,
         orders,
@@ -451,7 +450,7 @@ pub fn candidate(
         start_selection_mse: refined.selection_start,
         selection_mse: refined.selection_end,
         parameters,
-        score: if score.is_finite() { score } else { f64::INFINITY },
+        score: akaike(samples, refined.selection_end, parameters),
     })
 }
 
@@ -476,19 +475,12 @@ pub fn scheduled_structure(fan: Orders, search: Search, estimation: &[&Experimen
     let score = |orders: Orders| -> Result<f64, IdentificationError> {
         let delays = SchedulingDelays { u: orders.nk[0], v: 0 };
         let locals = global_learning(estimation, orders, &validity, delays, y_offset)?;
-        let score = samples as f64 * simulation_mse(&locals, &validity, delays, selection, y_offset).ln() + 2.0 * (locals.len() * orders.parameters()) as f64;
-        Ok(if score.is_finite() { score } else { f64::INFINITY })
+        Ok(akaike(samples, simulation_mse(&locals, &validity, delays, selection, y_offset), locals.len() * orders.parameters()))
     };
     let structure = |na: usize, nk_u: usize| Orders { na, nb: [1, fan.nb[1]], nk: [nk_u, fan.nk[1]], nc: 0 };
     let best_of = |candidates: &mut dyn Iterator<Item = Orders>| -> Result<Orders, IdentificationError> {
-        let mut best: Option<(f64, Orders)> = None;
-        for orders in candidates {
-            let s = score(orders)?;
-            if best.is_none_or(|(b, _)| s < b) {
-                best = Some((s, orders));
-            }
-        }
-        Ok(best.map(|(_, o)| o).expect("a search offers at least one structure"))
+        let scored = candidates.map(|orders| Ok((score(orders)?, orders))).collect::<Result<Vec<_>, IdentificationError>>()?;
+        Ok(lowest(scored).expect("a search offers at least one structure"))
     };
     let nk_u = best_of(&mut (0..=search.max_delay).map(|nk| structure(2, nk)))?.nk[0];
     best_of(&mut (1..=search.max_order).map(|na| structure(na, nk_u)))
@@ -515,8 +507,7 @@ pub fn shared_structure(search: Search, estimation: &[&Experiment], selection: &
     };
     let best_of = |candidates: Vec<(Orders, SchedulingDelays)>| -> Result<(Orders, SchedulingDelays), IdentificationError> {
         let errors = candidates.par_iter().map(|&c| error(c)).collect::<Result<Vec<f64>, _>>()?;
-        let best = errors.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).map(|(i, _)| i).expect("a search offers at least one structure");
-        Ok(candidates[best])
+        Ok(lowest(errors.into_iter().zip(candidates)).expect("a search offers at least one structure"))
     };
     let nk_u = best_of((1..=search.max_delay).map(|nk| structure(nk, 0)).collect())?.0.nk[0];
     best_of((0..=search.max_delay).map(|d_v| structure(nk_u, d_v)).collect())
