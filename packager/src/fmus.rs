@@ -33,6 +33,9 @@ pub struct Fmu {
     pub parameters: Parameters,
     /// Further files for `resources/`: (name there, path from the workspace root).
     pub extra_resources: &'static [(&'static str, &'static str)],
+    /// Files for `resources/` from an npm package, vendored by `cargo xtask package`
+    /// (`vendor.rs`).
+    pub vendored: Option<NpmPackage>,
     /// The description generated from the model's own table for a parameter file.
     pub describe: fn(&str, &str) -> Result<ModelDescription, String>,
 }
@@ -69,6 +72,7 @@ pub const FMUS: &[Fmu] = &[
         lib_name: "armax_plant",
         parameters: Parameters::File("fmu/models/resources/armax_plant.json"),
         extra_resources: &[],
+        vendored: None,
         describe: describe_model::<ArmaxPlant>,
     },
     Fmu {
@@ -76,6 +80,7 @@ pub const FMUS: &[Fmu] = &[
         lib_name: "heating_plant",
         parameters: Parameters::File(crate::identified::HEATING_PLANT),
         extra_resources: &[],
+        vendored: None,
         describe: describe_model::<HeatingPlant>,
     },
     Fmu {
@@ -83,6 +88,7 @@ pub const FMUS: &[Fmu] = &[
         lib_name: "narmax_plant",
         parameters: Parameters::Generated(identified_narmax),
         extra_resources: &[("paper.json", PAPER_NARMAX)],
+        vendored: None,
         describe: describe_model::<NarmaxPlant>,
     },
     Fmu {
@@ -90,6 +96,7 @@ pub const FMUS: &[Fmu] = &[
         lib_name: "identified_armax_plant",
         parameters: Parameters::Generated(identified_single),
         extra_resources: &[],
+        vendored: None,
         describe: describe_model::<IdentifiedArmaxPlant>,
     },
     Fmu {
@@ -97,6 +104,7 @@ pub const FMUS: &[Fmu] = &[
         lib_name: "pid_controller",
         parameters: Parameters::Generated(tuned_pid),
         extra_resources: &[],
+        vendored: None,
         describe: describe_model::<PidController>,
     },
     Fmu {
@@ -104,6 +112,7 @@ pub const FMUS: &[Fmu] = &[
         lib_name: "multiple_model_controller",
         parameters: Parameters::Generated(tuned_multiple_controller),
         extra_resources: &[("paper.json", PAPER_CONTROLLERS)],
+        vendored: None,
         describe: describe_model::<MultipleModelController>,
     },
     Fmu {
@@ -111,6 +120,7 @@ pub const FMUS: &[Fmu] = &[
         lib_name: "scenario",
         parameters: Parameters::File("fmu/models/resources/scenario.json"),
         extra_resources: &[],
+        vendored: None,
         describe: describe_model::<Scenario>,
     },
     Fmu {
@@ -118,6 +128,7 @@ pub const FMUS: &[Fmu] = &[
         lib_name: "hw_bridge",
         parameters: Parameters::File("hw_bridge/resources/hw_bridge.json"),
         extra_resources: &[("heating_plant.json", crate::identified::HEATING_PLANT)],
+        vendored: None,
         describe: describe_model::<HwBridge>,
     },
     Fmu {
@@ -125,28 +136,19 @@ pub const FMUS: &[Fmu] = &[
         lib_name: "scope",
         parameters: Parameters::File("scope/resources/scope.json"),
         extra_resources: &[(scope::page::TEMPLATE, "scope/resources/scope.html")],
+        vendored: Some(UPLOT),
         describe: describe_model::<Scope>,
     },
 ];
 
-/// Files from an npm package for the `resources/` of the FMU whose library is `lib_name`,
-/// vendored by `cargo xtask package` (`vendor.rs`).
-pub struct Vendored {
-    pub lib_name: &'static str,
-    pub package: NpmPackage,
-}
-
 /// uPlot for the Scope's page: its script, style and licence.
-pub const VENDORED: &[Vendored] = &[Vendored {
-    lib_name: "scope",
-    package: NpmPackage {
-        name: "uplot",
-        version: "1.6.32",
-        integrity: "sha512-KIMVnG68zvu5XXUbC4LQEPnhwOxBuLyW1AHtpm6IKTXImkbLgkMy+jabjLgSLMasNuGGzQm/ep3tOkyTxpiQIw==",
-        files: &[
-            (scope::page::SCRIPT, "package/dist/uPlot.iife.min.js"),
-            (scope::page::STYLE, "package/dist/uPlot.min.css"),
-            ("uPlot.LICENSE", "package/LICENSE"),
-        ],
-    },
-}];
+const UPLOT: NpmPackage = NpmPackage {
+    name: "uplot",
+    version: "1.6.32",
+    integrity: "sha512-KIMVnG68zvu5XXUbC4LQEPnhwOxBuLyW1AHtpm6IKTXImkbLgkMy+jabjLgSLMasNuGGzQm/ep3tOkyTxpiQIw==",
+    files: &[
+        (scope::page::SCRIPT, "package/dist/uPlot.iife.min.js"),
+        (scope::page::STYLE, "package/dist/uPlot.min.css"),
+        ("uPlot.LICENSE", "package/LICENSE"),
+    ],
+};

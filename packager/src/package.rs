@@ -13,7 +13,7 @@ use zip::write::SimpleFileOptions;
 use zip::{CompressionMethod, DateTime, ZipWriter};
 
 use crate::documentation::documentation;
-use crate::fmus::{Fmu, Parameters, FMUS, VENDORED};
+use crate::fmus::{Fmu, Parameters, FMUS};
 use crate::identified::{identify_heating_plant, read_plant, Design, HEATING_PLANT};
 
 #[derive(Debug, thiserror::Error)]
@@ -161,8 +161,8 @@ fn package_one(root: &Path, dist: &Path, fmu: &Fmu, library: &Path, design: &Des
         let path = root.join(file);
         entries.push((format!("resources/{name}"), std::fs::read(&path).map_err(io_error(&path))?, false));
     }
-    for vendored in VENDORED.iter().filter(|v| v.lib_name == fmu.lib_name) {
-        for (name, bytes) in vendored.package.vendor(&crate::vendor::cache_folder(root))? {
+    if let Some(package) = &fmu.vendored {
+        for (name, bytes) in package.vendor(&crate::vendor::cache_folder(root))? {
             entries.push((format!("resources/{name}"), bytes, false));
         }
     }
