@@ -98,7 +98,7 @@ enum Message {
 /// An event-stream client, as the frame thread sees it.
 struct Client {
     queue: SyncSender<Message>,
-    /// To shut the socket when dropping the client or stopping.
+    /// To shut the socket when dropping the client (a slow one); on stop its connection shuts it.
     socket: TcpStream,
 }
 
@@ -188,14 +188,12 @@ fn run_frames(listener: &TcpListener, shared: &Arc<Shared>, stop: &AtomicBool) {
         let text: Arc<str> = events::samples_event([row]).into();
         clients.retain(|client| deliver(client, &text));
     }
-    let sockets: Vec<TcpStream> = clients.into_iter().map(|client| client.socket).collect();
+    drop(clients);
     let grace = Instant::now() + FINAL_WRITES;
     while connections.iter().any(|c| !c.thread.is_finished()) && Instant::now() < grace {
         thread::sleep(Duration::from_millis(1));
     }
-    for socket in sockets {
-        let _ = socket.shutdown(Shutdown::Both);
-    }
+    // Every client's socket is a clone of its connection's: shutting the one shuts the other.
     for connection in connections {
         let _ = connection.socket.shutdown(Shutdown::Both);
         let _ = connection.thread.join();
