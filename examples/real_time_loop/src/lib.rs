@@ -32,6 +32,12 @@ pub struct Record {
     pub wall: f64,
 }
 
+/// Whether a sample `lateness` late (s) is an overrun: later than `max_lateness`, as the
+/// bridge counts it.
+pub fn is_overrun(lateness: f64, max_lateness: f64) -> bool {
+    lateness > max_lateness
+}
+
 /// The pacing statistics of a run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pacing {
@@ -64,7 +70,7 @@ impl Record {
             p50: quantile(&self.lateness, 0.5),
             p99: quantile(&self.lateness, 0.99),
             max: self.lateness.iter().copied().fold(0.0, f64::max),
-            overruns: self.lateness.iter().filter(|&&l| l > max_lateness).count(),
+            overruns: self.lateness.iter().filter(|&&l| is_overrun(l, max_lateness)).count(),
             wall: self.wall,
             expected_wall: self.t.len() as f64 * SAMPLE_TIME / factor,
         }

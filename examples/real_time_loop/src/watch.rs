@@ -3,7 +3,7 @@
 //! far, to watch at `http://127.0.0.1:PORT/`.
 
 use master::{Instance, Library, MasterError};
-use real_time_loop::Record;
+use real_time_loop::{is_overrun, Record};
 
 /// The scope's inputs `in1` .. `in6`: label, unit, plot (`in7`, `in8` are hidden).
 const CHANNELS: [(&str, &str, i32); 6] = [("r", "V", 1), ("y", "V", 1), ("u", "V", 2), ("v", "V", 2), ("lateness", "ms", 3), ("overruns", "", 4)];
@@ -27,7 +27,7 @@ impl<'a> Watch<'a> {
     pub fn record(&mut self, record: &Record) -> Result<(), MasterError> {
         let k = record.t.len() - 1;
         let lateness = record.lateness[k];
-        self.overruns += usize::from(lateness > self.max_lateness);
+        self.overruns += usize::from(is_overrun(lateness, self.max_lateness));
         self.scope.set(&self.inputs, &[record.r[k], record.y[k], record.u[k], record.v[k], 1e3 * lateness, self.overruns as f64])?;
         self.scope.step(record.t[k], closed_loop::SAMPLE_TIME)
     }
