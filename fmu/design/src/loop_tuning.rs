@@ -136,16 +136,21 @@ impl Perturbation {
     pub const NONE: Perturbation = Perturbation { delay: 0, heater_power: 1.0 };
 }
 
+/// `y` as an A/D converter of step `resolution` (V) gives it; exact for 0.
+fn measured(y: f64, resolution: f64) -> f64 {
+    if resolution > 0.0 { (y / resolution).round() * resolution } else { y }
+}
+
 /// One closed-loop run: the output and the control signal at every sample. Each sample
-/// the controller sees `r(k), y(k), v(k)` and its `u(k)` acts from the next sample on (the
-/// heating plant has no feedthrough).
-pub fn run_loop(plant: &mut impl LoopPlant, mut controller: ScheduledController, scenario: &Scenario) -> (Vec<f64>, Vec<f64>) {
+/// the controller sees `r(k), v(k)` and `y(k)` rounded to `resolution` (V; 0: exact), and
+/// its `u(k)` acts from the next sample on (the heating plant has no feedthrough).
+pub fn run_loop(plant: &mut impl LoopPlant, mut controller: ScheduledController, scenario: &Scenario, resolution: f64) -> (Vec<f64>, Vec<f64>) {
     let mut ys = Vec::with_capacity(scenario.samples);
     let mut us = Vec::with_capacity(scenario.samples);
     for k in 0..scenario.samples {
         let (r, v) = (scenario.setpoint(k), scenario.fan(k));
         let y = plant.output(v);
-        let inputs = [r, y, v];
+        let inputs = [r, measured(y, resolution), v];
         let (_, out) = controller.output(inputs);
         controller.advance(inputs);
         plant.advance(y, out.u, v);
@@ -157,9 +162,9 @@ pub fn run_loop(plant: &mut impl LoopPlant, mut controller: ScheduledController,
 
 /// One closed-loop run on `model` under `perturbation`, starting at rest at the
 /// controller's `u_start` and the scenario's first fan voltage ([`run_loop`]).
-pub fn simulate(model: &PlantModel, perturbation: Perturbation, controller: ScheduledController, scenario: &Scenario) -> (Vec<f64>, Vec<f64>) {
+pub fn simulate(model: &PlantModel, perturbation: Perturbation, controller: ScheduledController, scenario: &Scenario, resolution: f64) -> (Vec<f64>, Vec<f64>) {
     let mut plant = Simulated::at_rest(model, perturbation, controller.u_previous, scenario.fan(0));
-    run_loop(&mut plant, controller, scenario)
+    run_loop(&mut plant, controller, scenario, resolution)
 }
 
 /// How a run is judged against a reference controller's run on the same model and
@@ -216,13 +221,22 @@ pub struct LoopSpec {
     pub iterations: usize,
     /// The penalties against a reference controller, when the tuning is given one.
     pub against: AgainstReference,
+    /// The step of the measured output the controller sees (V; 0: exact).
+    pub resolution: f64,
 }
 
 impl LoopSpec {
     /// Our rule for the heater: 5 % overshoot, control variation weighted 1 s, also with
-    /// 0.5 s more delay and with 1.5 times the heating power.
-    pub const HEATER: LoopSpec =
-        LoopSpec { sample_time: 0.1, max_overshoot_percent: 5.0, effort_weight: 1.0, robustness: &[Perturbation { delay: 5, heater_power: 1.0 }, Perturbation { delay: 0, heater_power: 1.5 }], iterations: 400, against: AgainstReference::HEATER };
+    /// 0.5 s more delay and with 1.5 times the heating power; the output measured exactly.
+    pub const HEATER: LoopSpec = LoopSpec {
+        sample_time: 0.1,
+        max_overshoot_percent: 5.0,
+        effort_weight: 1.0,
+        robustness: &[Perturbation { delay: 5, heater_power: 1.0 }, Perturbation { delay: 0, heater_power: 1.5 }],
+        iterations: 400,
+        against: AgainstReference::HEATER,
+        resolution: 0.0,
+    };
 }
 
 /// The cost of one run's windows on their own: the sum over them of the IAE per unit
@@ -275,7 +289,7 @@ impl TuningCases {
                     .iter()
                     .zip(&self.starts)
                     .map(|(scenario, &start)| {
-                        let (y, u) = simulate(&self.model, perturbation, build(filters.to_vec(), start)?, scenario);
+                        let (y, u) = simulate(&self.model, perturbation, build(filters.to_vec(), start)?, scenario, self.spec.resolution);
                         Some(window_measures(scenario, &y, &u, self.spec.sample_time, 5.0))
                     })
                     .collect()
@@ -410,6 +424,21 @@ mod tests {
     }
 
     #[test]
+    fn the_controller_sees_the_output_at_the_resolution() {
+        // At rest at u0 = 0.5 on y_ss = 1 + u: y(0) = 1.5 = r(0). At a resolution of 0.4 V
+        // the controller sees round(1.5 / 0.4) * 0.4 = 4 * 0.4 = 1.6, an error of -0.1, and
+        // Kp = 1 gives u(0) = 0.5 - 0.1 = 0.4; measured exactly, u(0) = 0.5.
+        let scenario = Scenario { samples: 2, setpoints: vec![(0, 1.5)], fan_nominal: 4.0, pulses: vec![] };
+        let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 };
+        let model = first_order();
+        let controller = || ScheduledController::new(vec![PidFilter::from_gains(1.0, 0.0, 0.0, 0.1); 2], [0.0, 2.0], Blending::Outputs, model.validity.clone(), schedule, [0.5, 4.0]).unwrap();
+        let (y, u) = simulate(&model, Perturbation::NONE, controller(), &scenario, 0.4);
+        assert!((y[0] - 1.5).abs() < 1e-12 && (u[0] - 0.4).abs() < 1e-12, "{y:?} {u:?}");
+        let (_, u) = simulate(&model, Perturbation::NONE, controller(), &scenario, 0.0);
+        assert!((u[0] - 0.5).abs() < 1e-12, "{u:?}");
+    }
+
+    #[test]
     fn a_proportional_loop_settles_where_the_hand_calculation_says() {
         // Kp = 1, no integral, on y_ss = 1 + u: from rest at u0 = 0.5 (y = 1.5, zero error),
         // a setpoint of 1.9 gives u = 0.5 + (1.9 - y) in the outputs form, so at rest
@@ -419,7 +448,7 @@ mod tests {
         let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 };
         let model = first_order();
         let controller = ScheduledController::new(vec![filter; 2], [0.0, 2.0], Blending::Outputs, model.validity.clone(), schedule, [0.5, 4.0]).unwrap();
-        let (y, _) = simulate(&model, Perturbation::NONE, controller, &scenario);
+        let (y, _) = simulate(&model, Perturbation::NONE, controller, &scenario, 0.0);
         assert!((y[0] - 1.5).abs() < 1e-12);
         assert!((y[2999] - 1.7).abs() < 1e-6, "{}", y[2999]);
     }

@@ -34,7 +34,7 @@ impl Orders {
     }
 
     /// Parameters without the noise part: a, b_u, b_v, intercept.
-    fn model_parameters(&self) -> usize {
+    pub(crate) fn model_parameters(&self) -> usize {
         self.na + self.nb[0] + self.nb[1] + 1
     }
 

@@ -96,7 +96,7 @@ impl Sharing {
     /// For each coefficient of the blend (local model by local model, in regressor order),
     /// the free parameter it is; and the number of free parameters.
     pub fn map(&self, orders: &Orders, models: usize) -> (Vec<usize>, usize) {
-        let per = orders.na + orders.nb[0] + orders.nb[1] + 1;
+        let per = orders.model_parameters();
         let shared = match *self {
             Sharing::None => 0,
             Sharing::DenominatorsAlongU { fan_levels } => fan_levels * orders.na,

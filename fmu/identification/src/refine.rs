@@ -55,7 +55,7 @@ impl Layout {
     }
 
     fn per_model(&self) -> usize {
-        self.orders.na + self.orders.nb[0] + self.orders.nb[1] + 1
+        self.orders.model_parameters()
     }
 
     /// The length of the full vector (every local model's coefficients, then the widths).

@@ -48,6 +48,16 @@ struct Cli {
     /// Print every selection window where the variant misses the target against the PID
     #[arg(long)]
     misses: bool,
+    /// The step of the temperature measurement the controllers see, in the tuning and on
+    /// the heating plant (V; 0: exact, as shipped; the card's A/D: 10 / 4095)
+    #[arg(long, default_value_t = 0.0)]
+    resolution: f64,
+    /// The step of the measurement on the heating plant alone (default: --resolution)
+    #[arg(long)]
+    judge_resolution: Option<f64>,
+    /// Tune the single PID also from each first design with Kd = Kp times 0.5, 1 and 2 s
+    #[arg(long)]
+    derivative_starts: bool,
     /// Only the variants whose name contains this
     #[arg(long, default_value = "")]
     only: String,
@@ -100,7 +110,7 @@ fn heater_at_rest(plant: &PlantParameters, y: f64, v: f64) -> f64 {
 
 /// The window measures of the controller `build` makes from `filters` on the heating plant,
 /// per scenario, each from rest at its first setpoint.
-fn on_heater(plant: &PlantParameters, scenarios: &[Scenario], filters: &[PidFilter], build: Build) -> Result<Vec<Vec<WindowMeasures>>, String> {
+fn on_heater(plant: &PlantParameters, scenarios: &[Scenario], filters: &[PidFilter], build: Build, resolution: f64) -> Result<Vec<Vec<WindowMeasures>>, String> {
     scenarios
         .iter()
         .map(|s| {
@@ -108,7 +118,7 @@ fn on_heater(plant: &PlantParameters, scenarios: &[Scenario], filters: &[PidFilt
             let u0 = heater_at_rest(plant, s.setpoints[0].1, v0);
             let controller = build(filters.to_vec(), [u0, v0]).ok_or("the controller cannot be built")?;
             let mut heater = Heater(HeatingPlant::at_rest(plant.clone(), LoopSpec::HEATER.sample_time, u0, v0).map_err(|e| e.to_string())?);
-            let (y, u) = run_loop(&mut heater, controller, s);
+            let (y, u) = run_loop(&mut heater, controller, s, resolution);
             Ok(window_measures(s, &y, &u, LoopSpec::HEATER.sample_time, 5.0))
         })
         .collect()
@@ -175,22 +185,37 @@ fn run(cli: &Cli) -> Result<(), String> {
     let model = PlantModel { locals: shipped.locals, validity: shipped.validity, delays: shipped.delays, y_offset: identification.y_offset };
     let validity = controller_validity();
     let against = AgainstReference { on_perturbations: cli.penalties_on_perturbations, ..AgainstReference::HEATER };
-    let (step, spec) = (StepSpec::HEATER, LoopSpec { iterations: cli.iterations, against, ..LoopSpec::HEATER });
+    let (step, spec) = (StepSpec::HEATER, LoopSpec { iterations: cli.iterations, against, resolution: cli.resolution, ..LoopSpec::HEATER });
     let scenarios = |seeds: std::ops::Range<u64>| -> Vec<Scenario> { seeds.map(|seed| Scenario::generate(seed, 4, SETPOINT_RANGE, step.sample_time)).collect() };
     let cases = TuningCases::new(&model, &scenarios(1..1 + cli.tuning_seeds), &spec);
     let selection = scenarios(FIRST_SELECTION_SEED..FIRST_SELECTION_SEED + cli.selection_seeds);
     let (map, _) = model.fit_steady_state_map(step.limits)?;
     let clock = Instant::now();
-    let starts = [&identification.refined_single, &identification.single.model].map(|single| {
-        let first = tune_pid(single, [1.0, 4.0], &step);
-        [first.kp, first.ki, first.kd]
-    });
+    let mut starts: Vec<[f64; 3]> = [&identification.refined_single, &identification.single.model]
+        .iter()
+        .map(|single| {
+            let first = tune_pid(single, [1.0, 4.0], &step);
+            [first.kp, first.ki, first.kd]
+        })
+        .collect();
+    if cli.derivative_starts {
+        let with_derivative: Vec<[f64; 3]> = starts.iter().flat_map(|&[kp, ki, _]| [0.5, 1.0, 2.0].map(|td| [kp, ki, kp * td])).collect();
+        starts.extend(with_derivative);
+    }
     let pid = single_pid(step.limits);
     let (single, single_cost) = cases.tune_single(&starts, step.limits);
     let single = [single];
     println!("single PID: {:.1} s, nominal cost {single_cost:.2}, gains {:?}", clock.elapsed().as_secs_f64(), single[0]);
     let reference = cases.measures(&filters_of(&single), &pid).ok_or("the single PID cannot be built")?;
-    let pid_on_heater = on_heater(&plant, &selection, &filters_of(&single), &pid)?;
+    let judge_resolution = cli.judge_resolution.unwrap_or(cli.resolution);
+    let pid_on_heater = on_heater(&plant, &selection, &filters_of(&single), &pid, judge_resolution)?;
+    let windows: Vec<&WindowMeasures> = pid_on_heater.iter().flatten().collect();
+    println!(
+        "single PID on the heating plant (selection scenarios): IAE {:.1} V s, total variation {:.1} V, largest peak {:.2} % of the step",
+        windows.iter().map(|m| m.step.iae).sum::<f64>(),
+        windows.iter().map(|m| m.variation).sum::<f64>(),
+        windows.iter().map(|m| m.step.overshoot_percent).fold(0.0, f64::max)
+    );
     std::fs::create_dir_all(&cli.out).map_err(|e| format!("{}: {e}", cli.out.display()))?;
     let mut table = vec!["| variant | judged | against the single PID |".to_owned(), "|---|---|---|".to_owned()];
     for (blending, scheduling, feedforward, against) in VARIANTS {
@@ -210,7 +235,7 @@ fn run(cli: &Cli) -> Result<(), String> {
         let schedule = Schedule { scheduling, map, feedforward, feedforward_gain: cli.feedforward_gain, setpoint_feedforward_gain };
         let build = blended(step.limits, validity.clone(), blending, schedule);
         let (gains, cost) = cases.tune(&vec![single[0]; validity.len()], &build, against.then_some(&reference));
-        let judged = on_heater(&plant, &selection, &filters_of(&gains), &build)?;
+        let judged = on_heater(&plant, &selection, &filters_of(&gains), &build, judge_resolution)?;
         let on_model = cases.measures(&filters_of(&gains), &build).ok_or("the tuned controller cannot be built")?;
         println!("{name}: tuned in {:.1} s, nominal cost {cost:.2}", clock.elapsed().as_secs_f64());
         if cli.misses {
