@@ -238,6 +238,36 @@ def test_reads_after_writes_in_initialisation_mode_keep_the_card_open(fmu):
     assert threads() - before == set()
 
 
+def test_a_state_restored_into_initialisation_mode_after_steps_opens_the_card_again(fmu):
+    # A state taken in initialisation mode, restored after 50 steps at u = 2 V: the card
+    # the steps warmed, with its armed watchdog, is not kept. The next read opens it again
+    # (a new watchdog thread), with the heater off and the rig back at its first reading.
+    lib = fmu.lib
+    c = fmu.instantiate(logging=True)
+    assert lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == OK
+    assert lib.fmi2EnterInitializationMode(c) == OK
+    assert fmu.set_boolean(c, "real_time", False) == OK
+    before = threads()
+    status, y_first = fmu.get_real(c, "y")
+    assert status == OK
+    opened = threads() - before
+    state = C.c_void_p()
+    assert lib.fmi2GetFMUstate(c, C.byref(state)) == OK, fmu.log_text()
+    assert lib.fmi2ExitInitializationMode(c) == OK
+    assert fmu.set_real(c, "u", 2.0) == OK
+    assert run_steps(fmu, c, 50) == (OK, 50)
+    assert get_boolean(fmu, c, "heater_on") and fmu.get_real(c, "y")[1] > y_first
+    assert lib.fmi2SetFMUstate(c, state) == OK, fmu.log_text()
+    assert fmu.get_real(c, "y") == (OK, y_first)
+    reopened = threads() - before
+    assert len(reopened) == 1 and reopened != opened, (opened, reopened)
+    assert not get_boolean(fmu, c, "heater_on")
+    assert lib.fmi2ExitInitializationMode(c) == OK, fmu.log_text()
+    assert run_steps(fmu, c, 3) == (OK, 3), fmu.log_text()
+    assert lib.fmi2FreeFMUstate(c, C.byref(state)) == OK
+    lib.fmi2FreeInstance(c)
+
+
 @pytest.mark.parametrize("ending", ["terminate", "free", "reset"])
 def test_terminate_free_and_reset_leave_the_heater_off(fmu, tmp_path, ending):
     trace = tmp_path / "trace.csv"

@@ -700,11 +700,19 @@ impl<M: Model> Instance<M> {
             self.values = previous_values;
             return Err(state_error(source));
         }
+        // A state from before initialisation ended has no model state: initialisation rebuilds
+        // it from the values, so outputs read in initialisation mode initialise again, and
+        // until then a device the model owns is left safe (the heater was off there).
+        let before_initialisation = !STEPPED.contains(restored.phase);
+        if before_initialisation {
+            self.model.enter_safe_state();
+            self.log_model_warnings();
+        }
         self.phase = restored.phase;
         self.time = restored.time;
         self.start_time = restored.start_time;
         self.stop_time = restored.stop_time;
-        self.outputs_stale = restored.outputs_stale;
+        self.outputs_stale = restored.outputs_stale || before_initialisation;
         self.terminated_by_model = restored.terminated_by_model;
         self.last_step_status = restored.last_step_status;
         Ok(Status::OK)
