@@ -26,11 +26,13 @@ pub fn akaike(samples: usize, mse: f64, parameters: usize) -> f64 {
     if score.is_finite() { score } else { f64::INFINITY }
 }
 
-/// The first of the scored candidates with the lowest score (`None` without candidates).
+/// The first of the scored candidates with the lowest score, a NaN score counting as
+/// infinite (`None` without candidates).
 pub fn lowest<T>(scored: impl IntoIterator<Item = (f64, T)>) -> Option<T> {
     let mut best: Option<(f64, T)> = None;
     for (score, candidate) in scored {
-        if best.as_ref().is_none_or(|(b, _)| score.total_cmp(b).is_lt()) {
+        let score = if score.is_nan() { f64::INFINITY } else { score };
+        if best.as_ref().is_none_or(|(b, _)| score < *b) {
             best = Some((score, candidate));
         }
     }
@@ -55,9 +57,11 @@ mod tests {
         assert!((akaike(100, (-2.0f64).exp(), 3) + 194.0).abs() < 1e-9);
         assert_eq!(akaike(100, 0.0, 3), f64::INFINITY);
         assert_eq!(akaike(100, f64::NAN, 3), f64::INFINITY);
-        // The first of two equal lowest wins; NaN loses to anything.
-        assert_eq!(lowest([(2.0, 'a'), (1.0, 'b'), (1.0, 'c'), (f64::NAN, 'd')]), Some('b'));
-        assert_eq!(lowest([(f64::NAN, 'a'), (f64::INFINITY, 'b')]), Some('b'));
+        // The first of two equal lowest wins; a NaN of either sign (0/0 is a negative one on
+        // x86) counts as infinite, so it loses to any finite score and ties with infinity.
+        assert_eq!(lowest([(2.0, 'a'), (1.0, 'b'), (1.0, 'c'), (f64::NAN, 'd'), (-f64::NAN, 'e')]), Some('b'));
+        assert_eq!(lowest([(-f64::NAN, 'a'), (5.0, 'b')]), Some('b'));
+        assert_eq!(lowest([(f64::NAN, 'a'), (f64::INFINITY, 'b')]), Some('a'));
         assert_eq!(lowest(Vec::<(f64, char)>::new()), None);
     }
 }
