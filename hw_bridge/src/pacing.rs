@@ -43,6 +43,11 @@ impl Pacer {
     }
 }
 
+/// Whether a sample `lateness` seconds late is an overrun: later than `limit`.
+pub fn is_overrun(lateness: f64, limit: f64) -> bool {
+    lateness > limit
+}
+
 /// Lateness of the samples of one run, and how many were later than allowed.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Lateness {
@@ -56,7 +61,7 @@ impl Lateness {
     pub fn record(&mut self, lateness: f64, limit: f64) {
         self.last = lateness;
         self.max = self.max.max(lateness);
-        if lateness > limit {
+        if is_overrun(lateness, limit) {
             self.overruns += 1;
         }
     }

@@ -12,7 +12,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use closed_loop::{Scenario, FAN_NOMINAL, SAMPLE_TIME, U_START};
-use hw_bridge::pacing::quantile;
+use hw_bridge::pacing::{is_overrun, quantile};
 use master::{Instance, Library, MasterError, Start};
 
 /// What one run recorded at every sample.
@@ -30,12 +30,6 @@ pub struct Record {
     pub lateness: Vec<f64>,
     /// Wall-clock seconds of the stepping loop.
     pub wall: f64,
-}
-
-/// Whether a sample `lateness` late (s) is an overrun: later than `max_lateness`, as the
-/// bridge counts it.
-pub fn is_overrun(lateness: f64, max_lateness: f64) -> bool {
-    lateness > max_lateness
 }
 
 /// The pacing statistics of a run.

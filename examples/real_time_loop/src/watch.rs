@@ -3,7 +3,8 @@
 //! far, to watch at `http://127.0.0.1:PORT/`.
 
 use master::{Instance, Library, MasterError};
-use real_time_loop::{is_overrun, Record};
+use hw_bridge::pacing::is_overrun;
+use real_time_loop::Record;
 
 /// The scope's inputs `in1` .. `in6`: label, unit, plot (`in7`, `in8` are hidden).
 const CHANNELS: [(&str, &str, i32); 6] = [("r", "V", 1), ("y", "V", 1), ("u", "V", 2), ("v", "V", 2), ("lateness", "ms", 3), ("overruns", "", 4)];
