@@ -174,6 +174,9 @@ fn filters_of(gains: &[[f64; 3]]) -> Vec<PidFilter> {
 }
 
 fn run(cli: &Cli) -> Result<(), String> {
+    if let Some(negative) = [Some(cli.resolution), cli.judge_resolution].into_iter().flatten().find(|&r| !(r >= 0.0)) {
+        return Err(format!("a measurement resolution must be 0 (exact) or positive, not {negative} V"));
+    }
     let text = std::fs::read_to_string(&cli.plant).map_err(|e| format!("{}: {e}", cli.plant.display()))?;
     let plant = fmu_runtime::parse_config::<thermo_models::HeatingPlant>(&text, &cli.plant.display().to_string())?.plant;
     let clock = Instant::now();
