@@ -344,7 +344,7 @@ pub fn identify_with_progress(
     // The second-order local models sharing their denominators along u start from
     // instrumental variables: the free run of the best first-order blend scheduled at its
     // heater delay on the estimation experiments.
-    let auxiliary = candidates.iter().filter(|c| c.usable() && c.delays != SchedulingDelays::SAME_SAMPLE).min_by(|a, b| a.score.total_cmp(&b.score));
+    let auxiliary = lowest(candidates.iter().filter(|c| c.usable() && c.delays != SchedulingDelays::SAME_SAMPLE).map(|c| (c.score, c)));
     if let Some(auxiliary) = auxiliary {
         let instruments: Vec<Vec<f64>> = estimation.iter().map(|d| simulate_multiple(&auxiliary.locals, &auxiliary.validity, auxiliary.delays, d, y_offset)).collect();
         let (shared_orders, shared_delays) = match setting.shared_structure {
@@ -362,7 +362,7 @@ pub fn identify_with_progress(
             .collect();
         candidates.extend(fitted?);
     }
-    let chosen = candidates.iter().enumerate().filter(|(_, c)| c.usable()).min_by(|a, b| a.1.score.total_cmp(&b.1.score)).map(|(i, _)| i);
+    let chosen = lowest(candidates.iter().enumerate().filter(|(_, c)| c.usable()).map(|(i, c)| (c.score, i)));
     let shipped = chosen.map(|i| &candidates[i]);
     let simulate_shipped = |data: &Experiment| match shipped {
         Some(c) => simulate_multiple(&c.locals, &c.validity, c.delays, data, y_offset),
@@ -435,7 +435,7 @@ pub fn candidate(
             Ok((simulation_mse(&start, &validity, delays, selection, y_offset), start, validity))
         })
         .collect::<Result<Vec<_>, IdentificationError>>()?;
-    let (_, start, validity) = fits.into_iter().min_by(|a, b| a.0.total_cmp(&b.0)).expect("START_WIDTHS is not empty");
+    let (start, validity) = lowest(fits.into_iter().map(|(mse, start, validity)| (mse, (start, validity)))).expect("START_WIDTHS is not empty");
     let refined = refine(&start, &validity, delays, orders, sharing, estimation, selection, y_offset);
     let orders = Orders { nc: 0, ..orders };
     let parameters = sharing.map(&orders, refined.locals.len()).1 + 2;
