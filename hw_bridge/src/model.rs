@@ -92,10 +92,6 @@ pub mod vr {
     pub const EMULATOR_FAULT: u32 = 3;
     pub const TRACE_FILE: u32 = 4;
     pub const LOCK_DIR: u32 = 5;
-
-    /// Per type (Real, Integer, Boolean, String), the first parameter: every variable of
-    /// the type from it on is a parameter, and none before it.
-    pub const FIRST_PARAMETER: [u32; 4] = [SAMPLE_TIME, BASE_ADDRESS, REAL_TIME, BACKEND];
 }
 
 /// An Integer or Boolean output, discrete as the standard requires.
@@ -169,30 +165,6 @@ impl Settings {
     }
 }
 
-/// What the card was opened with: the start time and the value of every parameter
-/// ([`vr::FIRST_PARAMETER`] on, in each type).
-#[derive(Debug, PartialEq)]
-struct Opening {
-    start_time: f64,
-    reals: Vec<f64>,
-    integers: Vec<i32>,
-    booleans: Vec<bool>,
-    strings: Vec<String>,
-}
-
-impl Opening {
-    fn of(start_time: f64, values: &Values) -> Opening {
-        let [reals, integers, booleans, strings] = vr::FIRST_PARAMETER.map(|first| first as usize);
-        Opening {
-            start_time,
-            reals: values.reals[reals..].to_vec(),
-            integers: values.integers[integers..].to_vec(),
-            booleans: values.booleans[booleans..].to_vec(),
-            strings: values.strings[strings..].to_vec(),
-        }
-    }
-}
-
 /// The `device` parameter, or the backend's usual device when it is empty.
 fn device(values: &Values, usual: &str) -> String {
     let device = values.string(vr::DEVICE);
@@ -207,10 +179,6 @@ fn unsigned(values: &Values, vr: u32, name: &str) -> ModelResult<u32> {
 pub struct HwBridge {
     plant: PlantParameters,
     settings: Option<Settings>,
-    /// What the open card was opened with (`None`: none is open, or it was shut down).
-    opened_with: Option<Opening>,
-    /// Whether a step came since the card was opened.
-    stepped: bool,
     rig: Option<SharedRig>,
     watchdog: Option<Watchdog>,
     fifo: Option<FifoScheduling>,
@@ -243,7 +211,6 @@ impl HwBridge {
     /// Heater off for `reason`, watchdog stopped, normal scheduling again. The rig stays
     /// (latched) so that its outputs and trace can still be read.
     fn shut_down(&mut self, reason: &str) {
-        self.opened_with = None;
         self.watchdog = None;
         let failed = self.rig.as_ref().and_then(|rig| rig::lock(rig).heater_off(reason).err());
         if let Some(e) = failed {
@@ -407,6 +374,11 @@ impl Model for HwBridge {
 
     type Config = HwBridgeConfig;
 
+    /// The card is opened with parameters alone, and takes no sample before the first
+    /// step: a master's writes of `u` or `fan_setting` in initialisation mode do not close
+    /// and reopen it (its lock and its watchdog with it).
+    const INITIALIZE_READS_INPUTS: bool = false;
+
     fn variables(_config: &HwBridgeConfig) -> Vec<Variable> {
         use Variable as V;
         vec![
@@ -462,8 +434,6 @@ impl Model for HwBridge {
         Ok(HwBridge {
             plant,
             settings: None,
-            opened_with: None,
-            stepped: false,
             rig: None,
             watchdog: None,
             fifo: None,
@@ -477,28 +447,13 @@ impl Model for HwBridge {
         })
     }
 
-    /// Opens the card, or keeps it as it was opened: the runtime initialises again on
-    /// every read in initialisation mode after a write, and a master that sets the inputs
-    /// and reads the outputs there (OMSimulator's initial solve) would otherwise close and
-    /// reopen the card, its lock and its watchdog each time. It is kept only if nothing
-    /// has happened to it since: no step (a state restored into initialisation mode after
-    /// steps reopens it), not halted, not shut down, the same start time and parameters.
-    /// No sample is taken before the first step, so the inputs change nothing it was
-    /// opened with.
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
-        let opening = Opening::of(start_time, values);
-        let untouched = !self.stepped && self.rig.as_ref().is_some_and(|rig| rig::lock(rig).halted().is_none());
-        if untouched && self.opened_with.as_ref() == Some(&opening) {
-            return Ok(());
-        }
         self.shut_down("the FMU is initialised again");
         self.rig = None;
         self.settings = None;
-        self.stepped = false;
         let initialised = self.open_and_check(start_time, values);
-        match &initialised {
-            Ok(()) => self.opened_with = Some(opening),
-            Err(error) => self.shut_down(&error.to_string()),
+        if let Err(error) = &initialised {
+            self.shut_down(&error.to_string());
         }
         initialised
     }
@@ -515,7 +470,6 @@ impl Model for HwBridge {
     }
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
-        self.stepped = true;
         let (Some(rig), Some(settings)) = (self.rig.clone(), self.settings.clone()) else {
             return Err("the card is not open".into());
         };

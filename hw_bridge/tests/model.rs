@@ -9,7 +9,7 @@ use fmu_runtime::{Model, StepOutcome, Values};
 use hw_bridge::emulator::{Access, Direction};
 use hw_bridge::model::{vr, HwBridgeConfig};
 use hw_bridge::HwBridge;
-use model_description::{Causality, VariableKind};
+use model_description::VariableKind;
 use thermal_physics::{HeatingPlant, PlantParameters};
 
 const T: f64 = 0.1;
@@ -288,21 +288,4 @@ fn the_port_backend_takes_the_device_lock_and_names_its_holder() {
     // Without the lock it opens, and then finds no card in an ordinary file.
     let error = bridge(configure).2.unwrap_err();
     assert!(error.starts_with("A/D channel 0: INT"), "{error}");
-}
-
-#[test]
-fn every_variable_from_the_first_parameter_of_its_type_on_is_a_parameter() {
-    // The bridge keeps the card open while the values from vr::FIRST_PARAMETER on are
-    // those it was opened with; an input or output there would be compared too, one of
-    // the parameters before it would not.
-    for variable in HwBridge::variables(&config()) {
-        let kind = match variable.scalar.kind {
-            VariableKind::Real(_) => 0,
-            VariableKind::Integer(_) => 1,
-            VariableKind::Boolean(_) => 2,
-            VariableKind::String(_) => 3,
-        };
-        let from_first = variable.scalar.value_reference >= vr::FIRST_PARAMETER[kind];
-        assert_eq!(from_first, variable.scalar.causality == Causality::Parameter, "{}", variable.scalar.name);
-    }
 }

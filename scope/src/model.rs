@@ -105,20 +105,12 @@ impl Settings {
     }
 }
 
-/// A running scope: the settings it was started with, its ring and its server.
-#[derive(Debug)]
-struct Live {
-    settings: Settings,
-    ring: SharedRing,
-    server: Server,
-}
-
 /// A live scope.
 #[derive(Debug)]
 pub struct Scope {
     assets: PageAssets,
     /// While on: the ring the server reads, and the server.
-    live: Option<Live>,
+    live: Option<(SharedRing, Server)>,
 }
 
 impl Model for Scope {
@@ -133,6 +125,10 @@ impl Model for Scope {
     };
 
     type Config = ScopeConfig;
+
+    /// The server is started with parameters alone: a master's writes of `in1..in8` in
+    /// initialisation mode do not restart it (and reload the page).
+    const INITIALIZE_READS_INPUTS: bool = false;
 
     fn variables(config: &ScopeConfig) -> Vec<Variable> {
         // The inputs' units are parameters (`unit1` ..), so the description declares none.
@@ -170,28 +166,20 @@ impl Model for Scope {
         Ok(Scope { assets: PageAssets::load(resources)?, live: None })
     }
 
-    /// Starts the server, or keeps it if it runs with the same settings: the runtime
-    /// initialises again on every read in initialisation mode after a write, and a master
-    /// that sets and reads there would otherwise restart the server (and reload the page)
-    /// each time.
     fn initialize(&mut self, _start_time: f64, values: &mut Values) -> ModelResult<()> {
-        // Bad settings stop a scope that runs, as every error does.
-        let settings = Settings::read(values).inspect_err(|_| self.enter_safe_state())?;
-        if self.live.as_ref().is_some_and(|live| live.settings == settings) {
-            return Ok(());
-        }
         self.enter_safe_state();
+        let settings = Settings::read(values)?;
         let Some(address) = settings.address else { return Ok(()) };
         let ring: SharedRing = Arc::new(Mutex::new(Ring::with_capacity(settings.capacity)));
         let server = Server::start(ServerSettings::new(address, self.assets.page(&settings.page).into()), ring.clone())?;
-        self.live = Some(Live { settings, ring, server });
+        self.live = Some((ring, server));
         Ok(())
     }
 
     fn calculate_outputs(&mut self, _values: &mut Values) {}
 
     fn do_step(&mut self, time: f64, _h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
-        if let Some(Live { ring, .. }) = &self.live {
+        if let Some((ring, _)) = &self.live {
             let mut sample = Sample { time, values: [0.0; CHANNELS] };
             sample.values.copy_from_slice(&values.reals[..CHANNELS]);
             lock(ring).push(sample);
@@ -208,7 +196,7 @@ impl Model for Scope {
 
     /// Stops the server and frees the port (terminate, reset, free, errors).
     fn enter_safe_state(&mut self) {
-        if let Some(Live { mut server, .. }) = self.live.take() {
+        if let Some((_, mut server)) = self.live.take() {
             server.stop();
         }
     }

@@ -258,6 +258,8 @@ def test_a_state_restored_into_initialisation_mode_after_steps_opens_the_card_ag
     assert run_steps(fmu, c, 50) == (OK, 50)
     assert get_boolean(fmu, c, "heater_on") and fmu.get_real(c, "y")[1] > y_first
     assert lib.fmi2SetFMUstate(c, state) == OK, fmu.log_text()
+    # Safe at once, before any read: the heater off and the watchdog thread gone.
+    assert threads() - before == set()
     assert fmu.get_real(c, "y") == (OK, y_first)
     reopened = threads() - before
     assert len(reopened) == 1 and reopened != opened, (opened, reopened)

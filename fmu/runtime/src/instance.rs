@@ -168,6 +168,9 @@ pub(crate) struct Instance<M: Model> {
     start_time: f64,
     stop_time: Option<f64>,
     outputs_stale: bool,
+    /// In initialisation mode: whether the model's state was built by `initialize` from
+    /// the values as they are (a write that changes a value it reads makes it stale).
+    initial_state_current: bool,
     /// The Real outputs: (value reference, position in the table).
     real_outputs: Vec<(u32, usize)>,
     /// The Real inputs already clamped once (each is warned about only the first time).
@@ -241,6 +244,7 @@ impl<M: Model> Instance<M> {
             start_time: 0.0,
             stop_time: None,
             outputs_stale: true,
+            initial_state_current: false,
             real_outputs,
             clamp_warned: vec![false; reals],
             last_step_status: Status::OK,
@@ -357,6 +361,7 @@ impl<M: Model> Instance<M> {
         self.require("fmi2EnterInitializationMode", ONLY_INSTANTIATED)?;
         self.phase = InitializationMode;
         self.outputs_stale = true;
+        self.initial_state_current = false;
         Ok(Status::OK)
     }
 
@@ -365,6 +370,7 @@ impl<M: Model> Instance<M> {
         self.log_model_warnings();
         initialised.map_err(|e| CallError::Model { function, message: e.to_string() })?;
         self.outputs_stale = true;
+        self.initial_state_current = true;
         Ok(())
     }
 
@@ -392,7 +398,9 @@ impl<M: Model> Instance<M> {
     pub(crate) fn exit_initialization_mode(&mut self) -> CallResult {
         const F: &str = "fmi2ExitInitializationMode";
         self.require(F, ONLY_INITIALIZATION)?;
-        self.initialize_model(F)?;
+        if !self.initial_state_current {
+            self.initialize_model(F)?;
+        }
         self.phase = StepComplete;
         self.log(Status::OK, "logEvents", &format!("initialised at t = {}", self.time));
         Ok(Status::OK)
@@ -429,18 +437,31 @@ impl<M: Model> Instance<M> {
 
     /// Brings the outputs up to date before they are read. Outputs are calculated only
     /// here, when read: a step or a set input only marks them stale, so a master that sets
-    /// inputs before it reads (every closed loop) pays for one calculation per step.
+    /// inputs before it reads (every closed loop) pays for one calculation per step. In
+    /// initialisation mode the model is initialised first if a write changed a value its
+    /// initialisation reads, so that outputs follow what was written, and only then: a
+    /// master that sets and reads there (solving its initial system) does not rebuild the
+    /// model, or reopen its device, for each read.
     fn refresh_outputs(&mut self, function: &'static str) -> CallResult<()> {
-        if !self.outputs_stale {
-            return Ok(());
-        }
-        if self.phase == InitializationMode {
+        if self.phase == InitializationMode && !self.initial_state_current {
             self.initialize_model(function)?;
         }
         if self.phase == InitializationMode || STEPPED.contains(self.phase) {
             self.calculate_outputs(function)?;
         }
         Ok(())
+    }
+
+    /// Writes a value the master set; one that changes a value the model's initialisation
+    /// reads (any, except an input when [`Model::INITIALIZE_READS_INPUTS`] is false) makes
+    /// the initial state stale.
+    fn store<T: PartialEq>(slot: Slot, place: &mut T, value: T, initial_state_current: &mut bool) {
+        if *place != value {
+            *place = value;
+            if !slot.is_input || M::INITIALIZE_READS_INPUTS {
+                *initial_state_current = false;
+            }
+        }
     }
 
     fn slot(function: &'static str, kind: &'static str, list: &[Option<Slot>], vr: u32) -> CallResult<Slot> {
@@ -500,7 +521,7 @@ impl<M: Model> Instance<M> {
                     self.log(Status::Warning, "logStatusWarning", &message);
                 }
             }
-            self.values.reals[vr as usize] = accepted;
+            Self::store(slot, &mut self.values.reals[vr as usize], accepted, &mut self.initial_state_current);
         }
         self.outputs_stale = true;
         Ok(Status::OK)
@@ -527,7 +548,7 @@ impl<M: Model> Instance<M> {
             if value_as_real < slot.min || value_as_real > slot.max {
                 return Err(CallError::OutOfRange { function: F, name: self.name(slot), value: value_as_real, min: slot.min, max: slot.max });
             }
-            self.values.integers[vr as usize] = value;
+            Self::store(slot, &mut self.values.integers[vr as usize], value, &mut self.initial_state_current);
         }
         self.outputs_stale = true;
         Ok(Status::OK)
@@ -550,7 +571,7 @@ impl<M: Model> Instance<M> {
         for (&vr, &value) in vrs.iter().zip(values) {
             let slot = Self::slot(F, "Boolean", &self.index.boolean, vr)?;
             self.check_settable(F, slot)?;
-            self.values.booleans[vr as usize] = value;
+            Self::store(slot, &mut self.values.booleans[vr as usize], value, &mut self.initial_state_current);
         }
         self.outputs_stale = true;
         Ok(Status::OK)
@@ -576,7 +597,7 @@ impl<M: Model> Instance<M> {
         for (&vr, value) in vrs.iter().zip(values) {
             let slot = Self::slot(F, "String", &self.index.string, vr)?;
             self.check_settable(F, slot)?;
-            self.values.strings[vr as usize] = value.clone();
+            Self::store(slot, &mut self.values.strings[vr as usize], value.clone(), &mut self.initial_state_current);
         }
         self.outputs_stale = true;
         Ok(Status::OK)
@@ -701,18 +722,20 @@ impl<M: Model> Instance<M> {
             return Err(state_error(source));
         }
         // A state from before initialisation ended has no model state: initialisation rebuilds
-        // it from the values, so outputs read in initialisation mode initialise again, and
-        // until then a device the model owns is left safe (the heater was off there).
+        // it from the values, so the model is initialised again before outputs are read or
+        // initialisation ends, and until then a device it owns is left safe (the heater was
+        // off there).
         let before_initialisation = !STEPPED.contains(restored.phase);
         if before_initialisation {
             self.model.enter_safe_state();
             self.log_model_warnings();
         }
+        self.initial_state_current = false;
         self.phase = restored.phase;
         self.time = restored.time;
         self.start_time = restored.start_time;
         self.stop_time = restored.stop_time;
-        self.outputs_stale = restored.outputs_stale || before_initialisation;
+        self.outputs_stale = restored.outputs_stale;
         self.terminated_by_model = restored.terminated_by_model;
         self.last_step_status = restored.last_step_status;
         Ok(Status::OK)

@@ -83,9 +83,15 @@ pub trait Model: Sized + 'static {
     /// A new instance; `resources` is the unzipped `resources/` folder.
     fn new(config: &Self::Config, resources: &Path) -> ModelResult<Self>;
 
-    /// (Re)builds the internal state from the current parameters and inputs. Called on
-    /// leaving initialisation mode, and when the master reads outputs during
-    /// initialisation mode. An error refuses initialisation.
+    /// Whether [`Model::initialize`] reads inputs. A model whose initial state depends on
+    /// parameters alone (one that owns a device, say) sets it to false: a master's writes
+    /// of inputs in initialisation mode then do not initialise it again.
+    const INITIALIZE_READS_INPUTS: bool = true;
+
+    /// (Re)builds the internal state from the current parameters and inputs. Called in
+    /// initialisation mode before outputs are read and when it ends, whenever a write since
+    /// the last call changed a value it reads (and once in any case). An error refuses
+    /// initialisation.
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()>;
 
     /// Writes the outputs for the current state and inputs. The runtime calls it when the
