@@ -14,7 +14,7 @@
 
 use std::collections::VecDeque;
 
-use multimodel::{equilibrium, Armax, Blending, PidFilter, Schedule, ScheduledController, ScheduledModel, Scheduling, SchedulingDelays, SteadyStateMap, Validity};
+use multimodel::{equilibrium, Armax, Blending, PidFilter, Schedule, ScheduledController, ScheduledModel, SchedulingDelays, SteadyStateMap, Validity};
 
 use crate::scenario::{window_measures, Scenario, WindowMeasures};
 use crate::tuning::nelder_mead;
@@ -337,7 +337,7 @@ impl TuningCases {
 /// A single PID: one local controller, no scheduling (its centre is irrelevant), outputs form.
 pub fn single_pid(limits: [f64; 2]) -> impl Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController> {
     let validity = Validity { centres: vec![[1.0, 4.0]], sigma: [1.0, 1.0] };
-    let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 };
+    let schedule = Schedule::unscheduled(SteadyStateMap::default());
     move |filters, at_rest| ScheduledController::new(filters, limits, Blending::Outputs, validity.clone(), schedule, at_rest).ok()
 }
 
@@ -378,7 +378,7 @@ pub fn controller_validity() -> Validity {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use multimodel::{Blending, Schedule, Scheduling};
+    use multimodel::{Blending, Schedule};
 
     fn first_order() -> PlantModel {
         // y(k) = 0.95 y(k-1) + 0.05 u(k-1) (+ 1 V offset): gain 1 everywhere.
@@ -429,7 +429,7 @@ mod tests {
         // the controller sees round(1.5 / 0.4) * 0.4 = 4 * 0.4 = 1.6, an error of -0.1, and
         // Kp = 1 gives u(0) = 0.5 - 0.1 = 0.4; measured exactly, u(0) = 0.5.
         let scenario = Scenario { samples: 2, setpoints: vec![(0, 1.5)], fan_nominal: 4.0, pulses: vec![] };
-        let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 };
+        let schedule = Schedule::unscheduled(SteadyStateMap::default());
         let model = first_order();
         let controller = || ScheduledController::new(vec![PidFilter::from_gains(1.0, 0.0, 0.0, 0.1); 2], [0.0, 2.0], Blending::Outputs, model.validity.clone(), schedule, [0.5, 4.0]).unwrap();
         let (y, u) = simulate(&model, Perturbation::NONE, controller(), &scenario, 0.4);
@@ -445,7 +445,7 @@ mod tests {
         // y = 1 + 0.5 + 1.9 - y: y = 1.7.
         let scenario = Scenario { samples: 3000, setpoints: vec![(0, 1.5), (10, 1.9)], fan_nominal: 4.0, pulses: vec![] };
         let filter = PidFilter::from_gains(1.0, 0.0, 0.0, 0.1);
-        let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: SteadyStateMap::default(), feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 };
+        let schedule = Schedule::unscheduled(SteadyStateMap::default());
         let model = first_order();
         let controller = ScheduledController::new(vec![filter; 2], [0.0, 2.0], Blending::Outputs, model.validity.clone(), schedule, [0.5, 4.0]).unwrap();
         let (y, _) = simulate(&model, Perturbation::NONE, controller, &scenario, 0.0);

@@ -308,7 +308,7 @@ impl Layout {
     /// outputs, previous output, none); an error names a choice out of range.
     fn choices(&self, values: &Values) -> Result<(Blending, Schedule), ControllerError> {
         if !self.scheduled {
-            let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map: self.steady_state(values), feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 };
+            let schedule = Schedule::unscheduled(self.steady_state(values));
             return Ok((Blending::Outputs, schedule));
         }
         fn choose<T: Copy>(name: &'static str, value: i32, all: &[T], names: fn(T) -> &'static str) -> Result<T, ControllerError> {
@@ -524,9 +524,9 @@ impl<K: ControllerKind> Model for Controller<K> {
         self.clock.save(writer);
         let s = &self.scheduled;
         let shared = s.controller.shared;
-        // The feedforward's reference setpoint is NaN before the first sample.
-        let r_reference = s.r_reference.unwrap_or(f64::NAN);
-        writer.put_f64s(&[s.u_previous, r_reference, s.v_reference, shared.e[0], shared.e[1], shared.u, shared.integral, shared.feedforward]);
+        // The feedforward's reference heater voltage is NaN before the first sample.
+        let u_reference = s.u_reference.unwrap_or(f64::NAN);
+        writer.put_f64s(&[s.u_previous, u_reference, s.v_reference, shared.e[0], shared.e[1], shared.u, shared.integral, shared.feedforward]);
         for state in &s.controller.states {
             writer.put_f64s(&[state.e[0], state.e[1], state.x[0], state.x[1]]);
         }
@@ -536,7 +536,7 @@ impl<K: ControllerKind> Model for Controller<K> {
         self.clock.restore(reader)?;
         let s = &mut self.scheduled;
         let x = reader.get_f64s(8)?;
-        (s.u_previous, s.r_reference, s.v_reference) = (x[0], Some(x[1]).filter(|r| !r.is_nan()), x[2]);
+        (s.u_previous, s.u_reference, s.v_reference) = (x[0], Some(x[1]).filter(|u| !u.is_nan()), x[2]);
         s.controller.shared = SharedState { e: [x[3], x[4]], u: x[5], integral: x[6], feedforward: x[7] };
         for state in &mut s.controller.states {
             let f = reader.get_f64s(4)?;

@@ -87,6 +87,14 @@ pub struct Schedule {
     pub setpoint_feedforward_gain: f64,
 }
 
+impl Schedule {
+    /// Weights at the previous output and no feedforward: how a single PID, or the paper's
+    /// controllers, run (`map` is then used by nothing).
+    pub fn unscheduled(map: SteadyStateMap) -> Schedule {
+        Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 }
+    }
+}
+
 /// The blended controller with its validity functions, scheduling and feedforward.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScheduledController {
@@ -96,10 +104,11 @@ pub struct ScheduledController {
     weights: CachedWeights,
     /// The output applied over the last sample.
     pub u_previous: f64,
-    /// Where the feedforward level is 0: the first sample's setpoint (`None` before it)
-    /// and the fan voltage at rest at the start.
-    pub r_reference: Option<f64>,
+    /// Where the feedforward level is 0: the fan voltage at rest at the start, `v_0`, and
+    /// the steady-state heater voltage at the first sample's setpoint there, `u_ss(r_0,
+    /// v_0)` (`None` before the first sample).
     pub v_reference: f64,
+    pub u_reference: Option<f64>,
 }
 
 impl ScheduledController {
@@ -118,8 +127,8 @@ impl ScheduledController {
             validity,
             schedule,
             u_previous: u_start,
-            r_reference: None,
             v_reference: v_start,
+            u_reference: None,
         })
     }
 
@@ -150,11 +159,11 @@ impl ScheduledController {
             return 0.0;
         }
         let u_ss = |r, v| schedule.map.heater_voltage(r, v, limits);
-        let (r0, v0) = (self.r_reference.unwrap_or(r), self.v_reference);
+        let v0 = self.v_reference;
         let at_start_fan = u_ss(r, v0);
         let mut level = 0.0;
         if schedule.setpoint_feedforward_gain != 0.0 {
-            level += schedule.setpoint_feedforward_gain * (at_start_fan - u_ss(r0, v0));
+            level += schedule.setpoint_feedforward_gain * (at_start_fan - self.u_reference.unwrap_or(at_start_fan));
         }
         if schedule.feedforward {
             level += schedule.feedforward_gain * (u_ss(r, v) - at_start_fan);
@@ -186,7 +195,9 @@ impl ScheduledController {
         let (e, out, feedforward) = self.sample(inputs);
         self.controller.advance(e, feedforward);
         self.u_previous = out.u;
-        self.r_reference.get_or_insert(inputs[0]);
+        if self.u_reference.is_none() {
+            self.u_reference = Some(self.schedule.map.heater_voltage(inputs[0], self.v_reference, self.controller.limits));
+        }
     }
 }
 
