@@ -162,12 +162,12 @@ def test_the_setpoint_feedforward_moves_u_by_its_gain_times_the_maps_change(gain
     np.testing.assert_allclose(with_feedforward[10:] - without[10:], expected, rtol=0, atol=1e-9)
 
 
-def test_an_fmu_state_keeps_the_setpoint_the_feedforward_moves_from():
+def test_an_fmu_state_keeps_the_level_the_setpoint_feedforward_moves_from():
     # The shipped preset in open loop; its state is taken just before a setpoint step, the
     # step is run, the state restored, and the step run again: u is the same to the bit,
     # and so in a second instance the serialized state is restored into. Had the state
-    # lost the feedforward's reference setpoint (the first sample's), the restored run
-    # would take the step's setpoint as its reference and miss the setpoint
+    # lost the feedforward's reference (u_ss at the first sample's setpoint), the restored
+    # run would take the step's setpoint as its reference and miss the setpoint
     # feedforward's share of the step, 0.2 * (u_ss(1.6, 4.2) - u_ss(1.5, 4.2)), 24 mV here.
     def steps(slave, setpoints):
         us = []

@@ -138,10 +138,11 @@ class EventStream:
 
 
 def test_reads_and_writes_in_initialisation_mode_keep_the_server_running(scope_fmu):
-    """The runtime initialises the model again on a read in initialisation mode after a
-    write (as a master solving its initial system does); a scope with unchanged settings
-    keeps its server: a client connected after the first read stays connected through
-    more writes and reads, and gets the first step's sample."""
+    """A master that writes inputs and reads in initialisation mode (solving its initial
+    system) does not restart the server: the scope's initialisation reads no inputs, so the
+    runtime does not initialise it again. A client connected after the first read stays
+    connected through more writes and reads and the end of initialisation, and gets the
+    first step's sample."""
     port = free_port()
     s = Slave(scope_fmu, set_inputs=False, initialise=False)
     s.fmu.setInteger([s.vr["port"]], [port])
