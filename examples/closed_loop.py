@@ -290,13 +290,15 @@ def heater_voltage_at_rest(dist, y, v):
 
 def judge(columns, windows):
     """Per step window: IAE (V s), peak past the new setpoint (% of the step), total
-    variation of u (V); and the scenario's total variation of u over all windows."""
+    variation of u (V) from the sample before the step (the move into the window's first
+    sample is the controller's answer to the step); and the scenario's total variation of
+    u over all windows."""
     y, u = columns[:, 3], columns[:, 4]
     rows = []
     for first, end, r0, r1 in windows:
         progress = (y[first:end] - r0) / (r1 - r0)
         rows.append(dict(r0=r0, r1=r1, iae=np.sum(np.abs(r1 - y[first:end])) * T,
-                         overshoot=100 * max(progress.max() - 1.0, 0.0), variation=np.sum(np.abs(np.diff(u[first:end])))))
+                         overshoot=100 * max(progress.max() - 1.0, 0.0), variation=np.sum(np.abs(np.diff(u[max(first - 1, 0):end])))))
     return rows
 
 

@@ -44,6 +44,21 @@ def test_the_default_preset_beats_the_single_pid_on_unseen_scenarios(judged, ord
     assert sum(w["variation"] for w in mm) <= 1.2 * sum(w["variation"] for w in pid)
 
 
+def test_the_judge_counts_the_move_into_a_window_by_hand():
+    # One window from sample 2 to 6, a step from 1.0 to 2.0 V; u = 0, 1, 0.5, 2, 2, 1 V.
+    # Its total variation starts at the sample before the step: |0.5 - 1| + |2 - 0.5| +
+    # 0 + |1 - 2| = 3.0 V (the proportional kick or feedforward that answers the step is
+    # the move into the window's first sample). y = 1, 1.5, 2.5, 2 in the window: IAE =
+    # (1 + 0.5 + 0.5 + 0) * 0.1 s = 0.2 V s, peak 50 % of the step.
+    columns = np.zeros((6, 5))
+    columns[:, 3] = [1.0, 1.0, 1.0, 1.5, 2.5, 2.0]
+    columns[:, 4] = [0.0, 1.0, 0.5, 2.0, 2.0, 1.0]
+    [window] = closed_loop.judge(columns, [(2, 6, 1.0, 2.0)])
+    assert window["variation"] == pytest.approx(3.0, abs=1e-12)
+    assert window["iae"] == pytest.approx(0.2, abs=1e-12)
+    assert window["overshoot"] == pytest.approx(50.0, abs=1e-9)
+
+
 def every_window_meets_the_target(judgement):
     return all(m["iae"] < p["iae"] and m["overshoot"] <= p["overshoot"] for pid, mm in judgement.values() for p, m in zip(pid, mm))
 
@@ -52,9 +67,8 @@ def test_the_issues_target_on_every_window_of_these_seeds(judged):
     assert every_window_meets_the_target(judged)
 
 
-@pytest.mark.xfail(strict=True, reason="not met on every window of the judge seeds of docs/control.md (101 to 108, both orders): "
-                   "the IAE is higher than the PID's on 2 of 64 windows (both seed 106's last step, by 0.6 %), the peak on none")
 def test_the_issues_target_on_every_window_of_the_judge_seeds():
+    # The judge seeds of docs/control.md (101 to 108, both orders), which no tuning used.
     judgement = {(order, seed): (closed_loop.run_random(DIST, "PidController", seed, order=order)[1],
                                  closed_loop.run_random(DIST, "MultipleModelController", seed, order=order)[1])
                  for order in ORDERS for seed in closed_loop.JUDGE_SEEDS}

@@ -126,7 +126,9 @@ pub fn window_measures(scenario: &Scenario, y: &[f64], u: &[f64], t: f64, steady
         .into_iter()
         .map(|([from, to], [r0, r1])| WindowMeasures {
             step: measure(&y[from..to], r0, r1, t, steady_span),
-            variation: u[from..to].windows(2).map(|w| (w[1] - w[0]).abs()).sum(),
+            // From the sample before the step: the move into the window's first sample is
+            // the controller's answer to the step (a proportional kick, a feedforward).
+            variation: u[from.saturating_sub(1)..to].windows(2).map(|w| (w[1] - w[0]).abs()).sum(),
         })
         .collect()
 }
@@ -156,10 +158,11 @@ mod tests {
 
     #[test]
     fn the_total_variation_of_a_window_by_hand() {
-        // One step at sample 2 of 6; u = 0, 1, 0.5, 2, 2, 1: the window [2, 6) has |2 - 0.5|
-        // + 0 + |1 - 2| = 2.5.
+        // One step at sample 2 of 6; u = 0, 1, 0.5, 2, 2, 1: the window [2, 6) has the move
+        // into its first sample, |0.5 - 1|, then |2 - 0.5| + 0 + |1 - 2|: 0.5 + 2.5 = 3.0.
+        // The move before, |1 - 0|, belongs to the hold before the step.
         let s = Scenario { samples: 6, setpoints: vec![(0, 1.0), (2, 2.0)], fan_nominal: 4.0, pulses: vec![] };
         let m = window_measures(&s, &[1.0; 6], &[0.0, 1.0, 0.5, 2.0, 2.0, 1.0], 0.1, 0.1);
-        assert!((m[0].variation - 2.5).abs() < 1e-12);
+        assert!((m[0].variation - 3.0).abs() < 1e-12, "{}", m[0].variation);
     }
 }

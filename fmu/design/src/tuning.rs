@@ -77,6 +77,12 @@ pub fn closed_loop_step(model: &Armax, operating: [f64; 2], filter: PidFilter, s
         .unzip()
 }
 
+/// The total variation of the control signal `u` from rest at `at_rest`: the first move is
+/// the controller's answer to the step, and counts.
+fn total_variation(at_rest: f64, u: &[f64]) -> f64 {
+    std::iter::once(&at_rest).chain(u).zip(u).map(|(a, b)| (b - a).abs()).sum()
+}
+
 /// The design cost: IAE per unit step, plus the control signal's total variation per unit
 /// step weighted by `effort_weight` (which keeps the gains robust to the model's errors:
 /// an oscillating u costs), plus penalties beyond the bounds; infinite for a response that
@@ -86,8 +92,7 @@ fn cost(model: &Armax, operating: [f64; 2], gains: [f64; 3], spec: &StepSpec) ->
     let (y, u) = closed_loop_step(model, operating, filter, spec);
     let rest = model.steady_state(&operating);
     let m = measure(&y, rest, rest + spec.step, spec.sample_time, spec.duration / 10.0);
-    let variation: f64 = u.windows(2).map(|w| (w[1] - w[0]).abs()).sum();
-    let mut j = m.iae / spec.step.abs() + spec.effort_weight * variation / spec.step.abs();
+    let mut j = m.iae / spec.step.abs() + spec.effort_weight * total_variation(operating[0], &u) / spec.step.abs();
     j += 2.0 * (m.overshoot_percent - spec.max_overshoot_percent).max(0.0);
     // A response that has not settled by the end counts as settling at the end: the
     // penalty stays graded, so the search can still tell better from worse.
@@ -168,6 +173,14 @@ pub fn tune_pid(model: &Armax, operating: [f64; 2], spec: &StepSpec) -> Tuned {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_total_variation_counts_the_move_from_rest() {
+        // From rest at 1: |2 - 1| + |1.5 - 2| + |1.5 - 1.5| = 1.5; no move at all is 0.
+        assert!((total_variation(1.0, &[2.0, 1.5, 1.5]) - 1.5).abs() < 1e-12);
+        assert_eq!(total_variation(1.0, &[1.0, 1.0]), 0.0);
+        assert_eq!(total_variation(1.0, &[]), 0.0);
+    }
 
     #[test]
     fn nelder_mead_finds_a_quadratic_minimum() {
