@@ -32,10 +32,11 @@ def judged():
 @pytest.mark.parametrize("order", ORDERS)
 @pytest.mark.parametrize("seed", SEEDS)
 def test_the_default_preset_beats_the_single_pid_on_unseen_scenarios(judged, order, seed):
-    # The target as far as the shipped preset meets it (docs/control.md has the
-    # tables): a lower IAE over each scenario, no window's IAE more than 5 % above the PID's
-    # (the next test: not lower on every one), no peak past the setpoint more than 2 % of the
-    # step above the PID's, and a total variation of u at most 1.2 times the PID's.
+    # A looser form of the target, with margins, per scenario (docs/control.md has
+    # the tables; the tests below check the target itself on every window): a lower IAE
+    # over each scenario, no window's IAE more than 5 % above the PID's, no peak past the
+    # setpoint more than 2 % of the step above the PID's, and a total variation of u at
+    # most 1.2 times the PID's.
     pid, mm = judged[order, seed]
     assert sum(w["iae"] for w in mm) < sum(w["iae"] for w in pid)
     for p, m in zip(pid, mm):
