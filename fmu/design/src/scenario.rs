@@ -9,7 +9,7 @@
 //! each hold, from 20 s after the step, one fan pulse of 10 to 20 s moves the fan up or down
 //! by 0.4 to 0.8 V (kept inside 3 to 5 V). A step's window runs from its step to the next.
 
-use crate::step_response::{measure, StepMeasures};
+use crate::step_response::{measure, total_variation, StepMeasures};
 
 /// The smallest setpoint step of a generated scenario (V).
 pub const MIN_STEP: f64 = 0.1;
@@ -126,9 +126,8 @@ pub fn window_measures(scenario: &Scenario, y: &[f64], u: &[f64], t: f64, steady
         .into_iter()
         .map(|([from, to], [r0, r1])| WindowMeasures {
             step: measure(&y[from..to], r0, r1, t, steady_span),
-            // From the sample before the step: the move into the window's first sample is
-            // the controller's answer to the step (a proportional kick, a feedforward).
-            variation: u[from.saturating_sub(1)..to].windows(2).map(|w| (w[1] - w[0]).abs()).sum(),
+            // From the sample before the step, whose move into the window counts.
+            variation: total_variation(u[from.saturating_sub(1)], &u[from..to]),
         })
         .collect()
 }

@@ -1,7 +1,8 @@
 //! The measures of a response to a setpoint step from `r0` to `r1` at `t_step`, over the
 //! samples until the next step: overshoot, rise time (10 to 90 %), settling time (into
 //! and staying within 2 % of the step), steady-state error (mean error over a final span
-//! the caller chooses), IAE and ISE.
+//! the caller chooses), IAE and ISE; and the total variation of the control signal that
+//! answers it.
 
 /// Measures of one setpoint step.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -17,6 +18,13 @@ pub struct StepMeasures {
     /// Integral of |e| and of e^2 over the window (V s, V^2 s).
     pub iae: f64,
     pub ise: f64,
+}
+
+/// The total variation of the control signal `u` from `before`, the value it held in the
+/// sample before: `|u[0] - before| + sum |u[k] - u[k-1]|`. The first move is the
+/// controller's answer to the step (a proportional kick, a feedforward) and counts.
+pub fn total_variation(before: f64, u: &[f64]) -> f64 {
+    std::iter::once(&before).chain(u).zip(u).map(|(a, b)| (b - a).abs()).sum()
 }
 
 /// Measures the response `y` (sampled every `sample_time` from the step on) to a step
@@ -52,6 +60,14 @@ pub fn measure(y: &[f64], r0: f64, r1: f64, sample_time: f64, steady_span: f64) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_total_variation_counts_the_move_from_rest() {
+        // From rest at 1: |2 - 1| + |1.5 - 2| + |1.5 - 1.5| = 1.5; no move at all is 0.
+        assert!((total_variation(1.0, &[2.0, 1.5, 1.5]) - 1.5).abs() < 1e-12);
+        assert_eq!(total_variation(1.0, &[1.0, 1.0]), 0.0);
+        assert_eq!(total_variation(1.0, &[]), 0.0);
+    }
 
     #[test]
     fn a_first_order_response_by_hand() {

@@ -7,7 +7,7 @@
 
 use multimodel::{Armax, Blending, InformationVector, MultipleController, PidFilter};
 
-use crate::step_response::{measure, StepMeasures};
+use crate::step_response::{measure, total_variation, StepMeasures};
 
 /// The step a design is judged on.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -75,12 +75,6 @@ pub fn closed_loop_step(model: &Armax, operating: [f64; 2], filter: PidFilter, s
             (y, u)
         })
         .unzip()
-}
-
-/// The total variation of the control signal `u` from rest at `at_rest`: the first move is
-/// the controller's answer to the step, and counts.
-fn total_variation(at_rest: f64, u: &[f64]) -> f64 {
-    std::iter::once(&at_rest).chain(u).zip(u).map(|(a, b)| (b - a).abs()).sum()
 }
 
 /// The design cost: IAE per unit step, plus the control signal's total variation per unit
@@ -173,14 +167,6 @@ pub fn tune_pid(model: &Armax, operating: [f64; 2], spec: &StepSpec) -> Tuned {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_total_variation_counts_the_move_from_rest() {
-        // From rest at 1: |2 - 1| + |1.5 - 2| + |1.5 - 1.5| = 1.5; no move at all is 0.
-        assert!((total_variation(1.0, &[2.0, 1.5, 1.5]) - 1.5).abs() < 1e-12);
-        assert_eq!(total_variation(1.0, &[1.0, 1.0]), 0.0);
-        assert_eq!(total_variation(1.0, &[]), 0.0);
-    }
 
     #[test]
     fn nelder_mead_finds_a_quadratic_minimum() {
