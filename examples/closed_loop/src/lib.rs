@@ -58,6 +58,37 @@ pub const SETTLING: Scenario = Scenario {
     windows: &[(15.0, 165.0), (165.0, 315.0), (315.0, 615.0)],
 };
 
+/// What a loop plays: the setpoint and the fan voltage of every sample.
+pub trait Schedule {
+    fn samples(&self) -> usize;
+    fn setpoint(&self, k: usize) -> f64;
+    fn fan(&self, k: usize) -> f64;
+}
+
+impl Schedule for Scenario {
+    fn samples(&self) -> usize {
+        self.steps
+    }
+    fn setpoint(&self, k: usize) -> f64 {
+        Scenario::setpoint(self, k)
+    }
+    fn fan(&self, k: usize) -> f64 {
+        Scenario::fan(self, k)
+    }
+}
+
+impl Schedule for design::Scenario {
+    fn samples(&self) -> usize {
+        self.samples
+    }
+    fn setpoint(&self, k: usize) -> f64 {
+        design::Scenario::setpoint(self, k)
+    }
+    fn fan(&self, k: usize) -> f64 {
+        design::Scenario::fan(self, k)
+    }
+}
+
 impl Scenario {
     fn time(k: usize) -> f64 {
         k as f64 * SAMPLE_TIME + 1e-9
@@ -133,6 +164,10 @@ pub struct Loop {
     plant: Library,
     controller: Library,
     parameter_file: Option<&'static str>,
+    /// The heater voltage plant and controller start at rest under ([`U_START`] unless set).
+    pub u_start: f64,
+    /// Controller parameters set at instantiation, beside the case's parameter file.
+    pub controller_parameters: Vec<(String, Start)>,
 }
 
 impl Loop {
@@ -142,11 +177,13 @@ impl Loop {
             plant: Library::load(&dist.join(format!("{plant}.fmu")))?,
             controller: Library::load(&dist.join(format!("{}.fmu", case.controller)))?,
             parameter_file: case.parameter_file,
+            u_start: U_START,
+            controller_parameters: Vec::new(),
         })
     }
 
     /// Runs a scenario once.
-    pub fn run(&self, scenario: &Scenario) -> Result<Trace, MasterError> {
+    pub fn run(&self, scenario: &dyn Schedule) -> Result<Trace, MasterError> {
         self.run_observed(scenario, &[], |_, _| Ok(()))
     }
 
@@ -155,25 +192,39 @@ impl Loop {
     /// `also`, read with `u`.
     pub fn run_observed(
         &self,
-        scenario: &Scenario,
+        scenario: &dyn Schedule,
+        also: &[&str],
+        observe: impl FnMut(usize, (&[f64; 5], &[f64])) -> Result<(), MasterError>,
+    ) -> Result<Trace, MasterError> {
+        self.run_measured(scenario, &mut |y| y, also, observe)
+    }
+
+    /// [`Loop::run_observed`] with the controller given `measured(y)` for the plant's `y`
+    /// (a sensor's noise, an A/D converter's steps); the trace keeps the plant's `y`.
+    pub fn run_measured(
+        &self,
+        scenario: &dyn Schedule,
+        measured: &mut dyn FnMut(f64) -> f64,
         also: &[&str],
         mut observe: impl FnMut(usize, (&[f64; 5], &[f64])) -> Result<(), MasterError>,
     ) -> Result<Trace, MasterError> {
         let (p, c) = (&self.plant, &self.controller);
-        let rest = [("u_start", U_START), ("v_start", FAN_NOMINAL), ("u", U_START), ("v", FAN_NOMINAL)];
+        let (u0, v0) = (self.u_start, scenario.fan(0));
+        let rest = [("u_start", u0), ("v_start", v0), ("u", u0), ("v", v0)];
         let mut plant = Instance::with_parameters(p, "plant", 0.0, &rest.map(|(name, value)| (name, Start::Real(value))))?;
         let y_vr = [p.value_reference("Real", "y")?];
         let plant_inputs = [p.value_reference("Real", "u")?, p.value_reference("Real", "v")?];
         let mut y = [0.0];
         plant.get(&y_vr, &mut y)?;
         let scheduled = c.value_reference("Real", "v").is_ok();
-        let mut start = vec![("r", Start::Real(scenario.setpoint(0))), ("y", Start::Real(y[0])), ("u_start", Start::Real(U_START))];
+        let mut start = vec![("r", Start::Real(scenario.setpoint(0))), ("y", Start::Real(y[0])), ("u_start", Start::Real(u0))];
         if scheduled {
-            start.push(("v", Start::Real(FAN_NOMINAL)));
+            start.push(("v", Start::Real(v0)));
         }
         if let Some(file) = self.parameter_file {
             start.push(("parameter_file", Start::String(file.to_owned())));
         }
+        start.extend(self.controller_parameters.iter().map(|(name, value)| (name.as_str(), value.clone())));
         let mut controller = Instance::with_parameters(c, "controller", 0.0, &start)?;
         let mut controller_inputs = vec![c.value_reference("Real", "r")?, c.value_reference("Real", "y")?];
         if scheduled {
@@ -182,11 +233,11 @@ impl Loop {
         let outputs = std::iter::once("u").chain(also.iter().copied()).map(|name| c.value_reference("Real", name)).collect::<Result<Vec<_>, _>>()?;
         let mut trace = Trace::default();
         let mut read = vec![0.0; outputs.len()];
-        for k in 0..scenario.steps {
+        for k in 0..scenario.samples() {
             let t = k as f64 * SAMPLE_TIME;
             let (r, v) = (scenario.setpoint(k), scenario.fan(k));
             plant.get(&y_vr, &mut y)?;
-            controller.set(&controller_inputs, &[r, y[0], v][..controller_inputs.len()])?;
+            controller.set(&controller_inputs, &[r, measured(y[0]), v][..controller_inputs.len()])?;
             controller.get(&outputs, &mut read)?;
             let u = read[0];
             plant.set(&plant_inputs, &[u, v])?;
@@ -216,4 +267,15 @@ pub fn live_scope<'a>(lib: &'a Library, port: u16, title: &str, channels: &[(&st
     let scope = Instance::with_parameters(lib, "scope", 0.0, &start)?;
     let inputs = (1..=channels.len()).map(|k| lib.value_reference("Real", &format!("in{k}"))).collect::<Result<_, _>>()?;
     Ok((scope, inputs))
+}
+
+/// An example's exit: 0, or 1 after `error: <message>` on standard error.
+pub fn exit_code(result: Result<(), String>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("error: {message}");
+            std::process::ExitCode::FAILURE
+        }
+    }
 }

@@ -3,10 +3,15 @@
 //! and settling bounds ([`tuning`]), the modern equivalent of the paper's NCD blockset, and
 //! the closed-loop poles of a controller on a local model ([`stability`]); scenarios that
 //! cross the regimes ([`scenario`]) and the tuning of all local controllers together in
-//! closed loop with the identified multiple model ([`loop_tuning`]).
+//! closed loop with the identified multiple model ([`loop_tuning`]); and the judge of
+//! control quality ([`judge`]) against what the plant allows ([`bound`]: the minimum-time
+//! bound of a setpoint step) and the textbook first tuning ([`simc`]).
 
+pub mod bound;
+pub mod judge;
 pub mod loop_tuning;
 pub mod scenario;
+pub mod simc;
 pub mod stability;
 pub mod step_response;
 pub mod tuning;

@@ -207,6 +207,38 @@ impl PlantParameters {
     }
 }
 
+/// The heat balance over one sample at a fixed fan voltage, as [`HeatingPlant::step`]
+/// integrates it: affine in the state `x = (T, Ts)` (degC) and in the heating input
+/// `p = u^2` (V^2) held over the sample, `x(k+1) = a x(k) + b p + c`, the heater input
+/// reaching the balance `delay` samples after it is applied. The output is `y = Ts / 20`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleMap {
+    pub a: [[f64; 2]; 2],
+    pub b: [f64; 2],
+    pub c: [f64; 2],
+    pub delay: usize,
+}
+
+impl PlantParameters {
+    /// The [`SampleMap`] at fan voltage `v`, found by stepping the plant itself from the
+    /// unit states (the balance is affine, and so is each Runge-Kutta substep): exact for
+    /// the plant up to rounding.
+    pub fn sample_map(&self, v: f64, sample_time: f64) -> Result<SampleMap, PlantError> {
+        let instant = PlantParameters { tau_u: 0.0, tau_v: 0.0, noise_std: 0.0, ..self.clone() };
+        let mut plant = HeatingPlant::at_rest(instant, sample_time, 0.0, v)?;
+        let mut after = |x: [f64; 2], p: f64| {
+            [plant.temperature, plant.sensor_temperature] = x;
+            plant.step(p.sqrt(), v);
+            [plant.temperature, plant.sensor_temperature]
+        };
+        let c = after([0.0, 0.0], 0.0);
+        let column = |x: [f64; 2]| [x[0] - c[0], x[1] - c[1]];
+        let (t, ts, b) = (column(after([1.0, 0.0], 0.0)), column(after([0.0, 1.0], 0.0)), column(after([0.0, 0.0], 1.0)));
+        let delay = (self.tau_u / sample_time).round() as usize;
+        Ok(SampleMap { a: [[t[0], ts[0]], [t[1], ts[1]]], b, c, delay })
+    }
+}
+
 /// The plant's state between samples.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HeatingPlant {
@@ -350,6 +382,28 @@ mod tests {
         let gain = |u: f64, v: f64| (p.steady_temperature(u + 0.01, v) - p.steady_temperature(u - 0.01, v)) / 0.02;
         let (low, high) = (gain(0.5, 4.5), gain(1.5, 3.5));
         assert!(high > 4.0 * low, "{low} {high}");
+    }
+
+    #[test]
+    fn the_sample_map_steps_as_the_plant_does() {
+        // The map against the plant with its delay (3 samples at tau_u = 0.3 s), from rest at
+        // u = 0.8 V under heater moves: x(k+1) = a x(k) + b u(k-3)^2 + c.
+        let p = PlantParameters::default();
+        let map = p.sample_map(3.8, 0.1).unwrap();
+        assert_eq!(map.delay, 3);
+        // Without flow or loss changes, a by hand: dT/dt = -(rho c_p q + U) / C T, so
+        // a[0][0] = exp(-T (rho c_p q + U) / C) = exp(-0.1 * 3.30265 / 50) to RK4's accuracy.
+        assert!((map.a[0][0] - (-0.1 * (1.2 * 1005.0 * 0.00083 * 2.8 + 0.5) / 50.0_f64).exp()).abs() < 1e-9, "{map:?}");
+        let mut plant = HeatingPlant::at_rest(p, 0.1, 0.8, 3.8).unwrap();
+        let mut x = [plant.temperature, plant.sensor_temperature];
+        let inputs: Vec<f64> = (0..60).map(|k| if k % 20 < 7 { 1.9 } else { 0.3 }).collect();
+        for k in 0..inputs.len() {
+            let felt = if k >= 3 { inputs[k - 3] } else { 0.8 };
+            plant.step(inputs[k], 3.8);
+            let p = felt * felt;
+            x = [0, 1].map(|i| map.a[i][0] * x[0] + map.a[i][1] * x[1] + map.b[i] * p + map.c[i]);
+            assert!((plant.temperature - x[0]).abs() < 1e-9 && (plant.sensor_temperature - x[1]).abs() < 1e-9, "sample {k}");
+        }
     }
 
     #[test]

@@ -1,0 +1,212 @@
+//! `cargo run --release -p closed-loop --bin judge`: the judge of control quality
+//! ([`design::judge`]) on the packaged FMUs. HeatingPlant.fmu with the fan held at
+//! `--fan`, setpoint steps across its range; each step's minimum-time bound (the best
+//! bang-then-hold input, and the exact minimum by a linear program on the plant's sampled
+//! heat balance, both applied to the FMU and measured there); a SIMC PI from one simulated
+//! open-loop step test of the FMU, run as PidController.fmu with `use_gains`; and the
+//! shipped single PID and multiple-model controller. Each controller runs nominal, with
+//! the card's A/D resolution, and with the rig's sensor noise on top (seeded, added by
+//! the master between plant and controller). Writes `table.md` and `judge.json` (the same
+//! figures, for scripts), `steps.png` (each step's
+//! response beside its bound), `inputs.png` and one CSV per run into `--out`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::Parser;
+use closed_loop::{Case, Loop, Trace, SAMPLE_TIME};
+use design::bound::{rest_output, voltage_at_rest, PowerLinear};
+use design::judge::{self, Row, StepBound, SIMC};
+use design::simc::{simc_pi, step_test};
+use design::{window_measures, LoopPlant};
+use figures::{register_font, stacked, Panel};
+use master::{Instance, Library, MasterError, Start};
+use nalgebra::{DMatrix, DVector};
+use thermal_physics::{GaussianNoise, PlantParameters, DEGC_PER_VOLT};
+
+#[derive(Parser)]
+#[command(about = "The judge of control quality: the packaged controllers against the minimum-time bound and a SIMC PI")]
+struct Cli {
+    /// Where the packaged FMUs are
+    #[arg(long, default_value = "dist")]
+    dist: PathBuf,
+    /// Where to write the tables, figures and CSV files
+    #[arg(long, default_value = "dist/judge")]
+    out: PathBuf,
+    /// The fan voltage, held (V)
+    #[arg(long, default_value_t = 3.8)]
+    fan: f64,
+    /// The heater's upper bound (V)
+    #[arg(long, default_value_t = 2.0)]
+    u_max: f64,
+    /// The open-loop step test of the SIMC fit: the heater from this voltage ...
+    #[arg(long, default_value_t = 1.0)]
+    test_from: f64,
+    /// ... to this one (V)
+    #[arg(long, default_value_t = 1.6)]
+    test_to: f64,
+    /// Standard deviation of the sensor noise of the noisy runs (V)
+    #[arg(long, default_value_t = 0.005)]
+    noise_std: f64,
+    /// Seed of that noise
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The A/D converter's step (V): 10 V over 12 bits
+    #[arg(long, default_value_t = 10.0 / 4096.0)]
+    resolution: f64,
+}
+
+/// HeatingPlant.fmu as a plant of the bound and the step test, started at rest.
+struct FmuPlant<'a> {
+    instance: Instance<'a>,
+    y: u32,
+    inputs: [u32; 2],
+    t: f64,
+}
+
+impl<'a> FmuPlant<'a> {
+    fn at_rest(lib: &'a Library, u: f64, v: f64) -> Result<Self, MasterError> {
+        let start = [("u_start", u), ("v_start", v), ("u", u), ("v", v)].map(|(name, value)| (name, Start::Real(value)));
+        let instance = Instance::with_parameters(lib, "plant", 0.0, &start)?;
+        Ok(FmuPlant { instance, y: lib.value_reference("Real", "y")?, inputs: [lib.value_reference("Real", "u")?, lib.value_reference("Real", "v")?], t: 0.0 })
+    }
+}
+
+impl LoopPlant for FmuPlant<'_> {
+    fn output(&mut self, _v: f64) -> f64 {
+        let mut y = [0.0];
+        self.instance.get(&[self.y], &mut y).expect("the plant FMU gave y at rest, so it gives it here");
+        y[0]
+    }
+
+    fn advance(&mut self, _y: f64, u: f64, v: f64) {
+        self.instance.set(&self.inputs, &[u, v]).expect("the plant FMU takes u and v");
+        self.instance.step(self.t, SAMPLE_TIME).expect("the plant FMU steps");
+        self.t += SAMPLE_TIME;
+    }
+}
+
+/// The heating plant's sampled heat balance at fan `v`, in the heating input `u^2`, with the
+/// parameters HeatingPlant.fmu ships with.
+fn power_linear(v: f64) -> Result<PowerLinear, String> {
+    let map = PlantParameters::default().sample_map(v, SAMPLE_TIME).map_err(|e| e.to_string())?;
+    Ok(PowerLinear {
+        a: DMatrix::from_fn(2, 2, |i, j| map.a[i][j]),
+        b: DVector::from_row_slice(&map.b),
+        c: DVector::from_row_slice(&map.c),
+        output: DVector::from_row_slice(&[0.0, 1.0 / DEGC_PER_VOLT]),
+        delay: map.delay,
+    })
+}
+
+/// The conditions each controller runs under: the controller's measurement of the plant's `y`.
+fn conditions(cli: &Cli) -> Vec<(String, Box<dyn FnMut(f64) -> f64>)> {
+    let q = cli.resolution;
+    let (std, seed) = (cli.noise_std, cli.seed);
+    let mut noise = GaussianNoise::new(seed);
+    vec![
+        ("nominal".to_owned(), Box::new(|y| y)),
+        (format!("A/D steps of {:.2} mV", q * 1e3), Box::new(move |y: f64| (y / q).round() * q)),
+        (format!("sensor noise {std} V and A/D steps of {:.2} mV", q * 1e3), Box::new(move |y: f64| ((y + std * noise.standard_normal()) / q).round() * q)),
+    ]
+}
+
+fn run(cli: &Cli) -> Result<(), String> {
+    std::fs::create_dir_all(&cli.out).map_err(|e| format!("{}: {e}", cli.out.display()))?;
+    register_font()?;
+    let dist = |name: &str| cli.dist.join(format!("{name}.fmu"));
+    let plant = Library::load(&dist("HeatingPlant")).map_err(|e| e.to_string())?;
+    FmuPlant::at_rest(&plant, 0.0, cli.fan).map_err(|e| format!("HeatingPlant.fmu at rest: {e}"))?;
+    let start = |u: f64, v: f64| FmuPlant::at_rest(&plant, u, v).expect("HeatingPlant.fmu started at rest once, so it does again");
+    let range = [rest_output(&start, 0.0, cli.fan), rest_output(&start, cli.u_max, cli.fan)];
+    let scenario = judge::scenario(range, cli.fan, SAMPLE_TIME);
+    let model = power_linear(cli.fan)?;
+    let bounds = judge::bounds(&start, &scenario, cli.u_max, Some(&model), SAMPLE_TIME).map_err(|e| e.to_string())?;
+    let samples = (200.0 / SAMPLE_TIME) as usize;
+    let fit = step_test(&start, [cli.test_from, cli.test_to], cli.fan, samples, SAMPLE_TIME);
+    let pi = simc_pi(&fit, fit.delay);
+    let (kp, ki, kd) = pi.gains();
+    let u0 = voltage_at_rest(&start, scenario.setpoints[0].1, cli.fan, cli.u_max).map_err(|e| e.to_string())?;
+
+    let single = Case { name: "single_pid", controller: "PidController", parameter_file: None };
+    let multiple = Case { name: "multiple_model", controller: "MultipleModelController", parameter_file: None };
+    let simc_parameters = vec![("use_gains".to_owned(), Start::Boolean(true)), ("Kp".to_owned(), Start::Real(kp)), ("Ki".to_owned(), Start::Real(ki)), ("Kd".to_owned(), Start::Real(kd))];
+    let controllers = [(SIMC, &single, simc_parameters), ("single PID (shipped)", &single, vec![]), ("multiple model (shipped)", &multiple, vec![])];
+    let mut rows = Vec::new();
+    let mut nominal: Vec<(&str, Trace)> = Vec::new();
+    for (name, case, parameters) in &controllers {
+        let mut l = Loop::load(&cli.dist, "HeatingPlant", case).map_err(|e| format!("{name}: {e}"))?;
+        l.u_start = u0;
+        l.controller_parameters = parameters.clone();
+        for (i, (condition, mut measured)) in conditions(cli).into_iter().enumerate() {
+            let trace = l.run_measured(&scenario, &mut *measured, &[], |_, _| Ok(())).map_err(|e| format!("{name}, {condition}: {e}"))?;
+            let file = cli.out.join(format!("{}_{i}.csv", name.split(' ').next().unwrap_or(name).to_lowercase()));
+            std::fs::write(&file, trace.to_csv()).map_err(|e| format!("{}: {e}", file.display()))?;
+            let windows = window_measures(&scenario, &trace.y, &trace.u, SAMPLE_TIME, 5.0);
+            rows.push(Row { controller: name.to_string(), condition, windows });
+            if i == 0 {
+                nominal.push((name, trace));
+            }
+        }
+    }
+    let mut md = format!(
+        "# The judge on HeatingPlant.fmu at fan {} V\n\nSetpoints {} V (fractions {:?} of the range {:.3} to {:.3} V at rest), {} s each. SIMC from a step test of the heater from {} to {} V: K = {:.3}, tau = {:.2} s, theta = {:.2} s; with tau_c = theta, Kc = {:.3}, Ti = {:.2} s.\n\n",
+        cli.fan,
+        scenario.setpoints.iter().map(|(_, r)| format!("{r:.3}")).collect::<Vec<_>>().join(", "),
+        judge::FRACTIONS,
+        range[0],
+        range[1],
+        judge::HOLD,
+        cli.test_from,
+        cli.test_to,
+        fit.gain,
+        fit.time_constant,
+        fit.delay,
+        pi.kc,
+        pi.ti
+    );
+    md.push_str(&judge::markdown(&bounds, &rows));
+    std::fs::write(cli.out.join("table.md"), &md).map_err(|e| e.to_string())?;
+    let summary: Vec<_> = bounds.iter().map(|b| (b.r0, b.r1, b.bang_then_hold.measures, b.minimum.as_ref().map(|m| m.measures))).collect();
+    let report = serde_json::json!({
+        "fan": cli.fan, "u_max": cli.u_max, "range": range, "test": [cli.test_from, cli.test_to],
+        "fit": fit, "pi": pi, "bounds": summary, "rows": rows,
+    });
+    std::fs::write(cli.out.join("judge.json"), serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
+    plots(&cli.out, &scenario, &bounds, &nominal)?;
+    print!("{md}");
+    println!("\nwritten to {}", cli.out.display());
+    Ok(())
+}
+
+/// Each step's output and input beside its bound, over the step's window.
+fn plots(out: &Path, scenario: &design::Scenario, bounds: &[StepBound], traces: &[(&str, Trace)]) -> Result<(), String> {
+    let windows = scenario.windows();
+    let samples = windows[0].0[1] - windows[0].0[0];
+    let t: Vec<f64> = (0..samples).map(|k| k as f64 * SAMPLE_TIME).collect();
+    let mut titles = Vec::new();
+    for (([from, _], [r0, r1]), bound) in windows.iter().zip(bounds) {
+        let mut title = String::new();
+        write!(title, "step {r0:.3} -> {r1:.3} V at {:.0} s: bound {:.1} s", *from as f64 * SAMPLE_TIME, bound.settling_time()).unwrap();
+        titles.push(title);
+    }
+    for (file, signal) in [("steps.png", "y (V)"), ("inputs.png", "u (V)")] {
+        let panels: Vec<Panel> = windows
+            .iter()
+            .zip(bounds)
+            .zip(&titles)
+            .map(|((([from, to], _), bound), title)| {
+                let mut curves: Vec<(&str, &[f64])> = vec![("minimum-time bound", if signal == "u (V)" { &bound.best().u } else { &bound.best().y })];
+                curves.extend(traces.iter().map(|(name, trace)| (*name, if signal == "u (V)" { &trace.u[*from..*to] } else { &trace.y[*from..*to] })));
+                Panel { title, y_label: signal, curves }
+            })
+            .collect();
+        stacked(&out.join(file), &t, "time after the step (s)", &panels)?;
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    closed_loop::exit_code(run(&Cli::parse()))
+}

@@ -1,0 +1,110 @@
+"""The judge of control quality (`cargo run -p closed-loop --bin judge`) against oracles of its own:
+the minimum-time bound recomputed by scipy's linear programming (HiGHS) on HeatingPlant.fmu's
+responses simulated by fmpy, the SIMC fit recomputed by scipy's curve_fit on an fmpy step test,
+and the bound held below the settling time of every controller the judge runs."""
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+from scipy.optimize import curve_fit, linprog
+
+from conftest import DIST, ROOT
+from slave import Slave
+
+T = 0.1
+BAND = 0.02
+
+
+@pytest.fixture(scope="module")
+def judged(tmp_path_factory):
+    out = tmp_path_factory.mktemp("judge")
+    subprocess.run(["cargo", "run", "--release", "--quiet", "-p", "closed-loop", "--bin", "judge", "--", "--dist", str(DIST),
+                    "--out", str(out)], cwd=ROOT, check=True, capture_output=True)
+    return json.loads((out / "judge.json").read_text()), out
+
+
+def response(fmu, u0, v, u):
+    """y of HeatingPlant.fmu at rest under (u0, v), read before each input of u is applied."""
+    slave = Slave(fmu, start_u=u0, start_v=v)
+    y = []
+    for value in u:
+        y.append(slave.get("y")[0])
+        slave.set(u=value, v=v)
+        slave.step(T)
+    slave.close()
+    return np.array(y)
+
+
+def test_the_minimum_time_bound_matches_an_independent_linear_program(judged, heating_fmu):
+    report, _ = judged
+    v, u_max = report["fan"], report["u_max"]
+    p_max = u_max ** 2
+    # The plant is affine in the heating input p = u^2 at a fixed fan voltage (its heat balance
+    # is linear in T and G u^2): its rest output y = alpha + beta p, and its response is the
+    # rest plus the pulse responses of the input's changes, all read from fmpy runs.
+    rest = [response(heating_fmu, u, v, [u])[0] for u in (0.0, u_max)]
+    alpha, beta = rest[0], (rest[1] - rest[0]) / p_max
+    window = 1500
+    step = response(heating_fmu, 0.0, v, [u_max] * window)
+    unit = (step - step[0]) / p_max  # response to a unit step of p at sample 0
+    pulse = np.diff(unit, prepend=0.0)  # pulse[m]: the effect at sample m of p held over sample 0
+    for r0, r1, _, minimum in report["bounds"]:
+        p0, p1 = (r0 - alpha) / beta, (r1 - alpha) / beta
+        band = BAND * abs(r1 - r0)
+
+        def feasible(settle, free_after=100):
+            # Inputs p(0..n) free in [0, p_max], then held at p1; the output within the band from
+            # `settle` to the window's end. y(k) = r0 + sum_j pulse[k - j] (p(j) - p0) over j < k.
+            n = settle + free_after
+            k = np.arange(settle, window)
+            lags = k[:, None] - np.arange(n)[None, :]
+            influence = np.where(lags >= 1, pulse[np.clip(lags, 0, window - 1)], 0.0)
+            held = np.where(k > n, unit[np.clip(k - n, 0, window - 1)], 0.0) * (p1 - p0)  # p1 from sample n on
+            level = r0 + held - influence.sum(axis=1) * p0
+            a = np.vstack([influence, -influence])
+            b = np.concatenate([r1 + band - level, band - r1 + level])
+            result = linprog(np.zeros(n), A_ub=a, b_ub=b, bounds=[(0.0, p_max)] * n, method="highs")
+            return result.status == 0
+
+        low, high = 0, int(round(minimum["settling_time"] / T)) + 5
+        assert feasible(high), (r0, r1)
+        while high - low > 1:
+            mid = (low + high) // 2
+            low, high = (low, mid) if feasible(mid) else (mid, high)
+        # The two programs hold the input differently after settling (a rest reached within
+        # 30 s, a hold at p1 after 10 s): they agree to a sample.
+        assert abs(high * T - minimum["settling_time"]) <= 1.0001 * T, (r0, r1, high * T, minimum)
+
+
+def test_the_bound_is_below_every_controller_and_the_bang(judged):
+    report, out = judged
+    assert len(report["rows"]) == 9
+    for i, (r0, r1, bang, minimum) in enumerate(report["bounds"]):
+        assert minimum["settling_time"] <= bang["settling_time"] + 1e-9
+        assert minimum["overshoot_percent"] <= 100 * BAND + 1e-6
+        for row in report["rows"]:
+            assert row["windows"][i]["step"]["settling_time"] >= minimum["settling_time"], (row["controller"], row["condition"], i)
+    for name in ("table.md", "steps.png", "inputs.png"):
+        assert (out / name).stat().st_size > 0
+
+
+def test_the_simc_fit_and_rule_match_scipy_on_an_fmpy_step_test(judged, heating_fmu):
+    report, _ = judged
+    (u0, u1), v = report["test"], report["fan"]
+    y = response(heating_fmu, u0, v, [u1] * 2000)
+    t = np.arange(len(y)) * T
+
+    def fopdt(t, gain, tau, theta):
+        return np.where(t > theta, gain * (u1 - u0) * (1 - np.exp(-(t - theta) / np.maximum(tau, 1e-6))), 0.0)
+
+    (gain, tau, theta), _ = curve_fit(fopdt, t, y - y[0], p0=[1.0, 10.0, 1.0])
+    fit = report["fit"]
+    assert fit["gain"] == pytest.approx(gain, rel=0.01)
+    assert fit["time_constant"] == pytest.approx(tau, rel=0.02)
+    assert fit["delay"] == pytest.approx(theta, rel=0.03)
+    # Skogestad's rule with tau_c = theta: Kc = tau / (K 2 theta), Ti = min(tau, 8 theta).
+    pi = report["pi"]
+    assert pi["kc"] == pytest.approx(fit["time_constant"] / (fit["gain"] * 2 * fit["delay"]), rel=1e-12)
+    assert pi["ti"] == pytest.approx(min(fit["time_constant"], 8 * fit["delay"]), rel=1e-12)
