@@ -1,65 +1,120 @@
-//! One process per card: a lock file per device (`flock`, so a crashed holder releases
-//! it) holding the pid of its owner, named in the refusal of a second process.
+//! One process per card: an exclusive `flock` on the descriptor the backend opened on the
+//! card's own device node (`/dev/port`, `/dev/comediN`), which only those allowed to use the
+//! card can open. The kernel releases it when that descriptor closes or its holder dies.
+//! No lock file is created anywhere, so no shared folder is written and no symbolic link
+//! there can redirect a write. A refusal names the holders' pids, found by the node's inode
+//! in `/proc/locks`.
+//!
+//! The node must be a character device; an ordinary file (what the tests drive in place of
+//! `/dev/port`) only when the caller allows it.
 
-use std::fs::{File, OpenOptions};
-use std::io::{Read, Seek, Write};
-use std::os::fd::AsRawFd;
-use std::path::{Path, PathBuf};
+use std::os::fd::RawFd;
 
-#[derive(Debug)]
-pub struct DeviceLock {
-    file: File,
-    path: PathBuf,
+/// Checks what `fd` (opened on `device`) is and takes its exclusive lock, or says why not.
+pub fn lock_device(fd: RawFd, device: &str, ordinary_file_allowed: bool) -> Result<(), String> {
+    // SAFETY: fstat and flock on a descriptor the backend owns and keeps open.
+    let mut status: libc::stat = unsafe { std::mem::zeroed() };
+    if unsafe { libc::fstat(fd, &mut status) } != 0 {
+        return Err(format!("cannot inspect {device}: {}", std::io::Error::last_os_error()));
+    }
+    let kind = status.st_mode & libc::S_IFMT;
+    if kind != libc::S_IFCHR && !(kind == libc::S_IFREG && ordinary_file_allowed) {
+        return Err(format!("{device} is {}, not the character device of a card (device_may_be_file allows an ordinary file, for tests)", kind_name(kind)));
+    }
+    if unsafe { libc::flock(fd, libc::LOCK_EX | libc::LOCK_NB) } == 0 {
+        return Ok(());
+    }
+    let error = std::io::Error::last_os_error();
+    if error.raw_os_error() != Some(libc::EWOULDBLOCK) {
+        return Err(format!("cannot lock {device}: {error}"));
+    }
+    let holders = std::fs::read_to_string("/proc/locks").map(|table| holders(&table, &status)).unwrap_or_default();
+    let who = match holders.as_slice() {
+        [] => "another process".to_owned(),
+        [pid] => format!("process {pid}"),
+        pids => format!("processes {}", pids.iter().map(u32::to_string).collect::<Vec<_>>().join(", ")),
+    };
+    Err(format!("the card is in use: {device} is locked by {who}"))
 }
 
-impl DeviceLock {
-    /// Takes the lock `<dir>/hw_bridge-<name>.lock`, or says who holds it.
-    pub fn acquire(dir: &Path, name: &str) -> Result<DeviceLock, String> {
-        let path = dir.join(format!("hw_bridge-{name}.lock"));
-        let mut file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .map_err(|e| format!("cannot open the lock file {}: {e}", path.display()))?;
-        // SAFETY: flock on a descriptor we own.
-        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-            let mut holder = String::new();
-            let _ = file.read_to_string(&mut holder);
-            let holder = holder.trim();
-            let who = if holder.is_empty() { "another process".to_owned() } else { format!("process {holder}") };
-            return Err(format!("the card is in use: {} is held by {who}", path.display()));
-        }
-        let pid = std::process::id();
-        let written = file.set_len(0).and_then(|()| file.rewind()).and_then(|()| writeln!(file, "{pid}"));
-        written.map_err(|e| format!("cannot write the lock file {}: {e}", path.display()))?;
-        Ok(DeviceLock { file, path })
+/// What a file of mode `kind` (`S_IFMT` bits) is, in words.
+pub fn kind_name(kind: libc::mode_t) -> &'static str {
+    match kind {
+        libc::S_IFREG => "an ordinary file",
+        libc::S_IFDIR => "a directory",
+        libc::S_IFIFO => "a named pipe (FIFO)",
+        libc::S_IFSOCK => "a socket",
+        libc::S_IFBLK => "a block device",
+        libc::S_IFCHR => "a character device",
+        _ => "of an unknown kind",
     }
 }
 
-impl Drop for DeviceLock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
-        // SAFETY: as above; closing the file would release it too.
-        unsafe {
-            libc::flock(self.file.as_raw_fd(), libc::LOCK_UN);
-        }
-    }
+/// The pids of the `flock` holders of the inode `status` describes, from the text of
+/// `/proc/locks` (`1: FLOCK  ADVISORY  WRITE 4242 00:05:1034 0 EOF`: the inode as the
+/// filesystem's major:minor in hex, then its number).
+fn holders(table: &str, status: &libc::stat) -> Vec<u32> {
+    let inode = format!("{:02x}:{:02x}:{}", libc::major(status.st_dev), libc::minor(status.st_dev), status.st_ino);
+    let mut pids: Vec<u32> = table
+        .lines()
+        .filter(|line| !line.contains("->"))
+        .filter_map(|line| {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            (fields.get(1) == Some(&"FLOCK") && fields.get(5) == Some(&inode.as_str())).then(|| fields.get(4)?.parse().ok()).flatten()
+        })
+        .collect();
+    pids.sort_unstable();
+    pids.dedup();
+    pids
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::os::fd::AsRawFd;
 
     #[test]
-    fn a_second_holder_is_refused_with_the_pid_of_the_first() {
+    fn a_second_open_is_refused_with_the_pid_of_the_first() {
         let dir = tempfile::tempdir().unwrap();
-        let first = DeviceLock::acquire(dir.path(), "port-_dev_port-0x300").unwrap();
+        let path = dir.path().join("port");
+        std::fs::write(&path, []).unwrap();
+        let device = path.to_str().unwrap();
+        let first = std::fs::File::open(&path).unwrap();
+        lock_device(first.as_raw_fd(), device, true).unwrap();
         // flock locks belong to the open file, so a second open in the same process conflicts too.
-        let refusal = DeviceLock::acquire(dir.path(), "port-_dev_port-0x300").unwrap_err();
-        assert!(refusal.contains(&format!("held by process {}", std::process::id())), "{refusal}");
+        let second = std::fs::File::open(&path).unwrap();
+        let refusal = lock_device(second.as_raw_fd(), device, true).unwrap_err();
+        assert_eq!(refusal, format!("the card is in use: {device} is locked by process {}", std::process::id()));
         drop(first);
-        assert!(DeviceLock::acquire(dir.path(), "port-_dev_port-0x300").is_ok());
+        assert!(lock_device(second.as_raw_fd(), device, true).is_ok());
+        // No file was made beside the device.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn only_a_character_device_is_a_card_unless_a_file_is_allowed() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("thesis.tex");
+        std::fs::write(&path, "precious").unwrap();
+        let file = std::fs::File::open(&path).unwrap();
+        let refusal = lock_device(file.as_raw_fd(), "thesis.tex", false).unwrap_err();
+        assert!(refusal.starts_with("thesis.tex is an ordinary file, not the character device of a card"), "{refusal}");
+        let folder = std::fs::File::open(dir.path()).unwrap();
+        assert!(lock_device(folder.as_raw_fd(), "d", true).unwrap_err().starts_with("d is a directory"));
+        let null = std::fs::File::open("/dev/null").unwrap();
+        assert!(lock_device(null.as_raw_fd(), "/dev/null", false).is_ok());
+    }
+
+    #[test]
+    fn the_holders_are_read_from_the_kernels_table() {
+        // /dev/null's own line, by its filesystem's numbers, among others; a waiter ("->") is no holder.
+        let mut status: libc::stat = unsafe { std::mem::zeroed() };
+        status.st_dev = libc::makedev(0, 5);
+        status.st_ino = 1034;
+        let table = "1: POSIX  ADVISORY  WRITE 99 00:05:1034 0 EOF\n\
+                     2: FLOCK  ADVISORY  WRITE 4242 00:05:1034 0 EOF\n\
+                     2: -> FLOCK  ADVISORY  WRITE 4343 00:05:1034 0 EOF\n\
+                     3: FLOCK  ADVISORY  WRITE 77 00:05:1035 0 EOF\n";
+        assert_eq!(holders(table, &status), vec![4242]);
     }
 }

@@ -20,7 +20,7 @@ use thermal_physics::{HeatingPlant, PlantParameters};
 use crate::backends::{Backend, BackendChoice, ComediSettings};
 use crate::card;
 use crate::emulator::{Access, EmulatorSettings, Fault, Wiring};
-use crate::lock::DeviceLock;
+use crate::lock::lock_device;
 use crate::pacing::{self, FifoScheduling, Lateness, Pacer};
 use crate::ranges::{InputRange, OutputRange};
 use crate::rig::{self, Rig, SharedRig};
@@ -85,13 +85,13 @@ pub mod vr {
     pub const HEATER_ON: u32 = 0;
     pub const REAL_TIME: u32 = 1;
     pub const LOCK_MEMORY: u32 = 2;
+    pub const DEVICE_MAY_BE_FILE: u32 = 3;
     // Strings
     pub const BACKEND: u32 = 0;
     pub const DEVICE: u32 = 1;
     pub const COMEDI_LIBRARY: u32 = 2;
     pub const EMULATOR_FAULT: u32 = 3;
     pub const TRACE_FILE: u32 = 4;
-    pub const LOCK_DIR: u32 = 5;
 }
 
 /// An Integer or Boolean output, discrete as the standard requires.
@@ -257,19 +257,16 @@ impl HwBridge {
         })
     }
 
-    /// Opens the card (and its lock), with the heater off.
+    /// Opens the card and locks its device node before any access, then turns the heater off.
     fn open(&self, values: &Values, settings: &Settings) -> ModelResult<Rig> {
         let choice = self.choice(values, settings)?;
-        let lock = match choice.lock_name() {
-            Some(name) => Some(
-                DeviceLock::acquire(Path::new(values.string(vr::LOCK_DIR)), &name)
-                    .map_err(|reason| format!("backend {}: cannot open {}: {reason}", choice.name(), choice.device()))?,
-            ),
-            None => None,
-        };
+        let (name, device) = (choice.name(), choice.device().to_owned());
         let timeout = Duration::from_secs_f64(values.real(vr::CONVERSION_TIMEOUT));
         let backend = Backend::open(choice, settings.output_range, timeout)?;
-        Ok(Rig::new(backend, settings.output_range, lock)?)
+        if let Some(fd) = backend.descriptor() {
+            lock_device(fd, &device, values.boolean(vr::DEVICE_MAY_BE_FILE)).map_err(|reason| format!("backend {name}: cannot open {device}: {reason}"))?;
+        }
+        Ok(Rig::new(backend, settings.output_range)?)
     }
 
     /// Reads the sensor and the fan, and checks the reading.
@@ -417,12 +414,12 @@ impl Model for HwBridge {
             discrete_output(V::boolean_parameter(vr::HEATER_ON, "heater_on", false, "Whether the D/A holds a nonzero heater voltage now")),
             V::boolean_parameter(vr::REAL_TIME, "real_time", true, "Sleep to each sample's wall-clock deadline (off: as fast as the master steps)"),
             V::boolean_parameter(vr::LOCK_MEMORY, "lock_memory", false, "mlockall the process's memory (warns when refused)"),
+            V::boolean_parameter(vr::DEVICE_MAY_BE_FILE, "device_may_be_file", false, "For tests only: let the port backend drive an ordinary file in place of /dev/port (its bytes at the card's registers are overwritten); otherwise device must be a character device"),
             V::string_parameter(vr::BACKEND, "backend", "emulated", "emulated (the register-level emulator with the heating plant), port or comedi"),
             V::string_parameter(vr::DEVICE, "device", "", "Device file; empty for the backend's usual one (/dev/port, /dev/comedi0)"),
             V::string_parameter(vr::COMEDI_LIBRARY, "comedi_library", "libcomedi.so.0", "Comedi backend: the library loaded at run time"),
             V::string_parameter(vr::EMULATOR_FAULT, "emulator_fault", "none", "Emulated card: none, int_stuck_low, wrong_channel, stuck_bit, sensor_unplugged or overheating"),
             V::string_parameter(vr::TRACE_FILE, "trace_file", "", "Emulated card: write every port access to this CSV file (empty: none)"),
-            V::string_parameter(vr::LOCK_DIR, "lock_dir", "/tmp", "Folder of the lock file per device (port and comedi backends)"),
         ]
     }
 

@@ -6,7 +6,6 @@
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use crate::backends::{Backend, BackendError};
-use crate::lock::DeviceLock;
 use crate::ranges::{InputRange, OutputRange};
 
 #[derive(Debug, thiserror::Error)]
@@ -24,8 +23,6 @@ pub struct Rig {
     heater_code: u16,
     /// Why the heater was turned off for good, once it was.
     halted: Option<String>,
-    /// Held as long as the card is open.
-    _lock: Option<DeviceLock>,
 }
 
 /// The rig behind the mutex that the watchdog thread shares.
@@ -38,8 +35,8 @@ pub fn lock(rig: &SharedRig) -> MutexGuard<'_, Rig> {
 
 impl Rig {
     /// Takes over an open card and writes 0 V to the heater.
-    pub fn new(backend: Backend, output_range: OutputRange, lock: Option<DeviceLock>) -> Result<Rig, RigError> {
-        let mut rig = Rig { backend, output_range, heater_code: 0, halted: None, _lock: lock };
+    pub fn new(backend: Backend, output_range: OutputRange) -> Result<Rig, RigError> {
+        let mut rig = Rig { backend, output_range, heater_code: 0, halted: None };
         rig.heater_code = rig.backend.write_volts(0.0, output_range)?;
         Ok(rig)
     }

@@ -271,21 +271,24 @@ fn bad_parameters_are_refused_by_name() {
 }
 
 #[test]
-fn the_port_backend_takes_the_device_lock_and_names_its_holder() {
+fn the_port_backend_locks_its_device_node_and_names_the_holder() {
     let dir = tempfile::tempdir().unwrap();
     let device = dir.path().join("port");
     std::fs::write(&device, []).unwrap();
     let configure = |values: &mut Values| {
         values.strings[vr::BACKEND as usize] = "port".into();
         values.strings[vr::DEVICE as usize] = device.to_str().unwrap().into();
-        values.strings[vr::LOCK_DIR as usize] = dir.path().to_str().unwrap().into();
+        values.booleans[vr::DEVICE_MAY_BE_FILE as usize] = true;
     };
-    let lock = hw_bridge::lock::DeviceLock::acquire(dir.path(), &format!("port-{}-0x300", device.to_str().unwrap().replace('/', "_"))).unwrap();
+    let holder = std::fs::File::open(&device).unwrap();
+    hw_bridge::lock::lock_device(std::os::fd::AsRawFd::as_raw_fd(&holder), "the holder's", true).unwrap();
     let error = bridge(configure).2.unwrap_err();
-    assert!(error.starts_with(&format!("backend port: cannot open {}: the card is in use", device.display())), "{error}");
-    assert!(error.ends_with(&format!("is held by process {}", std::process::id())), "{error}");
-    drop(lock);
+    let expected = format!("backend port: cannot open {0}: the card is in use: {0} is locked by process {1}", device.display(), std::process::id());
+    assert_eq!(error, expected);
+    drop(holder);
     // Without the lock it opens, and then finds no card in an ordinary file.
     let error = bridge(configure).2.unwrap_err();
     assert!(error.starts_with("A/D channel 0: INT"), "{error}");
+    // Nothing was made beside the device.
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
 }

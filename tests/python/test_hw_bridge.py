@@ -352,7 +352,7 @@ def test_the_watchdog_turns_the_heater_off_when_the_master_stops_calling(fmu, tm
     fmu.lib.fmi2FreeInstance(c)
 
 
-# ---- backends and the lock -----------------------------------------------------------------
+# ---- backends and the lock on the device node -----------------------------------------------------------------
 
 def test_each_backend_that_cannot_open_says_which_device_and_why(fmu):
     cases = [
@@ -368,15 +368,27 @@ def test_each_backend_that_cannot_open_says_which_device_and_why(fmu):
 
 
 def test_the_models_warnings_reach_the_masters_logger(fmu, tmp_path):
-    # The port backend opens an ordinary file as its device; the input fan_setting then means
-    # nothing (a real rig's fan is set by hand), which the master hears as an fmi2Warning,
-    # whatever the card then answers.
+    # The port backend opens an ordinary file as its device (allowed for tests only); the input
+    # fan_setting then means nothing (a real rig's fan is set by hand), which the master hears
+    # as an fmi2Warning, whatever the card then answers.
     device = tmp_path / "port"
     device.write_bytes(bytes(0x400))
     fmu.messages.clear()
-    c, _ = start(fmu, strings={"backend": "port", "device": str(device)})
+    c, _ = start(fmu, strings={"backend": "port", "device": str(device)}, booleans={"device_may_be_file": True})
     warnings = [m for s, _, m in fmu.messages if s == WARNING]
     assert any("fan_setting is ignored by the port backend" in m for m in warnings), fmu.messages
+    fmu.lib.fmi2FreeInstance(c)
+
+
+def test_an_ordinary_file_is_no_card_and_is_left_as_it_was(fmu, tmp_path):
+    # A user's file named as the port device: refused before any byte is written, saying what it is.
+    thesis = tmp_path / "thesis.tex"
+    thesis.write_bytes(b"\\documentclass{article}" * 100)
+    before = thesis.read_bytes()
+    c, status = start(fmu, strings={"backend": "port", "device": str(thesis)})
+    assert status == ERROR
+    assert f"backend port: cannot open {thesis}: {thesis} is an ordinary file, not the character device of a card" in fmu.log_text()
+    assert thesis.read_bytes() == before
     fmu.lib.fmi2FreeInstance(c)
 
 
@@ -391,25 +403,51 @@ def test_comedi_without_a_device_says_so(fmu):
 
 
 def test_a_second_process_on_the_same_card_is_refused_naming_the_holder(fmu, tmp_path):
+    # The lock is the device node's own: another process holding flock on it keeps the card.
     device = tmp_path / "port"
     device.write_bytes(b"")
-    lock = tmp_path / f"hw_bridge-port-{str(device).replace('/', '_')}-0x300.lock"
     holder = subprocess.Popen([sys.executable, "-c", (
-        "import fcntl, os, sys, time\n"
-        f"f = open({str(lock)!r}, 'a+')\n"
+        "import fcntl, time\n"
+        f"f = open({str(device)!r}, 'rb')\n"
         "fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)\n"
-        "f.truncate(0); f.write(f'{os.getpid()}\\n'); f.flush()\n"
         "print('locked', flush=True)\n"
         "time.sleep(30)\n")], stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "locked"
-        c, status = start(fmu, strings={"backend": "port", "device": device, "lock_dir": tmp_path})
+        c, status = start(fmu, strings={"backend": "port", "device": device}, booleans={"device_may_be_file": True})
         assert status == ERROR
-        assert f"backend port: cannot open {device}: the card is in use: {lock} is held by process {holder.pid}" in fmu.log_text()
+        assert f"backend port: cannot open {device}: the card is in use: {device} is locked by process {holder.pid}" in fmu.log_text()
         fmu.lib.fmi2FreeInstance(c)
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_a_root_master_writes_nothing_through_a_planted_symlink(fmu, tmp_path):
+    # The attack of issue 27: an unprivileged user plants symbolic links in /tmp at the lock
+    # paths the bridge once used, pointing at a root-owned victim; a master then opens a real
+    # backend. Nothing is created in /tmp, and the victim keeps its bytes.
+    victim = tmp_path / "precious"
+    victim.write_bytes(b"precious data\n")
+    device = tmp_path / "port"
+    device.write_bytes(bytes(0x400))
+    planted = [pathlib.Path("/tmp") / f"hw_bridge-port-{str(device).replace('/', '_')}-0x300.lock",
+               pathlib.Path("/tmp") / "hw_bridge-port-_dev_port-0x300.lock"]
+    nobody = os.geteuid() == 0 and shutil.which("runuser")
+    for link in planted:
+        link.unlink(missing_ok=True)
+        command = ["ln", "-s", str(victim), str(link)]
+        subprocess.run((["runuser", "-u", "nobody", "--"] + command) if nobody else command, check=True)
+    before = set(pathlib.Path("/tmp").iterdir())
+    try:
+        # (Only the ordinary file is opened: a test never touches the real /dev/port.)
+        c, _ = start(fmu, strings={"backend": "port", "device": str(device)}, booleans={"device_may_be_file": True})
+        fmu.lib.fmi2FreeInstance(c)
+        assert victim.read_bytes() == b"precious data\n"
+        assert set(pathlib.Path("/tmp").iterdir()) == before
+    finally:
+        for link in planted:
+            link.unlink(missing_ok=True)
 
 
 # ---- the emulated rig is the heating plant -------------------------------------------------

@@ -26,6 +26,7 @@ type Handle = *mut c_void;
 struct Api {
     open: unsafe extern "C" fn(*const c_char) -> Handle,
     close: unsafe extern "C" fn(Handle) -> c_int,
+    fileno: unsafe extern "C" fn(Handle) -> c_int,
     data_read: unsafe extern "C" fn(Handle, c_uint, c_uint, c_uint, c_uint, *mut c_uint) -> c_int,
     data_write: unsafe extern "C" fn(Handle, c_uint, c_uint, c_uint, c_uint, c_uint) -> c_int,
     get_range: unsafe extern "C" fn(Handle, c_uint, c_uint, c_uint) -> *const ComediRange,
@@ -52,6 +53,7 @@ impl Api {
             Ok(Api {
                 open: symbol!(b"comedi_open\0"),
                 close: symbol!(b"comedi_close\0"),
+                fileno: symbol!(b"comedi_fileno\0"),
                 data_read: symbol!(b"comedi_data_read\0"),
                 data_write: symbol!(b"comedi_data_write\0"),
                 get_range: symbol!(b"comedi_get_range\0"),
@@ -131,6 +133,12 @@ impl Comedi {
         comedi.ao_range = range;
         comedi.ao_maxdata = maxdata;
         Ok(comedi)
+    }
+
+    /// The descriptor comedilib opened on the device, which the card's lock is taken on.
+    pub fn descriptor(&self) -> c_int {
+        // SAFETY: the handle came from comedi_open and is open until drop.
+        unsafe { (self.api.fileno)(self.handle) }
     }
 
     fn error(&self, function: &'static str, reason: String) -> BackendError {

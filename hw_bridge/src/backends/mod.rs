@@ -55,17 +55,6 @@ impl BackendChoice {
             BackendChoice::Comedi(settings) => &settings.device,
         }
     }
-
-    /// The name of the lock file for the device, or `None` for the emulator (its card is
-    /// private to the process).
-    pub fn lock_name(&self) -> Option<String> {
-        let name = match self {
-            BackendChoice::Emulated(_) => return None,
-            BackendChoice::Port { device, base_address } => format!("port-{device}-{base_address:#x}"),
-            BackendChoice::Comedi(settings) => format!("comedi-{}", settings.device),
-        };
-        Some(name.replace(['/', ' '], "_"))
-    }
 }
 
 /// An open card.
@@ -101,6 +90,16 @@ impl Backend {
             Backend::Emulated(card) => write_card(card, volts, range),
             Backend::Port(card) => write_card(card, volts, range),
             Backend::Comedi(comedi) => comedi.write_volts(volts),
+        }
+    }
+
+    /// The descriptor open on the card's device node, or `None` for the emulator (its card
+    /// is private to the process).
+    pub fn descriptor(&self) -> Option<std::os::fd::RawFd> {
+        match self {
+            Backend::Emulated(_) => None,
+            Backend::Port(card) => Some(card.ports().descriptor()),
+            Backend::Comedi(comedi) => Some(comedi.descriptor()),
         }
     }
 

@@ -4,6 +4,7 @@
 
 use std::fs::{File, OpenOptions};
 use std::io;
+use std::os::fd::{AsRawFd, RawFd};
 use std::os::unix::fs::FileExt;
 
 use super::BackendError;
@@ -37,6 +38,11 @@ impl DevicePort {
             .open(device)
             .map_err(|e| BackendError::Open { backend: "port", device: device.to_owned(), reason: explain(&e) })?;
         Ok(DevicePort { file, device: device.to_owned(), base_address })
+    }
+
+    /// The descriptor open on the device, which the card's lock is taken on.
+    pub fn descriptor(&self) -> RawFd {
+        self.file.as_raw_fd()
     }
 
     fn error(&self, direction: &'static str, offset: u16, reason: String) -> PortError {
