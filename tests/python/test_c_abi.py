@@ -4,6 +4,7 @@ return fmi2Error with a logged reason, the process survives, and FMU states roun
 import ctypes as C
 import math
 import pathlib
+import struct
 
 import pytest
 
@@ -275,3 +276,75 @@ def test_a_parameter_file_that_changes_the_interface_is_named_in_the_guid_refusa
         assert "does not match" in fmu.log_text() and "parameters.json" in fmu.log_text(), fmu.log_text()
     finally:
         fmu.close()
+
+
+def fnv1a(data):
+    h = 0xcbf29ce484222325
+    for byte in data:
+        h = ((h ^ byte) * 0x100000001b3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def serialized(fmu, c):
+    state = C.c_void_p()
+    assert fmu.lib.fmi2GetFMUstate(c, C.byref(state)) == OK
+    size = C.c_size_t()
+    assert fmu.lib.fmi2SerializedFMUstateSize(c, state, C.byref(size)) == OK
+    buffer = C.create_string_buffer(size.value)
+    assert fmu.lib.fmi2SerializeFMUstate(c, state, buffer, size) == OK
+    fmu.lib.fmi2FreeFMUstate(c, C.byref(state))
+    return bytearray(buffer.raw)
+
+
+def resealed(blob):
+    """The blob with its FNV-1a checksum recomputed: a checksum is no guard against a crafted state."""
+    blob[-8:] = struct.pack("<Q", fnv1a(bytes(blob[:-8])))
+    return bytes(blob)
+
+
+STEPPED_FMUS = ["ArmaxPlant", "HeatingPlant", "IdentifiedArmaxPlant", "PidController", "NarmaxPlant", "MultipleModelController"]
+
+
+@pytest.mark.parametrize("name", STEPPED_FMUS)
+def test_crafted_states_with_a_valid_checksum_are_refused_and_never_hang(name):
+    # The runtime's time at payload offset 8; the sample clock's start, the first value after
+    # the runtime's part equal to the start time (a start of 0.123456789 s marks it). Each
+    # mutation used to be accepted, and the next fmi2DoStep never returned.
+    from conftest import fmu_path
+    fmu = Fmu(fmu_path(name))
+    start = 0.123456789
+    c = fmu.initialised(start=start)
+    for k in range(5):
+        assert fmu.lib.fmi2DoStep(c, start + k * T, T, 1) == OK
+    blob = serialized(fmu, c)
+    guid_length = struct.unpack_from("<H", blob, 10)[0]
+    payload = 12 + guid_length + 8
+    marker = struct.pack("<d", start)
+    clock_start = blob.index(marker, payload + 24)
+    time = payload + 8
+    assert struct.unpack_from("<d", blob, time)[0] == pytest.approx(start + 5 * T)
+    cases = [(time, v, "its time") for v in (math.nan, -math.inf, math.inf)]
+    cases += [(clock_start, v, "sample clock") for v in (math.nan, -math.inf, 1e300, -1e6, start + 1000.0)]
+    for offset, value, fragment in cases:
+        crafted = bytearray(blob)
+        struct.pack_into("<d", crafted, offset, value)
+        crafted = resealed(crafted)
+        restored = C.c_void_p()
+        status = fmu.lib.fmi2DeSerializeFMUstate(c, crafted, len(crafted), C.byref(restored))
+        if status == OK:
+            status = fmu.lib.fmi2SetFMUstate(c, restored)
+            fmu.lib.fmi2FreeFMUstate(c, C.byref(restored))
+        refused(fmu, status, "not one this FMU can be in", fragment)
+        # The instance keeps its own state and steps on at once.
+        assert fmu.lib.fmi2DoStep(c, start + 5 * T, T, 1) in (OK, ERROR)
+        fmu.lib.fmi2FreeInstance(c)
+        c = fmu.initialised(start=start)
+        for k in range(5):
+            assert fmu.lib.fmi2DoStep(c, start + k * T, T, 1) == OK
+    # The unmodified blob, resealed, still restores.
+    restored = C.c_void_p()
+    assert fmu.lib.fmi2DeSerializeFMUstate(c, resealed(bytearray(blob)), len(blob), C.byref(restored)) == OK
+    assert fmu.lib.fmi2SetFMUstate(c, restored) == OK
+    fmu.lib.fmi2FreeFMUstate(c, C.byref(restored))
+    fmu.lib.fmi2FreeInstance(c)
+    fmu.close()

@@ -83,12 +83,27 @@ impl<const N: usize> SampleClock<N> {
         w.put_bool(self.sample_pending);
     }
 
+    /// Restores what [`SampleClock::save`] wrote, after checking it against the time of the
+    /// state (`r.time()`): the last instant executed lies in `(time - T, time]`, within the
+    /// instants' tolerance, as every step leaves it. Otherwise (a start that is not finite,
+    /// a count of instants far from the time) the next step would run without end.
     pub fn restore(&mut self, r: &mut StateReader) -> Result<(), StateError> {
-        self.start = r.get_f64()?;
-        self.executed = r.get_u64()?;
+        let start = r.get_f64()?;
+        let executed = r.get_u64()?;
         let sampled = r.get_f64s(N)?;
+        let sample_pending = r.get_bool()?;
+        let (time, tolerance) = (r.time(), INSTANT_TOLERANCE * self.period);
+        let last = start + executed as f64 * self.period;
+        if !(last <= time + tolerance && last > time - self.period - tolerance) {
+            return Err(StateError::Inconsistent(format!(
+                "its sample clock (start {start} s, {executed} instants of {} s, the last at {last} s) does not match its time {time} s",
+                self.period
+            )));
+        }
+        self.start = start;
+        self.executed = executed;
         self.sampled.copy_from_slice(&sampled);
-        self.sample_pending = r.get_bool()?;
+        self.sample_pending = sample_pending;
         Ok(())
     }
 }

@@ -751,6 +751,17 @@ impl<M: Model> Instance<M> {
         let outputs_stale = r.get_bool()?;
         let terminated_by_model = r.get_bool()?;
         let last_step_status = Status::from_code(r.get_u64()?).ok_or(damaged("unknown step status"))?;
+        let inconsistent = |what: String| Err(StateError::Inconsistent(what));
+        if !(time.is_finite() && start_time.is_finite()) {
+            return inconsistent(format!("its time {time} s and start time {start_time} s must be finite"));
+        }
+        if time < start_time - time_tolerance(start_time) {
+            return inconsistent(format!("its time {time} s is before its start time {start_time} s"));
+        }
+        if has_stop && !(stop.is_finite() && time <= stop + time_tolerance(stop)) {
+            return inconsistent(format!("its time {time} s is past its stop time {stop} s"));
+        }
+        r.set_time(time);
         let reals = r.get_f64s(self.values.reals.len())?;
         let integers = r.get_f64s(self.values.integers.len())?.into_iter().map(|x| x as i32).collect();
         let booleans = (0..self.values.booleans.len()).map(|_| r.get_bool()).collect::<Result<_, _>>()?;

@@ -29,6 +29,8 @@ pub enum StateError {
     OtherModel { found: String, expected: String },
     #[error("the FMU state is truncated or damaged ({0})")]
     Damaged(&'static str),
+    #[error("the FMU state is not one this FMU can be in: {0}")]
+    Inconsistent(String),
 }
 
 /// Writes the payload of a state blob.
@@ -79,6 +81,8 @@ impl StateWriter {
 #[derive(Debug)]
 pub struct StateReader<'a> {
     bytes: &'a [u8],
+    /// The time of the state, once the runtime has read and checked its part.
+    time: f64,
 }
 
 impl<'a> StateReader<'a> {
@@ -87,7 +91,7 @@ impl<'a> StateReader<'a> {
         if blob.len() < MAGIC.len() || &blob[..MAGIC.len()] != MAGIC {
             return Err(StateError::Foreign);
         }
-        let mut header = StateReader { bytes: &blob[MAGIC.len()..] };
+        let mut header = StateReader { bytes: &blob[MAGIC.len()..], time: f64::NAN };
         let version = u16::from_le_bytes(header.take()?);
         if version != FORMAT_VERSION {
             return Err(StateError::Version { found: version, expected: FORMAT_VERSION });
@@ -106,7 +110,17 @@ impl<'a> StateReader<'a> {
         if checksum != fnv1a(&blob[..blob.len() - 8]) {
             return Err(StateError::Damaged("checksum mismatch"));
         }
-        Ok(StateReader { bytes: payload })
+        Ok(StateReader { bytes: payload, time: f64::NAN })
+    }
+
+    /// The time of the state being restored (finite once the runtime's part is read), so that
+    /// a model's part can be checked against it.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    pub(crate) fn set_time(&mut self, time: f64) {
+        self.time = time;
     }
 
     fn bytes(&mut self, n: usize) -> Result<&'a [u8], StateError> {
