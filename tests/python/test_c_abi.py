@@ -348,3 +348,25 @@ def test_crafted_states_with_a_valid_checksum_are_refused_and_never_hang(name):
     fmu.lib.fmi2FreeFMUstate(c, C.byref(restored))
     fmu.lib.fmi2FreeInstance(c)
     fmu.close()
+
+
+@pytest.mark.parametrize("name, prefix", [("IdentifiedArmaxPlant", ""), ("NarmaxPlant", "m1_")])
+@pytest.mark.parametrize("denominator", [[0.0, 0.0, 0.0], [0.0, 1e-20, 0.0]])
+def test_a_fir_denominator_initialises_at_once(name, prefix, denominator):
+    # A third-order denominator of zeros (a FIR model: every pole at 0, a nilpotent companion
+    # matrix) used to make fmi2ExitInitializationMode run for ever; run in a child process
+    # with a time bound, so that a regression fails instead of hanging the suite.
+    import subprocess
+    import sys
+    from conftest import fmu_path
+    script = (
+        "import sys; sys.path.insert(0, %r)\n"
+        "from fmi2_ctypes import Fmu, OK\n"
+        "fmu = Fmu(%r)\n"
+        "c = fmu.initialised(reals={%s})\n"
+        "assert fmu.lib.fmi2DoStep(c, 0.0, 0.1, 1) == OK\n"
+        "print('initialised')\n"
+    ) % (str(pathlib.Path(__file__).parent), str(fmu_path(name)),
+         ", ".join(f"'{prefix}a{i + 1}': {a!r}" for i, a in enumerate(denominator)))
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and "initialised" in run.stdout, run.stderr
