@@ -1,7 +1,7 @@
 """The judge of control quality (`cargo run -p closed-loop --bin judge`) against oracles of its own:
 the minimum-time bound recomputed by scipy's linear programming (HiGHS) on HeatingPlant.fmu's
 responses simulated by fmpy, the SIMC fit recomputed by scipy's curve_fit on an fmpy step test,
-and the bound held below the settling time of every controller the judge runs."""
+and the bounds (settling time, least IAE) held below every controller the judge runs."""
 
 import json
 import subprocess
@@ -50,7 +50,7 @@ def test_the_minimum_time_bound_matches_an_independent_linear_program(judged, he
     step = response(heating_fmu, 0.0, v, [u_max] * window)
     unit = (step - step[0]) / p_max  # response to a unit step of p at sample 0
     pulse = np.diff(unit, prepend=0.0)  # pulse[m]: the effect at sample m of p held over sample 0
-    for r0, r1, _, minimum in report["bounds"]:
+    for r0, r1, _, minimum, _ in report["bounds"]:
         p0, p1 = (r0 - alpha) / beta, (r1 - alpha) / beta
         band = BAND * abs(r1 - r0)
 
@@ -78,14 +78,18 @@ def test_the_minimum_time_bound_matches_an_independent_linear_program(judged, he
         assert abs(high * T - minimum["settling_time"]) <= 1.0001 * T, (r0, r1, high * T, minimum)
 
 
-def test_the_bound_is_below_every_controller_and_the_bang(judged):
+def test_the_bounds_are_below_every_controller_and_the_bang(judged):
     report, out = judged
     assert len(report["rows"]) == 9
-    for i, (r0, r1, bang, minimum) in enumerate(report["bounds"]):
+    for i, (r0, r1, bang, minimum, least_iae) in enumerate(report["bounds"]):
         assert minimum["settling_time"] <= bang["settling_time"] + 1e-9
         assert minimum["overshoot_percent"] <= 100 * BAND + 1e-6
+        assert least_iae <= minimum["iae"] + 1e-12 and least_iae <= bang["iae"] + 1e-12
         for row in report["rows"]:
-            assert row["windows"][i]["step"]["settling_time"] >= minimum["settling_time"], (row["controller"], row["condition"], i)
+            step = row["windows"][i]["step"]
+            assert step["settling_time"] >= minimum["settling_time"], (row["controller"], row["condition"], i)
+            if row["condition"] == "nominal":
+                assert step["iae"] >= least_iae, (row["controller"], i)
     for name in ("table.md", "steps.png", "inputs.png"):
         assert (out / name).stat().st_size > 0
 

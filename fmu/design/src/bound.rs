@@ -13,6 +13,9 @@
 //!   keeps the output in the band from that sample on and ends at rest at the new setpoint.
 //!   On the model it is the exact minimum.
 //!
+//! And [`least_iae`]: the IAE no input can go below, from the responses to the input's two
+//! bounds (the plant's output rises with its heating input).
+//!
 //! A plant here is the closed loop's [`LoopPlant`], started at rest by the caller's
 //! `start(u, v)`; the output of sample `k` is read before the input of sample `k` is applied.
 
@@ -121,6 +124,19 @@ pub fn bang_then_hold<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, task: &StepTa
         }
     }
     best.ok_or(BoundError::NotWithin { r0: task.r0, r1: task.r1, samples: task.samples })
+}
+
+/// The least IAE any input in `[0, u_max]` allows over the step's window: the heating plant's
+/// output rises with its heating input at every later sample (its response to a pulse of
+/// heat is nowhere negative), so every input leaves `y` between the responses to `u = 0`
+/// and to `u = u_max`, and the error is at least the distance from the setpoint of the
+/// response to the input that drives toward it, wherever that one falls short.
+pub fn least_iae<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, task: &StepTask) -> Result<f64, BoundError> {
+    let u0 = voltage_at_rest(start, task.r0, task.v, task.u_max)?;
+    voltage_at_rest(start, task.r1, task.v, task.u_max)?;
+    let (extreme, sign) = if task.r1 > task.r0 { (task.u_max, 1.0) } else { (0.0, -1.0) };
+    let y = response(start, u0, task.v, &vec![extreme; task.samples]);
+    Ok(y.iter().map(|y| (sign * (task.r1 - y)).max(0.0)).sum::<f64>() * task.sample_time)
 }
 
 /// A sampled model linear in the heating input `p = u^2` held over a sample:
@@ -321,6 +337,14 @@ mod tests {
         // Down, with the heater off: y = 1.5 exp(-t / tau) into 0.5 + 0.02 at tau ln(1.5 / 0.52).
         let down = StepTask { r0: 1.5, r1: 0.5, ..task };
         assert!((bang_then_hold(&first_order, &down).unwrap().measures.settling_time - expected).abs() < 1e-9);
+        // The least IAE of the step up: at full heat the error is 1.5 a^k - 0.5 while positive,
+        // for k = 0..=164 (1.5 a^k > 0.5 while k < tau ln 3 / T = 164.8), so
+        // T (1.5 (1 - a^165) / (1 - a) - 0.5 * 165); no input does better, the bound's neither.
+        let a = (-0.1 / TAU).exp();
+        let floor = 0.1 * (1.5 * (1.0 - a.powi(165)) / (1.0 - a) - 0.5 * 165.0);
+        let least = least_iae(&first_order, &task).unwrap();
+        assert!((least - floor).abs() < 1e-9, "{least} against {floor}");
+        assert!(minimum.measures.iae >= least - 1e-12 && bang.measures.iae >= least - 1e-12);
     }
 
     /// The heater balance with a 2 s sensor and a 0.3 s delay, in `p = u^2`: a second-order

@@ -11,7 +11,7 @@
 
 use std::fmt::Write as _;
 
-use crate::bound::{bang_then_hold, minimum_time, Bound, BoundError, PowerLinear, StepTask};
+use crate::bound::{bang_then_hold, least_iae, minimum_time, Bound, BoundError, PowerLinear, StepTask};
 use crate::loop_tuning::LoopPlant;
 use crate::scenario::{Scenario, WindowMeasures};
 
@@ -35,14 +35,15 @@ pub fn scenario([low, high]: [f64; 2], v: f64, sample_time: f64) -> Scenario {
     Scenario { samples: at(LEAD_IN + (FRACTIONS.len() - 1) as f64 * HOLD), setpoints, fan_nominal: v, pulses: vec![] }
 }
 
-/// The bounds of one step: the best bang-then-hold input and, given a model linear in the
-/// heating input, the exact minimum time.
+/// The bounds of one step: the best bang-then-hold input, given a model linear in the
+/// heating input the exact minimum time, and the least IAE any input allows.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct StepBound {
     pub r0: f64,
     pub r1: f64,
     pub bang_then_hold: Bound,
     pub minimum: Option<Bound>,
+    pub least_iae: f64,
 }
 
 impl StepBound {
@@ -69,7 +70,7 @@ pub fn bounds<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, scenario: &Scenario, 
             let task = StepTask { r0, r1, v: scenario.fan(from), u_max, samples: to - from, sample_time };
             let bang = bang_then_hold(start, &task)?;
             let minimum = model.map(|m| minimum_time(start, m, &task, &bang)).transpose()?;
-            Ok(StepBound { r0, r1, bang_then_hold: bang, minimum })
+            Ok(StepBound { r0, r1, bang_then_hold: bang, minimum, least_iae: least_iae(start, &task)? })
         })
         .collect()
 }
@@ -89,7 +90,7 @@ fn list(values: impl Iterator<Item = f64>, decimals: usize) -> String {
     values.map(|v| if v.is_finite() { format!("{v:.decimals$}") } else { "-".to_owned() }).collect::<Vec<_>>().join(", ")
 }
 
-/// The judge's tables in Markdown: the bounds of each step, then per condition each
+/// The judge's tables in Markdown: the bounds of each step (and the least IAE), then per condition each
 /// controller's measures step by step, with the ratios of its settling times to the bound
 /// and of its IAE and total variation to the SIMC PI's of the same condition.
 pub fn markdown(bounds: &[StepBound], rows: &[Row]) -> String {
@@ -103,6 +104,7 @@ pub fn markdown(bounds: &[StepBound], rows: &[Row]) -> String {
             writeln!(md, "| {name} | {} | {} | {iae} |", m(|b| b.measures.settling_time), m(|b| b.measures.overshoot_percent)).unwrap();
         }
     }
+    writeln!(md, "| least IAE any input allows | | | {} |", list(bounds.iter().map(|b| b.least_iae), 2)).unwrap();
     let mut conditions: Vec<&str> = Vec::new();
     for row in rows {
         if !conditions.contains(&row.condition.as_str()) {

@@ -168,7 +168,7 @@ fn run(cli: &Cli) -> Result<(), String> {
     );
     md.push_str(&judge::markdown(&bounds, &rows));
     std::fs::write(cli.out.join("table.md"), &md).map_err(|e| e.to_string())?;
-    let summary: Vec<_> = bounds.iter().map(|b| (b.r0, b.r1, b.bang_then_hold.measures, b.minimum.as_ref().map(|m| m.measures))).collect();
+    let summary: Vec<_> = bounds.iter().map(|b| (b.r0, b.r1, b.bang_then_hold.measures, b.minimum.as_ref().map(|m| m.measures), b.least_iae)).collect();
     let report = serde_json::json!({
         "fan": cli.fan, "u_max": cli.u_max, "range": range, "test": [cli.test_from, cli.test_to],
         "fit": fit, "pi": pi, "bounds": summary, "rows": rows,
