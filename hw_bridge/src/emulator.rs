@@ -122,15 +122,13 @@ pub struct EmulatedRig {
     started: Instant,
     trace: VecDeque<Access>,
     trace_file: Option<File>,
+    /// Why writing the trace file failed, once it did (it is not written after that).
+    trace_failure: Option<String>,
 }
 
 impl EmulatedRig {
     pub fn new(settings: EmulatorSettings) -> Self {
-        let mut trace_file = settings.trace_file;
-        if let Some(file) = &mut trace_file {
-            let _ = writeln!(file, "time,sample,direction,offset,value");
-        }
-        EmulatedRig {
+        let mut rig = EmulatedRig {
             plant: settings.plant,
             wiring: settings.wiring,
             output_range: settings.output_range,
@@ -151,7 +149,24 @@ impl EmulatedRig {
             samples: 0,
             started: Instant::now(),
             trace: VecDeque::with_capacity(TRACE_CAPACITY),
-            trace_file,
+            trace_file: settings.trace_file,
+            trace_failure: None,
+        };
+        rig.write_trace(format_args!("time,sample,direction,offset,value"));
+        rig
+    }
+
+    /// Why writing `trace_file` failed, if it did.
+    pub fn trace_failure(&self) -> Option<&str> {
+        self.trace_failure.as_deref()
+    }
+
+    fn write_trace(&mut self, line: std::fmt::Arguments) {
+        if let Some(file) = &mut self.trace_file {
+            if let Err(e) = writeln!(file, "{line}") {
+                self.trace_failure = Some(format!("writing trace_file failed: {e}"));
+                self.trace_file = None;
+            }
         }
     }
 
@@ -192,10 +207,8 @@ impl EmulatedRig {
             self.trace.pop_front();
         }
         self.trace.push_back(access);
-        if let Some(file) = &mut self.trace_file {
-            let direction = if direction == Direction::Read { "R" } else { "W" };
-            let _ = writeln!(file, "{:.9},{},{direction},{offset},{value}", access.time, access.sample);
-        }
+        let direction = if direction == Direction::Read { "R" } else { "W" };
+        self.write_trace(format_args!("{:.9},{},{direction},{offset},{value}", access.time, access.sample));
     }
 
     /// The analog voltage at an input channel now.

@@ -8,19 +8,21 @@
 //! The node must be a character device; an ordinary file (what the tests drive in place of
 //! `/dev/port`) only when the caller allows it.
 
-use std::os::fd::RawFd;
+use std::fs::File;
+use std::mem::ManuallyDrop;
+use std::os::fd::{FromRawFd, RawFd};
+use std::os::unix::fs::MetadataExt;
 
 /// Checks what `fd` (opened on `device`) is and takes its exclusive lock, or says why not.
 pub fn lock_device(fd: RawFd, device: &str, ordinary_file_allowed: bool) -> Result<(), String> {
-    // SAFETY: fstat and flock on a descriptor the backend owns and keeps open.
-    let mut status: libc::stat = unsafe { std::mem::zeroed() };
-    if unsafe { libc::fstat(fd, &mut status) } != 0 {
-        return Err(format!("cannot inspect {device}: {}", std::io::Error::last_os_error()));
+    // SAFETY: `fd` is open and owned by the backend; ManuallyDrop leaves it open.
+    let file = ManuallyDrop::new(unsafe { File::from_raw_fd(fd) });
+    let metadata = file.metadata().map_err(|e| format!("cannot inspect {device}: {e}"))?;
+    let kind = metadata.file_type();
+    if !(std::os::unix::fs::FileTypeExt::is_char_device(&kind) || (kind.is_file() && ordinary_file_allowed)) {
+        return Err(format!("{device} is {}, not the character device of a card (device_may_be_file allows an ordinary file, for tests)", files::kind_name(kind)));
     }
-    let kind = status.st_mode & libc::S_IFMT;
-    if kind != libc::S_IFCHR && !(kind == libc::S_IFREG && ordinary_file_allowed) {
-        return Err(format!("{device} is {}, not the character device of a card (device_may_be_file allows an ordinary file, for tests)", kind_name(kind)));
-    }
+    // SAFETY: flock on the open descriptor.
     if unsafe { libc::flock(fd, libc::LOCK_EX | libc::LOCK_NB) } == 0 {
         return Ok(());
     }
@@ -28,7 +30,7 @@ pub fn lock_device(fd: RawFd, device: &str, ordinary_file_allowed: bool) -> Resu
     if error.raw_os_error() != Some(libc::EWOULDBLOCK) {
         return Err(format!("cannot lock {device}: {error}"));
     }
-    let holders = std::fs::read_to_string("/proc/locks").map(|table| holders(&table, &status)).unwrap_or_default();
+    let holders = std::fs::read_to_string("/proc/locks").map(|table| holders(&table, metadata.dev(), metadata.ino())).unwrap_or_default();
     let who = match holders.as_slice() {
         [] => "another process".to_owned(),
         [pid] => format!("process {pid}"),
@@ -37,24 +39,11 @@ pub fn lock_device(fd: RawFd, device: &str, ordinary_file_allowed: bool) -> Resu
     Err(format!("the card is in use: {device} is locked by {who}"))
 }
 
-/// What a file of mode `kind` (`S_IFMT` bits) is, in words.
-pub fn kind_name(kind: libc::mode_t) -> &'static str {
-    match kind {
-        libc::S_IFREG => "an ordinary file",
-        libc::S_IFDIR => "a directory",
-        libc::S_IFIFO => "a named pipe (FIFO)",
-        libc::S_IFSOCK => "a socket",
-        libc::S_IFBLK => "a block device",
-        libc::S_IFCHR => "a character device",
-        _ => "of an unknown kind",
-    }
-}
-
-/// The pids of the `flock` holders of the inode `status` describes, from the text of
-/// `/proc/locks` (`1: FLOCK  ADVISORY  WRITE 4242 00:05:1034 0 EOF`: the inode as the
-/// filesystem's major:minor in hex, then its number).
-fn holders(table: &str, status: &libc::stat) -> Vec<u32> {
-    let inode = format!("{:02x}:{:02x}:{}", libc::major(status.st_dev), libc::minor(status.st_dev), status.st_ino);
+/// The pids of the `flock` holders of the inode `inode` on the filesystem `dev`, from the
+/// text of `/proc/locks` (`1: FLOCK  ADVISORY  WRITE 4242 00:05:1034 0 EOF`: the
+/// filesystem as major:minor in hex, then the inode).
+fn holders(table: &str, dev: u64, inode: u64) -> Vec<u32> {
+    let inode = format!("{:02x}:{:02x}:{inode}", libc::major(dev), libc::minor(dev));
     let mut pids: Vec<u32> = table
         .lines()
         .filter(|line| !line.contains("->"))
@@ -108,13 +97,10 @@ mod tests {
     #[test]
     fn the_holders_are_read_from_the_kernels_table() {
         // /dev/null's own line, by its filesystem's numbers, among others; a waiter ("->") is no holder.
-        let mut status: libc::stat = unsafe { std::mem::zeroed() };
-        status.st_dev = libc::makedev(0, 5);
-        status.st_ino = 1034;
         let table = "1: POSIX  ADVISORY  WRITE 99 00:05:1034 0 EOF\n\
                      2: FLOCK  ADVISORY  WRITE 4242 00:05:1034 0 EOF\n\
                      2: -> FLOCK  ADVISORY  WRITE 4343 00:05:1034 0 EOF\n\
                      3: FLOCK  ADVISORY  WRITE 77 00:05:1035 0 EOF\n";
-        assert_eq!(holders(table, &status), vec![4242]);
+        assert_eq!(holders(table, libc::makedev(0, 5), 1034), vec![4242]);
     }
 }

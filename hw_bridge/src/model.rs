@@ -86,6 +86,7 @@ pub mod vr {
     pub const REAL_TIME: u32 = 1;
     pub const LOCK_MEMORY: u32 = 2;
     pub const DEVICE_MAY_BE_FILE: u32 = 3;
+    pub const TRACE_OVERWRITE: u32 = 4;
     // Strings
     pub const BACKEND: u32 = 0;
     pub const DEVICE: u32 = 1;
@@ -194,6 +195,8 @@ pub struct HwBridge {
     instants: Vec<[f64; 2]>,
     /// Warnings for the master, logged by the runtime as `fmi2Warning`.
     warnings: Vec<String>,
+    /// The trace file this instance created, which it may write again on a new initialisation.
+    trace_created: Option<String>,
 }
 
 impl HwBridge {
@@ -219,12 +222,17 @@ impl HwBridge {
         self.fifo = None;
     }
 
-    fn choice(&self, values: &Values, settings: &Settings) -> ModelResult<BackendChoice> {
+    fn choice(&mut self, values: &Values, settings: &Settings) -> ModelResult<BackendChoice> {
         Ok(match values.string(vr::BACKEND) {
             "emulated" => {
                 let trace_file = match values.string(vr::TRACE_FILE) {
                     "" => None,
-                    path => Some(std::fs::File::create(path).map_err(|e| format!("cannot create trace_file {path}: {e}"))?),
+                    path => {
+                        let replace = values.boolean(vr::TRACE_OVERWRITE) || self.trace_created.as_deref() == Some(path);
+                        let file = files::create_new(Path::new(path), replace).map_err(|e| format!("cannot create trace_file {path}: {e} (trace_overwrite replaces an ordinary file)"))?;
+                        self.trace_created = Some(path.to_owned());
+                        Some(file)
+                    }
                 };
                 // The emulated rig starts at rest under parameters, as HeatingPlant does under
                 // u_start and v_start, so that the first readings depend on no input.
@@ -258,7 +266,7 @@ impl HwBridge {
     }
 
     /// Opens the card and locks its device node before any access, then turns the heater off.
-    fn open(&self, values: &Values, settings: &Settings) -> ModelResult<Rig> {
+    fn open(&mut self, values: &Values, settings: &Settings) -> ModelResult<Rig> {
         let choice = self.choice(values, settings)?;
         let (name, device) = (choice.name(), choice.device().to_owned());
         let timeout = Duration::from_secs_f64(values.real(vr::CONVERSION_TIMEOUT));
@@ -302,6 +310,9 @@ impl HwBridge {
         self.samples += 1;
         if let Some(reason) = self.measure(&mut rig, settings)? {
             return Ok(StepOutcome::Terminate(reason));
+        }
+        if let Some(failure) = rig.backend().emulator().and_then(|e| e.trace_failure()) {
+            return Err(failure.to_owned().into());
         }
         if self.lateness.overruns > settings.overrun_limit {
             return Ok(StepOutcome::Terminate(format!(
@@ -414,18 +425,19 @@ impl Model for HwBridge {
             discrete_output(V::boolean_parameter(vr::HEATER_ON, "heater_on", false, "Whether the D/A holds a nonzero heater voltage now")),
             V::boolean_parameter(vr::REAL_TIME, "real_time", true, "Sleep to each sample's wall-clock deadline (off: as fast as the master steps)"),
             V::boolean_parameter(vr::LOCK_MEMORY, "lock_memory", false, "mlockall the process's memory (warns when refused)"),
+            V::boolean_parameter(vr::TRACE_OVERWRITE, "trace_overwrite", false, "Let trace_file replace an existing ordinary file (never a link, a device or a file this process has mapped)"),
             V::boolean_parameter(vr::DEVICE_MAY_BE_FILE, "device_may_be_file", false, "For tests only: let the port backend drive an ordinary file in place of /dev/port (its bytes at the card's registers are overwritten); otherwise device must be a character device"),
             V::string_parameter(vr::BACKEND, "backend", "emulated", "emulated (the register-level emulator with the heating plant), port or comedi"),
             V::string_parameter(vr::DEVICE, "device", "", "Device file; empty for the backend's usual one (/dev/port, /dev/comedi0)"),
             V::string_parameter(vr::COMEDI_LIBRARY, "comedi_library", "libcomedi.so.0", "Comedi backend: the library loaded at run time"),
             V::string_parameter(vr::EMULATOR_FAULT, "emulator_fault", "none", "Emulated card: none, int_stuck_low, wrong_channel, stuck_bit, sensor_unplugged or overheating"),
-            V::string_parameter(vr::TRACE_FILE, "trace_file", "", "Emulated card: write every port access to this CSV file (empty: none)"),
+            V::string_parameter(vr::TRACE_FILE, "trace_file", "", "Emulated card: write every port access to this new CSV file (empty: none); an existing file is kept unless trace_overwrite is set, and a symbolic link is never followed"),
         ]
     }
 
     fn new(config: &HwBridgeConfig, resources: &Path) -> ModelResult<Self> {
         let path = resources.join(&config.emulated_plant);
-        let text = std::fs::read_to_string(&path).map_err(|e| format!("cannot read the emulated plant {}: {e}", path.display()))?;
+        let text = files::read_text(&path, fmu_runtime::PARAMETER_FILE_LIMIT).map_err(|e| format!("cannot read the emulated plant {}: {e}", path.display()))?;
         let plant = serde_json::from_str::<PlantFile>(&text).map_err(|e| format!("{} is not a heating-plant parameter file: {e}", path.display()))?.plant;
         plant.check()?;
         Ok(HwBridge {
@@ -441,6 +453,7 @@ impl Model for HwBridge {
             measured: (0.0, 0.0),
             instants: Vec::new(),
             warnings: Vec::new(),
+            trace_created: None,
         })
     }
 

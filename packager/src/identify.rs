@@ -28,8 +28,19 @@ pub enum Source {
     Logs { estimation: PathBuf, validation: PathBuf, regimes: Vec<PathBuf> },
 }
 
+/// Writes `text` to `path` through a new file beside it and a rename, so that a failure
+/// never leaves a half-written file under the name.
 fn write(path: &Path, text: &str) -> Result<(), String> {
-    std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
+    files::replace_atomically(path, text.as_bytes()).map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+/// The output folder, made before the run so that a bad one is named at once; a symbolic
+/// link there is refused rather than followed.
+fn output_folder(out: &Path) -> Result<(), String> {
+    if std::fs::symlink_metadata(out).is_ok_and(|m| m.file_type().is_symlink()) {
+        return Err(format!("--out {}: it is a symbolic link; name the folder itself", out.display()));
+    }
+    std::fs::create_dir_all(out).map_err(|e| format!("--out {}: cannot create it: {e}", out.display()))
 }
 
 fn read_log(path: &Path) -> Result<Experiment, String> {
@@ -38,6 +49,7 @@ fn read_log(path: &Path) -> Result<Experiment, String> {
 
 /// Runs the identification and writes everything into `out`.
 pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> Result<(), String> {
+    output_folder(out)?;
     let plant = match &source {
         Source::Plant(plant) => plant.clone(),
         Source::Logs { .. } => PlantParameters::default(),
@@ -69,7 +81,6 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
     bar.finish_and_clear();
     let identification = identification?;
 
-    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     write(&out.join("narmax_plant.json"), &to_json(&narmax_config(&identification, root)?)?)?;
     write(&out.join("identified_armax_plant.json"), &to_json(&single_config(&identification))?)?;
     for (name, data) in [("estimation", &experiments.estimation), ("selection", &experiments.selection), ("validation", &experiments.validation)]

@@ -30,6 +30,8 @@ pub enum PackageError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("{path}: {source}")]
     Zip { path: PathBuf, source: zip::result::ZipError },
+    #[error("{path}: {source}")]
+    File { path: PathBuf, source: files::FileError },
     #[error("this platform ({0}) has no FMI 2.0 binaries folder")]
     Platform(String),
     #[error("identification on the heating plant failed: {0}")]
@@ -109,7 +111,7 @@ pub fn write_zip(path: &Path, mut entries: Entries) -> Result<u64, PackageError>
     let mut partial = path.as_os_str().to_owned();
     partial.push(".partial");
     let partial = PathBuf::from(partial);
-    let file = std::fs::File::create(&partial).map_err(io_error(&partial))?;
+    let file = files::create_new(&partial, true).map_err(|source| PackageError::File { path: partial.clone(), source })?;
     let mut zip = ZipWriter::new(file);
     let zip_error = |source| PackageError::Zip { path: path.to_owned(), source };
     for (name, bytes, executable) in &entries {

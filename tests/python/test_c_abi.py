@@ -3,6 +3,7 @@ return fmi2Error with a logged reason, the process survives, and FMU states roun
 
 import ctypes as C
 import math
+import os
 import pathlib
 import struct
 
@@ -370,3 +371,47 @@ def test_a_fir_denominator_initialises_at_once(name, prefix, denominator):
          ", ".join(f"'{prefix}a{i + 1}': {a!r}" for i, a in enumerate(denominator)))
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
     assert run.returncode == 0 and "initialised" in run.stdout, run.stderr
+
+
+PARAMETER_FILE_SCRIPT = """
+import ctypes as C, os, sys
+sys.path.insert(0, {tests!r})
+from fmi2_ctypes import Fmu, OK, ERROR
+fmu = Fmu({fmu!r})
+for path in sys.argv[1:]:
+    c = fmu.instantiate()
+    assert fmu.lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == OK
+    assert fmu.lib.fmi2EnterInitializationMode(c) == OK
+    vr = C.c_uint(fmu.vr["parameter_file"])
+    assert fmu.lib.fmi2SetString(c, C.byref(vr), 1, C.byref(C.c_char_p(path.encode()))) == OK
+    status = fmu.lib.fmi2ExitInitializationMode(c)
+    print(status, fmu.log_text().replace(chr(10), " | "), flush=True)
+    fmu.lib.fmi2FreeInstance(c)
+"""
+
+
+def test_a_parameter_file_that_is_no_file_of_text_is_refused_at_once(tmp_path):
+    # A FIFO (opening it used to wait for a writer for ever), a device that never ends
+    # (/dev/zero grew the process by 170 MB/s), a directory, a sparse file of 1 GiB and bytes
+    # that are not UTF-8: each refused with its reason, in a child process under a time bound.
+    import subprocess
+    import sys
+    from conftest import fmu_path
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    sparse = tmp_path / "huge.json"
+    with open(sparse, "wb") as f:
+        f.truncate(1 << 30)
+    latin = tmp_path / "latin1.json"
+    latin.write_bytes(b'{"source": "caf\xe9"}')
+    cases = [(fifo, "it is a named pipe (FIFO), not an ordinary file"),
+             ("/dev/zero", "it is a character device, not an ordinary file"),
+             (tmp_path, "it is a directory, not an ordinary file"),
+             (sparse, "it has more than 16777216 bytes, the most it may have"),
+             (latin, "it is not UTF-8 text (the bytes from 15 on)")]
+    script = PARAMETER_FILE_SCRIPT.format(tests=str(pathlib.Path(__file__).parent), fmu=str(fmu_path("NarmaxPlant")))
+    run = subprocess.run([sys.executable, "-c", script] + [str(p) for p, _ in cases], capture_output=True, text=True, timeout=60)
+    lines = run.stdout.splitlines()
+    assert run.returncode == 0 and len(lines) == len(cases), run.stderr
+    for line, (path, reason) in zip(lines, cases):
+        assert line.startswith(f"{ERROR} ") and str(path) in line and reason in line, line

@@ -36,11 +36,6 @@ LSB = 10.0 / 4095
 def fmu(hw_bridge_fmu):
     """The FMU loaded afresh (its own copy of the library, so its one-instance flag is fresh)."""
     loaded = Fmu(hw_bridge_fmu)
-    lib = loaded.lib
-    lib.fmi2SetString.restype, lib.fmi2SetString.argtypes = C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_char_p)]
-    lib.fmi2SetInteger.restype, lib.fmi2SetInteger.argtypes = C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]
-    lib.fmi2GetInteger.restype, lib.fmi2GetInteger.argtypes = C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]
-    lib.fmi2GetBoolean.restype, lib.fmi2GetBoolean.argtypes = C.c_int, [C.c_void_p, C.POINTER(C.c_uint), C.c_size_t, C.POINTER(C.c_int)]
     yield loaded
     loaded.close()
 
@@ -147,7 +142,11 @@ def test_wrong_order_unknown_references_nan_and_garbage_state_are_errors(fmu, tm
     assert "unknown Real value reference 999" in fmu.log_text()
     assert_left_safe(trace)
     lib.fmi2FreeInstance(c)
+    # The trace of the first run is kept: this one replaces it only as asked.
     c, status = start(fmu, reals={"u": 1.5}, strings={"trace_file": trace})
+    assert status == ERROR and f"cannot create trace_file {trace}: it exists already, and it is kept" in fmu.log_text()
+    lib.fmi2FreeInstance(c)
+    c, status = start(fmu, reals={"u": 1.5}, booleans={"trace_overwrite": True}, strings={"trace_file": trace})
     assert run_steps(fmu, c, 2) == (OK, 2)
     assert fmu.set_real(c, "u", float("nan")) == ERROR
     assert 'variable "u" = NaN is not a finite number' in fmu.log_text()
@@ -210,6 +209,17 @@ def threads():
     return {int(t.name) for t in pathlib.Path("/proc/self/task").iterdir()}
 
 
+def threads_ended(before):
+    """Whether every thread started since `before` is gone. A joined thread can stay listed in
+    /proc/self/task for a moment after the join returns (the kernel wakes the joiner before it
+    reaps the task), so this looks again for up to 0.5 s."""
+    for _ in range(50):
+        if not threads() - before:
+            return True
+        time.sleep(0.01)
+    return False
+
+
 def test_reads_after_writes_in_initialisation_mode_keep_the_card_open(fmu):
     # The runtime initialises the model again on each read in initialisation mode after a
     # write (as OMSimulator's initial solve does). With the same parameters the card stays
@@ -235,7 +245,7 @@ def test_reads_after_writes_in_initialisation_mode_keep_the_card_open(fmu):
     assert threads() - before == reopened
     assert run_steps(fmu, c, 3) == (OK, 3)
     fmu.lib.fmi2FreeInstance(c)
-    assert threads() - before == set()
+    assert threads_ended(before)
 
 
 def test_a_state_restored_into_initialisation_mode_after_steps_opens_the_card_again(fmu):
@@ -259,7 +269,7 @@ def test_a_state_restored_into_initialisation_mode_after_steps_opens_the_card_ag
     assert get_boolean(fmu, c, "heater_on") and fmu.get_real(c, "y")[1] > y_first
     assert lib.fmi2SetFMUstate(c, state) == OK, fmu.log_text()
     # Safe at once, before any read: the heater off and the watchdog thread gone.
-    assert threads() - before == set()
+    assert threads_ended(before)
     assert fmu.get_real(c, "y") == (OK, y_first)
     reopened = threads() - before
     assert len(reopened) == 1 and reopened != opened, (opened, reopened)
@@ -501,3 +511,55 @@ def test_fmpy_and_the_rust_master_close_the_same_loop(tmp_path):
     assert rust.shape[0] == columns.shape[0] == 300
     # Columns t, r, fan_setting, v, y, u, w1..w4 in both; the Rust CSV writes t with one decimal.
     np.testing.assert_allclose(rust[:, 1:10], columns[:, 1:10], rtol=0, atol=1e-12)
+
+
+# ---- the trace file: only where asked, never lost silently ---------------------------------
+
+def test_a_trace_file_follows_no_link_replaces_nothing_and_refuses_devices(fmu, tmp_path):
+    thesis = tmp_path / "thesis.tex"
+    thesis.write_text("precious")
+    link = tmp_path / "trace.csv"
+    link.symlink_to(thesis)
+    cases = [(thesis, f"cannot create trace_file {thesis}: it exists already, and it is kept"),
+             (link, f"cannot create trace_file {link}: it is a symbolic link, not an ordinary file"),
+             ("/dev/full", "cannot create trace_file /dev/full: it is a character device, not an ordinary file")]
+    for path, message in cases:
+        for overwrite in (False, True):
+            if overwrite and path == thesis:
+                continue
+            c, status = start(fmu, booleans={"trace_overwrite": overwrite}, strings={"trace_file": path})
+            assert status == ERROR and message in fmu.log_text(), (path, fmu.log_text())
+            fmu.lib.fmi2FreeInstance(c)
+    assert thesis.read_text() == "precious"
+    # Asked, an ordinary file is replaced by the trace.
+    c, status = start(fmu, booleans={"trace_overwrite": True}, strings={"trace_file": thesis})
+    assert status == OK and run_steps(fmu, c, 2) == (OK, 2)
+    fmu.lib.fmi2FreeInstance(c)
+    assert thesis.read_text().startswith("time,sample,direction,offset,value")
+
+
+def test_a_trace_that_cannot_be_written_fails_the_step_and_leaves_the_heater_off(hw_bridge_fmu, tmp_path):
+    # A file size limit (RLIMIT_FSIZE, SIGXFSZ ignored) makes the trace's writes fail after
+    # 4 kB, as a full disk would; the step that meets it is an error, and the heater goes off.
+    import subprocess
+    trace = tmp_path / "trace.csv"
+    script = (
+        "import ctypes as C, resource, signal, sys\n"
+        f"sys.path.insert(0, {str(pathlib.Path(__file__).parent)!r})\n"
+        "from test_hw_bridge import get_boolean, start, run_steps\n"
+        "from fmi2_ctypes import Fmu\n"
+        f"fmu = Fmu({str(hw_bridge_fmu)!r})\n"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))\n"
+        f"c, status = start(fmu, reals={{'u': 1.5}}, strings={{'trace_file': {str(trace)!r}}})\n"
+        "print(status, run_steps(fmu, c, 100), flush=True)\n"
+        "print(fmu.log_text().replace(chr(10), ' | '))\n"
+        "print(get_boolean(fmu, c, 'heater_on'))\n")
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    status_line, log, heater_on = run.stdout.splitlines()[:3]
+    status, (step_status, steps) = status_line.split(" ", 1)[0], eval(status_line.split(" ", 1)[1])
+    assert int(status) == OK and step_status == ERROR and steps < 100, run.stdout
+    assert "writing trace_file failed: File too large" in log, log
+    assert heater_on == "False"
+    assert trace.stat().st_size <= 4096

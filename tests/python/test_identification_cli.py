@@ -72,3 +72,37 @@ def test_single_model_is_the_output_error_fit_from_numpy_least_squares(tmp_path)
     # The intercept is folded into the offset: y_offset' = 1 + c / A(1).
     assert abs(model["y_offset"] - (1.0 + theta[6] / (1.0 + theta[0] + theta[1]))) < 1e-6
     assert (out / "report.md").exists() and (out / "fig8_validation.png").stat().st_size > 1000
+
+
+def test_bad_inputs_and_outputs_are_named_before_the_run(tmp_path):
+    # A FIFO as a log (it used to wait for a writer), bytes that are no text, an --out under
+    # an ordinary file or through a symbolic link: each a non-zero exit naming the file and
+    # why, at once, with nothing written through the link.
+    import os
+    log = tmp_path / "arx.csv"
+    arx_log(log, n=200)
+    fifo = tmp_path / "fifo.csv"
+    os.mkfifo(fifo)
+    latin = tmp_path / "latin1.csv"
+    latin.write_bytes(b"time,u,v,y\n0,1,4,1.5\xe9\n")
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    link = tmp_path / "link"
+    link.symlink_to(victim)
+
+    def identify(estimation, out):
+        regimes = sum([["--regime", str(log)] for _ in range(4)], [])
+        return subprocess.run(["cargo", "xtask", "identify", "--out", str(out), "--estimation", str(estimation),
+                               "--validation", str(log), *regimes, "--orders", "2,2,1,2,0"],
+                              cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+    cases = [(fifo, tmp_path / "o1", f"{fifo}: it is a named pipe (FIFO), not an ordinary file"),
+             (latin, tmp_path / "o2", f"{latin}: it is not UTF-8 text (the bytes from 20 on)"),  # 11 of header, 9 of row
+             (log, blocker / "out", f"--out {blocker / 'out'}: cannot create it"),
+             (log, link, f"--out {link}: it is a symbolic link; name the folder itself")]
+    for estimation, out, message in cases:
+        run = identify(estimation, out)
+        assert run.returncode != 0 and message in run.stderr, (message, run.stderr[-2000:])
+    assert list(victim.iterdir()) == []

@@ -17,7 +17,7 @@ pub struct Experiment {
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    File { path: String, source: files::FileError },
     #[error("{path}: the file is empty (it needs a header line: time,u,v,y)")]
     Empty { path: String },
     #[error("{path}: the header has no column {column:?} (it has {header:?})")]
@@ -35,6 +35,10 @@ pub enum DataError {
 }
 
 const COLUMNS: [&str; 4] = ["time", "u", "v", "y"];
+
+/// The most bytes a log may have (256 MiB: about six million samples, a week of a rig at
+/// 0.1 s).
+pub const LOG_LIMIT: u64 = 256 << 20;
 
 impl Experiment {
     pub fn len(&self) -> usize {
@@ -143,7 +147,7 @@ impl Experiment {
 
     pub fn read_csv(path: &Path) -> Result<Experiment, DataError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| DataError::Io { path: name.clone(), source })?;
+        let text = files::read_text(path, LOG_LIMIT).map_err(|source| DataError::File { path: name.clone(), source })?;
         Self::parse_csv(&text, &name)
     }
 

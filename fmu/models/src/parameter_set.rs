@@ -29,7 +29,7 @@ pub fn read<C: DeserializeOwned>(resources: &Path, name: &str) -> Result<Option<
     let path = if Path::new(name).is_absolute() { PathBuf::from(name) } else { resources.join(name) };
     let shown = path.display().to_string();
     let fail = |reason: String| ParameterError::File { path: shown.clone(), reason };
-    let text = std::fs::read_to_string(&path).map_err(|e| fail(e.to_string()))?;
+    let text = files::read_text(&path, fmu_runtime::PARAMETER_FILE_LIMIT).map_err(|e| fail(e.to_string()))?;
     let set = serde_json::from_str(&text).map_err(|e| fail(e.to_string()))?;
     Ok(Some((set, shown)))
 }

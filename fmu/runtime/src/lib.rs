@@ -34,6 +34,9 @@ pub type ModelResult<T> = Result<T, ModelError>;
 /// The file in `resources/` that holds a model's configuration and default parameters.
 pub const PARAMETER_FILE: &str = "parameters.json";
 
+/// The most bytes a parameter file may have (16 MiB; the shipped ones have a few kB).
+pub const PARAMETER_FILE_LIMIT: u64 = 16 << 20;
+
 /// The log categories every FMU declares, with their meaning.
 pub const LOG_CATEGORIES: &[(&str, &str)] = &[
     ("logEvents", "Initialisation, termination, reset and other events"),
@@ -123,7 +126,7 @@ pub trait Model: Sized + 'static {
 /// Reads and parses a model's configuration from a `resources/` folder.
 pub fn load_config<M: Model>(resources: &Path) -> Result<M::Config, String> {
     let path = resources.join(PARAMETER_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let text = files::read_text(&path, PARAMETER_FILE_LIMIT).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     parse_config::<M>(&text, &path.display().to_string())
 }
 
