@@ -36,7 +36,7 @@ struct Reader {
 impl Reader {
     fn connect(port: u16) -> Reader {
         let mut socket = TcpStream::connect(("127.0.0.1", port)).expect("the scope listens");
-        socket.write_all(b"GET /events HTTP/1.1\r\nHost: bench\r\n\r\n").unwrap();
+        socket.write_all(format!("GET /events HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n").as_bytes()).unwrap();
         socket.set_read_timeout(Some(std::time::Duration::from_millis(200))).unwrap();
         let mut first = [0u8; 1];
         socket.read_exact(&mut first).expect("the stream starts");

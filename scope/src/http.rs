@@ -1,15 +1,28 @@
-//! The scope's HTTP server, on threads of its own and free of FFI. One frame thread owns
-//! the listening socket: about 30 times a second it accepts new connections, takes the
-//! decimated sample of the frame from the ring buffer and hands it to every event-stream
-//! client's bounded queue without waiting. Each connection has a thread that reads its
-//! request and writes the page or the stream, with socket timeouts; a client whose queue
-//! is full (a slow or vanished browser) is dropped, never waited for. Only `GET` and `HEAD`
-//! are answered: the page is read-only. Stopping sends a last frame (the last sample),
-//! gives the clients a moment to write it, shuts every socket, joins every thread and
-//! closes the port before [`Server::stop`] returns.
+//! The scope's HTTP server, on threads of its own and free of FFI. An accept thread owns
+//! the listening socket and takes each connection as it arrives; a frame thread, about 30
+//! times a second, takes the decimated sample of the frame from the ring buffer and hands
+//! it to every event-stream client's bounded queue without waiting. Each connection has a
+//! thread that reads its request and writes the page or the stream. Only `GET` and `HEAD`
+//! are answered: the page is read-only.
+//!
+//! No client can lock the others out, stall them or read the page through another name:
+//! - the whole request head must arrive within the I/O timeout (not each read), and is at
+//!   most [`MAX_HEAD`] bytes;
+//! - with every slot taken, a new connection takes the slot of the oldest one still sending
+//!   its head, so a client that trickles bytes loses its slot to the next;
+//! - a client that does not read what it is sent (bytes written more than the I/O timeout
+//!   ago still unacknowledged, or a full queue) is dropped, never waited for;
+//! - on a loopback address, a request whose `Host` is not that address, `localhost` or `[::1]`
+//!   with the server's port is refused with 421 (a web page the user visits cannot read the
+//!   signals through a rebound name).
+//!
+//! Stopping sends a last frame (the last sample), gives the clients a moment to write it,
+//! shuts every socket, joins every thread and closes the port before [`Server::stop`] returns.
 
+use std::collections::VecDeque;
 use std::io::{self, Read, Write};
 use std::net::{IpAddr, Shutdown, SocketAddr, TcpListener, TcpStream};
+use std::os::fd::AsRawFd;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender};
 use std::sync::{Arc, Mutex};
@@ -26,8 +39,13 @@ pub type SharedRing = Arc<Mutex<Ring<Sample>>>;
 
 /// Connections served at once; more are closed at once.
 const MAX_CONNECTIONS: usize = 16;
-/// The longest request head read.
-const MAX_HEAD: usize = 8 * 1024;
+/// The longest request head read (bytes).
+pub const MAX_HEAD: usize = 8 * 1024;
+/// The kernel's send buffer of a connection (it doubles what is asked): small, so that a
+/// client that does not read is seen to stop reading within the I/O timeout.
+const SEND_BUFFER: libc::c_int = 32 * 1024;
+/// How often the accept thread looks at the stop flag while no connection comes (ms).
+const ACCEPT_POLL_MS: libc::c_int = 20;
 /// Samples per message of a new client's backlog (one lock of the ring each).
 const BACKLOG_CHUNK: usize = 1024;
 /// On stop, how long clients may take to write what they were sent before their sockets
@@ -39,6 +57,7 @@ const KEEP_ALIVE: Duration = Duration::from_secs(1);
 
 #[derive(Debug, Clone)]
 pub struct ServerSettings {
+    /// Where to listen; on a loopback address the `Host` of each request is checked.
     pub address: SocketAddr,
     /// The page served at `/`.
     pub page: Arc<str>,
@@ -78,6 +97,7 @@ pub struct Server {
     address: SocketAddr,
     stop: Arc<AtomicBool>,
     frames: Option<JoinHandle<()>>,
+    accepts: Option<JoinHandle<()>>,
 }
 
 /// What every thread of a server reads.
@@ -86,6 +106,8 @@ struct Shared {
     ring: SharedRing,
     /// Names this run of the server in the event stream.
     run: u64,
+    /// The `Host` values a request may carry; empty: any (a remote address was allowed).
+    hosts: Vec<String>,
 }
 
 /// What a client's thread writes, in order.
@@ -102,10 +124,12 @@ struct Client {
     socket: TcpStream,
 }
 
-/// A connection's thread, and its socket to shut on stop.
+/// A connection's thread, its socket to shut on stop or eviction, and whether its request
+/// head has arrived.
 struct Connection {
     socket: TcpStream,
     thread: JoinHandle<()>,
+    head_read: Arc<AtomicBool>,
 }
 
 impl Server {
@@ -120,16 +144,33 @@ impl Server {
         let address = listener.local_addr().map_err(listen_error)?;
         listener.set_nonblocking(true).map_err(listen_error)?;
         let run = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
-        let shared = Arc::new(Shared { settings, ring, run });
+        let hosts = allowed_hosts(address);
+        let shared = Arc::new(Shared { settings, ring, run, hosts });
         let stop = Arc::new(AtomicBool::new(false));
+        let (register, registrations) = mpsc::channel::<Client>();
         let frames = thread::Builder::new()
             .name("scope-frames".to_owned())
             .spawn({
-                let stop = stop.clone();
-                move || run_frames(&listener, &shared, &stop)
+                let (stop, shared) = (stop.clone(), shared.clone());
+                move || run_frames(registrations, &shared, &stop)
             })
             .map_err(ServerError::Thread)?;
-        Ok(Server { address, stop, frames: Some(frames) })
+        let accepts = thread::Builder::new()
+            .name("scope-accept".to_owned())
+            .spawn({
+                let stop = stop.clone();
+                move || run_accepts(&listener, &shared, register, &stop)
+            })
+            .map_err(ServerError::Thread);
+        let accepts = match accepts {
+            Ok(accepts) => accepts,
+            Err(e) => {
+                stop.store(true, Ordering::Release);
+                let _ = frames.join();
+                return Err(e);
+            }
+        };
+        Ok(Server { address, stop, frames: Some(frames), accepts: Some(accepts) })
     }
 
     /// The address it listens on.
@@ -137,12 +178,16 @@ impl Server {
         self.address
     }
 
-    /// Stops every thread and closes the port; returns when it is closed.
+    /// Stops every thread and closes the port; returns when it is closed. The frame thread
+    /// ends first (with its last frame), then the accept thread shuts the connections.
     pub fn stop(&mut self) {
+        self.stop.store(true, Ordering::Release);
         if let Some(frames) = self.frames.take() {
-            self.stop.store(true, Ordering::Release);
             frames.thread().unpark();
             let _ = frames.join();
+        }
+        if let Some(accepts) = self.accepts.take() {
+            let _ = accepts.join();
         }
     }
 }
@@ -153,21 +198,29 @@ impl Drop for Server {
     }
 }
 
-/// The frame thread: accepts, decimates, hands frames out; on stop, shuts and joins all.
-fn run_frames(listener: &TcpListener, shared: &Arc<Shared>, stop: &AtomicBool) {
-    let (register, registrations) = mpsc::channel::<Client>();
-    let mut connections: Vec<Connection> = Vec::new();
+/// The `Host` values a request to `address` may carry: on loopback, the address itself,
+/// `localhost` and `[::1]`/`127.0.0.1` with the port (and without it on port 80); elsewhere none
+/// are checked.
+fn allowed_hosts(address: SocketAddr) -> Vec<String> {
+    if !address.ip().is_loopback() {
+        return Vec::new();
+    }
+    let port = address.port();
+    let names = ["localhost".to_owned(), "127.0.0.1".to_owned(), "[::1]".to_owned(), match address.ip() {
+        IpAddr::V4(ip) => ip.to_string(),
+        IpAddr::V6(ip) => format!("[{ip}]"),
+    }];
+    names.iter().flat_map(|name| [format!("{name}:{port}")].into_iter().chain((port == 80).then(|| name.clone()))).collect()
+}
+
+/// The frame thread: decimates and hands frames out; on stop, a last frame, then it lets
+/// the clients go.
+fn run_frames(registrations: Receiver<Client>, shared: &Arc<Shared>, stop: &AtomicBool) {
     let mut clients: Vec<Client> = Vec::new();
     let mut decimator = Decimator::default();
     let mut clock = FrameClock::new(shared.settings.frame_period);
     let mut last_message = Instant::now();
     while !stop.load(Ordering::Acquire) {
-        accept(listener, shared, &register, &mut connections);
-        for client in registrations.try_iter() {
-            if client.queue.try_send(Message::Backlog { until: decimator.sent() }).is_ok() {
-                clients.push(client);
-            }
-        }
         let frame = decimator.frame(&lock(&shared.ring));
         let message: Option<Arc<str>> = match frame {
             Some(row) => Some(events::samples_event([row]).into()),
@@ -177,6 +230,13 @@ fn run_frames(listener: &TcpListener, shared: &Arc<Shared>, stop: &AtomicBool) {
         if let Some(text) = message {
             last_message = Instant::now();
             clients.retain(|client| deliver(client, &text));
+        }
+        // After the frame: a new client's backlog holds every sample up to it, this frame's
+        // included, and its first frame is the next one.
+        for client in registrations.try_iter() {
+            if client.queue.try_send(Message::Backlog { until: decimator.sent() }).is_ok() {
+                clients.push(client);
+            }
         }
         thread::park_timeout(clock.until_next(Instant::now()));
     }
@@ -189,6 +249,20 @@ fn run_frames(listener: &TcpListener, shared: &Arc<Shared>, stop: &AtomicBool) {
         clients.retain(|client| deliver(client, &text));
     }
     drop(clients);
+}
+
+/// The accept thread: takes each connection as it comes (`poll` on the listener); on stop
+/// (after the frame thread has ended), gives the connections a moment, shuts and joins them.
+fn run_accepts(listener: &TcpListener, shared: &Arc<Shared>, register: mpsc::Sender<Client>, stop: &AtomicBool) {
+    let mut connections: Vec<Connection> = Vec::new();
+    let mut waiting = libc::pollfd { fd: listener.as_raw_fd(), events: libc::POLLIN, revents: 0 };
+    while !stop.load(Ordering::Acquire) {
+        // SAFETY: one pollfd of the listener, which lives as long as this loop. A finished
+        // connection is reaped within ACCEPT_POLL_MS of its end.
+        unsafe { libc::poll(&mut waiting, 1, ACCEPT_POLL_MS) };
+        accept(listener, shared, &register, &mut connections);
+    }
+    drop(register);
     let grace = Instant::now() + FINAL_WRITES;
     while connections.iter().any(|c| !c.thread.is_finished()) && Instant::now() < grace {
         thread::sleep(Duration::from_millis(1));
@@ -210,40 +284,70 @@ fn deliver(client: &Client, text: &Arc<str>) -> bool {
     kept
 }
 
-/// Accepts every pending connection and gives each a thread; forgets finished ones.
+/// Accepts every pending connection and gives each a thread; forgets finished ones. With
+/// every slot taken, the oldest connection still sending its head is shut to make room;
+/// without one, the new connection is closed at once.
 fn accept(listener: &TcpListener, shared: &Arc<Shared>, register: &mpsc::Sender<Client>, connections: &mut Vec<Connection>) {
-    let (finished, running): (Vec<_>, Vec<_>) = connections.drain(..).partition(|c| c.thread.is_finished());
-    *connections = running;
-    finished.into_iter().for_each(|c| drop(c.thread.join()));
+    reap(connections);
     while let Ok((socket, _)) = listener.accept() {
+        reap(connections);
         if connections.len() >= MAX_CONNECTIONS {
-            continue; // dropped: closed at once
+            match connections.iter().position(|c| !c.head_read.load(Ordering::Acquire)) {
+                Some(oldest) => {
+                    let evicted = connections.remove(oldest);
+                    let _ = evicted.socket.shutdown(Shutdown::Both);
+                    let _ = evicted.thread.join();
+                }
+                None => continue, // dropped: closed at once
+            }
         }
         let Ok(own) = socket.try_clone() else { continue };
-        let (shared, register) = (shared.clone(), register.clone());
+        let head_read = Arc::new(AtomicBool::new(false));
+        let (shared, register, flag) = (shared.clone(), register.clone(), head_read.clone());
         let spawned = thread::Builder::new().name("scope-client".to_owned()).spawn(move || {
-            let _ = serve(own, &shared, &register);
+            let _ = serve(own, &shared, &register, &flag);
         });
         if let Ok(thread) = spawned {
-            connections.push(Connection { socket, thread });
+            connections.push(Connection { socket, thread, head_read });
         }
     }
 }
 
+/// Joins the connections whose threads have ended and closes their sockets (the clone the
+/// accept thread keeps), so that each client sees the end of its answer at once.
+fn reap(connections: &mut Vec<Connection>) {
+    let (finished, running): (Vec<_>, Vec<_>) = connections.drain(..).partition(|c| c.thread.is_finished());
+    *connections = running;
+    finished.into_iter().for_each(|c| drop(c.thread.join()));
+}
+
 /// Reads one request and answers it.
-fn serve(mut socket: TcpStream, shared: &Shared, register: &mpsc::Sender<Client>) -> io::Result<()> {
+fn serve(mut socket: TcpStream, shared: &Shared, register: &mpsc::Sender<Client>, head_read: &AtomicBool) -> io::Result<()> {
     socket.set_nonblocking(false)?;
-    socket.set_read_timeout(Some(shared.settings.io_timeout))?;
     socket.set_write_timeout(Some(shared.settings.io_timeout))?;
     let _ = socket.set_nodelay(true);
-    let Some(head) = read_head(&mut socket)? else {
-        return respond(&mut socket, "431 Request Header Fields Too Large", "text/plain", b"request head too large\n", true);
+    // SAFETY: setsockopt of an int option on the open socket.
+    unsafe {
+        libc::setsockopt(socket.as_raw_fd(), libc::SOL_SOCKET, libc::SO_SNDBUF, (&SEND_BUFFER as *const libc::c_int).cast(), size_of::<libc::c_int>() as libc::socklen_t);
+    }
+    let head = read_head(&mut socket, shared.settings.io_timeout)?;
+    head_read.store(true, Ordering::Release);
+    let head = match head {
+        Head::Complete(head) => head,
+        Head::TooLarge => return respond(&mut socket, "431 Request Header Fields Too Large", "text/plain", b"request head too large\n", true),
+        Head::TimedOut => return respond(&mut socket, "408 Request Timeout", "text/plain", b"the request head did not arrive in time\n", true),
     };
     let mut headers = [httparse::EMPTY_HEADER; 64];
     let mut request = httparse::Request::new(&mut headers);
     let Ok(httparse::Status::Complete(_)) = request.parse(&head) else {
         return respond(&mut socket, "400 Bad Request", "text/plain", b"malformed request\n", true);
     };
+    if !shared.hosts.is_empty() {
+        let host = request.headers.iter().find(|h| h.name.eq_ignore_ascii_case("host")).map(|h| h.value);
+        if !host.is_some_and(|host| shared.hosts.iter().any(|allowed| allowed.as_bytes().eq_ignore_ascii_case(host))) {
+            return respond(&mut socket, "421 Misdirected Request", "text/plain", b"this scope answers only requests to its own loopback address\n", true);
+        }
+    }
     let method = request.method.unwrap_or_default();
     let path = request.path.unwrap_or_default().split('?').next().unwrap_or_default();
     let with_body = method == "GET";
@@ -255,21 +359,38 @@ fn serve(mut socket: TcpStream, shared: &Shared, register: &mpsc::Sender<Client>
     }
 }
 
-/// The request head up to its blank line; `None` if it is longer than [`MAX_HEAD`].
-fn read_head(socket: &mut TcpStream) -> io::Result<Option<Vec<u8>>> {
+/// What came of reading a request head.
+enum Head {
+    Complete(Vec<u8>),
+    TooLarge,
+    TimedOut,
+}
+
+/// The request head up to its blank line, all of it within `timeout` and [`MAX_HEAD`] bytes.
+fn read_head(socket: &mut TcpStream, timeout: Duration) -> io::Result<Head> {
+    let deadline = Instant::now() + timeout;
     let mut head = Vec::with_capacity(1024);
     let mut buffer = [0u8; 1024];
-    while !head.windows(4).any(|w| w == b"\r\n\r\n") {
-        if head.len() > MAX_HEAD {
-            return Ok(None);
+    loop {
+        if head.windows(4).any(|w| w == b"\r\n\r\n") {
+            return Ok(Head::Complete(head));
         }
-        let n = socket.read(&mut buffer)?;
-        if n == 0 {
-            return Err(io::ErrorKind::UnexpectedEof.into());
+        if head.len() >= MAX_HEAD {
+            return Ok(Head::TooLarge);
         }
-        head.extend_from_slice(&buffer[..n]);
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Ok(Head::TimedOut);
+        }
+        socket.set_read_timeout(Some(left))?;
+        let room = (MAX_HEAD - head.len()).min(buffer.len());
+        match socket.read(&mut buffer[..room]) {
+            Ok(0) => return Err(io::ErrorKind::UnexpectedEof.into()),
+            Ok(n) => head.extend_from_slice(&buffer[..n]),
+            Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => return Ok(Head::TimedOut),
+            Err(e) => return Err(e),
+        }
     }
-    Ok(Some(head))
 }
 
 /// The page allows nothing from elsewhere: its script and style are inline, it connects
@@ -288,11 +409,52 @@ fn respond(socket: &mut TcpStream, status: &str, content_type: &str, body: &[u8]
     socket.flush()
 }
 
+/// The bytes written to a socket over time, to tell a client that reads from one that does
+/// not: one whose bytes written more than `timeout` ago are still unacknowledged (the
+/// kernel's count of the send queue, `SIOCOUTQ`) has stopped reading.
+struct Drain {
+    timeout: Duration,
+    written: u64,
+    /// `(when, bytes written by then)`, oldest first, over the last `timeout` or so.
+    history: VecDeque<(Instant, u64)>,
+}
+
+impl Drain {
+    fn new(timeout: Duration) -> Self {
+        Drain { timeout, written: 0, history: VecDeque::new() }
+    }
+
+    /// Writes `bytes`; an error if the client has stopped reading.
+    fn write(&mut self, socket: &mut TcpStream, bytes: &[u8]) -> io::Result<()> {
+        socket.write_all(bytes)?;
+        let now = Instant::now();
+        self.written += bytes.len() as u64;
+        self.history.push_back((now, self.written));
+        let mut unsent: libc::c_int = 0;
+        // SAFETY: SIOCOUTQ writes one int, the bytes of the socket's send queue not yet acknowledged.
+        if unsafe { libc::ioctl(socket.as_raw_fd(), libc::TIOCOUTQ, &mut unsent) } != 0 {
+            return Ok(());
+        }
+        let acknowledged = self.written.saturating_sub(unsent.max(0) as u64);
+        // The bytes written by `timeout` ago: the newest entry at least that old.
+        while self.history.len() > 1 && now.duration_since(self.history[1].0) >= self.timeout {
+            self.history.pop_front();
+        }
+        match self.history.front() {
+            Some(&(when, by_then)) if now.duration_since(when) >= self.timeout && acknowledged < by_then => {
+                Err(io::Error::new(io::ErrorKind::TimedOut, "the client has not read for the I/O timeout"))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
 /// An event stream: registers with the frame thread, then writes the backlog and the frames
-/// its queue receives until the socket fails or the server stops.
+/// its queue receives until the socket fails, the client stops reading or the server stops.
 fn stream_events(mut socket: TcpStream, shared: &Shared, register: &mpsc::Sender<Client>) -> io::Result<()> {
-    socket.write_all(events::RESPONSE_HEAD.as_bytes())?;
-    socket.write_all(events::run_event(shared.run).as_bytes())?;
+    let mut drain = Drain::new(shared.settings.io_timeout);
+    drain.write(&mut socket, events::RESPONSE_HEAD.as_bytes())?;
+    drain.write(&mut socket, events::run_event(shared.run).as_bytes())?;
     let (queue, messages): (_, Receiver<Message>) = mpsc::sync_channel(shared.settings.client_queue.max(1));
     if register.send(Client { queue, socket: socket.try_clone()? }).is_err() {
         return Ok(()); // the server is stopping
@@ -308,11 +470,11 @@ fn stream_events(mut socket: TcpStream, shared: &Shared, register: &mpsc::Sender
                     if rows.is_empty() {
                         break;
                     }
-                    socket.write_all(events::samples_event((first..).zip(rows.iter().copied())).as_bytes())?;
+                    drain.write(&mut socket, events::samples_event((first..).zip(rows.iter().copied())).as_bytes())?;
                     next = first + rows.len() as u64;
                 }
             }
-            Message::Frame(text) => socket.write_all(text.as_bytes())?,
+            Message::Frame(text) => drain.write(&mut socket, text.as_bytes())?,
         }
     }
     Ok(())

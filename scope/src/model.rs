@@ -3,20 +3,21 @@
 //! nothing, so that adding it to a loop changes nothing until asked. Otherwise
 //! initialisation listens on `bind_address:port` (loopback unless `allow_remote`), sizes
 //! the ring buffer for `history` seconds of steps of `step_size` and starts the server; each `fmi2DoStep(t, h)`
-//! records the inputs at `t` into the ring (one copy under a briefly held lock, nothing
-//! else on the master's thread). Terminate, reset, free and every error stop the server
-//! and free the port.
+//! records the inputs at `t` into the ring without ever waiting (a `try_lock`; while the
+//! server holds the ring, into a side buffer pushed at the next step), nothing else on the
+//! master's thread. Terminate, reset, free and every error stop the server and free the
+//! port. A `bind_address` other than loopback (with `allow_remote`) is warned of, naming it.
 
 use std::net::{IpAddr, SocketAddr};
 use std::path::Path;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, TryLockError};
 
 use fmu_runtime::{Model, ModelInfo, ModelResult, StateError, StateReader, StateWriter, StepOutcome, Values, Variable};
 use serde::Deserialize;
 
 use crate::http::{Server, ServerSettings, SharedRing};
 use crate::page::{Channel, PageAssets, PageConfig};
-use crate::ring::{lock, Ring};
+use crate::ring::Ring;
 use crate::{Sample, CHANNELS};
 
 /// The default of `step_size`, the communication step the ring buffer is sized for (the loops' T).
@@ -105,12 +106,20 @@ impl Settings {
     }
 }
 
+/// Samples a step may keep while the server holds the ring (a reader copies at most a
+/// backlog chunk under the lock, microseconds): beyond it, the newest are not recorded.
+const PENDING: usize = 4096;
+
 /// A live scope.
 #[derive(Debug)]
 pub struct Scope {
     assets: PageAssets,
     /// While on: the ring the server reads, and the server.
     live: Option<(SharedRing, Server)>,
+    /// Samples recorded while a reader held the ring, pushed at the next step that finds
+    /// it free: a step never waits for the server.
+    pending: Vec<Sample>,
+    warnings: Vec<String>,
 }
 
 impl Model for Scope {
@@ -163,7 +172,7 @@ impl Model for Scope {
     }
 
     fn new(_config: &ScopeConfig, resources: &Path) -> ModelResult<Self> {
-        Ok(Scope { assets: PageAssets::load(resources)?, live: None })
+        Ok(Scope { assets: PageAssets::load(resources)?, live: None, pending: Vec::with_capacity(PENDING), warnings: Vec::new() })
     }
 
     fn initialize(&mut self, _start_time: f64, values: &mut Values) -> ModelResult<()> {
@@ -172,6 +181,12 @@ impl Model for Scope {
         let Some(address) = settings.address else { return Ok(()) };
         let ring: SharedRing = Arc::new(Mutex::new(Ring::with_capacity(settings.capacity)));
         let server = Server::start(ServerSettings::new(address, self.assets.page(&settings.page).into()), ring.clone())?;
+        if !address.ip().is_loopback() {
+            self.warnings.push(format!(
+                "allow_remote: the scope serves http://{}/ beyond this machine; whoever reaches that address can watch the loop (read-only)",
+                server.address()
+            ));
+        }
         self.live = Some((ring, server));
         Ok(())
     }
@@ -182,7 +197,19 @@ impl Model for Scope {
         if let Some((ring, _)) = &self.live {
             let mut sample = Sample { time, values: [0.0; CHANNELS] };
             sample.values.copy_from_slice(&values.reals[..CHANNELS]);
-            lock(ring).push(sample);
+            let free = match ring.try_lock() {
+                Ok(ring) => Some(ring),
+                Err(TryLockError::Poisoned(poisoned)) => Some(poisoned.into_inner()),
+                Err(TryLockError::WouldBlock) => None,
+            };
+            match free {
+                Some(mut ring) => {
+                    self.pending.drain(..).for_each(|s| ring.push(s));
+                    ring.push(sample);
+                }
+                None if self.pending.len() < PENDING => self.pending.push(sample),
+                None => {}
+            }
         }
         Ok(StepOutcome::Continue)
     }
@@ -192,6 +219,10 @@ impl Model for Scope {
 
     fn restore_state(&mut self, _reader: &mut StateReader, _values: &Values) -> Result<(), StateError> {
         Ok(())
+    }
+
+    fn take_warnings(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.warnings)
     }
 
     /// Stops the server and frees the port (terminate, reset, free, errors).

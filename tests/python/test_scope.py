@@ -95,7 +95,7 @@ class EventStream:
         if receive_buffer:
             self.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer)
         self.socket.connect(("127.0.0.1", port))
-        self.socket.sendall(b"GET /events HTTP/1.1\r\nHost: scope\r\n\r\n")
+        self.socket.sendall(f"GET /events HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode())
         self.messages = []  # each a list of rows [seq, t, in1..in8]
         self.head = b""
         self.closed = threading.Event()
