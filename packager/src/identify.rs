@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use identification::experiments::steady_state_map;
+use identification::experiments::{steady_state_map, SAMPLE_TIME};
 use identification::multiple::{Sharing, PAPER_REGIMES};
 use identification::pipeline::{describe_scheduling, identify_with_progress, Experiments, Identification, Setting};
 use identification::{Experiment, Orders};
@@ -43,8 +43,21 @@ fn output_folder(out: &Path) -> Result<(), String> {
     std::fs::create_dir_all(out).map_err(|e| format!("--out {}: cannot create it: {e}", out.display()))
 }
 
+/// A log for the identification: read, not empty, and sampled every [`SAMPLE_TIME`], the
+/// period the models run at.
 fn read_log(path: &Path) -> Result<Experiment, String> {
-    Experiment::read_csv(path).map_err(|e| e.to_string())
+    let log = Experiment::read_csv(path).map_err(|e| e.to_string())?;
+    if log.len() == 0 {
+        return Err(format!("{}: the log has its header and no samples", path.display()));
+    }
+    let step = log.time[1] - log.time[0];
+    if (step - SAMPLE_TIME).abs() > 1e-6 * SAMPLE_TIME {
+        return Err(format!(
+            "{}: its time steps by {step} s (lines 2 and 3), and the models are sampled every {SAMPLE_TIME} s: resample the log",
+            path.display()
+        ));
+    }
+    Ok(log)
 }
 
 /// Runs the identification and writes everything into `out`.

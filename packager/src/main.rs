@@ -65,12 +65,19 @@ enum Task {
     },
 }
 
+/// The largest order or delay `--orders` takes: each regressor column is a pass over the
+/// data, and an order of 100,000 ran for minutes without a word.
+const MAX_ORDER: usize = 20;
+
 fn parse_orders(text: &str) -> Result<identification::Orders, String> {
     let numbers: Vec<usize> = text
         .split(',')
         .map(|n| n.trim().parse().map_err(|_| format!("{n:?} is not a whole number")))
         .collect::<Result<_, _>>()?;
     match numbers[..] {
+        _ if numbers.iter().any(|&n| n > MAX_ORDER) => {
+            Err(format!("each order and delay is at most {MAX_ORDER} samples (the models of a heater need 1 to 3 and delays under 10); got {text}"))
+        }
         [na, nb, nk_u, nk_v, nc] if nb > 0 => Ok(identification::Orders { na, nb: [nb, nb], nk: [nk_u, nk_v], nc }),
         _ => Err("expected na,nb,nk_u,nk_v,nc with nb >= 1, say 2,2,4,6,2".to_owned()),
     }

@@ -415,3 +415,34 @@ def test_a_parameter_file_that_is_no_file_of_text_is_refused_at_once(tmp_path):
     assert run.returncode == 0 and len(lines) == len(cases), run.stderr
     for line, (path, reason) in zip(lines, cases):
         assert line.startswith(f"{ERROR} ") and str(path) in line and reason in line, line
+
+
+def start_with_strings(fmu, strings):
+    """Instantiates and initialises with String parameters; returns the component and the
+    status of fmi2ExitInitializationMode."""
+    c = fmu.instantiate()
+    assert fmu.lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == OK
+    assert fmu.lib.fmi2EnterInitializationMode(c) == OK
+    for name, value in strings.items():
+        vr = C.c_uint(fmu.vr[name])
+        assert fmu.lib.fmi2SetString(c, C.byref(vr), 1, C.byref(C.c_char_p(value.encode()))) == OK
+    return c, fmu.lib.fmi2ExitInitializationMode(c)
+
+
+@pytest.mark.parametrize("name, strings, fragments", [
+    ("Scenario", {"table": "0 1.3 4; 10 1.7 100"}, ["table row 2: v = 100 V is outside [0, 10] V"]),
+    ("Scenario", {"table": "0 1e308 4"}, ["table row 1: r = 1000000000", "V is outside [0, 10] V"]),
+    ("NarmaxPlant", {"parameter_file": "/nonexistent/\x1b[31mred\x1b[0m.json"},
+     ["parameter_file /nonexistent/\\u{1b}[31mred\\u{1b}[0m.json: cannot open it"]),
+])
+def test_values_no_plant_can_have_are_refused_and_control_characters_reach_the_log_escaped(name, strings, fragments):
+    # A setpoint or fan voltage outside the card's range is refused naming the row; a value a
+    # user typed with control characters (an ANSI colour here) reaches the log escaped.
+    from conftest import fmu_path
+    fmu = Fmu(fmu_path(name))
+    c, status = start_with_strings(fmu, strings)
+    assert status == ERROR
+    assert all(f in fmu.log_text() for f in fragments), fmu.log_text()
+    assert "\x1b" not in fmu.log_text()
+    fmu.lib.fmi2FreeInstance(c)
+    fmu.close()

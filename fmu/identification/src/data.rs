@@ -20,6 +20,8 @@ pub enum DataError {
     File { path: String, source: files::FileError },
     #[error("{path}: the file is empty (it needs a header line: time,u,v,y)")]
     Empty { path: String },
+    #[error("{path}: its lines end in carriage returns alone; save it with line feeds (\\n or \\r\\n)")]
+    CarriageReturns { path: String },
     #[error("{path}: the header has no column {column:?} (it has {header:?})")]
     MissingColumn { path: String, column: &'static str, header: String },
     #[error("{path}, line {line}: {found} fields, the header has {expected}")]
@@ -35,6 +37,17 @@ pub enum DataError {
 }
 
 const COLUMNS: [&str; 4] = ["time", "u", "v", "y"];
+
+/// The most characters of a log's text an error quotes.
+pub const QUOTED: usize = 80;
+
+/// `text` as an error quotes it: the first [`QUOTED`] characters, and how many more there were.
+fn quoted(text: &str) -> String {
+    match text.char_indices().nth(QUOTED) {
+        Some((end, _)) => format!("{}... ({} more characters)", &text[..end], text[end..].chars().count()),
+        None => text.to_owned(),
+    }
+}
 
 /// The most bytes a log may have (256 MiB: about six million samples, a week of a rig at
 /// 0.1 s).
@@ -59,9 +72,13 @@ impl Experiment {
         }
     }
 
-    /// Parses CSV text; `path` names it in errors.
+    /// Parses CSV text; `path` names it in errors, which quote at most [`QUOTED`] characters
+    /// of the text (a file with carriage returns only is one line, and was quoted whole).
     pub fn parse_csv(text: &str, path: &str) -> Result<Experiment, DataError> {
         let path = path.to_owned();
+        if text.contains('\r') && !text.contains('\n') {
+            return Err(DataError::CarriageReturns { path });
+        }
         let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
         let (_, header) = lines.next().ok_or_else(|| DataError::Empty { path: path.clone() })?;
         let names: Vec<&str> = header.split(',').map(str::trim).collect();
@@ -70,7 +87,7 @@ impl Experiment {
             *position = names
                 .iter()
                 .position(|&n| n == column)
-                .ok_or_else(|| DataError::MissingColumn { path: path.clone(), column, header: header.to_owned() })?;
+                .ok_or_else(|| DataError::MissingColumn { path: path.clone(), column, header: quoted(header) })?;
         }
         let mut columns: [Vec<f64>; 4] = Default::default();
         for (index, line) in lines {
@@ -85,7 +102,7 @@ impl Experiment {
                     path: path.clone(),
                     line: line_number,
                     column: name.to_owned(),
-                    text: text.to_owned(),
+                    text: quoted(text),
                 })?;
                 if !value.is_finite() {
                     return Err(DataError::NotFinite { path, line: line_number, column: name.to_owned() });
@@ -163,6 +180,16 @@ impl Experiment {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_error_quotes_at_most_80_characters_of_the_text() {
+        // A header of 200 characters without the column y: 80 quoted, 120 counted.
+        let header = format!("time,u,v,{}", "x".repeat(191));
+        let error = Experiment::parse_csv(&format!("{header}\n0,1,4,1\n"), "log.csv").unwrap_err().to_string();
+        assert!(error.ends_with(&format!("(it has \"{}... (120 more characters)\")", &header[..80])), "{error}");
+        assert_eq!(Experiment::parse_csv("time,u,v,y\r0,1,4,1\r", "mac.csv").unwrap_err().to_string(),
+            "mac.csv: its lines end in carriage returns alone; save it with line feeds (\\n or \\r\\n)");
+    }
 
     fn error_of(text: &str) -> String {
         Experiment::parse_csv(text, "log.csv").unwrap_err().to_string()

@@ -45,7 +45,12 @@ pub enum TableError {
     BadRow { row: usize, text: String },
     #[error("table row {row} starts at {time} s, not after the row before it ({previous} s)")]
     NotIncreasing { row: usize, time: f64, previous: f64 },
+    #[error("table row {row}: {name} = {value} V is outside [0, 10] V, the card's range (sensor 0 to 200 degC, fan drive 0 to 10 V)")]
+    OutOfRange { row: usize, name: &'static str, value: f64 },
 }
+
+/// The range of a setpoint and of a fan voltage (V): what the card measures and drives.
+pub const SIGNAL_RANGE: [f64; 2] = [0.0, 10.0];
 
 /// One row of the schedule: from `time` on, the setpoint `r` and the fan voltage `v`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,6 +68,11 @@ pub fn parse_table(text: &str) -> Result<Vec<Row>, TableError> {
         let bad = || TableError::BadRow { row, text: row_text.to_owned() };
         let numbers: Vec<f64> = row_text.split_whitespace().map(|n| n.parse::<f64>().ok().filter(|x| x.is_finite())).collect::<Option<_>>().ok_or_else(bad)?;
         let [time, r, v] = numbers[..] else { return Err(bad()) };
+        for (name, value) in [("r", r), ("v", v)] {
+            if !(SIGNAL_RANGE[0]..=SIGNAL_RANGE[1]).contains(&value) {
+                return Err(TableError::OutOfRange { row, name, value });
+            }
+        }
         if let Some(previous) = rows.last() {
             if time <= previous.time {
                 return Err(TableError::NotIncreasing { row, time, previous: previous.time });

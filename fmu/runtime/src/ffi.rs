@@ -288,7 +288,7 @@ pub unsafe fn instantiate<M: Model>(
     };
     let name = text(instance_name).unwrap_or_default().into_owned();
     let refuse = |message: &str| {
-        logger.emit(&c_string(&name), Status::Error, "logStatusError", &format!("fmi2Instantiate: {message}"));
+        logger.emit(&c_string(&name), Status::Error, "logStatusError", &crate::instance::printable(&format!("fmi2Instantiate: {message}")));
         std::ptr::null_mut()
     };
     let outcome = catch_unwind(AssertUnwindSafe(|| -> Result<Component, String> {

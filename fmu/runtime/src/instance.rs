@@ -207,6 +207,16 @@ fn real_outputs(variables: &[Variable]) -> Vec<(u32, usize)> {
 }
 
 /// Accept a communication point this close to the FMU's own time.
+/// `message` with its control characters escaped (`\n`, `\u{1b}`), so that a value a user
+/// set (a file name, a table) cannot write raw escapes or false lines into the master's log.
+pub(crate) fn printable(message: &str) -> std::borrow::Cow<'_, str> {
+    if message.chars().any(char::is_control) {
+        message.chars().map(|c| if c.is_control() { c.escape_default().to_string() } else { c.to_string() }).collect::<String>().into()
+    } else {
+        message.into()
+    }
+}
+
 fn time_tolerance(time: f64) -> f64 {
     1e-9 * time.abs().max(1.0)
 }
@@ -270,7 +280,7 @@ impl<M: Model> Instance<M> {
         let promised = matches!(status, Status::Error | Status::Fatal);
         let notable = matches!(status, Status::Warning | Status::Discard);
         if promised || ((notable || self.logging_on) && self.category_enabled(category)) {
-            self.logger.emit(&self.name, status, category, message);
+            self.logger.emit(&self.name, status, category, &printable(message));
         }
     }
 

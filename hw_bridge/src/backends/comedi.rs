@@ -41,6 +41,10 @@ struct Api {
 
 impl Api {
     fn load(path: &str) -> Result<Api, String> {
+        if path.trim().is_empty() {
+            // dlopen of an empty name is the host program itself.
+            return Err("comedi_library is empty: name the library, libcomedi.so.0 by default".to_owned());
+        }
         // SAFETY: loading comedilib runs no initialisers with preconditions; each symbol is
         // declared with the signature comedilib.h gives it.
         unsafe {
