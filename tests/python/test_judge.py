@@ -17,17 +17,23 @@ T = 0.1
 BAND = 0.02
 
 
-@pytest.fixture(scope="module")
-def judged(tmp_path_factory):
+# The shipped plant, and a rig of other physics (heat capacity 0.6 times, a faster sensor).
+RIGS = [{}, {"C": 30.0, "tau_sensor": 1.2}]
+
+
+@pytest.fixture(scope="module", params=RIGS, ids=["shipped plant", "other rig"])
+def judged(request, tmp_path_factory):
     out = tmp_path_factory.mktemp("judge")
+    rig = sum([["--rig", f"{name}={value}"] for name, value in request.param.items()], [])
     subprocess.run(["cargo", "run", "--release", "--quiet", "-p", "closed-loop", "--bin", "judge", "--", "--dist", str(DIST),
-                    "--out", str(out)], cwd=ROOT, check=True, capture_output=True)
-    return json.loads((out / "judge.json").read_text()), out
+                    "--out", str(out), *rig], cwd=ROOT, check=True, capture_output=True)
+    return json.loads((out / "judge.json").read_text()), out, request.param
 
 
-def response(fmu, u0, v, u):
-    """y of HeatingPlant.fmu at rest under (u0, v), read before each input of u is applied."""
-    slave = Slave(fmu, start_u=u0, start_v=v)
+def response(fmu, u0, v, u, rig):
+    """y of HeatingPlant.fmu (with the rig's parameters) at rest under (u0, v), read before
+    each input of u is applied."""
+    slave = Slave(fmu, start_u=u0, start_v=v, reals=rig)
     y = []
     for value in u:
         y.append(slave.get("y")[0])
@@ -38,16 +44,16 @@ def response(fmu, u0, v, u):
 
 
 def test_the_minimum_time_bound_matches_an_independent_linear_program(judged, heating_fmu):
-    report, _ = judged
+    report, _, rig = judged
     v, u_max = report["fan"], report["u_max"]
     p_max = u_max ** 2
     # The plant is affine in the heating input p = u^2 at a fixed fan voltage (its heat balance
     # is linear in T and G u^2): its rest output y = alpha + beta p, and its response is the
     # rest plus the pulse responses of the input's changes, all read from fmpy runs.
-    rest = [response(heating_fmu, u, v, [u])[0] for u in (0.0, u_max)]
+    rest = [response(heating_fmu, u, v, [u], rig)[0] for u in (0.0, u_max)]
     alpha, beta = rest[0], (rest[1] - rest[0]) / p_max
     window = 1500
-    step = response(heating_fmu, 0.0, v, [u_max] * window)
+    step = response(heating_fmu, 0.0, v, [u_max] * window, rig)
     unit = (step - step[0]) / p_max  # response to a unit step of p at sample 0
     pulse = np.diff(unit, prepend=0.0)  # pulse[m]: the effect at sample m of p held over sample 0
     for r0, r1, _, minimum, _ in report["bounds"]:
@@ -73,13 +79,13 @@ def test_the_minimum_time_bound_matches_an_independent_linear_program(judged, he
         while high - low > 1:
             mid = (low + high) // 2
             low, high = (low, mid) if feasible(mid) else (mid, high)
-        # The two programs hold the input differently after settling (a rest reached within
-        # 30 s, a hold at p1 after 10 s): they agree to a sample.
+        # The two programs free the input for different spans after settling (30 s there, 10 s
+        # here) before holding p1: they agree to a sample.
         assert abs(high * T - minimum["settling_time"]) <= 1.0001 * T, (r0, r1, high * T, minimum)
 
 
 def test_the_bounds_are_below_every_controller_and_the_bang(judged):
-    report, out = judged
+    report, out, _ = judged
     assert len(report["rows"]) == 9
     for i, (r0, r1, bang, minimum, least_iae) in enumerate(report["bounds"]):
         assert minimum["settling_time"] <= bang["settling_time"] + 1e-9
@@ -95,9 +101,9 @@ def test_the_bounds_are_below_every_controller_and_the_bang(judged):
 
 
 def test_the_simc_fit_and_rule_match_scipy_on_an_fmpy_step_test(judged, heating_fmu):
-    report, _ = judged
+    report, _, rig = judged
     (u0, u1), v = report["test"], report["fan"]
-    y = response(heating_fmu, u0, v, [u1] * 2000)
+    y = response(heating_fmu, u0, v, [u1] * 2000, rig)
     t = np.arange(len(y)) * T
 
     def fopdt(t, gain, tau, theta):

@@ -168,6 +168,8 @@ pub struct Loop {
     pub u_start: f64,
     /// Controller parameters set at instantiation, beside the case's parameter file.
     pub controller_parameters: Vec<(String, Start)>,
+    /// Plant parameters set at instantiation (another rig's physics, say).
+    pub plant_parameters: Vec<(String, Start)>,
 }
 
 impl Loop {
@@ -179,6 +181,7 @@ impl Loop {
             parameter_file: case.parameter_file,
             u_start: U_START,
             controller_parameters: Vec::new(),
+            plant_parameters: Vec::new(),
         })
     }
 
@@ -210,8 +213,9 @@ impl Loop {
     ) -> Result<Trace, MasterError> {
         let (p, c) = (&self.plant, &self.controller);
         let (u0, v0) = (self.u_start, scenario.fan(0));
-        let rest = [("u_start", u0), ("v_start", v0), ("u", u0), ("v", v0)];
-        let mut plant = Instance::with_parameters(p, "plant", 0.0, &rest.map(|(name, value)| (name, Start::Real(value))))?;
+        let mut rest: Vec<(&str, Start)> = [("u_start", u0), ("v_start", v0), ("u", u0), ("v", v0)].map(|(name, value)| (name, Start::Real(value))).into();
+        rest.extend(self.plant_parameters.iter().map(|(name, value)| (name.as_str(), value.clone())));
+        let mut plant = Instance::with_parameters(p, "plant", 0.0, &rest)?;
         let y_vr = [p.value_reference("Real", "y")?];
         let plant_inputs = [p.value_reference("Real", "u")?, p.value_reference("Real", "v")?];
         let mut y = [0.0];

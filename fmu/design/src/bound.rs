@@ -9,9 +9,10 @@
 //!   length. An upper bound of the minimum time.
 //! - [`minimum_time`], for a plant that is linear in the heating input `p = u^2` at a fixed
 //!   fan voltage ([`PowerLinear`], the heating plant of eq. 3.1): the fewest samples for
-//!   which a linear program on the sampled model finds an input in `[0, u_max^2]` that
-//!   keeps the output in the band from that sample on and ends at rest at the new setpoint.
-//!   On the model it is the exact minimum.
+//!   which a linear program on the sampled model finds an input in `[0, u_max^2]`, free for
+//!   30 s after that sample and then held at the new setpoint's, that keeps the output in
+//!   the band from that sample to the end of the window. On the model it is the minimum
+//!   over every input that settles within 30 s of entering the band.
 //!
 //! And [`least_iae`]: the IAE no input can go below, from the responses to the input's two
 //! bounds (the plant's output rises with its heating input).
@@ -29,8 +30,8 @@ use crate::step_response::{measure, StepMeasures};
 /// The half-width of the settling band, as a fraction of the step.
 pub const BAND: f64 = 0.02;
 
-/// Samples a linear program keeps after the settling sample it tries, before the input
-/// must have brought the model to rest (30 s at 0.1 s).
+/// Samples the linear program's input stays free after the settling sample it tries; then
+/// it holds the new setpoint's heating input (30 s at 0.1 s).
 const TAIL: usize = 300;
 
 /// A setpoint step to bound: from rest at `r0` to `r1` at fan voltage `v`, over `samples`.
@@ -176,24 +177,25 @@ impl PowerLinear {
             .collect()
     }
 
-    /// Heating inputs that keep the output in the band around `r1` from sample `settling`
-    /// on and bring the model to rest at `r1` within [`TAIL`] samples more, from rest under
-    /// `p0`, if any (None: infeasible); `p_max` bounds them.
-    fn settle_by(&self, p0: f64, r1: f64, band: f64, p_max: f64, settling: usize) -> Result<Option<Vec<f64>>, BoundError> {
+    /// Heating inputs over `window` samples, free for [`TAIL`] samples past `settling` and
+    /// then held at `r1`'s, that keep the output in the band around `r1` from sample
+    /// `settling` to the end of the window, from rest under `p0`, if any (None: infeasible);
+    /// `p_max` bounds them. The same input and window as the plant is then judged on.
+    fn settle_by(&self, p0: f64, r1: f64, band: f64, p_max: f64, settling: usize, window: usize) -> Result<Option<Vec<f64>>, BoundError> {
         let n = self.a.nrows();
-        let horizon = settling + TAIL;
-        let free = horizon - self.delay; // inputs p(0..free); later ones felt only after the horizon
+        let free = (settling + TAIL).min(window);
         let p1 = self.power_at_rest(r1);
-        let state = |k: usize| free + (k - 1) * n; // column of x(k), k = 1..=horizon
-        let (x0, x1) = (self.rest(p0), self.rest(p1));
+        let state = |k: usize| free + (k - 1) * n; // column of x(k), k = 1..window
+        let x0 = self.rest(p0);
         let (mut rows, mut cols, mut vals, mut rhs) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut entry = |r: usize, c: usize, v: f64| {
             rows.push(r);
             cols.push(c);
             vals.push(v);
         };
-        // Dynamics, x(k+1) - a x(k) - b p(k - delay) = c (known terms on the right), then x(horizon) = x1.
-        for k in 0..horizon {
+        // Dynamics, x(k+1) - a x(k) - b p(k - delay) = c, the known terms on the right: x(0),
+        // the input before the step (p0) and the hold after the free inputs (p1).
+        for k in 0..window - 1 {
             for i in 0..n {
                 let row = k * n + i;
                 entry(row, state(k + 1) + i, 1.0);
@@ -201,17 +203,17 @@ impl PowerLinear {
                 for j in 0..n {
                     if k == 0 { known += self.a[(i, j)] * x0[j] } else { entry(row, state(k) + j, -self.a[(i, j)]) }
                 }
-                if k >= self.delay { entry(row, k - self.delay, -self.b[i]) } else { known += self.b[i] * p0 }
+                match k.checked_sub(self.delay) {
+                    Some(felt) if felt < free => entry(row, felt, -self.b[i]),
+                    Some(_) => known += self.b[i] * p1,
+                    None => known += self.b[i] * p0,
+                }
                 rhs.push(known);
             }
         }
-        for i in 0..n {
-            entry(horizon * n + i, state(horizon) + i, 1.0);
-            rhs.push(x1[i]);
-        }
         let equalities = rhs.len();
-        // The band, |output . x(k) - r1| <= band for k = settling..=horizon, then 0 <= p <= p_max.
-        for k in settling.max(1)..=horizon {
+        // The band, |output . x(k) - r1| <= band for k = settling..window, then 0 <= p <= p_max.
+        for k in settling.max(1)..window {
             for sign in [1.0, -1.0] {
                 let row = rhs.len();
                 for j in 0..n {
@@ -227,7 +229,7 @@ impl PowerLinear {
             entry(row + 1, k, -1.0);
             rhs.push(0.0);
         }
-        let variables = free + horizon * n;
+        let variables = free + (window - 1) * n;
         let constraints = CscMatrix::new_from_triplets(rhs.len(), variables, rows, cols, vals);
         let cones = [SupportedConeT::ZeroConeT(equalities), SupportedConeT::NonnegativeConeT(rhs.len() - equalities)];
         let settings = DefaultSettingsBuilder::default().verbose(false).max_iter(200).build().expect("valid settings");
@@ -238,7 +240,7 @@ impl PowerLinear {
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
                 let mut p: Vec<f64> = solver.solution.x[..free].iter().map(|p| p.clamp(0.0, p_max)).collect();
-                p.resize(horizon, p1);
+                p.resize(window, p1);
                 Ok(Some(p))
             }
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Ok(None),
@@ -263,20 +265,19 @@ pub fn minimum_time<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, model: &PowerLi
     let steps = |seconds: f64| (seconds / task.sample_time).round() as usize;
     let (mut low, mut high) = (0, steps(upper.measures.settling_time).max(1));
     let mut best = loop {
-        match model.settle_by(p0, task.r1, band, p_max, high)? {
+        match model.settle_by(p0, task.r1, band, p_max, high, task.samples)? {
             Some(p) => break p,
-            None if high + TAIL < task.samples => high *= 2,
+            None if high < task.samples => high = (2 * high).min(task.samples),
             None => return Err(BoundError::NotWithin { r0: task.r0, r1: task.r1, samples: task.samples }),
         }
     };
     while high - low > 1 {
         let mid = (low + high) / 2;
-        match model.settle_by(p0, task.r1, band, p_max, mid)? {
+        match model.settle_by(p0, task.r1, band, p_max, mid, task.samples)? {
             Some(p) => (high, best) = (mid, p),
             None => low = mid,
         }
     }
-    best.resize(task.samples, p1);
     let u: Vec<f64> = best.iter().map(|p| p.sqrt()).collect();
     let y = response(start, p0.sqrt(), task.v, &u);
     Ok(judged(task, u, y))
@@ -396,8 +397,8 @@ mod tests {
             let samples = (fast / 0.1).round() as usize;
             let p0 = model.power_at_rest(r0);
             let band = BAND * (r1 - r0).abs();
-            assert!(model.settle_by(p0, r1, band, 4.0, samples - 1).unwrap().is_none(), "{r0} -> {r1}");
-            assert!(model.settle_by(p0, r1, band, 4.0, samples).unwrap().is_some());
+            assert!(model.settle_by(p0, r1, band, 4.0, samples - 1, 1500).unwrap().is_none(), "{r0} -> {r1}");
+            assert!(model.settle_by(p0, r1, band, 4.0, samples, 1500).unwrap().is_some());
         }
     }
 

@@ -23,7 +23,7 @@ use design::{window_measures, LoopPlant};
 use figures::{register_font, stacked, Panel};
 use master::{Instance, Library, MasterError, Start};
 use nalgebra::{DMatrix, DVector};
-use thermal_physics::{GaussianNoise, PlantParameters, DEGC_PER_VOLT};
+use thermal_physics::{GaussianNoise, PlantParameters, DEGC_PER_VOLT, QUANTITIES};
 
 #[derive(Parser)]
 #[command(about = "The judge of control quality: the packaged controllers against the minimum-time bound and a SIMC PI")]
@@ -55,6 +55,33 @@ struct Cli {
     /// The A/D converter's step (V): 10 V over 12 bits
     #[arg(long, default_value_t = 10.0 / 4096.0)]
     resolution: f64,
+    /// Another rig: a parameter of HeatingPlant.fmu and its value, as C=75 (repeat for more);
+    /// the bound, the step test and every loop run on that plant, the controllers as shipped
+    #[arg(long = "rig", value_name = "NAME=VALUE", value_parser = parse_rig_parameter)]
+    rig: Vec<(String, f64)>,
+}
+
+/// `NAME=VALUE` of a heating-plant parameter (a name of `thermal_physics::QUANTITIES`).
+fn parse_rig_parameter(text: &str) -> Result<(String, f64), String> {
+    let (name, value) = text.split_once('=').ok_or_else(|| format!("{text:?} is not NAME=VALUE"))?;
+    if !QUANTITIES.iter().any(|(known, _, _)| *known == name) {
+        let names: Vec<&str> = QUANTITIES.iter().map(|(n, _, _)| *n).collect();
+        return Err(format!("{name:?} is not a heating-plant parameter ({})", names.join(", ")));
+    }
+    Ok((name.to_owned(), value.parse().map_err(|_| format!("{value:?} is not a number"))?))
+}
+
+/// The shipped plant with the rig's parameters.
+fn rig_parameters(rig: &[(String, f64)]) -> Result<PlantParameters, String> {
+    let shipped = PlantParameters::default();
+    let mut values = shipped.to_values();
+    for (name, value) in rig {
+        let index = QUANTITIES.iter().position(|(known, _, _)| known == name).expect("checked when parsed");
+        values[index] = *value;
+    }
+    let parameters = PlantParameters::from_values(values, shipped.seed);
+    parameters.check().map_err(|e| format!("--rig: {e}"))?;
+    Ok(parameters)
 }
 
 /// HeatingPlant.fmu as a plant of the bound and the step test, started at rest.
@@ -66,8 +93,9 @@ struct FmuPlant<'a> {
 }
 
 impl<'a> FmuPlant<'a> {
-    fn at_rest(lib: &'a Library, u: f64, v: f64) -> Result<Self, MasterError> {
-        let start = [("u_start", u), ("v_start", v), ("u", u), ("v", v)].map(|(name, value)| (name, Start::Real(value)));
+    fn at_rest(lib: &'a Library, rig: &[(String, f64)], u: f64, v: f64) -> Result<Self, MasterError> {
+        let rest = [("u_start", u), ("v_start", v), ("u", u), ("v", v)];
+        let start: Vec<(&str, Start)> = rest.into_iter().chain(rig.iter().map(|(n, x)| (n.as_str(), *x))).map(|(n, x)| (n, Start::Real(x))).collect();
         let instance = Instance::with_parameters(lib, "plant", 0.0, &start)?;
         Ok(FmuPlant { instance, y: lib.value_reference("Real", "y")?, inputs: [lib.value_reference("Real", "u")?, lib.value_reference("Real", "v")?], t: 0.0 })
     }
@@ -87,10 +115,10 @@ impl LoopPlant for FmuPlant<'_> {
     }
 }
 
-/// The heating plant's sampled heat balance at fan `v`, in the heating input `u^2`, with the
-/// parameters HeatingPlant.fmu ships with.
-fn power_linear(v: f64) -> Result<PowerLinear, String> {
-    let map = PlantParameters::default().sample_map(v, SAMPLE_TIME).map_err(|e| e.to_string())?;
+/// The heating plant's sampled heat balance at fan `v`, in the heating input `u^2`, with
+/// the parameters HeatingPlant.fmu runs with.
+fn power_linear(parameters: &PlantParameters, v: f64) -> Result<PowerLinear, String> {
+    let map = parameters.sample_map(v, SAMPLE_TIME).map_err(|e| e.to_string())?;
     Ok(PowerLinear {
         a: DMatrix::from_fn(2, 2, |i, j| map.a[i][j]),
         b: DVector::from_row_slice(&map.b),
@@ -117,11 +145,12 @@ fn run(cli: &Cli) -> Result<(), String> {
     register_font()?;
     let dist = |name: &str| cli.dist.join(format!("{name}.fmu"));
     let plant = Library::load(&dist("HeatingPlant")).map_err(|e| e.to_string())?;
-    FmuPlant::at_rest(&plant, 0.0, cli.fan).map_err(|e| format!("HeatingPlant.fmu at rest: {e}"))?;
-    let start = |u: f64, v: f64| FmuPlant::at_rest(&plant, u, v).expect("HeatingPlant.fmu started at rest once, so it does again");
+    let parameters = rig_parameters(&cli.rig)?;
+    FmuPlant::at_rest(&plant, &cli.rig, 0.0, cli.fan).map_err(|e| format!("HeatingPlant.fmu at rest: {e}"))?;
+    let start = |u: f64, v: f64| FmuPlant::at_rest(&plant, &cli.rig, u, v).expect("HeatingPlant.fmu started at rest once, so it does again");
     let range = [rest_output(&start, 0.0, cli.fan), rest_output(&start, cli.u_max, cli.fan)];
     let scenario = judge::scenario(range, cli.fan, SAMPLE_TIME);
-    let model = power_linear(cli.fan)?;
+    let model = power_linear(&parameters, cli.fan)?;
     let bounds = judge::bounds(&start, &scenario, cli.u_max, Some(&model), SAMPLE_TIME).map_err(|e| e.to_string())?;
     let samples = (200.0 / SAMPLE_TIME) as usize;
     let fit = step_test(&start, [cli.test_from, cli.test_to], cli.fan, samples, SAMPLE_TIME);
@@ -139,6 +168,7 @@ fn run(cli: &Cli) -> Result<(), String> {
         let mut l = Loop::load(&cli.dist, "HeatingPlant", case).map_err(|e| format!("{name}: {e}"))?;
         l.u_start = u0;
         l.controller_parameters = parameters.clone();
+        l.plant_parameters = cli.rig.iter().map(|(name, value)| (name.clone(), Start::Real(*value))).collect();
         for (i, (condition, mut measured)) in conditions(cli).into_iter().enumerate() {
             let trace = l.run_measured(&scenario, &mut *measured, &[], |_, _| Ok(())).map_err(|e| format!("{name}, {condition}: {e}"))?;
             let file = cli.out.join(format!("{}_{i}.csv", name.split(' ').next().unwrap_or(name).to_lowercase()));
@@ -151,8 +181,9 @@ fn run(cli: &Cli) -> Result<(), String> {
         }
     }
     let mut md = format!(
-        "# The judge on HeatingPlant.fmu at fan {} V\n\nSetpoints {} V (fractions {:?} of the range {:.3} to {:.3} V at rest), {} s each. SIMC from a step test of the heater from {} to {} V: K = {:.3}, tau = {:.2} s, theta = {:.2} s; with tau_c = theta, Kc = {:.3}, Ti = {:.2} s.\n\n",
+        "# The judge on HeatingPlant.fmu at fan {} V{}\n\nSetpoints {} V (fractions {:?} of the range {:.3} to {:.3} V at rest), {} s each. SIMC from a step test of the heater from {} to {} V: K = {:.3}, tau = {:.2} s, theta = {:.2} s; with tau_c = theta, Kc = {:.3}, Ti = {:.2} s.\n\n",
         cli.fan,
+        if cli.rig.is_empty() { String::new() } else { format!(", rig {}", cli.rig.iter().map(|(n, x)| format!("{n} = {x}")).collect::<Vec<_>>().join(", ")) },
         scenario.setpoints.iter().map(|(_, r)| format!("{r:.3}")).collect::<Vec<_>>().join(", "),
         judge::FRACTIONS,
         range[0],
