@@ -311,6 +311,10 @@ impl HwBridge {
         if let Some(reason) = self.measure(&mut rig, settings)? {
             return Ok(StepOutcome::Terminate(reason));
         }
+        // The watchdog may have turned the heater off while this step ran too long.
+        if let Some(reason) = rig.halted() {
+            return Ok(StepOutcome::Terminate(reason.to_owned()));
+        }
         if let Some(failure) = rig.backend().emulator().and_then(|e| e.trace_failure()) {
             return Err(failure.to_owned().into());
         }
@@ -403,7 +407,7 @@ impl Model for HwBridge {
             V::real_parameter(vr::OVER_TEMPERATURE, "over_temperature", "degC", 80.0, "Above this measured temperature the heater is turned off and the run ends"),
             V::real_parameter(vr::SENSOR_MIN, "sensor_min", "V", 0.25, "Lowest plausible sensor voltage (5 degC)"),
             V::real_parameter(vr::SENSOR_MAX, "sensor_max", "V", 6.0, "Highest plausible sensor voltage (120 degC); an unplugged input reads full scale"),
-            V::real_parameter(vr::WATCHDOG_TIMEOUT, "watchdog_timeout", "s", 1.0, "The heater goes off when no fmi2DoStep follows the last one within this time (wall clock)").range(1e-3, 3600.0),
+            V::real_parameter(vr::WATCHDOG_TIMEOUT, "watchdog_timeout", "s", 1.0, "The heater goes off when no fmi2DoStep follows the last one within this time, or when a step runs this long past its samples at the wall clock and max_lateness (wall clock)").range(1e-3, 3600.0),
             V::real_parameter(vr::CONVERSION_TIMEOUT, "conversion_timeout", "s", 1e-3, "How long an A/D read waits for INT before it fails").range(1e-6, 1.0),
             V::real_parameter(vr::EMULATOR_CONVERSION_DELAY, "emulator_conversion_delay", "s", 1e-5, "Emulated card: INT comes this long after the trigger").range(0.0, 1.0),
             V::real_parameter(vr::EMULATOR_U_START, "emulator_u_start", "V", 0.0, "Emulated rig: the heater voltage it rests under before the start").range(0.0, 2.0),
@@ -486,12 +490,16 @@ impl Model for HwBridge {
         if let Some(reason) = rig::lock(&rig).halted() {
             return Ok(StepOutcome::Terminate(reason.to_owned()));
         }
-        if let Some(watchdog) = &self.watchdog {
-            watchdog.step_begins();
-        }
         let mut instants = std::mem::take(&mut self.instants);
         instants.clear();
         self.clock.step(time + h, [values.real(vr::U), values.real(vr::FAN_SETTING)], |&inputs| instants.push(inputs));
+        if let Some(watchdog) = &self.watchdog {
+            // Each sample at the wall clock (a sample waits for its deadline), one more for
+            // the first deadline, the lateness allowed, and then, as between steps,
+            // watchdog_timeout: a late sample is an overrun, not a step that does not return.
+            let bound = settings.wall_period * (instants.len() + 1) as f64 + settings.max_lateness + settings.watchdog_timeout.as_secs_f64();
+            watchdog.step_begins(Duration::from_secs_f64(bound));
+        }
         self.instants = instants;
         let outcome = self.run_instants(&rig, &settings);
         match &outcome {

@@ -565,3 +565,23 @@ def test_a_trace_that_cannot_be_written_fails_the_step_and_leaves_the_heater_off
     assert "writing trace_file failed: File too large" in log, log
     assert heater_on == "False"
     assert trace.stat().st_size <= 4096
+
+
+def test_a_step_that_runs_past_its_bound_has_the_heater_turned_off_by_the_watchdog(fmu, tmp_path):
+    # Each A/D conversion takes 0.3 s (a stalling driver), so one sample's two reads take
+    # 0.6 s, past the step's bound of 0.1 s x 2 + max_lateness 0.01 s + watchdog_timeout
+    # 0.05 s = 0.26 s. The watchdog turns the heater off as soon as the step lets go of the
+    # card, and the next step ends with the reason; before, the watchdog slept during a step.
+    trace = tmp_path / "trace.csv"
+    c, status = start(fmu, reals={"u": 1.5, "watchdog_timeout": 0.05, "emulator_conversion_delay": 0.3, "conversion_timeout": 0.5},
+                      strings={"trace_file": trace})
+    assert status == OK, fmu.log_text()
+    fmu.lib.fmi2DoStep(c, 0.0, T, 1)
+    assert fmu.lib.fmi2DoStep(c, T, T, 1) == DISCARD
+    assert "watchdog: fmi2DoStep has not returned within 0.26 s" in fmu.log_text(), fmu.log_text()
+    assert not get_boolean(fmu, c, "heater_on")
+    w = writes(trace)
+    heater_on = max(i for i, (offset, value) in enumerate(w) if offset == 0x05 and value != 0)
+    assert (0x05, 0) in w[heater_on:], w[-12:]
+    assert_left_safe(trace)
+    fmu.lib.fmi2FreeInstance(c)
