@@ -83,7 +83,9 @@ fn a_regime_with_no_data() {
     let good = write(dir.path(), "good.csv", &log(400));
     let empty = write(dir.path(), "empty.csv", "time,u,v,y\n");
     let (ok, stderr) = run_logs(dir.path(), &good, [&good, &good, &empty, &good]);
-    assert!(!ok && stderr.contains("regime 3 (u in [1, 2], v in [3, 4]) has no data"), "{stderr}");
+    // Named as the file it is, before the run (the pipeline's own check, "regime 3 (u in
+    // [1, 2], v in [3, 4]) has no data", is behind it).
+    assert!(!ok && stderr.contains(&format!("{empty}: the log has its header and no samples")), "{stderr}");
 }
 
 #[test]
