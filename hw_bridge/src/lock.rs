@@ -43,7 +43,7 @@ pub fn lock_device(fd: RawFd, device: &str, ordinary_file_allowed: bool) -> Resu
 /// text of `/proc/locks` (`1: FLOCK  ADVISORY  WRITE 4242 00:05:1034 0 EOF`: the
 /// filesystem as major:minor in hex, then the inode).
 fn holders(table: &str, dev: u64, inode: u64) -> Vec<u32> {
-    let inode = format!("{:02x}:{:02x}:{inode}", libc::major(dev), libc::minor(dev));
+    let inode = format!("{}:{inode}", files::proc_device(dev));
     let mut pids: Vec<u32> = table
         .lines()
         .filter(|line| !line.contains("->"))

@@ -229,7 +229,10 @@ impl HwBridge {
                     "" => None,
                     path => {
                         let replace = values.boolean(vr::TRACE_OVERWRITE) || self.trace_created.as_deref() == Some(path);
-                        let file = files::create_new(Path::new(path), replace).map_err(|e| format!("cannot create trace_file {path}: {e} (trace_overwrite replaces an ordinary file)"))?;
+                        let file = files::create_new(Path::new(path), replace).map_err(|e| match e {
+                            files::FileError::Exists(_) if !replace => format!("cannot create trace_file {path}: {e}; trace_overwrite = true replaces it"),
+                            e => format!("cannot create trace_file {path}: {e}"),
+                        })?;
                         self.trace_created = Some(path.to_owned());
                         Some(file)
                     }

@@ -113,11 +113,17 @@ pub fn replace_atomically(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
     Ok(())
 }
 
+/// A device number as the kernel's tables in `/proc` write it (`/proc/locks`,
+/// `/proc/self/maps`): `major:minor` in hex.
+pub fn proc_device(dev: u64) -> String {
+    format!("{:02x}:{:02x}", libc::major(dev), libc::minor(dev))
+}
+
 /// Whether the file of `metadata` is mapped into this process (`/proc/self/maps`: the
-/// device as `major:minor` in hex, then the inode).
+/// device, then the inode).
 fn mapped_here(metadata: &std::fs::Metadata) -> bool {
     use std::os::unix::fs::MetadataExt;
-    let device = format!("{:02x}:{:02x}", libc::major(metadata.dev()), libc::minor(metadata.dev()));
+    let device = proc_device(metadata.dev());
     let inode = metadata.ino().to_string();
     std::fs::read_to_string("/proc/self/maps").is_ok_and(|maps| {
         maps.lines().any(|line| {

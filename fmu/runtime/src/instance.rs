@@ -206,7 +206,6 @@ fn real_outputs(variables: &[Variable]) -> Vec<(u32, usize)> {
         .collect()
 }
 
-/// Accept a communication point this close to the FMU's own time.
 /// `message` with its control characters escaped (`\n`, `\u{1b}`), so that a value a user
 /// set (a file name, a table) cannot write raw escapes or false lines into the master's log.
 pub(crate) fn printable(message: &str) -> std::borrow::Cow<'_, str> {
@@ -217,6 +216,7 @@ pub(crate) fn printable(message: &str) -> std::borrow::Cow<'_, str> {
     }
 }
 
+/// Accept a communication point this close to the FMU's own time.
 fn time_tolerance(time: f64) -> f64 {
     1e-9 * time.abs().max(1.0)
 }
