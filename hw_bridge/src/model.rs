@@ -314,9 +314,9 @@ impl HwBridge {
         if let Some(reason) = self.measure(&mut rig, settings)? {
             return Ok(StepOutcome::Terminate(reason));
         }
-        // The watchdog may have turned the heater off while this step ran too long.
-        if let Some(reason) = rig.halted() {
-            return Ok(StepOutcome::Terminate(reason.to_owned()));
+        // The watchdog may have acted while this step ran too long.
+        if let Some(reason) = rig.halted().map(str::to_owned).or_else(|| self.watchdog.as_ref().and_then(Watchdog::fired)) {
+            return Ok(StepOutcome::Terminate(reason));
         }
         if let Some(failure) = rig.backend().emulator().and_then(|e| e.trace_failure()) {
             return Err(failure.to_owned().into());
@@ -490,8 +490,8 @@ impl Model for HwBridge {
         let (Some(rig), Some(settings)) = (self.rig.clone(), self.settings.clone()) else {
             return Err("the card is not open".into());
         };
-        if let Some(reason) = rig::lock(&rig).halted() {
-            return Ok(StepOutcome::Terminate(reason.to_owned()));
+        if let Some(reason) = rig::lock(&rig).halted().map(str::to_owned).or_else(|| self.watchdog.as_ref().and_then(Watchdog::fired)) {
+            return Ok(StepOutcome::Terminate(reason));
         }
         let mut instants = std::mem::take(&mut self.instants);
         instants.clear();

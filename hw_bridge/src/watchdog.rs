@@ -28,6 +28,9 @@ enum Watch {
 #[derive(Debug, Default)]
 struct State {
     watch: Watch,
+    /// Why it acted, once it has: the step in progress or the next one ends with it, even
+    /// before the card is free for the watchdog to turn the heater off.
+    fired: Option<String>,
     stop: bool,
 }
 
@@ -66,6 +69,7 @@ impl Watchdog {
                     continue;
                 }
                 guard.watch = Watch::Idle;
+                guard.fired = Some(reason.clone());
                 // The step may hold the card for a register sequence: wait for it without
                 // holding the watch, so that the step can still report its end.
                 drop(guard);
@@ -80,6 +84,11 @@ impl Watchdog {
     pub fn step_begins(&self, bound: Duration) {
         lock(&self.shared.0).watch = Watch::InStep { deadline: Instant::now() + bound, bound };
         self.shared.1.notify_one();
+    }
+
+    /// Why the watchdog turned (or is turning) the heater off, if it has.
+    pub fn fired(&self) -> Option<String> {
+        lock(&self.shared.0).fired.clone()
     }
 
     /// A step returned: the master has `timeout` for the next one.

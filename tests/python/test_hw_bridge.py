@@ -570,14 +570,13 @@ def test_a_trace_that_cannot_be_written_fails_the_step_and_leaves_the_heater_off
 def test_a_step_that_runs_past_its_bound_has_the_heater_turned_off_by_the_watchdog(fmu, tmp_path):
     # Each A/D conversion takes 0.3 s (a stalling driver), so one sample's two reads take
     # 0.6 s, past the step's bound of 0.1 s x 2 + max_lateness 0.01 s + watchdog_timeout
-    # 0.05 s = 0.26 s. The watchdog turns the heater off as soon as the step lets go of the
-    # card, and the next step ends with the reason; before, the watchdog slept during a step.
+    # 0.05 s = 0.26 s. The step itself ends with the watchdog's reason, and the heater is
+    # off; before, the watchdog slept during a step and the heater stayed at 1.5 V.
     trace = tmp_path / "trace.csv"
     c, status = start(fmu, reals={"u": 1.5, "watchdog_timeout": 0.05, "emulator_conversion_delay": 0.3, "conversion_timeout": 0.5},
                       strings={"trace_file": trace})
     assert status == OK, fmu.log_text()
-    fmu.lib.fmi2DoStep(c, 0.0, T, 1)
-    assert fmu.lib.fmi2DoStep(c, T, T, 1) == DISCARD
+    assert fmu.lib.fmi2DoStep(c, 0.0, T, 1) == DISCARD
     assert "watchdog: fmi2DoStep has not returned within 0.26 s" in fmu.log_text(), fmu.log_text()
     assert not get_boolean(fmu, c, "heater_on")
     w = writes(trace)
