@@ -299,6 +299,12 @@ impl HwBridge {
         Ok(None)
     }
 
+    /// Why the rig may not go on: the heater was turned off for good, or the watchdog has
+    /// acted (it records why before the card is free for it to turn the heater off).
+    fn stopped(&self, rig: &Rig) -> Option<String> {
+        rig.halted().map(str::to_owned).or_else(|| self.watchdog.as_ref().and_then(Watchdog::fired))
+    }
+
     /// One sample instant: `u` out, sleep to the deadline, the rig advances, `y` and `v` in.
     fn sample(&mut self, rig: &SharedRig, settings: &Settings, [u, fan]: [f64; 2]) -> ModelResult<StepOutcome> {
         rig::lock(rig).write_heater(u)?;
@@ -315,7 +321,7 @@ impl HwBridge {
             return Ok(StepOutcome::Terminate(reason));
         }
         // The watchdog may have acted while this step ran too long.
-        if let Some(reason) = rig.halted().map(str::to_owned).or_else(|| self.watchdog.as_ref().and_then(Watchdog::fired)) {
+        if let Some(reason) = self.stopped(&rig) {
             return Ok(StepOutcome::Terminate(reason));
         }
         if let Some(failure) = rig.backend().emulator().and_then(|e| e.trace_failure()) {
@@ -490,7 +496,7 @@ impl Model for HwBridge {
         let (Some(rig), Some(settings)) = (self.rig.clone(), self.settings.clone()) else {
             return Err("the card is not open".into());
         };
-        if let Some(reason) = rig::lock(&rig).halted().map(str::to_owned).or_else(|| self.watchdog.as_ref().and_then(Watchdog::fired)) {
+        if let Some(reason) = self.stopped(&rig::lock(&rig)) {
             return Ok(StepOutcome::Terminate(reason));
         }
         let mut instants = std::mem::take(&mut self.instants);

@@ -213,9 +213,7 @@ impl Loop {
     ) -> Result<Trace, MasterError> {
         let (p, c) = (&self.plant, &self.controller);
         let (u0, v0) = (self.u_start, scenario.fan(0));
-        let mut rest: Vec<(&str, Start)> = [("u_start", u0), ("v_start", v0), ("u", u0), ("v", v0)].map(|(name, value)| (name, Start::Real(value))).into();
-        rest.extend(self.plant_parameters.iter().map(|(name, value)| (name.as_str(), value.clone())));
-        let mut plant = Instance::with_parameters(p, "plant", 0.0, &rest)?;
+        let mut plant = plant_at_rest(p, u0, v0, &self.plant_parameters)?;
         let y_vr = [p.value_reference("Real", "y")?];
         let plant_inputs = [p.value_reference("Real", "u")?, p.value_reference("Real", "v")?];
         let mut y = [0.0];
@@ -256,6 +254,14 @@ impl Loop {
         }
         Ok(trace)
     }
+}
+
+/// A plant FMU instantiated and initialised at rest under `(u, v)` (its `u_start`,
+/// `v_start` and inputs), with `parameters` set beside them (another rig's physics, say).
+pub fn plant_at_rest<'a>(lib: &'a Library, u: f64, v: f64, parameters: &[(String, Start)]) -> Result<Instance<'a>, MasterError> {
+    let mut start: Vec<(&str, Start)> = [("u_start", u), ("v_start", v), ("u", u), ("v", v)].map(|(name, value)| (name, Start::Real(value))).into();
+    start.extend(parameters.iter().map(|(name, value)| (name.as_str(), value.clone())));
+    Instance::with_parameters(lib, "plant", 0.0, &start)
 }
 
 /// Scope.fmu (docs/scope.md) instantiated and initialised on `port`, with `channels`

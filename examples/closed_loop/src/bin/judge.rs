@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
-use closed_loop::{Case, Loop, Trace, SAMPLE_TIME};
+use closed_loop::{plant_at_rest, Case, Loop, Trace, SAMPLE_TIME};
 use design::bound::{rest_output, voltage_at_rest, PowerLinear};
 use design::judge::{self, Row, StepBound, SIMC};
 use design::simc::{simc_pi, step_test};
@@ -93,10 +93,8 @@ struct FmuPlant<'a> {
 }
 
 impl<'a> FmuPlant<'a> {
-    fn at_rest(lib: &'a Library, rig: &[(String, f64)], u: f64, v: f64) -> Result<Self, MasterError> {
-        let rest = [("u_start", u), ("v_start", v), ("u", u), ("v", v)];
-        let start: Vec<(&str, Start)> = rest.into_iter().chain(rig.iter().map(|(n, x)| (n.as_str(), *x))).map(|(n, x)| (n, Start::Real(x))).collect();
-        let instance = Instance::with_parameters(lib, "plant", 0.0, &start)?;
+    fn at_rest(lib: &'a Library, rig: &[(String, Start)], u: f64, v: f64) -> Result<Self, MasterError> {
+        let instance = plant_at_rest(lib, u, v, rig)?;
         Ok(FmuPlant { instance, y: lib.value_reference("Real", "y")?, inputs: [lib.value_reference("Real", "u")?, lib.value_reference("Real", "v")?], t: 0.0 })
     }
 }
@@ -146,8 +144,9 @@ fn run(cli: &Cli) -> Result<(), String> {
     let dist = |name: &str| cli.dist.join(format!("{name}.fmu"));
     let plant = Library::load(&dist("HeatingPlant")).map_err(|e| e.to_string())?;
     let parameters = rig_parameters(&cli.rig)?;
-    FmuPlant::at_rest(&plant, &cli.rig, 0.0, cli.fan).map_err(|e| format!("HeatingPlant.fmu at rest: {e}"))?;
-    let start = |u: f64, v: f64| FmuPlant::at_rest(&plant, &cli.rig, u, v).expect("HeatingPlant.fmu started at rest once, so it does again");
+    let rig: Vec<(String, Start)> = cli.rig.iter().map(|(name, value)| (name.clone(), Start::Real(*value))).collect();
+    FmuPlant::at_rest(&plant, &rig, 0.0, cli.fan).map_err(|e| format!("HeatingPlant.fmu at rest: {e}"))?;
+    let start = |u: f64, v: f64| FmuPlant::at_rest(&plant, &rig, u, v).expect("HeatingPlant.fmu started at rest once, so it does again");
     let range = [rest_output(&start, 0.0, cli.fan), rest_output(&start, cli.u_max, cli.fan)];
     let scenario = judge::scenario(range, cli.fan, SAMPLE_TIME);
     let model = power_linear(&parameters, cli.fan)?;
@@ -168,7 +167,7 @@ fn run(cli: &Cli) -> Result<(), String> {
         let mut l = Loop::load(&cli.dist, "HeatingPlant", case).map_err(|e| format!("{name}: {e}"))?;
         l.u_start = u0;
         l.controller_parameters = parameters.clone();
-        l.plant_parameters = cli.rig.iter().map(|(name, value)| (name.clone(), Start::Real(*value))).collect();
+        l.plant_parameters = rig.clone();
         for (i, (condition, mut measured)) in conditions(cli).into_iter().enumerate() {
             let trace = l.run_measured(&scenario, &mut *measured, &[], |_, _| Ok(())).map_err(|e| format!("{name}, {condition}: {e}"))?;
             let file = cli.out.join(format!("{}_{i}.csv", name.split(' ').next().unwrap_or(name).to_lowercase()));
