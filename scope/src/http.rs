@@ -41,9 +41,6 @@ pub type SharedRing = Arc<Mutex<Ring<Sample>>>;
 const MAX_CONNECTIONS: usize = 16;
 /// The longest request head read (bytes).
 pub const MAX_HEAD: usize = 8 * 1024;
-/// The kernel's send buffer of a connection (it doubles what is asked): small, so that a
-/// client that does not read is seen to stop reading within the I/O timeout.
-const SEND_BUFFER: libc::c_int = 32 * 1024;
 /// How often the accept thread looks at the stop flag while no connection comes (ms).
 const ACCEPT_POLL_MS: libc::c_int = 20;
 /// Samples per message of a new client's backlog (one lock of the ring each).
@@ -326,10 +323,6 @@ fn serve(mut socket: TcpStream, shared: &Shared, register: &mpsc::Sender<Client>
     socket.set_nonblocking(false)?;
     socket.set_write_timeout(Some(shared.settings.io_timeout))?;
     let _ = socket.set_nodelay(true);
-    // SAFETY: setsockopt of an int option on the open socket.
-    unsafe {
-        libc::setsockopt(socket.as_raw_fd(), libc::SOL_SOCKET, libc::SO_SNDBUF, (&SEND_BUFFER as *const libc::c_int).cast(), size_of::<libc::c_int>() as libc::socklen_t);
-    }
     let head = read_head(&mut socket, shared.settings.io_timeout)?;
     head_read.store(true, Ordering::Release);
     let head = match head {
@@ -470,7 +463,8 @@ fn stream_events(mut socket: TcpStream, shared: &Shared, register: &mpsc::Sender
                     if rows.is_empty() {
                         break;
                     }
-                    drain.write(&mut socket, events::samples_event((first..).zip(rows.iter().copied())).as_bytes())?;
+                    // A backlog is large: a reader may take a while for it, bounded by the write timeout.
+                    socket.write_all(events::samples_event((first..).zip(rows.iter().copied())).as_bytes())?;
                     next = first + rows.len() as u64;
                 }
             }
