@@ -13,7 +13,7 @@ pub mod scheduling;
 pub mod validity;
 
 pub use armax::{Armax, InformationVector, Lags, Regression};
-pub use multiple::{blended_steady_state, equilibrium, MultipleModel, ScheduledModel};
+pub use multiple::{blended_steady_state, equilibrium, Linearisation, MultipleModel, ScheduledModel};
 pub use pid::{Blending, BlendingError, ControlOutput, FilterState, MultipleController, PidFilter, SharedState};
 pub use scheduling::{Schedule, ScheduledController, Scheduling, SteadyStateMap};
 pub use poles::{pole_text, roots, Complex};

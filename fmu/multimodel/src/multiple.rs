@@ -161,6 +161,73 @@ impl ScheduledModel {
     }
 }
 
+/// The blend's outputs over a horizon and their derivatives with respect to a few
+/// decision variables that the heater input is a function of: [`ScheduledModel::linearised`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Linearisation {
+    /// The outputs of the horizon's samples (deviations, as [`ScheduledModel::output`]).
+    pub y: Vec<f64>,
+    /// `d y(k) / d x_j`, row-major: `sensitivity[k * decisions + j]`.
+    pub sensitivity: Vec<f64>,
+    pub decisions: usize,
+}
+
+impl ScheduledModel {
+    /// Simulates the samples whose inputs are `inputs` from the current state (which it
+    /// leaves as it is), and differentiates each output with respect to the decision
+    /// variables `x_j`, where the heater input of sample `k` is `x_{decision_of[k]}` and the
+    /// fan input does not depend on them. Forward-mode: the information vector's derivative
+    /// with respect to each `x_j` is itself an information vector that moves on as the
+    /// state does, fed with `d y / d x_j` and the heater's derivative (0 or 1). The weights
+    /// add their own term through the heater axis of the scheduling point,
+    /// `d w_i / d z_u = w_i (g_i - sum_l w_l g_l)` with `g_i = -(z_u - c_iu) / sigma_u^2`.
+    pub fn linearised(&self, inputs: &[[f64; 2]], decision_of: &[usize], decisions: usize) -> Linearisation {
+        assert_eq!(inputs.len(), decision_of.len(), "one decision per sample");
+        let mut state = self.clone();
+        let mut tangents = vec![InformationVector::zeros(self.model.lags()); decisions];
+        let mut outputs = vec![0.0; self.model.locals.len()];
+        let (mut y_all, mut sensitivity) = (Vec::with_capacity(inputs.len()), Vec::with_capacity(inputs.len() * decisions));
+        let (delay_u, sigma_u) = (self.history.delays.u, self.validity.sigma[0]);
+        for (k, (&sample, &decision)) in inputs.iter().zip(decision_of).enumerate() {
+            let point = state.history.point(sample);
+            let ScheduledModel { model, validity, free, weights, .. } = &mut state;
+            let w = weights.at(validity, &point);
+            let mut y = 0.0;
+            let mut mean_slope = 0.0;
+            for (i, ((local, free), out)) in model.locals.iter().zip(free.iter()).zip(outputs.iter_mut()).enumerate() {
+                *out = free + local.feedthrough(&sample);
+                y += w[i] * *out;
+                mean_slope += w[i] * slope(validity.centres[i][0], point[0], sigma_u);
+            }
+            // sum_i (d w_i / d z_u) f_i.
+            let through_weights: f64 = (0..outputs.len()).map(|i| w[i] * (slope(validity.centres[i][0], point[0], sigma_u) - mean_slope) * outputs[i]).sum();
+            let scheduled_on = if delay_u == 0 { Some(decision) } else { k.checked_sub(delay_u).map(|past| decision_of[past]) };
+            for (j, tangent) in tangents.iter_mut().enumerate() {
+                let du = if decision == j { 1.0 } else { 0.0 };
+                let dz = if scheduled_on == Some(j) { 1.0 } else { 0.0 };
+                let dy: f64 = model
+                    .locals
+                    .iter()
+                    .zip(w)
+                    .map(|(local, w)| w * (local.free_response(tangent) - local.intercept + local.direct[0] * du))
+                    .sum::<f64>()
+                    + through_weights * dz;
+                sensitivity.push(dy);
+                tangent.shift(dy, &[du, 0.0]);
+            }
+            y_all.push(y);
+            state.advance(y, sample);
+        }
+        Linearisation { y: y_all, sensitivity, decisions }
+    }
+}
+
+/// `d ln rho_i / d z` along one axis: `-(z - c) / sigma^2`.
+#[inline]
+fn slope(centre: f64, z: f64, sigma: f64) -> f64 {
+    -(z - centre) / (sigma * sigma)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -252,6 +319,65 @@ mod tests {
             assert_eq!(restored.output([0.3, 0.0]), model.output([0.3, 0.0]));
             assert!(!restored.set_state(&saved[1..]));
             (y, u_past) = (out, 1.0);
+        }
+    }
+    /// A blend whose weights move along u within the horizon: second-order models with
+    /// feedthrough and an intercept, scheduled two samples back.
+    fn moving_blend(delay_u: usize) -> ScheduledModel {
+        let locals = [
+            Armax { a: vec![-1.5, 0.6], b: vec![vec![0.05, 0.2], vec![0.01]], intercept: 0.02 },
+            Armax { a: vec![-0.7], b: vec![vec![0.0, 0.4, 0.1], vec![0.0]], intercept: -0.1 },
+            Armax { a: vec![-1.2, 0.35], b: vec![vec![0.1], vec![0.0, 0.02]], intercept: 0.0 },
+        ];
+        let validity = Validity { centres: vec![[0.0, 4.0], [1.0, 3.5], [2.0, 4.5]], sigma: [0.6, 0.8] };
+        let mut model = ScheduledModel::at_rest(&locals, validity, SchedulingDelays { u: delay_u, v: 1 }, 0.3, [0.7, 4.0]);
+        for k in 0..7 {
+            let inputs = [0.7 + 0.1 * k as f64, 4.0 - 0.05 * k as f64];
+            let y = model.output(inputs);
+            model.advance(y, inputs);
+        }
+        model
+    }
+
+    /// The outputs of `inputs` from the model's state, run as the FMU runs it.
+    fn simulated(model: &ScheduledModel, inputs: &[[f64; 2]]) -> Vec<f64> {
+        let mut model = model.clone();
+        inputs
+            .iter()
+            .map(|&sample| {
+                let y = model.output(sample);
+                model.advance(y, sample);
+                y
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_linearisation_is_the_simulation_and_its_derivative() {
+        // The oracle: the plain simulation, and its central differences in each decision
+        // variable (the blend is smooth, so they agree with the exact derivative to
+        // O(h^2) ~ 1e-8 at h = 1e-4).
+        for delay_u in [0, 2] {
+            let model = moving_blend(delay_u);
+            let decision_of = [0, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3, 3];
+            let x = [1.4, 0.3, 1.9, 1.0];
+            let inputs = |x: &[f64]| decision_of.iter().enumerate().map(|(k, &j)| [x[j], 4.0 + 0.02 * k as f64]).collect::<Vec<_>>();
+            let lin = model.linearised(&inputs(&x), &decision_of, 4);
+            assert_eq!(lin.y, simulated(&model, &inputs(&x)), "the outputs are the simulation's, bit for bit");
+            let h = 1e-4;
+            for j in 0..4 {
+                let (mut up, mut down) = (x, x);
+                up[j] += h;
+                down[j] -= h;
+                let (y_up, y_down) = (simulated(&model, &inputs(&up)), simulated(&model, &inputs(&down)));
+                for k in 0..decision_of.len() {
+                    let difference = (y_up[k] - y_down[k]) / (2.0 * h);
+                    let exact = lin.sensitivity[k * 4 + j];
+                    assert!((exact - difference).abs() < 1e-7, "delay {delay_u}, sample {k}, x{j}: {exact} against {difference}");
+                }
+            }
+            // The model's own state is left as it was.
+            assert_eq!(model, moving_blend(delay_u));
         }
     }
 }
