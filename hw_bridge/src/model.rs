@@ -13,7 +13,6 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use fmu_runtime::{Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable};
-use model_description::{Causality, VariableKind, Variability};
 use serde::Deserialize;
 use thermal_physics::{HeatingPlant, PlantParameters};
 
@@ -93,18 +92,6 @@ pub mod vr {
     pub const COMEDI_LIBRARY: u32 = 2;
     pub const EMULATOR_FAULT: u32 = 3;
     pub const TRACE_FILE: u32 = 4;
-}
-
-/// An Integer or Boolean output, discrete as the standard requires.
-fn discrete_output(mut variable: Variable) -> Variable {
-    variable.scalar.causality = Causality::Output;
-    variable.scalar.variability = Variability::Discrete;
-    match &mut variable.scalar.kind {
-        VariableKind::Integer(integer) => integer.start = None,
-        VariableKind::Boolean(boolean) => boolean.start = None,
-        _ => {}
-    }
-    variable
 }
 
 /// The parameters, checked, as initialisation reads them.
@@ -421,7 +408,7 @@ impl Model for HwBridge {
             V::real_parameter(vr::EMULATOR_CONVERSION_DELAY, "emulator_conversion_delay", "s", 1e-5, "Emulated card: INT comes this long after the trigger").range(0.0, 1.0),
             V::real_parameter(vr::EMULATOR_U_START, "emulator_u_start", "V", 0.0, "Emulated rig: the heater voltage it rests under before the start").range(0.0, 2.0),
             V::real_parameter(vr::EMULATOR_V_START, "emulator_v_start", "V", 4.0, "Emulated rig: the fan voltage it rests under before the start").range(3.0, 5.0),
-            discrete_output(V::integer_parameter(vr::OVERRUNS, "overruns", 0, "Samples later than max_lateness since initialisation")),
+            V::integer_output(vr::OVERRUNS, "overruns", "Samples later than max_lateness since initialisation"),
             V::integer_parameter(vr::BASE_ADDRESS, "base_address", 0x300, "Port backend: the card's I/O base address"),
             V::integer_parameter(vr::SENSOR_CHANNEL, "sensor_channel", 0, "A/D channel of the temperature sensor"),
             V::integer_parameter(vr::FAN_CHANNEL, "fan_channel", 1, "A/D channel of the fan voltage"),
@@ -435,7 +422,7 @@ impl Model for HwBridge {
             V::integer_parameter(vr::COMEDI_AO_SUBDEVICE, "comedi_ao_subdevice", 1, "Comedi backend: analog output subdevice"),
             V::integer_parameter(vr::COMEDI_AO_CHANNEL, "comedi_ao_channel", 0, "Comedi backend: analog output channel of the heater"),
             V::integer_parameter(vr::COMEDI_AO_RANGE, "comedi_ao_range", 0, "Comedi backend: range index of the analog output"),
-            discrete_output(V::boolean_parameter(vr::HEATER_ON, "heater_on", false, "Whether the D/A holds a nonzero heater voltage now")),
+            V::boolean_output(vr::HEATER_ON, "heater_on", "Whether the D/A holds a nonzero heater voltage now"),
             V::boolean_parameter(vr::REAL_TIME, "real_time", true, "Sleep to each sample's wall-clock deadline (off: as fast as the master steps)"),
             V::boolean_parameter(vr::LOCK_MEMORY, "lock_memory", false, "mlockall the process's memory (warns when refused)"),
             V::boolean_parameter(vr::TRACE_OVERWRITE, "trace_overwrite", false, "Let trace_file replace an existing ordinary file (never a link, a device or a file this process has mapped)"),

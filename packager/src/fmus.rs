@@ -7,11 +7,12 @@
 use fmu_runtime::{describe, parse_config, Model};
 use model_description::ModelDescription;
 use hw_bridge::HwBridge;
+use mpc::MpcController;
 use scope::Scope;
 use thermo_models::{ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, MultipleModelController, NarmaxPlant, PidController, Scenario};
 
 use crate::vendor::NpmPackage;
-use crate::identified::{multiple_controller_config, narmax_config, pid_config, single_config, Design, PAPER_CONTROLLERS, PAPER_NARMAX};
+use crate::identified::{mpc_config, multiple_controller_config, narmax_config, pid_config, single_config, Design, PAPER_CONTROLLERS, PAPER_NARMAX};
 
 /// Where an FMU's `resources/parameters.json` comes from.
 pub enum Parameters {
@@ -60,6 +61,10 @@ fn identified_single(design: &Design, _root: &std::path::Path) -> Result<String,
 
 fn tuned_pid(design: &Design, _root: &std::path::Path) -> Result<String, String> {
     to_json(&pid_config(design)?)
+}
+
+fn tuned_mpc(design: &Design, root: &std::path::Path) -> Result<String, String> {
+    to_json(&mpc_config(design, root)?)
 }
 
 fn tuned_multiple_controller(design: &Design, _root: &std::path::Path) -> Result<String, String> {
@@ -114,6 +119,14 @@ pub const FMUS: &[Fmu] = &[
         extra_resources: &[("paper.json", PAPER_CONTROLLERS)],
         vendored: None,
         describe: describe_model::<MultipleModelController>,
+    },
+    Fmu {
+        package: "mpc-controller-fmu",
+        lib_name: "mpc_controller",
+        parameters: Parameters::Generated(tuned_mpc),
+        extra_resources: &[],
+        vendored: None,
+        describe: describe_model::<MpcController>,
     },
     Fmu {
         package: "scenario-fmu",

@@ -275,3 +275,37 @@ pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, S
         controllers: gains.iter().zip(&validity.centres).enumerate().map(|(i, (g, &c))| tuned_local(format!("D{}", i + 1), c, *g)).collect(),
     })
 }
+
+/// The MPC's settings, chosen on the judge's scenario (docs/control.md), around the
+/// prediction model the NARMAX FMU ships. Its lower bound is where that model's rest
+/// output starts to rise with the heater voltage at every fan voltage ([`mpc::floor`]).
+pub fn mpc_config(design: &Design, root: &std::path::Path) -> Result<mpc::model::MpcConfig, String> {
+    let model = narmax_config(&design.identification, root)?;
+    let (locals, validity, _) = model.blend().map_err(|e| e.to_string())?;
+    let u_min = mpc::floor::rising_floor(&locals, &validity, MPC_U_MAX, &MPC_FLOOR_FANS)
+        .ok_or_else(|| format!("the identified set's rest output does not rise with the heater voltage anywhere below {MPC_U_MAX} V"))?;
+    Ok(mpc::model::MpcConfig {
+        source: format!(
+            "The NARMAX FMU's identified set as the prediction model; u_min = {u_min:.2} V, where its rest output starts to rise with u at every fan voltage of {MPC_FLOOR_FANS:?} V; \
+             horizon, blocks, move weight and disturbance filter chosen on the judge's scenario at fan 3.8 V (`cargo run --release -p closed-loop --bin judge`, docs/control.md)"
+        ),
+        u_min,
+        u_max: MPC_U_MAX,
+        horizon: MPC_HORIZON,
+        moves: MPC_MOVES,
+        move_weight: MPC_MOVE_WEIGHT,
+        rate_limit: 0.0,
+        disturbance_time_constant: MPC_DISTURBANCE_TIME_CONSTANT,
+        max_iterations: 100,
+        model,
+    })
+}
+
+/// The MPC's shipped heater bound (V), horizon (samples), blocks, move weight and
+/// disturbance filter (s), and the fan voltages its lower bound is checked at (V).
+pub const MPC_U_MAX: f64 = 2.0;
+pub const MPC_HORIZON: i32 = 400;
+pub const MPC_MOVES: i32 = 8;
+pub const MPC_MOVE_WEIGHT: f64 = 1.0;
+pub const MPC_DISTURBANCE_TIME_CONSTANT: f64 = 1.0;
+pub const MPC_FLOOR_FANS: [f64; 5] = [3.0, 3.5, 4.0, 4.5, 5.0];

@@ -19,7 +19,7 @@ OMSIMULATOR = "omsimulator/bin/OMSimulator"
 OMSIMULATOR_PYTHON = "omsimulator/lib/x86_64-linux-gnu"
 # Outputs that measure the wall clock (the hardware bridge's pacing), not a function of the
 # inputs: two runs, or two masters, never give the same values.
-WALL_CLOCK_OUTPUTS = {"lateness", "lateness_max"}
+WALL_CLOCK_OUTPUTS = {"lateness", "lateness_max", "solve_time"}
 
 
 def tool(relative):

@@ -7,7 +7,7 @@ pub mod controller;
 pub mod heating_plant;
 pub mod narmax_plant;
 pub mod scenario;
-mod parameter_set;
+pub mod parameter_set;
 
 pub use armax_plant::{ArmaxPlant, IdentifiedArmaxPlant};
 pub use controller::{MultipleModelController, PidController};

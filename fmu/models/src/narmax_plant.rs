@@ -70,6 +70,40 @@ pub struct NarmaxConfig {
     pub models: Vec<LocalModelConfig>,
 }
 
+impl NarmaxConfig {
+    /// The set as a whole, checked: its local models, validity functions and scheduling
+    /// delays (for a model that runs a set as it stands, as the MPC's prediction does).
+    /// Every number must be finite, both widths positive, the delays within
+    /// [`MAX_SCHEDULING_DELAY`], and there must be a model.
+    pub fn blend(&self) -> Result<(Vec<Armax>, Validity, SchedulingDelays), NarmaxError> {
+        if self.models.is_empty() {
+            return Err(NarmaxError::NoModels);
+        }
+        let finite = |name: String, value: f64| if value.is_finite() { Ok(()) } else { Err(ParameterError::NotFinite { name, value }) };
+        for (name, value) in [("sigma_u", self.sigma_u), ("sigma_v", self.sigma_v)] {
+            finite(name.to_owned(), value)?;
+            if value <= 0.0 {
+                return Err(ParameterError::Sigma { name: name.to_owned(), value }.into());
+            }
+        }
+        finite("y_offset".to_owned(), self.y_offset)?;
+        for model in &self.models {
+            let numbers = [model.u_c, model.v_c, model.intercept].into_iter().chain(model.a.iter().chain(&model.b_u).chain(&model.b_v).copied());
+            for value in numbers {
+                finite(format!("a coefficient of local model {}", model.name), value)?;
+            }
+        }
+        for (name, delay) in [("scheduling_delay_u", self.scheduling_delay_u), ("scheduling_delay_v", self.scheduling_delay_v)] {
+            if delay > MAX_SCHEDULING_DELAY {
+                return Err(NarmaxError::SchedulingDelay { name, value: i32::try_from(delay).unwrap_or(i32::MAX) });
+            }
+        }
+        let locals = self.models.iter().map(|m| Armax { a: m.a.clone(), b: vec![m.b_u.clone(), m.b_v.clone()], intercept: m.intercept }).collect();
+        let validity = Validity { centres: self.models.iter().map(|m| [m.u_c, m.v_c]).collect(), sigma: [self.sigma_u, self.sigma_v] };
+        Ok((locals, validity, SchedulingDelays { u: self.scheduling_delay_u, v: self.scheduling_delay_v }))
+    }
+}
+
 /// The longest scheduling delay accepted (samples): 10 s.
 pub const MAX_SCHEDULING_DELAY: usize = 100;
 

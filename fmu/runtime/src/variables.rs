@@ -66,6 +66,16 @@ impl Variable {
         Self::new(vr, name, description, Causality::Parameter, Variability::Fixed, kind)
     }
 
+    /// An Integer output, discrete as the standard requires (no start value).
+    pub fn integer_output(vr: u32, name: &str, description: &str) -> Self {
+        Self::new(vr, name, description, Causality::Output, Variability::Discrete, VariableKind::Integer(IntegerAttributes::default()))
+    }
+
+    /// A Boolean output, discrete as the standard requires (no start value).
+    pub fn boolean_output(vr: u32, name: &str, description: &str) -> Self {
+        Self::new(vr, name, description, Causality::Output, Variability::Discrete, VariableKind::Boolean(BooleanAttributes { start: None }))
+    }
+
     /// A fixed String parameter.
     pub fn string_parameter(vr: u32, name: &str, start: &str, description: &str) -> Self {
         let kind = VariableKind::String(StringAttributes { start: Some(start.to_owned()) });
@@ -126,7 +136,7 @@ pub struct Values {
 
 impl Values {
     /// The store holding every variable's start value (0, false or "" where it has none).
-    pub(crate) fn from_starts(variables: &[Variable]) -> Self {
+    pub fn from_starts(variables: &[Variable]) -> Self {
         let mut values = Values::default();
         for variable in variables {
             let vr = variable.scalar.value_reference as usize;
