@@ -232,7 +232,7 @@ impl PowerLinear {
         let variables = free + (window - 1) * n;
         let constraints = CscMatrix::new_from_triplets(rhs.len(), variables, rows, cols, vals);
         let cones = [SupportedConeT::ZeroConeT(equalities), SupportedConeT::NonnegativeConeT(rhs.len() - equalities)];
-        let settings = DefaultSettingsBuilder::default().verbose(false).max_iter(200).build().expect("valid settings");
+        let settings = DefaultSettingsBuilder::default().verbose(false).max_iter(1000).build().expect("valid settings");
         let solver_error = |status: String| BoundError::Solver { settling, status };
         let mut solver = DefaultSolver::new(&CscMatrix::zeros((variables, variables)), &vec![0.0; variables], &constraints, &rhs, &cones, settings)
             .map_err(|e| solver_error(e.to_string()))?;

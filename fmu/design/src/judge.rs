@@ -43,6 +43,8 @@ pub struct StepBound {
     pub r1: f64,
     pub bang_then_hold: Bound,
     pub minimum: Option<Bound>,
+    /// Why the linear program gave no minimum, when it failed (bang-then-hold stands alone).
+    pub minimum_failure: Option<String>,
     pub least_iae: f64,
 }
 
@@ -69,8 +71,12 @@ pub fn bounds<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, scenario: &Scenario, 
         .map(|([from, to], [r0, r1])| {
             let task = StepTask { r0, r1, v: scenario.fan(from), u_max, samples: to - from, sample_time };
             let bang = bang_then_hold(start, &task)?;
-            let minimum = model.map(|m| minimum_time(start, m, &task, &bang)).transpose()?;
-            Ok(StepBound { r0, r1, bang_then_hold: bang, minimum, least_iae: least_iae(start, &task)? })
+            let (minimum, minimum_failure) = match model.map(|m| minimum_time(start, m, &task, &bang)) {
+                Some(Ok(minimum)) => (Some(minimum), None),
+                Some(Err(failure)) => (None, Some(failure.to_string())),
+                None => (None, None),
+            };
+            Ok(StepBound { r0, r1, bang_then_hold: bang, minimum, minimum_failure, least_iae: least_iae(start, &task)? })
         })
         .collect()
 }
@@ -105,6 +111,9 @@ pub fn markdown(bounds: &[StepBound], rows: &[Row]) -> String {
         }
     }
     writeln!(md, "| least IAE any input allows | | | {} |", list(bounds.iter().map(|b| b.least_iae), 2)).unwrap();
+    for (i, failure) in bounds.iter().enumerate().filter_map(|(i, b)| Some((i, b.minimum_failure.as_ref()?))) {
+        writeln!(md, "\nThe linear program of step {} failed ({failure}): its bound is bang-then-hold's.", i + 1).unwrap();
+    }
     let mut conditions: Vec<&str> = Vec::new();
     for row in rows {
         if !conditions.contains(&row.condition.as_str()) {

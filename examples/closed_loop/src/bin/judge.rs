@@ -159,8 +159,9 @@ fn run(cli: &Cli) -> Result<(), String> {
 
     let single = Case { name: "single_pid", controller: "PidController", parameter_file: None };
     let multiple = Case { name: "multiple_model", controller: "MultipleModelController", parameter_file: None };
+    let mpc = Case { name: "mpc", controller: "MpcController", parameter_file: None };
     let simc_parameters = vec![("use_gains".to_owned(), Start::Boolean(true)), ("Kp".to_owned(), Start::Real(kp)), ("Ki".to_owned(), Start::Real(ki)), ("Kd".to_owned(), Start::Real(kd))];
-    let controllers = [(SIMC, &single, simc_parameters), ("single PID (shipped)", &single, vec![]), ("multiple model (shipped)", &multiple, vec![])];
+    let controllers = [(SIMC, &single, simc_parameters), ("single PID (shipped)", &single, vec![]), ("multiple model (shipped)", &multiple, vec![]), ("MPC (shipped)", &mpc, vec![])];
     let mut rows = Vec::new();
     let mut nominal: Vec<(&str, Trace)> = Vec::new();
     for (name, case, parameters) in &controllers {
