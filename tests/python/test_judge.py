@@ -86,7 +86,7 @@ def test_the_minimum_time_bound_matches_an_independent_linear_program(judged, he
 
 def test_the_bounds_are_below_every_controller_and_the_bang(judged):
     report, out, _ = judged
-    assert len(report["rows"]) == 9
+    assert len(report["rows"]) == 12
     for i, (r0, r1, bang, minimum, least_iae) in enumerate(report["bounds"]):
         assert minimum["settling_time"] <= bang["settling_time"] + 1e-9
         assert minimum["overshoot_percent"] <= 100 * BAND + 1e-6
@@ -118,3 +118,25 @@ def test_the_simc_fit_and_rule_match_scipy_on_an_fmpy_step_test(judged, heating_
     pi = report["pi"]
     assert pi["kc"] == pytest.approx(fit["time_constant"] / (fit["gain"] * 2 * fit["delay"]), rel=1e-12)
     assert pi["ti"] == pytest.approx(min(fit["time_constant"], 8 * fit["delay"]), rel=1e-12)
+
+
+def test_the_mpc_settles_near_the_bound_without_overshoot_on_the_identified_plant(judged):
+    """Issue 19's targets for the MPC on the plant its model was identified on, under every
+    condition (nominal, A/D steps, sensor noise): settling within 1.5 times the bound on
+    average and 2 times at worst, overshoot at most 2 %, total variation at most 1.5 times
+    SIMC's. On the other rig (0.6 times the heat capacity, a faster sensor), which the model
+    does not know, it stays stable, overshoots at most 5 % and leaves no offset; it settles
+    there 3 to 7 times its bound, which only a model of that rig improves (docs/control.md)."""
+    report, _, rig = judged
+    bounds = [minimum["settling_time"] for _, _, _, minimum, _ in report["bounds"]]
+    for condition in {row["condition"] for row in report["rows"]}:
+        mpc = next(r for r in report["rows"] if r["controller"] == "MPC (shipped)" and r["condition"] == condition)
+        simc = next(r for r in report["rows"] if r["controller"] == "SIMC PI" and r["condition"] == condition)
+        ratios = [w["step"]["settling_time"] / b for w, b in zip(mpc["windows"], bounds)]
+        for w, s in zip(mpc["windows"], simc["windows"]):
+            assert w["step"]["overshoot_percent"] <= (5.0 if rig else 2.0), (condition, w)
+            assert abs(w["step"]["steady_state_error_percent"]) < 0.5, (condition, w)
+            if not rig:
+                assert w["variation"] <= 1.5 * s["variation"], (condition, w, s)
+        if not rig:
+            assert np.mean(ratios) <= 1.5 and max(ratios) <= 2.0, (condition, ratios)

@@ -59,6 +59,13 @@ def test_compliance_checker_reports_nothing(fmu, tmp_path):
     assert "Simulation finished successfully" in log, log[-3000:]
 
 
+# fmusim hands inputs over interpolated at its own communication times, which differ from
+# the sample instants by a rounding (0.30000000000000004): the MPC's outputs come from an
+# interior-point solver, whose answer moves within its tolerance under such a change of its
+# data (6e-12 seen), where every other FMU is smooth in its inputs to 1e-12.
+AGREEMENT = {"MpcController.fmu": 1e-9}
+
+
 @pytest.mark.parametrize("fmu", [f for f in FMUS if real_inputs(f)], ids=lambda f: f.name)
 def test_fmusim_and_fmpy_agree_on_the_same_inputs(fmu, tmp_path):
     fmusim = tool(FMUSIM)
@@ -77,7 +84,7 @@ def test_fmusim_and_fmpy_agree_on_the_same_inputs(fmu, tmp_path):
     assert theirs.shape[0] == len(ours), (theirs.shape, len(ours))
     np.testing.assert_allclose(theirs[:, 0], ours["time"], atol=1e-9)
     for name in real_outputs(fmu):
-        np.testing.assert_allclose(theirs[:, header.index(name)], ours[name], rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(theirs[:, header.index(name)], ours[name], rtol=0, atol=AGREEMENT.get(fmu.name, 1e-12), err_msg=name)
 
 
 @pytest.mark.parametrize("fmu", FMUS, ids=lambda f: f.name)

@@ -256,6 +256,36 @@ impl Loop {
     }
 }
 
+/// A plant FMU (HeatingPlant.fmu) as a [`design::LoopPlant`] of the judge's bounds and
+/// step tests, started at rest.
+pub struct FmuPlant<'a> {
+    instance: Instance<'a>,
+    y: u32,
+    inputs: [u32; 2],
+    t: f64,
+}
+
+impl<'a> FmuPlant<'a> {
+    pub fn at_rest(lib: &'a Library, rig: &[(String, Start)], u: f64, v: f64) -> Result<Self, MasterError> {
+        let instance = plant_at_rest(lib, u, v, rig)?;
+        Ok(FmuPlant { instance, y: lib.value_reference("Real", "y")?, inputs: [lib.value_reference("Real", "u")?, lib.value_reference("Real", "v")?], t: 0.0 })
+    }
+}
+
+impl design::LoopPlant for FmuPlant<'_> {
+    fn output(&mut self, _v: f64) -> f64 {
+        let mut y = [0.0];
+        self.instance.get(&[self.y], &mut y).expect("the plant FMU gave y at rest, so it gives it here");
+        y[0]
+    }
+
+    fn advance(&mut self, _y: f64, u: f64, v: f64) {
+        self.instance.set(&self.inputs, &[u, v]).expect("the plant FMU takes u and v");
+        self.instance.step(self.t, SAMPLE_TIME).expect("the plant FMU steps");
+        self.t += SAMPLE_TIME;
+    }
+}
+
 /// A plant FMU instantiated and initialised at rest under `(u, v)` (its `u_start`,
 /// `v_start` and inputs), with `parameters` set beside them (another rig's physics, say).
 pub fn plant_at_rest<'a>(lib: &'a Library, u: f64, v: f64, parameters: &[(String, Start)]) -> Result<Instance<'a>, MasterError> {

@@ -15,13 +15,13 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
-use closed_loop::{plant_at_rest, Case, Loop, Trace, SAMPLE_TIME};
+use closed_loop::{Case, FmuPlant, Loop, Trace, SAMPLE_TIME};
 use design::bound::{rest_output, voltage_at_rest, PowerLinear};
 use design::judge::{self, Row, StepBound, SIMC};
 use design::simc::{simc_pi, step_test};
-use design::{window_measures, LoopPlant};
+use design::window_measures;
 use figures::{register_font, stacked, Panel};
-use master::{Instance, Library, MasterError, Start};
+use master::{Library, Start};
 use nalgebra::{DMatrix, DVector};
 use thermal_physics::{GaussianNoise, PlantParameters, DEGC_PER_VOLT, QUANTITIES};
 
@@ -82,35 +82,6 @@ fn rig_parameters(rig: &[(String, f64)]) -> Result<PlantParameters, String> {
     let parameters = PlantParameters::from_values(values, shipped.seed);
     parameters.check().map_err(|e| format!("--rig: {e}"))?;
     Ok(parameters)
-}
-
-/// HeatingPlant.fmu as a plant of the bound and the step test, started at rest.
-struct FmuPlant<'a> {
-    instance: Instance<'a>,
-    y: u32,
-    inputs: [u32; 2],
-    t: f64,
-}
-
-impl<'a> FmuPlant<'a> {
-    fn at_rest(lib: &'a Library, rig: &[(String, Start)], u: f64, v: f64) -> Result<Self, MasterError> {
-        let instance = plant_at_rest(lib, u, v, rig)?;
-        Ok(FmuPlant { instance, y: lib.value_reference("Real", "y")?, inputs: [lib.value_reference("Real", "u")?, lib.value_reference("Real", "v")?], t: 0.0 })
-    }
-}
-
-impl LoopPlant for FmuPlant<'_> {
-    fn output(&mut self, _v: f64) -> f64 {
-        let mut y = [0.0];
-        self.instance.get(&[self.y], &mut y).expect("the plant FMU gave y at rest, so it gives it here");
-        y[0]
-    }
-
-    fn advance(&mut self, _y: f64, u: f64, v: f64) {
-        self.instance.set(&self.inputs, &[u, v]).expect("the plant FMU takes u and v");
-        self.instance.step(self.t, SAMPLE_TIME).expect("the plant FMU steps");
-        self.t += SAMPLE_TIME;
-    }
 }
 
 /// The heating plant's sampled heat balance at fan `v`, in the heating input `u^2`, with
