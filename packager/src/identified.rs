@@ -277,8 +277,9 @@ pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, S
 }
 
 /// The MPC's settings, chosen on the judge's scenario (docs/control.md), around the
-/// prediction model the NARMAX FMU ships. Its lower bound is where that model's rest
-/// output starts to rise with the heater voltage at every fan voltage ([`mpc::floor`]).
+/// prediction model the NARMAX FMU ships. Its lower bound is a step past where that
+/// model's rest output starts to rise with the heater voltage at every fan voltage
+/// ([`mpc::floor`]).
 pub fn mpc_config(design: &Design, root: &std::path::Path) -> Result<mpc::model::MpcConfig, String> {
     let model = narmax_config(&design.identification, root)?;
     let (locals, validity, _) = model.blend().map_err(|e| e.to_string())?;
@@ -286,7 +287,7 @@ pub fn mpc_config(design: &Design, root: &std::path::Path) -> Result<mpc::model:
         .ok_or_else(|| format!("the identified set's rest output does not rise with the heater voltage anywhere below {MPC_U_MAX} V"))?;
     Ok(mpc::model::MpcConfig {
         source: format!(
-            "The NARMAX FMU's identified set as the prediction model; u_min = {u_min:.2} V, where its rest output starts to rise with u at every fan voltage of {MPC_FLOOR_FANS:?} V; \
+            "The NARMAX FMU's identified set as the prediction model; u_min = {u_min:.2} V, one 0.05 V step past where its rest output starts to rise with u at every fan voltage of {MPC_FLOOR_FANS:?} V; \
              horizon, blocks, move weight and disturbance filter chosen on the judge's scenario at fan 3.8 V (`cargo run --release -p closed-loop --bin judge`, docs/control.md)"
         ),
         u_min,
