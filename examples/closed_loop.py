@@ -45,6 +45,7 @@ CASES = [
     ("single_pid", "PidController", None),
     ("multiple_model_tuned", "MultipleModelController", None),
     ("multiple_model_paper", "MultipleModelController", "paper.json"),
+    ("mpc", "MpcController", None),
 ]
 
 

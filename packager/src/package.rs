@@ -189,7 +189,9 @@ pub fn package(root: &Path, dist: &Path) -> Result<Vec<Packaged>, PackageError> 
         let variables = p.description.model_variables.variables.len();
         println!("{:<28} {:>9} {:>10}  ok ({})", format!("{}.fmu", p.name), variables, p.bytes, p.path.display());
     }
-    let ssp = crate::ssp::write_closed_loop(dist, &packaged)?;
-    println!("{:<28} {:>9} {:>10}  connectors checked ({})", crate::ssp::FILE, "", std::fs::metadata(&ssp).map_or(0, |m| m.len()), ssp.display());
+    for variant in &crate::ssp::VARIANTS {
+        let ssp = crate::ssp::write_closed_loop(variant, dist, &packaged)?;
+        println!("{:<28} {:>9} {:>10}  connectors checked ({})", variant.file, "", std::fs::metadata(&ssp).map_or(0, |m| m.len()), ssp.display());
+    }
     Ok(packaged)
 }

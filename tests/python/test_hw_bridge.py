@@ -502,17 +502,21 @@ def test_the_real_time_loop_tracks_like_the_heating_plant_loop_and_keeps_time():
     assert abs(iae - iae_reference) < 0.02 * iae_reference, (iae, iae_reference)
 
 
-def test_fmpy_and_the_rust_master_close_the_same_loop(tmp_path):
+@pytest.mark.parametrize("controller", sorted(real_time_loop.CONTROLLERS))
+def test_fmpy_and_the_rust_master_close_the_same_loop(tmp_path, controller):
     """The emulated rig advances by simulated time, so the two masters' loops agree exactly
-    whatever the wall clock did (3 s of wall clock each at factor 10)."""
+    whatever the wall clock did (3 s of wall clock each at factor 10), under either controller."""
     factor, stop = 10.0, 30.0
     subprocess.run(["cargo", "run", "--release", "--quiet", "-p", "real-time-loop", "--", "--dist", str(DIST), "--out", str(tmp_path),
-                    "--real-time-factor", str(factor), "--stop-time", str(stop), "--max-lateness", "1"], cwd=ROOT, check=True)
+                    "--controller", controller, "--real-time-factor", str(factor), "--stop-time", str(stop), "--max-lateness", "1"],
+                   cwd=ROOT, check=True)
     rust = np.loadtxt(tmp_path / "loop.csv", delimiter=",", skiprows=1)
-    columns, _ = real_time_loop.run(DIST, factor, int(stop / T), bridge_parameters={"max_lateness": 1.0})
+    columns, _ = real_time_loop.run(DIST, factor, int(stop / T), bridge_parameters={"max_lateness": 1.0}, controller_name=controller)
     assert rust.shape[0] == columns.shape[0] == 300
-    # Columns t, r, fan_setting, v, y, u, w1..w4 in both; the Rust CSV writes t with one decimal.
-    np.testing.assert_allclose(rust[:, 1:10], columns[:, 1:10], rtol=0, atol=1e-12)
+    # Columns t, r, fan_setting, v, y, u and the watched outputs in both, then the lateness
+    # (wall clock); the Rust CSV writes t with one decimal.
+    last = 6 + len(real_time_loop.CONTROLLERS[controller][0])
+    np.testing.assert_allclose(rust[:, 1:last], columns[:, 1:last], rtol=0, atol=1e-12)
 
 
 # ---- the trace file: only where asked, never lost silently ---------------------------------

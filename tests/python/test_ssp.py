@@ -1,8 +1,9 @@
-"""dist/ClosedLoop.ssp, the closed loop of Fig. 10 as one SSP 1.0 file: its SSD is valid
+"""dist/ClosedLoop.ssp and dist/ClosedLoopMpc.ssp, the closed loop of Fig. 10 under the
+multiple-model controller and under the MPC, each one SSP 1.0 file: its SSD is valid
 against the SSP schema; OMSimulator runs it from its command line and the fmpy runner
 (examples/run_ssp.py) with one call each, and both give the Rust master's results
-(examples/closed_loop, heating plant and tuned multiple-model controller); the Scenario FMU
-inside plays the same schedule as the fmpy example's own definition of the scenario."""
+(examples/closed_loop, heating plant and the same controller); the Scenario FMU inside plays
+the same schedule as the fmpy example's own definition of the scenario."""
 
 import pathlib
 import subprocess
@@ -24,28 +25,35 @@ import run_ssp  # noqa: E402
 
 SSP = DIST / "ClosedLoop.ssp"
 COLUMNS = ["controller.r", "plant.v", "plant.y", "controller.u"]  # the Rust master's r, v, y, u
+# (file, the controller FMU inside, the Rust master's case of the same loop)
+VARIANTS = [("ClosedLoop.ssp", "MultipleModelController", "multiple_model_tuned"), ("ClosedLoopMpc.ssp", "MpcController", "mpc")]
 
 
-@pytest.fixture(scope="module")
-def rust_trace(rust_closed_loop):
-    return np.loadtxt(rust_closed_loop("HeatingPlant") / "fig10_multiple_model_tuned.csv", delimiter=",", skiprows=1)
+@pytest.fixture(scope="module", params=VARIANTS, ids=[v[0] for v in VARIANTS])
+def variant(request, rust_closed_loop):
+    """(the SSP file, its controller, the Rust master's trace of the same loop)."""
+    file, controller, case = request.param
+    trace = np.loadtxt(rust_closed_loop("HeatingPlant") / f"fig10_{case}.csv", delimiter=",", skiprows=1)
+    return DIST / file, controller, trace
 
 
-def test_the_ssd_is_valid_against_the_ssp_schema():
+def test_the_ssd_is_valid_against_the_ssp_schema(variant):
+    ssp, controller, _ = variant
     # The SSP 1.0 schema as fmpy ships it.
     schema_file = pathlib.Path(fmpy.__file__).parent / "ssp" / "schema" / "SystemStructureDescription.xsd"
     schema = etree.XMLSchema(etree.parse(str(schema_file)))
-    with zipfile.ZipFile(SSP) as archive:
+    with zipfile.ZipFile(ssp) as archive:
         names = archive.namelist()
         ssd = etree.fromstring(archive.read("SystemStructure.ssd"))
     assert schema.validate(ssd), schema.error_log
-    assert sorted(names) == ["SystemStructure.ssd", "resources/HeatingPlant.fmu", "resources/MultipleModelController.fmu",
-                             "resources/Scenario.fmu"]
+    assert sorted(names) == sorted(["SystemStructure.ssd", "resources/HeatingPlant.fmu", f"resources/{controller}.fmu",
+                                    "resources/Scenario.fmu"])
 
 
-def test_omsimulator_runs_it_from_the_command_line(tmp_path, rust_trace):
+def test_omsimulator_runs_it_from_the_command_line(tmp_path, variant):
+    ssp, _, rust_trace = variant
     omsimulator = tool(OMSIMULATOR)
-    result = subprocess.run([omsimulator, "--stopTime=300", f"--tempDir={tmp_path}", f"--resultFile={tmp_path / 'r.csv'}", SSP],
+    result = subprocess.run([omsimulator, "--stopTime=300", f"--tempDir={tmp_path}", f"--resultFile={tmp_path / 'r.csv'}", ssp],
                             capture_output=True, text=True, timeout=300, cwd=tmp_path)
     output = result.stdout + result.stderr
     assert result.returncode == 0 and not error_lines(output), output
@@ -54,8 +62,9 @@ def test_omsimulator_runs_it_from_the_command_line(tmp_path, rust_trace):
     np.testing.assert_allclose(columns, rust_trace, rtol=0, atol=1e-9)
 
 
-def test_the_fmpy_runner_runs_it_with_one_call(rust_trace):
-    result = run_ssp.simulate_ssp(SSP)
+def test_the_fmpy_runner_runs_it_with_one_call(variant):
+    ssp, _, rust_trace = variant
+    result = run_ssp.simulate_ssp(ssp)
     columns = np.column_stack([result["time"]] + [result[c] for c in COLUMNS])
     np.testing.assert_allclose(columns, rust_trace, rtol=0, atol=1e-9)
 

@@ -118,11 +118,13 @@ pub struct Case {
 }
 
 /// The cases of the experiment. The paper gives no coefficients for its single PID, so
-/// our tuned single PID is the baseline for both multiple-model presets.
-pub const CASES: [Case; 3] = [
+/// our tuned single PID is the baseline for both multiple-model presets; the MPC on the
+/// identified multiple model is the controller that ships for control near the limit.
+pub const CASES: [Case; 4] = [
     Case { name: "single_pid", controller: "PidController", parameter_file: None },
     Case { name: "multiple_model_tuned", controller: "MultipleModelController", parameter_file: None },
     Case { name: "multiple_model_paper", controller: "MultipleModelController", parameter_file: Some("paper.json") },
+    Case { name: "mpc", controller: "MpcController", parameter_file: None },
 ];
 
 /// What one run recorded at every sample.

@@ -1,12 +1,13 @@
-//! The closed loop in real time in a Rust master: the multiple-model controller FMU and
-//! HwBridge.fmu (the emulated PCL-818HG card with the heating plant inside) on the paper's
-//! Fig. 10 scenario ([`closed_loop::PAPER`]), the fan pulses played through the bridge's
-//! `fan_setting`. The bridge keeps the time: each `fmi2DoStep` sleeps to its sample's
-//! absolute deadline, `real_time_factor` times faster than the wall clock.
+//! The closed loop in real time in a Rust master: a controller FMU ([`CONTROLLERS`]: the
+//! multiple-model controller or the MPC) and HwBridge.fmu (the emulated PCL-818HG card with
+//! the heating plant inside) on the paper's Fig. 10 scenario ([`closed_loop::PAPER`]), the
+//! fan pulses played through the bridge's `fan_setting`. The bridge keeps the time: each
+//! `fmi2DoStep` sleeps to its sample's absolute deadline, `real_time_factor` times faster
+//! than the wall clock.
 //!
 //! Each communication step: read the bridge's y(t) and measured v(t); give the controller
-//! r(t), y(t), v(t) and read u(t) and its weights; give the bridge u(t) and the fan knob;
-//! step both from t to t + T.
+//! r(t), y(t), v(t) and read u(t) and the outputs it is watched by; give the bridge u(t) and
+//! the fan knob; step both from t to t + T.
 
 use std::path::Path;
 use std::time::Instant;
@@ -14,6 +15,21 @@ use std::time::Instant;
 use closed_loop::{Scenario, FAN_NOMINAL, SAMPLE_TIME, U_START};
 use hw_bridge::pacing::{is_overrun, quantile};
 use master::{Instance, Library, MasterError, Start};
+
+/// A controller the loop can run: its FMU's `modelName`, the outputs recorded beside `u`,
+/// and what they are (the title and unit of their plot).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Controller {
+    pub name: &'static str,
+    pub watched: &'static [&'static str],
+    pub title: &'static str,
+    pub unit: &'static str,
+}
+
+pub const CONTROLLERS: [Controller; 2] = [
+    Controller { name: "MultipleModelController", watched: &["w1", "w2", "w3", "w4"], title: "validity weights", unit: "weight" },
+    Controller { name: "MpcController", watched: &["y_predicted"], title: "predicted y at the horizon's end", unit: "V" },
+];
 
 /// What one run recorded at every sample.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -25,7 +41,8 @@ pub struct Record {
     pub v: Vec<f64>,
     pub y: Vec<f64>,
     pub u: Vec<f64>,
-    pub weights: [Vec<f64>; 4],
+    /// The controller's watched outputs, in the order of [`Controller::watched`].
+    pub watched: Vec<Vec<f64>>,
     /// The bridge's lateness of the sample the step ended on (s).
     pub lateness: Vec<f64>,
     /// Wall-clock seconds of the stepping loop.
@@ -47,14 +64,15 @@ pub struct Pacing {
 }
 
 impl Record {
-    pub fn to_csv(&self) -> String {
-        let mut text = String::from("time,r,fan_setting,v,y,u,w1,w2,w3,w4,lateness\n");
+    /// The record as CSV: `time,r,fan_setting,v,y,u`, the controller's watched outputs, `lateness`.
+    pub fn to_csv(&self, controller: &Controller) -> String {
+        let mut text = format!("time,r,fan_setting,v,y,u,{},lateness\n", controller.watched.join(","));
         for k in 0..self.t.len() {
-            let w = &self.weights;
-            text.push_str(&format!(
-                "{:.1},{},{},{},{},{},{},{},{},{},{}\n",
-                self.t[k], self.r[k], self.fan_setting[k], self.v[k], self.y[k], self.u[k], w[0][k], w[1][k], w[2][k], w[3][k], self.lateness[k]
-            ));
+            text.push_str(&format!("{:.1},{},{},{},{},{},", self.t[k], self.r[k], self.fan_setting[k], self.v[k], self.y[k], self.u[k]));
+            for column in &self.watched {
+                text.push_str(&format!("{},", column[k]));
+            }
+            text.push_str(&format!("{}\n", self.lateness[k]));
         }
         text
     }
@@ -80,13 +98,15 @@ impl Record {
 pub struct RealTimeLoop {
     bridge: Library,
     controller: Library,
+    watched: &'static [&'static str],
 }
 
 impl RealTimeLoop {
-    pub fn load(dist: &Path) -> Result<RealTimeLoop, MasterError> {
+    pub fn load(dist: &Path, controller: &Controller) -> Result<RealTimeLoop, MasterError> {
         Ok(RealTimeLoop {
             bridge: Library::load(&dist.join("HwBridge.fmu"))?,
-            controller: Library::load(&dist.join("MultipleModelController.fmu"))?,
+            controller: Library::load(&dist.join(format!("{}.fmu", controller.name)))?,
+            watched: controller.watched,
         })
     }
 
@@ -112,11 +132,10 @@ impl RealTimeLoop {
         let controller_start = [("r", Start::Real(scenario.setpoint(0))), ("y", Start::Real(yv[0])), ("v", Start::Real(yv[1])), ("u_start", Start::Real(U_START))];
         let mut controller = Instance::with_parameters(c, "controller", 0.0, &controller_start)?;
         let controller_inputs = [c.value_reference("Real", "r")?, c.value_reference("Real", "y")?, c.value_reference("Real", "v")?];
-        let controller_outputs = ["u", "w1", "w2", "w3", "w4"].map(|name| c.value_reference("Real", name));
-        let controller_outputs: Vec<u32> = controller_outputs.into_iter().collect::<Result<_, _>>()?;
-        let mut out = [0.0; 5];
+        let controller_outputs: Vec<u32> = std::iter::once("u").chain(self.watched.iter().copied()).map(|name| c.value_reference("Real", name)).collect::<Result<_, _>>()?;
+        let mut out = vec![0.0; controller_outputs.len()];
         let mut lateness = [0.0];
-        let mut record = Record::default();
+        let mut record = Record { watched: vec![Vec::new(); self.watched.len()], ..Record::default() };
         let started = Instant::now();
         for k in 0..scenario.steps {
             let t = k as f64 * SAMPLE_TIME;
@@ -134,8 +153,8 @@ impl RealTimeLoop {
             record.v.push(yv[1]);
             record.y.push(yv[0]);
             record.u.push(out[0]);
-            for (w, &x) in record.weights.iter_mut().zip(&out[1..]) {
-                w.push(x);
+            for (column, &x) in record.watched.iter_mut().zip(&out[1..]) {
+                column.push(x);
             }
             record.lateness.push(lateness[0]);
             progress(&record)?;

@@ -1,5 +1,6 @@
-//! `cargo run --release -p real-time-loop`: the multiple-model controller and HwBridge.fmu
-//! (emulated card) in real time on Fig. 10's scenario, with a progress bar; writes
+//! `cargo run --release -p real-time-loop`: the multiple-model controller (or the MPC, with
+//! `--controller MpcController`) and HwBridge.fmu (emulated card) in real time on Fig. 10's
+//! scenario, with a progress bar; writes
 //! `loop.csv`, `loop.png` and `pacing.md` into `--out`; with `--scope PORT`, Scope.fmu
 //! shows the loop, its lateness and overruns live in a browser.
 
@@ -11,13 +12,16 @@ use closed_loop::{Scenario, PAPER, SAMPLE_TIME};
 use figures::{register_font, stacked, Panel};
 use indicatif::{ProgressBar, ProgressStyle};
 use master::Library;
-use real_time_loop::{Pacing, Record, RealTimeLoop};
+use real_time_loop::{Controller, Pacing, Record, RealTimeLoop, CONTROLLERS};
 
 mod watch;
 
 #[derive(Parser)]
-#[command(about = "The closed loop in real time: MultipleModelController.fmu and HwBridge.fmu (emulated card), Fig. 10")]
+#[command(about = "The closed loop in real time: a controller FMU and HwBridge.fmu (emulated card), Fig. 10")]
 struct Cli {
+    /// The controller FMU: MultipleModelController or MpcController
+    #[arg(long, default_value = "MultipleModelController", value_parser = parse_controller)]
+    controller: Controller,
     /// Where the packaged FMUs are
     #[arg(long, default_value = "dist")]
     dist: PathBuf,
@@ -39,6 +43,13 @@ struct Cli {
     scope: Option<u16>,
 }
 
+fn parse_controller(name: &str) -> Result<Controller, String> {
+    CONTROLLERS.iter().find(|c| c.name == name).copied().ok_or_else(|| {
+        let names: Vec<&str> = CONTROLLERS.iter().map(|c| c.name).collect();
+        format!("{name:?} is not a controller this loop runs ({})", names.join(", "))
+    })
+}
+
 fn pacing_table(p: &Pacing) -> String {
     format!(
         "| p50 lateness (ms) | p99 lateness (ms) | max lateness (ms) | overruns | wall time (s) | simulated / factor (s) |\n|---|---|---|---|---|---|\n| {:.3} | {:.3} | {:.3} | {} | {:.2} | {:.2} |\n",
@@ -51,11 +62,13 @@ fn plot(cli: &Cli, record: &Record) -> Result<(), String> {
     let degc = |v: &[f64]| v.iter().map(|x| 20.0 * x).collect::<Vec<_>>();
     let (setpoint, temperature) = (degc(&record.r), degc(&record.y));
     let lateness: Vec<f64> = record.lateness.iter().map(|l| 1e3 * l).collect();
-    let w = &record.weights;
+    let c = &cli.controller;
+    let watched: Vec<(&str, &[f64])> = c.watched.iter().zip(&record.watched).map(|(name, column)| (*name, column.as_slice())).collect();
+    let title = format!("setpoint and temperature ({}, HwBridge, emulated card)", c.name);
     stacked(&cli.out.join("loop.png"), &record.t, "time (s)", &[
-        Panel { title: "setpoint and temperature (HwBridge, emulated card)", y_label: "degC", curves: vec![("setpoint", &setpoint), ("temperature", &temperature)] },
+        Panel { title: &title, y_label: "degC", curves: vec![("setpoint", &setpoint), ("temperature", &temperature)] },
         Panel { title: "heater and fan voltage", y_label: "V", curves: vec![("heater u", &record.u), ("fan v (measured)", &record.v)] },
-        Panel { title: "validity weights", y_label: "weight", curves: vec![("w1", &w[0]), ("w2", &w[1]), ("w3", &w[2]), ("w4", &w[3])] },
+        Panel { title: c.title, y_label: c.unit, curves: watched },
         Panel { title: "lateness of each sample", y_label: "ms", curves: vec![("lateness", &lateness)] },
     ])
 }
@@ -71,7 +84,7 @@ fn run(cli: &Cli) -> Result<(), String> {
         (Some(library), Some(port)) => Some(watch::Watch::start(library, port, cli.max_lateness).map_err(|e| e.to_string())?),
         _ => None,
     };
-    let record = RealTimeLoop::load(&cli.dist)
+    let record = RealTimeLoop::load(&cli.dist, &cli.controller)
         .and_then(|l| {
             l.run(&scenario, cli.real_time_factor, cli.max_lateness, |record| {
                 bar.set_position(record.t.len() as u64);
@@ -80,7 +93,7 @@ fn run(cli: &Cli) -> Result<(), String> {
         })
         .map_err(|e| e.to_string())?;
     bar.finish();
-    std::fs::write(cli.out.join("loop.csv"), record.to_csv()).map_err(|e| e.to_string())?;
+    std::fs::write(cli.out.join("loop.csv"), record.to_csv(&cli.controller)).map_err(|e| e.to_string())?;
     let table = pacing_table(&record.pacing(cli.real_time_factor, cli.max_lateness));
     std::fs::write(cli.out.join("pacing.md"), &table).map_err(|e| e.to_string())?;
     plot(cli, &record)?;
