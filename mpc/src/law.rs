@@ -13,6 +13,10 @@
 //! first differences and `e = y_offset + d + y_lin - S x_lin - r`. At rest at the
 //! setpoint the moves cost nothing, so no weight biases the steady state.
 //!
+//! Optionally the model is not purely parallel: its own output, fed back into its past,
+//! takes a share (`observer_gain`) of each sample's innovation, the measurement less the
+//! disturbance and the model's output, so that the model's state follows the plant's.
+//!
 //! If the program has no solution, the last plan shifted one sample is applied instead,
 //! and the failure is reported with the decision.
 
@@ -34,6 +38,10 @@ pub struct Settings {
     /// The disturbance filter's gain per sample, in (0, 1]: 1 takes each sample's
     /// disturbance as it is.
     pub disturbance_gain: f64,
+    /// How much of each sample's innovation (the measurement less the disturbance and the
+    /// model's output) the model's own past output takes, in [0, 1]: 0 runs the model in
+    /// parallel to the plant, on its own outputs; 1 feeds it the measurement.
+    pub observer_gain: f64,
     pub max_iterations: u32,
 }
 
@@ -136,7 +144,8 @@ impl Mpc {
     pub fn commit(&mut self, decision: Decision) {
         let sample = [decision.u, decision.inputs[2]];
         let y = self.model.output(sample);
-        self.model.advance(y, sample);
+        let innovation = decision.inputs[1] - self.y_offset - decision.disturbance - y;
+        self.model.advance(y + self.settings.observer_gain * innovation, sample);
         self.u_previous = decision.u;
         self.disturbance = Some(decision.disturbance);
         self.failures += u32::from(decision.failure.is_some());
@@ -185,7 +194,7 @@ mod tests {
     }
 
     fn settings() -> Settings {
-        Settings { bounds: [0.0, 2.0], move_weight: 1.0, rate: None, disturbance_gain: 1.0, max_iterations: 100 }
+        Settings { bounds: [0.0, 2.0], move_weight: 1.0, rate: None, disturbance_gain: 1.0, observer_gain: 0.0, max_iterations: 100 }
     }
 
     /// Runs the law against `plant` (its output from the applied input's history) for
@@ -223,6 +232,21 @@ mod tests {
         assert!((y_end - 1.8).abs() < 1e-9, "{y_end}");
         // At rest 1 + x + 0.05 = 1.8 with x = 0.5 + 0.65 (u - 1): u = 1 + 0.25 / 0.65, by hand.
         assert!((us[us.len() - 1] - (1.0 + 0.25 / 0.65)).abs() < 1e-9, "{}", us[us.len() - 1]);
+    }
+
+    #[test]
+    fn an_observer_changes_nothing_when_the_model_is_the_plant() {
+        // Without mismatch every innovation is 0 (to rounding), so any observer gain gives
+        // the same run.
+        let filtered = Settings { disturbance_gain: 0.5, ..settings() };
+        let parallel = run(law(filtered.clone()), 1.8, 300, plant(1.0, 0.0));
+        let observed = run(law(Settings { observer_gain: 0.7, ..filtered.clone() }), 1.8, 300, plant(1.0, 0.0));
+        let differs = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(differs(&parallel.0, &observed.0) < 1e-12 && differs(&parallel.1, &observed.1) < 1e-12);
+        // With another gain the innovation is not 0 and the runs differ, each without offset.
+        let (ys, _) = run(law(Settings { observer_gain: 0.7, ..filtered.clone() }), 1.8, 900, plant(1.3, 0.05));
+        assert!(differs(&ys, &run(law(filtered), 1.8, 900, plant(1.3, 0.05)).0) > 1e-4);
+        assert!((ys[ys.len() - 1] - 1.8).abs() < 1e-9, "{}", ys[ys.len() - 1]);
     }
 
     #[test]

@@ -44,6 +44,9 @@ pub struct MpcConfig {
     /// s; 0: none.
     #[serde(default)]
     pub disturbance_time_constant: f64,
+    /// In [0, 1]; 0: a parallel model.
+    #[serde(default)]
+    pub observer_gain: f64,
     pub max_iterations: i32,
     /// The prediction model: a NARMAX plant's parameter set.
     pub model: NarmaxConfig,
@@ -63,6 +66,7 @@ mod vr {
     pub const MOVE_WEIGHT: u32 = 9;
     pub const RATE_LIMIT: u32 = 10;
     pub const DISTURBANCE_TIME_CONSTANT: u32 = 11;
+    pub const OBSERVER_GAIN: u32 = 12;
     // Integers
     pub const HORIZON: u32 = 0;
     pub const MOVES: u32 = 1;
@@ -129,6 +133,7 @@ fn law(shipped: &NarmaxConfig, resources: &Path, values: &Values) -> Result<Mpc,
     let move_weight = setting(values, vr::MOVE_WEIGHT, "move_weight", |w| w > 0.0, "the weight of the moves must be positive")?;
     let rate = setting(values, vr::RATE_LIMIT, "rate_limit", |r| r >= 0.0, "a rate limit is at least 0 (0: none)")?;
     let tau = setting(values, vr::DISTURBANCE_TIME_CONSTANT, "disturbance_time_constant", |t| t >= 0.0, "a time constant is at least 0 (0: no filter)")?;
+    let observer_gain = setting(values, vr::OBSERVER_GAIN, "observer_gain", |l| (0.0..=1.0).contains(&l), "the observer's gain lies in [0, 1]")?;
     let max_iterations = values.integer(vr::MAX_ITERATIONS);
     if !(1..=MAX_ITERATIONS).contains(&max_iterations) {
         return Err(MpcError::Setting { name: "max_iterations", value: f64::from(max_iterations), reason: "from 1 to 1000 iterations of the solver" });
@@ -142,6 +147,7 @@ fn law(shipped: &NarmaxConfig, resources: &Path, values: &Values) -> Result<Mpc,
         move_weight,
         rate: (rate > 0.0).then_some(rate * SAMPLE_TIME),
         disturbance_gain: SAMPLE_TIME / (SAMPLE_TIME + tau),
+        observer_gain,
         max_iterations: max_iterations as u32,
     };
     let v = values.real(vr::V);
@@ -200,6 +206,7 @@ impl Model for MpcController {
             Variable::real_parameter(vr::MOVE_WEIGHT, "move_weight", "1/V2", config.move_weight, "Weight of a squared move between blocks against one sample's squared error").min(0.0),
             Variable::real_parameter(vr::RATE_LIMIT, "rate_limit", "V/s", config.rate_limit, "Largest rate of change of u (0: none)").min(0.0),
             Variable::real_parameter(vr::DISTURBANCE_TIME_CONSTANT, "disturbance_time_constant", "s", config.disturbance_time_constant, "Time constant of the output disturbance's low-pass filter (0: none)").min(0.0),
+            Variable::real_parameter(vr::OBSERVER_GAIN, "observer_gain", "1", config.observer_gain, "How much of each sample's innovation (y less the disturbance and the model's output) the model's past output takes: 0 a parallel model, 1 the measurement").range(0.0, 1.0),
             Variable::integer_parameter(vr::HORIZON, "horizon", config.horizon, "Samples predicted").integer_range(1, crate::blocking::MAX_HORIZON as i32),
             Variable::integer_parameter(vr::MOVES, "moves", config.moves, "Blocks of held heater voltage over the horizon, 1, 2, 4, ... samples long, the last taking the rest").integer_range(1, crate::blocking::MAX_MOVES as i32),
             Variable::integer_parameter(vr::MAX_ITERATIONS, "max_iterations", config.max_iterations, "Most interior-point iterations per sample; a program not solved in them is a failure").integer_range(1, MAX_ITERATIONS),

@@ -297,6 +297,7 @@ pub fn mpc_config(design: &Design, root: &std::path::Path) -> Result<mpc::model:
         move_weight: MPC_MOVE_WEIGHT,
         rate_limit: 0.0,
         disturbance_time_constant: MPC_DISTURBANCE_TIME_CONSTANT,
+        observer_gain: MPC_OBSERVER_GAIN,
         max_iterations: 100,
         model,
     })
@@ -309,4 +310,5 @@ pub const MPC_HORIZON: i32 = 400;
 pub const MPC_MOVES: i32 = 8;
 pub const MPC_MOVE_WEIGHT: f64 = 1.0;
 pub const MPC_DISTURBANCE_TIME_CONSTANT: f64 = 1.0;
+pub const MPC_OBSERVER_GAIN: f64 = 0.0;
 pub const MPC_FLOOR_FANS: [f64; 5] = [3.0, 3.5, 4.0, 4.5, 5.0];
