@@ -8,3 +8,7 @@
 pub mod random_calls;
 pub mod raw;
 pub mod state_machine;
+
+/// Outputs that measure the wall clock (HwBridge's pacing, the MPC's solve time), not a
+/// function of the inputs: two runs never give the same values.
+pub const WALL_CLOCK_OUTPUTS: [&str; 3] = ["lateness", "lateness_max", "solve_time"];

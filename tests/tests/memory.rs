@@ -48,7 +48,7 @@ fn run(fmu: &RawFmu, seed: u64) -> Vec<f64> {
     let variables = &fmu.description.model_variables.variables;
     let reals = |causality| variables.iter().filter(move |v| v.causality == causality && v.kind.type_name() == "Real");
     let inputs: Vec<_> = reals(model_description::Causality::Input).collect();
-    let outputs: Vec<u32> = reals(model_description::Causality::Output).filter(|v| !v.name.starts_with("lateness")).map(|v| v.value_reference).collect();
+    let outputs: Vec<u32> = reals(model_description::Causality::Output).filter(|v| !integration_tests::WALL_CLOCK_OUTPUTS.contains(&v.name.as_str())).map(|v| v.value_reference).collect();
     let c: Component = fmu.instantiate(None);
     assert!(!c.is_null());
     let mut trace = Vec::new();
