@@ -6,8 +6,9 @@
 /// The most samples a horizon may have (200 s at 0.1 s).
 pub const MAX_HORIZON: usize = 2000;
 
-/// The most blocks (decision variables).
-pub const MAX_MOVES: usize = 16;
+/// The most blocks (decision variables): 11 doubling blocks need 1024 samples, 12 would
+/// need more than [`MAX_HORIZON`].
+pub const MAX_MOVES: usize = 11;
 
 /// A horizon split into blocks.
 #[derive(Debug, Clone, PartialEq)]
@@ -76,7 +77,8 @@ mod tests {
         assert_eq!(Blocking::doubling(8, 4).unwrap().starts(), [0, 1, 3, 7]);
         assert_eq!(Blocking::doubling(7, 4), Err(BlockingError::TooShort { horizon: 7, moves: 4, needed: 8 }));
         assert_eq!(Blocking::doubling(0, 1), Err(BlockingError::Horizon(0)));
-        assert_eq!(Blocking::doubling(100, 17), Err(BlockingError::Moves(17)));
+        assert_eq!(Blocking::doubling(100, 12), Err(BlockingError::Moves(12)));
+        assert_eq!(Blocking::doubling(MAX_HORIZON as i64, MAX_MOVES as i64).unwrap().moves, MAX_MOVES);
         assert_eq!(Blocking::doubling(-3, 2), Err(BlockingError::Horizon(-3)));
     }
 }

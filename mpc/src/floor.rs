@@ -14,7 +14,7 @@ pub const GRID: f64 = 0.05;
 /// blend's rest output rises with every step of the grid, at each fan voltage of `fans`;
 /// `None` when there is none below `u_max` (or the blend has no rest somewhere).
 pub fn rising_floor(locals: &[Armax], validity: &Validity, u_max: f64, fans: &[f64]) -> Option<f64> {
-    let points = (u_max / GRID).floor() as usize;
+    let points = (u_max / GRID + 1e-9).floor() as usize;
     let mut floor = 0usize;
     for &v in fans {
         let rest: Vec<f64> = (0..=points).map(|i| equilibrium(locals, validity, [i as f64 * GRID, v])).collect::<Option<_>>()?;

@@ -5,8 +5,10 @@
 //!
 //! At sample k the model's state holds the samples before k (run on the applied heater
 //! voltages and the measured fan voltage, its own outputs fed back: a parallel model).
-//! The disturbance is `d = y(k) - (y_offset + y_model(k))`, optionally low-pass filtered,
-//! and held over the horizon; the fan voltage `v(k)` is held too. With the block values
+//! The disturbance is `d = y(k) - (y_offset + y_model(k))` (the model's output with the
+//! heater held at `u(k-1)`), optionally low-pass filtered, and held over the horizon; the
+//! fan voltage `v(k)` is held too. The horizon's samples are `k .. k + N - 1`: the first
+//! one's output depends on `x` only through a model's direct feedthrough, if it has one. With the block values
 //! `x` the predicted outputs are `y_offset + d + y_lin + S (x - x_lin)`, and the cost is
 //! `sum_i (predicted_i - r)^2 + move_weight sum_j (x_j - x_(j-1))^2`, `x_(-1) = u(k-1)`:
 //! `P = 2 (S'S + move_weight D'D)`, `q = 2 (S'e - move_weight u(k-1) e_0)` with `D` the
@@ -31,16 +33,18 @@ use crate::qp::{Qp, QpError};
 pub struct Settings {
     /// `[u_min, u_max]` (V).
     pub bounds: [f64; 2],
-    /// The weight of a squared move (V^-2) against one sample's squared error.
+    /// The weight of a squared move against one sample's squared error (both in V^2).
     pub move_weight: f64,
     /// The largest move from one sample to the next (V), if limited.
     pub rate: Option<f64>,
     /// The disturbance filter's gain per sample, in (0, 1]: 1 takes each sample's
     /// disturbance as it is.
     pub disturbance_gain: f64,
-    /// How much of each sample's innovation (the measurement less the disturbance and the
-    /// model's output) the model's own past output takes, in [0, 1]: 0 runs the model in
-    /// parallel to the plant, on its own outputs; 1 feeds it the measurement.
+    /// How much of each sample's innovation (the measurement less the filtered disturbance
+    /// and the model's output) the model's own past output takes, in [0, 1]: 0 runs the
+    /// model in parallel to the plant, on its own outputs; 1 feeds it the measurement less
+    /// the disturbance. With an unfiltered disturbance (`disturbance_gain` 1) the
+    /// innovation of a model without feedthrough is 0, and the observer does nothing.
     pub observer_gain: f64,
     pub max_iterations: u32,
 }
@@ -127,7 +131,7 @@ impl Mpc {
         // The rate limit counts from the last voltage within the bounds (u_start may lie below u_min).
         let qp = Qp { p: 2.0 * p, q: 2.0 * q, bounds: s.bounds, rate: s.rate, previous: self.u_previous.clamp(s.bounds[0], s.bounds[1]) };
         let valid = inputs.iter().all(|x| x.is_finite());
-        let solved = if valid { qp.solve(s.max_iterations) } else { Err(QpError::NotConvex) };
+        let solved = if valid { qp.solve(s.max_iterations) } else { Err(QpError::NotFinite) };
         let (x, iterations, failure) = match solved {
             Ok(solution) => (solution.x, solution.iterations, None),
             Err(failure) => {
@@ -161,19 +165,25 @@ impl Mpc {
         state
     }
 
-    /// Restores what [`Mpc::state`] gave; `false` when it does not fit this law.
+    /// Restores what [`Mpc::state`] gave; `false`, and the law unchanged, when it does not
+    /// fit this law (its lengths, a plan or voltage that is not a finite number, a count
+    /// that is not a whole number). A disturbance of NaN is the one before the first sample.
     pub fn set_state(&mut self, state: &[f64]) -> bool {
-        let (model, horizon) = (self.model.state_len(), self.plan.len());
-        if state.len() != model + horizon + 3 || !self.model.set_state(&state[..model]) {
+        let (model_len, horizon) = (self.model.state_len(), self.plan.len());
+        if state.len() != model_len + horizon + 3 {
             return false;
         }
-        let rest = &state[model + horizon..];
-        let failures = rest[2];
-        if !(failures >= 0.0 && failures <= f64::from(u32::MAX) && failures.fract() == 0.0) {
+        let (model, rest) = state.split_at(model_len);
+        let (plan, [u_previous, disturbance, failures]) = rest.split_at(horizon) else { return false };
+        let counted = *failures >= 0.0 && *failures <= f64::from(u32::MAX) && failures.fract() == 0.0;
+        let finite = plan.iter().chain([u_previous]).all(|x| x.is_finite()) && !disturbance.is_infinite();
+        let mut restored = self.model.clone();
+        if !(counted && finite && restored.set_state(model)) {
             return false;
         }
-        self.plan.copy_from_slice(&state[model..model + horizon]);
-        (self.u_previous, self.disturbance, self.failures) = (rest[0], Some(rest[1]).filter(|d| !d.is_nan()), failures as u32);
+        self.model = restored;
+        self.plan.copy_from_slice(plan);
+        (self.u_previous, self.disturbance, self.failures) = (*u_previous, Some(*disturbance).filter(|d| !d.is_nan()), *failures as u32);
         true
     }
 }

@@ -89,7 +89,9 @@ pub enum MpcError {
     #[error(transparent)]
     Blocking(#[from] BlockingError),
     #[error(transparent)]
-    Model(#[from] NarmaxError),
+    Model(NarmaxError),
+    #[error("the prediction model's local model {index} ({name}) is unstable (pole {pole}, modulus {modulus:.4}): the MPC predicts with stable local models only")]
+    Unstable { index: usize, name: String, pole: String, modulus: f64 },
     #[error(transparent)]
     Parameter(#[from] ParameterError),
     #[error("{name} = {value}: {reason}")]
@@ -141,7 +143,10 @@ fn law(shipped: &NarmaxConfig, resources: &Path, values: &Values) -> Result<Mpc,
     let blocking = Blocking::doubling(values.integer(vr::HORIZON).into(), values.integer(vr::MOVES).into())?;
     let loaded = parameter_set::read::<NarmaxConfig>(resources, values.string(vr::MODEL_FILE))?;
     let set = loaded.as_ref().map_or(shipped, |(set, _)| set);
-    let (locals, validity, delays) = set.blend()?;
+    let (locals, validity, delays) = set.blend().map_err(|e| match e {
+        NarmaxError::Unstable { index, name, pole, modulus } => MpcError::Unstable { index, name, pole, modulus },
+        other => MpcError::Model(other),
+    })?;
     let settings = Settings {
         bounds: [u_min, u_max],
         move_weight,
@@ -203,10 +208,10 @@ impl Model for MpcController {
             Variable::real_parameter(vr::U_MIN, "u_min", "V", config.u_min, "Lower bound of the heater voltage"),
             Variable::real_parameter(vr::U_MAX, "u_max", "V", config.u_max, "Upper bound of the heater voltage"),
             Variable::real_parameter(vr::U_START, "u_start", "V", U_START, "Heater voltage held before the start: the prediction model starts at rest there, at the fan voltage v of initialisation"),
-            Variable::real_parameter(vr::MOVE_WEIGHT, "move_weight", "1/V2", config.move_weight, "Weight of a squared move between blocks against one sample's squared error").min(0.0),
+            Variable::real_parameter(vr::MOVE_WEIGHT, "move_weight", "1", config.move_weight, "Weight of a squared move between blocks against one sample's squared error").min(0.0),
             Variable::real_parameter(vr::RATE_LIMIT, "rate_limit", "V/s", config.rate_limit, "Largest rate of change of u (0: none)").min(0.0),
             Variable::real_parameter(vr::DISTURBANCE_TIME_CONSTANT, "disturbance_time_constant", "s", config.disturbance_time_constant, "Time constant of the output disturbance's low-pass filter (0: none)").min(0.0),
-            Variable::real_parameter(vr::OBSERVER_GAIN, "observer_gain", "1", config.observer_gain, "How much of each sample's innovation (y less the disturbance and the model's output) the model's past output takes: 0 a parallel model, 1 the measurement").range(0.0, 1.0),
+            Variable::real_parameter(vr::OBSERVER_GAIN, "observer_gain", "1", config.observer_gain, "How much of each sample's innovation (y less the filtered disturbance and the model's output) the model's past output takes: 0 a parallel model, 1 the measurement less the disturbance; without a disturbance filter it does nothing").range(0.0, 1.0),
             Variable::integer_parameter(vr::HORIZON, "horizon", config.horizon, "Samples predicted").integer_range(1, crate::blocking::MAX_HORIZON as i32),
             Variable::integer_parameter(vr::MOVES, "moves", config.moves, "Blocks of held heater voltage over the horizon, 1, 2, 4, ... samples long, the last taking the rest").integer_range(1, crate::blocking::MAX_MOVES as i32),
             Variable::integer_parameter(vr::MAX_ITERATIONS, "max_iterations", config.max_iterations, "Most interior-point iterations per sample; a program not solved in them is a failure").integer_range(1, MAX_ITERATIONS),
@@ -262,13 +267,18 @@ impl Model for MpcController {
         writer.put_f64s(&self.law.state());
     }
 
-    fn restore_state(&mut self, reader: &mut StateReader, _values: &Values) -> Result<(), StateError> {
-        self.clock.restore(reader)?;
-        let state = reader.get_f64s(self.law.state().len())?;
-        if !self.law.set_state(&state) {
+    /// The law is built again from the restored parameters (the state may come from before
+    /// a reset and another setting), then takes the saved state; nothing changes unless
+    /// all of it fits.
+    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+        let mut clock = self.clock.clone();
+        clock.restore(reader)?;
+        let mut law = law(&self.shipped, &self.resources, values).map_err(|_| StateError::Damaged("the MPC's restored parameters do not describe a law"))?;
+        let state = reader.get_f64s(law.state().len())?;
+        if !law.set_state(&state) {
             return Err(StateError::Damaged("the MPC's state does not fit its model and horizon"));
         }
-        self.decided = None;
+        (self.clock, self.law, self.decided) = (clock, law, None);
         Ok(())
     }
 

@@ -4,7 +4,8 @@
 //!
 //! When the unconstrained minimiser `-P^-1 q` (a Cholesky solve) already satisfies every
 //! constraint it is the solution, exactly, and no iteration is spent. Otherwise Clarabel
-//! solves it: a maintained, pure-Rust interior-point solver (no C toolchain, so the FMU
+//! solves it (and its answer is clamped into the bounds, which an interior point meets only
+//! to its tolerance, about 1e-8): a maintained, pure-Rust interior-point solver (no C toolchain, so the FMU
 //! cross-builds as it is; deterministic, no threads), already the judge's LP solver. An
 //! interior-point method gains little from a warm start and Clarabel offers none; the
 //! warm start that matters here is the linearisation's (the last plan, shifted).
@@ -37,6 +38,8 @@ pub struct QpSolution {
 pub enum QpError {
     #[error("the cost's Hessian is not positive definite (or not finite)")]
     NotConvex,
+    #[error("an input of the sample is not a finite number")]
+    NotFinite,
     #[error("the solver stopped with status {status} after {iterations} iterations")]
     Solver { status: String, iterations: u32 },
 }

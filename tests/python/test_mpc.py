@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from fmpy import simulate_fmu
 from scipy.signal import lfilter
 
 from conftest import DIST
@@ -115,7 +116,7 @@ def test_no_offset_on_a_plant_with_another_gain_and_an_offset(linear_model):
     c.close()
 
 
-def test_a_solver_starved_of_iterations_fails_counts_and_warns(linear_model):
+def test_a_solver_starved_of_iterations_fails_and_counts(linear_model):
     c = controller(linear_model, r=2.4, y=1.5, integers={"horizon": HORIZON, "moves": MOVES, "max_iterations": 1})
     for k in range(1, 4):
         assert c.get("u")[0] == 1.0, "the last plan (u_start), shifted"
@@ -171,3 +172,32 @@ def test_on_an_unseen_fan_voltage_the_steps_settle_without_overshoot_or_offset()
     # With the rig's sensor noise the heater moves, but far less than the noise times the gain.
     noisy = run_loop("plant first", noise_seed=3)
     assert np.sum(np.abs(np.diff(noisy[50:, 2]))) < 10.0
+
+
+def test_a_saved_state_replays_the_same_decisions(linear_model):
+    c = controller(linear_model, r=1.7, y=1.5, integers={"horizon": HORIZON, "moves": MOVES})
+
+    def run(samples):
+        out = []
+        for k in range(samples):
+            c.set(r=1.7, y=1.5 + 0.001 * k, v=4.0)
+            out.append(c.get("u", "y_predicted"))
+            c.step(T)
+        return out
+
+    run(20)
+    saved, t = c.fmu.getFMUState(), c.t
+    first = run(20)
+    c.fmu.setFMUState(saved)
+    c.t = t
+    assert run(20) == first
+    c.close()
+
+
+def test_an_unstable_prediction_model_is_refused_naming_it(tmp_path, capfd):
+    unstable = dict(LINEAR, models=[dict(LINEAR["models"][0], name="Runaway", a=[-1.1])])
+    path = tmp_path / "unstable.json"
+    path.write_text(json.dumps(unstable))
+    with pytest.raises(Exception):
+        simulate_fmu(str(MPC), stop_time=1.0, start_values={"model_file": str(path)})
+    assert "local model 1 (Runaway) is unstable (pole 1.1" in capfd.readouterr().out

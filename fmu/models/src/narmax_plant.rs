@@ -74,7 +74,7 @@ impl NarmaxConfig {
     /// The set as a whole, checked: its local models, validity functions and scheduling
     /// delays (for a model that runs a set as it stands, as the MPC's prediction does).
     /// Every number must be finite, both widths positive, the delays within
-    /// [`MAX_SCHEDULING_DELAY`], and there must be a model.
+    /// [`MAX_SCHEDULING_DELAY`], every local model stable, and there must be a model.
     pub fn blend(&self) -> Result<(Vec<Armax>, Validity, SchedulingDelays), NarmaxError> {
         if self.models.is_empty() {
             return Err(NarmaxError::NoModels);
@@ -90,7 +90,7 @@ impl NarmaxConfig {
         for model in &self.models {
             let numbers = [model.u_c, model.v_c, model.intercept].into_iter().chain(model.a.iter().chain(&model.b_u).chain(&model.b_v).copied());
             for value in numbers {
-                finite(format!("a coefficient of local model {}", model.name), value)?;
+                finite(format!("a centre or coefficient of local model {}", model.name), value)?;
             }
         }
         for (name, delay) in [("scheduling_delay_u", self.scheduling_delay_u), ("scheduling_delay_v", self.scheduling_delay_v)] {
@@ -98,7 +98,12 @@ impl NarmaxConfig {
                 return Err(NarmaxError::SchedulingDelay { name, value: i32::try_from(delay).unwrap_or(i32::MAX) });
             }
         }
-        let locals = self.models.iter().map(|m| Armax { a: m.a.clone(), b: vec![m.b_u.clone(), m.b_v.clone()], intercept: m.intercept }).collect();
+        let locals: Vec<Armax> = self.models.iter().map(|m| Armax { a: m.a.clone(), b: vec![m.b_u.clone(), m.b_v.clone()], intercept: m.intercept }).collect();
+        for (index, (local, model)) in locals.iter().zip(&self.models).enumerate() {
+            if let Some(pole) = local.unstable_pole() {
+                return Err(NarmaxError::Unstable { index: index + 1, name: model.name.clone(), pole: pole_text(&pole), modulus: pole.norm() });
+            }
+        }
         let validity = Validity { centres: self.models.iter().map(|m| [m.u_c, m.v_c]).collect(), sigma: [self.sigma_u, self.sigma_v] };
         Ok((locals, validity, SchedulingDelays { u: self.scheduling_delay_u, v: self.scheduling_delay_v }))
     }

@@ -132,7 +132,14 @@ impl Regression {
     /// The part of `y(k)` fixed by the past (and the intercept).
     #[inline]
     pub fn free_response(&self, psi: &InformationVector) -> f64 {
-        self.terms.iter().map(|&(place, c)| c * psi.values[place]).sum::<f64>() + self.intercept
+        self.past_response(psi) + self.intercept
+    }
+
+    /// `theta . psi(k-1)`: the past's part without the intercept (applied to a derivative
+    /// of the information vector, the derivative of the free response).
+    #[inline]
+    pub fn past_response(&self, psi: &InformationVector) -> f64 {
+        self.terms.iter().map(|&(place, c)| c * psi.values[place]).sum::<f64>()
     }
 
     /// The direct part of `y(k)`: `sum_j b_j0 u_j(k)`.

@@ -180,27 +180,29 @@ impl ScheduledModel {
     /// with respect to each `x_j` is itself an information vector that moves on as the
     /// state does, fed with `d y / d x_j` and the heater's derivative (0 or 1). The weights
     /// add their own term through the heater axis of the scheduling point,
-    /// `d w_i / d z_u = w_i (g_i - sum_l w_l g_l)` with `g_i = -(z_u - c_iu) / sigma_u^2`.
+    /// `d w_i / d z_u = w_i (g_i - sum_l w_l g_l)` with `g_i = -(z_u - c_iu) / sigma_u^2`
+    /// (`d ln rho_i / d z_u`).
     pub fn linearised(&self, inputs: &[[f64; 2]], decision_of: &[usize], decisions: usize) -> Linearisation {
         assert_eq!(inputs.len(), decision_of.len(), "one decision per sample");
         let mut state = self.clone();
         let mut tangents = vec![InformationVector::zeros(self.model.lags()); decisions];
         let mut outputs = vec![0.0; self.model.locals.len()];
+        let mut slopes = vec![0.0; self.model.locals.len()];
         let (mut y_all, mut sensitivity) = (Vec::with_capacity(inputs.len()), Vec::with_capacity(inputs.len() * decisions));
         let (delay_u, sigma_u) = (self.history.delays.u, self.validity.sigma[0]);
         for (k, (&sample, &decision)) in inputs.iter().zip(decision_of).enumerate() {
             let point = state.history.point(sample);
             let ScheduledModel { model, validity, free, weights, .. } = &mut state;
             let w = weights.at(validity, &point);
-            let mut y = 0.0;
-            let mut mean_slope = 0.0;
-            for (i, ((local, free), out)) in model.locals.iter().zip(free.iter()).zip(outputs.iter_mut()).enumerate() {
-                *out = free + local.feedthrough(&sample);
-                y += w[i] * *out;
-                mean_slope += w[i] * slope(validity.centres[i][0], point[0], sigma_u);
+            let (mut y, mut mean_slope) = (0.0, 0.0);
+            for i in 0..outputs.len() {
+                outputs[i] = free[i] + model.locals[i].feedthrough(&sample);
+                slopes[i] = -(point[0] - validity.centres[i][0]) / (sigma_u * sigma_u);
+                y += w[i] * outputs[i];
+                mean_slope += w[i] * slopes[i];
             }
             // sum_i (d w_i / d z_u) f_i.
-            let through_weights: f64 = (0..outputs.len()).map(|i| w[i] * (slope(validity.centres[i][0], point[0], sigma_u) - mean_slope) * outputs[i]).sum();
+            let through_weights: f64 = (0..outputs.len()).map(|i| w[i] * (slopes[i] - mean_slope) * outputs[i]).sum();
             let scheduled_on = if delay_u == 0 { Some(decision) } else { k.checked_sub(delay_u).map(|past| decision_of[past]) };
             for (j, tangent) in tangents.iter_mut().enumerate() {
                 let du = if decision == j { 1.0 } else { 0.0 };
@@ -209,7 +211,7 @@ impl ScheduledModel {
                     .locals
                     .iter()
                     .zip(w)
-                    .map(|(local, w)| w * (local.free_response(tangent) - local.intercept + local.direct[0] * du))
+                    .map(|(local, w)| w * (local.past_response(tangent) + local.direct[0] * du))
                     .sum::<f64>()
                     + through_weights * dz;
                 sensitivity.push(dy);
@@ -220,12 +222,6 @@ impl ScheduledModel {
         }
         Linearisation { y: y_all, sensitivity, decisions }
     }
-}
-
-/// `d ln rho_i / d z` along one axis: `-(z - c) / sigma^2`.
-#[inline]
-fn slope(centre: f64, z: f64, sigma: f64) -> f64 {
-    -(z - centre) / (sigma * sigma)
 }
 
 #[cfg(test)]
@@ -321,8 +317,8 @@ mod tests {
             (y, u_past) = (out, 1.0);
         }
     }
-    /// A blend whose weights move along u within the horizon: second-order models with
-    /// feedthrough and an intercept, scheduled two samples back.
+    /// A blend whose weights move along u within the horizon: local models with
+    /// feedthrough and intercepts, scheduled `delay_u` samples back along u (one along v).
     fn moving_blend(delay_u: usize) -> ScheduledModel {
         let locals = [
             Armax { a: vec![-1.5, 0.6], b: vec![vec![0.05, 0.2], vec![0.01]], intercept: 0.02 },
@@ -376,8 +372,6 @@ mod tests {
                     assert!((exact - difference).abs() < 1e-7, "delay {delay_u}, sample {k}, x{j}: {exact} against {difference}");
                 }
             }
-            // The model's own state is left as it was.
-            assert_eq!(model, moving_blend(delay_u));
         }
     }
 }

@@ -30,7 +30,6 @@ fn base_unit(name: &str) -> Option<BaseUnit> {
         "W/V2" => si(-1, -2, 3, 2, 0),
         "1/V" => BaseUnit { kg: -1, m: -2, s: 3, a: 1, ..BaseUnit::default() },
         "1/s" => si(0, 0, -1, 0, 0),
-        "1/V2" => BaseUnit { kg: -2, m: -4, s: 6, a: 2, ..BaseUnit::default() },
         "V/s" => si(1, 2, -4, -1, 0),
         _ => return None,
     })
