@@ -117,7 +117,7 @@ fn tuning_scenarios() -> Vec<Scenario> {
 
 /// The multiple-model controller's shipped choices, the variant with the fewest misses
 /// against the single PID on the selection scenarios (`cargo run --release -p closed-loop
-/// --bin forms`, docs/control.md): the local gains blended on one shared integral
+/// --bin forms`, docs/control_history.md): the local gains blended on one shared integral
 /// (bumpless, as issue 12 asks of the default), the weights at the setpoint through the
 /// steady-state map, `(u_ss(r(k), v(k)), v(k))`, with feedforward from the fan voltage; its local controllers tuned against the single PID's
 /// runs.
@@ -126,7 +126,7 @@ pub const SCHEDULING: Scheduling = Scheduling::Setpoint;
 pub const FEEDFORWARD: bool = true;
 /// The fan feedforward's scale and the setpoint feedforward's, chosen together on the
 /// same selection scenarios (`forms --only gains_setpoint --feedforward-gain G
-/// --setpoint-feedforward-gain G_R`, docs/control.md): (0.5, 0.2) and (0.5, 0.15) had the
+/// --setpoint-feedforward-gain G_R`, docs/control_history.md): (0.5, 0.2) and (0.5, 0.15) had the
 /// fewest misses, 4 of 160, against 8 for (0.4, 0), the best without the setpoint's;
 /// (0.5, 0.2) has the lower mean IAE ratio and the smaller worst peak excess. A full fan feedforward
 /// also cancels the fan pulses that push the temperature toward a new setpoint, which the

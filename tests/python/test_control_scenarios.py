@@ -32,7 +32,7 @@ def judged():
 @pytest.mark.parametrize("order", ORDERS)
 @pytest.mark.parametrize("seed", SEEDS)
 def test_the_default_preset_beats_the_single_pid_on_unseen_scenarios(judged, order, seed):
-    # A looser form of the issue's target, with margins, per scenario (docs/control.md has
+    # A looser form of the issue's target, with margins, per scenario (docs/control_history.md has
     # the tables; the tests below check the target itself on every window): a lower IAE
     # over each scenario, no window's IAE more than 5 % above the PID's, no peak past the
     # setpoint more than 2 % of the step above the PID's, and a total variation of u at
@@ -69,7 +69,7 @@ def test_the_issues_target_on_every_window_of_these_seeds(judged):
 
 
 def test_the_issues_target_on_every_window_of_the_judge_seeds():
-    # The judge seeds of docs/control.md (101 to 108, both orders), which no tuning used.
+    # The judge seeds of docs/control_history.md (101 to 108, both orders), which no tuning used.
     judgement = {(order, seed): (closed_loop.run_random(DIST, "PidController", seed, order=order)[1],
                                  closed_loop.run_random(DIST, "MultipleModelController", seed, order=order)[1])
                  for order in ORDERS for seed in closed_loop.JUDGE_SEEDS}
