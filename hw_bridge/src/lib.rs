@@ -8,6 +8,7 @@
 //! - [`backends`]: emulated, raw port I/O through a device file, and comedi;
 //! - [`rig`]: the backend shared with the watchdog, with the heater's safety latch;
 //! - [`pacing`]: absolute-deadline sleeping and lateness statistics;
+//! - [`privilege`]: whether the process runs as root, which the rig programs refuse;
 //! - [`watchdog`], [`lock`]: the heater goes off when the master goes away; one process per card;
 //! - [`model`]: the FMU itself, [`HwBridge`].
 
@@ -18,6 +19,7 @@ pub mod lock;
 pub mod model;
 pub mod pacing;
 pub mod ports;
+pub mod privilege;
 pub mod ranges;
 pub mod rig;
 pub mod watchdog;

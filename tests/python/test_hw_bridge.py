@@ -502,14 +502,27 @@ def test_the_real_time_loop_tracks_like_the_heating_plant_loop_and_keeps_time():
     assert abs(iae - iae_reference) < 0.02 * iae_reference, (iae, iae_reference)
 
 
+# The Rust real-time example refuses root unless told; the suite may run as root (CI does).
+ROOT_ALLOWED = ["--allow-root"] if os.geteuid() == 0 else []
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="only root is refused")
+def test_the_rust_real_time_example_refuses_root_unless_told(tmp_path):
+    result = subprocess.run(["cargo", "run", "--release", "--quiet", "-p", "real-time-loop", "--", "--dist", str(DIST), "--out", str(tmp_path),
+                             "--stop-time", "1"], cwd=ROOT, capture_output=True, text=True)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "refusing to run as root" in result.stderr and "--allow-root" in result.stderr, result.stderr
+    assert not (tmp_path / "loop.csv").exists()
+
+
 @pytest.mark.parametrize("controller", sorted(real_time_loop.CONTROLLERS))
 def test_fmpy_and_the_rust_master_close_the_same_loop(tmp_path, controller):
     """The emulated rig advances by simulated time, so the two masters' loops agree exactly
     whatever the wall clock did (3 s of wall clock each at factor 10), under either controller."""
     factor, stop = 10.0, 30.0
     subprocess.run(["cargo", "run", "--release", "--quiet", "-p", "real-time-loop", "--", "--dist", str(DIST), "--out", str(tmp_path),
-                    "--controller", controller, "--real-time-factor", str(factor), "--stop-time", str(stop), "--max-lateness", "1"],
-                   cwd=ROOT, check=True)
+                    "--controller", controller, "--real-time-factor", str(factor), "--stop-time", str(stop), "--max-lateness", "1",
+                    *ROOT_ALLOWED], cwd=ROOT, check=True)
     rust = np.loadtxt(tmp_path / "loop.csv", delimiter=",", skiprows=1)
     columns, _ = real_time_loop.run(DIST, factor, int(stop / T), bridge_parameters={"max_lateness": 1.0}, controller_name=controller)
     assert rust.shape[0] == columns.shape[0] == 300

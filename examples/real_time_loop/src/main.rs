@@ -38,6 +38,9 @@ struct Cli {
     /// How much of the 300 s scenario to run (s)
     #[arg(long, default_value_t = 300.0)]
     stop_time: f64,
+    /// Run even as root (refused otherwise: no rig needs the whole machine's rights)
+    #[arg(long)]
+    allow_root: bool,
     /// Attach Scope.fmu on this port: watch the loop at http://127.0.0.1:PORT/
     #[arg(long, value_name = "PORT", value_parser = clap::value_parser!(u16).range(1..))]
     scope: Option<u16>,
@@ -74,6 +77,9 @@ fn plot(cli: &Cli, record: &Record) -> Result<(), String> {
 }
 
 fn run(cli: &Cli) -> Result<(), String> {
+    if hw_bridge::privilege::running_as_root() && !cli.allow_root {
+        return Err(hw_bridge::privilege::ROOT_REFUSAL.to_owned());
+    }
     std::fs::create_dir_all(&cli.out).map_err(|e| format!("{}: {e}", cli.out.display()))?;
     let steps = (cli.stop_time / SAMPLE_TIME).round() as usize;
     let scenario = Scenario { steps: steps.min(PAPER.steps), ..PAPER };
