@@ -132,12 +132,11 @@ impl Mpc {
         let qp = Qp { p: 2.0 * p, q: 2.0 * q, bounds: s.bounds, rate: s.rate, previous: self.u_previous.clamp(s.bounds[0], s.bounds[1]) };
         let valid = inputs.iter().all(|x| x.is_finite());
         let solved = if valid { qp.solve(s.max_iterations) } else { Err(QpError::NotFinite) };
+        let fallback = || x_lin.map(|x| x.clamp(s.bounds[0], s.bounds[1]));
         let (x, iterations, failure) = match solved {
             Ok(solution) => (solution.x, solution.iterations, None),
-            Err(failure) => {
-                let iterations = if let QpError::Solver { iterations, .. } = failure { iterations } else { 0 };
-                (x_lin.map(|x| x.clamp(s.bounds[0], s.bounds[1])), iterations, Some(failure))
-            }
+            Err(QpError::Solver { status, iterations }) => (fallback(), iterations, Some(QpError::Solver { status, iterations })),
+            Err(failure) => (fallback(), 0, Some(failure)),
         };
         let y_end = level + lin.y[n - 1] + (sensitivity.row(n - 1) * (&x - &x_lin))[0];
         let plan = if failure.is_some() { shifted.iter().map(|x| x.clamp(s.bounds[0], s.bounds[1])).collect() } else { self.blocking.expand(x.as_slice()) };

@@ -214,14 +214,44 @@ def test_fmu_state_round_trips_in_memory_and_serialized(fmu):
     assert fmu.lib.fmi2SerializeFMUstate(c, state, buffer, size) == OK
     assert fmu.lib.fmi2FreeFMUstate(c, C.byref(state)) == OK and state.value is None
 
-    other = fmu.initialised()
+    # Another instance with the same parameters takes the state; one with other parameters
+    # refuses it, naming the first that differs and both its values.
+    other = fmu.initialised(booleans={"start_in_equilibrium": False})
     restored = C.c_void_p()
     assert fmu.lib.fmi2DeSerializeFMUstate(other, buffer.raw, size, C.byref(restored)) == OK
     assert fmu.lib.fmi2SetFMUstate(other, restored) == OK
     assert outputs_after(fmu, other, 50, 50) == first
+    differing = fmu.initialised()
+    refused(fmu, fmu.lib.fmi2SetFMUstate(differing, restored), "saved under other parameters", "start_in_equilibrium is false there and true here")
     assert fmu.lib.fmi2FreeFMUstate(other, C.byref(restored)) == OK
-    fmu.lib.fmi2FreeInstance(c)
-    fmu.lib.fmi2FreeInstance(other)
+    for instance in (c, other, differing):
+        fmu.lib.fmi2FreeInstance(instance)
+
+
+def test_a_state_of_one_parameter_set_is_refused_by_an_instance_of_another(narmax_fmu):
+    """A NarmaxPlant state saved under the shipped set (nine local models) restored into an
+    instance that loaded paper.json (four) used to return OK, and its next step gave y = 1.1615
+    instead of 1.1663: the state belongs to the parameters it was saved under."""
+    fmu = Fmu(narmax_fmu)
+    try:
+        shipped = fmu.initialised()
+        for k in range(5):
+            assert fmu.lib.fmi2DoStep(shipped, k * T, T, 1) == OK
+        blob = bytes(serialized(fmu, shipped))
+        paper = fmu.instantiate()
+        assert fmu.lib.fmi2SetupExperiment(paper, 0, 0.0, 0.0, 0, 0.0) == OK
+        assert fmu.lib.fmi2EnterInitializationMode(paper) == OK
+        vr = C.c_uint(fmu.vr["parameter_file"])
+        assert fmu.lib.fmi2SetString(paper, C.byref(vr), 1, C.byref(C.c_char_p(b"paper.json"))) == OK
+        assert fmu.set_boolean(paper, "allow_unstable", True) == OK
+        assert fmu.lib.fmi2ExitInitializationMode(paper) == OK, fmu.log_text()
+        restored = C.c_void_p()
+        assert fmu.lib.fmi2DeSerializeFMUstate(paper, blob, len(blob), C.byref(restored)) == OK
+        refused(fmu, fmu.lib.fmi2SetFMUstate(paper, restored), "saved under other parameters", "sigma_u is ")
+        for instance in (shipped, paper):
+            fmu.lib.fmi2FreeInstance(instance)
+    finally:
+        fmu.close()
 
 
 def test_truncated_and_foreign_state_blobs_are_refused(fmu):

@@ -147,13 +147,15 @@ fn variables(fmu: &RawFmu) -> Vec<VariableInfo> {
         .collect()
 }
 
-/// A saved state as the model knows it: where it was saved.
+/// A saved state as the model knows it: where it was saved, and under which parameters
+/// (an instance with other parameters may refuse a state saved after initialisation).
 #[derive(Debug, Clone, Copy)]
 struct Saved {
     handle: FmuState,
     state: State,
     time: f64,
     stop: Option<f64>,
+    parameters: u64,
 }
 
 /// A status the model did not expect, or a crash of an invariant.
@@ -174,6 +176,10 @@ pub struct Tester<'a> {
     stop: Option<f64>,
     saved: Vec<Option<Saved>>,
     freed_state: Option<FmuState>,
+    /// The instance's parameters: 0 for their start values, else a number that names the
+    /// set after a write of a Real parameter (never reused).
+    parameters: u64,
+    parameter_sets: u64,
     pub calls: u64,
     pub lives: u64,
 }
@@ -191,6 +197,8 @@ impl<'a> Tester<'a> {
             stop: None,
             saved: Vec::new(),
             freed_state: None,
+            parameters: 0,
+            parameter_sets: 0,
             calls: 0,
             lives: 0,
         }
@@ -439,6 +447,10 @@ impl<'a> Tester<'a> {
                 Call::SetReal { vr, value } => {
                     (function, valid, may_refuse) = (Function::SetVariable, self.valid_set("Real", *vr, Some(*value)), false);
                     status = (f.set_real)(c, vr, 1, value);
+                    if status == OK && self.variable("Real", *vr).is_some_and(|v| v.causality == Causality::Parameter) {
+                        self.parameter_sets += 1;
+                        self.parameters = self.parameter_sets;
+                    }
                 }
                 Call::GetReal { vr } => {
                     (function, valid, may_refuse) = (Function::GetVariable, self.variable("Real", *vr).is_some(), self.state == State::InitializationMode);
@@ -534,7 +546,7 @@ impl<'a> Tester<'a> {
                     (function, valid, may_refuse) = (Function::GetFmuState, *slot == Slot::New || overwrites_known, false);
                     status = (f.get_fmu_state)(c, &mut handle);
                     if status == OK {
-                        let saved = Saved { handle, state: self.state, time: self.time, stop: self.stop };
+                        let saved = Saved { handle, state: self.state, time: self.time, stop: self.stop, parameters: self.parameters };
                         match slot {
                             Slot::Saved(i) => self.saved[*i] = Some(saved),
                             _ => self.saved.push(Some(saved)),
@@ -543,7 +555,9 @@ impl<'a> Tester<'a> {
                 }
                 Call::SetFmuState(reference) => {
                     restored = self.known_state(*reference);
-                    (function, valid, may_refuse) = (Function::SetFmuState, restored.is_some(), false);
+                    let stepped = |s: &Saved| matches!(s.state, State::StepComplete | State::StepFailed | State::Terminated);
+                    let other_parameters = restored.is_some_and(|s| stepped(&s) && s.parameters != self.parameters);
+                    (function, valid, may_refuse) = (Function::SetFmuState, restored.is_some(), other_parameters);
                     status = (f.set_fmu_state)(c, self.state_handle(*reference));
                 }
                 Call::FreeFmuState(reference) => {
@@ -636,7 +650,7 @@ impl<'a> Tester<'a> {
             (Function::DoStep, _) => self.time = step_end,
             (Function::SetFmuState, _) => {
                 let saved = restored.expect("only a known state restores");
-                (self.state, self.time, self.stop) = (saved.state, saved.time, saved.stop);
+                (self.state, self.time, self.stop, self.parameters) = (saved.state, saved.time, saved.stop, saved.parameters);
                 return;
             }
             (Function::SetupExperiment, _) => {
@@ -656,6 +670,7 @@ impl<'a> Tester<'a> {
     /// What the tester sets on a new or reset instance: real time off where the FMU keeps it,
     /// so that a million steps do not take a million tenths of a second.
     fn after_creation(&mut self) {
+        self.parameters = 0;
         if let (Some(c), Some(v)) = (self.current, self.variables.iter().find(|v| v.name == "real_time" && v.kind == "Boolean")) {
             unsafe { (self.fmu.f.set_boolean)(c, &v.vr, 1, &0) };
         }

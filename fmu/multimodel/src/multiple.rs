@@ -203,10 +203,14 @@ impl ScheduledModel {
             }
             // sum_i (d w_i / d z_u) f_i.
             let through_weights: f64 = (0..outputs.len()).map(|i| w[i] * (slopes[i] - mean_slope) * outputs[i]).sum();
-            let scheduled_on = if delay_u == 0 { Some(decision) } else { k.checked_sub(delay_u).map(|past| decision_of[past]) };
+            // The decision the scheduling point's heater voltage belongs to (none: `decisions`,
+            // a sample before the horizon). A plain index, not an Option: compared with each
+            // decision below, an Option's unset payload was read by the optimised code, which
+            // valgrind reports as a jump on an uninitialised value.
+            let scheduled_on = if delay_u == 0 { decision } else { k.checked_sub(delay_u).map_or(decisions, |past| decision_of[past]) };
             for (j, tangent) in tangents.iter_mut().enumerate() {
                 let du = if decision == j { 1.0 } else { 0.0 };
-                let dz = if scheduled_on == Some(j) { 1.0 } else { 0.0 };
+                let dz = if scheduled_on == j { 1.0 } else { 0.0 };
                 let dy: f64 = model
                     .locals
                     .iter()

@@ -724,6 +724,9 @@ impl<M: Model> Instance<M> {
         let state_error = |source| CallError::State { function: F, source };
         let mut r = StateReader::open(blob, &self.guid).map_err(state_error)?;
         let restored = self.read_runtime_state(&mut r).map_err(state_error)?;
+        if STEPPED.contains(restored.phase) {
+            self.same_parameters(&restored.values).map_err(state_error)?;
+        }
         let previous_values = std::mem::replace(&mut self.values, restored.values);
         let model_result = if STEPPED.contains(restored.phase) { self.model.restore_state(&mut r, &self.values) } else { Ok(()) }
             .and_then(|()| r.finish());
@@ -749,6 +752,23 @@ impl<M: Model> Instance<M> {
         self.terminated_by_model = restored.terminated_by_model;
         self.last_step_status = restored.last_step_status;
         Ok(Status::OK)
+    }
+
+    /// A state saved after initialisation belongs to the parameters it was saved under: the
+    /// model's own state (a blend of so many local models, a horizon of so many samples)
+    /// was built from them. Restoring it into an instance with other parameters (initialised
+    /// or not) is refused, naming the first that differs and both its values.
+    fn same_parameters(&self, saved: &Values) -> Result<(), StateError> {
+        let parameter = |v: &&Variable| v.scalar.causality == Causality::Parameter;
+        match self.variables.iter().filter(parameter).find(|v| !self.values.same(saved, v)) {
+            None => Ok(()),
+            Some(v) => Err(StateError::Inconsistent(format!(
+                "it was saved under other parameters: {} is {} there and {} here (initialise this instance with the parameters of the state first)",
+                v.scalar.name,
+                printable(&saved.text(v)),
+                printable(&self.values.text(v))
+            ))),
+        }
     }
 
     fn read_runtime_state(&self, r: &mut StateReader) -> Result<RuntimeState, StateError> {

@@ -135,6 +135,28 @@ pub struct Values {
 }
 
 impl Values {
+    /// The value of `variable` in this store, as text for a message (a String quoted).
+    pub fn text(&self, variable: &Variable) -> String {
+        let vr = variable.scalar.value_reference as usize;
+        match variable.scalar.kind {
+            VariableKind::Real(_) => self.reals[vr].to_string(),
+            VariableKind::Integer(_) => self.integers[vr].to_string(),
+            VariableKind::Boolean(_) => self.booleans[vr].to_string(),
+            VariableKind::String(_) => format!("{:?}", self.strings[vr]),
+        }
+    }
+
+    /// Whether `variable` holds the same value in both stores (Reals bit for bit).
+    pub fn same(&self, other: &Values, variable: &Variable) -> bool {
+        let vr = variable.scalar.value_reference as usize;
+        match variable.scalar.kind {
+            VariableKind::Real(_) => self.reals[vr].to_bits() == other.reals[vr].to_bits(),
+            VariableKind::Integer(_) => self.integers[vr] == other.integers[vr],
+            VariableKind::Boolean(_) => self.booleans[vr] == other.booleans[vr],
+            VariableKind::String(_) => self.strings[vr] == other.strings[vr],
+        }
+    }
+
     /// The store holding every variable's start value (0, false or "" where it has none).
     pub fn from_starts(variables: &[Variable]) -> Self {
         let mut values = Values::default();
