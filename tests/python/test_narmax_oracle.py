@@ -8,6 +8,7 @@ import zipfile
 
 import numpy as np
 import pytest
+from fmpy import simulate_fmu
 
 from slave import Slave
 
@@ -177,3 +178,13 @@ def test_at_rest_the_output_stays_at_the_blends_equilibrium(narmax_fmu, paramete
         slave.step(0.1)
     slave.close()
     np.testing.assert_allclose(ys, rest, rtol=0, atol=1e-9)
+
+
+def test_widths_too_narrow_for_any_weight_are_named(narmax_fmu, capfd):
+    # With sigma_u = 1e-200 every regime's exponent -((z - c) / sigma)^2 / 2 overflows to -inf
+    # at the start point and the weights would be NaN; this used to be reported as "the blended
+    # model has no equilibrium".
+    with pytest.raises(Exception):
+        simulate_fmu(str(narmax_fmu), stop_time=1.0, start_values={"sigma_u": 1e-200})
+    out = capfd.readouterr().out
+    assert "the validity functions give no weight at (u, v) = (0, 4)" in out and "sigma_u = 1e-200" in out, out

@@ -270,6 +270,8 @@ pub enum NarmaxError {
     NoModels,
     #[error("at rest under u = {u}, v = {v} the blended model has no equilibrium (1 + sum w_i A_i(1) = 0)")]
     NoEquilibrium { u: f64, v: f64 },
+    #[error("the validity functions give no weight at (u, v) = ({u}, {v}): with sigma_u = {sigma_u:?} and sigma_v = {sigma_v:?} every regime's exponent overflows, so the widths are too narrow for the distance to the nearest centre")]
+    NoWeight { u: f64, v: f64, sigma_u: f64, sigma_v: f64 },
     #[error("{name} = {value}: a scheduling delay is a whole number of samples from 0 to {MAX_SCHEDULING_DELAY}")]
     SchedulingDelay { name: &'static str, value: i32 },
 }
@@ -394,8 +396,14 @@ impl Model for NarmaxPlant {
                 }
             }
         }
+        let start = operating_point(values, self.shape.u_start());
+        let mut weights = vec![0.0; locals.len()];
+        blend.validity.validity_weights(&start, &mut weights);
+        if weights.iter().any(|w| !w.is_finite()) {
+            let [sigma_u, sigma_v] = blend.validity.sigma;
+            return Err(NarmaxError::NoWeight { u: start[0], v: start[1], sigma_u, sigma_v }.into());
+        }
         if values.boolean(vr::START_IN_EQUILIBRIUM) {
-            let start = operating_point(values, self.shape.u_start());
             let rest = equilibrium(&locals, &blend.validity, start).ok_or(NarmaxError::NoEquilibrium { u: start[0], v: start[1] })?;
             blend.rest(rest, start);
         }
