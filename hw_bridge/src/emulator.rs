@@ -22,6 +22,19 @@ use crate::card::{reg, CONTROL_SOFTWARE_TRIGGER, STATUS_EOC_BUSY, STATUS_INT, ST
 use crate::ports::{PortError, PortIo};
 use crate::ranges::{InputRange, OutputRange, MAX_CODE};
 
+/// The heating plant's parameter file (`{"plant": {...}}`, as HeatingPlant.fmu's): the
+/// emulated rig's physics, checked.
+pub fn read_plant(path: &std::path::Path) -> Result<thermal_physics::PlantParameters, String> {
+    #[derive(serde::Deserialize)]
+    struct PlantFile {
+        plant: thermal_physics::PlantParameters,
+    }
+    let text = files::read_text(path, fmu_runtime::PARAMETER_FILE_LIMIT).map_err(|e| format!("cannot read the emulated plant {}: {e}", path.display()))?;
+    let plant = serde_json::from_str::<PlantFile>(&text).map_err(|e| format!("{} is not a heating-plant parameter file: {e}", path.display()))?.plant;
+    plant.check().map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(plant)
+}
+
 /// How many of the latest accesses the emulator keeps in memory.
 pub const TRACE_CAPACITY: usize = 1 << 16;
 

@@ -5,16 +5,21 @@
 //! - [`ranges`]: volts to and from 12-bit codes for every HG input range and both D/A ranges;
 //! - [`card`]: the card's register protocol (one A/D read, one D/A write, digital out);
 //! - [`emulator`]: a register-level emulator of the card wired to the heating plant;
-//! - [`backends`]: emulated, raw port I/O through a device file, and comedi;
+//! - [`emulator_server`], [`wire`]: that emulator as a process of its own (`hw-rig-emulator`)
+//!   and the bytes the `socket` backend speaks to it;
+//! - [`backends`]: emulated, raw port I/O through a device file, comedi, and a socket;
 //! - [`rig`]: the backend shared with the watchdog, with the heater's safety latch;
 //! - [`pacing`]: absolute-deadline sleeping and lateness statistics;
 //! - [`privilege`]: whether the process runs as root, which the rig programs refuse;
 //! - [`watchdog`], [`lock`]: the heater goes off when the master goes away; one process per card;
+//! - [`guardian`]: the heater goes off when the master's process dies or freezes, from a process of its own;
 //! - [`model`]: the FMU itself, [`HwBridge`].
 
 pub mod backends;
 pub mod card;
 pub mod emulator;
+pub mod emulator_server;
+pub mod guardian;
 pub mod lock;
 pub mod model;
 pub mod pacing;
@@ -23,5 +28,6 @@ pub mod privilege;
 pub mod ranges;
 pub mod rig;
 pub mod watchdog;
+pub mod wire;
 
 pub use model::HwBridge;

@@ -6,7 +6,8 @@
 //! sample, read `y` and `v`. Lateness, overruns and the heater's state are outputs. The
 //! heater goes to 0 V on terminate, reset, free, every error, a caught panic, the overrun
 //! limit, over-temperature, an implausible sensor reading, and when the watchdog sees
-//! no step within its timeout.
+//! no step within its timeout. On a real card the guardian process turns it off too when
+//! the master dies or freezes; each sample and each step's end is its heartbeat.
 
 use std::path::Path;
 use std::sync::{Arc, Mutex};
@@ -18,7 +19,9 @@ use thermal_physics::{HeatingPlant, PlantParameters};
 
 use crate::backends::{Backend, BackendChoice, ComediSettings};
 use crate::card;
+use crate::backends::RealCard;
 use crate::emulator::{Access, EmulatorSettings, Fault, Wiring};
+use crate::guardian::{self, Guardian};
 use crate::lock::lock_device;
 use crate::pacing::{self, FifoScheduling, Lateness, Pacer};
 use crate::ranges::{InputRange, OutputRange};
@@ -36,12 +39,6 @@ pub struct HwBridgeConfig {
     pub source: String,
     /// The file in `resources/` with the emulated rig's plant, in the heating plant's format.
     pub emulated_plant: String,
-}
-
-/// The heating plant's parameter file: the emulator takes its `plant`.
-#[derive(Debug, Deserialize)]
-struct PlantFile {
-    plant: PlantParameters,
 }
 
 /// Value references, per type.
@@ -92,6 +89,7 @@ pub mod vr {
     pub const COMEDI_LIBRARY: u32 = 2;
     pub const EMULATOR_FAULT: u32 = 3;
     pub const TRACE_FILE: u32 = 4;
+    pub const GUARDIAN: u32 = 5;
 }
 
 /// The parameters, checked, as initialisation reads them.
@@ -122,6 +120,15 @@ fn integer(values: &Values, vr: u32, name: &str, min: i64, max: i64) -> ModelRes
 }
 
 impl Settings {
+    /// How long the guardian waits for the next heartbeat, given at each sample: the
+    /// watchdog's timeout, or, when a sample's wait for its deadline takes more than half
+    /// of that, the wait, the lateness allowed and half the timeout.
+    fn sample_allowance(&self) -> Duration {
+        let gap = if self.real_time { self.wall_period } else { 0.0 };
+        let timeout = self.watchdog_timeout.as_secs_f64();
+        Duration::from_secs_f64(timeout.max(gap + self.max_lateness + timeout / 2.0))
+    }
+
     fn read(values: &Values) -> ModelResult<Settings> {
         let channel = |vr, name| -> ModelResult<u8> { Ok(card::channel(integer(values, vr, name, 0, 15)?)?) };
         let input_range = |vr, name| -> ModelResult<InputRange> { Ok(InputRange::from_code(integer(values, vr, name, 0, 9)?)?) };
@@ -239,32 +246,54 @@ impl HwBridge {
                     trace_file,
                 }))
             }
-            "port" => BackendChoice::Port {
+            "port" => BackendChoice::Real(RealCard::Port {
                 device: device(values, "/dev/port"),
                 base_address: integer(values, vr::BASE_ADDRESS, "base_address", 0, 0xFFFF)? as u64,
-            },
-            "comedi" => BackendChoice::Comedi(ComediSettings {
+            }),
+            "comedi" => BackendChoice::Real(RealCard::Comedi(ComediSettings {
                 library: values.string(vr::COMEDI_LIBRARY).to_owned(),
                 device: device(values, "/dev/comedi0"),
                 ai_subdevice: unsigned(values, vr::COMEDI_AI_SUBDEVICE, "comedi_ai_subdevice")?,
                 ao_subdevice: unsigned(values, vr::COMEDI_AO_SUBDEVICE, "comedi_ao_subdevice")?,
                 ao_channel: unsigned(values, vr::COMEDI_AO_CHANNEL, "comedi_ao_channel")?,
                 ao_range: unsigned(values, vr::COMEDI_AO_RANGE, "comedi_ao_range")?,
-            }),
+            })),
+            "socket" => match values.string(vr::DEVICE) {
+                "" => return Err("backend socket needs a device: unix:PATH or tcp:127.0.0.1:PORT, where hw-rig-emulator serves the card".into()),
+                device => BackendChoice::Real(RealCard::Socket { device: device.to_owned(), session: 0 }),
+            },
             other => return Err(crate::backends::BackendError::Unknown(other.to_owned()).into()),
         })
     }
 
-    /// Opens the card and locks its device node before any access, then turns the heater off.
+    /// Opens the card and locks its device node before any access, turns the heater off,
+    /// and starts the guardian of a real card.
     fn open(&mut self, values: &Values, settings: &Settings) -> ModelResult<Rig> {
         let choice = self.choice(values, settings)?;
         let (name, device) = (choice.name(), choice.device().to_owned());
+        let real = match &choice {
+            BackendChoice::Real(card) => Some(card.clone()),
+            BackendChoice::Emulated(_) => None,
+        };
         let timeout = Duration::from_secs_f64(values.real(vr::CONVERSION_TIMEOUT));
         let backend = Backend::open(choice, settings.output_range, timeout)?;
         if let Some(fd) = backend.descriptor() {
             lock_device(fd, &device, values.boolean(vr::DEVICE_MAY_BE_FILE)).map_err(|reason| format!("backend {name}: cannot open {device}: {reason}"))?;
         }
-        Ok(Rig::new(backend, settings.output_range)?)
+        let mut rig = Rig::new(backend, settings.output_range)?;
+        if let Some(card) = real {
+            let card = match card {
+                RealCard::Socket { device, .. } => RealCard::Socket { device, session: rig.backend().session() },
+                card => card,
+            };
+            let executable = match values.string(vr::GUARDIAN) {
+                "" => guardian::beside_this_library().map_err(|e| format!("backend {name}: {e}"))?,
+                path => path.into(),
+            };
+            let orders = guardian::Orders { card, da_range: settings.output_range as i64 };
+            rig.guard(Guardian::start(&executable, &orders, rig.backend().descriptor()).map_err(|e| format!("backend {name}: {e}"))?);
+        }
+        Ok(rig)
     }
 
     /// Reads the sensor and the fan, and checks the reading.
@@ -288,18 +317,28 @@ impl HwBridge {
 
     /// Why the rig may not go on: the heater was turned off for good, or the watchdog has
     /// acted (it records why before the card is free for it to turn the heater off).
-    fn stopped(&self, rig: &Rig) -> Option<String> {
-        rig.halted().map(str::to_owned).or_else(|| self.watchdog.as_ref().and_then(Watchdog::fired))
+    fn stopped(&self, rig: &mut Rig) -> Option<String> {
+        rig.halted().or_else(|| self.watchdog.as_ref().and_then(Watchdog::fired))
     }
 
     /// One sample instant: `u` out, sleep to the deadline, the rig advances, `y` and `v` in.
     fn sample(&mut self, rig: &SharedRig, settings: &Settings, [u, fan]: [f64; 2]) -> ModelResult<StepOutcome> {
-        rig::lock(rig).write_heater(u)?;
+        {
+            let mut rig = rig::lock(rig);
+            if let Some(reason) = rig.beat(settings.sample_allowance()) {
+                return Ok(StepOutcome::Terminate(reason));
+            }
+            rig.write_heater(u)?;
+        }
         if settings.real_time {
             let (pacer, first) = *self.pacer.get_or_insert_with(|| (Pacer::starting_now(settings.wall_period), self.samples));
             self.lateness.record(pacer.wait_for(self.samples + 1 - first), settings.max_lateness);
         }
         let mut rig = rig::lock(rig);
+        // The watchdog or the guardian may have acted while this sample waited.
+        if let Some(reason) = self.stopped(&mut rig) {
+            return Ok(StepOutcome::Terminate(reason));
+        }
         if let Some(emulator) = rig.backend_mut().emulator_mut() {
             emulator.advance(fan);
         }
@@ -308,7 +347,7 @@ impl HwBridge {
             return Ok(StepOutcome::Terminate(reason));
         }
         // The watchdog may have acted while this step ran too long.
-        if let Some(reason) = self.stopped(&rig) {
+        if let Some(reason) = self.stopped(&mut rig) {
             return Ok(StepOutcome::Terminate(reason));
         }
         if let Some(failure) = rig.backend().emulator().and_then(|e| e.trace_failure()) {
@@ -427,19 +466,17 @@ impl Model for HwBridge {
             V::boolean_parameter(vr::LOCK_MEMORY, "lock_memory", false, "mlockall the process's memory (warns when refused)"),
             V::boolean_parameter(vr::TRACE_OVERWRITE, "trace_overwrite", false, "Let trace_file replace an existing ordinary file (never a link, a device or a file this process has mapped)"),
             V::boolean_parameter(vr::DEVICE_MAY_BE_FILE, "device_may_be_file", false, "For tests only: let the port backend drive an ordinary file in place of /dev/port (its bytes at the card's registers are overwritten); otherwise device must be a character device"),
-            V::string_parameter(vr::BACKEND, "backend", "emulated", "emulated (the register-level emulator with the heating plant), port or comedi"),
-            V::string_parameter(vr::DEVICE, "device", "", "Device file; empty for the backend's usual one (/dev/port, /dev/comedi0)"),
+            V::string_parameter(vr::BACKEND, "backend", "emulated", "emulated (the register-level emulator with the heating plant, in this process), port, comedi, or socket (a card served by hw-rig-emulator)"),
+            V::string_parameter(vr::DEVICE, "device", "", "Device file; empty for the backend's usual one (/dev/port, /dev/comedi0); for socket, unix:PATH or tcp:127.0.0.1:PORT"),
             V::string_parameter(vr::COMEDI_LIBRARY, "comedi_library", "libcomedi.so.0", "Comedi backend: the library loaded at run time"),
             V::string_parameter(vr::EMULATOR_FAULT, "emulator_fault", "none", "Emulated card: none, int_stuck_low, wrong_channel, stuck_bit, sensor_unplugged or overheating"),
             V::string_parameter(vr::TRACE_FILE, "trace_file", "", "Emulated card: write every port access to this new CSV file (empty: none); an existing file is kept unless trace_overwrite is set, and a symbolic link is never followed"),
+            V::string_parameter(vr::GUARDIAN, "guardian", "", "Real cards (port, comedi, socket): the guardian executable that turns the heater off when the master dies or freezes; empty for hw-bridge-guardian beside the FMU's library"),
         ]
     }
 
     fn new(config: &HwBridgeConfig, resources: &Path) -> ModelResult<Self> {
-        let path = resources.join(&config.emulated_plant);
-        let text = files::read_text(&path, fmu_runtime::PARAMETER_FILE_LIMIT).map_err(|e| format!("cannot read the emulated plant {}: {e}", path.display()))?;
-        let plant = serde_json::from_str::<PlantFile>(&text).map_err(|e| format!("{} is not a heating-plant parameter file: {e}", path.display()))?.plant;
-        plant.check()?;
+        let plant = crate::emulator::read_plant(&resources.join(&config.emulated_plant))?;
         Ok(HwBridge {
             plant,
             settings: None,
@@ -483,7 +520,7 @@ impl Model for HwBridge {
         let (Some(rig), Some(settings)) = (self.rig.clone(), self.settings.clone()) else {
             return Err("the card is not open".into());
         };
-        if let Some(reason) = self.stopped(&rig::lock(&rig)) {
+        if let Some(reason) = self.stopped(&mut rig::lock(&rig)) {
             return Ok(StepOutcome::Terminate(reason));
         }
         let mut instants = std::mem::take(&mut self.instants);
@@ -500,6 +537,10 @@ impl Model for HwBridge {
         let outcome = self.run_instants(&rig, &settings);
         match &outcome {
             Ok(StepOutcome::Continue) => {
+                if let Some(reason) = rig::lock(&rig).beat(settings.watchdog_timeout) {
+                    self.shut_down(&reason);
+                    return Ok(StepOutcome::Terminate(reason));
+                }
                 if let Some(watchdog) = &self.watchdog {
                     watchdog.step_ends();
                 }

@@ -1,11 +1,15 @@
 //! The open card as the FMU and its watchdog share it: the backend, the code the
-//! heater's D/A holds, and the safety latch. Once the heater has been turned off for a
-//! reason, the latch refuses every further access, so the last D/A write is code 0 and
-//! nothing is written after it until the FMU opens the card again.
+//! heater's D/A holds, the safety latch, and the guardian of a real card. Once the heater
+//! has been turned off for a reason, the latch refuses every further access, so the last
+//! D/A write is code 0 and nothing is written after it until the FMU opens the card again.
+//! When the guardian has written that 0 (the master froze and went on), the latch closes
+//! without a write of its own.
 
 use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
 
 use crate::backends::{Backend, BackendError};
+use crate::guardian::{Guardian, News};
 use crate::ranges::{InputRange, OutputRange};
 
 #[derive(Debug, thiserror::Error)]
@@ -23,6 +27,7 @@ pub struct Rig {
     heater_code: u16,
     /// Why the heater was turned off for good, once it was.
     halted: Option<String>,
+    guardian: Option<Guardian>,
 }
 
 /// The rig behind the mutex that the watchdog thread shares.
@@ -36,7 +41,7 @@ pub fn lock(rig: &SharedRig) -> MutexGuard<'_, Rig> {
 impl Rig {
     /// Takes over an open card and writes 0 V to the heater.
     pub fn new(backend: Backend, output_range: OutputRange) -> Result<Rig, RigError> {
-        let mut rig = Rig { backend, output_range, heater_code: 0, halted: None };
+        let mut rig = Rig { backend, output_range, heater_code: 0, halted: None, guardian: None };
         rig.heater_code = rig.backend.write_volts(0.0, output_range)?;
         Ok(rig)
     }
@@ -48,9 +53,47 @@ impl Rig {
         }
     }
 
+    /// Hands the heater to `guardian` too, from now until the latch closes.
+    pub fn guard(&mut self, guardian: Guardian) {
+        self.guardian = Some(guardian);
+    }
+
+    pub fn guardian(&self) -> Option<&Guardian> {
+        self.guardian.as_ref()
+    }
+
+    /// Takes in what the guardian did: if it turned the heater off, the latch closes
+    /// without writing; if it vanished, the heater is turned off here.
+    fn hear_guardian(&mut self) {
+        match self.guardian.as_mut().and_then(Guardian::news) {
+            Some(News::TookOver(reason)) => {
+                self.halted = Some(format!("the guardian took over: {reason}"));
+                self.heater_code = 0;
+            }
+            Some(News::Vanished(reason)) => {
+                let _ = self.heater_off(&reason);
+            }
+            None => {}
+        }
+    }
+
+    /// A heartbeat for the guardian, which acts if none follows within `allowance`;
+    /// returns why the rig is halted, if it is (the guardian may have acted meanwhile).
+    pub fn beat(&mut self, allowance: Duration) -> Option<String> {
+        if let Some(guardian) = &self.guardian {
+            guardian.beat(allowance);
+        }
+        self.halted()
+    }
+
     pub fn write_heater(&mut self, volts: f64) -> Result<(), RigError> {
         self.check()?;
         self.heater_code = self.backend.write_volts(volts, self.output_range)?;
+        // A guardian that acted between the last beat and this write wrote its 0 first.
+        if self.guardian.as_mut().is_some_and(|g| g.news().is_some()) {
+            let _ = self.heater_off("the guardian took over while the heater was written");
+            return self.check();
+        }
         Ok(())
     }
 
@@ -62,6 +105,7 @@ impl Rig {
     /// Turns the heater off for `reason` and latches; a second call does nothing. Returns
     /// the error of the D/A write if that failed (the latch holds all the same).
     pub fn heater_off(&mut self, reason: &str) -> Result<(), BackendError> {
+        self.hear_guardian();
         if self.halted.is_some() {
             return Ok(());
         }
@@ -69,6 +113,9 @@ impl Rig {
         let written = self.backend.write_volts(0.0, self.output_range);
         if let Ok(code) = written {
             self.heater_code = code;
+        }
+        if let Some(guardian) = &mut self.guardian {
+            guardian.stand_down(written.is_ok());
         }
         written.map(|_| ())
     }
@@ -78,8 +125,10 @@ impl Rig {
         self.heater_code != 0
     }
 
-    pub fn halted(&self) -> Option<&str> {
-        self.halted.as_deref()
+    /// Why the heater was turned off for good, if it was (by the guardian too).
+    pub fn halted(&mut self) -> Option<String> {
+        self.hear_guardian();
+        self.halted.clone()
     }
 
     pub fn backend(&self) -> &Backend {

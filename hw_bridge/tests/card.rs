@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use hw_bridge::backends::{port, Backend, BackendChoice, BackendError, ComediSettings};
+use hw_bridge::backends::{port, Backend, BackendChoice, BackendError, ComediSettings, RealCard};
 use hw_bridge::card::{Card, CardError};
 use hw_bridge::emulator::{Access, Direction, EmulatedRig, EmulatorSettings, Fault, Wiring};
 use hw_bridge::ranges::{InputRange, OutputRange};
@@ -167,7 +167,7 @@ fn an_unplugged_sensor_reads_full_scale() {
 fn the_port_backend_writes_its_bytes_at_base_plus_offset() {
     let file = tempfile::NamedTempFile::new().unwrap();
     let device = file.path().to_str().unwrap().to_owned();
-    let choice = BackendChoice::Port { device: device.clone(), base_address: 0x300 };
+    let choice = BackendChoice::Real(RealCard::Port { device: device.clone(), base_address: 0x300 });
     let Backend::Port(mut card) = Backend::open(choice, OutputRange::Unipolar5, Duration::from_millis(1)).unwrap() else { panic!() };
     card.write_da(1638).unwrap();
     card.write_do(0xA55A).unwrap();
@@ -183,7 +183,7 @@ fn the_port_backend_writes_its_bytes_at_base_plus_offset() {
 
 #[test]
 fn the_port_backend_names_the_kernels_answer() {
-    let missing = Backend::open(BackendChoice::Port { device: "/nonexistent/port".into(), base_address: 0x300 }, OutputRange::Unipolar5, Duration::from_millis(1));
+    let missing = Backend::open(BackendChoice::Real(RealCard::Port { device: "/nonexistent/port".into(), base_address: 0x300 }), OutputRange::Unipolar5, Duration::from_millis(1));
     assert_eq!(missing.unwrap_err().to_string(), "backend port: cannot open /nonexistent/port: no such file (ENOENT)");
     // The other answers of open(2) on /dev/port, as the kernel gives them (this test must not touch a real port).
     let explain = |errno| port::explain(&std::io::Error::from_raw_os_error(errno));
@@ -205,13 +205,13 @@ fn the_port_backend_is_refused_a_file_without_permission() {
     let file = tempfile::NamedTempFile::new().unwrap();
     std::fs::set_permissions(file.path(), std::fs::Permissions::from_mode(0o400)).unwrap();
     let device = file.path().to_str().unwrap().to_owned();
-    let error = Backend::open(BackendChoice::Port { device, base_address: 0x300 }, OutputRange::Unipolar5, Duration::from_millis(1)).unwrap_err();
+    let error = Backend::open(BackendChoice::Real(RealCard::Port { device, base_address: 0x300 }), OutputRange::Unipolar5, Duration::from_millis(1)).unwrap_err();
     assert!(error.to_string().contains("permission denied (EACCES)"), "{error}");
 }
 
 fn comedi(library: &str, device: &str) -> Result<Backend, BackendError> {
     let settings = ComediSettings { library: library.into(), device: device.into(), ai_subdevice: 0, ao_subdevice: 1, ao_channel: 0, ao_range: 0 };
-    Backend::open(BackendChoice::Comedi(settings), OutputRange::Unipolar5, Duration::from_millis(1))
+    Backend::open(BackendChoice::Real(RealCard::Comedi(settings)), OutputRange::Unipolar5, Duration::from_millis(1))
 }
 
 #[test]

@@ -259,7 +259,7 @@ fn the_watchdog_does_not_count_the_time_inside_a_step() {
 fn bad_parameters_are_refused_by_name() {
     type Configure = fn(&mut Values);
     let cases: [(&str, Configure); 5] = [
-        ("backend \"usb\" is not one of emulated, port, comedi", |v| v.strings[vr::BACKEND as usize] = "usb".into()),
+        ("backend \"usb\" is not one of emulated, port, comedi, socket", |v| v.strings[vr::BACKEND as usize] = "usb".into()),
         ("parameter sensor_range = 12 is outside [0, 9]", |v| v.integers[vr::SENSOR_RANGE as usize] = 12),
         ("parameter fan_channel = 16 is outside [0, 15]", |v| v.integers[vr::FAN_CHANNEL as usize] = 16),
         ("sensor_channel and fan_channel are both 0", |v| v.integers[vr::FAN_CHANNEL as usize] = 0),
@@ -279,6 +279,8 @@ fn the_port_backend_locks_its_device_node_and_names_the_holder() {
         values.strings[vr::BACKEND as usize] = "port".into();
         values.strings[vr::DEVICE as usize] = device.to_str().unwrap().into();
         values.booleans[vr::DEVICE_MAY_BE_FILE as usize] = true;
+        // A program that links the library has no guardian beside it: cargo builds this one.
+        values.strings[vr::GUARDIAN as usize] = env!("CARGO_BIN_EXE_hw-bridge-guardian").into();
     };
     let holder = std::fs::File::open(&device).unwrap();
     hw_bridge::lock::lock_device(std::os::fd::AsRawFd::as_raw_fd(&holder), "the holder's", true).unwrap();

@@ -20,7 +20,7 @@ use crate::identified::{identify_heating_plant, read_plant, Design, HEATING_PLAN
 pub enum PackageError {
     #[error("cargo build of the FMU libraries failed ({0}); see the compiler messages above")]
     Build(String),
-    #[error("cargo built no shared library for {0}")]
+    #[error("cargo built no shared library or executable for {0}")]
     MissingLibrary(&'static str),
     #[error("{file}: {message}")]
     Description { file: String, message: String },
@@ -63,13 +63,21 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> PackageError + '_ {
     move |source| PackageError::Io { path: path.to_owned(), source }
 }
 
-/// Builds the FMU libraries with the `fmu` profile; returns the path of each by library name.
+/// The executables built with the FMU libraries: HwBridge's guardian, which ships in its
+/// FMU, and the card's emulator as a process, which the tests and the examples start.
+pub const EXECUTABLES: [(&str, &str); 2] = [("hw-bridge", hw_bridge::guardian::EXECUTABLE), ("hw-bridge", "hw-rig-emulator")];
+
+/// Builds the FMU libraries and [`EXECUTABLES`] with the `fmu` profile; returns the path
+/// of each by library or executable name.
 fn build_libraries(root: &Path, fmus: &[Fmu]) -> Result<HashMap<String, PathBuf>, PackageError> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
     let mut command = Command::new(cargo);
-    command.current_dir(root).args(["build", "--profile", "fmu", "--message-format=json-render-diagnostics"]);
+    command.current_dir(root).args(["build", "--profile", "fmu", "--message-format=json-render-diagnostics", "--lib"]);
     for fmu in fmus {
         command.args(["--package", fmu.package]);
+    }
+    for (package, executable) in EXECUTABLES {
+        command.args(["--package", package, "--bin", executable]);
     }
     let mut child = command
         .stdout(Stdio::piped())
@@ -80,10 +88,17 @@ fn build_libraries(root: &Path, fmus: &[Fmu]) -> Result<HashMap<String, PathBuf>
     for line in BufReader::new(child.stdout.take().expect("stdout is piped")).lines() {
         let line = line.map_err(|e| PackageError::Build(e.to_string()))?;
         let Ok(message) = serde_json::from_str::<serde_json::Value>(&line) else { continue };
-        if message["reason"] != "compiler-artifact" || !message["target"]["crate_types"].to_string().contains("cdylib") {
+        if message["reason"] != "compiler-artifact" {
             continue;
         }
         let name = message["target"]["name"].as_str().unwrap_or_default().to_owned();
+        if let Some(executable) = message["executable"].as_str() {
+            libraries.insert(name, PathBuf::from(executable));
+            continue;
+        }
+        if !message["target"]["crate_types"].to_string().contains("cdylib") {
+            continue;
+        }
         let library = message["filenames"]
             .as_array()
             .into_iter()
@@ -141,7 +156,8 @@ fn parameter_text(root: &Path, fmu: &Fmu, design: &Design) -> Result<(String, St
     }
 }
 
-fn package_one(root: &Path, dist: &Path, fmu: &Fmu, library: &Path, design: &Design) -> Result<Packaged, PackageError> {
+fn package_one(root: &Path, dist: &Path, fmu: &Fmu, built: &HashMap<String, PathBuf>, design: &Design) -> Result<Packaged, PackageError> {
+    let library = built.get(fmu.lib_name).ok_or(PackageError::MissingLibrary(fmu.package))?;
     let (parameters, origin) = parameter_text(root, fmu, design)?;
     let description = (fmu.describe)(&parameters, &origin)
         .map_err(|message| PackageError::Description { file: origin.clone(), message })?;
@@ -159,6 +175,10 @@ fn package_one(root: &Path, dist: &Path, fmu: &Fmu, library: &Path, design: &Des
         (format!("resources/{}", fmu_runtime::PARAMETER_FILE), parameters.clone().into_bytes(), false),
         ("documentation/index.html".to_owned(), documentation(&description, &parameters).into_bytes(), false),
     ];
+    for executable in fmu.executables {
+        let path = built.get(*executable).ok_or(PackageError::MissingLibrary(executable))?;
+        entries.push((format!("binaries/{}/{executable}{}", platform_folder()?, std::env::consts::EXE_SUFFIX), std::fs::read(path).map_err(io_error(path))?, true));
+    }
     for (name, file) in fmu.extra_resources {
         let path = root.join(file);
         entries.push((format!("resources/{name}"), std::fs::read(&path).map_err(io_error(&path))?, false));
@@ -181,8 +201,7 @@ pub fn package(root: &Path, dist: &Path) -> Result<Vec<Packaged>, PackageError> 
     let design = Design::new(identify_heating_plant(plant).map_err(PackageError::Identification)?);
     let mut packaged = Vec::new();
     for fmu in FMUS {
-        let library = libraries.get(fmu.lib_name).ok_or(PackageError::MissingLibrary(fmu.package))?;
-        packaged.push(package_one(root, dist, fmu, library, &design)?);
+        packaged.push(package_one(root, dist, fmu, &libraries, &design)?);
     }
     println!("{:<28} {:>9} {:>10}  validation", "FMU", "variables", "bytes");
     for p in &packaged {

@@ -369,7 +369,7 @@ def test_each_backend_that_cannot_open_says_which_device_and_why(fmu):
         ({"backend": "port", "device": "/nonexistent/port"}, "backend port: cannot open /nonexistent/port: no such file (ENOENT)"),
         ({"backend": "comedi", "comedi_library": "/nonexistent/libcomedi.so.0"},
          "backend comedi: cannot open /dev/comedi0: cannot load /nonexistent/libcomedi.so.0: "),
-        ({"backend": "usb"}, 'backend "usb" is not one of emulated, port, comedi'),
+        ({"backend": "usb"}, 'backend "usb" is not one of emulated, port, comedi, socket'),
         # dlopen("") would be the host program itself.
         ({"backend": "comedi", "comedi_library": ""}, "comedi_library is empty: name the library, libcomedi.so.0 by default"),
     ]

@@ -94,6 +94,20 @@ impl Record {
     }
 }
 
+/// The card HwBridge drives: its `backend` and `device` parameters (`emulated` and empty:
+/// the emulator inside the FMU).
+#[derive(Debug, Clone)]
+pub struct Card {
+    pub backend: String,
+    pub device: String,
+}
+
+impl Default for Card {
+    fn default() -> Card {
+        Card { backend: "emulated".to_owned(), device: String::new() }
+    }
+}
+
 /// The two loaded FMUs.
 pub struct RealTimeLoop {
     bridge: Library,
@@ -113,7 +127,7 @@ impl RealTimeLoop {
     /// Runs the scenario's first `scenario.steps` samples at `factor` times the wall clock,
     /// with the bridge's `max_lateness` (s); `progress` sees the record after each sample
     /// (a progress bar, a scope), and an error it returns ends the run.
-    pub fn run(&self, scenario: &Scenario, factor: f64, max_lateness: f64, mut progress: impl FnMut(&Record) -> Result<(), MasterError>) -> Result<Record, MasterError> {
+    pub fn run(&self, scenario: &Scenario, factor: f64, max_lateness: f64, card: &Card, mut progress: impl FnMut(&Record) -> Result<(), MasterError>) -> Result<Record, MasterError> {
         let (b, c) = (&self.bridge, &self.controller);
         let start = [
             ("emulator_u_start", Start::Real(U_START)),
@@ -122,6 +136,8 @@ impl RealTimeLoop {
             ("fan_setting", Start::Real(FAN_NOMINAL)),
             ("real_time_factor", Start::Real(factor)),
             ("max_lateness", Start::Real(max_lateness)),
+            ("backend", Start::String(card.backend.clone())),
+            ("device", Start::String(card.device.clone())),
         ];
         let mut bridge = Instance::with_parameters(b, "bridge", 0.0, &start)?;
         let measured = [b.value_reference("Real", "y")?, b.value_reference("Real", "v")?];

@@ -12,7 +12,7 @@ use closed_loop::{Scenario, PAPER, SAMPLE_TIME};
 use figures::{register_font, stacked, Panel};
 use indicatif::{ProgressBar, ProgressStyle};
 use master::Library;
-use real_time_loop::{Controller, Pacing, Record, RealTimeLoop, CONTROLLERS};
+use real_time_loop::{Card, Controller, Pacing, Record, RealTimeLoop, CONTROLLERS};
 
 mod watch;
 
@@ -38,6 +38,13 @@ struct Cli {
     /// How much of the 300 s scenario to run (s)
     #[arg(long, default_value_t = 300.0)]
     stop_time: f64,
+    /// HwBridge's backend: emulated (the card inside the FMU), socket (a card served by
+    /// hw-rig-emulator), port or comedi (a real PCL-818HG)
+    #[arg(long, default_value = "emulated")]
+    backend: String,
+    /// HwBridge's device: empty for the backend's usual one; unix:PATH or tcp:127.0.0.1:PORT for socket
+    #[arg(long, default_value = "")]
+    device: String,
     /// Run even as root (refused otherwise: no rig needs the whole machine's rights)
     #[arg(long)]
     allow_root: bool,
@@ -67,7 +74,7 @@ fn plot(cli: &Cli, record: &Record) -> Result<(), String> {
     let lateness: Vec<f64> = record.lateness.iter().map(|l| 1e3 * l).collect();
     let c = &cli.controller;
     let watched: Vec<(&str, &[f64])> = c.watched.iter().zip(&record.watched).map(|(name, column)| (*name, column.as_slice())).collect();
-    let title = format!("setpoint and temperature ({}, HwBridge, emulated card)", c.name);
+    let title = format!("setpoint and temperature ({}, HwBridge, {} card)", c.name, cli.backend);
     stacked(&cli.out.join("loop.png"), &record.t, "time (s)", &[
         Panel { title: &title, y_label: "degC", curves: vec![("setpoint", &setpoint), ("temperature", &temperature)] },
         Panel { title: "heater and fan voltage", y_label: "V", curves: vec![("heater u", &record.u), ("fan v (measured)", &record.v)] },
@@ -92,7 +99,7 @@ fn run(cli: &Cli) -> Result<(), String> {
     };
     let record = RealTimeLoop::load(&cli.dist, &cli.controller)
         .and_then(|l| {
-            l.run(&scenario, cli.real_time_factor, cli.max_lateness, |record| {
+            l.run(&scenario, cli.real_time_factor, cli.max_lateness, &Card { backend: cli.backend.clone(), device: cli.device.clone() }, |record| {
                 bar.set_position(record.t.len() as u64);
                 scope.as_mut().map_or(Ok(()), |scope| scope.record(record))
             })

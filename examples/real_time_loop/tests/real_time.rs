@@ -3,7 +3,7 @@
 //! card's 12-bit quantisation), and its wall time is the simulated time divided by the factor.
 
 use closed_loop::{Loop, Scenario, CASES, PAPER};
-use real_time_loop::{RealTimeLoop, CONTROLLERS};
+use real_time_loop::{Card, RealTimeLoop, CONTROLLERS};
 
 /// One LSB of the sensor's 0..10 V range.
 const LSB: f64 = 10.0 / 4095.0;
@@ -17,7 +17,7 @@ fn the_real_time_loop_tracks_like_the_heating_plant_loop_and_keeps_time() {
     // Overruns are not what this test is about: a loaded machine must not end the run.
     let max_lateness = 1.0;
     for controller in &CONTROLLERS {
-        let record = RealTimeLoop::load(&dist, controller).unwrap().run(&scenario, factor, max_lateness, |_| Ok(())).unwrap();
+        let record = RealTimeLoop::load(&dist, controller).unwrap().run(&scenario, factor, max_lateness, &Card::default(), |_| Ok(())).unwrap();
         let pacing = record.pacing(factor, max_lateness);
         assert!((pacing.wall - pacing.expected_wall).abs() < 0.03 * pacing.expected_wall, "{}: {pacing:?}", controller.name);
         let case = CASES.iter().find(|c| c.controller == controller.name && c.parameter_file.is_none()).unwrap();

@@ -86,7 +86,7 @@ impl Api {
 }
 
 /// Where the rig is on a comedi device.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ComediSettings {
     /// The library file, `libcomedi.so.0` by default.
     pub library: String,

@@ -1,10 +1,12 @@
 //! The backends the FMU talks to the card through, chosen by the `backend` parameter:
-//! `emulated` (the register-level emulator, the default), `port` (raw port I/O through
-//! a device file) and `comedi` (libcomedi loaded at run time). One that cannot open
-//! fails with a message naming the backend, the device and the reason.
+//! `emulated` (the register-level emulator in this process, the default), and the real
+//! cards' [`RealCard`]: `port` (raw port I/O through a device file), `comedi` (libcomedi
+//! loaded at run time) and `socket` (a card served by another process, `hw-rig-emulator`).
+//! One that cannot open fails with a message naming the backend, the device and the reason.
 
 pub mod comedi;
 pub mod port;
+pub mod socket;
 
 use std::time::Duration;
 
@@ -14,12 +16,13 @@ use crate::ranges::{InputRange, OutputRange, RangeError};
 
 pub use comedi::{Comedi, ComediSettings};
 pub use port::DevicePort;
+pub use socket::SocketPort;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BackendError {
     #[error("backend {backend}: cannot open {device}: {reason}")]
     Open { backend: &'static str, device: String, reason: String },
-    #[error("backend {0:?} is not one of emulated, port, comedi")]
+    #[error("backend {0:?} is not one of emulated, port, comedi, socket")]
     Unknown(String),
     #[error(transparent)]
     Card(#[from] CardError),
@@ -29,30 +32,54 @@ pub enum BackendError {
     Comedi { device: String, function: &'static str, reason: String },
 }
 
+/// A card outside this process, and everything opening it takes: what the FMU opens, and
+/// what its guardian opens again on its own.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum RealCard {
+    Port { device: String, base_address: u64 },
+    Comedi(ComediSettings),
+    /// `session` 0 asks for the card; the guardian joins the FMU's.
+    Socket { device: String, session: u64 },
+}
+
 /// Which backend to open, with what only it needs.
 #[derive(Debug)]
 pub enum BackendChoice {
     Emulated(Box<EmulatorSettings>),
-    Port { device: String, base_address: u64 },
-    Comedi(ComediSettings),
+    Real(RealCard),
 }
 
-impl BackendChoice {
+impl RealCard {
     /// The backend's name, as the `backend` parameter gives it.
     pub fn name(&self) -> &'static str {
         match self {
-            BackendChoice::Emulated(_) => "emulated",
-            BackendChoice::Port { .. } => "port",
-            BackendChoice::Comedi(_) => "comedi",
+            RealCard::Port { .. } => "port",
+            RealCard::Comedi(_) => "comedi",
+            RealCard::Socket { .. } => "socket",
         }
     }
 
     /// The device it opens.
     pub fn device(&self) -> &str {
         match self {
+            RealCard::Port { device, .. } | RealCard::Socket { device, .. } => device,
+            RealCard::Comedi(settings) => &settings.device,
+        }
+    }
+}
+
+impl BackendChoice {
+    pub fn name(&self) -> &'static str {
+        match self {
+            BackendChoice::Emulated(_) => "emulated",
+            BackendChoice::Real(card) => card.name(),
+        }
+    }
+
+    pub fn device(&self) -> &str {
+        match self {
             BackendChoice::Emulated(_) => "the emulated card",
-            BackendChoice::Port { device, .. } => device,
-            BackendChoice::Comedi(settings) => &settings.device,
+            BackendChoice::Real(card) => card.device(),
         }
     }
 }
@@ -63,6 +90,7 @@ pub enum Backend {
     Emulated(Box<Card<EmulatedRig>>),
     Port(Card<DevicePort>),
     Comedi(Comedi),
+    Socket(Card<SocketPort>),
 }
 
 impl Backend {
@@ -70,9 +98,24 @@ impl Backend {
     pub fn open(choice: BackendChoice, output_range: OutputRange, conversion_timeout: Duration) -> Result<Backend, BackendError> {
         Ok(match choice {
             BackendChoice::Emulated(settings) => Backend::Emulated(Box::new(Card::new(EmulatedRig::new(*settings), conversion_timeout))),
-            BackendChoice::Port { device, base_address } => Backend::Port(Card::new(DevicePort::open(&device, base_address)?, conversion_timeout)),
-            BackendChoice::Comedi(settings) => Backend::Comedi(Comedi::open(settings, output_range)?),
+            BackendChoice::Real(card) => Backend::open_real(card, output_range, conversion_timeout)?,
         })
+    }
+
+    pub fn open_real(card: RealCard, output_range: OutputRange, conversion_timeout: Duration) -> Result<Backend, BackendError> {
+        Ok(match card {
+            RealCard::Port { device, base_address } => Backend::Port(Card::new(DevicePort::open(&device, base_address)?, conversion_timeout)),
+            RealCard::Comedi(settings) => Backend::Comedi(Comedi::open(settings, output_range)?),
+            RealCard::Socket { device, session } => Backend::Socket(Card::new(SocketPort::open(&device, session)?, conversion_timeout)),
+        })
+    }
+
+    /// The session a socket backend was granted (0 for the others).
+    pub fn session(&self) -> u64 {
+        match self {
+            Backend::Socket(card) => card.ports().session(),
+            _ => 0,
+        }
     }
 
     /// One A/D conversion of `channel` in `range` (V).
@@ -80,6 +123,7 @@ impl Backend {
         match self {
             Backend::Emulated(card) => Ok(range.span().to_volts(card.read_ad(channel, range)?)),
             Backend::Port(card) => Ok(range.span().to_volts(card.read_ad(channel, range)?)),
+            Backend::Socket(card) => Ok(range.span().to_volts(card.read_ad(channel, range)?)),
             Backend::Comedi(comedi) => comedi.read_volts(channel, range),
         }
     }
@@ -89,15 +133,16 @@ impl Backend {
         match self {
             Backend::Emulated(card) => write_card(card, volts, range),
             Backend::Port(card) => write_card(card, volts, range),
+            Backend::Socket(card) => write_card(card, volts, range),
             Backend::Comedi(comedi) => comedi.write_volts(volts),
         }
     }
 
     /// The descriptor open on the card's device node, or `None` for the emulator (its card
-    /// is private to the process).
+    /// is private to the process) and a socket (the process serving it holds the lock).
     pub fn descriptor(&self) -> Option<std::os::fd::RawFd> {
         match self {
-            Backend::Emulated(_) => None,
+            Backend::Emulated(_) | Backend::Socket(_) => None,
             Backend::Port(card) => Some(card.ports().descriptor()),
             Backend::Comedi(comedi) => Some(comedi.descriptor()),
         }
