@@ -329,6 +329,9 @@ impl HwBridge {
                 return Ok(StepOutcome::Terminate(reason));
             }
             rig.write_heater(u)?;
+            if let Some(reason) = rig.halted() {
+                return Ok(StepOutcome::Terminate(reason));
+            }
         }
         if settings.real_time {
             let (pacer, first) = *self.pacer.get_or_insert_with(|| (Pacer::starting_now(settings.wall_period), self.samples));

@@ -6,7 +6,7 @@
 //! without a write of its own.
 
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crate::backends::{Backend, BackendError};
 use crate::guardian::{Guardian, News};
@@ -28,6 +28,8 @@ pub struct Rig {
     /// Why the heater was turned off for good, once it was.
     halted: Option<String>,
     guardian: Option<Guardian>,
+    /// When the guardian may act, counted from the last heartbeat sent.
+    beat_deadline: Option<Instant>,
 }
 
 /// The rig behind the mutex that the watchdog thread shares.
@@ -41,7 +43,7 @@ pub fn lock(rig: &SharedRig) -> MutexGuard<'_, Rig> {
 impl Rig {
     /// Takes over an open card and writes 0 V to the heater.
     pub fn new(backend: Backend, output_range: OutputRange) -> Result<Rig, RigError> {
-        let mut rig = Rig { backend, output_range, heater_code: 0, halted: None, guardian: None };
+        let mut rig = Rig { backend, output_range, heater_code: 0, halted: None, guardian: None, beat_deadline: None };
         rig.heater_code = rig.backend.write_volts(0.0, output_range)?;
         Ok(rig)
     }
@@ -65,10 +67,23 @@ impl Rig {
     /// Takes in what the guardian did: if it turned the heater off, the latch closes
     /// without writing; if it vanished, the heater is turned off here.
     fn hear_guardian(&mut self) {
+        self.hear_guardian_after(None);
+    }
+
+    /// The same, after a write of the heater that ended at `written`. The guardian acts
+    /// no sooner than the allowance after the last heartbeat it got, so a write that ended
+    /// before that deadline came before its 0; one that ended later may have come after
+    /// it, and 0 V is written again.
+    fn hear_guardian_after(&mut self, written: Option<Instant>) {
         match self.guardian.as_mut().and_then(Guardian::news) {
             Some(News::TookOver(reason)) => {
-                self.halted = Some(format!("the guardian took over: {reason}"));
-                self.heater_code = 0;
+                let after_the_guardian = written.is_some_and(|at| self.beat_deadline.is_none_or(|deadline| at >= deadline));
+                if after_the_guardian {
+                    let _ = self.heater_off(&format!("the guardian took over while the heater was written: {reason}"));
+                } else {
+                    self.halted = Some(format!("the guardian took over: {reason}"));
+                    self.heater_code = 0;
+                }
             }
             Some(News::Vanished(reason)) => {
                 let _ = self.heater_off(&reason);
@@ -81,18 +96,18 @@ impl Rig {
     /// returns why the rig is halted, if it is (the guardian may have acted meanwhile).
     pub fn beat(&mut self, allowance: Duration) -> Option<String> {
         if let Some(guardian) = &self.guardian {
+            self.beat_deadline = Some(Instant::now() + allowance);
             guardian.beat(allowance);
         }
         self.halted()
     }
 
+    /// Writes the heater; afterwards, [`Rig::halted`] says whether the guardian had acted.
     pub fn write_heater(&mut self, volts: f64) -> Result<(), RigError> {
         self.check()?;
         self.heater_code = self.backend.write_volts(volts, self.output_range)?;
-        // A guardian that acted between the last beat and this write wrote its 0 first.
-        if self.guardian.as_mut().is_some_and(|g| g.news().is_some()) {
-            let _ = self.heater_off("the guardian took over while the heater was written");
-            return self.check();
+        if self.guardian.is_some() {
+            self.hear_guardian_after(Some(Instant::now()));
         }
         Ok(())
     }

@@ -5,10 +5,7 @@ is a process the test starts (tests/python/guarded_master.py with fmpy, or the R
 real-time example) on the socket backend, so HwBridge starts its guardian beside it. The
 D/A is 0 to 5 V: 1.5 V is code round(1.5 / 5 * 4095) = 1229; code 0 is 0 V."""
 
-import csv
-import os
 import pathlib
-import shutil
 import signal
 import subprocess
 import sys
@@ -18,51 +15,12 @@ import zipfile
 import pytest
 
 from conftest import DIST, ROOT
+from emulator_process import Card
 
-EMULATOR = ROOT / "target" / "fmu" / "hw-rig-emulator"
 MASTER = pathlib.Path(__file__).with_name("guarded_master.py")
-DA_LOW, DA_HIGH = 0x04, 0x05
 # A death is answered within 50 ms, a freeze within watchdog_timeout + 50 ms (issue 26).
 DEATH_BOUND = 0.05
 TIMEOUT = 1.0
-
-
-class Card:
-    def __init__(self, tmp_path, *options):
-        self.socket = tmp_path / "card.sock"
-        self.trace = tmp_path / "trace.csv"
-        self.device = f"unix:{self.socket}"
-        self.process = subprocess.Popen([str(EMULATOR), "--listen", self.device, "--trace", str(self.trace), *options], stdout=subprocess.PIPE, text=True)
-        assert self.process.stdout.readline().startswith("hw-rig-emulator: serving"), "the emulator did not start"
-
-    def rows(self):
-        with open(self.trace, newline="") as f:
-            return [dict(row, time=float(row["time"]), pid=int(row["pid"])) for row in csv.DictReader(f)]
-
-    def da_writes(self):
-        """(time, pid, code) of every D/A write: the high byte latches high << 4 | low >> 4."""
-        low, writes = 0, []
-        for row in self.rows():
-            if row["direction"] == "W" and int(row["offset"]) == DA_LOW:
-                low = int(row["value"])
-            elif row["direction"] == "W" and int(row["offset"]) == DA_HIGH:
-                writes.append((row["time"], row["pid"], int(row["value"]) << 4 | low >> 4))
-        return writes
-
-    def notes(self):
-        return [(row["time"], row["pid"], row["value"]) for row in self.rows() if row["direction"] == "N"]
-
-    def wait_for_note(self, within):
-        until = time.monotonic() + within
-        while time.monotonic() < until:
-            if self.notes():
-                return self.notes()
-            time.sleep(0.005)
-        return []
-
-    def close(self):
-        self.process.kill()
-        self.process.wait()
 
 
 @pytest.fixture
@@ -165,10 +123,17 @@ def test_kill_9_of_the_rust_master_has_the_guardian_write_0_within_50_ms(card, t
         master.kill()
 
 
-def test_sigstop_has_the_guardian_write_0_and_the_next_step_after_sigcont_is_discarded(card):
+@pytest.mark.parametrize("mid_sleep", [True, False])
+def test_sigstop_has_the_guardian_write_0_and_the_next_step_after_sigcont_is_discarded(card, mid_sleep):
     master = fmpy_master(card)
     try:
         master.wait_for("heating")
+        # The next step has written the heater and sleeps to its deadline, 0.1 s after: a
+        # stop lands there, as a debugger's or Ctrl-Z's mostly does. (A stop within the
+        # microseconds between a heartbeat and the end of the write that follows it leaves
+        # the FMU unable to tell whether its write came before the guardian's 0: it then
+        # writes 0 again on SIGCONT. The heater is off either way.)
+        time.sleep(0.05 if mid_sleep else 0.0)
         stopped = time.monotonic()
         master.process.send_signal(signal.SIGSTOP)
         assert card.wait_for_note(TIMEOUT + 1.0), "the guardian wrote no note"
@@ -180,11 +145,16 @@ def test_sigstop_has_the_guardian_write_0_and_the_next_step_after_sigcont_is_dis
         line = master.wait_for("step ", within=10)
         while line.split()[2] == "0":
             line = master.wait_for("step ", within=10)
-        assert line.split()[2] == "2", line  # fmi2Discard
+        assert line.split()[2] == "2", "\n".join(master.rest()[-8:])  # fmi2Discard
         lines = master.rest()
         assert any("the guardian took over" in l and "no heartbeat from the FMU" in l for l in lines), "\n".join(lines[-10:])
-        # Nothing wrote the D/A after the guardian's 0 (terminate and free included).
-        assert [w for w in card.da_writes() if w[0] > guardian_write] == []
+        after = [w for w in card.da_writes() if w[0] > guardian_write]
+        if mid_sleep:
+            # Nothing wrote the D/A after the guardian's 0 (terminate and free included).
+            assert after == []
+        else:
+            # Nothing but 0 again, if the stop came between a heartbeat and its write.
+            assert {code for _, _, code in after} <= {0}, after
     finally:
         master.kill()
 

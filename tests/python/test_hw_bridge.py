@@ -21,6 +21,7 @@ from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
 from conftest import DIST, ROOT
+from emulator_process import Card
 from fmi2_ctypes import DISCARD, ERROR, OK, WARNING, Fmu
 
 sys.path.insert(0, str(ROOT / "examples"))
@@ -38,6 +39,27 @@ def fmu(hw_bridge_fmu):
     loaded = Fmu(hw_bridge_fmu)
     yield loaded
     loaded.close()
+
+
+@pytest.fixture(params=["emulated", "socket"])
+def card(request, tmp_path):
+    """A card for the safety tests, as a function of its fault and the emulator's options:
+    (HwBridge's string parameters, the trace file). `emulated`: the emulator inside the FMU,
+    its trace_file. `socket`: hw-rig-emulator in a process of its own, its trace, and the
+    FMU's guardian beside this test."""
+    served = []
+
+    def open_card(fault="none", *options):
+        if request.param == "emulated":
+            trace = tmp_path / "trace.csv"
+            return {"trace_file": trace, "emulator_fault": fault}, trace
+        served.append(Card(tmp_path, "--fault", fault, *options))
+        return {"backend": "socket", "device": served[-1].device}, served[-1].trace
+
+    open_card.backend = request.param
+    yield open_card
+    for process in served:
+        process.close()
 
 
 def start(fmu, reals=None, integers=None, booleans=None, strings=None):
@@ -78,9 +100,12 @@ def writes(trace_file):
 
 def assert_left_safe(trace_file):
     """The last two writes set D/A 0 (low byte at 0x04, high byte at 0x05) to code 0, and
-    nothing is written after them."""
+    nothing is written after them. On a real card the FMU and its guardian may both write
+    the 0 at once, so their bytes may interleave ((4, 0), (4, 0), (5, 0), (5, 0)): the last
+    byte each register got is 0 all the same."""
     w = writes(trace_file)
-    assert w[-2:] == [(0x04, 0), (0x05, 0)], w[-12:]
+    assert set(w[-2:]) <= {(0x04, 0), (0x05, 0)} and w[-1] == (0x05, 0), w[-12:]
+    assert [v for o, v in w if o == 0x04][-1] == 0, w[-12:]
 
 
 def run_steps(fmu, c, n, first=0):
@@ -281,9 +306,9 @@ def test_a_state_restored_into_initialisation_mode_after_steps_opens_the_card_ag
 
 
 @pytest.mark.parametrize("ending", ["terminate", "free", "reset"])
-def test_terminate_free_and_reset_leave_the_heater_off(fmu, tmp_path, ending):
-    trace = tmp_path / "trace.csv"
-    c, status = start(fmu, reals={"u": 2.0}, strings={"trace_file": trace})
+def test_terminate_free_and_reset_leave_the_heater_off(fmu, card, ending):
+    strings, trace = card()
+    c, status = start(fmu, reals={"u": 2.0}, strings=strings)
     assert status == OK
     assert run_steps(fmu, c, 5) == (OK, 5)
     assert get_boolean(fmu, c, "heater_on")
@@ -301,10 +326,10 @@ def test_terminate_free_and_reset_leave_the_heater_off(fmu, tmp_path, ending):
         assert_left_safe(trace)
 
 
-def test_the_overrun_limit_turns_the_heater_off_with_the_reason(fmu, tmp_path):
-    trace = tmp_path / "trace.csv"
+def test_the_overrun_limit_turns_the_heater_off_with_the_reason(fmu, card):
+    strings, trace = card()
     c, status = start(fmu, reals={"u": 1.5, "real_time_factor": 10.0, "max_lateness": 0.015},
-                      integers={"overrun_limit": 1}, booleans={"real_time": True}, strings={"trace_file": trace})
+                      integers={"overrun_limit": 1}, booleans={"real_time": True}, strings=strings)
     assert status == OK
     statuses = []
     for k in range(3):
@@ -320,9 +345,11 @@ def test_the_overrun_limit_turns_the_heater_off_with_the_reason(fmu, tmp_path):
     assert_left_safe(trace)
 
 
-def test_over_temperature_turns_the_heater_off(fmu, tmp_path):
-    trace = tmp_path / "trace.csv"
-    c, status = start(fmu, reals={"over_temperature": 40.0}, strings={"trace_file": trace, "emulator_fault": "overheating"})
+def test_over_temperature_turns_the_heater_off(fmu, card):
+    # The emulator in a process of its own keeps the wall clock: 1000 times faster, it heats
+    # past 40 degC while the master's 1000 steps run.
+    strings, trace = card("overheating", "--factor", "1000")
+    c, status = start(fmu, reals={"over_temperature": 40.0}, strings=strings)
     assert status == OK
     status, k = run_steps(fmu, c, 1000)
     assert status == DISCARD
@@ -338,9 +365,9 @@ def test_over_temperature_turns_the_heater_off(fmu, tmp_path):
     ("int_stuck_low", "A/D channel 0: INT (bit 4 of the status register, base + 0x08) was not set within"),
     ("wrong_channel", "A/D channel 0: the A/D low register (base + 0x00) names channel 1 in bits 3..0"),
 ])
-def test_every_fault_gives_its_named_error_and_the_safe_state(fmu, tmp_path, fault, message):
-    trace = tmp_path / "trace.csv"
-    c, status = start(fmu, strings={"trace_file": trace, "emulator_fault": fault})
+def test_every_fault_gives_its_named_error_and_the_safe_state(fmu, card, fault, message):
+    strings, trace = card(fault)
+    c, status = start(fmu, strings=strings)
     assert status == ERROR
     assert message in fmu.log_text()
     assert_left_safe(trace)
@@ -348,16 +375,19 @@ def test_every_fault_gives_its_named_error_and_the_safe_state(fmu, tmp_path, fau
     assert_left_safe(trace)
 
 
-def test_the_watchdog_turns_the_heater_off_when_the_master_stops_calling(fmu, tmp_path):
-    trace = tmp_path / "trace.csv"
-    c, status = start(fmu, reals={"u": 1.5, "watchdog_timeout": 0.1}, strings={"trace_file": trace})
+def test_the_watchdog_turns_the_heater_off_when_the_master_stops_calling(fmu, card):
+    strings, trace = card()
+    c, status = start(fmu, reals={"u": 1.5, "watchdog_timeout": 0.1}, strings=strings)
     assert status == OK
     assert run_steps(fmu, c, 5) == (OK, 5)
     assert writes(trace)[-2:] != [(0x04, 0), (0x05, 0)]
     time.sleep(0.4)  # the master is away
     assert_left_safe(trace)
     assert fmu.lib.fmi2DoStep(c, 5 * T, T, 1) == DISCARD
-    assert "watchdog: no fmi2DoStep within 0.1 s of the last one" in fmu.log_text()
+    # On a real card the guardian watches too, from its process, with the same timeout:
+    # whichever sees the silence first turns the heater off, and the other stands down.
+    assert ("watchdog: no fmi2DoStep within 0.1 s of the last one" in fmu.log_text()
+            or card.backend == "socket" and "the guardian took over: heater off" in fmu.log_text()), fmu.log_text()
     assert_left_safe(trace)
     fmu.lib.fmi2FreeInstance(c)
 

@@ -4,7 +4,8 @@
 //! only the bytes travel. The process at the other end holds the card's lock: it grants the
 //! card to one session at a time, which the FMU's guardian joins.
 
-use std::io::{self, BufReader, Read, Write};
+use std::io::{self, BufReader, Read};
+use std::os::fd::AsRawFd;
 use std::net::{TcpStream, ToSocketAddrs};
 use std::os::unix::net::UnixStream;
 use std::time::Duration;
@@ -29,18 +30,6 @@ impl Read for Stream {
             Stream::Unix(s) => s.read(bytes),
             Stream::Tcp(s) => s.read(bytes),
         }
-    }
-}
-
-impl Write for Stream {
-    fn write(&mut self, bytes: &[u8]) -> io::Result<usize> {
-        match self {
-            Stream::Unix(s) => s.write(bytes),
-            Stream::Tcp(s) => s.write(bytes),
-        }
-    }
-    fn flush(&mut self) -> io::Result<()> {
-        Ok(())
     }
 }
 
@@ -113,8 +102,29 @@ impl SocketPort {
         self.session
     }
 
+    /// Sends a request whole, with MSG_NOSIGNAL: a server gone is an error of the access,
+    /// never a SIGPIPE that kills the master.
     fn send(&mut self, request: &Request) -> io::Result<()> {
-        self.reader.get_mut().write_all(&request.encode())
+        let fd = match self.reader.get_ref() {
+            Stream::Unix(s) => s.as_raw_fd(),
+            Stream::Tcp(s) => s.as_raw_fd(),
+        };
+        let bytes = request.encode();
+        let mut sent = 0;
+        while sent < bytes.len() {
+            // SAFETY: send from a live buffer on our open socket.
+            let n = unsafe { libc::send(fd, bytes[sent..].as_ptr().cast(), bytes.len() - sent, libc::MSG_NOSIGNAL) };
+            match n {
+                n if n > 0 => sent += n as usize,
+                _ => {
+                    let error = io::Error::last_os_error();
+                    if error.kind() != io::ErrorKind::Interrupted {
+                        return Err(error);
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     fn exchange<const N: usize>(&mut self, request: Request, direction: &'static str, offset: u16) -> Result<[u8; N], PortError> {

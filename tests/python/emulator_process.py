@@ -1,0 +1,50 @@
+"""hw-rig-emulator started by a test: the PCL-818HG and the rig in a process of their own,
+served on a Unix socket in the test's folder, with the trace of every access (CLOCK_MONOTONIC
+time, the accessing process's pid, direction, offset, byte; and the guardian's notes)."""
+
+import csv
+import subprocess
+import time
+
+from conftest import ROOT
+
+EMULATOR = ROOT / "target" / "fmu" / "hw-rig-emulator"
+DA_LOW, DA_HIGH = 0x04, 0x05
+
+
+class Card:
+    def __init__(self, tmp_path, *options):
+        self.socket = tmp_path / "card.sock"
+        self.trace = tmp_path / "trace.csv"
+        self.device = f"unix:{self.socket}"
+        self.process = subprocess.Popen([str(EMULATOR), "--listen", self.device, "--trace", str(self.trace), *options], stdout=subprocess.PIPE, text=True)
+        assert self.process.stdout.readline().startswith("hw-rig-emulator: serving"), "the emulator did not start"
+
+    def rows(self):
+        with open(self.trace, newline="") as f:
+            return [dict(row, time=float(row["time"]), pid=int(row["pid"])) for row in csv.DictReader(f)]
+
+    def da_writes(self):
+        """(time, pid, code) of every D/A write: the high byte latches high << 4 | low >> 4."""
+        low, writes = 0, []
+        for row in self.rows():
+            if row["direction"] == "W" and int(row["offset"]) == DA_LOW:
+                low = int(row["value"])
+            elif row["direction"] == "W" and int(row["offset"]) == DA_HIGH:
+                writes.append((row["time"], row["pid"], int(row["value"]) << 4 | low >> 4))
+        return writes
+
+    def notes(self):
+        return [(row["time"], row["pid"], row["value"]) for row in self.rows() if row["direction"] == "N"]
+
+    def wait_for_note(self, within):
+        until = time.monotonic() + within
+        while time.monotonic() < until:
+            if self.notes():
+                return self.notes()
+            time.sleep(0.005)
+        return []
+
+    def close(self):
+        self.process.kill()
+        self.process.wait()
