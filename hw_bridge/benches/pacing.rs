@@ -13,11 +13,10 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use hw_bridge::card::Card;
-use hw_bridge::emulator::{EmulatedRig, EmulatorSettings, Fault, Wiring};
+use hw_bridge::emulator::{EmulatedRig, EmulatorSettings};
 use hw_bridge::pacing::{self, quantile, Pacer};
-use hw_bridge::ranges::{InputRange, OutputRange};
+use hw_bridge::ranges::InputRange;
 use master::{Instance, Library, Start};
-use thermal_physics::{HeatingPlant, PlantParameters};
 
 /// (rate name, sample time in wall seconds, duration in s, lateness that counts as an overrun).
 const RATES: [(&str, f64, f64, f64); 2] = [("10 Hz", 0.1, 10.0, 0.01), ("1 kHz", 0.001, 60.0, 0.0005)];
@@ -80,19 +79,7 @@ fn cost(batches: usize, per_batch: usize, mut call: impl FnMut()) -> (f64, f64) 
 }
 
 fn emulated_card() -> Card<EmulatedRig> {
-    let plant = HeatingPlant::at_rest(PlantParameters::default(), 0.1, 1.0, 4.0).unwrap();
-    Card::new(
-        EmulatedRig::new(EmulatorSettings {
-            plant,
-            wiring: Wiring { sensor_channel: 0, fan_channel: 1 },
-            output_range: OutputRange::Unipolar5,
-            conversion_delay: Duration::ZERO,
-            fault: Fault::None,
-            fan_setting: 4.0,
-            trace_file: None,
-        }),
-        Duration::from_millis(1),
-    )
+    Card::new(EmulatedRig::new(EmulatorSettings::shipped_rig(1.0, 4.0)), Duration::from_millis(1))
 }
 
 fn main() {

@@ -111,6 +111,23 @@ pub struct EmulatorSettings {
     pub trace_file: Option<File>,
 }
 
+impl EmulatorSettings {
+    /// The shipped plant (`PlantParameters::default()`, T = 0.1 s) at rest under `u` and the
+    /// fan at `fan` (V); the sensor on channel 0, the fan on 1; D/A 0 to 5 V; INT at once; no
+    /// fault, no trace file.
+    pub fn shipped_rig(u: f64, fan: f64) -> EmulatorSettings {
+        EmulatorSettings {
+            plant: HeatingPlant::at_rest(thermal_physics::PlantParameters::default(), 0.1, u, fan).expect("the shipped plant has a rest under the card's voltages"),
+            wiring: Wiring { sensor_channel: 0, fan_channel: 1 },
+            output_range: OutputRange::Unipolar5,
+            conversion_delay: Duration::ZERO,
+            fault: Fault::None,
+            fan_setting: fan,
+            trace_file: None,
+        }
+    }
+}
+
 #[derive(Debug)]
 pub struct EmulatedRig {
     plant: HeatingPlant,

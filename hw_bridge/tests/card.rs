@@ -6,23 +6,13 @@ use std::time::Duration;
 
 use hw_bridge::backends::{port, Backend, BackendChoice, BackendError, ComediSettings, RealCard};
 use hw_bridge::card::{Card, CardError};
-use hw_bridge::emulator::{Access, Direction, EmulatedRig, EmulatorSettings, Fault, Wiring};
+use hw_bridge::emulator::{Access, Direction, EmulatedRig, EmulatorSettings, Fault};
 use hw_bridge::ranges::{InputRange, OutputRange};
-use thermal_physics::{HeatingPlant, PlantParameters};
 
 const FAN: f64 = 4.0;
 
 fn emulated_card(fault: Fault, conversion_delay: Duration) -> Card<EmulatedRig> {
-    let plant = HeatingPlant::at_rest(PlantParameters::default(), 0.1, 1.0, FAN).unwrap();
-    let rig = EmulatedRig::new(EmulatorSettings {
-        plant,
-        wiring: Wiring { sensor_channel: 0, fan_channel: 1 },
-        output_range: OutputRange::Unipolar5,
-        conversion_delay,
-        fault,
-        fan_setting: FAN,
-        trace_file: None,
-    });
+    let rig = EmulatedRig::new(EmulatorSettings { conversion_delay, fault, ..EmulatorSettings::shipped_rig(1.0, FAN) });
     Card::new(rig, Duration::from_millis(1))
 }
 

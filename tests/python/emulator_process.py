@@ -3,6 +3,7 @@ served on a Unix socket in the test's folder, with the trace of every access (CL
 time, the accessing process's pid, direction, offset, byte; and the guardian's notes)."""
 
 import csv
+import pathlib
 import subprocess
 import time
 
@@ -10,6 +11,13 @@ from conftest import ROOT
 
 EMULATOR = ROOT / "target" / "fmu" / "hw-rig-emulator"
 DA_LOW, DA_HIGH = 0x04, 0x05
+
+
+def complete_rows(trace):
+    """The rows of a trace that may be being written: a last line without its newline is
+    not read yet."""
+    text = pathlib.Path(trace).read_text()
+    return list(csv.DictReader(text[: text.rfind("\n") + 1].splitlines()))
 
 
 class Card:
@@ -21,8 +29,7 @@ class Card:
         assert self.process.stdout.readline().startswith("hw-rig-emulator: serving"), "the emulator did not start"
 
     def rows(self):
-        with open(self.trace, newline="") as f:
-            return [dict(row, time=float(row["time"]), pid=int(row["pid"])) for row in csv.DictReader(f)]
+        return [dict(row, time=float(row["time"]), pid=int(row["pid"])) for row in complete_rows(self.trace)]
 
     def da_writes(self):
         """(time, pid, code) of every D/A write: the high byte latches high << 4 | low >> 4."""

@@ -7,7 +7,6 @@ closed loop in real time (fmpy, factor 10) tracks the setpoint as the loop with
 HeatingPlant.fmu does, with wall time = simulated time / factor."""
 
 import ctypes as C
-import csv
 import os
 import pathlib
 import shutil
@@ -21,7 +20,7 @@ from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
 from conftest import DIST, ROOT
-from emulator_process import Card
+from emulator_process import Card, complete_rows
 from fmi2_ctypes import DISCARD, ERROR, OK, WARNING, Fmu
 
 sys.path.insert(0, str(ROOT / "examples"))
@@ -94,8 +93,7 @@ def get_boolean(fmu, c, name):
 
 def writes(trace_file):
     """The (offset, byte) of every write in the emulator's trace file."""
-    with open(trace_file, newline="") as f:
-        return [(int(row["offset"]), int(row["value"])) for row in csv.DictReader(f) if row["direction"] == "W"]
+    return [(int(row["offset"]), int(row["value"])) for row in complete_rows(trace_file) if row["direction"] == "W"]
 
 
 def assert_left_safe(trace_file):
@@ -346,12 +344,14 @@ def test_the_overrun_limit_turns_the_heater_off_with_the_reason(fmu, card):
 
 
 def test_over_temperature_turns_the_heater_off(fmu, card):
-    # The emulator in a process of its own keeps the wall clock: 1000 times faster, it heats
-    # past 40 degC while the master's 1000 steps run.
-    strings, trace = card("overheating", "--factor", "1000")
+    # The emulator in a process of its own keeps the wall clock whatever the master does:
+    # at 3 times that, the stuck triac (12.5 K/s at first, G u^2 / C = 25 * 5^2 / 50) takes the
+    # sensor past 40 degC about a second after the start, well after the initialisation's
+    # reading, while the master steps as fast as it can.
+    strings, trace = card("overheating", "--factor", "3")
     c, status = start(fmu, reals={"over_temperature": 40.0}, strings=strings)
-    assert status == OK
-    status, k = run_steps(fmu, c, 1000)
+    assert status == OK, fmu.log_text()
+    status, k = run_steps(fmu, c, 100_000)
     assert status == DISCARD
     assert "over-temperature: T = " in fmu.log_text() and "exceeds over_temperature = 40 degC" in fmu.log_text()
     assert fmu.get_real(c, "T")[1] > 40.0

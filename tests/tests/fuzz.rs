@@ -7,7 +7,10 @@
 //!   valid blob with fields set to extreme values and bytes changed, its checksum resealed:
 //!   each restore and the step after it return);
 //! - the Scope's HTTP request handling on a live server (any bytes: an answer or a close
-//!   within the I/O timeout, and the server serves on).
+//!   within the I/O timeout, and the server serves on);
+//! - the card emulator's socket protocol on a live server (any bytes, valid requests among
+//!   them: well-formed answers, the connection closed once the client has finished, and the
+//!   card served on).
 //! Each prints the cases it ran.
 
 use std::io::{Read, Write};
@@ -256,4 +259,66 @@ fn any_bytes_sent_to_the_scope_get_an_answer_or_a_close_in_time() {
     let mut text = String::new();
     socket.read_to_string(&mut text).unwrap();
     assert!(text.starts_with("HTTP/1.1 200 OK"), "{text}");
+}
+
+#[test]
+fn any_bytes_sent_to_the_card_emulator_get_answers_and_a_close() {
+    use hw_bridge::emulator::{EmulatedRig, EmulatorSettings};
+    use hw_bridge::emulator_server::{serve, Listener, ServerSettings};
+    use hw_bridge::wire::Request;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("card.sock");
+    let listener = std::os::unix::net::UnixListener::bind(&path).unwrap();
+    let rig = EmulatedRig::new(EmulatorSettings { conversion_delay: Duration::from_micros(10), ..EmulatorSettings::shipped_rig(0.0, 4.0) });
+    std::thread::spawn(move || serve(Listener::Unix(listener), rig, ServerSettings { sample_time: 0.1, factor: 100.0, fan: 4.0, trace: None }));
+    let request = prop_oneof![
+        (prop_oneof![Just(0u64), any::<u64>()], any::<u32>()).prop_map(|(session, pid)| Request::Hello { session, pid }.encode()),
+        any::<u16>().prop_map(|offset| Request::Read { offset }.encode()),
+        (0u16..16, any::<u8>()).prop_map(|(offset, value)| Request::Write { offset, value }.encode()),
+        any::<String>().prop_map(|text| Request::Note(text).encode()),
+        prop::collection::vec(any::<u8>(), 0..24),
+    ];
+    fuzz("card emulator requests", budget(), prop::collection::vec(request, 0..16), |requests| {
+        let bytes = requests.concat();
+        let mut socket = std::os::unix::net::UnixStream::connect(&path).unwrap();
+        socket.set_read_timeout(Some(Duration::from_secs(1))).unwrap();
+        let _ = socket.write_all(&bytes);
+        let _ = socket.shutdown(std::net::Shutdown::Write);
+        let started = Instant::now();
+        let mut answers = Vec::new();
+        let closed = socket.read_to_end(&mut answers);
+        prop_assert!(closed.is_ok(), "no close within 1 s after {bytes:?}: {closed:?}");
+        // One answer per request, as the server decodes them: accepted with the payload of
+        // its kind, or refused; bytes that are no request get one refusal, then the close.
+        let (mut sent, mut got) = (&bytes[..], &answers[..]);
+        loop {
+            let answer = match Request::decode(&mut sent) {
+                Ok(None) => break,
+                Ok(Some(Request::Hello { .. })) => hw_bridge::wire::answer::<8>(&mut got).map(|a| a.map(|_| ())),
+                Ok(Some(Request::Read { .. })) => hw_bridge::wire::answer::<1>(&mut got).map(|a| a.map(|_| ())),
+                Ok(Some(_)) => hw_bridge::wire::answer::<0>(&mut got).map(|a| a.map(|_| ())),
+                Err(_) => {
+                    let refusal = hw_bridge::wire::answer::<0>(&mut got);
+                    prop_assert!(matches!(refusal, Ok(Err(_))), "{refusal:?} for bytes that are no request: {bytes:?}");
+                    break;
+                }
+            };
+            prop_assert!(answer.is_ok(), "a cut or malformed answer after {bytes:?}: {answers:?}");
+        }
+        prop_assert!(got.is_empty(), "answers left over after {bytes:?}: {got:?}");
+        prop_assert!(started.elapsed() < Duration::from_secs(1));
+        Ok(())
+    });
+    // The card is served on: a new session joins (once the last case's has been left) and reads.
+    let device = format!("unix:{}", path.display());
+    let until = Instant::now() + Duration::from_secs(2);
+    let port = loop {
+        match hw_bridge::backends::SocketPort::open(&device, 0) {
+            Ok(port) => break port,
+            Err(e) if Instant::now() < until => drop(e),
+            Err(e) => panic!("{e}"),
+        }
+    };
+    let mut card = hw_bridge::card::Card::new(port, Duration::from_millis(50));
+    card.read_ad(1, hw_bridge::ranges::InputRange::Unipolar10).unwrap();
 }
