@@ -6,7 +6,7 @@
 //! - The rig advances in real time (one plant sample every `sample_time / factor` wall
 //!   seconds), whatever its clients do: a master that stops does not stop the air heating.
 //! - One session holds the card: the first client to ask for it, and whoever joins with its
-//!   session number (the guardian). Others are refused with the holders' pids until every
+//!   session number (the guardian) as the same user, where a Unix socket tells the user. Others are refused with the holders' pids until every
 //!   connection of the session has closed. The D/A keeps its last code then, as the card's does.
 //! - The trace has one line per access: CLOCK_MONOTONIC time, the accessing process's pid
 //!   (the kernel's word on a Unix socket, the client's on TCP), direction, offset, byte;
@@ -51,6 +51,16 @@ struct Session {
     number: u64,
     /// The live connections in it: (connection, pid).
     members: Vec<(u64, u32)>,
+    /// The user who asked for the card, as the kernel gives it on a Unix socket: only that
+    /// user may join (a session number that leaked lets nobody else in).
+    uid: Option<u32>,
+}
+
+/// Who is at the other end of a connection, as the kernel says (Unix sockets only).
+#[derive(Clone, Copy)]
+struct Peer {
+    pid: u32,
+    uid: u32,
 }
 
 struct Card {
@@ -74,8 +84,9 @@ impl Card {
     }
 
     /// Grants the card to a new session, or lets a connection join the session it names.
-    fn join(&mut self, connection: u64, asked: u64, pid: u32) -> Result<u64, String> {
+    fn join(&mut self, connection: u64, asked: u64, pid: u32, uid: Option<u32>) -> Result<u64, String> {
         match &mut self.session {
+            Some(session) if asked == session.number && session.uid.is_some_and(|owner| Some(owner) != uid) => Err(format!("session {asked} belongs to another user")),
             Some(session) if asked == session.number => {
                 session.members.push((connection, pid));
                 Ok(session.number)
@@ -88,7 +99,7 @@ impl Card {
             _ if asked != 0 => Err(format!("session {asked} is not the card's")),
             _ => {
                 let number = random_session();
-                self.session = Some(Session { number, members: vec![(connection, pid)] });
+                self.session = Some(Session { number, members: vec![(connection, pid)], uid });
                 Ok(number)
             }
         }
@@ -121,17 +132,17 @@ fn random_session() -> u64 {
     }
 }
 
-/// The pid of the process at the other end of a Unix socket, as the kernel knows it.
-fn peer_pid(stream: &UnixStream) -> Option<u32> {
+/// The process and user at the other end of a Unix socket, as the kernel knows them.
+fn peer(stream: &UnixStream) -> Option<Peer> {
     let mut credentials = libc::ucred { pid: 0, uid: 0, gid: 0 };
     let mut length = std::mem::size_of::<libc::ucred>() as libc::socklen_t;
     // SAFETY: SO_PEERCRED fills a ucred of the length given.
     let status = unsafe { libc::getsockopt(stream.as_raw_fd(), libc::SOL_SOCKET, libc::SO_PEERCRED, (&raw mut credentials).cast(), &mut length) };
-    (status == 0).then_some(credentials.pid as u32)
+    (status == 0).then_some(Peer { pid: credentials.pid as u32, uid: credentials.uid })
 }
 
 /// Serves one connection until it closes or breaks the protocol.
-fn client(card: &Mutex<Card>, reader: Box<dyn io::Read + Send>, mut writer: Box<dyn Write + Send>, kernel_pid: Option<u32>) {
+fn client(card: &Mutex<Card>, reader: Box<dyn io::Read + Send>, mut writer: Box<dyn Write + Send>, peer: Option<Peer>) {
     let connection = {
         let mut card = lock(card);
         card.next_connection += 1;
@@ -153,8 +164,8 @@ fn client(card: &Mutex<Card>, reader: Box<dyn io::Read + Send>, mut writer: Box<
         let mut answer = Vec::new();
         let _ = match (request, member) {
             (Request::Hello { session, pid }, None) => {
-                let pid = kernel_pid.unwrap_or(pid);
-                match card.join(connection, session, pid) {
+                let pid = peer.map_or(pid, |p| p.pid);
+                match card.join(connection, session, pid, peer.map(|p| p.uid)) {
                     Ok(number) => {
                         member = Some(pid);
                         wire::accept(&mut answer, &number.to_le_bytes())
@@ -192,7 +203,7 @@ fn client(card: &Mutex<Card>, reader: Box<dyn io::Read + Send>, mut writer: Box<
 }
 
 /// Admits a connection if there is room, and serves it on a thread of its own.
-fn admit(card: &Arc<Mutex<Card>>, reader: io::Result<Box<dyn io::Read + Send>>, mut writer: Box<dyn Write + Send>, kernel_pid: Option<u32>) {
+fn admit(card: &Arc<Mutex<Card>>, reader: io::Result<Box<dyn io::Read + Send>>, mut writer: Box<dyn Write + Send>, peer: Option<Peer>) {
     let Ok(reader) = reader else { return };
     {
         let mut guard = lock(card);
@@ -204,10 +215,18 @@ fn admit(card: &Arc<Mutex<Card>>, reader: io::Result<Box<dyn io::Read + Send>>, 
         guard.clients += 1;
     }
     let card = Arc::clone(card);
-    let spawned = std::thread::Builder::new().name("hw-rig-emulator client".to_owned()).spawn(move || client(&card, reader, writer, kernel_pid));
+    let served = Arc::clone(&card);
+    let spawned = std::thread::Builder::new().name("hw-rig-emulator client".to_owned()).spawn(move || client(&served, reader, writer, peer));
     if let Err(e) = spawned {
+        lock(&card).clients -= 1;
         eprintln!("hw-rig-emulator: cannot start a client thread: {e}");
     }
+}
+
+/// A connection accepted, or `None` after saying why not (a client that gave up, no
+/// descriptor left): the server serves on.
+fn accepted<S>(stream: io::Result<S>) -> Option<S> {
+    stream.map_err(|e| eprintln!("hw-rig-emulator: a connection was not accepted: {e}")).ok()
 }
 
 /// Runs the rig in real time and serves it on `listener`, until the process ends.
@@ -230,15 +249,15 @@ pub fn serve(listener: Listener, rig: EmulatedRig, settings: ServerSettings) -> 
     match listener {
         Listener::Unix(listener) => {
             for stream in listener.incoming() {
-                let stream = stream?;
+                let Some(stream) = accepted(stream) else { continue };
                 let _ = stream.set_write_timeout(Some(WRITE_TIMEOUT));
-                let pid = peer_pid(&stream);
-                admit(&card, stream.try_clone().map(|s| Box::new(s) as _), Box::new(stream), pid);
+                let peer = peer(&stream);
+                admit(&card, stream.try_clone().map(|s| Box::new(s) as _), Box::new(stream), peer);
             }
         }
         Listener::Tcp(listener) => {
             for stream in listener.incoming() {
-                let stream = stream?;
+                let Some(stream) = accepted(stream) else { continue };
                 let _ = stream.set_nodelay(true);
                 let _ = stream.set_write_timeout(Some(WRITE_TIMEOUT));
                 admit(&card, stream.try_clone().map(|s| Box::new(s) as _), Box::new(stream), None);
@@ -246,4 +265,32 @@ pub fn serve(listener: Listener, rig: EmulatedRig, settings: ServerSettings) -> 
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::emulator::EmulatorSettings;
+
+    fn card() -> Card {
+        Card { rig: EmulatedRig::new(EmulatorSettings::shipped_rig(0.0, 4.0)), fan: 4.0, session: None, trace: None, clients: 0, next_connection: 0 }
+    }
+
+    #[test]
+    fn a_session_is_joined_by_its_number_and_its_user_and_freed_by_its_last_member() {
+        let mut card = card();
+        let number = card.join(1, 0, 100, Some(1000)).unwrap();
+        assert_eq!(card.join(2, 0, 200, Some(1000)), Err("the card is in use: held by process 100".to_owned()));
+        assert_eq!(card.join(2, number, 200, Some(1001)), Err(format!("session {number} belongs to another user")));
+        assert_eq!(card.join(2, number ^ 1, 200, Some(1000)), Err(format!("session {} is not the card's", number ^ 1)));
+        assert_eq!(card.join(2, number, 101, Some(1000)), Ok(number));
+        assert_eq!(card.join(3, 0, 300, None), Err("the card is in use: held by processes 100, 101".to_owned()));
+        card.leave(1);
+        assert!(card.join(3, 0, 300, None).is_err());
+        card.leave(2);
+        // Free again; a TCP client (no user known) asks and gets a new number.
+        let again = card.join(3, 0, 300, None).unwrap();
+        assert_ne!(again, 0);
+        assert_eq!(card.join(4, again, 301, None), Ok(again));
+    }
 }

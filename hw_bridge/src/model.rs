@@ -523,7 +523,8 @@ impl Model for HwBridge {
         let (Some(rig), Some(settings)) = (self.rig.clone(), self.settings.clone()) else {
             return Err("the card is not open".into());
         };
-        if let Some(reason) = self.stopped(&mut rig::lock(&rig)) {
+        let stopped = self.stopped(&mut rig::lock(&rig));
+        if let Some(reason) = stopped {
             return Ok(StepOutcome::Terminate(reason));
         }
         let mut instants = std::mem::take(&mut self.instants);
@@ -540,7 +541,8 @@ impl Model for HwBridge {
         let outcome = self.run_instants(&rig, &settings);
         match &outcome {
             Ok(StepOutcome::Continue) => {
-                if let Some(reason) = rig::lock(&rig).beat(settings.watchdog_timeout) {
+                let halted = rig::lock(&rig).beat(settings.watchdog_timeout);
+                if let Some(reason) = halted {
                     self.shut_down(&reason);
                     return Ok(StepOutcome::Terminate(reason));
                 }

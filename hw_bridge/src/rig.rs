@@ -2,11 +2,11 @@
 //! heater's D/A holds, the safety latch, and the guardian of a real card. Once the heater
 //! has been turned off for a reason, the latch refuses every further access, so the last
 //! D/A write is code 0 and nothing is written after it until the FMU opens the card again.
-//! When the guardian has written that 0 (the master froze and went on), the latch closes
-//! without a write of its own.
+//! When the guardian has written that 0 (the master froze and went on), the FMU writes
+//! its own 0 after it and latches.
 
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use crate::backends::{Backend, BackendError};
 use crate::guardian::{Guardian, News};
@@ -28,8 +28,6 @@ pub struct Rig {
     /// Why the heater was turned off for good, once it was.
     halted: Option<String>,
     guardian: Option<Guardian>,
-    /// When the guardian may act, counted from the last heartbeat sent.
-    beat_deadline: Option<Instant>,
 }
 
 /// The rig behind the mutex that the watchdog thread shares.
@@ -43,7 +41,7 @@ pub fn lock(rig: &SharedRig) -> MutexGuard<'_, Rig> {
 impl Rig {
     /// Takes over an open card and writes 0 V to the heater.
     pub fn new(backend: Backend, output_range: OutputRange) -> Result<Rig, RigError> {
-        let mut rig = Rig { backend, output_range, heater_code: 0, halted: None, guardian: None, beat_deadline: None };
+        let mut rig = Rig { backend, output_range, heater_code: 0, halted: None, guardian: None };
         rig.heater_code = rig.backend.write_volts(0.0, output_range)?;
         Ok(rig)
     }
@@ -64,26 +62,14 @@ impl Rig {
         self.guardian.as_ref()
     }
 
-    /// Takes in what the guardian did: if it turned the heater off, the latch closes
-    /// without writing; if it vanished, the heater is turned off here.
+    /// Takes in what the guardian did. Whether it turned the heater off or vanished, the
+    /// FMU writes 0 V too and latches: the FMU cannot know whether one of its own writes
+    /// came after the guardian's 0 (a guardian sent SIGTERM acts while the master runs),
+    /// and a second 0 is harmless.
     fn hear_guardian(&mut self) {
-        self.hear_guardian_after(None);
-    }
-
-    /// The same, after a write of the heater that ended at `written`. The guardian acts
-    /// no sooner than the allowance after the last heartbeat it got, so a write that ended
-    /// before that deadline came before its 0; one that ended later may have come after
-    /// it, and 0 V is written again.
-    fn hear_guardian_after(&mut self, written: Option<Instant>) {
         match self.guardian.as_mut().and_then(Guardian::news) {
             Some(News::TookOver(reason)) => {
-                let after_the_guardian = written.is_some_and(|at| self.beat_deadline.is_none_or(|deadline| at >= deadline));
-                if after_the_guardian {
-                    let _ = self.heater_off(&format!("the guardian took over while the heater was written: {reason}"));
-                } else {
-                    self.halted = Some(format!("the guardian took over: {reason}"));
-                    self.heater_code = 0;
-                }
+                let _ = self.heater_off(&format!("the guardian took over: {reason}"));
             }
             Some(News::Vanished(reason)) => {
                 let _ = self.heater_off(&reason);
@@ -96,7 +82,6 @@ impl Rig {
     /// returns why the rig is halted, if it is (the guardian may have acted meanwhile).
     pub fn beat(&mut self, allowance: Duration) -> Option<String> {
         if let Some(guardian) = &self.guardian {
-            self.beat_deadline = Some(Instant::now() + allowance);
             guardian.beat(allowance);
         }
         self.halted()
@@ -106,9 +91,7 @@ impl Rig {
     pub fn write_heater(&mut self, volts: f64) -> Result<(), RigError> {
         self.check()?;
         self.heater_code = self.backend.write_volts(volts, self.output_range)?;
-        if self.guardian.is_some() {
-            self.hear_guardian_after(Some(Instant::now()));
-        }
+        self.hear_guardian();
         Ok(())
     }
 

@@ -476,3 +476,20 @@ def test_values_no_plant_can_have_are_refused_and_control_characters_reach_the_l
     assert "\x1b" not in fmu.log_text()
     fmu.lib.fmi2FreeInstance(c)
     fmu.close()
+
+
+def test_a_string_that_is_not_utf8_is_refused_naming_the_parameter(narmax_fmu, tmp_path):
+    # b"caf\xe9.json" is Latin-1 for "café.json"; read lossily it used to become "caf\ufffd.json",
+    # another file. 0xe9 opens a three-byte UTF-8 sequence that "." does not continue, so the
+    # text is valid up to the offset of that byte, 3 after the folder.
+    fmu = Fmu(narmax_fmu)
+    c = fmu.instantiate(logging=True)
+    assert fmu.lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == OK
+    assert fmu.lib.fmi2EnterInitializationMode(c) == OK
+    name = str(tmp_path).encode() + b"/caf\xe9.json"
+    vr = C.c_uint(fmu.vr["parameter_file"])
+    assert fmu.lib.fmi2SetString(c, C.byref(vr), 1, C.byref(C.c_char_p(name))) == ERROR
+    offset = len(str(tmp_path).encode()) + 4
+    assert f"fmi2SetString: the value of parameter_file is not UTF-8 text (byte 0xe9 at offset {offset}); it is refused rather than read as other text" in fmu.log_text(), fmu.log_text()
+    fmu.lib.fmi2FreeInstance(c)
+    fmu.close()

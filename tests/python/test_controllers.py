@@ -121,6 +121,13 @@ def test_bad_limits_are_refused(pid_fmu, capfd):
     refused(pid_fmu, capfd, ["u_min = 2", "below u_max = 1"], u_min=2.0, u_max=1.0)
 
 
+def test_an_unstable_local_controller_is_refused_naming_its_pole(pid_fmu, mm_controller_fmu, capfd):
+    # 1 - 3 z^-1 + 0 z^-2 = (z - 3) / z: a pole at 3 (the integrator's pole moved out).
+    refused(pid_fmu, capfd, ["local controller 1 is unstable", "[b1, b2] = [-3.0, 0.0]", "pole 3", "modulus 3.0000"], b1=-3.0, b2=0.0, use_gains=False)
+    # (z - 1)^2 = z^2 - 2 z + 1: a double integrator, the second pole on the circle at 1.
+    refused(mm_controller_fmu, capfd, ["local controller 2 is unstable", "[b1, b2] = [-2.0, 1.0]", "modulus 1.0000"], d2_b1=-2.0, d2_b2=1.0)
+
+
 def test_bad_sigma_is_refused(mm_controller_fmu, capfd):
     refused(mm_controller_fmu, capfd, ["sigma_v = 0", "must be positive"], sigma_v=0.0)
 

@@ -128,11 +128,9 @@ def test_sigstop_has_the_guardian_write_0_and_the_next_step_after_sigcont_is_dis
     master = fmpy_master(card)
     try:
         master.wait_for("heating")
-        # The next step has written the heater and sleeps to its deadline, 0.1 s after: a
-        # stop lands there, as a debugger's or Ctrl-Z's mostly does. (A stop within the
-        # microseconds between a heartbeat and the end of the write that follows it leaves
-        # the FMU unable to tell whether its write came before the guardian's 0: it then
-        # writes 0 again on SIGCONT. The heater is off either way.)
+        # The next step writes the heater and sleeps to its deadline, 0.1 s after: a stop
+        # lands in that sleep (as a debugger's or Ctrl-Z's mostly does), or, sent at once,
+        # around the write itself.
         time.sleep(0.05 if mid_sleep else 0.0)
         stopped = time.monotonic()
         master.process.send_signal(signal.SIGSTOP)
@@ -148,13 +146,11 @@ def test_sigstop_has_the_guardian_write_0_and_the_next_step_after_sigcont_is_dis
         assert line.split()[2] == "2", "\n".join(master.rest()[-8:])  # fmi2Discard
         lines = master.rest()
         assert any("the guardian took over" in l and "no heartbeat from the FMU" in l for l in lines), "\n".join(lines[-10:])
+        # After the guardian's 0, only the FMU's own 0 as it hears of it (it cannot know
+        # whether a write of its own came after the guardian's), then nothing: terminate and
+        # free write nothing more.
         after = [w for w in card.da_writes() if w[0] > guardian_write]
-        if mid_sleep:
-            # Nothing wrote the D/A after the guardian's 0 (terminate and free included).
-            assert after == []
-        else:
-            # Nothing but 0 again, if the stop came between a heartbeat and its write.
-            assert {code for _, _, code in after} <= {0}, after
+        assert [(pid, code) for _, pid, code in after] == [(master.process.pid, 0)], after
     finally:
         master.kill()
 

@@ -33,7 +33,7 @@ use crate::parameter_set::{self, ParameterError};
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
-use multimodel::{Blending, BlendingError, FilterState, PidFilter, Schedule, ScheduledController, Scheduling, SharedState, SteadyStateMap, Validity};
+use multimodel::{pole_text, Blending, BlendingError, FilterState, PidFilter, Schedule, ScheduledController, Scheduling, SharedState, SteadyStateMap, Validity};
 use serde::{Deserialize, Serialize};
 
 use crate::SAMPLE_TIME;
@@ -351,6 +351,13 @@ impl Layout {
             let g = |k: u32| values.real(self.gains() + k);
             filters[0] = PidFilter::from_gains(g(0), g(1), g(2), SAMPLE_TIME);
         }
+        // Checked like the local models: an unstable filter would run away (to u = NaN
+        // once its past overflows) whatever the plant does.
+        for (i, filter) in filters.iter().enumerate() {
+            if let Some(pole) = filter.unstable_pole() {
+                return Err(ControllerError::Unstable { local: i + 1, b: filter.b, pole: pole_text(&pole), modulus: pole.norm() }.into());
+            }
+        }
         let sigma = if self.scheduled { [values.real(self.sigma()), values.real(self.sigma() + 1)] } else { [1.0, 1.0] };
         let (blending, schedule) = self.choices(values)?;
         let v_start = if self.scheduled { values.real(self.v()) } else { 0.0 };
@@ -376,6 +383,8 @@ pub enum ControllerError {
     Choice { name: &'static str, value: i32, choices: String },
     #[error(transparent)]
     Blending(#[from] BlendingError),
+    #[error("local controller {local} is unstable: its denominator 1 + b1 z^-1 + b2 z^-2 with [b1, b2] = {b:?} has the pole {pole} of modulus {modulus:.4} (only one pole at z = 1, the integrator, may lie on the unit circle, and none outside it)")]
+    Unstable { local: usize, b: [f64; 2], pole: String, modulus: f64 },
     #[error("scheduling = {scheduling}, feedforward and setpoint_feedforward_gain > 0 need a steady-state map u_ss(y, v) that rises with y (ss_y + ss_yv v > 0); at v = {v} V it does not")]
     Map { scheduling: &'static str, v: f64 },
 }

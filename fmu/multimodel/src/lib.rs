@@ -3,9 +3,11 @@
 //! their characteristic polynomials ([`poles`]), Gaussian validity functions and their
 //! interpolation weights ([`validity`]), local models blended by them ([`multiple`]), and
 //! digital PID controllers, single or blended the same way ([`pid`]), and the multiple-model
-//! controller's scheduling and feedforward ([`scheduling`]).
+//! controller's scheduling and feedforward ([`scheduling`]); the named choices among their
+//! forms, read by name ([`choice`]).
 
 pub mod armax;
+pub mod choice;
 pub mod multiple;
 pub mod pid;
 pub mod poles;

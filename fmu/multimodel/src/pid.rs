@@ -44,6 +44,17 @@ impl PidFilter {
         PidFilter { a: [kp + ki * t / 2.0 + kd / t, -kp + ki * t / 2.0 - 2.0 * kd / t, kd / t], b: [-1.0, 0.0] }
     }
 
+    /// A pole of the filter's own dynamics that lets its output grow without bound while
+    /// its error stays bounded: one outside the unit circle, or on it other than the one
+    /// integrator's z = 1 (the largest such, by modulus). The paper's form has poles 1 and 0.
+    pub fn unstable_pole(&self) -> Option<crate::Complex<f64>> {
+        let mut poles = crate::poles::roots(&self.b);
+        if let Some(integrator) = poles.iter().position(|p| (p - 1.0).norm() < 1e-9) {
+            poles.swap_remove(integrator);
+        }
+        poles.into_iter().filter(|p| p.norm() >= 1.0 - 1e-12).max_by(|p, q| p.norm().total_cmp(&q.norm()))
+    }
+
     /// `K_I T = a0 + a1 + a2` of an integrating filter; zero for one without a pole at z = 1.
     pub fn integral_gain_times_t(&self) -> f64 {
         if (1.0 + self.b[0] + self.b[1]).abs() < 1e-12 {
@@ -110,7 +121,7 @@ pub struct ControlOutput {
 }
 
 /// How the local controllers are blended (see the module documentation).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Blending {
     /// The paper's: each local filter with its own past outputs, outputs blended.
@@ -120,6 +131,22 @@ pub enum Blending {
     Increments,
     /// The gains blended, on one shared integral.
     Gains,
+}
+
+impl crate::choice::Choice for Blending {
+    const WHAT: &'static str = "blending form";
+    fn all() -> &'static [Self] {
+        &Self::ALL
+    }
+    fn name(self) -> &'static str {
+        Blending::name(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Blending {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        crate::choice::deserialize(deserializer)
+    }
 }
 
 impl Blending {
@@ -274,6 +301,21 @@ impl MultipleController {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_filter_is_unstable_with_a_pole_outside_the_circle_or_a_second_on_it() {
+        // z^2 + b1 z + b2 by hand: [-1, 0] is z (z - 1), the integrator and 0; [-2, 1] is
+        // (z - 1)^2, a double integrator; [-3, 0] is z (z - 3); [0, 1] is z^2 + 1, poles +-i;
+        // [-0.5, 0] is z (z - 0.5), a low pass.
+        assert_eq!(PidFilter::from_gains(3.0, 0.1, 0.01, 0.1).unstable_pole(), None);
+        let pole = |b: [f64; 2]| PidFilter { a: [1.0, 0.0, 0.0], b }.unstable_pole().map(|p| (p.re, p.im.abs()));
+        assert_eq!(pole([-0.5, 0.0]), None);
+        let (re, im) = pole([-2.0, 1.0]).unwrap();
+        assert!((re - 1.0).abs() < 1e-6 && im < 1e-6);
+        assert_eq!(pole([-3.0, 0.0]), Some((3.0, 0.0)));
+        let (re, im) = pole([0.0, 1.0]).unwrap();
+        assert!(re.abs() < 1e-12 && (im - 1.0).abs() < 1e-12);
+    }
 
     fn single(filter: PidFilter, limits: [f64; 2]) -> MultipleController {
         MultipleController::new(vec![filter], limits, 0.0, Blending::Outputs).unwrap()

@@ -27,13 +27,29 @@ use crate::pid::{Blending, BlendingError, ControlOutput, MultipleController, Pid
 use crate::validity::{CachedWeights, Validity};
 
 /// Where the weights of a sample are taken along the heater axis.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Scheduling {
     #[default]
     PreviousOutput,
     Measurement,
     Setpoint,
+}
+
+impl crate::choice::Choice for Scheduling {
+    const WHAT: &'static str = "scheduling point";
+    fn all() -> &'static [Self] {
+        &Self::ALL
+    }
+    fn name(self) -> &'static str {
+        Scheduling::name(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Scheduling {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        crate::choice::deserialize(deserializer)
+    }
 }
 
 impl Scheduling {

@@ -482,9 +482,11 @@ pub unsafe fn set_string<M: Model>(c: Component, vr: *const ValueReference, n: u
         const F: &str = "fmi2SetString";
         let vrs = slice(vr, n).ok_or_else(|| null_argument(F, "vr"))?;
         let pointers = slice(value, n).ok_or_else(|| null_argument(F, "value"))?;
+        // The bytes as they are: text that is not UTF-8 is refused by the instance, never
+        // read as another name (a lossy decoding would open a different file).
         let strings = pointers
             .iter()
-            .map(|&p| text(p).map(|s| s.into_owned()).ok_or_else(|| null_argument(F, "a string value")))
+            .map(|&p| (!p.is_null()).then(|| CStr::from_ptr(p).to_bytes()).ok_or_else(|| null_argument(F, "a string value")))
             .collect::<Result<Vec<_>, _>>()?;
         instance.set_string(vrs, &strings)
     })

@@ -601,13 +601,17 @@ impl<M: Model> Instance<M> {
         Ok(&self.string_buffer)
     }
 
-    pub(crate) fn set_string(&mut self, vrs: &[u32], values: &[String]) -> CallResult {
+    pub(crate) fn set_string(&mut self, vrs: &[u32], values: &[&[u8]]) -> CallResult {
         const F: &str = "fmi2SetString";
         self.require(F, SETTABLE)?;
-        for (&vr, value) in vrs.iter().zip(values) {
+        for (&vr, bytes) in vrs.iter().zip(values) {
             let slot = Self::slot(F, "String", &self.index.string, vr)?;
             self.check_settable(F, slot)?;
-            Self::store(slot, &mut self.values.strings[vr as usize], value.clone(), &mut self.initial_state_current);
+            let value = std::str::from_utf8(bytes).map_err(|e| CallError::BadArgument {
+                function: F,
+                message: format!("the value of {} is not UTF-8 text (byte {:#04x} at offset {}); it is refused rather than read as other text", self.name(slot), bytes[e.valid_up_to()], e.valid_up_to()),
+            })?;
+            Self::store(slot, &mut self.values.strings[vr as usize], value.to_owned(), &mut self.initial_state_current);
         }
         self.outputs_stale = true;
         Ok(Status::OK)

@@ -68,6 +68,9 @@ pub struct SocketPort {
     reader: BufReader<Stream>,
     device: String,
     session: u64,
+    /// Why the connection is out of step, once an access failed (a late answer would be
+    /// taken for the next one's): every later access fails with it.
+    broken: Option<String>,
 }
 
 impl SocketPort {
@@ -88,7 +91,7 @@ impl SocketPort {
                 Stream::Tcp(stream)
             }
         };
-        let mut port = SocketPort { reader: BufReader::new(stream), device: device.to_owned(), session };
+        let mut port = SocketPort { reader: BufReader::new(stream), device: device.to_owned(), session, broken: None };
         port.send(&Request::Hello { session, pid: std::process::id() }).map_err(|e| fail(e.to_string()))?;
         match wire::answer::<8>(&mut port.reader).map_err(|e| fail(e.to_string()))? {
             Ok(granted) => port.session = u64::from_le_bytes(granted),
@@ -130,15 +133,36 @@ impl SocketPort {
     fn exchange<const N: usize>(&mut self, request: Request, direction: &'static str, offset: u16) -> Result<[u8; N], PortError> {
         let device = self.device.clone();
         let error = |reason: String| PortError { device, direction, offset, reason };
+        if let Some(reason) = &self.broken {
+            return Err(error(format!("the connection failed before ({reason}) and is not used again")));
+        }
         match self.send(&request).and_then(|()| wire::answer::<N>(&mut self.reader)) {
             Ok(answer) => answer.map_err(error),
-            Err(e) => Err(error(e.to_string())),
+            Err(e) => {
+                self.broken = Some(e.to_string());
+                Err(error(e.to_string()))
+            }
         }
     }
 
     /// Writes a note into the server's trace.
     pub fn note(&mut self, text: &str) -> Result<(), PortError> {
         self.exchange::<0>(Request::Note(text.to_owned()), "note", 0).map(|_| ())
+    }
+}
+
+impl Drop for SocketPort {
+    /// Ends the connection and waits (within the answer timeout) for the server to close its
+    /// side, which it does once it has let the session go: a new session asked for right
+    /// after (the FMU initialised again) is not refused by this one.
+    fn drop(&mut self) {
+        let stream = self.reader.get_ref();
+        let _ = match stream {
+            Stream::Unix(s) => s.shutdown(std::net::Shutdown::Write),
+            Stream::Tcp(s) => s.shutdown(std::net::Shutdown::Write),
+        };
+        let mut rest = [0u8; 64];
+        while self.reader.get_mut().read(&mut rest).is_ok_and(|n| n > 0) {}
     }
 }
 

@@ -4,10 +4,9 @@
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    let arguments: Vec<String> = std::env::args().skip(1).collect();
-    let [orders] = arguments.as_slice() else {
-        eprintln!("hw-bridge-guardian: expects its orders as one argument; it is started by the HwBridge FMU, not by hand");
+    if std::env::args().len() > 1 {
+        eprintln!("hw-bridge-guardian: takes no arguments; it is started by the HwBridge FMU, which gives it its orders on descriptor 3");
         return ExitCode::from(2);
-    };
-    ExitCode::from(hw_bridge::guardian::watch::run(orders) as u8)
+    }
+    ExitCode::from(hw_bridge::guardian::watch::run() as u8)
 }

@@ -16,7 +16,7 @@
 //! This module is the FMU's half: starting the executable `hw-bridge-guardian` (shipped
 //! beside the FMU's library) with `posix_spawn`, never a fork of the master, in a process
 //! group of its own (a Ctrl-C to the master's group does not reach it), its channel on
-//! descriptor 3 and the card's locked descriptor on 4, so that the lock on the device node
+//! descriptor 3 (its orders the first line there) and the card's locked descriptor on 4, so that the lock on the device node
 //! is held while either lives. [`watch`] is the guardian's half.
 //!
 //! On Windows the guardian would wait on the master's process handle
@@ -54,7 +54,7 @@ pub const READY: &str = "ready";
 pub const REFUSED: &str = "refused: ";
 pub const TOOK_OVER: &str = "took over: ";
 
-/// What the guardian is told at its start (its first argument, as JSON).
+/// What the guardian is told at its start (the first line on its channel, as JSON).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Orders {
     pub card: RealCard,
@@ -129,14 +129,13 @@ fn high_copy(fd: RawFd) -> Result<OwnedFd, String> {
     Ok(unsafe { std::os::fd::FromRawFd::from_raw_fd(copy) })
 }
 
-/// `posix_spawn` of `executable` with `argument`, `channel` as descriptor 3 and `lock` as 4,
-/// in a new process group, with no signal blocked.
-fn spawn(executable: &Path, argument: &str, channel: RawFd, lock: Option<RawFd>) -> Result<libc::pid_t, String> {
+/// `posix_spawn` of `executable`, `channel` as descriptor 3 and `lock` as 4, in a new
+/// process group, with no signal blocked.
+fn spawn(executable: &Path, channel: RawFd, lock: Option<RawFd>) -> Result<libc::pid_t, String> {
     let path = CString::new(executable.as_os_str().as_bytes()).map_err(|_| format!("the guardian's path {} holds a NUL byte", executable.display()))?;
-    let argument = CString::new(argument).map_err(|_| "the guardian's orders hold a NUL byte".to_owned())?;
     let channel = high_copy(channel)?;
     let lock = lock.map(high_copy).transpose()?;
-    let argv = [path.as_ptr().cast_mut(), argument.as_ptr().cast_mut(), std::ptr::null_mut()];
+    let argv = [path.as_ptr().cast_mut(), std::ptr::null_mut()];
     extern "C" {
         static environ: *const *mut libc::c_char;
     }
@@ -196,10 +195,16 @@ impl Guardian {
     pub fn start(executable: &Path, orders: &Orders, lock: Option<RawFd>) -> Result<Guardian, String> {
         check_executable(executable)?;
         let (channel, theirs) = UnixStream::pair().map_err(|e| format!("cannot make the guardian's channel: {e}"))?;
-        let argument = serde_json::to_string(orders).map_err(|e| e.to_string())?;
-        let pid = spawn(executable, &argument, theirs.as_raw_fd(), lock)?;
+        let orders = serde_json::to_string(orders).map_err(|e| e.to_string())? + "\n";
+        let pid = spawn(executable, theirs.as_raw_fd(), lock)?;
         drop(theirs);
         let mut guardian = Guardian { channel, pid, executable: executable.to_owned(), pending: Vec::new(), ended: false };
+        // The orders go on the channel, not in the arguments any local user could read.
+        if !guardian.send(orders.as_bytes()) {
+            guardian.ended = true;
+            reap(pid, Duration::ZERO);
+            return Err(format!("the guardian {} did not take its orders", executable.display()));
+        }
         match guardian.first_line() {
             Ok(line) if line == READY => {}
             Ok(line) => {

@@ -1,5 +1,5 @@
-//! The guardian's half (the process `hw-bridge-guardian`): open the card again on its own,
-//! say `ready`, then wait on the channel (descriptor 3), the parent-death and termination
+//! The guardian's half (the process `hw-bridge-guardian`): read its orders, open the card
+//! again on its own, say `ready`, then wait on the channel (descriptor 3), the parent-death and termination
 //! signals, and the heartbeat's deadline; write 0 V when one of them says the master can no
 //! longer, report why, and exit. The card's locked descriptor (4) is only held, never used.
 
@@ -148,8 +148,25 @@ fn say(channel: &mut UnixStream, line: &str) {
     let _ = channel.write_all(format!("{line}\n").as_bytes());
 }
 
-/// The guardian's whole life, from its orders (its first argument) to its exit status.
-pub fn run(orders: &str) -> i32 {
+/// The orders: the first line on the channel (never an argument, which any local user
+/// could read in /proc, session number and all).
+fn read_orders(channel: &mut UnixStream) -> Result<String, String> {
+    let mut line = Vec::new();
+    let mut byte = [0u8];
+    while line.len() <= 64 * 1024 {
+        match std::io::Read::read(channel, &mut byte) {
+            Ok(0) => return Err("the channel closed before the orders came".to_owned()),
+            Ok(_) if byte[0] == b'\n' => return String::from_utf8(line).map_err(|_| "the orders are not UTF-8".to_owned()),
+            Ok(_) => line.push(byte[0]),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(format!("reading the orders: {e}")),
+        }
+    }
+    Err("the orders are longer than 64 KiB".to_owned())
+}
+
+/// The guardian's whole life, from its orders (the first line on its channel) to its exit status.
+pub fn run() -> i32 {
     // SAFETY: descriptor 3 is the channel posix_spawn put there; F_GETFD only checks it.
     if unsafe { libc::fcntl(CHANNEL_FD, libc::F_GETFD) } < 0 {
         eprintln!("hw-bridge-guardian: no channel on descriptor {CHANNEL_FD}: it is started by the HwBridge FMU, not by hand");
@@ -159,7 +176,11 @@ pub fn run(orders: &str) -> i32 {
     let mut channel = unsafe { UnixStream::from_raw_fd(CHANNEL_FD) };
     // SAFETY: getppid has no preconditions.
     let parent = unsafe { libc::getppid() };
-    let opened = serde_json::from_str::<Orders>(orders).map_err(|e| format!("its orders are not understood: {e}")).and_then(|orders| {
+    // A guardian in the background of a terminal with `stty tostop` is not stopped for
+    // writing to it (the write fails instead).
+    // SAFETY: setting a signal's disposition to SIG_IGN.
+    unsafe { libc::signal(libc::SIGTTOU, libc::SIG_IGN) };
+    let opened = read_orders(&mut channel).and_then(|text| serde_json::from_str::<Orders>(&text).map_err(|e| format!("its orders are not understood: {e}"))).and_then(|orders| {
         let range = OutputRange::from_code(orders.da_range).map_err(|e| e.to_string())?;
         let signals = signals()?;
         let backend = Backend::open_real(orders.card.clone(), range, Duration::from_millis(1)).map_err(|e| e.to_string())?;
@@ -185,11 +206,13 @@ pub fn run(orders: &str) -> i32 {
         Ok(()) => format!("heater off (0 V written to the D/A by the guardian, process {}): {reason}", std::process::id()),
         Err(e) => format!("writing 0 V to the heater FAILED ({e}): {reason}"),
     };
+    // The FMU first, at once: a master that goes on must learn of it before anything here
+    // can block (a syslog daemon, a stopped terminal).
+    say(&mut channel, &format!("{TOOK_OVER}{outcome}"));
     if let (Backend::Socket(card), RealCard::Socket { .. }) = (&mut backend, &orders.card) {
         let _ = card.ports_mut().note(&format!("guardian: {outcome}"));
     }
     syslog(&outcome);
-    eprintln!("hw-bridge-guardian: {outcome}");
-    say(&mut channel, &format!("{TOOK_OVER}{outcome}"));
+    let _ = writeln!(std::io::stderr(), "hw-bridge-guardian: {outcome}");
     0
 }
