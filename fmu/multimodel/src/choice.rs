@@ -36,6 +36,28 @@ pub fn deserialize<'de, D: serde::Deserializer<'de>, T: Choice>(deserializer: D)
     deserializer.deserialize_str(ChoiceVisitor(PhantomData))
 }
 
+/// Makes an enum with `ALL` and `name` a [`Choice`], read from a parameter file by name.
+macro_rules! impl_choice {
+    ($choice:ident, $what:literal) => {
+        impl $crate::choice::Choice for $choice {
+            const WHAT: &'static str = $what;
+            fn all() -> &'static [Self] {
+                &Self::ALL
+            }
+            fn name(self) -> &'static str {
+                $choice::name(self)
+            }
+        }
+
+        impl<'de> serde::Deserialize<'de> for $choice {
+            fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+                $crate::choice::deserialize(deserializer)
+            }
+        }
+    };
+}
+pub(crate) use impl_choice;
+
 #[cfg(test)]
 mod tests {
     use crate::{Blending, Scheduling};

@@ -133,21 +133,7 @@ pub enum Blending {
     Gains,
 }
 
-impl crate::choice::Choice for Blending {
-    const WHAT: &'static str = "blending form";
-    fn all() -> &'static [Self] {
-        &Self::ALL
-    }
-    fn name(self) -> &'static str {
-        Blending::name(self)
-    }
-}
-
-impl<'de> serde::Deserialize<'de> for Blending {
-    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        crate::choice::deserialize(deserializer)
-    }
-}
+crate::choice::impl_choice!(Blending, "blending form");
 
 impl Blending {
     /// Every form, with its number as an FMU parameter (`blending`).

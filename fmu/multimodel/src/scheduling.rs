@@ -36,21 +36,7 @@ pub enum Scheduling {
     Setpoint,
 }
 
-impl crate::choice::Choice for Scheduling {
-    const WHAT: &'static str = "scheduling point";
-    fn all() -> &'static [Self] {
-        &Self::ALL
-    }
-    fn name(self) -> &'static str {
-        Scheduling::name(self)
-    }
-}
-
-impl<'de> serde::Deserialize<'de> for Scheduling {
-    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        crate::choice::deserialize(deserializer)
-    }
-}
+crate::choice::impl_choice!(Scheduling, "scheduling point");
 
 impl Scheduling {
     /// Every choice, with its number as an FMU parameter (`scheduling`).
