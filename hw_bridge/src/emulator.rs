@@ -35,6 +35,16 @@ pub fn read_plant(path: &std::path::Path) -> Result<thermal_physics::PlantParame
     Ok(plant)
 }
 
+/// Another rig's physics from a rig file: a JSON object of the HeatingPlant FMU's
+/// parameter names and numbers (`{"C": 62, "G": 21, "noise_std": 0.004}`); a name left out
+/// keeps `base`'s value.
+pub fn read_rig(path: &std::path::Path, base: &thermal_physics::PlantParameters) -> Result<thermal_physics::PlantParameters, String> {
+    let text = files::read_text(path, fmu_runtime::PARAMETER_FILE_LIMIT).map_err(|e| format!("cannot read the rig file {}: {e}", path.display()))?;
+    let changes: std::collections::BTreeMap<String, f64> =
+        serde_json::from_str(&text).map_err(|e| format!("the rig file {} is not an object of parameter names and numbers: {e}", path.display()))?;
+    base.with_changes(changes.iter().map(|(name, &value)| (name.as_str(), value))).map_err(|e| format!("the rig file {}: {e}", path.display()))
+}
+
 /// How many of the latest accesses the emulator keeps in memory.
 pub const TRACE_CAPACITY: usize = 1 << 16;
 

@@ -90,6 +90,7 @@ pub mod vr {
     pub const EMULATOR_FAULT: u32 = 3;
     pub const TRACE_FILE: u32 = 4;
     pub const GUARDIAN: u32 = 5;
+    pub const RIG_FILE: u32 = 6;
 }
 
 /// The parameters, checked, as initialisation reads them.
@@ -236,8 +237,12 @@ impl HwBridge {
                 let u = settings.output_range.span();
                 let u = u.to_volts(u.to_code(values.real(vr::EMULATOR_U_START), "emulator_u_start")?);
                 let fan = values.real(vr::EMULATOR_V_START);
+                let plant = match values.string(vr::RIG_FILE) {
+                    "" => self.plant.clone(),
+                    path => crate::emulator::read_rig(Path::new(path), &self.plant)?,
+                };
                 BackendChoice::Emulated(Box::new(EmulatorSettings {
-                    plant: HeatingPlant::at_rest(self.plant.clone(), settings.sample_time, u, fan)?,
+                    plant: HeatingPlant::at_rest(plant, settings.sample_time, u, fan)?,
                     wiring: Wiring { sensor_channel: settings.sensor.0, fan_channel: settings.fan.0 },
                     output_range: settings.output_range,
                     conversion_delay: Duration::from_secs_f64(values.real(vr::EMULATOR_CONVERSION_DELAY)),
@@ -474,6 +479,7 @@ impl Model for HwBridge {
             V::string_parameter(vr::COMEDI_LIBRARY, "comedi_library", "libcomedi.so.0", "Comedi backend: the library loaded at run time"),
             V::string_parameter(vr::EMULATOR_FAULT, "emulator_fault", "none", "Emulated card: none, int_stuck_low, wrong_channel, stuck_bit, sensor_unplugged or overheating"),
             V::string_parameter(vr::TRACE_FILE, "trace_file", "", "Emulated card: write every port access to this new CSV file (empty: none); an existing file is kept unless trace_overwrite is set, and a symbolic link is never followed"),
+            V::string_parameter(vr::RIG_FILE, "rig_file", "", "Emulated card: another rig's physics, a JSON object of the HeatingPlant FMU's parameter names and values ({\"C\": 62, \"G\": 21, \"noise_std\": 0.004}); a name left out keeps the shipped plant's value (empty: the shipped plant)"),
             V::string_parameter(vr::GUARDIAN, "guardian", "", "Real cards (port, comedi, socket): the guardian executable that turns the heater off when the master dies or freezes; empty for hw-bridge-guardian beside the FMU's library"),
         ]
     }

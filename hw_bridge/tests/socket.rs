@@ -42,11 +42,15 @@ fn emulator(listen: &str, options: &[&str]) -> Emulator {
 
 #[test]
 fn the_card_in_another_process_reads_the_rig_at_rest_and_latches_the_da() {
-    // At rest under 1 V and the fan at 4 V, the plant's sensor reads its steady state; the
-    // emulator in this process (card.rs) gives the same code for the same plant.
-    let served = emulator("unix:DIR/card.sock", &["--u-start", "1.0", "--fan", "4.0"]);
+    // Another rig (heater conductance 19, loss 0.8 W/K) at rest under 1 V and the fan at
+    // 4 V: the sensor reads that plant's steady state.
+    let rig = tempfile::NamedTempFile::new().unwrap();
+    std::fs::write(rig.path(), r#"{"G": 19, "U": 0.8}"#).unwrap();
+    let served = emulator("unix:DIR/card.sock", &["--u-start", "1.0", "--fan", "4.0", "--rig", rig.path().to_str().unwrap()]);
     let mut card = Card::new(SocketPort::open(&served.device, 0).unwrap(), Duration::from_millis(5));
-    let plant = thermal_physics::HeatingPlant::at_rest(thermal_physics::PlantParameters::default(), 0.1, 1.0, 4.0).unwrap();
+    let parameters = thermal_physics::PlantParameters { g: 19.0, u_loss: 0.8, ..Default::default() };
+    let plant = thermal_physics::HeatingPlant::at_rest(parameters, 0.1, 1.0, 4.0).unwrap();
+    assert_ne!(plant.output(), thermal_physics::HeatingPlant::at_rest(Default::default(), 0.1, 1.0, 4.0).unwrap().output());
     let expected = InputRange::Unipolar10.span().to_code(plant.output(), "y").unwrap();
     assert_eq!(card.read_ad(0, InputRange::Unipolar10).unwrap(), expected);
     // The fan channel: 4 V in 0..10 V is 4 / 10 * 4095 = 1638.

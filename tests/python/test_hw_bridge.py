@@ -7,6 +7,7 @@ closed loop in real time (fmpy, factor 10) tracks the setpoint as the loop with
 HeatingPlant.fmu does, with wall time = simulated time / factor."""
 
 import ctypes as C
+import json
 import os
 import pathlib
 import shutil
@@ -394,6 +395,19 @@ def test_the_watchdog_turns_the_heater_off_when_the_master_stops_calling(fmu, ca
 
 # ---- backends and the lock on the device node -----------------------------------------------------------------
 
+def test_a_rig_file_that_names_no_parameter_or_a_bad_value_is_refused(fmu, tmp_path):
+    rig = tmp_path / "rig.json"
+    for text, reason in [('{"heat_capacity": 75}', '"heat_capacity" is not a parameter of the heating plant (they are C, rho, c_p,'),
+                         ('{"C": 0}', "C = 0"),
+                         ('{"C": "big"}', "is not an object of parameter names and numbers: invalid type: string"),
+                         ("[75]", "is not an object of parameter names and numbers")]:
+        rig.write_text(text)
+        c, status = start(fmu, strings={"rig_file": rig})
+        assert status == ERROR and f"the rig file {rig}" in fmu.log_text() and reason in fmu.log_text(), fmu.log_text()
+        fmu.lib.fmi2FreeInstance(c)
+        fmu.messages.clear()
+
+
 def test_each_backend_that_cannot_open_says_which_device_and_why(fmu):
     cases = [
         ({"backend": "port", "device": "/nonexistent/port"}, "backend port: cannot open /nonexistent/port: no such file (ENOENT)"),
@@ -494,7 +508,19 @@ def test_a_root_master_writes_nothing_through_a_planted_symlink(fmu, tmp_path):
 
 # ---- the emulated rig is the heating plant -------------------------------------------------
 
-def test_the_emulated_card_gives_the_heating_plants_numbers_within_the_quantisation(hw_bridge_fmu, heating_fmu):
+# Issue 20's rig: another heat capacity, heater, loss, a 3 s sensor and a 0.6 s delay.
+OTHER_RIG = {"C": 75.0, "G": 19.0, "U": 0.8, "tau_sensor": 3.0, "tau_u": 0.6}
+
+
+@pytest.mark.parametrize("rig", [None, OTHER_RIG], ids=["shipped", "other rig"])
+def test_the_emulated_card_gives_the_heating_plants_numbers_within_the_quantisation(hw_bridge_fmu, heating_fmu, tmp_path, rig):
+    # The other rig through HwBridge's rig_file, and HeatingPlant.fmu with the same
+    # parameters set by name: the same numbers, within half an LSB.
+    bridge_start, plant_start = {"real_time": False}, {}
+    if rig:
+        rig_file = tmp_path / "rig.json"
+        rig_file.write_text(json.dumps(rig))
+        bridge_start["rig_file"], plant_start = str(rig_file), dict(rig)
     rng = np.random.default_rng(7)
     steps = 1500
     u = np.repeat(rng.uniform(0.2, 2.0, steps // 50), 50)
@@ -503,9 +529,9 @@ def test_the_emulated_card_gives_the_heating_plants_numbers_within_the_quantisat
     u_da = np.round(u / 5 * 4095) * 5 / 4095
     t = np.arange(steps) * T
     signals = lambda names, *columns: np.array(list(zip(t, *columns)), dtype=[("time", float)] + [(n, float) for n in names])
-    bridge = simulate_fmu(str(hw_bridge_fmu), stop_time=(steps - 1) * T, output_interval=T, start_values={"real_time": False},
+    bridge = simulate_fmu(str(hw_bridge_fmu), stop_time=(steps - 1) * T, output_interval=T, start_values=bridge_start,
                           input=signals(["u", "fan_setting"], u, v), output=["y", "v"])
-    plant = simulate_fmu(str(heating_fmu), stop_time=(steps - 1) * T, output_interval=T,
+    plant = simulate_fmu(str(heating_fmu), stop_time=(steps - 1) * T, output_interval=T, start_values=plant_start,
                          input=signals(["u", "v"], u_da, v), output=["y"])
     difference = np.abs(bridge["y"] - plant["y"])
     assert difference.max() <= 0.5 * LSB + 1e-12, difference.max()

@@ -141,6 +141,29 @@ impl PlantParameters {
         Ok(())
     }
 
+    /// These parameters with some changed, each named as the HeatingPlant FMU names it (a
+    /// name of [`QUANTITIES`], or `seed`), then checked: the physics of another rig.
+    pub fn with_changes<'a>(&self, changes: impl IntoIterator<Item = (&'a str, f64)>) -> Result<PlantParameters, String> {
+        let (mut values, mut seed) = (self.to_values(), self.seed);
+        for (name, value) in changes {
+            if name == "seed" {
+                if !(value >= 0.0 && value.fract() == 0.0 && value < u64::MAX as f64) {
+                    return Err(format!("seed = {value} is not a whole number from 0 on"));
+                }
+                seed = value as u64;
+                continue;
+            }
+            let Some(index) = QUANTITIES.iter().position(|(known, _, _)| *known == name) else {
+                let names: Vec<&str> = QUANTITIES.iter().map(|(known, _, _)| *known).chain(["seed"]).collect();
+                return Err(format!("{name:?} is not a parameter of the heating plant (they are {})", names.join(", ")));
+            };
+            values[index] = value;
+        }
+        let changed = PlantParameters::from_values(values, seed);
+        changed.check().map_err(|e| e.to_string())?;
+        Ok(changed)
+    }
+
     /// The real parameters in the order of [`QUANTITIES`].
     pub fn to_values(&self) -> [f64; 14] {
         [
@@ -345,6 +368,18 @@ impl HeatingPlant {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn another_rig_changes_the_named_parameters_and_keeps_the_rest() {
+        let shipped = PlantParameters::default();
+        let rig = shipped.with_changes([("C", 75.0), ("G", 19.0), ("tau_u", 0.6), ("noise_std", 0.004), ("seed", 7.0)]).unwrap();
+        assert_eq!((rig.heat_capacity, rig.g, rig.tau_u, rig.noise_std, rig.seed), (75.0, 19.0, 0.6, 0.004, 7));
+        assert_eq!((rig.rho, rig.u_loss, rig.tau_sensor), (shipped.rho, shipped.u_loss, shipped.tau_sensor));
+        let unknown = shipped.with_changes([("heat_capacity", 75.0)]).unwrap_err();
+        assert!(unknown.starts_with("\"heat_capacity\" is not a parameter of the heating plant (they are C, rho, c_p,") && unknown.ends_with("noise_std, seed)"), "{unknown}");
+        assert_eq!(shipped.with_changes([("C", 0.0)]).unwrap_err(), "C = 0: must be positive");
+        assert_eq!(shipped.with_changes([("seed", -1.0)]).unwrap_err(), "seed = -1 is not a whole number from 0 on");
+    }
 
     #[test]
     fn rest_is_an_equilibrium() {

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use clap::Parser;
 use hw_bridge::backends::socket::Address;
-use hw_bridge::emulator::{read_plant, EmulatedRig, EmulatorSettings, Fault, Wiring};
+use hw_bridge::emulator::{read_rig, EmulatedRig, EmulatorSettings, Fault, Wiring};
 use hw_bridge::emulator_server::{serve, Listener, ServerSettings};
 use hw_bridge::ranges::OutputRange;
 use thermal_physics::{HeatingPlant, PlantParameters};
@@ -23,9 +23,10 @@ struct Cli {
     /// Write every port access to this new CSV file (time on CLOCK_MONOTONIC, pid, direction, offset, value).
     #[arg(long)]
     trace: Option<PathBuf>,
-    /// The rig's physics: a heating-plant parameter file ({"plant": {...}}); the shipped plant's defaults if absent.
+    /// The rig's physics: a JSON object of the HeatingPlant FMU's parameter names and values
+    /// ({"C": 62, "G": 21, "noise_std": 0.004}); a name left out keeps the shipped plant's value.
     #[arg(long)]
-    plant: Option<PathBuf>,
+    rig: Option<PathBuf>,
     /// Simulated seconds per plant sample.
     #[arg(long, default_value_t = 0.1)]
     sample_time: f64,
@@ -59,8 +60,8 @@ fn run(cli: Cli) -> Result<(), String> {
     if !(3.0..=5.0).contains(&cli.fan) {
         return Err(format!("--fan {} V is outside the fan's 3 to 5 V", cli.fan));
     }
-    let parameters = match &cli.plant {
-        Some(path) => read_plant(path)?,
+    let parameters = match &cli.rig {
+        Some(path) => read_rig(path, &PlantParameters::default())?,
         None => PlantParameters::default(),
     };
     let output_range = OutputRange::from_code(cli.da_range).map_err(|e| e.to_string())?;
