@@ -43,12 +43,26 @@ fn output_folder(out: &Path) -> Result<(), String> {
     std::fs::create_dir_all(out).map_err(|e| format!("--out {}: cannot create it: {e}", out.display()))
 }
 
-/// A log for the identification: read, not empty, and sampled every [`SAMPLE_TIME`], the
-/// period the models run at.
+/// The most samples a log may have: 50,000 is 83 minutes of a rig at 0.1 s, five times the
+/// paper's experiments. Measured on this machine (2 cores), logs of 10,000 samples take 14.5 s
+/// and 106 MB to identify, logs of 50,000 take 116 s and 804 MB: more would take many
+/// minutes and gigabytes with no word.
+pub const MAX_LOG_SAMPLES: usize = 50_000;
+
+/// A log for the identification: read, not empty, at most [`MAX_LOG_SAMPLES`] long, and
+/// sampled every [`SAMPLE_TIME`], the period the models run at.
 fn read_log(path: &Path) -> Result<Experiment, String> {
     let log = Experiment::read_csv(path).map_err(|e| e.to_string())?;
     if log.len() == 0 {
         return Err(format!("{}: the log has its header and no samples", path.display()));
+    }
+    if log.len() > MAX_LOG_SAMPLES {
+        return Err(format!(
+            "{}: the log has {} samples, more than the {MAX_LOG_SAMPLES} ({:.0} min at {SAMPLE_TIME} s) one identification takes: its time and memory grow faster than the samples (2 minutes and 0.8 GB at that length on 2 cores, 2026-12-21); cut the log, or identify from its parts",
+            path.display(),
+            log.len(),
+            MAX_LOG_SAMPLES as f64 * SAMPLE_TIME / 60.0
+        ));
     }
     let step = log.time[1] - log.time[0];
     if (step - SAMPLE_TIME).abs() > 1e-6 * SAMPLE_TIME {

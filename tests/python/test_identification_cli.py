@@ -110,8 +110,9 @@ def test_bad_inputs_and_outputs_are_named_before_the_run(tmp_path):
 
 def test_logs_the_models_cannot_use_are_named_with_their_reason(tmp_path):
     # A log sampled every 100 s (once identified as if every 0.1 s), one with its header
-    # only, an order of 100000 (it ran for minutes), and a file of carriage returns only
-    # (one line of 100 kB, once quoted whole in the error; any quote is now 80 characters).
+    # only, an order of 100000 (it ran for minutes), a file of carriage returns only (one
+    # line of 100 kB, once quoted whole in the error; any quote is now 80 characters), and a
+    # log longer than an identification takes (10 million rows ran past 300 s and 4.7 GB).
     log = tmp_path / "arx.csv"
     arx_log(log, n=200)
     slow = tmp_path / "slow.csv"
@@ -120,6 +121,9 @@ def test_logs_the_models_cannot_use_are_named_with_their_reason(tmp_path):
     header.write_text("time,u,v,y\n")
     carriage = tmp_path / "cr.csv"
     carriage.write_text("time,u,v,y\r" + "0,1,4,1.5\r" * 10_000)
+    # 50,001 samples, one more than an identification takes (at 50,000 it needs 2 minutes and 0.8 GB).
+    long = tmp_path / "long.csv"
+    long.write_text("time,u,v,y\n" + "".join(f"{k / 10},1,4,1.5\n" for k in range(50_001)))
 
     def identify(estimation, orders="2,2,1,2,0"):
         regimes = sum([["--regime", str(log)] for _ in range(4)], [])
@@ -130,7 +134,8 @@ def test_logs_the_models_cannot_use_are_named_with_their_reason(tmp_path):
     cases = [(slow, "2,2,1,2,0", f"{slow}: its time steps by 100 s (lines 2 and 3), and the models are sampled every 0.1 s"),
              (header, "2,2,1,2,0", f"{header}: the log has its header and no samples"),
              (log, "100000,2,1,2,0", "each order and delay is at most 20 samples"),
-             (carriage, "2,2,1,2,0", f"{carriage}: its lines end in carriage returns alone; save it with line feeds")]
+             (carriage, "2,2,1,2,0", f"{carriage}: its lines end in carriage returns alone; save it with line feeds"),
+             (long, "2,2,1,2,0", f"{long}: the log has 50001 samples, more than the 50000 (83 min at 0.1 s) one identification takes")]
     for estimation, orders, message in cases:
         run = identify(estimation, orders)
         assert run.returncode != 0 and message in run.stderr, (message, run.stderr[-2000:])
