@@ -2,10 +2,12 @@
 return fmi2Error with a logged reason, the process survives, and FMU states round-trip."""
 
 import ctypes as C
+import json
 import math
 import os
 import pathlib
 import struct
+import zipfile
 
 import pytest
 
@@ -491,5 +493,20 @@ def test_a_string_that_is_not_utf8_is_refused_naming_the_parameter(narmax_fmu, t
     assert fmu.lib.fmi2SetString(c, C.byref(vr), 1, C.byref(C.c_char_p(name))) == ERROR
     offset = len(str(tmp_path).encode()) + 4
     assert f"fmi2SetString: the value of parameter_file is not UTF-8 text (byte 0xe9 at offset {offset}); it is refused rather than read as other text" in fmu.log_text(), fmu.log_text()
+    fmu.lib.fmi2FreeInstance(c)
+    fmu.close()
+
+
+def test_a_scheduling_delay_past_every_integer_is_named_as_the_file_gives_it(narmax_fmu, tmp_path):
+    # 2^64 - 1 in the file was reported as 2147483647, the Integer it was clamped to.
+    with zipfile.ZipFile(narmax_fmu) as archive:
+        params = json.loads(archive.read("resources/parameters.json"))
+    params["scheduling_delay_u"] = 2**64 - 1
+    preset = tmp_path / "delays.json"
+    preset.write_text(json.dumps(params))
+    fmu = Fmu(narmax_fmu)
+    c, status = start_with_strings(fmu, {"parameter_file": str(preset)})
+    assert status == ERROR
+    assert "scheduling_delay_u = 18446744073709551615: a scheduling delay is a whole number of samples from 0 to 100" in fmu.log_text(), fmu.log_text()
     fmu.lib.fmi2FreeInstance(c)
     fmu.close()

@@ -93,11 +93,7 @@ impl NarmaxConfig {
                 finite(format!("a centre or coefficient of local model {}", model.name), value)?;
             }
         }
-        for (name, delay) in [("scheduling_delay_u", self.scheduling_delay_u), ("scheduling_delay_v", self.scheduling_delay_v)] {
-            if delay > MAX_SCHEDULING_DELAY {
-                return Err(NarmaxError::SchedulingDelay { name, value: i32::try_from(delay).unwrap_or(i32::MAX) });
-            }
-        }
+        let delays = self.scheduling_delays()?;
         let locals: Vec<Armax> = self.models.iter().map(|m| Armax { a: m.a.clone(), b: vec![m.b_u.clone(), m.b_v.clone()], intercept: m.intercept }).collect();
         for (index, (local, model)) in locals.iter().zip(&self.models).enumerate() {
             if let Some(pole) = local.unstable_pole() {
@@ -105,7 +101,18 @@ impl NarmaxConfig {
             }
         }
         let validity = Validity { centres: self.models.iter().map(|m| [m.u_c, m.v_c]).collect(), sigma: [self.sigma_u, self.sigma_v] };
-        Ok((locals, validity, SchedulingDelays { u: self.scheduling_delay_u, v: self.scheduling_delay_v }))
+        Ok((locals, validity, delays))
+    }
+
+    /// The scheduling delays, within [`MAX_SCHEDULING_DELAY`]; one past it is named as the
+    /// file gives it (an Integer parameter would hold it clamped).
+    pub fn scheduling_delays(&self) -> Result<SchedulingDelays, NarmaxError> {
+        for (name, delay) in [("scheduling_delay_u", self.scheduling_delay_u), ("scheduling_delay_v", self.scheduling_delay_v)] {
+            if delay > MAX_SCHEDULING_DELAY {
+                return Err(NarmaxError::SchedulingDelay { name, value: delay as i128 });
+            }
+        }
+        Ok(SchedulingDelays { u: self.scheduling_delay_u, v: self.scheduling_delay_v })
     }
 }
 
@@ -273,7 +280,8 @@ pub enum NarmaxError {
     #[error("the validity functions give no weight at (u, v) = ({u}, {v}): with sigma_u = {sigma_u:?} and sigma_v = {sigma_v:?} every regime's exponent overflows, so the widths are too narrow for the distance to the nearest centre")]
     NoWeight { u: f64, v: f64, sigma_u: f64, sigma_v: f64 },
     #[error("{name} = {value}: a scheduling delay is a whole number of samples from 0 to {MAX_SCHEDULING_DELAY}")]
-    SchedulingDelay { name: &'static str, value: i32 },
+    /// The value as the file or the parameter gave it (a file's may pass any Integer's range).
+    SchedulingDelay { name: &'static str, value: i128 },
 }
 
 #[derive(Debug)]
@@ -299,6 +307,7 @@ impl NarmaxPlant {
             return Ok(());
         };
         self.shape.check(&config, &path)?;
+        config.scheduling_delays()?;
         self.shape.write(&config, values);
         self.names = config.models.iter().map(|m| m.name.clone()).collect();
         Ok(())
@@ -308,7 +317,7 @@ impl NarmaxPlant {
     fn delays(values: &Values) -> Result<SchedulingDelays, NarmaxError> {
         let delay = |name: &'static str, vr: u32| {
             let value = values.integer(vr);
-            usize::try_from(value).ok().filter(|&d| d <= MAX_SCHEDULING_DELAY).ok_or(NarmaxError::SchedulingDelay { name, value })
+            usize::try_from(value).ok().filter(|&d| d <= MAX_SCHEDULING_DELAY).ok_or(NarmaxError::SchedulingDelay { name, value: value.into() })
         };
         Ok(SchedulingDelays { u: delay("scheduling_delay_u", vr::SCHEDULING_DELAY_U)?, v: delay("scheduling_delay_v", vr::SCHEDULING_DELAY_V)? })
     }
