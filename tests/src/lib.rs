@@ -3,10 +3,12 @@
 //! `examples/master`, and the random-call tester of the C boundary, whose parts live here:
 //! [`raw`] (every `fmi2*` function, called with raw arguments), [`state_machine`] (the
 //! standard's states and what each allows) and [`random_calls`] (sequences, checks,
-//! shrinking). The Python (fmpy) suite is in `python/`.
+//! shrinking), with [`state_blob`] (crafting serialised states). The Python (fmpy) suite is
+//! in `python/`.
 
 pub mod random_calls;
 pub mod raw;
+pub mod state_blob;
 pub mod state_machine;
 
 /// Outputs that measure the wall clock (HwBridge's pacing, the MPC's solve time), not a

@@ -101,8 +101,9 @@ pub enum Call {
     GetFmuState(Slot),
     SetFmuState(StateRef),
     FreeFmuState(StateRef),
-    /// Serialise a state, then deserialise it (cut to `truncate_to` bytes when given).
-    SerializeRoundTrip { state: StateRef, truncate_to: Option<usize> },
+    /// Serialise a state, then deserialise it (cut to `truncate_to` bytes when given, or
+    /// with one 8-byte field set to a value and the checksum resealed: `mutate`).
+    SerializeRoundTrip { state: StateRef, truncate_to: Option<usize>, mutate: Option<(usize, f64)> },
     DeserializeGarbage { len: usize },
     /// 0: directional derivative, 1: event mode, 2: set time, 3: cancel step.
     Unsupported(u8),
@@ -156,7 +157,13 @@ struct Saved {
     time: f64,
     stop: Option<f64>,
     parameters: u64,
+    /// Deserialised from a blob with a field changed: restoring it may be refused, and the
+    /// instance it was restored into may refuse what follows.
+    mutated: bool,
 }
+
+/// The values a mutated state's field is set to.
+const EXTREMES: [f64; 7] = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300, -1e300, 0.0, -1.0];
 
 /// A status the model did not expect, or a crash of an invariant.
 #[derive(Debug, Clone)]
@@ -180,6 +187,10 @@ pub struct Tester<'a> {
     /// set after a write of a Real parameter (never reused).
     parameters: u64,
     parameter_sets: u64,
+    /// A mutated state was restored into the instance: any call may now fail (and must
+    /// return), until the instance is reset, or a state of its own is restored.
+    tainted: bool,
+    mutated_restores: u64,
     pub calls: u64,
     pub lives: u64,
 }
@@ -199,6 +210,8 @@ impl<'a> Tester<'a> {
             freed_state: None,
             parameters: 0,
             parameter_sets: 0,
+            tainted: false,
+            mutated_restores: 0,
             calls: 0,
             lives: 0,
         }
@@ -300,7 +313,11 @@ impl<'a> Tester<'a> {
             }),
             85..=88 => Call::SetFmuState(state_ref(rng)),
             89..=90 => Call::FreeFmuState(state_ref(rng)),
-            91..=94 => Call::SerializeRoundTrip { state: state_ref(rng), truncate_to: rng.chance(0.3).then(|| rng.below(300)) },
+            91..=94 => {
+                let truncate_to = rng.chance(0.3).then(|| rng.below(300));
+                let mutate = (truncate_to.is_none() && rng.chance(0.4)).then(|| (rng.below(64), EXTREMES[rng.below(EXTREMES.len())]));
+                Call::SerializeRoundTrip { state: state_ref(rng), truncate_to, mutate }
+            }
             95 => Call::DeserializeGarbage { len: rng.below(200) },
             _ => Call::Unsupported(rng.below(4) as u8),
         }
@@ -546,7 +563,7 @@ impl<'a> Tester<'a> {
                     (function, valid, may_refuse) = (Function::GetFmuState, *slot == Slot::New || overwrites_known, false);
                     status = (f.get_fmu_state)(c, &mut handle);
                     if status == OK {
-                        let saved = Saved { handle, state: self.state, time: self.time, stop: self.stop, parameters: self.parameters };
+                        let saved = Saved { handle, state: self.state, time: self.time, stop: self.stop, parameters: self.parameters, mutated: self.tainted };
                         match slot {
                             Slot::Saved(i) => self.saved[*i] = Some(saved),
                             _ => self.saved.push(Some(saved)),
@@ -557,7 +574,8 @@ impl<'a> Tester<'a> {
                     restored = self.known_state(*reference);
                     let stepped = |s: &Saved| matches!(s.state, State::StepComplete | State::StepFailed | State::Terminated);
                     let other_parameters = restored.is_some_and(|s| stepped(&s) && s.parameters != self.parameters);
-                    (function, valid, may_refuse) = (Function::SetFmuState, restored.is_some(), other_parameters);
+                    let mutated = restored.is_some_and(|s| s.mutated);
+                    (function, valid, may_refuse) = (Function::SetFmuState, restored.is_some(), other_parameters || mutated);
                     status = (f.set_fmu_state)(c, self.state_handle(*reference));
                 }
                 Call::FreeFmuState(reference) => {
@@ -572,11 +590,12 @@ impl<'a> Tester<'a> {
                         }
                     }
                 }
-                Call::SerializeRoundTrip { state, truncate_to } => {
+                Call::SerializeRoundTrip { state, truncate_to, mutate } => {
                     let handle = self.state_handle(*state);
                     let mut size = 0usize;
                     let known = self.known_state(*state).is_some();
-                    (function, may_refuse) = (Function::SerializeFmuState, false);
+                    // A mutated blob may be refused as data, or accepted: both are the FMU's to choose.
+                    (function, may_refuse) = (Function::SerializeFmuState, mutate.is_some());
                     let first = (f.serialized_fmu_state_size)(c, handle, &mut size);
                     if first != OK || !known {
                         valid = known;
@@ -588,12 +607,16 @@ impl<'a> Tester<'a> {
                             return Err(self.mismatch(call, format!("fmi2SerializeFMUstate returned {second} after fmi2SerializedFMUstateSize succeeded")));
                         }
                         let length = truncate_to.map_or(size, |n| n.min(size));
+                        if let Some((field, value)) = mutate {
+                            // SAFETY: c_char and u8 have one layout.
+                            crate::state_blob::set_field(std::slice::from_raw_parts_mut(bytes.as_mut_ptr().cast(), size), *field, *value);
+                        }
                         let mut copy: FmuState = std::ptr::null_mut();
                         valid = length == size;
                         status = (f.deserialize_fmu_state)(c, bytes.as_ptr(), length, &mut copy);
                         if status == OK {
                             let original = self.known_state(*state).expect("known");
-                            self.saved.push(Some(Saved { handle: copy, ..original }));
+                            self.saved.push(Some(Saved { handle: copy, mutated: original.mutated || mutate.is_some(), ..original }));
                         }
                     }
                 }
@@ -620,10 +643,13 @@ impl<'a> Tester<'a> {
         let log = self.fmu.take_log();
         let expected: &[c_int] = match (allowed(function, self.state), valid) {
             (Allowed::No, _) => &[ERROR],
+            // A restored mutated state may hold another time than the tester's: a step the
+            // tester thinks is off time may be on the FMU's.
+            (_, false) if self.tainted && function == Function::DoStep => &[OK, DISCARD, ERROR],
             (_, false) => &[ERROR],
             (Allowed::Either, true) => &[OK, DISCARD, ERROR],
             (Allowed::Yes, true) if function == Function::GetStatus => &[OK, DISCARD],
-            (Allowed::Yes, true) if may_refuse => &[OK, DISCARD, ERROR],
+            (Allowed::Yes, true) if may_refuse || self.tainted => &[OK, DISCARD, ERROR],
             (Allowed::Yes, true) => &[OK],
         };
         if !expected.contains(&status) {
@@ -651,6 +677,8 @@ impl<'a> Tester<'a> {
             (Function::SetFmuState, _) => {
                 let saved = restored.expect("only a known state restores");
                 (self.state, self.time, self.stop, self.parameters) = (saved.state, saved.time, saved.stop, saved.parameters);
+                self.tainted = saved.mutated;
+                self.mutated_restores += u64::from(saved.mutated);
                 return;
             }
             (Function::SetupExperiment, _) => {
@@ -671,6 +699,7 @@ impl<'a> Tester<'a> {
     /// so that a million steps do not take a million tenths of a second.
     fn after_creation(&mut self) {
         self.parameters = 0;
+        self.tainted = false;
         if let (Some(c), Some(v)) = (self.current, self.variables.iter().find(|v| v.name == "real_time" && v.kind == "Boolean")) {
             unsafe { (self.fmu.f.set_boolean)(c, &v.vr, 1, &0) };
         }
@@ -776,6 +805,8 @@ pub fn shrink(fmu: &RawFmu, mut calls: Vec<Call>, original: Mismatch) -> Finding
 pub struct Report {
     pub calls: u64,
     pub lives: u64,
+    /// Mutated states the FMU accepted and then restored into an instance.
+    pub mutated_restores: u64,
     pub findings: Vec<Finding>,
 }
 
@@ -798,5 +829,5 @@ pub fn run(fmu: &RawFmu, seed: u64, calls: u64, max_findings: usize) -> Report {
         }
     }
     tester.finish();
-    Report { calls: tester.calls, lives: tester.lives, findings }
+    Report { calls: tester.calls, lives: tester.lives, mutated_restores: tester.mutated_restores, findings }
 }

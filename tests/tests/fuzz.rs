@@ -158,18 +158,12 @@ fn state_blob(fmu: &RawFmu) -> Vec<u8> {
     }
 }
 
-/// FNV-1a 64, the blob's checksum.
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
-}
-
 #[test]
 fn crafted_state_blobs_are_restored_or_refused_and_every_step_returns() {
     for name in ["ArmaxPlant", "NarmaxPlant"] {
         let fmu = RawFmu::load(&fmu_file(name)).unwrap();
         let blob = state_blob(&fmu);
-        let payload = 12 + usize::from(u16::from_le_bytes([blob[10], blob[11]])) + 8;
-        let fields = (blob.len() - 8 - payload) / 8;
+        let (payload, fields) = integration_tests::state_blob::fields(&blob);
         let extreme = prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(-f64::INFINITY), Just(1e300), Just(-1e300), Just(0.0), Just(-1.0), any::<f64>()];
         let change = (prop::collection::vec((0..fields, extreme), 1..4), prop::collection::vec((payload..blob.len() - 8, any::<u8>()), 0..3));
         // The budget shared between the two FMUs.
@@ -182,9 +176,7 @@ fn crafted_state_blobs_are_restored_or_refused_and_every_step_returns() {
             for (at, byte) in bytes {
                 crafted[at] = byte;
             }
-            let end = crafted.len() - 8;
-            let checksum = fnv1a(&crafted[..end]);
-            crafted[end..].copy_from_slice(&checksum.to_le_bytes());
+            integration_tests::state_blob::reseal(&mut crafted);
             // SAFETY: a fresh instance, every pointer valid for its call; freed at the end.
             unsafe {
                 let c = fmu.instantiate(None);

@@ -18,7 +18,7 @@ fn random_call_sequences_follow_the_state_machine_on_every_fmu() {
     for path in &fmus {
         let fmu = RawFmu::load(path).unwrap();
         let report = run(&fmu, SEED, CALLS, 3);
-        println!("{}: {} calls over {} instance lifetimes, {} findings", fmu.name, report.calls, report.lives, report.findings.len());
+        println!("{}: {} calls over {} instance lifetimes, {} mutated states restored, {} findings", fmu.name, report.calls, report.lives, report.mutated_restores, report.findings.len());
         failures.extend(report.findings.iter().map(ToString::to_string));
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
