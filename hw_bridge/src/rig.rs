@@ -58,10 +58,6 @@ impl Rig {
         self.guardian = Some(guardian);
     }
 
-    pub fn guardian(&self) -> Option<&Guardian> {
-        self.guardian.as_ref()
-    }
-
     /// Takes in what the guardian did. Whether it turned the heater off or vanished, the
     /// FMU writes 0 V too and latches: the FMU cannot know whether one of its own writes
     /// came after the guardian's 0 (a guardian sent SIGTERM acts while the master runs),

@@ -76,7 +76,6 @@ pub enum News {
 pub struct Guardian {
     channel: UnixStream,
     pid: libc::pid_t,
-    executable: PathBuf,
     /// Bytes read from the guardian that end no line yet.
     pending: Vec<u8>,
     /// Set once it has stood down or reported.
@@ -198,7 +197,7 @@ impl Guardian {
         let orders = serde_json::to_string(orders).map_err(|e| e.to_string())? + "\n";
         let pid = spawn(executable, theirs.as_raw_fd(), lock)?;
         drop(theirs);
-        let mut guardian = Guardian { channel, pid, executable: executable.to_owned(), pending: Vec::new(), ended: false };
+        let mut guardian = Guardian { channel, pid, pending: Vec::new(), ended: false };
         // The orders go on the channel, not in the arguments any local user could read.
         if !guardian.send(orders.as_bytes()) {
             guardian.ended = true;
@@ -221,11 +220,6 @@ impl Guardian {
         }
         guardian.channel.set_nonblocking(true).map_err(|e| e.to_string())?;
         Ok(guardian)
-    }
-
-    /// The guardian's process id.
-    pub fn pid(&self) -> libc::pid_t {
-        self.pid
     }
 
     fn first_line(&mut self) -> Result<String, String> {
@@ -297,10 +291,6 @@ impl Guardian {
         self.ended = true;
         self.send(&[if heater_is_off { STAND_DOWN } else { HEATER_OFF }]);
         reap(self.pid, Duration::from_secs(2));
-    }
-
-    pub fn executable(&self) -> &Path {
-        &self.executable
     }
 }
 
