@@ -166,6 +166,25 @@ fn spawn(executable: &Path, channel: RawFd, lock: Option<RawFd>) -> Result<libc:
     Ok(pid)
 }
 
+/// The longest line on the channel (the orders, the guardian's reports).
+const MAX_LINE: usize = 64 * 1024;
+
+/// One line from the channel, without its newline; `None` if it closes first. Read a byte at
+/// a time, so that nothing after the line is taken from the stream.
+fn read_line(channel: &mut impl Read) -> std::io::Result<Option<Vec<u8>>> {
+    let (mut line, mut byte) = (Vec::new(), [0u8]);
+    while line.len() <= MAX_LINE {
+        match channel.read(&mut byte) {
+            Ok(0) => return Ok(None),
+            Ok(_) if byte[0] == b'\n' => return Ok(Some(line)),
+            Ok(_) => line.push(byte[0]),
+            Err(e) if e.kind() == ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Err(std::io::Error::new(ErrorKind::InvalidData, format!("a line longer than {MAX_LINE} bytes")))
+}
+
 /// Waits up to `within` for `pid` to exit, then kills it; reaps it either way.
 fn reap(pid: libc::pid_t, within: Duration) {
     let until = Instant::now() + within;
@@ -224,19 +243,11 @@ impl Guardian {
 
     fn first_line(&mut self) -> Result<String, String> {
         self.channel.set_read_timeout(Some(START_TIMEOUT)).map_err(|e| e.to_string())?;
-        let mut byte = [0u8];
-        let mut line = Vec::new();
-        loop {
-            match self.channel.read(&mut byte) {
-                Ok(0) => return Err("it exited before it had opened the card".to_owned()),
-                Ok(_) if byte[0] == b'\n' => return Ok(String::from_utf8_lossy(&line).into_owned()),
-                Ok(_) => line.push(byte[0]),
-                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
-                    return Err(format!("it did not open the card within {} s", START_TIMEOUT.as_secs_f64()))
-                }
-                Err(e) if e.kind() == ErrorKind::Interrupted => {}
-                Err(e) => return Err(e.to_string()),
-            }
+        match read_line(&mut self.channel) {
+            Ok(Some(line)) => Ok(String::from_utf8_lossy(&line).into_owned()),
+            Ok(None) => Err("it exited before it had opened the card".to_owned()),
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => Err(format!("it did not open the card within {} s", START_TIMEOUT.as_secs_f64())),
+            Err(e) => Err(e.to_string()),
         }
     }
 

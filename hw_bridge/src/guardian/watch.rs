@@ -151,18 +151,11 @@ fn say(channel: &mut UnixStream, line: &str) {
 /// The orders: the first line on the channel (never an argument, which any local user
 /// could read in /proc, session number and all).
 fn read_orders(channel: &mut UnixStream) -> Result<String, String> {
-    let mut line = Vec::new();
-    let mut byte = [0u8];
-    while line.len() <= 64 * 1024 {
-        match std::io::Read::read(channel, &mut byte) {
-            Ok(0) => return Err("the channel closed before the orders came".to_owned()),
-            Ok(_) if byte[0] == b'\n' => return String::from_utf8(line).map_err(|_| "the orders are not UTF-8".to_owned()),
-            Ok(_) => line.push(byte[0]),
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(format!("reading the orders: {e}")),
-        }
+    match super::read_line(channel) {
+        Ok(Some(line)) => String::from_utf8(line).map_err(|_| "the orders are not UTF-8".to_owned()),
+        Ok(None) => Err("the channel closed before the orders came".to_owned()),
+        Err(e) => Err(format!("reading the orders: {e}")),
     }
-    Err("the orders are longer than 64 KiB".to_owned())
 }
 
 /// The guardian's whole life, from its orders (the first line on its channel) to its exit status.
