@@ -6,10 +6,12 @@
 use identification::pipeline::{identify, Experiments, Identification, Setting};
 use std::sync::OnceLock;
 
-use design::{blended, controller_validity, single_pid, tune_pid, AgainstReference, LoopSpec, Measures, PlantModel, Scenario, StepSpec, TuningCases, SETPOINT_RANGE, TUNING_SEEDS};
-use multimodel::{Armax, Blending, PidFilter, Schedule, Scheduling, SteadyStateMap};
+use design::simc::{FirstOrderDelay, Pi};
+use design::two_degrees::{fit_reference, local_feedback, ReferenceFit, FIT_FANS, FIT_STEPS, LOCAL_STEP};
+use design::{controller_validity, PlantModel, StepSpec};
+use multimodel::{Armax, Blending, PidFilter, Scheduling, SteadyStateMap};
 use thermo_models::armax_plant::ArmaxConfig;
-use thermo_models::controller::{ControllerConfig, LocalControllerConfig};
+use thermo_models::controller::{ControllerConfig, LocalControllerConfig, ReferenceConfig};
 use thermo_models::narmax_plant::{LocalModelConfig, NarmaxConfig};
 
 /// The paper's section 3.3 set, which the NARMAX FMU also ships; the identified set is
@@ -108,119 +110,104 @@ pub fn single_config(identification: &Identification) -> ArmaxConfig {
     }
 }
 
-/// The operating point the single PID's first design is made at: mid-range heater, nominal fan.
+/// The operating point the single PID is designed at: mid-range heater, nominal fan.
 pub const NOMINAL: [f64; 2] = [1.0, 4.0];
 
-fn tuning_scenarios() -> Vec<Scenario> {
-    design::tuning_scenarios(StepSpec::HEATER.sample_time)
-}
-
-/// The multiple-model controller's shipped choices, the variant with the fewest misses
-/// against the single PID on the selection scenarios (`cargo run --release -p closed-loop
-/// --bin forms`, docs/control_history.md): the local gains blended on one shared integral
-/// (bumpless, as issue 12 asks of the default), the weights at the setpoint through the
-/// steady-state map, `(u_ss(r(k), v(k)), v(k))`, with feedforward from the fan voltage; its local controllers tuned against the single PID's
-/// runs.
+/// The controllers' shipped form (docs/control.md): two degrees of freedom, a reference
+/// model on the steady-state map fitted to the identified multiple model, with feedback
+/// PIs by SIMC on that model; the multiple model's local gains blended on one shared
+/// integral (bumpless), weighted at the setpoint through the map, `(u_ss(r(k), v(k)), v(k))`.
 pub const BLENDING: Blending = Blending::Gains;
 pub const SCHEDULING: Scheduling = Scheduling::Setpoint;
-pub const FEEDFORWARD: bool = true;
-/// The fan feedforward's scale and the setpoint feedforward's, chosen together on the
-/// same selection scenarios (`forms --only gains_setpoint --feedforward-gain G
-/// --setpoint-feedforward-gain G_R`, docs/control_history.md): (0.5, 0.2) and (0.5, 0.15) had the
-/// fewest misses, 4 of 160, against 8 for (0.4, 0), the best without the setpoint's;
-/// (0.5, 0.2) has the lower mean IAE ratio and the smaller worst peak excess. A full fan feedforward
-/// also cancels the fan pulses that push the temperature toward a new setpoint, which the
-/// single PID lets help; a setpoint share beyond 0.2 puts the heater voltage above its new
-/// rest while the plant's slow parts still heat, and the peaks rise.
-pub const FEEDFORWARD_GAIN: f64 = 0.5;
-pub const SETPOINT_FEEDFORWARD_GAIN: f64 = 0.2;
+/// `T_r` (s): about the sensor's own time constant. A faster law only sharpens a corner of
+/// the model's temperature that the sensor smooths anyway, and it makes the heater's
+/// bang last longer on a rig slower than the model; chosen on the identified model.
+pub const RESPONSE_TIME: f64 = 2.0;
+/// SIMC's closed-loop time constant for the feedback (s). The feedback closes only the
+/// plant's departure from the reference model, so it need not be tight; with `tau_c =
+/// theta` (1.6 s on the identified model) the single PID's gain at u = 1 V was 7, and its
+/// heater moved 1.6 to 1.8 times as much as SIMC's under the rig's sensor noise. At 5 s
+/// its proportional gain is about SIMC's (issue 19, item 2: noise sensitivity no higher).
+pub const FEEDBACK_TIME: f64 = 5.0;
 
-/// The identified multiple model that the controllers are tuned in closed loop with: the
-/// set the NARMAX FMU ships.
+/// The identified multiple model that the controllers are designed on: the set the NARMAX
+/// FMU ships.
 pub fn plant_model(identification: &Identification) -> Result<PlantModel, String> {
     let shipped = identification.shipped_model().map_err(|e| e.to_string())?;
     Ok(PlantModel { locals: shipped.locals, validity: shipped.validity, delays: shipped.delays, y_offset: identification.y_offset })
 }
 
-fn tuned_local(name: String, centre: [f64; 2], gains: [f64; 3]) -> LocalControllerConfig {
-    let filter = PidFilter::from_gains(gains[0], gains[1], gains[2], StepSpec::HEATER.sample_time);
+fn local(name: String, centre: [f64; 2], pi: &Pi) -> LocalControllerConfig {
+    let (kp, ki, kd) = pi.gains();
+    let filter = PidFilter::from_gains(kp, ki, kd, StepSpec::HEATER.sample_time);
     LocalControllerConfig { name, u_c: centre[0], v_c: centre[1], a: filter.a, b: filter.b }
 }
 
-fn describe_gains(gains: &[f64; 3]) -> String {
-    format!("Kp = {:.4}, Ki = {:.4} 1/s, Kd = {:.4} s", gains[0], gains[1], gains[2])
+/// What both controllers are designed from: the identified multiple model, the
+/// steady-state map fitted to it, and the reference model fitted to its steps.
+#[derive(Debug, Clone)]
+struct ReferenceDesign {
+    model: PlantModel,
+    map: SteadyStateMap,
+    map_error: f64,
+    fit: ReferenceFit,
 }
 
-fn describe_tuning(spec: &LoopSpec, cost: f64) -> String {
-    format!(
-        "tuned in closed loop with the identified multiple model (the NARMAX FMU's set) on {} scenarios of generated setpoint steps in {:?} V with fan pulses (seeds {:?}), \
-         worst of the model, {} more samples of delay and {} times the heating power (the heater voltage into the model times its square root); cost per step: IAE / step + {} s x total variation of u / step + 2 per % overshoot beyond {} %; nominal cost {:.2}",
-        TUNING_SEEDS.len(), SETPOINT_RANGE, TUNING_SEEDS, spec.robustness[0].delay, spec.robustness[1].heater_power, spec.effort_weight, spec.max_overshoot_percent, cost
-    )
+impl ReferenceDesign {
+    fn config(&self) -> ReferenceConfig {
+        let t = StepSpec::HEATER.sample_time;
+        ReferenceConfig { response_time: RESPONSE_TIME, heat_storage: self.fit.heat_storage, sensor_time: self.fit.sensor_time, delay: self.fit.delay as f64 * t }
+    }
+
+    fn describe(&self) -> String {
+        let f = &self.fit;
+        format!(
+            "two degrees of freedom: a reference model on the steady-state map fitted to the identified multiple model (the NARMAX FMU's set; largest error {:.4} V), \
+             its heat storage {:.2} V s, sensor time {:.2} s and delay {:.1} s fitted to that model's heater steps {FIT_STEPS:?} V at fans {FIT_FANS:?} V (their shapes, rms error {:.4} of each step), \
+             response time {RESPONSE_TIME} s; feedback on y_reference - y by SIMC (tau_c = {FEEDBACK_TIME} s) on a first-order-plus-delay fit of the model's step of +-{LOCAL_STEP} V at each controller's centre",
+            self.map_error, f.heat_storage, f.sensor_time, f.delay as f64 * StepSpec::HEATER.sample_time, f.rms_error
+        )
+    }
 }
 
-fn describe_against(against: &AgainstReference) -> String {
-    format!(
-        "plus, on the model, against the single PID's runs: {} per unit of a window's IAE ratio beyond {}, {} per % of a window's peak beyond the PID's less {} %, {} per unit of a scenario's total-variation ratio beyond {}",
-        against.iae_weight, against.iae_ratio_bound, against.peak_weight, against.peak_margin, against.variation_weight, against.variation_ratio_bound
-    )
-}
-
-/// The single PID as the tuning gives it: its gains, nominal cost, and its window measures
-/// on the tuning cases (which the multiple-model controller is tuned against).
-#[derive(Debug, Clone, PartialEq)]
-struct TunedPid {
-    gains: [f64; 3],
-    cost: f64,
-    measures: Measures,
-}
-
-/// What the controllers' parameter files are made from: the identification, and the single
-/// PID tuned in closed loop on it ([`tune_single_pid`]), once, when the first of the two
-/// controller files that need it is made.
+/// What the controllers' parameter files are made from: the identification, and the
+/// reference design on it, once, when the first of the two controller files that need it
+/// is made.
 pub struct Design {
     pub identification: Identification,
-    single_pid: OnceLock<Result<TunedPid, String>>,
+    reference: OnceLock<Result<ReferenceDesign, String>>,
 }
 
 impl Design {
     pub fn new(identification: Identification) -> Self {
-        Design { identification, single_pid: OnceLock::new() }
+        Design { identification, reference: OnceLock::new() }
     }
 
-    fn single_pid(&self) -> Result<&TunedPid, String> {
-        self.single_pid.get_or_init(|| tune_single_pid(&self.identification)).as_ref().map_err(Clone::clone)
+    fn reference(&self) -> Result<&ReferenceDesign, String> {
+        self.reference
+            .get_or_init(|| {
+                let model = plant_model(&self.identification)?;
+                let (map, map_error) = model.fit_steady_state_map(StepSpec::HEATER.limits)?;
+                let fit = fit_reference(&model, &map, StepSpec::HEATER.sample_time);
+                Ok(ReferenceDesign { model, map, map_error, fit })
+            })
+            .as_ref()
+            .map_err(Clone::clone)
     }
 }
 
-/// The single PID: first designs on the identified single ARMAX models (the refined one
-/// that the IdentifiedArmaxPlant FMU ships, and the least-squares fit it was refined from)
-/// at [`NOMINAL`] ([`tune_pid`]), then tuned in closed loop with the multiple model on the
-/// tuning scenarios from each; the better of the two.
-fn tune_single_pid(identification: &Identification) -> Result<TunedPid, String> {
-    let model = plant_model(identification)?;
-    let step = StepSpec::HEATER;
-    let starts = [&identification.refined_single, &identification.single.model].map(|single| {
-        let first = tune_pid(single, NOMINAL, &step);
-        [first.kp, first.ki, first.kd]
-    });
-    let cases = TuningCases::new(&model, &tuning_scenarios(), &LoopSpec::HEATER);
-    let (gains, cost) = cases.tune_single(&starts, step.limits);
-    let filter = PidFilter::from_gains(gains[0], gains[1], gains[2], step.sample_time);
-    let measures = cases.measures(&[filter], &single_pid(step.limits)).ok_or("the tuned single PID cannot be built")?;
-    Ok(TunedPid { gains, cost, measures })
+fn describe_pi((pi, fit): &(Pi, FirstOrderDelay)) -> String {
+    format!("Kp = {:.4}, Ti = {:.2} s (fit K = {:.3}, tau = {:.2} s, theta = {:.2} s)", pi.kc, pi.ti, fit.gain, fit.time_constant, fit.delay)
 }
 
-/// The single PID, tuned in closed loop with the multiple model on the same scenarios as
-/// the multiple-model controller ([`tune_single_pid`]).
+/// The single PID: the reference model at the nominal fan voltage (it has no fan input),
+/// and one feedback PI designed at [`NOMINAL`].
 pub fn pid_config(design: &Design) -> Result<ControllerConfig, String> {
     let step = StepSpec::HEATER;
-    let pid = design.single_pid()?;
+    let reference = design.reference()?;
+    let pi = local_feedback(&reference.model, NOMINAL, FEEDBACK_TIME, step.sample_time);
     Ok(ControllerConfig {
-        source: format!(
-            "Tuned by `cargo xtask package`: first on the single ARMAX models identified on the heating plant (refined and least squares) at u = {}, v = {} V, then {} (from each, the better kept). {}.",
-            NOMINAL[0], NOMINAL[1], describe_tuning(&LoopSpec::HEATER, pid.cost), describe_gains(&pid.gains)
-        ),
+        source: format!("Designed by `cargo xtask package`: {}, at u = {} V, v = {} V, the fan voltage it assumes. {}.", reference.describe(), NOMINAL[0], NOMINAL[1], describe_pi(&pi)),
         u_min: step.limits[0],
         u_max: step.limits[1],
         u_start: 0.0,
@@ -231,35 +218,26 @@ pub fn pid_config(design: &Design) -> Result<ControllerConfig, String> {
         feedforward: false,
         feedforward_gain: 1.0,
         setpoint_feedforward_gain: 0.0,
-        steady_state: SteadyStateMap::default(),
-        controllers: vec![tuned_local("PID".to_owned(), NOMINAL, pid.gains)],
+        steady_state: reference.map,
+        fan: NOMINAL[1],
+        reference: Some(reference.config()),
+        controllers: vec![local("PID".to_owned(), NOMINAL, &pi.0)],
     })
 }
 
-/// The multiple-model controller: four local PIDs on the paper's regimes
-/// ([`controller_validity`]); every one starts from the single PID's gains (so the search
-/// starts where the single PID ends), then all four are tuned together in closed loop with
-/// the multiple model, in the shipped blending, scheduling and feedforward, with the
-/// steady-state map fitted to the same model, on the same cost as the single PID plus the
-/// penalties against the single PID's runs on the same cases ([`AgainstReference`]). (A
-/// start from a design of each local PID on its local model of local learning ended at a
-/// higher cost than the single PID's.)
+/// The multiple-model controller: four local feedback PIs on the paper's regimes
+/// ([`controller_validity`]), each by SIMC on the identified model at its centre, blended
+/// at the setpoint; the reference model on the map at the measured fan voltage.
 pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, String> {
     let step = StepSpec::HEATER;
-    let model = plant_model(&design.identification)?;
-    let (map, map_error) = model.fit_steady_state_map(step.limits)?;
+    let reference = design.reference()?;
     let validity = controller_validity();
-    let pid = design.single_pid()?;
-    let spec = LoopSpec::HEATER;
-    let schedule = Schedule { scheduling: SCHEDULING, map, feedforward: FEEDFORWARD, feedforward_gain: FEEDFORWARD_GAIN, setpoint_feedforward_gain: SETPOINT_FEEDFORWARD_GAIN };
-    let cases = TuningCases::new(&model, &tuning_scenarios(), &spec);
-    let (gains, cost) = cases.tune(&vec![pid.gains; validity.len()], &blended(step.limits, validity.clone(), BLENDING, schedule), Some(&pid.measures));
-    let details: Vec<String> = gains.iter().enumerate().map(|(i, g)| format!("D{}: {}", i + 1, describe_gains(g))).collect();
+    let pis: Vec<(Pi, FirstOrderDelay)> = validity.centres.iter().map(|&c| local_feedback(&reference.model, c, FEEDBACK_TIME, step.sample_time)).collect();
+    let details: Vec<String> = pis.iter().enumerate().map(|(i, pi)| format!("D{}: {}", i + 1, describe_pi(pi))).collect();
     Ok(ControllerConfig {
         source: format!(
-            "Tuned by `cargo xtask package`: every local PID from the single PID's gains, then {}; {}. \
-             Blending {}, scheduling {}, feedforward {} (gain {}), setpoint feedforward gain {}; the paper's four regimes, sigma_u = {}, sigma_v = {}; steady-state map fitted to the multiple model (largest error {:.4} V). {}.",
-            describe_tuning(&spec, cost), describe_against(&spec.against), BLENDING.name(), SCHEDULING.name(), FEEDFORWARD, FEEDFORWARD_GAIN, SETPOINT_FEEDFORWARD_GAIN, validity.sigma[0], validity.sigma[1], map_error, details.join("; ")
+            "Designed by `cargo xtask package`: {}. Blending {}, scheduling {}; the paper's four regimes, sigma_u = {}, sigma_v = {}. {}.",
+            reference.describe(), BLENDING.name(), SCHEDULING.name(), validity.sigma[0], validity.sigma[1], details.join("; ")
         ),
         u_min: step.limits[0],
         u_max: step.limits[1],
@@ -268,11 +246,13 @@ pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, S
         sigma_v: validity.sigma[1],
         blending: BLENDING,
         scheduling: SCHEDULING,
-        feedforward: FEEDFORWARD,
-        feedforward_gain: FEEDFORWARD_GAIN,
-        setpoint_feedforward_gain: SETPOINT_FEEDFORWARD_GAIN,
-        steady_state: map,
-        controllers: gains.iter().zip(&validity.centres).enumerate().map(|(i, (g, &c))| tuned_local(format!("D{}", i + 1), c, *g)).collect(),
+        feedforward: false,
+        feedforward_gain: 1.0,
+        setpoint_feedforward_gain: 0.0,
+        steady_state: reference.map,
+        fan: NOMINAL[1],
+        reference: Some(reference.config()),
+        controllers: pis.iter().zip(&validity.centres).enumerate().map(|(i, ((pi, _), &c))| local(format!("D{}", i + 1), c, pi)).collect(),
     })
 }
 

@@ -77,7 +77,10 @@ def test_the_issues_target_on_every_window_of_the_judge_seeds():
 
 
 def controller(reals=None, integers=None, booleans=None, initialise=True):
-    """The multiple-model controller in fmpy with start values (Integers too)."""
+    """The multiple-model controller in fmpy with start values (Integers too), with one
+    degree of freedom (its reference model off: the static feedforwards and the blending
+    forms these tests check act on r - y) unless `reals` sets reference_time."""
+    reals = {"reference_time": 0.0, **(reals or {})}
     slave = Slave(DIST / "MultipleModelController.fmu", reals=reals, booleans=booleans, set_inputs=False, initialise=False)
     for name, value in (integers or {}).items():
         slave.fmu.setInteger([slave.vr[name]], [value])

@@ -17,8 +17,10 @@ N = 1000
 
 
 def run(fmu_file, e, v=None, reals=None, strings=None, booleans=None, integers=None):
-    """Drives r = e, y = 0 (so the error is e); returns u, u_unsaturated and any weights."""
-    slave = Slave(fmu_file, reals={"r": e[0], "y": 0.0, **(reals or {})}, strings=strings, booleans=booleans, set_inputs=False, initialise=False)
+    """Drives r = e, y = 0 (so the error is e, with the reference model off unless `reals`
+    sets reference_time); returns u, u_unsaturated and any weights."""
+    reals = {"r": e[0], "y": 0.0, "reference_time": 0.0, **(reals or {})}
+    slave = Slave(fmu_file, reals=reals, strings=strings, booleans=booleans, set_inputs=False, initialise=False)
     for name, value in (integers or {}).items():
         slave.fmu.setInteger([slave.vr[name]], [value])
     slave.fmu.exitInitializationMode()
@@ -99,7 +101,7 @@ def test_equal_local_controllers_equal_the_single_pid(mm_controller_fmu, pid_fmu
     rng = np.random.default_rng(5)
     e, v = rng.normal(0.0, 0.05, N), rng.uniform(3.0, 5.0, N)
     params = shipped(mm_controller_fmu)
-    params["blending"], params["feedforward"] = blending, False
+    params["blending"], params["feedforward"], params["reference"] = blending, False, None
     for c in params["controllers"]:
         c["a"], c["b"] = A, B
     preset = tmp_path / "equal.json"

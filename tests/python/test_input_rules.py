@@ -103,10 +103,16 @@ def assert_declared_as_shown(fmu, shown, declared_dependencies):
     that a scheduled controller declares its weights on every input that its `scheduling`
     parameter may pick, while the default shows only the ones it picks, and so do the NARMAX
     plant's outputs, whose inputs within a step its scheduling delays and parameter file pick
-    (paper.json: the same sample's)."""
+    (paper.json: the same sample's), and a controller with two degrees of freedom (its
+    shipped `reference_time` > 0): its reference model starts at rest at the first
+    measurement, so there its error y_m - y is 0 whatever y is, and the base point leaves
+    its output at the heater's lower limit, where a lower one does not show; with
+    `reference_time` = 0 the same outputs show every declared input."""
+    two_degrees = any(v.name == "reference_time" and float(v.start) > 0 for v in fmu.description.modelVariables)
     for output, inputs in declared_dependencies.items():
         assert shown[output] <= inputs, (output, shown[output], inputs)
-        if not ("scheduling" in fmu.vr and output.startswith("w")) and "scheduling_delay_u" not in fmu.vr:
+        exempt = ("scheduling" in fmu.vr and output.startswith("w")) or "scheduling_delay_u" in fmu.vr or two_degrees
+        if not exempt:
             assert shown[output] == inputs, (output, shown[output], inputs)
     assert set(shown) == set(declared_dependencies)
 
@@ -196,3 +202,27 @@ def test_non_finite_values_are_refused_for_every_input_and_parameter(fmu, value)
         text = fmu.log_text()
         assert f'"{variable.name}"' in text and "is not a finite number" in text, text
         fmu.lib.fmi2FreeInstance(c)
+
+
+@pytest.mark.parametrize("name", ["PidController", "MultipleModelController"])
+def test_a_controller_with_one_degree_of_freedom_shows_every_declared_dependency(name):
+    """With the reference model off (`reference_time` = 0), the error is r - y, and the
+    controllers' outputs show every input they declare, in initialisation and after a step;
+    except the weights (see above) and `y_reference`, which is then r alone (its
+    declaration, r and y, covers the first sample of the other form, where it is y)."""
+    fmu = Fmu(DIST / f"{name}.fmu")
+
+    def one_degree(c):
+        assert fmu.set_real(c, "reference_time", 0.0) == OK, fmu.log_text()
+
+    try:
+        for prepare, unknowns in ((in_initialization_mode, fmu.description.initialUnknowns), (after_one_step, fmu.description.outputs)):
+            shown = observed(fmu, lambda fmu, inputs: prepare(fmu, inputs, one_degree))
+            for output, inputs in declared(unknowns).items():
+                if output.startswith("w") or output == "y_reference":
+                    assert shown[output] <= inputs, (output, shown[output], inputs)
+                else:
+                    assert shown[output] == inputs, (output, shown[output], inputs)
+            assert shown["y_reference"] == {"r"}
+    finally:
+        fmu.close()

@@ -140,3 +140,46 @@ def test_the_mpc_settles_near_the_bound_without_overshoot_on_the_identified_plan
                 assert w["variation"] <= 1.5 * s["variation"], (condition, w, s)
         if not rig:
             assert np.mean(ratios) <= 1.5 and max(ratios) <= 2.0, (condition, ratios)
+
+
+def rows(report, controller):
+    return {r["condition"]: r for r in report["rows"] if r["controller"] == controller}
+
+
+def test_the_two_degree_of_freedom_controllers_beat_simc_near_the_bound(judged):
+    """Issue 19, items 2 and 3, on the plant the controllers were designed for (its
+    identified model), under every condition (nominal, A/D steps, sensor noise):
+    - the multiple-model controller: IAE at most 0.85 times SIMC's, or, where no input
+      reaches that (the step down to 0.2 of the range: SIMC is within 1.09 times the least
+      IAE any input allows), within 3 % of that least IAE; overshoot at most 2 %; total
+      variation at most 1.2 times SIMC's (under noise, where the low-heater regimes' higher
+      gains show, 1.1 times);
+    - the single PID: IAE no higher than SIMC's and, under noise, a heater that moves no
+      more than SIMC's; its overshoot is at most 2 % at the fan voltage it assumes (4 V)
+      and 2.7 % here at 3.8 V (docs/control.md);
+    - the multiple model settles within 1.25 times the bound on average, the single PID
+      (0.2 V of fan from the voltage it assumes) within 1.5.
+    On the other rig, which their model does not know, both stay stable and leave no
+    offset (their settling there is in docs/control.md)."""
+    report, _, rig = judged
+    bounds = [minimum["settling_time"] for _, _, _, minimum, _ in report["bounds"]]
+    least = [b[4] for b in report["bounds"]]
+    simc, single, multiple = (rows(report, name) for name in ("SIMC PI", "single PID (shipped)", "multiple model (shipped)"))
+    for condition in simc:
+        for controller in (single, multiple):
+            for w in controller[condition]["windows"]:
+                assert abs(w["step"]["steady_state_error_percent"]) < 0.5, (condition, w)
+        if rig:
+            continue
+        noisy = "noise" in condition
+        for m, p, s, floor in zip(multiple[condition]["windows"], single[condition]["windows"], simc[condition]["windows"], least):
+            assert m["step"]["iae"] <= max(0.85 * s["step"]["iae"], 1.03 * floor), (condition, m, s, floor)
+            assert m["step"]["overshoot_percent"] <= 2.0, (condition, m)
+            assert m["variation"] <= (1.1 if noisy else 1.2) * s["variation"], (condition, m, s)
+            assert p["step"]["iae"] <= s["step"]["iae"], (condition, p, s)
+            assert p["step"]["overshoot_percent"] <= 3.0, (condition, p)
+            if noisy:
+                assert p["variation"] <= s["variation"], (condition, p, s)
+        for controller, mean in ((multiple, 1.25), (single, 1.5)):
+            ratios = [w["step"]["settling_time"] / b for w, b in zip(controller[condition]["windows"], bounds)]
+            assert np.mean(ratios) <= mean, (condition, ratios)

@@ -5,7 +5,8 @@
 //! cross the regimes ([`scenario`]) and the tuning of all local controllers together in
 //! closed loop with the identified multiple model ([`loop_tuning`]); and the judge of
 //! control quality ([`judge`]) against what the plant allows ([`bound`]: the minimum-time
-//! bound of a setpoint step) and the textbook first tuning ([`simc`]).
+//! bound of a setpoint step) and the textbook first tuning ([`simc`]); the
+//! two-degree-of-freedom design on the identified model ([`two_degrees`]).
 
 pub mod bound;
 pub mod judge;
@@ -15,6 +16,7 @@ pub mod simc;
 pub mod stability;
 pub mod step_response;
 pub mod tuning;
+pub mod two_degrees;
 
 pub use stability::closed_loop_poles;
 pub use step_response::StepMeasures;

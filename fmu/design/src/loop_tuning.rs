@@ -17,7 +17,7 @@ use std::collections::VecDeque;
 use multimodel::{equilibrium, Armax, Blending, PidFilter, Schedule, ScheduledController, ScheduledModel, SchedulingDelays, SteadyStateMap, Validity};
 
 use crate::scenario::{window_measures, Scenario, WindowMeasures};
-use crate::tuning::nelder_mead;
+use crate::tuning::{nelder_mead, StepSpec};
 
 /// The identified multiple model: local models, their validity functions over `(u, v)`,
 /// where they are scheduled (as the NARMAX FMU, through [`ScheduledModel`]), and the
@@ -56,6 +56,11 @@ impl PlantModel {
         let map = SteadyStateMap { c: [x[0], x[1], x[2], x[3], x[4]] };
         let largest = points.iter().map(|&(u, v, y)| (map.heater_voltage(y, v, limits) - u).abs()).fold(0.0, f64::max);
         Ok((map, largest))
+    }
+
+    /// The model as a plant in a loop, at rest under `(u, v)`.
+    pub fn plant(&self, u: f64, v: f64) -> impl LoopPlant {
+        Simulated::at_rest(self, Perturbation::NONE, u, v)
     }
 
     /// The heater voltage in `limits` that holds `y` at fan `v` (bisection on the model's
@@ -338,7 +343,7 @@ impl TuningCases {
 pub fn single_pid(limits: [f64; 2]) -> impl Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController> {
     let validity = Validity { centres: vec![[1.0, 4.0]], sigma: [1.0, 1.0] };
     let schedule = Schedule::unscheduled(SteadyStateMap::default());
-    move |filters, at_rest| ScheduledController::new(filters, limits, Blending::Outputs, validity.clone(), schedule, at_rest).ok()
+    move |filters, at_rest| ScheduledController::new(filters, limits, Blending::Outputs, validity.clone(), schedule, at_rest, StepSpec::HEATER.sample_time).ok()
 }
 
 impl TuningCases {
@@ -364,7 +369,7 @@ impl TuningCases {
 
 /// A multiple-model controller blended by `validity` in `blending` and `schedule`.
 pub fn blended(limits: [f64; 2], validity: Validity, blending: Blending, schedule: Schedule) -> impl Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController> {
-    move |filters, at_rest| ScheduledController::new(filters, limits, blending, validity.clone(), schedule, at_rest).ok()
+    move |filters, at_rest| ScheduledController::new(filters, limits, blending, validity.clone(), schedule, at_rest, StepSpec::HEATER.sample_time).ok()
 }
 
 /// The validity functions of the multiple-model controller: the paper's four regimes
@@ -431,7 +436,7 @@ mod tests {
         let scenario = Scenario { samples: 2, setpoints: vec![(0, 1.5)], fan_nominal: 4.0, pulses: vec![] };
         let schedule = Schedule::unscheduled(SteadyStateMap::default());
         let model = first_order();
-        let controller = || ScheduledController::new(vec![PidFilter::from_gains(1.0, 0.0, 0.0, 0.1); 2], [0.0, 2.0], Blending::Outputs, model.validity.clone(), schedule, [0.5, 4.0]).unwrap();
+        let controller = || ScheduledController::new(vec![PidFilter::from_gains(1.0, 0.0, 0.0, 0.1); 2], [0.0, 2.0], Blending::Outputs, model.validity.clone(), schedule, [0.5, 4.0], 0.1).unwrap();
         let (y, u) = simulate(&model, Perturbation::NONE, controller(), &scenario, 0.4);
         assert!((y[0] - 1.5).abs() < 1e-12 && (u[0] - 0.4).abs() < 1e-12, "{y:?} {u:?}");
         let (_, u) = simulate(&model, Perturbation::NONE, controller(), &scenario, 0.0);
@@ -447,7 +452,7 @@ mod tests {
         let filter = PidFilter::from_gains(1.0, 0.0, 0.0, 0.1);
         let schedule = Schedule::unscheduled(SteadyStateMap::default());
         let model = first_order();
-        let controller = ScheduledController::new(vec![filter; 2], [0.0, 2.0], Blending::Outputs, model.validity.clone(), schedule, [0.5, 4.0]).unwrap();
+        let controller = ScheduledController::new(vec![filter; 2], [0.0, 2.0], Blending::Outputs, model.validity.clone(), schedule, [0.5, 4.0], 0.1).unwrap();
         let (y, _) = simulate(&model, Perturbation::NONE, controller, &scenario, 0.0);
         assert!((y[0] - 1.5).abs() < 1e-12);
         assert!((y[2999] - 1.7).abs() < 1e-6, "{}", y[2999]);

@@ -33,7 +33,7 @@ use crate::parameter_set::{self, ParameterError};
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
-use multimodel::{pole_text, Blending, BlendingError, FilterState, PidFilter, Schedule, ScheduledController, Scheduling, SharedState, SteadyStateMap, Validity};
+use multimodel::{pole_text, Blending, BlendingError, FilterState, PidFilter, ReferenceModel, ReferenceState, Schedule, ScheduledController, Scheduling, SharedState, SteadyStateMap, Validity};
 use serde::{Deserialize, Serialize};
 
 use crate::SAMPLE_TIME;
@@ -84,14 +84,47 @@ pub struct ControllerConfig {
     /// The setpoint feedforward's scale (0, the default: none).
     #[serde(default)]
     pub setpoint_feedforward_gain: f64,
-    /// The plant's steady-state map, for scheduling on y or r and for the feedforward.
+    /// The plant's steady-state map, for scheduling on y or r, for the feedforward and the
+    /// reference model.
     #[serde(default)]
     pub steady_state: SteadyStateMap,
+    /// The fan voltage the single PID's reference model assumes (it has no fan input).
+    #[serde(default = "nominal_fan")]
+    pub fan: f64,
+    /// Two degrees of freedom: the reference model (absent: the error is r - y).
+    #[serde(default)]
+    pub reference: Option<ReferenceConfig>,
     pub controllers: Vec<LocalControllerConfig>,
+}
+
+/// The reference model of the two-degree-of-freedom form ([`multimodel::reference`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceConfig {
+    /// `T_r` (s).
+    pub response_time: f64,
+    /// `K_h` (V s).
+    pub heat_storage: f64,
+    /// The sensor's time constant (s).
+    pub sensor_time: f64,
+    /// The transport delay (s, whole samples).
+    pub delay: f64,
+}
+
+impl ReferenceConfig {
+    /// The model at the sample time.
+    pub fn model(&self) -> ReferenceModel {
+        let delay = (self.delay / SAMPLE_TIME).round() as usize;
+        ReferenceModel { response_time: self.response_time, heat_storage: self.heat_storage, sensor_time: self.sensor_time, delay }
+    }
 }
 
 fn unit_gain() -> f64 {
     1.0
+}
+
+fn nominal_fan() -> f64 {
+    4.0
 }
 
 /// What tells the two controller FMUs apart.
@@ -153,6 +186,17 @@ const SCHEDULING: u32 = 1;
 /// Strings.
 const PARAMETER_FILE: u32 = 0;
 
+/// The reference model's parameters (two degrees of freedom), in value-reference order.
+const REFERENCE_PARAMETERS: [(&str, &str, &str); 4] = [
+    ("reference_time", "s", "Two degrees of freedom (0: off): the time constant with which the reference model asks its temperature to reach r when the heater is not at a bound; the feedback then acts on y_reference - y"),
+    ("heat_storage", "V.s", "Reference model: heat stored per volt of output, in heating input u^2 (K_h dx/dt = u^2 - u_ss(x, v)^2)"),
+    ("sensor_time", "s", "Reference model: time constant of the sensor"),
+    ("model_delay", "s", "Reference model: transport delay from heater to sensor (whole samples)"),
+];
+
+/// The longest reference-model delay accepted (s): the model keeps one value per sample.
+pub const MAX_MODEL_DELAY: f64 = 60.0;
+
 /// The steady-state map's coefficients as parameters: `u_ss(y, v)^2 = ss_1 + ss_v v +
 /// ss_v2 v^2 + ss_y y + ss_yv y v` (ss_1 is in V^2, a unit the runtime does not define: "1").
 const MAP_TERMS: [(&str, &str); 5] = [("ss_1", "1"), ("ss_v", "V"), ("ss_v2", "1"), ("ss_y", "V"), ("ss_yv", "1")];
@@ -173,14 +217,18 @@ impl Layout {
     fn unsaturated(&self) -> u32 {
         self.inputs() + 2
     }
-    fn first_weight(&self) -> u32 {
+    fn reference_output(&self) -> u32 {
         self.inputs() + 3
+    }
+    fn first_weight(&self) -> u32 {
+        self.inputs() + 4
     }
     fn weights(&self) -> u32 {
         if self.scheduled { self.locals as u32 } else { 0 }
     }
-    /// `u_min, u_max, u_start`, then `sigma_u, sigma_v, ss_1..ss_yv, feedforward_gain,
-    /// setpoint_feedforward_gain` when scheduled, then per local
+    /// `u_min, u_max, u_start`, then `sigma_u, sigma_v` when scheduled, the map's
+    /// `ss_1..ss_yv`, then `feedforward_gain, setpoint_feedforward_gain` when scheduled or
+    /// `fan` for the single PID, the reference model's four, then per local
     /// `[u_c, v_c,] a0, a1, a2, b1, b2`, then `Kp, Ki, Kd` for the single PID.
     fn first_parameter(&self) -> u32 {
         self.first_weight() + self.weights()
@@ -196,12 +244,19 @@ impl Layout {
         if self.scheduled {
             list.push(("sigma_u".to_owned(), "V", "Width of the validity functions along u(k-1)".to_owned()));
             list.push(("sigma_v".to_owned(), "V", "Width of the validity functions along v(k)".to_owned()));
-            for (i, (name, unit)) in MAP_TERMS.into_iter().enumerate() {
-                let term = ["1", "v", "v^2", "y", "y v"][i];
-                list.push((name.to_owned(), unit, format!("Steady-state map u_ss(y, v)^2: coefficient of {term}")));
-            }
+        }
+        for (i, (name, unit)) in MAP_TERMS.into_iter().enumerate() {
+            let term = ["1", "v", "v^2", "y", "y v"][i];
+            list.push((name.to_owned(), unit, format!("Steady-state map u_ss(y, v)^2: coefficient of {term}")));
+        }
+        if self.scheduled {
             list.push(("feedforward_gain".to_owned(), "1", "Scale of the feedforward from v: each change of its level is the map's change times this".to_owned()));
             list.push(("setpoint_feedforward_gain".to_owned(), "1", "Scale of the feedforward from r (0: none): each change of r adds the map's change of u_ss(r, v) times this".to_owned()));
+        } else {
+            list.push(("fan".to_owned(), "V", "The fan voltage the reference model assumes (this controller has no fan input)".to_owned()));
+        }
+        for (name, unit, description) in REFERENCE_PARAMETERS {
+            list.push((name.to_owned(), unit, description.to_owned()));
         }
         for n in 1..=self.locals {
             let prefix = if self.scheduled { format!("d{n}_") } else { String::new() };
@@ -227,9 +282,10 @@ impl Layout {
     }
 
     fn map(&self) -> u32 {
-        self.sigma() + 2
+        self.first_parameter() + if self.scheduled { 5 } else { 3 }
     }
 
+    /// `feedforward_gain` of the multiple model, `fan` of the single PID.
     fn feedforward_gain(&self) -> u32 {
         self.map() + MAP_TERMS.len() as u32
     }
@@ -238,11 +294,18 @@ impl Layout {
         self.feedforward_gain() + 1
     }
 
+    fn fan(&self) -> u32 {
+        self.feedforward_gain()
+    }
+
+    fn reference(&self) -> u32 {
+        self.feedforward_gain() + if self.scheduled { 2 } else { 1 }
+    }
+
     /// The first value reference of local `i`'s parameters.
     fn local_start(&self, i: usize) -> u32 {
         let per_local = if self.scheduled { 7 } else { 5 };
-        let first = if self.scheduled { self.setpoint_feedforward_gain() + 1 } else { self.first_parameter() + 3 };
-        first + (i * per_local) as u32
+        self.reference() + REFERENCE_PARAMETERS.len() as u32 + (i * per_local) as u32
     }
 
     fn gains(&self) -> u32 {
@@ -264,12 +327,19 @@ impl Layout {
         values.set_real(p, config.u_min);
         values.set_real(p + 1, config.u_max);
         values.set_real(p + 2, config.u_start);
+        for (&c, vr) in config.steady_state.c.iter().zip(self.map()..) {
+            values.set_real(vr, c);
+        }
+        let reference = config.reference.map_or([0.0; 4], |r| [r.response_time, r.heat_storage, r.sensor_time, r.delay]);
+        for (x, vr) in reference.into_iter().zip(self.reference()..) {
+            values.set_real(vr, x);
+        }
+        if !self.scheduled {
+            values.set_real(self.fan(), config.fan);
+        }
         if self.scheduled {
             values.set_real(self.sigma(), config.sigma_u);
             values.set_real(self.sigma() + 1, config.sigma_v);
-            for (&c, vr) in config.steady_state.c.iter().zip(self.map()..) {
-                values.set_real(vr, c);
-            }
             values.set_real(self.feedforward_gain(), config.feedforward_gain);
             values.set_real(self.setpoint_feedforward_gain(), config.setpoint_feedforward_gain);
             values.integers[BLENDING as usize] = Blending::ALL.iter().position(|&b| b == config.blending).unwrap_or(0) as i32;
@@ -296,19 +366,24 @@ impl Layout {
     /// The steady-state map the values describe.
     fn steady_state(&self, values: &Values) -> SteadyStateMap {
         let mut map = SteadyStateMap::default();
-        if self.scheduled {
-            for (c, vr) in map.c.iter_mut().zip(self.map()..) {
-                *c = values.real(vr);
-            }
+        for (c, vr) in map.c.iter_mut().zip(self.map()..) {
+            *c = values.real(vr);
         }
         map
+    }
+
+    /// The reference model the values describe (None: `reference_time` = 0).
+    fn reference_model(&self, values: &Values) -> Option<ReferenceConfig> {
+        let x = |k: u32| values.real(self.reference() + k);
+        (x(0) != 0.0).then(|| ReferenceConfig { response_time: x(0), heat_storage: x(1), sensor_time: x(2), delay: x(3) })
     }
 
     /// The blending form, scheduling and feedforward the values choose (the single PID:
     /// outputs, previous output, none); an error names a choice out of range.
     fn choices(&self, values: &Values) -> Result<(Blending, Schedule), ControllerError> {
+        let reference = self.reference_model(values).map(|r| r.model());
         if !self.scheduled {
-            let schedule = Schedule::unscheduled(self.steady_state(values));
+            let schedule = Schedule { reference, ..Schedule::unscheduled(self.steady_state(values)) };
             return Ok((Blending::Outputs, schedule));
         }
         fn choose<T: Copy>(name: &'static str, value: i32, all: &[T], names: fn(T) -> &'static str) -> Result<T, ControllerError> {
@@ -326,6 +401,7 @@ impl Layout {
             feedforward: values.boolean(FEEDFORWARD),
             feedforward_gain: values.real(self.feedforward_gain()),
             setpoint_feedforward_gain: values.real(self.setpoint_feedforward_gain()),
+            reference,
         };
         Ok((blending, schedule))
     }
@@ -360,9 +436,9 @@ impl Layout {
         }
         let sigma = if self.scheduled { [values.real(self.sigma()), values.real(self.sigma() + 1)] } else { [1.0, 1.0] };
         let (blending, schedule) = self.choices(values)?;
-        let v_start = if self.scheduled { values.real(self.v()) } else { 0.0 };
+        let v_start = if self.scheduled { values.real(self.v()) } else { values.real(self.fan()) };
         let start = [values.real(p + 2), v_start];
-        Ok(ScheduledController::new(filters, limits, blending, Validity { centres, sigma }, schedule, start)?)
+        Ok(ScheduledController::new(filters, limits, blending, Validity { centres, sigma }, schedule, start, SAMPLE_TIME)?)
     }
 }
 
@@ -385,8 +461,29 @@ pub enum ControllerError {
     Blending(#[from] BlendingError),
     #[error("local controller {local} is unstable: its denominator 1 + b1 z^-1 + b2 z^-2 with [b1, b2] = {b:?} has the pole {pole} of modulus {modulus:.4} (only one pole at z = 1, the integrator, may lie on the unit circle, and none outside it)")]
     Unstable { local: usize, b: [f64; 2], pole: String, modulus: f64 },
-    #[error("scheduling = {scheduling}, feedforward and setpoint_feedforward_gain > 0 need a steady-state map u_ss(y, v) that rises with y (ss_y + ss_yv v > 0); at v = {v} V it does not")]
+    #[error("scheduling = {scheduling}, feedforward, setpoint_feedforward_gain > 0 and reference_time > 0 need a steady-state map u_ss(y, v) that rises with y (ss_y + ss_yv v > 0); at v = {v} V it does not")]
     Map { scheduling: &'static str, v: f64 },
+    #[error("{name} = {value}: {reason}")]
+    Reference { name: &'static str, value: f64, reason: &'static str },
+}
+
+/// The reference model's settings when it is on: a positive response time and heat
+/// storage, a sensor time not negative, a delay in `[0, MAX_MODEL_DELAY]`.
+fn check_reference(r: &ReferenceConfig) -> Result<(), ControllerError> {
+    let refuse = |name, value, reason| Err(ControllerError::Reference { name, value, reason });
+    if r.response_time < 0.0 {
+        return refuse("reference_time", r.response_time, "must not be negative (0 turns the reference model off)");
+    }
+    if r.heat_storage <= 0.0 {
+        return refuse("heat_storage", r.heat_storage, "must be positive when reference_time > 0");
+    }
+    if r.sensor_time < 0.0 {
+        return refuse("sensor_time", r.sensor_time, "must not be negative");
+    }
+    if !(0.0..=MAX_MODEL_DELAY).contains(&r.delay) {
+        return refuse("model_delay", r.delay, "must be in [0, 60] s");
+    }
+    Ok(())
 }
 
 #[derive(Debug)]
@@ -400,7 +497,7 @@ pub struct Controller<K: ControllerKind> {
 
 impl<K: ControllerKind> Controller<K> {
     fn inputs(&self, values: &Values) -> [f64; 3] {
-        let v = if K::SCHEDULED { values.real(self.layout.v()) } else { 0.0 };
+        let v = if K::SCHEDULED { values.real(self.layout.v()) } else { values.real(self.layout.fan()) };
         [values.real(R), values.real(Y), v]
     }
 
@@ -431,8 +528,12 @@ impl<K: ControllerKind> Controller<K> {
             return Err(ControllerError::Limits { u_min, u_max });
         }
         let (_, schedule) = self.layout.choices(values)?;
-        if schedule.scheduling != Scheduling::PreviousOutput || schedule.feedforward || schedule.setpoint_feedforward_gain != 0.0 {
-            if let Some(v) = [3.0, 5.0].into_iter().find(|&v| !schedule.map.rises_at(v)) {
+        if let Some(reference) = self.layout.reference_model(values) {
+            check_reference(&reference)?;
+        }
+        if schedule.scheduling != Scheduling::PreviousOutput || schedule.feedforward || schedule.setpoint_feedforward_gain != 0.0 || schedule.reference.is_some() {
+            let fans = if K::SCHEDULED { vec![3.0, 5.0] } else { vec![values.real(self.layout.fan())] };
+            if let Some(v) = fans.into_iter().find(|&v| !schedule.map.rises_at(v)) {
                 return Err(ControllerError::Map { scheduling: schedule.scheduling.name(), v });
             }
         }
@@ -459,6 +560,7 @@ impl<K: ControllerKind> Model for Controller<K> {
         variables.push(Variable::real_output(layout.u(), "u", "V", "Control signal (heater voltage), saturated into [u_min, u_max]").depends_on(&inputs));
         variables.push(Variable::real_output(layout.e(), "e", "V", "Control error r - y").depends_on(&inputs[..2]));
         variables.push(Variable::real_output(layout.unsaturated(), "u_unsaturated", "V", "Blended filter output before saturation (after anti-windup)").depends_on(&inputs));
+        variables.push(Variable::real_output(layout.reference_output(), "y_reference", "V", "The reference model's output y_m, which the feedback makes y follow (reference_time > 0; else r); at the first sample the model starts at rest at y").depends_on(&inputs[..2]));
         for i in 0..layout.weights() {
             let description = format!("Normalised weight of local controller {} at the scheduling point", i + 1);
             variables.push(Variable::real_output(layout.first_weight() + i, &format!("w{}", i + 1), "1", &description).depends_on(&inputs));
@@ -467,7 +569,8 @@ impl<K: ControllerKind> Model for Controller<K> {
         layout.write(config, &mut values);
         for ((name, unit, description), vr) in layout.parameters().into_iter().zip(layout.first_parameter()..) {
             let parameter = Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
-            variables.push(if name.starts_with("sigma") || name.ends_with("feedforward_gain") { parameter.min(0.0) } else { parameter });
+            let not_negative = name.starts_with("sigma") || name.ends_with("feedforward_gain") || REFERENCE_PARAMETERS.iter().any(|(n, _, _)| *n == name);
+            variables.push(if not_negative { parameter.min(0.0) } else { parameter });
         }
         if K::SCHEDULED {
             variables.push(Variable::string_parameter(PARAMETER_FILE, "parameter_file", "", "Replace every controller parameter but u_start at initialisation with this set: a file in resources/ (paper.json: the paper's D11..D22) or an absolute path; empty: the parameters as set"));
@@ -515,6 +618,7 @@ impl<K: ControllerKind> Model for Controller<K> {
         values.set_real(self.layout.u(), out.u);
         values.set_real(self.layout.e(), e);
         values.set_real(self.layout.unsaturated(), out.unsaturated);
+        values.set_real(self.layout.reference_output(), self.scheduled.reference_output(inputs));
         if K::SCHEDULED {
             for (vr, &w) in (self.layout.first_weight()..).zip(self.scheduled.weights(inputs)) {
                 values.set_real(vr, w);
@@ -539,6 +643,15 @@ impl<K: ControllerKind> Model for Controller<K> {
         for state in &s.controller.states {
             writer.put_f64s(&[state.e[0], state.e[1], state.x[0], state.x[1]]);
         }
+        // The reference model's state: whether it started, then x, y_m and the delayed x.
+        match &s.reference {
+            Some(r) => {
+                writer.put_f64s(&[1.0]);
+                writer.put_f64s(&[r.temperature, r.sensor]);
+                writer.put_f64s(&r.delayed.iter().copied().collect::<Vec<_>>());
+            }
+            None => writer.put_f64s(&[0.0]),
+        }
     }
 
     fn restore_state(&mut self, reader: &mut StateReader, _values: &Values) -> Result<(), StateError> {
@@ -551,6 +664,13 @@ impl<K: ControllerKind> Model for Controller<K> {
             let f = reader.get_f64s(4)?;
             *state = FilterState { e: [f[0], f[1]], x: [f[2], f[3]] };
         }
+        s.reference = if reader.get_f64s(1)?[0] == 0.0 {
+            None
+        } else {
+            let x = reader.get_f64s(2)?;
+            let delay = s.schedule.reference.map_or(0, |m| m.delay);
+            Some(ReferenceState { temperature: x[0], sensor: x[1], delayed: reader.get_f64s(delay)?.into() })
+        };
         Ok(())
     }
 }

@@ -22,8 +22,17 @@
 //! the current setpoint, scaled by the feedforward gain `g_ff` (when `feedforward` is on).
 //! So it moves only when `r` or `v` moves, and returns to the same value whenever they do.
 //! The feedback removes what the static map and the gains below 1 leave.
+//!
+//! Two degrees of freedom ([`Schedule::reference`], which then replaces both static
+//! feedforwards): the setpoint drives a [`ReferenceModel`] on the same map, started at
+//! rest at the first sample's measurement. Its heater voltage is the feedforward level
+//! (its change since the first sample, so that the feedback's own level starts at
+//! `u_start`), and the blended PIDs act on the error `y_m - y` between the model's output
+//! and the measurement instead of on `r - y`: a step that the model follows asks nothing of
+//! the feedback, which corrects only the plant's departure from the model.
 
 use crate::pid::{Blending, BlendingError, ControlOutput, MultipleController, PidFilter};
+use crate::reference::{Reference, ReferenceModel, ReferenceState};
 use crate::validity::{CachedWeights, Validity};
 
 /// Where the weights of a sample are taken along the heater axis.
@@ -67,13 +76,22 @@ impl SteadyStateMap {
 
     /// `u_ss(y, v)`, clamped into `limits` (at the lower limit where `u^2` would be negative).
     pub fn heater_voltage(&self, y: f64, v: f64, [low, high]: [f64; 2]) -> f64 {
-        let square: f64 = self.c.iter().zip(Self::terms(y, v)).map(|(c, x)| c * x).sum();
-        square.max(0.0).sqrt().clamp(low, high)
+        self.heating(y, v).max(0.0).sqrt().clamp(low, high)
+    }
+
+    /// The heating input `u_ss(y, v)^2` itself, unclamped (V^2): `p_ss(y, v)`.
+    pub fn heating(&self, y: f64, v: f64) -> f64 {
+        self.c.iter().zip(Self::terms(y, v)).map(|(c, x)| c * x).sum()
+    }
+
+    /// `dp_ss/dy` at fan voltage `v`: `c_y + c_yv v` (V).
+    pub fn slope(&self, v: f64) -> f64 {
+        self.c[3] + self.c[4] * v
     }
 
     /// Whether `u_ss` rises with `y` at fan voltage `v` (`c_y + c_yv v > 0`).
     pub fn rises_at(&self, v: f64) -> bool {
-        self.c[3] + self.c[4] * v > 0.0
+        self.slope(v) > 0.0
     }
 }
 
@@ -87,13 +105,15 @@ pub struct Schedule {
     pub feedforward_gain: f64,
     /// The setpoint feedforward's scale `g_r` (0: none), whether or not `feedforward` is on.
     pub setpoint_feedforward_gain: f64,
+    /// The two-degree-of-freedom form's reference model (None: the error is `r - y`).
+    pub reference: Option<ReferenceModel>,
 }
 
 impl Schedule {
     /// Weights at the previous output and no feedforward: how a single PID, or the paper's
     /// controllers, run (`map` is then used by nothing).
     pub fn unscheduled(map: SteadyStateMap) -> Schedule {
-        Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 }
+        Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0, reference: None }
     }
 }
 
@@ -111,6 +131,10 @@ pub struct ScheduledController {
     /// v_0)` (`None` before the first sample).
     pub v_reference: f64,
     pub u_reference: Option<f64>,
+    /// The reference model's state (two degrees of freedom; `None` before the first sample).
+    pub reference: Option<ReferenceState>,
+    /// The sample time (s).
+    pub sample_time: f64,
 }
 
 impl ScheduledController {
@@ -122,6 +146,7 @@ impl ScheduledController {
         validity: Validity,
         schedule: Schedule,
         [u_start, v_start]: [f64; 2],
+        sample_time: f64,
     ) -> Result<Self, BlendingError> {
         Ok(ScheduledController {
             weights: CachedWeights::new(locals.len()),
@@ -131,6 +156,8 @@ impl ScheduledController {
             u_previous: u_start,
             v_reference: v_start,
             u_reference: None,
+            reference: None,
+            sample_time,
         })
     }
 
@@ -153,7 +180,20 @@ impl ScheduledController {
         self.weights.at(&self.validity, &point)
     }
 
-    /// The feedforward level `f(r, v)` at the inputs of the current sample.
+    /// The reference model's feedforward and output at the inputs `[r, y, v]` of the
+    /// current sample (before the first, from rest at `y`).
+    fn reference_at(&self, model: &ReferenceModel, [r, y, v]: [f64; 3]) -> (Reference, Option<ReferenceState>) {
+        let (map, limits) = (&self.schedule.map, self.controller.limits);
+        match &self.reference {
+            Some(state) => (model.sample(state, map, r, v, limits), None),
+            None => {
+                let state = model.at_rest(y);
+                (model.sample(&state, map, r, v, limits), Some(state))
+            }
+        }
+    }
+
+    /// The static feedforward level `f(r, v)` at the inputs of the current sample.
     #[inline]
     fn feedforward_level(&self, [r, _, v]: [f64; 3]) -> f64 {
         let (schedule, limits) = (&self.schedule, self.controller.limits);
@@ -173,32 +213,57 @@ impl ScheduledController {
         level
     }
 
-    /// The error, the output and the feedforward level at the inputs `[r, y, v]` of the
-    /// current sample.
+    /// The feedback's error, the output, the feedforward level and the reference (two
+    /// degrees of freedom) at the inputs `[r, y, v]` of the current sample.
     #[inline]
-    fn sample(&mut self, inputs: [f64; 3]) -> (f64, ControlOutput, f64) {
-        let e = inputs[0] - inputs[1];
-        let feedforward = self.feedforward_level(inputs);
+    fn sample(&mut self, inputs: [f64; 3]) -> (f64, ControlOutput, f64, Option<(Reference, Option<ReferenceState>)>) {
+        let (e, feedforward, reference) = match self.schedule.reference {
+            Some(model) => {
+                let (reference, started) = self.reference_at(&model, inputs);
+                let level = reference.u - self.u_reference.unwrap_or(reference.u);
+                (reference.y - inputs[1], level, Some((reference, started)))
+            }
+            None => (inputs[0] - inputs[1], self.feedforward_level(inputs), None),
+        };
         let point = self.point(inputs);
         let ScheduledController { controller, weights, validity, .. } = self;
-        (e, controller.output(e, weights.at(validity, &point), feedforward), feedforward)
+        (e, controller.output(e, weights.at(validity, &point), feedforward), feedforward, reference)
+    }
+
+    /// The reference output `y_m` of the current sample (two degrees of freedom; else `r`).
+    pub fn reference_output(&self, inputs: [f64; 3]) -> f64 {
+        match self.schedule.reference {
+            Some(model) => self.reference_at(&model, inputs).0.y,
+            None => inputs[0],
+        }
     }
 
     /// The error and the output at the inputs `[r, y, v]` of the current sample.
     #[inline]
     pub fn output(&mut self, inputs: [f64; 3]) -> (f64, ControlOutput) {
-        let (e, out, _) = self.sample(inputs);
+        let (e, out, _, _) = self.sample(inputs);
         (e, out)
     }
 
     /// Commits the current sample.
     #[inline]
     pub fn advance(&mut self, inputs: [f64; 3]) {
-        let (e, out, feedforward) = self.sample(inputs);
+        let (e, out, feedforward, reference) = self.sample(inputs);
         self.controller.advance(e, feedforward);
         self.u_previous = out.u;
-        if self.u_reference.is_none() {
-            self.u_reference = Some(self.schedule.map.heater_voltage(inputs[0], self.v_reference, self.controller.limits));
+        match (self.schedule.reference, reference) {
+            (Some(model), Some((reference, started))) => {
+                if let Some(state) = started {
+                    self.reference = Some(state);
+                    self.u_reference = Some(reference.u);
+                }
+                let state = self.reference.as_mut().expect("started above");
+                model.advance(state, &self.schedule.map, reference.heating, inputs[2], self.sample_time);
+            }
+            _ if self.u_reference.is_none() => {
+                self.u_reference = Some(self.schedule.map.heater_voltage(inputs[0], self.v_reference, self.controller.limits));
+            }
+            _ => {}
         }
     }
 }
@@ -206,6 +271,7 @@ impl ScheduledController {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::reference::ReferenceModel;
 
     #[test]
     fn the_map_by_hand() {
@@ -224,7 +290,7 @@ mod tests {
         let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
         let locals = vec![PidFilter::from_gains(1.0, 0.5, 0.0, 0.1), PidFilter::from_gains(3.0, 0.1, 0.0, 0.1)];
         let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
-        ScheduledController::new(locals, [0.0, 2.0], blending, validity, Schedule { scheduling, map, feedforward, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0 }, [1.0, 4.0]).unwrap()
+        ScheduledController::new(locals, [0.0, 2.0], blending, validity, Schedule { scheduling, map, feedforward, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0, reference: None }, [1.0, 4.0], 0.1).unwrap()
     }
 
     fn step(c: &mut ScheduledController, inputs: [f64; 3]) -> f64 {
@@ -265,8 +331,8 @@ mod tests {
         let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
         let locals = vec![PidFilter::from_gains(0.0, 0.3, 0.0, 0.1); 2];
         let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
-        let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.25 };
-        let mut c = ScheduledController::new(locals, [0.0, 2.0], Blending::Gains, validity, schedule, [1.0, 4.0]).unwrap();
+        let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.25, reference: None };
+        let mut c = ScheduledController::new(locals, [0.0, 2.0], Blending::Gains, validity, schedule, [1.0, 4.0], 0.1).unwrap();
         // At rest, r = y = 1.5: u stays at u_start = 1 (the first sample has no previous r).
         assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12);
         assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12);
@@ -292,9 +358,9 @@ mod tests {
         let path = [[1.5, 4.0], [1.7, 4.0], [1.7, 4.6], [1.4, 4.6], [1.6, 3.5], [1.6, 4.0], [1.7, 4.6], [1.5, 4.0]];
         for blending in Blending::ALL {
             let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
-            let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: true, feedforward_gain: 0.6, setpoint_feedforward_gain: 0.25 };
+            let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: true, feedforward_gain: 0.6, setpoint_feedforward_gain: 0.25, reference: None };
             let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
-            let mut c = ScheduledController::new(vec![PidFilter::from_gains(0.0, 0.0, 0.0, 0.1); 2], [0.0, 2.0], blending, validity, schedule, [1.0, 4.0]).unwrap();
+            let mut c = ScheduledController::new(vec![PidFilter::from_gains(0.0, 0.0, 0.0, 0.1); 2], [0.0, 2.0], blending, validity, schedule, [1.0, 4.0], 0.1).unwrap();
             for [r, v] in path {
                 // r = y: no error, only the level moves u.
                 let u = step(&mut c, [r, r, v]);
@@ -302,6 +368,68 @@ mod tests {
             }
             assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12, "{blending:?}");
         }
+    }
+
+    /// A PI at rest on the map `u^2 = (y - 1)(2 + 0.5 v)` with the reference model of
+    /// `K_h` = 20 V s, a 1 s sensor and 2 samples of delay, `T_r` = 2 s, at y = r = 1.5,
+    /// v = 4 (u_start = sqrt 2).
+    fn two_degrees() -> ScheduledController {
+        let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
+        let reference = ReferenceModel { response_time: 2.0, heat_storage: 20.0, sensor_time: 1.0, delay: 2 };
+        let schedule = Schedule { reference: Some(reference), ..Schedule::unscheduled(map) };
+        let validity = Validity { centres: vec![[1.0, 4.0]], sigma: [1.0, 1.0] };
+        ScheduledController::new(vec![PidFilter::from_gains(2.0, 0.2, 0.0, 0.1)], [0.0, 2.0], Blending::Gains, validity, schedule, [2f64.sqrt(), 4.0], 0.1).unwrap()
+    }
+
+    /// Runs `c` against a plant that is a reference model on `map` with `plant`'s settings,
+    /// from rest at 1.5 V, through the setpoints `r` (one per sample); `(y, u, y_m)` per sample.
+    fn against(c: &mut ScheduledController, plant: ReferenceModel, map: SteadyStateMap, r: &[f64]) -> Vec<(f64, f64, f64)> {
+        let mut state = plant.at_rest(1.5);
+        r.iter()
+            .map(|&r| {
+                let inputs = [r, state.sensor, 4.0];
+                let y_m = c.reference_output(inputs);
+                let (_, out) = c.output(inputs);
+                c.advance(inputs);
+                let y = state.sensor;
+                plant.advance(&mut state, &map, out.u * out.u, 4.0, 0.1);
+                (y, out.u, y_m)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn on_a_plant_that_is_its_model_the_feedback_stays_silent() {
+        // The plant is the controller's own reference model: y = y_m at every sample, so the
+        // PI's error y_m - y is 0 and u is the feedforward alone. A step from 1.5 to 1.9 V
+        // starts at the heater's bound (the law asks p = 2 + 10 * 0.4 = 6 > 4) and ends at
+        // u_ss(1.9, 4) = sqrt(0.9 * 4) = sqrt 3.6, without passing the setpoint.
+        let mut c = two_degrees();
+        let model = c.schedule.reference.unwrap();
+        let map = c.schedule.map;
+        let r: Vec<f64> = (0..1500).map(|k| if k < 10 { 1.5 } else { 1.9 }).collect();
+        let run = against(&mut c, model, map, &r);
+        for (k, &(y, _, y_m)) in run.iter().enumerate() {
+            assert!((y - y_m).abs() < 1e-12, "sample {k}: y {y}, y_m {y_m}");
+        }
+        assert_eq!(run[10].1, 2.0);
+        let (y, u, _) = *run.last().unwrap();
+        assert!((y - 1.9).abs() < 1e-6 && (u - 3.6f64.sqrt()).abs() < 1e-6, "{y} {u}");
+        assert!(run.iter().all(|&(y, _, _)| y <= 1.9 + 1e-9));
+    }
+
+    #[test]
+    fn on_a_plant_unlike_its_model_the_feedback_removes_the_offset() {
+        // A plant that stores half as much heat again and needs 0.3 V^2 more to hold any
+        // temperature: the reference model's feedforward alone would settle 0.15 V low;
+        // the PI on y_m - y brings y to the setpoint.
+        let mut c = two_degrees();
+        let plant = ReferenceModel { heat_storage: 30.0, sensor_time: 1.5, delay: 3, ..c.schedule.reference.unwrap() };
+        let map = SteadyStateMap { c: [-1.7, -0.5, 0.0, 2.0, 0.5] };
+        let r: Vec<f64> = (0..4000).map(|k| if k < 10 { 1.5 } else { 1.8 }).collect();
+        let run = against(&mut c, plant, map, &r);
+        let (y, _, y_m) = *run.last().unwrap();
+        assert!((y - 1.8).abs() < 1e-4 && (y_m - 1.8).abs() < 1e-6, "y {y}, y_m {y_m}");
     }
 
     #[test]

@@ -31,6 +31,7 @@ fn base_unit(name: &str) -> Option<BaseUnit> {
         "1/V" => BaseUnit { kg: -1, m: -2, s: 3, a: 1, ..BaseUnit::default() },
         "1/s" => si(0, 0, -1, 0, 0),
         "V/s" => si(1, 2, -4, -1, 0),
+        "V.s" => si(1, 2, -2, -1, 0),
         _ => return None,
     })
 }

@@ -235,7 +235,7 @@ fn run(cli: &Cli) -> Result<(), String> {
         let clock = Instant::now();
         // A feedback variant has neither feedforward.
         let setpoint_feedforward_gain = if feedforward { cli.setpoint_feedforward_gain } else { 0.0 };
-        let schedule = Schedule { scheduling, map, feedforward, feedforward_gain: cli.feedforward_gain, setpoint_feedforward_gain };
+        let schedule = Schedule { scheduling, map, feedforward, feedforward_gain: cli.feedforward_gain, setpoint_feedforward_gain, reference: None };
         let build = blended(step.limits, validity.clone(), blending, schedule);
         let (gains, cost) = cases.tune(&vec![single[0]; validity.len()], &build, against.then_some(&reference));
         let judged = on_heater(&plant, &selection, &filters_of(&gains), &build, judge_resolution)?;
@@ -266,6 +266,8 @@ fn run(cli: &Cli) -> Result<(), String> {
             feedforward_gain: cli.feedforward_gain,
             setpoint_feedforward_gain,
             steady_state: map,
+            fan: 4.0,
+            reference: None,
             controllers,
         };
         let path = cli.out.join(format!("{name}.json"));

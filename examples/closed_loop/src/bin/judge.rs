@@ -131,7 +131,14 @@ fn run(cli: &Cli) -> Result<(), String> {
     let single = Case { name: "single_pid", controller: "PidController", parameter_file: None };
     let multiple = Case { name: "multiple_model", controller: "MultipleModelController", parameter_file: None };
     let mpc = Case { name: "mpc", controller: "MpcController", parameter_file: None };
-    let simc_parameters = vec![("use_gains".to_owned(), Start::Boolean(true)), ("Kp".to_owned(), Start::Real(kp)), ("Ki".to_owned(), Start::Real(ki)), ("Kd".to_owned(), Start::Real(kd))];
+    // SIMC is the textbook PI alone: one degree of freedom, the reference model off.
+    let simc_parameters = vec![
+        ("use_gains".to_owned(), Start::Boolean(true)),
+        ("Kp".to_owned(), Start::Real(kp)),
+        ("Ki".to_owned(), Start::Real(ki)),
+        ("Kd".to_owned(), Start::Real(kd)),
+        ("reference_time".to_owned(), Start::Real(0.0)),
+    ];
     let controllers = [(SIMC, &single, simc_parameters), ("single PID (shipped)", &single, vec![]), ("multiple model (shipped)", &multiple, vec![]), ("MPC (shipped)", &mpc, vec![])];
     let mut rows = Vec::new();
     let mut nominal: Vec<(&str, Trace)> = Vec::new();

@@ -1,0 +1,140 @@
+//! The two-degree-of-freedom design on the identified multiple model
+//! ([`multimodel::reference`]): the reference model's heat storage, sensor time and delay
+//! fitted to the model's own open-loop step tests through the steady-state map, and each
+//! local feedback PI by SIMC ([`crate::simc`]) on a first-order-plus-delay fit of the model's
+//! step at that local controller's centre. Nothing here is tuned in closed loop: the
+//! reference model carries the setpoint response, the feedback only the plant's departure
+//! from it, so textbook rules on the identified model suffice.
+
+use multimodel::{ReferenceModel, SteadyStateMap};
+
+use crate::bound::response;
+use crate::loop_tuning::PlantModel;
+use crate::simc::{simc_pi, step_test, FirstOrderDelay, Pi};
+use crate::tuning::nelder_mead;
+
+/// The step tests the reference model is fitted to: fan voltages (V), and heater steps
+/// `[from, to]` (V) at each, up and down across the heater's range.
+pub const FIT_FANS: [f64; 3] = [3.5, 4.0, 4.5];
+pub const FIT_STEPS: [[f64; 2]; 2] = [[0.8, 1.5], [1.5, 0.8]];
+/// How long each fit step runs (samples): four time constants of the slowest regime.
+pub const FIT_SAMPLES: usize = 800;
+/// The longest delay the fit tries (samples).
+pub const MAX_FIT_DELAY: usize = 20;
+
+/// The fitted reference model (its response time is the caller's to choose).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ReferenceFit {
+    /// `K_h` (V s).
+    pub heat_storage: f64,
+    /// s.
+    pub sensor_time: f64,
+    /// Samples.
+    pub delay: usize,
+    /// The root-mean-square error over every fit step, as a fraction of each step.
+    pub rms_error: f64,
+}
+
+/// The reference model's response to the heating input of `[u0, u1]` at fan `v`, from rest
+/// at `y0`: driven by the map's heating input at `y0` plus the step's change of `u^2`, so
+/// that the map's own error at rest does not enter the fit of the dynamics.
+fn reference_response(model: &ReferenceModel, map: &SteadyStateMap, y0: f64, [u0, u1]: [f64; 2], v: f64, samples: usize, sample_time: f64) -> Vec<f64> {
+    let heating = map.heating(y0, v) + u1 * u1 - u0 * u0;
+    let mut state = model.at_rest(y0);
+    (0..samples)
+        .map(|_| {
+            let y = state.sensor;
+            model.advance(&mut state, map, heating, v, sample_time);
+            y
+        })
+        .collect()
+}
+
+/// One open-loop step test: the fan voltage, the heater step `[from, to]` and the response
+/// (from rest, the step applied at the first sample).
+pub type StepTest = (f64, [f64; 2], Vec<f64>);
+
+/// The least-squares fit of `K_h`, the sensor time and the delay to the identified model's
+/// responses to [`FIT_STEPS`] at [`FIT_FANS`] ([`fit_to_steps`]).
+pub fn fit_reference(model: &PlantModel, map: &SteadyStateMap, sample_time: f64) -> ReferenceFit {
+    let start = |u, v| model.plant(u, v);
+    let tests: Vec<StepTest> = FIT_FANS
+        .iter()
+        .flat_map(|&v| FIT_STEPS.iter().map(move |&step| (v, step)))
+        .map(|(v, step)| (v, step, response(&start, step[0], v, &vec![step[1]; FIT_SAMPLES])))
+        .collect();
+    fit_to_steps(&tests, map, sample_time)
+}
+
+/// A step response as the fraction of its own final change (the mean of its last tenth):
+/// its shape, whatever its gain.
+fn normalised(y: &[f64]) -> Vec<f64> {
+    let tail = (y.len() / 10).max(1);
+    let change = y[y.len() - tail..].iter().sum::<f64>() / tail as f64 - y[0];
+    y.iter().map(|value| (value - y[0]) / change).collect()
+}
+
+/// The fit to `tests`, of the shapes alone ([`normalised`]: the gain is the map's, and
+/// the map's error at rest must not bend the dynamics): for each delay up to
+/// [`MAX_FIT_DELAY`], Nelder-Mead on the logarithms of `K_h` and the sensor time from
+/// 40 V s and 2 s; the best delay. The error is in fractions of each step.
+pub fn fit_to_steps(tests: &[StepTest], map: &SteadyStateMap, sample_time: f64) -> ReferenceFit {
+    let count = tests.iter().map(|t| t.2.len()).sum::<usize>() as f64;
+    let error = |x: &[f64], delay: usize| {
+        let candidate = ReferenceModel { response_time: 1.0, heat_storage: x[0].exp(), sensor_time: x[1].exp(), delay };
+        tests
+            .iter()
+            .map(|(v, step, y)| {
+                let y_m = reference_response(&candidate, map, y[0], *step, *v, y.len(), sample_time);
+                let (shape, shape_m) = (normalised(y), normalised(&y_m));
+                shape.iter().zip(&shape_m).map(|(a, b)| (a - b).powi(2)).sum::<f64>()
+            })
+            .sum::<f64>()
+    };
+    (0..=MAX_FIT_DELAY)
+        .map(|delay| {
+            let objective = |x: &[f64]| error(x, delay);
+            let x = nelder_mead(&objective, &nelder_mead(&objective, &[40f64.ln(), 2f64.ln()], 0.3, 300), 0.05, 300);
+            ReferenceFit { heat_storage: x[0].exp(), sensor_time: x[1].exp(), delay, rms_error: (error(&x, delay) / count).sqrt() }
+        })
+        .min_by(|a, b| a.rms_error.total_cmp(&b.rms_error))
+        .expect("at least one delay")
+}
+
+/// How far each local step test moves the heater around its centre (V), and how long it runs (samples).
+pub const LOCAL_STEP: f64 = 0.25;
+pub const LOCAL_STEP_SAMPLES: usize = 2000;
+
+/// The feedback PI of a local controller at `centre = (u, v)`: SIMC with the closed-loop
+/// time constant `tau_c` on the first-order-plus-delay fit of the model's step from
+/// `u - LOCAL_STEP` to `u + LOCAL_STEP` (the lower end kept above 0.05 V) at `v`; with the fit.
+pub fn local_feedback(model: &PlantModel, [u, v]: [f64; 2], tau_c: f64, sample_time: f64) -> (Pi, FirstOrderDelay) {
+    let start = |u, v| model.plant(u, v);
+    let fit = step_test(&start, [(u - LOCAL_STEP).max(0.05), u + LOCAL_STEP], v, LOCAL_STEP_SAMPLES, sample_time);
+    (simc_pi(&fit, tau_c), fit)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fit_recovers_a_reference_model_from_its_own_steps() {
+        // Steps made by a reference model of K_h = 33 V s, a 1.7 s sensor and 4 samples of
+        // delay on the map p_ss(y, v) = (y - 1)(0.5 + 0.5 v) (b = 2.5 at v = 4): the fit
+        // finds the same three.
+        let map = SteadyStateMap { c: [-0.5, -0.5, 0.0, 0.5, 0.5] };
+        let truth = ReferenceModel { response_time: 1.0, heat_storage: 33.0, sensor_time: 1.7, delay: 4 };
+        let tests: Vec<StepTest> = [4.5]
+            .iter()
+            .flat_map(|&v| FIT_STEPS.iter().map(move |&step| (v, step)))
+            .map(|(v, step)| {
+                let y0 = 1.0 + step[0] * step[0] / map.slope(v);
+                (v, step, reference_response(&truth, &map, y0, step, v, 400, 0.1))
+            })
+            .collect();
+        let fit = fit_to_steps(&tests, &map, 0.1);
+        assert_eq!(fit.delay, 4, "{fit:?}");
+        assert!((fit.heat_storage - 33.0).abs() < 1e-3 && (fit.sensor_time - 1.7).abs() < 1e-3 && fit.rms_error < 1e-6, "{fit:?}");
+    }
+}
