@@ -34,6 +34,10 @@ class Reference:
         self.x = self.s = y0
         self.delayed = [y0] * int(round(p["model_delay"] / T))
 
+    def at_rest(self, y, v):
+        """The heater voltage that holds the model at rest at y: the feedforward's zero."""
+        return np.sqrt(min(max(p_ss(self.c, y, v), self.low), self.high))
+
     def sample(self, r, v):
         demand = p_ss(self.c, self.x, v) + self.kh / self.tr * (r - self.x)
         at_r = p_ss(self.c, r, v)
@@ -51,9 +55,10 @@ class Reference:
 
 
 def inputs():
-    """A setpoint step at 2 s, a measurement that lags it by its own rule with a ripple, and a fan from 4 to 3.6 V and back."""
+    """A start 0.05 V below the setpoint, a setpoint step at 2 s, a measurement that lags it
+    by its own rule with a ripple, and a fan from 4 to 3.6 V and back."""
     k = np.arange(N)
-    r = np.where(k < 20, 1.6, 2.1)
+    r = np.where(k < 20, 1.65, 2.1)
     y = 1.6 + 0.5 * (1 - np.exp(-np.maximum(k - 40, 0) / 120.0)) + 0.01 * np.sin(k / 7.0)
     v = np.where((k > 500) & (k < 900), 3.6, 4.0)
     return r, y, v
@@ -85,7 +90,7 @@ def test_the_single_pid_is_its_reference_model_plus_eq_5_1_on_the_models_error(p
     expected_u, expected_ref = [], []
     for k in range(N):
         u_ff, y_m, heating = ref.sample(r[k], p["fan"])
-        first = u_ff if first is None else first
+        first = ref.at_rest(y[0], p["fan"]) if first is None else first
         f = u_ff - first
         e = y_m - y[k]
         out = a[0] * e + a[1] * e_past[0] + a[2] * e_past[1] - b[0] * x_past[0] - b[1] * x_past[1]
@@ -127,7 +132,7 @@ def test_the_multiple_model_blends_its_gains_at_the_setpoint_on_the_models_error
         rho = np.exp(-0.5 * ((u_ss - centres[:, 0]) / p["sigma_u"]) ** 2 - 0.5 * ((v[k] - centres[:, 1]) / p["sigma_v"]) ** 2)
         kp, ki_t, kd_t = (rho / rho.sum()) @ gains
         u_ff, y_m, heating = ref.sample(r[k], v[k])
-        first = u_ff if first is None else first
+        first = ref.at_rest(y[0], v[0]) if first is None else first
         e = y_m - y[k]
         step = ki_t * (e + e1) / 2
         pd = kp * e + kd_t * (e - e1) + (u_ff - first)

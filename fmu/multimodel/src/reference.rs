@@ -82,6 +82,11 @@ impl ReferenceModel {
         Reference { u: heating.clamp(low, high).sqrt(), y: state.sensor, heating }
     }
 
+    /// The heater voltage in `limits` that holds the model at rest at `y` (V).
+    pub fn rest_voltage(map: &SteadyStateMap, y: f64, v: f64, [u_min, u_max]: [f64; 2]) -> f64 {
+        map.heating(y, v).clamp(u_min.max(0.0).powi(2), u_max.max(0.0).powi(2)).sqrt()
+    }
+
     /// One sample on under the heating input `heating` at fan voltage `v`.
     pub fn advance(&self, state: &mut ReferenceState, map: &SteadyStateMap, heating: f64, v: f64, sample_time: f64) {
         let slope = map.slope(v);

@@ -26,8 +26,9 @@
 //! Two degrees of freedom ([`Schedule::reference`], which then replaces both static
 //! feedforwards): the setpoint drives a [`ReferenceModel`] on the same map, started at
 //! rest at the first sample's measurement. Its heater voltage is the feedforward level
-//! (its change since the first sample, so that the feedback's own level starts at
-//! `u_start`), and the blended PIDs act on the error `y_m - y` between the model's output
+//! (less the map's heater voltage at rest at that first measurement, so that the feedback's
+//! own level starts at `u_start`, where the plant rests), and the blended PIDs act on the
+//! error `y_m - y` between the model's output
 //! and the measurement instead of on `r - y`: a step that the model follows asks nothing of
 //! the feedback, which corrects only the plant's departure from the model.
 
@@ -220,7 +221,8 @@ impl ScheduledController {
         let (e, feedforward, reference) = match self.schedule.reference {
             Some(model) => {
                 let (reference, started) = self.reference_at(&model, inputs);
-                let level = reference.u - self.u_reference.unwrap_or(reference.u);
+                let at_rest = || ReferenceModel::rest_voltage(&self.schedule.map, inputs[1], inputs[2], self.controller.limits);
+                let level = reference.u - self.u_reference.unwrap_or_else(at_rest);
                 (reference.y - inputs[1], level, Some((reference, started)))
             }
             None => (inputs[0] - inputs[1], self.feedforward_level(inputs), None),
@@ -255,7 +257,7 @@ impl ScheduledController {
             (Some(model), Some((reference, started))) => {
                 if let Some(state) = started {
                     self.reference = Some(state);
-                    self.u_reference = Some(reference.u);
+                    self.u_reference = Some(ReferenceModel::rest_voltage(&self.schedule.map, inputs[1], inputs[2], self.controller.limits));
                 }
                 let state = self.reference.as_mut().expect("started above");
                 model.advance(state, &self.schedule.map, reference.heating, inputs[2], self.sample_time);
@@ -416,6 +418,17 @@ mod tests {
         let (y, u, _) = *run.last().unwrap();
         assert!((y - 1.9).abs() < 1e-6 && (u - 3.6f64.sqrt()).abs() < 1e-6, "{y} {u}");
         assert!(run.iter().all(|&(y, _, _)| y <= 1.9 + 1e-9));
+    }
+
+    #[test]
+    fn a_loop_that_starts_off_its_setpoint_gets_the_laws_first_push_at_once() {
+        // At rest at y = 1.5 (u_start = sqrt 2, the map's heater voltage there) with r = 1.6
+        // from the first sample: the PI's error is 0 (the model starts at y), and the
+        // feedforward is the law's p = 2 + (20 / 2) * 0.1 = 3 less the rest's 2, so
+        // u = sqrt 2 + (sqrt 3 - sqrt 2) = sqrt 3.
+        let mut c = two_degrees();
+        let (_, out) = c.output([1.6, 1.5, 4.0]);
+        assert!((out.u - 3f64.sqrt()).abs() < 1e-12, "{out:?}");
     }
 
     #[test]
