@@ -55,7 +55,7 @@ pub fn to_json(value: &impl serde::Serialize) -> Result<String, String> {
 }
 
 fn identified_narmax(design: &Design, root: &std::path::Path) -> Result<String, String> {
-    to_json(&narmax_config(&design.identification, root)?)
+    to_json(&narmax_config(&design.identification, &design.origin, root)?)
 }
 
 fn identified_single(design: &Design, _root: &std::path::Path) -> Result<String, String> {

@@ -44,8 +44,12 @@ fn padded(x: &[f64], length: usize) -> Vec<f64> {
     x.iter().copied().chain(std::iter::repeat(0.0)).take(length.max(x.len())).collect()
 }
 
-/// The NARMAX plant's parameter file: the multiple model the selection data chose.
-pub fn narmax_config(identification: &Identification, root: &std::path::Path) -> Result<NarmaxConfig, String> {
+/// What the shipped sets are identified on: the heating plant as HeatingPlant.fmu ships it.
+pub const FACTORY_ORIGIN: &str = "the heating plant (resources of HeatingPlant.fmu, 0.005 V sensor noise) by `cargo xtask package`";
+
+/// The NARMAX plant's parameter file: the multiple model the selection data chose, on the
+/// data of `origin` (what the source text names).
+pub fn narmax_config(identification: &Identification, origin: &str, root: &std::path::Path) -> Result<NarmaxConfig, String> {
     let path = root.join(PAPER_NARMAX);
     let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     let paper = fmu_runtime::parse_config::<thermo_models::NarmaxPlant>(&text, PAPER_NARMAX)?;
@@ -60,7 +64,7 @@ pub fn narmax_config(identification: &Identification, root: &std::path::Path) ->
     let o = shipped.orders;
     Ok(NarmaxConfig {
         source: format!(
-            "Identified on the heating plant (resources of HeatingPlant.fmu, 0.005 V sensor noise) by `cargo xtask identify`: \
+            "Identified on {origin}: \
              {} local ARX models (na = {}, nb = {:?}, nk = {:?}) by {method}, sigma_u = {sigma_u:.3}, sigma_v = {sigma_v:.3}; \
              the grid, the scheduling, the widths and the end of the refinement chosen on the selection experiments; validation NRMSE {:.4} (single ARMAX: {:.4}).",
             shipped.locals.len(), o.na, o.nb, o.nk,
@@ -175,12 +179,14 @@ impl ReferenceDesign {
 /// is made.
 pub struct Design {
     pub identification: Identification,
+    /// What the identification's data came from, for the parameter files' source texts.
+    pub origin: String,
     reference: OnceLock<Result<ReferenceDesign, String>>,
 }
 
 impl Design {
-    pub fn new(identification: Identification) -> Self {
-        Design { identification, reference: OnceLock::new() }
+    pub fn new(identification: Identification, origin: &str) -> Self {
+        Design { identification, origin: origin.to_owned(), reference: OnceLock::new() }
     }
 
     fn reference(&self) -> Result<&ReferenceDesign, String> {
@@ -207,7 +213,7 @@ pub fn pid_config(design: &Design) -> Result<ControllerConfig, String> {
     let reference = design.reference()?;
     let pi = local_feedback(&reference.model, NOMINAL, FEEDBACK_TIME, step.sample_time);
     Ok(ControllerConfig {
-        source: format!("Designed by `cargo xtask package`: {}, at u = {} V, v = {} V, the fan voltage it assumes. {}.", reference.describe(), NOMINAL[0], NOMINAL[1], describe_pi(&pi)),
+        source: format!("Designed on the model identified on {}: {}, at u = {} V, v = {} V, the fan voltage it assumes. {}.", design.origin, reference.describe(), NOMINAL[0], NOMINAL[1], describe_pi(&pi)),
         u_min: step.limits[0],
         u_max: step.limits[1],
         u_start: 0.0,
@@ -236,7 +242,8 @@ pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, S
     let details: Vec<String> = pis.iter().enumerate().map(|(i, pi)| format!("D{}: {}", i + 1, describe_pi(pi))).collect();
     Ok(ControllerConfig {
         source: format!(
-            "Designed by `cargo xtask package`: {}. Blending {}, scheduling {}; the paper's four regimes, sigma_u = {}, sigma_v = {}. {}.",
+            "Designed on the model identified on {}: {}. Blending {}, scheduling {}; the paper's four regimes, sigma_u = {}, sigma_v = {}. {}.",
+            design.origin,
             reference.describe(), BLENDING.name(), SCHEDULING.name(), validity.sigma[0], validity.sigma[1], details.join("; ")
         ),
         u_min: step.limits[0],
@@ -261,14 +268,15 @@ pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, S
 /// model's rest output starts to rise with the heater voltage at every fan voltage
 /// ([`mpc::floor`]).
 pub fn mpc_config(design: &Design, root: &std::path::Path) -> Result<mpc::model::MpcConfig, String> {
-    let model = narmax_config(&design.identification, root)?;
+    let model = narmax_config(&design.identification, &design.origin, root)?;
     let (locals, validity, _) = model.blend().map_err(|e| e.to_string())?;
     let u_min = mpc::floor::rising_floor(&locals, &validity, MPC_U_MAX, &MPC_FLOOR_FANS)
         .ok_or_else(|| format!("the identified set's rest output does not rise with the heater voltage anywhere below {MPC_U_MAX} V"))?;
     Ok(mpc::model::MpcConfig {
         source: format!(
-            "The NARMAX FMU's identified set as the prediction model; u_min = {u_min:.2} V, one 0.05 V step past where its rest output starts to rise with u at every fan voltage of {MPC_FLOOR_FANS:?} V; \
-             horizon, blocks, move weight and disturbance filter chosen on the judge's scenario at fan 3.8 V (`cargo run --release -p closed-loop --bin judge`, docs/control.md)"
+            "The multiple model identified on {} as the prediction model; u_min = {u_min:.2} V, one 0.05 V step past where its rest output starts to rise with u at every fan voltage of {MPC_FLOOR_FANS:?} V; \
+             horizon, blocks, move weight and disturbance filter chosen on the judge's scenario at fan 3.8 V (`cargo run --release -p closed-loop --bin judge`, docs/control.md)",
+            design.origin
         ),
         u_min,
         u_max: MPC_U_MAX,

@@ -36,7 +36,7 @@ fn write(path: &Path, text: &str) -> Result<(), String> {
 
 /// The output folder, made before the run so that a bad one is named at once; a symbolic
 /// link there is refused rather than followed.
-fn output_folder(out: &Path) -> Result<(), String> {
+pub fn output_folder(out: &Path) -> Result<(), String> {
     if std::fs::symlink_metadata(out).is_ok_and(|m| m.file_type().is_symlink()) {
         return Err(format!("--out {}: it is a symbolic link; name the folder itself", out.display()));
     }
@@ -108,7 +108,8 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
     bar.finish_and_clear();
     let identification = identification?;
 
-    write(&out.join("narmax_plant.json"), &to_json(&narmax_config(&identification, root)?)?)?;
+    let origin = if plant.is_some() { "the heating plant's generated experiments by `cargo xtask identify`" } else { "logs by `cargo xtask identify`" };
+    write(&out.join("narmax_plant.json"), &to_json(&narmax_config(&identification, origin, root)?)?)?;
     write(&out.join("identified_armax_plant.json"), &to_json(&single_config(&identification))?)?;
     for (name, data) in [("estimation", &experiments.estimation), ("selection", &experiments.selection), ("validation", &experiments.validation)]
         .into_iter()

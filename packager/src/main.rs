@@ -1,5 +1,6 @@
 //! The workspace's task runner, invoked as `cargo xtask <task>`.
 
+mod commission;
 mod documentation;
 mod fmus;
 mod identified;
@@ -56,6 +57,26 @@ enum Task {
         #[arg(long, value_parser = parse_orders)]
         orders: Option<identification::Orders>,
     },
+    /// Commission a rig: run the identification's experiments on it, identify its multiple
+    /// model, design every controller on that model, package them into --out, and measure
+    /// them and the factory set on the rig with the judge (report.md); exit non-zero when a
+    /// target is missed
+    Commission {
+        /// The rig's physics: a JSON object of HeatingPlant parameter names and numbers
+        /// ({"C": 62, "G": 21, "noise_std": 0.004}); missing keys keep the shipped values
+        #[arg(long)]
+        rig: PathBuf,
+        /// Where to write the FMUs, the logs, the acceptance runs and report.md
+        #[arg(long, default_value = "dist/commissioned/rig")]
+        out: PathBuf,
+        /// The factory set measured beside the commissioned one
+        #[arg(long, default_value = "dist")]
+        factory: PathBuf,
+        /// Identify from the logs in this folder (estimation.csv, validation.csv,
+        /// regime1.csv .. regime4.csv; CSV time,u,v,y) instead of running the experiments
+        #[arg(long)]
+        from_logs: Option<PathBuf>,
+    },
     /// ARX identification on DaISy's dryer.dat (a real PT326 air heater): estimated on the
     /// first half, validated on the second; prints orders, delay, parameters, poles and fit
     Dryer {
@@ -98,6 +119,10 @@ fn main() -> ExitCode {
                 }
             };
             source.and_then(|source| identify::run(&root, source, orders, &absolute(out)))
+        }
+        Task::Commission { rig, out, factory, from_logs } => {
+            let job = commission::Commission { rig: absolute(rig), out: absolute(out), factory: absolute(factory), from_logs: from_logs.map(absolute) };
+            commission::run(&root, &job)
         }
         Task::Dryer { data } => {
             let folder = data

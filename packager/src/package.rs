@@ -14,7 +14,7 @@ use zip::{CompressionMethod, DateTime, ZipWriter};
 
 use crate::documentation::documentation;
 use crate::fmus::{Fmu, Parameters, FMUS};
-use crate::identified::{identify_heating_plant, read_plant, Design, HEATING_PLANT};
+use crate::identified::{identify_heating_plant, read_plant, Design, FACTORY_ORIGIN, HEATING_PLANT};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PackageError {
@@ -69,7 +69,7 @@ pub const EXECUTABLES: [(&str, &str); 2] = [("hw-bridge", hw_bridge::guardian::E
 
 /// Builds the FMU libraries and [`EXECUTABLES`] with the `fmu` profile; returns the path
 /// of each by library or executable name.
-fn build_libraries(root: &Path, fmus: &[Fmu]) -> Result<HashMap<String, PathBuf>, PackageError> {
+fn build_libraries<'a>(root: &Path, fmus: impl IntoIterator<Item = &'a Fmu>) -> Result<HashMap<String, PathBuf>, PackageError> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
     let mut command = Command::new(cargo);
     command.current_dir(root).args(["build", "--profile", "fmu", "--message-format=json-render-diagnostics", "--lib"]);
@@ -193,21 +193,33 @@ fn package_one(root: &Path, dist: &Path, fmu: &Fmu, built: &HashMap<String, Path
     Ok(Packaged { name, path, description, bytes })
 }
 
-/// Packages every FMU into `dist`, printing a table of what it built.
-pub fn package(root: &Path, dist: &Path) -> Result<Vec<Packaged>, PackageError> {
-    let libraries = build_libraries(root, FMUS)?;
+/// Packages `fmus` (their libraries built) into `dist` with `design`'s parameter sets,
+/// printing a table of what it wrote.
+fn package_built<'a>(root: &Path, dist: &Path, fmus: impl IntoIterator<Item = &'a Fmu>, libraries: &HashMap<String, PathBuf>, design: &Design) -> Result<Vec<Packaged>, PackageError> {
     std::fs::create_dir_all(dist).map_err(io_error(dist))?;
-    let plant = read_plant(&root.join(HEATING_PLANT)).map_err(|message| PackageError::Description { file: HEATING_PLANT.to_owned(), message })?;
-    let design = Design::new(identify_heating_plant(plant).map_err(PackageError::Identification)?);
-    let mut packaged = Vec::new();
-    for fmu in FMUS {
-        packaged.push(package_one(root, dist, fmu, &libraries, &design)?);
-    }
+    let packaged = fmus.into_iter().map(|fmu| package_one(root, dist, fmu, libraries, design)).collect::<Result<Vec<_>, _>>()?;
     println!("{:<28} {:>9} {:>10}  validation", "FMU", "variables", "bytes");
     for p in &packaged {
         let variables = p.description.model_variables.variables.len();
         println!("{:<28} {:>9} {:>10}  ok ({})", format!("{}.fmu", p.name), variables, p.bytes, p.path.display());
     }
+    Ok(packaged)
+}
+
+/// Builds and packages the FMUs of the cargo packages `packages` into `dist` with
+/// `design`'s parameter sets (commissioning packages a rig's set this way).
+pub fn package_these(root: &Path, dist: &Path, packages: &[&str], design: &Design) -> Result<Vec<Packaged>, PackageError> {
+    let chosen: Vec<&Fmu> = FMUS.iter().filter(|fmu| packages.contains(&fmu.package)).collect();
+    let libraries = build_libraries(root, chosen.iter().copied())?;
+    package_built(root, dist, chosen, &libraries, design)
+}
+
+/// Packages every FMU into `dist`, printing a table of what it built.
+pub fn package(root: &Path, dist: &Path) -> Result<Vec<Packaged>, PackageError> {
+    let libraries = build_libraries(root, FMUS)?;
+    let plant = read_plant(&root.join(HEATING_PLANT)).map_err(|message| PackageError::Description { file: HEATING_PLANT.to_owned(), message })?;
+    let design = Design::new(identify_heating_plant(plant).map_err(PackageError::Identification)?, FACTORY_ORIGIN);
+    let packaged = package_built(root, dist, FMUS, &libraries, &design)?;
     for variant in &crate::ssp::VARIANTS {
         let ssp = crate::ssp::write_closed_loop(variant, dist, &packaged)?;
         println!("{:<28} {:>9} {:>10}  connectors checked ({})", variant.file, "", std::fs::metadata(&ssp).map_or(0, |m| m.len()), ssp.display());

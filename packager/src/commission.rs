@@ -1,0 +1,248 @@
+//! `cargo xtask commission`: models and controllers for one rig rather than the factory's
+//! plant. The paper's identification experiments run on the rig, the pipeline identifies
+//! its multiple model, the controllers are designed on that model as `cargo xtask package`
+//! designs the factory's, and `NarmaxPlant`, `PidController`, `MultipleModelController` and
+//! `MpcController` are packaged with those sets into the out folder. An acceptance run of
+//! the judge on the rig then measures the commissioned set and the factory set side by side
+//! against the rig's own minimum-time bound and a SIMC PI from the rig's own step test, and
+//! `report.md` says what was found and whether the targets were met.
+//!
+//! The rig is the emulated one (`--rig`, the physics of another heater in a rig file): its
+//! experiments are simulated on that physics in this process, with the rig's sensor noise;
+//! the register-level path through HwBridge and a real card is not yet driven from here.
+//! `--from-logs` identifies from logs instead (as `cargo xtask identify` writes them).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use identification::pipeline::{identify, Experiments, Identification, Setting};
+use identification::Experiment;
+use thermal_physics::PlantParameters;
+
+use crate::identified::{read_plant, Design, HEATING_PLANT};
+use crate::package::package_these;
+
+/// What commissioning packages: the rig's multiple model and the three controllers designed
+/// on it, and the heating plant (the factory's; the acceptance run gives it the rig's physics).
+pub const PACKAGES: [&str; 5] = ["heating-plant-fmu", "narmax-plant-fmu", "pid-controller-fmu", "multiple-model-controller-fmu", "mpc-controller-fmu"];
+
+/// The logs `--from-logs` reads, by file name: the full-range estimation and validation
+/// experiments, and one per regime.
+pub const LOGS: [&str; 6] = ["estimation.csv", "validation.csv", "regime1.csv", "regime2.csv", "regime3.csv", "regime4.csv"];
+
+/// The commissioned multiple model's validation NRMSE may be at most this share of the
+/// commissioned single model's (issue 20).
+pub const NRMSE_RATIO: f64 = 0.5;
+
+/// One commissioning.
+pub struct Commission {
+    /// The rig file (its physics, for the emulated rig and the acceptance run).
+    pub rig: PathBuf,
+    pub out: PathBuf,
+    /// The factory set, measured beside the commissioned one.
+    pub factory: PathBuf,
+    /// Identify from these logs instead of running the experiments.
+    pub from_logs: Option<PathBuf>,
+}
+
+fn read_log(folder: &Path, name: &str) -> Result<Experiment, String> {
+    let path = folder.join(name);
+    Experiment::read_csv(&path).map_err(|e| format!("--from-logs: {}: {e}", path.display()))
+}
+
+/// The rig's experiments: from logs, or generated on its physics (the paper's setting; the
+/// rig's own sensor noise where its file gives one, else the setting's 0.005 V).
+fn experiments(setting: &Setting, from_logs: Option<&Path>, out: &Path) -> Result<Experiments, String> {
+    if let Some(folder) = from_logs {
+        let logs = LOGS.iter().map(|name| read_log(folder, name)).collect::<Result<Vec<_>, _>>()?;
+        let mut logs = logs.into_iter();
+        let (estimation, validation) = (logs.next().expect("six logs"), logs.next().expect("six logs"));
+        return Ok(Experiments::from_logs(estimation, validation, logs.collect()));
+    }
+    let experiments = Experiments::generate(setting).map_err(|e| format!("the rig: {e}"))?;
+    let folder = out.join("logs");
+    std::fs::create_dir_all(&folder).map_err(|e| format!("{}: {e}", folder.display()))?;
+    let regimes = experiments.regimes.iter().zip(LOGS[2..].iter().copied());
+    for (data, name) in [(&experiments.estimation, LOGS[0]), (&experiments.validation, LOGS[1])].into_iter().chain(regimes) {
+        files::replace_atomically(&folder.join(name), data.to_csv().as_bytes()).map_err(|e| format!("{}: {e}", folder.join(name).display()))?;
+    }
+    Ok(experiments)
+}
+
+/// The rig's parameters as the judge's `--rig NAME=VALUE` arguments: each that differs
+/// from the factory plant's, but the sensor noise, which the judge adds itself to its noisy
+/// condition (on the plant's output its nominal condition would settle nowhere).
+fn rig_arguments(rig: &PlantParameters, factory: &PlantParameters) -> Vec<String> {
+    thermal_physics::QUANTITIES
+        .iter()
+        .zip(rig.to_values().into_iter().zip(factory.to_values()))
+        .filter(|((name, _, _), (a, b))| a != b && *name != "noise_std")
+        .flat_map(|((name, _, _), (value, _))| ["--rig".to_owned(), format!("{name}={value}")])
+        .collect()
+}
+
+/// Runs the judge (`examples/closed_loop`) on the rig with the FMUs of `dist`, into `out`.
+fn judge(root: &Path, dist: &Path, out: &Path, rig: &[String]) -> Result<serde_json::Value, String> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+    let status = Command::new(cargo)
+        .current_dir(root)
+        .args(["run", "--release", "--quiet", "-p", "closed-loop", "--bin", "judge", "--"])
+        .arg("--dist")
+        .arg(dist)
+        .arg("--out")
+        .arg(out)
+        .args(rig)
+        .status()
+        .map_err(|e| format!("cannot run the judge: {e}"))?;
+    if !status.success() {
+        return Err(format!("the judge on {} failed ({status})", dist.display()));
+    }
+    let path = out.join("judge.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// The nominal rows of a judge's report, by controller.
+fn nominal<'a>(report: &'a serde_json::Value, controller: &str) -> Option<&'a Vec<serde_json::Value>> {
+    report["rows"].as_array()?.iter().find(|r| r["controller"] == controller && r["condition"] == "nominal")?["windows"].as_array()
+}
+
+/// The control issue's nominal targets for the multiple model and the MPC on the judge's
+/// report: each miss, named.
+pub fn misses(report: &serde_json::Value) -> Vec<String> {
+    let Some(bounds) = report["bounds"].as_array() else { return vec!["the judge's report has no bounds".to_owned()] };
+    let settling: Vec<f64> = bounds.iter().map(|b| b[3]["settling_time"].as_f64().or(b[2]["settling_time"].as_f64()).unwrap_or(f64::NAN)).collect();
+    let least: Vec<f64> = bounds.iter().map(|b| b[4].as_f64().unwrap_or(f64::NAN)).collect();
+    let (Some(simc), Some(multiple), Some(mpc)) = (nominal(report, "SIMC PI"), nominal(report, "multiple model (shipped)"), nominal(report, "MPC (shipped)")) else {
+        return vec!["the judge's report lacks a controller".to_owned()];
+    };
+    let number = |w: &serde_json::Value, key: &str| w["step"][key].as_f64().unwrap_or(f64::NAN);
+    let variation = |w: &serde_json::Value| w["variation"].as_f64().unwrap_or(f64::NAN);
+    let mut missed = Vec::new();
+    let ratios = |windows: &[serde_json::Value]| -> Vec<f64> { windows.iter().zip(&settling).map(|(w, b)| number(w, "settling_time") / b).collect() };
+    for (k, ((m, s), floor)) in multiple.iter().zip(simc).zip(&least).enumerate() {
+        let step = k + 1;
+        if number(m, "overshoot_percent") > 2.0 {
+            missed.push(format!("multiple model, step {step}: overshoot {:.1} % (target at most 2 %)", number(m, "overshoot_percent")));
+        }
+        let allowed = (0.85 * number(s, "iae")).max(1.03 * floor);
+        if number(m, "iae") > allowed {
+            missed.push(format!("multiple model, step {step}: IAE {:.3} V s (target at most {allowed:.3}: 0.85 of SIMC's, or 1.03 of the least any input allows)", number(m, "iae")));
+        }
+        if variation(m) > 1.2 * variation(s) {
+            missed.push(format!("multiple model, step {step}: total variation {:.2} V (target at most 1.2 of SIMC's {:.2})", variation(m), variation(s)));
+        }
+    }
+    let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+    let multiple_ratios = ratios(multiple);
+    if mean(&multiple_ratios) > 1.25 {
+        missed.push(format!("multiple model: settling {:.2} times the bound on average (target at most 1.25)", mean(&multiple_ratios)));
+    }
+    let mpc_ratios = ratios(mpc);
+    let worst = mpc_ratios.iter().copied().fold(0.0, f64::max);
+    if mean(&mpc_ratios) > 1.5 || worst > 2.0 {
+        missed.push(format!("MPC: settling {:.2} times the bound on average, {worst:.2} at worst (targets 1.5 and 2)", mean(&mpc_ratios)));
+    }
+    for (k, (m, s)) in mpc.iter().zip(simc).enumerate() {
+        if number(m, "overshoot_percent") > 2.0 || variation(m) > 1.5 * variation(s) {
+            missed.push(format!("MPC, step {}: overshoot {:.1} %, total variation {:.2} V (targets 2 % and 1.5 of SIMC's {:.2})", k + 1, number(m, "overshoot_percent"), variation(m), variation(s)));
+        }
+    }
+    missed
+}
+
+fn identification_summary(found: &Identification) -> String {
+    format!(
+        "| model | validation NRMSE |\n|---|---|\n| single ARMAX (least squares) | {:.4} |\n| single ARMAX (refined) | {:.4} |\n| multiple model (local learning) | {:.4} |\n| multiple model (shipped in NarmaxPlant.fmu) | {:.4} |\n",
+        found.single_errors.nrmse, found.refined_single_errors.nrmse, found.local_learning_errors.nrmse, found.multiple_errors.nrmse
+    )
+}
+
+/// Runs the commissioning; `Err` says what failed or what was missed and what to try.
+pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
+    crate::identify::output_folder(&job.out)?;
+    let factory = read_plant(&root.join(HEATING_PLANT))?;
+    let rig = hw_bridge::emulator::read_rig(&job.rig, &factory)?;
+    let mut setting = Setting::paper(rig.clone());
+    if rig.noise_std > 0.0 {
+        setting.plant.noise_std = rig.noise_std;
+    }
+    println!("commissioning the rig of {} into {}", job.rig.display(), job.out.display());
+    let data = experiments(&setting, job.from_logs.as_deref(), &job.out)?;
+    println!("identifying ({} estimation samples, {} validation samples, {} regimes)", data.estimation.len(), data.validation.len(), data.regimes.len());
+    let found = identify(&setting, &data).map_err(|e| format!("the identification failed: {e}"))?;
+    let origin = format!("the rig of {} by `cargo xtask commission` ({}, sensor noise {} V)", job.rig.display(), rig_arguments(&rig, &factory).join(" ").replace("--rig ", ""), setting.plant.noise_std);
+    let ratio = found.multiple_errors.nrmse / found.refined_single_errors.nrmse;
+    let design = Design::new(found, &origin);
+    package_these(root, &job.out, &PACKAGES, &design).map_err(|e| e.to_string())?;
+    let arguments = rig_arguments(&rig, &factory);
+    println!("acceptance: the judge on the rig, the commissioned set, then the factory set of {}", job.factory.display());
+    let commissioned = judge(root, &job.out, &job.out.join("acceptance"), &arguments)?;
+    judge(root, &job.factory, &job.out.join("factory"), &arguments)?;
+    let mut missed = misses(&commissioned);
+    if ratio > NRMSE_RATIO {
+        missed.insert(0, format!("validation NRMSE of the multiple model {ratio:.2} times the single model's (target at most {NRMSE_RATIO})"));
+    }
+    let table = |folder: &str| std::fs::read_to_string(job.out.join(folder).join("table.md")).unwrap_or_default();
+    let verdict = if missed.is_empty() { "Every target is met.".to_owned() } else { format!("Missed:\n\n{}", missed.iter().map(|m| format!("- {m}\n")).collect::<String>()) };
+    let report = format!(
+        "# Commissioning of the rig of {}\n\nRig parameters that differ from the factory plant: {}.\n\n## Identification\n\n{}\nThe multiple model's NRMSE is {ratio:.2} times the refined single model's.\n\n## Acceptance on the rig: the commissioned set\n\nThe judge's rows say \"shipped\" for the FMUs of the folder it judges: here this folder's.\n\n![steps](acceptance/steps.png)\n\n{}\n## The factory set on the same rig\n\n![steps](factory/steps.png)\n\n{}\n## Verdict\n\n{verdict}\n",
+        job.rig.display(),
+        arguments.chunks(2).map(|pair| pair[1].clone()).collect::<Vec<_>>().join(", "),
+        identification_summary(&design.identification),
+        table("acceptance"),
+        table("factory"),
+    );
+    files::replace_atomically(&job.out.join("report.md"), report.as_bytes()).map_err(|e| format!("report.md: {e}"))?;
+    println!("written to {}", job.out.join("report.md").display());
+    if missed.is_empty() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{verdict}\nWhat to try: longer experiments (more data for the identification), or a rig file closer to the rig; the report is {}",
+            job.out.join("report.md").display()
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn window(settling: f64, overshoot: f64, iae: f64, variation: f64) -> serde_json::Value {
+        json!({"step": {"settling_time": settling, "overshoot_percent": overshoot, "iae": iae}, "variation": variation})
+    }
+
+    fn report(multiple: Vec<serde_json::Value>, mpc: Vec<serde_json::Value>) -> serde_json::Value {
+        // Two steps, each with a bound of 10 s (bang-then-hold 11 s) and a least IAE of 5 V s;
+        // SIMC's IAE 10 V s and total variation 2 V on both.
+        let bound = json!([1.0, 2.0, {"settling_time": 11.0}, {"settling_time": 10.0}, 5.0]);
+        let simc = vec![window(40.0, 0.0, 10.0, 2.0); 2];
+        let row = |controller: &str, windows| json!({"controller": controller, "condition": "nominal", "windows": windows});
+        json!({"bounds": [bound.clone(), bound], "rows": [row("SIMC PI", simc), row("multiple model (shipped)", multiple), row("MPC (shipped)", mpc)]})
+    }
+
+    #[test]
+    fn the_targets_by_hand() {
+        // Within every target: settling 12 s (1.2 times), IAE 8 (0.8 of SIMC's), 2 V.
+        let good = window(12.0, 1.0, 8.0, 2.0);
+        assert!(misses(&report(vec![good.clone(); 2], vec![good.clone(); 2])).is_empty());
+        // The multiple model's second step: 3 % overshoot, IAE 9 > max(8.5, 5.15), and 2.5 V
+        // > 2.4 V; the mean settling (12 + 14) / 2 / 10 = 1.3 > 1.25. The MPC at 25 s on one
+        // step (2.5 > 2 at worst).
+        let bad = window(14.0, 3.0, 9.0, 2.5);
+        let missed = misses(&report(vec![good.clone(), bad], vec![good, window(25.0, 0.0, 8.0, 2.0)]));
+        assert_eq!(missed.len(), 5, "{missed:#?}");
+        for fragment in ["step 2: overshoot 3.0 %", "step 2: IAE 9.000", "step 2: total variation 2.50 V", "1.30 times the bound on average", "MPC: settling 1.85 times the bound on average, 2.50 at worst"] {
+            assert!(missed.iter().any(|m| m.contains(fragment)), "{fragment}: {missed:#?}");
+        }
+    }
+
+    #[test]
+    fn the_rig_reaches_the_judge_as_its_differences_without_the_noise() {
+        let factory = PlantParameters::default();
+        let rig = factory.with_changes([("C", 75.0), ("tau_sensor", 3.0), ("noise_std", 0.004)]).unwrap();
+        assert_eq!(rig_arguments(&rig, &factory), ["--rig", "C=75", "--rig", "tau_sensor=3"]);
+    }
+}

@@ -1,0 +1,93 @@
+"""`cargo xtask commission` end to end on an emulated rig the factory set was not made for
+(0.6 times the heat capacity, a 1.2 s sensor, the rig's sensor noise): the rig's FMUs,
+logs and report are written, every parameter file names the rig, the multiple model
+validates at under half the single model's error, the commissioned controllers beat the
+factory's on that rig step by step, the exit code agrees with the report's verdict, and
+the same command from the logs it wrote designs a set again."""
+
+import json
+import subprocess
+import zipfile
+
+import pytest
+
+from conftest import DIST, ROOT
+
+RIG = {"C": 30.0, "tau_sensor": 1.2, "noise_std": 0.005}
+FMUS = ["HeatingPlant", "NarmaxPlant", "PidController", "MultipleModelController", "MpcController"]
+LOGS = ["estimation.csv", "validation.csv"] + [f"regime{i}.csv" for i in range(1, 5)]
+
+
+def commission(tmp_path, out, *extra):
+    rig = tmp_path / "rig.json"
+    rig.write_text(json.dumps(RIG))
+    return subprocess.run(["cargo", "xtask", "commission", "--rig", str(rig), "--out", str(out), "--factory", str(DIST), *extra],
+                          cwd=ROOT, capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def commissioned(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("commission")
+    out = tmp / "light"
+    return commission(tmp, out), out, tmp
+
+
+def parameters(fmu):
+    with zipfile.ZipFile(fmu) as archive:
+        return json.loads(archive.read("resources/parameters.json"))
+
+
+def nominal(report, controller):
+    return next(r for r in report["rows"] if r["controller"] == controller and r["condition"] == "nominal")["windows"]
+
+
+def test_the_rigs_fmus_logs_and_report_are_written_naming_the_rig(commissioned):
+    run, out, _ = commissioned
+    assert run.returncode in (0, 1), run.stderr
+    for name in FMUS:
+        assert (out / f"{name}.fmu").is_file(), name
+    for name in LOGS:
+        header = (out / "logs" / name).read_text().splitlines()[0]
+        assert header.startswith("time,u,v,y"), (name, header)
+    for name in FMUS[1:]:
+        source = parameters(out / f"{name}.fmu")["source"]
+        assert "by `cargo xtask commission` (C=30 tau_sensor=1.2, sensor noise 0.005 V)" in source, (name, source)
+    report = (out / "report.md").read_text()
+    assert "Rig parameters that differ from the factory plant: C=30, tau_sensor=1.2" in report
+    # The exit code is the report's verdict.
+    assert ("Every target is met." in report) == (run.returncode == 0), (report, run.stderr)
+    if run.returncode:
+        assert "Missed:" in run.stderr and "multiple model" in run.stderr, run.stderr
+
+
+def test_the_commissioned_multiple_model_validates_at_under_half_the_single_models_error(commissioned):
+    _, out, _ = commissioned
+    source = parameters(out / "NarmaxPlant.fmu")["source"]
+    # "... validation NRMSE 0.0043 (single ARMAX: 0.0545)."
+    multiple = float(source.split("validation NRMSE ")[1].split(" ")[0])
+    single = float(source.split("(single ARMAX: ")[1].split(")")[0])
+    assert multiple <= 0.5 * single, source
+
+
+def test_the_commissioned_controllers_beat_the_factory_set_on_the_rig(commissioned):
+    _, out, _ = commissioned
+    mine = json.loads((out / "acceptance" / "judge.json").read_text())
+    factory = json.loads((out / "factory" / "judge.json").read_text())
+    # The same rig, bounds and SIMC in both runs.
+    assert mine["bounds"] == factory["bounds"]
+    for controller in ("multiple model (shipped)", "MPC (shipped)"):
+        for m, f in zip(nominal(mine, controller), nominal(factory, controller)):
+            assert m["step"]["settling_time"] < f["step"]["settling_time"], (controller, m, f)
+            assert m["step"]["overshoot_percent"] <= 2.0, (controller, m)
+            assert abs(m["step"]["steady_state_error_percent"]) < 0.5, (controller, m)
+
+
+def test_from_its_own_logs_the_command_designs_a_set_again(commissioned):
+    _, out, tmp = commissioned
+    again = tmp / "again"
+    run = commission(tmp, again, "--from-logs", str(out / "logs"))
+    assert run.returncode in (0, 1), run.stderr
+    for name in FMUS:
+        assert (again / f"{name}.fmu").is_file(), name
+    assert not (again / "logs").exists()
+    assert parameters(again / "MultipleModelController.fmu")["reference"]["heat_storage"] > 0
