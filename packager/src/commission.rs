@@ -43,6 +43,15 @@ pub struct Commission {
     pub factory: PathBuf,
     /// Identify from these logs instead of running the experiments.
     pub from_logs: Option<PathBuf>,
+    /// Design on this multiple model (a NARMAX parameter file identified elsewhere) instead
+    /// of identifying one.
+    pub from_model: Option<PathBuf>,
+}
+
+/// A NARMAX parameter file, read within the runtime's bound and parsed as the FMU parses it.
+fn read_narmax(path: &Path) -> Result<thermo_models::narmax_plant::NarmaxConfig, String> {
+    let text = files::read_text(path, fmu_runtime::PARAMETER_FILE_LIMIT).map_err(|e| format!("--from-model {}: {e}", path.display()))?;
+    fmu_runtime::parse_config::<thermo_models::NarmaxPlant>(&text, &path.display().to_string()).map_err(|e| format!("--from-model {e}"))
 }
 
 fn read_log(folder: &Path, name: &str) -> Result<Experiment, String> {
@@ -168,28 +177,39 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         setting.plant.noise_std = rig.noise_std;
     }
     println!("commissioning the rig of {} into {}", job.rig.display(), job.out.display());
-    let data = experiments(&setting, job.from_logs.as_deref(), &job.out)?;
-    println!("identifying ({} estimation samples, {} validation samples, {} regimes)", data.estimation.len(), data.validation.len(), data.regimes.len());
-    let found = identify(&setting, &data).map_err(|e| format!("the identification failed: {e}"))?;
-    let origin = format!("the rig of {} by `cargo xtask commission` ({}, sensor noise {} V)", job.rig.display(), rig_arguments(&rig, &factory).join(" ").replace("--rig ", ""), setting.plant.noise_std);
-    let ratio = found.multiple_errors.nrmse / found.refined_single_errors.nrmse;
-    let design = Design::new(found, &origin);
+    let described = rig_arguments(&rig, &factory).join(" ").replace("--rig ", "");
+    let (design, found) = match &job.from_model {
+        Some(path) => (Design::from_model(read_narmax(path)?, &format!("{} (given to `cargo xtask commission` for the rig of {})", path.display(), job.rig.display()))?, None),
+        None => {
+            let data = experiments(&setting, job.from_logs.as_deref(), &job.out)?;
+            println!("identifying ({} estimation samples, {} validation samples, {} regimes)", data.estimation.len(), data.validation.len(), data.regimes.len());
+            let found = identify(&setting, &data).map_err(|e| format!("the identification failed: {e}"))?;
+            let origin = format!("the rig of {} by `cargo xtask commission` ({described}, sensor noise {} V)", job.rig.display(), setting.plant.noise_std);
+            (Design::identified(&found, &origin, root)?, Some(found))
+        }
+    };
     package_these(root, &job.out, &PACKAGES, &design).map_err(|e| e.to_string())?;
     let arguments = rig_arguments(&rig, &factory);
     println!("acceptance: the judge on the rig, the commissioned set, then the factory set of {}", job.factory.display());
     let commissioned = judge(root, &job.out, &job.out.join("acceptance"), &arguments)?;
     judge(root, &job.factory, &job.out.join("factory"), &arguments)?;
     let mut missed = misses(&commissioned);
-    if ratio > NRMSE_RATIO {
-        missed.insert(0, format!("validation NRMSE of the multiple model {ratio:.2} times the single model's (target at most {NRMSE_RATIO})"));
-    }
+    let identification = match &found {
+        Some(found) => {
+            let ratio = found.multiple_errors.nrmse / found.refined_single_errors.nrmse;
+            if ratio > NRMSE_RATIO {
+                missed.insert(0, format!("validation NRMSE of the multiple model {ratio:.2} times the single model's (target at most {NRMSE_RATIO})"));
+            }
+            format!("{}\nThe multiple model's NRMSE is {ratio:.2} times the refined single model's.\n", identification_summary(found))
+        }
+        None => format!("None here: the multiple model is {}.\n", design.origin),
+    };
     let table = |folder: &str| std::fs::read_to_string(job.out.join(folder).join("table.md")).unwrap_or_default();
     let verdict = if missed.is_empty() { "Every target is met.".to_owned() } else { format!("Missed:\n\n{}", missed.iter().map(|m| format!("- {m}\n")).collect::<String>()) };
     let report = format!(
-        "# Commissioning of the rig of {}\n\nRig parameters that differ from the factory plant: {}.\n\n## Identification\n\n{}\nThe multiple model's NRMSE is {ratio:.2} times the refined single model's.\n\n## Acceptance on the rig: the commissioned set\n\nThe judge's rows say \"shipped\" for the FMUs of the folder it judges: here this folder's.\n\n![steps](acceptance/steps.png)\n\n{}\n## The factory set on the same rig\n\n![steps](factory/steps.png)\n\n{}\n## Verdict\n\n{verdict}\n",
+        "# Commissioning of the rig of {}\n\nRig parameters that differ from the factory plant: {}.\n\n## Identification\n\n{identification}\n## Acceptance on the rig: the commissioned set\n\nThe judge's rows say \"shipped\" for the FMUs of the folder it judges: here this folder's.\n\n![steps](acceptance/steps.png)\n\n{}\n## The factory set on the same rig\n\n![steps](factory/steps.png)\n\n{}\n## Verdict\n\n{verdict}\n",
         job.rig.display(),
         arguments.chunks(2).map(|pair| pair[1].clone()).collect::<Vec<_>>().join(", "),
-        identification_summary(&design.identification),
         table("acceptance"),
         table("factory"),
     );

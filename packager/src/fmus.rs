@@ -12,7 +12,7 @@ use scope::Scope;
 use thermo_models::{ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, MultipleModelController, NarmaxPlant, PidController, Scenario};
 
 use crate::vendor::NpmPackage;
-use crate::identified::{mpc_config, multiple_controller_config, narmax_config, pid_config, single_config, Design, PAPER_CONTROLLERS, PAPER_NARMAX};
+use crate::identified::{mpc_config, multiple_controller_config, pid_config, Design, PAPER_CONTROLLERS, PAPER_NARMAX};
 
 /// Where an FMU's `resources/parameters.json` comes from.
 pub enum Parameters {
@@ -54,20 +54,20 @@ pub fn to_json(value: &impl serde::Serialize) -> Result<String, String> {
     serde_json::to_string_pretty(value).map(|text| text + "\n").map_err(|e| e.to_string())
 }
 
-fn identified_narmax(design: &Design, root: &std::path::Path) -> Result<String, String> {
-    to_json(&narmax_config(&design.identification, &design.origin, root)?)
+fn identified_narmax(design: &Design, _root: &std::path::Path) -> Result<String, String> {
+    to_json(&design.narmax)
 }
 
 fn identified_single(design: &Design, _root: &std::path::Path) -> Result<String, String> {
-    to_json(&single_config(&design.identification))
+    to_json(design.single.as_ref().ok_or("no single model: the design was given a multiple model, not an identification")?)
 }
 
 fn tuned_pid(design: &Design, _root: &std::path::Path) -> Result<String, String> {
     to_json(&pid_config(design)?)
 }
 
-fn tuned_mpc(design: &Design, root: &std::path::Path) -> Result<String, String> {
-    to_json(&mpc_config(design, root)?)
+fn tuned_mpc(design: &Design, _root: &std::path::Path) -> Result<String, String> {
+    to_json(&mpc_config(design)?)
 }
 
 fn tuned_multiple_controller(design: &Design, _root: &std::path::Path) -> Result<String, String> {

@@ -174,25 +174,42 @@ impl ReferenceDesign {
     }
 }
 
-/// What the controllers' parameter files are made from: the identification, and the
-/// reference design on it, once, when the first of the two controller files that need it
-/// is made.
+/// What the controllers' parameter files are made from: the multiple model (as the NARMAX
+/// FMU takes it, and as the design simulates it), the identified single model when there
+/// was an identification, and the reference design on the multiple model, once, when the
+/// first of the controller files that need it is made.
 pub struct Design {
-    pub identification: Identification,
-    /// What the identification's data came from, for the parameter files' source texts.
+    pub narmax: NarmaxConfig,
+    pub model: PlantModel,
+    pub single: Option<ArmaxConfig>,
+    /// What the model's data came from, for the parameter files' source texts.
     pub origin: String,
     reference: OnceLock<Result<ReferenceDesign, String>>,
 }
 
 impl Design {
-    pub fn new(identification: Identification, origin: &str) -> Self {
-        Design { identification, origin: origin.to_owned(), reference: OnceLock::new() }
+    /// On an identification of data from `origin`.
+    pub fn identified(identification: &Identification, origin: &str, root: &std::path::Path) -> Result<Self, String> {
+        Ok(Design {
+            narmax: narmax_config(identification, origin, root)?,
+            model: plant_model(identification)?,
+            single: Some(single_config(identification)),
+            origin: origin.to_owned(),
+            reference: OnceLock::new(),
+        })
+    }
+
+    /// On a multiple model identified elsewhere, given as a NARMAX parameter file.
+    pub fn from_model(narmax: NarmaxConfig, origin: &str) -> Result<Self, String> {
+        let (locals, validity, delays) = narmax.blend().map_err(|e| format!("the multiple model of {origin}: {e}"))?;
+        let model = PlantModel { locals, validity, delays, y_offset: narmax.y_offset };
+        Ok(Design { narmax, model, single: None, origin: origin.to_owned(), reference: OnceLock::new() })
     }
 
     fn reference(&self) -> Result<&ReferenceDesign, String> {
         self.reference
             .get_or_init(|| {
-                let model = plant_model(&self.identification)?;
+                let model = self.model.clone();
                 let (map, map_error) = model.fit_steady_state_map(StepSpec::HEATER.limits)?;
                 let fit = fit_reference(&model, &map, StepSpec::HEATER.sample_time);
                 Ok(ReferenceDesign { model, map, map_error, fit })
@@ -267,8 +284,8 @@ pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, S
 /// prediction model the NARMAX FMU ships. Its lower bound is a step past where that
 /// model's rest output starts to rise with the heater voltage at every fan voltage
 /// ([`mpc::floor`]).
-pub fn mpc_config(design: &Design, root: &std::path::Path) -> Result<mpc::model::MpcConfig, String> {
-    let model = narmax_config(&design.identification, &design.origin, root)?;
+pub fn mpc_config(design: &Design) -> Result<mpc::model::MpcConfig, String> {
+    let model = design.narmax.clone();
     let (locals, validity, _) = model.blend().map_err(|e| e.to_string())?;
     let u_min = mpc::floor::rising_floor(&locals, &validity, MPC_U_MAX, &MPC_FLOOR_FANS)
         .ok_or_else(|| format!("the identified set's rest output does not rise with the heater voltage anywhere below {MPC_U_MAX} V"))?;

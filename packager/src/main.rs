@@ -76,6 +76,10 @@ enum Task {
         /// regime1.csv .. regime4.csv; CSV time,u,v,y) instead of running the experiments
         #[arg(long)]
         from_logs: Option<PathBuf>,
+        /// Design on this multiple model instead of identifying one: a NARMAX parameter file
+        /// (as NarmaxPlant.fmu's resources/parameters.json), identified elsewhere
+        #[arg(long, conflicts_with = "from_logs")]
+        from_model: Option<PathBuf>,
     },
     /// ARX identification on DaISy's dryer.dat (a real PT326 air heater): estimated on the
     /// first half, validated on the second; prints orders, delay, parameters, poles and fit
@@ -120,8 +124,8 @@ fn main() -> ExitCode {
             };
             source.and_then(|source| identify::run(&root, source, orders, &absolute(out)))
         }
-        Task::Commission { rig, out, factory, from_logs } => {
-            let job = commission::Commission { rig: absolute(rig), out: absolute(out), factory: absolute(factory), from_logs: from_logs.map(absolute) };
+        Task::Commission { rig, out, factory, from_logs, from_model } => {
+            let job = commission::Commission { rig: absolute(rig), out: absolute(out), factory: absolute(factory), from_logs: from_logs.map(absolute), from_model: from_model.map(absolute) };
             commission::run(&root, &job)
         }
         Task::Dryer { data } => {

@@ -218,7 +218,8 @@ pub fn package_these(root: &Path, dist: &Path, packages: &[&str], design: &Desig
 pub fn package(root: &Path, dist: &Path) -> Result<Vec<Packaged>, PackageError> {
     let libraries = build_libraries(root, FMUS)?;
     let plant = read_plant(&root.join(HEATING_PLANT)).map_err(|message| PackageError::Description { file: HEATING_PLANT.to_owned(), message })?;
-    let design = Design::new(identify_heating_plant(plant).map_err(PackageError::Identification)?, FACTORY_ORIGIN);
+    let identification = identify_heating_plant(plant).map_err(PackageError::Identification)?;
+    let design = Design::identified(&identification, FACTORY_ORIGIN, root).map_err(PackageError::Identification)?;
     let packaged = package_built(root, dist, FMUS, &libraries, &design)?;
     for variant in &crate::ssp::VARIANTS {
         let ssp = crate::ssp::write_closed_loop(variant, dist, &packaged)?;

@@ -91,3 +91,25 @@ def test_from_its_own_logs_the_command_designs_a_set_again(commissioned):
         assert (again / f"{name}.fmu").is_file(), name
     assert not (again / "logs").exists()
     assert parameters(again / "MultipleModelController.fmu")["reference"]["heat_storage"] > 0
+
+
+def test_from_the_factory_model_it_designs_the_factory_controllers(tmp_path):
+    # `--from-model` with the NARMAX file the factory ships designs, on the factory plant,
+    # exactly the factory's controllers: every number the same, only the source text names
+    # where the model came from.
+    model = tmp_path / "narmax_plant.json"
+    model.write_text(json.dumps(parameters(DIST / "NarmaxPlant.fmu")))
+    rig = tmp_path / "factory.json"
+    rig.write_text("{}")
+    out = tmp_path / "from_model"
+    run = subprocess.run(["cargo", "xtask", "commission", "--rig", str(rig), "--from-model", str(model), "--out", str(out), "--factory", str(DIST)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert run.returncode in (0, 1), run.stderr
+    for name in ("PidController", "MultipleModelController", "MpcController"):
+        mine, factory = parameters(out / f"{name}.fmu"), parameters(DIST / f"{name}.fmu")
+        assert str(model) in mine.pop("source")
+        factory.pop("source")
+        if name == "MpcController":
+            mine["model"].pop("source"), factory["model"].pop("source")
+        assert mine == factory, name
+    assert "None here: the multiple model is" in (out / "report.md").read_text()

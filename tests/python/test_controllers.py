@@ -148,3 +148,20 @@ def test_nan_and_infinite_parameters_are_refused(pid_fmu, capfd):
     with pytest.raises(Exception):
         slave.fmu.setReal([slave.vr["a0"]], [float("nan")])
     assert "NaN" in capfd.readouterr().out
+
+
+def test_the_single_pid_takes_a_parameter_file_by_path(pid_fmu, tmp_path, capfd):
+    # A commissioned set drops into the single PID as into the multiple model: the file's
+    # filter replaces the shipped one (eq. 5.1 against lfilter, limits out of reach, one
+    # degree of freedom), and a file for four local controllers is refused, naming it.
+    params = shipped(pid_fmu)
+    params.update(u_min=-1e9, u_max=1e9, reference=None)
+    params["controllers"][0]["a"], params["controllers"][0]["b"] = A, B
+    preset = tmp_path / "commissioned_pid.json"
+    preset.write_text(json.dumps(params))
+    e = np.random.default_rng(7).normal(0.0, 0.05, N)
+    u, _, _ = run(pid_fmu, e, strings={"parameter_file": str(preset)})
+    np.testing.assert_allclose(u, signal.lfilter(A, [1.0, *B], e), rtol=0, atol=1e-9)
+    params["controllers"] = params["controllers"] * 4
+    preset.write_text(json.dumps(params))
+    refused(pid_fmu, capfd, [str(preset), "has 4 local controllers, this FMU's interface has 1"], parameter_file=str(preset))

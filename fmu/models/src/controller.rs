@@ -17,13 +17,17 @@
 //! `setpoint_feedforward_gain` (0: none).
 //!
 //! Parameters: `u_min`, `u_max`, `u_start` (the signal held before the start, where
-//! every filter starts at rest), each local filter's `a0, a1, a2, b1, b2` (`d<i>_a0` ...
-//! for the multiple model), and for the multiple model `sigma_u`, `sigma_v`, the map's
-//! `ss_1..ss_yv`, the feedforwards' scales `feedforward_gain` and `setpoint_feedforward_gain`, the centres `u_c<i>`, `v_c<i>` and `parameter_file` (a preset in
-//! `resources/`, as `paper.json` with the paper's D11, D12, D21, D22, or an absolute path,
-//! replacing all of them but `u_start` at initialisation). The single PID also has `Kp`, `Ki`, `Kd`, used
-//! instead of the filter coefficients when `use_gains` is set (mapped by the paper's
-//! formulas).
+//! every filter starts at rest); each local filter's `a0, a1, a2, b1, b2` (`d<i>_a0` ...
+//! for the multiple model); the steady-state map `ss_1..ss_yv` and the reference model's
+//! `reference_time`, `heat_storage`, `sensor_time`, `model_delay` (two degrees of freedom,
+//! [`multimodel::reference`]; `reference_time` = 0 turns it off); for the multiple model
+//! `sigma_u`, `sigma_v`, the centres `u_c<i>`, `v_c<i>` and the static feedforwards'
+//! scales `feedforward_gain`, `setpoint_feedforward_gain`; for the single PID `fan` (the
+//! fan voltage its reference model assumes) and `Kp`, `Ki`, `Kd`, used instead of the
+//! filter coefficients when `use_gains` is set (mapped by the paper's formulas). Both take
+//! `parameter_file`: a set in `resources/` (the multiple model's `paper.json` holds the
+//! paper's D11, D12, D21, D22) or an absolute path, a commissioned set say, replacing every
+//! parameter but `u_start` at initialisation.
 
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
@@ -502,9 +506,6 @@ impl<K: ControllerKind> Controller<K> {
     }
 
     fn load_parameter_file(&self, values: &mut Values) -> Result<(), ControllerError> {
-        if !K::SCHEDULED {
-            return Ok(());
-        }
         let Some((config, path)) = parameter_set::read::<ControllerConfig>(&self.resources, values.string(PARAMETER_FILE))? else {
             return Ok(());
         };
@@ -572,8 +573,10 @@ impl<K: ControllerKind> Model for Controller<K> {
             let not_negative = name.starts_with("sigma") || name.ends_with("feedforward_gain") || REFERENCE_PARAMETERS.iter().any(|(n, _, _)| *n == name);
             variables.push(if not_negative { parameter.min(0.0) } else { parameter });
         }
+        let presets = if K::SCHEDULED { " (paper.json: the paper's D11..D22)" } else { "" };
+        let file = format!("Replace every controller parameter but u_start at initialisation with this set (a commissioned one, say): a file in resources/{presets} or an absolute path; empty: the parameters as set");
+        variables.push(Variable::string_parameter(PARAMETER_FILE, "parameter_file", "", &file));
         if K::SCHEDULED {
-            variables.push(Variable::string_parameter(PARAMETER_FILE, "parameter_file", "", "Replace every controller parameter but u_start at initialisation with this set: a file in resources/ (paper.json: the paper's D11..D22) or an absolute path; empty: the parameters as set"));
             let blending = values.integers[BLENDING as usize];
             variables.push(Variable::integer_parameter(BLENDING, "blending", blending, "How the local controllers are blended: 0 their outputs, each with its own past (the paper's), 1 their increments on the shared applied output (velocity form), 2 their gains on one shared integral"));
             let scheduling = values.integers[SCHEDULING as usize];
