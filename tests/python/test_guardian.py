@@ -146,11 +146,21 @@ def test_sigstop_has_the_guardian_write_0_and_the_next_step_after_sigcont_is_dis
         assert line.split()[2] == "2", "\n".join(master.rest()[-8:])  # fmi2Discard
         lines = master.rest()
         assert any("the guardian took over" in l and "no heartbeat from the FMU" in l for l in lines), "\n".join(lines[-10:])
-        # After the guardian's 0, only the FMU's own 0 as it hears of it (it cannot know
-        # whether a write of its own came after the guardian's), then nothing: terminate and
-        # free write nothing more.
+        # After the guardian's 0: the guardian's 0 again every 0.1 s while it holds; at most
+        # one write of the master's own that a stop around it left in flight, followed by a
+        # 0 within the hold's period; the FMU's own 0 as it hears of the take-over, which
+        # stands the guardian down (its last 0 then); and nothing from terminate and free.
         after = [w for w in card.da_writes() if w[0] > guardian_write]
-        assert [(pid, code) for _, pid, code in after] == [(master.process.pid, 0)], after
+        guardian_pid = card.da_writes()[-len(after) - 1][1]
+        master_pid = master.process.pid
+        assert {pid for _, pid, _ in after} <= {guardian_pid, master_pid}, after
+        in_flight = [i for i, (_, pid, code) in enumerate(after) if code != 0]
+        assert len(in_flight) <= (0 if mid_sleep else 1), after
+        for i in in_flight:
+            assert after[i][1] == master_pid and after[i + 1][2] == 0 and after[i + 1][0] - after[i][0] < 0.15, after
+        assert (master_pid, 0) in [(pid, code) for _, pid, code in after], after
+        assert after[-1][2] == 0 and after[-1][1] == guardian_pid, after
+        assert all(b[0] - a[0] < 0.15 for a, b in zip(after, after[1:]) if a[1] == guardian_pid), after
     finally:
         master.kill()
 

@@ -9,9 +9,13 @@
 //! - when the FMU asks it to (its own write of 0 V failed);
 //! - on SIGTERM, SIGINT or SIGHUP sent to the guardian itself.
 //!
-//! Then it notes why in the trace of a socket card, in syslog and on its standard error,
-//! tells the FMU (whose next step ends with the reason, without touching the card), and
-//! exits. On a normal end the FMU writes 0 V itself and tells the guardian to stand down.
+//! Then it tells the FMU (whose next step ends with the reason), notes why in the trace of
+//! a socket card, in syslog and on its standard error, and holds the heater off: it writes
+//! 0 V again every [`watch::HOLD_PERIOD`] until the FMU, having heard the news and written
+//! its own 0 V, tells it to stand down, or the master is gone. (A master stopped around its
+//! own D/A write finishes that write when it goes on, after the guardian's 0; held, the
+//! heater is off again within the period even if the master stops once more before it
+//! hears.) On a normal end the FMU writes 0 V itself and tells the guardian to stand down.
 //!
 //! This module is the FMU's half: starting the executable `hw-bridge-guardian` (shipped
 //! beside the FMU's library) with `posix_spawn`, never a fork of the master, in a process
@@ -78,8 +82,10 @@ pub struct Guardian {
     pid: libc::pid_t,
     /// Bytes read from the guardian that end no line yet.
     pending: Vec<u8>,
-    /// Set once it has stood down or reported.
+    /// Set once it has stood down or vanished: nothing more is sent or heard.
     ended: bool,
+    /// Set once it has reported taking over: it holds the heater off until it stands down.
+    took_over: bool,
 }
 
 /// The executable beside the shared library (or program) this code is linked into.
@@ -216,7 +222,7 @@ impl Guardian {
         let orders = serde_json::to_string(orders).map_err(|e| e.to_string())? + "\n";
         let pid = spawn(executable, theirs.as_raw_fd(), lock)?;
         drop(theirs);
-        let mut guardian = Guardian { channel, pid, pending: Vec::new(), ended: false };
+        let mut guardian = Guardian { channel, pid, pending: Vec::new(), ended: false, took_over: false };
         // The orders go on the channel, not in the arguments any local user could read.
         if !guardian.send(orders.as_bytes()) {
             guardian.ended = true;
@@ -259,7 +265,7 @@ impl Guardian {
 
     /// A heartbeat: the guardian acts if no other follows within `allowance`.
     pub fn beat(&self, allowance: Duration) {
-        if !self.ended {
+        if !self.ended && !self.took_over {
             let mut message = [BEAT; 9];
             message[1..].copy_from_slice(&allowance.as_secs_f64().to_le_bytes());
             self.send(&message);
@@ -268,7 +274,7 @@ impl Guardian {
 
     /// Whether the guardian has acted or gone (once; `None` after that, and while it watches).
     pub fn news(&mut self) -> Option<News> {
-        if self.ended {
+        if self.ended || self.took_over {
             return None;
         }
         let mut buffer = [0u8; 512];
@@ -283,14 +289,19 @@ impl Guardian {
         };
         let text = String::from_utf8_lossy(&self.pending).into_owned();
         let report = text.lines().find_map(|line| line.strip_prefix(TOOK_OVER)).map(str::to_owned);
-        let news = match (report, closed) {
-            (Some(reason), _) => News::TookOver(reason),
-            (None, true) => News::Vanished(format!("the guardian (process {}) ended without turning the heater off", self.pid)),
-            (None, false) => return None,
-        };
-        self.ended = true;
-        reap(self.pid, Duration::from_secs(1));
-        Some(news)
+        match (report, closed) {
+            // It holds the heater off until the FMU, having written its own 0 V, stands it down.
+            (Some(reason), _) => {
+                self.took_over = true;
+                Some(News::TookOver(reason))
+            }
+            (None, true) => {
+                self.ended = true;
+                reap(self.pid, Duration::from_secs(1));
+                Some(News::Vanished(format!("the guardian (process {}) ended without turning the heater off", self.pid)))
+            }
+            (None, false) => None,
+        }
     }
 
     /// The FMU has turned the heater off itself (`heater_is_off`) and needs the guardian no

@@ -1,7 +1,8 @@
 //! The guardian's half (the process `hw-bridge-guardian`): read its orders, open the card
 //! again on its own, say `ready`, then wait on the channel (descriptor 3), the parent-death and termination
 //! signals, and the heartbeat's deadline; write 0 V when one of them says the master can no
-//! longer, report why, and exit. The card's locked descriptor (4) is only held, never used.
+//! longer, report why, then hold the heater off ([`hold`]) until the FMU has turned it off
+//! itself or is gone, and exit. The card's locked descriptor (4) is only held, never used.
 
 use std::io::Write;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
@@ -14,6 +15,9 @@ use crate::ranges::OutputRange;
 
 /// How often the guardian tries to write 0 V before it gives up and says so.
 const WRITE_ATTEMPTS: usize = 3;
+
+/// How often a guardian that took over writes 0 V again while it holds (s).
+pub const HOLD_PERIOD: Duration = Duration::from_millis(100);
 
 /// What ended the watch.
 #[derive(Debug, PartialEq)]
@@ -64,6 +68,29 @@ fn signal_name(signal: u32) -> &'static str {
     }
 }
 
+/// One message of the FMU on the channel.
+#[derive(Debug, PartialEq)]
+enum Message {
+    /// A heartbeat with the allowance until the next (s).
+    Beat(f64),
+    StandDown,
+    HeaterOff,
+    Unknown(u8),
+}
+
+/// The first whole message of `pending`, taken off it (None: none yet).
+fn next_message(pending: &mut Vec<u8>) -> Option<Message> {
+    let message = match *pending.first()? {
+        BEAT if pending.len() >= 9 => Message::Beat(f64::from_le_bytes(pending[1..9].try_into().expect("8 bytes"))),
+        BEAT => return None,
+        STAND_DOWN => Message::StandDown,
+        HEATER_OFF => Message::HeaterOff,
+        other => Message::Unknown(other),
+    };
+    pending.drain(..if matches!(message, Message::Beat(_)) { 9 } else { 1 });
+    Some(message)
+}
+
 /// Waits for one of the reasons to act, or the order to stand down.
 fn watch(channel: &mut UnixStream, signals: &OwnedFd, parent: libc::pid_t) -> Ending {
     let mut deadline: Option<(Instant, f64)> = None;
@@ -99,24 +126,63 @@ fn watch(channel: &mut UnixStream, signals: &OwnedFd, parent: libc::pid_t) -> En
                 Ok(0) | Err(_) => return Ending::Act(format!("the master (process {parent}) ended: its end of the guardian's channel closed")),
                 Ok(n) => pending.extend_from_slice(&buffer[..n]),
             }
-            while let Some(&kind) = pending.first() {
-                match kind {
-                    BEAT if pending.len() >= 9 => {
-                        let allowance = f64::from_le_bytes(pending[1..9].try_into().expect("8 bytes"));
-                        pending.drain(..9);
+            while let Some(message) = next_message(&mut pending) {
+                match message {
+                    Message::Beat(allowance) => {
                         let allowance = if allowance.is_finite() && allowance > 0.0 { allowance.min(1e6) } else { 0.0 };
                         deadline = Some((Instant::now() + Duration::from_secs_f64(allowance), allowance));
                     }
-                    BEAT => break,
-                    STAND_DOWN => return Ending::StandDown,
-                    HEATER_OFF => return Ending::Act("the FMU asked its guardian to turn the heater off".to_owned()),
-                    other => return Ending::Act(format!("the FMU sent the guardian a message it does not know ({other:#04x})")),
+                    Message::StandDown => return Ending::StandDown,
+                    Message::HeaterOff => return Ending::Act("the FMU asked its guardian to turn the heater off".to_owned()),
+                    Message::Unknown(other) => return Ending::Act(format!("the FMU sent the guardian a message it does not know ({other:#04x})")),
                 }
             }
         } else if ready == 0 {
             if let Some((at, allowance)) = deadline {
                 if Instant::now() >= at {
                     return Ending::Act(format!("no heartbeat from the FMU for {allowance} s: the master froze or was stopped"));
+                }
+            }
+        }
+    }
+}
+
+/// After taking over: writes 0 V again every [`HOLD_PERIOD`] until the FMU says it has
+/// turned the heater off itself (it stands down, or asks for 0 V), its end of the channel
+/// closes, the master dies or the guardian is told to end; then once more, and returns.
+/// A master stopped around its own D/A write finishes that write when it goes on, after
+/// the guardian's 0; held, the heater gets 0 again within the period even if the master
+/// stops again before it hears the news.
+fn hold(channel: &mut UnixStream, signals: &OwnedFd, parent: libc::pid_t, backend: &mut Backend, range: OutputRange) {
+    let period = HOLD_PERIOD.as_millis() as i32;
+    let mut pending: Vec<u8> = Vec::new();
+    loop {
+        let mut polled = [
+            libc::pollfd { fd: channel.as_raw_fd(), events: libc::POLLIN, revents: 0 },
+            libc::pollfd { fd: signals.as_raw_fd(), events: libc::POLLIN, revents: 0 },
+        ];
+        // SAFETY: poll on two valid pollfds.
+        let ready = unsafe { libc::poll(polled.as_mut_ptr(), 2, period) };
+        let _ = heater_off(backend, range);
+        if ready < 0 && std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted {
+            return;
+        }
+        if polled[1].revents != 0 {
+            // SAFETY: getppid has no preconditions.
+            if next_signal(signals).is_some_and(|signal| signal as i32 != libc::SIGUSR1 || unsafe { libc::getppid() } != parent) {
+                return;
+            }
+        }
+        if polled[0].revents != 0 {
+            let mut buffer = [0u8; 256];
+            match std::io::Read::read(channel, &mut buffer) {
+                Ok(0) | Err(_) => return,
+                Ok(n) => pending.extend_from_slice(&buffer[..n]),
+            }
+            // Beats of a master that went on are skipped; any other message ends the hold.
+            while let Some(message) = next_message(&mut pending) {
+                if !matches!(message, Message::Beat(_)) {
+                    return;
                 }
             }
         }
@@ -207,5 +273,30 @@ pub fn run() -> i32 {
     }
     syslog(&outcome);
     let _ = writeln!(std::io::stderr(), "hw-bridge-guardian: {outcome}");
+    hold(&mut channel, &signals, parent, &mut backend, range);
     0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_are_framed_so_a_beats_payload_is_never_read_as_an_order() {
+        // An allowance whose bytes hold STAND_DOWN ('X', 0x58) and HEATER_OFF ('O', 0x4f):
+        // read byte by byte it would end the watch.
+        let allowance = f64::from_le_bytes([STAND_DOWN, HEATER_OFF, 0, 0, 0, 0, 0xe0, 0x3f]);
+        let mut pending = vec![BEAT];
+        pending.extend_from_slice(&allowance.to_le_bytes());
+        pending.push(STAND_DOWN);
+        // Half a beat is no message yet.
+        let mut half = pending[..5].to_vec();
+        assert_eq!(next_message(&mut half), None);
+        assert_eq!(half.len(), 5);
+        assert_eq!(next_message(&mut pending), Some(Message::Beat(allowance)));
+        assert_eq!(next_message(&mut pending), Some(Message::StandDown));
+        assert_eq!(next_message(&mut pending), None);
+        let mut unknown = vec![b'?'];
+        assert_eq!(next_message(&mut unknown), Some(Message::Unknown(b'?')));
+    }
 }
