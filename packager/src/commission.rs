@@ -120,13 +120,20 @@ fn nominal<'a>(report: &'a serde_json::Value, controller: &str) -> Option<&'a Ve
 /// report: each miss, named.
 pub fn misses(report: &serde_json::Value) -> Vec<String> {
     let Some(bounds) = report["bounds"].as_array() else { return vec!["the judge's report has no bounds".to_owned()] };
-    let settling: Vec<f64> = bounds.iter().map(|b| b[3]["settling_time"].as_f64().or(b[2]["settling_time"].as_f64()).unwrap_or(f64::NAN)).collect();
+    // The tighter of bang-then-hold and the linear program's minimum, as the judge's table.
+    let settling: Vec<f64> = bounds.iter().map(|b| [&b[2], &b[3]].iter().filter_map(|m| m["settling_time"].as_f64()).fold(f64::INFINITY, f64::min)).collect();
     let least: Vec<f64> = bounds.iter().map(|b| b[4].as_f64().unwrap_or(f64::NAN)).collect();
     let (Some(simc), Some(multiple), Some(mpc)) = (nominal(report, "SIMC PI"), nominal(report, "multiple model (shipped)"), nominal(report, "MPC (shipped)")) else {
         return vec!["the judge's report lacks a controller".to_owned()];
     };
-    let number = |w: &serde_json::Value, key: &str| w["step"][key].as_f64().unwrap_or(f64::NAN);
-    let variation = |w: &serde_json::Value| w["variation"].as_f64().unwrap_or(f64::NAN);
+    if [simc, multiple, mpc].iter().any(|rows| rows.len() != bounds.len()) {
+        return vec![format!("the judge's report has not one window per step ({} steps)", bounds.len())];
+    }
+    // A measure the judge could not take (a step that never settled is NaN, null in JSON)
+    // fails every comparison below, as infinity.
+    let measured = |x: Option<f64>| x.filter(|x| x.is_finite()).unwrap_or(f64::INFINITY);
+    let number = |w: &serde_json::Value, key: &str| measured(w["step"][key].as_f64());
+    let variation = |w: &serde_json::Value| measured(w["variation"].as_f64());
     let mut missed = Vec::new();
     let ratios = |windows: &[serde_json::Value]| -> Vec<f64> { windows.iter().zip(&settling).map(|(w, b)| number(w, "settling_time") / b).collect() };
     for (k, ((m, s), floor)) in multiple.iter().zip(simc).zip(&least).enumerate() {
@@ -257,6 +264,17 @@ mod tests {
         for fragment in ["step 2: overshoot 3.0 %", "step 2: IAE 9.000", "step 2: total variation 2.50 V", "1.30 times the bound on average", "MPC: settling 1.85 times the bound on average, 2.50 at worst"] {
             assert!(missed.iter().any(|m| m.contains(fragment)), "{fragment}: {missed:#?}");
         }
+    }
+
+    #[test]
+    fn a_measure_the_judge_could_not_take_is_a_miss() {
+        // A step that never settled is NaN in the judge, null in its JSON; a row with a
+        // window missing is no pass either.
+        let good = window(12.0, 1.0, 8.0, 2.0);
+        let never = json!({"step": {"settling_time": null, "overshoot_percent": 0.0, "iae": 8.0}, "variation": 2.0});
+        let missed = misses(&report(vec![good.clone(), never], vec![good.clone(); 2]));
+        assert!(missed.iter().any(|m| m.contains("settling inf times the bound on average")), "{missed:#?}");
+        assert_eq!(misses(&report(vec![good.clone()], vec![good; 2])), ["the judge's report has not one window per step (2 steps)"]);
     }
 
     #[test]

@@ -223,61 +223,58 @@ fn describe_pi((pi, fit): &(Pi, FirstOrderDelay)) -> String {
     format!("Kp = {:.4}, Ti = {:.2} s (fit K = {:.3}, tau = {:.2} s, theta = {:.2} s)", pi.kc, pi.ti, fit.gain, fit.time_constant, fit.delay)
 }
 
-/// The single PID: the reference model at the nominal fan voltage (it has no fan input),
-/// and one feedback PI designed at [`NOMINAL`].
-pub fn pid_config(design: &Design) -> Result<ControllerConfig, String> {
-    let step = StepSpec::HEATER;
-    let reference = design.reference()?;
-    let pi = local_feedback(&reference.model, NOMINAL, FEEDBACK_TIME, step.sample_time);
-    Ok(ControllerConfig {
-        source: format!("Designed on the model identified on {}: {}, at u = {} V, v = {} V, the fan voltage it assumes. {}.", design.origin, reference.describe(), NOMINAL[0], NOMINAL[1], describe_pi(&pi)),
-        u_min: step.limits[0],
-        u_max: step.limits[1],
+/// A controller of the two-degree-of-freedom form on `reference`, with the heater's limits,
+/// at rest at 0 V, the static feedforwards off.
+fn two_degrees(reference: &ReferenceDesign, source: String, [sigma_u, sigma_v]: [f64; 2], blending: Blending, scheduling: Scheduling, controllers: Vec<LocalControllerConfig>) -> ControllerConfig {
+    let [u_min, u_max] = StepSpec::HEATER.limits;
+    ControllerConfig {
+        source,
+        u_min,
+        u_max,
         u_start: 0.0,
-        sigma_u: 0.0,
-        sigma_v: 0.0,
-        blending: Blending::Outputs,
-        scheduling: Scheduling::PreviousOutput,
+        sigma_u,
+        sigma_v,
+        blending,
+        scheduling,
         feedforward: false,
         feedforward_gain: 1.0,
         setpoint_feedforward_gain: 0.0,
         steady_state: reference.map,
         fan: NOMINAL[1],
         reference: Some(reference.config()),
-        controllers: vec![local("PID".to_owned(), NOMINAL, &pi.0)],
-    })
+        controllers,
+    }
+}
+
+/// The single PID: the reference model at the nominal fan voltage (it has no fan input),
+/// and one feedback PI designed at [`NOMINAL`].
+pub fn pid_config(design: &Design) -> Result<ControllerConfig, String> {
+    let reference = design.reference()?;
+    let pi = local_feedback(&reference.model, NOMINAL, FEEDBACK_TIME, StepSpec::HEATER.sample_time);
+    let source = format!("Designed on the model identified on {}: {}, at u = {} V, v = {} V, the fan voltage it assumes. {}.", design.origin, reference.describe(), NOMINAL[0], NOMINAL[1], describe_pi(&pi));
+    Ok(two_degrees(reference, source, [0.0, 0.0], Blending::Outputs, Scheduling::PreviousOutput, vec![local("PID".to_owned(), NOMINAL, &pi.0)]))
 }
 
 /// The multiple-model controller: four local feedback PIs on the paper's regimes
 /// ([`controller_validity`]), each by SIMC on the identified model at its centre, blended
 /// at the setpoint; the reference model on the map at the measured fan voltage.
 pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, String> {
-    let step = StepSpec::HEATER;
     let reference = design.reference()?;
     let validity = controller_validity();
-    let pis: Vec<(Pi, FirstOrderDelay)> = validity.centres.iter().map(|&c| local_feedback(&reference.model, c, FEEDBACK_TIME, step.sample_time)).collect();
+    let pis: Vec<(Pi, FirstOrderDelay)> = validity.centres.iter().map(|&c| local_feedback(&reference.model, c, FEEDBACK_TIME, StepSpec::HEATER.sample_time)).collect();
     let details: Vec<String> = pis.iter().enumerate().map(|(i, pi)| format!("D{}: {}", i + 1, describe_pi(pi))).collect();
-    Ok(ControllerConfig {
-        source: format!(
-            "Designed on the model identified on {}: {}. Blending {}, scheduling {}; the paper's four regimes, sigma_u = {}, sigma_v = {}. {}.",
-            design.origin,
-            reference.describe(), BLENDING.name(), SCHEDULING.name(), validity.sigma[0], validity.sigma[1], details.join("; ")
-        ),
-        u_min: step.limits[0],
-        u_max: step.limits[1],
-        u_start: 0.0,
-        sigma_u: validity.sigma[0],
-        sigma_v: validity.sigma[1],
-        blending: BLENDING,
-        scheduling: SCHEDULING,
-        feedforward: false,
-        feedforward_gain: 1.0,
-        setpoint_feedforward_gain: 0.0,
-        steady_state: reference.map,
-        fan: NOMINAL[1],
-        reference: Some(reference.config()),
-        controllers: pis.iter().zip(&validity.centres).enumerate().map(|(i, ((pi, _), &c))| local(format!("D{}", i + 1), c, pi)).collect(),
-    })
+    let source = format!(
+        "Designed on the model identified on {}: {}. Blending {}, scheduling {}; the paper's four regimes, sigma_u = {}, sigma_v = {}. {}.",
+        design.origin,
+        reference.describe(),
+        BLENDING.name(),
+        SCHEDULING.name(),
+        validity.sigma[0],
+        validity.sigma[1],
+        details.join("; ")
+    );
+    let controllers = pis.iter().zip(&validity.centres).enumerate().map(|(i, ((pi, _), &c))| local(format!("D{}", i + 1), c, pi)).collect();
+    Ok(two_degrees(reference, source, validity.sigma, BLENDING, SCHEDULING, controllers))
 }
 
 /// The MPC's settings, chosen on the judge's scenario (docs/control.md), around the

@@ -165,6 +165,28 @@ def test_sigstop_has_the_guardian_write_0_and_the_next_step_after_sigcont_is_dis
         master.kill()
 
 
+def test_a_card_that_dies_under_the_master_ends_its_run_at_once(card):
+    # The emulator dies mid-run: the FMU's write fails, its own 0 V write fails, so it asks
+    # the guardian to turn the heater off (whose write fails too) and stands it down. The
+    # guardian, holding after it acted, must see the FMU's end at once: the failing step,
+    # terminate and free take well under the 2 s the FMU waits for a guardian to exit.
+    master = fmpy_master(card)
+    try:
+        master.wait_for("heating")
+        card.process.kill()
+        card.process.wait()
+        killed = time.monotonic()
+        line = master.wait_for("step ", within=10)
+        while line.split()[2] == "0":
+            line = master.wait_for("step ", within=10)
+        assert line.split()[2] in ("2", "3"), line
+        # The master then terminates (an error, which the script does not catch) and exits.
+        master.process.wait(timeout=10)
+        assert time.monotonic() - killed < 1.5, time.monotonic() - killed
+    finally:
+        master.kill()
+
+
 def test_a_normal_run_has_no_guardian_write_and_ends_with_the_masters_0(card):
     master = fmpy_master(card, "--steps", "30")
     lines = master.rest()

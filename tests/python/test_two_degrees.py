@@ -151,6 +151,8 @@ def test_the_multiple_model_blends_its_gains_at_the_setpoint_on_the_models_error
 @pytest.mark.parametrize("name, value, fragment", [
     ("heat_storage", 0.0, "heat_storage = 0: must be positive when reference_time > 0"),
     ("model_delay", 100.0, "model_delay = 100: must be in [0, 60] s"),
+    # Held over a sample, a law faster than one sample would carry the model past r.
+    ("reference_time", 0.05, "reference_time = 0.05: must be at least one sample, 0.1 s"),
     # A negative one is refused at fmi2SetReal by the declared range.
     ("reference_time", -1.0, 'variable "reference_time" = -1 is outside its range [0, inf]'),
     ("sensor_time", -0.5, 'variable "sensor_time" = -0.5 is outside its range [0, inf]'),

@@ -4,8 +4,9 @@
 //! N = 1 without scheduling, blended in the outputs form.
 //!
 //! Inputs `r` (setpoint, V), `y` (measurement, V) and, for the multiple model, `v` (fan
-//! voltage, V); outputs `u` (saturated into `[u_min, u_max]`), `e = r - y`, the blended
-//! output before saturation `u_unsaturated`, and the weights `w1..wN`.
+//! voltage, V); outputs `u` (saturated into `[u_min, u_max]`), the feedback's error `e`
+//! (`y_reference - y` with the reference model on, `r - y` with it off), the blended output
+//! before saturation `u_unsaturated`, the reference `y_reference`, and the weights `w1..wN`.
 //!
 //! The multiple model's choices (Integer and Boolean parameters, see
 //! [`multimodel::pid`] and [`multimodel::scheduling`]): `blending` 0 = outputs (the
@@ -37,7 +38,7 @@ use crate::parameter_set::{self, ParameterError};
 use fmu_runtime::{
     Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
 };
-use multimodel::{pole_text, Blending, BlendingError, FilterState, PidFilter, ReferenceModel, ReferenceState, Schedule, ScheduledController, Scheduling, SharedState, SteadyStateMap, Validity};
+use multimodel::{pole_text, Blending, BlendingError, FilterState, PidFilter, ReferenceModel, ReferenceState, Schedule, MIN_RESPONSE_TIME, ScheduledController, Scheduling, SharedState, SteadyStateMap, Validity};
 use serde::{Deserialize, Serialize};
 
 use crate::SAMPLE_TIME;
@@ -254,8 +255,8 @@ impl Layout {
             list.push((name.to_owned(), unit, format!("Steady-state map u_ss(y, v)^2: coefficient of {term}")));
         }
         if self.scheduled {
-            list.push(("feedforward_gain".to_owned(), "1", "Scale of the feedforward from v: each change of its level is the map's change times this".to_owned()));
-            list.push(("setpoint_feedforward_gain".to_owned(), "1", "Scale of the feedforward from r (0: none): each change of r adds the map's change of u_ss(r, v) times this".to_owned()));
+            list.push(("feedforward_gain".to_owned(), "1", "Scale of the static feedforward from v (ignored while reference_time > 0): each change of its level is the map's change times this".to_owned()));
+            list.push(("setpoint_feedforward_gain".to_owned(), "1", "Scale of the static feedforward from r (0: none; ignored while reference_time > 0): each change of r adds the map's change of u_ss(r, v) times this".to_owned()));
         } else {
             list.push(("fan".to_owned(), "V", "The fan voltage the reference model assumes (this controller has no fan input)".to_owned()));
         }
@@ -475,8 +476,8 @@ pub enum ControllerError {
 /// storage, a sensor time not negative, a delay in `[0, MAX_MODEL_DELAY]`.
 fn check_reference(r: &ReferenceConfig) -> Result<(), ControllerError> {
     let refuse = |name, value, reason| Err(ControllerError::Reference { name, value, reason });
-    if r.response_time < 0.0 {
-        return refuse("reference_time", r.response_time, "must not be negative (0 turns the reference model off)");
+    if r.response_time < MIN_RESPONSE_TIME * SAMPLE_TIME {
+        return refuse("reference_time", r.response_time, "must be at least one sample, 0.1 s (0 turns the reference model off): held over a sample, a faster law carries the model past the setpoint");
     }
     if r.heat_storage <= 0.0 {
         return refuse("heat_storage", r.heat_storage, "must be positive when reference_time > 0");
@@ -559,7 +560,7 @@ impl<K: ControllerKind> Model for Controller<K> {
         }
         // Scheduling on y or r makes the weights, and so u, depend on every input.
         variables.push(Variable::real_output(layout.u(), "u", "V", "Control signal (heater voltage), saturated into [u_min, u_max]").depends_on(&inputs));
-        variables.push(Variable::real_output(layout.e(), "e", "V", "Control error r - y").depends_on(&inputs[..2]));
+        variables.push(Variable::real_output(layout.e(), "e", "V", "The feedback's error: y_reference - y with the reference model on (reference_time > 0), r - y with it off").depends_on(&inputs[..2]));
         variables.push(Variable::real_output(layout.unsaturated(), "u_unsaturated", "V", "Blended filter output before saturation (after anti-windup)").depends_on(&inputs));
         variables.push(Variable::real_output(layout.reference_output(), "y_reference", "V", "The reference model's output y_m, which the feedback makes y follow (reference_time > 0; else r); at the first sample the model starts at rest at y").depends_on(&inputs[..2]));
         for i in 0..layout.weights() {
@@ -581,7 +582,7 @@ impl<K: ControllerKind> Model for Controller<K> {
             variables.push(Variable::integer_parameter(BLENDING, "blending", blending, "How the local controllers are blended: 0 their outputs, each with its own past (the paper's), 1 their increments on the shared applied output (velocity form), 2 their gains on one shared integral"));
             let scheduling = values.integers[SCHEDULING as usize];
             variables.push(Variable::integer_parameter(SCHEDULING, "scheduling", scheduling, "Where the weights are taken along u: 0 the last output u(k-1) (the paper's), 1 u_ss(y, v) of the measurement, 2 u_ss(r, v) of the setpoint"));
-            variables.push(Variable::boolean_parameter(FEEDFORWARD, "feedforward", values.booleans[FEEDFORWARD as usize], "Static feedforward from v through the steady-state map at the setpoint, scaled by feedforward_gain"));
+            variables.push(Variable::boolean_parameter(FEEDFORWARD, "feedforward", values.booleans[FEEDFORWARD as usize], "Static feedforward from v through the steady-state map at the setpoint, scaled by feedforward_gain (ignored while reference_time > 0)"));
         } else {
             variables.push(Variable::boolean_parameter(USE_GAINS, "use_gains", false, "Use Kp, Ki, Kd (mapped by the paper's formulas) instead of a0..b2"));
         }
@@ -657,7 +658,10 @@ impl<K: ControllerKind> Model for Controller<K> {
         }
     }
 
-    fn restore_state(&mut self, reader: &mut StateReader, _values: &Values) -> Result<(), StateError> {
+    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+        // The state is read, and goes on, with the controller of the restored values (an
+        // instance not yet initialised still has the one of its packaged parameters).
+        self.scheduled = self.layout.build(values).map_err(|e| StateError::Inconsistent(e.to_string()))?;
         self.clock.restore(reader)?;
         let s = &mut self.scheduled;
         let x = reader.get_f64s(8)?;

@@ -20,15 +20,22 @@
 //! is the feedforward; the feedback acts on `y_m - y` only, the plant's departure from the
 //! model.
 //!
-//! Each sample is exact for the model with the inputs held: the balance is linear in `x`,
-//! `x(k+1) = p_x + (x(k) - p_x) exp(-T b / K_h)` with `b = dp_ss/dx` at `v` and `p_x` the
-//! temperature the held input would hold. The sensor takes the new temperature `delay`
-//! samples late, `x_d = x(k+1-delay)`, as held over the sample: `s(k+1) = x_d + (s(k) -
-//! x_d) exp(-T / sensor_time)` (so without lag or delay, `y_m = x`).
+//! Each sample of `x` is exact for the held input: the balance is linear in `x`, so
+//! `x(k+1) = x(k) + (p - p_ss(x(k), v)) (1 - exp(-T b / K_h)) / b` with `b = dp_ss/dx` at
+//! `v`. The sensor takes the new temperature `delay` samples late, `x_d = x(k+1-delay)`,
+//! held over the sample: `s(k+1) = x_d + (s(k) - x_d) exp(-T / sensor_time)` (a
+//! zero-order hold of its input, so without lag or delay `y_m = x`). Held over a sample,
+//! the law moves `x` by `(1 - exp(-T b / K_h)) K_h / (b T_r)` of its distance to `r`, at
+//! most `T / T_r`: so with `T_r` at least a sample ([`MIN_RESPONSE_TIME`]) the model never
+//! passes the setpoint.
 
 use std::collections::VecDeque;
 
 use crate::scheduling::SteadyStateMap;
+
+/// The shortest response time a reference model takes, in samples: with a shorter one the
+/// law held over a sample would carry the model past the setpoint.
+pub const MIN_RESPONSE_TIME: f64 = 1.0;
 
 /// The reference model's settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -90,8 +97,8 @@ impl ReferenceModel {
     /// One sample on under the heating input `heating` at fan voltage `v`.
     pub fn advance(&self, state: &mut ReferenceState, map: &SteadyStateMap, heating: f64, v: f64, sample_time: f64) {
         let slope = map.slope(v);
-        let held = (heating - map.heating(0.0, v)) / slope;
-        let x = held + (state.temperature - held) * (-sample_time * slope / self.heat_storage).exp();
+        let share = -(-sample_time * slope / self.heat_storage).exp_m1() / slope;
+        let x = state.temperature + (heating - map.heating(state.temperature, v)) * share;
         state.temperature = x;
         state.delayed.push_back(x);
         let x_delayed = state.delayed.pop_front().unwrap_or(x);

@@ -129,7 +129,8 @@ pub struct ScheduledController {
     pub u_previous: f64,
     /// Where the feedforward level is 0: the fan voltage at rest at the start, `v_0`, and
     /// the steady-state heater voltage at the first sample's setpoint there, `u_ss(r_0,
-    /// v_0)` (`None` before the first sample).
+    /// v_0)`; with the reference model, the map's heater voltage at rest at the first
+    /// sample's measurement and fan voltage (`None` before the first sample).
     pub v_reference: f64,
     pub u_reference: Option<f64>,
     /// The reference model's state (two degrees of freedom; `None` before the first sample).

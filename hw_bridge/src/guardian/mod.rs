@@ -12,7 +12,8 @@
 //! Then it tells the FMU (whose next step ends with the reason), notes why in the trace of
 //! a socket card, in syslog and on its standard error, and holds the heater off: it writes
 //! 0 V again every [`watch::HOLD_PERIOD`] until the FMU, having heard the news and written
-//! its own 0 V, tells it to stand down, or the master is gone. (A master stopped around its
+//! its own 0 V, tells it to stand down, or the master is gone, or it is told to end (SIGTERM,
+//! SIGINT, SIGHUP), or its channel fails. (A master stopped around its
 //! own D/A write finishes that write when it goes on, after the guardian's 0; held, the
 //! heater is off again within the period even if the master stops once more before it
 //! hears.) On a normal end the FMU writes 0 V itself and tells the guardian to stand down.
@@ -69,7 +70,7 @@ pub struct Orders {
 /// What the guardian did while the FMU was not looking.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum News {
-    /// It wrote 0 V to the heater for this reason and exited.
+    /// It wrote 0 V to the heater for this reason, and holds it off until it is stood down.
     TookOver(String),
     /// It ended without a word (killed): the heater is in the FMU's hands alone.
     Vanished(String),
@@ -312,6 +313,9 @@ impl Guardian {
         }
         self.ended = true;
         self.send(&[if heater_is_off { STAND_DOWN } else { HEATER_OFF }]);
+        // Nothing more will come: a guardian that acts on HEATER_OFF, or already holds,
+        // sees the end of its channel once it has written its 0, and exits.
+        let _ = self.channel.shutdown(std::net::Shutdown::Write);
         reap(self.pid, Duration::from_secs(2));
     }
 }

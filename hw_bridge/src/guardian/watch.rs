@@ -163,8 +163,9 @@ fn hold(channel: &mut UnixStream, signals: &OwnedFd, parent: libc::pid_t, backen
         ];
         // SAFETY: poll on two valid pollfds.
         let ready = unsafe { libc::poll(polled.as_mut_ptr(), 2, period) };
+        let failed = ready < 0 && std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted;
         let _ = heater_off(backend, range);
-        if ready < 0 && std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted {
+        if failed {
             return;
         }
         if polled[1].revents != 0 {
