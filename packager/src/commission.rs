@@ -8,16 +8,23 @@
 //! `report.md` says what was found and whether the targets were met.
 //!
 //! The rig is the emulated one (`--rig`, the physics of another heater in a rig file): its
-//! experiments are simulated on that physics in this process, with the rig's sensor noise;
-//! the register-level path through HwBridge and a real card is not yet driven from here.
-//! `--from-logs` identifies from logs instead (as `cargo xtask identify` writes them).
+//! experiments run through HwBridge's emulated card (the PCL-818HG's register map, its A/D
+//! and D/A steps) with the rig behind it, at real time off, with the rig's sensor noise. A
+//! real card, with the operator's fan knob, is not yet driven from here. `--from-logs`
+//! identifies from logs instead (as `cargo xtask identify` writes them).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use std::time::Duration;
+
+use hw_bridge::backends::{Backend, BackendChoice};
+use hw_bridge::emulator::{EmulatorSettings, Wiring};
+use hw_bridge::ranges::{InputRange, OutputRange, Span};
+use identification::experiments::{Inputs, SAMPLE_TIME};
 use identification::pipeline::{identify, Experiments, Identification, Setting};
 use identification::Experiment;
-use thermal_physics::PlantParameters;
+use thermal_physics::{HeatingPlant, PlantParameters};
 
 use crate::identified::{read_plant, Design, HEATING_PLANT};
 use crate::package::package_these;
@@ -59,8 +66,39 @@ fn read_log(folder: &Path, name: &str) -> Result<Experiment, String> {
     Experiment::read_csv(&path).map_err(|e| format!("--from-logs: {}: {e}", path.display()))
 }
 
-/// The rig's experiments: from logs, or generated on its physics (the paper's setting; the
-/// rig's own sensor noise where its file gives one, else the setting's 0.005 V).
+/// The A/D range both rig signals are read in (HwBridge's default: code 4, 0 to 10 V, steps
+/// of 2.44 mV), and the D/A range the heater is written in (0 to 5 V, 1.22 mV).
+const INPUT_RANGE: InputRange = InputRange::Unipolar10;
+const OUTPUT_RANGE: OutputRange = OutputRange::Unipolar5;
+
+/// One experiment through HwBridge's emulated card, at real time off: the rig (a heating
+/// plant of its physics, at rest under the first inputs) behind the card's register map.
+/// Each sample the sensor and the fan are read on their A/D channels, the heater is written
+/// on the D/A, and the rig moves on one sample with the fan knob at the experiment's `v`
+/// (set by hand on a real rig, by `fan_setting` here). The log holds what the card read
+/// and the volts the D/A code written gives: the identification sees the card's steps.
+fn through_the_card(plant: &PlantParameters, (u, v): Inputs) -> Result<Experiment, String> {
+    let at_rest = HeatingPlant::at_rest(plant.clone(), SAMPLE_TIME, u[0], v[0]).map_err(|e| format!("the rig: {e}"))?;
+    let settings = EmulatorSettings { plant: at_rest, ..EmulatorSettings::shipped_rig(u[0], v[0]) };
+    let Wiring { sensor_channel, fan_channel } = settings.wiring;
+    let card = Backend::open(BackendChoice::Emulated(Box::new(settings)), OUTPUT_RANGE, Duration::from_millis(10)).map_err(|e| e.to_string())?;
+    let Backend::Emulated(mut card) = card else { unreachable!("an emulated backend was asked for") };
+    let (mut ys, mut vs, mut us) = (Vec::with_capacity(u.len()), Vec::with_capacity(u.len()), Vec::with_capacity(u.len()));
+    let volts = |code: u16, span: Span| span.to_volts(code);
+    for (&heater, &fan) in u.iter().zip(&v) {
+        ys.push(volts(card.read_ad(sensor_channel, INPUT_RANGE).map_err(|e| e.to_string())?, INPUT_RANGE.span()));
+        vs.push(volts(card.read_ad(fan_channel, INPUT_RANGE).map_err(|e| e.to_string())?, INPUT_RANGE.span()));
+        let code = OUTPUT_RANGE.span().to_code(heater, "u").map_err(|e| e.to_string())?;
+        card.write_da(code).map_err(|e| e.to_string())?;
+        us.push(volts(code, OUTPUT_RANGE.span()));
+        card.ports_mut().advance(fan);
+    }
+    let time = (0..u.len()).map(|k| k as f64 * SAMPLE_TIME).collect();
+    Ok(Experiment { time, u: us, v: vs, y: ys })
+}
+
+/// The rig's experiments: from logs, or run through the card on its physics (the paper's
+/// setting; the rig's own sensor noise where its file gives one, else the setting's 0.005 V).
 fn experiments(setting: &Setting, from_logs: Option<&Path>, out: &Path) -> Result<Experiments, String> {
     if let Some(folder) = from_logs {
         let logs = LOGS.iter().map(|name| read_log(folder, name)).collect::<Result<Vec<_>, _>>()?;
@@ -68,7 +106,7 @@ fn experiments(setting: &Setting, from_logs: Option<&Path>, out: &Path) -> Resul
         let (estimation, validation) = (logs.next().expect("six logs"), logs.next().expect("six logs"));
         return Ok(Experiments::from_logs(estimation, validation, logs.collect()));
     }
-    let experiments = Experiments::generate(setting).map_err(|e| format!("the rig: {e}"))?;
+    let experiments = Experiments::generate_with(setting, through_the_card)?;
     let folder = out.join("logs");
     std::fs::create_dir_all(&folder).map_err(|e| format!("{}: {e}", folder.display()))?;
     let regimes = experiments.regimes.iter().zip(LOGS[2..].iter().copied());

@@ -54,11 +54,20 @@ pub fn run_plant(parameters: &PlantParameters, u: Vec<f64>, v: Vec<f64>) -> Resu
     Ok(Experiment { time, u, v, y })
 }
 
+/// The inputs `(u, v)` of an experiment, before it runs on a plant or a rig.
+pub type Inputs = (Vec<f64>, Vec<f64>);
+
 /// Random excitation of `samples` samples inside `regime` (the full range is a regime too).
-pub fn random_experiment(parameters: &PlantParameters, regime: &Regime, samples: usize, seed: u64) -> Result<Experiment, PlantError> {
+pub fn random_inputs(regime: &Regime, samples: usize, seed: u64) -> Inputs {
     let mut noise = GaussianNoise::new(seed);
     let u = random_levels(&mut noise, samples, regime.u, FIG3_HOLD);
     let v = random_levels(&mut noise, samples, regime.v, FIG3_HOLD);
+    (u, v)
+}
+
+/// [`random_inputs`] run on the plant.
+pub fn random_experiment(parameters: &PlantParameters, regime: &Regime, samples: usize, seed: u64) -> Result<Experiment, PlantError> {
+    let (u, v) = random_inputs(regime, samples, seed);
     run_plant(parameters, u, v)
 }
 
@@ -78,11 +87,11 @@ fn broadband_levels(noise: &mut GaussianNoise, samples: usize, [low, high]: [f64
 /// Broadband excitation over the full range for estimation: heater levels held 0.1 to
 /// 20 s, fan levels held 1 to 60 s, each hold log-uniform (the validation shapes each
 /// hold for times of one narrow band instead).
-pub fn broadband_experiment(parameters: &PlantParameters, samples: usize, seed: u64) -> Result<Experiment, PlantError> {
+pub fn broadband_inputs(samples: usize, seed: u64) -> Inputs {
     let mut noise = GaussianNoise::new(seed);
     let u = broadband_levels(&mut noise, samples, FULL_RANGE.u, [1.0, 200.0]);
     let v = broadband_levels(&mut noise, samples, FULL_RANGE.v, [10.0, 600.0]);
-    run_plant(parameters, u, v)
+    (u, v)
 }
 
 /// How the heater voltage of a validation experiment moves.
@@ -132,8 +141,14 @@ impl Fan {
     }
 }
 
-/// A validation experiment of `shape` over the full heater range with `fan`.
+/// [`shaped_inputs`] run on the plant.
 pub fn shaped_experiment(parameters: &PlantParameters, shape: Shape, fan: Fan, samples: usize, seed: u64) -> Result<Experiment, PlantError> {
+    let (u, v) = shaped_inputs(shape, fan, samples, seed);
+    run_plant(parameters, u, v)
+}
+
+/// A validation experiment of `shape` over the full heater range with `fan`.
+pub fn shaped_inputs(shape: Shape, fan: Fan, samples: usize, seed: u64) -> Inputs {
     let mut noise = GaussianNoise::new(seed);
     let range = FULL_RANGE.u;
     let u = match shape {
@@ -146,7 +161,7 @@ pub fn shaped_experiment(parameters: &PlantParameters, shape: Shape, fan: Fan, s
         Fan::Constant(v) => vec![v; samples],
         Fan::Random => random_levels(&mut noise, samples, FULL_RANGE.v, [100.0, 600.0]),
     };
-    run_plant(parameters, u, v)
+    (u, v)
 }
 
 /// The whole operating range, u in [0, 2] V and v in [3, 5] V.

@@ -11,7 +11,7 @@ use thermal_physics::PlantParameters;
 
 use crate::arx::{fit_armax, select_orders, Fit, Orders, Search};
 use crate::data::Experiment;
-use crate::experiments::{broadband_experiment, random_experiment, shaped_experiment, Fan, Shape, FULL_RANGE};
+use crate::experiments::{broadband_inputs, random_inputs, run_plant, shaped_inputs, Fan, Inputs, Shape, FULL_RANGE};
 use crate::metrics::{akaike, fit_percent, lowest, paper_nrmse};
 use crate::multiple::{global_learning, global_learning_with, grid_centres, local_learning, simulate_multiple, simulate_single, Sharing, PAPER_REGIMES};
 use crate::sigma_search::{sigma_grid, SigmaGrid};
@@ -112,21 +112,27 @@ impl ShapedValidation {
 impl Experiments {
     /// Generates them on the plant, each with its own seed for excitation and noise.
     pub fn generate(setting: &Setting) -> Result<Self, thermal_physics::PlantError> {
+        Self::generate_with(setting, |plant, (u, v)| run_plant(plant, u, v))
+    }
+
+    /// The same experiments, each run by `run` on the setting's plant with its own noise
+    /// seed (a rig behind a card, say): `run` gets the plant's parameters and the inputs.
+    pub fn generate_with<E>(setting: &Setting, run: impl Fn(&PlantParameters, Inputs) -> Result<Experiment, E>) -> Result<Self, E> {
         let plant = |seed: u64| PlantParameters { seed: setting.plant.seed.wrapping_add(1000 * seed), ..setting.plant.clone() };
-        let run = |regime, seed: u64| random_experiment(&plant(seed), regime, setting.samples, seed);
-        let broadband = |seed: u64| broadband_experiment(&plant(seed), setting.samples, seed);
+        let random = |regime, seed: u64| run(&plant(seed), random_inputs(regime, setting.samples, seed));
+        let broadband = |seed: u64| run(&plant(seed), broadband_inputs(setting.samples, seed));
         let shapes = Shape::ALL.iter().flat_map(|&shape| Fan::ALL.iter().map(move |&fan| (shape, fan)));
         Ok(Experiments {
-            estimation: run(&FULL_RANGE, 1)?,
-            regimes: PAPER_REGIMES.iter().zip(2..).map(|(r, seed)| run(r, seed)).collect::<Result<_, _>>()?,
+            estimation: random(&FULL_RANGE, 1)?,
+            regimes: PAPER_REGIMES.iter().zip(2..).map(|(r, seed)| random(r, seed)).collect::<Result<_, _>>()?,
             broadband: (0..setting.broadband as u64).map(|i| broadband(30 + i)).collect::<Result<_, _>>()?,
-            selection: run(&FULL_RANGE, 20)?,
+            selection: random(&FULL_RANGE, 20)?,
             broadband_selection: (0..setting.broadband.min(1) as u64).map(|_| broadband(21)).collect::<Result<_, _>>()?,
-            validation: run(&FULL_RANGE, 10)?,
-            regime_validation: PAPER_REGIMES.iter().zip(11..).map(|(r, seed)| run(r, seed)).collect::<Result<_, _>>()?,
+            validation: random(&FULL_RANGE, 10)?,
+            regime_validation: PAPER_REGIMES.iter().zip(11..).map(|(r, seed)| random(r, seed)).collect::<Result<_, _>>()?,
             shapes: shapes
                 .zip(60..)
-                .map(|((shape, fan), seed)| shaped_experiment(&plant(seed), shape, fan, setting.shape_samples, seed).map(|data| ShapedValidation { shape, fan, data }))
+                .map(|((shape, fan), seed)| run(&plant(seed), shaped_inputs(shape, fan, setting.shape_samples, seed)).map(|data| ShapedValidation { shape, fan, data }))
                 .collect::<Result<_, _>>()?,
         })
     }
