@@ -13,6 +13,7 @@
 //! real card, with the operator's fan knob, is not yet driven from here. `--from-logs`
 //! identifies from logs instead (as `cargo xtask identify` writes them).
 
+use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -24,6 +25,7 @@ use hw_bridge::ranges::{InputRange, OutputRange, Span};
 use identification::experiments::{Inputs, SAMPLE_TIME};
 use identification::pipeline::{identify, Experiments, Identification, Setting};
 use identification::Experiment;
+use indicatif::{ProgressBar, ProgressStyle};
 use thermal_physics::{HeatingPlant, PlantParameters};
 
 use crate::identified::{read_plant, Design, HEATING_PLANT};
@@ -97,6 +99,48 @@ fn through_the_card(plant: &PlantParameters, (u, v): Inputs) -> Result<Experimen
     Ok(Experiment { time, u: us, v: vs, y: ys })
 }
 
+/// The plan's experiments and samples, counted without running them.
+fn plan(setting: &Setting) -> (usize, usize) {
+    let (count, samples) = (Cell::new(0), Cell::new(0));
+    let _ = Experiments::generate_with(setting, |_, (u, _): Inputs| -> Result<Experiment, String> {
+        count.set(count.get() + 1);
+        samples.set(samples.get() + u.len());
+        Ok(Experiment { time: vec![], u: vec![], v: vec![], y: vec![] })
+    });
+    (count.get(), samples.get())
+}
+
+/// Runs the plan through the card: prints it and its rig time first, shows the progress,
+/// and keeps each experiment's log in `runs` as it completes (written whole or not at
+/// all), named by its noise seed. A log already there with the experiment's length is read
+/// instead of run again, so an interrupted commissioning resumes at the first experiment
+/// not completed, and gives the same files.
+fn run_the_plan(setting: &Setting, runs: &Path) -> Result<Experiments, String> {
+    std::fs::create_dir_all(runs).map_err(|e| format!("{}: {e}", runs.display()))?;
+    let (count, samples) = plan(setting);
+    let hours = samples as f64 * SAMPLE_TIME / 3600.0;
+    println!("plan: {count} experiments, {samples} samples: {hours:.1} h of rig time on a real rig (here at real time off); logs in {}", runs.display());
+    let bar = ProgressBar::new(samples as u64).with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {msg}").map_err(|e| e.to_string())?);
+    let left = |done: u64| format!("{:.1} h of rig time left", (samples as u64 - done) as f64 * SAMPLE_TIME / 3600.0);
+    let experiments = Experiments::generate_with(setting, |plant, inputs: Inputs| {
+        let path = runs.join(format!("{}.csv", plant.seed));
+        let length = inputs.0.len();
+        let data = match Experiment::read_csv(&path) {
+            Ok(done) if done.len() == length => done,
+            _ => {
+                let data = through_the_card(plant, inputs)?;
+                files::replace_atomically(&path, data.to_csv().as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+                data
+            }
+        };
+        bar.inc(length as u64);
+        bar.set_message(left(bar.position()));
+        Ok::<_, String>(data)
+    });
+    bar.finish_and_clear();
+    experiments
+}
+
 /// The rig's experiments: from logs, or run through the card on its physics (the paper's
 /// setting; the rig's own sensor noise where its file gives one, else the setting's 0.005 V).
 fn experiments(setting: &Setting, from_logs: Option<&Path>, out: &Path) -> Result<Experiments, String> {
@@ -106,9 +150,8 @@ fn experiments(setting: &Setting, from_logs: Option<&Path>, out: &Path) -> Resul
         let (estimation, validation) = (logs.next().expect("six logs"), logs.next().expect("six logs"));
         return Ok(Experiments::from_logs(estimation, validation, logs.collect()));
     }
-    let experiments = Experiments::generate_with(setting, through_the_card)?;
+    let experiments = run_the_plan(setting, &out.join("logs").join("runs"))?;
     let folder = out.join("logs");
-    std::fs::create_dir_all(&folder).map_err(|e| format!("{}: {e}", folder.display()))?;
     let regimes = experiments.regimes.iter().zip(LOGS[2..].iter().copied());
     for (data, name) in [(&experiments.estimation, LOGS[0]), (&experiments.validation, LOGS[1])].into_iter().chain(regimes) {
         files::replace_atomically(&folder.join(name), data.to_csv().as_bytes()).map_err(|e| format!("{}: {e}", folder.join(name).display()))?;

@@ -113,3 +113,23 @@ def test_from_the_factory_model_it_designs_the_factory_controllers(tmp_path):
             mine["model"].pop("source"), factory["model"].pop("source")
         assert mine == factory, name
     assert "None here: the multiple model is" in (out / "report.md").read_text()
+
+
+def test_an_interrupted_commissioning_resumes_to_the_same_files(commissioned):
+    # Each experiment's log is kept as it completes; a commissioning stopped after some of
+    # them (here: two logs gone, as if it had been stopped before them, and no FMU yet)
+    # runs only the missing ones and designs the same parameter files, byte for byte.
+    import shutil
+    _, out, tmp = commissioned
+    resumed = tmp / "resumed"
+    shutil.copytree(out / "logs", resumed / "logs")
+    runs = sorted((resumed / "logs" / "runs").glob("*.csv"))
+    assert len(runs) > 20, runs
+    for log in runs[3:5]:
+        log.unlink()
+    run = commission(tmp, resumed)
+    assert run.returncode in (0, 1), run.stderr
+    assert "plan: " in run.stdout and "h of rig time" in run.stdout, run.stdout
+    for name in FMUS[1:]:
+        with zipfile.ZipFile(out / f"{name}.fmu") as a, zipfile.ZipFile(resumed / f"{name}.fmu") as b:
+            assert a.read("resources/parameters.json") == b.read("resources/parameters.json"), name
