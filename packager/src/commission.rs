@@ -21,7 +21,7 @@ use std::time::Duration;
 
 use hw_bridge::backends::{Backend, BackendChoice};
 use hw_bridge::emulator::{EmulatorSettings, Wiring};
-use hw_bridge::ranges::{InputRange, OutputRange, Span};
+use hw_bridge::ranges::{InputRange, OutputRange};
 use identification::experiments::{Inputs, SAMPLE_TIME};
 use identification::pipeline::{identify, Experiments, Identification, Setting};
 use identification::Experiment;
@@ -86,13 +86,12 @@ fn through_the_card(plant: &PlantParameters, (u, v): Inputs) -> Result<Experimen
     let card = Backend::open(BackendChoice::Emulated(Box::new(settings)), OUTPUT_RANGE, Duration::from_millis(10)).map_err(|e| e.to_string())?;
     let Backend::Emulated(mut card) = card else { unreachable!("an emulated backend was asked for") };
     let (mut ys, mut vs, mut us) = (Vec::with_capacity(u.len()), Vec::with_capacity(u.len()), Vec::with_capacity(u.len()));
-    let volts = |code: u16, span: Span| span.to_volts(code);
     for (&heater, &fan) in u.iter().zip(&v) {
-        ys.push(volts(card.read_ad(sensor_channel, INPUT_RANGE).map_err(|e| e.to_string())?, INPUT_RANGE.span()));
-        vs.push(volts(card.read_ad(fan_channel, INPUT_RANGE).map_err(|e| e.to_string())?, INPUT_RANGE.span()));
+        ys.push(INPUT_RANGE.span().to_volts(card.read_ad(sensor_channel, INPUT_RANGE).map_err(|e| e.to_string())?));
+        vs.push(INPUT_RANGE.span().to_volts(card.read_ad(fan_channel, INPUT_RANGE).map_err(|e| e.to_string())?));
         let code = OUTPUT_RANGE.span().to_code(heater, "u").map_err(|e| e.to_string())?;
         card.write_da(code).map_err(|e| e.to_string())?;
-        us.push(volts(code, OUTPUT_RANGE.span()));
+        us.push(OUTPUT_RANGE.span().to_volts(code));
         card.ports_mut().advance(fan);
     }
     let time = (0..u.len()).map(|k| k as f64 * SAMPLE_TIME).collect();
@@ -265,7 +264,9 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         setting.plant.noise_std = rig.noise_std;
     }
     println!("commissioning the rig of {} into {}", job.rig.display(), job.out.display());
-    let described = rig_arguments(&rig, &factory).join(" ").replace("--rig ", "");
+    let arguments = rig_arguments(&rig, &factory);
+    let changes: Vec<&str> = arguments.iter().skip(1).step_by(2).map(String::as_str).collect();
+    let described = changes.join(" ");
     let (design, found) = match &job.from_model {
         Some(path) => (Design::from_model(read_narmax(path)?, &format!("{} (given to `cargo xtask commission` for the rig of {})", path.display(), job.rig.display()))?, None),
         None => {
@@ -277,7 +278,6 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         }
     };
     package_these(root, &job.out, &PACKAGES, &design).map_err(|e| e.to_string())?;
-    let arguments = rig_arguments(&rig, &factory);
     println!("acceptance: the judge on the rig, the commissioned set, then the factory set of {}", job.factory.display());
     let commissioned = judge(root, &job.out, &job.out.join("acceptance"), &arguments)?;
     judge(root, &job.factory, &job.out.join("factory"), &arguments)?;
@@ -297,7 +297,7 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
     let report = format!(
         "# Commissioning of the rig of {}\n\nRig parameters that differ from the factory plant: {}.\n\n## Identification\n\n{identification}\n## Acceptance on the rig: the commissioned set\n\nThe judge's rows say \"shipped\" for the FMUs of the folder it judges: here this folder's.\n\n![steps](acceptance/steps.png)\n\n{}\n## The factory set on the same rig\n\n![steps](factory/steps.png)\n\n{}\n## Verdict\n\n{verdict}\n",
         job.rig.display(),
-        arguments.chunks(2).map(|pair| pair[1].clone()).collect::<Vec<_>>().join(", "),
+        changes.join(", "),
         table("acceptance"),
         table("factory"),
     );

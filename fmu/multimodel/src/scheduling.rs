@@ -184,15 +184,18 @@ impl ScheduledController {
 
     /// The reference model's feedforward and output at the inputs `[r, y, v]` of the
     /// current sample (before the first, from rest at `y`).
-    fn reference_at(&self, model: &ReferenceModel, [r, y, v]: [f64; 3]) -> (Reference, Option<ReferenceState>) {
+    fn reference_at(&self, model: &ReferenceModel, [r, y, v]: [f64; 3]) -> Reference {
         let (map, limits) = (&self.schedule.map, self.controller.limits);
         match &self.reference {
-            Some(state) => (model.sample(state, map, r, v, limits), None),
-            None => {
-                let state = model.at_rest(y);
-                (model.sample(&state, map, r, v, limits), Some(state))
-            }
+            Some(state) => model.sample(state, map, r, v, limits),
+            None => model.sample(&model.at_rest(y), map, r, v, limits),
         }
+    }
+
+    /// The map's heater voltage at rest at the measurement `y` and fan `v`: the reference
+    /// model's feedforward level is 0 there at the first sample.
+    fn rest_voltage(&self, [_, y, v]: [f64; 3]) -> f64 {
+        ReferenceModel::rest_voltage(&self.schedule.map, y, v, self.controller.limits)
     }
 
     /// The static feedforward level `f(r, v)` at the inputs of the current sample.
@@ -215,28 +218,28 @@ impl ScheduledController {
         level
     }
 
-    /// The feedback's error, the output, the feedforward level and the reference (two
-    /// degrees of freedom) at the inputs `[r, y, v]` of the current sample.
+    /// The feedback's error, the output, the feedforward level and, with two degrees of
+    /// freedom, the heating input that drives the reference model over this sample, at the
+    /// inputs `[r, y, v]` of the current sample.
     #[inline]
-    fn sample(&mut self, inputs: [f64; 3]) -> (f64, ControlOutput, f64, Option<(Reference, Option<ReferenceState>)>) {
-        let (e, feedforward, reference) = match self.schedule.reference {
+    fn sample(&mut self, inputs: [f64; 3]) -> (f64, ControlOutput, f64, Option<f64>) {
+        let (e, feedforward, heating) = match self.schedule.reference {
             Some(model) => {
-                let (reference, started) = self.reference_at(&model, inputs);
-                let at_rest = || ReferenceModel::rest_voltage(&self.schedule.map, inputs[1], inputs[2], self.controller.limits);
-                let level = reference.u - self.u_reference.unwrap_or_else(at_rest);
-                (reference.y - inputs[1], level, Some((reference, started)))
+                let reference = self.reference_at(&model, inputs);
+                let level = reference.u - self.u_reference.unwrap_or_else(|| self.rest_voltage(inputs));
+                (reference.y - inputs[1], level, Some(reference.heating))
             }
             None => (inputs[0] - inputs[1], self.feedforward_level(inputs), None),
         };
         let point = self.point(inputs);
         let ScheduledController { controller, weights, validity, .. } = self;
-        (e, controller.output(e, weights.at(validity, &point), feedforward), feedforward, reference)
+        (e, controller.output(e, weights.at(validity, &point), feedforward), feedforward, heating)
     }
 
     /// The reference output `y_m` of the current sample (two degrees of freedom; else `r`).
     pub fn reference_output(&self, inputs: [f64; 3]) -> f64 {
         match self.schedule.reference {
-            Some(model) => self.reference_at(&model, inputs).0.y,
+            Some(model) => self.reference_at(&model, inputs).y,
             None => inputs[0],
         }
     }
@@ -251,17 +254,16 @@ impl ScheduledController {
     /// Commits the current sample.
     #[inline]
     pub fn advance(&mut self, inputs: [f64; 3]) {
-        let (e, out, feedforward, reference) = self.sample(inputs);
+        let (e, out, feedforward, heating) = self.sample(inputs);
         self.controller.advance(e, feedforward);
         self.u_previous = out.u;
-        match (self.schedule.reference, reference) {
-            (Some(model), Some((reference, started))) => {
-                if let Some(state) = started {
-                    self.reference = Some(state);
-                    self.u_reference = Some(ReferenceModel::rest_voltage(&self.schedule.map, inputs[1], inputs[2], self.controller.limits));
+        match (self.schedule.reference, heating) {
+            (Some(model), Some(heating)) => {
+                if self.reference.is_none() {
+                    self.u_reference = Some(self.rest_voltage(inputs));
                 }
-                let state = self.reference.as_mut().expect("started above");
-                model.advance(state, &self.schedule.map, reference.heating, inputs[2], self.sample_time);
+                let state = self.reference.get_or_insert_with(|| model.at_rest(inputs[1]));
+                model.advance(state, &self.schedule.map, heating, inputs[2], self.sample_time);
             }
             _ if self.u_reference.is_none() => {
                 self.u_reference = Some(self.schedule.map.heater_voltage(inputs[0], self.v_reference, self.controller.limits));
