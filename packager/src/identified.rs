@@ -7,7 +7,7 @@ use identification::pipeline::{identify, Experiments, Identification, Setting};
 use std::sync::OnceLock;
 
 use design::simc::{FirstOrderDelay, Pi};
-use design::two_degrees::{fit_reference, local_feedback, ReferenceFit, FIT_FANS, FIT_STEPS, LOCAL_STEP};
+use design::two_degrees::{fit_reference, fit_to_logs, local_feedback, Log, ReferenceFit, FIT_FANS, FIT_STEPS, LOCAL_STEP};
 use design::{controller_validity, PlantModel, StepSpec};
 use multimodel::{Armax, Blending, PidFilter, Scheduling, SteadyStateMap};
 use thermo_models::armax_plant::ArmaxConfig;
@@ -34,10 +34,11 @@ pub fn read_plant(path: &std::path::Path) -> Result<thermal_physics::PlantParame
 }
 
 /// Runs the paper's identification on the heating plant with the given parameters.
-pub fn identify_heating_plant(plant: thermal_physics::PlantParameters) -> Result<Identification, String> {
+pub fn identify_heating_plant(plant: thermal_physics::PlantParameters) -> Result<(Identification, Experiments), String> {
     let setting = Setting::paper(plant);
     let experiments = Experiments::generate(&setting).map_err(|e| format!("heating plant: {e}"))?;
-    identify(&setting, &experiments).map_err(|e| e.to_string())
+    let identification = identify(&setting, &experiments).map_err(|e| e.to_string())?;
+    Ok((identification, experiments))
 }
 
 fn padded(x: &[f64], length: usize) -> Vec<f64> {
@@ -123,10 +124,12 @@ pub const NOMINAL: [f64; 2] = [1.0, 4.0];
 /// integral (bumpless), weighted at the setpoint through the map, `(u_ss(r(k), v(k)), v(k))`.
 pub const BLENDING: Blending = Blending::Gains;
 pub const SCHEDULING: Scheduling = Scheduling::Setpoint;
-/// `T_r` (s): about the sensor's own time constant. A faster law only sharpens a corner of
-/// the model's temperature that the sensor smooths anyway, and it makes the heater's
-/// bang last longer on a rig slower than the model; chosen on the identified model.
-pub const RESPONSE_TIME: f64 = 2.0;
+/// `T_r` as a share of the fitted sensor time: the sensor smooths whatever corner of the
+/// model's temperature a faster law would sharpen, so a rig with a faster sensor gets a
+/// faster law. On the heating plant (sensor 1.9 s fitted) the multiple model settled at
+/// 1.19, 1.13 and 1.11 times the bound on average with `T_r` = 2, 1 and 0.5 s, no
+/// overshoot in any; at least one sample ([`multimodel::MIN_RESPONSE_TIME`]).
+pub const RESPONSE_SHARE: f64 = 0.5;
 /// SIMC's closed-loop time constant for the feedback (s). The feedback closes only the
 /// plant's departure from the reference model, so it need not be tight; with `tau_c =
 /// theta` (1.6 s on the identified model) the single PID's gain at u = 1 V was 7, and its
@@ -148,28 +151,42 @@ fn local(name: String, centre: [f64; 2], pi: &Pi) -> LocalControllerConfig {
 }
 
 /// What both controllers are designed from: the identified multiple model, the
-/// steady-state map fitted to it, and the reference model fitted to its steps.
+/// steady-state map fitted to it, and the reference model fitted to the rig's regime logs
+/// (`logs` of them), or to the model's steps where there are none.
 #[derive(Debug, Clone)]
 struct ReferenceDesign {
     model: PlantModel,
     map: SteadyStateMap,
     map_error: f64,
     fit: ReferenceFit,
+    logs: usize,
 }
 
 impl ReferenceDesign {
     fn config(&self) -> ReferenceConfig {
         let t = StepSpec::HEATER.sample_time;
-        ReferenceConfig { response_time: RESPONSE_TIME, heat_storage: self.fit.heat_storage, sensor_time: self.fit.sensor_time, delay: self.fit.delay as f64 * t }
+        ReferenceConfig { response_time: self.response_time(), heat_storage: self.fit.heat_storage, sensor_time: self.fit.sensor_time, delay: self.fit.delay as f64 * t }
+    }
+
+    fn response_time(&self) -> f64 {
+        (RESPONSE_SHARE * self.fit.sensor_time).max(multimodel::MIN_RESPONSE_TIME * StepSpec::HEATER.sample_time)
     }
 
     fn describe(&self) -> String {
         let f = &self.fit;
+        let fitted_to = match self.logs {
+            0 => format!("that model's heater steps {FIT_STEPS:?} V at fans {FIT_FANS:?} V (their shapes, rms error {:.4} of each step)", f.rms_error),
+            logs => format!("the {logs} regime experiments' logs (each with the heating bias that fits it best, rms error {:.4} of each log's standard deviation)", f.rms_error),
+        };
         format!(
             "two degrees of freedom: a reference model on the steady-state map fitted to the identified multiple model (the NARMAX FMU's set; largest error {:.4} V), \
-             its heat storage {:.2} V s, sensor time {:.2} s and delay {:.1} s fitted to that model's heater steps {FIT_STEPS:?} V at fans {FIT_FANS:?} V (their shapes, rms error {:.4} of each step), \
-             response time {RESPONSE_TIME} s; feedback on y_reference - y by SIMC (tau_c = {FEEDBACK_TIME} s) on a first-order-plus-delay fit of the model's step of +-{LOCAL_STEP} V at each controller's centre",
-            self.map_error, f.heat_storage, f.sensor_time, f.delay as f64 * StepSpec::HEATER.sample_time, f.rms_error
+             its heat storage {:.2} V s, sensor time {:.2} s and delay {:.1} s fitted to {fitted_to}, \
+             response time {:.2} s ({RESPONSE_SHARE} of the sensor time); feedback on y_reference - y by SIMC (tau_c = {FEEDBACK_TIME} s) on a first-order-plus-delay fit of the model's step of +-{LOCAL_STEP} V at each controller's centre",
+            self.map_error,
+            f.heat_storage,
+            f.sensor_time,
+            f.delay as f64 * StepSpec::HEATER.sample_time,
+            self.response_time(),
         )
     }
 }
@@ -184,17 +201,22 @@ pub struct Design {
     pub single: Option<ArmaxConfig>,
     /// What the model's data came from, for the parameter files' source texts.
     pub origin: String,
+    /// The rig's own logs (the regime experiments) that the reference model is fitted to;
+    /// none for a model identified elsewhere, whose own steps it is fitted to then.
+    logs: Vec<identification::Experiment>,
     reference: OnceLock<Result<ReferenceDesign, String>>,
 }
 
 impl Design {
-    /// On an identification of data from `origin`.
-    pub fn identified(identification: &Identification, origin: &str, root: &std::path::Path) -> Result<Self, String> {
+    /// On an identification of data from `origin`, with the regime experiments `logs` of
+    /// that data.
+    pub fn identified(identification: &Identification, logs: &[identification::Experiment], origin: &str, root: &std::path::Path) -> Result<Self, String> {
         Ok(Design {
             narmax: narmax_config(identification, origin, root)?,
             model: plant_model(identification)?,
             single: Some(single_config(identification)),
             origin: origin.to_owned(),
+            logs: logs.to_vec(),
             reference: OnceLock::new(),
         })
     }
@@ -203,7 +225,7 @@ impl Design {
     pub fn from_model(narmax: NarmaxConfig, origin: &str) -> Result<Self, String> {
         let (locals, validity, delays) = narmax.blend().map_err(|e| format!("the multiple model of {origin}: {e}"))?;
         let model = PlantModel { locals, validity, delays, y_offset: narmax.y_offset };
-        Ok(Design { narmax, model, single: None, origin: origin.to_owned(), reference: OnceLock::new() })
+        Ok(Design { narmax, model, single: None, origin: origin.to_owned(), logs: vec![], reference: OnceLock::new() })
     }
 
     fn reference(&self) -> Result<&ReferenceDesign, String> {
@@ -211,8 +233,11 @@ impl Design {
             .get_or_init(|| {
                 let model = self.model.clone();
                 let (map, map_error) = model.fit_steady_state_map(StepSpec::HEATER.limits)?;
-                let fit = fit_reference(&model, &map, StepSpec::HEATER.sample_time);
-                Ok(ReferenceDesign { model, map, map_error, fit })
+                let t = StepSpec::HEATER.sample_time;
+                let on_the_model = fit_reference(&model, &map, t);
+                let logs: Vec<Log> = self.logs.iter().map(|log| Log { u: &log.u, v: &log.v, y: &log.y }).collect();
+                let fit = if logs.is_empty() { on_the_model } else { fit_to_logs(&logs, &map, t, &on_the_model) };
+                Ok(ReferenceDesign { model, map, map_error, fit, logs: logs.len() })
             })
             .as_ref()
             .map_err(Clone::clone)

@@ -301,8 +301,8 @@ pub fn package(root: &Path, dist: &Path, targets: Targets, fresh: bool) -> Resul
     let libraries = build_all(root, FMUS, targets)?;
     let generated = crate::design_cache::cached_or_computed(root, fresh, || {
         let plant = read_plant(&root.join(HEATING_PLANT)).map_err(|message| PackageError::Description { file: HEATING_PLANT.to_owned(), message })?;
-        let identification = identify_heating_plant(plant).map_err(PackageError::Identification)?;
-        let design = Design::identified(&identification, FACTORY_ORIGIN, root).map_err(PackageError::Identification)?;
+        let (identification, experiments) = identify_heating_plant(plant).map_err(PackageError::Identification)?;
+        let design = Design::identified(&identification, &experiments.regimes, FACTORY_ORIGIN, root).map_err(PackageError::Identification)?;
         generate(root, FMUS, &design)
     })?;
     let packaged = package_built(root, dist, FMUS, &libraries, &generated)?;

@@ -101,6 +101,73 @@ pub fn fit_to_steps(tests: &[StepTest], map: &SteadyStateMap, sample_time: f64) 
         .expect("at least one delay")
 }
 
+/// A logged experiment: the heater and fan voltages (V) and the sensor's output (V), sample
+/// by sample.
+#[derive(Debug, Clone, Copy)]
+pub struct Log<'a> {
+    pub u: &'a [f64],
+    pub v: &'a [f64],
+    pub y: &'a [f64],
+}
+
+/// The reference model's output on `log`'s inputs, from rest at its first output, under
+/// the heating input `u^2 + bias`.
+fn log_response(model: &ReferenceModel, map: &SteadyStateMap, log: &Log, bias: f64, sample_time: f64) -> Vec<f64> {
+    let mut state = model.at_rest(log.y[0]);
+    log.u
+        .iter()
+        .zip(log.v)
+        .map(|(&u, &v)| {
+            let y = state.sensor;
+            model.advance(&mut state, map, u * u + bias, v, sample_time);
+            y
+        })
+        .collect()
+}
+
+/// The squared error of `model` on `log` under the heating bias that fits it best, as a
+/// fraction of the log's variance. The model is linear in its temperature at each fan
+/// voltage, so its output is affine in the bias, `y_0 + bias g`: the least-squares bias is
+/// `<g, y - y_0> / <g, g>`. The bias takes up the steady-state map's error over the log's
+/// range, which must not bend the fit of the dynamics.
+fn log_error(model: &ReferenceModel, map: &SteadyStateMap, log: &Log, sample_time: f64) -> f64 {
+    let at_zero = log_response(model, map, log, 0.0, sample_time);
+    let gain: Vec<f64> = log_response(model, map, log, 1.0, sample_time).iter().zip(&at_zero).map(|(one, zero)| one - zero).collect();
+    let misfit: Vec<f64> = log.y.iter().zip(&at_zero).map(|(y, zero)| y - zero).collect();
+    let bias = dot(&gain, &misfit) / dot(&gain, &gain).max(f64::MIN_POSITIVE);
+    let mean = log.y.iter().sum::<f64>() / log.y.len() as f64;
+    let variance: f64 = log.y.iter().map(|y| (y - mean).powi(2)).sum();
+    misfit.iter().zip(&gain).map(|(m, g)| (m - bias * g).powi(2)).sum::<f64>() / variance.max(f64::MIN_POSITIVE)
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// The fit of `K_h`, the sensor time and the delay to logged experiments on the rig itself
+/// ([`log_error`], each log weighted by its own variance): for each delay up to
+/// [`MAX_FIT_DELAY`], Nelder-Mead on the logarithms of `K_h` and the sensor time from
+/// `start`'s; the best delay. The reference model has the plant's own structure (one heat
+/// balance, a sensor lag, a transport delay), so fitted to the rig's data it holds the
+/// rig's lag as lag where a black-box model of another structure may have taken it as
+/// delay. The error is the root mean square over the logs, as a fraction of each log's
+/// standard deviation.
+pub fn fit_to_logs(logs: &[Log], map: &SteadyStateMap, sample_time: f64, start: &ReferenceFit) -> ReferenceFit {
+    let error = |x: &[f64], delay: usize| {
+        let candidate = ReferenceModel { response_time: 1.0, heat_storage: x[0].exp(), sensor_time: x[1].exp(), delay };
+        logs.iter().map(|log| log_error(&candidate, map, log, sample_time)).sum::<f64>() / logs.len() as f64
+    };
+    let from = [start.heat_storage.ln(), start.sensor_time.max(sample_time).ln()];
+    (0..=MAX_FIT_DELAY)
+        .map(|delay| {
+            let objective = |x: &[f64]| error(x, delay);
+            let x = nelder_mead(&objective, &from, 0.2, 120);
+            ReferenceFit { heat_storage: x[0].exp(), sensor_time: x[1].exp(), delay, rms_error: error(&x, delay).sqrt() }
+        })
+        .min_by(|a, b| a.rms_error.total_cmp(&b.rms_error))
+        .expect("at least one delay")
+}
+
 /// How far each local step test moves the heater around its centre (V), and how long it runs (samples).
 pub const LOCAL_STEP: f64 = 0.25;
 pub const LOCAL_STEP_SAMPLES: usize = 2000;
@@ -136,5 +203,40 @@ mod tests {
         let fit = fit_to_steps(&tests, &map, 0.1);
         assert_eq!(fit.delay, 4, "{fit:?}");
         assert!((fit.heat_storage - 33.0).abs() < 1e-3 && (fit.sensor_time - 1.7).abs() < 1e-3 && fit.rms_error < 1e-6, "{fit:?}");
+    }
+
+    #[test]
+    fn the_fit_recovers_a_reference_model_from_logs_with_a_biased_map() {
+        // Logs made by a reference model of K_h = 33 V s, a 1.7 s sensor and 4 samples of
+        // delay on random heater and fan levels, with heating inputs 0.04 and -0.03 V^2 off
+        // the map the fit is given (the map's error over each log's range): the fit finds
+        // the three from a start well away, and its error vanishes.
+        let map = SteadyStateMap { c: [-0.5, -0.5, 0.0, 0.5, 0.5] };
+        let truth = ReferenceModel { response_time: 1.0, heat_storage: 33.0, sensor_time: 1.7, delay: 4 };
+        // Levels held for 3 to 15 s from a linear congruential sequence: u in [0.5, 1.8] V, v in [3.5, 4.5] V.
+        let mut state = 12345u64;
+        let mut uniform = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let logs: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> = [0.04, -0.03]
+            .iter()
+            .map(|&bias| {
+                let (mut u, mut v) = (Vec::new(), Vec::new());
+                while u.len() < 3000 {
+                    let (level, fan, held) = (0.5 + 1.3 * uniform(), 3.5 + uniform(), 30 + (120.0 * uniform()) as usize);
+                    u.extend(std::iter::repeat_n(level, held));
+                    v.extend(std::iter::repeat_n(fan, held));
+                }
+                let y0 = 1.0 + u[0] * u[0] / map.slope(v[0]);
+                let y = log_response(&truth, &map, &Log { u: &u, v: &v, y: &[y0] }, bias, 0.1);
+                (u, v, y)
+            })
+            .collect();
+        let logs: Vec<Log> = logs.iter().map(|(u, v, y)| Log { u, v, y }).collect();
+        let start = ReferenceFit { heat_storage: 45.0, sensor_time: 0.8, delay: 0, rms_error: 0.0 };
+        let fit = fit_to_logs(&logs, &map, 0.1, &start);
+        assert_eq!(fit.delay, 4, "{fit:?}");
+        assert!((fit.heat_storage - 33.0).abs() < 1e-2 && (fit.sensor_time - 1.7).abs() < 1e-2 && fit.rms_error < 1e-3, "{fit:?}");
     }
 }
