@@ -25,7 +25,7 @@ use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverSt
 use nalgebra::{DMatrix, DVector};
 
 use crate::loop_tuning::LoopPlant;
-use crate::step_response::{measure, StepMeasures};
+use crate::step_response::{measure, total_variation, StepMeasures};
 
 /// The half-width of the settling band, as a fraction of the step.
 pub const BAND: f64 = 0.02;
@@ -53,6 +53,9 @@ pub struct Bound {
     /// The plant's output under it (V), from the step's sample on.
     pub y: Vec<f64>,
     pub measures: StepMeasures,
+    /// The input's total variation (V), counting the move from the voltage at rest at `r0`
+    /// into the step, as the judge counts a controller's.
+    pub variation: f64,
 }
 
 /// Why a bound could not be found.
@@ -98,9 +101,10 @@ pub fn voltage_at_rest<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, y: f64, v: f
     Ok(0.5 * (low + high))
 }
 
-fn judged(task: &StepTask, u: Vec<f64>, y: Vec<f64>) -> Bound {
+fn judged(task: &StepTask, before: f64, u: Vec<f64>, y: Vec<f64>) -> Bound {
     let measures = measure(&y, task.r0, task.r1, task.sample_time, 5.0);
-    Bound { u, y, measures }
+    let variation = total_variation(before, &u);
+    Bound { u, y, measures, variation }
 }
 
 /// The best bang-then-hold input: `u_max` (a step up) or 0 (down) for `n` samples, then the
@@ -114,7 +118,7 @@ pub fn bang_then_hold<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, task: &StepTa
     for n in 0..task.samples {
         let u: Vec<f64> = (0..task.samples).map(|k| if k < n { bang } else { u1 }).collect();
         let y = response(start, u0, task.v, &u);
-        let candidate = judged(task, u, y);
+        let candidate = judged(task, u0, u, y);
         let settling = candidate.measures.settling_time;
         let beyond = candidate.measures.overshoot_percent > 100.0 * BAND;
         if settling.is_finite() && best.as_ref().is_none_or(|b| settling < b.measures.settling_time) {
@@ -280,7 +284,7 @@ pub fn minimum_time<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, model: &PowerLi
     }
     let u: Vec<f64> = best.iter().map(|p| p.sqrt()).collect();
     let y = response(start, p0.sqrt(), task.v, &u);
-    Ok(judged(task, u, y))
+    Ok(judged(task, p0.sqrt(), u, y))
 }
 
 #[cfg(test)]
@@ -337,7 +341,12 @@ mod tests {
         assert!(minimum.u.iter().all(|&u| (0.0..=2.0).contains(&u)));
         // Down, with the heater off: y = 1.5 exp(-t / tau) into 0.5 + 0.02 at tau ln(1.5 / 0.52).
         let down = StepTask { r0: 1.5, r1: 0.5, ..task };
-        assert!((bang_then_hold(&first_order, &down).unwrap().measures.settling_time - expected).abs() < 1e-9);
+        let bang_down = bang_then_hold(&first_order, &down).unwrap();
+        assert!((bang_down.measures.settling_time - expected).abs() < 1e-9);
+        // The inputs' total variation from rest (y = 0.5 u^2): up, from u = 1 to the bang's 2
+        // and back to sqrt(3) at 1.5 V, 1 + 2 - sqrt(3); down, from sqrt(3) to 0 and up to 1.
+        assert!((bang.variation - (3.0 - 3f64.sqrt())).abs() < 1e-12, "{}", bang.variation);
+        assert!((bang_down.variation - (3f64.sqrt() + 1.0)).abs() < 1e-12, "{}", bang_down.variation);
         // The least IAE of the step up: at full heat the error is 1.5 a^k - 0.5 while positive,
         // for k = 0..=164 (1.5 a^k > 0.5 while k < tau ln 3 / T = 164.8), so
         // T (1.5 (1 - a^165) / (1 - a) - 0.5 * 165); no input does better, the bound's neither.

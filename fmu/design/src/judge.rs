@@ -100,17 +100,17 @@ fn list(values: impl Iterator<Item = f64>, decimals: usize) -> String {
 /// controller's measures step by step, with the ratios of its settling times to the bound
 /// and of its IAE and total variation to the SIMC PI's of the same condition.
 pub fn markdown(bounds: &[StepBound], rows: &[Row]) -> String {
-    let mut md = String::from("| bound | 2 % settling (s) | overshoot % | IAE (V s) |\n|---|---|---|---|\n");
+    let mut md = String::from("| bound | 2 % settling (s) | overshoot % | IAE (V s) | total variation of u (V) |\n|---|---|---|---|---|\n");
     let bang: Vec<&Bound> = bounds.iter().map(|b| &b.bang_then_hold).collect();
     let exact: Vec<&Bound> = bounds.iter().filter_map(|b| b.minimum.as_ref()).collect();
     for (name, set) in [("bang then hold", bang), ("minimum time (linear program)", exact)] {
         if set.len() == bounds.len() {
             let m = |f: fn(&Bound) -> f64| list(set.iter().map(|b| f(b)), 1);
-            let iae = list(set.iter().map(|b| b.measures.iae), 2);
-            writeln!(md, "| {name} | {} | {} | {iae} |", m(|b| b.measures.settling_time), m(|b| b.measures.overshoot_percent)).unwrap();
+            let two = |f: fn(&Bound) -> f64| list(set.iter().map(|b| f(b)), 2);
+            writeln!(md, "| {name} | {} | {} | {} | {} |", m(|b| b.measures.settling_time), m(|b| b.measures.overshoot_percent), two(|b| b.measures.iae), two(|b| b.variation)).unwrap();
         }
     }
-    writeln!(md, "| least IAE any input allows | | | {} |", list(bounds.iter().map(|b| b.least_iae), 2)).unwrap();
+    writeln!(md, "| least IAE any input allows | | | {} | |", list(bounds.iter().map(|b| b.least_iae), 2)).unwrap();
     for (i, failure) in bounds.iter().enumerate().filter_map(|(i, b)| Some((i, b.minimum_failure.as_ref()?))) {
         writeln!(md, "\nThe linear program of step {} failed ({failure}): its bound is bang-then-hold's.", i + 1).unwrap();
     }

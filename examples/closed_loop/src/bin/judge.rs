@@ -191,9 +191,11 @@ fn run(cli: &Cli) -> Result<(), String> {
     md.push_str(&judge::markdown(&bounds, &rows));
     std::fs::write(cli.out.join("table.md"), &md).map_err(|e| e.to_string())?;
     let summary: Vec<_> = bounds.iter().map(|b| (b.r0, b.r1, b.bang_then_hold.measures, b.minimum.as_ref().map(|m| m.measures), b.least_iae)).collect();
+    // Each step's bang-then-hold input's total variation (V), counted as a controller's.
+    let bang_variations: Vec<f64> = bounds.iter().map(|b| b.bang_then_hold.variation).collect();
     let report = serde_json::json!({
         "fan": cli.fan, "u_max": cli.u_max, "range": range, "test": [cli.test_from, cli.test_to],
-        "fit": fit, "pi": pi, "bounds": summary, "rows": rows,
+        "fit": fit, "pi": pi, "bounds": summary, "bang_variations": bang_variations, "rows": rows,
     });
     std::fs::write(cli.out.join("judge.json"), serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
     plots(&cli.out, &scenario, &bounds, &nominal)?;
