@@ -8,25 +8,27 @@
 //! `report.md` says what was found and whether the targets were met.
 //!
 //! The rig is the emulated one (`--rig`, the physics of another heater in a rig file): its
-//! experiments run through HwBridge's emulated card (the PCL-818HG's register map, its A/D
-//! and D/A steps) with the rig behind it, at real time off, with the rig's sensor noise. A
-//! real card, with the operator's fan knob, is not yet driven from here. `--from-logs`
-//! identifies from logs instead (as `cargo xtask identify` writes them).
+//! experiments run through HwBridge, driven in this process as a master drives the FMU, on
+//! its emulated card (the PCL-818HG's register map, its A/D and D/A steps) with the rig
+//! behind it and the rig's sensor noise, every safety path of the FMU on; at real time
+//! off, or paced by `--real-time-factor`. A fault stops the experiment with the heater off
+//! and the completed logs kept. A real card, with the operator's fan knob, is not yet
+//! driven from here. `--from-logs` identifies from logs instead (as `cargo xtask
+//! identify` writes them).
 
 use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use std::time::Duration;
-
-use hw_bridge::backends::{Backend, BackendChoice};
-use hw_bridge::emulator::{EmulatorSettings, Wiring};
-use hw_bridge::ranges::{InputRange, OutputRange};
+use fmu_runtime::{Model, StepOutcome, Values};
+use hw_bridge::model::{vr, HwBridgeConfig};
+use hw_bridge::ranges::OutputRange;
+use hw_bridge::HwBridge;
 use identification::experiments::{Inputs, SAMPLE_TIME};
 use identification::pipeline::{identify, Experiments, Identification, Setting};
 use identification::Experiment;
 use indicatif::{ProgressBar, ProgressStyle};
-use thermal_physics::{HeatingPlant, PlantParameters};
+use thermal_physics::PlantParameters;
 
 use crate::identified::{read_plant, Design, HEATING_PLANT};
 use crate::package::{package_these, Targets};
@@ -57,6 +59,8 @@ pub struct Commission {
     pub from_model: Option<PathBuf>,
     /// The platforms the FMUs are packaged for.
     pub targets: Targets,
+    /// How the experiments meet HwBridge's card.
+    pub card: CardRun,
 }
 
 /// A NARMAX parameter file, read within the runtime's bound and parsed as the FMU parses it.
@@ -70,32 +74,78 @@ fn read_log(folder: &Path, name: &str) -> Result<Experiment, String> {
     Experiment::read_csv(&path).map_err(|e| format!("--from-logs: {}: {e}", path.display()))
 }
 
-/// The A/D range both rig signals are read in (HwBridge's default: code 4, 0 to 10 V, steps
-/// of 2.44 mV), and the D/A range the heater is written in (0 to 5 V, 1.22 mV).
-const INPUT_RANGE: InputRange = InputRange::Unipolar10;
+/// The D/A range the heater is written in (HwBridge's default: 0 to 5 V, steps of 1.22 mV).
 const OUTPUT_RANGE: OutputRange = OutputRange::Unipolar5;
 
-/// One experiment through HwBridge's emulated card, at real time off: the rig (a heating
-/// plant of its physics, at rest under the first inputs) behind the card's register map.
-/// Each sample the sensor and the fan are read on their A/D channels, the heater is written
-/// on the D/A, and the rig moves on one sample with the fan knob at the experiment's `v`
-/// (set by hand on a real rig, by `fan_setting` here). The log holds what the card read
-/// and the volts the D/A code written gives: the identification sees the card's steps.
-fn through_the_card(plant: &PlantParameters, (u, v): Inputs) -> Result<Experiment, String> {
-    let at_rest = HeatingPlant::at_rest(plant.clone(), SAMPLE_TIME, u[0], v[0]).map_err(|e| format!("the rig: {e}"))?;
-    let settings = EmulatorSettings { plant: at_rest, ..EmulatorSettings::shipped_rig(u[0], v[0]) };
-    let Wiring { sensor_channel, fan_channel } = settings.wiring;
-    let card = Backend::open(BackendChoice::Emulated(Box::new(settings)), OUTPUT_RANGE, Duration::from_millis(10)).map_err(|e| e.to_string())?;
-    let Backend::Emulated(mut card) = card else { unreachable!("an emulated backend was asked for") };
-    let (mut ys, mut vs, mut us) = (Vec::with_capacity(u.len()), Vec::with_capacity(u.len()), Vec::with_capacity(u.len()));
-    for (&heater, &fan) in u.iter().zip(&v) {
-        ys.push(INPUT_RANGE.span().to_volts(card.read_ad(sensor_channel, INPUT_RANGE).map_err(|e| e.to_string())?));
-        vs.push(INPUT_RANGE.span().to_volts(card.read_ad(fan_channel, INPUT_RANGE).map_err(|e| e.to_string())?));
-        let code = OUTPUT_RANGE.span().to_code(heater, "u").map_err(|e| e.to_string())?;
-        card.write_da(code).map_err(|e| e.to_string())?;
-        us.push(OUTPUT_RANGE.span().to_volts(code));
-        card.ports_mut().advance(fan);
+/// How the experiments meet the card: HwBridge's real-time pacing (a factor of rig time
+/// over wall time; none: as fast as it computes), and a fault for its emulator to inject
+/// (`emulator_fault`, "none" for none).
+#[derive(Debug, Clone)]
+pub struct CardRun {
+    pub real_time_factor: Option<f64>,
+    pub fault: String,
+}
+
+/// The rig file of one experiment's physics, with its noise seed: the keys HwBridge's
+/// `rig_file` reads.
+fn rig_file(plant: &PlantParameters) -> String {
+    let mut keys: serde_json::Map<String, serde_json::Value> = thermal_physics::QUANTITIES.iter().zip(plant.to_values()).map(|((name, _, _), value)| ((*name).to_owned(), value.into())).collect();
+    keys.insert("seed".to_owned(), plant.seed.into());
+    serde_json::Value::Object(keys).to_string()
+}
+
+/// One experiment through HwBridge, driven in this process as an FMI master drives the FMU:
+/// its emulated card (the PCL-818HG's register map, its A/D and D/A steps) with the rig
+/// (`rig_file`, the experiment's physics and noise seed) behind it, at rest under the first
+/// inputs, the fan knob at each sample's `v` (`fan_setting`), and every safety path of the
+/// FMU on: over-temperature, an implausible sensor, the watchdog, the overrun limit with
+/// real time on. The log holds what the card read and the volts of the D/A code the
+/// heater voltage gives: the identification sees the card's steps. On any stop the heater
+/// is turned off, and the error names the sample and HwBridge's reason.
+fn through_hw_bridge(root: &Path, card: &CardRun, plant: &PlantParameters, (u, v): Inputs, rig_path: &Path) -> Result<Experiment, String> {
+    files::replace_atomically(rig_path, rig_file(plant).as_bytes()).map_err(|e| format!("{}: {e}", rig_path.display()))?;
+    let config = HwBridgeConfig { source: String::new(), emulated_plant: "heating_plant.json".into() };
+    let resources = root.join(HEATING_PLANT).parent().expect("the plant file is in a folder").to_owned();
+    let mut values = Values::from_starts(&HwBridge::variables(&config));
+    values.strings[vr::BACKEND as usize] = "emulated".to_owned();
+    values.strings[vr::RIG_FILE as usize] = rig_path.display().to_string();
+    values.strings[vr::EMULATOR_FAULT as usize] = card.fault.clone();
+    values.booleans[vr::REAL_TIME as usize] = card.real_time_factor.is_some();
+    values.reals[vr::REAL_TIME_FACTOR as usize] = card.real_time_factor.unwrap_or(1.0);
+    if card.real_time_factor.is_none() {
+        // Nothing waits for the wall clock: the conversions need not either.
+        values.reals[vr::EMULATOR_CONVERSION_DELAY as usize] = 0.0;
     }
+    values.reals[vr::EMULATOR_U_START as usize] = u[0];
+    values.reals[vr::EMULATOR_V_START as usize] = v[0];
+    values.reals[vr::U as usize] = u[0];
+    values.reals[vr::FAN_SETTING as usize] = v[0];
+    let mut bridge = HwBridge::new(&config, &resources).map_err(|e| format!("HwBridge: {e}"))?;
+    let stopped = |bridge: &mut HwBridge, k: usize, reason: String| {
+        bridge.enter_safe_state();
+        format!("HwBridge stopped the experiment at sample {k} ({:.1} s), with the heater turned off: {reason}", k as f64 * SAMPLE_TIME)
+    };
+    if let Err(e) = bridge.initialize(0.0, &mut values) {
+        return Err(stopped(&mut bridge, 0, e.to_string()));
+    }
+    bridge.calculate_outputs(&mut values);
+    let (mut ys, mut vs, mut us) = (Vec::with_capacity(u.len()), Vec::with_capacity(u.len()), Vec::with_capacity(u.len()));
+    for (k, (&heater, &fan)) in u.iter().zip(&v).enumerate() {
+        ys.push(values.real(vr::Y));
+        vs.push(values.real(vr::V));
+        us.push(OUTPUT_RANGE.span().to_volts(OUTPUT_RANGE.span().to_code(heater, "u").map_err(|e| e.to_string())?));
+        values.reals[vr::U as usize] = heater;
+        values.reals[vr::FAN_SETTING as usize] = fan;
+        match bridge.do_step(k as f64 * SAMPLE_TIME, SAMPLE_TIME, &mut values) {
+            Ok(StepOutcome::Continue) => bridge.calculate_outputs(&mut values),
+            Ok(StepOutcome::Terminate(reason)) => return Err(stopped(&mut bridge, k, reason)),
+            Err(e) => return Err(stopped(&mut bridge, k, e.to_string())),
+        }
+        for warning in bridge.take_warnings() {
+            eprintln!("HwBridge: {warning}");
+        }
+    }
+    bridge.enter_safe_state();
     let time = (0..u.len()).map(|k| k as f64 * SAMPLE_TIME).collect();
     Ok(Experiment { time, u: us, v: vs, y: ys })
 }
@@ -116,20 +166,24 @@ fn plan(setting: &Setting) -> (usize, usize) {
 /// all), named by its noise seed. A log already there with the experiment's length is read
 /// instead of run again, so an interrupted commissioning resumes at the first experiment
 /// not completed, and gives the same files.
-fn run_the_plan(setting: &Setting, runs: &Path) -> Result<Experiments, String> {
+fn run_the_plan(root: &Path, card: &CardRun, setting: &Setting, runs: &Path) -> Result<Experiments, String> {
     std::fs::create_dir_all(runs).map_err(|e| format!("{}: {e}", runs.display()))?;
     let (count, samples) = plan(setting);
     let hours = samples as f64 * SAMPLE_TIME / 3600.0;
     println!("plan: {count} experiments, {samples} samples: {hours:.1} h of rig time on a real rig (here at real time off); logs in {}", runs.display());
     let bar = ProgressBar::new(samples as u64).with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {msg}").map_err(|e| e.to_string())?);
     let left = |done: u64| format!("{:.1} h of rig time left", (samples as u64 - done) as f64 * SAMPLE_TIME / 3600.0);
+    let started = Cell::new(0);
     let experiments = Experiments::generate_with(setting, |plant, inputs: Inputs| {
         let path = runs.join(format!("{}.csv", plant.seed));
         let length = inputs.0.len();
+        started.set(started.get() + 1);
         let data = match Experiment::read_csv(&path) {
             Ok(done) if done.len() == length => done,
             _ => {
-                let data = through_the_card(plant, inputs)?;
+                let data = through_hw_bridge(root, card, plant, inputs, &runs.join("rig.json")).map_err(|e| {
+                    format!("experiment {} of {count} (noise seed {}): {e}\nThe logs of the experiments completed are kept in {}: the same command again resumes at this one.", started.get(), plant.seed, runs.display())
+                })?;
                 files::replace_atomically(&path, data.to_csv().as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
                 data
             }
@@ -144,14 +198,14 @@ fn run_the_plan(setting: &Setting, runs: &Path) -> Result<Experiments, String> {
 
 /// The rig's experiments: from logs, or run through the card on its physics (the paper's
 /// setting; the rig's own sensor noise where its file gives one, else the setting's 0.005 V).
-fn experiments(setting: &Setting, from_logs: Option<&Path>, out: &Path) -> Result<Experiments, String> {
+fn experiments(root: &Path, card: &CardRun, setting: &Setting, from_logs: Option<&Path>, out: &Path) -> Result<Experiments, String> {
     if let Some(folder) = from_logs {
         let logs = LOGS.iter().map(|name| read_log(folder, name)).collect::<Result<Vec<_>, _>>()?;
         let mut logs = logs.into_iter();
         let (estimation, validation) = (logs.next().expect("six logs"), logs.next().expect("six logs"));
         return Ok(Experiments::from_logs(estimation, validation, logs.collect()));
     }
-    let experiments = run_the_plan(setting, &out.join("logs").join("runs"))?;
+    let experiments = run_the_plan(root, card, setting, &out.join("logs").join("runs"))?;
     let folder = out.join("logs");
     let regimes = experiments.regimes.iter().zip(LOGS[2..].iter().copied());
     for (data, name) in [(&experiments.estimation, LOGS[0]), (&experiments.validation, LOGS[1])].into_iter().chain(regimes) {
@@ -205,6 +259,11 @@ pub fn misses(report: &serde_json::Value) -> Vec<String> {
     // The tighter of bang-then-hold and the linear program's minimum, as the judge's table.
     let settling: Vec<f64> = bounds.iter().map(|b| [&b[2], &b[3]].iter().filter_map(|m| m["settling_time"].as_f64()).fold(f64::INFINITY, f64::min)).collect();
     let least: Vec<f64> = bounds.iter().map(|b| b[4].as_f64().unwrap_or(f64::NAN)).collect();
+    // A step settled near the bound moves the heater to its limit and back as the
+    // bang-then-hold input does: where SIMC moves it less, that is the floor, with the 3 %
+    // the IAE's floor allows.
+    let Some(bang_variations) = report["bang_variations"].as_array() else { return vec!["the judge's report has no bang_variations".to_owned()] };
+    let bang_variation: Vec<f64> = bang_variations.iter().map(|b| b.as_f64().unwrap_or(f64::NAN)).collect();
     let (Some(simc), Some(multiple), Some(mpc)) = (nominal(report, "SIMC PI"), nominal(report, "multiple model (shipped)"), nominal(report, "MPC (shipped)")) else {
         return vec!["the judge's report lacks a controller".to_owned()];
     };
@@ -218,7 +277,7 @@ pub fn misses(report: &serde_json::Value) -> Vec<String> {
     let variation = |w: &serde_json::Value| measured(w["variation"].as_f64());
     let mut missed = Vec::new();
     let ratios = |windows: &[serde_json::Value]| -> Vec<f64> { windows.iter().zip(&settling).map(|(w, b)| number(w, "settling_time") / b).collect() };
-    for (k, ((m, s), floor)) in multiple.iter().zip(simc).zip(&least).enumerate() {
+    for (k, (((m, s), floor), bang)) in multiple.iter().zip(simc).zip(&least).zip(&bang_variation).enumerate() {
         let step = k + 1;
         if number(m, "overshoot_percent") > 2.0 {
             missed.push(format!("multiple model, step {step}: overshoot {:.1} % (target at most 2 %)", number(m, "overshoot_percent")));
@@ -227,8 +286,9 @@ pub fn misses(report: &serde_json::Value) -> Vec<String> {
         if number(m, "iae") > allowed {
             missed.push(format!("multiple model, step {step}: IAE {:.3} V s (target at most {allowed:.3}: 0.85 of SIMC's, or 1.03 of the least any input allows)", number(m, "iae")));
         }
-        if variation(m) > 1.2 * variation(s) {
-            missed.push(format!("multiple model, step {step}: total variation {:.2} V (target at most 1.2 of SIMC's {:.2})", variation(m), variation(s)));
+        let allowed = (1.2 * variation(s)).max(1.03 * bang);
+        if variation(m) > allowed {
+            missed.push(format!("multiple model, step {step}: total variation {:.2} V (target at most {allowed:.2}: 1.2 of SIMC's {:.2}, or 1.03 of the bang-then-hold input's {bang:.2})", variation(m), variation(s)));
         }
     }
     let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
@@ -241,9 +301,15 @@ pub fn misses(report: &serde_json::Value) -> Vec<String> {
     if mean(&mpc_ratios) > 1.5 || worst > 2.0 {
         missed.push(format!("MPC: settling {:.2} times the bound on average, {worst:.2} at worst (targets 1.5 and 2)", mean(&mpc_ratios)));
     }
-    for (k, (m, s)) in mpc.iter().zip(simc).enumerate() {
-        if number(m, "overshoot_percent") > 2.0 || variation(m) > 1.5 * variation(s) {
-            missed.push(format!("MPC, step {}: overshoot {:.1} %, total variation {:.2} V (targets 2 % and 1.5 of SIMC's {:.2})", k + 1, number(m, "overshoot_percent"), variation(m), variation(s)));
+    for (k, ((m, s), bang)) in mpc.iter().zip(simc).zip(&bang_variation).enumerate() {
+        if number(m, "overshoot_percent") > 2.0 || variation(m) > (1.5 * variation(s)).max(1.03 * bang) {
+            missed.push(format!(
+                "MPC, step {}: overshoot {:.1} %, total variation {:.2} V (targets 2 % and 1.5 of SIMC's {:.2}, or 1.03 of the bang-then-hold input's {bang:.2})",
+                k + 1,
+                number(m, "overshoot_percent"),
+                variation(m),
+                variation(s)
+            ));
         }
     }
     missed
@@ -272,11 +338,11 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
     let (design, found) = match &job.from_model {
         Some(path) => (Design::from_model(read_narmax(path)?, &format!("{} (given to `cargo xtask commission` for the rig of {})", path.display(), job.rig.display()))?, None),
         None => {
-            let data = experiments(&setting, job.from_logs.as_deref(), &job.out)?;
+            let data = experiments(root, &job.card, &setting, job.from_logs.as_deref(), &job.out)?;
             println!("identifying ({} estimation samples, {} validation samples, {} regimes)", data.estimation.len(), data.validation.len(), data.regimes.len());
             let found = identify(&setting, &data).map_err(|e| format!("the identification failed: {e}"))?;
             let origin = format!("the rig of {} by `cargo xtask commission` ({described}, sensor noise {} V)", job.rig.display(), setting.plant.noise_std);
-            (Design::identified(&found, &origin, root)?, Some(found))
+            (Design::identified(&found, &data.regimes, &origin, root)?, Some(found))
         }
     };
     package_these(root, &job.out, &PACKAGES, &design, job.targets).map_err(|e| e.to_string())?;
@@ -324,13 +390,18 @@ mod tests {
         json!({"step": {"settling_time": settling, "overshoot_percent": overshoot, "iae": iae}, "variation": variation})
     }
 
-    fn report(multiple: Vec<serde_json::Value>, mpc: Vec<serde_json::Value>) -> serde_json::Value {
+    fn report_with(multiple: Vec<serde_json::Value>, mpc: Vec<serde_json::Value>, bang_variations: [f64; 2]) -> serde_json::Value {
         // Two steps, each with a bound of 10 s (bang-then-hold 11 s) and a least IAE of 5 V s;
         // SIMC's IAE 10 V s and total variation 2 V on both.
         let bound = json!([1.0, 2.0, {"settling_time": 11.0}, {"settling_time": 10.0}, 5.0]);
         let simc = vec![window(40.0, 0.0, 10.0, 2.0); 2];
         let row = |controller: &str, windows| json!({"controller": controller, "condition": "nominal", "windows": windows});
-        json!({"bounds": [bound.clone(), bound], "rows": [row("SIMC PI", simc), row("multiple model (shipped)", multiple), row("MPC (shipped)", mpc)]})
+        json!({"bounds": [bound.clone(), bound], "bang_variations": bang_variations, "rows": [row("SIMC PI", simc), row("multiple model (shipped)", multiple), row("MPC (shipped)", mpc)]})
+    }
+
+    /// Bang-then-hold inputs that move the heater less than 1.2 of SIMC's 2 V.
+    fn report(multiple: Vec<serde_json::Value>, mpc: Vec<serde_json::Value>) -> serde_json::Value {
+        report_with(multiple, mpc, [1.5, 2.3])
     }
 
     #[test]
@@ -347,6 +418,16 @@ mod tests {
         for fragment in ["step 2: overshoot 3.0 %", "step 2: IAE 9.000", "step 2: total variation 2.50 V", "1.30 times the bound on average", "MPC: settling 1.85 times the bound on average, 2.50 at worst"] {
             assert!(missed.iter().any(|m| m.contains(fragment)), "{fragment}: {missed:#?}");
         }
+    }
+
+    #[test]
+    fn where_the_bang_moves_the_heater_more_than_simc_that_is_the_floor() {
+        // 2.5 V on step 2: above 1.2 of SIMC's 2 V and 1.03 of the bang's 2.4 V (2.472 V),
+        // within 1.03 of the bang's 2.45 V (2.5235 V).
+        let (good, heavy) = (window(12.0, 1.0, 8.0, 2.0), window(12.0, 1.0, 8.0, 2.5));
+        let over = misses(&report_with(vec![good.clone(), heavy.clone()], vec![good.clone(); 2], [1.5, 2.4]));
+        assert_eq!(over, ["multiple model, step 2: total variation 2.50 V (target at most 2.47: 1.2 of SIMC's 2.00, or 1.03 of the bang-then-hold input's 2.40)"]);
+        assert!(misses(&report_with(vec![good.clone(), heavy], vec![good; 2], [1.5, 2.45])).is_empty());
     }
 
     #[test]

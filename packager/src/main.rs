@@ -94,6 +94,14 @@ enum Task {
         /// Run as root all the same (refused otherwise: a rig needs only its device node)
         #[arg(long)]
         allow_root: bool,
+        /// Pace the experiments in real time through HwBridge, this many rig seconds per
+        /// wall-clock second (default: real time off, as fast as it computes)
+        #[arg(long, value_parser = positive_factor)]
+        real_time_factor: Option<f64>,
+        /// A fault for HwBridge's emulated card to inject into every experiment run
+        /// (its emulator_fault: int_stuck_low, wrong_channel, stuck_bit, sensor_unplugged or overheating)
+        #[arg(long, default_value = "none")]
+        emulator_fault: String,
     },
     /// ARX identification on DaISy's dryer.dat (a real PT326 air heater): estimated on the
     /// first half, validated on the second; prints orders, delay, parameters, poles and fit
@@ -119,6 +127,14 @@ fn parse_orders(text: &str) -> Result<identification::Orders, String> {
         }
         [na, nb, nk_u, nk_v, nc] if nb > 0 => Ok(identification::Orders { na, nb: [nb, nb], nk: [nk_u, nk_v], nc }),
         _ => Err("expected na,nb,nk_u,nk_v,nc with nb >= 1, say 2,2,4,6,2".to_owned()),
+    }
+}
+
+/// A real-time factor: a positive, finite number of rig seconds per wall-clock second.
+fn positive_factor(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(factor) if factor.is_finite() && factor > 0.0 => Ok(factor),
+        _ => Err(format!("{text:?} is not a positive number of rig seconds per wall-clock second")),
     }
 }
 
@@ -149,8 +165,9 @@ fn main() -> ExitCode {
         Task::Commission { allow_root: false, .. } if hw_bridge::privilege::running_as_root() => {
             Err(hw_bridge::privilege::ROOT_REFUSAL.to_owned())
         }
-        Task::Commission { rig, out, factory, from_logs, from_model, host_only, allow_root: _ } => {
+        Task::Commission { rig, out, factory, from_logs, from_model, host_only, allow_root: _, real_time_factor, emulator_fault } => {
             let job = commission::Commission {
+                card: commission::CardRun { real_time_factor, fault: emulator_fault },
                 rig: absolute(rig),
                 out: absolute(out),
                 factory: absolute(factory),

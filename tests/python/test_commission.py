@@ -59,10 +59,9 @@ def test_the_rigs_fmus_logs_and_report_are_written_naming_the_rig(commissioned):
         assert "by `cargo xtask commission` (C=30 tau_sensor=1.2, sensor noise 0.005 V)" in source, (name, source)
     report = (out / "report.md").read_text()
     assert "Rig parameters that differ from the factory plant: C=30, tau_sensor=1.2" in report
-    # The exit code is the report's verdict.
-    assert ("Every target is met." in report) == (run.returncode == 0), (report, run.stderr)
-    if run.returncode:
-        assert "Missed:" in run.stderr and "multiple model" in run.stderr, run.stderr
+    # On this rig the commissioned set meets every target (issue 20), and the exit code
+    # is the report's verdict.
+    assert "Every target is met." in report and run.returncode == 0, (report, run.stderr)
 
 
 def test_the_commissioned_multiple_model_validates_at_under_half_the_single_models_error(commissioned):
@@ -100,8 +99,11 @@ def test_from_its_own_logs_the_command_designs_a_set_again(commissioned):
 
 def test_from_the_factory_model_it_designs_the_factory_controllers(tmp_path):
     # `--from-model` with the NARMAX file the factory ships designs, on the factory plant,
-    # exactly the factory's controllers: every number the same, only the source text names
-    # where the model came from.
+    # the factory's controllers: every number the same but the PIDs' reference model, and
+    # the source text names where the model came from. Without the rig's logs the reference
+    # model is fitted to the model's own heater steps, where the factory's is fitted to its
+    # regime experiments' logs; both have the plant's delay (0.3 s, 4 samples), and the
+    # heat storage within 10 % of the plant's 40 V s.
     model = tmp_path / "narmax_plant.json"
     model.write_text(json.dumps(parameters(DIST / "NarmaxPlant.fmu")))
     rig = tmp_path / "factory.json"
@@ -116,14 +118,23 @@ def test_from_the_factory_model_it_designs_the_factory_controllers(tmp_path):
         factory.pop("source")
         if name == "MpcController":
             mine["model"].pop("source"), factory["model"].pop("source")
+        else:
+            ours, theirs = mine.pop("reference"), factory.pop("reference")
+            assert ours["delay"] == theirs["delay"] == 0.4, (ours, theirs)
+            for reference in (ours, theirs):
+                assert abs(reference["heat_storage"] - 40.0) < 4.0, reference
         assert mine == factory, name
     assert "None here: the multiple model is" in (out / "report.md").read_text()
 
 
-def test_an_interrupted_commissioning_resumes_to_the_same_files(commissioned):
-    # Each experiment's log is kept as it completes; a commissioning stopped after some of
+def test_a_fault_stops_an_experiment_and_the_same_command_resumes_to_the_same_files(commissioned):
+    # Each experiment's log is kept as it completes. A commissioning stopped after some of
     # them (here: two logs gone, as if it had been stopped before them, and no FMU yet)
-    # runs only the missing ones and designs the same parameter files, byte for byte.
+    # meets a fault of HwBridge's emulated card in the first experiment it runs: HwBridge
+    # stops it with the heater off, the command says why and exits non-zero, and every
+    # completed log is kept as it was. The same command again, paced in real time at
+    # 2000 times, runs only the missing ones and designs the same parameter files, byte for
+    # byte.
     import shutil
     _, out, tmp = commissioned
     resumed = tmp / "resumed"
@@ -132,12 +143,26 @@ def test_an_interrupted_commissioning_resumes_to_the_same_files(commissioned):
     assert len(runs) > 20, runs
     for log in runs[3:5]:
         log.unlink()
-    run = commission(tmp, resumed)
-    assert run.returncode in (0, 1), run.stderr
+    kept = {log.name: log.read_bytes() for log in runs if log.exists()}
+    for fault, reason in [("sensor_unplugged", "implausible sensor reading"), ("overheating", "over-temperature")]:
+        run = commission(tmp, resumed, "--emulator-fault", fault)
+        assert run.returncode == 1, (fault, run.stdout, run.stderr)
+        assert "HwBridge stopped the experiment at sample" in run.stderr and "with the heater turned off" in run.stderr and reason in run.stderr, (fault, run.stderr)
+        assert "the same command again resumes at this one" in run.stderr, run.stderr
+        assert {log.name: log.read_bytes() for log in (resumed / "logs" / "runs").glob("*.csv")} == kept, fault
+        assert not list(resumed.glob("*.fmu")), fault
+    run = commission(tmp, resumed, "--real-time-factor", "2000")
+    assert run.returncode == 0, run.stderr
     assert "plan: " in run.stdout and "h of rig time" in run.stdout, run.stdout
     for name in FMUS[1:]:
         with zipfile.ZipFile(out / f"{name}.fmu") as a, zipfile.ZipFile(resumed / f"{name}.fmu") as b:
             assert a.read("resources/parameters.json") == b.read("resources/parameters.json"), name
+
+
+def test_a_real_time_factor_that_is_not_positive_is_refused(tmp_path):
+    run = commission(tmp_path, tmp_path / "out", "--real-time-factor", "0")
+    assert run.returncode == 2 and "not a positive number of rig seconds per wall-clock second" in run.stderr, run.stderr
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="only root is refused")
