@@ -10,11 +10,13 @@
 //! carries heat away and shortens the time constant `C / (rho c_p q + U)`.
 //!
 //! The plant is sampled every `T` (0.1 s): inputs are held over a sample (zero-order
-//! hold), the delays are whole samples (`round(tau / T)`), and each sample is integrated
-//! with classical Runge-Kutta in fixed substeps.
+//! hold), the delays are whole samples (`round(tau / T)`), and each sample is exact: with
+//! the inputs held, the balance and the sensor are a linear two-state system, stepped by
+//! its matrix exponential ([`ExactStep`]).
 
 use std::collections::VecDeque;
 
+use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
 
 use crate::noise::GaussianNoise;
@@ -116,9 +118,6 @@ pub const NON_NEGATIVE: [&str; 5] = ["G", "U", "tau_u", "tau_v", "noise_std"];
 /// The transport delays, at most [`MAX_DELAY`].
 pub const DELAYS: [&str; 2] = ["tau_u", "tau_v"];
 
-/// Runge-Kutta substeps per sample.
-const SUBSTEPS: usize = 10;
-
 impl PlantParameters {
     /// Checks every parameter; the first bad one is named as in [`QUANTITIES`].
     pub fn check(&self) -> Result<(), PlantError> {
@@ -212,10 +211,15 @@ impl PlantParameters {
         self.q_per_volt * (v - self.v_stall).max(0.0)
     }
 
-    /// `dT/dt` of eq. 3.1 at temperature `t` under the (delayed) inputs.
-    fn heating_rate(&self, t: f64, u: f64, v: f64) -> f64 {
-        let convection = self.rho * self.c_p * self.flow(v) * (self.t0 - t);
-        (convection + self.u_loss * (self.t1 - t) + self.g * u * u + self.q_fan) / self.heat_capacity
+    /// `dT/dt` of eq. 3.1 is `f - T / tau(v)`: the forcing `f` under the (delayed) inputs
+    /// (K/s), `(rho c_p q(v) T0 + U T1 + G u^2 + Q) / C`.
+    fn forcing(&self, u: f64, v: f64) -> f64 {
+        (self.rho * self.c_p * self.flow(v) * self.t0 + self.u_loss * self.t1 + self.g * u * u + self.q_fan) / self.heat_capacity
+    }
+
+    /// `1 / tau(v)` (1/s): how fast the balance forgets its temperature at fan voltage `v`.
+    fn decay(&self, v: f64) -> f64 {
+        (self.rho * self.c_p * self.flow(v) + self.u_loss) / self.heat_capacity
     }
 
     /// The temperature at rest under constant inputs (degC).
@@ -244,8 +248,7 @@ pub struct SampleMap {
 
 impl PlantParameters {
     /// The [`SampleMap`] at fan voltage `v`, found by stepping the plant itself from the
-    /// unit states (the balance is affine, and so is each Runge-Kutta substep): exact for
-    /// the plant up to rounding.
+    /// unit states (its step is affine): exact for the plant up to rounding.
     pub fn sample_map(&self, v: f64, sample_time: f64) -> Result<SampleMap, PlantError> {
         let instant = PlantParameters { tau_u: 0.0, tau_v: 0.0, noise_std: 0.0, ..self.clone() };
         let mut plant = HeatingPlant::at_rest(instant, sample_time, 0.0, v)?;
@@ -259,6 +262,34 @@ impl PlantParameters {
         let (t, ts, b) = (column(after([1.0, 0.0], 0.0)), column(after([0.0, 1.0], 0.0)), column(after([0.0, 0.0], 1.0)));
         let delay = (self.tau_u / sample_time).round() as usize;
         Ok(SampleMap { a: [[t[0], ts[0]], [t[1], ts[1]]], b, c, delay })
+    }
+}
+
+/// One sample of the balance and the sensor, exact for inputs held over it, at one fan
+/// voltage. With `x = (T, Ts)`, `dx/dt = A x + (f, 0)`, where `A = [[-1/tau, 0], [1/tau_s,
+/// -1/tau_s]]` depends on the fan voltage the balance sees and the forcing `f` on both
+/// inputs ([`PlantParameters::forcing`]). Over a sample `T`, `x(k+1) = Phi x(k) + gamma f`,
+/// with `[[Phi, gamma], [0, 1]] = exp([[A, e_1], [0, 0]] T)` (the exponential of the
+/// augmented matrix: `gamma` is `int_0^T exp(A s) ds e_1`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ExactStep {
+    /// The fan voltage it is for (V).
+    v: f64,
+    phi: [[f64; 2]; 2],
+    gamma: [f64; 2],
+}
+
+impl ExactStep {
+    fn at(parameters: &PlantParameters, v: f64, sample_time: f64) -> Self {
+        let (decay, lag) = (parameters.decay(v), 1.0 / parameters.tau_sensor);
+        #[rustfmt::skip]
+        let augmented = Matrix3::new(
+            -decay, 0.0, 1.0,
+            lag, -lag, 0.0,
+            0.0, 0.0, 0.0,
+        ) * sample_time;
+        let e = augmented.exp();
+        ExactStep { v, phi: [[e[(0, 0)], e[(0, 1)]], [e[(1, 0)], e[(1, 1)]]], gamma: [e[(0, 2)], e[(1, 2)]] }
     }
 }
 
@@ -277,6 +308,9 @@ pub struct HeatingPlant {
     noise: GaussianNoise,
     /// The noise on the current output sample.
     noise_now: f64,
+    /// The step at the last fan voltage the balance saw (a cache: the same numbers
+    /// whenever it is computed again).
+    exact: Option<ExactStep>,
 }
 
 impl HeatingPlant {
@@ -290,6 +324,7 @@ impl HeatingPlant {
             delayed_v: VecDeque::from(vec![v; samples(parameters.tau_v)]),
             noise: GaussianNoise::new(parameters.seed),
             noise_now: 0.0,
+            exact: None,
             parameters,
             sample_time,
             temperature,
@@ -322,20 +357,13 @@ impl HeatingPlant {
         self.delayed_u.push_back(u);
         self.delayed_v.push_back(v);
         let (u, v) = (self.delayed_u.pop_front().unwrap_or(u), self.delayed_v.pop_front().unwrap_or(v));
-        let p = &self.parameters;
-        let derivative = |[t, ts]: [f64; 2]| [p.heating_rate(t, u, v), (t - ts) / p.tau_sensor];
-        let dt = self.sample_time / SUBSTEPS as f64;
-        let mut x = [self.temperature, self.sensor_temperature];
-        for _ in 0..SUBSTEPS {
-            let along = |x: [f64; 2], k: [f64; 2], f: f64| [x[0] + f * dt * k[0], x[1] + f * dt * k[1]];
-            let k1 = derivative(x);
-            let k2 = derivative(along(x, k1, 0.5));
-            let k3 = derivative(along(x, k2, 0.5));
-            let k4 = derivative(along(x, k3, 1.0));
-            for i in 0..2 {
-                x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-            }
-        }
+        let exact = match self.exact {
+            Some(exact) if exact.v == v => exact,
+            _ => *self.exact.insert(ExactStep::at(&self.parameters, v, self.sample_time)),
+        };
+        let (ExactStep { phi, gamma, .. }, f) = (exact, self.parameters.forcing(u, v));
+        let (t, ts) = (self.temperature, self.sensor_temperature);
+        let x = [phi[0][0] * t + phi[0][1] * ts + gamma[0] * f, phi[1][0] * t + phi[1][1] * ts + gamma[1] * f];
         [self.temperature, self.sensor_temperature] = x;
         self.noise_now = self.draw_noise();
     }
@@ -407,6 +435,46 @@ mod tests {
             let heating_time = (k as f64 - 3.0).max(0.0) * 0.1;
             let exact = end + (start - end) * (-heating_time / tau).exp();
             assert!((plant.temperature - exact).abs() < 1e-6, "sample {k}: {} against {exact}", plant.temperature);
+        }
+    }
+
+    /// One sample of eq. 3.1 and the sensor by classical Runge-Kutta in `substeps` steps,
+    /// written out from the equations, from `(T, Ts)` under `(u, v)` held (no delays).
+    fn runge_kutta(p: &PlantParameters, [t, ts]: [f64; 2], u: f64, v: f64, substeps: usize) -> [f64; 2] {
+        let q = p.q_per_volt * (v - p.v_stall).max(0.0);
+        let rate = |[t, ts]: [f64; 2]| [(p.rho * p.c_p * q * (p.t0 - t) + p.u_loss * (p.t1 - t) + p.g * u * u + p.q_fan) / p.heat_capacity, (t - ts) / p.tau_sensor];
+        let h = 0.1 / substeps as f64;
+        let mut x = [t, ts];
+        for _ in 0..substeps {
+            let along = |k: [f64; 2], f: f64| [x[0] + f * h * k[0], x[1] + f * h * k[1]];
+            let k1 = rate(x);
+            let k2 = rate(along(k1, 0.5));
+            let k3 = rate(along(k2, 0.5));
+            let k4 = rate(along(k3, 1.0));
+            x = [x[0] + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]), x[1] + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])];
+        }
+        x
+    }
+
+    #[test]
+    fn each_sample_is_the_exact_solution_a_fine_runge_kutta_approaches() {
+        // Every sample from the plant's own state, against Runge-Kutta in 2000 substeps
+        // (local error of order (5e-5 s / 2 s)^5, far below rounding): the shipped plant,
+        // one whose sensor is as fast as its balance (a double eigenvalue of A), and one
+        // with no loss whose fan stalls (A singular), under inputs that move every sample.
+        let shipped = PlantParameters { tau_u: 0.0, tau_v: 0.0, ..PlantParameters::default() };
+        let double = PlantParameters { tau_sensor: shipped.time_constant(4.0), ..shipped.clone() };
+        let singular = PlantParameters { u_loss: 0.0, ..shipped.clone() };
+        for (parameters, fans) in [(shipped, [3.0, 4.0, 5.0]), (double, [4.0; 3]), (singular, [0.5, 0.8, 1.0])] {
+            let mut plant = HeatingPlant::at_rest(parameters.clone(), 0.1, 0.9, fans[0]).unwrap();
+            let mut worst: f64 = 0.0;
+            for k in 0..300 {
+                let (u, v) = (0.3 + 1.7 * ((k * 37) % 100) as f64 / 100.0, fans[k % 3]);
+                let reference = runge_kutta(&parameters, [plant.temperature, plant.sensor_temperature], u, v, 2000);
+                plant.step(u, v);
+                worst = worst.max((plant.temperature - reference[0]).abs()).max((plant.sensor_temperature - reference[1]).abs());
+            }
+            assert!(worst < 1e-12, "{parameters:?}: {worst} degC");
         }
     }
 
