@@ -341,6 +341,9 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
             let data = experiments(root, &job.card, &setting, job.from_logs.as_deref(), &job.out)?;
             println!("identifying ({} estimation samples, {} validation samples, {} regimes)", data.estimation.len(), data.validation.len(), data.regimes.len());
             let found = identify(&setting, &data).map_err(|e| format!("the identification failed: {e}"))?;
+            let folder = job.out.join("identification");
+            std::fs::create_dir_all(&folder).map_err(|e| format!("{}: {e}", folder.display()))?;
+            crate::identify::write_report(&folder, &data, &found, None)?;
             let origin = format!("the rig of {} by `cargo xtask commission` ({described}, sensor noise {} V)", job.rig.display(), setting.plant.noise_std);
             (Design::identified(&found, &data.regimes, &origin, root)?, Some(found))
         }
@@ -356,7 +359,14 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
             if ratio > NRMSE_RATIO {
                 missed.insert(0, format!("validation NRMSE of the multiple model {ratio:.2} times the single model's (target at most {NRMSE_RATIO})"));
             }
-            format!("{}\nThe multiple model's NRMSE is {ratio:.2} times the refined single model's.\n", identification_summary(found))
+            format!(
+                "{}\nThe multiple model's NRMSE is {ratio:.2} times the refined single model's. The identification's own report, with every candidate, is \
+                 [identification/report.md](identification/report.md).\n\n\
+                 ![the estimation experiment](identification/fig3_identification_data.png)\n\n\
+                 ![validation: the models run free on the validation experiment's inputs](identification/fig8_validation.png)\n\n\
+                 ![the validity functions of local learning](identification/fig5_validity_functions.png)\n",
+                identification_summary(found)
+            )
         }
         None => format!("None here: the multiple model is {}.\n", design.origin),
     };

@@ -117,9 +117,7 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
     {
         write(&out.join(format!("{name}.csv")), &data.to_csv())?;
     }
-    register_font()?;
-    figures(out, &experiments, &identification, plant.as_ref())?;
-    write(&out.join("report.md"), &report(&identification, plant.as_ref()))?;
+    write_report(out, &experiments, &identification, plant.as_ref())?;
     println!("identification written to {}", out.display());
     println!(
         "validation NRMSE: single {:.4} (refined {:.4}), multiple: local learning {:.4}, shipped {:.4}",
@@ -132,6 +130,15 @@ pub fn run(root: &Path, source: Source, orders: Option<Orders>, out: &Path) -> R
         print!("{}", shape_table(&identification));
     }
     Ok(())
+}
+
+/// The identification's figures (the estimation experiment, the validation with every model
+/// run free, the sigma search, the validity functions; the steady-state map when the plant
+/// is known) and its `report.md`, into `out`.
+pub fn write_report(out: &Path, data: &Experiments, found: &Identification, plant: Option<&PlantParameters>) -> Result<(), String> {
+    register_font()?;
+    figures(out, data, found, plant)?;
+    write(&out.join("report.md"), &report(found, plant))
 }
 
 /// The stages [`identify_with_progress`] announces: orders (when chosen), the fits, the

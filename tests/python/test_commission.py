@@ -59,6 +59,10 @@ def test_the_rigs_fmus_logs_and_report_are_written_naming_the_rig(commissioned):
         assert "by `cargo xtask commission` (C=30 tau_sensor=1.2, sensor noise 0.005 V)" in source, (name, source)
     report = (out / "report.md").read_text()
     assert "Rig parameters that differ from the factory plant: C=30, tau_sensor=1.2" in report
+    for figure in ("fig3_identification_data.png", "fig8_validation.png", "fig5_validity_functions.png"):
+        assert f"](identification/{figure})" in report and (out / "identification" / figure).stat().st_size > 10_000, figure
+    for figure in ("acceptance/steps.png", "factory/steps.png"):
+        assert f"]({figure})" in report and (out / figure).stat().st_size > 10_000, figure
     # On this rig the commissioned set meets every target (issue 20), and the exit code
     # is the report's verdict.
     assert "Every target is met." in report and run.returncode == 0, (report, run.stderr)
@@ -133,8 +137,8 @@ def test_a_fault_stops_an_experiment_and_the_same_command_resumes_to_the_same_fi
     # meets a fault of HwBridge's emulated card in the first experiment it runs: HwBridge
     # stops it with the heater off, the command says why and exits non-zero, and every
     # completed log is kept as it was. The same command again, paced in real time at
-    # 2000 times, runs only the missing ones and designs the same parameter files, byte for
-    # byte.
+    # 200 times (0.5 ms a sample), runs only the missing ones and designs the same
+    # parameter files, byte for byte.
     import shutil
     _, out, tmp = commissioned
     resumed = tmp / "resumed"
@@ -151,7 +155,7 @@ def test_a_fault_stops_an_experiment_and_the_same_command_resumes_to_the_same_fi
         assert "the same command again resumes at this one" in run.stderr, run.stderr
         assert {log.name: log.read_bytes() for log in (resumed / "logs" / "runs").glob("*.csv")} == kept, fault
         assert not list(resumed.glob("*.fmu")), fault
-    run = commission(tmp, resumed, "--real-time-factor", "2000")
+    run = commission(tmp, resumed, "--real-time-factor", "200")
     assert run.returncode == 0, run.stderr
     assert "plan: " in run.stdout and "h of rig time" in run.stdout, run.stdout
     for name in FMUS[1:]:
