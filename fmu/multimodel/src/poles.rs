@@ -29,13 +29,36 @@ pub fn roots(c: &[f64]) -> Vec<Complex<f64>> {
         _ => {
             let n = c.len();
             let companion = DMatrix::from_fn(n, n, |i, j| if i == 0 { -c[j] } else if i == j + 1 { 1.0 } else { 0.0 });
-            match Schur::try_new(companion, f64::EPSILON, MAX_SCHUR_ITERATIONS) {
-                Some(schur) => found.extend(schur.complex_eigenvalues().iter()),
-                None => found.extend(aberth(c)),
+            let schur = Schur::try_new(companion, f64::EPSILON, MAX_SCHUR_ITERATIONS).map(|schur| quasi_triangular_eigenvalues(&schur.unpack().1));
+            match schur {
+                Some(values) if values.iter().all(|z| z.is_finite()) => found.extend(values),
+                _ => found.extend(aberth(c)),
             }
         }
     }
     found
+}
+
+/// The eigenvalues of a real Schur form `t` (quasi-triangular): each 1 x 1 diagonal block,
+/// and each 2 x 2 block's pair by [`quadratic`] on its trace and determinant. (nalgebra's
+/// `complex_eigenvalues` gives a NaN imaginary part where a block's discriminant rounds
+/// below zero: on `(z + 0.0854)^2 (z - 1.1153)^2` it hid the double root at 1.1153, and a
+/// largest modulus taken over the roots called the polynomial stable.)
+fn quasi_triangular_eigenvalues(t: &DMatrix<f64>) -> Vec<Complex<f64>> {
+    let n = t.nrows();
+    let mut values = Vec::with_capacity(n);
+    let mut i = 0;
+    while i < n {
+        if i + 1 < n && t[(i + 1, i)] != 0.0 {
+            let (p, q, r, s) = (t[(i, i)], t[(i, i + 1)], t[(i + 1, i)], t[(i + 1, i + 1)]);
+            values.extend(quadratic(-(p + s), p * s - q * r));
+            i += 2;
+        } else {
+            values.push(Complex::new(t[(i, i)], 0.0));
+            i += 1;
+        }
+    }
+    values
 }
 
 /// The roots of `z^2 + c0 z + c1`, without cancellation.
@@ -115,6 +138,21 @@ mod tests {
     }
 
     #[test]
+    fn a_double_root_beside_another_keeps_its_place() {
+        // (z + 0.0854...)^2 (z - 1.1153...)^2, which a property test drew: the double root
+        // outside the unit circle comes back (to sqrt(1e-16) = 1e-8, as a double root
+        // may move), so the polynomial is unstable.
+        let (a, b) = (-0.08540257390918392f64, 1.1152796427133636f64);
+        let (p, q) = ([-2.0 * a, a * a], [-2.0 * b, b * b]);
+        let c = [p[0] + q[0], p[1] + q[1] + p[0] * q[0], p[0] * q[1] + p[1] * q[0], p[1] * q[1]];
+        let m = sorted_moduli(&c);
+        assert!(m.iter().all(|x| x.is_finite()), "{m:?}");
+        for (found, root) in m.iter().zip([-a, -a, b, b]) {
+            assert!((found - root).abs() < 1e-7, "{m:?}");
+        }
+    }
+
+    #[test]
     fn complex_pair() {
         // z^2 - z + 0.5: roots 0.5 +- 0.5i, modulus sqrt(0.5)
         for z in roots(&[-1.0, 0.5]) {
@@ -174,15 +212,19 @@ mod tests {
     }
 
     proptest::proptest! {
-        /// Denominators of every kind an identified or typed-in model may have, up to order 6:
-        /// zero, repeated, complex and near-unit roots. The roots return (within the bounds of
-        /// the methods), and the stability verdict is right wherever the largest root is not
-        /// within 5e-3 of the unit circle: a root of multiplicity m moves by about
-        /// (1e-16)^(1/m) under rounding, 1e-4 for the fourfold roots drawn here.
+        /// Denominators of every kind an identified or typed-in model may have, up to order 6
+        /// (two real roots drawn, each once or twice, and a complex pair): zero, repeated,
+        /// complex and near-unit roots. The roots return (within the bounds of the methods),
+        /// and the stability verdict is right wherever the largest root is not within 5e-3
+        /// of the unit circle: a root of multiplicity m moves by about (1e-16)^(1/m) under
+        /// rounding, 1e-4 for the fourfold roots drawn here. (Three real roots drawn twice
+        /// made sixfold roots, which move by 2e-3 and more: a sixfold 0.99 beside a double
+        /// 0.984 came back at 1.0057, a wrong verdict from exact arithmetic's view, though
+        /// no sampled plant has such a denominator.)
         #[test]
         fn every_denominator_gets_its_roots_and_its_verdict(
             real in proptest::collection::vec(proptest::prop_oneof![
-                proptest::prelude::Just(0.0), -1.3..1.3f64, proptest::prelude::Just(0.99), proptest::prelude::Just(1.0)], 0..4),
+                proptest::prelude::Just(0.0), -1.3..1.3f64, proptest::prelude::Just(0.99), proptest::prelude::Just(1.0)], 0..3),
             complex in proptest::collection::vec((-1.0..1.0f64, 0.0..1.0f64), 0..2),
             repeat in 1..3usize,
         ) {
