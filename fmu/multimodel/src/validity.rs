@@ -67,27 +67,107 @@ impl Validity {
 /// The weights of the last operating point, recomputed only when the point changes (a
 /// sampled model evaluates the same point twice per step: for the step and for the
 /// outputs after it).
+///
+/// When the centres are a grid (every pair of a set of heater and a set of fan
+/// coordinates, once each, in any order), the Gaussian product separates: `w_ij = a_i b_j`,
+/// with `a_i = rho_u(z_u - c_u,i) / sum_k rho_u(z_u - c_u,k)` along u and `b_j` likewise
+/// along v (the sum over the grid is the product of the two sums, and the largest exponent
+/// the sum of the two largest). So each axis costs one exponential per coordinate of the
+/// grid, 3 + 3 for a 3 x 3 grid rather than 9, and an axis whose coordinate has not moved
+/// keeps its factors. The weights agree with [`Validity::validity_weights`] to rounding.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CachedWeights {
     point: [f64; 2],
     weights: Vec<f64>,
+    /// The grid of the validity functions, found at the first point after
+    /// [`CachedWeights::invalidate`] (`None` inside: the centres are not a grid).
+    grid: Option<Option<Grid>>,
+}
+
+/// Centres on a grid, and each axis's factors at its last coordinate.
+#[derive(Debug, Clone, PartialEq)]
+struct Grid {
+    /// The distinct coordinates of the centres along u and along v.
+    axes: [Vec<f64>; 2],
+    /// Each centre's place on each axis.
+    places: Vec<[usize; 2]>,
+    /// The coordinate each axis's factors are for, and the factors.
+    at: [f64; 2],
+    factors: [Vec<f64>; 2],
+}
+
+impl Grid {
+    fn of(centres: &[[f64; 2]]) -> Option<Grid> {
+        let mut axes: [Vec<f64>; 2] = [vec![], vec![]];
+        for centre in centres {
+            for (axis, &c) in axes.iter_mut().zip(centre) {
+                if !axis.contains(&c) {
+                    axis.push(c);
+                }
+            }
+        }
+        let place = |axis: &[f64], c: f64| axis.iter().position(|&x| x == c).expect("every coordinate is on its axis");
+        let places: Vec<[usize; 2]> = centres.iter().map(|c| [place(&axes[0], c[0]), place(&axes[1], c[1])]).collect();
+        let mut seen = vec![false; axes[0].len() * axes[1].len()];
+        for [i, j] in &places {
+            if std::mem::replace(&mut seen[i * axes[1].len() + j], true) {
+                return None;
+            }
+        }
+        let factors = [vec![0.0; axes[0].len()], vec![0.0; axes[1].len()]];
+        (seen.iter().all(|&s| s) && centres.len() > 1).then_some(Grid { axes, places, at: [f64::NAN; 2], factors })
+    }
+
+    /// The weights at `z` into `weights`, each axis's factors computed again only where
+    /// its coordinate moved: along each axis, the exponents with the largest subtracted,
+    /// their exponentials, normalised.
+    fn weights(&mut self, sigma: &[f64; 2], z: &[f64; 2], weights: &mut [f64]) {
+        for axis in 0..2 {
+            if self.at[axis] == z[axis] {
+                continue;
+            }
+            let factors = &mut self.factors[axis];
+            let mut largest = f64::NEG_INFINITY;
+            for (f, c) in factors.iter_mut().zip(&self.axes[axis]) {
+                let d = (z[axis] - c) / sigma[axis];
+                *f = -0.5 * d * d;
+                largest = largest.max(*f);
+            }
+            let mut total = 0.0;
+            for f in factors.iter_mut() {
+                *f = (*f - largest).exp();
+                total += *f;
+            }
+            for f in factors.iter_mut() {
+                *f /= total;
+            }
+            self.at[axis] = z[axis];
+        }
+        for (w, [i, j]) in weights.iter_mut().zip(&self.places) {
+            *w = self.factors[0][*i] * self.factors[1][*j];
+        }
+    }
 }
 
 impl CachedWeights {
     pub fn new(regimes: usize) -> Self {
-        CachedWeights { point: [f64::NAN; 2], weights: vec![0.0; regimes] }
+        CachedWeights { point: [f64::NAN; 2], weights: vec![0.0; regimes], grid: None }
     }
 
     /// Forgets the cached point (call it when the validity functions change).
     pub fn invalidate(&mut self) {
         self.point = [f64::NAN; 2];
+        self.grid = None;
     }
 
     /// The weights of `validity` at `z`.
     #[inline]
     pub fn at(&mut self, validity: &Validity, z: &[f64; 2]) -> &[f64] {
         if self.point != *z {
-            validity.validity_weights(z, &mut self.weights);
+            match self.grid.get_or_insert_with(|| Grid::of(&validity.centres)) {
+                Some(grid) => grid.weights(&validity.sigma, z, &mut self.weights),
+                None => validity.validity_weights(z, &mut self.weights),
+            }
             self.point = *z;
         }
         &self.weights
@@ -186,18 +266,66 @@ mod tests {
         assert!((w[0] - 0.8979).abs() < 1e-4, "{w:?}");
     }
 
+    /// `w` within `tolerance` of `expected`, each weight relative to itself (the smallest
+    /// weights far from a centre are many orders below the largest).
+    fn assert_close(w: &[f64], expected: &[f64], tolerance: f64) {
+        for (a, b) in w.iter().zip(expected) {
+            assert!((a - b).abs() <= tolerance * b.abs().max(f64::MIN_POSITIVE), "{w:?} against {expected:?}");
+        }
+    }
+
     #[test]
     fn cached_weights_follow_the_point_and_the_validity() {
         let (mut validity, mut cache) = (paper(), CachedWeights::new(4));
         let mut fresh = [0.0; 4];
-        for z in [[0.3, 3.9], [0.3, 3.9], [1.7, 4.1]] {
+        for z in [[0.3, 3.9], [0.3, 3.9], [1.7, 3.9], [1.7, 4.1]] {
             validity.validity_weights(&z, &mut fresh);
-            assert_eq!(cache.at(&validity, &z), fresh);
+            assert_close(cache.at(&validity, &z), &fresh, 1e-15);
         }
         validity.sigma = [0.2, 0.9];
         cache.invalidate();
         validity.validity_weights(&[1.7, 4.1], &mut fresh);
-        assert_eq!(cache.at(&validity, &[1.7, 4.1]), fresh);
+        assert_close(cache.at(&validity, &[1.7, 4.1]), &fresh, 1e-15);
+    }
+
+    #[test]
+    fn on_a_grid_in_any_order_the_separated_weights_are_the_full_ones() {
+        // A 3 x 3 grid listed column by column and shuffled, and points near, between and
+        // far from the centres (u = 100: every full exponential underflows, as above),
+        // the heater moving alone, then the fan: the separated product against the
+        // Gaussian of each centre.
+        let mut centres: Vec<[f64; 2]> = [0.5, 3.5, 1.2].iter().flat_map(|&v| [0.1, 1.9, 1.0].map(|u| [u, v])).collect();
+        centres.swap(0, 7);
+        centres.swap(2, 5);
+        let validity = Validity { centres, sigma: [0.45, 0.6] };
+        let mut cache = CachedWeights::new(9);
+        let mut fresh = [0.0; 9];
+        // Both compute `exp(e - largest)` from exponents `e` that carry their own rounding,
+        // about |e| 2.2e-16: near the centres they agree to 1e-14 of each weight; at
+        // (-3, 9), with exponents near -400, to 3e-13 of the largest weight.
+        for z in [[0.1, 3.5], [0.7, 3.5], [1.3, 3.5], [1.3, 2.2], [0.55, 1.2]] {
+            validity.validity_weights(&z, &mut fresh);
+            assert_close(cache.at(&validity, &z), &fresh, 1e-14);
+            assert!(cache.grid.as_ref().is_some_and(Option::is_some), "the grid was not found");
+        }
+        for z in [[100.0, 2.2], [-3.0, 9.0]] {
+            validity.validity_weights(&z, &mut fresh);
+            let largest = cache.at(&validity, &z).iter().zip(&fresh).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(largest < 1e-12, "{z:?}: {largest}");
+            assert!(cache.grid.as_ref().is_some_and(Option::is_some), "the grid was not found");
+        }
+    }
+
+    #[test]
+    fn centres_that_are_not_a_grid_keep_the_full_weights() {
+        // Three corners of a square (one pair missing), and a centre listed twice.
+        for centres in [vec![[0.5, 3.5], [1.5, 3.5], [0.5, 4.5]], vec![[0.5, 3.5], [0.5, 3.5], [1.5, 4.5], [1.5, 3.5]]] {
+            let validity = Validity { centres, sigma: [0.43, 0.4] };
+            let (mut cache, mut fresh) = (CachedWeights::new(validity.len()), vec![0.0; validity.len()]);
+            validity.validity_weights(&[0.9, 4.1], &mut fresh);
+            assert_eq!(cache.at(&validity, &[0.9, 4.1]), fresh.as_slice());
+            assert_eq!(cache.grid, Some(None));
+        }
     }
 
     #[test]
