@@ -20,13 +20,15 @@ use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use fmu_runtime::{Model, StepOutcome, Values};
+use fmu_runtime::{Model, StepOutcome, Values, Variable};
+use hw_bridge::emulator::Fault;
 use hw_bridge::model::{vr, HwBridgeConfig};
 use hw_bridge::ranges::OutputRange;
 use hw_bridge::HwBridge;
 use identification::experiments::{Inputs, SAMPLE_TIME};
 use identification::pipeline::{identify, Experiments, Identification, Setting};
 use identification::Experiment;
+use model_description::VariableKind;
 use indicatif::{ProgressBar, ProgressStyle};
 use thermal_physics::PlantParameters;
 
@@ -74,9 +76,6 @@ fn read_log(folder: &Path, name: &str) -> Result<Experiment, String> {
     Experiment::read_csv(&path).map_err(|e| format!("--from-logs: {}: {e}", path.display()))
 }
 
-/// The D/A range the heater is written in (HwBridge's default: 0 to 5 V, steps of 1.22 mV).
-const OUTPUT_RANGE: OutputRange = OutputRange::Unipolar5;
-
 /// How the experiments meet the card: HwBridge's real-time pacing (a factor of rig time
 /// over wall time; none: as fast as it computes), and a fault for its emulator to inject
 /// (`emulator_fault`, "none" for none).
@@ -84,6 +83,38 @@ const OUTPUT_RANGE: OutputRange = OutputRange::Unipolar5;
 pub struct CardRun {
     pub real_time_factor: Option<f64>,
     pub fault: String,
+}
+
+impl CardRun {
+    /// Refuses, before anything runs, what HwBridge would refuse: a factor outside its
+    /// `real_time_factor` range, a fault it does not know.
+    pub fn check(&self) -> Result<(), String> {
+        Fault::parse(&self.fault, 15).map_err(|e| format!("--emulator-fault: {e}"))?;
+        if let Some(factor) = self.real_time_factor {
+            in_range(&bridge_variables(), "real_time_factor", factor).map_err(|e| format!("--real-time-factor: {e}"))?;
+        }
+        Ok(())
+    }
+}
+
+fn bridge_config() -> HwBridgeConfig {
+    HwBridgeConfig { source: String::new(), emulated_plant: "heating_plant.json".into() }
+}
+
+fn bridge_variables() -> Vec<Variable> {
+    HwBridge::variables(&bridge_config())
+}
+
+/// `value` for the Real variable `name`, within its declared range (as the FMU's
+/// `fmi2SetReal` refuses a parameter outside it); its value reference.
+fn in_range(variables: &[Variable], name: &str, value: f64) -> Result<u32, String> {
+    let variable = variables.iter().find(|v| v.scalar.name == name).ok_or_else(|| format!("HwBridge has no variable {name}"))?;
+    let VariableKind::Real(attributes) = &variable.scalar.kind else { return Err(format!("HwBridge's {name} is not a Real")) };
+    let (min, max) = (attributes.min.unwrap_or(f64::NEG_INFINITY), attributes.max.unwrap_or(f64::INFINITY));
+    if !(value.is_finite() && (min..=max).contains(&value)) {
+        return Err(format!("{name} = {value} is outside HwBridge's range [{min}, {max}]"));
+    }
+    Ok(variable.scalar.value_reference)
 }
 
 /// The rig file of one experiment's physics, with its noise seed: the keys HwBridge's
@@ -94,58 +125,77 @@ fn rig_file(plant: &PlantParameters) -> String {
     serde_json::Value::Object(keys).to_string()
 }
 
-/// One experiment through HwBridge, driven in this process as an FMI master drives the FMU:
-/// its emulated card (the PCL-818HG's register map, its A/D and D/A steps) with the rig
-/// (`rig_file`, the experiment's physics and noise seed) behind it, at rest under the first
-/// inputs, the fan knob at each sample's `v` (`fan_setting`), and every safety path of the
-/// FMU on: over-temperature, an implausible sensor, the watchdog, the overrun limit with
-/// real time on. The log holds what the card read and the volts of the D/A code the
-/// heater voltage gives: the identification sees the card's steps. On any stop the heater
-/// is turned off, and the error names the sample and HwBridge's reason.
+/// Turns the heater off (HwBridge's safe state, as on terminate) and says whether it is:
+/// the `heater_on` output afterwards, and any warning the shutdown gave.
+fn shut_down(bridge: &mut HwBridge, values: &mut Values) -> Result<(), String> {
+    bridge.enter_safe_state();
+    bridge.calculate_outputs(values);
+    let warnings = bridge.take_warnings();
+    if values.boolean(vr::HEATER_ON) || !warnings.is_empty() {
+        return Err(format!("the heater may still be on (heater_on = {}): {}", values.boolean(vr::HEATER_ON), warnings.join("; ")));
+    }
+    Ok(())
+}
+
+/// One experiment through HwBridge, driven in this process as an FMI master drives the FMU
+/// (each start value within its declared range, one sample a step): its emulated card (the
+/// PCL-818HG's register map, its A/D and D/A steps) with the rig (`rig_file`, the
+/// experiment's physics and noise seed) behind it, at rest under the first inputs, the fan
+/// knob at each sample's `v` (`fan_setting`), and every safety path of the FMU on:
+/// over-temperature, an implausible sensor, the watchdog, the overrun limit with real time
+/// on. The log holds what the card read and the volts of the D/A code the heater voltage
+/// gives: the identification sees the card's steps. On any stop the heater is turned off,
+/// and the error names the sample, HwBridge's reason, and whether the heater is off.
 fn through_hw_bridge(root: &Path, card: &CardRun, plant: &PlantParameters, (u, v): Inputs, rig_path: &Path) -> Result<Experiment, String> {
     files::replace_atomically(rig_path, rig_file(plant).as_bytes()).map_err(|e| format!("{}: {e}", rig_path.display()))?;
-    let config = HwBridgeConfig { source: String::new(), emulated_plant: "heating_plant.json".into() };
-    let resources = root.join(HEATING_PLANT).parent().expect("the plant file is in a folder").to_owned();
-    let mut values = Values::from_starts(&HwBridge::variables(&config));
+    let variables = bridge_variables();
+    let mut values = Values::from_starts(&variables);
     values.strings[vr::BACKEND as usize] = "emulated".to_owned();
     values.strings[vr::RIG_FILE as usize] = rig_path.display().to_string();
     values.strings[vr::EMULATOR_FAULT as usize] = card.fault.clone();
     values.booleans[vr::REAL_TIME as usize] = card.real_time_factor.is_some();
-    values.reals[vr::REAL_TIME_FACTOR as usize] = card.real_time_factor.unwrap_or(1.0);
-    if card.real_time_factor.is_none() {
+    let mut starts = vec![("emulator_u_start", u[0]), ("emulator_v_start", v[0]), ("u", u[0]), ("fan_setting", v[0])];
+    match card.real_time_factor {
+        Some(factor) => starts.push(("real_time_factor", factor)),
         // Nothing waits for the wall clock: the conversions need not either.
-        values.reals[vr::EMULATOR_CONVERSION_DELAY as usize] = 0.0;
+        None => starts.push(("emulator_conversion_delay", 0.0)),
     }
-    values.reals[vr::EMULATOR_U_START as usize] = u[0];
-    values.reals[vr::EMULATOR_V_START as usize] = v[0];
-    values.reals[vr::U as usize] = u[0];
-    values.reals[vr::FAN_SETTING as usize] = v[0];
-    let mut bridge = HwBridge::new(&config, &resources).map_err(|e| format!("HwBridge: {e}"))?;
-    let stopped = |bridge: &mut HwBridge, k: usize, reason: String| {
-        bridge.enter_safe_state();
-        format!("HwBridge stopped the experiment at sample {k} ({:.1} s), with the heater turned off: {reason}", k as f64 * SAMPLE_TIME)
+    for (name, value) in starts {
+        values.reals[in_range(&variables, name, value)? as usize] = value;
+    }
+    let output_range = OutputRange::from_code(i64::from(values.integer(vr::DA_RANGE))).map_err(|e| e.to_string())?.span();
+    let resources = root.join(HEATING_PLANT).parent().expect("the plant file is in a folder").to_owned();
+    let mut bridge = HwBridge::new(&bridge_config(), &resources).map_err(|e| format!("HwBridge: {e}"))?;
+    let stopped = |bridge: &mut HwBridge, values: &mut Values, k: usize, reason: String| {
+        let heater = match shut_down(bridge, values) {
+            Ok(()) => "with the heater turned off".to_owned(),
+            Err(e) => format!("and {e}"),
+        };
+        format!("HwBridge stopped the experiment at sample {k} ({:.1} s), {heater}: {reason}", k as f64 * SAMPLE_TIME)
     };
     if let Err(e) = bridge.initialize(0.0, &mut values) {
-        return Err(stopped(&mut bridge, 0, e.to_string()));
+        return Err(stopped(&mut bridge, &mut values, 0, e.to_string()));
     }
     bridge.calculate_outputs(&mut values);
     let (mut ys, mut vs, mut us) = (Vec::with_capacity(u.len()), Vec::with_capacity(u.len()), Vec::with_capacity(u.len()));
     for (k, (&heater, &fan)) in u.iter().zip(&v).enumerate() {
         ys.push(values.real(vr::Y));
         vs.push(values.real(vr::V));
-        us.push(OUTPUT_RANGE.span().to_volts(OUTPUT_RANGE.span().to_code(heater, "u").map_err(|e| e.to_string())?));
+        let code = output_range.to_code(heater, "u").map_err(|e| stopped(&mut bridge, &mut values, k, e.to_string()))?;
+        us.push(output_range.to_volts(code));
         values.reals[vr::U as usize] = heater;
         values.reals[vr::FAN_SETTING as usize] = fan;
-        match bridge.do_step(k as f64 * SAMPLE_TIME, SAMPLE_TIME, &mut values) {
-            Ok(StepOutcome::Continue) => bridge.calculate_outputs(&mut values),
-            Ok(StepOutcome::Terminate(reason)) => return Err(stopped(&mut bridge, k, reason)),
-            Err(e) => return Err(stopped(&mut bridge, k, e.to_string())),
-        }
+        let outcome = bridge.do_step(k as f64 * SAMPLE_TIME, SAMPLE_TIME, &mut values);
         for warning in bridge.take_warnings() {
             eprintln!("HwBridge: {warning}");
         }
+        match outcome {
+            Ok(StepOutcome::Continue) => bridge.calculate_outputs(&mut values),
+            Ok(StepOutcome::Terminate(reason)) => return Err(stopped(&mut bridge, &mut values, k, reason)),
+            Err(e) => return Err(stopped(&mut bridge, &mut values, k, e.to_string())),
+        }
     }
-    bridge.enter_safe_state();
+    shut_down(&mut bridge, &mut values).map_err(|e| format!("HwBridge, at the experiment's end: {e}"))?;
     let time = (0..u.len()).map(|k| k as f64 * SAMPLE_TIME).collect();
     Ok(Experiment { time, u: us, v: vs, y: ys })
 }
@@ -161,7 +211,7 @@ fn plan(setting: &Setting) -> (usize, usize) {
     (count.get(), samples.get())
 }
 
-/// Runs the plan through the card: prints it and its rig time first, shows the progress,
+/// Runs the plan through HwBridge: prints it and its rig time first, shows the progress,
 /// and keeps each experiment's log in `runs` as it completes (written whole or not at
 /// all), named by its noise seed. A log already there with the experiment's length is read
 /// instead of run again, so an interrupted commissioning resumes at the first experiment
@@ -170,7 +220,11 @@ fn run_the_plan(root: &Path, card: &CardRun, setting: &Setting, runs: &Path) -> 
     std::fs::create_dir_all(runs).map_err(|e| format!("{}: {e}", runs.display()))?;
     let (count, samples) = plan(setting);
     let hours = samples as f64 * SAMPLE_TIME / 3600.0;
-    println!("plan: {count} experiments, {samples} samples: {hours:.1} h of rig time on a real rig (here at real time off); logs in {}", runs.display());
+    let pace = match card.real_time_factor {
+        Some(factor) => format!("here at {factor} times real time"),
+        None => "here at real time off".to_owned(),
+    };
+    println!("plan: {count} experiments, {samples} samples: {hours:.1} h of rig time on a real rig ({pace}); logs in {}", runs.display());
     let bar = ProgressBar::new(samples as u64).with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {msg}").map_err(|e| e.to_string())?);
     let left = |done: u64| format!("{:.1} h of rig time left", (samples as u64 - done) as f64 * SAMPLE_TIME / 3600.0);
     let started = Cell::new(0);
@@ -196,7 +250,7 @@ fn run_the_plan(root: &Path, card: &CardRun, setting: &Setting, runs: &Path) -> 
     experiments
 }
 
-/// The rig's experiments: from logs, or run through the card on its physics (the paper's
+/// The rig's experiments: from logs, or run through HwBridge on its physics (the paper's
 /// setting; the rig's own sensor noise where its file gives one, else the setting's 0.005 V).
 fn experiments(root: &Path, card: &CardRun, setting: &Setting, from_logs: Option<&Path>, out: &Path) -> Result<Experiments, String> {
     if let Some(folder) = from_logs {
@@ -267,8 +321,8 @@ pub fn misses(report: &serde_json::Value) -> Vec<String> {
     let (Some(simc), Some(multiple), Some(mpc)) = (nominal(report, "SIMC PI"), nominal(report, "multiple model (shipped)"), nominal(report, "MPC (shipped)")) else {
         return vec!["the judge's report lacks a controller".to_owned()];
     };
-    if [simc, multiple, mpc].iter().any(|rows| rows.len() != bounds.len()) {
-        return vec![format!("the judge's report has not one window per step ({} steps)", bounds.len())];
+    if [simc, multiple, mpc].iter().any(|rows| rows.len() != bounds.len()) || bang_variation.len() != bounds.len() {
+        return vec![format!("the judge's report has not one window and one bang-then-hold variation per step ({} steps)", bounds.len())];
     }
     // A measure the judge could not take (a step that never settled is NaN, null in JSON)
     // fails every comparison below, as infinity.
@@ -324,6 +378,7 @@ fn identification_summary(found: &Identification) -> String {
 
 /// Runs the commissioning; `Err` says what failed or what was missed and what to try.
 pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
+    job.card.check()?;
     crate::identify::output_folder(&job.out)?;
     let factory = read_plant(&root.join(HEATING_PLANT))?;
     let rig = hw_bridge::emulator::read_rig(&job.rig, &factory)?;
@@ -448,7 +503,11 @@ mod tests {
         let never = json!({"step": {"settling_time": null, "overshoot_percent": 0.0, "iae": 8.0}, "variation": 2.0});
         let missed = misses(&report(vec![good.clone(), never], vec![good.clone(); 2]));
         assert!(missed.iter().any(|m| m.contains("settling inf times the bound on average")), "{missed:#?}");
-        assert_eq!(misses(&report(vec![good.clone()], vec![good; 2])), ["the judge's report has not one window per step (2 steps)"]);
+        let refused = ["the judge's report has not one window and one bang-then-hold variation per step (2 steps)"];
+        assert_eq!(misses(&report(vec![good.clone()], vec![good.clone(); 2])), refused);
+        let mut short = report(vec![good.clone(); 2], vec![good; 2]);
+        short["bang_variations"] = json!([1.5]);
+        assert_eq!(misses(&short), refused);
     }
 
     #[test]

@@ -127,8 +127,10 @@ pub const SCHEDULING: Scheduling = Scheduling::Setpoint;
 /// `T_r` as a share of the fitted sensor time: the sensor smooths whatever corner of the
 /// model's temperature a faster law would sharpen, so a rig with a faster sensor gets a
 /// faster law. On the heating plant (sensor 1.9 s fitted) the multiple model settled at
-/// 1.19, 1.13 and 1.11 times the bound on average with `T_r` = 2, 1 and 0.5 s, no
-/// overshoot in any; at least one sample ([`multimodel::MIN_RESPONSE_TIME`]).
+/// 1.21, 1.14 and 1.13 times the bound on average with `T_r` = 2, 1 and 0.5 s, no
+/// overshoot in any: below about the sensor's half the gain is a hundredth of the bound,
+/// and a slower law keeps more margin on a rig the fit got wrong. At least one sample
+/// ([`multimodel::MIN_RESPONSE_TIME`]).
 pub const RESPONSE_SHARE: f64 = 0.5;
 /// SIMC's closed-loop time constant for the feedback (s). The feedback closes only the
 /// plant's departure from the reference model, so it need not be tight; with `tau_c =
@@ -152,14 +154,14 @@ fn local(name: String, centre: [f64; 2], pi: &Pi) -> LocalControllerConfig {
 
 /// What both controllers are designed from: the identified multiple model, the
 /// steady-state map fitted to it, and the reference model fitted to the rig's regime logs
-/// (`logs` of them), or to the model's steps where there are none.
+/// (`log_count` of them), or to the model's steps where there are none.
 #[derive(Debug, Clone)]
 struct ReferenceDesign {
     model: PlantModel,
     map: SteadyStateMap,
     map_error: f64,
     fit: ReferenceFit,
-    logs: usize,
+    log_count: usize,
 }
 
 impl ReferenceDesign {
@@ -174,7 +176,7 @@ impl ReferenceDesign {
 
     fn describe(&self) -> String {
         let f = &self.fit;
-        let fitted_to = match self.logs {
+        let fitted_to = match self.log_count {
             0 => format!("that model's heater steps {FIT_STEPS:?} V at fans {FIT_FANS:?} V (their shapes, rms error {:.4} of each step)", f.rms_error),
             logs => format!("the {logs} regime experiments' logs (each with the heating bias that fits it best, rms error {:.4} of each log's standard deviation)", f.rms_error),
         };
@@ -237,7 +239,7 @@ impl Design {
                 let on_the_model = fit_reference(&model, &map, t);
                 let logs: Vec<Log> = self.logs.iter().map(|log| Log { u: &log.u, v: &log.v, y: &log.y }).collect();
                 let fit = if logs.is_empty() { on_the_model } else { fit_to_logs(&logs, &map, t, &on_the_model) };
-                Ok(ReferenceDesign { model, map, map_error, fit, logs: logs.len() })
+                Ok(ReferenceDesign { model, map, map_error, fit, log_count: logs.len() })
             })
             .as_ref()
             .map_err(Clone::clone)

@@ -95,12 +95,13 @@ enum Task {
         #[arg(long)]
         allow_root: bool,
         /// Pace the experiments in real time through HwBridge, this many rig seconds per
-        /// wall-clock second (default: real time off, as fast as it computes)
-        #[arg(long, value_parser = positive_factor)]
+        /// wall-clock second, within HwBridge's real_time_factor range (default: real time
+        /// off, as fast as it computes)
+        #[arg(long, conflicts_with_all = ["from_logs", "from_model"])]
         real_time_factor: Option<f64>,
         /// A fault for HwBridge's emulated card to inject into every experiment run
         /// (its emulator_fault: int_stuck_low, wrong_channel, stuck_bit, sensor_unplugged or overheating)
-        #[arg(long, default_value = "none")]
+        #[arg(long, default_value = "none", conflicts_with_all = ["from_logs", "from_model"])]
         emulator_fault: String,
     },
     /// ARX identification on DaISy's dryer.dat (a real PT326 air heater): estimated on the
@@ -127,14 +128,6 @@ fn parse_orders(text: &str) -> Result<identification::Orders, String> {
         }
         [na, nb, nk_u, nk_v, nc] if nb > 0 => Ok(identification::Orders { na, nb: [nb, nb], nk: [nk_u, nk_v], nc }),
         _ => Err("expected na,nb,nk_u,nk_v,nc with nb >= 1, say 2,2,4,6,2".to_owned()),
-    }
-}
-
-/// A real-time factor: a positive, finite number of rig seconds per wall-clock second.
-fn positive_factor(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(factor) if factor.is_finite() && factor > 0.0 => Ok(factor),
-        _ => Err(format!("{text:?} is not a positive number of rig seconds per wall-clock second")),
     }
 }
 

@@ -106,7 +106,8 @@ def test_from_the_factory_model_it_designs_the_factory_controllers(tmp_path):
     # the factory's controllers: every number the same but the PIDs' reference model, and
     # the source text names where the model came from. Without the rig's logs the reference
     # model is fitted to the model's own heater steps, where the factory's is fitted to its
-    # regime experiments' logs; both have the plant's delay (0.3 s, 4 samples), and the
+    # regime experiments' logs; both find 0.4 s of delay (the plant's 0.3 s of input delay
+    # is 4 samples where the sensor reads what the sample's input has just made), and the
     # heat storage within 10 % of the plant's 40 V s.
     model = tmp_path / "narmax_plant.json"
     model.write_text(json.dumps(parameters(DIST / "NarmaxPlant.fmu")))
@@ -137,15 +138,17 @@ def test_a_fault_stops_an_experiment_and_the_same_command_resumes_to_the_same_fi
     # meets a fault of HwBridge's emulated card in the first experiment it runs: HwBridge
     # stops it with the heater off, the command says why and exits non-zero, and every
     # completed log is kept as it was. The same command again, paced in real time at
-    # 200 times (0.5 ms a sample), runs only the missing ones and designs the same
+    # 100 times (1 ms a sample), runs only the missing ones and designs the same
     # parameter files, byte for byte.
     import shutil
     _, out, tmp = commissioned
     resumed = tmp / "resumed"
     shutil.copytree(out / "logs", resumed / "logs")
-    runs = sorted((resumed / "logs" / "runs").glob("*.csv"))
+    # The two shortest experiments go (6000 samples each), so that the resumed run in real
+    # time takes 12 s.
+    runs = sorted((resumed / "logs" / "runs").glob("*.csv"), key=lambda log: (log.stat().st_size, log.name))
     assert len(runs) > 20, runs
-    for log in runs[3:5]:
+    for log in runs[:2]:
         log.unlink()
     kept = {log.name: log.read_bytes() for log in runs if log.exists()}
     for fault, reason in [("sensor_unplugged", "implausible sensor reading"), ("overheating", "over-temperature")]:
@@ -155,7 +158,8 @@ def test_a_fault_stops_an_experiment_and_the_same_command_resumes_to_the_same_fi
         assert "the same command again resumes at this one" in run.stderr, run.stderr
         assert {log.name: log.read_bytes() for log in (resumed / "logs" / "runs").glob("*.csv")} == kept, fault
         assert not list(resumed.glob("*.fmu")), fault
-    run = commission(tmp, resumed, "--real-time-factor", "200")
+    run = commission(tmp, resumed, "--real-time-factor", "100")
+    assert "here at 100 times real time" in run.stdout, run.stdout
     assert run.returncode == 0, run.stderr
     assert "plan: " in run.stdout and "h of rig time" in run.stdout, run.stdout
     for name in FMUS[1:]:
@@ -163,10 +167,14 @@ def test_a_fault_stops_an_experiment_and_the_same_command_resumes_to_the_same_fi
             assert a.read("resources/parameters.json") == b.read("resources/parameters.json"), name
 
 
-def test_a_real_time_factor_that_is_not_positive_is_refused(tmp_path):
-    run = commission(tmp_path, tmp_path / "out", "--real-time-factor", "0")
-    assert run.returncode == 2 and "not a positive number of rig seconds per wall-clock second" in run.stderr, run.stderr
-    assert not (tmp_path / "out").exists()
+def test_what_hwbridge_would_refuse_is_refused_before_anything_runs(tmp_path):
+    # HwBridge's real_time_factor range (0.01 to 1000) and its fault names, before the plan.
+    for option, value, reason in [("--real-time-factor", "0", "real_time_factor = 0 is outside HwBridge's range [0.01, 1000]"),
+                                  ("--real-time-factor", "2000", "real_time_factor = 2000 is outside HwBridge's range [0.01, 1000]"),
+                                  ("--emulator-fault", "melted", "melted")]:
+        run = commission(tmp_path, tmp_path / "out", option, value)
+        assert run.returncode == 1 and f"{option}: " in run.stderr and reason in run.stderr, run.stderr
+        assert "plan: " not in run.stdout and not (tmp_path / "out").exists(), run.stdout
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="only root is refused")

@@ -15,7 +15,9 @@
 //!   over every input that settles within 30 s of entering the band.
 //!
 //! And [`least_iae`]: the IAE no input can go below, from the responses to the input's two
-//! bounds (the plant's output rises with its heating input).
+//! bounds (the plant's output rises with its heating input). Each [`Bound`] carries its
+//! input's total variation, counted as a controller's: what settling at the bound moves
+//! the heater.
 //!
 //! A plant here is the closed loop's [`LoopPlant`], started at rest by the caller's
 //! `start(u, v)`; the output of sample `k` is read before the input of sample `k` is applied.

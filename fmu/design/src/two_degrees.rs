@@ -1,10 +1,12 @@
 //! The two-degree-of-freedom design on the identified multiple model
 //! ([`multimodel::reference`]): the reference model's heat storage, sensor time and delay
-//! fitted to the model's own open-loop step tests through the steady-state map, and each
-//! local feedback PI by SIMC ([`crate::simc`]) on a first-order-plus-delay fit of the model's
-//! step at that local controller's centre. Nothing here is tuned in closed loop: the
-//! reference model carries the setpoint response, the feedback only the plant's departure
-//! from it, so textbook rules on the identified model suffice.
+//! fitted through the steady-state map, to the rig's own logged experiments
+//! ([`fit_to_logs`]) or, where there are none, to the identified model's open-loop steps
+//! ([`fit_reference`]); and each local feedback PI by SIMC ([`crate::simc`]) on a
+//! first-order-plus-delay fit of the model's step at that local controller's centre.
+//! Nothing here is tuned in closed loop: the reference model carries the setpoint
+//! response, the feedback only the plant's departure from it, so textbook rules on the
+//! identified model suffice.
 
 use multimodel::{ReferenceModel, SteadyStateMap};
 
@@ -31,7 +33,9 @@ pub struct ReferenceFit {
     pub sensor_time: f64,
     /// Samples.
     pub delay: usize,
-    /// The root-mean-square error over every fit step, as a fraction of each step.
+    /// The root-mean-square error: over every fit step as a fraction of each step
+    /// ([`fit_to_steps`]), or over the logs as a fraction of each log's standard deviation
+    /// ([`fit_to_logs`]).
     pub rms_error: f64,
 }
 
@@ -111,7 +115,8 @@ pub struct Log<'a> {
 }
 
 /// The reference model's output on `log`'s inputs, from rest at its first output, under
-/// the heating input `u^2 + bias`.
+/// the heating input `u^2 + bias`. (The experiments start at rest; a log that does not
+/// adds its first transient to the error.)
 fn log_response(model: &ReferenceModel, map: &SteadyStateMap, log: &Log, bias: f64, sample_time: f64) -> Vec<f64> {
     let mut state = model.at_rest(log.y[0]);
     log.u
@@ -136,8 +141,10 @@ fn log_error(model: &ReferenceModel, map: &SteadyStateMap, log: &Log, sample_tim
     let misfit: Vec<f64> = log.y.iter().zip(&at_zero).map(|(y, zero)| y - zero).collect();
     let bias = dot(&gain, &misfit) / dot(&gain, &gain).max(f64::MIN_POSITIVE);
     let mean = log.y.iter().sum::<f64>() / log.y.len() as f64;
-    let variance: f64 = log.y.iter().map(|y| (y - mean).powi(2)).sum();
-    misfit.iter().zip(&gain).map(|(m, g)| (m - bias * g).powi(2)).sum::<f64>() / variance.max(f64::MIN_POSITIVE)
+    let spread: f64 = log.y.iter().map(|y| (y - mean).powi(2)).sum();
+    let error = misfit.iter().zip(&gain).map(|(m, g)| (m - bias * g).powi(2)).sum::<f64>() / spread.max(f64::MIN_POSITIVE);
+    // A model the map cannot run (a slope of 0 at some fan voltage) is no fit.
+    if error.is_finite() { error } else { f64::INFINITY }
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -152,7 +159,21 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 /// rig's lag as lag where a black-box model of another structure may have taken it as
 /// delay. The error is the root mean square over the logs, as a fraction of each log's
 /// standard deviation.
+///
+/// Logs of unequal columns are cut to their shortest column, and empty ones are left out;
+/// with none left, `start` is the fit.
 pub fn fit_to_logs(logs: &[Log], map: &SteadyStateMap, sample_time: f64, start: &ReferenceFit) -> ReferenceFit {
+    let logs: Vec<Log> = logs
+        .iter()
+        .map(|log| {
+            let n = log.u.len().min(log.v.len()).min(log.y.len());
+            Log { u: &log.u[..n], v: &log.v[..n], y: &log.y[..n] }
+        })
+        .filter(|log| !log.y.is_empty())
+        .collect();
+    if logs.is_empty() {
+        return *start;
+    }
     let error = |x: &[f64], delay: usize| {
         let candidate = ReferenceModel { response_time: 1.0, heat_storage: x[0].exp(), sensor_time: x[1].exp(), delay };
         logs.iter().map(|log| log_error(&candidate, map, log, sample_time)).sum::<f64>() / logs.len() as f64

@@ -458,23 +458,28 @@ mod tests {
 
     #[test]
     fn each_sample_is_the_exact_solution_a_fine_runge_kutta_approaches() {
-        // Every sample from the plant's own state, against Runge-Kutta in 2000 substeps
-        // (local error of order (5e-5 s / 2 s)^5, far below rounding): the shipped plant,
+        // Every sample from the plant's own state, against Runge-Kutta in 200 substeps
+        // (local error of order (5e-4 s / 2 s)^5 = 1e-18 degC, far below rounding; more
+        // substeps add rounding of their own: 8000 gave 1.2e-11 degC): the shipped plant,
         // one whose sensor is as fast as its balance (a double eigenvalue of A), and one
         // with no loss whose fan stalls (A singular), under inputs that move every sample.
         let shipped = PlantParameters { tau_u: 0.0, tau_v: 0.0, ..PlantParameters::default() };
         let double = PlantParameters { tau_sensor: shipped.time_constant(4.0), ..shipped.clone() };
         let singular = PlantParameters { u_loss: 0.0, ..shipped.clone() };
         for (parameters, fans) in [(shipped, [3.0, 4.0, 5.0]), (double, [4.0; 3]), (singular, [0.5, 0.8, 1.0])] {
-            let mut plant = HeatingPlant::at_rest(parameters.clone(), 0.1, 0.9, fans[0]).unwrap();
-            let mut worst: f64 = 0.0;
+            // At rest under a running fan (without loss and flow the plant has no rest), then
+            // started away from it: the sensor 3 degC behind.
+            let mut plant = HeatingPlant::at_rest(parameters.clone(), 0.1, 0.9, 4.0).unwrap();
+            plant.sensor_temperature -= 3.0;
             for k in 0..300 {
                 let (u, v) = (0.3 + 1.7 * ((k * 37) % 100) as f64 / 100.0, fans[k % 3]);
-                let reference = runge_kutta(&parameters, [plant.temperature, plant.sensor_temperature], u, v, 2000);
+                let reference = runge_kutta(&parameters, [plant.temperature, plant.sensor_temperature], u, v, 200);
                 plant.step(u, v);
-                worst = worst.max((plant.temperature - reference[0]).abs()).max((plant.sensor_temperature - reference[1]).abs());
+                let error = (plant.temperature - reference[0]).abs().max((plant.sensor_temperature - reference[1]).abs());
+                // NaN fails this too.
+                assert!(error <= 1e-12, "{parameters:?}, sample {k}: {error} degC");
             }
-            assert!(worst < 1e-12, "{parameters:?}: {worst} degC");
+            assert!(plant.temperature.is_finite() && plant.temperature > parameters.t0, "{}", plant.temperature);
         }
     }
 
