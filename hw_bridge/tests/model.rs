@@ -9,7 +9,6 @@ use fmu_runtime::{Model, StepOutcome, Values};
 use hw_bridge::emulator::{Access, Direction};
 use hw_bridge::model::{vr, HwBridgeConfig};
 use hw_bridge::HwBridge;
-use model_description::VariableKind;
 use thermal_physics::{HeatingPlant, PlantParameters};
 
 const T: f64 = 0.1;
@@ -24,23 +23,7 @@ fn resources() -> &'static Path {
 
 /// The store the runtime builds from the variable table's start values.
 fn start_values() -> Values {
-    let mut values = Values::default();
-    for variable in HwBridge::variables(&config()) {
-        let vr = variable.scalar.value_reference as usize;
-        fn put<T: Clone + Default>(list: &mut Vec<T>, i: usize, x: T) {
-            if list.len() <= i {
-                list.resize(i + 1, T::default());
-            }
-            list[i] = x;
-        }
-        match variable.scalar.kind {
-            VariableKind::Real(a) => put(&mut values.reals, vr, a.start.unwrap_or(0.0)),
-            VariableKind::Integer(a) => put(&mut values.integers, vr, a.start.unwrap_or(0)),
-            VariableKind::Boolean(a) => put(&mut values.booleans, vr, a.start.unwrap_or(false)),
-            VariableKind::String(a) => put(&mut values.strings, vr, a.start.unwrap_or_default()),
-        }
-    }
-    values
+    Values::from_starts(&HwBridge::variables(&config()))
 }
 
 /// A bridge on the emulated card, initialised at t = 0 after `configure`.

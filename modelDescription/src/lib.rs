@@ -229,6 +229,9 @@ pub enum VariableKind {
     Integer(IntegerAttributes),
     Boolean(BooleanAttributes),
     String(StringAttributes),
+    /// Read from other FMUs' descriptions (the Reference FMUs declare them); none of ours
+    /// has one. A master gets and sets it as an Integer (FMI 2.0, section 2.2.7).
+    Enumeration(EnumerationAttributes),
 }
 
 /// `<Real>`.
@@ -271,6 +274,19 @@ pub struct StringAttributes {
     pub start: Option<String>,
 }
 
+/// `<Enumeration>`: its `declaredType` names a type of `<TypeDefinitions>`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct EnumerationAttributes {
+    #[serde(rename = "@declaredType")]
+    pub declared_type: String,
+    #[serde(rename = "@min", default, skip_serializing_if = "Option::is_none")]
+    pub min: Option<i32>,
+    #[serde(rename = "@max", default, skip_serializing_if = "Option::is_none")]
+    pub max: Option<i32>,
+    #[serde(rename = "@start", default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<i32>,
+}
+
 impl VariableKind {
     /// Whether a `start` attribute is present.
     pub fn has_start(&self) -> bool {
@@ -279,6 +295,7 @@ impl VariableKind {
             VariableKind::Integer(a) => a.start.is_some(),
             VariableKind::Boolean(a) => a.start.is_some(),
             VariableKind::String(a) => a.start.is_some(),
+            VariableKind::Enumeration(a) => a.start.is_some(),
         }
     }
 
@@ -289,16 +306,18 @@ impl VariableKind {
             VariableKind::Integer(a) => a.start = None,
             VariableKind::Boolean(a) => a.start = None,
             VariableKind::String(a) => a.start = None,
+            VariableKind::Enumeration(a) => a.start = None,
         }
     }
 
-    /// The element name: `Real`, `Integer`, `Boolean` or `String`.
+    /// The element name: `Real`, `Integer`, `Boolean`, `String` or `Enumeration`.
     pub fn type_name(&self) -> &'static str {
         match self {
             VariableKind::Real(_) => "Real",
             VariableKind::Integer(_) => "Integer",
             VariableKind::Boolean(_) => "Boolean",
             VariableKind::String(_) => "String",
+            VariableKind::Enumeration(_) => "Enumeration",
         }
     }
 }

@@ -172,6 +172,7 @@ impl Checker<'_> {
                 }
             }
             VariableKind::Integer(integer) => self.range(at, integer.min, integer.max, integer.start),
+            VariableKind::Enumeration(enumeration) => self.range(at, enumeration.min, enumeration.max, enumeration.start),
             VariableKind::Boolean(_) | VariableKind::String(_) => {}
         }
     }

@@ -89,3 +89,20 @@ fn the_guid_fingerprints_the_interface_not_the_start_values() {
     assert_ne!(guid_of(&VALID.replacen(r#"min="0" max="2""#, r#"min="0" max="3""#, 1)), original);
     assert_ne!(guid_of(&VALID.replacen(r#"name="k""#, r#"name="gain""#, 1)), original);
 }
+
+#[test]
+fn an_enumeration_of_another_fmu_is_read_and_its_range_checked() {
+    // As the Reference FMUs declare one (Feedthrough's Enumeration_input): a type of
+    // TypeDefinitions, got and set as an Integer.
+    let enumeration = r#"<ScalarVariable name="k" valueReference="1" causality="parameter" variability="fixed"><Enumeration declaredType="Option" min="1" max="2" start="1"/></ScalarVariable>"#;
+    let xml = VALID.replacen(r#"<ScalarVariable name="k" valueReference="1" causality="parameter" variability="fixed"><Real start="3"/></ScalarVariable>"#, enumeration, 1);
+    let xml = xml.replacen("<ModelVariables>", r#"<TypeDefinitions><SimpleType name="Option"><Enumeration><Item name="Option 1" value="1"/><Item name="Option 2" value="2"/></Enumeration></SimpleType></TypeDefinitions><ModelVariables>"#, 1);
+    let description = ModelDescription::from_xml(&xml).expect("an Enumeration variable parses");
+    let k = &description.model_variables.variables[1];
+    assert_eq!(k.kind.type_name(), "Enumeration");
+    let model_description::VariableKind::Enumeration(attributes) = &k.kind else { panic!("{k:?}") };
+    assert_eq!((attributes.declared_type.as_str(), attributes.min, attributes.max, attributes.start), ("Option", Some(1), Some(2), Some(1)));
+    assert!(description.validate().is_empty(), "{:?}", description.validate());
+    let out_of_range = ModelDescription::from_xml(&xml.replacen(r#"start="1"/></ScalarVariable>"#, r#"start="3"/></ScalarVariable>"#, 1)).unwrap();
+    assert!(out_of_range.validate().iter().any(|p| p.to_string().contains("start")), "{:?}", out_of_range.validate());
+}

@@ -18,6 +18,7 @@ fn variable_rows(description: &ModelDescription) -> String {
         let (unit, start, min, max) = match &v.kind {
             VariableKind::Real(r) => (r.unit.clone().unwrap_or_default(), optional(r.start), optional(r.min), optional(r.max)),
             VariableKind::Integer(i) => (String::new(), optional(i.start), optional(i.min), optional(i.max)),
+            VariableKind::Enumeration(e) => (e.declared_type.clone(), optional(e.start), optional(e.min), optional(e.max)),
             VariableKind::Boolean(b) => (String::new(), optional(b.start), String::new(), String::new()),
             VariableKind::String(s) => (String::new(), s.start.clone().unwrap_or_default(), String::new(), String::new()),
         };

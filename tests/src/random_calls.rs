@@ -140,6 +140,7 @@ fn variables(fmu: &RawFmu) -> Vec<VariableInfo> {
             let (min, max, start) = match &v.kind {
                 VariableKind::Real(r) => (r.min.unwrap_or(f64::NEG_INFINITY), r.max.unwrap_or(f64::INFINITY), r.start.map_or(Start::None, Start::Real)),
                 VariableKind::Integer(i) => (f64::NEG_INFINITY, f64::INFINITY, i.start.map_or(Start::None, Start::Integer)),
+                VariableKind::Enumeration(e) => (f64::NEG_INFINITY, f64::INFINITY, e.start.map_or(Start::None, Start::Integer)),
                 VariableKind::Boolean(b) => (0.0, 0.0, b.start.map_or(Start::None, Start::Boolean)),
                 VariableKind::String(s) => (0.0, 0.0, s.start.clone().map_or(Start::None, Start::String)),
             };

@@ -125,6 +125,8 @@ impl Index {
             let (list, min, max) = match &variable.scalar.kind {
                 VariableKind::Real(r) => (&mut index.real, r.min, r.max),
                 VariableKind::Integer(i) => (&mut index.integer, i.min.map(f64::from), i.max.map(f64::from)),
+                // An enumeration is got and set as an Integer.
+                VariableKind::Enumeration(e) => (&mut index.integer, e.min.map(f64::from), e.max.map(f64::from)),
                 VariableKind::Boolean(_) => (&mut index.boolean, None, None),
                 VariableKind::String(_) => (&mut index.string, None, None),
             };

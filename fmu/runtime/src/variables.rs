@@ -140,7 +140,7 @@ impl Values {
         let vr = variable.scalar.value_reference as usize;
         match variable.scalar.kind {
             VariableKind::Real(_) => self.reals[vr].to_string(),
-            VariableKind::Integer(_) => self.integers[vr].to_string(),
+            VariableKind::Integer(_) | VariableKind::Enumeration(_) => self.integers[vr].to_string(),
             VariableKind::Boolean(_) => self.booleans[vr].to_string(),
             VariableKind::String(_) => format!("{:?}", self.strings[vr]),
         }
@@ -151,7 +151,7 @@ impl Values {
         let vr = variable.scalar.value_reference as usize;
         match variable.scalar.kind {
             VariableKind::Real(_) => self.reals[vr].to_bits() == other.reals[vr].to_bits(),
-            VariableKind::Integer(_) => self.integers[vr] == other.integers[vr],
+            VariableKind::Integer(_) | VariableKind::Enumeration(_) => self.integers[vr] == other.integers[vr],
             VariableKind::Boolean(_) => self.booleans[vr] == other.booleans[vr],
             VariableKind::String(_) => self.strings[vr] == other.strings[vr],
         }
@@ -165,6 +165,7 @@ impl Values {
             match &variable.scalar.kind {
                 VariableKind::Real(a) => place(&mut values.reals, vr, a.start.unwrap_or(0.0)),
                 VariableKind::Integer(a) => place(&mut values.integers, vr, a.start.unwrap_or(0)),
+                VariableKind::Enumeration(a) => place(&mut values.integers, vr, a.start.unwrap_or(0)),
                 VariableKind::Boolean(a) => place(&mut values.booleans, vr, a.start.unwrap_or(false)),
                 VariableKind::String(a) => place(&mut values.strings, vr, a.start.clone().unwrap_or_default()),
             }
