@@ -48,19 +48,24 @@ impl Validity {
     /// The normalised weights `w_i(z)` of eq. 4.2 into `weights` (one per regime); they sum to one.
     #[inline]
     pub fn validity_weights(&self, z: &[f64; 2], weights: &mut [f64]) {
-        let mut largest = f64::NEG_INFINITY;
         for (w, centre) in weights.iter_mut().zip(&self.centres) {
             *w = self.exponent(centre, z);
-            largest = largest.max(*w);
         }
-        let mut total = 0.0;
-        for w in weights.iter_mut() {
-            *w = (*w - largest).exp();
-            total += *w;
-        }
-        for w in weights.iter_mut() {
-            *w /= total;
-        }
+        normalised_exponentials(weights);
+    }
+}
+
+/// Turns exponents into `exp(e_i) / sum_j exp(e_j)` in place, the largest subtracted first.
+#[inline]
+fn normalised_exponentials(exponents: &mut [f64]) {
+    let largest = exponents.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let mut total = 0.0;
+    for e in exponents.iter_mut() {
+        *e = (*e - largest).exp();
+        total += *e;
+    }
+    for e in exponents.iter_mut() {
+        *e /= total;
     }
 }
 
@@ -119,28 +124,18 @@ impl Grid {
     }
 
     /// The weights at `z` into `weights`, each axis's factors computed again only where
-    /// its coordinate moved: along each axis, the exponents with the largest subtracted,
-    /// their exponentials, normalised.
+    /// its coordinate moved: along each axis, the normalised exponentials of its exponents.
     fn weights(&mut self, sigma: &[f64; 2], z: &[f64; 2], weights: &mut [f64]) {
         for axis in 0..2 {
             if self.at[axis] == z[axis] {
                 continue;
             }
             let factors = &mut self.factors[axis];
-            let mut largest = f64::NEG_INFINITY;
             for (f, c) in factors.iter_mut().zip(&self.axes[axis]) {
                 let d = (z[axis] - c) / sigma[axis];
                 *f = -0.5 * d * d;
-                largest = largest.max(*f);
             }
-            let mut total = 0.0;
-            for f in factors.iter_mut() {
-                *f = (*f - largest).exp();
-                total += *f;
-            }
-            for f in factors.iter_mut() {
-                *f /= total;
-            }
+            normalised_exponentials(factors);
             self.at[axis] = z[axis];
         }
         for (w, [i, j]) in weights.iter_mut().zip(&self.places) {
