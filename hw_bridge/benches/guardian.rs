@@ -49,15 +49,35 @@ fn one_sample<P: PortIo>(card: &mut Card<P>, code: u16) {
 fn main() {
     let dir = tempfile::tempdir().expect("a folder");
     let device = format!("unix:{}", dir.path().join("card.sock").display());
-    let mut emulator = Command::new(env!("CARGO_BIN_EXE_hw-rig-emulator")).args(["--listen", &device]).stdout(Stdio::piped()).spawn().expect("hw-rig-emulator starts");
+    let mut emulator = Command::new(env!("CARGO_BIN_EXE_hw-rig-emulator"))
+        .args(["--listen", &device])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("hw-rig-emulator starts");
     let mut line = String::new();
-    std::io::BufReader::new(emulator.stdout.take().expect("piped")).read_line(&mut line).expect("it says where it serves");
+    std::io::BufReader::new(emulator.stdout.take().expect("piped"))
+        .read_line(&mut line)
+        .expect("it says where it serves");
 
     let port = SocketPort::open(&device, 0).expect("the card opens");
-    let orders = Orders { card: RealCard::Socket { device: device.clone(), session: port.session() }, da_range: 0 };
-    let guardian = Guardian::start(std::path::Path::new(env!("CARGO_BIN_EXE_hw-bridge-guardian")), &orders, None).expect("the guardian starts");
+    let orders = Orders {
+        card: RealCard::Socket {
+            device: device.clone(),
+            session: port.session(),
+        },
+        da_range: 0,
+    };
+    let guardian = Guardian::start(
+        std::path::Path::new(env!("CARGO_BIN_EXE_hw-bridge-guardian")),
+        &orders,
+        None,
+    )
+    .expect("the guardian starts");
     let mut socket_card = Card::new(port, Duration::from_millis(5));
-    let mut local_card = Card::new(EmulatedRig::new(EmulatorSettings::shipped_rig(0.0, 4.0)), Duration::from_millis(5));
+    let mut local_card = Card::new(
+        EmulatedRig::new(EmulatorSettings::shipped_rig(0.0, 4.0)),
+        Duration::from_millis(5),
+    );
 
     // The reference: a bare 9-byte send on a socket pair to a thread that drains it.
     let (sender, mut drained) = UnixStream::pair().expect("a socket pair");
@@ -68,10 +88,18 @@ fn main() {
     let bare = |stream: &UnixStream| {
         let message = [b'B'; 9];
         // SAFETY: send from a live buffer on an open socket.
-        unsafe { libc::send(std::os::fd::AsRawFd::as_raw_fd(stream), message.as_ptr().cast(), 9, libc::MSG_NOSIGNAL) };
+        unsafe {
+            libc::send(
+                std::os::fd::AsRawFd::as_raw_fd(stream),
+                message.as_ptr().cast(),
+                9,
+                libc::MSG_NOSIGNAL,
+            )
+        };
     };
 
-    let (mut beats, mut sends, mut socket_samples, mut local_samples) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut beats, mut sends, mut socket_samples, mut local_samples) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..ROUNDS {
         beats.push(per_call(BEATS, || guardian.beat(Duration::from_secs(1))));
         sends.push(per_call(BEATS, || bare(&sender)));
@@ -79,10 +107,22 @@ fn main() {
         local_samples.push(per_call(SAMPLES, || one_sample(&mut local_card, 0)));
     }
     println!("| what | ns per call (median of {ROUNDS} rounds) |\n|---|---|");
-    println!("| heartbeat to the guardian (Guardian::beat) | {:.0} |", median(beats));
-    println!("| bare 9-byte send on a socket pair (reference) | {:.0} |", median(sends));
-    println!("| one sample's card accesses, socket backend to hw-rig-emulator | {:.0} |", median(socket_samples));
-    println!("| one sample's card accesses, emulator in this process | {:.0} |", median(local_samples));
+    println!(
+        "| heartbeat to the guardian (Guardian::beat) | {:.0} |",
+        median(beats)
+    );
+    println!(
+        "| bare 9-byte send on a socket pair (reference) | {:.0} |",
+        median(sends)
+    );
+    println!(
+        "| one sample's card accesses, socket backend to hw-rig-emulator | {:.0} |",
+        median(socket_samples)
+    );
+    println!(
+        "| one sample's card accesses, emulator in this process | {:.0} |",
+        median(local_samples)
+    );
     drop(guardian);
     let _ = emulator.kill();
     let _ = emulator.wait();

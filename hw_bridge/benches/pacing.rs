@@ -19,7 +19,8 @@ use hw_bridge::ranges::InputRange;
 use master::{Instance, Library, Start};
 
 /// (rate name, sample time in wall seconds, duration in s, lateness that counts as an overrun).
-const RATES: [(&str, f64, f64, f64); 2] = [("10 Hz", 0.1, 10.0, 0.01), ("1 kHz", 0.001, 60.0, 0.0005)];
+const RATES: [(&str, f64, f64, f64); 2] =
+    [("10 Hz", 0.1, 10.0, 0.01), ("1 kHz", 0.001, 60.0, 0.0005)];
 
 struct Lateness(Vec<f64>);
 
@@ -49,14 +50,26 @@ fn bare_loop(period: f64, samples: usize) -> Lateness {
 /// (`max_lateness` 10 s: the master crate sets no Integers, so `overrun_limit` stays 10);
 /// overruns are counted here from the lateness, with the same limit as the bare loop's.
 fn fmu_loop(lib: &Library, period: f64, samples: usize) -> Lateness {
-    let start = [("real_time_factor", Start::Real(0.1 / period)), ("max_lateness", Start::Real(10.0)), ("u", Start::Real(1.0))];
-    let mut bridge = Instance::with_parameters(lib, "bench", 0.0, &start).unwrap_or_else(|e| panic!("{e}"));
-    let (u, lateness) = (lib.value_reference("Real", "u").unwrap(), lib.value_reference("Real", "lateness").unwrap());
+    let start = [
+        ("real_time_factor", Start::Real(0.1 / period)),
+        ("max_lateness", Start::Real(10.0)),
+        ("u", Start::Real(1.0)),
+    ];
+    let mut bridge =
+        Instance::with_parameters(lib, "bench", 0.0, &start).unwrap_or_else(|e| panic!("{e}"));
+    let (u, lateness) = (
+        lib.value_reference("Real", "u").unwrap(),
+        lib.value_reference("Real", "lateness").unwrap(),
+    );
     let mut late = [0.0];
     let mut all = Vec::with_capacity(samples);
     for k in 0..samples {
         bridge.set(&[u], &[1.0]).unwrap();
-        assert_eq!(bridge.do_step(k as f64 * 0.1, 0.1), master::OK, "sample {k}");
+        assert_eq!(
+            bridge.do_step(k as f64 * 0.1, 0.1),
+            master::OK,
+            "sample {k}"
+        );
         bridge.get(&[lateness], &mut late).unwrap();
         all.push(late[0]);
     }
@@ -79,7 +92,10 @@ fn cost(batches: usize, per_batch: usize, mut call: impl FnMut()) -> (f64, f64) 
 }
 
 fn emulated_card() -> Card<EmulatedRig> {
-    Card::new(EmulatedRig::new(EmulatorSettings::shipped_rig(1.0, 4.0)), Duration::from_millis(1))
+    Card::new(
+        EmulatedRig::new(EmulatorSettings::shipped_rig(1.0, 4.0)),
+        Duration::from_millis(1),
+    )
 }
 
 fn main() {
@@ -93,8 +109,16 @@ fn main() {
     println!("one emulated A/D read (conversion delay 0): {median:.1} ns ({min:.1})");
     let (median, min) = cost(101, 20_000, || card.write_da(black_box(1638)).unwrap());
     println!("one emulated D/A write: {median:.1} ns ({min:.1})");
-    let mut bridge = Instance::with_parameters(&lib, "cost", 0.0, &[("real_time", Start::Boolean(false)), ("emulator_conversion_delay", Start::Real(0.0))])
-        .unwrap_or_else(|e| panic!("{e}"));
+    let mut bridge = Instance::with_parameters(
+        &lib,
+        "cost",
+        0.0,
+        &[
+            ("real_time", Start::Boolean(false)),
+            ("emulator_conversion_delay", Start::Real(0.0)),
+        ],
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     let mut k = 0u64;
     let (median, min) = cost(101, 2_000, || {
         assert_eq!(bridge.do_step(k as f64 * 0.1, 0.1), master::OK);

@@ -41,15 +41,23 @@ pub enum CardError {
     ConversionTimeout { channel: u8, timeout: Duration },
     #[error("A/D channel {channel}: the A/D low register (base + 0x00) names channel {found} in bits 3..0")]
     WrongChannel { channel: u8, found: u8 },
-    #[error("A/D channel {channel} does not exist (the card has 16 single-ended channels, 0 to 15)")]
+    #[error(
+        "A/D channel {channel} does not exist (the card has 16 single-ended channels, 0 to 15)"
+    )]
     NoSuchChannel { channel: i64 },
     #[error("{register} register: {source}")]
-    Port { register: &'static str, source: PortError },
+    Port {
+        register: &'static str,
+        source: PortError,
+    },
 }
 
 /// Checks a channel number given by a user.
 pub fn channel(channel: i64) -> Result<u8, CardError> {
-    u8::try_from(channel).ok().filter(|&c| c < 16).ok_or(CardError::NoSuchChannel { channel })
+    u8::try_from(channel)
+        .ok()
+        .filter(|&c| c < 16)
+        .ok_or(CardError::NoSuchChannel { channel })
 }
 
 /// One card behind its ports.
@@ -62,7 +70,10 @@ pub struct Card<P> {
 
 impl<P: PortIo> Card<P> {
     pub fn new(ports: P, conversion_timeout: Duration) -> Self {
-        Card { ports, conversion_timeout }
+        Card {
+            ports,
+            conversion_timeout,
+        }
     }
 
     pub fn ports(&self) -> &P {
@@ -74,11 +85,15 @@ impl<P: PortIo> Card<P> {
     }
 
     fn write(&mut self, register: &'static str, offset: u16, value: u8) -> Result<(), CardError> {
-        self.ports.write(offset, value).map_err(|source| CardError::Port { register, source })
+        self.ports
+            .write(offset, value)
+            .map_err(|source| CardError::Port { register, source })
     }
 
     fn read(&mut self, register: &'static str, offset: u16) -> Result<u8, CardError> {
-        self.ports.read(offset).map_err(|source| CardError::Port { register, source })
+        self.ports
+            .read(offset)
+            .map_err(|source| CardError::Port { register, source })
     }
 
     /// One software-triggered conversion of `channel` in `range`: the 12-bit code.
@@ -98,7 +113,10 @@ impl<P: PortIo> Card<P> {
                 break;
             }
             if expired {
-                return Err(CardError::ConversionTimeout { channel, timeout: self.conversion_timeout });
+                return Err(CardError::ConversionTimeout {
+                    channel,
+                    timeout: self.conversion_timeout,
+                });
             }
             std::hint::spin_loop();
         }

@@ -18,7 +18,9 @@ use std::time::{Duration, Instant};
 
 use thermal_physics::HeatingPlant;
 
-use crate::card::{reg, CONTROL_SOFTWARE_TRIGGER, STATUS_EOC_BUSY, STATUS_INT, STATUS_MUX_SINGLE_ENDED};
+use crate::card::{
+    reg, CONTROL_SOFTWARE_TRIGGER, STATUS_EOC_BUSY, STATUS_INT, STATUS_MUX_SINGLE_ENDED,
+};
 use crate::ports::{PortError, PortIo};
 use crate::ranges::{InputRange, OutputRange, MAX_CODE};
 
@@ -29,20 +31,40 @@ pub fn read_plant(path: &std::path::Path) -> Result<thermal_physics::PlantParame
     struct PlantFile {
         plant: thermal_physics::PlantParameters,
     }
-    let text = files::read_text(path, fmu_runtime::PARAMETER_FILE_LIMIT).map_err(|e| format!("cannot read the emulated plant {}: {e}", path.display()))?;
-    let plant = serde_json::from_str::<PlantFile>(&text).map_err(|e| format!("{} is not a heating-plant parameter file: {e}", path.display()))?.plant;
-    plant.check().map_err(|e| format!("{}: {e}", path.display()))?;
+    let text = files::read_text(path, fmu_runtime::PARAMETER_FILE_LIMIT)
+        .map_err(|e| format!("cannot read the emulated plant {}: {e}", path.display()))?;
+    let plant = serde_json::from_str::<PlantFile>(&text)
+        .map_err(|e| {
+            format!(
+                "{} is not a heating-plant parameter file: {e}",
+                path.display()
+            )
+        })?
+        .plant;
+    plant
+        .check()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(plant)
 }
 
 /// Another rig's physics from a rig file: a JSON object of the HeatingPlant FMU's
 /// parameter names and numbers (`{"C": 62, "G": 21, "noise_std": 0.004}`); a name left out
 /// keeps `base`'s value.
-pub fn read_rig(path: &std::path::Path, base: &thermal_physics::PlantParameters) -> Result<thermal_physics::PlantParameters, String> {
-    let text = files::read_text(path, fmu_runtime::PARAMETER_FILE_LIMIT).map_err(|e| format!("cannot read the rig file {}: {e}", path.display()))?;
+pub fn read_rig(
+    path: &std::path::Path,
+    base: &thermal_physics::PlantParameters,
+) -> Result<thermal_physics::PlantParameters, String> {
+    let text = files::read_text(path, fmu_runtime::PARAMETER_FILE_LIMIT)
+        .map_err(|e| format!("cannot read the rig file {}: {e}", path.display()))?;
     let changes: std::collections::BTreeMap<String, f64> =
-        serde_json::from_str(&text).map_err(|e| format!("the rig file {} is not an object of parameter names and numbers: {e}", path.display()))?;
-    base.with_changes(changes.iter().map(|(name, &value)| (name.as_str(), value))).map_err(|e| format!("the rig file {}: {e}", path.display()))
+        serde_json::from_str(&text).map_err(|e| {
+            format!(
+                "the rig file {} is not an object of parameter names and numbers: {e}",
+                path.display()
+            )
+        })?;
+    base.with_changes(changes.iter().map(|(name, &value)| (name.as_str(), value)))
+        .map_err(|e| format!("the rig file {}: {e}", path.display()))
 }
 
 /// How many of the latest accesses the emulator keeps in memory.
@@ -66,7 +88,8 @@ pub enum Fault {
 
 impl Fault {
     /// Names accepted by the `emulator_fault` parameter.
-    pub const NAMES: &'static str = "none, int_stuck_low, wrong_channel, stuck_bit, sensor_unplugged, overheating";
+    pub const NAMES: &'static str =
+        "none, int_stuck_low, wrong_channel, stuck_bit, sensor_unplugged, overheating";
 
     pub fn parse(name: &str, stuck_bit: i64) -> Result<Fault, String> {
         Ok(match name {
@@ -74,11 +97,21 @@ impl Fault {
             "int_stuck_low" => Fault::IntStuckLow,
             "wrong_channel" => Fault::WrongChannel,
             "stuck_bit" => Fault::StuckBit(
-                u8::try_from(stuck_bit).ok().filter(|&b| b < 16).ok_or(format!("emulator_stuck_bit {stuck_bit} is not a bit of the 16-bit data word (0 to 15)"))?,
+                u8::try_from(stuck_bit)
+                    .ok()
+                    .filter(|&b| b < 16)
+                    .ok_or(format!(
+                    "emulator_stuck_bit {stuck_bit} is not a bit of the 16-bit data word (0 to 15)"
+                ))?,
             ),
             "sensor_unplugged" => Fault::SensorUnplugged,
             "overheating" => Fault::Overheating,
-            other => return Err(format!("emulator_fault {other:?} is not one of {}", Self::NAMES)),
+            other => {
+                return Err(format!(
+                    "emulator_fault {other:?} is not one of {}",
+                    Self::NAMES
+                ))
+            }
         })
     }
 }
@@ -127,8 +160,12 @@ impl EmulatorSettings {
     /// fault, no trace file.
     pub fn shipped_rig(u: f64, fan: f64) -> EmulatorSettings {
         EmulatorSettings {
-            plant: HeatingPlant::at_rest(thermal_physics::PlantParameters::default(), 0.1, u, fan).expect("the shipped plant has a rest under the card's voltages"),
-            wiring: Wiring { sensor_channel: 0, fan_channel: 1 },
+            plant: HeatingPlant::at_rest(thermal_physics::PlantParameters::default(), 0.1, u, fan)
+                .expect("the shipped plant has a rest under the card's voltages"),
+            wiring: Wiring {
+                sensor_channel: 0,
+                fan_channel: 1,
+            },
             output_range: OutputRange::Unipolar5,
             conversion_delay: Duration::ZERO,
             fault: Fault::None,
@@ -213,7 +250,11 @@ impl EmulatedRig {
     /// One sample of simulated time with the fan knob at `fan_setting` (V).
     pub fn advance(&mut self, fan_setting: f64) {
         let span = self.output_range.span();
-        let heater = if self.fault == Fault::Overheating { span.max } else { span.to_volts(self.da_code) };
+        let heater = if self.fault == Fault::Overheating {
+            span.max
+        } else {
+            span.to_volts(self.da_code)
+        };
         self.plant.step(heater, fan_setting);
         self.fan_setting = fan_setting;
         self.samples += 1;
@@ -242,13 +283,26 @@ impl EmulatedRig {
     }
 
     fn record(&mut self, offset: u16, direction: Direction, value: u8) {
-        let access = Access { offset, direction, value, time: self.started.elapsed().as_secs_f64(), sample: self.samples };
+        let access = Access {
+            offset,
+            direction,
+            value,
+            time: self.started.elapsed().as_secs_f64(),
+            sample: self.samples,
+        };
         if self.trace.len() == TRACE_CAPACITY {
             self.trace.pop_front();
         }
         self.trace.push_back(access);
-        let direction = if direction == Direction::Read { "R" } else { "W" };
-        self.write_trace(format_args!("{:.9},{},{direction},{offset},{value}", access.time, access.sample));
+        let direction = if direction == Direction::Read {
+            "R"
+        } else {
+            "W"
+        };
+        self.write_trace(format_args!(
+            "{:.9},{},{direction},{offset},{value}",
+            access.time, access.sample
+        ));
     }
 
     /// The analog voltage at an input channel now.
@@ -268,15 +322,27 @@ impl EmulatedRig {
 
     fn start_conversion(&mut self) {
         let channel = self.channel;
-        let range = InputRange::from_code(i64::from(self.ranges[channel as usize])).unwrap_or(InputRange::Bipolar5);
-        let code = range.span().to_code(self.analog(channel), "analog input").unwrap_or(MAX_CODE);
-        let nibble = if self.fault == Fault::WrongChannel { (channel + 1) & 0x0F } else { channel };
+        let range = InputRange::from_code(i64::from(self.ranges[channel as usize]))
+            .unwrap_or(InputRange::Bipolar5);
+        let code = range
+            .span()
+            .to_code(self.analog(channel), "analog input")
+            .unwrap_or(MAX_CODE);
+        let nibble = if self.fault == Fault::WrongChannel {
+            (channel + 1) & 0x0F
+        } else {
+            channel
+        };
         let mut word = code << 4 | u16::from(nibble);
         if let Fault::StuckBit(bit) = self.fault {
             word |= 1 << bit;
         }
         self.converting = Some((Instant::now(), word));
-        self.channel = if channel == self.scan_last { self.scan_first } else { (channel + 1) & 0x0F };
+        self.channel = if channel == self.scan_last {
+            self.scan_first
+        } else {
+            (channel + 1) & 0x0F
+        };
     }
 
     /// Finishes a conversion whose delay has passed.
@@ -298,7 +364,11 @@ impl PortIo for EmulatedRig {
             reg::AD_LOW_TRIGGER => (self.word & 0xFF) as u8,
             reg::AD_HIGH_RANGE => (self.word >> 8) as u8,
             reg::STATUS => {
-                let busy = if self.converting.is_some() { STATUS_EOC_BUSY } else { 0 };
+                let busy = if self.converting.is_some() {
+                    STATUS_EOC_BUSY
+                } else {
+                    0
+                };
                 let int = if self.int { STATUS_INT } else { 0 };
                 busy | int | STATUS_MUX_SINGLE_ENDED
             }
@@ -311,7 +381,9 @@ impl PortIo for EmulatedRig {
     fn write(&mut self, offset: u16, value: u8) -> Result<(), PortError> {
         self.record(offset, Direction::Write, value);
         match offset {
-            reg::AD_LOW_TRIGGER if self.control & 0x03 == CONTROL_SOFTWARE_TRIGGER => self.start_conversion(),
+            reg::AD_LOW_TRIGGER if self.control & 0x03 == CONTROL_SOFTWARE_TRIGGER => {
+                self.start_conversion()
+            }
             reg::AD_HIGH_RANGE => self.ranges[self.channel as usize] = value & 0x0F,
             reg::MUX => {
                 self.scan_first = value & 0x0F;

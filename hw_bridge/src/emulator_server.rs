@@ -77,29 +77,57 @@ impl Card {
         if let Some(file) = &mut self.trace {
             let time = monotonic_ns() as f64 * 1e-9;
             if let Err(e) = writeln!(file, "{time:.9},{pid},{what}") {
-                eprintln!("hw-rig-emulator: writing the trace failed ({e}); it is not written any more");
+                eprintln!(
+                    "hw-rig-emulator: writing the trace failed ({e}); it is not written any more"
+                );
                 self.trace = None;
             }
         }
     }
 
     /// Grants the card to a new session, or lets a connection join the session it names.
-    fn join(&mut self, connection: u64, asked: u64, pid: u32, uid: Option<u32>) -> Result<u64, String> {
+    fn join(
+        &mut self,
+        connection: u64,
+        asked: u64,
+        pid: u32,
+        uid: Option<u32>,
+    ) -> Result<u64, String> {
         match &mut self.session {
-            Some(session) if asked == session.number && session.uid.is_some_and(|owner| Some(owner) != uid) => Err(format!("session {asked} belongs to another user")),
+            Some(session)
+                if asked == session.number
+                    && session.uid.is_some_and(|owner| Some(owner) != uid) =>
+            {
+                Err(format!("session {asked} belongs to another user"))
+            }
             Some(session) if asked == session.number => {
                 session.members.push((connection, pid));
                 Ok(session.number)
             }
             Some(session) if asked == 0 => {
-                let pids: Vec<String> = session.members.iter().map(|(_, pid)| pid.to_string()).collect();
-                let noun = if pids.len() == 1 { "process" } else { "processes" };
-                Err(format!("the card is in use: held by {noun} {}", pids.join(", ")))
+                let pids: Vec<String> = session
+                    .members
+                    .iter()
+                    .map(|(_, pid)| pid.to_string())
+                    .collect();
+                let noun = if pids.len() == 1 {
+                    "process"
+                } else {
+                    "processes"
+                };
+                Err(format!(
+                    "the card is in use: held by {noun} {}",
+                    pids.join(", ")
+                ))
             }
             _ if asked != 0 => Err(format!("session {asked} is not the card's")),
             _ => {
                 let number = random_session();
-                self.session = Some(Session { number, members: vec![(connection, pid)], uid });
+                self.session = Some(Session {
+                    number,
+                    members: vec![(connection, pid)],
+                    uid,
+                });
                 Ok(number)
             }
         }
@@ -134,15 +162,35 @@ fn random_session() -> u64 {
 
 /// The process and user at the other end of a Unix socket, as the kernel knows them.
 fn peer(stream: &UnixStream) -> Option<Peer> {
-    let mut credentials = libc::ucred { pid: 0, uid: 0, gid: 0 };
+    let mut credentials = libc::ucred {
+        pid: 0,
+        uid: 0,
+        gid: 0,
+    };
     let mut length = std::mem::size_of::<libc::ucred>() as libc::socklen_t;
     // SAFETY: SO_PEERCRED fills a ucred of the length given.
-    let status = unsafe { libc::getsockopt(stream.as_raw_fd(), libc::SOL_SOCKET, libc::SO_PEERCRED, (&raw mut credentials).cast(), &mut length) };
-    (status == 0).then_some(Peer { pid: credentials.pid as u32, uid: credentials.uid })
+    let status = unsafe {
+        libc::getsockopt(
+            stream.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_PEERCRED,
+            (&raw mut credentials).cast(),
+            &mut length,
+        )
+    };
+    (status == 0).then_some(Peer {
+        pid: credentials.pid as u32,
+        uid: credentials.uid,
+    })
 }
 
 /// Serves one connection until it closes or breaks the protocol.
-fn client(card: &Mutex<Card>, reader: Box<dyn io::Read + Send>, mut writer: Box<dyn Write + Send>, peer: Option<Peer>) {
+fn client(
+    card: &Mutex<Card>,
+    reader: Box<dyn io::Read + Send>,
+    mut writer: Box<dyn Write + Send>,
+    peer: Option<Peer>,
+) {
     let connection = {
         let mut card = lock(card);
         card.next_connection += 1;
@@ -173,7 +221,9 @@ fn client(card: &Mutex<Card>, reader: Box<dyn io::Read + Send>, mut writer: Box<
                     Err(refusal) => wire::refuse(&mut answer, &refusal),
                 }
             }
-            (Request::Hello { .. }, Some(_)) => wire::refuse(&mut answer, "this connection has joined the card already"),
+            (Request::Hello { .. }, Some(_)) => {
+                wire::refuse(&mut answer, "this connection has joined the card already")
+            }
             (_, None) => wire::refuse(&mut answer, "join the card first (request H)"),
             (Request::Read { offset }, Some(pid)) => {
                 let value = card.rig.read(offset).unwrap_or(0);
@@ -203,20 +253,30 @@ fn client(card: &Mutex<Card>, reader: Box<dyn io::Read + Send>, mut writer: Box<
 }
 
 /// Admits a connection if there is room, and serves it on a thread of its own.
-fn admit(card: &Arc<Mutex<Card>>, reader: io::Result<Box<dyn io::Read + Send>>, mut writer: Box<dyn Write + Send>, peer: Option<Peer>) {
+fn admit(
+    card: &Arc<Mutex<Card>>,
+    reader: io::Result<Box<dyn io::Read + Send>>,
+    mut writer: Box<dyn Write + Send>,
+    peer: Option<Peer>,
+) {
     let Ok(reader) = reader else { return };
     {
         let mut guard = lock(card);
         if guard.clients >= MAX_CLIENTS {
             drop(guard);
-            let _ = wire::refuse(&mut writer, &format!("the emulator serves at most {MAX_CLIENTS} connections at once"));
+            let _ = wire::refuse(
+                &mut writer,
+                &format!("the emulator serves at most {MAX_CLIENTS} connections at once"),
+            );
             return;
         }
         guard.clients += 1;
     }
     let card = Arc::clone(card);
     let served = Arc::clone(&card);
-    let spawned = std::thread::Builder::new().name("hw-rig-emulator client".to_owned()).spawn(move || client(&served, reader, writer, peer));
+    let spawned = std::thread::Builder::new()
+        .name("hw-rig-emulator client".to_owned())
+        .spawn(move || client(&served, reader, writer, peer));
     if let Err(e) = spawned {
         lock(&card).clients -= 1;
         eprintln!("hw-rig-emulator: cannot start a client thread: {e}");
@@ -226,41 +286,66 @@ fn admit(card: &Arc<Mutex<Card>>, reader: io::Result<Box<dyn io::Read + Send>>, 
 /// A connection accepted, or `None` after saying why not (a client that gave up, no
 /// descriptor left): the server serves on.
 fn accepted<S>(stream: io::Result<S>) -> Option<S> {
-    stream.map_err(|e| eprintln!("hw-rig-emulator: a connection was not accepted: {e}")).ok()
+    stream
+        .map_err(|e| eprintln!("hw-rig-emulator: a connection was not accepted: {e}"))
+        .ok()
 }
 
 /// Runs the rig in real time and serves it on `listener`, until the process ends.
 pub fn serve(listener: Listener, rig: EmulatedRig, settings: ServerSettings) -> io::Result<()> {
-    let card = Arc::new(Mutex::new(Card { rig, fan: settings.fan, session: None, trace: settings.trace, clients: 0, next_connection: 0 }));
+    let card = Arc::new(Mutex::new(Card {
+        rig,
+        fan: settings.fan,
+        session: None,
+        trace: settings.trace,
+        clients: 0,
+        next_connection: 0,
+    }));
     if let Some(file) = &mut lock(&card).trace {
         writeln!(file, "time,pid,direction,offset,value")?;
     }
     let clock = Arc::clone(&card);
     let period = settings.sample_time / settings.factor;
-    std::thread::Builder::new().name("hw-rig-emulator clock".to_owned()).spawn(move || {
-        let pacer = Pacer::starting_now(period);
-        for sample in 1.. {
-            pacer.wait_for(sample);
-            let mut card = lock(&clock);
-            let fan = card.fan;
-            card.rig.advance(fan);
-        }
-    })?;
+    std::thread::Builder::new()
+        .name("hw-rig-emulator clock".to_owned())
+        .spawn(move || {
+            let pacer = Pacer::starting_now(period);
+            for sample in 1.. {
+                pacer.wait_for(sample);
+                let mut card = lock(&clock);
+                let fan = card.fan;
+                card.rig.advance(fan);
+            }
+        })?;
     match listener {
         Listener::Unix(listener) => {
             for stream in listener.incoming() {
-                let Some(stream) = accepted(stream) else { continue };
+                let Some(stream) = accepted(stream) else {
+                    continue;
+                };
                 let _ = stream.set_write_timeout(Some(WRITE_TIMEOUT));
                 let peer = peer(&stream);
-                admit(&card, stream.try_clone().map(|s| Box::new(s) as _), Box::new(stream), peer);
+                admit(
+                    &card,
+                    stream.try_clone().map(|s| Box::new(s) as _),
+                    Box::new(stream),
+                    peer,
+                );
             }
         }
         Listener::Tcp(listener) => {
             for stream in listener.incoming() {
-                let Some(stream) = accepted(stream) else { continue };
+                let Some(stream) = accepted(stream) else {
+                    continue;
+                };
                 let _ = stream.set_nodelay(true);
                 let _ = stream.set_write_timeout(Some(WRITE_TIMEOUT));
-                admit(&card, stream.try_clone().map(|s| Box::new(s) as _), Box::new(stream), None);
+                admit(
+                    &card,
+                    stream.try_clone().map(|s| Box::new(s) as _),
+                    Box::new(stream),
+                    None,
+                );
             }
         }
     }
@@ -273,18 +358,37 @@ mod tests {
     use crate::emulator::EmulatorSettings;
 
     fn card() -> Card {
-        Card { rig: EmulatedRig::new(EmulatorSettings::shipped_rig(0.0, 4.0)), fan: 4.0, session: None, trace: None, clients: 0, next_connection: 0 }
+        Card {
+            rig: EmulatedRig::new(EmulatorSettings::shipped_rig(0.0, 4.0)),
+            fan: 4.0,
+            session: None,
+            trace: None,
+            clients: 0,
+            next_connection: 0,
+        }
     }
 
     #[test]
     fn a_session_is_joined_by_its_number_and_its_user_and_freed_by_its_last_member() {
         let mut card = card();
         let number = card.join(1, 0, 100, Some(1000)).unwrap();
-        assert_eq!(card.join(2, 0, 200, Some(1000)), Err("the card is in use: held by process 100".to_owned()));
-        assert_eq!(card.join(2, number, 200, Some(1001)), Err(format!("session {number} belongs to another user")));
-        assert_eq!(card.join(2, number ^ 1, 200, Some(1000)), Err(format!("session {} is not the card's", number ^ 1)));
+        assert_eq!(
+            card.join(2, 0, 200, Some(1000)),
+            Err("the card is in use: held by process 100".to_owned())
+        );
+        assert_eq!(
+            card.join(2, number, 200, Some(1001)),
+            Err(format!("session {number} belongs to another user"))
+        );
+        assert_eq!(
+            card.join(2, number ^ 1, 200, Some(1000)),
+            Err(format!("session {} is not the card's", number ^ 1))
+        );
         assert_eq!(card.join(2, number, 101, Some(1000)), Ok(number));
-        assert_eq!(card.join(3, 0, 300, None), Err("the card is in use: held by processes 100, 101".to_owned()));
+        assert_eq!(
+            card.join(3, 0, 300, None),
+            Err("the card is in use: held by processes 100, 101".to_owned())
+        );
         card.leave(1);
         assert!(card.join(3, 0, 300, None).is_err());
         card.leave(2);

@@ -17,9 +17,13 @@ use std::os::unix::fs::MetadataExt;
 pub fn lock_device(fd: RawFd, device: &str, ordinary_file_allowed: bool) -> Result<(), String> {
     // SAFETY: `fd` is open and owned by the backend; ManuallyDrop leaves it open.
     let file = ManuallyDrop::new(unsafe { File::from_raw_fd(fd) });
-    let metadata = file.metadata().map_err(|e| format!("cannot inspect {device}: {e}"))?;
+    let metadata = file
+        .metadata()
+        .map_err(|e| format!("cannot inspect {device}: {e}"))?;
     let kind = metadata.file_type();
-    if !(std::os::unix::fs::FileTypeExt::is_char_device(&kind) || (kind.is_file() && ordinary_file_allowed)) {
+    if !(std::os::unix::fs::FileTypeExt::is_char_device(&kind)
+        || (kind.is_file() && ordinary_file_allowed))
+    {
         return Err(format!("{device} is {}, not the character device of a card (device_may_be_file allows an ordinary file, for tests)", files::kind_name(kind)));
     }
     // SAFETY: flock on the open descriptor.
@@ -30,11 +34,19 @@ pub fn lock_device(fd: RawFd, device: &str, ordinary_file_allowed: bool) -> Resu
     if error.raw_os_error() != Some(libc::EWOULDBLOCK) {
         return Err(format!("cannot lock {device}: {error}"));
     }
-    let holders = std::fs::read_to_string("/proc/locks").map(|table| holders(&table, metadata.dev(), metadata.ino())).unwrap_or_default();
+    let holders = std::fs::read_to_string("/proc/locks")
+        .map(|table| holders(&table, metadata.dev(), metadata.ino()))
+        .unwrap_or_default();
     let who = match holders.as_slice() {
         [] => "another process".to_owned(),
         [pid] => format!("process {pid}"),
-        pids => format!("processes {}", pids.iter().map(u32::to_string).collect::<Vec<_>>().join(", ")),
+        pids => format!(
+            "processes {}",
+            pids.iter()
+                .map(u32::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
     };
     Err(format!("the card is in use: {device} is locked by {who}"))
 }
@@ -49,7 +61,9 @@ fn holders(table: &str, dev: u64, inode: u64) -> Vec<u32> {
         .filter(|line| !line.contains("->"))
         .filter_map(|line| {
             let fields: Vec<&str> = line.split_whitespace().collect();
-            (fields.get(1) == Some(&"FLOCK") && fields.get(5) == Some(&inode.as_str())).then(|| fields.get(4)?.parse().ok()).flatten()
+            (fields.get(1) == Some(&"FLOCK") && fields.get(5) == Some(&inode.as_str()))
+                .then(|| fields.get(4)?.parse().ok())
+                .flatten()
         })
         .collect();
     pids.sort_unstable();
@@ -73,7 +87,13 @@ mod tests {
         // flock locks belong to the open file, so a second open in the same process conflicts too.
         let second = std::fs::File::open(&path).unwrap();
         let refusal = lock_device(second.as_raw_fd(), device, true).unwrap_err();
-        assert_eq!(refusal, format!("the card is in use: {device} is locked by process {}", std::process::id()));
+        assert_eq!(
+            refusal,
+            format!(
+                "the card is in use: {device} is locked by process {}",
+                std::process::id()
+            )
+        );
         drop(first);
         assert!(lock_device(second.as_raw_fd(), device, true).is_ok());
         // No file was made beside the device.
@@ -87,9 +107,15 @@ mod tests {
         std::fs::write(&path, "precious").unwrap();
         let file = std::fs::File::open(&path).unwrap();
         let refusal = lock_device(file.as_raw_fd(), "thesis.tex", false).unwrap_err();
-        assert!(refusal.starts_with("thesis.tex is an ordinary file, not the character device of a card"), "{refusal}");
+        assert!(
+            refusal
+                .starts_with("thesis.tex is an ordinary file, not the character device of a card"),
+            "{refusal}"
+        );
         let folder = std::fs::File::open(dir.path()).unwrap();
-        assert!(lock_device(folder.as_raw_fd(), "d", true).unwrap_err().starts_with("d is a directory"));
+        assert!(lock_device(folder.as_raw_fd(), "d", true)
+            .unwrap_err()
+            .starts_with("d is a directory"));
         let null = std::fs::File::open("/dev/null").unwrap();
         assert!(lock_device(null.as_raw_fd(), "/dev/null", false).is_ok());
     }

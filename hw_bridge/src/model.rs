@@ -13,13 +13,16 @@ use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use fmu_runtime::{Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable};
+use fmu_runtime::{
+    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome,
+    Values, Variable,
+};
 use serde::Deserialize;
 use thermal_physics::{HeatingPlant, PlantParameters};
 
+use crate::backends::RealCard;
 use crate::backends::{Backend, BackendChoice, ComediSettings};
 use crate::card;
-use crate::backends::RealCard;
 use crate::emulator::{Access, EmulatorSettings, Fault, Wiring};
 #[cfg(unix)]
 use crate::guardian::{self, Guardian};
@@ -127,22 +130,39 @@ impl Settings {
     /// watchdog's timeout, or, when a sample's wait for its deadline takes more than half
     /// of that, the wait, the lateness allowed and half the timeout.
     fn sample_allowance(&self) -> Duration {
-        let gap = if self.real_time { self.wall_period } else { 0.0 };
+        let gap = if self.real_time {
+            self.wall_period
+        } else {
+            0.0
+        };
         let timeout = self.watchdog_timeout.as_secs_f64();
         Duration::from_secs_f64(timeout.max(gap + self.max_lateness + timeout / 2.0))
     }
 
     fn read(values: &Values) -> ModelResult<Settings> {
-        let channel = |vr, name| -> ModelResult<u8> { Ok(card::channel(integer(values, vr, name, 0, 15)?)?) };
-        let input_range = |vr, name| -> ModelResult<InputRange> { Ok(InputRange::from_code(integer(values, vr, name, 0, 9)?)?) };
-        let sensor = (channel(vr::SENSOR_CHANNEL, "sensor_channel")?, input_range(vr::SENSOR_RANGE, "sensor_range")?);
-        let fan = (channel(vr::FAN_CHANNEL, "fan_channel")?, input_range(vr::FAN_RANGE, "fan_range")?);
+        let channel =
+            |vr, name| -> ModelResult<u8> { Ok(card::channel(integer(values, vr, name, 0, 15)?)?) };
+        let input_range = |vr, name| -> ModelResult<InputRange> {
+            Ok(InputRange::from_code(integer(values, vr, name, 0, 9)?)?)
+        };
+        let sensor = (
+            channel(vr::SENSOR_CHANNEL, "sensor_channel")?,
+            input_range(vr::SENSOR_RANGE, "sensor_range")?,
+        );
+        let fan = (
+            channel(vr::FAN_CHANNEL, "fan_channel")?,
+            input_range(vr::FAN_RANGE, "fan_range")?,
+        );
         if sensor.0 == fan.0 {
             return Err(format!("sensor_channel and fan_channel are both {}", sensor.0).into());
         }
         let plausible = (values.real(vr::SENSOR_MIN), values.real(vr::SENSOR_MAX));
         if plausible.0 >= plausible.1 {
-            return Err(format!("the plausible sensor range [sensor_min, sensor_max] = [{}, {}] V is empty", plausible.0, plausible.1).into());
+            return Err(format!(
+                "the plausible sensor range [sensor_min, sensor_max] = [{}, {}] V is empty",
+                plausible.0, plausible.1
+            )
+            .into());
         }
         let sample_time = values.real(vr::SAMPLE_TIME);
         Ok(Settings {
@@ -150,14 +170,21 @@ impl Settings {
             real_time: values.boolean(vr::REAL_TIME),
             wall_period: sample_time / values.real(vr::REAL_TIME_FACTOR),
             max_lateness: values.real(vr::MAX_LATENESS),
-            overrun_limit: integer(values, vr::OVERRUN_LIMIT, "overrun_limit", 0, i64::from(i32::MAX))? as u32,
+            overrun_limit: integer(
+                values,
+                vr::OVERRUN_LIMIT,
+                "overrun_limit",
+                0,
+                i64::from(i32::MAX),
+            )? as u32,
             over_temperature: values.real(vr::OVER_TEMPERATURE),
             plausible,
             watchdog_timeout: Duration::from_secs_f64(values.real(vr::WATCHDOG_TIMEOUT)),
             sensor,
             fan,
             output_range: OutputRange::from_code(integer(values, vr::DA_RANGE, "da_range", 0, 1)?)?,
-            realtime_priority: integer(values, vr::REALTIME_PRIORITY, "realtime_priority", 0, 99)? as i32,
+            realtime_priority: integer(values, vr::REALTIME_PRIORITY, "realtime_priority", 0, 99)?
+                as i32,
             lock_memory: values.boolean(vr::LOCK_MEMORY),
         })
     }
@@ -199,7 +226,9 @@ pub struct HwBridge {
 impl HwBridge {
     /// The emulator's trace of port accesses, oldest first (`None` on another backend).
     pub fn trace(&self) -> Option<Vec<Access>> {
-        self.rig.as_ref().and_then(|rig| rig::lock(rig).backend().emulator().map(|e| e.trace()))
+        self.rig
+            .as_ref()
+            .and_then(|rig| rig::lock(rig).backend().emulator().map(|e| e.trace()))
     }
 
     /// SCHED_FIFO or mlockall refused, fan_setting ignored, a failed heater-off write:
@@ -212,7 +241,10 @@ impl HwBridge {
     /// (latched) so that its outputs and trace can still be read.
     fn shut_down(&mut self, reason: &str) {
         self.watchdog = None;
-        let failed = self.rig.as_ref().and_then(|rig| rig::lock(rig).heater_off(reason).err());
+        let failed = self
+            .rig
+            .as_ref()
+            .and_then(|rig| rig::lock(rig).heater_off(reason).err());
         if let Some(e) = failed {
             self.warn(format!("turning the heater off failed: {e}"));
         }
@@ -286,26 +318,41 @@ impl HwBridge {
         let backend = Backend::open(choice, settings.output_range, timeout)?;
         #[cfg(unix)]
         if let Some(fd) = backend.descriptor() {
-            lock_device(fd, &device, values.boolean(vr::DEVICE_MAY_BE_FILE)).map_err(|reason| format!("backend {name}: cannot open {device}: {reason}"))?;
+            lock_device(fd, &device, values.boolean(vr::DEVICE_MAY_BE_FILE))
+                .map_err(|reason| format!("backend {name}: cannot open {device}: {reason}"))?;
         }
         #[cfg_attr(windows, allow(unused_mut))]
         let mut rig = Rig::new(backend, settings.output_range)?;
         #[cfg(unix)]
         if let Some(card) = real {
             let card = match card {
-                RealCard::Socket { device, .. } => RealCard::Socket { device, session: rig.backend().session() },
+                RealCard::Socket { device, .. } => RealCard::Socket {
+                    device,
+                    session: rig.backend().session(),
+                },
                 card => card,
             };
             let executable = match values.string(vr::GUARDIAN) {
-                "" => guardian::beside_this_library().map_err(|e| format!("backend {name}: {e}"))?,
+                "" => {
+                    guardian::beside_this_library().map_err(|e| format!("backend {name}: {e}"))?
+                }
                 path => path.into(),
             };
-            let orders = guardian::Orders { card, da_range: settings.output_range as i64 };
-            rig.guard(Guardian::start(&executable, &orders, rig.backend().descriptor()).map_err(|e| format!("backend {name}: {e}"))?);
+            let orders = guardian::Orders {
+                card,
+                da_range: settings.output_range as i64,
+            };
+            rig.guard(
+                Guardian::start(&executable, &orders, rig.backend().descriptor())
+                    .map_err(|e| format!("backend {name}: {e}"))?,
+            );
         }
         #[cfg(windows)]
         if real.is_some() {
-            self.warn(format!("backend {name} on {device}: {}", crate::guardian::ABSENT));
+            self.warn(format!(
+                "backend {name} on {device}: {}",
+                crate::guardian::ABSENT
+            ));
         }
         Ok(rig)
     }
@@ -324,7 +371,10 @@ impl HwBridge {
         }
         let temperature = DEGC_PER_VOLT * y;
         if temperature > settings.over_temperature {
-            return Ok(Some(format!("over-temperature: T = {temperature} degC exceeds over_temperature = {} degC", settings.over_temperature)));
+            return Ok(Some(format!(
+                "over-temperature: T = {temperature} degC exceeds over_temperature = {} degC",
+                settings.over_temperature
+            )));
         }
         Ok(None)
     }
@@ -332,11 +382,17 @@ impl HwBridge {
     /// Why the rig may not go on: the heater was turned off for good, or the watchdog has
     /// acted (it records why before the card is free for it to turn the heater off).
     fn stopped(&self, rig: &mut Rig) -> Option<String> {
-        rig.halted().or_else(|| self.watchdog.as_ref().and_then(Watchdog::fired))
+        rig.halted()
+            .or_else(|| self.watchdog.as_ref().and_then(Watchdog::fired))
     }
 
     /// One sample instant: `u` out, sleep to the deadline, the rig advances, `y` and `v` in.
-    fn sample(&mut self, rig: &SharedRig, settings: &Settings, [u, fan]: [f64; 2]) -> ModelResult<StepOutcome> {
+    fn sample(
+        &mut self,
+        rig: &SharedRig,
+        settings: &Settings,
+        [u, fan]: [f64; 2],
+    ) -> ModelResult<StepOutcome> {
         {
             let mut rig = rig::lock(rig);
             if let Some(reason) = rig.beat(settings.sample_allowance()) {
@@ -348,8 +404,13 @@ impl HwBridge {
             }
         }
         if settings.real_time {
-            let (pacer, first) = *self.pacer.get_or_insert_with(|| (Pacer::starting_now(settings.wall_period), self.samples));
-            self.lateness.record(pacer.wait_for(self.samples + 1 - first), settings.max_lateness);
+            let (pacer, first) = *self
+                .pacer
+                .get_or_insert_with(|| (Pacer::starting_now(settings.wall_period), self.samples));
+            self.lateness.record(
+                pacer.wait_for(self.samples + 1 - first),
+                settings.max_lateness,
+            );
         }
         let mut rig = rig::lock(rig);
         // The watchdog or the guardian may have acted while this sample waited.
@@ -404,7 +465,10 @@ impl HwBridge {
         if let Some(reason) = self.measure(&mut rig::lock(&rig), &settings)? {
             return Err(reason.into());
         }
-        self.watchdog = Some(Watchdog::start(Arc::clone(&rig), settings.watchdog_timeout).map_err(|e| format!("cannot start the watchdog thread: {e}"))?);
+        self.watchdog = Some(
+            Watchdog::start(Arc::clone(&rig), settings.watchdog_timeout)
+                .map_err(|e| format!("cannot start the watchdog thread: {e}"))?,
+        );
         if settings.realtime_priority > 0 {
             match pacing::raise_to_fifo(settings.realtime_priority) {
                 Ok(guard) => self.fifo = Some(guard),
@@ -530,8 +594,12 @@ impl Model for HwBridge {
         values.set_real(vr::V, v);
         values.set_real(vr::LATENESS, self.lateness.last);
         values.set_real(vr::LATENESS_MAX, self.lateness.max);
-        values.integers[vr::OVERRUNS as usize] = i32::try_from(self.lateness.overruns).unwrap_or(i32::MAX);
-        values.booleans[vr::HEATER_ON as usize] = self.rig.as_ref().is_some_and(|rig| rig::lock(rig).heater_on());
+        values.integers[vr::OVERRUNS as usize] =
+            i32::try_from(self.lateness.overruns).unwrap_or(i32::MAX);
+        values.booleans[vr::HEATER_ON as usize] = self
+            .rig
+            .as_ref()
+            .is_some_and(|rig| rig::lock(rig).heater_on());
     }
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
@@ -544,12 +612,18 @@ impl Model for HwBridge {
         }
         let mut instants = std::mem::take(&mut self.instants);
         instants.clear();
-        self.clock.step(time + h, [values.real(vr::U), values.real(vr::FAN_SETTING)], |&inputs| instants.push(inputs));
+        self.clock.step(
+            time + h,
+            [values.real(vr::U), values.real(vr::FAN_SETTING)],
+            |&inputs| instants.push(inputs),
+        );
         if let Some(watchdog) = &self.watchdog {
             // Each sample at the wall clock (a sample waits for its deadline), one more for
             // the first deadline, the lateness allowed, and then, as between steps,
             // watchdog_timeout: a late sample is an overrun, not a step that does not return.
-            let bound = settings.wall_period * (instants.len() + 1) as f64 + settings.max_lateness + settings.watchdog_timeout.as_secs_f64();
+            let bound = settings.wall_period * (instants.len() + 1) as f64
+                + settings.max_lateness
+                + settings.watchdog_timeout.as_secs_f64();
             watchdog.step_begins(Duration::from_secs_f64(bound));
         }
         self.instants = instants;
@@ -574,8 +648,19 @@ impl Model for HwBridge {
     fn save_state(&self, writer: &mut StateWriter) {
         self.clock.save(writer);
         writer.put_u64(self.samples);
-        writer.put_f64s(&[self.lateness.last, self.lateness.max, f64::from(self.lateness.overruns), self.measured.0, self.measured.1]);
-        let plant = self.rig.as_ref().and_then(|rig| rig::lock(rig).backend().emulator().map(|e| e.plant().state()));
+        writer.put_f64s(&[
+            self.lateness.last,
+            self.lateness.max,
+            f64::from(self.lateness.overruns),
+            self.measured.0,
+            self.measured.1,
+        ]);
+        let plant = self.rig.as_ref().and_then(|rig| {
+            rig::lock(rig)
+                .backend()
+                .emulator()
+                .map(|e| e.plant().state())
+        });
         writer.put_bool(plant.is_some());
         if let Some(state) = plant {
             writer.put_u64(state.len() as u64);
@@ -583,20 +668,34 @@ impl Model for HwBridge {
         }
     }
 
-    fn restore_state(&mut self, reader: &mut StateReader, _values: &Values) -> Result<(), StateError> {
+    fn restore_state(
+        &mut self,
+        reader: &mut StateReader,
+        _values: &Values,
+    ) -> Result<(), StateError> {
         self.clock.restore(reader)?;
         self.samples = reader.get_u64()?;
         let numbers = reader.get_f64s(5)?;
-        self.lateness = Lateness { last: numbers[0], max: numbers[1], overruns: numbers[2] as u32 };
+        self.lateness = Lateness {
+            last: numbers[0],
+            max: numbers[1],
+            overruns: numbers[2] as u32,
+        };
         self.measured = (numbers[3], numbers[4]);
         self.pacer = None;
         if reader.get_bool()? {
             let length = reader.get_u64()? as usize;
             let state = reader.get_f64s(length)?;
-            let rig = self.rig.as_ref().ok_or(StateError::Damaged("it holds an emulated plant, and no emulated card is open"))?;
+            let rig = self.rig.as_ref().ok_or(StateError::Damaged(
+                "it holds an emulated plant, and no emulated card is open",
+            ))?;
             let mut rig = rig::lock(rig);
-            let emulator = rig.backend_mut().emulator_mut().ok_or(StateError::Damaged("it holds an emulated plant, and the open card is real"))?;
-            emulator.plant_mut().set_state(&state).map_err(|_| StateError::Damaged("its emulated plant state has the wrong length"))?;
+            let emulator = rig.backend_mut().emulator_mut().ok_or(StateError::Damaged(
+                "it holds an emulated plant, and the open card is real",
+            ))?;
+            emulator.plant_mut().set_state(&state).map_err(|_| {
+                StateError::Damaged("its emulated plant state has the wrong length")
+            })?;
         }
         Ok(())
     }

@@ -18,7 +18,10 @@ pub struct Pacer {
 impl Pacer {
     /// Sample 0 is due now; `period` is in wall-clock seconds.
     pub fn starting_now(period: f64) -> Pacer {
-        Pacer { origin_ns: monotonic_ns(), period_ns: period * 1e9 }
+        Pacer {
+            origin_ns: monotonic_ns(),
+            period_ns: period * 1e9,
+        }
     }
 
     pub fn deadline_ns(&self, sample: u64) -> i64 {
@@ -72,7 +75,10 @@ pub fn quantile(samples: &[f64], p: f64) -> f64 {
 mod platform {
     /// Nanoseconds on CLOCK_MONOTONIC.
     pub fn monotonic_ns() -> i64 {
-        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
         // SAFETY: a valid out pointer; CLOCK_MONOTONIC always exists on Linux.
         unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
         ts.tv_sec * 1_000_000_000 + ts.tv_nsec
@@ -80,9 +86,20 @@ mod platform {
 
     /// Sleeps until the absolute CLOCK_MONOTONIC instant `deadline_ns` (returns at once if it passed).
     pub fn sleep_until(deadline_ns: i64) {
-        let ts = libc::timespec { tv_sec: deadline_ns.div_euclid(1_000_000_000), tv_nsec: deadline_ns.rem_euclid(1_000_000_000) };
+        let ts = libc::timespec {
+            tv_sec: deadline_ns.div_euclid(1_000_000_000),
+            tv_nsec: deadline_ns.rem_euclid(1_000_000_000),
+        };
         // SAFETY: a valid timespec; a signal (EINTR) only makes us sleep again to the same instant.
-        while unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) } == libc::EINTR {}
+        while unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        } == libc::EINTR
+        {}
     }
 
     /// The scheduling policy of the calling thread before it was raised to SCHED_FIFO;
@@ -102,7 +119,9 @@ mod platform {
             libc::sched_getparam(0, &mut param);
             policy
         };
-        let fifo = libc::sched_param { sched_priority: priority };
+        let fifo = libc::sched_param {
+            sched_priority: priority,
+        };
         // SAFETY: as above.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &fifo) } != 0 {
             let error = std::io::Error::last_os_error();
@@ -123,7 +142,9 @@ mod platform {
         // SAFETY: no pointers.
         if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
             let error = std::io::Error::last_os_error();
-            return Err(format!("mlockall refused ({error}); page faults may delay samples"));
+            return Err(format!(
+                "mlockall refused ({error}); page faults may delay samples"
+            ));
         }
         Ok(())
     }
@@ -138,7 +159,8 @@ mod platform {
     use windows_sys::Win32::Foundation::{CloseHandle, HANDLE, WAIT_OBJECT_0};
     use windows_sys::Win32::Media::{timeBeginPeriod, timeEndPeriod};
     use windows_sys::Win32::System::Threading::{
-        CreateWaitableTimerExW, SetWaitableTimer, WaitForSingleObject, CREATE_WAITABLE_TIMER_HIGH_RESOLUTION, TIMER_ALL_ACCESS,
+        CreateWaitableTimerExW, SetWaitableTimer, WaitForSingleObject,
+        CREATE_WAITABLE_TIMER_HIGH_RESOLUTION, TIMER_ALL_ACCESS,
     };
 
     /// Nanoseconds since the first call in this process (`QueryPerformanceCounter`, through `Instant`).
@@ -159,14 +181,32 @@ mod platform {
         /// ordinary timer, with the system's timer resolution raised to 1 ms.
         fn new() -> Timer {
             // SAFETY: no attributes, no name; the handle is checked.
-            let high = unsafe { CreateWaitableTimerExW(std::ptr::null(), std::ptr::null(), CREATE_WAITABLE_TIMER_HIGH_RESOLUTION, TIMER_ALL_ACCESS) };
+            let high = unsafe {
+                CreateWaitableTimerExW(
+                    std::ptr::null(),
+                    std::ptr::null(),
+                    CREATE_WAITABLE_TIMER_HIGH_RESOLUTION,
+                    TIMER_ALL_ACCESS,
+                )
+            };
             if !high.is_null() {
-                return Timer { handle: high, raised: false };
+                return Timer {
+                    handle: high,
+                    raised: false,
+                };
             }
             // SAFETY: as above, without the flag; timeBeginPeriod takes a number.
             unsafe {
                 let raised = timeBeginPeriod(1) == 0;
-                Timer { handle: CreateWaitableTimerExW(std::ptr::null(), std::ptr::null(), 0, TIMER_ALL_ACCESS), raised }
+                Timer {
+                    handle: CreateWaitableTimerExW(
+                        std::ptr::null(),
+                        std::ptr::null(),
+                        0,
+                        TIMER_ALL_ACCESS,
+                    ),
+                    raised,
+                }
             }
         }
 
@@ -180,7 +220,10 @@ mod platform {
             // A wait longer than the time left and 100 ms means the timer failed to fire.
             let bound = u32::try_from(left / 1_000_000 + 100).unwrap_or(u32::MAX);
             // SAFETY: a valid timer handle and due time, no completion routine.
-            unsafe { SetWaitableTimer(self.handle, &due, 0, None, std::ptr::null(), 0) != 0 && WaitForSingleObject(self.handle, bound) == WAIT_OBJECT_0 }
+            unsafe {
+                SetWaitableTimer(self.handle, &due, 0, None, std::ptr::null(), 0) != 0
+                    && WaitForSingleObject(self.handle, bound) == WAIT_OBJECT_0
+            }
         }
     }
 
@@ -232,7 +275,10 @@ mod platform {
 
     /// `mlockall` is Linux's; on Windows the memory stays pageable.
     pub fn lock_memory() -> Result<(), String> {
-        Err("lock_memory: mlockall is Linux's, and this is Windows; page faults may delay samples".to_owned())
+        Err(
+            "lock_memory: mlockall is Linux's, and this is Windows; page faults may delay samples"
+                .to_owned(),
+        )
     }
 }
 
@@ -242,7 +288,10 @@ mod tests {
 
     #[test]
     fn deadlines_count_from_the_origin() {
-        let pacer = Pacer { origin_ns: 1_000, period_ns: 1e8 };
+        let pacer = Pacer {
+            origin_ns: 1_000,
+            period_ns: 1e8,
+        };
         // 1000 ns + 3 * 0.1 s.
         assert_eq!(pacer.deadline_ns(3), 300_001_000);
         // 10,000 samples of 0.1 s are 1000 s exactly, with no drift from adding 0.1 repeatedly.
@@ -264,7 +313,14 @@ mod tests {
         for late in [0.001, 0.02, 0.005, 0.03] {
             lateness.record(late, 0.01);
         }
-        assert_eq!(lateness, Lateness { last: 0.03, max: 0.03, overruns: 2 });
+        assert_eq!(
+            lateness,
+            Lateness {
+                last: 0.03,
+                max: 0.03,
+                overruns: 2
+            }
+        );
     }
 
     #[cfg(unix)]
@@ -272,7 +328,10 @@ mod tests {
     fn a_refused_scheduler_says_why() {
         // Priority 0 is outside SCHED_FIFO's 1..99 for everyone, root included: EINVAL.
         let refusal = raise_to_fifo(0).unwrap_err();
-        assert!(refusal.starts_with("SCHED_FIFO at priority 0 refused (Invalid argument"), "{refusal}");
+        assert!(
+            refusal.starts_with("SCHED_FIFO at priority 0 refused (Invalid argument"),
+            "{refusal}"
+        );
         assert!(refusal.ends_with("running under the normal scheduler"));
     }
 
@@ -280,6 +339,13 @@ mod tests {
     fn nearest_rank_quantiles() {
         // Nearest rank of 1..=100: p50 is the 50th value, p99 the 99th.
         let samples: Vec<f64> = (1..=100).rev().map(f64::from).collect();
-        assert_eq!((quantile(&samples, 0.5), quantile(&samples, 0.99), quantile(&samples, 1.0)), (50.0, 99.0, 100.0));
+        assert_eq!(
+            (
+                quantile(&samples, 0.5),
+                quantile(&samples, 0.99),
+                quantile(&samples, 1.0)
+            ),
+            (50.0, 99.0, 100.0)
+        );
     }
 }

@@ -36,9 +36,13 @@ impl Span {
     /// The nearest code, clamped into the span; `what` names the quantity in the error.
     pub fn to_code(self, volts: f64, what: &str) -> Result<u16, RangeError> {
         if volts.is_nan() {
-            return Err(RangeError::NotANumber { what: what.to_owned() });
+            return Err(RangeError::NotANumber {
+                what: what.to_owned(),
+            });
         }
-        let code = ((volts - self.min) / self.lsb()).round().clamp(0.0, f64::from(MAX_CODE));
+        let code = ((volts - self.min) / self.lsb())
+            .round()
+            .clamp(0.0, f64::from(MAX_CODE));
         Ok(code as u16)
     }
 }
@@ -73,7 +77,10 @@ impl InputRange {
     ];
 
     pub fn from_code(code: i64) -> Result<Self, RangeError> {
-        usize::try_from(code).ok().and_then(|i| Self::ALL.get(i).copied()).ok_or(RangeError::UnknownInputRange { code })
+        usize::try_from(code)
+            .ok()
+            .and_then(|i| Self::ALL.get(i).copied())
+            .ok_or(RangeError::UnknownInputRange { code })
     }
 
     /// The code for the range register (also comedi's range index on this card).
@@ -94,7 +101,10 @@ impl InputRange {
             Self::Bipolar10 => (10.0, true),
             Self::Bipolar1 => (1.0, true),
         };
-        Span { min: if bipolar { -limit } else { 0.0 }, max: limit }
+        Span {
+            min: if bipolar { -limit } else { 0.0 },
+            max: limit,
+        }
     }
 }
 
@@ -115,7 +125,10 @@ impl OutputRange {
     }
 
     pub fn span(self) -> Span {
-        Span { min: 0.0, max: if self == Self::Unipolar5 { 5.0 } else { 10.0 } }
+        Span {
+            min: 0.0,
+            max: if self == Self::Unipolar5 { 5.0 } else { 10.0 },
+        }
     }
 }
 
@@ -150,7 +163,10 @@ mod tests {
                 let volts = min + (max - min) * f64::from(i) / 1000.0;
                 let back = span.to_volts(span.to_code(volts, "x").unwrap());
                 // Rounding to the nearest code: within half an LSB, so surely within one.
-                assert!((back - volts).abs() <= 0.5 * lsb + 1e-15, "range {code}: {volts} -> {back}");
+                assert!(
+                    (back - volts).abs() <= 0.5 * lsb + 1e-15,
+                    "range {code}: {volts} -> {back}"
+                );
             }
         }
     }
@@ -172,17 +188,29 @@ mod tests {
     #[test]
     fn known_codes() {
         // 0..5 V: 2 V is 2 / 5 * 4095 = 1638 (1638.0 exactly); 0..10 V: 1.3 V is 532.35 -> 532.
-        assert_eq!(OutputRange::Unipolar5.span().to_code(2.0, "u").unwrap(), 1638);
-        assert_eq!(InputRange::Unipolar10.span().to_code(1.3, "y").unwrap(), 532);
+        assert_eq!(
+            OutputRange::Unipolar5.span().to_code(2.0, "u").unwrap(),
+            1638
+        );
+        assert_eq!(
+            InputRange::Unipolar10.span().to_code(1.3, "y").unwrap(),
+            532
+        );
         // +-5 V: 0 V lies between codes 2047 (-0.00122 V) and 2048 (+0.00122 V): 2047.5 rounds up.
         assert_eq!(InputRange::Bipolar5.span().to_code(0.0, "y").unwrap(), 2048);
     }
 
     #[test]
     fn nan_and_unknown_codes_are_refused_by_name() {
-        let error = OutputRange::Unipolar5.span().to_code(f64::NAN, "heater voltage u").unwrap_err();
+        let error = OutputRange::Unipolar5
+            .span()
+            .to_code(f64::NAN, "heater voltage u")
+            .unwrap_err();
         assert_eq!(error.to_string(), "heater voltage u is NaN");
-        assert!(InputRange::from_code(10).unwrap_err().to_string().contains("10 is not a PCL-818HG input range code"));
+        assert!(InputRange::from_code(10)
+            .unwrap_err()
+            .to_string()
+            .contains("10 is not a PCL-818HG input range code"));
         assert!(OutputRange::from_code(2).is_err());
     }
 }

@@ -41,7 +41,13 @@ pub fn lock(rig: &SharedRig) -> MutexGuard<'_, Rig> {
 impl Rig {
     /// Takes over an open card and writes 0 V to the heater.
     pub fn new(backend: Backend, output_range: OutputRange) -> Result<Rig, RigError> {
-        let mut rig = Rig { backend, output_range, heater_code: 0, halted: None, guardian: None };
+        let mut rig = Rig {
+            backend,
+            output_range,
+            heater_code: 0,
+            halted: None,
+            guardian: None,
+        };
         rig.heater_code = rig.backend.write_volts(0.0, output_range)?;
         Ok(rig)
     }

@@ -41,7 +41,9 @@ pub struct Watchdog {
 }
 
 fn lock(shared: &Mutex<State>) -> std::sync::MutexGuard<'_, State> {
-    shared.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    shared
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 impl Watchdog {
@@ -77,12 +79,18 @@ impl Watchdog {
                 guard = lock(state);
             }
         })?;
-        Ok(Watchdog { shared, thread: Some(thread) })
+        Ok(Watchdog {
+            shared,
+            thread: Some(thread),
+        })
     }
 
     /// A step began that should return within `bound`.
     pub fn step_begins(&self, bound: Duration) {
-        lock(&self.shared.0).watch = Watch::InStep { deadline: Instant::now() + bound, bound };
+        lock(&self.shared.0).watch = Watch::InStep {
+            deadline: Instant::now() + bound,
+            bound,
+        };
         self.shared.1.notify_one();
     }
 

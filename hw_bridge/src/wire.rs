@@ -38,7 +38,9 @@ fn invalid(message: String) -> io::Error {
 fn read_text(stream: &mut impl Read) -> io::Result<String> {
     let length = usize::from(u16::from_le_bytes(read_array(stream)?));
     if length > MAX_TEXT {
-        return Err(invalid(format!("a text of {length} bytes is longer than the {MAX_TEXT} allowed")));
+        return Err(invalid(format!(
+            "a text of {length} bytes is longer than the {MAX_TEXT} allowed"
+        )));
     }
     let mut bytes = vec![0; length];
     stream.read_exact(&mut bytes)?;
@@ -59,9 +61,13 @@ impl Request {
     /// The request's bytes on the wire.
     pub fn encode(&self) -> Vec<u8> {
         match self {
-            Request::Hello { session, pid } => [&[b'H'][..], &session.to_le_bytes(), &pid.to_le_bytes()].concat(),
+            Request::Hello { session, pid } => {
+                [&[b'H'][..], &session.to_le_bytes(), &pid.to_le_bytes()].concat()
+            }
             Request::Read { offset } => [&[b'R'][..], &offset.to_le_bytes()].concat(),
-            Request::Write { offset, value } => [&[b'W'][..], &offset.to_le_bytes(), &[*value]].concat(),
+            Request::Write { offset, value } => {
+                [&[b'W'][..], &offset.to_le_bytes(), &[*value]].concat()
+            }
             Request::Note(text) => [vec![b'N'], text_bytes(text)].concat(),
         }
     }
@@ -73,14 +79,26 @@ impl Request {
             return Ok(None);
         }
         Ok(Some(match kind[0] {
-            b'H' => Request::Hello { session: u64::from_le_bytes(read_array(stream)?), pid: u32::from_le_bytes(read_array(stream)?) },
-            b'R' => Request::Read { offset: u16::from_le_bytes(read_array(stream)?) },
+            b'H' => Request::Hello {
+                session: u64::from_le_bytes(read_array(stream)?),
+                pid: u32::from_le_bytes(read_array(stream)?),
+            },
+            b'R' => Request::Read {
+                offset: u16::from_le_bytes(read_array(stream)?),
+            },
             b'W' => {
                 let offset = u16::from_le_bytes(read_array(stream)?);
-                Request::Write { offset, value: read_array::<1>(stream)?[0] }
+                Request::Write {
+                    offset,
+                    value: read_array::<1>(stream)?[0],
+                }
             }
             b'N' => Request::Note(read_text(stream)?),
-            other => return Err(invalid(format!("request kind {other:#04x} is not one of H, R, W, N"))),
+            other => {
+                return Err(invalid(format!(
+                    "request kind {other:#04x} is not one of H, R, W, N"
+                )))
+            }
         }))
     }
 }
@@ -100,7 +118,9 @@ pub fn answer<const N: usize>(stream: &mut impl Read) -> io::Result<Result<[u8; 
     match read_array::<1>(stream)?[0] {
         0 => Ok(Ok(read_array(stream)?)),
         1 => Ok(Err(read_text(stream)?)),
-        other => Err(invalid(format!("answer kind {other:#04x} is neither 0 nor 1"))),
+        other => Err(invalid(format!(
+            "answer kind {other:#04x} is neither 0 nor 1"
+        ))),
     }
 }
 
@@ -111,9 +131,15 @@ mod tests {
     #[test]
     fn every_request_comes_back_as_it_went() {
         let requests = [
-            Request::Hello { session: 0x0123_4567_89AB_CDEF, pid: 4242 },
+            Request::Hello {
+                session: 0x0123_4567_89AB_CDEF,
+                pid: 4242,
+            },
             Request::Read { offset: 0x0F },
-            Request::Write { offset: 5, value: 0xA5 },
+            Request::Write {
+                offset: 5,
+                value: 0xA5,
+            },
             Request::Note("no heartbeat: the master froze".to_owned()),
         ];
         let bytes: Vec<u8> = requests.iter().flat_map(Request::encode).collect();
@@ -129,13 +155,25 @@ mod tests {
     #[test]
     fn bad_bytes_are_refused_with_a_reason() {
         let error = Request::decode(&mut &b"Z"[..]).unwrap_err();
-        assert_eq!(error.to_string(), "request kind 0x5a is not one of H, R, W, N");
+        assert_eq!(
+            error.to_string(),
+            "request kind 0x5a is not one of H, R, W, N"
+        );
         let long = [&[b'N'][..], &2000u16.to_le_bytes()].concat();
-        assert!(Request::decode(&mut &long[..]).unwrap_err().to_string().contains("2000 bytes is longer than the 1024 allowed"));
+        assert!(Request::decode(&mut &long[..])
+            .unwrap_err()
+            .to_string()
+            .contains("2000 bytes is longer than the 1024 allowed"));
         let truncated = [b'W', 1];
-        assert_eq!(Request::decode(&mut &truncated[..]).unwrap_err().kind(), io::ErrorKind::UnexpectedEof);
+        assert_eq!(
+            Request::decode(&mut &truncated[..]).unwrap_err().kind(),
+            io::ErrorKind::UnexpectedEof
+        );
         let not_utf8 = [b'N', 1, 0, 0xFF];
-        assert_eq!(Request::decode(&mut &not_utf8[..]).unwrap_err().to_string(), "a text is not UTF-8");
+        assert_eq!(
+            Request::decode(&mut &not_utf8[..]).unwrap_err().to_string(),
+            "a text is not UTF-8"
+        );
     }
 
     #[test]
@@ -145,6 +183,9 @@ mod tests {
         refuse(&mut bytes, "the card is in use").unwrap();
         let mut stream = &bytes[..];
         assert_eq!(answer::<1>(&mut stream).unwrap(), Ok([7]));
-        assert_eq!(answer::<1>(&mut stream).unwrap(), Err("the card is in use".to_owned()));
+        assert_eq!(
+            answer::<1>(&mut stream).unwrap(),
+            Err("the card is in use".to_owned())
+        );
     }
 }

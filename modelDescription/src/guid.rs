@@ -19,7 +19,10 @@ impl ModelDescription {
             variable.kind.clear_start();
         }
         let digest = Sha256::digest(interface.to_xml()?.as_bytes());
-        let hex: String = digest[..16].iter().map(|byte| format!("{byte:02x}")).collect();
+        let hex: String = digest[..16]
+            .iter()
+            .map(|byte| format!("{byte:02x}"))
+            .collect();
         Ok(format!(
             "{{{}-{}-{}-{}-{}}}",
             &hex[0..8],

@@ -23,7 +23,11 @@ pub struct ModelDescription {
     pub model_name: String,
     #[serde(rename = "@guid")]
     pub guid: String,
-    #[serde(rename = "@description", default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        rename = "@description",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
     pub description: Option<String>,
     #[serde(rename = "@author", default, skip_serializing_if = "Option::is_none")]
     pub author: Option<String>,
@@ -31,7 +35,11 @@ pub struct ModelDescription {
     pub version: Option<String>,
     #[serde(rename = "@license", default, skip_serializing_if = "Option::is_none")]
     pub license: Option<String>,
-    #[serde(rename = "@generationTool", default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        rename = "@generationTool",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
     pub generation_tool: Option<String>,
     #[serde(rename = "@variableNamingConvention", default = "flat")]
     pub variable_naming_convention: String,
@@ -39,11 +47,23 @@ pub struct ModelDescription {
     pub number_of_event_indicators: u32,
     #[serde(rename = "CoSimulation")]
     pub co_simulation: CoSimulation,
-    #[serde(rename = "UnitDefinitions", default, skip_serializing_if = "UnitDefinitions::is_empty")]
+    #[serde(
+        rename = "UnitDefinitions",
+        default,
+        skip_serializing_if = "UnitDefinitions::is_empty"
+    )]
     pub unit_definitions: UnitDefinitions,
-    #[serde(rename = "LogCategories", default, skip_serializing_if = "LogCategories::is_empty")]
+    #[serde(
+        rename = "LogCategories",
+        default,
+        skip_serializing_if = "LogCategories::is_empty"
+    )]
     pub log_categories: LogCategories,
-    #[serde(rename = "DefaultExperiment", default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        rename = "DefaultExperiment",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
     pub default_experiment: Option<DefaultExperiment>,
     #[serde(rename = "ModelVariables")]
     pub model_variables: ModelVariables,
@@ -145,18 +165,30 @@ impl LogCategories {
 pub struct Category {
     #[serde(rename = "@name")]
     pub name: String,
-    #[serde(rename = "@description", default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        rename = "@description",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
     pub description: Option<String>,
 }
 
 /// `<DefaultExperiment>`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct DefaultExperiment {
-    #[serde(rename = "@startTime", default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        rename = "@startTime",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
     pub start_time: Option<f64>,
     #[serde(rename = "@stopTime", default, skip_serializing_if = "Option::is_none")]
     pub stop_time: Option<f64>,
-    #[serde(rename = "@tolerance", default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        rename = "@tolerance",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
     pub tolerance: Option<f64>,
     #[serde(rename = "@stepSize", default, skip_serializing_if = "Option::is_none")]
     pub step_size: Option<f64>,
@@ -176,7 +208,11 @@ pub struct ScalarVariable {
     pub name: String,
     #[serde(rename = "@valueReference")]
     pub value_reference: u32,
-    #[serde(rename = "@description", default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        rename = "@description",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
     pub description: Option<String>,
     #[serde(rename = "@causality", default)]
     pub causality: Causality,
@@ -325,9 +361,17 @@ impl VariableKind {
 /// `<ModelStructure>`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ModelStructure {
-    #[serde(rename = "Outputs", default, skip_serializing_if = "Unknowns::is_empty")]
+    #[serde(
+        rename = "Outputs",
+        default,
+        skip_serializing_if = "Unknowns::is_empty"
+    )]
     pub outputs: Unknowns,
-    #[serde(rename = "InitialUnknowns", default, skip_serializing_if = "Unknowns::is_empty")]
+    #[serde(
+        rename = "InitialUnknowns",
+        default,
+        skip_serializing_if = "Unknowns::is_empty"
+    )]
     pub initial_unknowns: Unknowns,
 }
 

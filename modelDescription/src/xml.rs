@@ -15,10 +15,13 @@ impl ModelDescription {
     /// The XML text, UTF-8, indented by two spaces, ending in a newline.
     pub fn to_xml(&self) -> Result<String, XmlError> {
         let mut body = String::new();
-        let mut serializer = quick_xml::se::Serializer::with_root(&mut body, Some("fmiModelDescription"))?;
+        let mut serializer =
+            quick_xml::se::Serializer::with_root(&mut body, Some("fmiModelDescription"))?;
         serializer.indent(' ', 2);
         serde::Serialize::serialize(self, serializer)?;
-        Ok(format!("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n{body}\n"))
+        Ok(format!(
+            "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n{body}\n"
+        ))
     }
 
     /// Parses XML text.
@@ -31,7 +34,10 @@ impl ModelDescription {
 pub(crate) mod index_list {
     use serde::{de::Error, Deserialize, Deserializer, Serializer};
 
-    pub fn serialize<S: Serializer>(list: &Option<Vec<u32>>, serializer: S) -> Result<S::Ok, S::Error> {
+    pub fn serialize<S: Serializer>(
+        list: &Option<Vec<u32>>,
+        serializer: S,
+    ) -> Result<S::Ok, S::Error> {
         let text = list
             .iter()
             .flatten()
@@ -41,10 +47,16 @@ pub(crate) mod index_list {
         serializer.serialize_str(&text)
     }
 
-    pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<Option<Vec<u32>>, D::Error> {
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        deserializer: D,
+    ) -> Result<Option<Vec<u32>>, D::Error> {
         let text = String::deserialize(deserializer)?;
         text.split_whitespace()
-            .map(|item| item.parse::<u32>().map_err(|_| D::Error::custom(format!("dependency index {item:?} is not a number"))))
+            .map(|item| {
+                item.parse::<u32>().map_err(|_| {
+                    D::Error::custom(format!("dependency index {item:?} is not a number"))
+                })
+            })
             .collect::<Result<Vec<_>, _>>()
             .map(Some)
     }

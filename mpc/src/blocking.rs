@@ -26,18 +26,32 @@ pub enum BlockingError {
     #[error("moves = {0}: from 1 to {MAX_MOVES} blocks of held heater voltage")]
     Moves(i64),
     #[error("horizon = {horizon} samples cannot hold {moves} blocks doubling from one sample (it needs at least {needed})")]
-    TooShort { horizon: usize, moves: usize, needed: usize },
+    TooShort {
+        horizon: usize,
+        moves: usize,
+        needed: usize,
+    },
 }
 
 impl Blocking {
     /// `moves` blocks of 1, 2, 4, ... samples, the last taking the rest of `horizon`.
     pub fn doubling(horizon: i64, moves: i64) -> Result<Blocking, BlockingError> {
-        let horizon = usize::try_from(horizon).ok().filter(|h| (1..=MAX_HORIZON).contains(h)).ok_or(BlockingError::Horizon(horizon))?;
-        let moves = usize::try_from(moves).ok().filter(|m| (1..=MAX_MOVES).contains(m)).ok_or(BlockingError::Moves(moves))?;
+        let horizon = usize::try_from(horizon)
+            .ok()
+            .filter(|h| (1..=MAX_HORIZON).contains(h))
+            .ok_or(BlockingError::Horizon(horizon))?;
+        let moves = usize::try_from(moves)
+            .ok()
+            .filter(|m| (1..=MAX_MOVES).contains(m))
+            .ok_or(BlockingError::Moves(moves))?;
         // Blocks 0 .. moves - 2 hold 2^j samples, 2^(moves - 1) - 1 in all; the last at least one.
         let needed = 1usize << (moves - 1);
         if horizon < needed {
-            return Err(BlockingError::TooShort { horizon, moves, needed });
+            return Err(BlockingError::TooShort {
+                horizon,
+                moves,
+                needed,
+            });
         }
         let mut block_of = Vec::with_capacity(horizon);
         for j in 0..moves - 1 {
@@ -53,7 +67,14 @@ impl Blocking {
 
     /// The first sample of each block.
     pub fn starts(&self) -> Vec<usize> {
-        (0..self.moves).map(|j| self.block_of.iter().position(|&b| b == j).expect("every block has a sample")).collect()
+        (0..self.moves)
+            .map(|j| {
+                self.block_of
+                    .iter()
+                    .position(|&b| b == j)
+                    .expect("every block has a sample")
+            })
+            .collect()
     }
 
     /// The per-sample plan of block values.
@@ -75,10 +96,22 @@ mod tests {
         assert_eq!(b.expand(&[5.0, 6.0, 7.0])[..4], [5.0, 6.0, 6.0, 7.0]);
         // 4 blocks need 1 + 2 + 4 + 1 = 8 samples.
         assert_eq!(Blocking::doubling(8, 4).unwrap().starts(), [0, 1, 3, 7]);
-        assert_eq!(Blocking::doubling(7, 4), Err(BlockingError::TooShort { horizon: 7, moves: 4, needed: 8 }));
+        assert_eq!(
+            Blocking::doubling(7, 4),
+            Err(BlockingError::TooShort {
+                horizon: 7,
+                moves: 4,
+                needed: 8
+            })
+        );
         assert_eq!(Blocking::doubling(0, 1), Err(BlockingError::Horizon(0)));
         assert_eq!(Blocking::doubling(100, 12), Err(BlockingError::Moves(12)));
-        assert_eq!(Blocking::doubling(MAX_HORIZON as i64, MAX_MOVES as i64).unwrap().moves, MAX_MOVES);
+        assert_eq!(
+            Blocking::doubling(MAX_HORIZON as i64, MAX_MOVES as i64)
+                .unwrap()
+                .moves,
+            MAX_MOVES
+        );
         assert_eq!(Blocking::doubling(-3, 2), Err(BlockingError::Horizon(-3)));
     }
 }

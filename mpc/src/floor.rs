@@ -13,11 +13,18 @@ pub const GRID: f64 = 0.05;
 /// One grid step past the smallest voltage of the grid from 0 to `u_max` above which the
 /// blend's rest output rises with every step of the grid, at each fan voltage of `fans`;
 /// `None` when there is none below `u_max` (or the blend has no rest somewhere).
-pub fn rising_floor(locals: &[Armax], validity: &Validity, u_max: f64, fans: &[f64]) -> Option<f64> {
+pub fn rising_floor(
+    locals: &[Armax],
+    validity: &Validity,
+    u_max: f64,
+    fans: &[f64],
+) -> Option<f64> {
     let points = (u_max / GRID + 1e-9).floor() as usize;
     let mut floor = 0usize;
     for &v in fans {
-        let rest: Vec<f64> = (0..=points).map(|i| equilibrium(locals, validity, [i as f64 * GRID, v])).collect::<Option<_>>()?;
+        let rest: Vec<f64> = (0..=points)
+            .map(|i| equilibrium(locals, validity, [i as f64 * GRID, v]))
+            .collect::<Option<_>>()?;
         let last_fall = rest.windows(2).rposition(|pair| pair[1] <= pair[0]);
         if let Some(i) = last_fall {
             floor = floor.max(i + 1);
@@ -39,8 +46,15 @@ mod tests {
         // its minimum. By hand with b = -1 at the first centre, +1 at the second, sigma_u
         // 0.3: the rest is 2 (w_2(u) - w_1(u)) u, w_2 = 1 / (1 + exp((0.5 - u) / 0.09)),
         // which falls until about u = 0.30 and then rises: the floor is one step past that.
-        let model = |b: f64| Armax { a: vec![-0.5], b: vec![vec![0.0, b], vec![0.0]], intercept: 0.0 };
-        let validity = Validity { centres: vec![[0.0, 4.0], [1.0, 4.0]], sigma: [0.3, 1e9] };
+        let model = |b: f64| Armax {
+            a: vec![-0.5],
+            b: vec![vec![0.0, b], vec![0.0]],
+            intercept: 0.0,
+        };
+        let validity = Validity {
+            centres: vec![[0.0, 4.0], [1.0, 4.0]],
+            sigma: [0.3, 1e9],
+        };
         let floor = rising_floor(&[model(-1.0), model(1.0)], &validity, 2.0, &[3.0, 5.0]).unwrap();
         let rest = |u: f64| {
             let w2 = 1.0 / (1.0 + ((0.5 - u) / 0.09).exp());
@@ -48,9 +62,26 @@ mod tests {
         };
         // The oracle: the last grid step on which the closed form does not rise.
         let grid: Vec<f64> = (0..=40).map(|i| i as f64 * GRID).collect();
-        let expected = grid.windows(2).rposition(|p| rest(p[1]) <= rest(p[0])).map_or(0.0, |i| grid[i + 2]);
-        assert!((floor - expected).abs() < 1e-12 && (0.25..0.45).contains(&floor), "{floor} against {expected}");
+        let expected = grid
+            .windows(2)
+            .rposition(|p| rest(p[1]) <= rest(p[0]))
+            .map_or(0.0, |i| grid[i + 2]);
+        assert!(
+            (floor - expected).abs() < 1e-12 && (0.25..0.45).contains(&floor),
+            "{floor} against {expected}"
+        );
         // A model whose rest rises everywhere has its floor at 0.
-        assert_eq!(rising_floor(&[model(1.0)], &Validity { centres: vec![[0.0, 4.0]], sigma: [1.0, 1.0] }, 2.0, &[4.0]), Some(0.0));
+        assert_eq!(
+            rising_floor(
+                &[model(1.0)],
+                &Validity {
+                    centres: vec![[0.0, 4.0]],
+                    sigma: [1.0, 1.0]
+                },
+                2.0,
+                &[4.0]
+            ),
+            Some(0.0)
+        );
     }
 }

@@ -84,7 +84,14 @@ pub struct Mpc {
 impl Mpc {
     /// The law with its model at rest under `u_start` and the fan voltage `v`; `None` when
     /// the blend has no equilibrium there.
-    pub fn at_rest(blend: (&[Armax], Validity, SchedulingDelays), y_offset: f64, blocking: Blocking, settings: Settings, u_start: f64, v: f64) -> Option<Mpc> {
+    pub fn at_rest(
+        blend: (&[Armax], Validity, SchedulingDelays),
+        y_offset: f64,
+        blocking: Blocking,
+        settings: Settings,
+        u_start: f64,
+        v: f64,
+    ) -> Option<Mpc> {
         let (locals, validity, delays) = blend;
         let rest = equilibrium(locals, &validity, [u_start, v])?;
         let model = ScheduledModel::at_rest(locals, validity, delays, rest, [u_start, v]);
@@ -107,16 +114,27 @@ impl Mpc {
         let s = &self.settings;
         let mut model = self.model.clone();
         let measured = y - (self.y_offset + model.output([self.u_previous, v]));
-        let disturbance = self.disturbance.map_or(measured, |d| d + s.disturbance_gain * (measured - d));
+        let disturbance = self
+            .disturbance
+            .map_or(measured, |d| d + s.disturbance_gain * (measured - d));
         let mut shifted: Vec<f64> = self.plan[1..].to_vec();
         shifted.push(self.plan[self.plan.len() - 1]);
-        let x_lin = DVector::from_iterator(self.blocking.moves, self.starts.iter().map(|&k| shifted[k]));
-        let samples: Vec<[f64; 2]> = self.blocking.block_of.iter().map(|&j| [x_lin[j], v]).collect();
-        let lin = self.model.linearised(&samples, &self.blocking.block_of, self.blocking.moves);
+        let x_lin =
+            DVector::from_iterator(self.blocking.moves, self.starts.iter().map(|&k| shifted[k]));
+        let samples: Vec<[f64; 2]> = self
+            .blocking
+            .block_of
+            .iter()
+            .map(|&j| [x_lin[j], v])
+            .collect();
+        let lin = self
+            .model
+            .linearised(&samples, &self.blocking.block_of, self.blocking.moves);
         let (n, m) = (lin.y.len(), lin.decisions);
         let sensitivity = DMatrix::from_row_slice(n, m, &lin.sensitivity);
         let level = self.y_offset + disturbance;
-        let e = DVector::from_iterator(n, lin.y.iter().map(|y| level + y - r)) - &sensitivity * &x_lin;
+        let e =
+            DVector::from_iterator(n, lin.y.iter().map(|y| level + y - r)) - &sensitivity * &x_lin;
         let st = sensitivity.transpose();
         let mut p = &st * &sensitivity;
         for j in 0..m {
@@ -129,18 +147,47 @@ impl Mpc {
         let mut q = &st * &e;
         q[0] -= s.move_weight * self.u_previous;
         // The rate limit counts from the last voltage within the bounds (u_start may lie below u_min).
-        let qp = Qp { p: 2.0 * p, q: 2.0 * q, bounds: s.bounds, rate: s.rate, previous: self.u_previous.clamp(s.bounds[0], s.bounds[1]) };
+        let qp = Qp {
+            p: 2.0 * p,
+            q: 2.0 * q,
+            bounds: s.bounds,
+            rate: s.rate,
+            previous: self.u_previous.clamp(s.bounds[0], s.bounds[1]),
+        };
         let valid = inputs.iter().all(|x| x.is_finite());
-        let solved = if valid { qp.solve(s.max_iterations) } else { Err(QpError::NotFinite) };
+        let solved = if valid {
+            qp.solve(s.max_iterations)
+        } else {
+            Err(QpError::NotFinite)
+        };
         let fallback = || x_lin.map(|x| x.clamp(s.bounds[0], s.bounds[1]));
         let (x, iterations, failure) = match solved {
             Ok(solution) => (solution.x, solution.iterations, None),
-            Err(QpError::Solver { status, iterations }) => (fallback(), iterations, Some(QpError::Solver { status, iterations })),
+            Err(QpError::Solver { status, iterations }) => (
+                fallback(),
+                iterations,
+                Some(QpError::Solver { status, iterations }),
+            ),
             Err(failure) => (fallback(), 0, Some(failure)),
         };
         let y_end = level + lin.y[n - 1] + (sensitivity.row(n - 1) * (&x - &x_lin))[0];
-        let plan = if failure.is_some() { shifted.iter().map(|x| x.clamp(s.bounds[0], s.bounds[1])).collect() } else { self.blocking.expand(x.as_slice()) };
-        Decision { inputs, u: plan[0], y_end, iterations, failure, plan, disturbance }
+        let plan = if failure.is_some() {
+            shifted
+                .iter()
+                .map(|x| x.clamp(s.bounds[0], s.bounds[1]))
+                .collect()
+        } else {
+            self.blocking.expand(x.as_slice())
+        };
+        Decision {
+            inputs,
+            u: plan[0],
+            y_end,
+            iterations,
+            failure,
+            plan,
+            disturbance,
+        }
     }
 
     /// Moves on one sample with `decision` applied (it must be one of this state's).
@@ -148,7 +195,8 @@ impl Mpc {
         let sample = [decision.u, decision.inputs[2]];
         let y = self.model.output(sample);
         let innovation = decision.inputs[1] - self.y_offset - decision.disturbance - y;
-        self.model.advance(y + self.settings.observer_gain * innovation, sample);
+        self.model
+            .advance(y + self.settings.observer_gain * innovation, sample);
         self.u_previous = decision.u;
         self.disturbance = Some(decision.disturbance);
         self.failures += u32::from(decision.failure.is_some());
@@ -160,7 +208,11 @@ impl Mpc {
     pub fn state(&self) -> Vec<f64> {
         let mut state = self.model.state();
         state.extend(&self.plan);
-        state.extend([self.u_previous, self.disturbance.unwrap_or(f64::NAN), f64::from(self.failures)]);
+        state.extend([
+            self.u_previous,
+            self.disturbance.unwrap_or(f64::NAN),
+            f64::from(self.failures),
+        ]);
         state
     }
 
@@ -173,16 +225,24 @@ impl Mpc {
             return false;
         }
         let (model, rest) = state.split_at(model_len);
-        let (plan, [u_previous, disturbance, failures]) = rest.split_at(horizon) else { return false };
-        let counted = *failures >= 0.0 && *failures <= f64::from(u32::MAX) && failures.fract() == 0.0;
-        let finite = plan.iter().chain([u_previous]).all(|x| x.is_finite()) && !disturbance.is_infinite();
+        let (plan, [u_previous, disturbance, failures]) = rest.split_at(horizon) else {
+            return false;
+        };
+        let counted =
+            *failures >= 0.0 && *failures <= f64::from(u32::MAX) && failures.fract() == 0.0;
+        let finite =
+            plan.iter().chain([u_previous]).all(|x| x.is_finite()) && !disturbance.is_infinite();
         let mut restored = self.model.clone();
         if !(counted && finite && restored.set_state(model)) {
             return false;
         }
         self.model = restored;
         self.plan.copy_from_slice(plan);
-        (self.u_previous, self.disturbance, self.failures) = (*u_previous, Some(*disturbance).filter(|d| !d.is_nan()), *failures as u32);
+        (self.u_previous, self.disturbance, self.failures) = (
+            *u_previous,
+            Some(*disturbance).filter(|d| !d.is_nan()),
+            *failures as u32,
+        );
         true
     }
 }
@@ -194,21 +254,51 @@ mod tests {
     /// A linear first-order model `y(k) = 0.9 y(k-1) + 0.05 u(k-1)` (one local model: the
     /// blend is the model), resting at `y = 0.5 u`, and its law on a short horizon.
     fn first_order() -> (Vec<Armax>, Validity) {
-        (vec![Armax { a: vec![-0.9], b: vec![vec![0.0, 0.05], vec![0.0]], intercept: 0.0 }], Validity { centres: vec![[1.0, 4.0]], sigma: [1.0, 1.0] })
+        (
+            vec![Armax {
+                a: vec![-0.9],
+                b: vec![vec![0.0, 0.05], vec![0.0]],
+                intercept: 0.0,
+            }],
+            Validity {
+                centres: vec![[1.0, 4.0]],
+                sigma: [1.0, 1.0],
+            },
+        )
     }
 
     fn law(settings: Settings) -> Mpc {
         let (locals, validity) = first_order();
-        Mpc::at_rest((&locals, validity, SchedulingDelays::SAME_SAMPLE), 1.0, Blocking::doubling(60, 4).unwrap(), settings, 1.0, 4.0).unwrap()
+        Mpc::at_rest(
+            (&locals, validity, SchedulingDelays::SAME_SAMPLE),
+            1.0,
+            Blocking::doubling(60, 4).unwrap(),
+            settings,
+            1.0,
+            4.0,
+        )
+        .unwrap()
     }
 
     fn settings() -> Settings {
-        Settings { bounds: [0.0, 2.0], move_weight: 1.0, rate: None, disturbance_gain: 1.0, observer_gain: 0.0, max_iterations: 100 }
+        Settings {
+            bounds: [0.0, 2.0],
+            move_weight: 1.0,
+            rate: None,
+            disturbance_gain: 1.0,
+            observer_gain: 0.0,
+            max_iterations: 100,
+        }
     }
 
     /// Runs the law against `plant` (its output from the applied input's history) for
     /// `samples`, returning the outputs and inputs.
-    fn run(mut law: Mpc, r: f64, samples: usize, mut plant: impl FnMut(f64) -> f64) -> (Vec<f64>, Vec<f64>) {
+    fn run(
+        mut law: Mpc,
+        r: f64,
+        samples: usize,
+        mut plant: impl FnMut(f64) -> f64,
+    ) -> (Vec<f64>, Vec<f64>) {
         let (mut ys, mut us) = (Vec::new(), Vec::new());
         let mut y = plant(f64::NAN);
         for _ in 0..samples {
@@ -240,22 +330,56 @@ mod tests {
         let y_end = ys[ys.len() - 1];
         assert!((y_end - 1.8).abs() < 1e-9, "{y_end}");
         // At rest 1 + x + 0.05 = 1.8 with x = 0.5 + 0.65 (u - 1): u = 1 + 0.25 / 0.65, by hand.
-        assert!((us[us.len() - 1] - (1.0 + 0.25 / 0.65)).abs() < 1e-9, "{}", us[us.len() - 1]);
+        assert!(
+            (us[us.len() - 1] - (1.0 + 0.25 / 0.65)).abs() < 1e-9,
+            "{}",
+            us[us.len() - 1]
+        );
     }
 
     #[test]
     fn an_observer_changes_nothing_when_the_model_is_the_plant() {
         // Without mismatch every innovation is 0 (to rounding), so any observer gain gives
         // the same run.
-        let filtered = Settings { disturbance_gain: 0.5, ..settings() };
+        let filtered = Settings {
+            disturbance_gain: 0.5,
+            ..settings()
+        };
         let parallel = run(law(filtered.clone()), 1.8, 300, plant(1.0, 0.0));
-        let observed = run(law(Settings { observer_gain: 0.7, ..filtered.clone() }), 1.8, 300, plant(1.0, 0.0));
-        let differs = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert!(differs(&parallel.0, &observed.0) < 1e-12 && differs(&parallel.1, &observed.1) < 1e-12);
+        let observed = run(
+            law(Settings {
+                observer_gain: 0.7,
+                ..filtered.clone()
+            }),
+            1.8,
+            300,
+            plant(1.0, 0.0),
+        );
+        let differs = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+        };
+        assert!(
+            differs(&parallel.0, &observed.0) < 1e-12 && differs(&parallel.1, &observed.1) < 1e-12
+        );
         // With another gain the innovation is not 0 and the runs differ, each without offset.
-        let (ys, _) = run(law(Settings { observer_gain: 0.7, ..filtered.clone() }), 1.8, 900, plant(1.3, 0.05));
+        let (ys, _) = run(
+            law(Settings {
+                observer_gain: 0.7,
+                ..filtered.clone()
+            }),
+            1.8,
+            900,
+            plant(1.3, 0.05),
+        );
         assert!(differs(&ys, &run(law(filtered), 1.8, 900, plant(1.3, 0.05)).0) > 1e-4);
-        assert!((ys[ys.len() - 1] - 1.8).abs() < 1e-9, "{}", ys[ys.len() - 1]);
+        assert!(
+            (ys[ys.len() - 1] - 1.8).abs() < 1e-9,
+            "{}",
+            ys[ys.len() - 1]
+        );
     }
 
     #[test]
@@ -263,14 +387,26 @@ mod tests {
         // At u = 2 the model rests at 1 + 1 = 2 V: 2.5 V is out of reach.
         let (_, us) = run(law(settings()), 2.5, 100, plant(1.0, 0.0));
         // (An interior point stops within its tolerance of the bound.)
-        assert!(us[5..].iter().all(|&u| (2.0 - u) < 1e-6 && u <= 2.0), "{:?}", &us[..10]);
+        assert!(
+            us[5..].iter().all(|&u| (2.0 - u) < 1e-6 && u <= 2.0),
+            "{:?}",
+            &us[..10]
+        );
     }
 
     #[test]
     fn a_rate_limit_holds_every_move() {
-        let limited = Settings { rate: Some(0.02), ..settings() };
+        let limited = Settings {
+            rate: Some(0.02),
+            ..settings()
+        };
         let (_, us) = run(law(limited), 1.9, 200, plant(1.0, 0.0));
-        let largest = std::iter::once(1.0).chain(us.iter().copied()).collect::<Vec<_>>().windows(2).map(|w| (w[1] - w[0]).abs()).fold(0.0, f64::max);
+        let largest = std::iter::once(1.0)
+            .chain(us.iter().copied())
+            .collect::<Vec<_>>()
+            .windows(2)
+            .map(|w| (w[1] - w[0]).abs())
+            .fold(0.0, f64::max);
         assert!(largest <= 0.02 + 1e-9 && largest > 0.019, "{largest}");
     }
 
@@ -285,11 +421,17 @@ mod tests {
     fn a_program_without_solution_applies_the_last_plan_shifted_and_counts() {
         // One interior-point iteration cannot solve a program with an active bound (a setpoint
         // out of reach): each such sample fails, applies the last plan (u_start, clamped), and counts.
-        let starved = Settings { max_iterations: 1, ..settings() };
+        let starved = Settings {
+            max_iterations: 1,
+            ..settings()
+        };
         let mut law = law(starved);
         for k in 0..3 {
             let decision = law.decide([2.5, 1.5, 4.0]);
-            assert!(matches!(decision.failure, Some(QpError::Solver { .. })), "{decision:?}");
+            assert!(
+                matches!(decision.failure, Some(QpError::Solver { .. })),
+                "{decision:?}"
+            );
             assert_eq!(decision.u, 1.0);
             law.commit(decision);
             assert_eq!(law.failures, k + 1);
@@ -306,7 +448,10 @@ mod tests {
         let mut restored = self::law(settings());
         assert!(restored.set_state(&law.state()));
         assert_eq!(restored.state(), law.state());
-        assert_eq!(restored.decide([1.8, 1.52, 4.1]), law.decide([1.8, 1.52, 4.1]));
+        assert_eq!(
+            restored.decide([1.8, 1.52, 4.1]),
+            law.decide([1.8, 1.52, 4.1])
+        );
         assert!(!restored.set_state(&law.state()[1..]));
     }
 }

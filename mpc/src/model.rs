@@ -16,7 +16,10 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use fmu_runtime::{Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable};
+use fmu_runtime::{
+    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome,
+    Values, Variable,
+};
 use serde::{Deserialize, Serialize};
 use thermo_models::narmax_plant::{NarmaxConfig, NarmaxError};
 use thermo_models::parameter_set::{self, ParameterError};
@@ -91,11 +94,20 @@ pub enum MpcError {
     #[error(transparent)]
     Model(NarmaxError),
     #[error("the prediction model's local model {index} ({name}) is unstable (pole {pole}, modulus {modulus:.4}): the MPC predicts with stable local models only")]
-    Unstable { index: usize, name: String, pole: String, modulus: f64 },
+    Unstable {
+        index: usize,
+        name: String,
+        pole: String,
+        modulus: f64,
+    },
     #[error(transparent)]
     Parameter(#[from] ParameterError),
     #[error("{name} = {value}: {reason}")]
-    Setting { name: &'static str, value: f64, reason: &'static str },
+    Setting {
+        name: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
     #[error("u_start = {u_start}, v = {v}: the prediction model has no equilibrium there")]
     NoEquilibrium { u_start: f64, v: f64 },
 }
@@ -111,40 +123,105 @@ pub struct MpcController {
     warnings: Vec<String>,
 }
 
-fn setting(values: &Values, vr: u32, name: &'static str, valid: fn(f64) -> bool, reason: &'static str) -> Result<f64, MpcError> {
+fn setting(
+    values: &Values,
+    vr: u32,
+    name: &'static str,
+    valid: fn(f64) -> bool,
+    reason: &'static str,
+) -> Result<f64, MpcError> {
     let value = values.real(vr);
     if value.is_finite() && valid(value) {
         Ok(value)
     } else {
-        Err(MpcError::Setting { name, value, reason })
+        Err(MpcError::Setting {
+            name,
+            value,
+            reason,
+        })
     }
 }
 
 /// The law the values describe, at rest under `u_start` and the fan voltage `v`: on the
 /// set `model_file` names (in `resources`), or on `shipped`.
 fn law(shipped: &NarmaxConfig, resources: &Path, values: &Values) -> Result<Mpc, MpcError> {
-    let u_min = setting(values, vr::U_MIN, "u_min", |u| u >= 0.0, "the heater's lower bound is a voltage of at least 0")?;
+    let u_min = setting(
+        values,
+        vr::U_MIN,
+        "u_min",
+        |u| u >= 0.0,
+        "the heater's lower bound is a voltage of at least 0",
+    )?;
     let u_max = values.real(vr::U_MAX);
     if !(u_max.is_finite() && u_max > u_min) {
-        return Err(MpcError::Setting { name: "u_max", value: u_max, reason: "the heater's upper bound must be finite and above u_min" });
+        return Err(MpcError::Setting {
+            name: "u_max",
+            value: u_max,
+            reason: "the heater's upper bound must be finite and above u_min",
+        });
     }
     let u_start = values.real(vr::U_START);
     if !(0.0..=u_max).contains(&u_start) {
-        return Err(MpcError::Setting { name: "u_start", value: u_start, reason: "the voltage held before the start lies within [0, u_max]" });
+        return Err(MpcError::Setting {
+            name: "u_start",
+            value: u_start,
+            reason: "the voltage held before the start lies within [0, u_max]",
+        });
     }
-    let move_weight = setting(values, vr::MOVE_WEIGHT, "move_weight", |w| w > 0.0, "the weight of the moves must be positive")?;
-    let rate = setting(values, vr::RATE_LIMIT, "rate_limit", |r| r >= 0.0, "a rate limit is at least 0 (0: none)")?;
-    let tau = setting(values, vr::DISTURBANCE_TIME_CONSTANT, "disturbance_time_constant", |t| t >= 0.0, "a time constant is at least 0 (0: no filter)")?;
-    let observer_gain = setting(values, vr::OBSERVER_GAIN, "observer_gain", |l| (0.0..=1.0).contains(&l), "the observer's gain lies in [0, 1]")?;
+    let move_weight = setting(
+        values,
+        vr::MOVE_WEIGHT,
+        "move_weight",
+        |w| w > 0.0,
+        "the weight of the moves must be positive",
+    )?;
+    let rate = setting(
+        values,
+        vr::RATE_LIMIT,
+        "rate_limit",
+        |r| r >= 0.0,
+        "a rate limit is at least 0 (0: none)",
+    )?;
+    let tau = setting(
+        values,
+        vr::DISTURBANCE_TIME_CONSTANT,
+        "disturbance_time_constant",
+        |t| t >= 0.0,
+        "a time constant is at least 0 (0: no filter)",
+    )?;
+    let observer_gain = setting(
+        values,
+        vr::OBSERVER_GAIN,
+        "observer_gain",
+        |l| (0.0..=1.0).contains(&l),
+        "the observer's gain lies in [0, 1]",
+    )?;
     let max_iterations = values.integer(vr::MAX_ITERATIONS);
     if !(1..=MAX_ITERATIONS).contains(&max_iterations) {
-        return Err(MpcError::Setting { name: "max_iterations", value: f64::from(max_iterations), reason: "from 1 to 1000 iterations of the solver" });
+        return Err(MpcError::Setting {
+            name: "max_iterations",
+            value: f64::from(max_iterations),
+            reason: "from 1 to 1000 iterations of the solver",
+        });
     }
-    let blocking = Blocking::doubling(values.integer(vr::HORIZON).into(), values.integer(vr::MOVES).into())?;
+    let blocking = Blocking::doubling(
+        values.integer(vr::HORIZON).into(),
+        values.integer(vr::MOVES).into(),
+    )?;
     let loaded = parameter_set::read::<NarmaxConfig>(resources, values.string(vr::MODEL_FILE))?;
     let set = loaded.as_ref().map_or(shipped, |(set, _)| set);
     let (locals, validity, delays) = set.blend().map_err(|e| match e {
-        NarmaxError::Unstable { index, name, pole, modulus } => MpcError::Unstable { index, name, pole, modulus },
+        NarmaxError::Unstable {
+            index,
+            name,
+            pole,
+            modulus,
+        } => MpcError::Unstable {
+            index,
+            name,
+            pole,
+            modulus,
+        },
         other => MpcError::Model(other),
     })?;
     let settings = Settings {
@@ -156,13 +233,26 @@ fn law(shipped: &NarmaxConfig, resources: &Path, values: &Values) -> Result<Mpc,
         max_iterations: max_iterations as u32,
     };
     let v = values.real(vr::V);
-    Mpc::at_rest((&locals, validity, delays), set.y_offset, blocking, settings, u_start, v).ok_or(MpcError::NoEquilibrium { u_start, v })
+    Mpc::at_rest(
+        (&locals, validity, delays),
+        set.y_offset,
+        blocking,
+        settings,
+        u_start,
+        v,
+    )
+    .ok_or(MpcError::NoEquilibrium { u_start, v })
 }
 
 impl MpcController {
     /// The decision for `inputs` in the current state: the one computed already, if it
     /// was for these inputs; else a new one, with the seconds it took.
-    fn decision(law: &Mpc, decided: &mut Option<Decision>, warnings: &mut Vec<String>, inputs: [f64; 3]) -> (Decision, Option<f64>) {
+    fn decision(
+        law: &Mpc,
+        decided: &mut Option<Decision>,
+        warnings: &mut Vec<String>,
+        inputs: [f64; 3],
+    ) -> (Decision, Option<f64>) {
         if let Some(decision) = decided.take().filter(|d| d.inputs == inputs) {
             return (decision, None);
         }
@@ -242,19 +332,28 @@ impl Model for MpcController {
 
     fn calculate_outputs(&mut self, values: &mut Values) {
         let inputs = self.clock.inputs_in_force(Self::inputs(values));
-        let (decision, seconds) = Self::decision(&self.law, &mut self.decided, &mut self.warnings, inputs);
+        let (decision, seconds) =
+            Self::decision(&self.law, &mut self.decided, &mut self.warnings, inputs);
         if let Some(seconds) = seconds {
             values.set_real(vr::SOLVE_TIME, seconds);
         }
         values.set_real(vr::U, decision.u);
         values.set_real(vr::Y_END, decision.y_end);
         values.integers[vr::ITERATIONS as usize] = decision.iterations as i32;
-        values.integers[vr::FAILURES as usize] = i32::try_from(self.law.failures + u32::from(decision.failure.is_some())).unwrap_or(i32::MAX);
+        values.integers[vr::FAILURES as usize] =
+            i32::try_from(self.law.failures + u32::from(decision.failure.is_some()))
+                .unwrap_or(i32::MAX);
         self.decided = Some(decision);
     }
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
-        let MpcController { law, clock, decided, warnings, .. } = self;
+        let MpcController {
+            law,
+            clock,
+            decided,
+            warnings,
+            ..
+        } = self;
         clock.step(time + h, Self::inputs(values), |&sampled| {
             let (decision, _) = Self::decision(law, decided, warnings, sampled);
             law.commit(decision);
@@ -270,13 +369,21 @@ impl Model for MpcController {
     /// The law is built again from the restored parameters (the state may come from before
     /// a reset and another setting), then takes the saved state; nothing changes unless
     /// all of it fits.
-    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+    fn restore_state(
+        &mut self,
+        reader: &mut StateReader,
+        values: &Values,
+    ) -> Result<(), StateError> {
         let mut clock = self.clock.clone();
         clock.restore(reader)?;
-        let mut law = law(&self.shipped, &self.resources, values).map_err(|_| StateError::Damaged("the MPC's restored parameters do not describe a law"))?;
+        let mut law = law(&self.shipped, &self.resources, values).map_err(|_| {
+            StateError::Damaged("the MPC's restored parameters do not describe a law")
+        })?;
         let state = reader.get_f64s(law.state().len())?;
         if !law.set_state(&state) {
-            return Err(StateError::Damaged("the MPC's state does not fit its model and horizon"));
+            return Err(StateError::Damaged(
+                "the MPC's state does not fit its model and horizon",
+            ));
         }
         (self.clock, self.law, self.decided) = (clock, law, None);
         Ok(())

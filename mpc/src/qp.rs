@@ -11,7 +11,9 @@
 //! warm start that matters here is the linearisation's (the last plan, shifted).
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
 use nalgebra::{DMatrix, DVector};
 
 /// One sample's quadratic program.
@@ -51,8 +53,15 @@ impl Qp {
     /// Whether `x` meets every constraint.
     pub fn feasible(&self, x: &DVector<f64>) -> bool {
         let [lower, upper] = self.bounds;
-        let within = x.iter().all(|&x| x >= lower - FEASIBILITY && x <= upper + FEASIBILITY);
-        let moves = |rate: f64| std::iter::once(self.previous).chain(x.iter().copied()).zip(x.iter()).all(|(before, after)| (after - before).abs() <= rate + FEASIBILITY);
+        let within = x
+            .iter()
+            .all(|&x| x >= lower - FEASIBILITY && x <= upper + FEASIBILITY);
+        let moves = |rate: f64| {
+            std::iter::once(self.previous)
+                .chain(x.iter().copied())
+                .zip(x.iter())
+                .all(|(before, after)| (after - before).abs() <= rate + FEASIBILITY)
+        };
         within && self.rate.is_none_or(moves)
     }
 
@@ -64,14 +73,18 @@ impl Qp {
         let cholesky = self.p.clone().cholesky().ok_or(QpError::NotConvex)?;
         let unconstrained = -cholesky.solve(&self.q);
         if self.feasible(&unconstrained) {
-            return Ok(QpSolution { x: unconstrained, iterations: 0 });
+            return Ok(QpSolution {
+                x: unconstrained,
+                iterations: 0,
+            });
         }
         self.interior_point(max_iterations)
     }
 
     fn interior_point(&self, max_iterations: u32) -> Result<QpSolution, QpError> {
         let n = self.q.len();
-        let (mut rows, mut cols, mut vals, mut b) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut rows, mut cols, mut vals, mut b) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut row = |entries: &[(usize, f64)], bound: f64| {
             for &(col, value) in entries {
                 rows.push(b.len());
@@ -94,27 +107,44 @@ impl Qp {
             }
         }
         let constraints = CscMatrix::new_from_triplets(b.len(), n, rows, cols, vals);
-        let upper_triangle: Vec<(usize, usize)> = (0..n).flat_map(|j| (0..=j).map(move |i| (i, j))).collect();
+        let upper_triangle: Vec<(usize, usize)> =
+            (0..n).flat_map(|j| (0..=j).map(move |i| (i, j))).collect();
         let hessian = CscMatrix::new_from_triplets(
             n,
             n,
             upper_triangle.iter().map(|&(i, _)| i).collect(),
             upper_triangle.iter().map(|&(_, j)| j).collect(),
-            upper_triangle.iter().map(|&(i, j)| self.p[(i, j)]).collect(),
+            upper_triangle
+                .iter()
+                .map(|&(i, j)| self.p[(i, j)])
+                .collect(),
         );
-        let settings = DefaultSettingsBuilder::default().verbose(false).max_iter(max_iterations).build().expect("these settings are valid");
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .max_iter(max_iterations)
+            .build()
+            .expect("these settings are valid");
         let cones = [SupportedConeT::NonnegativeConeT(b.len())];
         let q: Vec<f64> = self.q.iter().copied().collect();
         let mut solver = DefaultSolver::new(&hessian, &q, &constraints, &b, &cones, settings)
-            .map_err(|e| QpError::Solver { status: e.to_string(), iterations: 0 })?;
+            .map_err(|e| QpError::Solver {
+                status: e.to_string(),
+                iterations: 0,
+            })?;
         solver.solve();
         let solution = &solver.solution;
         match solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
                 let x = DVector::from_iterator(n, solution.x.iter().map(|x| x.clamp(lower, upper)));
-                Ok(QpSolution { x, iterations: solution.iterations })
+                Ok(QpSolution {
+                    x,
+                    iterations: solution.iterations,
+                })
             }
-            status => Err(QpError::Solver { status: format!("{status:?}"), iterations: solution.iterations }),
+            status => Err(QpError::Solver {
+                status: format!("{status:?}"),
+                iterations: solution.iterations,
+            }),
         }
     }
 }
@@ -125,13 +155,21 @@ mod tests {
 
     fn qp(p: &[f64], q: &[f64], bounds: [f64; 2], rate: Option<f64>) -> Qp {
         let n = q.len();
-        Qp { p: DMatrix::from_row_slice(n, n, p), q: DVector::from_row_slice(q), bounds, rate, previous: 0.0 }
+        Qp {
+            p: DMatrix::from_row_slice(n, n, p),
+            q: DVector::from_row_slice(q),
+            bounds,
+            rate,
+            previous: 0.0,
+        }
     }
 
     #[test]
     fn inside_the_bounds_the_unconstrained_minimiser_is_exact() {
         // P = [[2, 1], [1, 2]], q = [-3, -3]: x = P^-1 [3, 3] = [1, 1], by hand.
-        let s = qp(&[2.0, 1.0, 1.0, 2.0], &[-3.0, -3.0], [0.0, 5.0], None).solve(50).unwrap();
+        let s = qp(&[2.0, 1.0, 1.0, 2.0], &[-3.0, -3.0], [0.0, 5.0], None)
+            .solve(50)
+            .unwrap();
         assert_eq!(s.iterations, 0);
         assert!((s.x[0] - 1.0).abs() < 1e-15 && (s.x[1] - 1.0).abs() < 1e-15);
     }
@@ -140,24 +178,45 @@ mod tests {
     fn an_active_bound_is_met_and_the_rest_is_optimal() {
         // P = 2 I, q = [-6, -2]: unconstrained [3, 1]; with x <= 2 the separable cost puts
         // x = [2, 1] (each coordinate its own parabola, clipped).
-        let s = qp(&[2.0, 0.0, 0.0, 2.0], &[-6.0, -2.0], [0.0, 2.0], None).solve(50).unwrap();
+        let s = qp(&[2.0, 0.0, 0.0, 2.0], &[-6.0, -2.0], [0.0, 2.0], None)
+            .solve(50)
+            .unwrap();
         assert!(s.iterations > 0);
-        assert!((s.x[0] - 2.0).abs() < 1e-7 && (s.x[1] - 1.0).abs() < 1e-7, "{:?}", s.x);
+        assert!(
+            (s.x[0] - 2.0).abs() < 1e-7 && (s.x[1] - 1.0).abs() < 1e-7,
+            "{:?}",
+            s.x
+        );
     }
 
     #[test]
     fn a_rate_limit_holds_every_move() {
         // Minimise (x0 - 3)^2 + (x1 - 3)^2 from previous 0 with moves of at most 1:
         // the best is x = [1, 2] (each as close to 3 as the chain of moves allows).
-        let s = qp(&[2.0, 0.0, 0.0, 2.0], &[-6.0, -6.0], [0.0, 10.0], Some(1.0)).solve(50).unwrap();
-        assert!((s.x[0] - 1.0).abs() < 1e-7 && (s.x[1] - 2.0).abs() < 1e-7, "{:?}", s.x);
+        let s = qp(&[2.0, 0.0, 0.0, 2.0], &[-6.0, -6.0], [0.0, 10.0], Some(1.0))
+            .solve(50)
+            .unwrap();
+        assert!(
+            (s.x[0] - 1.0).abs() < 1e-7 && (s.x[1] - 2.0).abs() < 1e-7,
+            "{:?}",
+            s.x
+        );
     }
 
     #[test]
     fn too_few_iterations_and_a_hessian_that_is_not_convex_are_errors() {
         let limited = qp(&[2.0, 0.0, 0.0, 2.0], &[-6.0, -2.0], [0.0, 2.0], None).solve(1);
-        assert!(matches!(limited, Err(QpError::Solver { ref status, iterations: 1 }) if status == "MaxIterations"), "{limited:?}");
-        assert_eq!(qp(&[1.0, 2.0, 2.0, 1.0], &[0.0, 0.0], [0.0, 1.0], None).solve(50), Err(QpError::NotConvex));
-        assert_eq!(qp(&[f64::NAN, 0.0, 0.0, 1.0], &[0.0, 0.0], [0.0, 1.0], None).solve(50), Err(QpError::NotConvex));
+        assert!(
+            matches!(limited, Err(QpError::Solver { ref status, iterations: 1 }) if status == "MaxIterations"),
+            "{limited:?}"
+        );
+        assert_eq!(
+            qp(&[1.0, 2.0, 2.0, 1.0], &[0.0, 0.0], [0.0, 1.0], None).solve(50),
+            Err(QpError::NotConvex)
+        );
+        assert_eq!(
+            qp(&[f64::NAN, 0.0, 0.0, 1.0], &[0.0, 0.0], [0.0, 1.0], None).solve(50),
+            Err(QpError::NotConvex)
+        );
     }
 }

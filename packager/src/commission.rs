@@ -28,8 +28,8 @@ use hw_bridge::HwBridge;
 use identification::experiments::{Inputs, SAMPLE_TIME};
 use identification::pipeline::{identify, Experiments, Identification, Setting};
 use identification::Experiment;
-use model_description::VariableKind;
 use indicatif::{ProgressBar, ProgressStyle};
+use model_description::VariableKind;
 use thermal_physics::PlantParameters;
 
 use crate::identified::{read_plant, Design, HEATING_PLANT};
@@ -37,11 +37,24 @@ use crate::package::{package_these, Targets};
 
 /// What commissioning packages: the rig's multiple model and the three controllers designed
 /// on it, and the heating plant (the factory's; the acceptance run gives it the rig's physics).
-pub const PACKAGES: [&str; 5] = ["heating-plant-fmu", "narmax-plant-fmu", "pid-controller-fmu", "multiple-model-controller-fmu", "mpc-controller-fmu"];
+pub const PACKAGES: [&str; 5] = [
+    "heating-plant-fmu",
+    "narmax-plant-fmu",
+    "pid-controller-fmu",
+    "multiple-model-controller-fmu",
+    "mpc-controller-fmu",
+];
 
 /// The logs `--from-logs` reads, by file name: the full-range estimation and validation
 /// experiments, and one per regime.
-pub const LOGS: [&str; 6] = ["estimation.csv", "validation.csv", "regime1.csv", "regime2.csv", "regime3.csv", "regime4.csv"];
+pub const LOGS: [&str; 6] = [
+    "estimation.csv",
+    "validation.csv",
+    "regime1.csv",
+    "regime2.csv",
+    "regime3.csv",
+    "regime4.csv",
+];
 
 /// The commissioned multiple model's validation NRMSE may be at most this share of the
 /// commissioned single model's (issue 20).
@@ -67,8 +80,10 @@ pub struct Commission {
 
 /// A NARMAX parameter file, read within the runtime's bound and parsed as the FMU parses it.
 fn read_narmax(path: &Path) -> Result<thermo_models::narmax_plant::NarmaxConfig, String> {
-    let text = files::read_text(path, fmu_runtime::PARAMETER_FILE_LIMIT).map_err(|e| format!("--from-model {}: {e}", path.display()))?;
-    fmu_runtime::parse_config::<thermo_models::NarmaxPlant>(&text, &path.display().to_string()).map_err(|e| format!("--from-model {e}"))
+    let text = files::read_text(path, fmu_runtime::PARAMETER_FILE_LIMIT)
+        .map_err(|e| format!("--from-model {}: {e}", path.display()))?;
+    fmu_runtime::parse_config::<thermo_models::NarmaxPlant>(&text, &path.display().to_string())
+        .map_err(|e| format!("--from-model {e}"))
 }
 
 fn read_log(folder: &Path, name: &str) -> Result<Experiment, String> {
@@ -91,14 +106,18 @@ impl CardRun {
     pub fn check(&self) -> Result<(), String> {
         Fault::parse(&self.fault, 15).map_err(|e| format!("--emulator-fault: {e}"))?;
         if let Some(factor) = self.real_time_factor {
-            in_range(&bridge_variables(), "real_time_factor", factor).map_err(|e| format!("--real-time-factor: {e}"))?;
+            in_range(&bridge_variables(), "real_time_factor", factor)
+                .map_err(|e| format!("--real-time-factor: {e}"))?;
         }
         Ok(())
     }
 }
 
 fn bridge_config() -> HwBridgeConfig {
-    HwBridgeConfig { source: String::new(), emulated_plant: "heating_plant.json".into() }
+    HwBridgeConfig {
+        source: String::new(),
+        emulated_plant: "heating_plant.json".into(),
+    }
 }
 
 fn bridge_variables() -> Vec<Variable> {
@@ -108,11 +127,21 @@ fn bridge_variables() -> Vec<Variable> {
 /// `value` for the Real variable `name`, within its declared range (as the FMU's
 /// `fmi2SetReal` refuses a parameter outside it); its value reference.
 fn in_range(variables: &[Variable], name: &str, value: f64) -> Result<u32, String> {
-    let variable = variables.iter().find(|v| v.scalar.name == name).ok_or_else(|| format!("HwBridge has no variable {name}"))?;
-    let VariableKind::Real(attributes) = &variable.scalar.kind else { return Err(format!("HwBridge's {name} is not a Real")) };
-    let (min, max) = (attributes.min.unwrap_or(f64::NEG_INFINITY), attributes.max.unwrap_or(f64::INFINITY));
+    let variable = variables
+        .iter()
+        .find(|v| v.scalar.name == name)
+        .ok_or_else(|| format!("HwBridge has no variable {name}"))?;
+    let VariableKind::Real(attributes) = &variable.scalar.kind else {
+        return Err(format!("HwBridge's {name} is not a Real"));
+    };
+    let (min, max) = (
+        attributes.min.unwrap_or(f64::NEG_INFINITY),
+        attributes.max.unwrap_or(f64::INFINITY),
+    );
     if !(value.is_finite() && (min..=max).contains(&value)) {
-        return Err(format!("{name} = {value} is outside HwBridge's range [{min}, {max}]"));
+        return Err(format!(
+            "{name} = {value} is outside HwBridge's range [{min}, {max}]"
+        ));
     }
     Ok(variable.scalar.value_reference)
 }
@@ -120,7 +149,11 @@ fn in_range(variables: &[Variable], name: &str, value: f64) -> Result<u32, Strin
 /// The rig file of one experiment's physics, with its noise seed: the keys HwBridge's
 /// `rig_file` reads.
 fn rig_file(plant: &PlantParameters) -> String {
-    let mut keys: serde_json::Map<String, serde_json::Value> = thermal_physics::QUANTITIES.iter().zip(plant.to_values()).map(|((name, _, _), value)| ((*name).to_owned(), value.into())).collect();
+    let mut keys: serde_json::Map<String, serde_json::Value> = thermal_physics::QUANTITIES
+        .iter()
+        .zip(plant.to_values())
+        .map(|((name, _, _), value)| ((*name).to_owned(), value.into()))
+        .collect();
     keys.insert("seed".to_owned(), plant.seed.into());
     serde_json::Value::Object(keys).to_string()
 }
@@ -132,7 +165,11 @@ fn shut_down(bridge: &mut HwBridge, values: &mut Values) -> Result<(), String> {
     bridge.calculate_outputs(values);
     let warnings = bridge.take_warnings();
     if values.boolean(vr::HEATER_ON) || !warnings.is_empty() {
-        return Err(format!("the heater may still be on (heater_on = {}): {}", values.boolean(vr::HEATER_ON), warnings.join("; ")));
+        return Err(format!(
+            "the heater may still be on (heater_on = {}): {}",
+            values.boolean(vr::HEATER_ON),
+            warnings.join("; ")
+        ));
     }
     Ok(())
 }
@@ -146,15 +183,27 @@ fn shut_down(bridge: &mut HwBridge, values: &mut Values) -> Result<(), String> {
 /// on. The log holds what the card read and the volts of the D/A code the heater voltage
 /// gives: the identification sees the card's steps. On any stop the heater is turned off,
 /// and the error names the sample, HwBridge's reason, and whether the heater is off.
-fn through_hw_bridge(root: &Path, card: &CardRun, plant: &PlantParameters, (u, v): Inputs, rig_path: &Path) -> Result<Experiment, String> {
-    files::replace_atomically(rig_path, rig_file(plant).as_bytes()).map_err(|e| format!("{}: {e}", rig_path.display()))?;
+fn through_hw_bridge(
+    root: &Path,
+    card: &CardRun,
+    plant: &PlantParameters,
+    (u, v): Inputs,
+    rig_path: &Path,
+) -> Result<Experiment, String> {
+    files::replace_atomically(rig_path, rig_file(plant).as_bytes())
+        .map_err(|e| format!("{}: {e}", rig_path.display()))?;
     let variables = bridge_variables();
     let mut values = Values::from_starts(&variables);
     values.strings[vr::BACKEND as usize] = "emulated".to_owned();
     values.strings[vr::RIG_FILE as usize] = rig_path.display().to_string();
     values.strings[vr::EMULATOR_FAULT as usize] = card.fault.clone();
     values.booleans[vr::REAL_TIME as usize] = card.real_time_factor.is_some();
-    let mut starts = vec![("emulator_u_start", u[0]), ("emulator_v_start", v[0]), ("u", u[0]), ("fan_setting", v[0])];
+    let mut starts = vec![
+        ("emulator_u_start", u[0]),
+        ("emulator_v_start", v[0]),
+        ("u", u[0]),
+        ("fan_setting", v[0]),
+    ];
     match card.real_time_factor {
         Some(factor) => starts.push(("real_time_factor", factor)),
         // Nothing waits for the wall clock: the conversions need not either.
@@ -163,25 +212,41 @@ fn through_hw_bridge(root: &Path, card: &CardRun, plant: &PlantParameters, (u, v
     for (name, value) in starts {
         values.reals[in_range(&variables, name, value)? as usize] = value;
     }
-    let output_range = OutputRange::from_code(i64::from(values.integer(vr::DA_RANGE))).map_err(|e| e.to_string())?.span();
-    let resources = root.join(HEATING_PLANT).parent().expect("the plant file is in a folder").to_owned();
-    let mut bridge = HwBridge::new(&bridge_config(), &resources).map_err(|e| format!("HwBridge: {e}"))?;
+    let output_range = OutputRange::from_code(i64::from(values.integer(vr::DA_RANGE)))
+        .map_err(|e| e.to_string())?
+        .span();
+    let resources = root
+        .join(HEATING_PLANT)
+        .parent()
+        .expect("the plant file is in a folder")
+        .to_owned();
+    let mut bridge =
+        HwBridge::new(&bridge_config(), &resources).map_err(|e| format!("HwBridge: {e}"))?;
     let stopped = |bridge: &mut HwBridge, values: &mut Values, k: usize, reason: String| {
         let heater = match shut_down(bridge, values) {
             Ok(()) => "with the heater turned off".to_owned(),
             Err(e) => format!("and {e}"),
         };
-        format!("HwBridge stopped the experiment at sample {k} ({:.1} s), {heater}: {reason}", k as f64 * SAMPLE_TIME)
+        format!(
+            "HwBridge stopped the experiment at sample {k} ({:.1} s), {heater}: {reason}",
+            k as f64 * SAMPLE_TIME
+        )
     };
     if let Err(e) = bridge.initialize(0.0, &mut values) {
         return Err(stopped(&mut bridge, &mut values, 0, e.to_string()));
     }
     bridge.calculate_outputs(&mut values);
-    let (mut ys, mut vs, mut us) = (Vec::with_capacity(u.len()), Vec::with_capacity(u.len()), Vec::with_capacity(u.len()));
+    let (mut ys, mut vs, mut us) = (
+        Vec::with_capacity(u.len()),
+        Vec::with_capacity(u.len()),
+        Vec::with_capacity(u.len()),
+    );
     for (k, (&heater, &fan)) in u.iter().zip(&v).enumerate() {
         ys.push(values.real(vr::Y));
         vs.push(values.real(vr::V));
-        let code = output_range.to_code(heater, "u").map_err(|e| stopped(&mut bridge, &mut values, k, e.to_string()))?;
+        let code = output_range
+            .to_code(heater, "u")
+            .map_err(|e| stopped(&mut bridge, &mut values, k, e.to_string()))?;
         us.push(output_range.to_volts(code));
         values.reals[vr::U as usize] = heater;
         values.reals[vr::FAN_SETTING as usize] = fan;
@@ -191,23 +256,37 @@ fn through_hw_bridge(root: &Path, card: &CardRun, plant: &PlantParameters, (u, v
         }
         match outcome {
             Ok(StepOutcome::Continue) => bridge.calculate_outputs(&mut values),
-            Ok(StepOutcome::Terminate(reason)) => return Err(stopped(&mut bridge, &mut values, k, reason)),
+            Ok(StepOutcome::Terminate(reason)) => {
+                return Err(stopped(&mut bridge, &mut values, k, reason))
+            }
             Err(e) => return Err(stopped(&mut bridge, &mut values, k, e.to_string())),
         }
     }
-    shut_down(&mut bridge, &mut values).map_err(|e| format!("HwBridge, at the experiment's end: {e}"))?;
+    shut_down(&mut bridge, &mut values)
+        .map_err(|e| format!("HwBridge, at the experiment's end: {e}"))?;
     let time = (0..u.len()).map(|k| k as f64 * SAMPLE_TIME).collect();
-    Ok(Experiment { time, u: us, v: vs, y: ys })
+    Ok(Experiment {
+        time,
+        u: us,
+        v: vs,
+        y: ys,
+    })
 }
 
 /// The plan's experiments and samples, counted without running them.
 fn plan(setting: &Setting) -> (usize, usize) {
     let (count, samples) = (Cell::new(0), Cell::new(0));
-    let _ = Experiments::generate_with(setting, |_, (u, _): Inputs| -> Result<Experiment, String> {
-        count.set(count.get() + 1);
-        samples.set(samples.get() + u.len());
-        Ok(Experiment { time: vec![], u: vec![], v: vec![], y: vec![] })
-    });
+    let _ =
+        Experiments::generate_with(setting, |_, (u, _): Inputs| -> Result<Experiment, String> {
+            count.set(count.get() + 1);
+            samples.set(samples.get() + u.len());
+            Ok(Experiment {
+                time: vec![],
+                u: vec![],
+                v: vec![],
+                y: vec![],
+            })
+        });
     (count.get(), samples.get())
 }
 
@@ -216,7 +295,12 @@ fn plan(setting: &Setting) -> (usize, usize) {
 /// all), named by its noise seed. A log already there with the experiment's length is read
 /// instead of run again, so an interrupted commissioning resumes at the first experiment
 /// not completed, and gives the same files.
-fn run_the_plan(root: &Path, card: &CardRun, setting: &Setting, runs: &Path) -> Result<Experiments, String> {
+fn run_the_plan(
+    root: &Path,
+    card: &CardRun,
+    setting: &Setting,
+    runs: &Path,
+) -> Result<Experiments, String> {
     std::fs::create_dir_all(runs).map_err(|e| format!("{}: {e}", runs.display()))?;
     let (count, samples) = plan(setting);
     let hours = samples as f64 * SAMPLE_TIME / 3600.0;
@@ -225,8 +309,16 @@ fn run_the_plan(root: &Path, card: &CardRun, setting: &Setting, runs: &Path) -> 
         None => "here at real time off".to_owned(),
     };
     println!("plan: {count} experiments, {samples} samples: {hours:.1} h of rig time on a real rig ({pace}); logs in {}", runs.display());
-    let bar = ProgressBar::new(samples as u64).with_style(ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {msg}").map_err(|e| e.to_string())?);
-    let left = |done: u64| format!("{:.1} h of rig time left", (samples as u64 - done) as f64 * SAMPLE_TIME / 3600.0);
+    let bar = ProgressBar::new(samples as u64).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {msg}")
+            .map_err(|e| e.to_string())?,
+    );
+    let left = |done: u64| {
+        format!(
+            "{:.1} h of rig time left",
+            (samples as u64 - done) as f64 * SAMPLE_TIME / 3600.0
+        )
+    };
     let started = Cell::new(0);
     let experiments = Experiments::generate_with(setting, |plant, inputs: Inputs| {
         let path = runs.join(format!("{}.csv", plant.seed));
@@ -238,7 +330,8 @@ fn run_the_plan(root: &Path, card: &CardRun, setting: &Setting, runs: &Path) -> 
                 let data = through_hw_bridge(root, card, plant, inputs, &runs.join("rig.json")).map_err(|e| {
                     format!("experiment {} of {count} (noise seed {}): {e}\nThe logs of the experiments completed are kept in {}: the same command again resumes at this one.", started.get(), plant.seed, runs.display())
                 })?;
-                files::replace_atomically(&path, data.to_csv().as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+                files::replace_atomically(&path, data.to_csv().as_bytes())
+                    .map_err(|e| format!("{}: {e}", path.display()))?;
                 data
             }
         };
@@ -252,18 +345,41 @@ fn run_the_plan(root: &Path, card: &CardRun, setting: &Setting, runs: &Path) -> 
 
 /// The rig's experiments: from logs, or run through HwBridge on its physics (the paper's
 /// setting; the rig's own sensor noise where its file gives one, else the setting's 0.005 V).
-fn experiments(root: &Path, card: &CardRun, setting: &Setting, from_logs: Option<&Path>, out: &Path) -> Result<Experiments, String> {
+fn experiments(
+    root: &Path,
+    card: &CardRun,
+    setting: &Setting,
+    from_logs: Option<&Path>,
+    out: &Path,
+) -> Result<Experiments, String> {
     if let Some(folder) = from_logs {
-        let logs = LOGS.iter().map(|name| read_log(folder, name)).collect::<Result<Vec<_>, _>>()?;
+        let logs = LOGS
+            .iter()
+            .map(|name| read_log(folder, name))
+            .collect::<Result<Vec<_>, _>>()?;
         let mut logs = logs.into_iter();
-        let (estimation, validation) = (logs.next().expect("six logs"), logs.next().expect("six logs"));
-        return Ok(Experiments::from_logs(estimation, validation, logs.collect()));
+        let (estimation, validation) = (
+            logs.next().expect("six logs"),
+            logs.next().expect("six logs"),
+        );
+        return Ok(Experiments::from_logs(
+            estimation,
+            validation,
+            logs.collect(),
+        ));
     }
     let experiments = run_the_plan(root, card, setting, &out.join("logs").join("runs"))?;
     let folder = out.join("logs");
     let regimes = experiments.regimes.iter().zip(LOGS[2..].iter().copied());
-    for (data, name) in [(&experiments.estimation, LOGS[0]), (&experiments.validation, LOGS[1])].into_iter().chain(regimes) {
-        files::replace_atomically(&folder.join(name), data.to_csv().as_bytes()).map_err(|e| format!("{}: {e}", folder.join(name).display()))?;
+    for (data, name) in [
+        (&experiments.estimation, LOGS[0]),
+        (&experiments.validation, LOGS[1]),
+    ]
+    .into_iter()
+    .chain(regimes)
+    {
+        files::replace_atomically(&folder.join(name), data.to_csv().as_bytes())
+            .map_err(|e| format!("{}: {e}", folder.join(name).display()))?;
     }
     Ok(experiments)
 }
@@ -281,11 +397,25 @@ fn rig_arguments(rig: &PlantParameters, factory: &PlantParameters) -> Vec<String
 }
 
 /// Runs the judge (`examples/closed_loop`) on the rig with the FMUs of `dist`, into `out`.
-fn judge(root: &Path, dist: &Path, out: &Path, rig: &[String]) -> Result<serde_json::Value, String> {
+fn judge(
+    root: &Path,
+    dist: &Path,
+    out: &Path,
+    rig: &[String],
+) -> Result<serde_json::Value, String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
     let status = Command::new(cargo)
         .current_dir(root)
-        .args(["run", "--release", "--quiet", "-p", "closed-loop", "--bin", "judge", "--"])
+        .args([
+            "run",
+            "--release",
+            "--quiet",
+            "-p",
+            "closed-loop",
+            "--bin",
+            "judge",
+            "--",
+        ])
         .arg("--dist")
         .arg(dist)
         .arg("--out")
@@ -302,26 +432,59 @@ fn judge(root: &Path, dist: &Path, out: &Path, rig: &[String]) -> Result<serde_j
 }
 
 /// The nominal rows of a judge's report, by controller.
-fn nominal<'a>(report: &'a serde_json::Value, controller: &str) -> Option<&'a Vec<serde_json::Value>> {
-    report["rows"].as_array()?.iter().find(|r| r["controller"] == controller && r["condition"] == "nominal")?["windows"].as_array()
+fn nominal<'a>(
+    report: &'a serde_json::Value,
+    controller: &str,
+) -> Option<&'a Vec<serde_json::Value>> {
+    report["rows"]
+        .as_array()?
+        .iter()
+        .find(|r| r["controller"] == controller && r["condition"] == "nominal")?["windows"]
+        .as_array()
 }
 
 /// The control issue's nominal targets for the multiple model and the MPC on the judge's
 /// report: each miss, named.
 pub fn misses(report: &serde_json::Value) -> Vec<String> {
-    let Some(bounds) = report["bounds"].as_array() else { return vec!["the judge's report has no bounds".to_owned()] };
+    let Some(bounds) = report["bounds"].as_array() else {
+        return vec!["the judge's report has no bounds".to_owned()];
+    };
     // The tighter of bang-then-hold and the linear program's minimum, as the judge's table.
-    let settling: Vec<f64> = bounds.iter().map(|b| [&b[2], &b[3]].iter().filter_map(|m| m["settling_time"].as_f64()).fold(f64::INFINITY, f64::min)).collect();
-    let least: Vec<f64> = bounds.iter().map(|b| b[4].as_f64().unwrap_or(f64::NAN)).collect();
+    let settling: Vec<f64> = bounds
+        .iter()
+        .map(|b| {
+            [&b[2], &b[3]]
+                .iter()
+                .filter_map(|m| m["settling_time"].as_f64())
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    let least: Vec<f64> = bounds
+        .iter()
+        .map(|b| b[4].as_f64().unwrap_or(f64::NAN))
+        .collect();
     // A step settled near the bound moves the heater to its limit and back as the
     // bang-then-hold input does: where SIMC moves it less, that is the floor, with the 3 %
     // the IAE's floor allows.
-    let Some(bang_variations) = report["bang_variations"].as_array() else { return vec!["the judge's report has no bang_variations".to_owned()] };
-    let bang_variation: Vec<f64> = bang_variations.iter().map(|b| b.as_f64().unwrap_or(f64::NAN)).collect();
-    let (Some(simc), Some(multiple), Some(mpc)) = (nominal(report, "SIMC PI"), nominal(report, "multiple model (shipped)"), nominal(report, "MPC (shipped)")) else {
+    let Some(bang_variations) = report["bang_variations"].as_array() else {
+        return vec!["the judge's report has no bang_variations".to_owned()];
+    };
+    let bang_variation: Vec<f64> = bang_variations
+        .iter()
+        .map(|b| b.as_f64().unwrap_or(f64::NAN))
+        .collect();
+    let (Some(simc), Some(multiple), Some(mpc)) = (
+        nominal(report, "SIMC PI"),
+        nominal(report, "multiple model (shipped)"),
+        nominal(report, "MPC (shipped)"),
+    ) else {
         return vec!["the judge's report lacks a controller".to_owned()];
     };
-    if [simc, multiple, mpc].iter().any(|rows| rows.len() != bounds.len()) || bang_variation.len() != bounds.len() {
+    if [simc, multiple, mpc]
+        .iter()
+        .any(|rows| rows.len() != bounds.len())
+        || bang_variation.len() != bounds.len()
+    {
         return vec![format!("the judge's report has not one window and one bang-then-hold variation per step ({} steps)", bounds.len())];
     }
     // A measure the judge could not take (a step that never settled is NaN, null in JSON)
@@ -330,11 +493,26 @@ pub fn misses(report: &serde_json::Value) -> Vec<String> {
     let number = |w: &serde_json::Value, key: &str| measured(w["step"][key].as_f64());
     let variation = |w: &serde_json::Value| measured(w["variation"].as_f64());
     let mut missed = Vec::new();
-    let ratios = |windows: &[serde_json::Value]| -> Vec<f64> { windows.iter().zip(&settling).map(|(w, b)| number(w, "settling_time") / b).collect() };
-    for (k, (((m, s), floor), bang)) in multiple.iter().zip(simc).zip(&least).zip(&bang_variation).enumerate() {
+    let ratios = |windows: &[serde_json::Value]| -> Vec<f64> {
+        windows
+            .iter()
+            .zip(&settling)
+            .map(|(w, b)| number(w, "settling_time") / b)
+            .collect()
+    };
+    for (k, (((m, s), floor), bang)) in multiple
+        .iter()
+        .zip(simc)
+        .zip(&least)
+        .zip(&bang_variation)
+        .enumerate()
+    {
         let step = k + 1;
         if number(m, "overshoot_percent") > 2.0 {
-            missed.push(format!("multiple model, step {step}: overshoot {:.1} % (target at most 2 %)", number(m, "overshoot_percent")));
+            missed.push(format!(
+                "multiple model, step {step}: overshoot {:.1} % (target at most 2 %)",
+                number(m, "overshoot_percent")
+            ));
         }
         let allowed = (0.85 * number(s, "iae")).max(1.03 * floor);
         if number(m, "iae") > allowed {
@@ -348,7 +526,10 @@ pub fn misses(report: &serde_json::Value) -> Vec<String> {
     let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
     let multiple_ratios = ratios(multiple);
     if mean(&multiple_ratios) > 1.25 {
-        missed.push(format!("multiple model: settling {:.2} times the bound on average (target at most 1.25)", mean(&multiple_ratios)));
+        missed.push(format!(
+            "multiple model: settling {:.2} times the bound on average (target at most 1.25)",
+            mean(&multiple_ratios)
+        ));
     }
     let mpc_ratios = ratios(mpc);
     let worst = mpc_ratios.iter().copied().fold(0.0, f64::max);
@@ -356,7 +537,9 @@ pub fn misses(report: &serde_json::Value) -> Vec<String> {
         missed.push(format!("MPC: settling {:.2} times the bound on average, {worst:.2} at worst (targets 1.5 and 2)", mean(&mpc_ratios)));
     }
     for (k, ((m, s), bang)) in mpc.iter().zip(simc).zip(&bang_variation).enumerate() {
-        if number(m, "overshoot_percent") > 2.0 || variation(m) > (1.5 * variation(s)).max(1.03 * bang) {
+        if number(m, "overshoot_percent") > 2.0
+            || variation(m) > (1.5 * variation(s)).max(1.03 * bang)
+        {
             missed.push(format!(
                 "MPC, step {}: overshoot {:.1} %, total variation {:.2} V (targets 2 % and 1.5 of SIMC's {:.2}, or 1.03 of the bang-then-hold input's {bang:.2})",
                 k + 1,
@@ -386,25 +569,66 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
     if rig.noise_std > 0.0 {
         setting.plant.noise_std = rig.noise_std;
     }
-    println!("commissioning the rig of {} into {}", job.rig.display(), job.out.display());
+    println!(
+        "commissioning the rig of {} into {}",
+        job.rig.display(),
+        job.out.display()
+    );
     let arguments = rig_arguments(&rig, &factory);
-    let changes: Vec<&str> = arguments.iter().skip(1).step_by(2).map(String::as_str).collect();
+    let changes: Vec<&str> = arguments
+        .iter()
+        .skip(1)
+        .step_by(2)
+        .map(String::as_str)
+        .collect();
     let described = changes.join(" ");
     let (design, found) = match &job.from_model {
-        Some(path) => (Design::from_model(read_narmax(path)?, &format!("{} (given to `cargo xtask commission` for the rig of {})", path.display(), job.rig.display()))?, None),
+        Some(path) => (
+            Design::from_model(
+                read_narmax(path)?,
+                &format!(
+                    "{} (given to `cargo xtask commission` for the rig of {})",
+                    path.display(),
+                    job.rig.display()
+                ),
+            )?,
+            None,
+        ),
         None => {
-            let data = experiments(root, &job.card, &setting, job.from_logs.as_deref(), &job.out)?;
-            println!("identifying ({} estimation samples, {} validation samples, {} regimes)", data.estimation.len(), data.validation.len(), data.regimes.len());
-            let found = identify(&setting, &data).map_err(|e| format!("the identification failed: {e}"))?;
+            let data = experiments(
+                root,
+                &job.card,
+                &setting,
+                job.from_logs.as_deref(),
+                &job.out,
+            )?;
+            println!(
+                "identifying ({} estimation samples, {} validation samples, {} regimes)",
+                data.estimation.len(),
+                data.validation.len(),
+                data.regimes.len()
+            );
+            let found =
+                identify(&setting, &data).map_err(|e| format!("the identification failed: {e}"))?;
             let folder = job.out.join("identification");
             std::fs::create_dir_all(&folder).map_err(|e| format!("{}: {e}", folder.display()))?;
             crate::identify::write_report(&folder, &data, &found, None)?;
-            let origin = format!("the rig of {} by `cargo xtask commission` ({described}, sensor noise {} V)", job.rig.display(), setting.plant.noise_std);
-            (Design::identified(&found, &data.regimes, &origin, root)?, Some(found))
+            let origin = format!(
+                "the rig of {} by `cargo xtask commission` ({described}, sensor noise {} V)",
+                job.rig.display(),
+                setting.plant.noise_std
+            );
+            (
+                Design::identified(&found, &data.regimes, &origin, root)?,
+                Some(found),
+            )
         }
     };
     package_these(root, &job.out, &PACKAGES, &design, job.targets).map_err(|e| e.to_string())?;
-    println!("acceptance: the judge on the rig, the commissioned set, then the factory set of {}", job.factory.display());
+    println!(
+        "acceptance: the judge on the rig, the commissioned set, then the factory set of {}",
+        job.factory.display()
+    );
     let commissioned = judge(root, &job.out, &job.out.join("acceptance"), &arguments)?;
     judge(root, &job.factory, &job.out.join("factory"), &arguments)?;
     let mut missed = misses(&commissioned);
@@ -425,8 +649,20 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         }
         None => format!("None here: the multiple model is {}.\n", design.origin),
     };
-    let table = |folder: &str| std::fs::read_to_string(job.out.join(folder).join("table.md")).unwrap_or_default();
-    let verdict = if missed.is_empty() { "Every target is met.".to_owned() } else { format!("Missed:\n\n{}", missed.iter().map(|m| format!("- {m}\n")).collect::<String>()) };
+    let table = |folder: &str| {
+        std::fs::read_to_string(job.out.join(folder).join("table.md")).unwrap_or_default()
+    };
+    let verdict = if missed.is_empty() {
+        "Every target is met.".to_owned()
+    } else {
+        format!(
+            "Missed:\n\n{}",
+            missed
+                .iter()
+                .map(|m| format!("- {m}\n"))
+                .collect::<String>()
+        )
+    };
     let report = format!(
         "# Commissioning of the rig of {}\n\nRig parameters that differ from the factory plant: {}.\n\n## Identification\n\n{identification}\n## Acceptance on the rig: the commissioned set\n\nThe judge's rows say \"shipped\" for the FMUs of the folder it judges: here this folder's.\n\n![steps](acceptance/steps.png)\n\n{}\n## The factory set on the same rig\n\n![steps](factory/steps.png)\n\n{}\n## Verdict\n\n{verdict}\n",
         job.rig.display(),
@@ -434,7 +670,8 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         table("acceptance"),
         table("factory"),
     );
-    files::replace_atomically(&job.out.join("report.md"), report.as_bytes()).map_err(|e| format!("report.md: {e}"))?;
+    files::replace_atomically(&job.out.join("report.md"), report.as_bytes())
+        .map_err(|e| format!("report.md: {e}"))?;
     println!("written to {}", job.out.join("report.md").display());
     if missed.is_empty() {
         Ok(())
@@ -455,7 +692,11 @@ mod tests {
         json!({"step": {"settling_time": settling, "overshoot_percent": overshoot, "iae": iae}, "variation": variation})
     }
 
-    fn report_with(multiple: Vec<serde_json::Value>, mpc: Vec<serde_json::Value>, bang_variations: [f64; 2]) -> serde_json::Value {
+    fn report_with(
+        multiple: Vec<serde_json::Value>,
+        mpc: Vec<serde_json::Value>,
+        bang_variations: [f64; 2],
+    ) -> serde_json::Value {
         // Two steps, each with a bound of 10 s (bang-then-hold 11 s) and a least IAE of 5 V s;
         // SIMC's IAE 10 V s and total variation 2 V on both.
         let bound = json!([1.0, 2.0, {"settling_time": 11.0}, {"settling_time": 10.0}, 5.0]);
@@ -478,10 +719,22 @@ mod tests {
         // > 2.4 V; the mean settling (12 + 14) / 2 / 10 = 1.3 > 1.25. The MPC at 25 s on one
         // step (2.5 > 2 at worst).
         let bad = window(14.0, 3.0, 9.0, 2.5);
-        let missed = misses(&report(vec![good.clone(), bad], vec![good, window(25.0, 0.0, 8.0, 2.0)]));
+        let missed = misses(&report(
+            vec![good.clone(), bad],
+            vec![good, window(25.0, 0.0, 8.0, 2.0)],
+        ));
         assert_eq!(missed.len(), 5, "{missed:#?}");
-        for fragment in ["step 2: overshoot 3.0 %", "step 2: IAE 9.000", "step 2: total variation 2.50 V", "1.30 times the bound on average", "MPC: settling 1.85 times the bound on average, 2.50 at worst"] {
-            assert!(missed.iter().any(|m| m.contains(fragment)), "{fragment}: {missed:#?}");
+        for fragment in [
+            "step 2: overshoot 3.0 %",
+            "step 2: IAE 9.000",
+            "step 2: total variation 2.50 V",
+            "1.30 times the bound on average",
+            "MPC: settling 1.85 times the bound on average, 2.50 at worst",
+        ] {
+            assert!(
+                missed.iter().any(|m| m.contains(fragment)),
+                "{fragment}: {missed:#?}"
+            );
         }
     }
 
@@ -490,9 +743,18 @@ mod tests {
         // 2.5 V on step 2: above 1.2 of SIMC's 2 V and 1.03 of the bang's 2.4 V (2.472 V),
         // within 1.03 of the bang's 2.45 V (2.5235 V).
         let (good, heavy) = (window(12.0, 1.0, 8.0, 2.0), window(12.0, 1.0, 8.0, 2.5));
-        let over = misses(&report_with(vec![good.clone(), heavy.clone()], vec![good.clone(); 2], [1.5, 2.4]));
+        let over = misses(&report_with(
+            vec![good.clone(), heavy.clone()],
+            vec![good.clone(); 2],
+            [1.5, 2.4],
+        ));
         assert_eq!(over, ["multiple model, step 2: total variation 2.50 V (target at most 2.47: 1.2 of SIMC's 2.00, or 1.03 of the bang-then-hold input's 2.40)"]);
-        assert!(misses(&report_with(vec![good.clone(), heavy], vec![good; 2], [1.5, 2.45])).is_empty());
+        assert!(misses(&report_with(
+            vec![good.clone(), heavy],
+            vec![good; 2],
+            [1.5, 2.45]
+        ))
+        .is_empty());
     }
 
     #[test]
@@ -502,9 +764,17 @@ mod tests {
         let good = window(12.0, 1.0, 8.0, 2.0);
         let never = json!({"step": {"settling_time": null, "overshoot_percent": 0.0, "iae": 8.0}, "variation": 2.0});
         let missed = misses(&report(vec![good.clone(), never], vec![good.clone(); 2]));
-        assert!(missed.iter().any(|m| m.contains("settling inf times the bound on average")), "{missed:#?}");
+        assert!(
+            missed
+                .iter()
+                .any(|m| m.contains("settling inf times the bound on average")),
+            "{missed:#?}"
+        );
         let refused = ["the judge's report has not one window and one bang-then-hold variation per step (2 steps)"];
-        assert_eq!(misses(&report(vec![good.clone()], vec![good.clone(); 2])), refused);
+        assert_eq!(
+            misses(&report(vec![good.clone()], vec![good.clone(); 2])),
+            refused
+        );
         let mut short = report(vec![good.clone(); 2], vec![good; 2]);
         short["bang_variations"] = json!([1.5]);
         assert_eq!(misses(&short), refused);
@@ -513,7 +783,12 @@ mod tests {
     #[test]
     fn the_rig_reaches_the_judge_as_its_differences_without_the_noise() {
         let factory = PlantParameters::default();
-        let rig = factory.with_changes([("C", 75.0), ("tau_sensor", 3.0), ("noise_std", 0.004)]).unwrap();
-        assert_eq!(rig_arguments(&rig, &factory), ["--rig", "C=75", "--rig", "tau_sensor=3"]);
+        let rig = factory
+            .with_changes([("C", 75.0), ("tau_sensor", 3.0), ("noise_std", 0.004)])
+            .unwrap();
+        assert_eq!(
+            rig_arguments(&rig, &factory),
+            ["--rig", "C=75", "--rig", "tau_sensor=3"]
+        );
     }
 }

@@ -33,34 +33,57 @@ pub fn key(code: &Path, root: &Path, inputs: &[&str]) -> std::io::Result<String>
 }
 
 fn folder(root: &Path, key: &str) -> PathBuf {
-    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
     target.join("design-cache").join(key)
 }
 
 /// The cargo packages whose parameter files are generated.
 fn generated_packages() -> impl Iterator<Item = &'static str> {
-    FMUS.iter().filter(|fmu| matches!(fmu.parameters, Parameters::Generated(_))).map(|fmu| fmu.package)
+    FMUS.iter()
+        .filter(|fmu| matches!(fmu.parameters, Parameters::Generated(_)))
+        .map(|fmu| fmu.package)
 }
 
 /// Every generated file from the cache of `key`, or `None` if one is missing.
 fn load(folder: &Path) -> Option<Generated> {
-    generated_packages().map(|package| std::fs::read_to_string(folder.join(format!("{package}.json"))).ok().map(|text| (package, text))).collect()
+    generated_packages()
+        .map(|package| {
+            std::fs::read_to_string(folder.join(format!("{package}.json")))
+                .ok()
+                .map(|text| (package, text))
+        })
+        .collect()
 }
 
 fn store(folder: &Path, generated: &Generated) -> Result<(), PackageError> {
-    std::fs::create_dir_all(folder).map_err(|source| PackageError::Io { path: folder.to_owned(), source })?;
+    std::fs::create_dir_all(folder).map_err(|source| PackageError::Io {
+        path: folder.to_owned(),
+        source,
+    })?;
     for (package, text) in generated {
         let path = folder.join(format!("{package}.json"));
-        files::replace_atomically(&path, text.as_bytes()).map_err(|source| PackageError::File { path, source })?;
+        files::replace_atomically(&path, text.as_bytes())
+            .map_err(|source| PackageError::File { path, source })?;
     }
     Ok(())
 }
 
 /// The generated parameter files: from the cache when it holds them for today's inputs
 /// and `fresh` is not asked, else computed by `compute` and kept for next time.
-pub fn cached_or_computed(root: &Path, fresh: bool, compute: impl FnOnce() -> Result<Generated, PackageError>) -> Result<Generated, PackageError> {
-    let code = std::env::current_exe().map_err(|source| PackageError::Io { path: "the xtask executable".into(), source })?;
-    let key = key(&code, root, &INPUTS).map_err(|source| PackageError::Io { path: code.clone(), source })?;
+pub fn cached_or_computed(
+    root: &Path,
+    fresh: bool,
+    compute: impl FnOnce() -> Result<Generated, PackageError>,
+) -> Result<Generated, PackageError> {
+    let code = std::env::current_exe().map_err(|source| PackageError::Io {
+        path: "the xtask executable".into(),
+        source,
+    })?;
+    let key = key(&code, root, &INPUTS).map_err(|source| PackageError::Io {
+        path: code.clone(),
+        source,
+    })?;
     let folder = folder(root, &key);
     if !fresh {
         if let Some(generated) = load(&folder) {
@@ -68,7 +91,10 @@ pub fn cached_or_computed(root: &Path, fresh: bool, compute: impl FnOnce() -> Re
             return Ok(generated);
         }
     }
-    println!("identifying the heating plant and designing the controllers (kept in {})", folder.display());
+    println!(
+        "identifying the heating plant and designing the controllers (kept in {})",
+        folder.display()
+    );
     let generated = compute()?;
     store(&folder, &generated)?;
     Ok(generated)
@@ -89,7 +115,11 @@ mod tests {
         let code = dir.path().join("code");
         let first = key(&code, dir.path(), &inputs).unwrap();
         assert_eq!(first.len(), 64);
-        assert_eq!(key(&code, dir.path(), &inputs).unwrap(), first, "the same inputs, the same key");
+        assert_eq!(
+            key(&code, dir.path(), &inputs).unwrap(),
+            first,
+            "the same inputs, the same key"
+        );
         write("plant.json", "{\"C\": 51}");
         let plant_changed = key(&code, dir.path(), &inputs).unwrap();
         assert_ne!(plant_changed, first);
@@ -100,7 +130,11 @@ mod tests {
         write("code", "the executable, rebuilt");
         assert_ne!(key(&code, dir.path(), &inputs).unwrap(), first);
         write("code", "the executable");
-        assert_eq!(key(&code, dir.path(), &inputs).unwrap(), first, "back to the first inputs, back to the first key");
+        assert_eq!(
+            key(&code, dir.path(), &inputs).unwrap(),
+            first,
+            "back to the first inputs, back to the first key"
+        );
         // Where one file's bytes end and the next name begins is part of the hash.
         write("plant.json", "{\"C\": 50}paper.json");
         write("paper.json", "");

@@ -4,7 +4,10 @@
 use model_description::{Causality, ModelDescription, VariableKind};
 
 fn escape(text: &str) -> String {
-    text.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 fn optional<T: ToString>(x: Option<T>) -> String {
@@ -16,11 +19,36 @@ fn variable_rows(description: &ModelDescription) -> String {
     let mut rows = String::new();
     for v in &description.model_variables.variables {
         let (unit, start, min, max) = match &v.kind {
-            VariableKind::Real(r) => (r.unit.clone().unwrap_or_default(), optional(r.start), optional(r.min), optional(r.max)),
-            VariableKind::Integer(i) => (String::new(), optional(i.start), optional(i.min), optional(i.max)),
-            VariableKind::Enumeration(e) => (e.declared_type.clone(), optional(e.start), optional(e.min), optional(e.max)),
-            VariableKind::Boolean(b) => (String::new(), optional(b.start), String::new(), String::new()),
-            VariableKind::String(s) => (String::new(), s.start.clone().unwrap_or_default(), String::new(), String::new()),
+            VariableKind::Real(r) => (
+                r.unit.clone().unwrap_or_default(),
+                optional(r.start),
+                optional(r.min),
+                optional(r.max),
+            ),
+            VariableKind::Integer(i) => (
+                String::new(),
+                optional(i.start),
+                optional(i.min),
+                optional(i.max),
+            ),
+            VariableKind::Enumeration(e) => (
+                e.declared_type.clone(),
+                optional(e.start),
+                optional(e.min),
+                optional(e.max),
+            ),
+            VariableKind::Boolean(b) => (
+                String::new(),
+                optional(b.start),
+                String::new(),
+                String::new(),
+            ),
+            VariableKind::String(s) => (
+                String::new(),
+                s.start.clone().unwrap_or_default(),
+                String::new(),
+                String::new(),
+            ),
         };
         let cells = [
             v.name.clone(),
@@ -48,8 +76,19 @@ pub fn documentation(description: &ModelDescription, parameters: &str) -> String
         .ok()
         .and_then(|v| v["source"].as_str().map(str::to_owned))
         .unwrap_or_else(|| "not stated in the parameter file".to_owned());
-    let count = |c: Causality| description.model_variables.variables.iter().filter(|v| v.causality == c).count();
-    let step = description.default_experiment.as_ref().and_then(|e| e.step_size).unwrap_or_default();
+    let count = |c: Causality| {
+        description
+            .model_variables
+            .variables
+            .iter()
+            .filter(|v| v.causality == c)
+            .count()
+    };
+    let step = description
+        .default_experiment
+        .as_ref()
+        .and_then(|e| e.step_size)
+        .unwrap_or_default();
     format!(
         r#"<!DOCTYPE html>
 <html lang="en">

@@ -5,14 +5,19 @@
 //! `fmu/` that exports it, and a line in [`FMUS`].
 
 use fmu_runtime::{describe, parse_config, Model};
-use model_description::ModelDescription;
 use hw_bridge::HwBridge;
+use model_description::ModelDescription;
 use mpc::MpcController;
 use scope::Scope;
-use thermo_models::{ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, MultipleModelController, NarmaxPlant, PidController, Scenario};
+use thermo_models::{
+    ArmaxPlant, HeatingPlant, IdentifiedArmaxPlant, MultipleModelController, NarmaxPlant,
+    PidController, Scenario,
+};
 
+use crate::identified::{
+    mpc_config, multiple_controller_config, pid_config, Design, PAPER_CONTROLLERS, PAPER_NARMAX,
+};
 use crate::vendor::NpmPackage;
-use crate::identified::{mpc_config, multiple_controller_config, pid_config, Design, PAPER_CONTROLLERS, PAPER_NARMAX};
 
 /// Where an FMU's `resources/parameters.json` comes from.
 pub enum Parameters {
@@ -51,7 +56,9 @@ fn describe_model<M: Model>(config_text: &str, origin: &str) -> Result<ModelDesc
 
 /// A parameter file's text.
 pub fn to_json(value: &impl serde::Serialize) -> Result<String, String> {
-    serde_json::to_string_pretty(value).map(|text| text + "\n").map_err(|e| e.to_string())
+    serde_json::to_string_pretty(value)
+        .map(|text| text + "\n")
+        .map_err(|e| e.to_string())
 }
 
 fn identified_narmax(design: &Design, _root: &std::path::Path) -> Result<String, String> {
@@ -59,7 +66,11 @@ fn identified_narmax(design: &Design, _root: &std::path::Path) -> Result<String,
 }
 
 fn identified_single(design: &Design, _root: &std::path::Path) -> Result<String, String> {
-    to_json(design.single.as_ref().ok_or("no single model: the design was given a multiple model, not an identification")?)
+    to_json(
+        design.single.as_ref().ok_or(
+            "no single model: the design was given a multiple model, not an identification",
+        )?,
+    )
 }
 
 fn tuned_pid(design: &Design, _root: &std::path::Path) -> Result<String, String> {

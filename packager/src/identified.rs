@@ -7,7 +7,9 @@ use identification::pipeline::{identify, Experiments, Identification, Setting};
 use std::sync::OnceLock;
 
 use design::simc::{FirstOrderDelay, Pi};
-use design::two_degrees::{fit_reference, fit_to_logs, local_feedback, Log, ReferenceFit, FIT_FANS, FIT_STEPS, LOCAL_STEP};
+use design::two_degrees::{
+    fit_reference, fit_to_logs, local_feedback, Log, ReferenceFit, FIT_FANS, FIT_STEPS, LOCAL_STEP,
+};
 use design::{controller_validity, PlantModel, StepSpec};
 use multimodel::{Armax, Blending, PidFilter, Scheduling, SteadyStateMap};
 use thermo_models::armax_plant::ArmaxConfig;
@@ -28,13 +30,21 @@ pub const HEATING_PLANT: &str = "fmu/models/resources/heating_plant.json";
 /// Reads and checks a heating-plant parameter file (as the HeatingPlant FMU ships it).
 pub fn read_plant(path: &std::path::Path) -> Result<thermal_physics::PlantParameters, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let config = fmu_runtime::parse_config::<thermo_models::HeatingPlant>(&text, &path.display().to_string())?;
-    config.plant.check().map_err(|e| format!("{}: {e}", path.display()))?;
+    let config = fmu_runtime::parse_config::<thermo_models::HeatingPlant>(
+        &text,
+        &path.display().to_string(),
+    )?;
+    config
+        .plant
+        .check()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(config.plant)
 }
 
 /// Runs the paper's identification on the heating plant with the given parameters.
-pub fn identify_heating_plant(plant: thermal_physics::PlantParameters) -> Result<(Identification, Experiments), String> {
+pub fn identify_heating_plant(
+    plant: thermal_physics::PlantParameters,
+) -> Result<(Identification, Experiments), String> {
     let setting = Setting::paper(plant);
     let experiments = Experiments::generate(&setting).map_err(|e| format!("heating plant: {e}"))?;
     let identification = identify(&setting, &experiments).map_err(|e| e.to_string())?;
@@ -42,7 +52,11 @@ pub fn identify_heating_plant(plant: thermal_physics::PlantParameters) -> Result
 }
 
 fn padded(x: &[f64], length: usize) -> Vec<f64> {
-    x.iter().copied().chain(std::iter::repeat(0.0)).take(length.max(x.len())).collect()
+    x.iter()
+        .copied()
+        .chain(std::iter::repeat(0.0))
+        .take(length.max(x.len()))
+        .collect()
 }
 
 /// What the shipped sets are identified on: the heating plant as HeatingPlant.fmu ships it.
@@ -50,14 +64,22 @@ pub const FACTORY_ORIGIN: &str = "the heating plant (resources of HeatingPlant.f
 
 /// The NARMAX plant's parameter file: the multiple model the selection data chose, on the
 /// data of `origin` (what the source text names).
-pub fn narmax_config(identification: &Identification, origin: &str, root: &std::path::Path) -> Result<NarmaxConfig, String> {
+pub fn narmax_config(
+    identification: &Identification,
+    origin: &str,
+    root: &std::path::Path,
+) -> Result<NarmaxConfig, String> {
     let path = root.join(PAPER_NARMAX);
     let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     let paper = fmu_runtime::parse_config::<thermo_models::NarmaxPlant>(&text, PAPER_NARMAX)?;
     let shipped = identification.shipped_model().map_err(|e| e.to_string())?;
     let (method, validity) = (&shipped.method, &shipped.validity);
     let longest = |f: fn(&LocalModelConfig) -> usize| paper.models.iter().map(f).max().unwrap_or(0);
-    let (na, nbu, nbv) = (longest(|m| m.a.len()), longest(|m| m.b_u.len()), longest(|m| m.b_v.len()));
+    let (na, nbu, nbv) = (
+        longest(|m| m.a.len()),
+        longest(|m| m.b_u.len()),
+        longest(|m| m.b_v.len()),
+    );
     let [sigma_u, sigma_v] = validity.sigma;
     if shipped.locals.len() < paper.models.len() {
         return Err(format!("the identified set has {} local models, fewer than {PAPER_NARMAX} ({}): the FMU's interface could not select it", shipped.locals.len(), paper.models.len()));
@@ -143,13 +165,24 @@ pub const FEEDBACK_TIME: f64 = 5.0;
 /// FMU ships.
 pub fn plant_model(identification: &Identification) -> Result<PlantModel, String> {
     let shipped = identification.shipped_model().map_err(|e| e.to_string())?;
-    Ok(PlantModel { locals: shipped.locals, validity: shipped.validity, delays: shipped.delays, y_offset: identification.y_offset })
+    Ok(PlantModel {
+        locals: shipped.locals,
+        validity: shipped.validity,
+        delays: shipped.delays,
+        y_offset: identification.y_offset,
+    })
 }
 
 fn local(name: String, centre: [f64; 2], pi: &Pi) -> LocalControllerConfig {
     let (kp, ki, kd) = pi.gains();
     let filter = PidFilter::from_gains(kp, ki, kd, StepSpec::HEATER.sample_time);
-    LocalControllerConfig { name, u_c: centre[0], v_c: centre[1], a: filter.a, b: filter.b }
+    LocalControllerConfig {
+        name,
+        u_c: centre[0],
+        v_c: centre[1],
+        a: filter.a,
+        b: filter.b,
+    }
 }
 
 /// What both controllers are designed from: the identified multiple model, the
@@ -167,11 +200,17 @@ struct ReferenceDesign {
 impl ReferenceDesign {
     fn config(&self) -> ReferenceConfig {
         let t = StepSpec::HEATER.sample_time;
-        ReferenceConfig { response_time: self.response_time(), heat_storage: self.fit.heat_storage, sensor_time: self.fit.sensor_time, delay: self.fit.delay as f64 * t }
+        ReferenceConfig {
+            response_time: self.response_time(),
+            heat_storage: self.fit.heat_storage,
+            sensor_time: self.fit.sensor_time,
+            delay: self.fit.delay as f64 * t,
+        }
     }
 
     fn response_time(&self) -> f64 {
-        (RESPONSE_SHARE * self.fit.sensor_time).max(multimodel::MIN_RESPONSE_TIME * StepSpec::HEATER.sample_time)
+        (RESPONSE_SHARE * self.fit.sensor_time)
+            .max(multimodel::MIN_RESPONSE_TIME * StepSpec::HEATER.sample_time)
     }
 
     fn describe(&self) -> String {
@@ -212,7 +251,12 @@ pub struct Design {
 impl Design {
     /// On an identification of data from `origin`, with the regime experiments `logs` of
     /// that data.
-    pub fn identified(identification: &Identification, logs: &[identification::Experiment], origin: &str, root: &std::path::Path) -> Result<Self, String> {
+    pub fn identified(
+        identification: &Identification,
+        logs: &[identification::Experiment],
+        origin: &str,
+        root: &std::path::Path,
+    ) -> Result<Self, String> {
         Ok(Design {
             narmax: narmax_config(identification, origin, root)?,
             model: plant_model(identification)?,
@@ -225,9 +269,23 @@ impl Design {
 
     /// On a multiple model identified elsewhere, given as a NARMAX parameter file.
     pub fn from_model(narmax: NarmaxConfig, origin: &str) -> Result<Self, String> {
-        let (locals, validity, delays) = narmax.blend().map_err(|e| format!("the multiple model of {origin}: {e}"))?;
-        let model = PlantModel { locals, validity, delays, y_offset: narmax.y_offset };
-        Ok(Design { narmax, model, single: None, origin: origin.to_owned(), logs: vec![], reference: OnceLock::new() })
+        let (locals, validity, delays) = narmax
+            .blend()
+            .map_err(|e| format!("the multiple model of {origin}: {e}"))?;
+        let model = PlantModel {
+            locals,
+            validity,
+            delays,
+            y_offset: narmax.y_offset,
+        };
+        Ok(Design {
+            narmax,
+            model,
+            single: None,
+            origin: origin.to_owned(),
+            logs: vec![],
+            reference: OnceLock::new(),
+        })
     }
 
     fn reference(&self) -> Result<&ReferenceDesign, String> {
@@ -237,9 +295,27 @@ impl Design {
                 let (map, map_error) = model.fit_steady_state_map(StepSpec::HEATER.limits)?;
                 let t = StepSpec::HEATER.sample_time;
                 let on_the_model = fit_reference(&model, &map, t);
-                let logs: Vec<Log> = self.logs.iter().map(|log| Log { u: &log.u, v: &log.v, y: &log.y }).collect();
-                let fit = if logs.is_empty() { on_the_model } else { fit_to_logs(&logs, &map, t, &on_the_model) };
-                Ok(ReferenceDesign { model, map, map_error, fit, log_count: logs.len() })
+                let logs: Vec<Log> = self
+                    .logs
+                    .iter()
+                    .map(|log| Log {
+                        u: &log.u,
+                        v: &log.v,
+                        y: &log.y,
+                    })
+                    .collect();
+                let fit = if logs.is_empty() {
+                    on_the_model
+                } else {
+                    fit_to_logs(&logs, &map, t, &on_the_model)
+                };
+                Ok(ReferenceDesign {
+                    model,
+                    map,
+                    map_error,
+                    fit,
+                    log_count: logs.len(),
+                })
             })
             .as_ref()
             .map_err(Clone::clone)
@@ -247,12 +323,22 @@ impl Design {
 }
 
 fn describe_pi((pi, fit): &(Pi, FirstOrderDelay)) -> String {
-    format!("Kp = {:.4}, Ti = {:.2} s (fit K = {:.3}, tau = {:.2} s, theta = {:.2} s)", pi.kc, pi.ti, fit.gain, fit.time_constant, fit.delay)
+    format!(
+        "Kp = {:.4}, Ti = {:.2} s (fit K = {:.3}, tau = {:.2} s, theta = {:.2} s)",
+        pi.kc, pi.ti, fit.gain, fit.time_constant, fit.delay
+    )
 }
 
 /// A controller of the two-degree-of-freedom form on `reference`, with the heater's limits,
 /// at rest at 0 V, the static feedforwards off.
-fn two_degrees(reference: &ReferenceDesign, source: String, [sigma_u, sigma_v]: [f64; 2], blending: Blending, scheduling: Scheduling, controllers: Vec<LocalControllerConfig>) -> ControllerConfig {
+fn two_degrees(
+    reference: &ReferenceDesign,
+    source: String,
+    [sigma_u, sigma_v]: [f64; 2],
+    blending: Blending,
+    scheduling: Scheduling,
+    controllers: Vec<LocalControllerConfig>,
+) -> ControllerConfig {
     let [u_min, u_max] = StepSpec::HEATER.limits;
     ControllerConfig {
         source,
@@ -277,9 +363,21 @@ fn two_degrees(reference: &ReferenceDesign, source: String, [sigma_u, sigma_v]: 
 /// and one feedback PI designed at [`NOMINAL`].
 pub fn pid_config(design: &Design) -> Result<ControllerConfig, String> {
     let reference = design.reference()?;
-    let pi = local_feedback(&reference.model, NOMINAL, FEEDBACK_TIME, StepSpec::HEATER.sample_time);
+    let pi = local_feedback(
+        &reference.model,
+        NOMINAL,
+        FEEDBACK_TIME,
+        StepSpec::HEATER.sample_time,
+    );
     let source = format!("Designed on the model identified on {}: {}, at u = {} V, v = {} V, the fan voltage it assumes. {}.", design.origin, reference.describe(), NOMINAL[0], NOMINAL[1], describe_pi(&pi));
-    Ok(two_degrees(reference, source, [0.0, 0.0], Blending::Outputs, Scheduling::PreviousOutput, vec![local("PID".to_owned(), NOMINAL, &pi.0)]))
+    Ok(two_degrees(
+        reference,
+        source,
+        [0.0, 0.0],
+        Blending::Outputs,
+        Scheduling::PreviousOutput,
+        vec![local("PID".to_owned(), NOMINAL, &pi.0)],
+    ))
 }
 
 /// The multiple-model controller: four local feedback PIs on the paper's regimes
@@ -288,8 +386,23 @@ pub fn pid_config(design: &Design) -> Result<ControllerConfig, String> {
 pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, String> {
     let reference = design.reference()?;
     let validity = controller_validity();
-    let pis: Vec<(Pi, FirstOrderDelay)> = validity.centres.iter().map(|&c| local_feedback(&reference.model, c, FEEDBACK_TIME, StepSpec::HEATER.sample_time)).collect();
-    let details: Vec<String> = pis.iter().enumerate().map(|(i, pi)| format!("D{}: {}", i + 1, describe_pi(pi))).collect();
+    let pis: Vec<(Pi, FirstOrderDelay)> = validity
+        .centres
+        .iter()
+        .map(|&c| {
+            local_feedback(
+                &reference.model,
+                c,
+                FEEDBACK_TIME,
+                StepSpec::HEATER.sample_time,
+            )
+        })
+        .collect();
+    let details: Vec<String> = pis
+        .iter()
+        .enumerate()
+        .map(|(i, pi)| format!("D{}: {}", i + 1, describe_pi(pi)))
+        .collect();
     let source = format!(
         "Designed on the model identified on {}: {}. Blending {}, scheduling {}; the paper's four regimes, sigma_u = {}, sigma_v = {}. {}.",
         design.origin,
@@ -300,8 +413,20 @@ pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, S
         validity.sigma[1],
         details.join("; ")
     );
-    let controllers = pis.iter().zip(&validity.centres).enumerate().map(|(i, ((pi, _), &c))| local(format!("D{}", i + 1), c, pi)).collect();
-    Ok(two_degrees(reference, source, validity.sigma, BLENDING, SCHEDULING, controllers))
+    let controllers = pis
+        .iter()
+        .zip(&validity.centres)
+        .enumerate()
+        .map(|(i, ((pi, _), &c))| local(format!("D{}", i + 1), c, pi))
+        .collect();
+    Ok(two_degrees(
+        reference,
+        source,
+        validity.sigma,
+        BLENDING,
+        SCHEDULING,
+        controllers,
+    ))
 }
 
 /// The MPC's settings, chosen on the judge's scenario (docs/control.md), around the

@@ -18,7 +18,10 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "cargo xtask", about = "Build, package and test the thermal multiple-model FMUs")]
+#[command(
+    name = "cargo xtask",
+    about = "Build, package and test the thermal multiple-model FMUs"
+)]
 struct Cli {
     #[command(subcommand)]
     task: Task,
@@ -120,7 +123,11 @@ const MAX_ORDER: usize = 20;
 fn parse_orders(text: &str) -> Result<identification::Orders, String> {
     let numbers: Vec<usize> = text
         .split(',')
-        .map(|n| n.trim().parse().map_err(|_| format!("{n:?} is not a whole number")))
+        .map(|n| {
+            n.trim()
+                .parse()
+                .map_err(|_| format!("{n:?} is not a whole number"))
+        })
         .collect::<Result<_, _>>()?;
     match numbers[..] {
         _ if numbers.iter().any(|&n| n > MAX_ORDER) => {
@@ -140,14 +147,42 @@ fn targets(host_only: bool) -> package::Targets {
 }
 
 fn main() -> ExitCode {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().expect("packager/ is inside the workspace").to_owned();
-    let absolute = |dist: PathBuf| if dist.is_absolute() { dist } else { root.join(dist) };
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("packager/ is inside the workspace")
+        .to_owned();
+    let absolute = |dist: PathBuf| {
+        if dist.is_absolute() {
+            dist
+        } else {
+            root.join(dist)
+        }
+    };
     let result = match Cli::parse().task {
-        Task::Package { dist, host_only, fresh } => package::package(&root, &absolute(dist), targets(host_only), fresh).map(|_| ()).map_err(|e| e.to_string()),
-        Task::Test { dist } => test_suite::run_all(&root, &absolute(dist)).map_err(|e| e.to_string()),
-        Task::Identify { out, plant, estimation, validation, regime, orders } => {
+        Task::Package {
+            dist,
+            host_only,
+            fresh,
+        } => package::package(&root, &absolute(dist), targets(host_only), fresh)
+            .map(|_| ())
+            .map_err(|e| e.to_string()),
+        Task::Test { dist } => {
+            test_suite::run_all(&root, &absolute(dist)).map_err(|e| e.to_string())
+        }
+        Task::Identify {
+            out,
+            plant,
+            estimation,
+            validation,
+            regime,
+            orders,
+        } => {
             let source = match (estimation, validation) {
-                (Some(estimation), Some(validation)) => Ok(identify::Source::Logs { estimation, validation, regimes: regime }),
+                (Some(estimation), Some(validation)) => Ok(identify::Source::Logs {
+                    estimation,
+                    validation,
+                    regimes: regime,
+                }),
                 _ => {
                     let file = plant.unwrap_or_else(|| root.join(identified::HEATING_PLANT));
                     identified::read_plant(&file).map(identify::Source::Plant)
@@ -155,12 +190,27 @@ fn main() -> ExitCode {
             };
             source.and_then(|source| identify::run(&root, source, orders, &absolute(out)))
         }
-        Task::Commission { allow_root: false, .. } if hw_bridge::privilege::running_as_root() => {
+        Task::Commission {
+            allow_root: false, ..
+        } if hw_bridge::privilege::running_as_root() => {
             Err(hw_bridge::privilege::ROOT_REFUSAL.to_owned())
         }
-        Task::Commission { rig, out, factory, from_logs, from_model, host_only, allow_root: _, real_time_factor, emulator_fault } => {
+        Task::Commission {
+            rig,
+            out,
+            factory,
+            from_logs,
+            from_model,
+            host_only,
+            allow_root: _,
+            real_time_factor,
+            emulator_fault,
+        } => {
             let job = commission::Commission {
-                card: commission::CardRun { real_time_factor, fault: emulator_fault },
+                card: commission::CardRun {
+                    real_time_factor,
+                    fault: emulator_fault,
+                },
                 rig: absolute(rig),
                 out: absolute(out),
                 factory: absolute(factory),

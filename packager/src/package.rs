@@ -14,7 +14,9 @@ use zip::{CompressionMethod, DateTime, ZipWriter};
 
 use crate::documentation::documentation;
 use crate::fmus::{Fmu, Parameters, FMUS};
-use crate::identified::{identify_heating_plant, read_plant, Design, FACTORY_ORIGIN, HEATING_PLANT};
+use crate::identified::{
+    identify_heating_plant, read_plant, Design, FACTORY_ORIGIN, HEATING_PLANT,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PackageError {
@@ -29,11 +31,20 @@ pub enum PackageError {
     #[error("the modelDescription of {name} is invalid:\n  {}", problems.join("\n  "))]
     Invalid { name: String, problems: Vec<String> },
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: {source}")]
-    Zip { path: PathBuf, source: zip::result::ZipError },
+    Zip {
+        path: PathBuf,
+        source: zip::result::ZipError,
+    },
     #[error("{path}: {source}")]
-    File { path: PathBuf, source: files::FileError },
+    File {
+        path: PathBuf,
+        source: files::FileError,
+    },
     #[error("this platform ({0}) has no FMI 2.0 binaries folder")]
     Platform(String),
     #[error("identification on the heating plant failed: {0}")]
@@ -63,7 +74,12 @@ pub struct Platform {
 }
 
 /// 64-bit Windows, cross-built with mingw-w64.
-pub const WIN64: Platform = Platform { folder: "win64", target: Some(crate::setup::WIN64_TARGET), library_suffix: ".dll", executable_suffix: ".exe" };
+pub const WIN64: Platform = Platform {
+    folder: "win64",
+    target: Some(crate::setup::WIN64_TARGET),
+    library_suffix: ".dll",
+    executable_suffix: ".exe",
+};
 
 impl Platform {
     /// This machine's platform.
@@ -75,7 +91,12 @@ impl Platform {
             ("macos", "x86_64") => "darwin64",
             (os, arch) => return Err(PackageError::Platform(format!("{os}/{arch}"))),
         };
-        Ok(Platform { folder, target: None, library_suffix: std::env::consts::DLL_SUFFIX, executable_suffix: std::env::consts::EXE_SUFFIX })
+        Ok(Platform {
+            folder,
+            target: None,
+            library_suffix: std::env::consts::DLL_SUFFIX,
+            executable_suffix: std::env::consts::EXE_SUFFIX,
+        })
     }
 }
 
@@ -102,18 +123,29 @@ impl Targets {
 type Built = Vec<(Platform, HashMap<String, PathBuf>)>;
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> PackageError + '_ {
-    move |source| PackageError::Io { path: path.to_owned(), source }
+    move |source| PackageError::Io {
+        path: path.to_owned(),
+        source,
+    }
 }
 
 /// The executables built with the FMU libraries: HwBridge's guardian, which ships in its
 /// FMU, and the card's emulator as a process, which the tests and the examples start.
-pub const EXECUTABLES: [(&str, &str); 2] = [("hw-bridge", hw_bridge::guardian::EXECUTABLE), ("hw-bridge", "hw-rig-emulator")];
+pub const EXECUTABLES: [(&str, &str); 2] = [
+    ("hw-bridge", hw_bridge::guardian::EXECUTABLE),
+    ("hw-bridge", "hw-rig-emulator"),
+];
 
 /// Builds the FMU libraries for each platform of `targets` with the `fmu` profile, and
 /// [`EXECUTABLES`] for this machine.
-fn build_all<'a>(root: &Path, fmus: impl IntoIterator<Item = &'a Fmu> + Clone, targets: Targets) -> Result<Built, PackageError> {
+fn build_all<'a>(
+    root: &Path,
+    fmus: impl IntoIterator<Item = &'a Fmu> + Clone,
+    targets: Targets,
+) -> Result<Built, PackageError> {
     let vendoring = fmus.clone().into_iter().any(|fmu| fmu.vendored.is_some());
-    crate::setup::ensure_packaging_tools(vendoring, targets == Targets::HostOnly, &mut false).map_err(|e| PackageError::Build(e.to_string()))?;
+    crate::setup::ensure_packaging_tools(vendoring, targets == Targets::HostOnly, &mut false)
+        .map_err(|e| PackageError::Build(e.to_string()))?;
     targets
         .platforms()?
         .into_iter()
@@ -123,10 +155,20 @@ fn build_all<'a>(root: &Path, fmus: impl IntoIterator<Item = &'a Fmu> + Clone, t
 
 /// Builds the FMU libraries with the `fmu` profile for `platform`, and [`EXECUTABLES`] on
 /// this machine's; returns the path of each by library or executable name.
-fn build_libraries<'a>(root: &Path, fmus: impl IntoIterator<Item = &'a Fmu>, platform: Platform) -> Result<HashMap<String, PathBuf>, PackageError> {
+fn build_libraries<'a>(
+    root: &Path,
+    fmus: impl IntoIterator<Item = &'a Fmu>,
+    platform: Platform,
+) -> Result<HashMap<String, PathBuf>, PackageError> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
     let mut command = Command::new(cargo);
-    command.current_dir(root).args(["build", "--profile", "fmu", "--message-format=json-render-diagnostics", "--lib"]);
+    command.current_dir(root).args([
+        "build",
+        "--profile",
+        "fmu",
+        "--message-format=json-render-diagnostics",
+        "--lib",
+    ]);
     for fmu in fmus {
         command.args(["--package", fmu.package]);
     }
@@ -150,16 +192,24 @@ fn build_libraries<'a>(root: &Path, fmus: impl IntoIterator<Item = &'a Fmu>, pla
     let mut libraries = HashMap::new();
     for line in BufReader::new(child.stdout.take().expect("stdout is piped")).lines() {
         let line = line.map_err(|e| PackageError::Build(e.to_string()))?;
-        let Ok(message) = serde_json::from_str::<serde_json::Value>(&line) else { continue };
+        let Ok(message) = serde_json::from_str::<serde_json::Value>(&line) else {
+            continue;
+        };
         if message["reason"] != "compiler-artifact" {
             continue;
         }
-        let name = message["target"]["name"].as_str().unwrap_or_default().to_owned();
+        let name = message["target"]["name"]
+            .as_str()
+            .unwrap_or_default()
+            .to_owned();
         if let Some(executable) = message["executable"].as_str() {
             libraries.insert(name, PathBuf::from(executable));
             continue;
         }
-        if !message["target"]["crate_types"].to_string().contains("cdylib") {
+        if !message["target"]["crate_types"]
+            .to_string()
+            .contains("cdylib")
+        {
             continue;
         }
         let library = message["filenames"]
@@ -172,7 +222,9 @@ fn build_libraries<'a>(root: &Path, fmus: impl IntoIterator<Item = &'a Fmu>, pla
             libraries.insert(name, PathBuf::from(library));
         }
     }
-    let status = child.wait().map_err(|e| PackageError::Build(e.to_string()))?;
+    let status = child
+        .wait()
+        .map_err(|e| PackageError::Build(e.to_string()))?;
     if !status.success() {
         return Err(PackageError::Build(status.to_string()));
     }
@@ -189,9 +241,15 @@ pub fn write_zip(path: &Path, mut entries: Entries) -> Result<u64, PackageError>
     let mut partial = path.as_os_str().to_owned();
     partial.push(".partial");
     let partial = PathBuf::from(partial);
-    let file = files::create_new(&partial, true).map_err(|source| PackageError::File { path: partial.clone(), source })?;
+    let file = files::create_new(&partial, true).map_err(|source| PackageError::File {
+        path: partial.clone(),
+        source,
+    })?;
     let mut zip = ZipWriter::new(file);
-    let zip_error = |source| PackageError::Zip { path: path.to_owned(), source };
+    let zip_error = |source| PackageError::Zip {
+        path: path.to_owned(),
+        source,
+    };
     for (name, bytes, executable) in &entries {
         let options = SimpleFileOptions::default()
             .compression_method(CompressionMethod::Deflated)
@@ -209,58 +267,126 @@ pub fn write_zip(path: &Path, mut entries: Entries) -> Result<u64, PackageError>
 pub type Generated = HashMap<&'static str, String>;
 
 /// The parameter files of those of `fmus` whose files are generated, from `design`.
-pub fn generate<'a>(root: &Path, fmus: impl IntoIterator<Item = &'a Fmu>, design: &Design) -> Result<Generated, PackageError> {
+pub fn generate<'a>(
+    root: &Path,
+    fmus: impl IntoIterator<Item = &'a Fmu>,
+    design: &Design,
+) -> Result<Generated, PackageError> {
     fmus.into_iter()
         .filter_map(|fmu| match fmu.parameters {
-            Parameters::Generated(generate) => Some(generate(design, root).map(|text| (fmu.package, text)).map_err(PackageError::Identification)),
+            Parameters::Generated(generate) => Some(
+                generate(design, root)
+                    .map(|text| (fmu.package, text))
+                    .map_err(PackageError::Identification),
+            ),
             Parameters::File(_) => None,
         })
         .collect()
 }
 
 /// The parameter file of an FMU: read, or one of the generated ones.
-fn parameter_text(root: &Path, fmu: &Fmu, generated: &Generated) -> Result<(String, String), PackageError> {
+fn parameter_text(
+    root: &Path,
+    fmu: &Fmu,
+    generated: &Generated,
+) -> Result<(String, String), PackageError> {
     match fmu.parameters {
         Parameters::File(file) => {
             let path = root.join(file);
-            Ok((std::fs::read_to_string(&path).map_err(io_error(&path))?, file.to_owned()))
+            Ok((
+                std::fs::read_to_string(&path).map_err(io_error(&path))?,
+                file.to_owned(),
+            ))
         }
         Parameters::Generated(_) => {
-            let text = generated.get(fmu.package).ok_or(PackageError::MissingParameters(fmu.package))?;
-            Ok((text.clone(), format!("the parameters identified for {}", fmu.package)))
+            let text = generated
+                .get(fmu.package)
+                .ok_or(PackageError::MissingParameters(fmu.package))?;
+            Ok((
+                text.clone(),
+                format!("the parameters identified for {}", fmu.package),
+            ))
         }
     }
 }
 
-fn package_one(root: &Path, dist: &Path, fmu: &Fmu, built: &Built, generated: &Generated) -> Result<Packaged, PackageError> {
+fn package_one(
+    root: &Path,
+    dist: &Path,
+    fmu: &Fmu,
+    built: &Built,
+    generated: &Generated,
+) -> Result<Packaged, PackageError> {
     let (parameters, origin) = parameter_text(root, fmu, generated)?;
-    let description = (fmu.describe)(&parameters, &origin)
-        .map_err(|message| PackageError::Description { file: origin.clone(), message })?;
+    let description =
+        (fmu.describe)(&parameters, &origin).map_err(|message| PackageError::Description {
+            file: origin.clone(),
+            message,
+        })?;
     let name = description.model_name.clone();
-    let problems: Vec<String> = description.validate().iter().map(ToString::to_string).collect();
+    let problems: Vec<String> = description
+        .validate()
+        .iter()
+        .map(ToString::to_string)
+        .collect();
     if !problems.is_empty() {
         return Err(PackageError::Invalid { name, problems });
     }
-    let xml = description.to_xml().map_err(|e| PackageError::Description { file: origin, message: e.to_string() })?;
+    let xml = description
+        .to_xml()
+        .map_err(|e| PackageError::Description {
+            file: origin,
+            message: e.to_string(),
+        })?;
     let identifier = &description.co_simulation.model_identifier;
     let mut entries = vec![
         ("modelDescription.xml".to_owned(), xml.into_bytes(), false),
-        (format!("resources/{}", fmu_runtime::PARAMETER_FILE), parameters.clone().into_bytes(), false),
-        ("documentation/index.html".to_owned(), documentation(&description, &parameters).into_bytes(), false),
+        (
+            format!("resources/{}", fmu_runtime::PARAMETER_FILE),
+            parameters.clone().into_bytes(),
+            false,
+        ),
+        (
+            "documentation/index.html".to_owned(),
+            documentation(&description, &parameters).into_bytes(),
+            false,
+        ),
     ];
     let mut platforms = Vec::new();
     for (platform, libraries) in built {
         platforms.push(platform.folder);
-        let library = libraries.get(fmu.lib_name).ok_or(PackageError::MissingLibrary(fmu.package))?;
-        entries.push((format!("binaries/{}/{identifier}{}", platform.folder, platform.library_suffix), std::fs::read(library).map_err(io_error(library))?, true));
+        let library = libraries
+            .get(fmu.lib_name)
+            .ok_or(PackageError::MissingLibrary(fmu.package))?;
+        entries.push((
+            format!(
+                "binaries/{}/{identifier}{}",
+                platform.folder, platform.library_suffix
+            ),
+            std::fs::read(library).map_err(io_error(library))?,
+            true,
+        ));
         for executable in fmu.executables.iter().filter(|_| platform.target.is_none()) {
-            let path = libraries.get(*executable).ok_or(PackageError::MissingLibrary(executable))?;
-            entries.push((format!("binaries/{}/{executable}{}", platform.folder, platform.executable_suffix), std::fs::read(path).map_err(io_error(path))?, true));
+            let path = libraries
+                .get(*executable)
+                .ok_or(PackageError::MissingLibrary(executable))?;
+            entries.push((
+                format!(
+                    "binaries/{}/{executable}{}",
+                    platform.folder, platform.executable_suffix
+                ),
+                std::fs::read(path).map_err(io_error(path))?,
+                true,
+            ));
         }
     }
     for (name, file) in fmu.extra_resources {
         let path = root.join(file);
-        entries.push((format!("resources/{name}"), std::fs::read(&path).map_err(io_error(&path))?, false));
+        entries.push((
+            format!("resources/{name}"),
+            std::fs::read(&path).map_err(io_error(&path))?,
+            false,
+        ));
     }
     if let Some(package) = &fmu.vendored {
         for (name, bytes) in package.vendor(&crate::vendor::cache_folder(root))? {
@@ -269,26 +395,60 @@ fn package_one(root: &Path, dist: &Path, fmu: &Fmu, built: &Built, generated: &G
     }
     let path = dist.join(format!("{name}.fmu"));
     let bytes = write_zip(&path, entries)?;
-    Ok(Packaged { name, path, description, bytes, platforms })
+    Ok(Packaged {
+        name,
+        path,
+        description,
+        bytes,
+        platforms,
+    })
 }
 
 /// Packages `fmus` (their libraries built) into `dist` with the `generated` parameter
 /// files, printing a table of what it wrote.
-fn package_built<'a>(root: &Path, dist: &Path, fmus: impl IntoIterator<Item = &'a Fmu>, libraries: &Built, generated: &Generated) -> Result<Vec<Packaged>, PackageError> {
+fn package_built<'a>(
+    root: &Path,
+    dist: &Path,
+    fmus: impl IntoIterator<Item = &'a Fmu>,
+    libraries: &Built,
+    generated: &Generated,
+) -> Result<Vec<Packaged>, PackageError> {
     std::fs::create_dir_all(dist).map_err(io_error(dist))?;
-    let packaged = fmus.into_iter().map(|fmu| package_one(root, dist, fmu, libraries, generated)).collect::<Result<Vec<_>, _>>()?;
-    println!("{:<28} {:>9} {:>10}  {:<15} validation", "FMU", "variables", "bytes", "binaries");
+    let packaged = fmus
+        .into_iter()
+        .map(|fmu| package_one(root, dist, fmu, libraries, generated))
+        .collect::<Result<Vec<_>, _>>()?;
+    println!(
+        "{:<28} {:>9} {:>10}  {:<15} validation",
+        "FMU", "variables", "bytes", "binaries"
+    );
     for p in &packaged {
         let variables = p.description.model_variables.variables.len();
-        println!("{:<28} {:>9} {:>10}  {:<15} ok ({})", format!("{}.fmu", p.name), variables, p.bytes, p.platforms.join(" "), p.path.display());
+        println!(
+            "{:<28} {:>9} {:>10}  {:<15} ok ({})",
+            format!("{}.fmu", p.name),
+            variables,
+            p.bytes,
+            p.platforms.join(" "),
+            p.path.display()
+        );
     }
     Ok(packaged)
 }
 
 /// Builds and packages the FMUs of the cargo packages `packages` into `dist` with
 /// `design`'s parameter sets (commissioning packages a rig's set this way).
-pub fn package_these(root: &Path, dist: &Path, packages: &[&str], design: &Design, targets: Targets) -> Result<Vec<Packaged>, PackageError> {
-    let chosen: Vec<&Fmu> = FMUS.iter().filter(|fmu| packages.contains(&fmu.package)).collect();
+pub fn package_these(
+    root: &Path,
+    dist: &Path,
+    packages: &[&str],
+    design: &Design,
+    targets: Targets,
+) -> Result<Vec<Packaged>, PackageError> {
+    let chosen: Vec<&Fmu> = FMUS
+        .iter()
+        .filter(|fmu| packages.contains(&fmu.package))
+        .collect();
     let libraries = build_all(root, chosen.iter().copied(), targets)?;
     let generated = generate(root, chosen.iter().copied(), design)?;
     package_built(root, dist, chosen, &libraries, &generated)
@@ -297,18 +457,36 @@ pub fn package_these(root: &Path, dist: &Path, packages: &[&str], design: &Desig
 /// Packages every FMU into `dist` for the platforms of `targets`, printing a table of what
 /// it built. The identification and the design run only when their inputs changed or
 /// `fresh` asks ([`crate::design_cache`]).
-pub fn package(root: &Path, dist: &Path, targets: Targets, fresh: bool) -> Result<Vec<Packaged>, PackageError> {
+pub fn package(
+    root: &Path,
+    dist: &Path,
+    targets: Targets,
+    fresh: bool,
+) -> Result<Vec<Packaged>, PackageError> {
     let libraries = build_all(root, FMUS, targets)?;
     let generated = crate::design_cache::cached_or_computed(root, fresh, || {
-        let plant = read_plant(&root.join(HEATING_PLANT)).map_err(|message| PackageError::Description { file: HEATING_PLANT.to_owned(), message })?;
-        let (identification, experiments) = identify_heating_plant(plant).map_err(PackageError::Identification)?;
-        let design = Design::identified(&identification, &experiments.regimes, FACTORY_ORIGIN, root).map_err(PackageError::Identification)?;
+        let plant =
+            read_plant(&root.join(HEATING_PLANT)).map_err(|message| PackageError::Description {
+                file: HEATING_PLANT.to_owned(),
+                message,
+            })?;
+        let (identification, experiments) =
+            identify_heating_plant(plant).map_err(PackageError::Identification)?;
+        let design =
+            Design::identified(&identification, &experiments.regimes, FACTORY_ORIGIN, root)
+                .map_err(PackageError::Identification)?;
         generate(root, FMUS, &design)
     })?;
     let packaged = package_built(root, dist, FMUS, &libraries, &generated)?;
     for variant in &crate::ssp::VARIANTS {
         let ssp = crate::ssp::write_closed_loop(variant, dist, &packaged)?;
-        println!("{:<28} {:>9} {:>10}  connectors checked ({})", variant.file, "", std::fs::metadata(&ssp).map_or(0, |m| m.len()), ssp.display());
+        println!(
+            "{:<28} {:>9} {:>10}  connectors checked ({})",
+            variant.file,
+            "",
+            std::fs::metadata(&ssp).map_or(0, |m| m.len()),
+            ssp.display()
+        );
     }
     Ok(packaged)
 }

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use model_description::{Causality, ModelDescription};
 
-use crate::package::{write_zip, Packaged, PackageError};
+use crate::package::{write_zip, PackageError, Packaged};
 
 /// One SSP file `cargo xtask package` writes into `dist/`: the loop under one controller.
 pub struct Variant {
@@ -22,8 +22,18 @@ pub struct Variant {
 }
 
 pub const VARIANTS: [Variant; 2] = [
-    Variant { file: "ClosedLoop.ssp", controller: "MultipleModelController", description: "The heating plant under the multiple-model controller, the paper's Fig. 10 scenario" },
-    Variant { file: "ClosedLoopMpc.ssp", controller: "MpcController", description: "The heating plant under the model-predictive controller, the paper's Fig. 10 scenario" },
+    Variant {
+        file: "ClosedLoop.ssp",
+        controller: "MultipleModelController",
+        description:
+            "The heating plant under the multiple-model controller, the paper's Fig. 10 scenario",
+    },
+    Variant {
+        file: "ClosedLoopMpc.ssp",
+        controller: "MpcController",
+        description:
+            "The heating plant under the model-predictive controller, the paper's Fig. 10 scenario",
+    },
 ];
 
 /// Sample time of the loop and stop time of the scenario (s).
@@ -40,14 +50,29 @@ struct Component {
 impl Variant {
     fn components(&self) -> [Component; 3] {
         [
-            Component { name: "scenario", fmu: "Scenario", parameters: &[] },
-            Component { name: "plant", fmu: "HeatingPlant", parameters: &[("u_start", 0.8), ("v_start", 4.0)] },
-            Component { name: "controller", fmu: self.controller, parameters: &[("u_start", 0.8)] },
+            Component {
+                name: "scenario",
+                fmu: "Scenario",
+                parameters: &[],
+            },
+            Component {
+                name: "plant",
+                fmu: "HeatingPlant",
+                parameters: &[("u_start", 0.8), ("v_start", 4.0)],
+            },
+            Component {
+                name: "controller",
+                fmu: self.controller,
+                parameters: &[("u_start", 0.8)],
+            },
         ]
     }
 
     fn invalid(&self, message: String) -> PackageError {
-        PackageError::Invalid { name: self.file.to_owned(), problems: vec![message] }
+        PackageError::Invalid {
+            name: self.file.to_owned(),
+            problems: vec![message],
+        }
     }
 }
 
@@ -61,7 +86,11 @@ const CONNECTIONS: [(&str, &str, &str, &str); 5] = [
 ];
 
 /// The connectors of a component, `(name, kind)`, checked against its FMU's description.
-fn connectors(variant: &Variant, component: &Component, description: &ModelDescription) -> Result<Vec<(&'static str, &'static str)>, PackageError> {
+fn connectors(
+    variant: &Variant,
+    component: &Component,
+    description: &ModelDescription,
+) -> Result<Vec<(&'static str, &'static str)>, PackageError> {
     let mut list: Vec<(&str, &str)> = Vec::new();
     for &(from, output, to, input) in &CONNECTIONS {
         for (end, name, kind) in [(from, output, "output"), (to, input, "input")] {
@@ -70,28 +99,49 @@ fn connectors(variant: &Variant, component: &Component, description: &ModelDescr
             }
         }
     }
-    list.extend(component.parameters.iter().map(|&(name, _)| (name, "parameter")));
+    list.extend(
+        component
+            .parameters
+            .iter()
+            .map(|&(name, _)| (name, "parameter")),
+    );
     for &(name, kind) in &list {
-        let causality = description.model_variables.variables.iter().find(|v| v.name == name).map(|v| v.causality);
+        let causality = description
+            .model_variables
+            .variables
+            .iter()
+            .find(|v| v.name == name)
+            .map(|v| v.causality);
         let expected = match kind {
             "output" => Causality::Output,
             "input" => Causality::Input,
             _ => Causality::Parameter,
         };
         if causality != Some(expected) {
-            return Err(variant.invalid(format!("{}.fmu has no {kind} {name:?} for component {:?}", component.fmu, component.name)));
+            return Err(variant.invalid(format!(
+                "{}.fmu has no {kind} {name:?} for component {:?}",
+                component.fmu, component.name
+            )));
         }
     }
     Ok(list)
 }
 
 /// The text of `SystemStructure.ssd`.
-fn system_structure(variant: &Variant, descriptions: &[&ModelDescription]) -> Result<String, PackageError> {
+fn system_structure(
+    variant: &Variant,
+    descriptions: &[&ModelDescription],
+) -> Result<String, PackageError> {
     let mut xml = String::from(concat!(
-        r#"<?xml version="1.0" encoding="UTF-8"?>"#, "\n",
-        r#"<ssd:SystemStructureDescription xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" name="ClosedLoop" generationTool="cargo xtask package">"#, "\n",
+        r#"<?xml version="1.0" encoding="UTF-8"?>"#,
+        "\n",
+        r#"<ssd:SystemStructureDescription xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" name="ClosedLoop" generationTool="cargo xtask package">"#,
+        "\n",
     ));
-    xml += &format!("  <ssd:System name=\"ClosedLoop\" description=\"{}\">\n    <ssd:Elements>\n", variant.description);
+    xml += &format!(
+        "  <ssd:System name=\"ClosedLoop\" description=\"{}\">\n    <ssd:Elements>\n",
+        variant.description
+    );
     for (component, description) in variant.components().iter().zip(descriptions) {
         xml += &format!(
             "      <ssd:Component name=\"{}\" type=\"application/x-fmu-sharedlibrary\" source=\"resources/{}.fmu\">\n        <ssd:Connectors>\n",
@@ -131,7 +181,11 @@ fn system_structure(variant: &Variant, descriptions: &[&ModelDescription]) -> Re
 }
 
 /// Writes the variant's file into `dist` from the FMUs just packaged.
-pub fn write_closed_loop(variant: &Variant, dist: &Path, packaged: &[Packaged]) -> Result<PathBuf, PackageError> {
+pub fn write_closed_loop(
+    variant: &Variant,
+    dist: &Path,
+    packaged: &[Packaged],
+) -> Result<PathBuf, PackageError> {
     let mut descriptions = Vec::new();
     let mut entries = Vec::new();
     for component in &variant.components() {
@@ -140,10 +194,17 @@ pub fn write_closed_loop(variant: &Variant, dist: &Path, packaged: &[Packaged]) 
             .find(|p| p.name == component.fmu)
             .ok_or_else(|| variant.invalid(format!("{}.fmu was not packaged", component.fmu)))?;
         descriptions.push(&fmu.description);
-        let bytes = std::fs::read(&fmu.path).map_err(|source| PackageError::Io { path: fmu.path.clone(), source })?;
+        let bytes = std::fs::read(&fmu.path).map_err(|source| PackageError::Io {
+            path: fmu.path.clone(),
+            source,
+        })?;
         entries.push((format!("resources/{}.fmu", component.fmu), bytes, false));
     }
-    entries.push(("SystemStructure.ssd".to_owned(), system_structure(variant, &descriptions)?.into_bytes(), false));
+    entries.push((
+        "SystemStructure.ssd".to_owned(),
+        system_structure(variant, &descriptions)?.into_bytes(),
+        false,
+    ));
     let path = dist.join(variant.file);
     write_zip(&path, entries)?;
     Ok(path)

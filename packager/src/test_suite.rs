@@ -33,7 +33,10 @@ fn libclang_present() -> bool {
         .flatten()
         .filter(|e| e.file_name().to_string_lossy().starts_with("llvm-"))
         .map(|e| e.path().join("lib"))
-        .chain([PathBuf::from("/usr/lib/x86_64-linux-gnu"), PathBuf::from("/usr/lib64")]);
+        .chain([
+            PathBuf::from("/usr/lib/x86_64-linux-gnu"),
+            PathBuf::from("/usr/lib64"),
+        ]);
     folders.into_iter().any(|folder| {
         std::fs::read_dir(folder)
             .into_iter()
@@ -46,12 +49,19 @@ fn libclang_present() -> bool {
 /// The C library bindgen loads: `libclang.so`, `libclang-14.so.1`, `libclang.so.14`, but not
 /// the C++ interface `libclang-cpp.so.14` that Debian installs on its own.
 fn is_libclang(file_name: &str) -> bool {
-    let Some(rest) = file_name.strip_prefix("libclang") else { return false };
-    rest.starts_with(".so") || rest.strip_prefix('-').is_some_and(|version| version.starts_with(|c: char| c.is_ascii_digit()))
+    let Some(rest) = file_name.strip_prefix("libclang") else {
+        return false;
+    };
+    rest.starts_with(".so")
+        || rest
+            .strip_prefix('-')
+            .is_some_and(|version| version.starts_with(|c: char| c.is_ascii_digit()))
 }
 
 fn libcomedi_present() -> bool {
-    ["/usr/lib/x86_64-linux-gnu", "/usr/lib64", "/usr/lib"].iter().any(|folder| Path::new(folder).join("libcomedi.so.0").exists())
+    ["/usr/lib/x86_64-linux-gnu", "/usr/lib64", "/usr/lib"]
+        .iter()
+        .any(|folder| Path::new(folder).join("libcomedi.so.0").exists())
 }
 
 /// libclang for the `fmi` crate's bindgen (or `LIBCLANG_PATH`), valgrind for the memory
@@ -62,16 +72,44 @@ fn libcomedi_present() -> bool {
 fn ensure_system_packages() -> Result<(), SetupError> {
     let mut updated = false;
     ensure_packaging_tools(true, false, &mut updated)?;
-    ensure_debian_package("wine", "the win64 binaries are tested under Wine", runs("wine"), &mut updated)?;
-    ensure_debian_package("libclang-dev", "the fmi crate's bindgen needs libclang; or set LIBCLANG_PATH", libclang_present(), &mut updated)?;
-    ensure_debian_package("valgrind", "the memory check of the C boundary runs under valgrind memcheck", runs("valgrind"), &mut updated)?;
-    ensure_debian_package("libcomedi0", "the hardware bridge's comedi backend loads libcomedi.so.0", libcomedi_present(), &mut updated)?;
-    ensure_debian_package("chromium", "the Scope's page is tested in headless chromium", runs("chromium"), &mut updated)
+    ensure_debian_package(
+        "wine",
+        "the win64 binaries are tested under Wine",
+        runs("wine"),
+        &mut updated,
+    )?;
+    ensure_debian_package(
+        "libclang-dev",
+        "the fmi crate's bindgen needs libclang; or set LIBCLANG_PATH",
+        libclang_present(),
+        &mut updated,
+    )?;
+    ensure_debian_package(
+        "valgrind",
+        "the memory check of the C boundary runs under valgrind memcheck",
+        runs("valgrind"),
+        &mut updated,
+    )?;
+    ensure_debian_package(
+        "libcomedi0",
+        "the hardware bridge's comedi backend loads libcomedi.so.0",
+        libcomedi_present(),
+        &mut updated,
+    )?;
+    ensure_debian_package(
+        "chromium",
+        "the Scope's page is tested in headless chromium",
+        runs("chromium"),
+        &mut updated,
+    )
 }
 
 /// The compiler's own include folder (where `stddef.h` lives), for bindgen.
 fn bindgen_clang_args() -> Option<String> {
-    let output = Command::new("gcc").arg("-print-file-name=include").output().ok()?;
+    let output = Command::new("gcc")
+        .arg("-print-file-name=include")
+        .output()
+        .ok()?;
     let folder = String::from_utf8_lossy(&output.stdout).trim().to_owned();
     Path::new(&folder).is_dir().then(|| format!("-I{folder}"))
 }
@@ -81,18 +119,35 @@ fn ensure_venv(root: &Path) -> Result<PathBuf, SetupError> {
     let venv = root.join(".venv");
     let python = venv.join("bin/python");
     let requirements = root.join("tests/python/requirements.txt");
-    let wanted = std::fs::read_to_string(&requirements).map_err(|e| SetupError::Missing(format!("{}: {e}", requirements.display())))?;
+    let wanted = std::fs::read_to_string(&requirements)
+        .map_err(|e| SetupError::Missing(format!("{}: {e}", requirements.display())))?;
     let stamp = venv.join("installed-requirements.txt");
-    if python.exists() && std::fs::read_to_string(&stamp).is_ok_and(|installed| installed == wanted) {
+    if python.exists() && std::fs::read_to_string(&stamp).is_ok_and(|installed| installed == wanted)
+    {
         return Ok(python);
     }
     let system_python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".to_owned());
-    run("create the Python virtual environment .venv", Command::new(&system_python).args(["-m", "venv", "--clear"]).arg(&venv))?;
+    run(
+        "create the Python virtual environment .venv",
+        Command::new(&system_python)
+            .args(["-m", "venv", "--clear"])
+            .arg(&venv),
+    )?;
     run(
         "install the pinned Python test requirements",
-        Command::new(&python).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "-r"]).arg(&requirements),
+        Command::new(&python)
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+                "-r",
+            ])
+            .arg(&requirements),
     )?;
-    std::fs::write(&stamp, wanted).map_err(|e| SetupError::Missing(format!("{}: {e}", stamp.display())))?;
+    std::fs::write(&stamp, wanted)
+        .map_err(|e| SetupError::Missing(format!("{}: {e}", stamp.display())))?;
     Ok(python)
 }
 
@@ -103,7 +158,10 @@ pub fn run_all(root: &Path, dist: &Path) -> Result<(), TestError> {
     package(root, dist, Targets::HostAndWin64, false)?;
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
     let mut cargo_test = Command::new(cargo);
-    cargo_test.current_dir(root).args(["test", "--workspace", "--release"]).env("THERMO_DIST", dist);
+    cargo_test
+        .current_dir(root)
+        .args(["test", "--workspace", "--release"])
+        .env("THERMO_DIST", dist);
     if std::env::var_os("BINDGEN_EXTRA_CLANG_ARGS").is_none() {
         if let Some(args) = bindgen_clang_args() {
             cargo_test.env("BINDGEN_EXTRA_CLANG_ARGS", args);
@@ -112,7 +170,10 @@ pub fn run_all(root: &Path, dist: &Path) -> Result<(), TestError> {
     run("cargo test --workspace --release", &mut cargo_test)?;
     Ok(run(
         "pytest tests/python",
-        Command::new(&python).current_dir(root).args(["-m", "pytest", "-q", "tests/python"]).env("THERMO_DIST", dist),
+        Command::new(&python)
+            .current_dir(root)
+            .args(["-m", "pytest", "-q", "tests/python"])
+            .env("THERMO_DIST", dist),
     )?)
 }
 

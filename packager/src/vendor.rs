@@ -23,20 +23,43 @@ pub struct NpmPackage {
 #[derive(Debug, thiserror::Error)]
 pub enum VendorError {
     #[error("npm is needed to vendor {spec} into the FMU's resources and cannot be run ({source}): install Debian's npm, or put {tarball} (integrity {integrity}) there by hand")]
-    NoNpm { spec: String, tarball: PathBuf, integrity: &'static str, source: std::io::Error },
-    #[error("`npm pack {spec}` failed ({status}); is the npm registry reachable? npm said: {stderr}")]
-    Pack { spec: String, status: String, stderr: String },
+    NoNpm {
+        spec: String,
+        tarball: PathBuf,
+        integrity: &'static str,
+        source: std::io::Error,
+    },
+    #[error(
+        "`npm pack {spec}` failed ({status}); is the npm registry reachable? npm said: {stderr}"
+    )]
+    Pack {
+        spec: String,
+        status: String,
+        stderr: String,
+    },
     #[error("{tarball}: its sha512 integrity is {actual}, not the pinned {expected}: the download is damaged, or the pin is wrong")]
-    Integrity { tarball: PathBuf, actual: String, expected: &'static str },
+    Integrity {
+        tarball: PathBuf,
+        actual: String,
+        expected: &'static str,
+    },
     #[error("{tarball} has no {path}")]
-    MissingFile { tarball: PathBuf, path: &'static str },
+    MissingFile {
+        tarball: PathBuf,
+        path: &'static str,
+    },
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// Where the tarballs are kept: `$CARGO_TARGET_DIR/npm`, or `target/npm` in the workspace.
 pub fn cache_folder(root: &Path) -> PathBuf {
-    std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from).join("npm")
+    std::env::var_os("CARGO_TARGET_DIR")
+        .map_or_else(|| root.join("target"), PathBuf::from)
+        .join("npm")
 }
 
 impl NpmPackage {
@@ -46,28 +69,60 @@ impl NpmPackage {
 
     /// The file name `npm pack` gives the tarball (`@scope/name` becomes `scope-name`).
     fn tarball_name(&self) -> String {
-        format!("{}-{}.tgz", self.name.trim_start_matches('@').replace('/', "-"), self.version)
+        format!(
+            "{}-{}.tgz",
+            self.name.trim_start_matches('@').replace('/', "-"),
+            self.version
+        )
     }
 
     fn checked(&self, tarball: &Path) -> Result<Vec<u8>, VendorError> {
-        let bytes = std::fs::read(tarball).map_err(|source| VendorError::Io { path: tarball.to_owned(), source })?;
-        let actual = format!("sha512-{}", base64::engine::general_purpose::STANDARD.encode(Sha512::digest(&bytes)));
+        let bytes = std::fs::read(tarball).map_err(|source| VendorError::Io {
+            path: tarball.to_owned(),
+            source,
+        })?;
+        let actual = format!(
+            "sha512-{}",
+            base64::engine::general_purpose::STANDARD.encode(Sha512::digest(&bytes))
+        );
         if actual != self.integrity {
-            return Err(VendorError::Integrity { tarball: tarball.to_owned(), actual, expected: self.integrity });
+            return Err(VendorError::Integrity {
+                tarball: tarball.to_owned(),
+                actual,
+                expected: self.integrity,
+            });
         }
         Ok(bytes)
     }
 
     fn pack(&self, cache: &Path, tarball: &Path) -> Result<(), VendorError> {
-        std::fs::create_dir_all(cache).map_err(|source| VendorError::Io { path: cache.to_owned(), source })?;
+        std::fs::create_dir_all(cache).map_err(|source| VendorError::Io {
+            path: cache.to_owned(),
+            source,
+        })?;
         let output = Command::new("npm")
-            .args(["pack", &self.spec(), "--silent", "--ignore-scripts", "--pack-destination"])
+            .args([
+                "pack",
+                &self.spec(),
+                "--silent",
+                "--ignore-scripts",
+                "--pack-destination",
+            ])
             .arg(cache)
             .output()
-            .map_err(|source| VendorError::NoNpm { spec: self.spec(), tarball: tarball.to_owned(), integrity: self.integrity, source })?;
+            .map_err(|source| VendorError::NoNpm {
+                spec: self.spec(),
+                tarball: tarball.to_owned(),
+                integrity: self.integrity,
+                source,
+            })?;
         if !output.status.success() {
             let stderr = String::from_utf8_lossy(&output.stderr).trim().to_owned();
-            return Err(VendorError::Pack { spec: self.spec(), status: output.status.to_string(), stderr });
+            return Err(VendorError::Pack {
+                spec: self.spec(),
+                status: output.status.to_string(),
+                stderr,
+            });
         }
         Ok(())
     }
@@ -88,7 +143,10 @@ impl NpmPackage {
     /// The wanted files, as (name in `resources/`, bytes), in the order of `files`.
     pub fn vendor(&self, cache: &Path) -> Result<Vec<(String, Vec<u8>)>, VendorError> {
         let (tarball, bytes) = self.tarball(cache)?;
-        let io = |source| VendorError::Io { path: tarball.clone(), source };
+        let io = |source| VendorError::Io {
+            path: tarball.clone(),
+            source,
+        };
         let mut found: Vec<Option<Vec<u8>>> = vec![None; self.files.len()];
         let mut archive = tar::Archive::new(flate2::read::GzDecoder::new(bytes.as_slice()));
         for entry in archive.entries().map_err(io)? {
@@ -103,7 +161,14 @@ impl NpmPackage {
         self.files
             .iter()
             .zip(found)
-            .map(|(&(name, path), content)| content.map(|c| (name.to_owned(), c)).ok_or_else(|| VendorError::MissingFile { tarball: tarball.clone(), path }))
+            .map(|(&(name, path), content)| {
+                content
+                    .map(|c| (name.to_owned(), c))
+                    .ok_or_else(|| VendorError::MissingFile {
+                        tarball: tarball.clone(),
+                        path,
+                    })
+            })
             .collect()
     }
 }
@@ -115,16 +180,31 @@ mod tests {
     /// A gzipped tarball holding `package/a.txt` = "alpha", and its integrity computed by
     /// the `openssl dgst -sha512 -binary | base64` recipe, independently of `checked`.
     fn fixture(dir: &Path) -> (PathBuf, String) {
-        let mut builder = tar::Builder::new(flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default()));
+        let mut builder = tar::Builder::new(flate2::write::GzEncoder::new(
+            Vec::new(),
+            flate2::Compression::default(),
+        ));
         let mut header = tar::Header::new_gnu();
         header.set_size(5);
         header.set_cksum();
-        builder.append_data(&mut header, "package/a.txt", &b"alpha"[..]).unwrap();
+        builder
+            .append_data(&mut header, "package/a.txt", &b"alpha"[..])
+            .unwrap();
         let bytes = builder.into_inner().unwrap().finish().unwrap();
         let path = dir.join("fixture-1.0.0.tgz");
         std::fs::write(&path, &bytes).unwrap();
-        let digest = Command::new("sh").arg("-c").arg(format!("openssl dgst -sha512 -binary {} | base64 -w0", path.display())).output().unwrap();
-        (path, format!("sha512-{}", String::from_utf8(digest.stdout).unwrap()))
+        let digest = Command::new("sh")
+            .arg("-c")
+            .arg(format!(
+                "openssl dgst -sha512 -binary {} | base64 -w0",
+                path.display()
+            ))
+            .output()
+            .unwrap();
+        (
+            path,
+            format!("sha512-{}", String::from_utf8(digest.stdout).unwrap()),
+        )
     }
 
     #[test]
@@ -132,17 +212,45 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let (_, integrity) = fixture(dir.path());
         let integrity: &'static str = Box::leak(integrity.into_boxed_str());
-        let package = NpmPackage { name: "fixture", version: "1.0.0", integrity, files: &[("a.txt", "package/a.txt")] };
-        assert_eq!(package.vendor(dir.path()).unwrap(), vec![("a.txt".to_owned(), b"alpha".to_vec())]);
-        let missing = NpmPackage { files: &[("b.txt", "package/b.txt")], ..package };
-        assert!(matches!(missing.vendor(dir.path()), Err(VendorError::MissingFile { path: "package/b.txt", .. })));
+        let package = NpmPackage {
+            name: "fixture",
+            version: "1.0.0",
+            integrity,
+            files: &[("a.txt", "package/a.txt")],
+        };
+        assert_eq!(
+            package.vendor(dir.path()).unwrap(),
+            vec![("a.txt".to_owned(), b"alpha".to_vec())]
+        );
+        let missing = NpmPackage {
+            files: &[("b.txt", "package/b.txt")],
+            ..package
+        };
+        assert!(matches!(
+            missing.vendor(dir.path()),
+            Err(VendorError::MissingFile {
+                path: "package/b.txt",
+                ..
+            })
+        ));
     }
 
     #[test]
     fn a_tarball_that_does_not_match_its_pin_is_refused() {
         let dir = tempfile::tempdir().unwrap();
         let (path, _) = fixture(dir.path());
-        let package = NpmPackage { name: "fixture", version: "1.0.0", integrity: "sha512-AAAA", files: &[] };
-        assert!(matches!(package.checked(&path), Err(VendorError::Integrity { expected: "sha512-AAAA", .. })));
+        let package = NpmPackage {
+            name: "fixture",
+            version: "1.0.0",
+            integrity: "sha512-AAAA",
+            files: &[],
+        };
+        assert!(matches!(
+            package.checked(&path),
+            Err(VendorError::Integrity {
+                expected: "sha512-AAAA",
+                ..
+            })
+        ));
     }
 }

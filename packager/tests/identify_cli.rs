@@ -35,7 +35,12 @@ fn log(samples: usize) -> String {
 }
 
 fn logs_args(estimation: &str, regimes: [&str; 4]) -> Vec<String> {
-    let mut args = vec!["--estimation".to_owned(), estimation.to_owned(), "--validation".to_owned(), estimation.to_owned()];
+    let mut args = vec![
+        "--estimation".to_owned(),
+        estimation.to_owned(),
+        "--validation".to_owned(),
+        estimation.to_owned(),
+    ];
     for regime in regimes {
         args.extend(["--regime".to_owned(), regime.to_owned()]);
     }
@@ -52,8 +57,15 @@ fn run_logs(dir: &Path, estimation: &str, regimes: [&str; 4]) -> (bool, String) 
 fn a_missing_file_is_named() {
     let dir = tempfile::tempdir().unwrap();
     let good = write(dir.path(), "good.csv", &log(400));
-    let (ok, stderr) = run_logs(dir.path(), "/nonexistent/estimation.csv", [&good, &good, &good, &good]);
-    assert!(!ok && stderr.contains("/nonexistent/estimation.csv") && stderr.contains("No such file"), "{stderr}");
+    let (ok, stderr) = run_logs(
+        dir.path(),
+        "/nonexistent/estimation.csv",
+        [&good, &good, &good, &good],
+    );
+    assert!(
+        !ok && stderr.contains("/nonexistent/estimation.csv") && stderr.contains("No such file"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -62,7 +74,10 @@ fn a_bad_csv_is_refused_with_its_line() {
     let good = write(dir.path(), "good.csv", &log(400));
     let bad = write(dir.path(), "bad.csv", "time,u,v,y\n0,1,4,1\n0.1,1,four,1\n");
     let (ok, stderr) = run_logs(dir.path(), &good, [&good, &bad, &good, &good]);
-    assert!(!ok && stderr.contains("bad.csv, line 3, column v: \"four\" is not a number"), "{stderr}");
+    assert!(
+        !ok && stderr.contains("bad.csv, line 3, column v: \"four\" is not a number"),
+        "{stderr}"
+    );
     let no_y = write(dir.path(), "no_y.csv", "time,u,v\n0,1,4\n");
     let (ok, stderr) = run_logs(dir.path(), &no_y, [&good, &good, &good, &good]);
     assert!(!ok && stderr.contains("no column \"y\""), "{stderr}");
@@ -74,7 +89,10 @@ fn too_few_samples_for_the_orders() {
     let good = write(dir.path(), "good.csv", &log(400));
     let short = write(dir.path(), "short.csv", &log(6));
     let (ok, stderr) = run_logs(dir.path(), &good, [&good, &good, &good, &short]);
-    assert!(!ok && stderr.contains("local model 4") && stderr.contains("too few"), "{stderr}");
+    assert!(
+        !ok && stderr.contains("local model 4") && stderr.contains("too few"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -85,17 +103,27 @@ fn a_regime_with_no_data() {
     let (ok, stderr) = run_logs(dir.path(), &good, [&good, &good, &empty, &good]);
     // Named as the file it is, before the run (the pipeline's own check, "regime 3 (u in
     // [1, 2], v in [3, 4]) has no data", is behind it).
-    assert!(!ok && stderr.contains(&format!("{empty}: the log has its header and no samples")), "{stderr}");
+    assert!(
+        !ok && stderr.contains(&format!("{empty}: the log has its header and no samples")),
+        "{stderr}"
+    );
 }
 
 #[test]
 fn bad_arguments_are_refused_by_the_parser() {
     let dir = tempfile::tempdir().unwrap();
     let (ok, stderr) = identify(&["--orders", "2,x,1,1,0"], dir.path());
-    assert!(!ok && stderr.contains("\"x\" is not a whole number"), "{stderr}");
+    assert!(
+        !ok && stderr.contains("\"x\" is not a whole number"),
+        "{stderr}"
+    );
     let (ok, stderr) = identify(&["--estimation", "a.csv"], dir.path());
     assert!(!ok && stderr.contains("--validation"), "{stderr}");
-    let plant = write(dir.path(), "plant.json", r#"{"source": "x", "plant": {"heat_capacity": -5.0}}"#);
+    let plant = write(
+        dir.path(),
+        "plant.json",
+        r#"{"source": "x", "plant": {"heat_capacity": -5.0}}"#,
+    );
     let (ok, stderr) = identify(&["--plant", &plant], dir.path());
     assert!(!ok && stderr.contains("plant.json"), "{stderr}");
 }

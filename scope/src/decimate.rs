@@ -42,7 +42,10 @@ pub struct FrameClock {
 
 impl FrameClock {
     pub fn new(period: Duration) -> Self {
-        FrameClock { period, next: Instant::now() + period }
+        FrameClock {
+            period,
+            next: Instant::now() + period,
+        }
     }
 
     /// How long to sleep until the next frame (zero if it is due), and moves on to it.
@@ -69,7 +72,11 @@ mod tests {
         assert_eq!(decimator.frame(&ring), Some((0, 'a')));
         assert_eq!(decimator.frame(&ring), None, "nothing new: no frame");
         ['b', 'c', 'd'].into_iter().for_each(|c| ring.push(c));
-        assert_eq!(decimator.frame(&ring), Some((3, 'd')), "b and c are decimated away");
+        assert_eq!(
+            decimator.frame(&ring),
+            Some((3, 'd')),
+            "b and c are decimated away"
+        );
         assert_eq!(decimator.sent(), 4);
         // More pushed than the ring holds between two frames: still the newest.
         (0..10).for_each(|_| ring.push('e'));
@@ -81,10 +88,16 @@ mod tests {
     fn the_clock_keeps_absolute_deadlines_and_skips_missed_frames() {
         let period = Duration::from_millis(10);
         let start = Instant::now();
-        let mut clock = FrameClock { period, next: start + period };
+        let mut clock = FrameClock {
+            period,
+            next: start + period,
+        };
         assert_eq!(clock.until_next(start), period);
         // Asked 3 ms after the second deadline was set (start + 20 ms): 17 ms to wait.
-        assert_eq!(clock.until_next(start + Duration::from_millis(3)), Duration::from_millis(17));
+        assert_eq!(
+            clock.until_next(start + Duration::from_millis(3)),
+            Duration::from_millis(17)
+        );
         // Asked 100 ms late: no wait, and the next deadline is a period from now, not in the past.
         let late = start + Duration::from_millis(130);
         assert_eq!(clock.until_next(late), Duration::ZERO);

@@ -30,8 +30,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use crate::decimate::{Decimator, FrameClock, FRAMES_PER_SECOND};
 use crate::events;
-use crate::sockets;
 use crate::ring::{lock, Ring};
+use crate::sockets;
 use crate::Sample;
 
 /// The ring buffer the master records into and the server reads.
@@ -81,7 +81,10 @@ pub enum ServerError {
     #[error("port {port} on {ip} is in use (another program, or another Scope, listens there): choose another port, or 0 to switch the scope off")]
     PortInUse { ip: IpAddr, port: u16 },
     #[error("cannot listen on {address}: {source}")]
-    Listen { address: SocketAddr, source: io::Error },
+    Listen {
+        address: SocketAddr,
+        source: io::Error,
+    },
     #[error("cannot start the scope's server thread: {0}")]
     Thread(io::Error),
 }
@@ -108,7 +111,9 @@ struct Shared {
 /// What a client's thread writes, in order.
 enum Message {
     /// Every sample kept with a sequence number below `until`: those sent before it joined.
-    Backlog { until: u64 },
+    Backlog {
+        until: u64,
+    },
     Frame(Arc<str>),
 }
 
@@ -132,15 +137,28 @@ impl Server {
     pub fn start(settings: ServerSettings, ring: SharedRing) -> Result<Server, ServerError> {
         let requested = settings.address;
         let listen_error = |source: io::Error| match source.kind() {
-            io::ErrorKind::AddrInUse => ServerError::PortInUse { ip: requested.ip(), port: requested.port() },
-            _ => ServerError::Listen { address: requested, source },
+            io::ErrorKind::AddrInUse => ServerError::PortInUse {
+                ip: requested.ip(),
+                port: requested.port(),
+            },
+            _ => ServerError::Listen {
+                address: requested,
+                source,
+            },
         };
         let listener = TcpListener::bind(requested).map_err(listen_error)?;
         let address = listener.local_addr().map_err(listen_error)?;
         listener.set_nonblocking(true).map_err(listen_error)?;
-        let run = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+        let run = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
         let hosts = allowed_hosts(address);
-        let shared = Arc::new(Shared { settings, ring, run, hosts });
+        let shared = Arc::new(Shared {
+            settings,
+            ring,
+            run,
+            hosts,
+        });
         let stop = Arc::new(AtomicBool::new(false));
         let (register, registrations) = mpsc::channel::<Client>();
         let frames = thread::Builder::new()
@@ -165,7 +183,12 @@ impl Server {
                 return Err(e);
             }
         };
-        Ok(Server { address, stop, frames: Some(frames), accepts: Some(accepts) })
+        Ok(Server {
+            address,
+            stop,
+            frames: Some(frames),
+            accepts: Some(accepts),
+        })
     }
 
     /// The address it listens on.
@@ -201,11 +224,23 @@ fn allowed_hosts(address: SocketAddr) -> Vec<String> {
         return Vec::new();
     }
     let port = address.port();
-    let names = ["localhost".to_owned(), "127.0.0.1".to_owned(), "[::1]".to_owned(), match address.ip() {
-        IpAddr::V4(ip) => ip.to_string(),
-        IpAddr::V6(ip) => format!("[{ip}]"),
-    }];
-    names.iter().flat_map(|name| [format!("{name}:{port}")].into_iter().chain((port == 80).then(|| name.clone()))).collect()
+    let names = [
+        "localhost".to_owned(),
+        "127.0.0.1".to_owned(),
+        "[::1]".to_owned(),
+        match address.ip() {
+            IpAddr::V4(ip) => ip.to_string(),
+            IpAddr::V6(ip) => format!("[{ip}]"),
+        },
+    ];
+    names
+        .iter()
+        .flat_map(|name| {
+            [format!("{name}:{port}")]
+                .into_iter()
+                .chain((port == 80).then(|| name.clone()))
+        })
+        .collect()
 }
 
 /// The frame thread: decimates and hands frames out; on stop, a last frame, then it lets
@@ -229,7 +264,13 @@ fn run_frames(registrations: Receiver<Client>, shared: &Arc<Shared>, stop: &Atom
         // After the frame: a new client's backlog holds every sample up to it, this frame's
         // included, and its first frame is the next one.
         for client in registrations.try_iter() {
-            if client.queue.try_send(Message::Backlog { until: decimator.sent() }).is_ok() {
+            if client
+                .queue
+                .try_send(Message::Backlog {
+                    until: decimator.sent(),
+                })
+                .is_ok()
+            {
                 clients.push(client);
             }
         }
@@ -248,7 +289,12 @@ fn run_frames(registrations: Receiver<Client>, shared: &Arc<Shared>, stop: &Atom
 
 /// The accept thread: takes each connection as it comes (`poll` on the listener); on stop
 /// (after the frame thread has ended), gives the connections a moment, shuts and joins them.
-fn run_accepts(listener: &TcpListener, shared: &Arc<Shared>, register: mpsc::Sender<Client>, stop: &AtomicBool) {
+fn run_accepts(
+    listener: &TcpListener,
+    shared: &Arc<Shared>,
+    register: mpsc::Sender<Client>,
+    stop: &AtomicBool,
+) {
     let mut connections: Vec<Connection> = Vec::new();
     while !stop.load(Ordering::Acquire) {
         // A finished connection is reaped within ACCEPT_POLL_MS of its end.
@@ -280,13 +326,21 @@ fn deliver(client: &Client, text: &Arc<str>) -> bool {
 /// Accepts every pending connection and gives each a thread; forgets finished ones. With
 /// every slot taken, the oldest connection still sending its head is shut to make room;
 /// without one, the new connection is closed at once.
-fn accept(listener: &TcpListener, shared: &Arc<Shared>, register: &mpsc::Sender<Client>, connections: &mut Vec<Connection>) {
+fn accept(
+    listener: &TcpListener,
+    shared: &Arc<Shared>,
+    register: &mpsc::Sender<Client>,
+    connections: &mut Vec<Connection>,
+) {
     reap(connections);
     while let Ok((socket, _)) = listener.accept() {
         sockets::prepare(&socket);
         reap(connections);
         if connections.len() >= MAX_CONNECTIONS {
-            match connections.iter().position(|c| !c.head_read.load(Ordering::Acquire)) {
+            match connections
+                .iter()
+                .position(|c| !c.head_read.load(Ordering::Acquire))
+            {
                 Some(oldest) => {
                     let evicted = connections.remove(oldest);
                     let _ = evicted.socket.shutdown(Shutdown::Both);
@@ -295,14 +349,22 @@ fn accept(listener: &TcpListener, shared: &Arc<Shared>, register: &mpsc::Sender<
                 None => continue, // dropped: closed at once
             }
         }
-        let Ok(own) = socket.try_clone() else { continue };
+        let Ok(own) = socket.try_clone() else {
+            continue;
+        };
         let head_read = Arc::new(AtomicBool::new(false));
         let (shared, register, flag) = (shared.clone(), register.clone(), head_read.clone());
-        let spawned = thread::Builder::new().name("scope-client".to_owned()).spawn(move || {
-            let _ = serve(own, &shared, &register, &flag);
-        });
+        let spawned = thread::Builder::new()
+            .name("scope-client".to_owned())
+            .spawn(move || {
+                let _ = serve(own, &shared, &register, &flag);
+            });
         if let Ok(thread) = spawned {
-            connections.push(Connection { socket, thread, head_read });
+            connections.push(Connection {
+                socket,
+                thread,
+                head_read,
+            });
         }
     }
 }
@@ -310,13 +372,19 @@ fn accept(listener: &TcpListener, shared: &Arc<Shared>, register: &mpsc::Sender<
 /// Joins the connections whose threads have ended and closes their sockets (the clone the
 /// accept thread keeps), so that each client sees the end of its answer at once.
 fn reap(connections: &mut Vec<Connection>) {
-    let (finished, running): (Vec<_>, Vec<_>) = connections.drain(..).partition(|c| c.thread.is_finished());
+    let (finished, running): (Vec<_>, Vec<_>) =
+        connections.drain(..).partition(|c| c.thread.is_finished());
     *connections = running;
     finished.into_iter().for_each(|c| drop(c.thread.join()));
 }
 
 /// Reads one request and answers it.
-fn serve(mut socket: TcpStream, shared: &Shared, register: &mpsc::Sender<Client>, head_read: &AtomicBool) -> io::Result<()> {
+fn serve(
+    mut socket: TcpStream,
+    shared: &Shared,
+    register: &mpsc::Sender<Client>,
+    head_read: &AtomicBool,
+) -> io::Result<()> {
     socket.set_nonblocking(false)?;
     socket.set_write_timeout(Some(shared.settings.io_timeout))?;
     let _ = socket.set_nodelay(true);
@@ -324,28 +392,88 @@ fn serve(mut socket: TcpStream, shared: &Shared, register: &mpsc::Sender<Client>
     head_read.store(true, Ordering::Release);
     let head = match head {
         Head::Complete(head) => head,
-        Head::TooLarge => return respond(&mut socket, "431 Request Header Fields Too Large", "text/plain", b"request head too large\n", true),
-        Head::TimedOut => return respond(&mut socket, "408 Request Timeout", "text/plain", b"the request head did not arrive in time\n", true),
+        Head::TooLarge => {
+            return respond(
+                &mut socket,
+                "431 Request Header Fields Too Large",
+                "text/plain",
+                b"request head too large\n",
+                true,
+            )
+        }
+        Head::TimedOut => {
+            return respond(
+                &mut socket,
+                "408 Request Timeout",
+                "text/plain",
+                b"the request head did not arrive in time\n",
+                true,
+            )
+        }
     };
     let mut headers = [httparse::EMPTY_HEADER; 64];
     let mut request = httparse::Request::new(&mut headers);
     let Ok(httparse::Status::Complete(_)) = request.parse(&head) else {
-        return respond(&mut socket, "400 Bad Request", "text/plain", b"malformed request\n", true);
+        return respond(
+            &mut socket,
+            "400 Bad Request",
+            "text/plain",
+            b"malformed request\n",
+            true,
+        );
     };
     if !shared.hosts.is_empty() {
-        let host = request.headers.iter().find(|h| h.name.eq_ignore_ascii_case("host")).map(|h| h.value);
-        if !host.is_some_and(|host| shared.hosts.iter().any(|allowed| allowed.as_bytes().eq_ignore_ascii_case(host))) {
-            return respond(&mut socket, "421 Misdirected Request", "text/plain", b"this scope answers only requests to its own loopback address\n", true);
+        let host = request
+            .headers
+            .iter()
+            .find(|h| h.name.eq_ignore_ascii_case("host"))
+            .map(|h| h.value);
+        if !host.is_some_and(|host| {
+            shared
+                .hosts
+                .iter()
+                .any(|allowed| allowed.as_bytes().eq_ignore_ascii_case(host))
+        }) {
+            return respond(
+                &mut socket,
+                "421 Misdirected Request",
+                "text/plain",
+                b"this scope answers only requests to its own loopback address\n",
+                true,
+            );
         }
     }
     let method = request.method.unwrap_or_default();
-    let path = request.path.unwrap_or_default().split('?').next().unwrap_or_default();
+    let path = request
+        .path
+        .unwrap_or_default()
+        .split('?')
+        .next()
+        .unwrap_or_default();
     let with_body = method == "GET";
     match (method, path) {
-        ("GET" | "HEAD", "/") => respond(&mut socket, "200 OK", "text/html; charset=utf-8", shared.settings.page.as_bytes(), with_body),
+        ("GET" | "HEAD", "/") => respond(
+            &mut socket,
+            "200 OK",
+            "text/html; charset=utf-8",
+            shared.settings.page.as_bytes(),
+            with_body,
+        ),
         ("GET", "/events") => stream_events(socket, shared, register),
-        ("GET" | "HEAD", _) => respond(&mut socket, "404 Not Found", "text/plain", b"not found: the scope serves / and /events\n", with_body),
-        _ => respond(&mut socket, "405 Method Not Allowed", "text/plain", b"the scope is read-only: it answers GET and HEAD only\n", true),
+        ("GET" | "HEAD", _) => respond(
+            &mut socket,
+            "404 Not Found",
+            "text/plain",
+            b"not found: the scope serves / and /events\n",
+            with_body,
+        ),
+        _ => respond(
+            &mut socket,
+            "405 Method Not Allowed",
+            "text/plain",
+            b"the scope is read-only: it answers GET and HEAD only\n",
+            true,
+        ),
     }
 }
 
@@ -377,7 +505,14 @@ fn read_head(socket: &mut TcpStream, timeout: Duration) -> io::Result<Head> {
         match socket.read(&mut buffer[..room]) {
             Ok(0) => return Err(io::ErrorKind::UnexpectedEof.into()),
             Ok(n) => head.extend_from_slice(&buffer[..n]),
-            Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => return Ok(Head::TimedOut),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                ) =>
+            {
+                return Ok(Head::TimedOut)
+            }
             Err(e) => return Err(e),
         }
     }
@@ -387,7 +522,13 @@ fn read_head(socket: &mut TcpStream, timeout: Duration) -> io::Result<Head> {
 /// only to this server, and no other site may frame it.
 const SECURITY_HEADERS: &str = "Content-Security-Policy: default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; connect-src 'self'; img-src 'self' data: blob:; frame-ancestors 'none'\r\nX-Content-Type-Options: nosniff\r\n";
 
-fn respond(socket: &mut TcpStream, status: &str, content_type: &str, body: &[u8], with_body: bool) -> io::Result<()> {
+fn respond(
+    socket: &mut TcpStream,
+    status: &str,
+    content_type: &str,
+    body: &[u8],
+    with_body: bool,
+) -> io::Result<()> {
     let head = format!(
         "HTTP/1.1 {status}\r\nContent-Type: {content_type}\r\nContent-Length: {}\r\nCache-Control: no-store\r\nConnection: close\r\n{SECURITY_HEADERS}\r\n",
         body.len()
@@ -411,14 +552,20 @@ struct Drain {
 
 impl Drain {
     fn new(timeout: Duration) -> Self {
-        Drain { timeout, written: 0, history: VecDeque::new() }
+        Drain {
+            timeout,
+            written: 0,
+            history: VecDeque::new(),
+        }
     }
 
     /// Writes `bytes`; an error if the client has stopped reading.
     fn write(&mut self, socket: &mut TcpStream, bytes: &[u8]) -> io::Result<()> {
         socket.write_all(bytes)?;
         // Where the unsent bytes are not known (Windows), the write's timeout alone decides.
-        let Some(unsent) = sockets::unsent_bytes(socket) else { return Ok(()) };
+        let Some(unsent) = sockets::unsent_bytes(socket) else {
+            return Ok(());
+        };
         let now = Instant::now();
         self.written += bytes.len() as u64;
         self.history.push_back((now, self.written));
@@ -428,8 +575,13 @@ impl Drain {
             self.history.pop_front();
         }
         match self.history.front() {
-            Some(&(when, by_then)) if now.duration_since(when) >= self.timeout && acknowledged < by_then => {
-                Err(io::Error::new(io::ErrorKind::TimedOut, "the client has not read for the I/O timeout"))
+            Some(&(when, by_then))
+                if now.duration_since(when) >= self.timeout && acknowledged < by_then =>
+            {
+                Err(io::Error::new(
+                    io::ErrorKind::TimedOut,
+                    "the client has not read for the I/O timeout",
+                ))
             }
             _ => Ok(()),
         }
@@ -438,12 +590,23 @@ impl Drain {
 
 /// An event stream: registers with the frame thread, then writes the backlog and the frames
 /// its queue receives until the socket fails, the client stops reading or the server stops.
-fn stream_events(mut socket: TcpStream, shared: &Shared, register: &mpsc::Sender<Client>) -> io::Result<()> {
+fn stream_events(
+    mut socket: TcpStream,
+    shared: &Shared,
+    register: &mpsc::Sender<Client>,
+) -> io::Result<()> {
     let mut drain = Drain::new(shared.settings.io_timeout);
     drain.write(&mut socket, events::RESPONSE_HEAD.as_bytes())?;
     drain.write(&mut socket, events::run_event(shared.run).as_bytes())?;
-    let (queue, messages): (_, Receiver<Message>) = mpsc::sync_channel(shared.settings.client_queue.max(1));
-    if register.send(Client { queue, socket: socket.try_clone()? }).is_err() {
+    let (queue, messages): (_, Receiver<Message>) =
+        mpsc::sync_channel(shared.settings.client_queue.max(1));
+    if register
+        .send(Client {
+            queue,
+            socket: socket.try_clone()?,
+        })
+        .is_err()
+    {
         return Ok(()); // the server is stopping
     }
     let mut rows = Vec::with_capacity(BACKLOG_CHUNK);
@@ -453,12 +616,15 @@ fn stream_events(mut socket: TcpStream, shared: &Shared, register: &mpsc::Sender
                 let mut next = 0;
                 loop {
                     rows.clear();
-                    let first = lock(&shared.ring).copy_range(next, until, BACKLOG_CHUNK, &mut rows);
+                    let first =
+                        lock(&shared.ring).copy_range(next, until, BACKLOG_CHUNK, &mut rows);
                     if rows.is_empty() {
                         break;
                     }
                     // A backlog is large: a reader may take a while for it, bounded by the write timeout.
-                    socket.write_all(events::samples_event((first..).zip(rows.iter().copied())).as_bytes())?;
+                    socket.write_all(
+                        events::samples_event((first..).zip(rows.iter().copied())).as_bytes(),
+                    )?;
                     next = first + rows.len() as u64;
                 }
             }

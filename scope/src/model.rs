@@ -12,7 +12,10 @@ use std::net::{IpAddr, SocketAddr};
 use std::path::Path;
 use std::sync::{Arc, Mutex, TryLockError};
 
-use fmu_runtime::{Model, ModelInfo, ModelResult, StateError, StateReader, StateWriter, StepOutcome, Values, Variable};
+use fmu_runtime::{
+    Model, ModelInfo, ModelResult, StateError, StateReader, StateWriter, StepOutcome, Values,
+    Variable,
+};
 use serde::Deserialize;
 
 use crate::http::{Server, ServerSettings, SharedRing};
@@ -64,7 +67,11 @@ pub enum SettingsError {
     #[error("bind_address {0} is not a loopback address: the scope would show the loop to the network; set allow_remote = true to allow it (the page stays read-only)")]
     Remote(IpAddr),
     #[error("history = {history} s at step_size = {step_size} s is {samples} samples, more than the scope keeps ({MAX_SAMPLES}): shorten history or lengthen step_size")]
-    TooLong { history: f64, step_size: f64, samples: f64 },
+    TooLong {
+        history: f64,
+        step_size: f64,
+        samples: f64,
+    },
 }
 
 /// The parameters, checked.
@@ -87,22 +94,40 @@ impl Settings {
                 plot: values.integer(vr::PLOT + k) as u8, // 0 to 8, by its declared range
             })
             .collect();
-        let page = PageConfig { title: values.string(vr::TITLE).to_owned(), history: values.real(vr::HISTORY), channels };
+        let page = PageConfig {
+            title: values.string(vr::TITLE).to_owned(),
+            history: values.real(vr::HISTORY),
+            channels,
+        };
         let step_size = values.real(vr::STEP_SIZE);
         let port = values.integer(vr::PORT) as u16; // 0 to 65535, by its declared range
         if port == 0 {
-            return Ok(Settings { address: None, page, capacity: 0 });
+            return Ok(Settings {
+                address: None,
+                page,
+                capacity: 0,
+            });
         }
         let samples = (page.history / step_size).ceil() + 1.0;
         if samples > MAX_SAMPLES as f64 {
-            return Err(SettingsError::TooLong { history: page.history, step_size, samples });
+            return Err(SettingsError::TooLong {
+                history: page.history,
+                step_size,
+                samples,
+            });
         }
         let text = values.string(vr::BIND_ADDRESS).trim();
-        let ip: IpAddr = text.parse().map_err(|_| SettingsError::NotAnAddress(text.to_owned()))?;
+        let ip: IpAddr = text
+            .parse()
+            .map_err(|_| SettingsError::NotAnAddress(text.to_owned()))?;
         if !ip.is_loopback() && !values.boolean(vr::ALLOW_REMOTE) {
             return Err(SettingsError::Remote(ip));
         }
-        Ok(Settings { address: Some(SocketAddr::new(ip, port)), page, capacity: samples as usize })
+        Ok(Settings {
+            address: Some(SocketAddr::new(ip, port)),
+            page,
+            capacity: samples as usize,
+        })
     }
 }
 
@@ -142,7 +167,18 @@ impl Model for Scope {
     fn variables(config: &ScopeConfig) -> Vec<Variable> {
         // The inputs' units are parameters (`unit1` ..), so the description declares none.
         let mut variables: Vec<Variable> = (0..CHANNELS as u32)
-            .map(|k| Variable::real_input(k, &format!("in{}", k + 1), "", 0.0, &format!("Signal {}: drawn as label{0} in unit{0} on plot plot{0}", k + 1)))
+            .map(|k| {
+                Variable::real_input(
+                    k,
+                    &format!("in{}", k + 1),
+                    "",
+                    0.0,
+                    &format!(
+                        "Signal {}: drawn as label{0} in unit{0} on plot plot{0}",
+                        k + 1
+                    ),
+                )
+            })
             .collect();
         variables.push(
             Variable::real_parameter(vr::HISTORY, "history", "s", config.history, "Seconds of simulated time kept for a browser that connects later, and shown (a ring buffer of history / step_size samples, sized at initialisation)")
@@ -152,35 +188,78 @@ impl Model for Scope {
             Variable::real_parameter(vr::STEP_SIZE, "step_size", "s", SAMPLE_TIME, "The master's communication step, which the ring buffer is sized for: a finer step keeps proportionally less than history")
                 .range(1e-4, 10.0),
         );
-        variables.push(Variable::integer_parameter(vr::PORT, "port", 0, "TCP port of the page, http://<bind_address>:<port>/; 0 switches the scope off").integer_range(0, i32::from(u16::MAX)));
+        variables.push(
+            Variable::integer_parameter(
+                vr::PORT,
+                "port",
+                0,
+                "TCP port of the page, http://<bind_address>:<port>/; 0 switches the scope off",
+            )
+            .integer_range(0, i32::from(u16::MAX)),
+        );
         for k in 0..CHANNELS as u32 {
             let n = k + 1;
             variables.push(Variable::integer_parameter(vr::PLOT + k, &format!("plot{n}"), 1, &format!("The plot in{n} is drawn in (inputs with the same number share one); 0 hides it")).integer_range(0, CHANNELS as i32));
         }
-        variables.push(Variable::boolean_parameter(vr::ALLOW_REMOTE, "allow_remote", false, "Allow a bind_address other than loopback (the page is read-only all the same)"));
-        variables.push(Variable::string_parameter(vr::TITLE, "title", &config.title, "The page's title"));
-        variables.push(Variable::string_parameter(vr::BIND_ADDRESS, "bind_address", "127.0.0.1", "IP address to listen on; anything but loopback needs allow_remote"));
+        variables.push(Variable::boolean_parameter(
+            vr::ALLOW_REMOTE,
+            "allow_remote",
+            false,
+            "Allow a bind_address other than loopback (the page is read-only all the same)",
+        ));
+        variables.push(Variable::string_parameter(
+            vr::TITLE,
+            "title",
+            &config.title,
+            "The page's title",
+        ));
+        variables.push(Variable::string_parameter(
+            vr::BIND_ADDRESS,
+            "bind_address",
+            "127.0.0.1",
+            "IP address to listen on; anything but loopback needs allow_remote",
+        ));
         for k in 0..CHANNELS as u32 {
             let n = k + 1;
-            variables.push(Variable::string_parameter(vr::LABEL + k, &format!("label{n}"), &format!("in{n}"), &format!("Name of in{n} on the page")));
+            variables.push(Variable::string_parameter(
+                vr::LABEL + k,
+                &format!("label{n}"),
+                &format!("in{n}"),
+                &format!("Name of in{n} on the page"),
+            ));
         }
         for k in 0..CHANNELS as u32 {
             let n = k + 1;
-            variables.push(Variable::string_parameter(vr::UNIT + k, &format!("unit{n}"), "", &format!("Unit of in{n} on the page (text)")));
+            variables.push(Variable::string_parameter(
+                vr::UNIT + k,
+                &format!("unit{n}"),
+                "",
+                &format!("Unit of in{n} on the page (text)"),
+            ));
         }
         variables
     }
 
     fn new(_config: &ScopeConfig, resources: &Path) -> ModelResult<Self> {
-        Ok(Scope { assets: PageAssets::load(resources)?, live: None, pending: Vec::with_capacity(PENDING), warnings: Vec::new() })
+        Ok(Scope {
+            assets: PageAssets::load(resources)?,
+            live: None,
+            pending: Vec::with_capacity(PENDING),
+            warnings: Vec::new(),
+        })
     }
 
     fn initialize(&mut self, _start_time: f64, values: &mut Values) -> ModelResult<()> {
         self.enter_safe_state();
         let settings = Settings::read(values)?;
-        let Some(address) = settings.address else { return Ok(()) };
+        let Some(address) = settings.address else {
+            return Ok(());
+        };
         let ring: SharedRing = Arc::new(Mutex::new(Ring::with_capacity(settings.capacity)));
-        let server = Server::start(ServerSettings::new(address, self.assets.page(&settings.page).into()), ring.clone())?;
+        let server = Server::start(
+            ServerSettings::new(address, self.assets.page(&settings.page).into()),
+            ring.clone(),
+        )?;
         if !address.ip().is_loopback() {
             self.warnings.push(format!(
                 "allow_remote: the scope serves http://{}/ beyond this machine; whoever reaches that address can watch the loop (read-only)",
@@ -195,7 +274,10 @@ impl Model for Scope {
 
     fn do_step(&mut self, time: f64, _h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
         if let Some((ring, _)) = &self.live {
-            let mut sample = Sample { time, values: [0.0; CHANNELS] };
+            let mut sample = Sample {
+                time,
+                values: [0.0; CHANNELS],
+            };
             sample.values.copy_from_slice(&values.reals[..CHANNELS]);
             let free = match ring.try_lock() {
                 Ok(ring) => Some(ring),
@@ -217,7 +299,11 @@ impl Model for Scope {
     /// A scope has no state of its own to save: what it recorded stays on the page.
     fn save_state(&self, _writer: &mut StateWriter) {}
 
-    fn restore_state(&mut self, _reader: &mut StateReader, _values: &Values) -> Result<(), StateError> {
+    fn restore_state(
+        &mut self,
+        _reader: &mut StateReader,
+        _values: &Values,
+    ) -> Result<(), StateError> {
         Ok(())
     }
 

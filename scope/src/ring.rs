@@ -14,7 +14,10 @@ pub struct Ring<T> {
 impl<T: Copy + Default> Ring<T> {
     /// A ring keeping the newest `capacity` items (at least one).
     pub fn with_capacity(capacity: usize) -> Self {
-        Ring { slots: vec![T::default(); capacity.max(1)], pushed: 0 }
+        Ring {
+            slots: vec![T::default(); capacity.max(1)],
+            pushed: 0,
+        }
     }
 
     #[cfg(test)]
@@ -79,7 +82,10 @@ mod tests {
             ring.push(x);
         }
         // Pushed 10, 11, 12, 13, 14 (sequence 0 to 4): 12, 13, 14 are kept.
-        assert_eq!((ring.pushed(), ring.oldest(), ring.newest()), (5, 2, Some((4, 14))));
+        assert_eq!(
+            (ring.pushed(), ring.oldest(), ring.newest()),
+            (5, 2, Some((4, 14)))
+        );
         let mut out = Vec::new();
         assert_eq!(ring.copy_range(0, u64::MAX, usize::MAX, &mut out), 2);
         assert_eq!(out, [12, 13, 14]);

@@ -14,7 +14,11 @@ mod platform {
 
     /// Waits up to [`ACCEPT_POLL_MS`] for a connection to accept (`poll`).
     pub fn wait_for_connection(listener: &TcpListener) {
-        let mut waiting = libc::pollfd { fd: listener.as_raw_fd(), events: libc::POLLIN, revents: 0 };
+        let mut waiting = libc::pollfd {
+            fd: listener.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
         // SAFETY: one pollfd of the listener, which outlives the call.
         unsafe { libc::poll(&mut waiting, 1, ACCEPT_POLL_MS) };
     }
@@ -35,7 +39,9 @@ mod platform {
 mod platform {
     use super::*;
     use std::os::windows::io::AsRawSocket;
-    use windows_sys::Win32::Networking::WinSock::{setsockopt, WSAPoll, POLLRDNORM, SOCKET, SOL_SOCKET, SO_SNDBUF, WSAPOLLFD};
+    use windows_sys::Win32::Networking::WinSock::{
+        setsockopt, WSAPoll, POLLRDNORM, SOCKET, SOL_SOCKET, SO_SNDBUF, WSAPOLLFD,
+    };
 
     /// The send buffer of a client's socket, so that a client that never reads fills it
     /// soon and the write's timeout drops it (Windows has no count of the unsent bytes).
@@ -43,7 +49,11 @@ mod platform {
 
     /// Waits up to [`ACCEPT_POLL_MS`] for a connection to accept (`WSAPoll`).
     pub fn wait_for_connection(listener: &TcpListener) {
-        let mut waiting = WSAPOLLFD { fd: listener.as_raw_socket() as SOCKET, events: POLLRDNORM, revents: 0 };
+        let mut waiting = WSAPOLLFD {
+            fd: listener.as_raw_socket() as SOCKET,
+            events: POLLRDNORM,
+            revents: 0,
+        };
         // SAFETY: one WSAPOLLFD of the listener, which outlives the call.
         unsafe { WSAPoll(&mut waiting, 1, ACCEPT_POLL_MS) };
     }
@@ -52,7 +62,15 @@ mod platform {
     pub fn prepare(socket: &TcpStream) {
         let size = SEND_BUFFER;
         // SAFETY: an int option of the size given, on the stream's open socket.
-        unsafe { setsockopt(socket.as_raw_socket() as SOCKET, SOL_SOCKET, SO_SNDBUF, (&size as *const i32).cast(), 4) };
+        unsafe {
+            setsockopt(
+                socket.as_raw_socket() as SOCKET,
+                SOL_SOCKET,
+                SO_SNDBUF,
+                (&size as *const i32).cast(),
+                4,
+            )
+        };
     }
 
     /// Not known on Windows: the capped send buffer and the write's timeout stand in.

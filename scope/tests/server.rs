@@ -14,18 +14,36 @@ use scope::Sample;
 fn start(capacity: usize) -> (Server, SharedRing) {
     let ring: SharedRing = Arc::new(Mutex::new(Ring::with_capacity(capacity)));
     let any_port: SocketAddr = "127.0.0.1:0".parse().unwrap();
-    let server = Server::start(ServerSettings::new(any_port, "<p>page</p>".into()), ring.clone()).unwrap();
+    let server = Server::start(
+        ServerSettings::new(any_port, "<p>page</p>".into()),
+        ring.clone(),
+    )
+    .unwrap();
     (server, ring)
 }
 
 fn sample(k: u64) -> Sample {
-    Sample { time: k as f64 * 0.1, values: [k as f64, 1.0 / (k as f64 + 1.0), -2.5, 0.0, 1e-9, 7.0, 8.0, k as f64 / 3.0] }
+    Sample {
+        time: k as f64 * 0.1,
+        values: [
+            k as f64,
+            1.0 / (k as f64 + 1.0),
+            -2.5,
+            0.0,
+            1e-9,
+            7.0,
+            8.0,
+            k as f64 / 3.0,
+        ],
+    }
 }
 
 fn request(address: SocketAddr, head: &str) -> TcpStream {
     let mut socket = TcpStream::connect(address).unwrap();
     socket.write_all(head.as_bytes()).unwrap();
-    socket.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    socket
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
     socket
 }
 
@@ -42,7 +60,10 @@ fn rows_until(socket: &mut TcpStream, until: f64) -> Vec<Vec<f64>> {
         if rows.last().is_some_and(|row| row[0] == until) && text.ends_with("\n\n") {
             return rows;
         }
-        assert!(Instant::now() < deadline, "sample {until} did not arrive: {text}");
+        assert!(
+            Instant::now() < deadline,
+            "sample {until} did not arrive: {text}"
+        );
         let n = socket.read(&mut buffer).unwrap();
         assert!(n > 0, "the stream ended early: {text}");
         text.push_str(std::str::from_utf8(&buffer[..n]).unwrap());
@@ -54,8 +75,14 @@ fn rows_until(socket: &mut TcpStream, until: f64) -> Vec<Vec<f64>> {
 /// feature, can be an ulp off).
 fn parse_rows(data: &str) -> Vec<Vec<f64>> {
     serde_json::from_str::<serde_json::Value>(data).expect("the data line is JSON");
-    let inner = data.strip_prefix("[[").and_then(|d| d.strip_suffix("]]")).expect("an array of rows");
-    inner.split("],[").map(|row| row.split(',').map(|x| x.parse().unwrap()).collect()).collect()
+    let inner = data
+        .strip_prefix("[[")
+        .and_then(|d| d.strip_suffix("]]"))
+        .expect("an array of rows");
+    inner
+        .split("],[")
+        .map(|row| row.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect()
 }
 
 fn expected(seq: u64) -> Vec<f64> {
@@ -66,14 +93,23 @@ fn expected(seq: u64) -> Vec<f64> {
 #[test]
 fn the_page_is_served_and_the_stream_carries_backlog_then_frames() {
     let (server, ring) = start(100);
-    let mut page = request(server.address(), &format!("GET / HTTP/1.1\r\nHost: {}\r\n\r\n", server.address()));
+    let mut page = request(
+        server.address(),
+        &format!("GET / HTTP/1.1\r\nHost: {}\r\n\r\n", server.address()),
+    );
     let mut text = String::new();
     page.read_to_string(&mut text).unwrap();
-    assert!(text.starts_with("HTTP/1.1 200 OK\r\n") && text.ends_with("\r\n\r\n<p>page</p>"), "{text}");
+    assert!(
+        text.starts_with("HTTP/1.1 200 OK\r\n") && text.ends_with("\r\n\r\n<p>page</p>"),
+        "{text}"
+    );
     // 150 samples pushed into a ring of 100: a client that joins gets the newest 100 (50 to
     // 149), exactly, then each further sample as it comes (one per frame at this pace).
     (0..150).for_each(|k| lock(&ring).push(sample(k)));
-    let mut stream = request(server.address(), &format!("GET /events HTTP/1.1\r\nHost: {}\r\n\r\n", server.address()));
+    let mut stream = request(
+        server.address(),
+        &format!("GET /events HTTP/1.1\r\nHost: {}\r\n\r\n", server.address()),
+    );
     let backlog = rows_until(&mut stream, 149.0);
     assert_eq!(backlog, (50..150).map(expected).collect::<Vec<_>>());
     let mut live = Vec::new();
@@ -89,8 +125,16 @@ fn the_page_is_served_and_the_stream_carries_backlog_then_frames() {
 fn refuses_what_is_not_a_get_and_bounds_the_request_head() {
     let (server, _) = start(10);
     let mut text = String::new();
-    request(server.address(), &format!("DELETE / HTTP/1.1\r\nHost: {}\r\n\r\n", server.address())).read_to_string(&mut text).unwrap();
-    assert!(text.starts_with("HTTP/1.1 405 Method Not Allowed") && text.contains("read-only"), "{text}");
+    request(
+        server.address(),
+        &format!("DELETE / HTTP/1.1\r\nHost: {}\r\n\r\n", server.address()),
+    )
+    .read_to_string(&mut text)
+    .unwrap();
+    assert!(
+        text.starts_with("HTTP/1.1 405 Method Not Allowed") && text.contains("read-only"),
+        "{text}"
+    );
     text.clear();
     let huge = format!("GET / HTTP/1.1\r\nX: {}\r\n\r\n", "a".repeat(20_000));
     let mut socket = TcpStream::connect(server.address()).unwrap();
@@ -103,10 +147,17 @@ fn refuses_what_is_not_a_get_and_bounds_the_request_head() {
 fn stopping_frees_the_port_at_once_and_a_taken_port_is_named() {
     let (mut server, _) = start(10);
     let address = server.address();
-    let mut stream = request(address, &format!("GET /events HTTP/1.1\r\nHost: {address}\r\n\r\n"));
+    let mut stream = request(
+        address,
+        &format!("GET /events HTTP/1.1\r\nHost: {address}\r\n\r\n"),
+    );
     let mut first = [0u8; 16];
     stream.read_exact(&mut first).unwrap();
-    let taken = Server::start(ServerSettings::new(address, "".into()), Arc::new(Mutex::new(Ring::with_capacity(1)))).unwrap_err();
+    let taken = Server::start(
+        ServerSettings::new(address, "".into()),
+        Arc::new(Mutex::new(Ring::with_capacity(1))),
+    )
+    .unwrap_err();
     assert!(matches!(taken, ServerError::PortInUse { .. }));
     assert_eq!(
         taken.to_string(),
@@ -132,16 +183,31 @@ fn only_the_loopback_names_of_the_server_are_answered() {
     let (server, _) = start(10);
     let address = server.address();
     let port = address.port();
-    for host in [format!("127.0.0.1:{port}"), format!("localhost:{port}"), format!("LOCALHOST:{port}")] {
-        assert_eq!(status_of(address, &format!("GET / HTTP/1.1\r\nHost: {host}\r\n\r\n")), "HTTP/1.1 200 OK", "{host}");
+    for host in [
+        format!("127.0.0.1:{port}"),
+        format!("localhost:{port}"),
+        format!("LOCALHOST:{port}"),
+    ] {
+        assert_eq!(
+            status_of(address, &format!("GET / HTTP/1.1\r\nHost: {host}\r\n\r\n")),
+            "HTTP/1.1 200 OK",
+            "{host}"
+        );
     }
     for head in [
         format!("GET / HTTP/1.1\r\nHost: attacker.example:{port}\r\n\r\n"),
         "GET /events HTTP/1.1\r\nHost: attacker.example\r\n\r\n".to_owned(),
-        format!("GET / HTTP/1.1\r\nHost: 127.0.0.1:{}\r\n\r\n", port.wrapping_add(1)),
+        format!(
+            "GET / HTTP/1.1\r\nHost: 127.0.0.1:{}\r\n\r\n",
+            port.wrapping_add(1)
+        ),
         "GET / HTTP/1.1\r\n\r\n".to_owned(),
     ] {
-        assert_eq!(status_of(address, &head), "HTTP/1.1 421 Misdirected Request", "{head}");
+        assert_eq!(
+            status_of(address, &head),
+            "HTTP/1.1 421 Misdirected Request",
+            "{head}"
+        );
     }
 }
 
@@ -169,8 +235,15 @@ fn the_request_head_is_bounded_to_8_kib_and_to_the_timeout_as_a_whole() {
         std::thread::sleep(Duration::from_millis(500));
     }
     let _ = slow.read_to_string(&mut answer);
-    assert!(answer.starts_with("HTTP/1.1 408 Request Timeout"), "{answer}");
-    assert!(started.elapsed() < Duration::from_secs(4), "{:?}", started.elapsed());
+    assert!(
+        answer.starts_with("HTTP/1.1 408 Request Timeout"),
+        "{answer}"
+    );
+    assert!(
+        started.elapsed() < Duration::from_secs(4),
+        "{:?}",
+        started.elapsed()
+    );
 }
 
 #[test]
@@ -185,8 +258,12 @@ fn trickling_clients_holding_every_slot_do_not_lock_out_a_page_request() {
             let stop = stop.clone();
             std::thread::spawn(move || {
                 while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                    let Ok(mut socket) = TcpStream::connect(address) else { continue };
-                    while !stop.load(std::sync::atomic::Ordering::Relaxed) && socket.write_all(b"G").is_ok() {
+                    let Ok(mut socket) = TcpStream::connect(address) else {
+                        continue;
+                    };
+                    while !stop.load(std::sync::atomic::Ordering::Relaxed)
+                        && socket.write_all(b"G").is_ok()
+                    {
                         std::thread::sleep(Duration::from_millis(100));
                     }
                 }
@@ -198,7 +275,10 @@ fn trickling_clients_holding_every_slot_do_not_lock_out_a_page_request() {
     let mut answered = 0;
     while started.elapsed() < Duration::from_secs(3) {
         let asked = Instant::now();
-        let status = status_of(address, &format!("GET / HTTP/1.1\r\nHost: {address}\r\n\r\n"));
+        let status = status_of(
+            address,
+            &format!("GET / HTTP/1.1\r\nHost: {address}\r\n\r\n"),
+        );
         assert_eq!(status, "HTTP/1.1 200 OK", "after {:?}", started.elapsed());
         assert!(asked.elapsed() < Duration::from_secs(2));
         answered += 1;
@@ -230,11 +310,17 @@ fn a_client_that_never_reads_the_stream_is_dropped_within_the_timeout() {
     });
     let socket = socket_with_receive_buffer(4096);
     let mut socket = socket;
-    socket.connect_timeout(&address, Duration::from_secs(1)).unwrap();
-    socket.write_all(format!("GET /events HTTP/1.1\r\nHost: {address}\r\n\r\n").as_bytes()).unwrap();
+    socket
+        .connect_timeout(&address, Duration::from_secs(1))
+        .unwrap();
+    socket
+        .write_all(format!("GET /events HTTP/1.1\r\nHost: {address}\r\n\r\n").as_bytes())
+        .unwrap();
     std::thread::sleep(Duration::from_secs(5));
     // Now drain: a dropped client reaches end of file (or a reset) quickly.
-    socket.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    socket
+        .set_read_timeout(Some(Duration::from_secs(2)))
+        .unwrap();
     let mut buffer = [0u8; 65536];
     let ended = loop {
         match socket.read(&mut buffer) {
@@ -246,13 +332,22 @@ fn a_client_that_never_reads_the_stream_is_dropped_within_the_timeout() {
     pusher.join().unwrap();
     assert!(ended);
     // The server serves on.
-    assert_eq!(status_of(address, &format!("GET / HTTP/1.1\r\nHost: {address}\r\n\r\n")), "HTTP/1.1 200 OK");
+    assert_eq!(
+        status_of(
+            address,
+            &format!("GET / HTTP/1.1\r\nHost: {address}\r\n\r\n")
+        ),
+        "HTTP/1.1 200 OK"
+    );
 }
 
 /// A TCP socket not yet connected with its receive buffer set (before the connection, so
 /// that the window it announces is small).
 fn socket_with_receive_buffer(bytes: libc::c_int) -> Unconnected {
-    Unconnected { bytes, stream: None }
+    Unconnected {
+        bytes,
+        stream: None,
+    }
 }
 
 /// A client socket made with a small receive buffer, then connected.
@@ -264,17 +359,30 @@ struct Unconnected {
 impl Unconnected {
     fn connect_timeout(&mut self, address: &SocketAddr, _timeout: Duration) -> std::io::Result<()> {
         use std::os::fd::FromRawFd;
-        let SocketAddr::V4(v4) = address else { panic!("an IPv4 test address") };
+        let SocketAddr::V4(v4) = address else {
+            panic!("an IPv4 test address")
+        };
         // SAFETY: a new socket, its option set and connected by the C calls, then owned by TcpStream.
         unsafe {
             let fd = libc::socket(libc::AF_INET, libc::SOCK_STREAM, 0);
             assert!(fd >= 0);
-            libc::setsockopt(fd, libc::SOL_SOCKET, libc::SO_RCVBUF, (&self.bytes as *const libc::c_int).cast(), 4);
+            libc::setsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                libc::SO_RCVBUF,
+                (&self.bytes as *const libc::c_int).cast(),
+                4,
+            );
             let mut sin: libc::sockaddr_in = std::mem::zeroed();
             sin.sin_family = libc::AF_INET as libc::sa_family_t;
             sin.sin_port = v4.port().to_be();
             sin.sin_addr.s_addr = u32::from(*v4.ip()).to_be();
-            if libc::connect(fd, (&sin as *const libc::sockaddr_in).cast(), size_of::<libc::sockaddr_in>() as libc::socklen_t) != 0 {
+            if libc::connect(
+                fd,
+                (&sin as *const libc::sockaddr_in).cast(),
+                size_of::<libc::sockaddr_in>() as libc::socklen_t,
+            ) != 0
+            {
                 return Err(std::io::Error::last_os_error());
             }
             self.stream = Some(TcpStream::from_raw_fd(fd));
@@ -300,6 +408,9 @@ impl Write for Unconnected {
 
 impl Unconnected {
     fn set_read_timeout(&self, timeout: Option<Duration>) -> std::io::Result<()> {
-        self.stream.as_ref().expect("connected").set_read_timeout(timeout)
+        self.stream
+            .as_ref()
+            .expect("connected")
+            .set_read_timeout(timeout)
     }
 }

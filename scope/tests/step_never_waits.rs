@@ -18,16 +18,25 @@ const PORT: u16 = 18947;
 fn voluntary_switches() -> i64 {
     // SAFETY: getrusage fills the struct it is given.
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    assert_eq!(unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut usage) }, 0);
+    assert_eq!(
+        unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut usage) },
+        0
+    );
     usage.ru_nvcsw
 }
 
 #[test]
 fn sixteen_reconnecting_clients_never_make_a_step_wait() {
     let lib = Library::load(&fmu_file("Scope")).unwrap();
-    let parameters = [("port", Start::Integer(i32::from(PORT))), ("history", Start::Real(3600.0))];
-    let mut scope = Instance::with_parameters(&lib, "scope", 0.0, &parameters).unwrap_or_else(|e| panic!("{e}"));
-    let inputs: Vec<u32> = (1..=8).map(|k| lib.value_reference("Real", &format!("in{k}")).unwrap()).collect();
+    let parameters = [
+        ("port", Start::Integer(i32::from(PORT))),
+        ("history", Start::Real(3600.0)),
+    ];
+    let mut scope = Instance::with_parameters(&lib, "scope", 0.0, &parameters)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let inputs: Vec<u32> = (1..=8)
+        .map(|k| lib.value_reference("Real", &format!("in{k}")).unwrap())
+        .collect();
     let mut t = 0.0;
     let mut step = |scope: &mut Instance, k: usize| {
         scope.set(&inputs, &[k as f64; 8]).unwrap();
@@ -46,8 +55,13 @@ fn sixteen_reconnecting_clients_never_make_a_step_wait() {
             std::thread::spawn(move || {
                 let mut buffer = vec![0u8; 1 << 16];
                 while !stop.load(Ordering::Relaxed) {
-                    let Ok(mut socket) = TcpStream::connect(("127.0.0.1", PORT)) else { continue };
-                    let _ = socket.write_all(format!("GET /events HTTP/1.1\r\nHost: 127.0.0.1:{PORT}\r\n\r\n").as_bytes());
+                    let Ok(mut socket) = TcpStream::connect(("127.0.0.1", PORT)) else {
+                        continue;
+                    };
+                    let _ = socket.write_all(
+                        format!("GET /events HTTP/1.1\r\nHost: 127.0.0.1:{PORT}\r\n\r\n")
+                            .as_bytes(),
+                    );
                     let _ = socket.set_read_timeout(Some(Duration::from_millis(500)));
                     let mut read = 0;
                     while read < 2_000_000 && !stop.load(Ordering::Relaxed) {
@@ -75,7 +89,13 @@ fn sixteen_reconnecting_clients_never_make_a_step_wait() {
     stop.store(true, Ordering::Relaxed);
     clients.into_iter().for_each(|c| c.join().unwrap());
     drop(scope);
-    println!("{steps} steps, {} backlogs streamed, {waited} voluntary context switches in fmi2DoStep", backlogs.load(Ordering::Relaxed));
-    assert!(backlogs.load(Ordering::Relaxed) >= 16, "the clients were served");
+    println!(
+        "{steps} steps, {} backlogs streamed, {waited} voluntary context switches in fmi2DoStep",
+        backlogs.load(Ordering::Relaxed)
+    );
+    assert!(
+        backlogs.load(Ordering::Relaxed) >= 16,
+        "the clients were served"
+    );
     assert_eq!(waited, 0, "a step waited on the scope's server");
 }

@@ -27,7 +27,11 @@ struct Subject {
 }
 
 fn feedthrough() -> PathBuf {
-    let tools = std::env::var_os("THERMO_TOOLS_DIR").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/tools")));
+    let tools = std::env::var_os("THERMO_TOOLS_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/tools"))
+        });
     tools.join("reference-fmus/Feedthrough.fmu")
 }
 
@@ -36,11 +40,29 @@ fn main() {
     // Feedthrough passes Float64_continuous_input (7) to its output (8), and the discrete
     // input (9) to its output (10).
     let subjects = [
-        Subject { name: "ArmaxPlant", file: fmu_file("ArmaxPlant"), inputs: [0, 1], outputs: [2, 3] },
-        Subject { name: "NarmaxPlant", file: fmu_file("NarmaxPlant"), inputs: [0, 1], outputs: [2, 3] },
-        Subject { name: "Feedthrough (C Reference FMU)", file: feedthrough(), inputs: [7, 9], outputs: [8, 10] },
+        Subject {
+            name: "ArmaxPlant",
+            file: fmu_file("ArmaxPlant"),
+            inputs: [0, 1],
+            outputs: [2, 3],
+        },
+        Subject {
+            name: "NarmaxPlant",
+            file: fmu_file("NarmaxPlant"),
+            inputs: [0, 1],
+            outputs: [2, 3],
+        },
+        Subject {
+            name: "Feedthrough (C Reference FMU)",
+            file: feedthrough(),
+            inputs: [7, 9],
+            outputs: [8, 10],
+        },
     ];
-    let libraries: Vec<Library> = subjects.iter().map(|s| Library::load(&s.file).unwrap_or_else(|e| panic!("{}: {e}", s.file.display()))).collect();
+    let libraries: Vec<Library> = subjects
+        .iter()
+        .map(|s| Library::load(&s.file).unwrap_or_else(|e| panic!("{}: {e}", s.file.display())))
+        .collect();
     let mut instances: Vec<Instance> = libraries.iter().map(Instance::initialised).collect();
     let mut times = vec![0.0; subjects.len()];
     let mut values = [0.0; 2];

@@ -9,7 +9,7 @@
 
 use std::ffi::{c_char, c_int, CString};
 
-use model_description::{Causality, VariableKind, Variability};
+use model_description::{Causality, Variability, VariableKind};
 
 use crate::raw::{Component, FmuState, RawFmu, Vr};
 use crate::state_machine::{after, allowed, Allowed, Function, State};
@@ -68,34 +68,71 @@ pub enum StateRef {
 /// that a sequence replays.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Call {
-    Instantiate { good_guid: bool },
+    Instantiate {
+        good_guid: bool,
+    },
     FreeInstance,
     /// `fmi2SetupExperiment` on the instance freed last.
     UseFreedInstance,
     /// `fmi2DoStep` on a component value that no instantiation returned.
     UseGarbageInstance(usize),
-    SetDebugLogging { on: bool, category: Option<&'static str> },
-    SetupExperiment { start: f64, stop: Option<f64> },
+    SetDebugLogging {
+        on: bool,
+        category: Option<&'static str>,
+    },
+    SetupExperiment {
+        start: f64,
+        stop: Option<f64>,
+    },
     EnterInitializationMode,
     ExitInitializationMode,
     Terminate,
     Reset,
-    SetReal { vr: Vr, value: f64 },
-    GetReal { vr: Vr },
+    SetReal {
+        vr: Vr,
+        value: f64,
+    },
+    GetReal {
+        vr: Vr,
+    },
     /// NULL value references and values for one element.
     SetRealNull,
     GetRealNull,
-    SetInteger { vr: Vr, value: i32 },
-    GetInteger { vr: Vr },
-    SetBoolean { vr: Vr, value: bool },
-    GetBoolean { vr: Vr },
-    SetString { vr: Vr, value: String },
-    GetString { vr: Vr },
+    SetInteger {
+        vr: Vr,
+        value: i32,
+    },
+    GetInteger {
+        vr: Vr,
+    },
+    SetBoolean {
+        vr: Vr,
+        value: bool,
+    },
+    GetBoolean {
+        vr: Vr,
+    },
+    SetString {
+        vr: Vr,
+        value: String,
+    },
+    GetString {
+        vr: Vr,
+    },
     /// At the FMU's time plus `t_offset`.
-    DoStep { t_offset: f64, h: f64 },
-    GetStatus { kind: c_int },
-    GetRealStatus { kind: c_int },
-    GetBooleanStatus { kind: c_int },
+    DoStep {
+        t_offset: f64,
+        h: f64,
+    },
+    GetStatus {
+        kind: c_int,
+    },
+    GetRealStatus {
+        kind: c_int,
+    },
+    GetBooleanStatus {
+        kind: c_int,
+    },
     GetIntegerStatus,
     GetStringStatus,
     GetFmuState(Slot),
@@ -103,8 +140,14 @@ pub enum Call {
     FreeFmuState(StateRef),
     /// Serialise a state, then deserialise it (cut to `truncate_to` bytes when given, or
     /// with one 8-byte field set to a value and the checksum resealed: `mutate`).
-    SerializeRoundTrip { state: StateRef, truncate_to: Option<usize>, mutate: Option<(usize, f64)> },
-    DeserializeGarbage { len: usize },
+    SerializeRoundTrip {
+        state: StateRef,
+        truncate_to: Option<usize>,
+        mutate: Option<(usize, f64)>,
+    },
+    DeserializeGarbage {
+        len: usize,
+    },
     /// 0: directional derivative, 1: event mode, 2: set time, 3: cancel step.
     Unsupported(u8),
 }
@@ -138,13 +181,36 @@ fn variables(fmu: &RawFmu) -> Vec<VariableInfo> {
         .iter()
         .map(|v| {
             let (min, max, start) = match &v.kind {
-                VariableKind::Real(r) => (r.min.unwrap_or(f64::NEG_INFINITY), r.max.unwrap_or(f64::INFINITY), r.start.map_or(Start::None, Start::Real)),
-                VariableKind::Integer(i) => (f64::NEG_INFINITY, f64::INFINITY, i.start.map_or(Start::None, Start::Integer)),
-                VariableKind::Enumeration(e) => (f64::NEG_INFINITY, f64::INFINITY, e.start.map_or(Start::None, Start::Integer)),
+                VariableKind::Real(r) => (
+                    r.min.unwrap_or(f64::NEG_INFINITY),
+                    r.max.unwrap_or(f64::INFINITY),
+                    r.start.map_or(Start::None, Start::Real),
+                ),
+                VariableKind::Integer(i) => (
+                    f64::NEG_INFINITY,
+                    f64::INFINITY,
+                    i.start.map_or(Start::None, Start::Integer),
+                ),
+                VariableKind::Enumeration(e) => (
+                    f64::NEG_INFINITY,
+                    f64::INFINITY,
+                    e.start.map_or(Start::None, Start::Integer),
+                ),
                 VariableKind::Boolean(b) => (0.0, 0.0, b.start.map_or(Start::None, Start::Boolean)),
-                VariableKind::String(s) => (0.0, 0.0, s.start.clone().map_or(Start::None, Start::String)),
+                VariableKind::String(s) => {
+                    (0.0, 0.0, s.start.clone().map_or(Start::None, Start::String))
+                }
             };
-            VariableInfo { name: v.name.clone(), vr: v.value_reference, kind: v.kind.type_name(), causality: v.causality, variability: v.variability, min, max, start }
+            VariableInfo {
+                name: v.name.clone(),
+                vr: v.value_reference,
+                kind: v.kind.type_name(),
+                causality: v.causality,
+                variability: v.variability,
+                min,
+                max,
+                start,
+            }
         })
         .collect()
 }
@@ -164,7 +230,15 @@ struct Saved {
 }
 
 /// The values a mutated state's field is set to.
-const EXTREMES: [f64; 7] = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300, -1e300, 0.0, -1.0];
+const EXTREMES: [f64; 7] = [
+    f64::NAN,
+    f64::INFINITY,
+    f64::NEG_INFINITY,
+    1e300,
+    -1e300,
+    0.0,
+    -1.0,
+];
 
 /// A status the model did not expect, or a crash of an invariant.
 #[derive(Debug, Clone)]
@@ -201,7 +275,10 @@ impl<'a> Tester<'a> {
         Tester {
             fmu,
             variables: variables(fmu),
-            single_instance: fmu.description.co_simulation.can_be_instantiated_only_once_per_process,
+            single_instance: fmu
+                .description
+                .co_simulation
+                .can_be_instantiated_only_once_per_process,
             current: None,
             freed: None,
             state: State::Instantiated,
@@ -238,7 +315,8 @@ impl<'a> Tester<'a> {
             };
         }
         let pick_var = |rng: &mut Rng, kind: &str| -> Option<VariableInfo> {
-            let of_kind: Vec<&VariableInfo> = self.variables.iter().filter(|v| v.kind == kind).collect();
+            let of_kind: Vec<&VariableInfo> =
+                self.variables.iter().filter(|v| v.kind == kind).collect();
             (!of_kind.is_empty()).then(|| of_kind[rng.below(of_kind.len())].clone())
         };
         let unknown = |rng: &mut Rng| 1000 + rng.below(1000) as Vr;
@@ -253,7 +331,10 @@ impl<'a> Tester<'a> {
             0..=1 => Call::FreeInstance,
             2 => Call::UseFreedInstance,
             3 => Call::UseGarbageInstance(rng.next() as usize | 1),
-            4 => Call::SetDebugLogging { on: rng.chance(0.5), category: [None, Some("logEvents"), Some("noSuchCategory")][rng.below(3)] },
+            4 => Call::SetDebugLogging {
+                on: rng.chance(0.5),
+                category: [None, Some("logEvents"), Some("noSuchCategory")][rng.below(3)],
+            },
             5..=7 => Call::SetupExperiment {
                 start: if rng.chance(0.1) { f64::NAN } else { 0.0 },
                 stop: [None, None, Some(1000.0), Some(-1.0), Some(0.3)][rng.below(5)],
@@ -263,27 +344,75 @@ impl<'a> Tester<'a> {
             14 => Call::Terminate,
             15..=16 => Call::Reset,
             17..=26 => match pick_var(rng, "Real") {
-                Some(v) if !rng.chance(0.05) => Call::SetReal { vr: v.vr, value: self.real_value(rng, &v) },
-                _ => Call::SetReal { vr: unknown(rng), value: 1.0 },
+                Some(v) if !rng.chance(0.05) => Call::SetReal {
+                    vr: v.vr,
+                    value: self.real_value(rng, &v),
+                },
+                _ => Call::SetReal {
+                    vr: unknown(rng),
+                    value: 1.0,
+                },
             },
-            27..=34 => Call::GetReal { vr: if rng.chance(0.05) { unknown(rng) } else { pick_var(rng, "Real").map_or(0, |v| v.vr) } },
+            27..=34 => Call::GetReal {
+                vr: if rng.chance(0.05) {
+                    unknown(rng)
+                } else {
+                    pick_var(rng, "Real").map_or(0, |v| v.vr)
+                },
+            },
             35 => Call::SetRealNull,
             36 => Call::GetRealNull,
             37..=38 => match pick_var(rng, "Integer") {
-                Some(v) => Call::SetInteger { vr: v.vr, value: if let Start::Integer(s) = v.start { s } else { 0 } },
-                None => Call::SetInteger { vr: unknown(rng), value: 0 },
+                Some(v) => Call::SetInteger {
+                    vr: v.vr,
+                    value: if let Start::Integer(s) = v.start {
+                        s
+                    } else {
+                        0
+                    },
+                },
+                None => Call::SetInteger {
+                    vr: unknown(rng),
+                    value: 0,
+                },
             },
-            39 => Call::GetInteger { vr: pick_var(rng, "Integer").map_or_else(|| unknown(rng), |v| v.vr) },
+            39 => Call::GetInteger {
+                vr: pick_var(rng, "Integer").map_or_else(|| unknown(rng), |v| v.vr),
+            },
             40..=41 => match pick_var(rng, "Boolean").filter(|v| v.name != "real_time") {
-                Some(v) => Call::SetBoolean { vr: v.vr, value: if let Start::Boolean(s) = v.start { s } else { false } },
-                None => Call::SetBoolean { vr: unknown(rng), value: true },
+                Some(v) => Call::SetBoolean {
+                    vr: v.vr,
+                    value: if let Start::Boolean(s) = v.start {
+                        s
+                    } else {
+                        false
+                    },
+                },
+                None => Call::SetBoolean {
+                    vr: unknown(rng),
+                    value: true,
+                },
             },
-            42 => Call::GetBoolean { vr: pick_var(rng, "Boolean").map_or_else(|| unknown(rng), |v| v.vr) },
+            42 => Call::GetBoolean {
+                vr: pick_var(rng, "Boolean").map_or_else(|| unknown(rng), |v| v.vr),
+            },
             43 => match pick_var(rng, "String") {
-                Some(v) => Call::SetString { vr: v.vr, value: if let Start::String(s) = v.start { s } else { String::new() } },
-                None => Call::SetString { vr: unknown(rng), value: String::new() },
+                Some(v) => Call::SetString {
+                    vr: v.vr,
+                    value: if let Start::String(s) = v.start {
+                        s
+                    } else {
+                        String::new()
+                    },
+                },
+                None => Call::SetString {
+                    vr: unknown(rng),
+                    value: String::new(),
+                },
             },
-            44 => Call::GetString { vr: pick_var(rng, "String").map_or_else(|| unknown(rng), |v| v.vr) },
+            44 => Call::GetString {
+                vr: pick_var(rng, "String").map_or_else(|| unknown(rng), |v| v.vr),
+            },
             45..=74 => {
                 let h = match rng.below(40) {
                     0 => 0.0,
@@ -302,9 +431,15 @@ impl<'a> Tester<'a> {
                 };
                 Call::DoStep { t_offset, h }
             }
-            75..=76 => Call::GetStatus { kind: [0, 0, 1, 7][rng.below(4)] },
-            77 => Call::GetRealStatus { kind: [2, 2, 0][rng.below(3)] },
-            78 => Call::GetBooleanStatus { kind: [3, 3, 1][rng.below(3)] },
+            75..=76 => Call::GetStatus {
+                kind: [0, 0, 1, 7][rng.below(4)],
+            },
+            77 => Call::GetRealStatus {
+                kind: [2, 2, 0][rng.below(3)],
+            },
+            78 => Call::GetBooleanStatus {
+                kind: [3, 3, 1][rng.below(3)],
+            },
             79 => Call::GetIntegerStatus,
             80 => Call::GetStringStatus,
             81..=84 => Call::GetFmuState(match rng.below(8) {
@@ -316,10 +451,17 @@ impl<'a> Tester<'a> {
             89..=90 => Call::FreeFmuState(state_ref(rng)),
             91..=94 => {
                 let truncate_to = rng.chance(0.3).then(|| rng.below(300));
-                let mutate = (truncate_to.is_none() && rng.chance(0.4)).then(|| (rng.below(64), EXTREMES[rng.below(EXTREMES.len())]));
-                Call::SerializeRoundTrip { state: state_ref(rng), truncate_to, mutate }
+                let mutate = (truncate_to.is_none() && rng.chance(0.4))
+                    .then(|| (rng.below(64), EXTREMES[rng.below(EXTREMES.len())]));
+                Call::SerializeRoundTrip {
+                    state: state_ref(rng),
+                    truncate_to,
+                    mutate,
+                }
             }
-            95 => Call::DeserializeGarbage { len: rng.below(200) },
+            95 => Call::DeserializeGarbage {
+                len: rng.below(200),
+            },
             _ => Call::Unsupported(rng.below(4) as u8),
         }
     }
@@ -354,20 +496,29 @@ impl<'a> Tester<'a> {
     fn settable(&self, v: &VariableInfo) -> bool {
         match v.causality {
             Causality::Input => true,
-            Causality::Parameter => v.variability == Variability::Tunable || matches!(self.state, State::Instantiated | State::InitializationMode),
+            Causality::Parameter => {
+                v.variability == Variability::Tunable
+                    || matches!(self.state, State::Instantiated | State::InitializationMode)
+            }
             _ => false,
         }
     }
 
     fn valid_set(&self, kind: &str, vr: Vr, real: Option<f64>) -> bool {
-        let Some(v) = self.variable(kind, vr) else { return false };
+        let Some(v) = self.variable(kind, vr) else {
+            return false;
+        };
         if !self.settable(v) {
             return false;
         }
         match real {
             Some(x) if !x.is_finite() => false,
             Some(x) if v.causality == Causality::Input => {
-                let tolerance = 1e-6 * [1.0, v.min.abs(), v.max.abs()].into_iter().filter(|b| b.is_finite()).fold(1.0, f64::max);
+                let tolerance = 1e-6
+                    * [1.0, v.min.abs(), v.max.abs()]
+                        .into_iter()
+                        .filter(|b| b.is_finite())
+                        .fold(1.0, f64::max);
                 x >= v.min - tolerance && x <= v.max + tolerance
             }
             Some(x) => x >= v.min && x <= v.max,
@@ -378,7 +529,12 @@ impl<'a> Tester<'a> {
     fn state_handle(&self, reference: StateRef) -> FmuState {
         // Stand-ins for a state that is no more: values no saved state ever has.
         match reference {
-            StateRef::Saved(i) => self.saved.get(i).copied().flatten().map_or((usize::MAX - 0x51) as FmuState, |s| s.handle),
+            StateRef::Saved(i) => self
+                .saved
+                .get(i)
+                .copied()
+                .flatten()
+                .map_or((usize::MAX - 0x51) as FmuState, |s| s.handle),
             StateRef::Freed => self.freed_state.unwrap_or((usize::MAX - 0x53) as FmuState),
             StateRef::Null => std::ptr::null_mut(),
             StateRef::Garbage => 0xdead_beef_usize as FmuState,
@@ -401,7 +557,9 @@ impl<'a> Tester<'a> {
     pub fn execute(&mut self, call: &Call) -> Result<(), Mismatch> {
         self.calls += 1;
         let f = &self.fmu.f;
-        let Some(c) = self.current else { return self.execute_without_instance(call) };
+        let Some(c) = self.current else {
+            return self.execute_without_instance(call);
+        };
         // (function, arguments valid, the model itself may refuse a valid call)
         let (function, valid, may_refuse): (Function, bool, bool);
         let status: c_int;
@@ -414,7 +572,10 @@ impl<'a> Tester<'a> {
                     let second = self.fmu.instantiate(None);
                     if self.single_instance && !second.is_null() {
                         (f.free_instance)(second);
-                        return Err(self.mismatch(call, "a second instance of a single-instance FMU was created".into()));
+                        return Err(self.mismatch(
+                            call,
+                            "a second instance of a single-instance FMU was created".into(),
+                        ));
                     }
                     if !second.is_null() {
                         (f.free_instance)(second);
@@ -431,23 +592,38 @@ impl<'a> Tester<'a> {
                     self.fmu.take_log();
                     return Ok(());
                 }
-                Call::UseFreedInstance | Call::UseGarbageInstance(_) => return self.execute_without_instance(call),
+                Call::UseFreedInstance | Call::UseGarbageInstance(_) => {
+                    return self.execute_without_instance(call)
+                }
                 Call::SetDebugLogging { on, category } => {
                     function = Function::SetDebugLogging;
                     valid = *category != Some("noSuchCategory");
                     may_refuse = false;
                     let name = category.map(|c| CString::new(c).unwrap());
                     let pointers: Vec<*const c_char> = name.iter().map(|n| n.as_ptr()).collect();
-                    status = (f.set_debug_logging)(c, c_int::from(*on), pointers.len(), pointers.as_ptr());
+                    status = (f.set_debug_logging)(
+                        c,
+                        c_int::from(*on),
+                        pointers.len(),
+                        pointers.as_ptr(),
+                    );
                 }
                 Call::SetupExperiment { start, stop } => {
                     function = Function::SetupExperiment;
                     valid = start.is_finite() && stop.is_none_or(|s| s >= *start);
                     may_refuse = false;
-                    status = (f.setup_experiment)(c, 0, 0.0, *start, c_int::from(stop.is_some()), stop.unwrap_or(0.0));
+                    status = (f.setup_experiment)(
+                        c,
+                        0,
+                        0.0,
+                        *start,
+                        c_int::from(stop.is_some()),
+                        stop.unwrap_or(0.0),
+                    );
                 }
                 Call::EnterInitializationMode => {
-                    (function, valid, may_refuse) = (Function::EnterInitializationMode, true, false);
+                    (function, valid, may_refuse) =
+                        (Function::EnterInitializationMode, true, false);
                     status = (f.enter_initialization_mode)(c);
                 }
                 Call::ExitInitializationMode => {
@@ -463,15 +639,27 @@ impl<'a> Tester<'a> {
                     status = (f.reset)(c);
                 }
                 Call::SetReal { vr, value } => {
-                    (function, valid, may_refuse) = (Function::SetVariable, self.valid_set("Real", *vr, Some(*value)), false);
+                    (function, valid, may_refuse) = (
+                        Function::SetVariable,
+                        self.valid_set("Real", *vr, Some(*value)),
+                        false,
+                    );
                     status = (f.set_real)(c, vr, 1, value);
-                    if status == OK && self.variable("Real", *vr).is_some_and(|v| v.causality == Causality::Parameter) {
+                    if status == OK
+                        && self
+                            .variable("Real", *vr)
+                            .is_some_and(|v| v.causality == Causality::Parameter)
+                    {
                         self.parameter_sets += 1;
                         self.parameters = self.parameter_sets;
                     }
                 }
                 Call::GetReal { vr } => {
-                    (function, valid, may_refuse) = (Function::GetVariable, self.variable("Real", *vr).is_some(), self.state == State::InitializationMode);
+                    (function, valid, may_refuse) = (
+                        Function::GetVariable,
+                        self.variable("Real", *vr).is_some(),
+                        self.state == State::InitializationMode,
+                    );
                     let mut value = 0.0;
                     status = (f.get_real)(c, vr, 1, &mut value);
                     if status == OK && !value.is_finite() {
@@ -487,30 +675,54 @@ impl<'a> Tester<'a> {
                     status = (f.get_real)(c, std::ptr::null(), 1, std::ptr::null_mut());
                 }
                 Call::SetInteger { vr, value } => {
-                    (function, valid, may_refuse) = (Function::SetVariable, self.valid_set("Integer", *vr, None), false);
+                    (function, valid, may_refuse) = (
+                        Function::SetVariable,
+                        self.valid_set("Integer", *vr, None),
+                        false,
+                    );
                     status = (f.set_integer)(c, vr, 1, value);
                 }
                 Call::GetInteger { vr } => {
-                    (function, valid, may_refuse) = (Function::GetVariable, self.variable("Integer", *vr).is_some(), self.state == State::InitializationMode);
+                    (function, valid, may_refuse) = (
+                        Function::GetVariable,
+                        self.variable("Integer", *vr).is_some(),
+                        self.state == State::InitializationMode,
+                    );
                     let mut value = 0;
                     status = (f.get_integer)(c, vr, 1, &mut value);
                 }
                 Call::SetBoolean { vr, value } => {
-                    (function, valid, may_refuse) = (Function::SetVariable, self.valid_set("Boolean", *vr, None), false);
+                    (function, valid, may_refuse) = (
+                        Function::SetVariable,
+                        self.valid_set("Boolean", *vr, None),
+                        false,
+                    );
                     status = (f.set_boolean)(c, vr, 1, &c_int::from(*value));
                 }
                 Call::GetBoolean { vr } => {
-                    (function, valid, may_refuse) = (Function::GetVariable, self.variable("Boolean", *vr).is_some(), self.state == State::InitializationMode);
+                    (function, valid, may_refuse) = (
+                        Function::GetVariable,
+                        self.variable("Boolean", *vr).is_some(),
+                        self.state == State::InitializationMode,
+                    );
                     let mut value = 0;
                     status = (f.get_boolean)(c, vr, 1, &mut value);
                 }
                 Call::SetString { vr, value } => {
-                    (function, valid, may_refuse) = (Function::SetVariable, self.valid_set("String", *vr, None), false);
+                    (function, valid, may_refuse) = (
+                        Function::SetVariable,
+                        self.valid_set("String", *vr, None),
+                        false,
+                    );
                     let text = CString::new(value.as_str()).unwrap();
                     status = (f.set_string)(c, vr, 1, &text.as_ptr());
                 }
                 Call::GetString { vr } => {
-                    (function, valid, may_refuse) = (Function::GetVariable, self.variable("String", *vr).is_some(), self.state == State::InitializationMode);
+                    (function, valid, may_refuse) = (
+                        Function::GetVariable,
+                        self.variable("String", *vr).is_some(),
+                        self.state == State::InitializationMode,
+                    );
                     let mut value: *const c_char = std::ptr::null();
                     status = (f.get_string)(c, vr, 1, &mut value);
                     if status == OK && value.is_null() {
@@ -519,8 +731,18 @@ impl<'a> Tester<'a> {
                 }
                 Call::DoStep { t_offset, h } => {
                     let t = self.time + t_offset;
-                    let within_stop = self.stop.is_none_or(|stop| t + h <= stop + 1e-9 * stop.abs().max(1.0));
-                    let bounded = *h <= 1e6 * self.fmu.description.default_experiment.as_ref().and_then(|e| e.step_size).unwrap_or(0.1);
+                    let within_stop = self
+                        .stop
+                        .is_none_or(|stop| t + h <= stop + 1e-9 * stop.abs().max(1.0));
+                    let bounded = *h
+                        <= 1e6
+                            * self
+                                .fmu
+                                .description
+                                .default_experiment
+                                .as_ref()
+                                .and_then(|e| e.step_size)
+                                .unwrap_or(0.1);
                     valid = *h > 0.0 && h.is_finite() && self.on_time(t) && within_stop && bounded;
                     (function, may_refuse) = (Function::DoStep, true);
                     step_end = t + h;
@@ -531,7 +753,8 @@ impl<'a> Tester<'a> {
                     let mut value = 0;
                     status = (f.get_status)(c, *kind, &mut value);
                     if status == OK && *kind != 0 {
-                        return Err(self.mismatch(call, format!("status kind {kind} reported as available")));
+                        return Err(self
+                            .mismatch(call, format!("status kind {kind} reported as available")));
                     }
                 }
                 Call::GetRealStatus { kind } => {
@@ -561,10 +784,21 @@ impl<'a> Tester<'a> {
                         Slot::Garbage => 0xbad_5_7a7e_usize as FmuState,
                     };
                     let overwrites_known = matches!(slot, Slot::Saved(i) if self.saved.get(*i).copied().flatten().is_some());
-                    (function, valid, may_refuse) = (Function::GetFmuState, *slot == Slot::New || overwrites_known, false);
+                    (function, valid, may_refuse) = (
+                        Function::GetFmuState,
+                        *slot == Slot::New || overwrites_known,
+                        false,
+                    );
                     status = (f.get_fmu_state)(c, &mut handle);
                     if status == OK {
-                        let saved = Saved { handle, state: self.state, time: self.time, stop: self.stop, parameters: self.parameters, mutated: self.tainted };
+                        let saved = Saved {
+                            handle,
+                            state: self.state,
+                            time: self.time,
+                            stop: self.stop,
+                            parameters: self.parameters,
+                            mutated: self.tainted,
+                        };
                         match slot {
                             Slot::Saved(i) => self.saved[*i] = Some(saved),
                             _ => self.saved.push(Some(saved)),
@@ -573,15 +807,29 @@ impl<'a> Tester<'a> {
                 }
                 Call::SetFmuState(reference) => {
                     restored = self.known_state(*reference);
-                    let stepped = |s: &Saved| matches!(s.state, State::StepComplete | State::StepFailed | State::Terminated);
-                    let other_parameters = restored.is_some_and(|s| stepped(&s) && s.parameters != self.parameters);
+                    let stepped = |s: &Saved| {
+                        matches!(
+                            s.state,
+                            State::StepComplete | State::StepFailed | State::Terminated
+                        )
+                    };
+                    let other_parameters =
+                        restored.is_some_and(|s| stepped(&s) && s.parameters != self.parameters);
                     let mutated = restored.is_some_and(|s| s.mutated);
-                    (function, valid, may_refuse) = (Function::SetFmuState, restored.is_some(), other_parameters || mutated);
+                    (function, valid, may_refuse) = (
+                        Function::SetFmuState,
+                        restored.is_some(),
+                        other_parameters || mutated,
+                    );
                     status = (f.set_fmu_state)(c, self.state_handle(*reference));
                 }
                 Call::FreeFmuState(reference) => {
                     let known = self.known_state(*reference).is_some();
-                    (function, valid, may_refuse) = (Function::FreeFmuState, known || *reference == StateRef::Null, false);
+                    (function, valid, may_refuse) = (
+                        Function::FreeFmuState,
+                        known || *reference == StateRef::Null,
+                        false,
+                    );
                     let mut handle = self.state_handle(*reference);
                     status = (f.free_fmu_state)(c, &mut handle);
                     if status == OK {
@@ -591,7 +839,11 @@ impl<'a> Tester<'a> {
                         }
                     }
                 }
-                Call::SerializeRoundTrip { state, truncate_to, mutate } => {
+                Call::SerializeRoundTrip {
+                    state,
+                    truncate_to,
+                    mutate,
+                } => {
                     let handle = self.state_handle(*state);
                     let mut size = 0usize;
                     let known = self.known_state(*state).is_some();
@@ -610,14 +862,22 @@ impl<'a> Tester<'a> {
                         let length = truncate_to.map_or(size, |n| n.min(size));
                         if let Some((field, value)) = mutate {
                             // SAFETY: c_char and u8 have one layout.
-                            crate::state_blob::set_field(std::slice::from_raw_parts_mut(bytes.as_mut_ptr().cast(), size), *field, *value);
+                            crate::state_blob::set_field(
+                                std::slice::from_raw_parts_mut(bytes.as_mut_ptr().cast(), size),
+                                *field,
+                                *value,
+                            );
                         }
                         let mut copy: FmuState = std::ptr::null_mut();
                         valid = length == size;
                         status = (f.deserialize_fmu_state)(c, bytes.as_ptr(), length, &mut copy);
                         if status == OK {
                             let original = self.known_state(*state).expect("known");
-                            self.saved.push(Some(Saved { handle: copy, mutated: original.mutated || mutate.is_some(), ..original }));
+                            self.saved.push(Some(Saved {
+                                handle: copy,
+                                mutated: original.mutated || mutate.is_some(),
+                                ..original
+                            }));
                         }
                     }
                 }
@@ -654,17 +914,36 @@ impl<'a> Tester<'a> {
             (Allowed::Yes, true) => &[OK],
         };
         if !expected.contains(&status) {
-            return Err(self.mismatch(call, format!("status {status} in state {:?}, expected one of {expected:?}; log: {log:?}", self.state)));
+            return Err(self.mismatch(
+                call,
+                format!(
+                    "status {status} in state {:?}, expected one of {expected:?}; log: {log:?}",
+                    self.state
+                ),
+            ));
         }
         if status == ERROR && !log.iter().any(|(s, _)| *s == ERROR) {
-            return Err(self.mismatch(call, format!("fmi2Error without a logged reason, in state {:?}", self.state)));
+            return Err(self.mismatch(
+                call,
+                format!(
+                    "fmi2Error without a logged reason, in state {:?}",
+                    self.state
+                ),
+            ));
         }
         self.follow(function, status, restored, step_end, call);
         Ok(())
     }
 
     /// Moves the model to the state the call's status says the FMU is in.
-    fn follow(&mut self, function: Function, status: c_int, restored: Option<Saved>, step_end: f64, call: &Call) {
+    fn follow(
+        &mut self,
+        function: Function,
+        status: c_int,
+        restored: Option<Saved>,
+        step_end: f64,
+        call: &Call,
+    ) {
         if status == ERROR {
             self.state = State::Error;
             return;
@@ -677,7 +956,8 @@ impl<'a> Tester<'a> {
             (Function::DoStep, _) => self.time = step_end,
             (Function::SetFmuState, _) => {
                 let saved = restored.expect("only a known state restores");
-                (self.state, self.time, self.stop, self.parameters) = (saved.state, saved.time, saved.stop, saved.parameters);
+                (self.state, self.time, self.stop, self.parameters) =
+                    (saved.state, saved.time, saved.stop, saved.parameters);
                 self.tainted = saved.mutated;
                 self.mutated_restores += u64::from(saved.mutated);
                 return;
@@ -701,7 +981,12 @@ impl<'a> Tester<'a> {
     fn after_creation(&mut self) {
         self.parameters = 0;
         self.tainted = false;
-        if let (Some(c), Some(v)) = (self.current, self.variables.iter().find(|v| v.name == "real_time" && v.kind == "Boolean")) {
+        if let (Some(c), Some(v)) = (
+            self.current,
+            self.variables
+                .iter()
+                .find(|v| v.name == "real_time" && v.kind == "Boolean"),
+        ) {
             unsafe { (self.fmu.f.set_boolean)(c, &v.vr, 1, &0) };
         }
         self.fmu.take_log();
@@ -717,7 +1002,10 @@ impl<'a> Tester<'a> {
                     let log = self.fmu.take_log();
                     if *good_guid {
                         if c.is_null() {
-                            return Err(self.mismatch(call, format!("fmi2Instantiate returned NULL: {log:?}")));
+                            return Err(self.mismatch(
+                                call,
+                                format!("fmi2Instantiate returned NULL: {log:?}"),
+                            ));
                         }
                         self.current = Some(c);
                         (self.state, self.time, self.stop) = (State::Instantiated, 0.0, None);
@@ -727,21 +1015,28 @@ impl<'a> Tester<'a> {
                         (f.free_instance)(c);
                         return Err(self.mismatch(call, "a wrong GUID was accepted".into()));
                     } else if !log.iter().any(|(s, m)| *s == ERROR && m.contains("GUID")) {
-                        return Err(self.mismatch(call, format!("a wrong GUID was refused without naming it: {log:?}")));
+                        return Err(self.mismatch(
+                            call,
+                            format!("a wrong GUID was refused without naming it: {log:?}"),
+                        ));
                     }
                 }
                 Call::UseFreedInstance => {
                     if let Some(c) = self.freed {
                         let status = (f.setup_experiment)(c, 0, 0.0, 0.0, 0, 0.0);
                         if status != ERROR {
-                            return Err(self.mismatch(call, format!("a freed instance answered {status}")));
+                            return Err(
+                                self.mismatch(call, format!("a freed instance answered {status}"))
+                            );
                         }
                     }
                 }
                 Call::UseGarbageInstance(value) => {
                     let status = (f.do_step)(*value as Component, 0.0, 0.1, 1);
                     if status != ERROR {
-                        return Err(self.mismatch(call, format!("a garbage component answered {status}")));
+                        return Err(
+                            self.mismatch(call, format!("a garbage component answered {status}"))
+                        );
                     }
                 }
                 _ => {}
@@ -751,7 +1046,9 @@ impl<'a> Tester<'a> {
     }
 
     fn mismatch(&self, call: &Call, message: String) -> Mismatch {
-        Mismatch { message: format!("{}: {call:?}: {message}", self.fmu.name) }
+        Mismatch {
+            message: format!("{}: {call:?}: {message}", self.fmu.name),
+        }
     }
 }
 
@@ -784,7 +1081,10 @@ pub fn replay(fmu: &RawFmu, calls: &[Call]) -> Option<Mismatch> {
 /// Removes calls one at a time while the sequence still fails.
 pub fn shrink(fmu: &RawFmu, mut calls: Vec<Call>, original: Mismatch) -> Finding {
     let Some(first) = replay(fmu, &calls) else {
-        let message = format!("{} (it does not replay from a fresh start: an earlier instance's calls matter)", original.message);
+        let message = format!(
+            "{} (it does not replay from a fresh start: an earlier instance's calls matter)",
+            original.message
+        );
         return Finding { message, calls };
     };
     let mut message = first.message;
@@ -830,5 +1130,10 @@ pub fn run(fmu: &RawFmu, seed: u64, calls: u64, max_findings: usize) -> Report {
         }
     }
     tester.finish();
-    Report { calls: tester.calls, lives: tester.lives, mutated_restores: tester.mutated_restores, findings }
+    Report {
+        calls: tester.calls,
+        lives: tester.lives,
+        mutated_restores: tester.mutated_restores,
+        findings,
+    }
 }

@@ -17,7 +17,14 @@ pub type Vr = u32;
 /// argument (our FMUs always call it with the format "%s").
 #[repr(C)]
 pub struct Callbacks {
-    logger: unsafe extern "C" fn(*mut c_void, *const c_char, c_int, *const c_char, *const c_char, *const c_char),
+    logger: unsafe extern "C" fn(
+        *mut c_void,
+        *const c_char,
+        c_int,
+        *const c_char,
+        *const c_char,
+        *const c_char,
+    ),
     allocate_memory: *const c_void,
     free_memory: *const c_void,
     step_finished: *const c_void,
@@ -27,9 +34,20 @@ pub struct Callbacks {
 /// What the FMU logged: `(status, message)`.
 pub type Log = Mutex<Vec<(c_int, String)>>;
 
-unsafe extern "C" fn collect(env: *mut c_void, _name: *const c_char, status: c_int, _category: *const c_char, format: *const c_char, message: *const c_char) {
+unsafe extern "C" fn collect(
+    env: *mut c_void,
+    _name: *const c_char,
+    status: c_int,
+    _category: *const c_char,
+    format: *const c_char,
+    message: *const c_char,
+) {
     let log = &*(env as *const Log);
-    let text = if CStr::from_ptr(format).to_bytes() == b"%s" { message } else { format };
+    let text = if CStr::from_ptr(format).to_bytes() == b"%s" {
+        message
+    } else {
+        format
+    };
     if let Ok(mut log) = log.lock() {
         log.push((status, CStr::from_ptr(text).to_string_lossy().into_owned()));
     }
@@ -107,7 +125,11 @@ unsafe impl Sync for RawFmu {}
 
 /// The packaged FMUs in `dist`, by file name.
 pub fn packaged(dist: &Path) -> std::io::Result<Vec<std::path::PathBuf>> {
-    let mut paths: Vec<_> = std::fs::read_dir(dist)?.flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "fmu")).collect();
+    let mut paths: Vec<_> = std::fs::read_dir(dist)?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "fmu"))
+        .collect();
     paths.sort();
     Ok(paths)
 }
@@ -117,11 +139,15 @@ impl RawFmu {
         let fail = |e: &dyn std::fmt::Display| format!("{}: {e}", fmu.display());
         let dir = tempfile::tempdir().map_err(|e| fail(&e))?;
         let file = std::fs::File::open(fmu).map_err(|e| fail(&e))?;
-        zip::ZipArchive::new(file).and_then(|mut a| a.extract(dir.path())).map_err(|e| fail(&e))?;
-        let xml = std::fs::read_to_string(dir.path().join("modelDescription.xml")).map_err(|e| fail(&e))?;
+        zip::ZipArchive::new(file)
+            .and_then(|mut a| a.extract(dir.path()))
+            .map_err(|e| fail(&e))?;
+        let xml = std::fs::read_to_string(dir.path().join("modelDescription.xml"))
+            .map_err(|e| fail(&e))?;
         let description = ModelDescription::from_xml(&xml).map_err(|e| fail(&e))?;
         let so = master::library_path(dir.path(), &description.co_simulation.model_identifier);
-        let resources = CString::new(master::file_uri(&dir.path().join("resources"))).map_err(|e| fail(&e))?;
+        let resources =
+            CString::new(master::file_uri(&dir.path().join("resources"))).map_err(|e| fail(&e))?;
         let log: Box<Log> = Box::default();
         let callbacks = Box::new(Callbacks {
             logger: collect,
@@ -151,11 +177,26 @@ impl RawFmu {
     pub fn instantiate(&self, guid: Option<&CStr>) -> Component {
         let guid = guid.unwrap_or(&self.guid);
         // SAFETY: every pointer is a valid NUL-terminated string or the callbacks, which outlive the instance.
-        unsafe { (self.f.instantiate)(c"random".as_ptr(), 1, guid.as_ptr(), self.resources.as_ptr(), &*self.callbacks, 0, 0) }
+        unsafe {
+            (self.f.instantiate)(
+                c"random".as_ptr(),
+                1,
+                guid.as_ptr(),
+                self.resources.as_ptr(),
+                &*self.callbacks,
+                0,
+                0,
+            )
+        }
     }
 
     /// The messages logged since the last call, emptied.
     pub fn take_log(&self) -> Vec<(c_int, String)> {
-        std::mem::take(&mut *self.log.lock().unwrap_or_else(std::sync::PoisonError::into_inner))
+        std::mem::take(
+            &mut *self
+                .log
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner),
+        )
     }
 }

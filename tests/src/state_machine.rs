@@ -55,13 +55,25 @@ pub enum Allowed {
 pub fn allowed(function: Function, state: State) -> Allowed {
     use Function::*;
     use State::*;
-    let yes = |states: &[State]| if states.contains(&state) { Allowed::Yes } else { Allowed::No };
+    let yes = |states: &[State]| {
+        if states.contains(&state) {
+            Allowed::Yes
+        } else {
+            Allowed::No
+        }
+    };
     match function {
         SetDebugLogging | Reset | SetFmuState | FreeFmuState => Allowed::Yes,
         SetupExperiment | EnterInitializationMode => yes(&[Instantiated]),
         ExitInitializationMode => yes(&[InitializationMode]),
         Terminate => yes(&[StepComplete, StepFailed]),
-        GetVariable => yes(&[InitializationMode, StepComplete, StepFailed, Terminated, Error]),
+        GetVariable => yes(&[
+            InitializationMode,
+            StepComplete,
+            StepFailed,
+            Terminated,
+            Error,
+        ]),
         SetVariable => yes(&[Instantiated, InitializationMode, StepComplete]),
         DoStep => yes(&[StepComplete]),
         GetStatus if state == Error => Allowed::Either,
@@ -92,11 +104,20 @@ mod tests {
     #[test]
     fn the_tables_of_the_standard() {
         // Section 4.2.4: outputs can be read from initialisation on, not before it.
-        assert_eq!(allowed(Function::GetVariable, State::Instantiated), Allowed::No);
-        assert_eq!(allowed(Function::GetVariable, State::InitializationMode), Allowed::Yes);
+        assert_eq!(
+            allowed(Function::GetVariable, State::Instantiated),
+            Allowed::No
+        );
+        assert_eq!(
+            allowed(Function::GetVariable, State::InitializationMode),
+            Allowed::Yes
+        );
         // A step only from stepComplete; terminate not from initialisation mode.
         assert_eq!(allowed(Function::DoStep, State::StepFailed), Allowed::No);
-        assert_eq!(allowed(Function::Terminate, State::InitializationMode), Allowed::No);
+        assert_eq!(
+            allowed(Function::Terminate, State::InitializationMode),
+            Allowed::No
+        );
         // Section 2.1.3: after an error, diagnosis, reset, and a restart from a saved state.
         assert_eq!(allowed(Function::SetVariable, State::Error), Allowed::No);
         assert_eq!(allowed(Function::SetFmuState, State::Error), Allowed::Yes);

@@ -7,8 +7,11 @@ use master::fmu_file;
 
 #[test]
 fn the_fmi_crate_loads_and_steps_the_armax_plant() {
-    let import: Fmi2Import = fmi::import::from_path(fmu_file("ArmaxPlant")).expect("fmi crate reads the FMU");
-    let mut instance = import.instantiate_cs("fmi-crate", false, true).expect("instantiates");
+    let import: Fmi2Import =
+        fmi::import::from_path(fmu_file("ArmaxPlant")).expect("fmi crate reads the FMU");
+    let mut instance = import
+        .instantiate_cs("fmi-crate", false, true)
+        .expect("instantiates");
     instance.setup_experiment(None, 0.0, None).unwrap();
     instance.enter_initialization_mode().unwrap();
     // Value references: u = 0, v = 1, y = 2, T = 3 (Real); start_in_equilibrium = 0 (Boolean).
@@ -29,8 +32,16 @@ fn the_fmi_crate_loads_and_steps_the_armax_plant() {
         instance.set_real(&[0, 1], &[1.0, 3.0]).unwrap();
         let mut out = [0.0; 2];
         instance.get_real(&[2, 3], &mut out).unwrap();
-        assert!((out[0] - want).abs() < 1e-12, "sample {k}: y = {}, expected {want}", out[0]);
-        assert!((out[1] - 20.0 * want).abs() < 1e-11, "sample {k}: T = {}", out[1]);
+        assert!(
+            (out[0] - want).abs() < 1e-12,
+            "sample {k}: y = {}, expected {want}",
+            out[0]
+        );
+        assert!(
+            (out[1] - 20.0 * want).abs() < 1e-11,
+            "sample {k}: T = {}",
+            out[1]
+        );
         instance.do_step(t, 0.1, true).unwrap();
         t += 0.1;
     }
@@ -40,7 +51,9 @@ fn the_fmi_crate_loads_and_steps_the_armax_plant() {
 #[test]
 fn the_fmi_crate_saves_and_restores_state() {
     let import: Fmi2Import = fmi::import::from_path(fmu_file("ArmaxPlant")).unwrap();
-    let mut instance = import.instantiate_cs("fmi-crate-state", false, true).unwrap();
+    let mut instance = import
+        .instantiate_cs("fmi-crate-state", false, true)
+        .unwrap();
     instance.setup_experiment(None, 0.0, None).unwrap();
     instance.enter_initialization_mode().unwrap();
     instance.exit_initialization_mode().unwrap();
@@ -59,10 +72,14 @@ fn the_fmi_crate_saves_and_restores_state() {
     let saved = instance.get_fmu_state().unwrap();
     let bytes = instance.serialize_fmu_state(&saved).unwrap();
     let t_saved = t;
-    let first: Vec<f64> = (0..20).map(|k| step(&mut instance, 1.5 - 0.05 * k as f64, &mut t)).collect();
+    let first: Vec<f64> = (0..20)
+        .map(|k| step(&mut instance, 1.5 - 0.05 * k as f64, &mut t))
+        .collect();
     let restored = instance.deserialize_fmu_state(&bytes).unwrap();
     instance.set_fmu_state(&restored).ok().unwrap();
     t = t_saved;
-    let again: Vec<f64> = (0..20).map(|k| step(&mut instance, 1.5 - 0.05 * k as f64, &mut t)).collect();
+    let again: Vec<f64> = (0..20)
+        .map(|k| step(&mut instance, 1.5 - 0.05 * k as f64, &mut t))
+        .collect();
     assert_eq!(first, again);
 }

@@ -18,7 +18,14 @@ fn random_call_sequences_follow_the_state_machine_on_every_fmu() {
     for path in &fmus {
         let fmu = RawFmu::load(path).unwrap();
         let report = run(&fmu, SEED, CALLS, 3);
-        println!("{}: {} calls over {} instance lifetimes, {} mutated states restored, {} findings", fmu.name, report.calls, report.lives, report.mutated_restores, report.findings.len());
+        println!(
+            "{}: {} calls over {} instance lifetimes, {} mutated states restored, {} findings",
+            fmu.name,
+            report.calls,
+            report.lives,
+            report.mutated_restores,
+            report.findings.len()
+        );
         failures.extend(report.findings.iter().map(ToString::to_string));
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
@@ -30,16 +37,43 @@ fn random_call_sequences_follow_the_state_machine_on_every_fmu() {
 fn risky_calls_return_within_a_bound() {
     use std::sync::mpsc;
     use std::time::Duration;
-    type Risky = (&'static str, fn(&RawFmu, integration_tests::raw::Component) -> i32);
+    type Risky = (
+        &'static str,
+        fn(&RawFmu, integration_tests::raw::Component) -> i32,
+    );
     const RISKY: [Risky; 6] = [
-        ("fmi2DoStep(0, 1e300)", |f, c| unsafe { (f.f.do_step)(c, 0.0, 1e300, 1) }),
-        ("fmi2DoStep(0, 1e7) on a 0.1 s sample clock", |f, c| unsafe { (f.f.do_step)(c, 0.0, 1e7, 1) }),
-        ("10,000 x fmi2DoStep(t, 1e-300)", |f, c| unsafe { (0..10_000).map(|_| (f.f.do_step)(c, 0.0, 1e-300, 1)).max().unwrap_or(0) }),
-        ("fmi2DoStep(NaN, NaN)", |f, c| unsafe { (f.f.do_step)(c, f64::NAN, f64::NAN, 1) }),
-        ("fmi2DoStep(1e300, 0.1)", |f, c| unsafe { (f.f.do_step)(c, 1e300, 0.1, 1) }),
+        ("fmi2DoStep(0, 1e300)", |f, c| unsafe {
+            (f.f.do_step)(c, 0.0, 1e300, 1)
+        }),
+        (
+            "fmi2DoStep(0, 1e7) on a 0.1 s sample clock",
+            |f, c| unsafe { (f.f.do_step)(c, 0.0, 1e7, 1) },
+        ),
+        ("10,000 x fmi2DoStep(t, 1e-300)", |f, c| unsafe {
+            (0..10_000)
+                .map(|_| (f.f.do_step)(c, 0.0, 1e-300, 1))
+                .max()
+                .unwrap_or(0)
+        }),
+        ("fmi2DoStep(NaN, NaN)", |f, c| unsafe {
+            (f.f.do_step)(c, f64::NAN, f64::NAN, 1)
+        }),
+        ("fmi2DoStep(1e300, 0.1)", |f, c| unsafe {
+            (f.f.do_step)(c, 1e300, 0.1, 1)
+        }),
         ("fmi2SetReal of every Real to 1e308", |f, c| unsafe {
-            let vrs: Vec<u32> = f.description.model_variables.variables.iter().filter(|v| v.kind.type_name() == "Real").map(|v| v.value_reference).collect();
-            vrs.iter().map(|vr| (f.f.set_real)(c, vr, 1, &1e308)).max().unwrap_or(0)
+            let vrs: Vec<u32> = f
+                .description
+                .model_variables
+                .variables
+                .iter()
+                .filter(|v| v.kind.type_name() == "Real")
+                .map(|v| v.value_reference)
+                .collect();
+            vrs.iter()
+                .map(|vr| (f.f.set_real)(c, vr, 1, &1e308))
+                .max()
+                .unwrap_or(0)
         }),
     ];
     let dist = master::dist();
@@ -51,7 +85,13 @@ fn risky_calls_return_within_a_bound() {
             let (done, finished) = mpsc::channel();
             std::thread::spawn(move || unsafe {
                 let c = c as integration_tests::raw::Component;
-                if let Some(v) = fmu.description.model_variables.variables.iter().find(|v| v.name == "real_time") {
+                if let Some(v) = fmu
+                    .description
+                    .model_variables
+                    .variables
+                    .iter()
+                    .find(|v| v.name == "real_time")
+                {
                     (fmu.f.set_boolean)(c, &v.value_reference, 1, &0);
                 }
                 (fmu.f.setup_experiment)(c, 0, 0.0, 0.0, 0, 0.0);
@@ -62,7 +102,11 @@ fn risky_calls_return_within_a_bound() {
                 let _ = done.send(status);
             });
             let status = finished.recv_timeout(Duration::from_secs(10));
-            assert!(status.is_ok(), "{}: {name} did not return within 10 s", fmu.name);
+            assert!(
+                status.is_ok(),
+                "{}: {name} did not return within 10 s",
+                fmu.name
+            );
             fmu.take_log();
         }
     }

@@ -24,22 +24,46 @@ fn quantile(sorted: &[f64], p: f64) -> f64 {
 fn row(name: &str, mut seconds: Vec<f64>) {
     seconds.sort_by(f64::total_cmp);
     let ms = |x: f64| x * 1e3;
-    println!("| {name} | {} | {:.3} | {:.3} | {:.3} |", seconds.len(), ms(quantile(&seconds, 0.5)), ms(quantile(&seconds, 0.99)), ms(seconds[seconds.len() - 1]));
+    println!(
+        "| {name} | {} | {:.3} | {:.3} | {:.3} |",
+        seconds.len(),
+        ms(quantile(&seconds, 0.5)),
+        ms(quantile(&seconds, 0.99)),
+        ms(seconds[seconds.len() - 1])
+    );
 }
 
 fn main() {
     let dist = master::dist();
     let plant = Library::load(&dist.join("HeatingPlant.fmu")).expect("HeatingPlant.fmu loads");
-    let start = |u: f64, v: f64| FmuPlant::at_rest(&plant, &[], u, v).expect("HeatingPlant.fmu starts at rest");
+    let start = |u: f64, v: f64| {
+        FmuPlant::at_rest(&plant, &[], u, v).expect("HeatingPlant.fmu starts at rest")
+    };
     let range = [rest_output(&start, 0.0, FAN), rest_output(&start, 2.0, FAN)];
     let scenario = design::judge::scenario(range, FAN, SAMPLE_TIME);
     let u0 = voltage_at_rest(&start, scenario.setpoints[0].1, FAN, 2.0).expect("a rest voltage");
     println!("| run | samples | p50 (ms) | p99 (ms) | max (ms) |\n|---|---|---|---|---|");
     let mut loops = Vec::new();
-    for (name, controller) in [("MPC", "MpcController"), ("multiple model", "MultipleModelController")] {
-        let mut l = Loop::load(&dist, "HeatingPlant", &Case { name, controller, parameter_file: None }).expect("the FMUs load");
+    for (name, controller) in [
+        ("MPC", "MpcController"),
+        ("multiple model", "MultipleModelController"),
+    ] {
+        let mut l = Loop::load(
+            &dist,
+            "HeatingPlant",
+            &Case {
+                name,
+                controller,
+                parameter_file: None,
+            },
+        )
+        .expect("the FMUs load");
         l.u_start = u0;
-        let also: &[&str] = if controller == "MpcController" { &["solve_time"] } else { &[] };
+        let also: &[&str] = if controller == "MpcController" {
+            &["solve_time"]
+        } else {
+            &[]
+        };
         for noise in [0.0, 0.005] {
             let mut gauss = GaussianNoise::new(1);
             let mut measured = |y: f64| y + noise * gauss.standard_normal();
@@ -52,7 +76,11 @@ fn main() {
                 Ok(())
             })
             .expect("the loop runs");
-            let label = if noise > 0.0 { "with sensor noise 0.005 V" } else { "nominal" };
+            let label = if noise > 0.0 {
+                "with sensor noise 0.005 V"
+            } else {
+                "nominal"
+            };
             if !solve.is_empty() {
                 row(&format!("MPC solve_time, {label}"), solve);
             }

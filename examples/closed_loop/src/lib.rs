@@ -97,13 +97,20 @@ impl Scenario {
     /// The setpoint at sample k.
     pub fn setpoint(&self, k: usize) -> f64 {
         let t = Self::time(k);
-        self.setpoints.iter().rev().find(|(start, _)| t >= *start).map_or(self.setpoints[0].1, |&(_, r)| r)
+        self.setpoints
+            .iter()
+            .rev()
+            .find(|(start, _)| t >= *start)
+            .map_or(self.setpoints[0].1, |&(_, r)| r)
     }
 
     /// The fan voltage at sample k.
     pub fn fan(&self, k: usize) -> f64 {
         let t = Self::time(k);
-        self.pulses.iter().find(|&&(start, length, _)| t >= start && t < start + length).map_or(FAN_NOMINAL, |&(_, _, v)| v)
+        self.pulses
+            .iter()
+            .find(|&&(start, length, _)| t >= start && t < start + length)
+            .map_or(FAN_NOMINAL, |&(_, _, v)| v)
     }
 }
 
@@ -121,10 +128,26 @@ pub struct Case {
 /// our tuned single PID is the baseline for both multiple-model presets; the MPC on the
 /// identified multiple model is the controller that ships for control near the limit.
 pub const CASES: [Case; 4] = [
-    Case { name: "single_pid", controller: "PidController", parameter_file: None },
-    Case { name: "multiple_model_tuned", controller: "MultipleModelController", parameter_file: None },
-    Case { name: "multiple_model_paper", controller: "MultipleModelController", parameter_file: Some("paper.json") },
-    Case { name: "mpc", controller: "MpcController", parameter_file: None },
+    Case {
+        name: "single_pid",
+        controller: "PidController",
+        parameter_file: None,
+    },
+    Case {
+        name: "multiple_model_tuned",
+        controller: "MultipleModelController",
+        parameter_file: None,
+    },
+    Case {
+        name: "multiple_model_paper",
+        controller: "MultipleModelController",
+        parameter_file: Some("paper.json"),
+    },
+    Case {
+        name: "mpc",
+        controller: "MpcController",
+        parameter_file: None,
+    },
 ];
 
 /// What one run recorded at every sample.
@@ -141,7 +164,10 @@ impl Trace {
     pub fn to_csv(&self) -> String {
         let mut text = String::from("time,r,v,y,u\n");
         for k in 0..self.t.len() {
-            text.push_str(&format!("{:.1},{},{},{},{}\n", self.t[k], self.r[k], self.v[k], self.y[k], self.u[k]));
+            text.push_str(&format!(
+                "{:.1},{},{},{},{}\n",
+                self.t[k], self.r[k], self.v[k], self.y[k], self.u[k]
+            ));
         }
         text
     }
@@ -155,7 +181,13 @@ impl Trace {
             .enumerate()
             .map(|(i, &(from, to))| {
                 let (r0, r1) = (scenario.setpoints[i].1, scenario.setpoints[i + 1].1);
-                measure(&self.y[at(from)..at(to)], r0, r1, SAMPLE_TIME, STEADY_STATE_SPAN)
+                measure(
+                    &self.y[at(from)..at(to)],
+                    r0,
+                    r1,
+                    SAMPLE_TIME,
+                    STEADY_STATE_SPAN,
+                )
             })
             .collect()
     }
@@ -217,31 +249,51 @@ impl Loop {
         let (u0, v0) = (self.u_start, scenario.fan(0));
         let mut plant = plant_at_rest(p, u0, v0, &self.plant_parameters)?;
         let y_vr = [p.value_reference("Real", "y")?];
-        let plant_inputs = [p.value_reference("Real", "u")?, p.value_reference("Real", "v")?];
+        let plant_inputs = [
+            p.value_reference("Real", "u")?,
+            p.value_reference("Real", "v")?,
+        ];
         let mut y = [0.0];
         plant.get(&y_vr, &mut y)?;
         let scheduled = c.value_reference("Real", "v").is_ok();
-        let mut start = vec![("r", Start::Real(scenario.setpoint(0))), ("y", Start::Real(y[0])), ("u_start", Start::Real(u0))];
+        let mut start = vec![
+            ("r", Start::Real(scenario.setpoint(0))),
+            ("y", Start::Real(y[0])),
+            ("u_start", Start::Real(u0)),
+        ];
         if scheduled {
             start.push(("v", Start::Real(v0)));
         }
         if let Some(file) = self.parameter_file {
             start.push(("parameter_file", Start::String(file.to_owned())));
         }
-        start.extend(self.controller_parameters.iter().map(|(name, value)| (name.as_str(), value.clone())));
+        start.extend(
+            self.controller_parameters
+                .iter()
+                .map(|(name, value)| (name.as_str(), value.clone())),
+        );
         let mut controller = Instance::with_parameters(c, "controller", 0.0, &start)?;
-        let mut controller_inputs = vec![c.value_reference("Real", "r")?, c.value_reference("Real", "y")?];
+        let mut controller_inputs = vec![
+            c.value_reference("Real", "r")?,
+            c.value_reference("Real", "y")?,
+        ];
         if scheduled {
             controller_inputs.push(c.value_reference("Real", "v")?);
         }
-        let outputs = std::iter::once("u").chain(also.iter().copied()).map(|name| c.value_reference("Real", name)).collect::<Result<Vec<_>, _>>()?;
+        let outputs = std::iter::once("u")
+            .chain(also.iter().copied())
+            .map(|name| c.value_reference("Real", name))
+            .collect::<Result<Vec<_>, _>>()?;
         let mut trace = Trace::default();
         let mut read = vec![0.0; outputs.len()];
         for k in 0..scenario.samples() {
             let t = k as f64 * SAMPLE_TIME;
             let (r, v) = (scenario.setpoint(k), scenario.fan(k));
             plant.get(&y_vr, &mut y)?;
-            controller.set(&controller_inputs, &[r, measured(y[0]), v][..controller_inputs.len()])?;
+            controller.set(
+                &controller_inputs,
+                &[r, measured(y[0]), v][..controller_inputs.len()],
+            )?;
             controller.get(&outputs, &mut read)?;
             let u = read[0];
             plant.set(&plant_inputs, &[u, v])?;
@@ -268,46 +320,93 @@ pub struct FmuPlant<'a> {
 }
 
 impl<'a> FmuPlant<'a> {
-    pub fn at_rest(lib: &'a Library, rig: &[(String, Start)], u: f64, v: f64) -> Result<Self, MasterError> {
+    pub fn at_rest(
+        lib: &'a Library,
+        rig: &[(String, Start)],
+        u: f64,
+        v: f64,
+    ) -> Result<Self, MasterError> {
         let instance = plant_at_rest(lib, u, v, rig)?;
-        Ok(FmuPlant { instance, y: lib.value_reference("Real", "y")?, inputs: [lib.value_reference("Real", "u")?, lib.value_reference("Real", "v")?], t: 0.0 })
+        Ok(FmuPlant {
+            instance,
+            y: lib.value_reference("Real", "y")?,
+            inputs: [
+                lib.value_reference("Real", "u")?,
+                lib.value_reference("Real", "v")?,
+            ],
+            t: 0.0,
+        })
     }
 }
 
 impl design::LoopPlant for FmuPlant<'_> {
     fn output(&mut self, _v: f64) -> f64 {
         let mut y = [0.0];
-        self.instance.get(&[self.y], &mut y).expect("the plant FMU gave y at rest, so it gives it here");
+        self.instance
+            .get(&[self.y], &mut y)
+            .expect("the plant FMU gave y at rest, so it gives it here");
         y[0]
     }
 
     fn advance(&mut self, _y: f64, u: f64, v: f64) {
-        self.instance.set(&self.inputs, &[u, v]).expect("the plant FMU takes u and v");
-        self.instance.step(self.t, SAMPLE_TIME).expect("the plant FMU steps");
+        self.instance
+            .set(&self.inputs, &[u, v])
+            .expect("the plant FMU takes u and v");
+        self.instance
+            .step(self.t, SAMPLE_TIME)
+            .expect("the plant FMU steps");
         self.t += SAMPLE_TIME;
     }
 }
 
 /// A plant FMU instantiated and initialised at rest under `(u, v)` (its `u_start`,
 /// `v_start` and inputs), with `parameters` set beside them (another rig's physics, say).
-pub fn plant_at_rest<'a>(lib: &'a Library, u: f64, v: f64, parameters: &[(String, Start)]) -> Result<Instance<'a>, MasterError> {
-    let mut start: Vec<(&str, Start)> = [("u_start", u), ("v_start", v), ("u", u), ("v", v)].map(|(name, value)| (name, Start::Real(value))).into();
-    start.extend(parameters.iter().map(|(name, value)| (name.as_str(), value.clone())));
+pub fn plant_at_rest<'a>(
+    lib: &'a Library,
+    u: f64,
+    v: f64,
+    parameters: &[(String, Start)],
+) -> Result<Instance<'a>, MasterError> {
+    let mut start: Vec<(&str, Start)> = [("u_start", u), ("v_start", v), ("u", u), ("v", v)]
+        .map(|(name, value)| (name, Start::Real(value)))
+        .into();
+    start.extend(
+        parameters
+            .iter()
+            .map(|(name, value)| (name.as_str(), value.clone())),
+    );
     Instance::with_parameters(lib, "plant", 0.0, &start)
 }
 
 /// Scope.fmu (docs/scope.md) instantiated and initialised on `port`, with `channels`
 /// (label, unit, plot) on its first inputs and the others hidden; with the value
 /// references of those inputs.
-pub fn live_scope<'a>(lib: &'a Library, port: u16, title: &str, channels: &[(&str, &str, i32)]) -> Result<(Instance<'a>, Vec<u32>), MasterError> {
-    let mut start = vec![("port".to_owned(), Start::Integer(i32::from(port))), ("title".to_owned(), Start::String(title.to_owned()))];
+pub fn live_scope<'a>(
+    lib: &'a Library,
+    port: u16,
+    title: &str,
+    channels: &[(&str, &str, i32)],
+) -> Result<(Instance<'a>, Vec<u32>), MasterError> {
+    let mut start = vec![
+        ("port".to_owned(), Start::Integer(i32::from(port))),
+        ("title".to_owned(), Start::String(title.to_owned())),
+    ];
     for k in 1..=8 {
         let (label, unit, plot) = channels.get(k - 1).copied().unwrap_or(("", "", 0));
-        start.extend([(format!("label{k}"), Start::String(label.to_owned())), (format!("unit{k}"), Start::String(unit.to_owned())), (format!("plot{k}"), Start::Integer(plot))]);
+        start.extend([
+            (format!("label{k}"), Start::String(label.to_owned())),
+            (format!("unit{k}"), Start::String(unit.to_owned())),
+            (format!("plot{k}"), Start::Integer(plot)),
+        ]);
     }
-    let start: Vec<(&str, Start)> = start.iter().map(|(name, value)| (name.as_str(), value.clone())).collect();
+    let start: Vec<(&str, Start)> = start
+        .iter()
+        .map(|(name, value)| (name.as_str(), value.clone()))
+        .collect();
     let scope = Instance::with_parameters(lib, "scope", 0.0, &start)?;
-    let inputs = (1..=channels.len()).map(|k| lib.value_reference("Real", &format!("in{k}"))).collect::<Result<_, _>>()?;
+    let inputs = (1..=channels.len())
+        .map(|k| lib.value_reference("Real", &format!("in{k}")))
+        .collect::<Result<_, _>>()?;
     Ok((scope, inputs))
 }
 

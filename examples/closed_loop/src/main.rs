@@ -41,7 +41,8 @@ struct Cli {
 /// The median wall time of `runs` runs of the Fig. 10 loop, per case.
 fn time_loops(cli: &Cli, runs: usize) -> Result<(), String> {
     for case in &CASES {
-        let l = Loop::load(&cli.dist, &cli.plant, case).map_err(|e| format!("{}: {e}", case.name))?;
+        let l =
+            Loop::load(&cli.dist, &cli.plant, case).map_err(|e| format!("{}: {e}", case.name))?;
         let mut seconds: Vec<f64> = (0..runs.max(1))
             .map(|_| {
                 let start = std::time::Instant::now();
@@ -50,7 +51,13 @@ fn time_loops(cli: &Cli, runs: usize) -> Result<(), String> {
             .collect::<Result<_, _>>()
             .map_err(|e| format!("{}: {e}", case.name))?;
         seconds.sort_by(f64::total_cmp);
-        println!("{} {} median {:.6} s over {} runs", cli.plant, case.name, seconds[seconds.len() / 2], seconds.len());
+        println!(
+            "{} {} median {:.6} s over {} runs",
+            cli.plant,
+            case.name,
+            seconds[seconds.len() / 2],
+            seconds.len()
+        );
     }
     Ok(())
 }
@@ -59,7 +66,11 @@ fn table(scenario: &Scenario, traces: &[(&str, Trace)]) -> String {
     let mut md = String::from("| controller | step (window) | overshoot % | rise time s | settling time s | steady-state error % | IAE V s | ISE V^2 s |\n|---|---|---|---|---|---|---|---|\n");
     for (name, trace) in traces {
         for (i, m) in trace.step_measures(scenario).iter().enumerate() {
-            let (from, to, window) = (scenario.setpoints[i].1, scenario.setpoints[i + 1].1, scenario.windows[i]);
+            let (from, to, window) = (
+                scenario.setpoints[i].1,
+                scenario.setpoints[i + 1].1,
+                scenario.windows[i],
+            );
             let _ = writeln!(
                 md,
                 "| {name} | {from} -> {to} V ({} to {} s) | {:.1} | {:.1} | {:.1} | {:.2} | {:.3} | {:.4} |",
@@ -75,7 +86,8 @@ fn run(cli: &Cli) -> Result<(), String> {
         return time_loops(cli, runs);
     }
     if let Some(port) = cli.scope {
-        return watch::watch(&cli.dist, &cli.plant, port, cli.scope_speed).map_err(|e| e.to_string());
+        return watch::watch(&cli.dist, &cli.plant, port, cli.scope_speed)
+            .map_err(|e| e.to_string());
     }
     std::fs::create_dir_all(&cli.out).map_err(|e| format!("{}: {e}", cli.out.display()))?;
     register_font()?;
@@ -83,22 +95,51 @@ fn run(cli: &Cli) -> Result<(), String> {
     for scenario in [&PAPER, &SETTLING] {
         let mut traces = Vec::new();
         for case in &CASES {
-            let trace = Loop::load(&cli.dist, &cli.plant, case).and_then(|l| l.run(scenario)).map_err(|e| format!("{}: {e}", case.name))?;
+            let trace = Loop::load(&cli.dist, &cli.plant, case)
+                .and_then(|l| l.run(scenario))
+                .map_err(|e| format!("{}: {e}", case.name))?;
             let path = cli.out.join(format!("{}_{}.csv", scenario.name, case.name));
-            std::fs::write(&path, trace.to_csv()).map_err(|e| format!("{}: {e}", path.display()))?;
+            std::fs::write(&path, trace.to_csv())
+                .map_err(|e| format!("{}: {e}", path.display()))?;
             traces.push((case.name, trace));
         }
         let t = traces[0].1.t.clone();
-        let mut outputs: Vec<(&str, &[f64])> = traces.iter().map(|(n, tr)| (*n, tr.y.as_slice())).collect();
+        let mut outputs: Vec<(&str, &[f64])> =
+            traces.iter().map(|(n, tr)| (*n, tr.y.as_slice())).collect();
         outputs.push(("setpoint r", &traces[0].1.r));
-        let inputs: Vec<(&str, &[f64])> = traces.iter().map(|(n, tr)| (*n, tr.u.as_slice())).collect();
-        let title = format!("closed-loop responses on {}, scenario {}", cli.plant, scenario.name);
-        stacked(&cli.out.join(format!("{}.png", scenario.name)), &t, "time (s)", &[
-            Panel { title: &title, y_label: "y (V)", curves: outputs },
-            Panel { title: "control signal", y_label: "u (V)", curves: inputs },
-            Panel { title: "fan voltage (disturbance)", y_label: "v (V)", curves: vec![("v", &traces[0].1.v)] },
-        ])?;
-        tables.push_str(&format!("\n## Scenario {}\n\n{}", scenario.name, table(scenario, &traces)));
+        let inputs: Vec<(&str, &[f64])> =
+            traces.iter().map(|(n, tr)| (*n, tr.u.as_slice())).collect();
+        let title = format!(
+            "closed-loop responses on {}, scenario {}",
+            cli.plant, scenario.name
+        );
+        stacked(
+            &cli.out.join(format!("{}.png", scenario.name)),
+            &t,
+            "time (s)",
+            &[
+                Panel {
+                    title: &title,
+                    y_label: "y (V)",
+                    curves: outputs,
+                },
+                Panel {
+                    title: "control signal",
+                    y_label: "u (V)",
+                    curves: inputs,
+                },
+                Panel {
+                    title: "fan voltage (disturbance)",
+                    y_label: "v (V)",
+                    curves: vec![("v", &traces[0].1.v)],
+                },
+            ],
+        )?;
+        tables.push_str(&format!(
+            "\n## Scenario {}\n\n{}",
+            scenario.name,
+            table(scenario, &traces)
+        ));
     }
     std::fs::write(cli.out.join("table.md"), &tables).map_err(|e| e.to_string())?;
     print!("{tables}");

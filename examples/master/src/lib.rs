@@ -16,9 +16,18 @@ pub enum MasterError {
     #[error("{path}: {reason}")]
     Load { path: String, reason: String },
     #[error("{fmu} has no {kind} variable {name:?}")]
-    NoVariable { fmu: String, kind: &'static str, name: String },
+    NoVariable {
+        fmu: String,
+        kind: &'static str,
+        name: String,
+    },
     #[error("{fmu}: {function} returned status {status}; the FMU logged: {log}")]
-    Call { fmu: String, function: &'static str, status: c_int, log: String },
+    Call {
+        fmu: String,
+        function: &'static str,
+        status: c_int,
+        log: String,
+    },
 }
 
 /// `dist/` of the workspace, or `$THERMO_DIST`.
@@ -31,7 +40,11 @@ pub fn dist() -> PathBuf {
 /// The path of a packaged FMU; panics with advice when it has not been built.
 pub fn fmu_file(name: &str) -> PathBuf {
     let path = dist().join(format!("{name}.fmu"));
-    assert!(path.exists(), "{} is missing: run `cargo xtask package` first", path.display());
+    assert!(
+        path.exists(),
+        "{} is missing: run `cargo xtask package` first",
+        path.display()
+    );
     path
 }
 
@@ -42,7 +55,14 @@ pub const ERROR: c_int = 3;
 /// message as a sixth fixed argument, which the x86-64 and AArch64 Linux calling
 /// conventions, and Windows x64's (a pointer past the fourth on the stack either way),
 /// pass exactly as the variadic one.
-type Logger = unsafe extern "C" fn(*mut c_void, *const c_char, c_int, *const c_char, *const c_char, *const c_char);
+type Logger = unsafe extern "C" fn(
+    *mut c_void,
+    *const c_char,
+    c_int,
+    *const c_char,
+    *const c_char,
+    *const c_char,
+);
 
 #[repr(C)]
 struct CallbackFunctions {
@@ -53,9 +73,20 @@ struct CallbackFunctions {
     environment: *mut c_void,
 }
 
-unsafe extern "C" fn collect(env: *mut c_void, _name: *const c_char, status: c_int, category: *const c_char, format: *const c_char, message: *const c_char) {
+unsafe extern "C" fn collect(
+    env: *mut c_void,
+    _name: *const c_char,
+    status: c_int,
+    category: *const c_char,
+    format: *const c_char,
+    message: *const c_char,
+) {
     let log = &*(env as *const Mutex<Vec<String>>);
-    let text = if CStr::from_ptr(format).to_bytes() == b"%s" { message } else { format };
+    let text = if CStr::from_ptr(format).to_bytes() == b"%s" {
+        message
+    } else {
+        format
+    };
     let line = format!(
         "[{status}] {}: {}",
         CStr::from_ptr(category).to_string_lossy(),
@@ -70,9 +101,15 @@ type Component = *mut c_void;
 /// 2.0, section 2.3).
 pub fn library_path(unzipped: &Path, identifier: &str) -> PathBuf {
     if cfg!(windows) {
-        unzipped.join("binaries").join("win64").join(format!("{identifier}.dll"))
+        unzipped
+            .join("binaries")
+            .join("win64")
+            .join(format!("{identifier}.dll"))
     } else {
-        unzipped.join("binaries").join("linux64").join(format!("{identifier}.so"))
+        unzipped
+            .join("binaries")
+            .join("linux64")
+            .join(format!("{identifier}.so"))
     }
 }
 
@@ -82,7 +119,11 @@ pub fn library_path(unzipped: &Path, identifier: &str) -> PathBuf {
 /// `:` percent-encoded.
 pub fn file_uri(folder: &Path) -> String {
     let text = folder.to_string_lossy();
-    let text = if text.starts_with('/') { text.into_owned() } else { format!("/{}", text.replace('\\', "/")) };
+    let text = if text.starts_with('/') {
+        text.into_owned()
+    } else {
+        format!("/{}", text.replace('\\', "/"))
+    };
     let mut uri = String::from("file://");
     for byte in text.bytes() {
         if byte.is_ascii_alphanumeric() || b"-._~/:".contains(&byte) {
@@ -102,7 +143,15 @@ pub struct Library {
     _lib: libloading::Library,
     resources: CString,
     pub guid: CString,
-    instantiate: unsafe extern "C" fn(*const c_char, c_int, *const c_char, *const c_char, *const CallbackFunctions, c_int, c_int) -> Component,
+    instantiate: unsafe extern "C" fn(
+        *const c_char,
+        c_int,
+        *const c_char,
+        *const c_char,
+        *const CallbackFunctions,
+        c_int,
+        c_int,
+    ) -> Component,
     free_instance: unsafe extern "C" fn(Component),
     setup_experiment: unsafe extern "C" fn(Component, c_int, f64, f64, c_int, f64) -> c_int,
     enter_initialization_mode: unsafe extern "C" fn(Component) -> c_int,
@@ -118,15 +167,22 @@ pub struct Library {
 impl Library {
     /// Unzips and loads a packaged FMU.
     pub fn load(fmu: &Path) -> Result<Library, MasterError> {
-        let fail = |reason: String| MasterError::Load { path: fmu.display().to_string(), reason };
+        let fail = |reason: String| MasterError::Load {
+            path: fmu.display().to_string(),
+            reason,
+        };
         let dir = tempfile::tempdir().map_err(|e| fail(e.to_string()))?;
         let file = std::fs::File::open(fmu).map_err(|e| fail(e.to_string()))?;
-        zip::ZipArchive::new(file).and_then(|mut a| a.extract(dir.path())).map_err(|e| fail(e.to_string()))?;
-        let xml = std::fs::read_to_string(dir.path().join("modelDescription.xml")).map_err(|e| fail(e.to_string()))?;
+        zip::ZipArchive::new(file)
+            .and_then(|mut a| a.extract(dir.path()))
+            .map_err(|e| fail(e.to_string()))?;
+        let xml = std::fs::read_to_string(dir.path().join("modelDescription.xml"))
+            .map_err(|e| fail(e.to_string()))?;
         let description = ModelDescription::from_xml(&xml).map_err(|e| fail(e.to_string()))?;
         let identifier = &description.co_simulation.model_identifier;
         let library = library_path(dir.path(), identifier);
-        let resources = CString::new(file_uri(&dir.path().join("resources"))).map_err(|e| fail(e.to_string()))?;
+        let resources = CString::new(file_uri(&dir.path().join("resources")))
+            .map_err(|e| fail(e.to_string()))?;
         let variables = description
             .model_variables
             .variables
@@ -134,10 +190,12 @@ impl Library {
             .map(|v| (v.name.clone(), (v.kind.type_name(), v.value_reference)))
             .collect();
         unsafe {
-            let lib = libloading::Library::new(&library).map_err(|e| fail(format!("{}: {e}", library.display())))?;
+            let lib = libloading::Library::new(&library)
+                .map_err(|e| fail(format!("{}: {e}", library.display())))?;
             macro_rules! symbol {
                 ($name:literal) => {
-                    *lib.get(concat!($name, "\0").as_bytes()).map_err(|e| fail(e.to_string()))?
+                    *lib.get(concat!($name, "\0").as_bytes())
+                        .map_err(|e| fail(e.to_string()))?
                 };
             }
             Ok(Library {
@@ -166,7 +224,11 @@ impl Library {
     pub fn value_reference(&self, kind: &'static str, name: &str) -> Result<u32, MasterError> {
         match self.variables.get(name) {
             Some(&(found, vr)) if found == kind => Ok(vr),
-            _ => Err(MasterError::NoVariable { fmu: self.name.clone(), kind, name: name.to_owned() }),
+            _ => Err(MasterError::NoVariable {
+                fmu: self.name.clone(),
+                kind,
+                name: name.to_owned(),
+            }),
         }
     }
 }
@@ -190,31 +252,70 @@ pub struct Instance<'a> {
 
 impl<'a> Instance<'a> {
     /// Instantiates, sets the start values given by name, and initialises at `start`.
-    pub fn with_parameters(lib: &'a Library, name: &str, start: f64, values: &[(&str, Start)]) -> Result<Instance<'a>, MasterError> {
+    pub fn with_parameters(
+        lib: &'a Library,
+        name: &str,
+        start: f64,
+        values: &[(&str, Start)],
+    ) -> Result<Instance<'a>, MasterError> {
         let instance = Self::instantiate(lib, name)?;
         let check = |function, status: c_int| {
             if status == OK {
                 Ok(())
             } else {
-                Err(MasterError::Call { fmu: lib.name.clone(), function, status, log: instance.messages().join(" | ") })
+                Err(MasterError::Call {
+                    fmu: lib.name.clone(),
+                    function,
+                    status,
+                    log: instance.messages().join(" | "),
+                })
             }
         };
         unsafe {
-            check("fmi2SetupExperiment", (lib.setup_experiment)(instance.c, 0, 0.0, start, 0, 0.0))?;
-            check("fmi2EnterInitializationMode", (lib.enter_initialization_mode)(instance.c))?;
+            check(
+                "fmi2SetupExperiment",
+                (lib.setup_experiment)(instance.c, 0, 0.0, start, 0, 0.0),
+            )?;
+            check(
+                "fmi2EnterInitializationMode",
+                (lib.enter_initialization_mode)(instance.c),
+            )?;
             for (variable, value) in values {
                 let status = match value {
-                    Start::Real(x) => (lib.set_real)(instance.c, &lib.value_reference("Real", variable)?, 1, x),
-                    Start::Integer(i) => (lib.set_integer)(instance.c, &lib.value_reference("Integer", variable)?, 1, i),
-                    Start::Boolean(b) => (lib.set_boolean)(instance.c, &lib.value_reference("Boolean", variable)?, 1, &c_int::from(*b)),
+                    Start::Real(x) => {
+                        (lib.set_real)(instance.c, &lib.value_reference("Real", variable)?, 1, x)
+                    }
+                    Start::Integer(i) => (lib.set_integer)(
+                        instance.c,
+                        &lib.value_reference("Integer", variable)?,
+                        1,
+                        i,
+                    ),
+                    Start::Boolean(b) => (lib.set_boolean)(
+                        instance.c,
+                        &lib.value_reference("Boolean", variable)?,
+                        1,
+                        &c_int::from(*b),
+                    ),
                     Start::String(s) => {
-                        let text = CString::new(s.as_str()).map_err(|e| MasterError::Load { path: lib.name.clone(), reason: e.to_string() })?;
-                        (lib.set_string)(instance.c, &lib.value_reference("String", variable)?, 1, &text.as_ptr())
+                        let text = CString::new(s.as_str()).map_err(|e| MasterError::Load {
+                            path: lib.name.clone(),
+                            reason: e.to_string(),
+                        })?;
+                        (lib.set_string)(
+                            instance.c,
+                            &lib.value_reference("String", variable)?,
+                            1,
+                            &text.as_ptr(),
+                        )
                     }
                 };
                 check("fmi2Set*", status)?;
             }
-            check("fmi2ExitInitializationMode", (lib.exit_initialization_mode)(instance.c))?;
+            check(
+                "fmi2ExitInitializationMode",
+                (lib.exit_initialization_mode)(instance.c),
+            )?;
         }
         Ok(instance)
     }
@@ -229,12 +330,32 @@ impl<'a> Instance<'a> {
             environment: &*log as *const Mutex<Vec<String>> as *mut c_void,
         });
         let name = CString::new(name).unwrap_or_default();
-        let c = unsafe { (lib.instantiate)(name.as_ptr(), 1, lib.guid.as_ptr(), lib.resources.as_ptr(), &*callbacks, 0, 0) };
+        let c = unsafe {
+            (lib.instantiate)(
+                name.as_ptr(),
+                1,
+                lib.guid.as_ptr(),
+                lib.resources.as_ptr(),
+                &*callbacks,
+                0,
+                0,
+            )
+        };
         if c.is_null() {
             let log = log.lock().map(|l| l.join(" | ")).unwrap_or_default();
-            return Err(MasterError::Call { fmu: lib.name.clone(), function: "fmi2Instantiate", status: ERROR, log });
+            return Err(MasterError::Call {
+                fmu: lib.name.clone(),
+                function: "fmi2Instantiate",
+                status: ERROR,
+                log,
+            });
         }
-        Ok(Instance { lib, c, log, _callbacks: callbacks })
+        Ok(Instance {
+            lib,
+            c,
+            log,
+            _callbacks: callbacks,
+        })
     }
 
     /// Instantiates and initialises at t = 0 with the start values; panics on failure
@@ -265,7 +386,12 @@ impl<'a> Instance<'a> {
         if status == OK {
             Ok(())
         } else {
-            Err(MasterError::Call { fmu: self.lib.name.clone(), function, status, log: self.messages().join(" | ") })
+            Err(MasterError::Call {
+                fmu: self.lib.name.clone(),
+                function,
+                status,
+                log: self.messages().join(" | "),
+            })
         }
     }
 
@@ -300,8 +426,14 @@ mod tests {
     #[test]
     fn a_folder_becomes_a_file_uri_as_fmpy_writes_it() {
         // Python's pathlib.Path("/tmp/a b/été").as_uri() gives file:///tmp/a%20b/%C3%A9t%C3%A9.
-        assert_eq!(file_uri(Path::new("/tmp/a b/été")), "file:///tmp/a%20b/%C3%A9t%C3%A9");
+        assert_eq!(
+            file_uri(Path::new("/tmp/a b/été")),
+            "file:///tmp/a%20b/%C3%A9t%C3%A9"
+        );
         // PureWindowsPath(r"C:\Users\a b").as_uri() gives file:///C:/Users/a%20b.
-        assert_eq!(file_uri(Path::new(r"C:\Users\a b")), "file:///C:/Users/a%20b");
+        assert_eq!(
+            file_uri(Path::new(r"C:\Users\a b")),
+            "file:///C:/Users/a%20b"
+        );
     }
 }

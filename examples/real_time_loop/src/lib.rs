@@ -27,8 +27,18 @@ pub struct Controller {
 }
 
 pub const CONTROLLERS: [Controller; 2] = [
-    Controller { name: "MultipleModelController", watched: &["w1", "w2", "w3", "w4"], title: "validity weights", unit: "weight" },
-    Controller { name: "MpcController", watched: &["y_predicted"], title: "predicted y at the horizon's end", unit: "V" },
+    Controller {
+        name: "MultipleModelController",
+        watched: &["w1", "w2", "w3", "w4"],
+        title: "validity weights",
+        unit: "weight",
+    },
+    Controller {
+        name: "MpcController",
+        watched: &["y_predicted"],
+        title: "predicted y at the horizon's end",
+        unit: "V",
+    },
 ];
 
 /// What one run recorded at every sample.
@@ -66,9 +76,15 @@ pub struct Pacing {
 impl Record {
     /// The record as CSV: `time,r,fan_setting,v,y,u`, the controller's watched outputs, `lateness`.
     pub fn to_csv(&self, controller: &Controller) -> String {
-        let mut text = format!("time,r,fan_setting,v,y,u,{},lateness\n", controller.watched.join(","));
+        let mut text = format!(
+            "time,r,fan_setting,v,y,u,{},lateness\n",
+            controller.watched.join(",")
+        );
         for k in 0..self.t.len() {
-            text.push_str(&format!("{:.1},{},{},{},{},{},", self.t[k], self.r[k], self.fan_setting[k], self.v[k], self.y[k], self.u[k]));
+            text.push_str(&format!(
+                "{:.1},{},{},{},{},{},",
+                self.t[k], self.r[k], self.fan_setting[k], self.v[k], self.y[k], self.u[k]
+            ));
             for column in &self.watched {
                 text.push_str(&format!("{},", column[k]));
             }
@@ -82,7 +98,11 @@ impl Record {
             p50: quantile(&self.lateness, 0.5),
             p99: quantile(&self.lateness, 0.99),
             max: self.lateness.iter().copied().fold(0.0, f64::max),
-            overruns: self.lateness.iter().filter(|&&l| is_overrun(l, max_lateness)).count(),
+            overruns: self
+                .lateness
+                .iter()
+                .filter(|&&l| is_overrun(l, max_lateness))
+                .count(),
             wall: self.wall,
             expected_wall: self.t.len() as f64 * SAMPLE_TIME / factor,
         }
@@ -90,7 +110,12 @@ impl Record {
 
     /// Integral of the absolute tracking error (V s).
     pub fn iae(&self) -> f64 {
-        self.r.iter().zip(&self.y).map(|(r, y)| (r - y).abs()).sum::<f64>() * SAMPLE_TIME
+        self.r
+            .iter()
+            .zip(&self.y)
+            .map(|(r, y)| (r - y).abs())
+            .sum::<f64>()
+            * SAMPLE_TIME
     }
 }
 
@@ -104,7 +129,10 @@ pub struct Card {
 
 impl Default for Card {
     fn default() -> Card {
-        Card { backend: "emulated".to_owned(), device: String::new() }
+        Card {
+            backend: "emulated".to_owned(),
+            device: String::new(),
+        }
     }
 }
 
@@ -127,7 +155,14 @@ impl RealTimeLoop {
     /// Runs the scenario's first `scenario.steps` samples at `factor` times the wall clock,
     /// with the bridge's `max_lateness` (s); `progress` sees the record after each sample
     /// (a progress bar, a scope), and an error it returns ends the run.
-    pub fn run(&self, scenario: &Scenario, factor: f64, max_lateness: f64, card: &Card, mut progress: impl FnMut(&Record) -> Result<(), MasterError>) -> Result<Record, MasterError> {
+    pub fn run(
+        &self,
+        scenario: &Scenario,
+        factor: f64,
+        max_lateness: f64,
+        card: &Card,
+        mut progress: impl FnMut(&Record) -> Result<(), MasterError>,
+    ) -> Result<Record, MasterError> {
         let (b, c) = (&self.bridge, &self.controller);
         let start = [
             ("emulator_u_start", Start::Real(U_START)),
@@ -140,18 +175,39 @@ impl RealTimeLoop {
             ("device", Start::String(card.device.clone())),
         ];
         let mut bridge = Instance::with_parameters(b, "bridge", 0.0, &start)?;
-        let measured = [b.value_reference("Real", "y")?, b.value_reference("Real", "v")?];
+        let measured = [
+            b.value_reference("Real", "y")?,
+            b.value_reference("Real", "v")?,
+        ];
         let lateness_vr = [b.value_reference("Real", "lateness")?];
-        let bridge_inputs = [b.value_reference("Real", "u")?, b.value_reference("Real", "fan_setting")?];
+        let bridge_inputs = [
+            b.value_reference("Real", "u")?,
+            b.value_reference("Real", "fan_setting")?,
+        ];
         let mut yv = [0.0; 2];
         bridge.get(&measured, &mut yv)?;
-        let controller_start = [("r", Start::Real(scenario.setpoint(0))), ("y", Start::Real(yv[0])), ("v", Start::Real(yv[1])), ("u_start", Start::Real(U_START))];
+        let controller_start = [
+            ("r", Start::Real(scenario.setpoint(0))),
+            ("y", Start::Real(yv[0])),
+            ("v", Start::Real(yv[1])),
+            ("u_start", Start::Real(U_START)),
+        ];
         let mut controller = Instance::with_parameters(c, "controller", 0.0, &controller_start)?;
-        let controller_inputs = [c.value_reference("Real", "r")?, c.value_reference("Real", "y")?, c.value_reference("Real", "v")?];
-        let controller_outputs: Vec<u32> = std::iter::once("u").chain(self.watched.iter().copied()).map(|name| c.value_reference("Real", name)).collect::<Result<_, _>>()?;
+        let controller_inputs = [
+            c.value_reference("Real", "r")?,
+            c.value_reference("Real", "y")?,
+            c.value_reference("Real", "v")?,
+        ];
+        let controller_outputs: Vec<u32> = std::iter::once("u")
+            .chain(self.watched.iter().copied())
+            .map(|name| c.value_reference("Real", name))
+            .collect::<Result<_, _>>()?;
         let mut out = vec![0.0; controller_outputs.len()];
         let mut lateness = [0.0];
-        let mut record = Record { watched: vec![Vec::new(); self.watched.len()], ..Record::default() };
+        let mut record = Record {
+            watched: vec![Vec::new(); self.watched.len()],
+            ..Record::default()
+        };
         let started = Instant::now();
         for k in 0..scenario.steps {
             let t = k as f64 * SAMPLE_TIME;

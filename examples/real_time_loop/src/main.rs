@@ -12,12 +12,14 @@ use closed_loop::{Scenario, PAPER, SAMPLE_TIME};
 use figures::{register_font, stacked, Panel};
 use indicatif::{ProgressBar, ProgressStyle};
 use master::Library;
-use real_time_loop::{Card, Controller, Pacing, Record, RealTimeLoop, CONTROLLERS};
+use real_time_loop::{Card, Controller, Pacing, RealTimeLoop, Record, CONTROLLERS};
 
 mod watch;
 
 #[derive(Parser)]
-#[command(about = "The closed loop in real time: a controller FMU and HwBridge.fmu (emulated card), Fig. 10")]
+#[command(
+    about = "The closed loop in real time: a controller FMU and HwBridge.fmu (emulated card), Fig. 10"
+)]
 struct Cli {
     /// The controller FMU: MultipleModelController or MpcController
     #[arg(long, default_value = "MultipleModelController", value_parser = parse_controller)]
@@ -54,10 +56,17 @@ struct Cli {
 }
 
 fn parse_controller(name: &str) -> Result<Controller, String> {
-    CONTROLLERS.iter().find(|c| c.name == name).copied().ok_or_else(|| {
-        let names: Vec<&str> = CONTROLLERS.iter().map(|c| c.name).collect();
-        format!("{name:?} is not a controller this loop runs ({})", names.join(", "))
-    })
+    CONTROLLERS
+        .iter()
+        .find(|c| c.name == name)
+        .copied()
+        .ok_or_else(|| {
+            let names: Vec<&str> = CONTROLLERS.iter().map(|c| c.name).collect();
+            format!(
+                "{name:?} is not a controller this loop runs ({})",
+                names.join(", ")
+            )
+        })
 }
 
 fn pacing_table(p: &Pacing) -> String {
@@ -73,14 +82,43 @@ fn plot(cli: &Cli, record: &Record) -> Result<(), String> {
     let (setpoint, temperature) = (degc(&record.r), degc(&record.y));
     let lateness: Vec<f64> = record.lateness.iter().map(|l| 1e3 * l).collect();
     let c = &cli.controller;
-    let watched: Vec<(&str, &[f64])> = c.watched.iter().zip(&record.watched).map(|(name, column)| (*name, column.as_slice())).collect();
-    let title = format!("setpoint and temperature ({}, HwBridge, {} card)", c.name, cli.backend);
-    stacked(&cli.out.join("loop.png"), &record.t, "time (s)", &[
-        Panel { title: &title, y_label: "degC", curves: vec![("setpoint", &setpoint), ("temperature", &temperature)] },
-        Panel { title: "heater and fan voltage", y_label: "V", curves: vec![("heater u", &record.u), ("fan v (measured)", &record.v)] },
-        Panel { title: c.title, y_label: c.unit, curves: watched },
-        Panel { title: "lateness of each sample", y_label: "ms", curves: vec![("lateness", &lateness)] },
-    ])
+    let watched: Vec<(&str, &[f64])> = c
+        .watched
+        .iter()
+        .zip(&record.watched)
+        .map(|(name, column)| (*name, column.as_slice()))
+        .collect();
+    let title = format!(
+        "setpoint and temperature ({}, HwBridge, {} card)",
+        c.name, cli.backend
+    );
+    stacked(
+        &cli.out.join("loop.png"),
+        &record.t,
+        "time (s)",
+        &[
+            Panel {
+                title: &title,
+                y_label: "degC",
+                curves: vec![("setpoint", &setpoint), ("temperature", &temperature)],
+            },
+            Panel {
+                title: "heater and fan voltage",
+                y_label: "V",
+                curves: vec![("heater u", &record.u), ("fan v (measured)", &record.v)],
+            },
+            Panel {
+                title: c.title,
+                y_label: c.unit,
+                curves: watched,
+            },
+            Panel {
+                title: "lateness of each sample",
+                y_label: "ms",
+                curves: vec![("lateness", &lateness)],
+            },
+        ],
+    )
 }
 
 fn run(cli: &Cli) -> Result<(), String> {
@@ -89,24 +127,46 @@ fn run(cli: &Cli) -> Result<(), String> {
     }
     std::fs::create_dir_all(&cli.out).map_err(|e| format!("{}: {e}", cli.out.display()))?;
     let steps = (cli.stop_time / SAMPLE_TIME).round() as usize;
-    let scenario = Scenario { steps: steps.min(PAPER.steps), ..PAPER };
+    let scenario = Scenario {
+        steps: steps.min(PAPER.steps),
+        ..PAPER
+    };
     let bar = ProgressBar::new(scenario.steps as u64);
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {elapsed} of ~{duration}").map_err(|e| e.to_string())?);
-    let scope_library = cli.scope.map(|_| Library::load(&cli.dist.join("Scope.fmu"))).transpose().map_err(|e| e.to_string())?;
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {elapsed} of ~{duration}")
+            .map_err(|e| e.to_string())?,
+    );
+    let scope_library = cli
+        .scope
+        .map(|_| Library::load(&cli.dist.join("Scope.fmu")))
+        .transpose()
+        .map_err(|e| e.to_string())?;
     let mut scope = match (&scope_library, cli.scope) {
-        (Some(library), Some(port)) => Some(watch::Watch::start(library, port, cli.max_lateness).map_err(|e| e.to_string())?),
+        (Some(library), Some(port)) => {
+            Some(watch::Watch::start(library, port, cli.max_lateness).map_err(|e| e.to_string())?)
+        }
         _ => None,
     };
     let record = RealTimeLoop::load(&cli.dist, &cli.controller)
         .and_then(|l| {
-            l.run(&scenario, cli.real_time_factor, cli.max_lateness, &Card { backend: cli.backend.clone(), device: cli.device.clone() }, |record| {
-                bar.set_position(record.t.len() as u64);
-                scope.as_mut().map_or(Ok(()), |scope| scope.record(record))
-            })
+            l.run(
+                &scenario,
+                cli.real_time_factor,
+                cli.max_lateness,
+                &Card {
+                    backend: cli.backend.clone(),
+                    device: cli.device.clone(),
+                },
+                |record| {
+                    bar.set_position(record.t.len() as u64);
+                    scope.as_mut().map_or(Ok(()), |scope| scope.record(record))
+                },
+            )
         })
         .map_err(|e| e.to_string())?;
     bar.finish();
-    std::fs::write(cli.out.join("loop.csv"), record.to_csv(&cli.controller)).map_err(|e| e.to_string())?;
+    std::fs::write(cli.out.join("loop.csv"), record.to_csv(&cli.controller))
+        .map_err(|e| e.to_string())?;
     let table = pacing_table(&record.pacing(cli.real_time_factor, cli.max_lateness));
     std::fs::write(cli.out.join("pacing.md"), &table).map_err(|e| e.to_string())?;
     plot(cli, &record)?;

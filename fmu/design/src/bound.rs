@@ -23,7 +23,9 @@
 //! `start(u, v)`; the output of sample `k` is read before the input of sample `k` is applied.
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
 use nalgebra::{DMatrix, DVector};
 
 use crate::loop_tuning::LoopPlant;
@@ -72,7 +74,12 @@ pub enum BoundError {
 }
 
 /// The response of the plant at rest under `(u0, v)` to the input `u`, one output per input.
-pub fn response<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, u0: f64, v: f64, u: &[f64]) -> Vec<f64> {
+pub fn response<P: LoopPlant>(
+    start: &dyn Fn(f64, f64) -> P,
+    u0: f64,
+    v: f64,
+    u: &[f64],
+) -> Vec<f64> {
     let mut plant = start(u0, v);
     u.iter()
         .map(|&u| {
@@ -90,7 +97,12 @@ pub fn rest_output<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, u: f64, v: f64) 
 
 /// The heater voltage in `[0, u_max]` that holds `y` at rest at fan `v` (bisection: the
 /// output at rest rises with `u` on it), or why there is none.
-pub fn voltage_at_rest<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, y: f64, v: f64, u_max: f64) -> Result<f64, BoundError> {
+pub fn voltage_at_rest<P: LoopPlant>(
+    start: &dyn Fn(f64, f64) -> P,
+    y: f64,
+    v: f64,
+    u_max: f64,
+) -> Result<f64, BoundError> {
     let unreachable = BoundError::Unreachable { r: y, v, u_max };
     if !(rest_output(start, 0.0, v)..=rest_output(start, u_max, v)).contains(&y) {
         return Err(unreachable);
@@ -98,7 +110,11 @@ pub fn voltage_at_rest<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, y: f64, v: f
     let [mut low, mut high] = [0.0, u_max];
     for _ in 0..60 {
         let mid = 0.5 * (low + high);
-        if rest_output(start, mid, v) < y { low = mid } else { high = mid }
+        if rest_output(start, mid, v) < y {
+            low = mid
+        } else {
+            high = mid
+        }
     }
     Ok(0.5 * (low + high))
 }
@@ -106,31 +122,49 @@ pub fn voltage_at_rest<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, y: f64, v: f
 fn judged(task: &StepTask, before: f64, u: Vec<f64>, y: Vec<f64>) -> Bound {
     let measures = measure(&y, task.r0, task.r1, task.sample_time, 5.0);
     let variation = total_variation(before, &u);
-    Bound { u, y, measures, variation }
+    Bound {
+        u,
+        y,
+        measures,
+        variation,
+    }
 }
 
 /// The best bang-then-hold input: `u_max` (a step up) or 0 (down) for `n` samples, then the
 /// new setpoint's steady-state voltage, for every `n` until the bang alone leaves the band
 /// on the far side; the one that settles soonest (the shorter of equals).
-pub fn bang_then_hold<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, task: &StepTask) -> Result<Bound, BoundError> {
+pub fn bang_then_hold<P: LoopPlant>(
+    start: &dyn Fn(f64, f64) -> P,
+    task: &StepTask,
+) -> Result<Bound, BoundError> {
     let u0 = voltage_at_rest(start, task.r0, task.v, task.u_max)?;
     let u1 = voltage_at_rest(start, task.r1, task.v, task.u_max)?;
     let bang = if task.r1 > task.r0 { task.u_max } else { 0.0 };
     let mut best: Option<Bound> = None;
     for n in 0..task.samples {
-        let u: Vec<f64> = (0..task.samples).map(|k| if k < n { bang } else { u1 }).collect();
+        let u: Vec<f64> = (0..task.samples)
+            .map(|k| if k < n { bang } else { u1 })
+            .collect();
         let y = response(start, u0, task.v, &u);
         let candidate = judged(task, u0, u, y);
         let settling = candidate.measures.settling_time;
         let beyond = candidate.measures.overshoot_percent > 100.0 * BAND;
-        if settling.is_finite() && best.as_ref().is_none_or(|b| settling < b.measures.settling_time) {
+        if settling.is_finite()
+            && best
+                .as_ref()
+                .is_none_or(|b| settling < b.measures.settling_time)
+        {
             best = Some(candidate);
         }
         if beyond {
             break;
         }
     }
-    best.ok_or(BoundError::NotWithin { r0: task.r0, r1: task.r1, samples: task.samples })
+    best.ok_or(BoundError::NotWithin {
+        r0: task.r0,
+        r1: task.r1,
+        samples: task.samples,
+    })
 }
 
 /// The least IAE any input in `[0, u_max]` allows over the step's window: the heating plant's
@@ -138,12 +172,22 @@ pub fn bang_then_hold<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, task: &StepTa
 /// heat is nowhere negative), so every input leaves `y` between the responses to `u = 0`
 /// and to `u = u_max`, and the error is at least the distance from the setpoint of the
 /// response to the input that drives toward it, wherever that one falls short.
-pub fn least_iae<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, task: &StepTask) -> Result<f64, BoundError> {
+pub fn least_iae<P: LoopPlant>(
+    start: &dyn Fn(f64, f64) -> P,
+    task: &StepTask,
+) -> Result<f64, BoundError> {
     let u0 = voltage_at_rest(start, task.r0, task.v, task.u_max)?;
     voltage_at_rest(start, task.r1, task.v, task.u_max)?;
-    let (extreme, sign) = if task.r1 > task.r0 { (task.u_max, 1.0) } else { (0.0, -1.0) };
+    let (extreme, sign) = if task.r1 > task.r0 {
+        (task.u_max, 1.0)
+    } else {
+        (0.0, -1.0)
+    };
     let y = response(start, u0, task.v, &vec![extreme; task.samples]);
-    Ok(y.iter().map(|y| (sign * (task.r1 - y)).max(0.0)).sum::<f64>() * task.sample_time)
+    Ok(y.iter()
+        .map(|y| (sign * (task.r1 - y)).max(0.0))
+        .sum::<f64>()
+        * task.sample_time)
 }
 
 /// A sampled model linear in the heating input `p = u^2` held over a sample:
@@ -161,12 +205,18 @@ impl PowerLinear {
     /// The state at rest under `p`.
     pub fn rest(&self, p: f64) -> DVector<f64> {
         let n = self.a.nrows();
-        (DMatrix::identity(n, n) - &self.a).lu().solve(&(&self.b * p + &self.c)).expect("a stable model has a rest state")
+        (DMatrix::identity(n, n) - &self.a)
+            .lu()
+            .solve(&(&self.b * p + &self.c))
+            .expect("a stable model has a rest state")
     }
 
     /// The heating input that holds the output at `y`.
     pub fn power_at_rest(&self, y: f64) -> f64 {
-        let (at_zero, slope) = (self.output.dot(&self.rest(0.0)), self.output.dot(&(self.rest(1.0) - self.rest(0.0))));
+        let (at_zero, slope) = (
+            self.output.dot(&self.rest(0.0)),
+            self.output.dot(&(self.rest(1.0) - self.rest(0.0))),
+        );
         (y - at_zero) / slope
     }
 
@@ -176,7 +226,11 @@ impl PowerLinear {
         (0..p.len())
             .map(|k| {
                 let y = self.output.dot(&x);
-                let felt = if k >= self.delay { p[k - self.delay] } else { p0 };
+                let felt = if k >= self.delay {
+                    p[k - self.delay]
+                } else {
+                    p0
+                };
                 x = &self.a * &x + &self.b * felt + &self.c;
                 y
             })
@@ -187,13 +241,22 @@ impl PowerLinear {
     /// then held at `r1`'s, that keep the output in the band around `r1` from sample
     /// `settling` to the end of the window, from rest under `p0`, if any (None: infeasible);
     /// `p_max` bounds them. The same input and window as the plant is then judged on.
-    fn settle_by(&self, p0: f64, r1: f64, band: f64, p_max: f64, settling: usize, window: usize) -> Result<Option<Vec<f64>>, BoundError> {
+    fn settle_by(
+        &self,
+        p0: f64,
+        r1: f64,
+        band: f64,
+        p_max: f64,
+        settling: usize,
+        window: usize,
+    ) -> Result<Option<Vec<f64>>, BoundError> {
         let n = self.a.nrows();
         let free = (settling + TAIL).min(window);
         let p1 = self.power_at_rest(r1);
         let state = |k: usize| free + (k - 1) * n; // column of x(k), k = 1..window
         let x0 = self.rest(p0);
-        let (mut rows, mut cols, mut vals, mut rhs) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut rows, mut cols, mut vals, mut rhs) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut entry = |r: usize, c: usize, v: f64| {
             rows.push(r);
             cols.push(c);
@@ -207,7 +270,11 @@ impl PowerLinear {
                 entry(row, state(k + 1) + i, 1.0);
                 let mut known = self.c[i];
                 for j in 0..n {
-                    if k == 0 { known += self.a[(i, j)] * x0[j] } else { entry(row, state(k) + j, -self.a[(i, j)]) }
+                    if k == 0 {
+                        known += self.a[(i, j)] * x0[j]
+                    } else {
+                        entry(row, state(k) + j, -self.a[(i, j)])
+                    }
                 }
                 match k.checked_sub(self.delay) {
                     Some(felt) if felt < free => entry(row, felt, -self.b[i]),
@@ -237,15 +304,32 @@ impl PowerLinear {
         }
         let variables = free + (window - 1) * n;
         let constraints = CscMatrix::new_from_triplets(rhs.len(), variables, rows, cols, vals);
-        let cones = [SupportedConeT::ZeroConeT(equalities), SupportedConeT::NonnegativeConeT(rhs.len() - equalities)];
-        let settings = DefaultSettingsBuilder::default().verbose(false).max_iter(1000).build().expect("valid settings");
+        let cones = [
+            SupportedConeT::ZeroConeT(equalities),
+            SupportedConeT::NonnegativeConeT(rhs.len() - equalities),
+        ];
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .max_iter(1000)
+            .build()
+            .expect("valid settings");
         let solver_error = |status: String| BoundError::Solver { settling, status };
-        let mut solver = DefaultSolver::new(&CscMatrix::zeros((variables, variables)), &vec![0.0; variables], &constraints, &rhs, &cones, settings)
-            .map_err(|e| solver_error(e.to_string()))?;
+        let mut solver = DefaultSolver::new(
+            &CscMatrix::zeros((variables, variables)),
+            &vec![0.0; variables],
+            &constraints,
+            &rhs,
+            &cones,
+            settings,
+        )
+        .map_err(|e| solver_error(e.to_string()))?;
         solver.solve();
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
-                let mut p: Vec<f64> = solver.solution.x[..free].iter().map(|p| p.clamp(0.0, p_max)).collect();
+                let mut p: Vec<f64> = solver.solution.x[..free]
+                    .iter()
+                    .map(|p| p.clamp(0.0, p_max))
+                    .collect();
                 p.resize(window, p1);
                 Ok(Some(p))
             }
@@ -259,12 +343,21 @@ impl PowerLinear {
 /// the fewest samples to settle, by bisection between an infeasible count and the samples
 /// `upper` settles in (a bang-then-hold bound of the same step); its input, applied to the
 /// plant (held at the new setpoint's voltage after the program's horizon) and measured there.
-pub fn minimum_time<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, model: &PowerLinear, task: &StepTask, upper: &Bound) -> Result<Bound, BoundError> {
+pub fn minimum_time<P: LoopPlant>(
+    start: &dyn Fn(f64, f64) -> P,
+    model: &PowerLinear,
+    task: &StepTask,
+    upper: &Bound,
+) -> Result<Bound, BoundError> {
     let (p0, p1) = (model.power_at_rest(task.r0), model.power_at_rest(task.r1));
     let p_max = task.u_max * task.u_max;
     for (r, p) in [(task.r0, p0), (task.r1, p1)] {
         if !(0.0..=p_max).contains(&p) {
-            return Err(BoundError::Unreachable { r, v: task.v, u_max: task.u_max });
+            return Err(BoundError::Unreachable {
+                r,
+                v: task.v,
+                u_max: task.u_max,
+            });
         }
     }
     let band = BAND * (task.r1 - task.r0).abs();
@@ -274,7 +367,13 @@ pub fn minimum_time<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, model: &PowerLi
         match model.settle_by(p0, task.r1, band, p_max, high, task.samples)? {
             Some(p) => break p,
             None if high < task.samples => high = (2 * high).min(task.samples),
-            None => return Err(BoundError::NotWithin { r0: task.r0, r1: task.r1, samples: task.samples }),
+            None => {
+                return Err(BoundError::NotWithin {
+                    r0: task.r0,
+                    r1: task.r1,
+                    samples: task.samples,
+                })
+            }
         }
     };
     while high - low > 1 {
@@ -313,7 +412,11 @@ mod tests {
     const GAIN: f64 = 0.5;
 
     fn first_order(u: f64, _v: f64) -> FirstOrder {
-        FirstOrder { a: (-0.1 / TAU).exp(), gain: GAIN, y: GAIN * u * u }
+        FirstOrder {
+            a: (-0.1 / TAU).exp(),
+            gain: GAIN,
+            y: GAIN * u * u,
+        }
     }
 
     fn first_order_model() -> PowerLinear {
@@ -333,22 +436,49 @@ mod tests {
         // y(t) = 2 - 1.5 exp(-t / tau), in the band from 1.5 - 0.02 = 1.48 on, reached at
         // t = tau ln(1.5 / 0.52) = 15.89 s, so on the 159th sample; then the hold keeps it
         // there. Both bounds find it, to the sample.
-        let task = StepTask { r0: 0.5, r1: 1.5, v: 4.0, u_max: 2.0, samples: 1500, sample_time: 0.1 };
+        let task = StepTask {
+            r0: 0.5,
+            r1: 1.5,
+            v: 4.0,
+            u_max: 2.0,
+            samples: 1500,
+            sample_time: 0.1,
+        };
         let exact = TAU * (1.5f64 / 0.52).ln();
         let expected = (exact / 0.1).ceil() * 0.1;
         let bang = bang_then_hold(&first_order, &task).unwrap();
-        assert!((bang.measures.settling_time - expected).abs() < 1e-9, "{} against {expected}", bang.measures.settling_time);
+        assert!(
+            (bang.measures.settling_time - expected).abs() < 1e-9,
+            "{} against {expected}",
+            bang.measures.settling_time
+        );
         let minimum = minimum_time(&first_order, &first_order_model(), &task, &bang).unwrap();
-        assert!((minimum.measures.settling_time - expected).abs() < 1e-9, "{} against {expected}", minimum.measures.settling_time);
+        assert!(
+            (minimum.measures.settling_time - expected).abs() < 1e-9,
+            "{} against {expected}",
+            minimum.measures.settling_time
+        );
         assert!(minimum.u.iter().all(|&u| (0.0..=2.0).contains(&u)));
         // Down, with the heater off: y = 1.5 exp(-t / tau) into 0.5 + 0.02 at tau ln(1.5 / 0.52).
-        let down = StepTask { r0: 1.5, r1: 0.5, ..task };
+        let down = StepTask {
+            r0: 1.5,
+            r1: 0.5,
+            ..task
+        };
         let bang_down = bang_then_hold(&first_order, &down).unwrap();
         assert!((bang_down.measures.settling_time - expected).abs() < 1e-9);
         // The inputs' total variation from rest (y = 0.5 u^2): up, from u = 1 to the bang's 2
         // and back to sqrt(3) at 1.5 V, 1 + 2 - sqrt(3); down, from sqrt(3) to 0 and up to 1.
-        assert!((bang.variation - (3.0 - 3f64.sqrt())).abs() < 1e-12, "{}", bang.variation);
-        assert!((bang_down.variation - (3f64.sqrt() + 1.0)).abs() < 1e-12, "{}", bang_down.variation);
+        assert!(
+            (bang.variation - (3.0 - 3f64.sqrt())).abs() < 1e-12,
+            "{}",
+            bang.variation
+        );
+        assert!(
+            (bang_down.variation - (3f64.sqrt() + 1.0)).abs() < 1e-12,
+            "{}",
+            bang_down.variation
+        );
         // The least IAE of the step up: at full heat the error is 1.5 a^k - 0.5 while positive,
         // for k = 0..=164 (1.5 a^k > 0.5 while k < tau ln 3 / T = 164.8), so
         // T (1.5 (1 - a^165) / (1 - a) - 0.5 * 165); no input does better, the bound's neither.
@@ -392,31 +522,61 @@ mod tests {
 
     fn lagged(u: f64, _v: f64) -> Lagged {
         let model = lagged_model();
-        Lagged { x: model.rest(u * u), felt: std::iter::repeat_n(u * u, model.delay).collect(), model }
+        Lagged {
+            x: model.rest(u * u),
+            felt: std::iter::repeat_n(u * u, model.delay).collect(),
+            model,
+        }
     }
 
     #[test]
     fn the_linear_program_is_no_slower_than_the_bang_and_one_sample_less_is_infeasible() {
         let model = lagged_model();
         for (r0, r1) in [(0.6, 1.5), (1.5, 0.9), (0.3, 0.5)] {
-            let task = StepTask { r0, r1, v: 4.0, u_max: 2.0, samples: 1500, sample_time: 0.1 };
+            let task = StepTask {
+                r0,
+                r1,
+                v: 4.0,
+                u_max: 2.0,
+                samples: 1500,
+                sample_time: 0.1,
+            };
             let bang = bang_then_hold(&lagged, &task).unwrap();
             let minimum = minimum_time(&lagged, &model, &task, &bang).unwrap();
             let (fast, slow) = (minimum.measures.settling_time, bang.measures.settling_time);
-            assert!(fast <= slow + 1e-9 && fast > 0.0, "{r0} -> {r1}: {fast} against {slow}");
+            assert!(
+                fast <= slow + 1e-9 && fast > 0.0,
+                "{r0} -> {r1}: {fast} against {slow}"
+            );
             // The same response on the plant as on the model, and no sooner possible.
             let samples = (fast / 0.1).round() as usize;
             let p0 = model.power_at_rest(r0);
             let band = BAND * (r1 - r0).abs();
-            assert!(model.settle_by(p0, r1, band, 4.0, samples - 1, 1500).unwrap().is_none(), "{r0} -> {r1}");
-            assert!(model.settle_by(p0, r1, band, 4.0, samples, 1500).unwrap().is_some());
+            assert!(
+                model
+                    .settle_by(p0, r1, band, 4.0, samples - 1, 1500)
+                    .unwrap()
+                    .is_none(),
+                "{r0} -> {r1}"
+            );
+            assert!(model
+                .settle_by(p0, r1, band, 4.0, samples, 1500)
+                .unwrap()
+                .is_some());
         }
     }
 
     #[test]
     fn an_unreachable_setpoint_is_named() {
         // At full heat the first-order plant holds 0.5 * 4 = 2 V.
-        let task = StepTask { r0: 0.5, r1: 2.5, v: 4.0, u_max: 2.0, samples: 100, sample_time: 0.1 };
+        let task = StepTask {
+            r0: 0.5,
+            r1: 2.5,
+            v: 4.0,
+            u_max: 2.0,
+            samples: 100,
+            sample_time: 0.1,
+        };
         let error = bang_then_hold(&first_order, &task).unwrap_err().to_string();
         assert!(error.contains("setpoint 2.5 V is not reachable"), "{error}");
     }

@@ -11,7 +11,9 @@
 
 use std::fmt::Write as _;
 
-use crate::bound::{bang_then_hold, least_iae, minimum_time, Bound, BoundError, PowerLinear, StepTask};
+use crate::bound::{
+    bang_then_hold, least_iae, minimum_time, Bound, BoundError, PowerLinear, StepTask,
+};
 use crate::loop_tuning::LoopPlant;
 use crate::scenario::{Scenario, WindowMeasures};
 
@@ -30,9 +32,23 @@ pub fn scenario([low, high]: [f64; 2], v: f64, sample_time: f64) -> Scenario {
     let setpoints: Vec<(usize, f64)> = FRACTIONS
         .iter()
         .enumerate()
-        .map(|(i, f)| (if i == 0 { 0 } else { at(LEAD_IN + (i - 1) as f64 * HOLD) }, low + f * (high - low)))
+        .map(|(i, f)| {
+            (
+                if i == 0 {
+                    0
+                } else {
+                    at(LEAD_IN + (i - 1) as f64 * HOLD)
+                },
+                low + f * (high - low),
+            )
+        })
         .collect();
-    Scenario { samples: at(LEAD_IN + (FRACTIONS.len() - 1) as f64 * HOLD), setpoints, fan_nominal: v, pulses: vec![] }
+    Scenario {
+        samples: at(LEAD_IN + (FRACTIONS.len() - 1) as f64 * HOLD),
+        setpoints,
+        fan_nominal: v,
+        pulses: vec![],
+    }
 }
 
 /// The bounds of one step: the best bang-then-hold input, given a model linear in the
@@ -64,19 +80,40 @@ impl StepBound {
 }
 
 /// The bounds of every step of `scenario` (no fan pulses) on the plant `start` gives.
-pub fn bounds<P: LoopPlant>(start: &dyn Fn(f64, f64) -> P, scenario: &Scenario, u_max: f64, model: Option<&PowerLinear>, sample_time: f64) -> Result<Vec<StepBound>, BoundError> {
+pub fn bounds<P: LoopPlant>(
+    start: &dyn Fn(f64, f64) -> P,
+    scenario: &Scenario,
+    u_max: f64,
+    model: Option<&PowerLinear>,
+    sample_time: f64,
+) -> Result<Vec<StepBound>, BoundError> {
     scenario
         .windows()
         .into_iter()
         .map(|([from, to], [r0, r1])| {
-            let task = StepTask { r0, r1, v: scenario.fan(from), u_max, samples: to - from, sample_time };
-            let bang = bang_then_hold(start, &task)?;
-            let (minimum, minimum_failure) = match model.map(|m| minimum_time(start, m, &task, &bang)) {
-                Some(Ok(minimum)) => (Some(minimum), None),
-                Some(Err(failure)) => (None, Some(failure.to_string())),
-                None => (None, None),
+            let task = StepTask {
+                r0,
+                r1,
+                v: scenario.fan(from),
+                u_max,
+                samples: to - from,
+                sample_time,
             };
-            Ok(StepBound { r0, r1, bang_then_hold: bang, minimum, minimum_failure, least_iae: least_iae(start, &task)? })
+            let bang = bang_then_hold(start, &task)?;
+            let (minimum, minimum_failure) =
+                match model.map(|m| minimum_time(start, m, &task, &bang)) {
+                    Some(Ok(minimum)) => (Some(minimum), None),
+                    Some(Err(failure)) => (None, Some(failure.to_string())),
+                    None => (None, None),
+                };
+            Ok(StepBound {
+                r0,
+                r1,
+                bang_then_hold: bang,
+                minimum,
+                minimum_failure,
+                least_iae: least_iae(start, &task)?,
+            })
         })
         .collect()
 }
@@ -93,7 +130,16 @@ pub struct Row {
 pub const SIMC: &str = "SIMC PI";
 
 fn list(values: impl Iterator<Item = f64>, decimals: usize) -> String {
-    values.map(|v| if v.is_finite() { format!("{v:.decimals$}") } else { "-".to_owned() }).collect::<Vec<_>>().join(", ")
+    values
+        .map(|v| {
+            if v.is_finite() {
+                format!("{v:.decimals$}")
+            } else {
+                "-".to_owned()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The judge's tables in Markdown: the bounds of each step (and the least IAE), then per condition each
@@ -103,16 +149,41 @@ pub fn markdown(bounds: &[StepBound], rows: &[Row]) -> String {
     let mut md = String::from("| bound | 2 % settling (s) | overshoot % | IAE (V s) | total variation of u (V) |\n|---|---|---|---|---|\n");
     let bang: Vec<&Bound> = bounds.iter().map(|b| &b.bang_then_hold).collect();
     let exact: Vec<&Bound> = bounds.iter().filter_map(|b| b.minimum.as_ref()).collect();
-    for (name, set) in [("bang then hold", bang), ("minimum time (linear program)", exact)] {
+    for (name, set) in [
+        ("bang then hold", bang),
+        ("minimum time (linear program)", exact),
+    ] {
         if set.len() == bounds.len() {
             let m = |f: fn(&Bound) -> f64| list(set.iter().map(|b| f(b)), 1);
             let two = |f: fn(&Bound) -> f64| list(set.iter().map(|b| f(b)), 2);
-            writeln!(md, "| {name} | {} | {} | {} | {} |", m(|b| b.measures.settling_time), m(|b| b.measures.overshoot_percent), two(|b| b.measures.iae), two(|b| b.variation)).unwrap();
+            writeln!(
+                md,
+                "| {name} | {} | {} | {} | {} |",
+                m(|b| b.measures.settling_time),
+                m(|b| b.measures.overshoot_percent),
+                two(|b| b.measures.iae),
+                two(|b| b.variation)
+            )
+            .unwrap();
         }
     }
-    writeln!(md, "| least IAE any input allows | | | {} | |", list(bounds.iter().map(|b| b.least_iae), 2)).unwrap();
-    for (i, failure) in bounds.iter().enumerate().filter_map(|(i, b)| Some((i, b.minimum_failure.as_ref()?))) {
-        writeln!(md, "\nThe linear program of step {} failed ({failure}): its bound is bang-then-hold's.", i + 1).unwrap();
+    writeln!(
+        md,
+        "| least IAE any input allows | | | {} | |",
+        list(bounds.iter().map(|b| b.least_iae), 2)
+    )
+    .unwrap();
+    for (i, failure) in bounds
+        .iter()
+        .enumerate()
+        .filter_map(|(i, b)| Some((i, b.minimum_failure.as_ref()?)))
+    {
+        writeln!(
+            md,
+            "\nThe linear program of step {} failed ({failure}): its bound is bang-then-hold's.",
+            i + 1
+        )
+        .unwrap();
     }
     let mut conditions: Vec<&str> = Vec::new();
     for row in rows {
@@ -121,7 +192,9 @@ pub fn markdown(bounds: &[StepBound], rows: &[Row]) -> String {
         }
     }
     for condition in conditions {
-        let simc = rows.iter().find(|r| r.condition == condition && r.controller == SIMC);
+        let simc = rows
+            .iter()
+            .find(|r| r.condition == condition && r.controller == SIMC);
         writeln!(md, "\n{condition}:\n\n| controller | 2 % settling (s) | / bound | overshoot % | IAE (V s) | / SIMC | total variation of u (V) | / SIMC |\n|---|---|---|---|---|---|---|---|").unwrap();
         for row in rows.iter().filter(|r| r.condition == condition) {
             let w = &row.windows;
@@ -134,7 +207,12 @@ pub fn markdown(bounds: &[StepBound], rows: &[Row]) -> String {
                 "| {} | {} | {} | {} | {} | {} | {} | {} |",
                 row.controller,
                 list(w.iter().map(|m| m.step.settling_time), 1),
-                list(w.iter().zip(bounds).map(|(m, b)| m.step.settling_time / b.settling_time()), 2),
+                list(
+                    w.iter()
+                        .zip(bounds)
+                        .map(|(m, b)| m.step.settling_time / b.settling_time()),
+                    2
+                ),
                 list(w.iter().map(|m| m.step.overshoot_percent), 1),
                 list(w.iter().map(|m| m.step.iae), 2),
                 ratio(|m| m.step.iae),

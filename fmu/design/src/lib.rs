@@ -18,8 +18,13 @@ pub mod step_response;
 pub mod tuning;
 pub mod two_degrees;
 
+pub use loop_tuning::{
+    blended, controller_validity, run_loop, simulate, single_pid, AgainstReference, Build,
+    LoopPlant, LoopSpec, Measures, Perturbation, PlantModel, TuningCases,
+};
+pub use scenario::{
+    tuning_scenarios, window_measures, Scenario, WindowMeasures, SETPOINT_RANGE, TUNING_SEEDS,
+};
 pub use stability::closed_loop_poles;
 pub use step_response::StepMeasures;
-pub use loop_tuning::{blended, controller_validity, run_loop, simulate, single_pid, AgainstReference, Build, LoopPlant, LoopSpec, Measures, Perturbation, PlantModel, TuningCases};
-pub use scenario::{tuning_scenarios, window_measures, Scenario, WindowMeasures, SETPOINT_RANGE, TUNING_SEEDS};
 pub use tuning::{tune_pid, StepSpec, Tuned};

@@ -14,7 +14,10 @@
 
 use std::collections::VecDeque;
 
-use multimodel::{equilibrium, Armax, Blending, PidFilter, Schedule, ScheduledController, ScheduledModel, SchedulingDelays, SteadyStateMap, Validity};
+use multimodel::{
+    equilibrium, Armax, Blending, PidFilter, Schedule, ScheduledController, ScheduledModel,
+    SchedulingDelays, SteadyStateMap, Validity,
+};
 
 use crate::scenario::{window_measures, Scenario, WindowMeasures};
 use crate::tuning::{nelder_mead, StepSpec};
@@ -39,22 +42,39 @@ impl PlantModel {
     /// The least-squares fit of [`SteadyStateMap`] (`u^2` on its terms) to the model's
     /// steady state on a grid of 21 x 11 points of `u` in `limits` and `v` in `[3, 5]`;
     /// with the largest error of the fitted heater voltage on the grid (V).
-    pub fn fit_steady_state_map(&self, limits @ [low, high]: [f64; 2]) -> Result<(SteadyStateMap, f64), String> {
+    pub fn fit_steady_state_map(
+        &self,
+        limits @ [low, high]: [f64; 2],
+    ) -> Result<(SteadyStateMap, f64), String> {
         let mut points = Vec::new();
         for i in 0..=20 {
             let u = low + (high - low) * i as f64 / 20.0;
             for j in 0..=10 {
                 let v = 3.0 + 2.0 * j as f64 / 10.0;
-                let y = self.steady_state(u, v).ok_or_else(|| format!("the multiple model has no steady state at u = {u}, v = {v}"))?;
+                let y = self.steady_state(u, v).ok_or_else(|| {
+                    format!("the multiple model has no steady state at u = {u}, v = {v}")
+                })?;
                 points.push((u, v, y));
             }
         }
-        let rows: Vec<f64> = points.iter().flat_map(|&(_, v, y)| SteadyStateMap::terms(y, v)).collect();
+        let rows: Vec<f64> = points
+            .iter()
+            .flat_map(|&(_, v, y)| SteadyStateMap::terms(y, v))
+            .collect();
         let a = nalgebra::DMatrix::from_row_slice(points.len(), 5, &rows);
-        let b = nalgebra::DVector::from_iterator(points.len(), points.iter().map(|&(u, _, _)| u * u));
-        let x = a.svd(true, true).solve(&b, 1e-12).map_err(|e| format!("steady-state map fit: {e}"))?;
-        let map = SteadyStateMap { c: [x[0], x[1], x[2], x[3], x[4]] };
-        let largest = points.iter().map(|&(u, v, y)| (map.heater_voltage(y, v, limits) - u).abs()).fold(0.0, f64::max);
+        let b =
+            nalgebra::DVector::from_iterator(points.len(), points.iter().map(|&(u, _, _)| u * u));
+        let x = a
+            .svd(true, true)
+            .solve(&b, 1e-12)
+            .map_err(|e| format!("steady-state map fit: {e}"))?;
+        let map = SteadyStateMap {
+            c: [x[0], x[1], x[2], x[3], x[4]],
+        };
+        let largest = points
+            .iter()
+            .map(|&(u, v, y)| (map.heater_voltage(y, v, limits) - u).abs())
+            .fold(0.0, f64::max);
         Ok((map, largest))
     }
 
@@ -93,13 +113,27 @@ impl Simulated {
         let heater_scale = perturbation.heater_power.sqrt();
         let felt = [u * heater_scale, v];
         let rest = model.steady_state(felt[0], v).unwrap_or(model.y_offset) - model.y_offset;
-        let blend = ScheduledModel::at_rest(&model.locals, model.validity.clone(), model.delays, rest, felt);
-        Simulated { y_offset: model.y_offset, blend, delayed: std::iter::repeat_n(u, perturbation.delay + 1).collect(), heater_scale }
+        let blend = ScheduledModel::at_rest(
+            &model.locals,
+            model.validity.clone(),
+            model.delays,
+            rest,
+            felt,
+        );
+        Simulated {
+            y_offset: model.y_offset,
+            blend,
+            delayed: std::iter::repeat_n(u, perturbation.delay + 1).collect(),
+            heater_scale,
+        }
     }
 
     /// The inputs of the current sample as the model feels them: the heater input held from the last.
     fn inputs(&self, v: f64) -> [f64; 2] {
-        [*self.delayed.back().expect("never empty") * self.heater_scale, v]
+        [
+            *self.delayed.back().expect("never empty") * self.heater_scale,
+            v,
+        ]
     }
 }
 
@@ -138,18 +172,30 @@ pub struct Perturbation {
 }
 
 impl Perturbation {
-    pub const NONE: Perturbation = Perturbation { delay: 0, heater_power: 1.0 };
+    pub const NONE: Perturbation = Perturbation {
+        delay: 0,
+        heater_power: 1.0,
+    };
 }
 
 /// `y` as an A/D converter of step `resolution` (V) gives it; exact for 0.
 fn measured(y: f64, resolution: f64) -> f64 {
-    if resolution > 0.0 { (y / resolution).round() * resolution } else { y }
+    if resolution > 0.0 {
+        (y / resolution).round() * resolution
+    } else {
+        y
+    }
 }
 
 /// One closed-loop run: the output and the control signal at every sample. Each sample
 /// the controller sees `r(k), v(k)` and `y(k)` rounded to `resolution` (V; 0: exact), and
 /// its `u(k)` acts from the next sample on (the heating plant has no feedthrough).
-pub fn run_loop(plant: &mut impl LoopPlant, mut controller: ScheduledController, scenario: &Scenario, resolution: f64) -> (Vec<f64>, Vec<f64>) {
+pub fn run_loop(
+    plant: &mut impl LoopPlant,
+    mut controller: ScheduledController,
+    scenario: &Scenario,
+    resolution: f64,
+) -> (Vec<f64>, Vec<f64>) {
     let mut ys = Vec::with_capacity(scenario.samples);
     let mut us = Vec::with_capacity(scenario.samples);
     for k in 0..scenario.samples {
@@ -167,7 +213,13 @@ pub fn run_loop(plant: &mut impl LoopPlant, mut controller: ScheduledController,
 
 /// One closed-loop run on `model` under `perturbation`, starting at rest at the
 /// controller's `u_start` and the scenario's first fan voltage ([`run_loop`]).
-pub fn simulate(model: &PlantModel, perturbation: Perturbation, controller: ScheduledController, scenario: &Scenario, resolution: f64) -> (Vec<f64>, Vec<f64>) {
+pub fn simulate(
+    model: &PlantModel,
+    perturbation: Perturbation,
+    controller: ScheduledController,
+    scenario: &Scenario,
+    resolution: f64,
+) -> (Vec<f64>, Vec<f64>) {
     let mut plant = Simulated::at_rest(model, perturbation, controller.u_previous, scenario.fan(0));
     run_loop(&mut plant, controller, scenario, resolution)
 }
@@ -195,8 +247,15 @@ pub struct AgainstReference {
 impl AgainstReference {
     /// With margins for the model's errors: the IAE at most 0.95 times the reference's, the
     /// peak 0.5 % of the step below it, the total variation at most the reference's.
-    pub const HEATER: AgainstReference =
-        AgainstReference { iae_ratio_bound: 0.95, iae_weight: 100.0, peak_margin: 0.5, peak_weight: 10.0, variation_ratio_bound: 1.0, variation_weight: 100.0, on_perturbations: false };
+    pub const HEATER: AgainstReference = AgainstReference {
+        iae_ratio_bound: 0.95,
+        iae_weight: 100.0,
+        peak_margin: 0.5,
+        peak_weight: 10.0,
+        variation_ratio_bound: 1.0,
+        variation_weight: 100.0,
+        on_perturbations: false,
+    };
 
     /// The penalty of one scenario's windows `run` against the reference's `reference`.
     pub fn penalty(&self, run: &[WindowMeasures], reference: &[WindowMeasures]) -> f64 {
@@ -205,11 +264,15 @@ impl AgainstReference {
             .zip(reference)
             .map(|(m, p)| {
                 self.iae_weight * (m.step.iae / p.step.iae - self.iae_ratio_bound).max(0.0)
-                    + self.peak_weight * (m.step.overshoot_percent - p.step.overshoot_percent + self.peak_margin).max(0.0)
+                    + self.peak_weight
+                        * (m.step.overshoot_percent - p.step.overshoot_percent + self.peak_margin)
+                            .max(0.0)
             })
             .sum();
         let variation = |w: &[WindowMeasures]| w.iter().map(|m| m.variation).sum::<f64>();
-        windows + self.variation_weight * (variation(run) / variation(reference) - self.variation_ratio_bound).max(0.0)
+        windows
+            + self.variation_weight
+                * (variation(run) / variation(reference) - self.variation_ratio_bound).max(0.0)
     }
 }
 
@@ -237,7 +300,16 @@ impl LoopSpec {
         sample_time: 0.1,
         max_overshoot_percent: 5.0,
         effort_weight: 1.0,
-        robustness: &[Perturbation { delay: 5, heater_power: 1.0 }, Perturbation { delay: 0, heater_power: 1.5 }],
+        robustness: &[
+            Perturbation {
+                delay: 5,
+                heater_power: 1.0,
+            },
+            Perturbation {
+                delay: 0,
+                heater_power: 1.5,
+            },
+        ],
         iterations: 400,
         against: AgainstReference::HEATER,
         resolution: 0.0,
@@ -253,7 +325,9 @@ pub fn run_cost(scenario: &Scenario, measures: &[WindowMeasures], spec: &LoopSpe
         .zip(scenario.windows())
         .map(|(m, (_, [r0, r1]))| {
             let step = (r1 - r0).abs();
-            m.step.iae / step + spec.effort_weight * m.variation / step + 2.0 * (m.step.overshoot_percent - spec.max_overshoot_percent).max(0.0)
+            m.step.iae / step
+                + spec.effort_weight * m.variation / step
+                + 2.0 * (m.step.overshoot_percent - spec.max_overshoot_percent).max(0.0)
         })
         .sum()
 }
@@ -279,9 +353,25 @@ pub struct TuningCases {
 
 impl TuningCases {
     pub fn new(model: &PlantModel, scenarios: &[Scenario], spec: &LoopSpec) -> Self {
-        let cases = std::iter::once(Perturbation::NONE).chain(spec.robustness.iter().copied()).collect();
-        let starts = scenarios.iter().map(|s| [model.heater_voltage_at_rest(s.setpoints[0].1, s.fan(0), [0.0, 2.0]), s.fan(0)]).collect();
-        TuningCases { model: model.clone(), cases, scenarios: scenarios.to_vec(), starts, spec: *spec }
+        let cases = std::iter::once(Perturbation::NONE)
+            .chain(spec.robustness.iter().copied())
+            .collect();
+        let starts = scenarios
+            .iter()
+            .map(|s| {
+                [
+                    model.heater_voltage_at_rest(s.setpoints[0].1, s.fan(0), [0.0, 2.0]),
+                    s.fan(0),
+                ]
+            })
+            .collect();
+        TuningCases {
+            model: model.clone(),
+            cases,
+            scenarios: scenarios.to_vec(),
+            starts,
+            spec: *spec,
+        }
     }
 
     /// The window measures of the controller `build` makes from `filters` on every case
@@ -294,8 +384,20 @@ impl TuningCases {
                     .iter()
                     .zip(&self.starts)
                     .map(|(scenario, &start)| {
-                        let (y, u) = simulate(&self.model, perturbation, build(filters.to_vec(), start)?, scenario, self.spec.resolution);
-                        Some(window_measures(scenario, &y, &u, self.spec.sample_time, 5.0))
+                        let (y, u) = simulate(
+                            &self.model,
+                            perturbation,
+                            build(filters.to_vec(), start)?,
+                            scenario,
+                            self.spec.resolution,
+                        );
+                        Some(window_measures(
+                            scenario,
+                            &y,
+                            &u,
+                            self.spec.sample_time,
+                            5.0,
+                        ))
                     })
                     .collect()
             })
@@ -312,12 +414,18 @@ impl TuningCases {
                     .map(|s| {
                         let own = run_cost(&self.scenarios[s], &measures[c][s], &self.spec);
                         let judged = c == 0 || self.spec.against.on_perturbations;
-                        own + reference.filter(|_| judged).map_or(0.0, |r| self.spec.against.penalty(&measures[c][s], &r[c][s]))
+                        own + reference.filter(|_| judged).map_or(0.0, |r| {
+                            self.spec.against.penalty(&measures[c][s], &r[c][s])
+                        })
                     })
                     .sum::<f64>()
             })
             .fold(0.0, f64::max);
-        if worst.is_finite() { worst } else { f64::INFINITY }
+        if worst.is_finite() {
+            worst
+        } else {
+            f64::INFINITY
+        }
     }
 
     /// Tunes `(Kp, Ki, Kd)` of every local controller together: `build` makes the
@@ -325,13 +433,33 @@ impl TuningCases {
     /// that controller's measures on the same cases. Returns the gains and the nominal
     /// cost (on the model alone, without the penalties against the reference, so that it
     /// compares with the reference's own).
-    pub fn tune(&self, start: &[[f64; 3]], build: Build, reference: Option<&Measures>) -> (Vec<[f64; 3]>, f64) {
+    pub fn tune(
+        &self,
+        start: &[[f64; 3]],
+        build: Build,
+        reference: Option<&Measures>,
+    ) -> (Vec<[f64; 3]>, f64) {
         let t = self.spec.sample_time;
-        let gains = |x: &[f64]| -> Vec<[f64; 3]> { x.chunks(3).map(|g| [g[0].exp(), g[1].exp(), g[2].exp()]).collect() };
-        let filters = |x: &[f64]| -> Vec<PidFilter> { gains(x).iter().map(|g| PidFilter::from_gains(g[0], g[1], g[2], t)).collect() };
-        let cost = |x: &[f64], reference: Option<&Measures>, cases: usize| self.measures(&filters(x), build).map_or(f64::INFINITY, |m| self.cost(&m, reference, cases));
+        let gains = |x: &[f64]| -> Vec<[f64; 3]> {
+            x.chunks(3)
+                .map(|g| [g[0].exp(), g[1].exp(), g[2].exp()])
+                .collect()
+        };
+        let filters = |x: &[f64]| -> Vec<PidFilter> {
+            gains(x)
+                .iter()
+                .map(|g| PidFilter::from_gains(g[0], g[1], g[2], t))
+                .collect()
+        };
+        let cost = |x: &[f64], reference: Option<&Measures>, cases: usize| {
+            self.measures(&filters(x), build)
+                .map_or(f64::INFINITY, |m| self.cost(&m, reference, cases))
+        };
         let objective = |x: &[f64]| cost(x, reference, self.cases.len());
-        let x0: Vec<f64> = start.iter().flat_map(|g| g.map(|x| x.max(1e-4).ln())).collect();
+        let x0: Vec<f64> = start
+            .iter()
+            .flat_map(|g| g.map(|x| x.max(1e-4).ln()))
+            .collect();
         let first = nelder_mead(&objective, &x0, 0.3, self.spec.iterations);
         let best = nelder_mead(&objective, &first, 0.15, self.spec.iterations);
         let nominal = cost(&best, None, 1);
@@ -340,10 +468,26 @@ impl TuningCases {
 }
 
 /// A single PID: one local controller, no scheduling (its centre is irrelevant), outputs form.
-pub fn single_pid(limits: [f64; 2]) -> impl Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController> {
-    let validity = Validity { centres: vec![[1.0, 4.0]], sigma: [1.0, 1.0] };
+pub fn single_pid(
+    limits: [f64; 2],
+) -> impl Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController> {
+    let validity = Validity {
+        centres: vec![[1.0, 4.0]],
+        sigma: [1.0, 1.0],
+    };
     let schedule = Schedule::unscheduled(SteadyStateMap::default());
-    move |filters, at_rest| ScheduledController::new(filters, limits, Blending::Outputs, validity.clone(), schedule, at_rest, StepSpec::HEATER.sample_time).ok()
+    move |filters, at_rest| {
+        ScheduledController::new(
+            filters,
+            limits,
+            Blending::Outputs,
+            validity.clone(),
+            schedule,
+            at_rest,
+            StepSpec::HEATER.sample_time,
+        )
+        .ok()
+    }
 }
 
 impl TuningCases {
@@ -362,14 +506,33 @@ impl TuningCases {
                     })
                 })
                 .collect();
-            runs.into_iter().map(|run| run.join().expect("a tuning thread panicked")).min_by(|a, b| a.1.total_cmp(&b.1)).expect("at least one start")
+            runs.into_iter()
+                .map(|run| run.join().expect("a tuning thread panicked"))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("at least one start")
         })
     }
 }
 
 /// A multiple-model controller blended by `validity` in `blending` and `schedule`.
-pub fn blended(limits: [f64; 2], validity: Validity, blending: Blending, schedule: Schedule) -> impl Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController> {
-    move |filters, at_rest| ScheduledController::new(filters, limits, blending, validity.clone(), schedule, at_rest, StepSpec::HEATER.sample_time).ok()
+pub fn blended(
+    limits: [f64; 2],
+    validity: Validity,
+    blending: Blending,
+    schedule: Schedule,
+) -> impl Fn(Vec<PidFilter>, [f64; 2]) -> Option<ScheduledController> {
+    move |filters, at_rest| {
+        ScheduledController::new(
+            filters,
+            limits,
+            blending,
+            validity.clone(),
+            schedule,
+            at_rest,
+            StepSpec::HEATER.sample_time,
+        )
+        .ok()
+    }
 }
 
 /// The validity functions of the multiple-model controller: the paper's four regimes
@@ -377,7 +540,10 @@ pub fn blended(limits: [f64; 2], validity: Validity, blending: Blending, schedul
 /// grid the identified plant model has, so that the paper's D11..D22 fit the same interface;
 /// widths 1.0 V along u and 0.2 V along v (the widths with which the first pass blended them).
 pub fn controller_validity() -> Validity {
-    Validity { centres: vec![[0.5, 3.5], [0.5, 4.5], [1.5, 3.5], [1.5, 4.5]], sigma: [1.0, 0.2] }
+    Validity {
+        centres: vec![[0.5, 3.5], [0.5, 4.5], [1.5, 3.5], [1.5, 4.5]],
+        sigma: [1.0, 0.2],
+    }
 }
 
 #[cfg(test)]
@@ -387,8 +553,20 @@ mod tests {
 
     fn first_order() -> PlantModel {
         // y(k) = 0.95 y(k-1) + 0.05 u(k-1) (+ 1 V offset): gain 1 everywhere.
-        let m = Armax { a: vec![-0.95], b: vec![vec![0.0, 0.05], vec![0.0, 0.0]], intercept: 0.0 };
-        PlantModel { locals: vec![m.clone(), m], validity: Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [1.0, 1.0] }, delays: SchedulingDelays::SAME_SAMPLE, y_offset: 1.0 }
+        let m = Armax {
+            a: vec![-0.95],
+            b: vec![vec![0.0, 0.05], vec![0.0, 0.0]],
+            intercept: 0.0,
+        };
+        PlantModel {
+            locals: vec![m.clone(), m],
+            validity: Validity {
+                centres: vec![[0.5, 4.0], [1.5, 4.0]],
+                sigma: [1.0, 1.0],
+            },
+            delays: SchedulingDelays::SAME_SAMPLE,
+            y_offset: 1.0,
+        }
     }
 
     #[test]
@@ -410,7 +588,14 @@ mod tests {
     }
 
     fn window(iae: f64, overshoot_percent: f64, variation: f64) -> WindowMeasures {
-        let step = crate::StepMeasures { overshoot_percent, rise_time: 0.0, settling_time: 0.0, steady_state_error_percent: 0.0, iae, ise: 0.0 };
+        let step = crate::StepMeasures {
+            overshoot_percent,
+            rise_time: 0.0,
+            settling_time: 0.0,
+            steady_state_error_percent: 0.0,
+            iae,
+            ise: 0.0,
+        };
         WindowMeasures { step, variation }
     }
 
@@ -433,12 +618,31 @@ mod tests {
         // At rest at u0 = 0.5 on y_ss = 1 + u: y(0) = 1.5 = r(0). At a resolution of 0.4 V
         // the controller sees round(1.5 / 0.4) * 0.4 = 4 * 0.4 = 1.6, an error of -0.1, and
         // Kp = 1 gives u(0) = 0.5 - 0.1 = 0.4; measured exactly, u(0) = 0.5.
-        let scenario = Scenario { samples: 2, setpoints: vec![(0, 1.5)], fan_nominal: 4.0, pulses: vec![] };
+        let scenario = Scenario {
+            samples: 2,
+            setpoints: vec![(0, 1.5)],
+            fan_nominal: 4.0,
+            pulses: vec![],
+        };
         let schedule = Schedule::unscheduled(SteadyStateMap::default());
         let model = first_order();
-        let controller = || ScheduledController::new(vec![PidFilter::from_gains(1.0, 0.0, 0.0, 0.1); 2], [0.0, 2.0], Blending::Outputs, model.validity.clone(), schedule, [0.5, 4.0], 0.1).unwrap();
+        let controller = || {
+            ScheduledController::new(
+                vec![PidFilter::from_gains(1.0, 0.0, 0.0, 0.1); 2],
+                [0.0, 2.0],
+                Blending::Outputs,
+                model.validity.clone(),
+                schedule,
+                [0.5, 4.0],
+                0.1,
+            )
+            .unwrap()
+        };
         let (y, u) = simulate(&model, Perturbation::NONE, controller(), &scenario, 0.4);
-        assert!((y[0] - 1.5).abs() < 1e-12 && (u[0] - 0.4).abs() < 1e-12, "{y:?} {u:?}");
+        assert!(
+            (y[0] - 1.5).abs() < 1e-12 && (u[0] - 0.4).abs() < 1e-12,
+            "{y:?} {u:?}"
+        );
         let (_, u) = simulate(&model, Perturbation::NONE, controller(), &scenario, 0.0);
         assert!((u[0] - 0.5).abs() < 1e-12, "{u:?}");
     }
@@ -448,11 +652,25 @@ mod tests {
         // Kp = 1, no integral, on y_ss = 1 + u: from rest at u0 = 0.5 (y = 1.5, zero error),
         // a setpoint of 1.9 gives u = 0.5 + (1.9 - y) in the outputs form, so at rest
         // y = 1 + 0.5 + 1.9 - y: y = 1.7.
-        let scenario = Scenario { samples: 3000, setpoints: vec![(0, 1.5), (10, 1.9)], fan_nominal: 4.0, pulses: vec![] };
+        let scenario = Scenario {
+            samples: 3000,
+            setpoints: vec![(0, 1.5), (10, 1.9)],
+            fan_nominal: 4.0,
+            pulses: vec![],
+        };
         let filter = PidFilter::from_gains(1.0, 0.0, 0.0, 0.1);
         let schedule = Schedule::unscheduled(SteadyStateMap::default());
         let model = first_order();
-        let controller = ScheduledController::new(vec![filter; 2], [0.0, 2.0], Blending::Outputs, model.validity.clone(), schedule, [0.5, 4.0], 0.1).unwrap();
+        let controller = ScheduledController::new(
+            vec![filter; 2],
+            [0.0, 2.0],
+            Blending::Outputs,
+            model.validity.clone(),
+            schedule,
+            [0.5, 4.0],
+            0.1,
+        )
+        .unwrap();
         let (y, _) = simulate(&model, Perturbation::NONE, controller, &scenario, 0.0);
         assert!((y[0] - 1.5).abs() < 1e-12);
         assert!((y[2999] - 1.7).abs() < 1e-6, "{}", y[2999]);

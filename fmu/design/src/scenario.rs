@@ -26,7 +26,10 @@ pub const TUNING_SEEDS: [u64; 4] = [1, 2, 3, 4];
 
 /// The tuning scenarios: four of four setpoint steps each, with a fan pulse after each step.
 pub fn tuning_scenarios(sample_time: f64) -> Vec<Scenario> {
-    TUNING_SEEDS.iter().map(|&seed| Scenario::generate(seed, 4, SETPOINT_RANGE, sample_time)).collect()
+    TUNING_SEEDS
+        .iter()
+        .map(|&seed| Scenario::generate(seed, 4, SETPOINT_RANGE, sample_time))
+        .collect()
 }
 
 /// A setpoint and fan schedule, sampled.
@@ -54,7 +57,11 @@ impl Draw {
     }
 
     fn sign(&mut self) -> f64 {
-        if self.uniform(0.0, 1.0) < 0.5 { -1.0 } else { 1.0 }
+        if self.uniform(0.0, 1.0) < 0.5 {
+            -1.0
+        } else {
+            1.0
+        }
     }
 }
 
@@ -84,17 +91,29 @@ impl Scenario {
             pulses.push((pulse_start, pulse_length, fan));
             start += hold;
         }
-        Scenario { samples: start, setpoints, fan_nominal, pulses }
+        Scenario {
+            samples: start,
+            setpoints,
+            fan_nominal,
+            pulses,
+        }
     }
 
     /// The setpoint at sample k.
     pub fn setpoint(&self, k: usize) -> f64 {
-        self.setpoints.iter().rev().find(|(start, _)| k >= *start).map_or(self.setpoints[0].1, |&(_, r)| r)
+        self.setpoints
+            .iter()
+            .rev()
+            .find(|(start, _)| k >= *start)
+            .map_or(self.setpoints[0].1, |&(_, r)| r)
     }
 
     /// The fan voltage at sample k.
     pub fn fan(&self, k: usize) -> f64 {
-        self.pulses.iter().find(|&&(start, length, _)| k >= start && k < start + length).map_or(self.fan_nominal, |&(_, _, v)| v)
+        self.pulses
+            .iter()
+            .find(|&&(start, length, _)| k >= start && k < start + length)
+            .map_or(self.fan_nominal, |&(_, _, v)| v)
     }
 
     /// The window `[from, to)` (samples) of every setpoint step, with its `(r0, r1)`.
@@ -120,7 +139,13 @@ pub struct WindowMeasures {
 
 /// The measures of the output `y` and control signal `u` over each window of `scenario`;
 /// the steady state is read over the last `steady_span` seconds.
-pub fn window_measures(scenario: &Scenario, y: &[f64], u: &[f64], t: f64, steady_span: f64) -> Vec<WindowMeasures> {
+pub fn window_measures(
+    scenario: &Scenario,
+    y: &[f64],
+    u: &[f64],
+    t: f64,
+    steady_span: f64,
+) -> Vec<WindowMeasures> {
     scenario
         .windows()
         .into_iter()
@@ -147,12 +172,18 @@ mod tests {
             }
             for (([from, to], _), &(start, length, fan)) in s.windows().iter().zip(&s.pulses) {
                 // Each pulse lies inside its window, 20 to 40 s after the step.
-                assert!(start >= from + 200 && start <= from + 400 && start + length <= *to, "{s:?}");
+                assert!(
+                    start >= from + 200 && start <= from + 400 && start + length <= *to,
+                    "{s:?}"
+                );
                 assert!((3.0..=5.0).contains(&fan));
             }
             assert_eq!(s.windows().last().unwrap().0[1], s.samples);
         }
-        assert_ne!(Scenario::generate(1, 4, [1.2, 1.85], 0.1), Scenario::generate(2, 4, [1.2, 1.85], 0.1));
+        assert_ne!(
+            Scenario::generate(1, 4, [1.2, 1.85], 0.1),
+            Scenario::generate(2, 4, [1.2, 1.85], 0.1)
+        );
     }
 
     #[test]
@@ -160,7 +191,12 @@ mod tests {
         // One step at sample 2 of 6; u = 0, 1, 0.5, 2, 2, 1: the window [2, 6) has the move
         // into its first sample, |0.5 - 1|, then |2 - 0.5| + 0 + |1 - 2|: 0.5 + 2.5 = 3.0.
         // The move before, |1 - 0|, belongs to the hold before the step.
-        let s = Scenario { samples: 6, setpoints: vec![(0, 1.0), (2, 2.0)], fan_nominal: 4.0, pulses: vec![] };
+        let s = Scenario {
+            samples: 6,
+            setpoints: vec![(0, 1.0), (2, 2.0)],
+            fan_nominal: 4.0,
+            pulses: vec![],
+        };
         let m = window_measures(&s, &[1.0; 6], &[0.0, 1.0, 0.5, 2.0, 2.0, 1.0], 0.1, 0.1);
         assert!((m[0].variation - 3.0).abs() < 1e-12, "{}", m[0].variation);
     }

@@ -24,7 +24,11 @@ pub struct StepMeasures {
 /// sample before: `|u[0] - before| + sum |u[k] - u[k-1]|`. The first move is the
 /// controller's answer to the step (a proportional kick, a feedforward) and counts.
 pub fn total_variation(before: f64, u: &[f64]) -> f64 {
-    std::iter::once(&before).chain(u).zip(u).map(|(a, b)| (b - a).abs()).sum()
+    std::iter::once(&before)
+        .chain(u)
+        .zip(u)
+        .map(|(a, b)| (b - a).abs())
+        .sum()
 }
 
 /// Measures the response `y` (sampled every `sample_time` from the step on) to a step
@@ -73,7 +77,9 @@ mod tests {
     fn a_first_order_response_by_hand() {
         // y = 1 - exp(-t / tau), tau = 1 s, T = 0.01 s, 10 s: no overshoot; rise time
         // tau ln 9 = 2.197 s; settling into 2 %: tau ln 50 = 3.912 s; IAE = tau (1 - e^-10).
-        let y: Vec<f64> = (0..1000).map(|k| 1.0 - (-(k as f64) * 0.01).exp()).collect();
+        let y: Vec<f64> = (0..1000)
+            .map(|k| 1.0 - (-(k as f64) * 0.01).exp())
+            .collect();
         let m = measure(&y, 0.0, 1.0, 0.01, 1.0);
         assert_eq!(m.overshoot_percent, 0.0);
         assert!((m.rise_time - 9f64.ln()).abs() < 0.011, "{m:?}");

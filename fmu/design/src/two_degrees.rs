@@ -42,7 +42,15 @@ pub struct ReferenceFit {
 /// The reference model's response to the heating input of `[u0, u1]` at fan `v`, from rest
 /// at `y0`: driven by the map's heating input at `y0` plus the step's change of `u^2`, so
 /// that the map's own error at rest does not enter the fit of the dynamics.
-fn reference_response(model: &ReferenceModel, map: &SteadyStateMap, y0: f64, [u0, u1]: [f64; 2], v: f64, samples: usize, sample_time: f64) -> Vec<f64> {
+fn reference_response(
+    model: &ReferenceModel,
+    map: &SteadyStateMap,
+    y0: f64,
+    [u0, u1]: [f64; 2],
+    v: f64,
+    samples: usize,
+    sample_time: f64,
+) -> Vec<f64> {
     let heating = map.heating(y0, v) + u1 * u1 - u0 * u0;
     let mut state = model.at_rest(y0);
     (0..samples)
@@ -65,7 +73,13 @@ pub fn fit_reference(model: &PlantModel, map: &SteadyStateMap, sample_time: f64)
     let tests: Vec<StepTest> = FIT_FANS
         .iter()
         .flat_map(|&v| FIT_STEPS.iter().map(move |&step| (v, step)))
-        .map(|(v, step)| (v, step, response(&start, step[0], v, &vec![step[1]; FIT_SAMPLES])))
+        .map(|(v, step)| {
+            (
+                v,
+                step,
+                response(&start, step[0], v, &vec![step[1]; FIT_SAMPLES]),
+            )
+        })
         .collect();
     fit_to_steps(&tests, map, sample_time)
 }
@@ -85,21 +99,41 @@ fn normalised(y: &[f64]) -> Vec<f64> {
 pub fn fit_to_steps(tests: &[StepTest], map: &SteadyStateMap, sample_time: f64) -> ReferenceFit {
     let count = tests.iter().map(|t| t.2.len()).sum::<usize>() as f64;
     let error = |x: &[f64], delay: usize| {
-        let candidate = ReferenceModel { response_time: 1.0, heat_storage: x[0].exp(), sensor_time: x[1].exp(), delay };
+        let candidate = ReferenceModel {
+            response_time: 1.0,
+            heat_storage: x[0].exp(),
+            sensor_time: x[1].exp(),
+            delay,
+        };
         tests
             .iter()
             .map(|(v, step, y)| {
-                let y_m = reference_response(&candidate, map, y[0], *step, *v, y.len(), sample_time);
+                let y_m =
+                    reference_response(&candidate, map, y[0], *step, *v, y.len(), sample_time);
                 let (shape, shape_m) = (normalised(y), normalised(&y_m));
-                shape.iter().zip(&shape_m).map(|(a, b)| (a - b).powi(2)).sum::<f64>()
+                shape
+                    .iter()
+                    .zip(&shape_m)
+                    .map(|(a, b)| (a - b).powi(2))
+                    .sum::<f64>()
             })
             .sum::<f64>()
     };
     (0..=MAX_FIT_DELAY)
         .map(|delay| {
             let objective = |x: &[f64]| error(x, delay);
-            let x = nelder_mead(&objective, &nelder_mead(&objective, &[40f64.ln(), 2f64.ln()], 0.3, 300), 0.05, 300);
-            ReferenceFit { heat_storage: x[0].exp(), sensor_time: x[1].exp(), delay, rms_error: (error(&x, delay) / count).sqrt() }
+            let x = nelder_mead(
+                &objective,
+                &nelder_mead(&objective, &[40f64.ln(), 2f64.ln()], 0.3, 300),
+                0.05,
+                300,
+            );
+            ReferenceFit {
+                heat_storage: x[0].exp(),
+                sensor_time: x[1].exp(),
+                delay,
+                rms_error: (error(&x, delay) / count).sqrt(),
+            }
         })
         .min_by(|a, b| a.rms_error.total_cmp(&b.rms_error))
         .expect("at least one delay")
@@ -117,7 +151,13 @@ pub struct Log<'a> {
 /// The reference model's output on `log`'s inputs, from rest at its first output, under
 /// the heating input `u^2 + bias`. (The experiments start at rest; a log that does not
 /// adds its first transient to the error.)
-fn log_response(model: &ReferenceModel, map: &SteadyStateMap, log: &Log, bias: f64, sample_time: f64) -> Vec<f64> {
+fn log_response(
+    model: &ReferenceModel,
+    map: &SteadyStateMap,
+    log: &Log,
+    bias: f64,
+    sample_time: f64,
+) -> Vec<f64> {
     let mut state = model.at_rest(log.y[0]);
     log.u
         .iter()
@@ -137,14 +177,32 @@ fn log_response(model: &ReferenceModel, map: &SteadyStateMap, log: &Log, bias: f
 /// range, which must not bend the fit of the dynamics.
 fn log_error(model: &ReferenceModel, map: &SteadyStateMap, log: &Log, sample_time: f64) -> f64 {
     let at_zero = log_response(model, map, log, 0.0, sample_time);
-    let gain: Vec<f64> = log_response(model, map, log, 1.0, sample_time).iter().zip(&at_zero).map(|(one, zero)| one - zero).collect();
-    let misfit: Vec<f64> = log.y.iter().zip(&at_zero).map(|(y, zero)| y - zero).collect();
+    let gain: Vec<f64> = log_response(model, map, log, 1.0, sample_time)
+        .iter()
+        .zip(&at_zero)
+        .map(|(one, zero)| one - zero)
+        .collect();
+    let misfit: Vec<f64> = log
+        .y
+        .iter()
+        .zip(&at_zero)
+        .map(|(y, zero)| y - zero)
+        .collect();
     let bias = dot(&gain, &misfit) / dot(&gain, &gain).max(f64::MIN_POSITIVE);
     let mean = log.y.iter().sum::<f64>() / log.y.len() as f64;
     let spread: f64 = log.y.iter().map(|y| (y - mean).powi(2)).sum();
-    let error = misfit.iter().zip(&gain).map(|(m, g)| (m - bias * g).powi(2)).sum::<f64>() / spread.max(f64::MIN_POSITIVE);
+    let error = misfit
+        .iter()
+        .zip(&gain)
+        .map(|(m, g)| (m - bias * g).powi(2))
+        .sum::<f64>()
+        / spread.max(f64::MIN_POSITIVE);
     // A model the map cannot run (a slope of 0 at some fan voltage) is no fit.
-    if error.is_finite() { error } else { f64::INFINITY }
+    if error.is_finite() {
+        error
+    } else {
+        f64::INFINITY
+    }
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -162,12 +220,21 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 ///
 /// Logs of unequal columns are cut to their shortest column, and empty ones are left out;
 /// with none left, `start` is the fit.
-pub fn fit_to_logs(logs: &[Log], map: &SteadyStateMap, sample_time: f64, start: &ReferenceFit) -> ReferenceFit {
+pub fn fit_to_logs(
+    logs: &[Log],
+    map: &SteadyStateMap,
+    sample_time: f64,
+    start: &ReferenceFit,
+) -> ReferenceFit {
     let logs: Vec<Log> = logs
         .iter()
         .map(|log| {
             let n = log.u.len().min(log.v.len()).min(log.y.len());
-            Log { u: &log.u[..n], v: &log.v[..n], y: &log.y[..n] }
+            Log {
+                u: &log.u[..n],
+                v: &log.v[..n],
+                y: &log.y[..n],
+            }
         })
         .filter(|log| !log.y.is_empty())
         .collect();
@@ -175,15 +242,31 @@ pub fn fit_to_logs(logs: &[Log], map: &SteadyStateMap, sample_time: f64, start: 
         return *start;
     }
     let error = |x: &[f64], delay: usize| {
-        let candidate = ReferenceModel { response_time: 1.0, heat_storage: x[0].exp(), sensor_time: x[1].exp(), delay };
-        logs.iter().map(|log| log_error(&candidate, map, log, sample_time)).sum::<f64>() / logs.len() as f64
+        let candidate = ReferenceModel {
+            response_time: 1.0,
+            heat_storage: x[0].exp(),
+            sensor_time: x[1].exp(),
+            delay,
+        };
+        logs.iter()
+            .map(|log| log_error(&candidate, map, log, sample_time))
+            .sum::<f64>()
+            / logs.len() as f64
     };
-    let from = [start.heat_storage.ln(), start.sensor_time.max(sample_time).ln()];
+    let from = [
+        start.heat_storage.ln(),
+        start.sensor_time.max(sample_time).ln(),
+    ];
     (0..=MAX_FIT_DELAY)
         .map(|delay| {
             let objective = |x: &[f64]| error(x, delay);
             let x = nelder_mead(&objective, &from, 0.2, 120);
-            ReferenceFit { heat_storage: x[0].exp(), sensor_time: x[1].exp(), delay, rms_error: error(&x, delay).sqrt() }
+            ReferenceFit {
+                heat_storage: x[0].exp(),
+                sensor_time: x[1].exp(),
+                delay,
+                rms_error: error(&x, delay).sqrt(),
+            }
         })
         .min_by(|a, b| a.rms_error.total_cmp(&b.rms_error))
         .expect("at least one delay")
@@ -196,9 +279,20 @@ pub const LOCAL_STEP_SAMPLES: usize = 2000;
 /// The feedback PI of a local controller at `centre = (u, v)`: SIMC with the closed-loop
 /// time constant `tau_c` on the first-order-plus-delay fit of the model's step from
 /// `u - LOCAL_STEP` to `u + LOCAL_STEP` (the lower end kept above 0.05 V) at `v`; with the fit.
-pub fn local_feedback(model: &PlantModel, [u, v]: [f64; 2], tau_c: f64, sample_time: f64) -> (Pi, FirstOrderDelay) {
+pub fn local_feedback(
+    model: &PlantModel,
+    [u, v]: [f64; 2],
+    tau_c: f64,
+    sample_time: f64,
+) -> (Pi, FirstOrderDelay) {
     let start = |u, v| model.plant(u, v);
-    let fit = step_test(&start, [(u - LOCAL_STEP).max(0.05), u + LOCAL_STEP], v, LOCAL_STEP_SAMPLES, sample_time);
+    let fit = step_test(
+        &start,
+        [(u - LOCAL_STEP).max(0.05), u + LOCAL_STEP],
+        v,
+        LOCAL_STEP_SAMPLES,
+        sample_time,
+    );
     (simc_pi(&fit, tau_c), fit)
 }
 
@@ -211,19 +305,35 @@ mod tests {
         // Steps made by a reference model of K_h = 33 V s, a 1.7 s sensor and 4 samples of
         // delay on the map p_ss(y, v) = (y - 1)(0.5 + 0.5 v) (b = 2.5 at v = 4): the fit
         // finds the same three.
-        let map = SteadyStateMap { c: [-0.5, -0.5, 0.0, 0.5, 0.5] };
-        let truth = ReferenceModel { response_time: 1.0, heat_storage: 33.0, sensor_time: 1.7, delay: 4 };
+        let map = SteadyStateMap {
+            c: [-0.5, -0.5, 0.0, 0.5, 0.5],
+        };
+        let truth = ReferenceModel {
+            response_time: 1.0,
+            heat_storage: 33.0,
+            sensor_time: 1.7,
+            delay: 4,
+        };
         let tests: Vec<StepTest> = [4.5]
             .iter()
             .flat_map(|&v| FIT_STEPS.iter().map(move |&step| (v, step)))
             .map(|(v, step)| {
                 let y0 = 1.0 + step[0] * step[0] / map.slope(v);
-                (v, step, reference_response(&truth, &map, y0, step, v, 400, 0.1))
+                (
+                    v,
+                    step,
+                    reference_response(&truth, &map, y0, step, v, 400, 0.1),
+                )
             })
             .collect();
         let fit = fit_to_steps(&tests, &map, 0.1);
         assert_eq!(fit.delay, 4, "{fit:?}");
-        assert!((fit.heat_storage - 33.0).abs() < 1e-3 && (fit.sensor_time - 1.7).abs() < 1e-3 && fit.rms_error < 1e-6, "{fit:?}");
+        assert!(
+            (fit.heat_storage - 33.0).abs() < 1e-3
+                && (fit.sensor_time - 1.7).abs() < 1e-3
+                && fit.rms_error < 1e-6,
+            "{fit:?}"
+        );
     }
 
     #[test]
@@ -232,12 +342,21 @@ mod tests {
         // delay on random heater and fan levels, with heating inputs 0.04 and -0.03 V^2 off
         // the map the fit is given (the map's error over each log's range): the fit finds
         // the three from a start well away, and its error vanishes.
-        let map = SteadyStateMap { c: [-0.5, -0.5, 0.0, 0.5, 0.5] };
-        let truth = ReferenceModel { response_time: 1.0, heat_storage: 33.0, sensor_time: 1.7, delay: 4 };
+        let map = SteadyStateMap {
+            c: [-0.5, -0.5, 0.0, 0.5, 0.5],
+        };
+        let truth = ReferenceModel {
+            response_time: 1.0,
+            heat_storage: 33.0,
+            sensor_time: 1.7,
+            delay: 4,
+        };
         // Levels held for 3 to 15 s from a linear congruential sequence: u in [0.5, 1.8] V, v in [3.5, 4.5] V.
         let mut state = 12345u64;
         let mut uniform = move || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
         let logs: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> = [0.04, -0.03]
@@ -245,19 +364,43 @@ mod tests {
             .map(|&bias| {
                 let (mut u, mut v) = (Vec::new(), Vec::new());
                 while u.len() < 3000 {
-                    let (level, fan, held) = (0.5 + 1.3 * uniform(), 3.5 + uniform(), 30 + (120.0 * uniform()) as usize);
+                    let (level, fan, held) = (
+                        0.5 + 1.3 * uniform(),
+                        3.5 + uniform(),
+                        30 + (120.0 * uniform()) as usize,
+                    );
                     u.extend(std::iter::repeat_n(level, held));
                     v.extend(std::iter::repeat_n(fan, held));
                 }
                 let y0 = 1.0 + u[0] * u[0] / map.slope(v[0]);
-                let y = log_response(&truth, &map, &Log { u: &u, v: &v, y: &[y0] }, bias, 0.1);
+                let y = log_response(
+                    &truth,
+                    &map,
+                    &Log {
+                        u: &u,
+                        v: &v,
+                        y: &[y0],
+                    },
+                    bias,
+                    0.1,
+                );
                 (u, v, y)
             })
             .collect();
         let logs: Vec<Log> = logs.iter().map(|(u, v, y)| Log { u, v, y }).collect();
-        let start = ReferenceFit { heat_storage: 45.0, sensor_time: 0.8, delay: 0, rms_error: 0.0 };
+        let start = ReferenceFit {
+            heat_storage: 45.0,
+            sensor_time: 0.8,
+            delay: 0,
+            rms_error: 0.0,
+        };
         let fit = fit_to_logs(&logs, &map, 0.1, &start);
         assert_eq!(fit.delay, 4, "{fit:?}");
-        assert!((fit.heat_storage - 33.0).abs() < 1e-2 && (fit.sensor_time - 1.7).abs() < 1e-2 && fit.rms_error < 1e-3, "{fit:?}");
+        assert!(
+            (fit.heat_storage - 33.0).abs() < 1e-2
+                && (fit.sensor_time - 1.7).abs() < 1e-2
+                && fit.rms_error < 1e-3,
+            "{fit:?}"
+        );
     }
 }

@@ -51,17 +51,23 @@ pub fn kind_name(kind: std::fs::FileType) -> &'static str {
 
 /// The text of the regular file at `path`, of at most `limit` bytes.
 pub fn read_text(path: &Path, limit: u64) -> Result<String, FileError> {
-    let file = platform::for_reading(OpenOptions::new().read(true)).open(path).map_err(FileError::Open)?;
+    let file = platform::for_reading(OpenOptions::new().read(true))
+        .open(path)
+        .map_err(FileError::Open)?;
     let kind = file.metadata().map_err(FileError::Read)?.file_type();
     if !kind.is_file() {
         return Err(FileError::Kind(kind_name(kind)));
     }
     let mut bytes = Vec::new();
-    file.take(limit + 1).read_to_end(&mut bytes).map_err(FileError::Read)?;
+    file.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(FileError::Read)?;
     if bytes.len() as u64 > limit {
         return Err(FileError::TooLarge { limit });
     }
-    String::from_utf8(bytes).map_err(|e| FileError::NotText { offset: e.utf8_error().valid_up_to() })
+    String::from_utf8(bytes).map_err(|e| FileError::NotText {
+        offset: e.utf8_error().valid_up_to(),
+    })
 }
 
 /// A new file at `path` for writing (on Unix with mode 0666 less the umask). It must not
@@ -74,7 +80,9 @@ pub fn create_new(path: &Path, replace: bool) -> Result<File, FileError> {
     match options.clone().create_new(true).open(path) {
         Ok(file) => Ok(file),
         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-            let kind = std::fs::symlink_metadata(path).map_err(FileError::Open)?.file_type();
+            let kind = std::fs::symlink_metadata(path)
+                .map_err(FileError::Open)?
+                .file_type();
             if !kind.is_file() {
                 return Err(FileError::Kind(kind_name(kind)));
             }
@@ -83,7 +91,9 @@ pub fn create_new(path: &Path, replace: bool) -> Result<File, FileError> {
             }
             let file = options.open(path).map_err(FileError::Open)?;
             if platform::mapped_here(&file.metadata().map_err(FileError::Read)?) {
-                return Err(FileError::Exists("this process has it mapped, a loaded library perhaps"));
+                return Err(FileError::Exists(
+                    "this process has it mapped, a loaded library perhaps",
+                ));
             }
             file.set_len(0).map_err(FileError::Read)?;
             Ok(file)
@@ -96,10 +106,16 @@ pub fn create_new(path: &Path, replace: bool) -> Result<File, FileError> {
 /// synced, then renamed over `path`. A symbolic link at `path` is replaced, not followed.
 pub fn replace_atomically(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
     use std::io::Write;
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let partial = path.with_file_name(format!(".{name}.{}.partial", std::process::id()));
     let mut file = create_new(&partial, true)?;
-    let written = file.write_all(bytes).and_then(|()| file.sync_all()).and_then(|()| std::fs::rename(&partial, path));
+    let written = file
+        .write_all(bytes)
+        .and_then(|()| file.sync_all())
+        .and_then(|()| std::fs::rename(&partial, path));
     if let Err(e) = written {
         let _ = std::fs::remove_file(&partial);
         return Err(FileError::Write(e));
@@ -197,18 +213,38 @@ mod tests {
         let path = dir.path().join("p.json");
         std::fs::write(&path, "{\"a\": 1}").unwrap();
         assert_eq!(read_text(&path, 8).unwrap(), "{\"a\": 1}");
-        assert_eq!(read_text(&path, 7).unwrap_err().to_string(), "it has more than 7 bytes, the most it may have");
+        assert_eq!(
+            read_text(&path, 7).unwrap_err().to_string(),
+            "it has more than 7 bytes, the most it may have"
+        );
         std::fs::write(&path, b"ok \xff\xfe").unwrap();
-        assert_eq!(read_text(&path, 100).unwrap_err().to_string(), "it is not UTF-8 text (the bytes from 3 on)");
-        assert_eq!(read_text(dir.path(), 100).unwrap_err().to_string(), "it is a directory, not an ordinary file");
-        assert_eq!(read_text(Path::new("/dev/zero"), 100).unwrap_err().to_string(), "it is a character device, not an ordinary file");
+        assert_eq!(
+            read_text(&path, 100).unwrap_err().to_string(),
+            "it is not UTF-8 text (the bytes from 3 on)"
+        );
+        assert_eq!(
+            read_text(dir.path(), 100).unwrap_err().to_string(),
+            "it is a directory, not an ordinary file"
+        );
+        assert_eq!(
+            read_text(Path::new("/dev/zero"), 100)
+                .unwrap_err()
+                .to_string(),
+            "it is a character device, not an ordinary file"
+        );
         let fifo = dir.path().join("fifo");
         let name = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
         // SAFETY: a valid C string.
         assert_eq!(unsafe { libc::mkfifo(name.as_ptr(), 0o600) }, 0);
         // Returns at once, with no writer on the other end.
-        assert_eq!(read_text(&fifo, 100).unwrap_err().to_string(), "it is a named pipe (FIFO), not an ordinary file");
-        assert!(read_text(&dir.path().join("missing"), 100).unwrap_err().to_string().starts_with("cannot open it: "));
+        assert_eq!(
+            read_text(&fifo, 100).unwrap_err().to_string(),
+            "it is a named pipe (FIFO), not an ordinary file"
+        );
+        assert!(read_text(&dir.path().join("missing"), 100)
+            .unwrap_err()
+            .to_string()
+            .starts_with("cannot open it: "));
     }
 
     #[test]
@@ -217,12 +253,18 @@ mod tests {
         let victim = dir.path().join("thesis.tex");
         std::fs::write(&victim, "precious").unwrap();
         let error = create_new(&victim, false).unwrap_err().to_string();
-        assert_eq!(error, "it exists already, and it is kept (name a new file, or allow replacing it)");
+        assert_eq!(
+            error,
+            "it exists already, and it is kept (name a new file, or allow replacing it)"
+        );
         assert_eq!(std::fs::read_to_string(&victim).unwrap(), "precious");
         let link = dir.path().join("trace.csv");
         std::os::unix::fs::symlink(&victim, &link).unwrap();
         for replace in [false, true] {
-            assert_eq!(create_new(&link, replace).unwrap_err().to_string(), "it is a symbolic link, not an ordinary file");
+            assert_eq!(
+                create_new(&link, replace).unwrap_err().to_string(),
+                "it is a symbolic link, not an ordinary file"
+            );
         }
         assert_eq!(std::fs::read_to_string(&victim).unwrap(), "precious");
         // Allowed, an ordinary file is replaced; a new name is simply created.
@@ -241,11 +283,19 @@ mod tests {
         std::os::unix::fs::symlink(&victim, &link).unwrap();
         replace_atomically(&link, b"{}").unwrap();
         assert_eq!(std::fs::read_to_string(&link).unwrap(), "{}");
-        assert!(!std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+        assert!(!std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
         assert_eq!(std::fs::read_to_string(&victim).unwrap(), "precious");
         // Nothing is left beside it; a folder that cannot be written is named.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
-        assert!(replace_atomically(&dir.path().join("missing/x.json"), b"{}").unwrap_err().to_string().starts_with("cannot open it"));
+        assert!(
+            replace_atomically(&dir.path().join("missing/x.json"), b"{}")
+                .unwrap_err()
+                .to_string()
+                .starts_with("cannot open it")
+        );
     }
 
     #[test]
@@ -256,7 +306,16 @@ mod tests {
         std::fs::write(&copy, vec![7u8; 4096]).unwrap();
         let file = File::open(&copy).unwrap();
         // SAFETY: a private read-only mapping of an open file, unmapped below.
-        let map = unsafe { libc::mmap(std::ptr::null_mut(), 4096, libc::PROT_READ, libc::MAP_PRIVATE, std::os::fd::AsRawFd::as_raw_fd(&file), 0) };
+        let map = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                4096,
+                libc::PROT_READ,
+                libc::MAP_PRIVATE,
+                std::os::fd::AsRawFd::as_raw_fd(&file),
+                0,
+            )
+        };
         assert_ne!(map, libc::MAP_FAILED);
         let error = create_new(&copy, true).unwrap_err().to_string();
         assert_eq!(error, "it exists already, and it is kept (this process has it mapped, a loaded library perhaps)");

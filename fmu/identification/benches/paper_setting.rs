@@ -21,7 +21,12 @@ use identification::sigma_search::{global_sigma_grid, sigma_grid, SigmaGrid};
 use identification::{fit_arx, Orders};
 use thermal_physics::PlantParameters;
 
-const ORDERS: Orders = Orders { na: 2, nb: [2, 2], nk: [4, 6], nc: 0 };
+const ORDERS: Orders = Orders {
+    na: 2,
+    nb: [2, 2],
+    nk: [4, 6],
+    nc: 0,
+};
 const RUNS: usize = 5;
 
 /// Median and minimum of `RUNS` runs of `run`, and its last answer.
@@ -38,20 +43,49 @@ fn time(run: &dyn Fn() -> SigmaGrid) -> (f64, f64, SigmaGrid) {
 }
 
 fn main() {
-    let setting = Setting { broadband: 0, ..Setting::paper(PlantParameters::default()) };
+    let setting = Setting {
+        broadband: 0,
+        ..Setting::paper(PlantParameters::default())
+    };
     let data = Experiments::generate(&setting).expect("the default plant is valid");
     let centres: Vec<[f64; 2]> = PAPER_REGIMES.iter().map(|r| r.centre()).collect();
     let sigmas = default_sigmas();
     let local = || {
         let single = fit_arx(&[&data.estimation], ORDERS, 1.0, "single").unwrap();
         std::hint::black_box(&single);
-        let locals: Vec<_> = data.regimes.iter().map(|r| fit_arx(&[r], ORDERS, 1.0, "local").unwrap().model).collect();
+        let locals: Vec<_> = data
+            .regimes
+            .iter()
+            .map(|r| fit_arx(&[r], ORDERS, 1.0, "local").unwrap().model)
+            .collect();
         sigma_grid(&locals, &centres, &data.validation, 1.0, &sigmas, &sigmas)
     };
-    let global = || global_sigma_grid(&[&data.estimation], ORDERS, &centres, &data.validation, 1.0, &sigmas, &sigmas);
-    let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a thread pool");
+    let global = || {
+        global_sigma_grid(
+            &[&data.estimation],
+            ORDERS,
+            &centres,
+            &data.validation,
+            1.0,
+            &sigmas,
+            &sigmas,
+        )
+    };
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("a thread pool");
     let threads = rayon::current_num_threads();
-    for (name, run) in [("local learning (1 + 4 ARX fits, 41 x 41 sigma grid)", &local as &(dyn Fn() -> SigmaGrid + Sync)), ("global learning (41 x 41 grid, a fit and a simulation per point)", &global)] {
+    for (name, run) in [
+        (
+            "local learning (1 + 4 ARX fits, 41 x 41 sigma grid)",
+            &local as &(dyn Fn() -> SigmaGrid + Sync),
+        ),
+        (
+            "global learning (41 x 41 grid, a fit and a simulation per point)",
+            &global,
+        ),
+    ] {
         let (median, min, grid) = time(run);
         let (median_1, min_1, _) = one_thread.install(|| time(run));
         println!(
@@ -63,15 +97,30 @@ fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let python = root.join(".venv/bin/python");
     if !python.exists() {
-        println!("numpy: skipped ({} is missing; `cargo xtask test` creates it)", python.display());
+        println!(
+            "numpy: skipped ({} is missing; `cargo xtask test` creates it)",
+            python.display()
+        );
         return;
     }
     let folder = tempfile::tempdir().expect("a temporary folder");
-    let files = [("estimation", &data.estimation), ("validation", &data.validation)]
-        .into_iter()
-        .chain(data.regimes.iter().enumerate().map(|(i, r)| (["regime1", "regime2", "regime3", "regime4"][i], r)));
+    let files = [
+        ("estimation", &data.estimation),
+        ("validation", &data.validation),
+    ]
+    .into_iter()
+    .chain(
+        data.regimes
+            .iter()
+            .enumerate()
+            .map(|(i, r)| (["regime1", "regime2", "regime3", "regime4"][i], r)),
+    );
     for (name, experiment) in files {
-        std::fs::write(folder.path().join(format!("{name}.csv")), experiment.to_csv()).unwrap();
+        std::fs::write(
+            folder.path().join(format!("{name}.csv")),
+            experiment.to_csv(),
+        )
+        .unwrap();
     }
     let status = Command::new(python)
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/paper_setting.py"))

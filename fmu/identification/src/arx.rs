@@ -29,7 +29,10 @@ pub struct Orders {
 impl Orders {
     /// The first sample whose regressors are all inside the data.
     fn first_sample(&self) -> usize {
-        let input_lag = (0..2).map(|j| (self.nk[j] + self.nb[j]).saturating_sub(1)).max().unwrap_or(0);
+        let input_lag = (0..2)
+            .map(|j| (self.nk[j] + self.nb[j]).saturating_sub(1))
+            .max()
+            .unwrap_or(0);
         self.na.max(input_lag).max(self.nc)
     }
 
@@ -43,7 +46,14 @@ impl Orders {
     }
 
     /// The regressor of sample `t`: `[-y(t-1).., u.., v.., 1, e(t-1)..]`, and the target.
-    fn regressor(&self, data: &Experiment, y_offset: f64, residuals: Option<&[f64]>, t: usize, row: &mut Vec<f64>) {
+    fn regressor(
+        &self,
+        data: &Experiment,
+        y_offset: f64,
+        residuals: Option<&[f64]>,
+        t: usize,
+        row: &mut Vec<f64>,
+    ) {
         row.clear();
         row.extend((1..=self.na).map(|j| -(data.y[t - j] - y_offset)));
         for (input, signal) in [&data.u, &data.v].into_iter().enumerate() {
@@ -66,7 +76,11 @@ impl Orders {
             at += self.nb[input];
             b.push(coefficients);
         }
-        Armax { a, b, intercept: theta[at] }
+        Armax {
+            a,
+            b,
+            intercept: theta[at],
+        }
     }
 }
 
@@ -85,7 +99,13 @@ pub(crate) fn regression_rows(
     for (index, data) in experiments.iter().enumerate() {
         for t in start..data.len() {
             let mut row = Vec::with_capacity(orders.parameters());
-            orders.regressor(data, y_offset, residuals.map(|r| r[index].as_slice()), t, &mut row);
+            orders.regressor(
+                data,
+                y_offset,
+                residuals.map(|r| r[index].as_slice()),
+                t,
+                &mut row,
+            );
             rows.push(row);
             targets.push(data.y[t] - y_offset);
             samples.push((index, t));
@@ -95,7 +115,11 @@ pub(crate) fn regression_rows(
 }
 
 /// Solves `min ||A x - b||` by Householder QR; refuses a rank-deficient `A`.
-pub(crate) fn least_squares(rows: &[Vec<f64>], targets: &[f64], what: &str) -> Result<Vec<f64>, IdentificationError> {
+pub(crate) fn least_squares(
+    rows: &[Vec<f64>],
+    targets: &[f64],
+    what: &str,
+) -> Result<Vec<f64>, IdentificationError> {
     let parameters = rows.first().map_or(0, Vec::len);
     if rows.len() <= parameters {
         return Err(IdentificationError::TooFewSamples {
@@ -111,10 +135,16 @@ pub(crate) fn least_squares(rows: &[Vec<f64>], targets: &[f64], what: &str) -> R
     let r = qr.r();
     let largest = r.diagonal().iter().fold(0.0f64, |m, d| m.max(d.abs()));
     if r.diagonal().iter().any(|d| d.abs() <= 1e-10 * largest) || largest == 0.0 {
-        return Err(IdentificationError::RankDeficient { what: what.to_owned() });
+        return Err(IdentificationError::RankDeficient {
+            what: what.to_owned(),
+        });
     }
     let qtb = qr.q().transpose() * b;
-    let x = r.solve_upper_triangular(&qtb).ok_or_else(|| IdentificationError::RankDeficient { what: what.to_owned() })?;
+    let x = r
+        .solve_upper_triangular(&qtb)
+        .ok_or_else(|| IdentificationError::RankDeficient {
+            what: what.to_owned(),
+        })?;
     Ok(x.iter().copied().collect())
 }
 
@@ -131,7 +161,10 @@ pub struct Fit {
 }
 
 fn residuals_of(rows: &[Vec<f64>], targets: &[f64], theta: &[f64]) -> Vec<f64> {
-    rows.iter().zip(targets).map(|(row, y)| y - row.iter().zip(theta).map(|(x, t)| x * t).sum::<f64>()).collect()
+    rows.iter()
+        .zip(targets)
+        .map(|(row, y)| y - row.iter().zip(theta).map(|(x, t)| x * t).sum::<f64>())
+        .collect()
 }
 
 fn mean_square(x: &[f64]) -> f64 {
@@ -139,33 +172,53 @@ fn mean_square(x: &[f64]) -> f64 {
 }
 
 /// ARX by least squares on one or more experiments (regressors never cross between them).
-pub fn fit_arx(experiments: &[&Experiment], orders: Orders, y_offset: f64, what: &str) -> Result<Fit, IdentificationError> {
+pub fn fit_arx(
+    experiments: &[&Experiment],
+    orders: Orders,
+    y_offset: f64,
+    what: &str,
+) -> Result<Fit, IdentificationError> {
     let orders = Orders { nc: 0, ..orders };
     let (rows, targets, _) = regression_rows(&orders, experiments, y_offset, None);
     let theta = least_squares(&rows, &targets, what)?;
     let residuals = residuals_of(&rows, &targets, &theta);
-    Ok(Fit { model: orders.model(&theta), noise: vec![], residual_variance: mean_square(&residuals), samples: rows.len() })
+    Ok(Fit {
+        model: orders.model(&theta),
+        noise: vec![],
+        residual_variance: mean_square(&residuals),
+        samples: rows.len(),
+    })
 }
 
 /// Iterations of extended least squares.
 const ELS_ITERATIONS: usize = 50;
 
 /// ARMAX by extended least squares (ARX when `orders.nc == 0`).
-pub fn fit_armax(experiments: &[&Experiment], orders: Orders, y_offset: f64, what: &str) -> Result<Fit, IdentificationError> {
+pub fn fit_armax(
+    experiments: &[&Experiment],
+    orders: Orders,
+    y_offset: f64,
+    what: &str,
+) -> Result<Fit, IdentificationError> {
     if orders.nc == 0 {
         return fit_arx(experiments, orders, y_offset, what);
     }
     // Start from the ARX residuals, zero before the first sample with a full regressor.
     let mut residuals: Vec<Vec<f64>> = experiments.iter().map(|e| vec![0.0; e.len()]).collect();
-    let (rows, targets, samples) = regression_rows(&Orders { nc: 0, ..orders }, experiments, y_offset, None);
+    let (rows, targets, samples) =
+        regression_rows(&Orders { nc: 0, ..orders }, experiments, y_offset, None);
     let arx_theta = least_squares(&rows, &targets, what)?;
-    for ((index, t), e) in samples.iter().zip(residuals_of(&rows, &targets, &arx_theta)) {
+    for ((index, t), e) in samples
+        .iter()
+        .zip(residuals_of(&rows, &targets, &arx_theta))
+    {
         residuals[*index][*t] = e;
     }
     let model_parameters = orders.model_parameters();
     let mut theta: Vec<f64> = Vec::new();
     for _ in 0..ELS_ITERATIONS {
-        let (rows, targets, samples) = regression_rows(&orders, experiments, y_offset, Some(&residuals));
+        let (rows, targets, samples) =
+            regression_rows(&orders, experiments, y_offset, Some(&residuals));
         let next = least_squares(&rows, &targets, what)?;
         // The predictor filters by 1/C: an estimate with C unstable would make the
         // residuals diverge, so the iteration stops at the last stable estimate.
@@ -175,15 +228,26 @@ pub fn fit_armax(experiments: &[&Experiment], orders: Orders, y_offset: f64, wha
         let change = if theta.is_empty() {
             f64::INFINITY
         } else {
-            next.iter().zip(&theta).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
+            next.iter()
+                .zip(&theta)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
         };
         theta = next;
         // The new residuals are the prediction errors of the fitted ARMAX predictor, computed
         // recursively (filtered by 1/C), not the posterior residuals of the stale regressors.
         let (model_theta, noise) = theta.split_at(model_parameters);
         for ((index, t), (row, target)) in samples.iter().zip(rows.iter().zip(&targets)) {
-            let predicted: f64 = row[..model_parameters].iter().zip(model_theta).map(|(x, p)| x * p).sum();
-            let past: f64 = noise.iter().enumerate().map(|(j, c)| c * residuals[*index][t - j - 1]).sum();
+            let predicted: f64 = row[..model_parameters]
+                .iter()
+                .zip(model_theta)
+                .map(|(x, p)| x * p)
+                .sum();
+            let past: f64 = noise
+                .iter()
+                .enumerate()
+                .map(|(j, c)| c * residuals[*index][t - j - 1])
+                .sum();
             residuals[*index][*t] = target - predicted - past;
         }
         if change < 1e-10 {
@@ -225,7 +289,12 @@ pub struct Search {
 impl Search {
     /// The paper's setting: delays up to 12 samples (1.2 s), orders up to 3, and a noise
     /// model of order 2 (measurement noise on a second-order plant is ARMAX with C = A).
-    pub const PAPER: Search = Search { max_delay: 12, max_order: 3, noise_order: 2, inputs: 2 };
+    pub const PAPER: Search = Search {
+        max_delay: 12,
+        max_order: 3,
+        noise_order: 2,
+        inputs: 2,
+    };
 }
 
 /// Akaike's criterion on the simulation error: `N ln V + 2 p`, with V the mean squared
@@ -236,7 +305,12 @@ fn simulation_aic(fit: &Fit, experiments: &[&Experiment], y_offset: f64, paramet
     let (mut squares, mut samples) = (0.0, 0usize);
     for data in experiments {
         let simulated = crate::multiple::simulate_single(&fit.model, data, y_offset);
-        squares += data.y.iter().zip(&simulated).map(|(y, s)| (y - s).powi(2)).sum::<f64>();
+        squares += data
+            .y
+            .iter()
+            .zip(&simulated)
+            .map(|(y, s)| (y - s).powi(2))
+            .sum::<f64>();
         samples += data.len();
     }
     akaike(samples, squares / samples as f64, parameters)
@@ -247,17 +321,34 @@ fn simulation_aic(fit: &Fit, experiments: &[&Experiment], y_offset: f64, paramet
 /// and its bias moves the best delay). First each input's delay `nk` (up to
 /// `max_delay`, the other input's at 1) with `na = nb = 2`, then `na` and `nb` (1 to
 /// `max_order`) at those delays.
-pub fn select_orders(experiments: &[&Experiment], y_offset: f64, search: Search) -> Result<Orders, IdentificationError> {
+pub fn select_orders(
+    experiments: &[&Experiment],
+    y_offset: f64,
+    search: Search,
+) -> Result<Orders, IdentificationError> {
     let structure = |na: usize, nb: usize, nk: [usize; 2]| {
         let second = usize::from(search.inputs > 1);
-        Orders { na, nb: [nb, nb * second], nk: [nk[0], nk[1] * second], nc: search.noise_order }
+        Orders {
+            na,
+            nb: [nb, nb * second],
+            nk: [nk[0], nk[1] * second],
+            nc: search.noise_order,
+        }
     };
     let score = |orders: Orders| -> Result<f64, IdentificationError> {
         let fit = fit_armax(experiments, orders, y_offset, "order selection")?;
-        Ok(simulation_aic(&fit, experiments, y_offset, orders.parameters()))
+        Ok(simulation_aic(
+            &fit,
+            experiments,
+            y_offset,
+            orders.parameters(),
+        ))
     };
     let best_of = |candidates: Vec<Orders>| -> Result<Orders, IdentificationError> {
-        let scored = candidates.into_iter().map(|orders| Ok((score(orders)?, orders))).collect::<Result<Vec<_>, IdentificationError>>()?;
+        let scored = candidates
+            .into_iter()
+            .map(|orders| Ok((score(orders)?, orders)))
+            .collect::<Result<Vec<_>, IdentificationError>>()?;
         Ok(lowest(scored).unwrap_or(structure(2, 2, [1, 1])))
     };
     let mut nk = [1, 1];
@@ -271,6 +362,7 @@ pub fn select_orders(experiments: &[&Experiment], y_offset: f64, search: Search)
             .collect();
         nk = best_of(candidates)?.nk;
     }
-    let orders = (1..=search.max_order).flat_map(|na| (1..=search.max_order).map(move |nb| (na, nb)));
+    let orders =
+        (1..=search.max_order).flat_map(|na| (1..=search.max_order).map(move |nb| (na, nb)));
     best_of(orders.map(|(na, nb)| structure(na, nb, nk)).collect())
 }

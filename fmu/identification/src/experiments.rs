@@ -16,7 +16,12 @@ pub const SAMPLE_TIME: f64 = 0.1;
 
 /// Random piecewise-constant levels in `[low, high]`, each held for a uniform random
 /// number of samples in `hold` (at least one).
-fn random_levels(noise: &mut GaussianNoise, samples: usize, [low, high]: [f64; 2], hold: [f64; 2]) -> Vec<f64> {
+fn random_levels(
+    noise: &mut GaussianNoise,
+    samples: usize,
+    [low, high]: [f64; 2],
+    hold: [f64; 2],
+) -> Vec<f64> {
     let mut levels = Vec::with_capacity(samples);
     while levels.len() < samples {
         let level = low + (high - low) * noise.uniform();
@@ -34,7 +39,10 @@ const FIG3_HOLD: [f64; 2] = [20.0, 200.0];
 fn random_ramps(noise: &mut GaussianNoise, samples: usize, [low, high]: [f64; 2]) -> Vec<f64> {
     let mut signal = vec![low + (high - low) * noise.uniform()];
     while signal.len() < samples {
-        let (from, to) = (*signal.last().expect("not empty"), low + (high - low) * noise.uniform());
+        let (from, to) = (
+            *signal.last().expect("not empty"),
+            low + (high - low) * noise.uniform(),
+        );
         let length = (300.0 + 900.0 * noise.uniform()) as usize;
         signal.extend((1..=length).map(|i| from + (to - from) * i as f64 / length as f64));
     }
@@ -43,7 +51,11 @@ fn random_ramps(noise: &mut GaussianNoise, samples: usize, [low, high]: [f64; 2]
 }
 
 /// Runs the plant on given inputs from rest at the first input pair.
-pub fn run_plant(parameters: &PlantParameters, u: Vec<f64>, v: Vec<f64>) -> Result<Experiment, PlantError> {
+pub fn run_plant(
+    parameters: &PlantParameters,
+    u: Vec<f64>,
+    v: Vec<f64>,
+) -> Result<Experiment, PlantError> {
     let mut plant = HeatingPlant::at_rest(parameters.clone(), SAMPLE_TIME, u[0], v[0])?;
     let mut y = Vec::with_capacity(u.len());
     for (&uk, &vk) in u.iter().zip(&v) {
@@ -66,18 +78,30 @@ pub fn random_inputs(regime: &Regime, samples: usize, seed: u64) -> Inputs {
 }
 
 /// [`random_inputs`] run on the plant.
-pub fn random_experiment(parameters: &PlantParameters, regime: &Regime, samples: usize, seed: u64) -> Result<Experiment, PlantError> {
+pub fn random_experiment(
+    parameters: &PlantParameters,
+    regime: &Regime,
+    samples: usize,
+    seed: u64,
+) -> Result<Experiment, PlantError> {
     let (u, v) = random_inputs(regime, samples, seed);
     run_plant(parameters, u, v)
 }
 
 /// Random levels in `[low, high]`, each held for a log-uniform random time between
 /// `hold[0]` and `hold[1]` samples: every time scale from the fastest to the slowest.
-fn broadband_levels(noise: &mut GaussianNoise, samples: usize, [low, high]: [f64; 2], hold: [f64; 2]) -> Vec<f64> {
+fn broadband_levels(
+    noise: &mut GaussianNoise,
+    samples: usize,
+    [low, high]: [f64; 2],
+    hold: [f64; 2],
+) -> Vec<f64> {
     let mut levels = Vec::with_capacity(samples);
     while levels.len() < samples {
         let level = low + (high - low) * noise.uniform();
-        let held = (hold[0] * (hold[1] / hold[0]).powf(noise.uniform())).round().max(1.0) as usize;
+        let held = (hold[0] * (hold[1] / hold[0]).powf(noise.uniform()))
+            .round()
+            .max(1.0) as usize;
         levels.extend(std::iter::repeat_n(level, held));
     }
     levels.truncate(samples);
@@ -117,7 +141,12 @@ pub enum Fan {
 }
 
 impl Shape {
-    pub const ALL: [Shape; 4] = [Shape::Fig3, Shape::HeldSteps, Shape::FastSteps, Shape::Ramps];
+    pub const ALL: [Shape; 4] = [
+        Shape::Fig3,
+        Shape::HeldSteps,
+        Shape::FastSteps,
+        Shape::Ramps,
+    ];
 
     pub fn describe(self) -> &'static str {
         match self {
@@ -142,7 +171,13 @@ impl Fan {
 }
 
 /// [`shaped_inputs`] run on the plant.
-pub fn shaped_experiment(parameters: &PlantParameters, shape: Shape, fan: Fan, samples: usize, seed: u64) -> Result<Experiment, PlantError> {
+pub fn shaped_experiment(
+    parameters: &PlantParameters,
+    shape: Shape,
+    fan: Fan,
+    samples: usize,
+    seed: u64,
+) -> Result<Experiment, PlantError> {
     let (u, v) = shaped_inputs(shape, fan, samples, seed);
     run_plant(parameters, u, v)
 }
@@ -165,12 +200,23 @@ pub fn shaped_inputs(shape: Shape, fan: Fan, samples: usize, seed: u64) -> Input
 }
 
 /// The whole operating range, u in [0, 2] V and v in [3, 5] V.
-pub const FULL_RANGE: Regime = Regime { u: [0.0, 2.0], v: [3.0, 5.0] };
+pub const FULL_RANGE: Regime = Regime {
+    u: [0.0, 2.0],
+    v: [3.0, 5.0],
+};
 
 /// The settled output at every `(u, v)` of a grid, each reached by a step from the last
 /// and held for `hold` seconds (long enough to settle: five of the slowest time constants).
-pub fn steady_state_map(parameters: &PlantParameters, us: &[f64], vs: &[f64], hold: f64) -> Result<Vec<Vec<f64>>, PlantError> {
-    let quiet = PlantParameters { noise_std: 0.0, ..parameters.clone() };
+pub fn steady_state_map(
+    parameters: &PlantParameters,
+    us: &[f64],
+    vs: &[f64],
+    hold: f64,
+) -> Result<Vec<Vec<f64>>, PlantError> {
+    let quiet = PlantParameters {
+        noise_std: 0.0,
+        ..parameters.clone()
+    };
     let mut plant = HeatingPlant::at_rest(quiet, SAMPLE_TIME, us[0], vs[0])?;
     let steps = (hold / SAMPLE_TIME).round() as usize;
     Ok(vs

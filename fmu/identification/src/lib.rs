@@ -31,7 +31,12 @@ pub use metrics::{fit_percent, paper_nrmse};
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum IdentificationError {
     #[error("{what}: {samples} samples are too few for {parameters} parameters (need more than {needed})")]
-    TooFewSamples { what: String, samples: usize, parameters: usize, needed: usize },
+    TooFewSamples {
+        what: String,
+        samples: usize,
+        parameters: usize,
+        needed: usize,
+    },
     #[error("{what}: the regressors are linearly dependent (the data do not excite the model)")]
     RankDeficient { what: String },
     #[error("neither local nor global learning gave four stable local models with a finite validation error")]

@@ -23,7 +23,11 @@ pub fn fit_percent(y: &[f64], yhat: &[f64]) -> f64 {
 /// unstable fit).
 pub fn akaike(samples: usize, mse: f64, parameters: usize) -> f64 {
     let score = samples as f64 * mse.ln() + 2.0 * parameters as f64;
-    if score.is_finite() { score } else { f64::INFINITY }
+    if score.is_finite() {
+        score
+    } else {
+        f64::INFINITY
+    }
 }
 
 /// The first of the scored candidates with the lowest score, a NaN score counting as
@@ -59,7 +63,16 @@ mod tests {
         assert_eq!(akaike(100, f64::NAN, 3), f64::INFINITY);
         // The first of two equal lowest wins; a NaN of either sign (0/0 is a negative one on
         // x86) counts as infinite, so it loses to any finite score and ties with infinity.
-        assert_eq!(lowest([(2.0, 'a'), (1.0, 'b'), (1.0, 'c'), (f64::NAN, 'd'), (-f64::NAN, 'e')]), Some('b'));
+        assert_eq!(
+            lowest([
+                (2.0, 'a'),
+                (1.0, 'b'),
+                (1.0, 'c'),
+                (f64::NAN, 'd'),
+                (-f64::NAN, 'e')
+            ]),
+            Some('b')
+        );
         assert_eq!(lowest([(-f64::NAN, 'a'), (5.0, 'b')]), Some('b'));
         assert_eq!(lowest([(f64::NAN, 'a'), (f64::INFINITY, 'b')]), Some('a'));
         assert_eq!(lowest(Vec::<(f64, char)>::new()), None);

@@ -33,24 +33,49 @@ impl Regime {
     }
 
     pub fn describe(&self) -> String {
-        format!("u in [{}, {}], v in [{}, {}]", self.u[0], self.u[1], self.v[0], self.v[1])
+        format!(
+            "u in [{}, {}], v in [{}, {}]",
+            self.u[0], self.u[1], self.v[0], self.v[1]
+        )
     }
 }
 
 /// The paper's four regimes (section 3.3), in the order of H11, H12, H21, H22.
 pub const PAPER_REGIMES: [Regime; 4] = [
-    Regime { u: [0.0, 1.0], v: [3.0, 4.0] },
-    Regime { u: [0.0, 1.0], v: [4.0, 5.0] },
-    Regime { u: [1.0, 2.0], v: [3.0, 4.0] },
-    Regime { u: [1.0, 2.0], v: [4.0, 5.0] },
+    Regime {
+        u: [0.0, 1.0],
+        v: [3.0, 4.0],
+    },
+    Regime {
+        u: [0.0, 1.0],
+        v: [4.0, 5.0],
+    },
+    Regime {
+        u: [1.0, 2.0],
+        v: [3.0, 4.0],
+    },
+    Regime {
+        u: [1.0, 2.0],
+        v: [4.0, 5.0],
+    },
 ];
 
 /// The centres of an `n_u` x `n_v` grid of equal cells over `range` (u outer, v inner),
 /// and the spacing of the centres along each axis.
 pub fn grid_centres([n_u, n_v]: [usize; 2], range: &Regime) -> (Vec<[f64; 2]>, [f64; 2]) {
-    let spacing = [(range.u[1] - range.u[0]) / n_u as f64, (range.v[1] - range.v[0]) / n_v as f64];
+    let spacing = [
+        (range.u[1] - range.u[0]) / n_u as f64,
+        (range.v[1] - range.v[0]) / n_v as f64,
+    ];
     let centres = (0..n_u)
-        .flat_map(|i| (0..n_v).map(move |j| [range.u[0] + (i as f64 + 0.5) * spacing[0], range.v[0] + (j as f64 + 0.5) * spacing[1]]))
+        .flat_map(|i| {
+            (0..n_v).map(move |j| {
+                [
+                    range.u[0] + (i as f64 + 0.5) * spacing[0],
+                    range.v[0] + (j as f64 + 0.5) * spacing[1],
+                ]
+            })
+        })
         .collect();
     (centres, spacing)
 }
@@ -68,7 +93,10 @@ pub fn local_learning(
         .enumerate()
         .map(|(i, (data, regime))| {
             if data.is_empty() {
-                return Err(IdentificationError::EmptyRegime { regime: i + 1, description: regime.describe() });
+                return Err(IdentificationError::EmptyRegime {
+                    regime: i + 1,
+                    description: regime.describe(),
+                });
             }
             let orders = match orders {
                 Some(orders) => orders,
@@ -106,7 +134,9 @@ impl Sharing {
         for i in 0..models {
             for j in 0..per {
                 map.push(match *self {
-                    Sharing::DenominatorsAlongU { fan_levels } if j < orders.na => (i % fan_levels) * orders.na + j,
+                    Sharing::DenominatorsAlongU { fan_levels } if j < orders.na => {
+                        (i % fan_levels) * orders.na + j
+                    }
                     _ => {
                         own += 1;
                         own - 1
@@ -127,7 +157,15 @@ pub fn global_learning(
     delays: SchedulingDelays,
     y_offset: f64,
 ) -> Result<Vec<Armax>, IdentificationError> {
-    global_learning_with(experiments, orders, validity, delays, Sharing::None, None, y_offset)
+    global_learning_with(
+        experiments,
+        orders,
+        validity,
+        delays,
+        Sharing::None,
+        None,
+        y_offset,
+    )
 }
 
 /// [`global_learning`] with coefficients shared as `sharing` says, by least squares or,
@@ -157,7 +195,10 @@ pub fn global_learning_with(
                 let data = experiments[index];
                 validity.validity_weights(&delays.point(&data.u, &data.v, t), &mut weights);
                 let mut shared = vec![0.0; free];
-                for (index, x) in map.iter().zip(weights.iter().flat_map(|w| row.iter().map(move |x| w * x))) {
+                for (index, x) in map
+                    .iter()
+                    .zip(weights.iter().flat_map(|w| row.iter().map(move |x| w * x)))
+                {
                     shared[*index] += x;
                 }
                 shared
@@ -169,17 +210,37 @@ pub fn global_learning_with(
     let free_theta = match instruments {
         None => least_squares(&rows, &targets, "global learning")?,
         Some(outputs) => {
-            let auxiliary: Vec<Experiment> = experiments.iter().zip(outputs).map(|(d, y)| Experiment { y: y.clone(), ..(*d).clone() }).collect();
+            let auxiliary: Vec<Experiment> = experiments
+                .iter()
+                .zip(outputs)
+                .map(|(d, y)| Experiment {
+                    y: y.clone(),
+                    ..(*d).clone()
+                })
+                .collect();
             let (z_rows, _) = blended(&auxiliary.iter().collect::<Vec<_>>());
-            instrumental_variables(&z_rows, &rows, &targets, "global learning by instrumental variables")?
+            instrumental_variables(
+                &z_rows,
+                &rows,
+                &targets,
+                "global learning by instrumental variables",
+            )?
         }
     };
     let theta: Vec<f64> = map.iter().map(|&i| free_theta[i]).collect();
-    Ok(theta.chunks(orders.parameters()).map(|chunk| orders.model(chunk)).collect())
+    Ok(theta
+        .chunks(orders.parameters())
+        .map(|chunk| orders.model(chunk))
+        .collect())
 }
 
 /// Solves `Z' Phi theta = Z' y`; refuses a singular `Z' Phi`.
-fn instrumental_variables(z: &[Vec<f64>], phi: &[Vec<f64>], y: &[f64], what: &str) -> Result<Vec<f64>, IdentificationError> {
+fn instrumental_variables(
+    z: &[Vec<f64>],
+    phi: &[Vec<f64>],
+    y: &[f64],
+    what: &str,
+) -> Result<Vec<f64>, IdentificationError> {
     let n = phi.first().map_or(0, Vec::len);
     let (mut zp, mut zy) = (DMatrix::<f64>::zeros(n, n), DVector::<f64>::zeros(n));
     for ((z, phi), y) in z.iter().zip(phi).zip(y) {
@@ -190,20 +251,50 @@ fn instrumental_variables(z: &[Vec<f64>], phi: &[Vec<f64>], y: &[f64], what: &st
             }
         }
     }
-    let solution = zp.full_piv_lu().solve(&zy).filter(|x| x.iter().all(|v| v.is_finite()));
-    Ok(solution.ok_or_else(|| IdentificationError::RankDeficient { what: what.to_owned() })?.iter().copied().collect())
+    let solution = zp
+        .full_piv_lu()
+        .solve(&zy)
+        .filter(|x| x.iter().all(|v| v.is_finite()));
+    Ok(solution
+        .ok_or_else(|| IdentificationError::RankDeficient {
+            what: what.to_owned(),
+        })?
+        .iter()
+        .copied()
+        .collect())
 }
 
 /// The free-run output of a single model on the inputs of `data`.
 pub fn simulate_single(model: &Armax, data: &Experiment, y_offset: f64) -> Vec<f64> {
-    let one = Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] };
-    simulate_multiple(std::slice::from_ref(model), &one, SchedulingDelays::SAME_SAMPLE, data, y_offset)
+    let one = Validity {
+        centres: vec![[0.0, 0.0]],
+        sigma: [1.0, 1.0],
+    };
+    simulate_multiple(
+        std::slice::from_ref(model),
+        &one,
+        SchedulingDelays::SAME_SAMPLE,
+        data,
+        y_offset,
+    )
 }
 
 /// The free-run output of a multiple model scheduled with `delays` on the inputs of
 /// `data`, from rest at the first sample.
-pub fn simulate_multiple(locals: &[Armax], validity: &Validity, delays: SchedulingDelays, data: &Experiment, y_offset: f64) -> Vec<f64> {
-    let mut model = ScheduledModel::at_rest(locals, validity.clone(), delays, data.y[0] - y_offset, [data.u[0], data.v[0]]);
+pub fn simulate_multiple(
+    locals: &[Armax],
+    validity: &Validity,
+    delays: SchedulingDelays,
+    data: &Experiment,
+    y_offset: f64,
+) -> Vec<f64> {
+    let mut model = ScheduledModel::at_rest(
+        locals,
+        validity.clone(),
+        delays,
+        data.y[0] - y_offset,
+        [data.u[0], data.v[0]],
+    );
     (0..data.len())
         .map(|k| {
             let inputs = [data.u[k], data.v[k]];

@@ -11,11 +11,16 @@ use thermal_physics::PlantParameters;
 
 use crate::arx::{fit_armax, select_orders, Fit, Orders, Search};
 use crate::data::Experiment;
-use crate::experiments::{broadband_inputs, random_inputs, run_plant, shaped_inputs, Fan, Inputs, Shape, FULL_RANGE};
+use crate::experiments::{
+    broadband_inputs, random_inputs, run_plant, shaped_inputs, Fan, Inputs, Shape, FULL_RANGE,
+};
 use crate::metrics::{akaike, fit_percent, lowest, paper_nrmse};
-use crate::multiple::{global_learning, global_learning_with, grid_centres, local_learning, simulate_multiple, simulate_single, Sharing, PAPER_REGIMES};
-use crate::sigma_search::{sigma_grid, SigmaGrid};
+use crate::multiple::{
+    global_learning, global_learning_with, grid_centres, local_learning, simulate_multiple,
+    simulate_single, Sharing, PAPER_REGIMES,
+};
 use crate::refine::{refine, simulation_mse};
+use crate::sigma_search::{sigma_grid, SigmaGrid};
 use crate::IdentificationError;
 
 /// What to identify on.
@@ -57,13 +62,19 @@ impl Setting {
     /// The paper's setting on our heating plant, with 0.005 V (0.1 degC) of sensor noise.
     pub fn paper(plant: PlantParameters) -> Self {
         Setting {
-            plant: PlantParameters { noise_std: 0.005, ..plant },
+            plant: PlantParameters {
+                noise_std: 0.005,
+                ..plant
+            },
             samples: 10_000,
             y_offset: 1.0,
             orders: None,
             scheduled_orders: None,
             shared_structure: None,
-            search: Search { max_delay: 24, ..Search::PAPER },
+            search: Search {
+                max_delay: 24,
+                ..Search::PAPER
+            },
             sigma_u: default_sigmas(),
             sigma_v: default_sigmas(),
             grids: vec![[2, 2], [3, 2], [3, 3]],
@@ -117,22 +128,49 @@ impl Experiments {
 
     /// The same experiments, each run by `run` on the setting's plant with its own noise
     /// seed (a rig behind a card, say): `run` gets the plant's parameters and the inputs.
-    pub fn generate_with<E>(setting: &Setting, run: impl Fn(&PlantParameters, Inputs) -> Result<Experiment, E>) -> Result<Self, E> {
-        let plant = |seed: u64| PlantParameters { seed: setting.plant.seed.wrapping_add(1000 * seed), ..setting.plant.clone() };
-        let random = |regime, seed: u64| run(&plant(seed), random_inputs(regime, setting.samples, seed));
+    pub fn generate_with<E>(
+        setting: &Setting,
+        run: impl Fn(&PlantParameters, Inputs) -> Result<Experiment, E>,
+    ) -> Result<Self, E> {
+        let plant = |seed: u64| PlantParameters {
+            seed: setting.plant.seed.wrapping_add(1000 * seed),
+            ..setting.plant.clone()
+        };
+        let random =
+            |regime, seed: u64| run(&plant(seed), random_inputs(regime, setting.samples, seed));
         let broadband = |seed: u64| run(&plant(seed), broadband_inputs(setting.samples, seed));
-        let shapes = Shape::ALL.iter().flat_map(|&shape| Fan::ALL.iter().map(move |&fan| (shape, fan)));
+        let shapes = Shape::ALL
+            .iter()
+            .flat_map(|&shape| Fan::ALL.iter().map(move |&fan| (shape, fan)));
         Ok(Experiments {
             estimation: random(&FULL_RANGE, 1)?,
-            regimes: PAPER_REGIMES.iter().zip(2..).map(|(r, seed)| random(r, seed)).collect::<Result<_, _>>()?,
-            broadband: (0..setting.broadband as u64).map(|i| broadband(30 + i)).collect::<Result<_, _>>()?,
+            regimes: PAPER_REGIMES
+                .iter()
+                .zip(2..)
+                .map(|(r, seed)| random(r, seed))
+                .collect::<Result<_, _>>()?,
+            broadband: (0..setting.broadband as u64)
+                .map(|i| broadband(30 + i))
+                .collect::<Result<_, _>>()?,
             selection: random(&FULL_RANGE, 20)?,
-            broadband_selection: (0..setting.broadband.min(1) as u64).map(|_| broadband(21)).collect::<Result<_, _>>()?,
+            broadband_selection: (0..setting.broadband.min(1) as u64)
+                .map(|_| broadband(21))
+                .collect::<Result<_, _>>()?,
             validation: random(&FULL_RANGE, 10)?,
-            regime_validation: PAPER_REGIMES.iter().zip(11..).map(|(r, seed)| random(r, seed)).collect::<Result<_, _>>()?,
+            regime_validation: PAPER_REGIMES
+                .iter()
+                .zip(11..)
+                .map(|(r, seed)| random(r, seed))
+                .collect::<Result<_, _>>()?,
             shapes: shapes
                 .zip(60..)
-                .map(|((shape, fan), seed)| run(&plant(seed), shaped_inputs(shape, fan, setting.shape_samples, seed)).map(|data| ShapedValidation { shape, fan, data }))
+                .map(|((shape, fan), seed)| {
+                    run(
+                        &plant(seed),
+                        shaped_inputs(shape, fan, setting.shape_samples, seed),
+                    )
+                    .map(|data| ShapedValidation { shape, fan, data })
+                })
                 .collect::<Result<_, _>>()?,
         })
     }
@@ -142,9 +180,16 @@ impl Experiments {
     /// Experiments from logs: each regime's log is split in halves, the first for local
     /// learning, the second for its validation (Table 2); the validation log is split the
     /// same way, its first half for choosing the widths, its second for the errors.
-    pub fn from_logs(estimation: Experiment, validation: Experiment, regimes: Vec<Experiment>) -> Self {
+    pub fn from_logs(
+        estimation: Experiment,
+        validation: Experiment,
+        regimes: Vec<Experiment>,
+    ) -> Self {
         let half = validation.len() / 2;
-        let (selection, validation) = (validation.slice(0..half), validation.slice(half..validation.len()));
+        let (selection, validation) = (
+            validation.slice(0..half),
+            validation.slice(half..validation.len()),
+        );
         let (regimes, regime_validation) = regimes
             .into_iter()
             .map(|log| {
@@ -152,7 +197,16 @@ impl Experiments {
                 (log.slice(0..half), log.slice(half..log.len()))
             })
             .unzip();
-        Experiments { estimation, regimes, broadband: vec![], selection, broadband_selection: vec![], validation, regime_validation, shapes: vec![] }
+        Experiments {
+            estimation,
+            regimes,
+            broadband: vec![],
+            selection,
+            broadband_selection: vec![],
+            validation,
+            regime_validation,
+            shapes: vec![],
+        }
     }
 }
 
@@ -165,7 +219,10 @@ pub struct Errors {
 
 impl Errors {
     pub fn of(y: &[f64], simulated: &[f64]) -> Self {
-        Errors { nrmse: paper_nrmse(y, simulated), fit_percent: fit_percent(y, simulated) }
+        Errors {
+            nrmse: paper_nrmse(y, simulated),
+            fit_percent: fit_percent(y, simulated),
+        }
     }
 }
 
@@ -195,8 +252,17 @@ pub struct Candidate {
 
 impl Candidate {
     pub fn describe(&self) -> String {
-        let shared = if self.sharing == Sharing::None { "" } else { ", second order, denominators shared along u" };
-        format!("{} x {}, {}{shared}", self.grid[0], self.grid[1], describe_scheduling(self.delays))
+        let shared = if self.sharing == Sharing::None {
+            ""
+        } else {
+            ", second order, denominators shared along u"
+        };
+        format!(
+            "{} x {}, {}{shared}",
+            self.grid[0],
+            self.grid[1],
+            describe_scheduling(self.delays)
+        )
     }
 
     /// Every local model is stable and the selection error finite.
@@ -207,7 +273,13 @@ impl Candidate {
 
 /// `w(u(k-3), v(k-1))` and the like.
 pub fn describe_scheduling(delays: SchedulingDelays) -> String {
-    let at = |name: &str, d: usize| if d == 0 { format!("{name}(k)") } else { format!("{name}(k-{d})") };
+    let at = |name: &str, d: usize| {
+        if d == 0 {
+            format!("{name}(k)")
+        } else {
+            format!("{name}(k-{d})")
+        }
+    };
     format!("w({}, {})", at("u", delays.u), at("v", delays.v))
 }
 
@@ -277,25 +349,47 @@ pub struct Identification {
 impl Identification {
     /// The validity functions of local learning at its best widths.
     pub fn local_validity(&self) -> Validity {
-        Validity { centres: self.centres.clone(), sigma: [self.grid.best.0, self.grid.best.1] }
+        Validity {
+            centres: self.centres.clone(),
+            sigma: [self.grid.best.0, self.grid.best.1],
+        }
     }
 
     /// The shipped multiple model: the candidate of global learning that the selection
     /// data chose (the validation data judge neither this choice nor the widths).
     pub fn shipped_model(&self) -> Result<ShippedModel, IdentificationError> {
-        let chosen = self.chosen.map(|i| &self.candidates[i]).ok_or(IdentificationError::NoStableMultipleModel)?;
-        let method = format!("global learning on a {}, refined on the simulation error", chosen.describe().replacen(',', " grid,", 1));
-        Ok(ShippedModel { method, locals: chosen.locals.clone(), validity: chosen.validity.clone(), delays: chosen.delays, orders: chosen.orders })
+        let chosen = self
+            .chosen
+            .map(|i| &self.candidates[i])
+            .ok_or(IdentificationError::NoStableMultipleModel)?;
+        let method = format!(
+            "global learning on a {}, refined on the simulation error",
+            chosen.describe().replacen(',', " grid,", 1)
+        );
+        Ok(ShippedModel {
+            method,
+            locals: chosen.locals.clone(),
+            validity: chosen.validity.clone(),
+            delays: chosen.delays,
+            orders: chosen.orders,
+        })
     }
 
     /// The mean over the validation shapes of the multiple model's NRMSE over the single model's.
     pub fn mean_shape_ratio(&self) -> f64 {
-        self.shape_errors.iter().map(ShapeErrors::ratio).sum::<f64>() / self.shape_errors.len() as f64
+        self.shape_errors
+            .iter()
+            .map(ShapeErrors::ratio)
+            .sum::<f64>()
+            / self.shape_errors.len() as f64
     }
 }
 
 /// Identifies single and multiple models on the experiments.
-pub fn identify(setting: &Setting, data: &Experiments) -> Result<Identification, IdentificationError> {
+pub fn identify(
+    setting: &Setting,
+    data: &Experiments,
+) -> Result<Identification, IdentificationError> {
     identify_with_progress(setting, data, &mut |_| {})
 }
 
@@ -320,19 +414,42 @@ pub fn identify_with_progress(
     let local_errors = local_models
         .iter()
         .zip(&data.regime_validation)
-        .map(|(model, validation)| Errors::of(&validation.y, &simulate_single(model, validation, y_offset)))
+        .map(|(model, validation)| {
+            Errors::of(&validation.y, &simulate_single(model, validation, y_offset))
+        })
         .collect();
     let centres: Vec<[f64; 2]> = PAPER_REGIMES.iter().map(|r| r.centre()).collect();
     progress("searching sigma for local learning");
-    let grid = sigma_grid(&local_models, &centres, &data.selection, y_offset, &setting.sigma_u, &setting.sigma_v);
+    let grid = sigma_grid(
+        &local_models,
+        &centres,
+        &data.selection,
+        y_offset,
+        &setting.sigma_u,
+        &setting.sigma_v,
+    );
     let mut estimation: Vec<&Experiment> = vec![&data.estimation];
     estimation.extend(&data.regimes);
     estimation.extend(&data.broadband);
     let mut selection = vec![&data.selection];
     selection.extend(&data.broadband_selection);
     progress("refining the single model on the simulation error");
-    let one = Validity { centres: vec![[0.0, 0.0]], sigma: [1.0, 1.0] };
-    let refined_single = refine(std::slice::from_ref(&single.model), &one, SchedulingDelays::SAME_SAMPLE, orders, Sharing::None, &estimation, &selection, y_offset).locals.remove(0);
+    let one = Validity {
+        centres: vec![[0.0, 0.0]],
+        sigma: [1.0, 1.0],
+    };
+    let refined_single = refine(
+        std::slice::from_ref(&single.model),
+        &one,
+        SchedulingDelays::SAME_SAMPLE,
+        orders,
+        Sharing::None,
+        &estimation,
+        &selection,
+        y_offset,
+    )
+    .locals
+    .remove(0);
     let scheduled_orders = match setting.scheduled_orders {
         Some(orders) => orders,
         None => {
@@ -340,35 +457,102 @@ pub fn identify_with_progress(
             scheduled_structure(orders, setting.search, &estimation, &selection, y_offset)?
         }
     };
-    let schedulings = [(SchedulingDelays::SAME_SAMPLE, orders), (SchedulingDelays { u: scheduled_orders.nk[0], v: 0 }, scheduled_orders)];
+    let schedulings = [
+        (SchedulingDelays::SAME_SAMPLE, orders),
+        (
+            SchedulingDelays {
+                u: scheduled_orders.nk[0],
+                v: 0,
+            },
+            scheduled_orders,
+        ),
+    ];
     let mut candidates = Vec::new();
     for &grid in &setting.grids {
-        progress(&format!("global learning on a {} x {} grid, each scheduling refined on the simulation error", grid[0], grid[1]));
-        let fitted: Result<Vec<_>, _> = schedulings.par_iter().map(|&(delays, orders)| candidate(grid, delays, orders, Sharing::None, None, &estimation, &selection, y_offset)).collect();
+        progress(&format!(
+            "global learning on a {} x {} grid, each scheduling refined on the simulation error",
+            grid[0], grid[1]
+        ));
+        let fitted: Result<Vec<_>, _> = schedulings
+            .par_iter()
+            .map(|&(delays, orders)| {
+                candidate(
+                    grid,
+                    delays,
+                    orders,
+                    Sharing::None,
+                    None,
+                    &estimation,
+                    &selection,
+                    y_offset,
+                )
+            })
+            .collect();
         candidates.extend(fitted?);
     }
     // The second-order local models sharing their denominators along u start from
     // instrumental variables: the free run of the best first-order blend scheduled at its
     // heater delay on the estimation experiments.
-    let auxiliary = lowest(candidates.iter().filter(|c| c.usable() && c.delays != SchedulingDelays::SAME_SAMPLE).map(|c| (c.score, c)));
+    let auxiliary = lowest(
+        candidates
+            .iter()
+            .filter(|c| c.usable() && c.delays != SchedulingDelays::SAME_SAMPLE)
+            .map(|c| (c.score, c)),
+    );
     if let Some(auxiliary) = auxiliary {
-        let instruments: Vec<Vec<f64>> = estimation.iter().map(|d| simulate_multiple(&auxiliary.locals, &auxiliary.validity, auxiliary.delays, d, y_offset)).collect();
+        let instruments: Vec<Vec<f64>> = estimation
+            .iter()
+            .map(|d| {
+                simulate_multiple(
+                    &auxiliary.locals,
+                    &auxiliary.validity,
+                    auxiliary.delays,
+                    d,
+                    y_offset,
+                )
+            })
+            .collect();
         let (shared_orders, shared_delays) = match setting.shared_structure {
             Some(structure) => structure,
             None => {
                 progress("choosing the delays of the second-order local models sharing their denominators (AIC)");
-                shared_structure(setting.search, &estimation, &selection, &instruments, y_offset)?
+                shared_structure(
+                    setting.search,
+                    &estimation,
+                    &selection,
+                    &instruments,
+                    y_offset,
+                )?
             }
         };
         progress("global learning of second-order local models sharing their denominators along u, on every grid, refined on the simulation error");
         let fitted: Result<Vec<_>, _> = setting
             .grids
             .par_iter()
-            .map(|&grid| candidate(grid, shared_delays, shared_orders, Sharing::DenominatorsAlongU { fan_levels: grid[1] }, Some(&instruments), &estimation, &selection, y_offset))
+            .map(|&grid| {
+                candidate(
+                    grid,
+                    shared_delays,
+                    shared_orders,
+                    Sharing::DenominatorsAlongU {
+                        fan_levels: grid[1],
+                    },
+                    Some(&instruments),
+                    &estimation,
+                    &selection,
+                    y_offset,
+                )
+            })
             .collect();
         candidates.extend(fitted?);
     }
-    let chosen = lowest(candidates.iter().enumerate().filter(|(_, c)| c.usable()).map(|(i, c)| (c.score, i)));
+    let chosen = lowest(
+        candidates
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.usable())
+            .map(|(i, c)| (c.score, i)),
+    );
     let shipped = chosen.map(|i| &candidates[i]);
     let simulate_shipped = |data: &Experiment| match shipped {
         Some(c) => simulate_multiple(&c.locals, &c.validity, c.delays, data, y_offset),
@@ -379,20 +563,43 @@ pub fn identify_with_progress(
         .iter()
         .map(|s| ShapeErrors {
             shape: s.describe(),
-            single: Errors::of(&s.data.y, &simulate_single(&refined_single, &s.data, y_offset)),
+            single: Errors::of(
+                &s.data.y,
+                &simulate_single(&refined_single, &s.data, y_offset),
+            ),
             multiple: Errors::of(&s.data.y, &simulate_shipped(&s.data)),
-            candidates: candidates.iter().map(|c| paper_nrmse(&s.data.y, &simulate_multiple(&c.locals, &c.validity, c.delays, &s.data, y_offset))).collect(),
+            candidates: candidates
+                .iter()
+                .map(|c| {
+                    paper_nrmse(
+                        &s.data.y,
+                        &simulate_multiple(&c.locals, &c.validity, c.delays, &s.data, y_offset),
+                    )
+                })
+                .collect(),
         })
         .collect();
-    let validity = Validity { centres: centres.clone(), sigma: [grid.best.0, grid.best.1] };
+    let validity = Validity {
+        centres: centres.clone(),
+        sigma: [grid.best.0, grid.best.1],
+    };
     let y = &data.validation.y;
     let single_simulation = simulate_single(&refined_single, &data.validation, y_offset);
-    let local_simulation = simulate_multiple(&local_models, &validity, SchedulingDelays::SAME_SAMPLE, &data.validation, y_offset);
+    let local_simulation = simulate_multiple(
+        &local_models,
+        &validity,
+        SchedulingDelays::SAME_SAMPLE,
+        &data.validation,
+        y_offset,
+    );
     let multiple_simulation = simulate_shipped(&data.validation);
     Ok(Identification {
         orders,
         y_offset,
-        single_errors: Errors::of(y, &simulate_single(&single.model, &data.validation, y_offset)),
+        single_errors: Errors::of(
+            y,
+            &simulate_single(&single.model, &data.validation, y_offset),
+        ),
         refined_single_errors: Errors::of(y, &single_simulation),
         local_learning_errors: Errors::of(y, &local_simulation),
         multiple_errors: Errors::of(y, &multiple_simulation),
@@ -433,16 +640,41 @@ pub fn candidate(
     y_offset: f64,
 ) -> Result<Candidate, IdentificationError> {
     let (centres, spacing) = grid_centres(grid, &FULL_RANGE);
-    let starts = START_WIDTHS.iter().flat_map(|&fu| START_WIDTHS.iter().map(move |&fv| [fu * spacing[0], fv * spacing[1]]));
+    let starts = START_WIDTHS.iter().flat_map(|&fu| {
+        START_WIDTHS
+            .iter()
+            .map(move |&fv| [fu * spacing[0], fv * spacing[1]])
+    });
     let fits = starts
         .map(|sigma| {
-            let validity = Validity { centres: centres.clone(), sigma };
-            let start = global_learning_with(estimation, orders, &validity, delays, sharing, instruments, y_offset)?;
-            Ok((simulation_mse(&start, &validity, delays, selection, y_offset), start, validity))
+            let validity = Validity {
+                centres: centres.clone(),
+                sigma,
+            };
+            let start = global_learning_with(
+                estimation,
+                orders,
+                &validity,
+                delays,
+                sharing,
+                instruments,
+                y_offset,
+            )?;
+            Ok((
+                simulation_mse(&start, &validity, delays, selection, y_offset),
+                start,
+                validity,
+            ))
         })
         .collect::<Result<Vec<_>, IdentificationError>>()?;
-    let (start, validity) = lowest(fits.into_iter().map(|(mse, start, validity)| (mse, (start, validity)))).expect("START_WIDTHS is not empty");
-    let refined = refine(&start, &validity, delays, orders, sharing, estimation, selection, y_offset);
+    let (start, validity) = lowest(
+        fits.into_iter()
+            .map(|(mse, start, validity)| (mse, (start, validity))),
+    )
+    .expect("START_WIDTHS is not empty");
+    let refined = refine(
+        &start, &validity, delays, orders, sharing, estimation, selection, y_offset,
+    );
     let orders = Orders { nc: 0, ..orders };
     let parameters = sharing.map(&orders, refined.locals.len()).1 + 2;
     let samples: usize = selection.iter().map(|s| s.len()).sum();
@@ -474,20 +706,47 @@ const STRUCTURE_WIDTHS: [f64; 2] = [0.7, 0.7];
 /// blend on the [`STRUCTURE_GRID`] fitted by global learning on `estimation` and run on
 /// `selection`: first `nk_u` (up to `search.max_delay`) with `na = 2`, then `na` (1 to
 /// `search.max_order`) at that delay.
-pub fn scheduled_structure(fan: Orders, search: Search, estimation: &[&Experiment], selection: &[&Experiment], y_offset: f64) -> Result<Orders, IdentificationError> {
+pub fn scheduled_structure(
+    fan: Orders,
+    search: Search,
+    estimation: &[&Experiment],
+    selection: &[&Experiment],
+    y_offset: f64,
+) -> Result<Orders, IdentificationError> {
     let (centres, spacing) = grid_centres(STRUCTURE_GRID, &FULL_RANGE);
-    let validity = Validity { centres, sigma: [STRUCTURE_WIDTHS[0] * spacing[0], STRUCTURE_WIDTHS[1] * spacing[1]] };
+    let validity = Validity {
+        centres,
+        sigma: [
+            STRUCTURE_WIDTHS[0] * spacing[0],
+            STRUCTURE_WIDTHS[1] * spacing[1],
+        ],
+    };
     let samples: usize = selection.iter().map(|s| s.len()).sum();
     let score = |orders: Orders| -> Result<f64, IdentificationError> {
-        let delays = SchedulingDelays { u: orders.nk[0], v: 0 };
+        let delays = SchedulingDelays {
+            u: orders.nk[0],
+            v: 0,
+        };
         let locals = global_learning(estimation, orders, &validity, delays, y_offset)?;
-        Ok(akaike(samples, simulation_mse(&locals, &validity, delays, selection, y_offset), locals.len() * orders.parameters()))
+        Ok(akaike(
+            samples,
+            simulation_mse(&locals, &validity, delays, selection, y_offset),
+            locals.len() * orders.parameters(),
+        ))
     };
-    let structure = |na: usize, nk_u: usize| Orders { na, nb: [1, fan.nb[1]], nk: [nk_u, fan.nk[1]], nc: 0 };
-    let best_of = |candidates: &mut dyn Iterator<Item = Orders>| -> Result<Orders, IdentificationError> {
-        let scored = candidates.map(|orders| Ok((score(orders)?, orders))).collect::<Result<Vec<_>, IdentificationError>>()?;
-        Ok(lowest(scored).expect("a search offers at least one structure"))
+    let structure = |na: usize, nk_u: usize| Orders {
+        na,
+        nb: [1, fan.nb[1]],
+        nk: [nk_u, fan.nk[1]],
+        nc: 0,
     };
+    let best_of =
+        |candidates: &mut dyn Iterator<Item = Orders>| -> Result<Orders, IdentificationError> {
+            let scored = candidates
+                .map(|orders| Ok((score(orders)?, orders)))
+                .collect::<Result<Vec<_>, IdentificationError>>()?;
+            Ok(lowest(scored).expect("a search offers at least one structure"))
+        };
     let nk_u = best_of(&mut (0..=search.max_delay).map(|nk| structure(2, nk)))?.nk[0];
     best_of(&mut (1..=search.max_order).map(|na| structure(na, nk_u)))
 }
@@ -501,22 +760,62 @@ pub fn scheduled_structure(fan: Orders, search: Search, estimation: &[&Experimen
 /// by Akaike's criterion on the simulation error on `selection` of the blend on the
 /// [`STRUCTURE_GRID`], fitted by instrumental variables on `instruments` (unrefined):
 /// first `nk_u` with `d_v = 0`, then `d_v`, each up to `search.max_delay`.
-pub fn shared_structure(search: Search, estimation: &[&Experiment], selection: &[&Experiment], instruments: &[Vec<f64>], y_offset: f64) -> Result<(Orders, SchedulingDelays), IdentificationError> {
+pub fn shared_structure(
+    search: Search,
+    estimation: &[&Experiment],
+    selection: &[&Experiment],
+    instruments: &[Vec<f64>],
+    y_offset: f64,
+) -> Result<(Orders, SchedulingDelays), IdentificationError> {
     let (centres, spacing) = grid_centres(STRUCTURE_GRID, &FULL_RANGE);
-    let validity = Validity { centres, sigma: [STRUCTURE_WIDTHS[0] * spacing[0], STRUCTURE_WIDTHS[1] * spacing[1]] };
-    let sharing = Sharing::DenominatorsAlongU { fan_levels: STRUCTURE_GRID[1] };
-    let structure = |nk_u: usize, d_v: usize| (Orders { na: 2, nb: [1, 0], nk: [nk_u, 0], nc: 0 }, SchedulingDelays { u: nk_u, v: d_v });
+    let validity = Validity {
+        centres,
+        sigma: [
+            STRUCTURE_WIDTHS[0] * spacing[0],
+            STRUCTURE_WIDTHS[1] * spacing[1],
+        ],
+    };
+    let sharing = Sharing::DenominatorsAlongU {
+        fan_levels: STRUCTURE_GRID[1],
+    };
+    let structure = |nk_u: usize, d_v: usize| {
+        (
+            Orders {
+                na: 2,
+                nb: [1, 0],
+                nk: [nk_u, 0],
+                nc: 0,
+            },
+            SchedulingDelays { u: nk_u, v: d_v },
+        )
+    };
     // Every structure searched has the same number of parameters: the criterion orders them as the error does.
     let error = |(orders, delays): (Orders, SchedulingDelays)| -> Result<f64, IdentificationError> {
-        let locals = global_learning_with(estimation, orders, &validity, delays, sharing, Some(instruments), y_offset)?;
-        Ok(simulation_mse(&locals, &validity, delays, selection, y_offset))
+        let locals = global_learning_with(
+            estimation,
+            orders,
+            &validity,
+            delays,
+            sharing,
+            Some(instruments),
+            y_offset,
+        )?;
+        Ok(simulation_mse(
+            &locals, &validity, delays, selection, y_offset,
+        ))
     };
     let best_of = |candidates: Vec<(Orders, SchedulingDelays)>| -> Result<(Orders, SchedulingDelays), IdentificationError> {
         let errors = candidates.par_iter().map(|&c| error(c)).collect::<Result<Vec<f64>, _>>()?;
         Ok(lowest(errors.into_iter().zip(candidates)).expect("a search offers at least one structure"))
     };
-    let nk_u = best_of((1..=search.max_delay).map(|nk| structure(nk, 0)).collect())?.0.nk[0];
-    best_of((0..=search.max_delay).map(|d_v| structure(nk_u, d_v)).collect())
+    let nk_u = best_of((1..=search.max_delay).map(|nk| structure(nk, 0)).collect())?
+        .0
+        .nk[0];
+    best_of(
+        (0..=search.max_delay)
+            .map(|d_v| structure(nk_u, d_v))
+            .collect(),
+    )
 }
 
 /// A single model identified on one log: estimated on its first half, validated on its
@@ -531,11 +830,24 @@ pub struct SplitIdentification {
     pub simulated: Vec<f64>,
 }
 
-pub fn identify_split(log: &Experiment, search: Search) -> Result<SplitIdentification, IdentificationError> {
+pub fn identify_split(
+    log: &Experiment,
+    search: Search,
+) -> Result<SplitIdentification, IdentificationError> {
     let half = log.len() / 2;
-    let (estimation, validation_data) = (log.slice(0..half).without_means(), log.slice(half..log.len()).without_means());
+    let (estimation, validation_data) = (
+        log.slice(0..half).without_means(),
+        log.slice(half..log.len()).without_means(),
+    );
     let orders = select_orders(&[&estimation], 0.0, search)?;
     let fit = fit_armax(&[&estimation], orders, 0.0, "single model")?;
     let simulated = simulate_single(&fit.model, &validation_data, 0.0);
-    Ok(SplitIdentification { orders, validation: Errors::of(&validation_data.y, &simulated), fit, estimation, validation_data, simulated })
+    Ok(SplitIdentification {
+        orders,
+        validation: Errors::of(&validation_data.y, &simulated),
+        fit,
+        estimation,
+        validation_data,
+        simulated,
+    })
 }

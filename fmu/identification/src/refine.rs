@@ -49,9 +49,21 @@ struct Layout {
 }
 
 impl Layout {
-    fn new(orders: Orders, centres: Vec<[f64; 2]>, delays: SchedulingDelays, free_widths: bool, sharing: Sharing) -> Self {
+    fn new(
+        orders: Orders,
+        centres: Vec<[f64; 2]>,
+        delays: SchedulingDelays,
+        free_widths: bool,
+        sharing: Sharing,
+    ) -> Self {
         let shared = sharing.map(&orders, centres.len());
-        Layout { orders, centres, delays, free_widths, shared }
+        Layout {
+            orders,
+            centres,
+            delays,
+            free_widths,
+            shared,
+        }
     }
 
     fn per_model(&self) -> usize {
@@ -71,7 +83,11 @@ impl Layout {
     /// The free parameter of each entry of the full vector.
     fn free_index(&self, full: usize) -> usize {
         let coefficients = self.shared.0.len();
-        if full < coefficients { self.shared.0[full] } else { self.shared.1 + full - coefficients }
+        if full < coefficients {
+            self.shared.0[full]
+        } else {
+            self.shared.1 + full - coefficients
+        }
     }
 
     /// The free vector of a full one whose shared entries agree.
@@ -90,7 +106,10 @@ impl Layout {
     /// `J'J` and `J'e` of the free parameters from those of the full vector.
     fn contract(&self, normal: &Normal) -> (DMatrix<f64>, DVector<f64>) {
         let full = normal.matrix();
-        let (mut jtj, mut jte) = (DMatrix::zeros(self.free_len(), self.free_len()), DVector::zeros(self.free_len()));
+        let (mut jtj, mut jte) = (
+            DMatrix::zeros(self.free_len(), self.free_len()),
+            DVector::zeros(self.free_len()),
+        );
         for i in 0..self.len() {
             jte[self.free_index(i)] += normal.jte[i];
             for j in 0..self.len() {
@@ -116,9 +135,22 @@ impl Layout {
     }
 
     fn unpack(&self, p: &[f64], sigma: [f64; 2]) -> (Vec<Armax>, Validity) {
-        let locals = p[..self.centres.len() * self.per_model()].chunks(self.per_model()).map(|theta| self.orders.model(theta)).collect();
-        let sigma = if self.free_widths { [p[p.len() - 2].exp(), p[p.len() - 1].exp()] } else { sigma };
-        (locals, Validity { centres: self.centres.clone(), sigma })
+        let locals = p[..self.centres.len() * self.per_model()]
+            .chunks(self.per_model())
+            .map(|theta| self.orders.model(theta))
+            .collect();
+        let sigma = if self.free_widths {
+            [p[p.len() - 2].exp(), p[p.len() - 1].exp()]
+        } else {
+            sigma
+        };
+        (
+            locals,
+            Validity {
+                centres: self.centres.clone(),
+                sigma,
+            },
+        )
     }
 }
 
@@ -134,7 +166,12 @@ struct Normal {
 
 impl Normal {
     fn zeros(n: usize) -> Self {
-        Normal { jtj: vec![0.0; n * n], jte: DVector::zeros(n), squares: 0.0, samples: 0 }
+        Normal {
+            jtj: vec![0.0; n * n],
+            jte: DVector::zeros(n),
+            squares: 0.0,
+            samples: 0,
+        }
     }
 
     fn add(mut self, other: Normal) -> Normal {
@@ -156,7 +193,13 @@ impl Normal {
 
 /// The free run of the blended model on `data` with its sensitivities, accumulated into
 /// the normal equations. A run that diverges gives an infinite error.
-fn normal_equations(layout: &Layout, p: &[f64], sigma: [f64; 2], data: &Experiment, y_offset: f64) -> Normal {
+fn normal_equations(
+    layout: &Layout,
+    p: &[f64],
+    sigma: [f64; 2],
+    data: &Experiment,
+    y_offset: f64,
+) -> Normal {
     let (locals, validity) = layout.unpack(p, sigma);
     let o = &layout.orders;
     let (n, per, total) = (locals.len(), layout.per_model(), layout.len());
@@ -165,7 +208,8 @@ fn normal_equations(layout: &Layout, p: &[f64], sigma: [f64; 2], data: &Experime
     // Ring buffers of the last `history` outputs and sensitivities.
     let mut d_past = vec![data.y[0] - y_offset; history];
     let mut s_past = vec![vec![0.0; total]; history];
-    let (mut w, mut f, mut phi, mut s) = (vec![0.0; n], vec![0.0; n], vec![0.0; per], vec![0.0; total]);
+    let (mut w, mut f, mut phi, mut s) =
+        (vec![0.0; n], vec![0.0; n], vec![0.0; per], vec![0.0; total]);
     let input = |signal: &[f64], k: usize, lag: usize| signal[k.saturating_sub(lag)];
     for k in 0..data.len() {
         let head = k % history;
@@ -183,7 +227,11 @@ fn normal_equations(layout: &Layout, p: &[f64], sigma: [f64; 2], data: &Experime
         validity.validity_weights(&z, &mut w);
         let mut d = 0.0;
         for i in 0..n {
-            f[i] = phi.iter().zip(&p[i * per..(i + 1) * per]).map(|(x, t)| x * t).sum();
+            f[i] = phi
+                .iter()
+                .zip(&p[i * per..(i + 1) * per])
+                .map(|(x, t)| x * t)
+                .sum();
             d += w[i] * f[i];
         }
         for i in 0..n {
@@ -193,7 +241,9 @@ fn normal_equations(layout: &Layout, p: &[f64], sigma: [f64; 2], data: &Experime
         }
         if layout.free_widths {
             for axis in 0..2 {
-                let g = |i: usize| ((z[axis] - validity.centres[i][axis]) / validity.sigma[axis]).powi(2);
+                let g = |i: usize| {
+                    ((z[axis] - validity.centres[i][axis]) / validity.sigma[axis]).powi(2)
+                };
                 let mean: f64 = (0..n).map(|i| w[i] * g(i)).sum();
                 s[n * per + axis] = (0..n).map(|i| w[i] * (g(i) - mean) * f[i]).sum();
             }
@@ -213,7 +263,10 @@ fn normal_equations(layout: &Layout, p: &[f64], sigma: [f64; 2], data: &Experime
         normal.squares += e * e;
         for (a, &sa) in s.iter().enumerate() {
             if sa != 0.0 {
-                for (slot, sb) in normal.jtj[a * total + a..(a + 1) * total].iter_mut().zip(&s[a..]) {
+                for (slot, sb) in normal.jtj[a * total + a..(a + 1) * total]
+                    .iter_mut()
+                    .zip(&s[a..])
+                {
                     *slot += sa * sb;
                 }
             }
@@ -228,22 +281,53 @@ fn normal_equations(layout: &Layout, p: &[f64], sigma: [f64; 2], data: &Experime
     normal
 }
 
-fn normal_equations_all(layout: &Layout, p: &[f64], sigma: [f64; 2], experiments: &[&Experiment], y_offset: f64) -> Normal {
+fn normal_equations_all(
+    layout: &Layout,
+    p: &[f64],
+    sigma: [f64; 2],
+    experiments: &[&Experiment],
+    y_offset: f64,
+) -> Normal {
     // Each experiment on its own thread, summed in their order: the same sums, to the bit,
     // however the threads ran.
-    let each: Vec<Normal> = experiments.par_iter().map(|data| normal_equations(layout, p, sigma, data, y_offset)).collect();
-    each.into_iter().fold(Normal::zeros(layout.len()), Normal::add)
+    let each: Vec<Normal> = experiments
+        .par_iter()
+        .map(|data| normal_equations(layout, p, sigma, data, y_offset))
+        .collect();
+    each.into_iter()
+        .fold(Normal::zeros(layout.len()), Normal::add)
 }
 
 /// The mean squared simulation error of a blended model over the experiments (infinite
 /// if it diverges).
-pub fn simulation_mse(locals: &[Armax], validity: &Validity, delays: SchedulingDelays, experiments: &[&Experiment], y_offset: f64) -> f64 {
-    let (squares, samples) = experiments.iter().fold((0.0, 0), |(squares, samples), data| {
-        let simulated = simulate_multiple(locals, validity, delays, data, y_offset);
-        (squares + data.y.iter().zip(&simulated).map(|(y, s)| (y - s).powi(2)).sum::<f64>(), samples + data.len())
-    });
+pub fn simulation_mse(
+    locals: &[Armax],
+    validity: &Validity,
+    delays: SchedulingDelays,
+    experiments: &[&Experiment],
+    y_offset: f64,
+) -> f64 {
+    let (squares, samples) = experiments
+        .iter()
+        .fold((0.0, 0), |(squares, samples), data| {
+            let simulated = simulate_multiple(locals, validity, delays, data, y_offset);
+            (
+                squares
+                    + data
+                        .y
+                        .iter()
+                        .zip(&simulated)
+                        .map(|(y, s)| (y - s).powi(2))
+                        .sum::<f64>(),
+                samples + data.len(),
+            )
+        });
     let mse = squares / samples as f64;
-    if mse.is_finite() { mse } else { f64::INFINITY }
+    if mse.is_finite() {
+        mse
+    } else {
+        f64::INFINITY
+    }
 }
 
 /// The largest pole modulus a refined local model may have: a time constant of 100 s at
@@ -254,7 +338,10 @@ pub const MAX_POLE_MODULUS: f64 = 0.999;
 
 /// How many of the local models have a pole beyond [`MAX_POLE_MODULUS`].
 fn beyond_pole_margin(locals: &[Armax]) -> usize {
-    locals.iter().filter(|m| m.poles().iter().any(|p| p.norm() > MAX_POLE_MODULUS)).count()
+    locals
+        .iter()
+        .filter(|m| m.poles().iter().any(|p| p.norm() > MAX_POLE_MODULUS))
+        .count()
 }
 
 /// Refines `locals` (all of `orders`, sharing coefficients as `sharing` says) under
@@ -275,15 +362,26 @@ pub fn refine(
     y_offset: f64,
 ) -> Refined {
     let orders = Orders { nc: 0, ..orders };
-    let layout = Layout::new(orders, validity.centres.clone(), delays, locals.len() > 1, sharing);
+    let layout = Layout::new(
+        orders,
+        validity.centres.clone(),
+        delays,
+        locals.len() > 1,
+        sharing,
+    );
     let sigma = validity.sigma;
     let mut p = layout.to_free(&layout.pack(locals, sigma));
     let selection_start = simulation_mse(locals, validity, delays, selection, y_offset);
     let mut best = (selection_start, p.clone());
-    let mut normal = normal_equations_all(&layout, &layout.to_full(&p), sigma, estimation, y_offset);
+    let mut normal =
+        normal_equations_all(&layout, &layout.to_full(&p), sigma, estimation, y_offset);
     let mut lambda = 1e-3;
     // A start whose simulation diverges gives no gradient to follow.
-    let iterations = if normal.squares.is_finite() { MAX_ITERATIONS } else { 0 };
+    let iterations = if normal.squares.is_finite() {
+        MAX_ITERATIONS
+    } else {
+        0
+    };
     for _ in 0..iterations {
         let (mut system, jte) = layout.contract(&normal);
         for i in 0..system.nrows() {
@@ -296,9 +394,18 @@ pub fn refine(
         };
         let candidate: Vec<f64> = p.iter().zip(step.iter()).map(|(p, s)| p + s).collect();
         let (models, _) = layout.unpack(&layout.to_full(&candidate), sigma);
-        let next = (beyond_pole_margin(&models) <= beyond_pole_margin(&layout.unpack(&layout.to_full(&p), sigma).0))
-            .then(|| normal_equations_all(&layout, &layout.to_full(&candidate), sigma, estimation, y_offset))
-            .filter(|next| next.squares < normal.squares);
+        let next = (beyond_pole_margin(&models)
+            <= beyond_pole_margin(&layout.unpack(&layout.to_full(&p), sigma).0))
+        .then(|| {
+            normal_equations_all(
+                &layout,
+                &layout.to_full(&candidate),
+                sigma,
+                estimation,
+                y_offset,
+            )
+        })
+        .filter(|next| next.squares < normal.squares);
         if let Some(next) = next {
             let relative = (normal.squares - next.squares) / normal.squares;
             p = candidate;
@@ -320,7 +427,12 @@ pub fn refine(
         }
     }
     let (locals, validity) = layout.unpack(&layout.to_full(&best.1), sigma);
-    Refined { locals, validity, selection_start, selection_end: best.0 }
+    Refined {
+        locals,
+        validity,
+        selection_start,
+        selection_end: best.0,
+    }
 }
 
 #[cfg(test)]
@@ -333,27 +445,59 @@ mod tests {
         // in every parameter, and with the denominators shared (four models on a 2 x 2
         // grid, two fan levels) in every free parameter, where a shared coefficient moves
         // in every local model that shares it.
-        let orders = Orders { na: 2, nb: [2, 1], nk: [1, 2], nc: 0 };
+        let orders = Orders {
+            na: 2,
+            nb: [2, 1],
+            nk: [1, 2],
+            nc: 0,
+        };
         let delays = SchedulingDelays { u: 3, v: 1 };
         let centres = vec![[0.5, 3.5], [0.5, 4.5], [1.5, 3.5], [1.5, 4.5]];
         let locals: Vec<Armax> = (0..4)
             .map(|i| {
                 let x = i as f64;
-                Armax { a: vec![-1.2 + 0.1 * (i % 2) as f64, 0.3], b: vec![vec![0.0, 0.05, 0.02 * x], vec![0.0, 0.0, -0.01]], intercept: 0.02 * x }
+                Armax {
+                    a: vec![-1.2 + 0.1 * (i % 2) as f64, 0.3],
+                    b: vec![vec![0.0, 0.05, 0.02 * x], vec![0.0, 0.0, -0.01]],
+                    intercept: 0.02 * x,
+                }
             })
             .collect();
         let sigma = [0.6, 0.7];
         let mut noise = thermal_physics::GaussianNoise::new(3);
         let n = 300;
-        let u: Vec<f64> = (0..n).map(|k| if (k / 7) % 2 == 0 { 2.0 * noise.uniform() } else { 1.0 }).collect();
-        let v: Vec<f64> = (0..n).map(|k| 3.0 + 2.0 * ((k / 13) as f64 * 0.37).fract()).collect();
-        let y: Vec<f64> = (0..n).map(|k| 1.0 + 0.3 * (k as f64 * 0.05).sin()).collect();
-        let data = Experiment { time: (0..n).map(|k| k as f64).collect(), u, v, y };
+        let u: Vec<f64> = (0..n)
+            .map(|k| {
+                if (k / 7) % 2 == 0 {
+                    2.0 * noise.uniform()
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let v: Vec<f64> = (0..n)
+            .map(|k| 3.0 + 2.0 * ((k / 13) as f64 * 0.37).fract())
+            .collect();
+        let y: Vec<f64> = (0..n)
+            .map(|k| 1.0 + 0.3 * (k as f64 * 0.05).sin())
+            .collect();
+        let data = Experiment {
+            time: (0..n).map(|k| k as f64).collect(),
+            u,
+            v,
+            y,
+        };
         for sharing in [Sharing::None, Sharing::DenominatorsAlongU { fan_levels: 2 }] {
             let layout = Layout::new(orders, centres.clone(), delays, true, sharing);
             let q = layout.to_free(&layout.pack(&locals, sigma));
             assert_eq!(layout.to_full(&q), layout.pack(&locals, sigma));
-            let (_, jte) = layout.contract(&normal_equations(&layout, &layout.to_full(&q), sigma, &data, 1.0));
+            let (_, jte) = layout.contract(&normal_equations(
+                &layout,
+                &layout.to_full(&q),
+                sigma,
+                &data,
+                1.0,
+            ));
             for i in 0..q.len() {
                 let h = 1e-6;
                 let cost = |delta: f64| {
@@ -363,7 +507,10 @@ mod tests {
                 };
                 let numeric = (cost(h) - cost(-h)) / (2.0 * h);
                 let analytic = -2.0 * jte[i];
-                assert!((numeric - analytic).abs() <= 1e-5 * (1.0 + analytic.abs()), "{sharing:?}, parameter {i}: {numeric} against {analytic}");
+                assert!(
+                    (numeric - analytic).abs() <= 1e-5 * (1.0 + analytic.abs()),
+                    "{sharing:?}, parameter {i}: {numeric} against {analytic}"
+                );
             }
         }
     }

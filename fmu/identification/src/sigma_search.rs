@@ -44,13 +44,25 @@ impl SigmaGrid {
                 }
             }
         }
-        SigmaGrid { sigma_u: sigma_u.to_vec(), sigma_v: sigma_v.to_vec(), nrmse, best }
+        SigmaGrid {
+            sigma_u: sigma_u.to_vec(),
+            sigma_v: sigma_v.to_vec(),
+            nrmse,
+            best,
+        }
     }
 }
 
 /// `factors[k * N + i] = exp(-1/2 ((x_k - c_i) / sigma)^2)` for one width.
 fn factors(signal: &[f64], centres: &[[f64; 2]], axis: usize, sigma: f64) -> Vec<f64> {
-    signal.iter().flat_map(|x| centres.iter().map(move |c| (-0.5 * ((x - c[axis]) / sigma).powi(2)).exp())).collect()
+    signal
+        .iter()
+        .flat_map(|x| {
+            centres
+                .iter()
+                .map(move |c| (-0.5 * ((x - c[axis]) / sigma).powi(2)).exp())
+        })
+        .collect()
 }
 
 /// `values(lane)` of [`LANES`] lanes interleaved: `[index * LANES + lane]`.
@@ -68,12 +80,22 @@ fn interleave(values: impl Fn(usize) -> Vec<f64>) -> Vec<f64> {
 /// The widths of each chunk of [`LANES`], the last chunk repeating its last width into
 /// the unused lanes.
 fn lane_chunks(sigmas: &[f64]) -> Vec<[f64; LANES]> {
-    sigmas.chunks(LANES).map(|chunk| std::array::from_fn(|lane| chunk[lane.min(chunk.len() - 1)])).collect()
+    sigmas
+        .chunks(LANES)
+        .map(|chunk| std::array::from_fn(|lane| chunk[lane.min(chunk.len() - 1)]))
+        .collect()
 }
 
 /// The v factors of each chunk of widths, interleaved: `[(k * N + i) * LANES + lane]`.
-fn interleaved_v_factors(v: &[f64], centres: &[[f64; 2]], chunks: &[[f64; LANES]]) -> Vec<Vec<f64>> {
-    chunks.par_iter().map(|sv| interleave(|lane| factors(v, centres, 1, sv[lane]))).collect()
+fn interleaved_v_factors(
+    v: &[f64],
+    centres: &[[f64; 2]],
+    chunks: &[[f64; LANES]],
+) -> Vec<Vec<f64>> {
+    chunks
+        .par_iter()
+        .map(|sv| interleave(|lane| factors(v, centres, 1, sv[lane])))
+        .collect()
 }
 
 /// The part of each local model's output that the inputs and the intercept fix:
@@ -105,7 +127,14 @@ fn driven_parts(locals: &[Armax], data: &Experiment) -> Vec<f64> {
 
 /// The coefficients of the past outputs, `[i][l] = -a_i,l+1`, padded to `na`.
 fn output_coefficients(locals: &[Armax], na: usize) -> Vec<Vec<f64>> {
-    locals.iter().map(|m| (0..na).map(|l| -m.a.get(l).copied().unwrap_or(0.0)).collect()).collect()
+    locals
+        .iter()
+        .map(|m| {
+            (0..na)
+                .map(|l| -m.a.get(l).copied().unwrap_or(0.0))
+                .collect()
+        })
+        .collect()
 }
 
 /// [`LANES`] sets of local models (one per lane) prepared for [`simulate_lanes`]: the
@@ -118,17 +147,39 @@ struct LaneModels {
 
 impl LaneModels {
     fn new(lanes: &[&[Armax]; LANES], data: &Experiment) -> Self {
-        let na = lanes.iter().flat_map(|locals| locals.iter().map(|m| m.a.len())).max().unwrap_or(0);
-        let coefficients: Vec<Vec<Vec<f64>>> = lanes.iter().map(|locals| output_coefficients(locals, na)).collect();
-        let alpha = (0..lanes[0].len()).map(|i| (0..na).map(|l| std::array::from_fn(|lane| coefficients[lane][i][l])).collect()).collect();
-        LaneModels { driven: interleave(|lane| driven_parts(lanes[lane], data)), alpha }
+        let na = lanes
+            .iter()
+            .flat_map(|locals| locals.iter().map(|m| m.a.len()))
+            .max()
+            .unwrap_or(0);
+        let coefficients: Vec<Vec<Vec<f64>>> = lanes
+            .iter()
+            .map(|locals| output_coefficients(locals, na))
+            .collect();
+        let alpha = (0..lanes[0].len())
+            .map(|i| {
+                (0..na)
+                    .map(|l| std::array::from_fn(|lane| coefficients[lane][i][l]))
+                    .collect()
+            })
+            .collect();
+        LaneModels {
+            driven: interleave(|lane| driven_parts(lanes[lane], data)),
+            alpha,
+        }
     }
 }
 
 /// The sums of squared simulation errors at [`LANES`] grid points: `fu` the u factors
 /// of one width, `fv` the interleaved v factors of a chunk of widths.
 #[multiversion(targets("x86_64+avx512f+avx512dq+avx512vl+fma", "x86_64+avx2+fma"))]
-fn simulate_lanes(fu: &[f64], fv: &[f64], models: &LaneModels, y: &[f64], y_offset: f64) -> [f64; LANES] {
+fn simulate_lanes(
+    fu: &[f64],
+    fv: &[f64],
+    models: &LaneModels,
+    y: &[f64],
+    y_offset: f64,
+) -> [f64; LANES] {
     let n = models.alpha.len();
     let na = models.alpha.first().map_or(0, Vec::len);
     // past[l][lane] = d(k - 1 - l)
@@ -138,7 +189,9 @@ fn simulate_lanes(fu: &[f64], fv: &[f64], models: &LaneModels, y: &[f64], y_offs
         let (mut numerator, mut denominator) = ([0.0; LANES], [0.0; LANES]);
         for i in 0..n {
             let at = (k * n + i) * LANES;
-            let mut f: [f64; LANES] = models.driven[at..at + LANES].try_into().expect("LANES values");
+            let mut f: [f64; LANES] = models.driven[at..at + LANES]
+                .try_into()
+                .expect("LANES values");
             for (a, past) in models.alpha[i].iter().zip(&past) {
                 for lane in 0..LANES {
                     f[lane] += a[lane] * past[lane];
@@ -168,12 +221,23 @@ fn simulate_lanes(fu: &[f64], fv: &[f64], models: &LaneModels, y: &[f64], y_offs
 /// NRMSE from sums of squares; infinite where the simulation diverged.
 fn nrmse(squares: f64, scale: f64) -> f64 {
     let e = (squares / scale).sqrt();
-    if e.is_finite() { e } else { f64::INFINITY }
+    if e.is_finite() {
+        e
+    } else {
+        f64::INFINITY
+    }
 }
 
 /// Simulates the multiple model of `locals` on `data` for every `(sigma_u, sigma_v)` of
 /// the grid (local learning: the local models do not depend on the widths).
-pub fn sigma_grid(locals: &[Armax], centres: &[[f64; 2]], data: &Experiment, y_offset: f64, sigma_u: &[f64], sigma_v: &[f64]) -> SigmaGrid {
+pub fn sigma_grid(
+    locals: &[Armax],
+    centres: &[[f64; 2]],
+    data: &Experiment,
+    y_offset: f64,
+    sigma_u: &[f64],
+    sigma_v: &[f64],
+) -> SigmaGrid {
     let chunks = lane_chunks(sigma_v);
     let v_factors = interleaved_v_factors(&data.v, centres, &chunks);
     let models = LaneModels::new(&[locals; LANES], data);
@@ -182,7 +246,12 @@ pub fn sigma_grid(locals: &[Armax], centres: &[[f64; 2]], data: &Experiment, y_o
         .par_iter()
         .map(|&su| {
             let fu = factors(&data.u, centres, 0, su);
-            let row: Vec<f64> = v_factors.iter().flat_map(|fv| simulate_lanes(&fu, fv, &models, &data.y, y_offset)).take(sigma_v.len()).map(|s| nrmse(s, scale)).collect();
+            let row: Vec<f64> = v_factors
+                .iter()
+                .flat_map(|fv| simulate_lanes(&fu, fv, &models, &data.y, y_offset))
+                .take(sigma_v.len())
+                .map(|s| nrmse(s, scale))
+                .collect();
             row
         })
         .collect();
@@ -208,10 +277,21 @@ impl Regressors {
         let (rows, targets, samples) = regression_rows(&orders, experiments, y_offset, None);
         let p = rows.first().map_or(0, Vec::len);
         let pairs: Vec<(usize, usize)> = (0..p).flat_map(|a| (a..p).map(move |b| (a, b))).collect();
-        let products = DMatrix::from_fn(rows.len(), pairs.len(), |t, pair| rows[t][pairs[pair].0] * rows[t][pairs[pair].1]);
+        let products = DMatrix::from_fn(rows.len(), pairs.len(), |t, pair| {
+            rows[t][pairs[pair].0] * rows[t][pairs[pair].1]
+        });
         let weighted_targets = DMatrix::from_fn(rows.len(), p, |t, a| rows[t][a] * targets[t]);
-        let (u, v) = samples.iter().map(|&(e, t)| (experiments[e].u[t], experiments[e].v[t])).unzip();
-        Regressors { parameters: p, products, weighted_targets, u, v }
+        let (u, v) = samples
+            .iter()
+            .map(|&(e, t)| (experiments[e].u[t], experiments[e].v[t]))
+            .unzip();
+        Regressors {
+            parameters: p,
+            products,
+            weighted_targets,
+            u,
+            v,
+        }
     }
 }
 
@@ -221,7 +301,13 @@ impl Regressors {
 /// solved by Cholesky; the local models of each lane, or `None` where the data do not
 /// determine them. `fu` are the u factors of one width on the rows, `fv` the interleaved
 /// v factors of a chunk of widths.
-fn fit_lanes(regressors: &Regressors, n: usize, fu: &[f64], fv: &[f64], orders: Orders) -> Vec<Option<Vec<Armax>>> {
+fn fit_lanes(
+    regressors: &Regressors,
+    n: usize,
+    fu: &[f64],
+    fv: &[f64],
+    orders: Orders,
+) -> Vec<Option<Vec<Armax>>> {
     let (samples, p) = (regressors.u.len(), regressors.parameters);
     let blocks = n * (n + 1) / 2;
     // q[((block, lane), t)] = w_i w_j and weights[((i, lane), t)] = w_i: column t is the row t
@@ -232,7 +318,10 @@ fn fit_lanes(regressors: &Regressors, n: usize, fu: &[f64], fv: &[f64], orders: 
         let mut total = [0.0; LANES];
         let mut w = [[0.0; LANES]; MAX_MODELS];
         for (i, wi) in w.iter_mut().enumerate().take(n) {
-            let (u_factor, v_factors) = (fu[t * n + i], &fv[(t * n + i) * LANES..(t * n + i + 1) * LANES]);
+            let (u_factor, v_factors) = (
+                fu[t * n + i],
+                &fv[(t * n + i) * LANES..(t * n + i + 1) * LANES],
+            );
             for lane in 0..LANES {
                 wi[lane] = u_factor * v_factors[lane];
                 total[lane] += wi[lane];
@@ -266,11 +355,20 @@ fn fit_lanes(regressors: &Regressors, n: usize, fu: &[f64], fv: &[f64], orders: 
             let size = n * p;
             let matrix = DMatrix::from_fn(size, size, |r, c| {
                 let ((i, a), (j, b)) = ((r / p, r % p), (c / p, c % p));
-                gram[(block_index(i.min(j), i.max(j)) * LANES + lane, pair_index(a.min(b), a.max(b)))]
+                gram[(
+                    block_index(i.min(j), i.max(j)) * LANES + lane,
+                    pair_index(a.min(b), a.max(b)),
+                )]
             });
             let vector = DVector::from_fn(size, |r, _| right[((r / p) * LANES + lane, r % p)]);
             let theta = matrix.cholesky()?.solve(&vector);
-            theta.iter().all(|x| x.is_finite()).then(|| theta.as_slice().chunks(p).map(|chunk| orders.model(chunk)).collect())
+            theta.iter().all(|x| x.is_finite()).then(|| {
+                theta
+                    .as_slice()
+                    .chunks(p)
+                    .map(|chunk| orders.model(chunk))
+                    .collect()
+            })
         })
         .collect()
 }
@@ -291,24 +389,48 @@ pub fn global_sigma_grid(
     let orders = Orders { nc: 0, ..orders };
     let regressors = Regressors::new(experiments, orders, y_offset);
     let n = centres.len();
-    assert!(n <= MAX_MODELS, "global_sigma_grid fits at most {MAX_MODELS} local models, not {n}");
+    assert!(
+        n <= MAX_MODELS,
+        "global_sigma_grid fits at most {MAX_MODELS} local models, not {n}"
+    );
     let chunks = lane_chunks(sigma_v);
-    let (fit_v, simulation_v) = (interleaved_v_factors(&regressors.v, centres, &chunks), interleaved_v_factors(&selection.v, centres, &chunks));
+    let (fit_v, simulation_v) = (
+        interleaved_v_factors(&regressors.v, centres, &chunks),
+        interleaved_v_factors(&selection.v, centres, &chunks),
+    );
     let scale: f64 = selection.y.iter().map(|y| y * y).sum();
     let rows = sigma_u
         .par_iter()
         .map(|&su| {
-            let (fit_u, simulation_u) = (factors(&regressors.u, centres, 0, su), factors(&selection.u, centres, 0, su));
+            let (fit_u, simulation_u) = (
+                factors(&regressors.u, centres, 0, su),
+                factors(&selection.u, centres, 0, su),
+            );
             let row: Vec<f64> = fit_v
                 .iter()
                 .zip(&simulation_v)
                 .flat_map(|(fit_v, simulation_v)| {
                     let fits = fit_lanes(&regressors, n, &fit_u, fit_v, orders);
-                    let Some(first) = fits.iter().flatten().next() else { return [f64::INFINITY; LANES] };
+                    let Some(first) = fits.iter().flatten().next() else {
+                        return [f64::INFINITY; LANES];
+                    };
                     // A lane without a fit simulates the first fit, and is then marked infinite.
-                    let lanes: [&[Armax]; LANES] = std::array::from_fn(|lane| fits[lane].as_deref().unwrap_or(first));
-                    let squares = simulate_lanes(&simulation_u, simulation_v, &LaneModels::new(&lanes, selection), &selection.y, y_offset);
-                    std::array::from_fn(|lane| if fits[lane].is_some() { nrmse(squares[lane], scale) } else { f64::INFINITY })
+                    let lanes: [&[Armax]; LANES] =
+                        std::array::from_fn(|lane| fits[lane].as_deref().unwrap_or(first));
+                    let squares = simulate_lanes(
+                        &simulation_u,
+                        simulation_v,
+                        &LaneModels::new(&lanes, selection),
+                        &selection.y,
+                        y_offset,
+                    );
+                    std::array::from_fn(|lane| {
+                        if fits[lane].is_some() {
+                            nrmse(squares[lane], scale)
+                        } else {
+                            f64::INFINITY
+                        }
+                    })
                 })
                 .take(sigma_v.len())
                 .collect();
@@ -329,10 +451,25 @@ mod tests {
     use crate::multiple::{global_learning, simulate_multiple, PAPER_REGIMES};
     use multimodel::SchedulingDelays;
 
-    const ORDERS: Orders = Orders { na: 2, nb: [2, 1], nk: [4, 2], nc: 0 };
+    const ORDERS: Orders = Orders {
+        na: 2,
+        nb: [2, 1],
+        nk: [4, 2],
+        nc: 0,
+    };
 
     fn data(seed: u64) -> Experiment {
-        random_experiment(&PlantParameters { noise_std: 0.005, seed, ..PlantParameters::default() }, &FULL_RANGE, 3000, seed).unwrap()
+        random_experiment(
+            &PlantParameters {
+                noise_std: 0.005,
+                seed,
+                ..PlantParameters::default()
+            },
+            &FULL_RANGE,
+            3000,
+            seed,
+        )
+        .unwrap()
     }
 
     fn centres() -> Vec<[f64; 2]> {
@@ -346,28 +483,93 @@ mod tests {
     #[test]
     fn every_lane_of_the_local_grid_is_the_blend_simulated_on_its_own() {
         let (estimation, selection) = (data(1), data(2));
-        let locals: Vec<Armax> = (0..4).map(|i| crate::fit_arx(&[&estimation], Orders { na: 1 + i % 2, ..ORDERS }, 1.0, "t").unwrap().model).collect();
+        let locals: Vec<Armax> = (0..4)
+            .map(|i| {
+                crate::fit_arx(
+                    &[&estimation],
+                    Orders {
+                        na: 1 + i % 2,
+                        ..ORDERS
+                    },
+                    1.0,
+                    "t",
+                )
+                .unwrap()
+                .model
+            })
+            .collect();
         let grid = sigma_grid(&locals, &centres(), &selection, 1.0, &SIGMA_U, &SIGMA_V);
         for (i, &su) in SIGMA_U.iter().enumerate() {
             for (j, &sv) in SIGMA_V.iter().enumerate() {
-                let expected = paper_nrmse(&selection.y, &simulate_multiple(&locals, &Validity { centres: centres(), sigma: [su, sv] }, SchedulingDelays::SAME_SAMPLE, &selection, 1.0));
-                assert!((grid.nrmse[i][j] - expected).abs() <= 1e-12 * expected, "({su}, {sv}): {} against {expected}", grid.nrmse[i][j]);
+                let expected = paper_nrmse(
+                    &selection.y,
+                    &simulate_multiple(
+                        &locals,
+                        &Validity {
+                            centres: centres(),
+                            sigma: [su, sv],
+                        },
+                        SchedulingDelays::SAME_SAMPLE,
+                        &selection,
+                        1.0,
+                    ),
+                );
+                assert!(
+                    (grid.nrmse[i][j] - expected).abs() <= 1e-12 * expected,
+                    "({su}, {sv}): {} against {expected}",
+                    grid.nrmse[i][j]
+                );
             }
         }
-        let best = grid.nrmse.iter().flatten().fold(f64::INFINITY, |a, &b| a.min(b));
+        let best = grid
+            .nrmse
+            .iter()
+            .flatten()
+            .fold(f64::INFINITY, |a, &b| a.min(b));
         assert_eq!(grid.best.2, best);
     }
 
     #[test]
     fn every_lane_of_the_global_grid_is_global_learning_by_qr_simulated_on_its_own() {
         let (estimation, selection) = (data(3), data(4));
-        let grid = global_sigma_grid(&[&estimation], ORDERS, &centres(), &selection, 1.0, &SIGMA_U, &SIGMA_V);
+        let grid = global_sigma_grid(
+            &[&estimation],
+            ORDERS,
+            &centres(),
+            &selection,
+            1.0,
+            &SIGMA_U,
+            &SIGMA_V,
+        );
         for (i, &su) in SIGMA_U.iter().enumerate() {
             for (j, &sv) in SIGMA_V.iter().enumerate() {
-                let validity = Validity { centres: centres(), sigma: [su, sv] };
-                let models = global_learning(&[&estimation], ORDERS, &validity, SchedulingDelays::SAME_SAMPLE, 1.0).unwrap();
-                let expected = paper_nrmse(&selection.y, &simulate_multiple(&models, &validity, SchedulingDelays::SAME_SAMPLE, &selection, 1.0));
-                assert!((grid.nrmse[i][j] - expected).abs() <= 1e-6 * expected, "({su}, {sv}): {} against {expected}", grid.nrmse[i][j]);
+                let validity = Validity {
+                    centres: centres(),
+                    sigma: [su, sv],
+                };
+                let models = global_learning(
+                    &[&estimation],
+                    ORDERS,
+                    &validity,
+                    SchedulingDelays::SAME_SAMPLE,
+                    1.0,
+                )
+                .unwrap();
+                let expected = paper_nrmse(
+                    &selection.y,
+                    &simulate_multiple(
+                        &models,
+                        &validity,
+                        SchedulingDelays::SAME_SAMPLE,
+                        &selection,
+                        1.0,
+                    ),
+                );
+                assert!(
+                    (grid.nrmse[i][j] - expected).abs() <= 1e-6 * expected,
+                    "({su}, {sv}): {} against {expected}",
+                    grid.nrmse[i][j]
+                );
             }
         }
     }

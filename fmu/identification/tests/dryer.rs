@@ -13,9 +13,20 @@ fn dryer() -> Option<Experiment> {
         .into_iter()
         .chain([PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data")])
         .collect();
-    let Some(path) = folders.iter().map(|f| f.join("dryer.dat")).find(|p| p.exists()) else {
-        let looked = folders.iter().map(|f| f.display().to_string()).collect::<Vec<_>>().join(", ");
-        assert!(std::env::var("CI").as_deref() != Ok("true"), "dryer.dat is missing under CI=true (looked in {looked})");
+    let Some(path) = folders
+        .iter()
+        .map(|f| f.join("dryer.dat"))
+        .find(|p| p.exists())
+    else {
+        let looked = folders
+            .iter()
+            .map(|f| f.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ");
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "dryer.dat is missing under CI=true (looked in {looked})"
+        );
         eprintln!("skipped: dryer.dat not found (looked in {looked}; set THERMO_DATA_DIR)");
         return None;
     };
@@ -27,10 +38,28 @@ fn dryer() -> Option<Experiment> {
 fn arx_on_the_dryer_validates_on_the_second_half() {
     let Some(log) = dryer() else { return };
     assert_eq!(log.len(), 1000);
-    let found = identify_split(&log, Search { max_delay: 6, max_order: 3, noise_order: 0, inputs: 1 }).unwrap();
+    let found = identify_split(
+        &log,
+        Search {
+            max_delay: 6,
+            max_order: 3,
+            noise_order: 0,
+            inputs: 1,
+        },
+    )
+    .unwrap();
     // The data's README: an input delay of about 3 samples.
     assert!((2..=4).contains(&found.orders.nk[0]), "{:?}", found.orders);
-    assert!(found.fit.model.unstable_pole().is_none(), "{:?}", found.fit.model.poles());
+    assert!(
+        found.fit.model.unstable_pole().is_none(),
+        "{:?}",
+        found.fit.model.poles()
+    );
     // A good linear model of this process simulates the second half to well over 80 %.
-    assert!(found.validation.fit_percent > 80.0, "{:?} {:?}", found.orders, found.validation);
+    assert!(
+        found.validation.fit_percent > 80.0,
+        "{:?} {:?}",
+        found.orders,
+        found.validation
+    );
 }

@@ -17,7 +17,8 @@ use std::marker::PhantomData;
 use std::path::Path;
 
 use fmu_runtime::{
-    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
+    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome,
+    Values, Variable,
 };
 use multimodel::{pole_text, Armax, InformationVector, Regression};
 use serde::{Deserialize, Serialize};
@@ -66,14 +67,19 @@ struct Layout {
 
 impl Layout {
     fn of(config: &ArmaxConfig) -> Self {
-        Layout { na: config.a.len(), nbu: config.b_u.len(), nbv: config.b_v.len() }
+        Layout {
+            na: config.a.len(),
+            nbu: config.b_u.len(),
+            nbv: config.b_v.len(),
+        }
     }
 
     /// `(name, polynomial, value reference)` of every coefficient, in order.
     fn coefficients(&self) -> impl Iterator<Item = (String, &'static str, u32)> {
-        let named = |prefix: &'static str, polynomial: &'static str, indices: std::ops::Range<usize>| {
-            indices.map(move |i| (format!("{prefix}{i}"), polynomial))
-        };
+        let named =
+            |prefix: &'static str, polynomial: &'static str, indices: std::ops::Range<usize>| {
+                indices.map(move |i| (format!("{prefix}{i}"), polynomial))
+            };
         named("a", "denominator A(q)", 1..self.na + 1)
             .chain(named("bu", "heater numerator B_u(q)", 0..self.nbu))
             .chain(named("bv", "fan numerator B_v(q)", 0..self.nbv))
@@ -82,8 +88,16 @@ impl Layout {
     }
 
     fn read(&self, values: &Values) -> Armax {
-        let all = |start: usize, n: usize| (0..n).map(|i| values.real(vr::FIRST_COEFFICIENT + (start + i) as u32)).collect();
-        Armax { a: all(0, self.na), b: vec![all(self.na, self.nbu), all(self.na + self.nbu, self.nbv)], intercept: 0.0 }
+        let all = |start: usize, n: usize| {
+            (0..n)
+                .map(|i| values.real(vr::FIRST_COEFFICIENT + (start + i) as u32))
+                .collect()
+        };
+        Armax {
+            a: all(0, self.na),
+            b: vec![all(self.na, self.nbu), all(self.na + self.nbu, self.nbv)],
+            intercept: 0.0,
+        }
     }
 }
 
@@ -145,7 +159,11 @@ pub struct ArmaxModel<V: ArmaxVariant> {
 #[derive(Debug, thiserror::Error)]
 pub enum ArmaxError {
     #[error("{name} = {value}: the modelDescription declares y independent of {input} within a step, so {name} must stay 0")]
-    UndeclaredFeedthrough { name: &'static str, value: f64, input: &'static str },
+    UndeclaredFeedthrough {
+        name: &'static str,
+        value: f64,
+        input: &'static str,
+    },
     #[error("the model is unstable: pole {pole} has modulus {modulus:.4} >= 1 (set allow_unstable to simulate it anyway)")]
     Unstable { pole: String, modulus: f64 },
     #[error("the configuration must give at least one coefficient in a, b_u and b_v")]
@@ -171,16 +189,31 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
             .collect();
         let mut variables = vec![
             Variable::real_input(vr::U, "u", "V", 0.0, "Heater voltage").range(0.0, 2.0),
-            Variable::real_input(vr::V, "v", "V", 4.0, "Fan voltage (measured disturbance)").range(3.0, 5.0),
-            Variable::real_output(vr::Y, "y", "V", "Temperature sensor voltage").depends_on(&feedthrough),
-            Variable::real_output(vr::T, "T", "degC", "Air temperature, 20 y").depends_on(&feedthrough),
-            Variable::real_parameter(vr::Y_OFFSET, "y_offset", "V", config.y_offset, "Output at zero input (room temperature / 20 degC per V)"),
+            Variable::real_input(vr::V, "v", "V", 4.0, "Fan voltage (measured disturbance)")
+                .range(3.0, 5.0),
+            Variable::real_output(vr::Y, "y", "V", "Temperature sensor voltage")
+                .depends_on(&feedthrough),
+            Variable::real_output(vr::T, "T", "degC", "Air temperature, 20 y")
+                .depends_on(&feedthrough),
+            Variable::real_parameter(
+                vr::Y_OFFSET,
+                "y_offset",
+                "V",
+                config.y_offset,
+                "Output at zero input (room temperature / 20 degC per V)",
+            ),
         ];
         variables.extend(operating_point_parameters(vr::U_START));
         let defaults = config.a.iter().chain(&config.b_u).chain(&config.b_v);
         for ((name, polynomial, vr), &start) in Layout::of(config).coefficients().zip(defaults) {
             let description = format!("Coefficient of the {polynomial}, powers of q^-1");
-            variables.push(Variable::real_parameter(vr, &name, "1", start, &description));
+            variables.push(Variable::real_parameter(
+                vr,
+                &name,
+                "1",
+                start,
+                &description,
+            ));
         }
         variables.push(Variable::boolean_parameter(
             vr::START_IN_EQUILIBRIUM,
@@ -188,7 +221,12 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
             true,
             "Start at rest under u_start and v_start (else at zero deviation from y_offset)",
         ));
-        variables.push(Variable::boolean_parameter(vr::ALLOW_UNSTABLE, "allow_unstable", false, "Simulate the model even if a pole lies on or outside the unit circle"));
+        variables.push(Variable::boolean_parameter(
+            vr::ALLOW_UNSTABLE,
+            "allow_unstable",
+            false,
+            "Simulate the model even if a pole lies on or outside the unit circle",
+        ));
         variables
     }
 
@@ -196,7 +234,11 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
         if config.a.is_empty() || config.b_u.is_empty() || config.b_v.is_empty() {
             return Err(ArmaxError::EmptyPolynomial.into());
         }
-        let model = Armax { a: config.a.clone(), b: vec![config.b_u.clone(), config.b_v.clone()], intercept: 0.0 };
+        let model = Armax {
+            a: config.a.clone(),
+            b: vec![config.b_u.clone(), config.b_v.clone()],
+            intercept: 0.0,
+        };
         Ok(ArmaxModel {
             variant: PhantomData,
             layout: Layout::of(config),
@@ -212,12 +254,21 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
         let model = self.layout.read(values);
         for (input, (name, input_name)) in [("bu0", "u"), ("bv0", "v")].into_iter().enumerate() {
             if model.has_feedthrough(input) && !self.declared_feedthrough[input] {
-                return Err(ArmaxError::UndeclaredFeedthrough { name, value: model.b[input][0], input: input_name }.into());
+                return Err(ArmaxError::UndeclaredFeedthrough {
+                    name,
+                    value: model.b[input][0],
+                    input: input_name,
+                }
+                .into());
             }
         }
         if let Some(pole) = model.unstable_pole() {
             if !values.boolean(vr::ALLOW_UNSTABLE) {
-                return Err(ArmaxError::Unstable { pole: pole_text(&pole), modulus: pole.norm() }.into());
+                return Err(ArmaxError::Unstable {
+                    pole: pole_text(&pole),
+                    modulus: pole.norm(),
+                }
+                .into());
             }
         }
         if values.boolean(vr::START_IN_EQUILIBRIUM) {
@@ -234,13 +285,18 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
 
     fn calculate_outputs(&mut self, values: &mut Values) {
         let current = Self::inputs(values);
-        let y = values.real(vr::Y_OFFSET) + self.free_response + self.regression.feedthrough(&self.clock.inputs_in_force(current));
+        let y = values.real(vr::Y_OFFSET)
+            + self.free_response
+            + self
+                .regression
+                .feedthrough(&self.clock.inputs_in_force(current));
         values.set_real(vr::Y, y);
         values.set_real(vr::T, DEGC_PER_VOLT * y);
     }
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
-        let (regression, psi, free_response) = (&self.regression, &mut self.psi, &mut self.free_response);
+        let (regression, psi, free_response) =
+            (&self.regression, &mut self.psi, &mut self.free_response);
         self.clock.step(time + h, Self::inputs(values), |sampled| {
             let y = *free_response + regression.feedthrough(sampled);
             psi.shift(y, sampled);
@@ -254,7 +310,11 @@ impl<V: ArmaxVariant> Model for ArmaxModel<V> {
         writer.put_f64s(&self.psi.values);
     }
 
-    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+    fn restore_state(
+        &mut self,
+        reader: &mut StateReader,
+        values: &Values,
+    ) -> Result<(), StateError> {
         self.clock.restore(reader)?;
         self.psi.values = reader.get_f64s(self.psi.values.len())?;
         let model = self.layout.read(values);

@@ -36,9 +36,14 @@ use std::path::{Path, PathBuf};
 use crate::parameter_set::{self, ParameterError};
 
 use fmu_runtime::{
-    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
+    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome,
+    Values, Variable,
 };
-use multimodel::{pole_text, Blending, BlendingError, FilterState, PidFilter, ReferenceModel, ReferenceState, Schedule, MIN_RESPONSE_TIME, ScheduledController, Scheduling, SharedState, SteadyStateMap, Validity};
+use multimodel::{
+    pole_text, Blending, BlendingError, FilterState, PidFilter, ReferenceModel, ReferenceState,
+    Schedule, ScheduledController, Scheduling, SharedState, SteadyStateMap, Validity,
+    MIN_RESPONSE_TIME,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::SAMPLE_TIME;
@@ -120,7 +125,12 @@ impl ReferenceConfig {
     /// The model at the sample time.
     pub fn model(&self) -> ReferenceModel {
         let delay = (self.delay / SAMPLE_TIME).round() as usize;
-        ReferenceModel { response_time: self.response_time, heat_storage: self.heat_storage, sensor_time: self.sensor_time, delay }
+        ReferenceModel {
+            response_time: self.response_time,
+            heat_storage: self.heat_storage,
+            sensor_time: self.sensor_time,
+            delay,
+        }
     }
 }
 
@@ -204,14 +214,24 @@ pub const MAX_MODEL_DELAY: f64 = 60.0;
 
 /// The steady-state map's coefficients as parameters: `u_ss(y, v)^2 = ss_1 + ss_v v +
 /// ss_v2 v^2 + ss_y y + ss_yv y v` (ss_1 is in V^2, a unit the runtime does not define: "1").
-const MAP_TERMS: [(&str, &str); 5] = [("ss_1", "1"), ("ss_v", "V"), ("ss_v2", "1"), ("ss_y", "V"), ("ss_yv", "1")];
+const MAP_TERMS: [(&str, &str); 5] = [
+    ("ss_1", "1"),
+    ("ss_v", "V"),
+    ("ss_v2", "1"),
+    ("ss_y", "V"),
+    ("ss_yv", "1"),
+];
 
 impl Layout {
     fn v(&self) -> u32 {
         2
     }
     fn inputs(&self) -> u32 {
-        if self.scheduled { 3 } else { 2 }
+        if self.scheduled {
+            3
+        } else {
+            2
+        }
     }
     fn u(&self) -> u32 {
         self.inputs()
@@ -229,7 +249,11 @@ impl Layout {
         self.inputs() + 4
     }
     fn weights(&self) -> u32 {
-        if self.scheduled { self.locals as u32 } else { 0 }
+        if self.scheduled {
+            self.locals as u32
+        } else {
+            0
+        }
     }
     /// `u_min, u_max, u_start`, then `sigma_u, sigma_v` when scheduled, the map's
     /// `ss_1..ss_yv`, then `feedforward_gain, setpoint_feedforward_gain` when scheduled or
@@ -242,42 +266,109 @@ impl Layout {
     /// `(name, unit, description)` of every Real parameter, in value-reference order.
     fn parameters(&self) -> Vec<(String, &'static str, String)> {
         let mut list = vec![
-            ("u_min".to_owned(), "V", "Lower limit of the output u".to_owned()),
-            ("u_max".to_owned(), "V", "Upper limit of the output u".to_owned()),
-            ("u_start".to_owned(), "V", "Signal held before the start: every filter starts at rest there".to_owned()),
+            (
+                "u_min".to_owned(),
+                "V",
+                "Lower limit of the output u".to_owned(),
+            ),
+            (
+                "u_max".to_owned(),
+                "V",
+                "Upper limit of the output u".to_owned(),
+            ),
+            (
+                "u_start".to_owned(),
+                "V",
+                "Signal held before the start: every filter starts at rest there".to_owned(),
+            ),
         ];
         if self.scheduled {
-            list.push(("sigma_u".to_owned(), "V", "Width of the validity functions along u(k-1)".to_owned()));
-            list.push(("sigma_v".to_owned(), "V", "Width of the validity functions along v(k)".to_owned()));
+            list.push((
+                "sigma_u".to_owned(),
+                "V",
+                "Width of the validity functions along u(k-1)".to_owned(),
+            ));
+            list.push((
+                "sigma_v".to_owned(),
+                "V",
+                "Width of the validity functions along v(k)".to_owned(),
+            ));
         }
         for (i, (name, unit)) in MAP_TERMS.into_iter().enumerate() {
             let term = ["1", "v", "v^2", "y", "y v"][i];
-            list.push((name.to_owned(), unit, format!("Steady-state map u_ss(y, v)^2: coefficient of {term}")));
+            list.push((
+                name.to_owned(),
+                unit,
+                format!("Steady-state map u_ss(y, v)^2: coefficient of {term}"),
+            ));
         }
         if self.scheduled {
             list.push(("feedforward_gain".to_owned(), "1", "Scale of the static feedforward from v (ignored while reference_time > 0): each change of its level is the map's change times this".to_owned()));
             list.push(("setpoint_feedforward_gain".to_owned(), "1", "Scale of the static feedforward from r (0: none; ignored while reference_time > 0): each change of r adds the map's change of u_ss(r, v) times this".to_owned()));
         } else {
-            list.push(("fan".to_owned(), "V", "The fan voltage the reference model assumes (this controller has no fan input)".to_owned()));
+            list.push((
+                "fan".to_owned(),
+                "V",
+                "The fan voltage the reference model assumes (this controller has no fan input)"
+                    .to_owned(),
+            ));
         }
         for (name, unit, description) in REFERENCE_PARAMETERS {
             list.push((name.to_owned(), unit, description.to_owned()));
         }
         for n in 1..=self.locals {
-            let prefix = if self.scheduled { format!("d{n}_") } else { String::new() };
-            let of = if self.scheduled { format!("local controller {n}") } else { "the controller".to_owned() };
+            let prefix = if self.scheduled {
+                format!("d{n}_")
+            } else {
+                String::new()
+            };
+            let of = if self.scheduled {
+                format!("local controller {n}")
+            } else {
+                "the controller".to_owned()
+            };
             if self.scheduled {
-                list.push((format!("u_c{n}"), "V", format!("Centre of validity function {n} along u(k-1)")));
-                list.push((format!("v_c{n}"), "V", format!("Centre of validity function {n} along v(k)")));
+                list.push((
+                    format!("u_c{n}"),
+                    "V",
+                    format!("Centre of validity function {n} along u(k-1)"),
+                ));
+                list.push((
+                    format!("v_c{n}"),
+                    "V",
+                    format!("Centre of validity function {n} along v(k)"),
+                ));
             }
-            for (name, meaning) in [("a0", "numerator, z^0"), ("a1", "numerator, z^-1"), ("a2", "numerator, z^-2"), ("b1", "denominator, z^-1"), ("b2", "denominator, z^-2")] {
-                list.push((format!("{prefix}{name}"), "1", format!("Eq. 5.1 coefficient of {of}: {meaning}")));
+            for (name, meaning) in [
+                ("a0", "numerator, z^0"),
+                ("a1", "numerator, z^-1"),
+                ("a2", "numerator, z^-2"),
+                ("b1", "denominator, z^-1"),
+                ("b2", "denominator, z^-2"),
+            ] {
+                list.push((
+                    format!("{prefix}{name}"),
+                    "1",
+                    format!("Eq. 5.1 coefficient of {of}: {meaning}"),
+                ));
             }
         }
         if !self.scheduled {
-            list.push(("Kp".to_owned(), "1", "Proportional gain (used when use_gains is set)".to_owned()));
-            list.push(("Ki".to_owned(), "1/s", "Integral gain (used when use_gains is set)".to_owned()));
-            list.push(("Kd".to_owned(), "s", "Derivative gain (used when use_gains is set)".to_owned()));
+            list.push((
+                "Kp".to_owned(),
+                "1",
+                "Proportional gain (used when use_gains is set)".to_owned(),
+            ));
+            list.push((
+                "Ki".to_owned(),
+                "1/s",
+                "Integral gain (used when use_gains is set)".to_owned(),
+            ));
+            list.push((
+                "Kd".to_owned(),
+                "s",
+                "Derivative gain (used when use_gains is set)".to_owned(),
+            ));
         }
         list
     }
@@ -323,7 +414,12 @@ impl Layout {
 
     /// An empty store with room for every value.
     fn store(&self) -> Values {
-        Values { reals: vec![0.0; self.real_count()], integers: vec![0; 2], booleans: vec![false], ..Values::default() }
+        Values {
+            reals: vec![0.0; self.real_count()],
+            integers: vec![0; 2],
+            booleans: vec![false],
+            ..Values::default()
+        }
     }
 
     /// Writes a parameter set into the values.
@@ -335,7 +431,9 @@ impl Layout {
         for (&c, vr) in config.steady_state.c.iter().zip(self.map()..) {
             values.set_real(vr, c);
         }
-        let reference = config.reference.map_or([0.0; 4], |r| [r.response_time, r.heat_storage, r.sensor_time, r.delay]);
+        let reference = config.reference.map_or([0.0; 4], |r| {
+            [r.response_time, r.heat_storage, r.sensor_time, r.delay]
+        });
         for (x, vr) in reference.into_iter().zip(self.reference()..) {
             values.set_real(vr, x);
         }
@@ -346,13 +444,26 @@ impl Layout {
             values.set_real(self.sigma(), config.sigma_u);
             values.set_real(self.sigma() + 1, config.sigma_v);
             values.set_real(self.feedforward_gain(), config.feedforward_gain);
-            values.set_real(self.setpoint_feedforward_gain(), config.setpoint_feedforward_gain);
-            values.integers[BLENDING as usize] = Blending::ALL.iter().position(|&b| b == config.blending).unwrap_or(0) as i32;
-            values.integers[SCHEDULING as usize] = Scheduling::ALL.iter().position(|&s| s == config.scheduling).unwrap_or(0) as i32;
+            values.set_real(
+                self.setpoint_feedforward_gain(),
+                config.setpoint_feedforward_gain,
+            );
+            values.integers[BLENDING as usize] = Blending::ALL
+                .iter()
+                .position(|&b| b == config.blending)
+                .unwrap_or(0) as i32;
+            values.integers[SCHEDULING as usize] = Scheduling::ALL
+                .iter()
+                .position(|&s| s == config.scheduling)
+                .unwrap_or(0) as i32;
             values.booleans[FEEDFORWARD as usize] = config.feedforward;
         }
         for (i, local) in config.controllers.iter().enumerate() {
-            let centre = if self.scheduled { vec![local.u_c, local.v_c] } else { vec![] };
+            let centre = if self.scheduled {
+                vec![local.u_c, local.v_c]
+            } else {
+                vec![]
+            };
             let numbers = centre.into_iter().chain(local.a).chain(local.b);
             for (vr, x) in (self.local_start(i)..).zip(numbers) {
                 values.set_real(vr, x);
@@ -360,7 +471,11 @@ impl Layout {
         }
         if !self.scheduled {
             if let Some(local) = config.controllers.first() {
-                let (kp, ki, kd) = PidFilter { a: local.a, b: local.b }.gains(SAMPLE_TIME);
+                let (kp, ki, kd) = PidFilter {
+                    a: local.a,
+                    b: local.b,
+                }
+                .gains(SAMPLE_TIME);
                 for (vr, x) in (self.gains()..).zip([kp, ki, kd]) {
                     values.set_real(vr, x);
                 }
@@ -380,7 +495,12 @@ impl Layout {
     /// The reference model the values describe (None: `reference_time` = 0).
     fn reference_model(&self, values: &Values) -> Option<ReferenceConfig> {
         let x = |k: u32| values.real(self.reference() + k);
-        (x(0) != 0.0).then(|| ReferenceConfig { response_time: x(0), heat_storage: x(1), sensor_time: x(2), delay: x(3) })
+        (x(0) != 0.0).then(|| ReferenceConfig {
+            response_time: x(0),
+            heat_storage: x(1),
+            sensor_time: x(2),
+            delay: x(3),
+        })
     }
 
     /// The blending form, scheduling and feedforward the values choose (the single PID:
@@ -388,18 +508,44 @@ impl Layout {
     fn choices(&self, values: &Values) -> Result<(Blending, Schedule), ControllerError> {
         let reference = self.reference_model(values).map(|r| r.model());
         if !self.scheduled {
-            let schedule = Schedule { reference, ..Schedule::unscheduled(self.steady_state(values)) };
+            let schedule = Schedule {
+                reference,
+                ..Schedule::unscheduled(self.steady_state(values))
+            };
             return Ok((Blending::Outputs, schedule));
         }
-        fn choose<T: Copy>(name: &'static str, value: i32, all: &[T], names: fn(T) -> &'static str) -> Result<T, ControllerError> {
-            usize::try_from(value).ok().and_then(|i| all.get(i).copied()).ok_or_else(|| ControllerError::Choice {
-                name,
-                value,
-                choices: all.iter().enumerate().map(|(i, &c)| format!("{i} ({})", names(c))).collect::<Vec<_>>().join(", "),
-            })
+        fn choose<T: Copy>(
+            name: &'static str,
+            value: i32,
+            all: &[T],
+            names: fn(T) -> &'static str,
+        ) -> Result<T, ControllerError> {
+            usize::try_from(value)
+                .ok()
+                .and_then(|i| all.get(i).copied())
+                .ok_or_else(|| ControllerError::Choice {
+                    name,
+                    value,
+                    choices: all
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &c)| format!("{i} ({})", names(c)))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                })
         }
-        let blending = choose("blending", values.integer(BLENDING), &Blending::ALL, Blending::name)?;
-        let scheduling = choose("scheduling", values.integer(SCHEDULING), &Scheduling::ALL, Scheduling::name)?;
+        let blending = choose(
+            "blending",
+            values.integer(BLENDING),
+            &Blending::ALL,
+            Blending::name,
+        )?;
+        let scheduling = choose(
+            "scheduling",
+            values.integer(SCHEDULING),
+            &Scheduling::ALL,
+            Scheduling::name,
+        )?;
         let schedule = Schedule {
             scheduling,
             map: self.steady_state(values),
@@ -426,7 +572,10 @@ impl Layout {
                 centres.push([0.0, 0.0]);
             }
             let x = |k: u32| values.real(vr + k);
-            filters.push(PidFilter { a: [x(0), x(1), x(2)], b: [x(3), x(4)] });
+            filters.push(PidFilter {
+                a: [x(0), x(1), x(2)],
+                b: [x(3), x(4)],
+            });
         }
         if !self.scheduled && values.boolean(USE_GAINS) {
             let g = |k: u32| values.real(self.gains() + k);
@@ -436,14 +585,36 @@ impl Layout {
         // once its past overflows) whatever the plant does.
         for (i, filter) in filters.iter().enumerate() {
             if let Some(pole) = filter.unstable_pole() {
-                return Err(ControllerError::Unstable { local: i + 1, b: filter.b, pole: pole_text(&pole), modulus: pole.norm() }.into());
+                return Err(ControllerError::Unstable {
+                    local: i + 1,
+                    b: filter.b,
+                    pole: pole_text(&pole),
+                    modulus: pole.norm(),
+                }
+                .into());
             }
         }
-        let sigma = if self.scheduled { [values.real(self.sigma()), values.real(self.sigma() + 1)] } else { [1.0, 1.0] };
+        let sigma = if self.scheduled {
+            [values.real(self.sigma()), values.real(self.sigma() + 1)]
+        } else {
+            [1.0, 1.0]
+        };
         let (blending, schedule) = self.choices(values)?;
-        let v_start = if self.scheduled { values.real(self.v()) } else { values.real(self.fan()) };
+        let v_start = if self.scheduled {
+            values.real(self.v())
+        } else {
+            values.real(self.fan())
+        };
         let start = [values.real(p + 2), v_start];
-        Ok(ScheduledController::new(filters, limits, blending, Validity { centres, sigma }, schedule, start, SAMPLE_TIME)?)
+        Ok(ScheduledController::new(
+            filters,
+            limits,
+            blending,
+            Validity { centres, sigma },
+            schedule,
+            start,
+            SAMPLE_TIME,
+        )?)
     }
 }
 
@@ -455,32 +626,59 @@ pub enum ControllerError {
     #[error(transparent)]
     Parameter(#[from] ParameterError),
     #[error("parameter file {origin} has {found} local controllers, this FMU's interface has {expected}")]
-    Count { origin: String, found: usize, expected: usize },
+    Count {
+        origin: String,
+        found: usize,
+        expected: usize,
+    },
     #[error("the parameter file has no local controller")]
     NoControllers,
     #[error("a single PID has exactly one controller in its parameter file, not {0}")]
     NotSingle(usize),
     #[error("{name} = {value} is not one of {choices}")]
-    Choice { name: &'static str, value: i32, choices: String },
+    Choice {
+        name: &'static str,
+        value: i32,
+        choices: String,
+    },
     #[error(transparent)]
     Blending(#[from] BlendingError),
     #[error("local controller {local} is unstable: its denominator 1 + b1 z^-1 + b2 z^-2 with [b1, b2] = {b:?} has the pole {pole} of modulus {modulus:.4} (only one pole at z = 1, the integrator, may lie on the unit circle, and none outside it)")]
-    Unstable { local: usize, b: [f64; 2], pole: String, modulus: f64 },
+    Unstable {
+        local: usize,
+        b: [f64; 2],
+        pole: String,
+        modulus: f64,
+    },
     #[error("scheduling = {scheduling}, feedforward, setpoint_feedforward_gain > 0 and reference_time > 0 need a steady-state map u_ss(y, v) that rises with y (ss_y + ss_yv v > 0); at v = {v} V it does not")]
     Map { scheduling: &'static str, v: f64 },
     #[error("{name} = {value}: {reason}")]
-    Reference { name: &'static str, value: f64, reason: &'static str },
+    Reference {
+        name: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
 }
 
 /// The reference model's settings when it is on: a positive response time and heat
 /// storage, a sensor time not negative, a delay in `[0, MAX_MODEL_DELAY]`.
 fn check_reference(r: &ReferenceConfig) -> Result<(), ControllerError> {
-    let refuse = |name, value, reason| Err(ControllerError::Reference { name, value, reason });
+    let refuse = |name, value, reason| {
+        Err(ControllerError::Reference {
+            name,
+            value,
+            reason,
+        })
+    };
     if r.response_time < MIN_RESPONSE_TIME * SAMPLE_TIME {
         return refuse("reference_time", r.response_time, "must be at least one sample, 0.1 s (0 turns the reference model off): held over a sample, a faster law carries the model past the setpoint");
     }
     if r.heat_storage <= 0.0 {
-        return refuse("heat_storage", r.heat_storage, "must be positive when reference_time > 0");
+        return refuse(
+            "heat_storage",
+            r.heat_storage,
+            "must be positive when reference_time > 0",
+        );
     }
     if r.sensor_time < 0.0 {
         return refuse("sensor_time", r.sensor_time, "must not be negative");
@@ -502,16 +700,28 @@ pub struct Controller<K: ControllerKind> {
 
 impl<K: ControllerKind> Controller<K> {
     fn inputs(&self, values: &Values) -> [f64; 3] {
-        let v = if K::SCHEDULED { values.real(self.layout.v()) } else { values.real(self.layout.fan()) };
+        let v = if K::SCHEDULED {
+            values.real(self.layout.v())
+        } else {
+            values.real(self.layout.fan())
+        };
         [values.real(R), values.real(Y), v]
     }
 
     fn load_parameter_file(&self, values: &mut Values) -> Result<(), ControllerError> {
-        let Some((config, path)) = parameter_set::read::<ControllerConfig>(&self.resources, values.string(PARAMETER_FILE))? else {
+        let Some((config, path)) = parameter_set::read::<ControllerConfig>(
+            &self.resources,
+            values.string(PARAMETER_FILE),
+        )?
+        else {
             return Ok(());
         };
         if config.controllers.len() != self.layout.locals {
-            return Err(ControllerError::Count { origin: path, found: config.controllers.len(), expected: self.layout.locals });
+            return Err(ControllerError::Count {
+                origin: path,
+                found: config.controllers.len(),
+                expected: self.layout.locals,
+            });
         }
         // u_start is where the loop starts, the master's to say: the set keeps it.
         let u_start = self.layout.first_parameter() + 2;
@@ -523,7 +733,11 @@ impl<K: ControllerKind> Controller<K> {
 
     fn check(&self, values: &Values) -> Result<(), ControllerError> {
         let names = self.layout.parameters();
-        parameter_set::check(values, self.layout.first_parameter(), names.iter().map(|(name, _, _)| name.as_str()))?;
+        parameter_set::check(
+            values,
+            self.layout.first_parameter(),
+            names.iter().map(|(name, _, _)| name.as_str()),
+        )?;
         let p = self.layout.first_parameter();
         let (u_min, u_max) = (values.real(p), values.real(p + 1));
         if u_min >= u_max {
@@ -533,10 +747,21 @@ impl<K: ControllerKind> Controller<K> {
         if let Some(reference) = self.layout.reference_model(values) {
             check_reference(&reference)?;
         }
-        if schedule.scheduling != Scheduling::PreviousOutput || schedule.feedforward || schedule.setpoint_feedforward_gain != 0.0 || schedule.reference.is_some() {
-            let fans = if K::SCHEDULED { vec![3.0, 5.0] } else { vec![values.real(self.layout.fan())] };
+        if schedule.scheduling != Scheduling::PreviousOutput
+            || schedule.feedforward
+            || schedule.setpoint_feedforward_gain != 0.0
+            || schedule.reference.is_some()
+        {
+            let fans = if K::SCHEDULED {
+                vec![3.0, 5.0]
+            } else {
+                vec![values.real(self.layout.fan())]
+            };
             if let Some(v) = fans.into_iter().find(|&v| !schedule.map.rises_at(v)) {
-                return Err(ControllerError::Map { scheduling: schedule.scheduling.name(), v });
+                return Err(ControllerError::Map {
+                    scheduling: schedule.scheduling.name(),
+                    v,
+                });
             }
         }
         Ok(())
@@ -549,34 +774,93 @@ impl<K: ControllerKind> Model for Controller<K> {
     type Config = ControllerConfig;
 
     fn variables(config: &ControllerConfig) -> Vec<Variable> {
-        let layout = Layout { scheduled: K::SCHEDULED, locals: config.controllers.len() };
+        let layout = Layout {
+            scheduled: K::SCHEDULED,
+            locals: config.controllers.len(),
+        };
         let inputs: Vec<u32> = (0..layout.inputs()).collect();
         let mut variables = vec![
             Variable::real_input(R, "r", "V", 1.0, "Setpoint, in the unit of y"),
             Variable::real_input(Y, "y", "V", 1.0, "Measured temperature sensor voltage"),
         ];
         if K::SCHEDULED {
-            variables.push(Variable::real_input(layout.v(), "v", "V", 4.0, "Measured fan voltage (scheduling variable)").range(3.0, 5.0));
+            variables.push(
+                Variable::real_input(
+                    layout.v(),
+                    "v",
+                    "V",
+                    4.0,
+                    "Measured fan voltage (scheduling variable)",
+                )
+                .range(3.0, 5.0),
+            );
         }
         // Scheduling on y or r makes the weights, and so u, depend on every input.
-        variables.push(Variable::real_output(layout.u(), "u", "V", "Control signal (heater voltage), saturated into [u_min, u_max]").depends_on(&inputs));
+        variables.push(
+            Variable::real_output(
+                layout.u(),
+                "u",
+                "V",
+                "Control signal (heater voltage), saturated into [u_min, u_max]",
+            )
+            .depends_on(&inputs),
+        );
         variables.push(Variable::real_output(layout.e(), "e", "V", "The feedback's error: y_reference - y with the reference model on (reference_time > 0), r - y with it off").depends_on(&inputs[..2]));
-        variables.push(Variable::real_output(layout.unsaturated(), "u_unsaturated", "V", "Blended filter output before saturation (after anti-windup)").depends_on(&inputs));
+        variables.push(
+            Variable::real_output(
+                layout.unsaturated(),
+                "u_unsaturated",
+                "V",
+                "Blended filter output before saturation (after anti-windup)",
+            )
+            .depends_on(&inputs),
+        );
         variables.push(Variable::real_output(layout.reference_output(), "y_reference", "V", "The reference model's output y_m, which the feedback makes y follow (reference_time > 0; else r); at the first sample the model starts at rest at y").depends_on(&inputs[..2]));
         for i in 0..layout.weights() {
-            let description = format!("Normalised weight of local controller {} at the scheduling point", i + 1);
-            variables.push(Variable::real_output(layout.first_weight() + i, &format!("w{}", i + 1), "1", &description).depends_on(&inputs));
+            let description = format!(
+                "Normalised weight of local controller {} at the scheduling point",
+                i + 1
+            );
+            variables.push(
+                Variable::real_output(
+                    layout.first_weight() + i,
+                    &format!("w{}", i + 1),
+                    "1",
+                    &description,
+                )
+                .depends_on(&inputs),
+            );
         }
         let mut values = layout.store();
         layout.write(config, &mut values);
-        for ((name, unit, description), vr) in layout.parameters().into_iter().zip(layout.first_parameter()..) {
-            let parameter = Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
-            let not_negative = name.starts_with("sigma") || name.ends_with("feedforward_gain") || REFERENCE_PARAMETERS.iter().any(|(n, _, _)| *n == name);
-            variables.push(if not_negative { parameter.min(0.0) } else { parameter });
+        for ((name, unit, description), vr) in layout
+            .parameters()
+            .into_iter()
+            .zip(layout.first_parameter()..)
+        {
+            let parameter =
+                Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
+            let not_negative = name.starts_with("sigma")
+                || name.ends_with("feedforward_gain")
+                || REFERENCE_PARAMETERS.iter().any(|(n, _, _)| *n == name);
+            variables.push(if not_negative {
+                parameter.min(0.0)
+            } else {
+                parameter
+            });
         }
-        let presets = if K::SCHEDULED { " (paper.json: the paper's D11..D22)" } else { "" };
+        let presets = if K::SCHEDULED {
+            " (paper.json: the paper's D11..D22)"
+        } else {
+            ""
+        };
         let file = format!("Replace every controller parameter but u_start at initialisation with this set (a commissioned one, say): a file in resources/{presets} or an absolute path; empty: the parameters as set");
-        variables.push(Variable::string_parameter(PARAMETER_FILE, "parameter_file", "", &file));
+        variables.push(Variable::string_parameter(
+            PARAMETER_FILE,
+            "parameter_file",
+            "",
+            &file,
+        ));
         if K::SCHEDULED {
             let blending = values.integers[BLENDING as usize];
             variables.push(Variable::integer_parameter(BLENDING, "blending", blending, "How the local controllers are blended: 0 their outputs, each with its own past (the paper's), 1 their increments on the shared applied output (velocity form), 2 their gains on one shared integral"));
@@ -584,7 +868,12 @@ impl<K: ControllerKind> Model for Controller<K> {
             variables.push(Variable::integer_parameter(SCHEDULING, "scheduling", scheduling, "Where the weights are taken along u: 0 the last output u(k-1) (the paper's), 1 u_ss(y, v) of the measurement, 2 u_ss(r, v) of the setpoint"));
             variables.push(Variable::boolean_parameter(FEEDFORWARD, "feedforward", values.booleans[FEEDFORWARD as usize], "Static feedforward from v through the steady-state map at the setpoint, scaled by feedforward_gain (ignored while reference_time > 0)"));
         } else {
-            variables.push(Variable::boolean_parameter(USE_GAINS, "use_gains", false, "Use Kp, Ki, Kd (mapped by the paper's formulas) instead of a0..b2"));
+            variables.push(Variable::boolean_parameter(
+                USE_GAINS,
+                "use_gains",
+                false,
+                "Use Kp, Ki, Kd (mapped by the paper's formulas) instead of a0..b2",
+            ));
         }
         variables
     }
@@ -596,7 +885,10 @@ impl<K: ControllerKind> Model for Controller<K> {
         if !K::SCHEDULED && config.controllers.len() != 1 {
             return Err(ControllerError::NotSingle(config.controllers.len()).into());
         }
-        let layout = Layout { scheduled: K::SCHEDULED, locals: config.controllers.len() };
+        let layout = Layout {
+            scheduled: K::SCHEDULED,
+            locals: config.controllers.len(),
+        };
         let mut values = layout.store();
         layout.write(config, &mut values);
         Ok(Controller {
@@ -622,7 +914,10 @@ impl<K: ControllerKind> Model for Controller<K> {
         values.set_real(self.layout.u(), out.u);
         values.set_real(self.layout.e(), e);
         values.set_real(self.layout.unsaturated(), out.unsaturated);
-        values.set_real(self.layout.reference_output(), self.scheduled.reference_output(inputs));
+        values.set_real(
+            self.layout.reference_output(),
+            self.scheduled.reference_output(inputs),
+        );
         if K::SCHEDULED {
             for (vr, &w) in (self.layout.first_weight()..).zip(self.scheduled.weights(inputs)) {
                 values.set_real(vr, w);
@@ -632,7 +927,9 @@ impl<K: ControllerKind> Model for Controller<K> {
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
         let current = self.inputs(values);
-        let Controller { scheduled, clock, .. } = self;
+        let Controller {
+            scheduled, clock, ..
+        } = self;
         clock.step(time + h, current, |&sampled| scheduled.advance(sampled));
         Ok(StepOutcome::Continue)
     }
@@ -643,7 +940,16 @@ impl<K: ControllerKind> Model for Controller<K> {
         let shared = s.controller.shared;
         // The feedforward's reference heater voltage is NaN before the first sample.
         let u_reference = s.u_reference.unwrap_or(f64::NAN);
-        writer.put_f64s(&[s.u_previous, u_reference, s.v_reference, shared.e[0], shared.e[1], shared.u, shared.integral, shared.feedforward]);
+        writer.put_f64s(&[
+            s.u_previous,
+            u_reference,
+            s.v_reference,
+            shared.e[0],
+            shared.e[1],
+            shared.u,
+            shared.integral,
+            shared.feedforward,
+        ]);
         for state in &s.controller.states {
             writer.put_f64s(&[state.e[0], state.e[1], state.x[0], state.x[1]]);
         }
@@ -658,25 +964,45 @@ impl<K: ControllerKind> Model for Controller<K> {
         }
     }
 
-    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+    fn restore_state(
+        &mut self,
+        reader: &mut StateReader,
+        values: &Values,
+    ) -> Result<(), StateError> {
         // The state is read, and goes on, with the controller of the restored values (an
         // instance not yet initialised still has the one of its packaged parameters).
-        self.scheduled = self.layout.build(values).map_err(|e| StateError::Inconsistent(e.to_string()))?;
+        self.scheduled = self
+            .layout
+            .build(values)
+            .map_err(|e| StateError::Inconsistent(e.to_string()))?;
         self.clock.restore(reader)?;
         let s = &mut self.scheduled;
         let x = reader.get_f64s(8)?;
-        (s.u_previous, s.u_reference, s.v_reference) = (x[0], Some(x[1]).filter(|u| !u.is_nan()), x[2]);
-        s.controller.shared = SharedState { e: [x[3], x[4]], u: x[5], integral: x[6], feedforward: x[7] };
+        (s.u_previous, s.u_reference, s.v_reference) =
+            (x[0], Some(x[1]).filter(|u| !u.is_nan()), x[2]);
+        s.controller.shared = SharedState {
+            e: [x[3], x[4]],
+            u: x[5],
+            integral: x[6],
+            feedforward: x[7],
+        };
         for state in &mut s.controller.states {
             let f = reader.get_f64s(4)?;
-            *state = FilterState { e: [f[0], f[1]], x: [f[2], f[3]] };
+            *state = FilterState {
+                e: [f[0], f[1]],
+                x: [f[2], f[3]],
+            };
         }
         s.reference = if reader.get_f64s(1)?[0] == 0.0 {
             None
         } else {
             let x = reader.get_f64s(2)?;
             let delay = s.schedule.reference.map_or(0, |m| m.delay);
-            Some(ReferenceState { temperature: x[0], sensor: x[1], delayed: reader.get_f64s(delay)?.into() })
+            Some(ReferenceState {
+                temperature: x[0],
+                sensor: x[1],
+                delayed: reader.get_f64s(delay)?.into(),
+            })
         };
         Ok(())
     }

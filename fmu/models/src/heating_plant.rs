@@ -11,10 +11,13 @@
 use std::path::Path;
 
 use fmu_runtime::{
-    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
+    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome,
+    Values, Variable,
 };
 use serde::Deserialize;
-use thermal_physics::{HeatingPlant as Plant, PlantParameters, DELAYS, MAX_DELAY, NON_NEGATIVE, POSITIVE, QUANTITIES};
+use thermal_physics::{
+    HeatingPlant as Plant, PlantParameters, DELAYS, MAX_DELAY, NON_NEGATIVE, POSITIVE, QUANTITIES,
+};
 
 use crate::{operating_point, operating_point_parameters, DEGC_PER_VOLT, SAMPLE_TIME};
 
@@ -68,11 +71,21 @@ impl Model for HeatingPlant {
     fn variables(config: &HeatingPlantConfig) -> Vec<Variable> {
         let mut variables = vec![
             Variable::real_input(vr::U, "u", "V", 0.0, "Heater voltage").range(0.0, 2.0),
-            Variable::real_input(vr::V, "v", "V", 4.0, "Fan voltage (measured disturbance)").range(3.0, 5.0),
-            Variable::real_output(vr::Y, "y", "V", "Temperature sensor voltage (1 V per 20 degC), with measurement noise"),
+            Variable::real_input(vr::V, "v", "V", 4.0, "Fan voltage (measured disturbance)")
+                .range(3.0, 5.0),
+            Variable::real_output(
+                vr::Y,
+                "y",
+                "V",
+                "Temperature sensor voltage (1 V per 20 degC), with measurement noise",
+            ),
             Variable::real_output(vr::T, "T", "degC", "Measured air temperature, 20 y"),
         ];
-        for (((name, unit, description), start), vr) in QUANTITIES.iter().zip(config.plant.to_values()).zip(vr::FIRST_PARAMETER..) {
+        for (((name, unit, description), start), vr) in QUANTITIES
+            .iter()
+            .zip(config.plant.to_values())
+            .zip(vr::FIRST_PARAMETER..)
+        {
             // The declared ranges refuse a bad value when it is set; initialisation checks the
             // rest (a positive quantity set to 0).
             let parameter = Variable::real_parameter(vr, name, unit, start, description);
@@ -86,7 +99,12 @@ impl Model for HeatingPlant {
         }
         variables.extend(operating_point_parameters(vr::U_START));
         let seed = i32::try_from(config.plant.seed).unwrap_or(i32::MAX);
-        variables.push(Variable::integer_parameter(vr::SEED, "seed", seed, "Seed of the measurement noise"));
+        variables.push(Variable::integer_parameter(
+            vr::SEED,
+            "seed",
+            seed,
+            "Seed of the measurement noise",
+        ));
         variables
     }
 
@@ -112,7 +130,11 @@ impl Model for HeatingPlant {
 
     fn do_step(&mut self, time: f64, h: f64, values: &mut Values) -> ModelResult<StepOutcome> {
         let plant = &mut self.plant;
-        self.clock.step(time + h, [values.real(vr::U), values.real(vr::V)], |&[u, v]| plant.step(u, v));
+        self.clock.step(
+            time + h,
+            [values.real(vr::U), values.real(vr::V)],
+            |&[u, v]| plant.step(u, v),
+        );
         Ok(StepOutcome::Continue)
     }
 
@@ -121,11 +143,18 @@ impl Model for HeatingPlant {
         writer.put_f64s(&self.plant.state());
     }
 
-    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+    fn restore_state(
+        &mut self,
+        reader: &mut StateReader,
+        values: &Values,
+    ) -> Result<(), StateError> {
         self.clock.restore(reader)?;
-        self.plant = Plant::at_rest(parameters(values), SAMPLE_TIME, 0.0, 4.0).map_err(|_| StateError::Damaged("its parameters are not a valid plant"))?;
+        self.plant = Plant::at_rest(parameters(values), SAMPLE_TIME, 0.0, 4.0)
+            .map_err(|_| StateError::Damaged("its parameters are not a valid plant"))?;
         let state = reader.get_f64s(self.plant.state().len())?;
-        self.plant.set_state(&state).map_err(|_| StateError::Damaged("the plant state has the wrong length"))?;
+        self.plant
+            .set_state(&state)
+            .map_err(|_| StateError::Damaged("the plant state has the wrong length"))?;
         Ok(())
     }
 }

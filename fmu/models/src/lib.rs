@@ -6,8 +6,8 @@ pub mod armax_plant;
 pub mod controller;
 pub mod heating_plant;
 pub mod narmax_plant;
-pub mod scenario;
 pub mod parameter_set;
+pub mod scenario;
 
 pub use armax_plant::{ArmaxPlant, IdentifiedArmaxPlant};
 pub use controller::{MultipleModelController, PidController};

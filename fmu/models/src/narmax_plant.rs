@@ -28,7 +28,8 @@ use std::path::{Path, PathBuf};
 use crate::parameter_set::{self, ParameterError};
 
 use fmu_runtime::{
-    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome, Values, Variable,
+    Model, ModelInfo, ModelResult, SampleClock, StateError, StateReader, StateWriter, StepOutcome,
+    Values, Variable,
 };
 use multimodel::{equilibrium, pole_text, Armax, ScheduledModel, SchedulingDelays, Validity};
 use serde::{Deserialize, Serialize};
@@ -79,40 +80,80 @@ impl NarmaxConfig {
         if self.models.is_empty() {
             return Err(NarmaxError::NoModels);
         }
-        let finite = |name: String, value: f64| if value.is_finite() { Ok(()) } else { Err(ParameterError::NotFinite { name, value }) };
+        let finite = |name: String, value: f64| {
+            if value.is_finite() {
+                Ok(())
+            } else {
+                Err(ParameterError::NotFinite { name, value })
+            }
+        };
         for (name, value) in [("sigma_u", self.sigma_u), ("sigma_v", self.sigma_v)] {
             finite(name.to_owned(), value)?;
             if value <= 0.0 {
-                return Err(ParameterError::Sigma { name: name.to_owned(), value }.into());
+                return Err(ParameterError::Sigma {
+                    name: name.to_owned(),
+                    value,
+                }
+                .into());
             }
         }
         finite("y_offset".to_owned(), self.y_offset)?;
         for model in &self.models {
-            let numbers = [model.u_c, model.v_c, model.intercept].into_iter().chain(model.a.iter().chain(&model.b_u).chain(&model.b_v).copied());
+            let numbers = [model.u_c, model.v_c, model.intercept]
+                .into_iter()
+                .chain(model.a.iter().chain(&model.b_u).chain(&model.b_v).copied());
             for value in numbers {
-                finite(format!("a centre or coefficient of local model {}", model.name), value)?;
+                finite(
+                    format!("a centre or coefficient of local model {}", model.name),
+                    value,
+                )?;
             }
         }
         let delays = self.scheduling_delays()?;
-        let locals: Vec<Armax> = self.models.iter().map(|m| Armax { a: m.a.clone(), b: vec![m.b_u.clone(), m.b_v.clone()], intercept: m.intercept }).collect();
+        let locals: Vec<Armax> = self
+            .models
+            .iter()
+            .map(|m| Armax {
+                a: m.a.clone(),
+                b: vec![m.b_u.clone(), m.b_v.clone()],
+                intercept: m.intercept,
+            })
+            .collect();
         for (index, (local, model)) in locals.iter().zip(&self.models).enumerate() {
             if let Some(pole) = local.unstable_pole() {
-                return Err(NarmaxError::Unstable { index: index + 1, name: model.name.clone(), pole: pole_text(&pole), modulus: pole.norm() });
+                return Err(NarmaxError::Unstable {
+                    index: index + 1,
+                    name: model.name.clone(),
+                    pole: pole_text(&pole),
+                    modulus: pole.norm(),
+                });
             }
         }
-        let validity = Validity { centres: self.models.iter().map(|m| [m.u_c, m.v_c]).collect(), sigma: [self.sigma_u, self.sigma_v] };
+        let validity = Validity {
+            centres: self.models.iter().map(|m| [m.u_c, m.v_c]).collect(),
+            sigma: [self.sigma_u, self.sigma_v],
+        };
         Ok((locals, validity, delays))
     }
 
     /// The scheduling delays, within [`MAX_SCHEDULING_DELAY`]; one past it is named as the
     /// file gives it (an Integer parameter would hold it clamped).
     pub fn scheduling_delays(&self) -> Result<SchedulingDelays, NarmaxError> {
-        for (name, delay) in [("scheduling_delay_u", self.scheduling_delay_u), ("scheduling_delay_v", self.scheduling_delay_v)] {
+        for (name, delay) in [
+            ("scheduling_delay_u", self.scheduling_delay_u),
+            ("scheduling_delay_v", self.scheduling_delay_v),
+        ] {
             if delay > MAX_SCHEDULING_DELAY {
-                return Err(NarmaxError::SchedulingDelay { name, value: delay as i128 });
+                return Err(NarmaxError::SchedulingDelay {
+                    name,
+                    value: delay as i128,
+                });
             }
         }
-        Ok(SchedulingDelays { u: self.scheduling_delay_u, v: self.scheduling_delay_v })
+        Ok(SchedulingDelays {
+            u: self.scheduling_delay_u,
+            v: self.scheduling_delay_v,
+        })
     }
 }
 
@@ -146,7 +187,9 @@ mod vr {
 
 impl Shape {
     fn of(config: &NarmaxConfig) -> Self {
-        let longest = |length: fn(&LocalModelConfig) -> usize| config.models.iter().map(length).max().unwrap_or(0);
+        let longest = |length: fn(&LocalModelConfig) -> usize| {
+            config.models.iter().map(length).max().unwrap_or(0)
+        };
         Shape {
             models: config.models.len(),
             na: longest(|m| m.a.len()),
@@ -185,16 +228,44 @@ impl Shape {
     /// `y_offset`: the global ones, then each model's `u_c, v_c, c, a.., bu.., bv..`.
     fn parameters(&self) -> Vec<(String, &'static str, String)> {
         let mut list = vec![
-            ("y_offset".to_owned(), "V", "Output at zero deviation (room temperature / 20 degC per V)".to_owned()),
-            ("sigma_u".to_owned(), "V", "Width of the validity functions along u (eq. 4.1)".to_owned()),
-            ("sigma_v".to_owned(), "V", "Width of the validity functions along v (eq. 4.1)".to_owned()),
+            (
+                "y_offset".to_owned(),
+                "V",
+                "Output at zero deviation (room temperature / 20 degC per V)".to_owned(),
+            ),
+            (
+                "sigma_u".to_owned(),
+                "V",
+                "Width of the validity functions along u (eq. 4.1)".to_owned(),
+            ),
+            (
+                "sigma_v".to_owned(),
+                "V",
+                "Width of the validity functions along v (eq. 4.1)".to_owned(),
+            ),
         ];
         for n in 1..=self.models {
-            list.push((format!("u_c{n}"), "V", format!("Centre of validity function {n} along u")));
-            list.push((format!("v_c{n}"), "V", format!("Centre of validity function {n} along v")));
-            list.push((format!("m{n}_c"), "V", format!("Intercept of local model {n}")));
+            list.push((
+                format!("u_c{n}"),
+                "V",
+                format!("Centre of validity function {n} along u"),
+            ));
+            list.push((
+                format!("v_c{n}"),
+                "V",
+                format!("Centre of validity function {n} along v"),
+            ));
+            list.push((
+                format!("m{n}_c"),
+                "V",
+                format!("Intercept of local model {n}"),
+            ));
             let coefficient = |prefix: &str, k: usize, polynomial: &str| {
-                (format!("m{n}_{prefix}{k}"), "1", format!("Local model {n}: coefficient of {polynomial}, powers of q^-1"))
+                (
+                    format!("m{n}_{prefix}{k}"),
+                    "1",
+                    format!("Local model {n}: coefficient of {polynomial}, powers of q^-1"),
+                )
             };
             list.extend((1..=self.na).map(|k| coefficient("a", k, "A(q)")));
             list.extend((0..self.nbu).map(|k| coefficient("bu", k, "B_u(q)")));
@@ -206,18 +277,32 @@ impl Shape {
     /// Whether a parameter set fits this interface (it may have fewer models).
     fn check(&self, config: &NarmaxConfig, origin: &str) -> Result<(), NarmaxError> {
         let other = Shape::of(config);
-        if other.models > self.models || other.na > self.na || other.nbu > self.nbu || other.nbv > self.nbv {
+        if other.models > self.models
+            || other.na > self.na
+            || other.nbu > self.nbu
+            || other.nbv > self.nbv
+        {
             return Err(NarmaxError::Shape {
                 origin: origin.to_owned(),
-                found: format!("{} models, up to {} / {} / {}", other.models, other.na, other.nbu, other.nbv),
-                expected: format!("{} models, up to {} / {} / {}", self.models, self.na, self.nbu, self.nbv),
+                found: format!(
+                    "{} models, up to {} / {} / {}",
+                    other.models, other.na, other.nbu, other.nbv
+                ),
+                expected: format!(
+                    "{} models, up to {} / {} / {}",
+                    self.models, self.na, self.nbu, self.nbv
+                ),
             });
         }
         Ok(())
     }
 
     fn padded(values: &[f64], length: usize) -> impl Iterator<Item = f64> + '_ {
-        values.iter().copied().chain(std::iter::repeat(0.0)).take(length)
+        values
+            .iter()
+            .copied()
+            .chain(std::iter::repeat(0.0))
+            .take(length)
     }
 
     /// Writes a parameter set into the values (after [`Shape::check`]); the models it
@@ -250,17 +335,30 @@ impl Shape {
         let mut centres = Vec::with_capacity(models);
         for i in 0..models {
             let start = self.model_start(i);
-            let take = |from: u32, n: usize| (from..from + n as u32).map(|vr| values.real(vr)).collect::<Vec<_>>();
+            let take = |from: u32, n: usize| {
+                (from..from + n as u32)
+                    .map(|vr| values.real(vr))
+                    .collect::<Vec<_>>()
+            };
             centres.push([values.real(start), values.real(start + 1)]);
             let a_start = start + 3;
-            let (bu_start, bv_start) = (a_start + self.na as u32, a_start + (self.na + self.nbu) as u32);
+            let (bu_start, bv_start) = (
+                a_start + self.na as u32,
+                a_start + (self.na + self.nbu) as u32,
+            );
             locals.push(Armax {
                 a: take(a_start, self.na),
                 b: vec![take(bu_start, self.nbu), take(bv_start, self.nbv)],
                 intercept: values.real(start + 2),
             });
         }
-        (locals, Validity { centres, sigma: [values.real(self.sigma_u()), values.real(self.sigma_v())] })
+        (
+            locals,
+            Validity {
+                centres,
+                sigma: [values.real(self.sigma_u()), values.real(self.sigma_v())],
+            },
+        )
     }
 }
 
@@ -268,17 +366,31 @@ impl Shape {
 #[derive(Debug, thiserror::Error)]
 pub enum NarmaxError {
     #[error("local model {index} ({name}) is unstable: pole {pole} has modulus {modulus:.4} >= 1 (set allow_unstable to simulate it anyway)")]
-    Unstable { index: usize, name: String, pole: String, modulus: f64 },
+    Unstable {
+        index: usize,
+        name: String,
+        pole: String,
+        modulus: f64,
+    },
     #[error(transparent)]
     Parameter(#[from] ParameterError),
     #[error("parameter file {origin} has {found}, this FMU's interface has at most {expected} (models, na / nbu / nbv)")]
-    Shape { origin: String, found: String, expected: String },
+    Shape {
+        origin: String,
+        found: String,
+        expected: String,
+    },
     #[error("the parameter file has no local models")]
     NoModels,
     #[error("at rest under u = {u}, v = {v} the blended model has no equilibrium (1 + sum w_i A_i(1) = 0)")]
     NoEquilibrium { u: f64, v: f64 },
     #[error("the validity functions give no weight at (u, v) = ({u}, {v}): with sigma_u = {sigma_u:?} and sigma_v = {sigma_v:?} every regime's exponent overflows, so the widths are too narrow for the distance to the nearest centre")]
-    NoWeight { u: f64, v: f64, sigma_u: f64, sigma_v: f64 },
+    NoWeight {
+        u: f64,
+        v: f64,
+        sigma_u: f64,
+        sigma_v: f64,
+    },
     #[error("{name} = {value}: a scheduling delay is a whole number of samples from 0 to {MAX_SCHEDULING_DELAY}")]
     /// The value as the file or the parameter gave it (a file's may pass any Integer's range).
     SchedulingDelay { name: &'static str, value: i128 },
@@ -303,7 +415,11 @@ impl NarmaxPlant {
 
     /// Loads the set `parameter_file` names, if any, into the values (and its model names).
     fn load_parameter_file(&mut self, values: &mut Values) -> Result<(), NarmaxError> {
-        let Some((config, path)) = parameter_set::read::<NarmaxConfig>(&self.resources, values.string(vr::PARAMETER_FILE))? else {
+        let Some((config, path)) = parameter_set::read::<NarmaxConfig>(
+            &self.resources,
+            values.string(vr::PARAMETER_FILE),
+        )?
+        else {
             return Ok(());
         };
         self.shape.check(&config, &path)?;
@@ -317,15 +433,25 @@ impl NarmaxPlant {
     fn delays(values: &Values) -> Result<SchedulingDelays, NarmaxError> {
         let delay = |name: &'static str, vr: u32| {
             let value = values.integer(vr);
-            usize::try_from(value).ok().filter(|&d| d <= MAX_SCHEDULING_DELAY).ok_or(NarmaxError::SchedulingDelay { name, value: value.into() })
+            usize::try_from(value)
+                .ok()
+                .filter(|&d| d <= MAX_SCHEDULING_DELAY)
+                .ok_or(NarmaxError::SchedulingDelay {
+                    name,
+                    value: value.into(),
+                })
         };
-        Ok(SchedulingDelays { u: delay("scheduling_delay_u", vr::SCHEDULING_DELAY_U)?, v: delay("scheduling_delay_v", vr::SCHEDULING_DELAY_V)? })
+        Ok(SchedulingDelays {
+            u: delay("scheduling_delay_u", vr::SCHEDULING_DELAY_U)?,
+            v: delay("scheduling_delay_v", vr::SCHEDULING_DELAY_V)?,
+        })
     }
 
     /// The blend the values describe, at zero history.
     fn blend(&self, values: &Values) -> Result<(Vec<Armax>, ScheduledModel), NarmaxError> {
         let (locals, validity) = self.shape.read(values, self.names.len());
-        let blend = ScheduledModel::at_rest(&locals, validity, Self::delays(values)?, 0.0, [0.0, 0.0]);
+        let blend =
+            ScheduledModel::at_rest(&locals, validity, Self::delays(values)?, 0.0, [0.0, 0.0]);
         Ok((locals, blend))
     }
 }
@@ -348,28 +474,59 @@ impl Model for NarmaxPlant {
         let inputs = [vr::U, vr::V];
         let mut variables = vec![
             Variable::real_input(vr::U, "u", "V", 0.0, "Heater voltage").range(0.0, 2.0),
-            Variable::real_input(vr::V, "v", "V", 4.0, "Fan voltage (measured disturbance)").range(3.0, 5.0),
-            Variable::real_output(vr::Y, "y", "V", "Temperature sensor voltage").depends_on(&inputs),
+            Variable::real_input(vr::V, "v", "V", 4.0, "Fan voltage (measured disturbance)")
+                .range(3.0, 5.0),
+            Variable::real_output(vr::Y, "y", "V", "Temperature sensor voltage")
+                .depends_on(&inputs),
             Variable::real_output(vr::T, "T", "degC", "Air temperature, 20 y").depends_on(&inputs),
         ];
         for i in 0..shape.models {
             let name = format!("w{}", i + 1);
             let description = format!("Normalised weight of local model {} (eq. 4.2; 0 where the parameter set has fewer models)", i + 1);
-            variables.push(Variable::real_output(vr::FIRST_WEIGHT + i as u32, &name, "1", &description).depends_on(&inputs));
+            variables.push(
+                Variable::real_output(vr::FIRST_WEIGHT + i as u32, &name, "1", &description)
+                    .depends_on(&inputs),
+            );
         }
-        let mut values = Values { reals: vec![0.0; shape.model_start(shape.models) as usize], integers: vec![0; 2], ..Values::default() };
+        let mut values = Values {
+            reals: vec![0.0; shape.model_start(shape.models) as usize],
+            integers: vec![0; 2],
+            ..Values::default()
+        };
         shape.write(config, &mut values);
-        for ((name, unit, description), vr) in shape.parameters().into_iter().zip(shape.y_offset()..) {
-            let parameter = Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
-            variables.push(if name.starts_with("sigma") { parameter.min(0.0) } else { parameter });
+        for ((name, unit, description), vr) in
+            shape.parameters().into_iter().zip(shape.y_offset()..)
+        {
+            let parameter =
+                Variable::real_parameter(vr, &name, unit, values.real(vr), &description);
+            variables.push(if name.starts_with("sigma") {
+                parameter.min(0.0)
+            } else {
+                parameter
+            });
         }
         variables.extend(operating_point_parameters(shape.u_start()));
         for (vr, axis) in [(vr::SCHEDULING_DELAY_U, "u"), (vr::SCHEDULING_DELAY_V, "v")] {
             let description = format!("The weights of sample k are taken at {axis}(k - scheduling_delay_{axis}), in samples (0: the same sample's, the paper's; at most {MAX_SCHEDULING_DELAY})");
-            variables.push(Variable::integer_parameter(vr, &format!("scheduling_delay_{axis}"), values.integers[vr as usize], &description));
+            variables.push(Variable::integer_parameter(
+                vr,
+                &format!("scheduling_delay_{axis}"),
+                values.integers[vr as usize],
+                &description,
+            ));
         }
-        variables.push(Variable::boolean_parameter(vr::START_IN_EQUILIBRIUM, "start_in_equilibrium", true, "Start at rest under u_start and v_start (else at zero deviation from y_offset)"));
-        variables.push(Variable::boolean_parameter(vr::ALLOW_UNSTABLE, "allow_unstable", false, "Simulate even if a local model has a pole on or outside the unit circle"));
+        variables.push(Variable::boolean_parameter(
+            vr::START_IN_EQUILIBRIUM,
+            "start_in_equilibrium",
+            true,
+            "Start at rest under u_start and v_start (else at zero deviation from y_offset)",
+        ));
+        variables.push(Variable::boolean_parameter(
+            vr::ALLOW_UNSTABLE,
+            "allow_unstable",
+            false,
+            "Simulate even if a local model has a pole on or outside the unit circle",
+        ));
         variables.push(Variable::string_parameter(vr::PARAMETER_FILE, "parameter_file", "", "Replace every model parameter at initialisation with this set: a file in resources/ (paper.json: the paper's section 3.3) or an absolute path; empty: the parameters as set"));
         variables
     }
@@ -379,7 +536,11 @@ impl Model for NarmaxPlant {
             return Err(NarmaxError::NoModels.into());
         }
         let shape = Shape::of(config);
-        let mut values = Values { reals: vec![0.0; shape.model_start(shape.models) as usize], integers: vec![0; 2], ..Values::default() };
+        let mut values = Values {
+            reals: vec![0.0; shape.model_start(shape.models) as usize],
+            integers: vec![0; 2],
+            ..Values::default()
+        };
         shape.write(config, &mut values);
         let (locals, validity) = shape.read(&values, shape.models);
         Ok(NarmaxPlant {
@@ -387,7 +548,13 @@ impl Model for NarmaxPlant {
             names: config.models.iter().map(|m| m.name.clone()).collect(),
             shipped_names: config.models.iter().map(|m| m.name.clone()).collect(),
             resources: resources.to_owned(),
-            blend: ScheduledModel::at_rest(&locals, validity, SchedulingDelays::SAME_SAMPLE, 0.0, [0.0, 0.0]),
+            blend: ScheduledModel::at_rest(
+                &locals,
+                validity,
+                SchedulingDelays::SAME_SAMPLE,
+                0.0,
+                [0.0, 0.0],
+            ),
             clock: SampleClock::new(SAMPLE_TIME, 0.0),
         })
     }
@@ -396,12 +563,23 @@ impl Model for NarmaxPlant {
         self.names = self.shipped_names.clone();
         self.load_parameter_file(values)?;
         let names = self.shape.parameters();
-        parameter_set::check(values, self.shape.y_offset(), names.iter().map(|(name, _, _)| name.as_str())).map_err(NarmaxError::from)?;
+        parameter_set::check(
+            values,
+            self.shape.y_offset(),
+            names.iter().map(|(name, _, _)| name.as_str()),
+        )
+        .map_err(NarmaxError::from)?;
         let (locals, mut blend) = self.blend(values)?;
         if !values.boolean(vr::ALLOW_UNSTABLE) {
             for (index, (local, name)) in locals.iter().zip(&self.names).enumerate() {
                 if let Some(pole) = local.unstable_pole() {
-                    return Err(NarmaxError::Unstable { index: index + 1, name: name.clone(), pole: pole_text(&pole), modulus: pole.norm() }.into());
+                    return Err(NarmaxError::Unstable {
+                        index: index + 1,
+                        name: name.clone(),
+                        pole: pole_text(&pole),
+                        modulus: pole.norm(),
+                    }
+                    .into());
                 }
             }
         }
@@ -410,10 +588,20 @@ impl Model for NarmaxPlant {
         blend.validity.validity_weights(&start, &mut weights);
         if weights.iter().any(|w| !w.is_finite()) {
             let [sigma_u, sigma_v] = blend.validity.sigma;
-            return Err(NarmaxError::NoWeight { u: start[0], v: start[1], sigma_u, sigma_v }.into());
+            return Err(NarmaxError::NoWeight {
+                u: start[0],
+                v: start[1],
+                sigma_u,
+                sigma_v,
+            }
+            .into());
         }
         if values.boolean(vr::START_IN_EQUILIBRIUM) {
-            let rest = equilibrium(&locals, &blend.validity, start).ok_or(NarmaxError::NoEquilibrium { u: start[0], v: start[1] })?;
+            let rest =
+                equilibrium(&locals, &blend.validity, start).ok_or(NarmaxError::NoEquilibrium {
+                    u: start[0],
+                    v: start[1],
+                })?;
             blend.rest(rest, start);
         }
         self.blend = blend;
@@ -426,8 +614,14 @@ impl Model for NarmaxPlant {
         let y = values.real(self.shape.y_offset()) + self.blend.output(inputs);
         values.set_real(vr::Y, y);
         values.set_real(vr::T, DEGC_PER_VOLT * y);
-        let weights = self.blend.weights(inputs).iter().copied().chain(std::iter::repeat(0.0));
-        for (vr, w) in (vr::FIRST_WEIGHT..vr::FIRST_WEIGHT + self.shape.models as u32).zip(weights) {
+        let weights = self
+            .blend
+            .weights(inputs)
+            .iter()
+            .copied()
+            .chain(std::iter::repeat(0.0));
+        for (vr, w) in (vr::FIRST_WEIGHT..vr::FIRST_WEIGHT + self.shape.models as u32).zip(weights)
+        {
             values.set_real(vr, w);
         }
     }
@@ -446,12 +640,20 @@ impl Model for NarmaxPlant {
         writer.put_f64s(&self.blend.state());
     }
 
-    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+    fn restore_state(
+        &mut self,
+        reader: &mut StateReader,
+        values: &Values,
+    ) -> Result<(), StateError> {
         self.clock.restore(reader)?;
-        let (_, mut blend) = self.blend(values).map_err(|_| StateError::Damaged("scheduling delays out of range"))?;
+        let (_, mut blend) = self
+            .blend(values)
+            .map_err(|_| StateError::Damaged("scheduling delays out of range"))?;
         let state = reader.get_f64s(blend.state_len())?;
         if !blend.set_state(&state) {
-            return Err(StateError::Damaged("the NARMAX history does not fit the model"));
+            return Err(StateError::Damaged(
+                "the NARMAX history does not fit the model",
+            ));
         }
         self.blend = blend;
         Ok(())

@@ -10,7 +10,10 @@
 
 use std::path::Path;
 
-use fmu_runtime::{Model, ModelInfo, ModelResult, StateError, StateReader, StateWriter, StepOutcome, Values, Variable};
+use fmu_runtime::{
+    Model, ModelInfo, ModelResult, StateError, StateReader, StateWriter, StepOutcome, Values,
+    Variable,
+};
 use serde::Deserialize;
 
 use crate::SAMPLE_TIME;
@@ -44,9 +47,17 @@ pub enum TableError {
     #[error("table row {row} ({text:?}) must be three finite numbers: time r v")]
     BadRow { row: usize, text: String },
     #[error("table row {row} starts at {time} s, not after the row before it ({previous} s)")]
-    NotIncreasing { row: usize, time: f64, previous: f64 },
+    NotIncreasing {
+        row: usize,
+        time: f64,
+        previous: f64,
+    },
     #[error("table row {row}: {name} = {value} V is outside [0, 10] V, the card's range (sensor 0 to 200 degC, fan drive 0 to 10 V)")]
-    OutOfRange { row: usize, name: &'static str, value: f64 },
+    OutOfRange {
+        row: usize,
+        name: &'static str,
+        value: f64,
+    },
 }
 
 /// The range of a setpoint and of a fan voltage (V): what the card measures and drives.
@@ -63,11 +74,25 @@ pub struct Row {
 /// Parses a table of rows `time r v` separated by `;`.
 pub fn parse_table(text: &str) -> Result<Vec<Row>, TableError> {
     let mut rows: Vec<Row> = Vec::new();
-    for (index, row_text) in text.split(';').map(str::trim).filter(|t| !t.is_empty()).enumerate() {
+    for (index, row_text) in text
+        .split(';')
+        .map(str::trim)
+        .filter(|t| !t.is_empty())
+        .enumerate()
+    {
         let row = index + 1;
-        let bad = || TableError::BadRow { row, text: row_text.to_owned() };
-        let numbers: Vec<f64> = row_text.split_whitespace().map(|n| n.parse::<f64>().ok().filter(|x| x.is_finite())).collect::<Option<_>>().ok_or_else(bad)?;
-        let [time, r, v] = numbers[..] else { return Err(bad()) };
+        let bad = || TableError::BadRow {
+            row,
+            text: row_text.to_owned(),
+        };
+        let numbers: Vec<f64> = row_text
+            .split_whitespace()
+            .map(|n| n.parse::<f64>().ok().filter(|x| x.is_finite()))
+            .collect::<Option<_>>()
+            .ok_or_else(bad)?;
+        let [time, r, v] = numbers[..] else {
+            return Err(bad());
+        };
         for (name, value) in [("r", r), ("v", v)] {
             if !(SIGNAL_RANGE[0]..=SIGNAL_RANGE[1]).contains(&value) {
                 return Err(TableError::OutOfRange { row, name, value });
@@ -75,7 +100,11 @@ pub fn parse_table(text: &str) -> Result<Vec<Row>, TableError> {
         }
         if let Some(previous) = rows.last() {
             if time <= previous.time {
-                return Err(TableError::NotIncreasing { row, time, previous: previous.time });
+                return Err(TableError::NotIncreasing {
+                    row,
+                    time,
+                    previous: previous.time,
+                });
             }
         }
         rows.push(Row { time, r, v });
@@ -95,7 +124,9 @@ pub struct Scenario {
 impl Scenario {
     /// The row in force at `time`.
     fn row_at(&self, time: f64) -> Row {
-        let later = self.rows.partition_point(|row| row.time <= time + TIME_TOLERANCE);
+        let later = self
+            .rows
+            .partition_point(|row| row.time <= time + TIME_TOLERANCE);
         self.rows[later.saturating_sub(1)]
     }
 }
@@ -122,7 +153,10 @@ impl Model for Scenario {
     }
 
     fn new(config: &ScenarioConfig, _resources: &Path) -> ModelResult<Self> {
-        Ok(Scenario { rows: parse_table(&config.table)?, time: 0.0 })
+        Ok(Scenario {
+            rows: parse_table(&config.table)?,
+            time: 0.0,
+        })
     }
 
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
@@ -146,9 +180,14 @@ impl Model for Scenario {
         writer.put_f64(self.time);
     }
 
-    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError> {
+    fn restore_state(
+        &mut self,
+        reader: &mut StateReader,
+        values: &Values,
+    ) -> Result<(), StateError> {
         self.time = reader.get_f64()?;
-        self.rows = parse_table(values.string(vr::TABLE)).map_err(|_| StateError::Damaged("its table is not a valid schedule"))?;
+        self.rows = parse_table(values.string(vr::TABLE))
+            .map_err(|_| StateError::Damaged("its table is not a valid schedule"))?;
         Ok(())
     }
 }
@@ -160,21 +199,63 @@ mod tests {
     #[test]
     fn a_table_is_read_row_by_row() {
         let rows = parse_table(" 0 1.3 4 ; 15 1.7 4.8;").unwrap();
-        assert_eq!(rows, vec![Row { time: 0.0, r: 1.3, v: 4.0 }, Row { time: 15.0, r: 1.7, v: 4.8 }]);
+        assert_eq!(
+            rows,
+            vec![
+                Row {
+                    time: 0.0,
+                    r: 1.3,
+                    v: 4.0
+                },
+                Row {
+                    time: 15.0,
+                    r: 1.7,
+                    v: 4.8
+                }
+            ]
+        );
     }
 
     #[test]
     fn bad_tables_are_refused_naming_the_row() {
         assert_eq!(parse_table(" ; "), Err(TableError::Empty));
-        assert_eq!(parse_table("0 1 4; 5 1"), Err(TableError::BadRow { row: 2, text: "5 1".into() }));
-        assert_eq!(parse_table("0 1 x"), Err(TableError::BadRow { row: 1, text: "0 1 x".into() }));
-        assert_eq!(parse_table("0 1 inf"), Err(TableError::BadRow { row: 1, text: "0 1 inf".into() }));
-        assert_eq!(parse_table("0 1 4; 0 2 4"), Err(TableError::NotIncreasing { row: 2, time: 0.0, previous: 0.0 }));
+        assert_eq!(
+            parse_table("0 1 4; 5 1"),
+            Err(TableError::BadRow {
+                row: 2,
+                text: "5 1".into()
+            })
+        );
+        assert_eq!(
+            parse_table("0 1 x"),
+            Err(TableError::BadRow {
+                row: 1,
+                text: "0 1 x".into()
+            })
+        );
+        assert_eq!(
+            parse_table("0 1 inf"),
+            Err(TableError::BadRow {
+                row: 1,
+                text: "0 1 inf".into()
+            })
+        );
+        assert_eq!(
+            parse_table("0 1 4; 0 2 4"),
+            Err(TableError::NotIncreasing {
+                row: 2,
+                time: 0.0,
+                previous: 0.0
+            })
+        );
     }
 
     #[test]
     fn each_row_holds_from_its_time_until_the_next() {
-        let scenario = Scenario { rows: parse_table("10 1 4; 20 2 5").unwrap(), time: 0.0 };
+        let scenario = Scenario {
+            rows: parse_table("10 1 4; 20 2 5").unwrap(),
+            time: 0.0,
+        };
         // Before the first row, the first; a clock a hair short of a row's time meets it.
         assert_eq!(scenario.row_at(0.0).r, 1.0);
         assert_eq!(scenario.row_at(19.99).r, 1.0);

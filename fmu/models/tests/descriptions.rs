@@ -8,7 +8,9 @@ use thermo_models::{ArmaxPlant, HeatingPlant, NarmaxPlant};
 
 fn resources(file: &str) -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
-    let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("resources").join(file);
+    let source = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("resources")
+        .join(file);
     std::fs::copy(source, dir.path().join(fmu_runtime::PARAMETER_FILE)).unwrap();
     dir
 }

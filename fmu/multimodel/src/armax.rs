@@ -74,7 +74,11 @@ pub struct InformationVector {
 impl InformationVector {
     /// Zero history.
     pub fn zeros(lags: &Lags) -> Self {
-        InformationVector { values: vec![0.0; lags.len()], input_starts: lags.input_starts(), lags: lags.clone() }
+        InformationVector {
+            values: vec![0.0; lags.len()],
+            input_starts: lags.input_starts(),
+            lags: lags.clone(),
+        }
     }
 
     pub fn lags(&self) -> &Lags {
@@ -139,7 +143,10 @@ impl Regression {
     /// of the information vector, the derivative of the free response).
     #[inline]
     pub fn past_response(&self, psi: &InformationVector) -> f64 {
-        self.terms.iter().map(|&(place, c)| c * psi.values[place]).sum::<f64>()
+        self.terms
+            .iter()
+            .map(|&(place, c)| c * psi.values[place])
+            .sum::<f64>()
     }
 
     /// The direct part of `y(k)`: `sum_j b_j0 u_j(k)`.
@@ -157,13 +164,20 @@ impl Regression {
 impl Armax {
     /// The lags the model reads.
     pub fn lags(&self) -> Lags {
-        Lags { outputs: self.a.len(), inputs: self.b.iter().map(|b| b.len().saturating_sub(1)).collect() }
+        Lags {
+            outputs: self.a.len(),
+            inputs: self.b.iter().map(|b| b.len().saturating_sub(1)).collect(),
+        }
     }
 
     /// The model in regression form on an information vector with the given lags,
     /// which must hold at least the model's own (coefficients beyond them are zero).
     pub fn regression(&self, lags: &Lags) -> Regression {
-        assert_eq!(lags.union(&self.lags()), *lags, "the information vector is shorter than the model");
+        assert_eq!(
+            lags.union(&self.lags()),
+            *lags,
+            "the information vector is shorter than the model"
+        );
         let mut theta = vec![0.0; lags.len()];
         for (slot, a) in theta.iter_mut().zip(&self.a) {
             *slot = -a;
@@ -173,9 +187,21 @@ impl Armax {
                 *slot = *b;
             }
         }
-        let direct = self.b.iter().map(|b| b.first().copied().unwrap_or(0.0)).collect();
-        let terms = theta.into_iter().enumerate().filter(|&(_, c)| c != 0.0).collect();
-        Regression { terms, direct, intercept: self.intercept }
+        let direct = self
+            .b
+            .iter()
+            .map(|b| b.first().copied().unwrap_or(0.0))
+            .collect();
+        let terms = theta
+            .into_iter()
+            .enumerate()
+            .filter(|&(_, c)| c != 0.0)
+            .collect();
+        Regression {
+            terms,
+            direct,
+            intercept: self.intercept,
+        }
     }
 
     /// Whether `y(k)` depends on `u_j(k)` directly (`b_j0 != 0`).
@@ -190,19 +216,30 @@ impl Armax {
 
     /// The pole of largest modulus, if any pole lies on or outside the unit circle.
     pub fn unstable_pole(&self) -> Option<Complex<f64>> {
-        self.poles().into_iter().filter(|p| p.norm() >= 1.0).max_by(|p, q| p.norm().total_cmp(&q.norm()))
+        self.poles()
+            .into_iter()
+            .filter(|p| p.norm() >= 1.0)
+            .max_by(|p, q| p.norm().total_cmp(&q.norm()))
     }
 
     /// The steady-state gains `B_j(1) / A(1)`; infinite or NaN with a pole at z = 1.
     pub fn static_gains(&self) -> Vec<f64> {
         let a_at_one = 1.0 + self.a.iter().sum::<f64>();
-        self.b.iter().map(|b| b.iter().sum::<f64>() / a_at_one).collect()
+        self.b
+            .iter()
+            .map(|b| b.iter().sum::<f64>() / a_at_one)
+            .collect()
     }
 
     /// The output at rest under constant inputs.
     pub fn steady_state(&self, inputs: &[f64]) -> f64 {
         let a_at_one = 1.0 + self.a.iter().sum::<f64>();
-        self.static_gains().iter().zip(inputs).map(|(g, u)| g * u).sum::<f64>() + self.intercept / a_at_one
+        self.static_gains()
+            .iter()
+            .zip(inputs)
+            .map(|(g, u)| g * u)
+            .sum::<f64>()
+            + self.intercept / a_at_one
     }
 }
 
@@ -212,7 +249,14 @@ mod tests {
 
     /// The paper's single ARMAX model (section 3.2) in powers of q^-1.
     fn paper_single() -> Armax {
-        Armax { a: vec![-1.7722, 0.77269], b: vec![vec![0.0, -0.000616, 0.001445], vec![0.0, -0.0048629, 0.004855]], intercept: 0.0 }
+        Armax {
+            a: vec![-1.7722, 0.77269],
+            b: vec![
+                vec![0.0, -0.000616, 0.001445],
+                vec![0.0, -0.0048629, 0.004855],
+            ],
+            intercept: 0.0,
+        }
     }
 
     #[test]
@@ -247,7 +291,10 @@ mod tests {
 
     #[test]
     fn rest_is_an_equilibrium() {
-        let m = Armax { intercept: 0.0123, ..paper_single() };
+        let m = Armax {
+            intercept: 0.0123,
+            ..paper_single()
+        };
         let mut psi = InformationVector::zeros(&m.lags());
         let inputs = [1.3, 4.2];
         let y_rest = m.steady_state(&inputs);
@@ -259,12 +306,21 @@ mod tests {
     fn a_longer_shared_vector_gives_the_same_output() {
         // The same model on an information vector padded for a model of higher orders.
         let m = paper_single();
-        let wide = Lags { outputs: 3, inputs: vec![4, 3] };
+        let wide = Lags {
+            outputs: 3,
+            inputs: vec![4, 3],
+        };
         let (narrow_r, wide_r) = (m.regression(&m.lags()), m.regression(&wide));
-        let (mut narrow, mut wide) = (InformationVector::zeros(&m.lags()), InformationVector::zeros(&wide));
+        let (mut narrow, mut wide) = (
+            InformationVector::zeros(&m.lags()),
+            InformationVector::zeros(&wide),
+        );
         for k in 0..50 {
             let inputs = [(k % 7) as f64 * 0.3, 3.0 + (k % 3) as f64];
-            let (y1, y2) = (narrow_r.output(&narrow, &inputs), wide_r.output(&wide, &inputs));
+            let (y1, y2) = (
+                narrow_r.output(&narrow, &inputs),
+                wide_r.output(&wide, &inputs),
+            );
             assert_eq!(y1, y2);
             narrow.shift(y1, &inputs);
             wide.shift(y2, &inputs);
@@ -273,7 +329,10 @@ mod tests {
 
     #[test]
     fn shift_keeps_each_part_in_order() {
-        let lags = Lags { outputs: 2, inputs: vec![3, 0, 1] };
+        let lags = Lags {
+            outputs: 2,
+            inputs: vec![3, 0, 1],
+        };
         let mut psi = InformationVector::zeros(&lags);
         psi.shift(1.0, &[10.0, 20.0, 30.0]);
         psi.shift(2.0, &[11.0, 21.0, 31.0]);
@@ -285,7 +344,10 @@ mod tests {
         // Poles of z^2 - 1.7722 z + 0.77269: (1.7722 +- sqrt(3.14069 - 3.09076)) / 2 = (1.7722 +- 0.22345) / 2 = 0.99783, 0.77437.
         let mut moduli: Vec<f64> = paper_single().poles().iter().map(|p| p.norm()).collect();
         moduli.sort_by(f64::total_cmp);
-        assert!((moduli[0] - 0.77437).abs() < 1e-4 && (moduli[1] - 0.99783).abs() < 1e-4, "{moduli:?}");
+        assert!(
+            (moduli[0] - 0.77437).abs() < 1e-4 && (moduli[1] - 0.99783).abs() < 1e-4,
+            "{moduli:?}"
+        );
         assert_eq!(paper_single().unstable_pole(), None);
     }
 }

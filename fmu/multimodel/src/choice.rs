@@ -23,16 +23,27 @@ impl<T: Choice> serde::de::Visitor<'_> for ChoiceVisitor<T> {
     fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
         let names: Vec<String> = T::all().iter().map(|c| format!("{:?}", c.name())).collect();
         let (last, rest) = names.split_last().expect("a choice has names");
-        write!(f, "the name of a {}: {} or {last}", T::WHAT, rest.join(", "))
+        write!(
+            f,
+            "the name of a {}: {} or {last}",
+            T::WHAT,
+            rest.join(", ")
+        )
     }
 
     fn visit_str<E: serde::de::Error>(self, name: &str) -> Result<T, E> {
-        T::all().iter().copied().find(|c| c.name() == name).ok_or_else(|| E::invalid_value(serde::de::Unexpected::Str(name), &self))
+        T::all()
+            .iter()
+            .copied()
+            .find(|c| c.name() == name)
+            .ok_or_else(|| E::invalid_value(serde::de::Unexpected::Str(name), &self))
     }
 }
 
 /// Reads a [`Choice`] from its name.
-pub fn deserialize<'de, D: serde::Deserializer<'de>, T: Choice>(deserializer: D) -> Result<T, D::Error> {
+pub fn deserialize<'de, D: serde::Deserializer<'de>, T: Choice>(
+    deserializer: D,
+) -> Result<T, D::Error> {
     deserializer.deserialize_str(ChoiceVisitor(PhantomData))
 }
 
@@ -64,12 +75,25 @@ mod tests {
 
     #[test]
     fn a_choice_is_read_by_its_name_and_anything_else_is_named_in_the_refusal() {
-        assert_eq!(serde_json::from_str::<Blending>("\"gains\"").unwrap(), Blending::Gains);
-        assert_eq!(serde_json::from_str::<Scheduling>("\"previous_output\"").unwrap(), Scheduling::PreviousOutput);
-        let number = serde_json::from_str::<Blending>("7").unwrap_err().to_string();
+        assert_eq!(
+            serde_json::from_str::<Blending>("\"gains\"").unwrap(),
+            Blending::Gains
+        );
+        assert_eq!(
+            serde_json::from_str::<Scheduling>("\"previous_output\"").unwrap(),
+            Scheduling::PreviousOutput
+        );
+        let number = serde_json::from_str::<Blending>("7")
+            .unwrap_err()
+            .to_string();
         assert_eq!(number, "invalid type: integer `7`, expected the name of a blending form: \"outputs\", \"increments\" or \"gains\" at line 1 column 1");
-        let word = serde_json::from_str::<Scheduling>("\"later\"").unwrap_err().to_string();
+        let word = serde_json::from_str::<Scheduling>("\"later\"")
+            .unwrap_err()
+            .to_string();
         assert_eq!(word, "invalid value: string \"later\", expected the name of a scheduling point: \"previous_output\", \"measurement\" or \"setpoint\" at line 1 column 7");
-        assert!(serde_json::from_str::<Blending>("null").unwrap_err().to_string().starts_with("invalid type: null, expected the name of a blending form"));
+        assert!(serde_json::from_str::<Blending>("null")
+            .unwrap_err()
+            .to_string()
+            .starts_with("invalid type: null, expected the name of a blending form"));
     }
 }

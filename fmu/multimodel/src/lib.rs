@@ -17,9 +17,13 @@ pub mod scheduling;
 pub mod validity;
 
 pub use armax::{Armax, InformationVector, Lags, Regression};
-pub use multiple::{blended_steady_state, equilibrium, Linearisation, MultipleModel, ScheduledModel};
-pub use pid::{Blending, BlendingError, ControlOutput, FilterState, MultipleController, PidFilter, SharedState};
-pub use scheduling::{Schedule, ScheduledController, Scheduling, SteadyStateMap};
-pub use reference::{Reference, ReferenceModel, ReferenceState, MIN_RESPONSE_TIME};
+pub use multiple::{
+    blended_steady_state, equilibrium, Linearisation, MultipleModel, ScheduledModel,
+};
+pub use pid::{
+    Blending, BlendingError, ControlOutput, FilterState, MultipleController, PidFilter, SharedState,
+};
 pub use poles::{pole_text, roots, Complex};
+pub use reference::{Reference, ReferenceModel, ReferenceState, MIN_RESPONSE_TIME};
+pub use scheduling::{Schedule, ScheduledController, Scheduling, SteadyStateMap};
 pub use validity::{CachedWeights, PointHistory, SchedulingDelays, Validity};

@@ -26,8 +26,17 @@ pub struct MultipleModel {
 impl MultipleModel {
     /// Local models of any orders.
     pub fn new(locals: &[Armax]) -> Self {
-        let lags = locals.iter().map(Armax::lags).fold(Lags { outputs: 0, inputs: vec![] }, |all, l| all.union(&l));
-        MultipleModel { locals: locals.iter().map(|m| m.regression(&lags)).collect(), lags }
+        let lags = locals.iter().map(Armax::lags).fold(
+            Lags {
+                outputs: 0,
+                inputs: vec![],
+            },
+            |all, l| all.union(&l),
+        );
+        MultipleModel {
+            locals: locals.iter().map(|m| m.regression(&lags)).collect(),
+            lags,
+        }
     }
 
     /// The lags of the shared information vector.
@@ -62,7 +71,12 @@ pub fn blended_steady_state(locals: &[Armax], weights: &[f64], inputs: &[f64]) -
     let (mut slope, mut constant) = (1.0, 0.0);
     for (local, w) in locals.iter().zip(weights) {
         slope += w * local.a.iter().sum::<f64>();
-        let gains: f64 = local.b.iter().zip(inputs).map(|(b, u)| b.iter().sum::<f64>() * u).sum();
+        let gains: f64 = local
+            .b
+            .iter()
+            .zip(inputs)
+            .map(|(b, u)| b.iter().sum::<f64>() * u)
+            .sum();
         constant += w * (gains + local.intercept);
     }
     (slope.abs() > 1e-12).then(|| constant / slope)
@@ -92,7 +106,13 @@ pub struct ScheduledModel {
 
 impl ScheduledModel {
     /// At rest at output `y` under `inputs`.
-    pub fn at_rest(locals: &[Armax], validity: Validity, delays: SchedulingDelays, y: f64, inputs: [f64; 2]) -> Self {
+    pub fn at_rest(
+        locals: &[Armax],
+        validity: Validity,
+        delays: SchedulingDelays,
+        y: f64,
+        inputs: [f64; 2],
+    ) -> Self {
         let model = MultipleModel::new(locals);
         let mut scheduled = ScheduledModel {
             psi: InformationVector::zeros(model.lags()),
@@ -125,7 +145,13 @@ impl ScheduledModel {
     #[inline]
     pub fn output(&mut self, inputs: [f64; 2]) -> f64 {
         let point = self.history.point(inputs);
-        let ScheduledModel { model, validity, free, weights, .. } = self;
+        let ScheduledModel {
+            model,
+            validity,
+            free,
+            weights,
+            ..
+        } = self;
         model.output(free, &inputs, weights.at(validity, &point))
     }
 
@@ -140,7 +166,12 @@ impl ScheduledModel {
 
     /// The state as numbers (for an FMU state): the information vector, then the past inputs.
     pub fn state(&self) -> Vec<f64> {
-        self.psi.values.iter().copied().chain(self.history.values()).collect()
+        self.psi
+            .values
+            .iter()
+            .copied()
+            .chain(self.history.values())
+            .collect()
     }
 
     /// The length of [`ScheduledModel::state`].
@@ -182,17 +213,31 @@ impl ScheduledModel {
     /// add their own term through the heater axis of the scheduling point,
     /// `d w_i / d z_u = w_i (g_i - sum_l w_l g_l)` with `g_i = -(z_u - c_iu) / sigma_u^2`
     /// (`d ln rho_i / d z_u`).
-    pub fn linearised(&self, inputs: &[[f64; 2]], decision_of: &[usize], decisions: usize) -> Linearisation {
+    pub fn linearised(
+        &self,
+        inputs: &[[f64; 2]],
+        decision_of: &[usize],
+        decisions: usize,
+    ) -> Linearisation {
         assert_eq!(inputs.len(), decision_of.len(), "one decision per sample");
         let mut state = self.clone();
         let mut tangents = vec![InformationVector::zeros(self.model.lags()); decisions];
         let mut outputs = vec![0.0; self.model.locals.len()];
         let mut slopes = vec![0.0; self.model.locals.len()];
-        let (mut y_all, mut sensitivity) = (Vec::with_capacity(inputs.len()), Vec::with_capacity(inputs.len() * decisions));
+        let (mut y_all, mut sensitivity) = (
+            Vec::with_capacity(inputs.len()),
+            Vec::with_capacity(inputs.len() * decisions),
+        );
         let (delay_u, sigma_u) = (self.history.delays.u, self.validity.sigma[0]);
         for (k, (&sample, &decision)) in inputs.iter().zip(decision_of).enumerate() {
             let point = state.history.point(sample);
-            let ScheduledModel { model, validity, free, weights, .. } = &mut state;
+            let ScheduledModel {
+                model,
+                validity,
+                free,
+                weights,
+                ..
+            } = &mut state;
             let w = weights.at(validity, &point);
             let (mut y, mut mean_slope) = (0.0, 0.0);
             for i in 0..outputs.len() {
@@ -202,12 +247,19 @@ impl ScheduledModel {
                 mean_slope += w[i] * slopes[i];
             }
             // sum_i (d w_i / d z_u) f_i.
-            let through_weights: f64 = (0..outputs.len()).map(|i| w[i] * (slopes[i] - mean_slope) * outputs[i]).sum();
+            let through_weights: f64 = (0..outputs.len())
+                .map(|i| w[i] * (slopes[i] - mean_slope) * outputs[i])
+                .sum();
             // The decision the scheduling point's heater voltage belongs to (none: `decisions`,
             // a sample before the horizon). A plain index, not an Option: compared with each
             // decision below, an Option's unset payload was read by the optimised code, which
             // valgrind reports as a jump on an uninitialised value.
-            let scheduled_on = if delay_u == 0 { decision } else { k.checked_sub(delay_u).map_or(decisions, |past| decision_of[past]) };
+            let scheduled_on = if delay_u == 0 {
+                decision
+            } else {
+                k.checked_sub(delay_u)
+                    .map_or(decisions, |past| decision_of[past])
+            };
             for (j, tangent) in tangents.iter_mut().enumerate() {
                 let du = if decision == j { 1.0 } else { 0.0 };
                 let dz = if scheduled_on == j { 1.0 } else { 0.0 };
@@ -224,7 +276,11 @@ impl ScheduledModel {
             y_all.push(y);
             state.advance(y, sample);
         }
-        Linearisation { y: y_all, sensitivity, decisions }
+        Linearisation {
+            y: y_all,
+            sensitivity,
+            decisions,
+        }
     }
 }
 
@@ -233,10 +289,19 @@ mod tests {
     use super::*;
 
     fn first_order(a: f64, b: f64, intercept: f64) -> Armax {
-        Armax { a: vec![a], b: vec![vec![0.0, b], vec![0.0]], intercept }
+        Armax {
+            a: vec![a],
+            b: vec![vec![0.0, b], vec![0.0]],
+            intercept,
+        }
     }
 
-    fn output(model: &MultipleModel, psi: &InformationVector, inputs: &[f64], weights: &[f64]) -> f64 {
+    fn output(
+        model: &MultipleModel,
+        psi: &InformationVector,
+        inputs: &[f64],
+        weights: &[f64],
+    ) -> f64 {
         let mut free = vec![0.0; model.locals.len()];
         model.free_responses(psi, &mut free);
         model.output(&free, inputs, weights)
@@ -250,7 +315,10 @@ mod tests {
         // y = (1.9 + 1.5 e^-0.5) / (1 + e^-0.5).
         let locals = [first_order(-0.9, 0.1, 0.0), first_order(-0.5, 0.3, 0.2)];
         let model = MultipleModel::new(&locals);
-        let validity = Validity { centres: vec![[0.0, 0.0], [1.0, 0.0]], sigma: [1.0, 1.0] };
+        let validity = Validity {
+            centres: vec![[0.0, 0.0], [1.0, 0.0]],
+            sigma: [1.0, 1.0],
+        };
         let mut psi = InformationVector::zeros(model.lags());
         psi.shift(2.0, &[1.0, 0.0]);
         let mut w = [0.0; 2];
@@ -264,9 +332,15 @@ mod tests {
     fn equal_local_models_blend_into_themselves() {
         let m = first_order(-0.8, 0.2, 0.05);
         let model = MultipleModel::new(&[m.clone(), m.clone(), m.clone()]);
-        let validity = Validity { centres: vec![[0.0, 3.0], [1.0, 4.0], [2.0, 5.0]], sigma: [0.3, 0.2] };
+        let validity = Validity {
+            centres: vec![[0.0, 3.0], [1.0, 4.0], [2.0, 5.0]],
+            sigma: [0.3, 0.2],
+        };
         let single = m.regression(&m.lags());
-        let (mut psi_multiple, mut psi_single) = (InformationVector::zeros(model.lags()), InformationVector::zeros(&m.lags()));
+        let (mut psi_multiple, mut psi_single) = (
+            InformationVector::zeros(model.lags()),
+            InformationVector::zeros(&m.lags()),
+        );
         let mut w = [0.0; 3];
         for k in 0..40 {
             let inputs = [(k % 5) as f64 * 0.4, 0.0];
@@ -297,11 +371,17 @@ mod tests {
         // samples 1 and 2 are those of u = 0 (w = (1, e^-0.5) / (1 + e^-0.5) for sigma 1),
         // of sample 3 those of u = 1. Each output is sum_i w_i (-a_i y(k-1) + b_i u(k-1)).
         let locals = [first_order(-0.9, 0.1, 0.0), first_order(-0.5, 0.3, 0.0)];
-        let validity = Validity { centres: vec![[0.0, 0.0], [1.0, 0.0]], sigma: [1.0, 1e9] };
+        let validity = Validity {
+            centres: vec![[0.0, 0.0], [1.0, 0.0]],
+            sigma: [1.0, 1e9],
+        };
         let delays = SchedulingDelays { u: 2, v: 0 };
         let mut model = ScheduledModel::at_rest(&locals, validity, delays, 0.0, [0.0, 0.0]);
         let r = (-0.5f64).exp();
-        let (near_zero, near_one) = ([1.0 / (1.0 + r), r / (1.0 + r)], [r / (1.0 + r), 1.0 / (1.0 + r)]);
+        let (near_zero, near_one) = (
+            [1.0 / (1.0 + r), r / (1.0 + r)],
+            [r / (1.0 + r), 1.0 / (1.0 + r)],
+        );
         let (mut y, mut u_past) = (0.0, 0.0);
         for (k, w) in [near_zero, near_zero, near_one].iter().enumerate() {
             let inputs = [1.0, 0.0];
@@ -311,10 +391,14 @@ mod tests {
             }
             let expected = w[0] * (0.9 * y + 0.1 * u_past) + w[1] * (0.5 * y + 0.3 * u_past);
             let out = model.output(inputs);
-            assert!((out - expected).abs() < 1e-15, "sample {k}: {out} against {expected}");
+            assert!(
+                (out - expected).abs() < 1e-15,
+                "sample {k}: {out} against {expected}"
+            );
             let saved = model.state();
             model.advance(out, inputs);
-            let mut restored = ScheduledModel::at_rest(&locals, model.validity.clone(), delays, 5.0, [2.0, 0.0]);
+            let mut restored =
+                ScheduledModel::at_rest(&locals, model.validity.clone(), delays, 5.0, [2.0, 0.0]);
             assert!(restored.set_state(&model.state()) && restored.state() == model.state());
             assert_eq!(restored.output([0.3, 0.0]), model.output([0.3, 0.0]));
             assert!(!restored.set_state(&saved[1..]));
@@ -325,12 +409,33 @@ mod tests {
     /// feedthrough and intercepts, scheduled `delay_u` samples back along u (one along v).
     fn moving_blend(delay_u: usize) -> ScheduledModel {
         let locals = [
-            Armax { a: vec![-1.5, 0.6], b: vec![vec![0.05, 0.2], vec![0.01]], intercept: 0.02 },
-            Armax { a: vec![-0.7], b: vec![vec![0.0, 0.4, 0.1], vec![0.0]], intercept: -0.1 },
-            Armax { a: vec![-1.2, 0.35], b: vec![vec![0.1], vec![0.0, 0.02]], intercept: 0.0 },
+            Armax {
+                a: vec![-1.5, 0.6],
+                b: vec![vec![0.05, 0.2], vec![0.01]],
+                intercept: 0.02,
+            },
+            Armax {
+                a: vec![-0.7],
+                b: vec![vec![0.0, 0.4, 0.1], vec![0.0]],
+                intercept: -0.1,
+            },
+            Armax {
+                a: vec![-1.2, 0.35],
+                b: vec![vec![0.1], vec![0.0, 0.02]],
+                intercept: 0.0,
+            },
         ];
-        let validity = Validity { centres: vec![[0.0, 4.0], [1.0, 3.5], [2.0, 4.5]], sigma: [0.6, 0.8] };
-        let mut model = ScheduledModel::at_rest(&locals, validity, SchedulingDelays { u: delay_u, v: 1 }, 0.3, [0.7, 4.0]);
+        let validity = Validity {
+            centres: vec![[0.0, 4.0], [1.0, 3.5], [2.0, 4.5]],
+            sigma: [0.6, 0.8],
+        };
+        let mut model = ScheduledModel::at_rest(
+            &locals,
+            validity,
+            SchedulingDelays { u: delay_u, v: 1 },
+            0.3,
+            [0.7, 4.0],
+        );
         for k in 0..7 {
             let inputs = [0.7 + 0.1 * k as f64, 4.0 - 0.05 * k as f64];
             let y = model.output(inputs);
@@ -361,19 +466,35 @@ mod tests {
             let model = moving_blend(delay_u);
             let decision_of = [0, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3, 3];
             let x = [1.4, 0.3, 1.9, 1.0];
-            let inputs = |x: &[f64]| decision_of.iter().enumerate().map(|(k, &j)| [x[j], 4.0 + 0.02 * k as f64]).collect::<Vec<_>>();
+            let inputs = |x: &[f64]| {
+                decision_of
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &j)| [x[j], 4.0 + 0.02 * k as f64])
+                    .collect::<Vec<_>>()
+            };
             let lin = model.linearised(&inputs(&x), &decision_of, 4);
-            assert_eq!(lin.y, simulated(&model, &inputs(&x)), "the outputs are the simulation's, bit for bit");
+            assert_eq!(
+                lin.y,
+                simulated(&model, &inputs(&x)),
+                "the outputs are the simulation's, bit for bit"
+            );
             let h = 1e-4;
             for j in 0..4 {
                 let (mut up, mut down) = (x, x);
                 up[j] += h;
                 down[j] -= h;
-                let (y_up, y_down) = (simulated(&model, &inputs(&up)), simulated(&model, &inputs(&down)));
+                let (y_up, y_down) = (
+                    simulated(&model, &inputs(&up)),
+                    simulated(&model, &inputs(&down)),
+                );
                 for k in 0..decision_of.len() {
                     let difference = (y_up[k] - y_down[k]) / (2.0 * h);
                     let exact = lin.sensitivity[k * 4 + j];
-                    assert!((exact - difference).abs() < 1e-7, "delay {delay_u}, sample {k}, x{j}: {exact} against {difference}");
+                    assert!(
+                        (exact - difference).abs() < 1e-7,
+                        "delay {delay_u}, sample {k}, x{j}: {exact} against {difference}"
+                    );
                 }
             }
         }

@@ -41,7 +41,14 @@ impl PidFilter {
     /// `a2 = Kd/T`, `b1 = -1`, `b2 = 0`.
     pub fn from_gains(kp: f64, ki: f64, kd: f64, sample_time: f64) -> Self {
         let t = sample_time;
-        PidFilter { a: [kp + ki * t / 2.0 + kd / t, -kp + ki * t / 2.0 - 2.0 * kd / t, kd / t], b: [-1.0, 0.0] }
+        PidFilter {
+            a: [
+                kp + ki * t / 2.0 + kd / t,
+                -kp + ki * t / 2.0 - 2.0 * kd / t,
+                kd / t,
+            ],
+            b: [-1.0, 0.0],
+        }
     }
 
     /// A pole of the filter's own dynamics that lets its output grow without bound while
@@ -52,7 +59,10 @@ impl PidFilter {
         if let Some(integrator) = poles.iter().position(|p| (p - 1.0).norm() < 1e-9) {
             poles.swap_remove(integrator);
         }
-        poles.into_iter().filter(|p| p.norm() >= 1.0 - 1e-12).max_by(|p, q| p.norm().total_cmp(&q.norm()))
+        poles
+            .into_iter()
+            .filter(|p| p.norm() >= 1.0 - 1e-12)
+            .max_by(|p, q| p.norm().total_cmp(&q.norm()))
     }
 
     /// `K_I T = a0 + a1 + a2` of an integrating filter; zero for one without a pole at z = 1.
@@ -102,7 +112,10 @@ pub struct FilterState {
 impl FilterState {
     /// At rest with zero error and output `x`.
     pub fn at_rest(x: f64) -> Self {
-        FilterState { e: [0.0; 2], x: [x; 2] }
+        FilterState {
+            e: [0.0; 2],
+            x: [x; 2],
+        }
     }
 
     fn push(&mut self, e: f64, x: f64) {
@@ -190,17 +203,31 @@ pub struct MultipleController {
 impl MultipleController {
     /// Every local filter at rest with output `x0` (the signal held before the start); an
     /// error if the form needs the paper's `b = [-1, 0]` and a filter has other poles.
-    pub fn new(locals: Vec<PidFilter>, limits: [f64; 2], x0: f64, blending: Blending) -> Result<Self, BlendingError> {
+    pub fn new(
+        locals: Vec<PidFilter>,
+        limits: [f64; 2],
+        x0: f64,
+        blending: Blending,
+    ) -> Result<Self, BlendingError> {
         if blending != Blending::Outputs {
             if let Some(i) = locals.iter().position(|l| l.b != [-1.0, 0.0]) {
-                return Err(BlendingError { blending, local: i + 1, b: locals[i].b });
+                return Err(BlendingError {
+                    blending,
+                    local: i + 1,
+                    b: locals[i].b,
+                });
             }
         }
         let n = locals.len();
         Ok(MultipleController {
             states: vec![FilterState::at_rest(x0); n],
             outputs: vec![0.0; n],
-            shared: SharedState { e: [0.0; 2], u: x0, integral: x0, feedforward: 0.0 },
+            shared: SharedState {
+                e: [0.0; 2],
+                u: x0,
+                integral: x0,
+                feedforward: 0.0,
+            },
             current: (x0, x0),
             locals,
             limits,
@@ -215,7 +242,9 @@ impl MultipleController {
     pub fn output(&mut self, e: f64, weights: &[f64], feedforward: f64) -> ControlOutput {
         let unsaturated = match self.blending {
             Blending::Outputs => self.blend_outputs(e, weights, feedforward),
-            Blending::Increments => self.blend_increments(e, weights) + feedforward - self.shared.feedforward,
+            Blending::Increments => {
+                self.blend_increments(e, weights) + feedforward - self.shared.feedforward
+            }
             Blending::Gains => self.blend_gains(e, weights, feedforward),
         };
         let u = unsaturated.clamp(self.limits[0], self.limits[1]);
@@ -230,14 +259,26 @@ impl MultipleController {
     fn blend_outputs(&mut self, e: f64, weights: &[f64], feedforward: f64) -> f64 {
         let mut blended = 0.0;
         let mut integral = 0.0;
-        for (((local, state), out), w) in self.locals.iter().zip(&self.states).zip(&mut self.outputs).zip(weights) {
+        for (((local, state), out), w) in self
+            .locals
+            .iter()
+            .zip(&self.states)
+            .zip(&mut self.outputs)
+            .zip(weights)
+        {
             *out = local.output(state, e);
             blended += w * *out;
             integral += w * local.integral_increment(state.e[0], e);
         }
         if self.winding_up(blended + feedforward, integral) {
             blended = 0.0;
-            for (((local, state), out), w) in self.locals.iter().zip(&self.states).zip(&mut self.outputs).zip(weights) {
+            for (((local, state), out), w) in self
+                .locals
+                .iter()
+                .zip(&self.states)
+                .zip(&mut self.outputs)
+                .zip(weights)
+            {
                 *out -= local.integral_increment(state.e[0], e);
                 blended += w * *out;
             }
@@ -247,7 +288,12 @@ impl MultipleController {
 
     fn blend_increments(&self, e: f64, weights: &[f64]) -> f64 {
         let [e1, e2] = self.shared.e;
-        let increment: f64 = self.locals.iter().zip(weights).map(|(l, w)| w * (l.a[0] * e + l.a[1] * e1 + l.a[2] * e2)).sum();
+        let increment: f64 = self
+            .locals
+            .iter()
+            .zip(weights)
+            .map(|(l, w)| w * (l.a[0] * e + l.a[1] * e1 + l.a[2] * e2))
+            .sum();
         self.shared.u + increment
     }
 
@@ -280,7 +326,12 @@ impl MultipleController {
             }
         }
         let (u, integral) = self.current;
-        self.shared = SharedState { e: [e, self.shared.e[0]], u, integral, feedforward };
+        self.shared = SharedState {
+            e: [e, self.shared.e[0]],
+            u,
+            integral,
+            feedforward,
+        };
     }
 }
 
@@ -293,8 +344,18 @@ mod tests {
         // z^2 + b1 z + b2 by hand: [-1, 0] is z (z - 1), the integrator and 0; [-2, 1] is
         // (z - 1)^2, a double integrator; [-3, 0] is z (z - 3); [0, 1] is z^2 + 1, poles +-i;
         // [-0.5, 0] is z (z - 0.5), a low pass.
-        assert_eq!(PidFilter::from_gains(3.0, 0.1, 0.01, 0.1).unstable_pole(), None);
-        let pole = |b: [f64; 2]| PidFilter { a: [1.0, 0.0, 0.0], b }.unstable_pole().map(|p| (p.re, p.im.abs()));
+        assert_eq!(
+            PidFilter::from_gains(3.0, 0.1, 0.01, 0.1).unstable_pole(),
+            None
+        );
+        let pole = |b: [f64; 2]| {
+            PidFilter {
+                a: [1.0, 0.0, 0.0],
+                b,
+            }
+            .unstable_pole()
+            .map(|p| (p.re, p.im.abs()))
+        };
         assert_eq!(pole([-0.5, 0.0]), None);
         let (re, im) = pole([-2.0, 1.0]).unwrap();
         assert!((re - 1.0).abs() < 1e-6 && im < 1e-6);
@@ -311,7 +372,11 @@ mod tests {
         run_weighted(controller, errors, &[1.0])
     }
 
-    fn run_weighted(controller: &mut MultipleController, errors: &[f64], weights: &[f64]) -> Vec<ControlOutput> {
+    fn run_weighted(
+        controller: &mut MultipleController,
+        errors: &[f64],
+        weights: &[f64],
+    ) -> Vec<ControlOutput> {
         errors
             .iter()
             .map(|&e| {
@@ -327,7 +392,9 @@ mod tests {
         let mut x: u64 = 12345;
         (0..n)
             .map(|_| {
-                x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
             })
             .collect()
@@ -364,7 +431,11 @@ mod tests {
         let mut c = single(PidFilter::from_gains(1.0, 1.0, 0.0, 0.1), [0.0, 2.0]);
         let out = run(&mut c, &[1.0; 200]);
         assert!(out.iter().all(|o| o.u <= 2.0));
-        assert!(out[199].unsaturated < 2.0 + 0.1 + 1e-9, "wound up to {:?}", out[199]);
+        assert!(
+            out[199].unsaturated < 2.0 + 0.1 + 1e-9,
+            "wound up to {:?}",
+            out[199]
+        );
         // Without anti-windup it would be 1 + 0.1 * 199.5 = 20.95.
     }
 
@@ -384,7 +455,11 @@ mod tests {
         for blending in Blending::ALL {
             let mut c = MultipleController::new(vec![filter], [-1e9, 1e9], 0.0, blending).unwrap();
             for (out, x) in run(&mut c, &e).iter().zip(&by_hand) {
-                assert!((out.u - x).abs() < 1e-9, "{blending:?}: {} against {x}", out.u);
+                assert!(
+                    (out.u - x).abs() < 1e-9,
+                    "{blending:?}: {} against {x}",
+                    out.u
+                );
             }
         }
     }
@@ -402,10 +477,14 @@ mod tests {
         // from (1, 0) to (0, 1) then jumps the blend of outputs from x_1 to x_2, by
         // (Ki_1 - Ki_2) * (integral of e) = (1.0 - 0.2) * 0.1 * 10 * 0.5 = 0.4; the other
         // forms stay where they are.
-        let locals = vec![PidFilter::from_gains(2.0, 1.0, 0.0, 0.1), PidFilter::from_gains(5.0, 0.2, 0.0, 0.1)];
+        let locals = vec![
+            PidFilter::from_gains(2.0, 1.0, 0.0, 0.1),
+            PidFilter::from_gains(5.0, 0.2, 0.0, 0.1),
+        ];
         let pulse: Vec<f64> = (0..20).map(|k| if k < 10 { 0.5 } else { 0.0 }).collect();
         for blending in Blending::ALL {
-            let mut c = MultipleController::new(locals.clone(), [-1e9, 1e9], 0.0, blending).unwrap();
+            let mut c =
+                MultipleController::new(locals.clone(), [-1e9, 1e9], 0.0, blending).unwrap();
             let before = run_weighted(&mut c, &pulse, &[1.0, 0.0]).last().unwrap().u;
             let after = run_weighted(&mut c, &[0.0], &[0.0, 1.0])[0].u;
             let jump = after - before;
@@ -424,8 +503,10 @@ mod tests {
         let filter = PidFilter::from_gains(1.0, 0.0, 0.0, 0.1);
         let mut pattern = vec![3.0; 10];
         pattern.extend([1.0; 10]);
-        let mut outputs = MultipleController::new(vec![filter], [0.0, 2.0], 0.0, Blending::Outputs).unwrap();
-        let mut increments = MultipleController::new(vec![filter], [0.0, 2.0], 0.0, Blending::Increments).unwrap();
+        let mut outputs =
+            MultipleController::new(vec![filter], [0.0, 2.0], 0.0, Blending::Outputs).unwrap();
+        let mut increments =
+            MultipleController::new(vec![filter], [0.0, 2.0], 0.0, Blending::Increments).unwrap();
         assert!((run(&mut outputs, &pattern)[19].u - 1.0).abs() < 1e-12);
         assert!(run(&mut increments, &pattern)[19].u.abs() < 1e-12);
     }
@@ -434,7 +515,13 @@ mod tests {
     fn the_velocity_form_does_not_wind_up() {
         // Kp = 1, Ki = 1 on error 1 for 200 samples, u_max = 2: the output is 2 all along, and
         // one sample of error -1 after it brings it below the limit at once (by 2 Kp).
-        let mut c = MultipleController::new(vec![PidFilter::from_gains(1.0, 1.0, 0.0, 0.1)], [0.0, 2.0], 0.0, Blending::Increments).unwrap();
+        let mut c = MultipleController::new(
+            vec![PidFilter::from_gains(1.0, 1.0, 0.0, 0.1)],
+            [0.0, 2.0],
+            0.0,
+            Blending::Increments,
+        )
+        .unwrap();
         assert!(run(&mut c, &[1.0; 200]).iter().all(|o| o.u <= 2.0));
         let back = run(&mut c, &[-1.0])[0];
         assert!(back.u < 2.0 && back.u > -1e-12, "{back:?}");
@@ -442,10 +529,16 @@ mod tests {
 
     #[test]
     fn forms_with_a_shared_past_refuse_other_denominators() {
-        let other = PidFilter { a: [1.0, 0.0, 0.0], b: [-0.5, 0.0] };
+        let other = PidFilter {
+            a: [1.0, 0.0, 0.0],
+            b: [-0.5, 0.0],
+        };
         let paper = PidFilter::from_gains(1.0, 0.1, 0.0, 0.1);
-        assert!(MultipleController::new(vec![paper, other], [0.0, 2.0], 0.0, Blending::Outputs).is_ok());
-        let error = MultipleController::new(vec![paper, other], [0.0, 2.0], 0.0, Blending::Gains).unwrap_err();
+        assert!(
+            MultipleController::new(vec![paper, other], [0.0, 2.0], 0.0, Blending::Outputs).is_ok()
+        );
+        let error = MultipleController::new(vec![paper, other], [0.0, 2.0], 0.0, Blending::Gains)
+            .unwrap_err();
         assert_eq!(error.to_string(), "blending = gains needs every local controller in the form b = [-1, 0], local controller 2 has b = [-0.5, 0.0]");
     }
 }

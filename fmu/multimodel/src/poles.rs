@@ -7,8 +7,8 @@
 //! denominator of a legitimate FIR model.)
 
 use nalgebra::linalg::Schur;
-use nalgebra::DMatrix;
 pub use nalgebra::Complex;
+use nalgebra::DMatrix;
 
 /// The QR sweeps the Schur decomposition of a companion matrix may take.
 pub const MAX_SCHUR_ITERATIONS: usize = 1000;
@@ -28,8 +28,17 @@ pub fn roots(c: &[f64]) -> Vec<Complex<f64>> {
         [c0, c1] => found.extend(quadratic(c0, c1)),
         _ => {
             let n = c.len();
-            let companion = DMatrix::from_fn(n, n, |i, j| if i == 0 { -c[j] } else if i == j + 1 { 1.0 } else { 0.0 });
-            let schur = Schur::try_new(companion, f64::EPSILON, MAX_SCHUR_ITERATIONS).map(|schur| quasi_triangular_eigenvalues(&schur.unpack().1));
+            let companion = DMatrix::from_fn(n, n, |i, j| {
+                if i == 0 {
+                    -c[j]
+                } else if i == j + 1 {
+                    1.0
+                } else {
+                    0.0
+                }
+            });
+            let schur = Schur::try_new(companion, f64::EPSILON, MAX_SCHUR_ITERATIONS)
+                .map(|schur| quasi_triangular_eigenvalues(&schur.unpack().1));
             match schur {
                 Some(values) if values.iter().all(|z| z.is_finite()) => found.extend(values),
                 _ => found.extend(aberth(c)),
@@ -79,7 +88,14 @@ fn quadratic(c0: f64, c1: f64) -> [Complex<f64>; 2] {
 fn aberth(c: &[f64]) -> Vec<Complex<f64>> {
     let n = c.len();
     let radius = 1.0 + c.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
-    let mut z: Vec<Complex<f64>> = (0..n).map(|k| Complex::from_polar(radius, (2.0 * k as f64 + 0.5) * std::f64::consts::PI / n as f64)).collect();
+    let mut z: Vec<Complex<f64>> = (0..n)
+        .map(|k| {
+            Complex::from_polar(
+                radius,
+                (2.0 * k as f64 + 0.5) * std::f64::consts::PI / n as f64,
+            )
+        })
+        .collect();
     let evaluate = |x: Complex<f64>| {
         // Horner: p(x) and p'(x).
         let (mut p, mut dp) = (Complex::new(1.0, 0.0), Complex::new(0.0, 0.0));
@@ -97,7 +113,10 @@ fn aberth(c: &[f64]) -> Vec<Complex<f64>> {
                 continue;
             }
             let newton = p / dp;
-            let repulsion: Complex<f64> = (0..n).filter(|&j| j != i).map(|j| Complex::new(1.0, 0.0) / (z[i] - z[j])).sum();
+            let repulsion: Complex<f64> = (0..n)
+                .filter(|&j| j != i)
+                .map(|j| Complex::new(1.0, 0.0) / (z[i] - z[j]))
+                .sum();
             let step = newton / (Complex::new(1.0, 0.0) - newton * repulsion);
             if step.is_finite() {
                 z[i] -= step;
@@ -144,7 +163,12 @@ mod tests {
         // may move), so the polynomial is unstable.
         let (a, b) = (-0.08540257390918392f64, 1.1152796427133636f64);
         let (p, q) = ([-2.0 * a, a * a], [-2.0 * b, b * b]);
-        let c = [p[0] + q[0], p[1] + q[1] + p[0] * q[0], p[0] * q[1] + p[1] * q[0], p[1] * q[1]];
+        let c = [
+            p[0] + q[0],
+            p[1] + q[1] + p[0] * q[0],
+            p[0] * q[1] + p[1] * q[0],
+            p[1] * q[1],
+        ];
         let m = sorted_moduli(&c);
         assert!(m.iter().all(|x| x.is_finite()), "{m:?}");
         for (found, root) in m.iter().zip([-a, -a, b, b]) {
@@ -166,7 +190,10 @@ mod tests {
         assert_eq!(roots(&[0.0, 0.0, 0.0]), vec![Complex::new(0.0, 0.0); 3]);
         let m = sorted_moduli(&[0.0, 1e-20, 0.0]);
         assert_eq!(m[0], 0.0);
-        assert!((m[1] - 1e-10).abs() < 1e-22 && (m[2] - 1e-10).abs() < 1e-22, "{m:?}");
+        assert!(
+            (m[1] - 1e-10).abs() < 1e-22 && (m[2] - 1e-10).abs() < 1e-22,
+            "{m:?}"
+        );
         // (z - 0.5)^3, a triple root: z^3 - 1.5 z^2 + 0.75 z - 0.125.
         let m = sorted_moduli(&[-1.5, 0.75, -0.125]);
         assert!(m.iter().all(|r| (r - 0.5).abs() < 1e-4), "{m:?}");
@@ -176,10 +203,16 @@ mod tests {
     fn the_aberth_iteration_finds_the_roots_on_its_own() {
         // (z - 0.9)(z + 0.3) = z^2 - 0.6 z - 0.27; times (z^2 - z + 0.5):
         // z^4 - 1.6 z^3 + (0.5 + 0.6 - 0.27) z^2 + (-0.3 + 0.27) z - 0.135 = z^4 - 1.6 z^3 + 0.83 z^2 - 0.03 z - 0.135.
-        let mut m: Vec<f64> = aberth(&[-1.6, 0.83, -0.03, -0.135]).iter().map(|z| z.norm()).collect();
+        let mut m: Vec<f64> = aberth(&[-1.6, 0.83, -0.03, -0.135])
+            .iter()
+            .map(|z| z.norm())
+            .collect();
         m.sort_by(f64::total_cmp);
         let expected = [0.3, 0.5f64.sqrt(), 0.5f64.sqrt(), 0.9];
-        assert!(m.iter().zip(expected).all(|(a, b)| (a - b).abs() < 1e-12), "{m:?}");
+        assert!(
+            m.iter().zip(expected).all(|(a, b)| (a - b).abs() < 1e-12),
+            "{m:?}"
+        );
     }
 
     #[test]

@@ -75,34 +75,62 @@ pub struct Reference {
 impl ReferenceModel {
     /// At rest at output `y`.
     pub fn at_rest(&self, y: f64) -> ReferenceState {
-        ReferenceState { temperature: y, sensor: y, delayed: VecDeque::from(vec![y; self.delay]) }
+        ReferenceState {
+            temperature: y,
+            sensor: y,
+            delayed: VecDeque::from(vec![y; self.delay]),
+        }
     }
 
     /// The feedforward and the reference at setpoint `r` and fan voltage `v`, with the
     /// heater's `limits` (V).
-    pub fn sample(&self, state: &ReferenceState, map: &SteadyStateMap, r: f64, v: f64, [u_min, u_max]: [f64; 2]) -> Reference {
+    pub fn sample(
+        &self,
+        state: &ReferenceState,
+        map: &SteadyStateMap,
+        r: f64,
+        v: f64,
+        [u_min, u_max]: [f64; 2],
+    ) -> Reference {
         let x = state.temperature;
         let demand = map.heating(x, v) + self.heat_storage / self.response_time * (r - x);
         let (low, high) = (u_min.max(0.0).powi(2), u_max.max(0.0).powi(2));
         let at_setpoint = map.heating(r, v);
         let heating = demand.clamp(low.min(at_setpoint), high.max(at_setpoint));
-        Reference { u: heating.clamp(low, high).sqrt(), y: state.sensor, heating }
+        Reference {
+            u: heating.clamp(low, high).sqrt(),
+            y: state.sensor,
+            heating,
+        }
     }
 
     /// The heater voltage in `limits` that holds the model at rest at `y` (V).
     pub fn rest_voltage(map: &SteadyStateMap, y: f64, v: f64, [u_min, u_max]: [f64; 2]) -> f64 {
-        map.heating(y, v).clamp(u_min.max(0.0).powi(2), u_max.max(0.0).powi(2)).sqrt()
+        map.heating(y, v)
+            .clamp(u_min.max(0.0).powi(2), u_max.max(0.0).powi(2))
+            .sqrt()
     }
 
     /// One sample on under the heating input `heating` at fan voltage `v`.
-    pub fn advance(&self, state: &mut ReferenceState, map: &SteadyStateMap, heating: f64, v: f64, sample_time: f64) {
+    pub fn advance(
+        &self,
+        state: &mut ReferenceState,
+        map: &SteadyStateMap,
+        heating: f64,
+        v: f64,
+        sample_time: f64,
+    ) {
         let slope = map.slope(v);
         let share = -(-sample_time * slope / self.heat_storage).exp_m1() / slope;
         let x = state.temperature + (heating - map.heating(state.temperature, v)) * share;
         state.temperature = x;
         state.delayed.push_back(x);
         let x_delayed = state.delayed.pop_front().unwrap_or(x);
-        let lag = if self.sensor_time > 0.0 { (-sample_time / self.sensor_time).exp() } else { 0.0 };
+        let lag = if self.sensor_time > 0.0 {
+            (-sample_time / self.sensor_time).exp()
+        } else {
+            0.0
+        };
         state.sensor = x_delayed + (state.sensor - x_delayed) * lag;
     }
 }
@@ -112,11 +140,18 @@ mod tests {
     use super::*;
 
     /// `p_ss(y, v) = 2 (y - 1)` at every v: b = 2, rest at y = 1 with the heater off.
-    const MAP: SteadyStateMap = SteadyStateMap { c: [-2.0, 0.0, 0.0, 2.0, 0.0] };
+    const MAP: SteadyStateMap = SteadyStateMap {
+        c: [-2.0, 0.0, 0.0, 2.0, 0.0],
+    };
     const T: f64 = 0.1;
 
     fn model(sensor_time: f64, delay: usize) -> ReferenceModel {
-        ReferenceModel { response_time: 2.0, heat_storage: 20.0, sensor_time, delay }
+        ReferenceModel {
+            response_time: 2.0,
+            heat_storage: 20.0,
+            sensor_time,
+            delay,
+        }
     }
 
     fn run(model: &ReferenceModel, r: f64, limits: [f64; 2], samples: usize) -> Vec<Reference> {
@@ -134,7 +169,10 @@ mod tests {
     fn at_rest_at_the_setpoint_it_gives_the_maps_heater_voltage() {
         // p_ss(1.5) = 1, so u = 1 and nothing moves.
         for reference in run(&model(2.0, 3), 1.5, [0.0, 2.0], 50) {
-            assert!((reference.u - 1.0).abs() < 1e-12 && (reference.y - 1.5).abs() < 1e-12, "{reference:?}");
+            assert!(
+                (reference.u - 1.0).abs() < 1e-12 && (reference.y - 1.5).abs() < 1e-12,
+                "{reference:?}"
+            );
         }
     }
 
@@ -146,16 +184,29 @@ mod tests {
         // K_h = 20, T_r = 2: a factor 0.04975 where a lag of T_r sampled would have
         // 1 - exp(-T / T_r) = 0.04877. With r = 1.6 from 1.5: p(0) = 1 + 10 * 0.1 = 2,
         // inside [0, 4].
-        let m = ReferenceModel { sensor_time: 0.0, delay: 0, ..model(0.0, 0) };
+        let m = ReferenceModel {
+            sensor_time: 0.0,
+            delay: 0,
+            ..model(0.0, 0)
+        };
         let out = run(&m, 1.6, [0.0, 2.0], 60);
         let step = (1.0 - (-T * 2.0 / 20.0f64).exp()) * 20.0 / (2.0 * 2.0);
         let mut x: f64 = 1.5;
         for (k, reference) in out.iter().enumerate().skip(1) {
             x += step * (1.6 - x);
-            assert!((reference.y - x).abs() < 1e-12, "sample {k}: {} against {x}", reference.y);
+            assert!(
+                (reference.y - x).abs() < 1e-12,
+                "sample {k}: {} against {x}",
+                reference.y
+            );
         }
         // So after 2 s (20 samples) about 1 - 1/e of the step: 0.1 (1 - 0.04975)^20 = 0.0360 left.
-        assert!((out[20].y - (1.6 - 0.1 * (1.0f64 - step).powi(20))).abs() < 1e-12 && (1.6 - out[20].y - 0.0360).abs() < 1e-4, "{:?}", out[20]);
+        assert!(
+            (out[20].y - (1.6 - 0.1 * (1.0f64 - step).powi(20))).abs() < 1e-12
+                && (1.6 - out[20].y - 0.0360).abs() < 1e-4,
+            "{:?}",
+            out[20]
+        );
     }
 
     #[test]
@@ -168,7 +219,10 @@ mod tests {
         // the sensor sees nothing for the delay of 3 samples.
         assert!((out[3].y - 1.5).abs() < 1e-12 && out[4].y > 1.5);
         let last = out.last().unwrap();
-        assert!((last.y - 2.5).abs() < 1e-6 && (last.u - 3f64.sqrt()).abs() < 1e-6, "{last:?}");
+        assert!(
+            (last.y - 2.5).abs() < 1e-6 && (last.u - 3f64.sqrt()).abs() < 1e-6,
+            "{last:?}"
+        );
         // The reference never passes the setpoint.
         assert!(out.iter().all(|r| r.y <= 2.5 + 1e-9));
     }

@@ -50,7 +50,11 @@ crate::choice::impl_choice!(Scheduling, "scheduling point");
 
 impl Scheduling {
     /// Every choice, with its number as an FMU parameter (`scheduling`).
-    pub const ALL: [Scheduling; 3] = [Scheduling::PreviousOutput, Scheduling::Measurement, Scheduling::Setpoint];
+    pub const ALL: [Scheduling; 3] = [
+        Scheduling::PreviousOutput,
+        Scheduling::Measurement,
+        Scheduling::Setpoint,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -82,7 +86,11 @@ impl SteadyStateMap {
 
     /// The heating input `u_ss(y, v)^2` itself, unclamped (V^2): `p_ss(y, v)`.
     pub fn heating(&self, y: f64, v: f64) -> f64 {
-        self.c.iter().zip(Self::terms(y, v)).map(|(c, x)| c * x).sum()
+        self.c
+            .iter()
+            .zip(Self::terms(y, v))
+            .map(|(c, x)| c * x)
+            .sum()
     }
 
     /// `dp_ss/dy` at fan voltage `v`: `c_y + c_yv v` (V).
@@ -114,7 +122,14 @@ impl Schedule {
     /// Weights at the previous output and no feedforward: how a single PID, or the paper's
     /// controllers, run (`map` is then used by nothing).
     pub fn unscheduled(map: SteadyStateMap) -> Schedule {
-        Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0, reference: None }
+        Schedule {
+            scheduling: Scheduling::PreviousOutput,
+            map,
+            feedforward: false,
+            feedforward_gain: 1.0,
+            setpoint_feedforward_gain: 0.0,
+            reference: None,
+        }
     }
 }
 
@@ -210,7 +225,8 @@ impl ScheduledController {
         let at_start_fan = u_ss(r, v0);
         let mut level = 0.0;
         if schedule.setpoint_feedforward_gain != 0.0 {
-            level += schedule.setpoint_feedforward_gain * (at_start_fan - self.u_reference.unwrap_or(at_start_fan));
+            level += schedule.setpoint_feedforward_gain
+                * (at_start_fan - self.u_reference.unwrap_or(at_start_fan));
         }
         if schedule.feedforward {
             level += schedule.feedforward_gain * (u_ss(r, v) - at_start_fan);
@@ -226,14 +242,27 @@ impl ScheduledController {
         let (e, feedforward, heating) = match self.schedule.reference {
             Some(model) => {
                 let reference = self.reference_at(&model, inputs);
-                let level = reference.u - self.u_reference.unwrap_or_else(|| self.rest_voltage(inputs));
+                let level = reference.u
+                    - self
+                        .u_reference
+                        .unwrap_or_else(|| self.rest_voltage(inputs));
                 (reference.y - inputs[1], level, Some(reference.heating))
             }
             None => (inputs[0] - inputs[1], self.feedforward_level(inputs), None),
         };
         let point = self.point(inputs);
-        let ScheduledController { controller, weights, validity, .. } = self;
-        (e, controller.output(e, weights.at(validity, &point), feedforward), feedforward, heating)
+        let ScheduledController {
+            controller,
+            weights,
+            validity,
+            ..
+        } = self;
+        (
+            e,
+            controller.output(e, weights.at(validity, &point), feedforward),
+            feedforward,
+            heating,
+        )
     }
 
     /// The reference output `y_m` of the current sample (two degrees of freedom; else `r`).
@@ -262,11 +291,23 @@ impl ScheduledController {
                 if self.reference.is_none() {
                     self.u_reference = Some(self.rest_voltage(inputs));
                 }
-                let state = self.reference.get_or_insert_with(|| model.at_rest(inputs[1]));
-                model.advance(state, &self.schedule.map, heating, inputs[2], self.sample_time);
+                let state = self
+                    .reference
+                    .get_or_insert_with(|| model.at_rest(inputs[1]));
+                model.advance(
+                    state,
+                    &self.schedule.map,
+                    heating,
+                    inputs[2],
+                    self.sample_time,
+                );
             }
             _ if self.u_reference.is_none() => {
-                self.u_reference = Some(self.schedule.map.heater_voltage(inputs[0], self.v_reference, self.controller.limits));
+                self.u_reference = Some(self.schedule.map.heater_voltage(
+                    inputs[0],
+                    self.v_reference,
+                    self.controller.limits,
+                ));
             }
             _ => {}
         }
@@ -282,20 +323,56 @@ mod tests {
     fn the_map_by_hand() {
         // u^2 = (y - 1)(2 + 0.5 v) = -2 - 0.5 v + 2 y + 0.5 y v: at y = 1.5, v = 4,
         // u^2 = 0.5 * 4 = 2, u = sqrt 2.
-        let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
+        let map = SteadyStateMap {
+            c: [-2.0, -0.5, 0.0, 2.0, 0.5],
+        };
         assert!((map.heater_voltage(1.5, 4.0, [0.0, 2.0]) - 2f64.sqrt()).abs() < 1e-12);
         // Below ambient: u^2 < 0, the lower limit; far above: the upper one.
         assert_eq!(map.heater_voltage(0.9, 4.0, [0.0, 2.0]), 0.0);
         assert_eq!(map.heater_voltage(3.0, 4.0, [0.0, 2.0]), 2.0);
-        assert!(map.rises_at(3.0) && !SteadyStateMap { c: [0.0, 0.0, 0.0, 1.0, -0.5] }.rises_at(3.0));
+        assert!(
+            map.rises_at(3.0)
+                && !SteadyStateMap {
+                    c: [0.0, 0.0, 0.0, 1.0, -0.5]
+                }
+                .rises_at(3.0)
+        );
     }
 
-    fn at_rest(blending: Blending, scheduling: Scheduling, feedforward: bool) -> ScheduledController {
+    fn at_rest(
+        blending: Blending,
+        scheduling: Scheduling,
+        feedforward: bool,
+    ) -> ScheduledController {
         // Two local PIs on the map u^2 = (y - 1)(2 + 0.5 v), centres at u = 0.5 and 1.5.
-        let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
-        let locals = vec![PidFilter::from_gains(1.0, 0.5, 0.0, 0.1), PidFilter::from_gains(3.0, 0.1, 0.0, 0.1)];
-        let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
-        ScheduledController::new(locals, [0.0, 2.0], blending, validity, Schedule { scheduling, map, feedforward, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.0, reference: None }, [1.0, 4.0], 0.1).unwrap()
+        let map = SteadyStateMap {
+            c: [-2.0, -0.5, 0.0, 2.0, 0.5],
+        };
+        let locals = vec![
+            PidFilter::from_gains(1.0, 0.5, 0.0, 0.1),
+            PidFilter::from_gains(3.0, 0.1, 0.0, 0.1),
+        ];
+        let validity = Validity {
+            centres: vec![[0.5, 4.0], [1.5, 4.0]],
+            sigma: [0.5, 1.0],
+        };
+        ScheduledController::new(
+            locals,
+            [0.0, 2.0],
+            blending,
+            validity,
+            Schedule {
+                scheduling,
+                map,
+                feedforward,
+                feedforward_gain: 1.0,
+                setpoint_feedforward_gain: 0.0,
+                reference: None,
+            },
+            [1.0, 4.0],
+            0.1,
+        )
+        .unwrap()
     }
 
     fn step(c: &mut ScheduledController, inputs: [f64; 3]) -> f64 {
@@ -313,16 +390,26 @@ mod tests {
             let mut c = at_rest(blending, Scheduling::PreviousOutput, true);
             assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12);
             let up = step(&mut c, [1.5, 1.5, 5.0]);
-            assert!((up - (1.0 + 1.5 - 2f64.sqrt())).abs() < 1e-12, "{blending:?}: {up}");
+            assert!(
+                (up - (1.0 + 1.5 - 2f64.sqrt())).abs() < 1e-12,
+                "{blending:?}: {up}"
+            );
             assert!((step(&mut c, [1.5, 1.5, 5.0]) - up).abs() < 1e-12);
-            assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12, "{blending:?}");
+            assert!(
+                (step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12,
+                "{blending:?}"
+            );
             let mut off = at_rest(blending, Scheduling::PreviousOutput, false);
             assert!((step(&mut off, [1.5, 1.5, 5.0]) - 1.0).abs() < 1e-12);
             // With a feedforward gain of 0.6, 0.6 times the same change.
             let mut scaled = at_rest(blending, Scheduling::PreviousOutput, true);
             scaled.schedule.feedforward_gain = 0.6;
             step(&mut scaled, [1.5, 1.5, 4.0]);
-            assert!((step(&mut scaled, [1.5, 1.5, 5.0]) - (1.0 + 0.6 * (1.5 - 2f64.sqrt()))).abs() < 1e-12, "{blending:?}");
+            assert!(
+                (step(&mut scaled, [1.5, 1.5, 5.0]) - (1.0 + 0.6 * (1.5 - 2f64.sqrt()))).abs()
+                    < 1e-12,
+                "{blending:?}"
+            );
         }
     }
 
@@ -333,11 +420,32 @@ mod tests {
         // integral's trapezoid step, Ki T (e(k) + e(k-1)) / 2.
         // At v = 4, u_ss(1.5, 4) = sqrt 2 and u_ss(1.7, 4) = sqrt(0.7 * 4) = sqrt 2.8, so the
         // level adds 0.25 (sqrt 2.8 - sqrt 2) at g_r = 0.25.
-        let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
+        let map = SteadyStateMap {
+            c: [-2.0, -0.5, 0.0, 2.0, 0.5],
+        };
         let locals = vec![PidFilter::from_gains(0.0, 0.3, 0.0, 0.1); 2];
-        let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
-        let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: false, feedforward_gain: 1.0, setpoint_feedforward_gain: 0.25, reference: None };
-        let mut c = ScheduledController::new(locals, [0.0, 2.0], Blending::Gains, validity, schedule, [1.0, 4.0], 0.1).unwrap();
+        let validity = Validity {
+            centres: vec![[0.5, 4.0], [1.5, 4.0]],
+            sigma: [0.5, 1.0],
+        };
+        let schedule = Schedule {
+            scheduling: Scheduling::PreviousOutput,
+            map,
+            feedforward: false,
+            feedforward_gain: 1.0,
+            setpoint_feedforward_gain: 0.25,
+            reference: None,
+        };
+        let mut c = ScheduledController::new(
+            locals,
+            [0.0, 2.0],
+            Blending::Gains,
+            validity,
+            schedule,
+            [1.0, 4.0],
+            0.1,
+        )
+        .unwrap();
         // At rest, r = y = 1.5: u stays at u_start = 1 (the first sample has no previous r).
         assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12);
         assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12);
@@ -359,19 +467,57 @@ mod tests {
         // Setpoint and fan move apart and in the same sample, in every form; the level at
         // each point is that function of the point alone, and back at (1.5, 4) it is 0.
         let u_ss = |y: f64, v: f64| ((y - 1.0) * (2.0 + 0.5 * v)).sqrt();
-        let f = |r: f64, v: f64| 0.25 * (u_ss(r, 4.0) - 2f64.sqrt()) + 0.6 * (u_ss(r, v) - u_ss(r, 4.0));
-        let path = [[1.5, 4.0], [1.7, 4.0], [1.7, 4.6], [1.4, 4.6], [1.6, 3.5], [1.6, 4.0], [1.7, 4.6], [1.5, 4.0]];
+        let f = |r: f64, v: f64| {
+            0.25 * (u_ss(r, 4.0) - 2f64.sqrt()) + 0.6 * (u_ss(r, v) - u_ss(r, 4.0))
+        };
+        let path = [
+            [1.5, 4.0],
+            [1.7, 4.0],
+            [1.7, 4.6],
+            [1.4, 4.6],
+            [1.6, 3.5],
+            [1.6, 4.0],
+            [1.7, 4.6],
+            [1.5, 4.0],
+        ];
         for blending in Blending::ALL {
-            let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
-            let schedule = Schedule { scheduling: Scheduling::PreviousOutput, map, feedforward: true, feedforward_gain: 0.6, setpoint_feedforward_gain: 0.25, reference: None };
-            let validity = Validity { centres: vec![[0.5, 4.0], [1.5, 4.0]], sigma: [0.5, 1.0] };
-            let mut c = ScheduledController::new(vec![PidFilter::from_gains(0.0, 0.0, 0.0, 0.1); 2], [0.0, 2.0], blending, validity, schedule, [1.0, 4.0], 0.1).unwrap();
+            let map = SteadyStateMap {
+                c: [-2.0, -0.5, 0.0, 2.0, 0.5],
+            };
+            let schedule = Schedule {
+                scheduling: Scheduling::PreviousOutput,
+                map,
+                feedforward: true,
+                feedforward_gain: 0.6,
+                setpoint_feedforward_gain: 0.25,
+                reference: None,
+            };
+            let validity = Validity {
+                centres: vec![[0.5, 4.0], [1.5, 4.0]],
+                sigma: [0.5, 1.0],
+            };
+            let mut c = ScheduledController::new(
+                vec![PidFilter::from_gains(0.0, 0.0, 0.0, 0.1); 2],
+                [0.0, 2.0],
+                blending,
+                validity,
+                schedule,
+                [1.0, 4.0],
+                0.1,
+            )
+            .unwrap();
             for [r, v] in path {
                 // r = y: no error, only the level moves u.
                 let u = step(&mut c, [r, r, v]);
-                assert!((u - (1.0 + f(r, v))).abs() < 1e-12, "{blending:?} at ({r}, {v}): {u}");
+                assert!(
+                    (u - (1.0 + f(r, v))).abs() < 1e-12,
+                    "{blending:?} at ({r}, {v}): {u}"
+                );
             }
-            assert!((step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12, "{blending:?}");
+            assert!(
+                (step(&mut c, [1.5, 1.5, 4.0]) - 1.0).abs() < 1e-12,
+                "{blending:?}"
+            );
         }
     }
 
@@ -379,16 +525,43 @@ mod tests {
     /// `K_h` = 20 V s, a 1 s sensor and 2 samples of delay, `T_r` = 2 s, at y = r = 1.5,
     /// v = 4 (u_start = sqrt 2).
     fn two_degrees() -> ScheduledController {
-        let map = SteadyStateMap { c: [-2.0, -0.5, 0.0, 2.0, 0.5] };
-        let reference = ReferenceModel { response_time: 2.0, heat_storage: 20.0, sensor_time: 1.0, delay: 2 };
-        let schedule = Schedule { reference: Some(reference), ..Schedule::unscheduled(map) };
-        let validity = Validity { centres: vec![[1.0, 4.0]], sigma: [1.0, 1.0] };
-        ScheduledController::new(vec![PidFilter::from_gains(2.0, 0.2, 0.0, 0.1)], [0.0, 2.0], Blending::Gains, validity, schedule, [2f64.sqrt(), 4.0], 0.1).unwrap()
+        let map = SteadyStateMap {
+            c: [-2.0, -0.5, 0.0, 2.0, 0.5],
+        };
+        let reference = ReferenceModel {
+            response_time: 2.0,
+            heat_storage: 20.0,
+            sensor_time: 1.0,
+            delay: 2,
+        };
+        let schedule = Schedule {
+            reference: Some(reference),
+            ..Schedule::unscheduled(map)
+        };
+        let validity = Validity {
+            centres: vec![[1.0, 4.0]],
+            sigma: [1.0, 1.0],
+        };
+        ScheduledController::new(
+            vec![PidFilter::from_gains(2.0, 0.2, 0.0, 0.1)],
+            [0.0, 2.0],
+            Blending::Gains,
+            validity,
+            schedule,
+            [2f64.sqrt(), 4.0],
+            0.1,
+        )
+        .unwrap()
     }
 
     /// Runs `c` against a plant that is a reference model on `map` with `plant`'s settings,
     /// from rest at 1.5 V, through the setpoints `r` (one per sample); `(y, u, y_m)` per sample.
-    fn against(c: &mut ScheduledController, plant: ReferenceModel, map: SteadyStateMap, r: &[f64]) -> Vec<(f64, f64, f64)> {
+    fn against(
+        c: &mut ScheduledController,
+        plant: ReferenceModel,
+        map: SteadyStateMap,
+        r: &[f64],
+    ) -> Vec<(f64, f64, f64)> {
         let mut state = plant.at_rest(1.5);
         r.iter()
             .map(|&r| {
@@ -419,7 +592,10 @@ mod tests {
         }
         assert_eq!(run[10].1, 2.0);
         let (y, u, _) = *run.last().unwrap();
-        assert!((y - 1.9).abs() < 1e-6 && (u - 3.6f64.sqrt()).abs() < 1e-6, "{y} {u}");
+        assert!(
+            (y - 1.9).abs() < 1e-6 && (u - 3.6f64.sqrt()).abs() < 1e-6,
+            "{y} {u}"
+        );
         assert!(run.iter().all(|&(y, _, _)| y <= 1.9 + 1e-9));
     }
 
@@ -440,12 +616,22 @@ mod tests {
         // temperature: the reference model's feedforward alone would settle 0.15 V low;
         // the PI on y_m - y brings y to the setpoint.
         let mut c = two_degrees();
-        let plant = ReferenceModel { heat_storage: 30.0, sensor_time: 1.5, delay: 3, ..c.schedule.reference.unwrap() };
-        let map = SteadyStateMap { c: [-1.7, -0.5, 0.0, 2.0, 0.5] };
+        let plant = ReferenceModel {
+            heat_storage: 30.0,
+            sensor_time: 1.5,
+            delay: 3,
+            ..c.schedule.reference.unwrap()
+        };
+        let map = SteadyStateMap {
+            c: [-1.7, -0.5, 0.0, 2.0, 0.5],
+        };
         let r: Vec<f64> = (0..4000).map(|k| if k < 10 { 1.5 } else { 1.8 }).collect();
         let run = against(&mut c, plant, map, &r);
         let (y, _, y_m) = *run.last().unwrap();
-        assert!((y - 1.8).abs() < 1e-4 && (y_m - 1.8).abs() < 1e-6, "y {y}, y_m {y_m}");
+        assert!(
+            (y - 1.8).abs() < 1e-4 && (y_m - 1.8).abs() < 1e-6,
+            "y {y}, y_m {y_m}"
+        );
     }
 
     #[test]
@@ -453,9 +639,16 @@ mod tests {
         // At y = 1.5, v = 4: u_ss = sqrt 2 = 1.414, near the second centre; at r = 1.1,
         // u_ss = sqrt(0.4) = 0.632, near the first; u(k-1) = u_start = 1, halfway.
         let inputs = [1.1, 1.5, 4.0];
-        let w = |scheduling| at_rest(Blending::Gains, scheduling, false).weights(inputs).to_vec();
+        let w = |scheduling| {
+            at_rest(Blending::Gains, scheduling, false)
+                .weights(inputs)
+                .to_vec()
+        };
         let by_hand = |u: f64| {
-            let rho = [(-0.5 * ((u - 0.5) / 0.5f64).powi(2)).exp(), (-0.5 * ((u - 1.5) / 0.5f64).powi(2)).exp()];
+            let rho = [
+                (-0.5 * ((u - 0.5) / 0.5f64).powi(2)).exp(),
+                (-0.5 * ((u - 1.5) / 0.5f64).powi(2)).exp(),
+            ];
             rho[1] / (rho[0] + rho[1])
         };
         assert!((w(Scheduling::Measurement)[1] - by_hand(2f64.sqrt())).abs() < 1e-12);

@@ -111,8 +111,15 @@ impl Grid {
                 }
             }
         }
-        let place = |axis: &[f64], c: f64| axis.iter().position(|&x| x == c).expect("every coordinate is on its axis");
-        let places: Vec<[usize; 2]> = centres.iter().map(|c| [place(&axes[0], c[0]), place(&axes[1], c[1])]).collect();
+        let place = |axis: &[f64], c: f64| {
+            axis.iter()
+                .position(|&x| x == c)
+                .expect("every coordinate is on its axis")
+        };
+        let places: Vec<[usize; 2]> = centres
+            .iter()
+            .map(|c| [place(&axes[0], c[0]), place(&axes[1], c[1])])
+            .collect();
         let mut seen = vec![false; axes[0].len() * axes[1].len()];
         for [i, j] in &places {
             if std::mem::replace(&mut seen[i * axes[1].len() + j], true) {
@@ -120,7 +127,12 @@ impl Grid {
             }
         }
         let factors = [vec![0.0; axes[0].len()], vec![0.0; axes[1].len()]];
-        (seen.iter().all(|&s| s) && centres.len() > 1).then_some(Grid { axes, places, at: [f64::NAN; 2], factors })
+        (seen.iter().all(|&s| s) && centres.len() > 1).then_some(Grid {
+            axes,
+            places,
+            at: [f64::NAN; 2],
+            factors,
+        })
     }
 
     /// The weights at `z` into `weights`, each axis's factors computed again only where
@@ -146,7 +158,11 @@ impl Grid {
 
 impl CachedWeights {
     pub fn new(regimes: usize) -> Self {
-        CachedWeights { point: [f64::NAN; 2], weights: vec![0.0; regimes], grid: None }
+        CachedWeights {
+            point: [f64::NAN; 2],
+            weights: vec![0.0; regimes],
+            grid: None,
+        }
     }
 
     /// Forgets the cached point (call it when the validity functions change).
@@ -200,13 +216,22 @@ pub struct PointHistory {
 impl PointHistory {
     /// The history of inputs held at `inputs`.
     pub fn at_rest(delays: SchedulingDelays, inputs: [f64; 2]) -> Self {
-        PointHistory { delays, past: std::iter::repeat_n(inputs, delays.u.max(delays.v)).collect() }
+        PointHistory {
+            delays,
+            past: std::iter::repeat_n(inputs, delays.u.max(delays.v)).collect(),
+        }
     }
 
     /// The operating point of the sample whose inputs are `inputs`.
     #[inline]
     pub fn point(&self, inputs: [f64; 2]) -> [f64; 2] {
-        let at = |delay: usize, axis: usize| if delay == 0 { inputs[axis] } else { self.past[delay - 1][axis] };
+        let at = |delay: usize, axis: usize| {
+            if delay == 0 {
+                inputs[axis]
+            } else {
+                self.past[delay - 1][axis]
+            }
+        };
         [at(self.delays.u, 0), at(self.delays.v, 1)]
     }
 
@@ -244,7 +269,10 @@ mod tests {
 
     fn paper() -> Validity {
         // DESIGN section 4: the centres of the four regime boxes, sigma_u = 0.43, sigma_v = 0.40.
-        Validity { centres: vec![[0.5, 3.5], [0.5, 4.5], [1.5, 3.5], [1.5, 4.5]], sigma: [0.43, 0.40] }
+        Validity {
+            centres: vec![[0.5, 3.5], [0.5, 4.5], [1.5, 3.5], [1.5, 4.5]],
+            sigma: [0.43, 0.40],
+        }
     }
 
     #[test]
@@ -253,7 +281,13 @@ mod tests {
         // and their sum -5.82916. w_1 = 1 / (1 + 0.04394 + 0.06693 + 0.00294) = 0.8979.
         let mut w = [0.0; 4];
         paper().validity_weights(&[0.5, 3.5], &mut w);
-        let e = [0.0f64, -3.125, -0.5 / (0.43f64 * 0.43), -3.125 - 0.5 / (0.43f64 * 0.43)].map(f64::exp);
+        let e = [
+            0.0f64,
+            -3.125,
+            -0.5 / (0.43f64 * 0.43),
+            -3.125 - 0.5 / (0.43f64 * 0.43),
+        ]
+        .map(f64::exp);
         let total: f64 = e.iter().sum();
         for (w, e) in w.iter().zip(e) {
             assert!((w - e / total).abs() < 1e-15, "{w} against {}", e / total);
@@ -265,7 +299,10 @@ mod tests {
     /// weights far from a centre are many orders below the largest).
     fn assert_close(w: &[f64], expected: &[f64], tolerance: f64) {
         for (a, b) in w.iter().zip(expected) {
-            assert!((a - b).abs() <= tolerance * b.abs().max(f64::MIN_POSITIVE), "{w:?} against {expected:?}");
+            assert!(
+                (a - b).abs() <= tolerance * b.abs().max(f64::MIN_POSITIVE),
+                "{w:?} against {expected:?}"
+            );
         }
     }
 
@@ -289,10 +326,16 @@ mod tests {
         // far from the centres (u = 100: every full exponential underflows, as above),
         // the heater moving alone, then the fan: the separated product against the
         // Gaussian of each centre.
-        let mut centres: Vec<[f64; 2]> = [0.5, 3.5, 1.2].iter().flat_map(|&v| [0.1, 1.9, 1.0].map(|u| [u, v])).collect();
+        let mut centres: Vec<[f64; 2]> = [0.5, 3.5, 1.2]
+            .iter()
+            .flat_map(|&v| [0.1, 1.9, 1.0].map(|u| [u, v]))
+            .collect();
         centres.swap(0, 7);
         centres.swap(2, 5);
-        let validity = Validity { centres, sigma: [0.45, 0.6] };
+        let validity = Validity {
+            centres,
+            sigma: [0.45, 0.6],
+        };
         let mut cache = CachedWeights::new(9);
         let mut fresh = [0.0; 9];
         // Both compute `exp(e - largest)` from exponents `e` that carry their own rounding,
@@ -301,22 +344,42 @@ mod tests {
         for z in [[0.1, 3.5], [0.7, 3.5], [1.3, 3.5], [1.3, 2.2], [0.55, 1.2]] {
             validity.validity_weights(&z, &mut fresh);
             assert_close(cache.at(&validity, &z), &fresh, 1e-14);
-            assert!(cache.grid.as_ref().is_some_and(Option::is_some), "the grid was not found");
+            assert!(
+                cache.grid.as_ref().is_some_and(Option::is_some),
+                "the grid was not found"
+            );
         }
         for z in [[100.0, 2.2], [-3.0, 9.0]] {
             validity.validity_weights(&z, &mut fresh);
-            let largest = cache.at(&validity, &z).iter().zip(&fresh).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let largest = cache
+                .at(&validity, &z)
+                .iter()
+                .zip(&fresh)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
             assert!(largest < 1e-12, "{z:?}: {largest}");
-            assert!(cache.grid.as_ref().is_some_and(Option::is_some), "the grid was not found");
+            assert!(
+                cache.grid.as_ref().is_some_and(Option::is_some),
+                "the grid was not found"
+            );
         }
     }
 
     #[test]
     fn centres_that_are_not_a_grid_keep_the_full_weights() {
         // Three corners of a square (one pair missing), and a centre listed twice.
-        for centres in [vec![[0.5, 3.5], [1.5, 3.5], [0.5, 4.5]], vec![[0.5, 3.5], [0.5, 3.5], [1.5, 4.5], [1.5, 3.5]]] {
-            let validity = Validity { centres, sigma: [0.43, 0.4] };
-            let (mut cache, mut fresh) = (CachedWeights::new(validity.len()), vec![0.0; validity.len()]);
+        for centres in [
+            vec![[0.5, 3.5], [1.5, 3.5], [0.5, 4.5]],
+            vec![[0.5, 3.5], [0.5, 3.5], [1.5, 4.5], [1.5, 3.5]],
+        ] {
+            let validity = Validity {
+                centres,
+                sigma: [0.43, 0.4],
+            };
+            let (mut cache, mut fresh) = (
+                CachedWeights::new(validity.len()),
+                vec![0.0; validity.len()],
+            );
             validity.validity_weights(&[0.9, 4.1], &mut fresh);
             assert_eq!(cache.at(&validity, &[0.9, 4.1]), fresh.as_slice());
             assert_eq!(cache.grid, Some(None));
@@ -328,11 +391,17 @@ mod tests {
         // At u = 100 every rho underflows to 0 in f64; the weights still sum to one and
         // favour the regimes with the nearer centre (u_c = 1.5), equally.
         let validity = paper();
-        assert_eq!(validity.exponent(&validity.centres[2], &[100.0, 4.0]).exp(), 0.0);
+        assert_eq!(
+            validity.exponent(&validity.centres[2], &[100.0, 4.0]).exp(),
+            0.0
+        );
         let mut w = [0.0; 4];
         validity.validity_weights(&[100.0, 4.0], &mut w);
         assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-15);
-        assert!((w[2] - 0.5).abs() < 1e-12 && (w[3] - 0.5).abs() < 1e-12, "{w:?}");
+        assert!(
+            (w[2] - 0.5).abs() < 1e-12 && (w[3] - 0.5).abs() < 1e-12,
+            "{w:?}"
+        );
     }
 
     #[test]
@@ -343,8 +412,12 @@ mod tests {
         let mut history = PointHistory::at_rest(delays, [0.5, 4.0]);
         let inputs = [[1.0, 3.0], [2.0, 5.0], [0.0, 4.0], [1.5, 3.5]];
         let expected = [[0.5, 4.0], [0.5, 3.0], [1.0, 5.0], [2.0, 4.0]];
-        let u: Vec<f64> = std::iter::once(0.5).chain(inputs.iter().map(|x| x[0])).collect();
-        let v: Vec<f64> = std::iter::once(4.0).chain(inputs.iter().map(|x| x[1])).collect();
+        let u: Vec<f64> = std::iter::once(0.5)
+            .chain(inputs.iter().map(|x| x[0]))
+            .collect();
+        let v: Vec<f64> = std::iter::once(4.0)
+            .chain(inputs.iter().map(|x| x[1]))
+            .collect();
         for (k, (x, e)) in inputs.iter().zip(expected).enumerate() {
             assert_eq!(history.point(*x), e, "sample {k}");
             // The same point from a record whose sample 0 is the rest.

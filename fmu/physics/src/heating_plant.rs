@@ -84,7 +84,11 @@ impl Default for PlantParameters {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlantError {
     #[error("{name} = {value}: {reason}")]
-    Parameter { name: &'static str, value: f64, reason: &'static str },
+    Parameter {
+        name: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
 }
 
 /// Degrees Celsius per volt of sensor output (1 V per 20 degC).
@@ -94,20 +98,48 @@ pub const DEGC_PER_VOLT: f64 = 20.0;
 /// parameter table. [`PlantParameters::to_values`] and [`PlantParameters::from_values`]
 /// use this order; the noise seed is an integer and not among them.
 pub const QUANTITIES: [(&str, &str, &str); 14] = [
-    ("C", "J/K", "Heat capacity of heater, wall and sensor (not of the air in the tube)"),
+    (
+        "C",
+        "J/K",
+        "Heat capacity of heater, wall and sensor (not of the air in the tube)",
+    ),
     ("rho", "kg/m3", "Mass density of air"),
     ("c_p", "J/(kg.K)", "Specific heat capacity of air"),
-    ("q_per_volt", "m3/(s.V)", "Air flow per volt of fan drive above the stall voltage: q(v) = q_per_volt (v - v_stall)"),
+    (
+        "q_per_volt",
+        "m3/(s.V)",
+        "Air flow per volt of fan drive above the stall voltage: q(v) = q_per_volt (v - v_stall)",
+    ),
     ("v_stall", "V", "Fan voltage below which no air flows"),
-    ("G", "W/V2", "Heater conductance referred to the control voltage: heating power G u^2"),
-    ("U", "W/K", "Effective heat transfer coefficient to the equipment"),
+    (
+        "G",
+        "W/V2",
+        "Heater conductance referred to the control voltage: heating power G u^2",
+    ),
+    (
+        "U",
+        "W/K",
+        "Effective heat transfer coefficient to the equipment",
+    ),
     ("Q", "W", "Heat added through the fan"),
     ("T0", "degC", "Air temperature of the environment"),
     ("T1", "degC", "Temperature of the equipment"),
-    ("tau_u", "s", "Transport delay from heater voltage to temperature (whole samples)"),
-    ("tau_v", "s", "Transport delay from fan voltage to temperature (whole samples)"),
+    (
+        "tau_u",
+        "s",
+        "Transport delay from heater voltage to temperature (whole samples)",
+    ),
+    (
+        "tau_v",
+        "s",
+        "Transport delay from fan voltage to temperature (whole samples)",
+    ),
     ("tau_sensor", "s", "Time constant of the temperature sensor"),
-    ("noise_std", "V", "Standard deviation of the measurement noise on y (0: none)"),
+    (
+        "noise_std",
+        "V",
+        "Standard deviation of the measurement noise on y (0: none)",
+    ),
 ];
 
 /// The longest transport delay a plant accepts (s): its buffers hold one value per sample.
@@ -134,7 +166,11 @@ impl PlantParameters {
                 None
             };
             if let Some(reason) = reason {
-                return Err(PlantError::Parameter { name, value, reason });
+                return Err(PlantError::Parameter {
+                    name,
+                    value,
+                    reason,
+                });
             }
         }
         Ok(())
@@ -142,7 +178,10 @@ impl PlantParameters {
 
     /// These parameters with some changed, each named as the HeatingPlant FMU names it (a
     /// name of [`QUANTITIES`], or `seed`), then checked: the physics of another rig.
-    pub fn with_changes<'a>(&self, changes: impl IntoIterator<Item = (&'a str, f64)>) -> Result<PlantParameters, String> {
+    pub fn with_changes<'a>(
+        &self,
+        changes: impl IntoIterator<Item = (&'a str, f64)>,
+    ) -> Result<PlantParameters, String> {
         let (mut values, mut seed) = (self.to_values(), self.seed);
         for (name, value) in changes {
             if name == "seed" {
@@ -153,8 +192,15 @@ impl PlantParameters {
                 continue;
             }
             let Some(index) = QUANTITIES.iter().position(|(known, _, _)| *known == name) else {
-                let names: Vec<&str> = QUANTITIES.iter().map(|(known, _, _)| *known).chain(["seed"]).collect();
-                return Err(format!("{name:?} is not a parameter of the heating plant (they are {})", names.join(", ")));
+                let names: Vec<&str> = QUANTITIES
+                    .iter()
+                    .map(|(known, _, _)| *known)
+                    .chain(["seed"])
+                    .collect();
+                return Err(format!(
+                    "{name:?} is not a parameter of the heating plant (they are {})",
+                    names.join(", ")
+                ));
             };
             values[index] = value;
         }
@@ -214,7 +260,11 @@ impl PlantParameters {
     /// `dT/dt` of eq. 3.1 is `f - T / tau(v)`: the forcing `f` under the (delayed) inputs
     /// (K/s), `(rho c_p q(v) T0 + U T1 + G u^2 + Q) / C`.
     fn forcing(&self, u: f64, v: f64) -> f64 {
-        (self.rho * self.c_p * self.flow(v) * self.t0 + self.u_loss * self.t1 + self.g * u * u + self.q_fan) / self.heat_capacity
+        (self.rho * self.c_p * self.flow(v) * self.t0
+            + self.u_loss * self.t1
+            + self.g * u * u
+            + self.q_fan)
+            / self.heat_capacity
     }
 
     /// `1 / tau(v)` (1/s): how fast the balance forgets its temperature at fan voltage `v`.
@@ -225,7 +275,8 @@ impl PlantParameters {
     /// The temperature at rest under constant inputs (degC).
     pub fn steady_temperature(&self, u: f64, v: f64) -> f64 {
         let conductance = self.rho * self.c_p * self.flow(v);
-        (conductance * self.t0 + self.u_loss * self.t1 + self.g * u * u + self.q_fan) / (conductance + self.u_loss)
+        (conductance * self.t0 + self.u_loss * self.t1 + self.g * u * u + self.q_fan)
+            / (conductance + self.u_loss)
     }
 
     /// The thermal time constant at fan voltage `v` (s).
@@ -250,7 +301,12 @@ impl PlantParameters {
     /// The [`SampleMap`] at fan voltage `v`, found by stepping the plant itself from the
     /// unit states (its step is affine): exact for the plant up to rounding.
     pub fn sample_map(&self, v: f64, sample_time: f64) -> Result<SampleMap, PlantError> {
-        let instant = PlantParameters { tau_u: 0.0, tau_v: 0.0, noise_std: 0.0, ..self.clone() };
+        let instant = PlantParameters {
+            tau_u: 0.0,
+            tau_v: 0.0,
+            noise_std: 0.0,
+            ..self.clone()
+        };
         let mut plant = HeatingPlant::at_rest(instant, sample_time, 0.0, v)?;
         let mut after = |x: [f64; 2], p: f64| {
             [plant.temperature, plant.sensor_temperature] = x;
@@ -259,9 +315,18 @@ impl PlantParameters {
         };
         let c = after([0.0, 0.0], 0.0);
         let column = |x: [f64; 2]| [x[0] - c[0], x[1] - c[1]];
-        let (t, ts, b) = (column(after([1.0, 0.0], 0.0)), column(after([0.0, 1.0], 0.0)), column(after([0.0, 0.0], 1.0)));
+        let (t, ts, b) = (
+            column(after([1.0, 0.0], 0.0)),
+            column(after([0.0, 1.0], 0.0)),
+            column(after([0.0, 0.0], 1.0)),
+        );
         let delay = (self.tau_u / sample_time).round() as usize;
-        Ok(SampleMap { a: [[t[0], ts[0]], [t[1], ts[1]]], b, c, delay })
+        Ok(SampleMap {
+            a: [[t[0], ts[0]], [t[1], ts[1]]],
+            b,
+            c,
+            delay,
+        })
     }
 }
 
@@ -289,7 +354,11 @@ impl ExactStep {
             0.0, 0.0, 0.0,
         ) * sample_time;
         let e = augmented.exp();
-        ExactStep { v, phi: [[e[(0, 0)], e[(0, 1)]], [e[(1, 0)], e[(1, 1)]]], gamma: [e[(0, 2)], e[(1, 2)]] }
+        ExactStep {
+            v,
+            phi: [[e[(0, 0)], e[(0, 1)]], [e[(1, 0)], e[(1, 1)]]],
+            gamma: [e[(0, 2)], e[(1, 2)]],
+        }
     }
 }
 
@@ -315,7 +384,12 @@ pub struct HeatingPlant {
 
 impl HeatingPlant {
     /// A plant at rest under constant inputs `(u, v)`.
-    pub fn at_rest(parameters: PlantParameters, sample_time: f64, u: f64, v: f64) -> Result<Self, PlantError> {
+    pub fn at_rest(
+        parameters: PlantParameters,
+        sample_time: f64,
+        u: f64,
+        v: f64,
+    ) -> Result<Self, PlantError> {
         parameters.check()?;
         let temperature = parameters.steady_temperature(u, v);
         let samples = |tau: f64| (tau / sample_time).round() as usize;
@@ -356,14 +430,22 @@ impl HeatingPlant {
     pub fn step(&mut self, u: f64, v: f64) {
         self.delayed_u.push_back(u);
         self.delayed_v.push_back(v);
-        let (u, v) = (self.delayed_u.pop_front().unwrap_or(u), self.delayed_v.pop_front().unwrap_or(v));
+        let (u, v) = (
+            self.delayed_u.pop_front().unwrap_or(u),
+            self.delayed_v.pop_front().unwrap_or(v),
+        );
         let exact = match self.exact {
             Some(exact) if exact.v == v => exact,
-            _ => *self.exact.insert(ExactStep::at(&self.parameters, v, self.sample_time)),
+            _ => *self
+                .exact
+                .insert(ExactStep::at(&self.parameters, v, self.sample_time)),
         };
         let (ExactStep { phi, gamma, .. }, f) = (exact, self.parameters.forcing(u, v));
         let (t, ts) = (self.temperature, self.sensor_temperature);
-        let x = [phi[0][0] * t + phi[0][1] * ts + gamma[0] * f, phi[1][0] * t + phi[1][1] * ts + gamma[1] * f];
+        let x = [
+            phi[0][0] * t + phi[0][1] * ts + gamma[0] * f,
+            phi[1][0] * t + phi[1][1] * ts + gamma[1] * f,
+        ];
         [self.temperature, self.sensor_temperature] = x;
         self.noise_now = self.draw_noise();
     }
@@ -371,7 +453,13 @@ impl HeatingPlant {
     /// Everything that changes between samples, as numbers (for an FMU state).
     pub fn state(&self) -> Vec<f64> {
         let (noise_state, spare) = self.noise.state();
-        let mut state = vec![self.temperature, self.sensor_temperature, self.noise_now, f64::from_bits(noise_state), spare];
+        let mut state = vec![
+            self.temperature,
+            self.sensor_temperature,
+            self.noise_now,
+            f64::from_bits(noise_state),
+            spare,
+        ];
         state.extend(&self.delayed_u);
         state.extend(&self.delayed_v);
         state
@@ -381,7 +469,11 @@ impl HeatingPlant {
     pub fn set_state(&mut self, state: &[f64]) -> Result<(), String> {
         let (nu, nv) = (self.delayed_u.len(), self.delayed_v.len());
         if state.len() != 5 + nu + nv {
-            return Err(format!("a heating-plant state has {} numbers, not {}", 5 + nu + nv, state.len()));
+            return Err(format!(
+                "a heating-plant state has {} numbers, not {}",
+                5 + nu + nv,
+                state.len()
+            ));
         }
         self.temperature = state[0];
         self.sensor_temperature = state[1];
@@ -400,13 +492,38 @@ mod tests {
     #[test]
     fn another_rig_changes_the_named_parameters_and_keeps_the_rest() {
         let shipped = PlantParameters::default();
-        let rig = shipped.with_changes([("C", 75.0), ("G", 19.0), ("tau_u", 0.6), ("noise_std", 0.004), ("seed", 7.0)]).unwrap();
-        assert_eq!((rig.heat_capacity, rig.g, rig.tau_u, rig.noise_std, rig.seed), (75.0, 19.0, 0.6, 0.004, 7));
-        assert_eq!((rig.rho, rig.u_loss, rig.tau_sensor), (shipped.rho, shipped.u_loss, shipped.tau_sensor));
+        let rig = shipped
+            .with_changes([
+                ("C", 75.0),
+                ("G", 19.0),
+                ("tau_u", 0.6),
+                ("noise_std", 0.004),
+                ("seed", 7.0),
+            ])
+            .unwrap();
+        assert_eq!(
+            (rig.heat_capacity, rig.g, rig.tau_u, rig.noise_std, rig.seed),
+            (75.0, 19.0, 0.6, 0.004, 7)
+        );
+        assert_eq!(
+            (rig.rho, rig.u_loss, rig.tau_sensor),
+            (shipped.rho, shipped.u_loss, shipped.tau_sensor)
+        );
         let unknown = shipped.with_changes([("heat_capacity", 75.0)]).unwrap_err();
-        assert!(unknown.starts_with("\"heat_capacity\" is not a parameter of the heating plant (they are C, rho, c_p,") && unknown.ends_with("noise_std, seed)"), "{unknown}");
-        assert_eq!(shipped.with_changes([("C", 0.0)]).unwrap_err(), "C = 0: must be positive");
-        assert_eq!(shipped.with_changes([("seed", -1.0)]).unwrap_err(), "seed = -1 is not a whole number from 0 on");
+        assert!(
+            unknown.starts_with(
+                "\"heat_capacity\" is not a parameter of the heating plant (they are C, rho, c_p,"
+            ) && unknown.ends_with("noise_std, seed)"),
+            "{unknown}"
+        );
+        assert_eq!(
+            shipped.with_changes([("C", 0.0)]).unwrap_err(),
+            "C = 0: must be positive"
+        );
+        assert_eq!(
+            shipped.with_changes([("seed", -1.0)]).unwrap_err(),
+            "seed = -1 is not a whole number from 0 on"
+        );
     }
 
     #[test]
@@ -427,22 +544,45 @@ mod tests {
     fn a_step_follows_the_exact_first_order_response_with_its_delay() {
         // Without the sensor lag (tau_s tiny) a heater step is first order: after the delay of
         // 3 samples, T(t) = T_inf + (T_start - T_inf) exp(-t / tau) with tau = C / (rho c_p q + U).
-        let p = PlantParameters { tau_sensor: 1e-4, ..PlantParameters::default() };
+        let p = PlantParameters {
+            tau_sensor: 1e-4,
+            ..PlantParameters::default()
+        };
         let mut plant = HeatingPlant::at_rest(p.clone(), 0.1, 0.0, 4.0).unwrap();
-        let (start, end, tau) = (p.steady_temperature(0.0, 4.0), p.steady_temperature(1.5, 4.0), p.time_constant(4.0));
+        let (start, end, tau) = (
+            p.steady_temperature(0.0, 4.0),
+            p.steady_temperature(1.5, 4.0),
+            p.time_constant(4.0),
+        );
         for k in 1..=200 {
             plant.step(1.5, 4.0);
             let heating_time = (k as f64 - 3.0).max(0.0) * 0.1;
             let exact = end + (start - end) * (-heating_time / tau).exp();
-            assert!((plant.temperature - exact).abs() < 1e-6, "sample {k}: {} against {exact}", plant.temperature);
+            assert!(
+                (plant.temperature - exact).abs() < 1e-6,
+                "sample {k}: {} against {exact}",
+                plant.temperature
+            );
         }
     }
 
     /// One sample of eq. 3.1 and the sensor by classical Runge-Kutta in `substeps` steps,
     /// written out from the equations, from `(T, Ts)` under `(u, v)` held (no delays).
-    fn runge_kutta(p: &PlantParameters, [t, ts]: [f64; 2], u: f64, v: f64, substeps: usize) -> [f64; 2] {
+    fn runge_kutta(
+        p: &PlantParameters,
+        [t, ts]: [f64; 2],
+        u: f64,
+        v: f64,
+        substeps: usize,
+    ) -> [f64; 2] {
         let q = p.q_per_volt * (v - p.v_stall).max(0.0);
-        let rate = |[t, ts]: [f64; 2]| [(p.rho * p.c_p * q * (p.t0 - t) + p.u_loss * (p.t1 - t) + p.g * u * u + p.q_fan) / p.heat_capacity, (t - ts) / p.tau_sensor];
+        let rate = |[t, ts]: [f64; 2]| {
+            [
+                (p.rho * p.c_p * q * (p.t0 - t) + p.u_loss * (p.t1 - t) + p.g * u * u + p.q_fan)
+                    / p.heat_capacity,
+                (t - ts) / p.tau_sensor,
+            ]
+        };
         let h = 0.1 / substeps as f64;
         let mut x = [t, ts];
         for _ in 0..substeps {
@@ -451,7 +591,10 @@ mod tests {
             let k2 = rate(along(k1, 0.5));
             let k3 = rate(along(k2, 0.5));
             let k4 = rate(along(k3, 1.0));
-            x = [x[0] + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]), x[1] + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])];
+            x = [
+                x[0] + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+                x[1] + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            ];
         }
         x
     }
@@ -463,23 +606,49 @@ mod tests {
         // substeps add rounding of their own: 8000 gave 1.2e-11 degC): the shipped plant,
         // one whose sensor is as fast as its balance (a double eigenvalue of A), and one
         // with no loss whose fan stalls (A singular), under inputs that move every sample.
-        let shipped = PlantParameters { tau_u: 0.0, tau_v: 0.0, ..PlantParameters::default() };
-        let double = PlantParameters { tau_sensor: shipped.time_constant(4.0), ..shipped.clone() };
-        let singular = PlantParameters { u_loss: 0.0, ..shipped.clone() };
-        for (parameters, fans) in [(shipped, [3.0, 4.0, 5.0]), (double, [4.0; 3]), (singular, [0.5, 0.8, 1.0])] {
+        let shipped = PlantParameters {
+            tau_u: 0.0,
+            tau_v: 0.0,
+            ..PlantParameters::default()
+        };
+        let double = PlantParameters {
+            tau_sensor: shipped.time_constant(4.0),
+            ..shipped.clone()
+        };
+        let singular = PlantParameters {
+            u_loss: 0.0,
+            ..shipped.clone()
+        };
+        for (parameters, fans) in [
+            (shipped, [3.0, 4.0, 5.0]),
+            (double, [4.0; 3]),
+            (singular, [0.5, 0.8, 1.0]),
+        ] {
             // At rest under a running fan (without loss and flow the plant has no rest), then
             // started away from it: the sensor 3 degC behind.
             let mut plant = HeatingPlant::at_rest(parameters.clone(), 0.1, 0.9, 4.0).unwrap();
             plant.sensor_temperature -= 3.0;
             for k in 0..300 {
                 let (u, v) = (0.3 + 1.7 * ((k * 37) % 100) as f64 / 100.0, fans[k % 3]);
-                let reference = runge_kutta(&parameters, [plant.temperature, plant.sensor_temperature], u, v, 200);
+                let reference = runge_kutta(
+                    &parameters,
+                    [plant.temperature, plant.sensor_temperature],
+                    u,
+                    v,
+                    200,
+                );
                 plant.step(u, v);
-                let error = (plant.temperature - reference[0]).abs().max((plant.sensor_temperature - reference[1]).abs());
+                let error = (plant.temperature - reference[0])
+                    .abs()
+                    .max((plant.sensor_temperature - reference[1]).abs());
                 // NaN fails this too.
                 assert!(error <= 1e-12, "{parameters:?}, sample {k}: {error} degC");
             }
-            assert!(plant.temperature.is_finite() && plant.temperature > parameters.t0, "{}", plant.temperature);
+            assert!(
+                plant.temperature.is_finite() && plant.temperature > parameters.t0,
+                "{}",
+                plant.temperature
+            );
         }
     }
 
@@ -487,7 +656,9 @@ mod tests {
     fn the_gain_differs_strongly_between_regimes() {
         // The steady-state gain dT/du = 2 G u / (rho c_p q + U) grows with u and falls with v.
         let p = PlantParameters::default();
-        let gain = |u: f64, v: f64| (p.steady_temperature(u + 0.01, v) - p.steady_temperature(u - 0.01, v)) / 0.02;
+        let gain = |u: f64, v: f64| {
+            (p.steady_temperature(u + 0.01, v) - p.steady_temperature(u - 0.01, v)) / 0.02
+        };
         let (low, high) = (gain(0.5, 4.5), gain(1.5, 3.5));
         assert!(high > 4.0 * low, "{low} {high}");
     }
@@ -501,37 +672,65 @@ mod tests {
         assert_eq!(map.delay, 3);
         // Without flow or loss changes, a by hand: dT/dt = -(rho c_p q + U) / C T, so
         // a[0][0] = exp(-T (rho c_p q + U) / C) = exp(-0.1 * 3.30265 / 50) to RK4's accuracy.
-        assert!((map.a[0][0] - (-0.1 * (1.2 * 1005.0 * 0.00083 * 2.8 + 0.5) / 50.0_f64).exp()).abs() < 1e-9, "{map:?}");
+        assert!(
+            (map.a[0][0] - (-0.1 * (1.2 * 1005.0 * 0.00083 * 2.8 + 0.5) / 50.0_f64).exp()).abs()
+                < 1e-9,
+            "{map:?}"
+        );
         let mut plant = HeatingPlant::at_rest(p, 0.1, 0.8, 3.8).unwrap();
         let mut x = [plant.temperature, plant.sensor_temperature];
-        let inputs: Vec<f64> = (0..60).map(|k| if k % 20 < 7 { 1.9 } else { 0.3 }).collect();
+        let inputs: Vec<f64> = (0..60)
+            .map(|k| if k % 20 < 7 { 1.9 } else { 0.3 })
+            .collect();
         for k in 0..inputs.len() {
             let felt = if k >= 3 { inputs[k - 3] } else { 0.8 };
             plant.step(inputs[k], 3.8);
             let p = felt * felt;
             x = [0, 1].map(|i| map.a[i][0] * x[0] + map.a[i][1] * x[1] + map.b[i] * p + map.c[i]);
-            assert!((plant.temperature - x[0]).abs() < 1e-9 && (plant.sensor_temperature - x[1]).abs() < 1e-9, "sample {k}");
+            assert!(
+                (plant.temperature - x[0]).abs() < 1e-9
+                    && (plant.sensor_temperature - x[1]).abs() < 1e-9,
+                "sample {k}"
+            );
         }
     }
 
     #[test]
     fn bad_parameters_are_named() {
-        let p = PlantParameters { heat_capacity: -1.0, ..PlantParameters::default() };
-        let error = HeatingPlant::at_rest(p, 0.1, 0.0, 4.0).unwrap_err().to_string();
+        let p = PlantParameters {
+            heat_capacity: -1.0,
+            ..PlantParameters::default()
+        };
+        let error = HeatingPlant::at_rest(p, 0.1, 0.0, 4.0)
+            .unwrap_err()
+            .to_string();
         assert!(error.contains("C = -1: must be positive"), "{error}");
     }
 
     #[test]
     fn state_round_trip() {
-        let p = PlantParameters { noise_std: 0.01, ..PlantParameters::default() };
+        let p = PlantParameters {
+            noise_std: 0.01,
+            ..PlantParameters::default()
+        };
         let mut plant = HeatingPlant::at_rest(p, 0.1, 1.0, 4.0).unwrap();
         plant.step(2.0, 3.0);
         let saved = plant.state();
         let mut copy = plant.clone();
-        let ahead: Vec<f64> = (0..20).map(|_| { plant.step(0.5, 4.5); plant.output() }).collect();
+        let ahead: Vec<f64> = (0..20)
+            .map(|_| {
+                plant.step(0.5, 4.5);
+                plant.output()
+            })
+            .collect();
         copy.step(1.0, 1.0);
         copy.set_state(&saved).unwrap();
-        let again: Vec<f64> = (0..20).map(|_| { copy.step(0.5, 4.5); copy.output() }).collect();
+        let again: Vec<f64> = (0..20)
+            .map(|_| {
+                copy.step(0.5, 4.5);
+                copy.output()
+            })
+            .collect();
         assert_eq!(ahead, again);
     }
 }

@@ -5,5 +5,8 @@
 pub mod heating_plant;
 pub mod noise;
 
-pub use heating_plant::{HeatingPlant, PlantError, PlantParameters, SampleMap, DEGC_PER_VOLT, DELAYS, MAX_DELAY, NON_NEGATIVE, POSITIVE, QUANTITIES};
+pub use heating_plant::{
+    HeatingPlant, PlantError, PlantParameters, SampleMap, DEGC_PER_VOLT, DELAYS, MAX_DELAY,
+    NON_NEGATIVE, POSITIVE, QUANTITIES,
+};
 pub use noise::GaussianNoise;

@@ -13,7 +13,10 @@ pub struct GaussianNoise {
 
 impl GaussianNoise {
     pub fn new(seed: u64) -> Self {
-        GaussianNoise { state: seed, spare: None }
+        GaussianNoise {
+            state: seed,
+            spare: None,
+        }
     }
 
     /// SplitMix64 (Steele, Lea, Flood 2014): a uniform 64-bit number.
@@ -48,7 +51,10 @@ impl GaussianNoise {
     }
 
     pub fn from_state(state: u64, spare: f64) -> Self {
-        GaussianNoise { state, spare: (!spare.is_nan()).then_some(spare) }
+        GaussianNoise {
+            state,
+            spare: (!spare.is_nan()).then_some(spare),
+        }
     }
 }
 
@@ -85,6 +91,11 @@ mod tests {
         let (state, spare) = noise.state();
         let ahead: Vec<f64> = (0..5).map(|_| noise.standard_normal()).collect();
         let mut restored = GaussianNoise::from_state(state, spare);
-        assert_eq!((0..5).map(|_| restored.standard_normal()).collect::<Vec<_>>(), ahead);
+        assert_eq!(
+            (0..5)
+                .map(|_| restored.standard_normal())
+                .collect::<Vec<_>>(),
+            ahead
+        );
     }
 }

@@ -39,7 +39,13 @@ pub struct SampleClock<const N: usize> {
 
 impl<const N: usize> SampleClock<N> {
     pub fn new(period: f64, start: f64) -> Self {
-        SampleClock { period, start, executed: 0, sampled: [0.0; N], sample_pending: true }
+        SampleClock {
+            period,
+            start,
+            executed: 0,
+            sampled: [0.0; N],
+            sample_pending: true,
+        }
     }
 
     /// The inputs the outputs see now: the current ones at an instant, the sampled ones between.
@@ -126,13 +132,19 @@ mod tests {
 
     #[test]
     fn steps_of_t_use_the_inputs_of_each_step() {
-        assert_eq!(run(&[(0.1, 1.0), (0.1, 2.0), (0.1, 3.0)]), vec![1.0, 2.0, 3.0]);
+        assert_eq!(
+            run(&[(0.1, 1.0), (0.1, 2.0), (0.1, 3.0)]),
+            vec![1.0, 2.0, 3.0]
+        );
     }
 
     #[test]
     fn longer_steps_hold_the_inputs() {
         // 0.1 + 0.2 = 0.30000000000000004 still reaches the instant 0.3.
-        assert_eq!(run(&[(0.1, 1.0), (0.2, 2.0), (0.3, 3.0)]), vec![1.0, 2.0, 2.0, 3.0, 3.0, 3.0]);
+        assert_eq!(
+            run(&[(0.1, 1.0), (0.2, 2.0), (0.3, 3.0)]),
+            vec![1.0, 2.0, 2.0, 3.0, 3.0, 3.0]
+        );
     }
 
     #[test]
@@ -143,12 +155,18 @@ mod tests {
         // The instant k uses the input sampled at instant k-1:
         // 0.1 <- u(0) = 1, 0.2 <- u(0.1) = 1, 0.3 <- u(0.2) = 1, 0.4 <- u(0.3) = 2, 0.5 <- u(0.4) = 2,
         // 0.6 <- u(0.5) = 3, 0.7 <- u(0.6) = 3.
-        assert_eq!(run(&[(0.25, 1.0), (0.25, 2.0), (0.25, 3.0)]), vec![1.0, 1.0, 1.0, 2.0, 2.0, 3.0, 3.0]);
+        assert_eq!(
+            run(&[(0.25, 1.0), (0.25, 2.0), (0.25, 3.0)]),
+            vec![1.0, 1.0, 1.0, 2.0, 2.0, 3.0, 3.0]
+        );
     }
 
     #[test]
     fn short_steps_execute_an_instant_only_when_they_reach_it() {
-        assert_eq!(run(&[(0.05, 1.0), (0.05, 2.0), (0.05, 3.0), (0.05, 4.0)]), vec![1.0, 3.0]);
+        assert_eq!(
+            run(&[(0.05, 1.0), (0.05, 2.0), (0.05, 3.0), (0.05, 4.0)]),
+            vec![1.0, 3.0]
+        );
     }
 
     #[test]

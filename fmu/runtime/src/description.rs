@@ -5,30 +5,53 @@
 //! cannot disagree.
 
 use model_description::{
-    BaseUnit, Category, CoSimulation, DefaultExperiment, LogCategories, ModelDescription, ModelStructure,
-    ModelVariables, Unit, UnitDefinitions, Unknown, Unknowns, VariableKind,
+    BaseUnit, Category, CoSimulation, DefaultExperiment, LogCategories, ModelDescription,
+    ModelStructure, ModelVariables, Unit, UnitDefinitions, Unknown, Unknowns, VariableKind,
 };
 
 use crate::{Model, ModelInfo, Variable, LOG_CATEGORIES};
 
 /// Our units and their SI decomposition. A variable's unit must be one of these.
 fn base_unit(name: &str) -> Option<BaseUnit> {
-    let si = |kg, m, s, a, k| BaseUnit { kg, m, s, a, k, ..BaseUnit::default() };
+    let si = |kg, m, s, a, k| BaseUnit {
+        kg,
+        m,
+        s,
+        a,
+        k,
+        ..BaseUnit::default()
+    };
     Some(match name {
         "1" => BaseUnit::default(),
         "s" => si(0, 0, 1, 0, 0),
         "V" => si(1, 2, -3, -1, 0),
         "K" => si(0, 0, 0, 0, 1),
-        "degC" => BaseUnit { k: 1, offset: Some(273.15), ..BaseUnit::default() },
+        "degC" => BaseUnit {
+            k: 1,
+            offset: Some(273.15),
+            ..BaseUnit::default()
+        },
         "W" => si(1, 2, -3, 0, 0),
         "W/K" => si(1, 2, -3, 0, -1),
         "J/K" => si(1, 2, -2, 0, -1),
         "J/(kg.K)" => si(0, 2, -2, 0, -1),
         "kg/m3" => si(1, -3, 0, 0, 0),
         "m3/s" => si(0, 3, -1, 0, 0),
-        "m3/(s.V)" => BaseUnit { kg: -1, m: 1, s: 2, a: 1, ..BaseUnit::default() },
+        "m3/(s.V)" => BaseUnit {
+            kg: -1,
+            m: 1,
+            s: 2,
+            a: 1,
+            ..BaseUnit::default()
+        },
         "W/V2" => si(-1, -2, 3, 2, 0),
-        "1/V" => BaseUnit { kg: -1, m: -2, s: 3, a: 1, ..BaseUnit::default() },
+        "1/V" => BaseUnit {
+            kg: -1,
+            m: -2,
+            s: 3,
+            a: 1,
+            ..BaseUnit::default()
+        },
         "1/s" => si(0, 0, -1, 0, 0),
         "V/s" => si(1, 2, -4, -1, 0),
         "V.s" => si(1, 2, -2, -1, 0),
@@ -59,7 +82,10 @@ fn check_dense(variables: &[Variable]) -> Result<(), TableError> {
             .collect();
         refs.sort_unstable();
         if refs.iter().enumerate().any(|(i, &vr)| vr as usize != i) {
-            return Err(TableError::SparseValueReferences { kind, count: refs.len() });
+            return Err(TableError::SparseValueReferences {
+                kind,
+                count: refs.len(),
+            });
         }
     }
     Ok(())
@@ -71,14 +97,20 @@ pub fn describe<M: Model>(config: &M::Config) -> Result<ModelDescription, TableE
     describe_table(&M::INFO, &variables)
 }
 
-pub(crate) fn describe_table(info: &ModelInfo, variables: &[Variable]) -> Result<ModelDescription, TableError> {
+pub(crate) fn describe_table(
+    info: &ModelInfo,
+    variables: &[Variable],
+) -> Result<ModelDescription, TableError> {
     check_dense(variables)?;
     let mut unit_names: Vec<&str> = Vec::new();
     for variable in variables {
         if let VariableKind::Real(real) = &variable.scalar.kind {
             if let Some(unit) = real.unit.as_deref() {
                 if base_unit(unit).is_none() {
-                    return Err(TableError::UnknownUnit { name: variable.scalar.name.clone(), unit: unit.to_owned() });
+                    return Err(TableError::UnknownUnit {
+                        name: variable.scalar.name.clone(),
+                        unit: unit.to_owned(),
+                    });
                 }
                 if !unit_names.contains(&unit) {
                     unit_names.push(unit);
@@ -113,13 +145,24 @@ pub(crate) fn describe_table(info: &ModelInfo, variables: &[Variable]) -> Result
         let mut inputs = variable
             .depends_on
             .iter()
-            .map(|&vr| input_index(vr).ok_or(TableError::BadDependency { name: variable.scalar.name.clone(), vr }))
+            .map(|&vr| {
+                input_index(vr).ok_or(TableError::BadDependency {
+                    name: variable.scalar.name.clone(),
+                    vr,
+                })
+            })
             .collect::<Result<Vec<_>, _>>()?;
         inputs.sort_unstable();
         let mut knowns = [inputs.as_slice(), &parameters].concat();
         knowns.sort_unstable();
-        outputs.push(Unknown { index, dependencies: Some(inputs) });
-        initial_unknowns.push(Unknown { index, dependencies: Some(knowns) });
+        outputs.push(Unknown {
+            index,
+            dependencies: Some(inputs),
+        });
+        initial_unknowns.push(Unknown {
+            index,
+            dependencies: Some(knowns),
+        });
     }
 
     let mut description = ModelDescription {
@@ -136,7 +179,8 @@ pub(crate) fn describe_table(info: &ModelInfo, variables: &[Variable]) -> Result
         co_simulation: CoSimulation {
             model_identifier: info.model_identifier.to_owned(),
             needs_execution_tool: false,
-            can_handle_variable_communication_step_size: info.can_handle_variable_communication_step_size,
+            can_handle_variable_communication_step_size: info
+                .can_handle_variable_communication_step_size,
             can_interpolate_inputs: false,
             max_output_derivative_order: 0,
             can_run_asynchronuously: false,
@@ -149,13 +193,19 @@ pub(crate) fn describe_table(info: &ModelInfo, variables: &[Variable]) -> Result
         unit_definitions: UnitDefinitions {
             units: unit_names
                 .iter()
-                .map(|&name| Unit { name: name.to_owned(), base_unit: base_unit(name) })
+                .map(|&name| Unit {
+                    name: name.to_owned(),
+                    base_unit: base_unit(name),
+                })
                 .collect(),
         },
         log_categories: LogCategories {
             categories: LOG_CATEGORIES
                 .iter()
-                .map(|(name, text)| Category { name: (*name).to_owned(), description: Some((*text).to_owned()) })
+                .map(|(name, text)| Category {
+                    name: (*name).to_owned(),
+                    description: Some((*text).to_owned()),
+                })
                 .collect(),
         },
         default_experiment: Some(DefaultExperiment {
@@ -164,10 +214,14 @@ pub(crate) fn describe_table(info: &ModelInfo, variables: &[Variable]) -> Result
             tolerance: None,
             step_size: Some(info.sample_time),
         }),
-        model_variables: ModelVariables { variables: variables.iter().map(|v| v.scalar.clone()).collect() },
+        model_variables: ModelVariables {
+            variables: variables.iter().map(|v| v.scalar.clone()).collect(),
+        },
         model_structure: ModelStructure {
             outputs: Unknowns { unknowns: outputs },
-            initial_unknowns: Unknowns { unknowns: initial_unknowns },
+            initial_unknowns: Unknowns {
+                unknowns: initial_unknowns,
+            },
         },
     };
     description.guid = description.derive_guid()?;

@@ -47,11 +47,32 @@ impl Phases {
     }
 }
 
-const ALL_BUT_FATAL: Phases =
-    phases(&[Instantiated, InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated, Error]);
-const GETTABLE: Phases = phases(&[InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated, Error]);
+const ALL_BUT_FATAL: Phases = phases(&[
+    Instantiated,
+    InitializationMode,
+    StepComplete,
+    StepFailed,
+    StepCanceled,
+    Terminated,
+    Error,
+]);
+const GETTABLE: Phases = phases(&[
+    InitializationMode,
+    StepComplete,
+    StepFailed,
+    StepCanceled,
+    Terminated,
+    Error,
+]);
 const SETTABLE: Phases = phases(&[Instantiated, InitializationMode, StepComplete]);
-const SAVABLE: Phases = phases(&[Instantiated, InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated]);
+const SAVABLE: Phases = phases(&[
+    Instantiated,
+    InitializationMode,
+    StepComplete,
+    StepFailed,
+    StepCanceled,
+    Terminated,
+]);
 const STATUS_QUERY: Phases = phases(&[StepComplete, StepFailed, StepCanceled, Terminated, Error]);
 const TERMINABLE: Phases = phases(&[StepComplete, StepFailed, StepCanceled]);
 /// The phases of an initialised model, where outputs can be calculated.
@@ -66,9 +87,18 @@ impl Phase {
     }
 
     fn from_code(code: u64) -> Option<Self> {
-        [Instantiated, InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated, Error, Fatal]
-            .get(code as usize)
-            .copied()
+        [
+            Instantiated,
+            InitializationMode,
+            StepComplete,
+            StepFailed,
+            StepCanceled,
+            Terminated,
+            Error,
+            Fatal,
+        ]
+        .get(code as usize)
+        .copied()
     }
 }
 
@@ -76,21 +106,51 @@ impl Phase {
 #[derive(Debug, thiserror::Error)]
 pub(crate) enum CallError {
     #[error("illegal call sequence: {function} is not allowed in state {phase:?}")]
-    IllegalCall { function: &'static str, phase: Phase },
+    IllegalCall {
+        function: &'static str,
+        phase: Phase,
+    },
     #[error("{function}: {message}")]
-    BadArgument { function: &'static str, message: String },
+    BadArgument {
+        function: &'static str,
+        message: String,
+    },
     #[error("{function}: unknown {kind} value reference {vr}")]
-    UnknownReference { function: &'static str, kind: &'static str, vr: u32 },
+    UnknownReference {
+        function: &'static str,
+        kind: &'static str,
+        vr: u32,
+    },
     #[error("{function}: variable {name:?} cannot be set {when}")]
-    NotSettable { function: &'static str, name: String, when: &'static str },
+    NotSettable {
+        function: &'static str,
+        name: String,
+        when: &'static str,
+    },
     #[error("{function}: variable {name:?} = {value} is not a finite number")]
-    NotFinite { function: &'static str, name: String, value: f64 },
+    NotFinite {
+        function: &'static str,
+        name: String,
+        value: f64,
+    },
     #[error("{function}: variable {name:?} = {value} is outside its range [{min}, {max}]")]
-    OutOfRange { function: &'static str, name: String, value: f64, min: f64, max: f64 },
+    OutOfRange {
+        function: &'static str,
+        name: String,
+        value: f64,
+        min: f64,
+        max: f64,
+    },
     #[error("{function}: {source}")]
-    State { function: &'static str, source: StateError },
+    State {
+        function: &'static str,
+        source: StateError,
+    },
     #[error("{function}: {message}")]
-    Model { function: &'static str, message: String },
+    Model {
+        function: &'static str,
+        message: String,
+    },
 }
 
 pub(crate) type CallResult<T = Status> = Result<T, CallError>;
@@ -124,9 +184,17 @@ impl Index {
         for (position, variable) in variables.iter().enumerate() {
             let (list, min, max) = match &variable.scalar.kind {
                 VariableKind::Real(r) => (&mut index.real, r.min, r.max),
-                VariableKind::Integer(i) => (&mut index.integer, i.min.map(f64::from), i.max.map(f64::from)),
+                VariableKind::Integer(i) => (
+                    &mut index.integer,
+                    i.min.map(f64::from),
+                    i.max.map(f64::from),
+                ),
                 // An enumeration is got and set as an Integer.
-                VariableKind::Enumeration(e) => (&mut index.integer, e.min.map(f64::from), e.max.map(f64::from)),
+                VariableKind::Enumeration(e) => (
+                    &mut index.integer,
+                    e.min.map(f64::from),
+                    e.max.map(f64::from),
+                ),
                 VariableKind::Boolean(_) => (&mut index.boolean, None, None),
                 VariableKind::String(_) => (&mut index.string, None, None),
             };
@@ -190,7 +258,10 @@ const RANGE_TOLERANCE: f64 = 1e-6;
 
 /// Whether `value` is outside `[min, max]` by no more than the tolerance.
 fn within_a_hair(value: f64, min: f64, max: f64) -> bool {
-    let scale = [1.0, min.abs(), max.abs()].into_iter().filter(|b| b.is_finite()).fold(1.0, f64::max);
+    let scale = [1.0, min.abs(), max.abs()]
+        .into_iter()
+        .filter(|b| b.is_finite())
+        .fold(1.0, f64::max);
     let tolerance = RANGE_TOLERANCE * scale;
     value >= min - tolerance && value <= max + tolerance
 }
@@ -203,7 +274,10 @@ const MAX_SAMPLES_PER_STEP: f64 = 1e6;
 fn real_outputs(variables: &[Variable]) -> Vec<(u32, usize)> {
     (0..)
         .zip(variables)
-        .filter(|(_, v)| v.scalar.causality == Causality::Output && matches!(v.scalar.kind, VariableKind::Real(_)))
+        .filter(|(_, v)| {
+            v.scalar.causality == Causality::Output
+                && matches!(v.scalar.kind, VariableKind::Real(_))
+        })
         .map(|(position, v)| (v.scalar.value_reference, position))
         .collect()
 }
@@ -212,7 +286,17 @@ fn real_outputs(variables: &[Variable]) -> Vec<(u32, usize)> {
 /// set (a file name, a table) cannot write raw escapes or false lines into the master's log.
 pub(crate) fn printable(message: &str) -> std::borrow::Cow<'_, str> {
     if message.chars().any(char::is_control) {
-        message.chars().map(|c| if c.is_control() { c.escape_default().to_string() } else { c.to_string() }).collect::<String>().into()
+        message
+            .chars()
+            .map(|c| {
+                if c.is_control() {
+                    c.escape_default().to_string()
+                } else {
+                    c.to_string()
+                }
+            })
+            .collect::<String>()
+            .into()
     } else {
         message.into()
     }
@@ -239,7 +323,8 @@ impl<M: Model> Instance<M> {
         let start_values = Values::from_starts(&variables);
         let real_outputs = real_outputs(&variables);
         let reals = start_values.reals.len();
-        let name = CString::new(args.name).map_err(|_| "instanceName contains a NUL byte".to_owned())?;
+        let name =
+            CString::new(args.name).map_err(|_| "instanceName contains a NUL byte".to_owned())?;
         Ok(Instance {
             name,
             logger,
@@ -282,14 +367,16 @@ impl<M: Model> Instance<M> {
         let promised = matches!(status, Status::Error | Status::Fatal);
         let notable = matches!(status, Status::Warning | Status::Discard);
         if promised || ((notable || self.logging_on) && self.category_enabled(category)) {
-            self.logger.emit(&self.name, status, category, &printable(message));
+            self.logger
+                .emit(&self.name, status, category, &printable(message));
         }
     }
 
     #[inline]
     pub(crate) fn log_call(&self, message: impl FnOnce() -> String) {
         if self.logging_on && self.categories[LOG_CATEGORIES.len() - 1] {
-            self.logger.emit(&self.name, Status::OK, "logCalls", &message());
+            self.logger
+                .emit(&self.name, Status::OK, "logCalls", &message());
         }
     }
 
@@ -320,14 +407,21 @@ impl<M: Model> Instance<M> {
     /// After a caught panic only `fmi2FreeInstance` is allowed.
     pub(crate) fn fail_fatally(&mut self, function: &str, panic_message: &str) {
         self.phase = Fatal;
-        self.log(Status::Fatal, "logStatusFatal", &format!("{function}: internal error (panic): {panic_message}"));
+        self.log(
+            Status::Fatal,
+            "logStatusFatal",
+            &format!("{function}: internal error (panic): {panic_message}"),
+        );
     }
 
     fn require(&self, function: &'static str, allowed: Phases) -> CallResult<()> {
         if allowed.contains(self.phase) {
             Ok(())
         } else {
-            Err(CallError::IllegalCall { function, phase: self.phase })
+            Err(CallError::IllegalCall {
+                function,
+                phase: self.phase,
+            })
         }
     }
 
@@ -341,9 +435,13 @@ impl<M: Model> Instance<M> {
             return Ok(Status::OK);
         }
         for &category in categories {
-            let i = LOG_CATEGORIES.iter().position(|(name, _)| *name == category).ok_or_else(|| {
-                CallError::BadArgument { function: "fmi2SetDebugLogging", message: format!("unknown log category {category:?}") }
-            })?;
+            let i = LOG_CATEGORIES
+                .iter()
+                .position(|(name, _)| *name == category)
+                .ok_or_else(|| CallError::BadArgument {
+                    function: "fmi2SetDebugLogging",
+                    message: format!("unknown log category {category:?}"),
+                })?;
             self.categories[i] = on;
         }
         if on {
@@ -356,11 +454,17 @@ impl<M: Model> Instance<M> {
         const F: &str = "fmi2SetupExperiment";
         self.require(F, ONLY_INSTANTIATED)?;
         if !start.is_finite() {
-            return Err(CallError::BadArgument { function: F, message: format!("startTime {start} is not finite") });
+            return Err(CallError::BadArgument {
+                function: F,
+                message: format!("startTime {start} is not finite"),
+            });
         }
         if let Some(stop) = stop {
             if stop.is_nan() || stop < start {
-                return Err(CallError::BadArgument { function: F, message: format!("stopTime {stop} is before startTime {start}") });
+                return Err(CallError::BadArgument {
+                    function: F,
+                    message: format!("stopTime {stop} is before startTime {start}"),
+                });
             }
         }
         self.start_time = start;
@@ -380,7 +484,10 @@ impl<M: Model> Instance<M> {
     fn initialize_model(&mut self, function: &'static str) -> CallResult<()> {
         let initialised = self.model.initialize(self.start_time, &mut self.values);
         self.log_model_warnings();
-        initialised.map_err(|e| CallError::Model { function, message: e.to_string() })?;
+        initialised.map_err(|e| CallError::Model {
+            function,
+            message: e.to_string(),
+        })?;
         self.outputs_stale = true;
         self.initial_state_current = true;
         Ok(())
@@ -414,7 +521,11 @@ impl<M: Model> Instance<M> {
             self.initialize_model(F)?;
         }
         self.phase = StepComplete;
-        self.log(Status::OK, "logEvents", &format!("initialised at t = {}", self.time));
+        self.log(
+            Status::OK,
+            "logEvents",
+            &format!("initialised at t = {}", self.time),
+        );
         Ok(Status::OK)
     }
 
@@ -424,7 +535,11 @@ impl<M: Model> Instance<M> {
         self.log_model_warnings();
         self.outputs_stale = true;
         self.phase = Terminated;
-        self.log(Status::OK, "logEvents", &format!("terminated at t = {}", self.time));
+        self.log(
+            Status::OK,
+            "logEvents",
+            &format!("terminated at t = {}", self.time),
+        );
         Ok(Status::OK)
     }
 
@@ -438,7 +553,9 @@ impl<M: Model> Instance<M> {
         self.start_time = 0.0;
         self.stop_time = None;
         self.outputs_stale = true;
-        self.clamp_warned.iter_mut().for_each(|warned| *warned = false);
+        self.clamp_warned
+            .iter_mut()
+            .for_each(|warned| *warned = false);
         self.last_step_status = Status::OK;
         self.terminated_by_model = false;
         self.log(Status::OK, "logEvents", "reset");
@@ -476,8 +593,16 @@ impl<M: Model> Instance<M> {
         }
     }
 
-    fn slot(function: &'static str, kind: &'static str, list: &[Option<Slot>], vr: u32) -> CallResult<Slot> {
-        list.get(vr as usize).copied().flatten().ok_or(CallError::UnknownReference { function, kind, vr })
+    fn slot(
+        function: &'static str,
+        kind: &'static str,
+        list: &[Option<Slot>],
+        vr: u32,
+    ) -> CallResult<Slot> {
+        list.get(vr as usize)
+            .copied()
+            .flatten()
+            .ok_or(CallError::UnknownReference { function, kind, vr })
     }
 
     fn name(&self, slot: Slot) -> String {
@@ -493,7 +618,11 @@ impl<M: Model> Instance<M> {
             (Causality::Parameter, true) => "after initialisation (it is a fixed parameter)",
             _ => "by the master (it is calculated by the FMU)",
         };
-        Err(CallError::NotSettable { function, name: self.name(slot), when })
+        Err(CallError::NotSettable {
+            function,
+            name: self.name(slot),
+            when,
+        })
     }
 
     pub(crate) fn get_real(&mut self, vrs: &[u32], out: &mut [f64]) -> CallResult {
@@ -519,21 +648,37 @@ impl<M: Model> Instance<M> {
             let slot = Self::slot(F, "Real", &self.index.real, vr)?;
             self.check_settable(F, slot)?;
             if !value.is_finite() {
-                return Err(CallError::NotFinite { function: F, name: self.name(slot), value });
+                return Err(CallError::NotFinite {
+                    function: F,
+                    name: self.name(slot),
+                    value,
+                });
             }
             let mut accepted = value;
             if value < slot.min || value > slot.max {
-                let out_of_range = CallError::OutOfRange { function: F, name: self.name(slot), value, min: slot.min, max: slot.max };
+                let out_of_range = CallError::OutOfRange {
+                    function: F,
+                    name: self.name(slot),
+                    value,
+                    min: slot.min,
+                    max: slot.max,
+                };
                 if !(slot.is_input && within_a_hair(value, slot.min, slot.max)) {
                     return Err(out_of_range);
                 }
                 accepted = value.clamp(slot.min, slot.max);
                 if !std::mem::replace(&mut self.clamp_warned[vr as usize], true) {
-                    let message = format!("{out_of_range}; clamped to {accepted} (said once per input)");
+                    let message =
+                        format!("{out_of_range}; clamped to {accepted} (said once per input)");
                     self.log(Status::Warning, "logStatusWarning", &message);
                 }
             }
-            Self::store(slot, &mut self.values.reals[vr as usize], accepted, &mut self.initial_state_current);
+            Self::store(
+                slot,
+                &mut self.values.reals[vr as usize],
+                accepted,
+                &mut self.initial_state_current,
+            );
         }
         self.outputs_stale = true;
         Ok(Status::OK)
@@ -558,9 +703,20 @@ impl<M: Model> Instance<M> {
             self.check_settable(F, slot)?;
             let value_as_real = f64::from(value);
             if value_as_real < slot.min || value_as_real > slot.max {
-                return Err(CallError::OutOfRange { function: F, name: self.name(slot), value: value_as_real, min: slot.min, max: slot.max });
+                return Err(CallError::OutOfRange {
+                    function: F,
+                    name: self.name(slot),
+                    value: value_as_real,
+                    min: slot.min,
+                    max: slot.max,
+                });
             }
-            Self::store(slot, &mut self.values.integers[vr as usize], value, &mut self.initial_state_current);
+            Self::store(
+                slot,
+                &mut self.values.integers[vr as usize],
+                value,
+                &mut self.initial_state_current,
+            );
         }
         self.outputs_stale = true;
         Ok(Status::OK)
@@ -583,7 +739,12 @@ impl<M: Model> Instance<M> {
         for (&vr, &value) in vrs.iter().zip(values) {
             let slot = Self::slot(F, "Boolean", &self.index.boolean, vr)?;
             self.check_settable(F, slot)?;
-            Self::store(slot, &mut self.values.booleans[vr as usize], value, &mut self.initial_state_current);
+            Self::store(
+                slot,
+                &mut self.values.booleans[vr as usize],
+                value,
+                &mut self.initial_state_current,
+            );
         }
         self.outputs_stale = true;
         Ok(Status::OK)
@@ -598,7 +759,8 @@ impl<M: Model> Instance<M> {
         for &vr in vrs {
             Self::slot(F, "String", &self.index.string, vr)?;
             let text = self.values.strings[vr as usize].replace('\0', " ");
-            self.string_buffer.push(CString::new(text).expect("NUL bytes were replaced"));
+            self.string_buffer
+                .push(CString::new(text).expect("NUL bytes were replaced"));
         }
         Ok(&self.string_buffer)
     }
@@ -613,7 +775,12 @@ impl<M: Model> Instance<M> {
                 function: F,
                 message: format!("the value of {} is not UTF-8 text (byte {:#04x} at offset {}); it is refused rather than read as other text", self.name(slot), bytes[e.valid_up_to()], e.valid_up_to()),
             })?;
-            Self::store(slot, &mut self.values.strings[vr as usize], value.to_owned(), &mut self.initial_state_current);
+            Self::store(
+                slot,
+                &mut self.values.strings[vr as usize],
+                value.to_owned(),
+                &mut self.initial_state_current,
+            );
         }
         self.outputs_stale = true;
         Ok(Status::OK)
@@ -624,7 +791,10 @@ impl<M: Model> Instance<M> {
     pub(crate) fn do_step(&mut self, t: f64, h: f64) -> CallResult {
         const F: &str = "fmi2DoStep";
         self.require(F, ONLY_STEP_COMPLETE)?;
-        let bad = |message: String| CallError::BadArgument { function: F, message };
+        let bad = |message: String| CallError::BadArgument {
+            function: F,
+            message,
+        };
         if !(h > 0.0 && h.is_finite()) {
             return Err(bad(format!("communicationStepSize {h} must be positive")));
         }
@@ -635,12 +805,17 @@ impl<M: Model> Instance<M> {
             )));
         }
         if !t.is_finite() || (t - self.time).abs() > time_tolerance(self.time) {
-            return Err(bad(format!("currentCommunicationPoint {t} is not the FMU's time {}", self.time)));
+            return Err(bad(format!(
+                "currentCommunicationPoint {t} is not the FMU's time {}",
+                self.time
+            )));
         }
         let end = t + h;
         if let Some(stop) = self.stop_time {
             if end > stop + time_tolerance(stop) {
-                return Err(bad(format!("a step to {end} goes past the stop time {stop}")));
+                return Err(bad(format!(
+                    "a step to {end} goes past the stop time {stop}"
+                )));
             }
         }
         let outcome = self.model.do_step(t, h, &mut self.values);
@@ -658,12 +833,19 @@ impl<M: Model> Instance<M> {
                 self.terminated_by_model = true;
                 self.last_step_status = Status::Discard;
                 self.model.enter_safe_state();
-                self.log(Status::Discard, "logStatusWarning", &format!("{F}: the FMU asks to terminate: {reason}"));
+                self.log(
+                    Status::Discard,
+                    "logStatusWarning",
+                    &format!("{F}: the FMU asks to terminate: {reason}"),
+                );
                 Ok(Status::Discard)
             }
             Err(e) => {
                 self.last_step_status = Status::Error;
-                Err(CallError::Model { function: F, message: e.to_string() })
+                Err(CallError::Model {
+                    function: F,
+                    message: e.to_string(),
+                })
             }
         }
     }
@@ -680,10 +862,22 @@ impl<M: Model> Instance<M> {
 
     /// The standard's answer to a status kind this FMU does not have: `fmi2Discard`, in the
     /// states where a status may be asked at all.
-    pub(crate) fn status_not_available(&self, function: &'static str, kind: i32) -> CallResult<Status> {
+    pub(crate) fn status_not_available(
+        &self,
+        function: &'static str,
+        kind: i32,
+    ) -> CallResult<Status> {
         self.require(function, STATUS_QUERY)?;
-        let why = if kind == crate::ffi::PENDING_STATUS { "steps are never asynchronous here" } else { "not provided by this function" };
-        self.log(Status::Discard, "logStatusWarning", &format!("{function}: status kind {kind} is not available: {why}"));
+        let why = if kind == crate::ffi::PENDING_STATUS {
+            "steps are never asynchronous here"
+        } else {
+            "not provided by this function"
+        };
+        self.log(
+            Status::Discard,
+            "logStatusWarning",
+            &format!("{function}: status kind {kind} is not available: {why}"),
+        );
         Ok(Status::Discard)
     }
 
@@ -727,15 +921,23 @@ impl<M: Model> Instance<M> {
     pub(crate) fn restore_state(&mut self, blob: &[u8]) -> CallResult {
         const F: &str = "fmi2SetFMUstate";
         self.require(F, ALL_BUT_FATAL)?;
-        let state_error = |source| CallError::State { function: F, source };
+        let state_error = |source| CallError::State {
+            function: F,
+            source,
+        };
         let mut r = StateReader::open(blob, &self.guid).map_err(state_error)?;
         let restored = self.read_runtime_state(&mut r).map_err(state_error)?;
         if STEPPED.contains(restored.phase) {
-            self.same_parameters(&restored.values).map_err(state_error)?;
+            self.same_parameters(&restored.values)
+                .map_err(state_error)?;
         }
         let previous_values = std::mem::replace(&mut self.values, restored.values);
-        let model_result = if STEPPED.contains(restored.phase) { self.model.restore_state(&mut r, &self.values) } else { Ok(()) }
-            .and_then(|()| r.finish());
+        let model_result = if STEPPED.contains(restored.phase) {
+            self.model.restore_state(&mut r, &self.values)
+        } else {
+            Ok(())
+        }
+        .and_then(|()| r.finish());
         if let Err(source) = model_result {
             self.values = previous_values;
             return Err(state_error(source));
@@ -779,29 +981,44 @@ impl<M: Model> Instance<M> {
 
     fn read_runtime_state(&self, r: &mut StateReader) -> Result<RuntimeState, StateError> {
         let damaged = StateError::Damaged;
-        let phase = Phase::from_code(r.get_u64()?).filter(|&p| SAVABLE.contains(p)).ok_or(damaged("unknown state"))?;
+        let phase = Phase::from_code(r.get_u64()?)
+            .filter(|&p| SAVABLE.contains(p))
+            .ok_or(damaged("unknown state"))?;
         let time = r.get_f64()?;
         let start_time = r.get_f64()?;
         let has_stop = r.get_bool()?;
         let stop = r.get_f64()?;
         let outputs_stale = r.get_bool()?;
         let terminated_by_model = r.get_bool()?;
-        let last_step_status = Status::from_code(r.get_u64()?).ok_or(damaged("unknown step status"))?;
+        let last_step_status =
+            Status::from_code(r.get_u64()?).ok_or(damaged("unknown step status"))?;
         let inconsistent = |what: String| Err(StateError::Inconsistent(what));
         if !(time.is_finite() && start_time.is_finite()) {
-            return inconsistent(format!("its time {time} s and start time {start_time} s must be finite"));
+            return inconsistent(format!(
+                "its time {time} s and start time {start_time} s must be finite"
+            ));
         }
         if time < start_time - time_tolerance(start_time) {
-            return inconsistent(format!("its time {time} s is before its start time {start_time} s"));
+            return inconsistent(format!(
+                "its time {time} s is before its start time {start_time} s"
+            ));
         }
         if has_stop && !(stop.is_finite() && time <= stop + time_tolerance(stop)) {
             return inconsistent(format!("its time {time} s is past its stop time {stop} s"));
         }
         r.set_time(time);
         let reals = r.get_f64s(self.values.reals.len())?;
-        let integers = r.get_f64s(self.values.integers.len())?.into_iter().map(|x| x as i32).collect();
-        let booleans = (0..self.values.booleans.len()).map(|_| r.get_bool()).collect::<Result<_, _>>()?;
-        let strings = (0..self.values.strings.len()).map(|_| r.get_string()).collect::<Result<_, _>>()?;
+        let integers = r
+            .get_f64s(self.values.integers.len())?
+            .into_iter()
+            .map(|x| x as i32)
+            .collect();
+        let booleans = (0..self.values.booleans.len())
+            .map(|_| r.get_bool())
+            .collect::<Result<_, _>>()?;
+        let strings = (0..self.values.strings.len())
+            .map(|_| r.get_string())
+            .collect::<Result<_, _>>()?;
         Ok(RuntimeState {
             phase,
             time,
@@ -810,7 +1027,12 @@ impl<M: Model> Instance<M> {
             outputs_stale,
             terminated_by_model,
             last_step_status,
-            values: Values { reals, integers, booleans, strings },
+            values: Values {
+                reals,
+                integers,
+                booleans,
+                strings,
+            },
         })
     }
 }

@@ -39,10 +39,19 @@ pub const PARAMETER_FILE_LIMIT: u64 = 16 << 20;
 
 /// The log categories every FMU declares, with their meaning.
 pub const LOG_CATEGORIES: &[(&str, &str)] = &[
-    ("logEvents", "Initialisation, termination, reset and other events"),
+    (
+        "logEvents",
+        "Initialisation, termination, reset and other events",
+    ),
     ("logStatusWarning", "Messages with status fmi2Warning"),
-    ("logStatusError", "Messages with status fmi2Error: every refused call and its reason"),
-    ("logStatusFatal", "Messages with status fmi2Fatal: caught panics"),
+    (
+        "logStatusError",
+        "Messages with status fmi2Error: every refused call and its reason",
+    ),
+    (
+        "logStatusFatal",
+        "Messages with status fmi2Fatal: caught panics",
+    ),
     ("logCalls", "Every call of an fmi2 function (verbose)"),
 ];
 
@@ -109,7 +118,11 @@ pub trait Model: Sized + 'static {
     fn save_state(&self, writer: &mut StateWriter);
 
     /// Reads what `save_state` wrote; `values` have already been restored.
-    fn restore_state(&mut self, reader: &mut StateReader, values: &Values) -> Result<(), StateError>;
+    fn restore_state(
+        &mut self,
+        reader: &mut StateReader,
+        values: &Values,
+    ) -> Result<(), StateError>;
 
     /// Puts the outputs of an owned device into a safe state (heater off). Called on
     /// terminate, reset, free, every error and every caught panic. Must not panic.
@@ -126,7 +139,8 @@ pub trait Model: Sized + 'static {
 /// Reads and parses a model's configuration from a `resources/` folder.
 pub fn load_config<M: Model>(resources: &Path) -> Result<M::Config, String> {
     let path = resources.join(PARAMETER_FILE);
-    let text = files::read_text(&path, PARAMETER_FILE_LIMIT).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let text = files::read_text(&path, PARAMETER_FILE_LIMIT)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     parse_config::<M>(&text, &path.display().to_string())
 }
 

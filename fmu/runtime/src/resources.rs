@@ -36,7 +36,11 @@ pub enum PathStyle {
 }
 
 impl PathStyle {
-    pub const NATIVE: PathStyle = if cfg!(windows) { PathStyle::Windows } else { PathStyle::Unix };
+    pub const NATIVE: PathStyle = if cfg!(windows) {
+        PathStyle::Windows
+    } else {
+        PathStyle::Unix
+    };
 }
 
 /// The local folder of a resource location, for this platform.
@@ -70,9 +74,18 @@ pub fn local_path(uri: &str, style: PathStyle) -> Result<String, LocationError> 
         .ok_or_else(|| LocationError::NotFileUri(uri.to_owned()))?;
     let (host, path) = match rest.strip_prefix("//") {
         Some(authority_and_path) => {
-            let slash = authority_and_path.find('/').unwrap_or(authority_and_path.len());
+            let slash = authority_and_path
+                .find('/')
+                .unwrap_or(authority_and_path.len());
             let (host, path) = authority_and_path.split_at(slash);
-            (if host.eq_ignore_ascii_case("localhost") { "" } else { host }, path)
+            (
+                if host.eq_ignore_ascii_case("localhost") {
+                    ""
+                } else {
+                    host
+                },
+                path,
+            )
         }
         None => ("", rest),
     };
@@ -96,7 +109,9 @@ pub fn local_path(uri: &str, style: PathStyle) -> Result<String, LocationError> 
         PathStyle::Unix if !path.starts_with('/') => Err(not_absolute()),
         PathStyle::Unix => decode(path),
         PathStyle::Windows => {
-            let windows = if let Some(drive) = drive_path(&format!("{host}{path}")).filter(|_| is_drive(host)) {
+            let windows = if let Some(drive) =
+                drive_path(&format!("{host}{path}")).filter(|_| is_drive(host))
+            {
                 decode(&drive)?
             } else if !host.is_empty() {
                 format!("//{}{}", decode(host)?, decode(path)?)
@@ -127,7 +142,13 @@ fn drive_path(path: &str) -> Option<String> {
     let bare = path.strip_prefix('/').unwrap_or(path);
     let (drive, after) = (bare.get(..2)?, &bare[2..]);
     let is_drive = is_drive(drive) && (after.is_empty() || after.starts_with('/'));
-    is_drive.then(|| format!("{}:{}", &drive[..1], if after.is_empty() { "/" } else { after }))
+    is_drive.then(|| {
+        format!(
+            "{}:{}",
+            &drive[..1],
+            if after.is_empty() { "/" } else { after }
+        )
+    })
 }
 
 fn percent_decode(text: &str) -> Option<Vec<u8>> {
@@ -163,7 +184,10 @@ mod tests {
     #[test]
     fn decodes_the_unix_forms() {
         // fmpy (pathlib's as_uri, no trailing slash), fmusim (a trailing slash).
-        assert_eq!(unix("file:///tmp/tmpab12/resources"), "/tmp/tmpab12/resources");
+        assert_eq!(
+            unix("file:///tmp/tmpab12/resources"),
+            "/tmp/tmpab12/resources"
+        );
         assert_eq!(unix("file:///tmp/a%20b/resources/"), "/tmp/a b/resources/");
         assert_eq!(unix("file:/tmp/x"), "/tmp/x");
         assert_eq!(unix("file://localhost/tmp/x"), "/tmp/x");
@@ -178,15 +202,30 @@ mod tests {
     #[test]
     fn decodes_the_windows_forms() {
         // fmusim.exe: file:/// + the path with / for \, percent-encoded, a trailing slash.
-        assert_eq!(windows("file:///C:/users/me/Temp/fmu1A2B.tmp/resources/"), r"C:\users\me\Temp\fmu1A2B.tmp\resources\");
+        assert_eq!(
+            windows("file:///C:/users/me/Temp/fmu1A2B.tmp/resources/"),
+            r"C:\users\me\Temp\fmu1A2B.tmp\resources\"
+        );
         // fmpy's pathlib as_uri: no trailing slash; a space and a non-ASCII letter encoded.
-        assert_eq!(windows("file:///C:/Users/me/tmp%20dir/%C3%A9/resources"), r"C:\Users\me\tmp dir\é\resources");
+        assert_eq!(
+            windows("file:///C:/Users/me/tmp%20dir/%C3%A9/resources"),
+            r"C:\Users\me\tmp dir\é\resources"
+        );
         assert_eq!(windows("file:/C:/dir/"), r"C:\dir\");
-        assert_eq!(windows("file://localhost/D:/dir/resources"), r"D:\dir\resources");
+        assert_eq!(
+            windows("file://localhost/D:/dir/resources"),
+            r"D:\dir\resources"
+        );
         // fmi4c (OMSimulator): spaces and UTF-8 bytes as they are; FMIL and FMIKit
         // (UrlCreateFromPath): %20 for a space, no trailing slash.
-        assert_eq!(windows("file:///C:/a b/été/resources"), r"C:\a b\été\resources");
-        assert_eq!(windows("file:///C:/Documents%20and%20Settings/fmu/resources"), r"C:\Documents and Settings\fmu\resources");
+        assert_eq!(
+            windows("file:///C:/a b/été/resources"),
+            r"C:\a b\été\resources"
+        );
+        assert_eq!(
+            windows("file:///C:/Documents%20and%20Settings/fmu/resources"),
+            r"C:\Documents and Settings\fmu\resources"
+        );
         // RFC 8089, E.2: the drive letter right after the scheme, or with a bar.
         assert_eq!(windows("file:c:/path/to/file"), r"c:\path\to\file");
         assert_eq!(windows("file:///c|/path"), r"c:\path");
@@ -195,36 +234,84 @@ mod tests {
         assert_eq!(windows("file://C:/dir/resources"), r"C:\dir\resources");
         assert_eq!(windows("file://c|/dir"), r"c:\dir");
         // Shares, E.3: the host in the authority, or in the path after four or five slashes.
-        assert_eq!(windows("file://server/share/fmu/resources/"), r"\\server\share\fmu\resources\");
+        assert_eq!(
+            windows("file://server/share/fmu/resources/"),
+            r"\\server\share\fmu\resources\"
+        );
         assert_eq!(windows("file:////server/share/fmu"), r"\\server\share\fmu");
         assert_eq!(windows("file://///server/share/fmu"), r"\\server\share\fmu");
         // Wine maps / to drive Z:; a path without a drive stays rooted on the current one.
-        assert_eq!(windows("file:///Z:/tmp/x/resources/"), r"Z:\tmp\x\resources\");
+        assert_eq!(
+            windows("file:///Z:/tmp/x/resources/"),
+            r"Z:\tmp\x\resources\"
+        );
         assert_eq!(windows("file:///tmp/x"), r"\tmp\x");
     }
 
     #[test]
     fn refuses_what_is_not_a_local_folder_naming_the_uri() {
         for style in [Unix, Windows] {
-            assert_eq!(local_path("/tmp/x", style), Err(LocationError::NotFileUri("/tmp/x".into())));
-            assert_eq!(local_path(r"C:\dir", style), Err(LocationError::NotFileUri(r"C:\dir".into())));
-            assert!(matches!(local_path("http://host/x", style), Err(LocationError::NotFileUri(_))));
-            assert_eq!(local_path("file:", style), Err(LocationError::NoPath("file:".into())));
-            assert_eq!(local_path("file://localhost", style), Err(LocationError::NoPath("file://localhost".into())));
-            assert!(matches!(local_path("file:///tmp/%4", style), Err(LocationError::BadEscape(_))));
-            assert!(matches!(local_path("file:///tmp/%zz", style), Err(LocationError::BadEscape(_))));
-            assert!(matches!(local_path("file:///tmp/%ff", style), Err(LocationError::NotUtf8(_))));
+            assert_eq!(
+                local_path("/tmp/x", style),
+                Err(LocationError::NotFileUri("/tmp/x".into()))
+            );
+            assert_eq!(
+                local_path(r"C:\dir", style),
+                Err(LocationError::NotFileUri(r"C:\dir".into()))
+            );
+            assert!(matches!(
+                local_path("http://host/x", style),
+                Err(LocationError::NotFileUri(_))
+            ));
+            assert_eq!(
+                local_path("file:", style),
+                Err(LocationError::NoPath("file:".into()))
+            );
+            assert_eq!(
+                local_path("file://localhost", style),
+                Err(LocationError::NoPath("file://localhost".into()))
+            );
+            assert!(matches!(
+                local_path("file:///tmp/%4", style),
+                Err(LocationError::BadEscape(_))
+            ));
+            assert!(matches!(
+                local_path("file:///tmp/%zz", style),
+                Err(LocationError::BadEscape(_))
+            ));
+            assert!(matches!(
+                local_path("file:///tmp/%ff", style),
+                Err(LocationError::NotUtf8(_))
+            ));
         }
         for style in [Unix, Windows] {
             // Relative paths, and a NUL byte anywhere.
-            assert_eq!(local_path("file:relative/dir", style), Err(LocationError::NotAbsolute("file:relative/dir".into())));
-            assert!(matches!(local_path("file:///tmp/a%00b", style), Err(LocationError::Nul(_))));
+            assert_eq!(
+                local_path("file:relative/dir", style),
+                Err(LocationError::NotAbsolute("file:relative/dir".into()))
+            );
+            assert!(matches!(
+                local_path("file:///tmp/a%00b", style),
+                Err(LocationError::Nul(_))
+            ));
         }
-        assert_eq!(local_path("file:C:dir", Windows), Err(LocationError::NotAbsolute("file:C:dir".into())));
+        assert_eq!(
+            local_path("file:C:dir", Windows),
+            Err(LocationError::NotAbsolute("file:C:dir".into()))
+        );
         // An escaped separator could make a share of a folder: refused.
-        assert!(matches!(local_path("file:///%2F%2Fhost/share", Windows), Err(LocationError::EscapedSeparator(_))));
-        assert!(matches!(local_path("file:///C:/a%5cb", Windows), Err(LocationError::EscapedSeparator(_))));
-        assert!(matches!(local_path("file:///tmp/a%2Fb", Unix), Err(LocationError::EscapedSeparator(_))));
+        assert!(matches!(
+            local_path("file:///%2F%2Fhost/share", Windows),
+            Err(LocationError::EscapedSeparator(_))
+        ));
+        assert!(matches!(
+            local_path("file:///C:/a%5cb", Windows),
+            Err(LocationError::EscapedSeparator(_))
+        ));
+        assert!(matches!(
+            local_path("file:///tmp/a%2Fb", Unix),
+            Err(LocationError::EscapedSeparator(_))
+        ));
         assert_eq!(unix("file:///tmp/a%5Cb"), r"/tmp/a\b");
         let error = local_path("file://server/share", Unix).unwrap_err();
         assert_eq!(error.to_string(), "fmuResourceLocation \"file://server/share\" names a remote host, which this platform cannot open as a folder");

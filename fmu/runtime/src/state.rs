@@ -25,7 +25,9 @@ pub enum StateError {
     Foreign,
     #[error("the FMU state has format version {found}, this FMU reads version {expected}")]
     Version { found: u16, expected: u16 },
-    #[error("the FMU state was written by the model with GUID {found}, not by this one ({expected})")]
+    #[error(
+        "the FMU state was written by the model with GUID {found}, not by this one ({expected})"
+    )]
     OtherModel { found: String, expected: String },
     #[error("the FMU state is truncated or damaged ({0})")]
     Damaged(&'static str),
@@ -91,15 +93,24 @@ impl<'a> StateReader<'a> {
         if blob.len() < MAGIC.len() || &blob[..MAGIC.len()] != MAGIC {
             return Err(StateError::Foreign);
         }
-        let mut header = StateReader { bytes: &blob[MAGIC.len()..], time: f64::NAN };
+        let mut header = StateReader {
+            bytes: &blob[MAGIC.len()..],
+            time: f64::NAN,
+        };
         let version = u16::from_le_bytes(header.take()?);
         if version != FORMAT_VERSION {
-            return Err(StateError::Version { found: version, expected: FORMAT_VERSION });
+            return Err(StateError::Version {
+                found: version,
+                expected: FORMAT_VERSION,
+            });
         }
         let guid_len = u16::from_le_bytes(header.take()?) as usize;
         let found = header.bytes(guid_len)?;
         if found != guid.as_bytes() {
-            return Err(StateError::OtherModel { found: String::from_utf8_lossy(found).into_owned(), expected: guid.to_owned() });
+            return Err(StateError::OtherModel {
+                found: String::from_utf8_lossy(found).into_owned(),
+                expected: guid.to_owned(),
+            });
         }
         let payload_len = header.get_u64()? as usize;
         let payload = header.bytes(payload_len)?;
@@ -110,7 +121,10 @@ impl<'a> StateReader<'a> {
         if checksum != fnv1a(&blob[..blob.len() - 8]) {
             return Err(StateError::Damaged("checksum mismatch"));
         }
-        Ok(StateReader { bytes: payload, time: f64::NAN })
+        Ok(StateReader {
+            bytes: payload,
+            time: f64::NAN,
+        })
     }
 
     /// The time of the state being restored (finite once the runtime's part is read), so that
@@ -163,7 +177,8 @@ impl<'a> StateReader<'a> {
     pub fn get_string(&mut self) -> Result<String, StateError> {
         let len = self.get_u64()? as usize;
         let bytes = self.bytes(len)?;
-        String::from_utf8(bytes.to_vec()).map_err(|_| StateError::Damaged("a string that is not UTF-8"))
+        String::from_utf8(bytes.to_vec())
+            .map_err(|_| StateError::Damaged("a string that is not UTF-8"))
     }
 
     /// Succeeds only when the whole payload was read.
@@ -171,14 +186,18 @@ impl<'a> StateReader<'a> {
         if self.bytes.is_empty() {
             Ok(())
         } else {
-            Err(StateError::Damaged("payload longer than this model's state"))
+            Err(StateError::Damaged(
+                "payload longer than this model's state",
+            ))
         }
     }
 }
 
 /// FNV-1a, 64 bit: a checksum against truncation and accidental damage, not an adversary.
 fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |hash, &b| (hash ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |hash, &b| {
+        (hash ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
 }
 
 #[cfg(test)]
@@ -207,20 +226,38 @@ mod tests {
     fn every_truncation_is_rejected() {
         let blob = sample();
         for len in 0..blob.len() {
-            assert!(StateReader::open(&blob[..len], "{guid}").is_err(), "length {len} accepted");
+            assert!(
+                StateReader::open(&blob[..len], "{guid}").is_err(),
+                "length {len} accepted"
+            );
         }
     }
 
     #[test]
     fn foreign_other_model_other_version_and_flipped_bit_are_rejected() {
         let blob = sample();
-        assert_eq!(StateReader::open(b"not a state at all", "{guid}").unwrap_err(), StateError::Foreign);
-        assert!(matches!(StateReader::open(&blob, "{other}").unwrap_err(), StateError::OtherModel { .. }));
+        assert_eq!(
+            StateReader::open(b"not a state at all", "{guid}").unwrap_err(),
+            StateError::Foreign
+        );
+        assert!(matches!(
+            StateReader::open(&blob, "{other}").unwrap_err(),
+            StateError::OtherModel { .. }
+        ));
         let mut newer = blob.clone();
         newer[8] = 9;
-        assert_eq!(StateReader::open(&newer, "{guid}").unwrap_err(), StateError::Version { found: 9, expected: 1 });
+        assert_eq!(
+            StateReader::open(&newer, "{guid}").unwrap_err(),
+            StateError::Version {
+                found: 9,
+                expected: 1
+            }
+        );
         let mut flipped = blob.clone();
         flipped[30] ^= 1;
-        assert_eq!(StateReader::open(&flipped, "{guid}").unwrap_err(), StateError::Damaged("checksum mismatch"));
+        assert_eq!(
+            StateReader::open(&flipped, "{guid}").unwrap_err(),
+            StateError::Damaged("checksum mismatch")
+        );
     }
 }

@@ -6,8 +6,8 @@
 //! the store is four plain vectors indexed by value reference.
 
 use model_description::{
-    BooleanAttributes, Causality, Initial, IntegerAttributes, RealAttributes, ScalarVariable, StringAttributes,
-    VariableKind, Variability,
+    BooleanAttributes, Causality, Initial, IntegerAttributes, RealAttributes, ScalarVariable,
+    StringAttributes, Variability, VariableKind,
 };
 
 /// One variable of a model's table.
@@ -19,7 +19,14 @@ pub struct Variable {
 }
 
 impl Variable {
-    fn new(vr: u32, name: &str, description: &str, causality: Causality, variability: Variability, kind: VariableKind) -> Self {
+    fn new(
+        vr: u32,
+        name: &str,
+        description: &str,
+        causality: Causality,
+        variability: Variability,
+        kind: VariableKind,
+    ) -> Self {
         Variable {
             scalar: ScalarVariable {
                 name: name.to_owned(),
@@ -36,50 +43,115 @@ impl Variable {
 
     /// A Real's attributes; an empty `unit` declares none (its unit is then a parameter's, or none).
     fn real(unit: &str, start: Option<f64>) -> VariableKind {
-        VariableKind::Real(RealAttributes { unit: (!unit.is_empty()).then(|| unit.to_owned()), start, ..RealAttributes::default() })
+        VariableKind::Real(RealAttributes {
+            unit: (!unit.is_empty()).then(|| unit.to_owned()),
+            start,
+            ..RealAttributes::default()
+        })
     }
 
     /// A continuous Real input with its start value.
     pub fn real_input(vr: u32, name: &str, unit: &str, start: f64, description: &str) -> Self {
-        Self::new(vr, name, description, Causality::Input, Variability::Continuous, Self::real(unit, Some(start)))
+        Self::new(
+            vr,
+            name,
+            description,
+            Causality::Input,
+            Variability::Continuous,
+            Self::real(unit, Some(start)),
+        )
     }
 
     /// A continuous Real output, calculated by the model.
     pub fn real_output(vr: u32, name: &str, unit: &str, description: &str) -> Self {
-        Self::new(vr, name, description, Causality::Output, Variability::Continuous, Self::real(unit, None))
+        Self::new(
+            vr,
+            name,
+            description,
+            Causality::Output,
+            Variability::Continuous,
+            Self::real(unit, None),
+        )
     }
 
     /// A fixed Real parameter (settable before initialisation ends).
     pub fn real_parameter(vr: u32, name: &str, unit: &str, start: f64, description: &str) -> Self {
-        Self::new(vr, name, description, Causality::Parameter, Variability::Fixed, Self::real(unit, Some(start)))
+        Self::new(
+            vr,
+            name,
+            description,
+            Causality::Parameter,
+            Variability::Fixed,
+            Self::real(unit, Some(start)),
+        )
     }
 
     /// A fixed Boolean parameter.
     pub fn boolean_parameter(vr: u32, name: &str, start: bool, description: &str) -> Self {
         let kind = VariableKind::Boolean(BooleanAttributes { start: Some(start) });
-        Self::new(vr, name, description, Causality::Parameter, Variability::Fixed, kind)
+        Self::new(
+            vr,
+            name,
+            description,
+            Causality::Parameter,
+            Variability::Fixed,
+            kind,
+        )
     }
 
     /// A fixed Integer parameter.
     pub fn integer_parameter(vr: u32, name: &str, start: i32, description: &str) -> Self {
-        let kind = VariableKind::Integer(IntegerAttributes { start: Some(start), ..IntegerAttributes::default() });
-        Self::new(vr, name, description, Causality::Parameter, Variability::Fixed, kind)
+        let kind = VariableKind::Integer(IntegerAttributes {
+            start: Some(start),
+            ..IntegerAttributes::default()
+        });
+        Self::new(
+            vr,
+            name,
+            description,
+            Causality::Parameter,
+            Variability::Fixed,
+            kind,
+        )
     }
 
     /// An Integer output, discrete as the standard requires (no start value).
     pub fn integer_output(vr: u32, name: &str, description: &str) -> Self {
-        Self::new(vr, name, description, Causality::Output, Variability::Discrete, VariableKind::Integer(IntegerAttributes::default()))
+        Self::new(
+            vr,
+            name,
+            description,
+            Causality::Output,
+            Variability::Discrete,
+            VariableKind::Integer(IntegerAttributes::default()),
+        )
     }
 
     /// A Boolean output, discrete as the standard requires (no start value).
     pub fn boolean_output(vr: u32, name: &str, description: &str) -> Self {
-        Self::new(vr, name, description, Causality::Output, Variability::Discrete, VariableKind::Boolean(BooleanAttributes { start: None }))
+        Self::new(
+            vr,
+            name,
+            description,
+            Causality::Output,
+            Variability::Discrete,
+            VariableKind::Boolean(BooleanAttributes { start: None }),
+        )
     }
 
     /// A fixed String parameter.
     pub fn string_parameter(vr: u32, name: &str, start: &str, description: &str) -> Self {
-        let kind = VariableKind::String(StringAttributes { start: Some(start.to_owned()) });
-        Self::new(vr, name, description, Causality::Parameter, Variability::Fixed, kind)
+        let kind = VariableKind::String(StringAttributes {
+            start: Some(start.to_owned()),
+        });
+        Self::new(
+            vr,
+            name,
+            description,
+            Causality::Parameter,
+            Variability::Fixed,
+            kind,
+        )
     }
 
     /// Declares the closed range `[min, max]` of a Real; values outside it are refused.
@@ -140,7 +212,9 @@ impl Values {
         let vr = variable.scalar.value_reference as usize;
         match variable.scalar.kind {
             VariableKind::Real(_) => self.reals[vr].to_string(),
-            VariableKind::Integer(_) | VariableKind::Enumeration(_) => self.integers[vr].to_string(),
+            VariableKind::Integer(_) | VariableKind::Enumeration(_) => {
+                self.integers[vr].to_string()
+            }
             VariableKind::Boolean(_) => self.booleans[vr].to_string(),
             VariableKind::String(_) => format!("{:?}", self.strings[vr]),
         }
@@ -151,7 +225,9 @@ impl Values {
         let vr = variable.scalar.value_reference as usize;
         match variable.scalar.kind {
             VariableKind::Real(_) => self.reals[vr].to_bits() == other.reals[vr].to_bits(),
-            VariableKind::Integer(_) | VariableKind::Enumeration(_) => self.integers[vr] == other.integers[vr],
+            VariableKind::Integer(_) | VariableKind::Enumeration(_) => {
+                self.integers[vr] == other.integers[vr]
+            }
             VariableKind::Boolean(_) => self.booleans[vr] == other.booleans[vr],
             VariableKind::String(_) => self.strings[vr] == other.strings[vr],
         }
@@ -165,9 +241,15 @@ impl Values {
             match &variable.scalar.kind {
                 VariableKind::Real(a) => place(&mut values.reals, vr, a.start.unwrap_or(0.0)),
                 VariableKind::Integer(a) => place(&mut values.integers, vr, a.start.unwrap_or(0)),
-                VariableKind::Enumeration(a) => place(&mut values.integers, vr, a.start.unwrap_or(0)),
-                VariableKind::Boolean(a) => place(&mut values.booleans, vr, a.start.unwrap_or(false)),
-                VariableKind::String(a) => place(&mut values.strings, vr, a.start.clone().unwrap_or_default()),
+                VariableKind::Enumeration(a) => {
+                    place(&mut values.integers, vr, a.start.unwrap_or(0))
+                }
+                VariableKind::Boolean(a) => {
+                    place(&mut values.booleans, vr, a.start.unwrap_or(false))
+                }
+                VariableKind::String(a) => {
+                    place(&mut values.strings, vr, a.start.clone().unwrap_or_default())
+                }
             }
         }
         values

@@ -43,12 +43,15 @@ impl Api {
     fn load(path: &str) -> Result<Api, String> {
         if path.trim().is_empty() {
             // dlopen of an empty name is the host program itself.
-            return Err("comedi_library is empty: name the library, libcomedi.so.0 by default".to_owned());
+            return Err(
+                "comedi_library is empty: name the library, libcomedi.so.0 by default".to_owned(),
+            );
         }
         // SAFETY: loading comedilib runs no initialisers with preconditions; each symbol is
         // declared with the signature comedilib.h gives it.
         unsafe {
-            let library = libloading::Library::new(path).map_err(|e| format!("cannot load {path}: {e}"))?;
+            let library =
+                libloading::Library::new(path).map_err(|e| format!("cannot load {path}: {e}"))?;
             macro_rules! symbol {
                 ($name:literal) => {
                     *library.get($name).map_err(|e| format!("{path}: {e}"))?
@@ -111,25 +114,45 @@ unsafe impl Send for Comedi {}
 
 impl std::fmt::Debug for Comedi {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Comedi").field("settings", &self.settings).finish_non_exhaustive()
+        f.debug_struct("Comedi")
+            .field("settings", &self.settings)
+            .finish_non_exhaustive()
     }
 }
 
 impl Comedi {
-    pub fn open(settings: ComediSettings, output_range: OutputRange) -> Result<Comedi, BackendError> {
-        let refuse = |reason: String| BackendError::Open { backend: "comedi", device: settings.device.clone(), reason };
+    pub fn open(
+        settings: ComediSettings,
+        output_range: OutputRange,
+    ) -> Result<Comedi, BackendError> {
+        let refuse = |reason: String| BackendError::Open {
+            backend: "comedi",
+            device: settings.device.clone(),
+            reason,
+        };
         if cfg!(windows) {
             return Err(refuse("comedi is Linux's (its kernel drivers and libcomedi exist only there); on Windows use backend port through inpoutx64.dll".to_owned()));
         }
         let api = Api::load(&settings.library).map_err(refuse)?;
-        let path = CString::new(settings.device.as_str()).map_err(|_| refuse("the device name contains a NUL byte".to_owned()))?;
+        let path = CString::new(settings.device.as_str())
+            .map_err(|_| refuse("the device name contains a NUL byte".to_owned()))?;
         // SAFETY: a valid C string; the handle is checked for NULL.
         let handle = unsafe { (api.open)(path.as_ptr()) };
         if handle.is_null() {
             return Err(refuse(api.last_error()));
         }
-        let mut comedi = Comedi { api, handle, settings, ao_range: std::ptr::null(), ao_maxdata: 0 };
-        let (ao_sub, ao_channel, ao_range) = (comedi.settings.ao_subdevice, comedi.settings.ao_channel, comedi.settings.ao_range);
+        let mut comedi = Comedi {
+            api,
+            handle,
+            settings,
+            ao_range: std::ptr::null(),
+            ao_maxdata: 0,
+        };
+        let (ao_sub, ao_channel, ao_range) = (
+            comedi.settings.ao_subdevice,
+            comedi.settings.ao_channel,
+            comedi.settings.ao_range,
+        );
         let (range, maxdata) = comedi.range(ao_sub, ao_channel, ao_range)?;
         let expected = output_range.span().max;
         // SAFETY: `range` came non-NULL from comedi_get_range and lives as long as the handle.
@@ -149,16 +172,31 @@ impl Comedi {
     }
 
     fn error(&self, function: &'static str, reason: String) -> BackendError {
-        BackendError::Comedi { device: self.settings.device.clone(), function, reason }
+        BackendError::Comedi {
+            device: self.settings.device.clone(),
+            function,
+            reason,
+        }
     }
 
-    fn range(&self, subdevice: u32, channel: u32, range: u32) -> Result<(*const ComediRange, c_uint), BackendError> {
+    fn range(
+        &self,
+        subdevice: u32,
+        channel: u32,
+        range: u32,
+    ) -> Result<(*const ComediRange, c_uint), BackendError> {
         // SAFETY: the handle is open; comedi checks the indices and returns NULL or 0 on error.
         let (pointer, maxdata) = unsafe {
-            ((self.api.get_range)(self.handle, subdevice, channel, range), (self.api.get_maxdata)(self.handle, subdevice, channel))
+            (
+                (self.api.get_range)(self.handle, subdevice, channel, range),
+                (self.api.get_maxdata)(self.handle, subdevice, channel),
+            )
         };
         if pointer.is_null() || maxdata == 0 {
-            let reason = format!("subdevice {subdevice}, channel {channel}, range {range}: {}", self.api.last_error());
+            let reason = format!(
+                "subdevice {subdevice}, channel {channel}, range {range}: {}",
+                self.api.last_error()
+            );
             return Err(self.error("comedi_get_range", reason));
         }
         Ok((pointer, maxdata))
@@ -169,9 +207,24 @@ impl Comedi {
         let (table, maxdata) = self.range(subdevice, channel.into(), range.code().into())?;
         let mut data: c_uint = 0;
         // SAFETY: open handle, valid out pointer.
-        let status = unsafe { (self.api.data_read)(self.handle, subdevice, channel.into(), range.code().into(), AREF_GROUND, &mut data) };
+        let status = unsafe {
+            (self.api.data_read)(
+                self.handle,
+                subdevice,
+                channel.into(),
+                range.code().into(),
+                AREF_GROUND,
+                &mut data,
+            )
+        };
         if status < 0 {
-            return Err(self.error("comedi_data_read", format!("A/D channel {channel} of subdevice {subdevice}: {}", self.api.last_error())));
+            return Err(self.error(
+                "comedi_data_read",
+                format!(
+                    "A/D channel {channel} of subdevice {subdevice}: {}",
+                    self.api.last_error()
+                ),
+            ));
         }
         // SAFETY: `table` is a range of this device.
         Ok(unsafe { (self.api.to_phys)(data, table, maxdata) })
@@ -179,16 +232,37 @@ impl Comedi {
 
     pub fn write_volts(&mut self, volts: f64) -> Result<u16, BackendError> {
         if volts.is_nan() {
-            return Err(crate::ranges::RangeError::NotANumber { what: "heater voltage u".to_owned() }.into());
+            return Err(crate::ranges::RangeError::NotANumber {
+                what: "heater voltage u".to_owned(),
+            }
+            .into());
         }
         let s = &self.settings;
         // SAFETY: open handle; `ao_range` is a range of this device.
         let (code, status) = unsafe {
             let code = (self.api.from_phys)(volts, self.ao_range, self.ao_maxdata);
-            (code, (self.api.data_write)(self.handle, s.ao_subdevice, s.ao_channel, s.ao_range, AREF_GROUND, code))
+            (
+                code,
+                (self.api.data_write)(
+                    self.handle,
+                    s.ao_subdevice,
+                    s.ao_channel,
+                    s.ao_range,
+                    AREF_GROUND,
+                    code,
+                ),
+            )
         };
         if status < 0 {
-            return Err(self.error("comedi_data_write", format!("D/A channel {} of subdevice {}: {}", s.ao_channel, s.ao_subdevice, self.api.last_error())));
+            return Err(self.error(
+                "comedi_data_write",
+                format!(
+                    "D/A channel {} of subdevice {}: {}",
+                    s.ao_channel,
+                    s.ao_subdevice,
+                    self.api.last_error()
+                ),
+            ));
         }
         Ok(u16::try_from(code).unwrap_or(u16::MAX))
     }

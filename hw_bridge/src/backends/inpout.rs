@@ -7,7 +7,9 @@
 //! a card: a named mutex of its base address (`Global\hw-bridge-port-0x300`) exists while
 //! it is open; a second one is refused.
 
-use windows_sys::Win32::Foundation::{CloseHandle, GetLastError, ERROR_ACCESS_DENIED, ERROR_ALREADY_EXISTS, HANDLE};
+use windows_sys::Win32::Foundation::{
+    CloseHandle, GetLastError, ERROR_ACCESS_DENIED, ERROR_ALREADY_EXISTS, HANDLE,
+};
 use windows_sys::Win32::System::Threading::CreateMutexW;
 
 use super::BackendError;
@@ -36,33 +38,54 @@ unsafe impl Send for DevicePort {}
 
 impl std::fmt::Debug for DevicePort {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("DevicePort").field("device", &self.device).field("base_address", &self.base_address).finish_non_exhaustive()
+        f.debug_struct("DevicePort")
+            .field("device", &self.device)
+            .field("base_address", &self.base_address)
+            .finish_non_exhaustive()
     }
 }
 
 /// The named mutex of the card at `base_address`, made by this process, or why not: it is
 /// the mutex's existence that holds the card, not its ownership.
 fn hold_card(base_address: u64) -> Result<HANDLE, String> {
-    let name: Vec<u16> = format!("Global\\hw-bridge-port-{base_address:#x}").encode_utf16().chain([0]).collect();
+    let name: Vec<u16> = format!("Global\\hw-bridge-port-{base_address:#x}")
+        .encode_utf16()
+        .chain([0])
+        .collect();
     // SAFETY: a NUL-terminated name; the handle and the last error are checked.
-    let (mutex, error) = unsafe { (CreateMutexW(std::ptr::null(), 0, name.as_ptr()), GetLastError()) };
+    let (mutex, error) = unsafe {
+        (
+            CreateMutexW(std::ptr::null(), 0, name.as_ptr()),
+            GetLastError(),
+        )
+    };
     if mutex.is_null() && error == ERROR_ACCESS_DENIED {
-        return Err(format!("another user's process has the card at base {base_address:#x} open"));
+        return Err(format!(
+            "another user's process has the card at base {base_address:#x} open"
+        ));
     }
     if mutex.is_null() {
-        return Err(format!("cannot create the card's mutex (Windows error {error})"));
+        return Err(format!(
+            "cannot create the card's mutex (Windows error {error})"
+        ));
     }
     if error == ERROR_ALREADY_EXISTS {
         // SAFETY: the handle just created.
         unsafe { CloseHandle(mutex) };
-        return Err(format!("another process has the card at base {base_address:#x} open"));
+        return Err(format!(
+            "another process has the card at base {base_address:#x} open"
+        ));
     }
     Ok(mutex)
 }
 
 impl DevicePort {
     pub fn open(device: &str, base_address: u64) -> Result<DevicePort, BackendError> {
-        let refuse = |reason: String| BackendError::Open { backend: "port", device: device.to_owned(), reason };
+        let refuse = |reason: String| BackendError::Open {
+            backend: "port",
+            device: device.to_owned(),
+            reason,
+        };
         // The application's folder, system32 and the folders added to the search: not the
         // current folder, not PATH.
         const LOAD_LIBRARY_SEARCH_DEFAULT_DIRS: u32 = 0x0000_1000;
@@ -74,9 +97,15 @@ impl DevicePort {
         let (inp, out, is_open) = unsafe {
             let symbol = |name: &str| format!("{device} has no {name}: not inpoutx64's DLL?");
             (
-                *library.get::<Inp32>(b"Inp32\0").map_err(|_| refuse(symbol("Inp32")))?,
-                *library.get::<Out32>(b"Out32\0").map_err(|_| refuse(symbol("Out32")))?,
-                *library.get::<IsInpOutDriverOpen>(b"IsInpOutDriverOpen\0").map_err(|_| refuse(symbol("IsInpOutDriverOpen")))?,
+                *library
+                    .get::<Inp32>(b"Inp32\0")
+                    .map_err(|_| refuse(symbol("Inp32")))?,
+                *library
+                    .get::<Out32>(b"Out32\0")
+                    .map_err(|_| refuse(symbol("Out32")))?,
+                *library
+                    .get::<IsInpOutDriverOpen>(b"IsInpOutDriverOpen\0")
+                    .map_err(|_| refuse(symbol("IsInpOutDriverOpen")))?,
             )
         };
         // SAFETY: a function of no arguments.
@@ -84,18 +113,27 @@ impl DevicePort {
             return Err(refuse("its driver is not open (run the master once as administrator, so that inpoutx64 installs its driver)".to_owned()));
         }
         let mutex = hold_card(base_address).map_err(refuse)?;
-        Ok(DevicePort { inp, out, mutex, device: device.to_owned(), base_address, _library: library })
+        Ok(DevicePort {
+            inp,
+            out,
+            mutex,
+            device: device.to_owned(),
+            base_address,
+            _library: library,
+        })
     }
 
     /// The I/O port of `offset`: the card's ports are 16-bit (`base + offset` below 0x10000).
     fn port(&self, direction: &'static str, offset: u16) -> Result<i16, PortError> {
         let port = self.base_address + u64::from(offset);
-        u16::try_from(port).map(|port| port as i16).map_err(|_| PortError {
-            device: format!("{} (base {:#x})", self.device, self.base_address),
-            direction,
-            offset,
-            reason: format!("port {port:#x} is beyond the 16-bit I/O space"),
-        })
+        u16::try_from(port)
+            .map(|port| port as i16)
+            .map_err(|_| PortError {
+                device: format!("{} (base {:#x})", self.device, self.base_address),
+                direction,
+                offset,
+                reason: format!("port {port:#x} is beyond the 16-bit I/O space"),
+            })
     }
 }
 

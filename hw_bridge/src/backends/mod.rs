@@ -29,7 +29,11 @@ pub use socket::SocketPort;
 #[derive(Debug, thiserror::Error)]
 pub enum BackendError {
     #[error("backend {backend}: cannot open {device}: {reason}")]
-    Open { backend: &'static str, device: String, reason: String },
+    Open {
+        backend: &'static str,
+        device: String,
+        reason: String,
+    },
     #[error("backend {0:?} is not one of emulated, port, comedi, socket")]
     Unknown(String),
     #[error(transparent)]
@@ -37,17 +41,27 @@ pub enum BackendError {
     #[error(transparent)]
     Range(#[from] RangeError),
     #[error("backend comedi, {device}: {function}: {reason}")]
-    Comedi { device: String, function: &'static str, reason: String },
+    Comedi {
+        device: String,
+        function: &'static str,
+        reason: String,
+    },
 }
 
 /// A card outside this process, and everything opening it takes: what the FMU opens, and
 /// what its guardian opens again on its own.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum RealCard {
-    Port { device: String, base_address: u64 },
+    Port {
+        device: String,
+        base_address: u64,
+    },
     Comedi(ComediSettings),
     /// `session` 0 asks for the card; the guardian joins the FMU's.
-    Socket { device: String, session: u64 },
+    Socket {
+        device: String,
+        session: u64,
+    },
 }
 
 /// Which backend to open, with what only it needs.
@@ -104,23 +118,49 @@ pub enum Backend {
 
 impl Backend {
     /// Opens the chosen backend; `conversion_timeout` bounds each wait for an A/D conversion.
-    pub fn open(choice: BackendChoice, output_range: OutputRange, conversion_timeout: Duration) -> Result<Backend, BackendError> {
+    pub fn open(
+        choice: BackendChoice,
+        output_range: OutputRange,
+        conversion_timeout: Duration,
+    ) -> Result<Backend, BackendError> {
         Ok(match choice {
-            BackendChoice::Emulated(settings) => Backend::Emulated(Box::new(Card::new(EmulatedRig::new(*settings), conversion_timeout))),
-            BackendChoice::Real(card) => Backend::open_real(card, output_range, conversion_timeout)?,
+            BackendChoice::Emulated(settings) => Backend::Emulated(Box::new(Card::new(
+                EmulatedRig::new(*settings),
+                conversion_timeout,
+            ))),
+            BackendChoice::Real(card) => {
+                Backend::open_real(card, output_range, conversion_timeout)?
+            }
         })
     }
 
-    pub fn open_real(card: RealCard, output_range: OutputRange, conversion_timeout: Duration) -> Result<Backend, BackendError> {
+    pub fn open_real(
+        card: RealCard,
+        output_range: OutputRange,
+        conversion_timeout: Duration,
+    ) -> Result<Backend, BackendError> {
         Ok(match card {
-            RealCard::Port { device, base_address } => Backend::Port(Card::new(DevicePort::open(&device, base_address)?, conversion_timeout)),
+            RealCard::Port {
+                device,
+                base_address,
+            } => Backend::Port(Card::new(
+                DevicePort::open(&device, base_address)?,
+                conversion_timeout,
+            )),
             RealCard::Comedi(settings) => Backend::Comedi(Comedi::open(settings, output_range)?),
             #[cfg(unix)]
-            RealCard::Socket { device, session } => Backend::Socket(Card::new(SocketPort::open(&device, session)?, conversion_timeout)),
+            RealCard::Socket { device, session } => Backend::Socket(Card::new(
+                SocketPort::open(&device, session)?,
+                conversion_timeout,
+            )),
             #[cfg(windows)]
             RealCard::Socket { device, .. } => {
                 let reason = "the socket backend is not built for Windows yet (its card server, hw-rig-emulator, is Unix code)";
-                return Err(BackendError::Open { backend: "socket", device, reason: reason.to_owned() });
+                return Err(BackendError::Open {
+                    backend: "socket",
+                    device,
+                    reason: reason.to_owned(),
+                });
             }
         })
     }
@@ -182,7 +222,11 @@ impl Backend {
     }
 }
 
-fn write_card<P: crate::ports::PortIo>(card: &mut Card<P>, volts: f64, range: OutputRange) -> Result<u16, BackendError> {
+fn write_card<P: crate::ports::PortIo>(
+    card: &mut Card<P>,
+    volts: f64,
+    range: OutputRange,
+) -> Result<u16, BackendError> {
     let code = range.span().to_code(volts, "heater voltage u")?;
     card.write_da(code)?;
     Ok(code)

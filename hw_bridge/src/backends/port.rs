@@ -39,8 +39,16 @@ impl DevicePort {
             .read(true)
             .write(true)
             .open(device)
-            .map_err(|e| BackendError::Open { backend: "port", device: device.to_owned(), reason: explain(&e) })?;
-        Ok(DevicePort { file, device: device.to_owned(), base_address })
+            .map_err(|e| BackendError::Open {
+                backend: "port",
+                device: device.to_owned(),
+                reason: explain(&e),
+            })?;
+        Ok(DevicePort {
+            file,
+            device: device.to_owned(),
+            base_address,
+        })
     }
 
     /// The descriptor open on the device, which the card's lock is taken on.
@@ -49,22 +57,37 @@ impl DevicePort {
     }
 
     fn error(&self, direction: &'static str, offset: u16, reason: String) -> PortError {
-        PortError { device: format!("{} (base {:#x})", self.device, self.base_address), direction, offset, reason }
+        PortError {
+            device: format!("{} (base {:#x})", self.device, self.base_address),
+            direction,
+            offset,
+            reason,
+        }
     }
 }
 
 impl PortIo for DevicePort {
     fn read(&mut self, offset: u16) -> Result<u8, PortError> {
         let mut byte = [0u8];
-        match self.file.read_at(&mut byte, self.base_address + u64::from(offset)) {
+        match self
+            .file
+            .read_at(&mut byte, self.base_address + u64::from(offset))
+        {
             Ok(1) => Ok(byte[0]),
-            Ok(_) => Err(self.error("read", offset, "nothing to read there (end of file)".to_owned())),
+            Ok(_) => Err(self.error(
+                "read",
+                offset,
+                "nothing to read there (end of file)".to_owned(),
+            )),
             Err(e) => Err(self.error("read", offset, explain(&e))),
         }
     }
 
     fn write(&mut self, offset: u16, value: u8) -> Result<(), PortError> {
-        match self.file.write_at(&[value], self.base_address + u64::from(offset)) {
+        match self
+            .file
+            .write_at(&[value], self.base_address + u64::from(offset))
+        {
             Ok(1) => Ok(()),
             Ok(_) => Err(self.error("write", offset, "the byte was not written".to_owned())),
             Err(e) => Err(self.error("write", offset, explain(&e))),

@@ -5,8 +5,8 @@
 //! card to one session at a time, which the FMU's guardian joins.
 
 use std::io::{self, BufReader, Read};
-use std::os::fd::AsRawFd;
 use std::net::{TcpStream, ToSocketAddrs};
+use std::os::fd::AsRawFd;
 use std::os::unix::net::UnixStream;
 use std::time::Duration;
 
@@ -57,7 +57,10 @@ impl Address {
             .next()
             .ok_or(format!("{host_port:?} names no address"))?;
         if !address.ip().is_loopback() {
-            return Err(format!("{} is not a loopback address: the card is served to this machine only", address.ip()));
+            return Err(format!(
+                "{} is not a loopback address: the card is served to this machine only",
+                address.ip()
+            ));
         }
         Ok(Address::Tcp(address))
     }
@@ -77,22 +80,42 @@ impl SocketPort {
     /// Connects to `device` and joins `session` (0: asks for the card, which the server
     /// refuses, naming its holders, while another session has it).
     pub fn open(device: &str, session: u64) -> Result<SocketPort, BackendError> {
-        let fail = |reason: String| BackendError::Open { backend: "socket", device: device.to_owned(), reason };
+        let fail = |reason: String| BackendError::Open {
+            backend: "socket",
+            device: device.to_owned(),
+            reason,
+        };
         let stream = match Address::parse(device).map_err(fail)? {
             Address::Unix(path) => {
                 let stream = UnixStream::connect(&path).map_err(|e| fail(e.to_string()))?;
-                stream.set_read_timeout(Some(ANSWER_TIMEOUT)).and(stream.set_write_timeout(Some(ANSWER_TIMEOUT))).map_err(|e| fail(e.to_string()))?;
+                stream
+                    .set_read_timeout(Some(ANSWER_TIMEOUT))
+                    .and(stream.set_write_timeout(Some(ANSWER_TIMEOUT)))
+                    .map_err(|e| fail(e.to_string()))?;
                 Stream::Unix(stream)
             }
             Address::Tcp(address) => {
-                let stream = TcpStream::connect_timeout(&address, ANSWER_TIMEOUT).map_err(|e| fail(e.to_string()))?;
+                let stream = TcpStream::connect_timeout(&address, ANSWER_TIMEOUT)
+                    .map_err(|e| fail(e.to_string()))?;
                 stream.set_nodelay(true).map_err(|e| fail(e.to_string()))?;
-                stream.set_read_timeout(Some(ANSWER_TIMEOUT)).and(stream.set_write_timeout(Some(ANSWER_TIMEOUT))).map_err(|e| fail(e.to_string()))?;
+                stream
+                    .set_read_timeout(Some(ANSWER_TIMEOUT))
+                    .and(stream.set_write_timeout(Some(ANSWER_TIMEOUT)))
+                    .map_err(|e| fail(e.to_string()))?;
                 Stream::Tcp(stream)
             }
         };
-        let mut port = SocketPort { reader: BufReader::new(stream), device: device.to_owned(), session, broken: None };
-        port.send(&Request::Hello { session, pid: std::process::id() }).map_err(|e| fail(e.to_string()))?;
+        let mut port = SocketPort {
+            reader: BufReader::new(stream),
+            device: device.to_owned(),
+            session,
+            broken: None,
+        };
+        port.send(&Request::Hello {
+            session,
+            pid: std::process::id(),
+        })
+        .map_err(|e| fail(e.to_string()))?;
         match wire::answer::<8>(&mut port.reader).map_err(|e| fail(e.to_string()))? {
             Ok(granted) => port.session = u64::from_le_bytes(granted),
             Err(refusal) => return Err(fail(refusal)),
@@ -116,7 +139,14 @@ impl SocketPort {
         let mut sent = 0;
         while sent < bytes.len() {
             // SAFETY: send from a live buffer on our open socket.
-            let n = unsafe { libc::send(fd, bytes[sent..].as_ptr().cast(), bytes.len() - sent, libc::MSG_NOSIGNAL) };
+            let n = unsafe {
+                libc::send(
+                    fd,
+                    bytes[sent..].as_ptr().cast(),
+                    bytes.len() - sent,
+                    libc::MSG_NOSIGNAL,
+                )
+            };
             match n {
                 n if n > 0 => sent += n as usize,
                 _ => {
@@ -130,13 +160,28 @@ impl SocketPort {
         Ok(())
     }
 
-    fn exchange<const N: usize>(&mut self, request: Request, direction: &'static str, offset: u16) -> Result<[u8; N], PortError> {
+    fn exchange<const N: usize>(
+        &mut self,
+        request: Request,
+        direction: &'static str,
+        offset: u16,
+    ) -> Result<[u8; N], PortError> {
         let device = self.device.clone();
-        let error = |reason: String| PortError { device, direction, offset, reason };
+        let error = |reason: String| PortError {
+            device,
+            direction,
+            offset,
+            reason,
+        };
         if let Some(reason) = &self.broken {
-            return Err(error(format!("the connection failed before ({reason}) and is not used again")));
+            return Err(error(format!(
+                "the connection failed before ({reason}) and is not used again"
+            )));
         }
-        match self.send(&request).and_then(|()| wire::answer::<N>(&mut self.reader)) {
+        match self
+            .send(&request)
+            .and_then(|()| wire::answer::<N>(&mut self.reader))
+        {
             Ok(answer) => answer.map_err(error),
             Err(e) => {
                 self.broken = Some(e.to_string());
@@ -147,7 +192,8 @@ impl SocketPort {
 
     /// Writes a note into the server's trace.
     pub fn note(&mut self, text: &str) -> Result<(), PortError> {
-        self.exchange::<0>(Request::Note(text.to_owned()), "note", 0).map(|_| ())
+        self.exchange::<0>(Request::Note(text.to_owned()), "note", 0)
+            .map(|_| ())
     }
 }
 
@@ -172,7 +218,8 @@ impl PortIo for SocketPort {
     }
 
     fn write(&mut self, offset: u16, value: u8) -> Result<(), PortError> {
-        self.exchange::<0>(Request::Write { offset, value }, "write", offset).map(|_| ())
+        self.exchange::<0>(Request::Write { offset, value }, "write", offset)
+            .map(|_| ())
     }
 }
 
@@ -182,12 +229,35 @@ mod tests {
 
     #[test]
     fn addresses_are_unix_paths_or_loopback_ports() {
-        assert_eq!(Address::parse("unix:/run/card.sock"), Ok(Address::Unix("/run/card.sock".to_owned())));
-        assert_eq!(Address::parse("tcp:127.0.0.1:5000"), Ok(Address::Tcp("127.0.0.1:5000".parse().unwrap())));
-        assert_eq!(Address::parse("tcp:[::1]:5000"), Ok(Address::Tcp("[::1]:5000".parse().unwrap())));
-        assert_eq!(Address::parse("tcp:10.0.0.7:5000"), Err("10.0.0.7 is not a loopback address: the card is served to this machine only".to_owned()));
-        assert_eq!(Address::parse("/dev/port"), Err("\"/dev/port\" is neither unix:PATH nor tcp:HOST:PORT".to_owned()));
-        assert_eq!(Address::parse("unix:"), Err("unix: names no socket path".to_owned()));
-        assert!(Address::parse("tcp:127.0.0.1").unwrap_err().starts_with("\"127.0.0.1\" is no HOST:PORT"));
+        assert_eq!(
+            Address::parse("unix:/run/card.sock"),
+            Ok(Address::Unix("/run/card.sock".to_owned()))
+        );
+        assert_eq!(
+            Address::parse("tcp:127.0.0.1:5000"),
+            Ok(Address::Tcp("127.0.0.1:5000".parse().unwrap()))
+        );
+        assert_eq!(
+            Address::parse("tcp:[::1]:5000"),
+            Ok(Address::Tcp("[::1]:5000".parse().unwrap()))
+        );
+        assert_eq!(
+            Address::parse("tcp:10.0.0.7:5000"),
+            Err(
+                "10.0.0.7 is not a loopback address: the card is served to this machine only"
+                    .to_owned()
+            )
+        );
+        assert_eq!(
+            Address::parse("/dev/port"),
+            Err("\"/dev/port\" is neither unix:PATH nor tcp:HOST:PORT".to_owned())
+        );
+        assert_eq!(
+            Address::parse("unix:"),
+            Err("unix: names no socket path".to_owned())
+        );
+        assert!(Address::parse("tcp:127.0.0.1")
+            .unwrap_err()
+            .starts_with("\"127.0.0.1\" is no HOST:PORT"));
     }
 }

@@ -15,7 +15,10 @@ use hw_bridge::ranges::OutputRange;
 use thermal_physics::{HeatingPlant, PlantParameters};
 
 #[derive(Parser)]
-#[command(name = "hw-rig-emulator", about = "The PCL-818HG card and the air heater rig, emulated in a process of their own")]
+#[command(
+    name = "hw-rig-emulator",
+    about = "The PCL-818HG card and the air heater rig, emulated in a process of their own"
+)]
 struct Cli {
     /// Where to serve the card: unix:PATH (a new socket file) or tcp:127.0.0.1:PORT (port 0: any free one).
     #[arg(long)]
@@ -54,8 +57,15 @@ struct Cli {
 }
 
 fn run(cli: Cli) -> Result<(), String> {
-    if !(cli.sample_time > 0.0 && cli.factor > 0.0 && cli.sample_time.is_finite() && cli.factor.is_finite()) {
-        return Err(format!("--sample-time {} and --factor {} must both be positive", cli.sample_time, cli.factor));
+    if !(cli.sample_time > 0.0
+        && cli.factor > 0.0
+        && cli.sample_time.is_finite()
+        && cli.factor.is_finite())
+    {
+        return Err(format!(
+            "--sample-time {} and --factor {} must both be positive",
+            cli.sample_time, cli.factor
+        ));
     }
     if !(3.0..=5.0).contains(&cli.fan) {
         return Err(format!("--fan {} V is outside the fan's 3 to 5 V", cli.fan));
@@ -65,33 +75,53 @@ fn run(cli: Cli) -> Result<(), String> {
         None => PlantParameters::default(),
     };
     let output_range = OutputRange::from_code(cli.da_range).map_err(|e| e.to_string())?;
-    let plant = HeatingPlant::at_rest(parameters, cli.sample_time, cli.u_start, cli.fan).map_err(|e| e.to_string())?;
+    let plant = HeatingPlant::at_rest(parameters, cli.sample_time, cli.u_start, cli.fan)
+        .map_err(|e| e.to_string())?;
     let rig = EmulatedRig::new(EmulatorSettings {
         plant,
-        wiring: Wiring { sensor_channel: 0, fan_channel: 1 },
+        wiring: Wiring {
+            sensor_channel: 0,
+            fan_channel: 1,
+        },
         output_range,
-        conversion_delay: Duration::try_from_secs_f64(cli.conversion_delay).map_err(|e| format!("--conversion-delay {}: {e}", cli.conversion_delay))?,
+        conversion_delay: Duration::try_from_secs_f64(cli.conversion_delay)
+            .map_err(|e| format!("--conversion-delay {}: {e}", cli.conversion_delay))?,
         fault: Fault::parse(&cli.fault, cli.stuck_bit)?,
         fan_setting: cli.fan,
         trace_file: None,
     });
     let trace = match &cli.trace {
-        Some(path) => Some(files::create_new(path, false).map_err(|e| format!("cannot create --trace {}: {e}", path.display()))?),
+        Some(path) => Some(
+            files::create_new(path, false)
+                .map_err(|e| format!("cannot create --trace {}: {e}", path.display()))?,
+        ),
         None => None,
     };
     let (listener, serving) = match Address::parse(&cli.listen)? {
         Address::Unix(path) => {
-            let listener = std::os::unix::net::UnixListener::bind(&path).map_err(|e| format!("cannot listen on unix:{path}: {e}"))?;
+            let listener = std::os::unix::net::UnixListener::bind(&path)
+                .map_err(|e| format!("cannot listen on unix:{path}: {e}"))?;
             (Listener::Unix(listener), format!("unix:{path}"))
         }
         Address::Tcp(address) => {
-            let listener = std::net::TcpListener::bind(address).map_err(|e| format!("cannot listen on tcp:{address}: {e}"))?;
+            let listener = std::net::TcpListener::bind(address)
+                .map_err(|e| format!("cannot listen on tcp:{address}: {e}"))?;
             let bound = listener.local_addr().map_err(|e| e.to_string())?;
             (Listener::Tcp(listener), format!("tcp:{bound}"))
         }
     };
     println!("hw-rig-emulator: serving {serving}");
-    serve(listener, rig, ServerSettings { sample_time: cli.sample_time, factor: cli.factor, fan: cli.fan, trace }).map_err(|e| format!("serving stopped: {e}"))
+    serve(
+        listener,
+        rig,
+        ServerSettings {
+            sample_time: cli.sample_time,
+            factor: cli.factor,
+            fan: cli.fan,
+            trace,
+        },
+    )
+    .map_err(|e| format!("serving stopped: {e}"))
 }
 
 fn main() -> ExitCode {

@@ -98,8 +98,15 @@ pub fn beside_this_library() -> Result<PathBuf, String> {
         return Err("cannot find the file of the FMU's library (dladdr)".to_owned());
     }
     // SAFETY: dladdr gives a NUL-terminated path that lives as long as the library.
-    let library = Path::new(std::ffi::OsStr::from_bytes(unsafe { std::ffi::CStr::from_ptr(info.dli_fname) }.to_bytes()));
-    let library = std::fs::canonicalize(library).map_err(|e| format!("cannot resolve the FMU's library {}: {e}", library.display()))?;
+    let library = Path::new(std::ffi::OsStr::from_bytes(
+        unsafe { std::ffi::CStr::from_ptr(info.dli_fname) }.to_bytes(),
+    ));
+    let library = std::fs::canonicalize(library).map_err(|e| {
+        format!(
+            "cannot resolve the FMU's library {}: {e}",
+            library.display()
+        )
+    })?;
     Ok(library.with_file_name(EXECUTABLE))
 }
 
@@ -108,17 +115,29 @@ pub fn beside_this_library() -> Result<PathBuf, String> {
 fn check_executable(executable: &Path) -> Result<(), String> {
     let metadata = std::fs::metadata(executable).map_err(|e| format!("the guardian {} cannot be found ({e}); it ships beside the FMU's library, and a real card is not driven without it", executable.display()))?;
     if !metadata.is_file() {
-        return Err(format!("the guardian {} is {}, not an executable file", executable.display(), files::kind_name(metadata.file_type())));
+        return Err(format!(
+            "the guardian {} is {}, not an executable file",
+            executable.display(),
+            files::kind_name(metadata.file_type())
+        ));
     }
     let mode = metadata.permissions().mode();
     if mode & 0o111 == 0 {
         // SAFETY: geteuid has no preconditions.
         let ours = std::os::unix::fs::MetadataExt::uid(&metadata) == unsafe { libc::geteuid() };
         if !ours {
-            return Err(format!("the guardian {} is not executable, and not this user's to make so", executable.display()));
+            return Err(format!(
+                "the guardian {} is not executable, and not this user's to make so",
+                executable.display()
+            ));
         }
         std::fs::set_permissions(executable, std::fs::Permissions::from_mode(mode | 0o100))
-            .map_err(|e| format!("the guardian {} is not executable and cannot be made so: {e}", executable.display()))?;
+            .map_err(|e| {
+                format!(
+                    "the guardian {} is not executable and cannot be made so: {e}",
+                    executable.display()
+                )
+            })?;
     }
     Ok(())
 }
@@ -129,7 +148,10 @@ fn high_copy(fd: RawFd) -> Result<OwnedFd, String> {
     // SAFETY: F_DUPFD_CLOEXEC on an open descriptor returns a new one that we own.
     let copy = unsafe { libc::fcntl(fd, libc::F_DUPFD_CLOEXEC, 10) };
     if copy < 0 {
-        return Err(format!("cannot copy a descriptor for the guardian: {}", std::io::Error::last_os_error()));
+        return Err(format!(
+            "cannot copy a descriptor for the guardian: {}",
+            std::io::Error::last_os_error()
+        ));
     }
     // SAFETY: `copy` is a new descriptor owned by nobody else.
     Ok(unsafe { std::os::fd::FromRawFd::from_raw_fd(copy) })
@@ -138,7 +160,12 @@ fn high_copy(fd: RawFd) -> Result<OwnedFd, String> {
 /// `posix_spawn` of `executable`, `channel` as descriptor 3 and `lock` as 4, in a new
 /// process group, with no signal blocked.
 fn spawn(executable: &Path, channel: RawFd, lock: Option<RawFd>) -> Result<libc::pid_t, String> {
-    let path = CString::new(executable.as_os_str().as_bytes()).map_err(|_| format!("the guardian's path {} holds a NUL byte", executable.display()))?;
+    let path = CString::new(executable.as_os_str().as_bytes()).map_err(|_| {
+        format!(
+            "the guardian's path {} holds a NUL byte",
+            executable.display()
+        )
+    })?;
     let channel = high_copy(channel)?;
     let lock = lock.map(high_copy).transpose()?;
     let argv = [path.as_ptr().cast_mut(), std::ptr::null_mut()];
@@ -161,14 +188,28 @@ fn spawn(executable: &Path, channel: RawFd, lock: Option<RawFd>) -> Result<libc:
         libc::sigemptyset(&mut no_signals);
         libc::posix_spawnattr_setsigmask(&mut attributes, &no_signals);
         libc::posix_spawnattr_setpgroup(&mut attributes, 0);
-        libc::posix_spawnattr_setflags(&mut attributes, (libc::POSIX_SPAWN_SETPGROUP | libc::POSIX_SPAWN_SETSIGMASK) as libc::c_short);
-        let status = libc::posix_spawn(&mut pid, path.as_ptr(), &actions, &attributes, argv.as_ptr(), environ);
+        libc::posix_spawnattr_setflags(
+            &mut attributes,
+            (libc::POSIX_SPAWN_SETPGROUP | libc::POSIX_SPAWN_SETSIGMASK) as libc::c_short,
+        );
+        let status = libc::posix_spawn(
+            &mut pid,
+            path.as_ptr(),
+            &actions,
+            &attributes,
+            argv.as_ptr(),
+            environ,
+        );
         libc::posix_spawn_file_actions_destroy(&mut actions);
         libc::posix_spawnattr_destroy(&mut attributes);
         status
     };
     if status != 0 {
-        return Err(format!("cannot start the guardian {}: {}", executable.display(), std::io::Error::from_raw_os_error(status)));
+        return Err(format!(
+            "cannot start the guardian {}: {}",
+            executable.display(),
+            std::io::Error::from_raw_os_error(status)
+        ));
     }
     Ok(pid)
 }
@@ -189,7 +230,10 @@ fn read_line(channel: &mut impl Read) -> std::io::Result<Option<Vec<u8>>> {
             Err(e) => return Err(e),
         }
     }
-    Err(std::io::Error::new(ErrorKind::InvalidData, format!("a line longer than {MAX_LINE} bytes")))
+    Err(std::io::Error::new(
+        ErrorKind::InvalidData,
+        format!("a line longer than {MAX_LINE} bytes"),
+    ))
 }
 
 /// Waits up to `within` for `pid` to exit, then kills it; reaps it either way.
@@ -217,18 +261,32 @@ fn reap(pid: libc::pid_t, within: Duration) {
 impl Guardian {
     /// Starts `executable` to guard `orders.card`, whose device node's locked descriptor
     /// (`lock`) it holds too, and waits until it has opened the card.
-    pub fn start(executable: &Path, orders: &Orders, lock: Option<RawFd>) -> Result<Guardian, String> {
+    pub fn start(
+        executable: &Path,
+        orders: &Orders,
+        lock: Option<RawFd>,
+    ) -> Result<Guardian, String> {
         check_executable(executable)?;
-        let (channel, theirs) = UnixStream::pair().map_err(|e| format!("cannot make the guardian's channel: {e}"))?;
+        let (channel, theirs) =
+            UnixStream::pair().map_err(|e| format!("cannot make the guardian's channel: {e}"))?;
         let orders = serde_json::to_string(orders).map_err(|e| e.to_string())? + "\n";
         let pid = spawn(executable, theirs.as_raw_fd(), lock)?;
         drop(theirs);
-        let mut guardian = Guardian { channel, pid, pending: Vec::new(), ended: false, took_over: false };
+        let mut guardian = Guardian {
+            channel,
+            pid,
+            pending: Vec::new(),
+            ended: false,
+            took_over: false,
+        };
         // The orders go on the channel, not in the arguments any local user could read.
         if !guardian.send(orders.as_bytes()) {
             guardian.ended = true;
             reap(pid, Duration::ZERO);
-            return Err(format!("the guardian {} did not take its orders", executable.display()));
+            return Err(format!(
+                "the guardian {} did not take its orders",
+                executable.display()
+            ));
         }
         match guardian.first_line() {
             Ok(line) if line == READY => {}
@@ -236,31 +294,54 @@ impl Guardian {
                 guardian.ended = true;
                 reap(pid, Duration::from_secs(1));
                 let reason = line.strip_prefix(REFUSED).unwrap_or(&line);
-                return Err(format!("the guardian {} could not open the card: {reason}", executable.display()));
+                return Err(format!(
+                    "the guardian {} could not open the card: {reason}",
+                    executable.display()
+                ));
             }
             Err(reason) => {
                 guardian.ended = true;
                 reap(pid, Duration::ZERO);
-                return Err(format!("the guardian {} did not start: {reason}", executable.display()));
+                return Err(format!(
+                    "the guardian {} did not start: {reason}",
+                    executable.display()
+                ));
             }
         }
-        guardian.channel.set_nonblocking(true).map_err(|e| e.to_string())?;
+        guardian
+            .channel
+            .set_nonblocking(true)
+            .map_err(|e| e.to_string())?;
         Ok(guardian)
     }
 
     fn first_line(&mut self) -> Result<String, String> {
-        self.channel.set_read_timeout(Some(START_TIMEOUT)).map_err(|e| e.to_string())?;
+        self.channel
+            .set_read_timeout(Some(START_TIMEOUT))
+            .map_err(|e| e.to_string())?;
         match read_line(&mut self.channel) {
             Ok(Some(line)) => Ok(String::from_utf8_lossy(&line).into_owned()),
             Ok(None) => Err("it exited before it had opened the card".to_owned()),
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => Err(format!("it did not open the card within {} s", START_TIMEOUT.as_secs_f64())),
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                Err(format!(
+                    "it did not open the card within {} s",
+                    START_TIMEOUT.as_secs_f64()
+                ))
+            }
             Err(e) => Err(e.to_string()),
         }
     }
 
     fn send(&self, bytes: &[u8]) -> bool {
         // SAFETY: send on our open socket; MSG_NOSIGNAL: a gone guardian is an error, not a SIGPIPE.
-        let sent = unsafe { libc::send(self.channel.as_raw_fd(), bytes.as_ptr().cast(), bytes.len(), libc::MSG_NOSIGNAL | libc::MSG_DONTWAIT) };
+        let sent = unsafe {
+            libc::send(
+                self.channel.as_raw_fd(),
+                bytes.as_ptr().cast(),
+                bytes.len(),
+                libc::MSG_NOSIGNAL | libc::MSG_DONTWAIT,
+            )
+        };
         sent == bytes.len() as isize
     }
 
@@ -289,7 +370,10 @@ impl Guardian {
             }
         };
         let text = String::from_utf8_lossy(&self.pending).into_owned();
-        let report = text.lines().find_map(|line| line.strip_prefix(TOOK_OVER)).map(str::to_owned);
+        let report = text
+            .lines()
+            .find_map(|line| line.strip_prefix(TOOK_OVER))
+            .map(str::to_owned);
         match (report, closed) {
             // It holds the heater off until the FMU, having written its own 0 V, stands it down.
             (Some(reason), _) => {
@@ -299,7 +383,10 @@ impl Guardian {
             (None, true) => {
                 self.ended = true;
                 reap(self.pid, Duration::from_secs(1));
-                Some(News::Vanished(format!("the guardian (process {}) ended without turning the heater off", self.pid)))
+                Some(News::Vanished(format!(
+                    "the guardian (process {}) ended without turning the heater off",
+                    self.pid
+                )))
             }
             (None, false) => None,
         }
@@ -312,7 +399,11 @@ impl Guardian {
             return;
         }
         self.ended = true;
-        self.send(&[if heater_is_off { STAND_DOWN } else { HEATER_OFF }]);
+        self.send(&[if heater_is_off {
+            STAND_DOWN
+        } else {
+            HEATER_OFF
+        }]);
         // Nothing more will come: a guardian that acts on HEATER_OFF, or already holds,
         // sees the end of its channel once it has written its 0, and exits.
         let _ = self.channel.shutdown(std::net::Shutdown::Write);

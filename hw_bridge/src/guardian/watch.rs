@@ -55,7 +55,8 @@ fn next_signal(fd: &OwnedFd) -> Option<u32> {
     unsafe {
         let mut info: libc::signalfd_siginfo = std::mem::zeroed();
         let size = std::mem::size_of::<libc::signalfd_siginfo>();
-        (libc::read(fd.as_raw_fd(), (&raw mut info).cast(), size) == size as isize).then_some(info.ssi_signo)
+        (libc::read(fd.as_raw_fd(), (&raw mut info).cast(), size) == size as isize)
+            .then_some(info.ssi_signo)
     }
 }
 
@@ -81,13 +82,21 @@ enum Message {
 /// The first whole message of `pending`, taken off it (None: none yet).
 fn next_message(pending: &mut Vec<u8>) -> Option<Message> {
     let message = match *pending.first()? {
-        BEAT if pending.len() >= 9 => Message::Beat(f64::from_le_bytes(pending[1..9].try_into().expect("8 bytes"))),
+        BEAT if pending.len() >= 9 => Message::Beat(f64::from_le_bytes(
+            pending[1..9].try_into().expect("8 bytes"),
+        )),
         BEAT => return None,
         STAND_DOWN => Message::StandDown,
         HEATER_OFF => Message::HeaterOff,
         other => Message::Unknown(other),
     };
-    pending.drain(..if matches!(message, Message::Beat(_)) { 9 } else { 1 });
+    pending.drain(
+        ..if matches!(message, Message::Beat(_)) {
+            9
+        } else {
+            1
+        },
+    );
     Some(message)
 }
 
@@ -96,10 +105,23 @@ fn watch(channel: &mut UnixStream, signals: &OwnedFd, parent: libc::pid_t) -> En
     let mut deadline: Option<(Instant, f64)> = None;
     let mut pending: Vec<u8> = Vec::new();
     loop {
-        let timeout = deadline.map_or(-1, |(at, _)| at.saturating_duration_since(Instant::now()).as_millis().min(i32::MAX as u128) as i32 + 1);
+        let timeout = deadline.map_or(-1, |(at, _)| {
+            at.saturating_duration_since(Instant::now())
+                .as_millis()
+                .min(i32::MAX as u128) as i32
+                + 1
+        });
         let mut polled = [
-            libc::pollfd { fd: channel.as_raw_fd(), events: libc::POLLIN, revents: 0 },
-            libc::pollfd { fd: signals.as_raw_fd(), events: libc::POLLIN, revents: 0 },
+            libc::pollfd {
+                fd: channel.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            },
+            libc::pollfd {
+                fd: signals.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            },
         ];
         // SAFETY: poll on two valid pollfds.
         let ready = unsafe { libc::poll(polled.as_mut_ptr(), 2, timeout) };
@@ -107,7 +129,10 @@ fn watch(channel: &mut UnixStream, signals: &OwnedFd, parent: libc::pid_t) -> En
             if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
                 continue;
             }
-            return Ending::Act(format!("the guardian's poll failed: {}", std::io::Error::last_os_error()));
+            return Ending::Act(format!(
+                "the guardian's poll failed: {}",
+                std::io::Error::last_os_error()
+            ));
         }
         if polled[1].revents != 0 {
             if let Some(signal) = next_signal(signals) {
@@ -116,25 +141,44 @@ fn watch(channel: &mut UnixStream, signals: &OwnedFd, parent: libc::pid_t) -> En
                 }
                 // SAFETY: getppid has no preconditions.
                 if unsafe { libc::getppid() } != parent {
-                    return Ending::Act(format!("the master (process {parent}) died (the kernel's parent-death signal)"));
+                    return Ending::Act(format!(
+                        "the master (process {parent}) died (the kernel's parent-death signal)"
+                    ));
                 }
             }
         }
         if polled[0].revents != 0 {
             let mut buffer = [0u8; 256];
             match std::io::Read::read(channel, &mut buffer) {
-                Ok(0) | Err(_) => return Ending::Act(format!("the master (process {parent}) ended: its end of the guardian's channel closed")),
+                Ok(0) | Err(_) => return Ending::Act(format!(
+                    "the master (process {parent}) ended: its end of the guardian's channel closed"
+                )),
                 Ok(n) => pending.extend_from_slice(&buffer[..n]),
             }
             while let Some(message) = next_message(&mut pending) {
                 match message {
                     Message::Beat(allowance) => {
-                        let allowance = if allowance.is_finite() && allowance > 0.0 { allowance.min(1e6) } else { 0.0 };
-                        deadline = Some((Instant::now() + Duration::from_secs_f64(allowance), allowance));
+                        let allowance = if allowance.is_finite() && allowance > 0.0 {
+                            allowance.min(1e6)
+                        } else {
+                            0.0
+                        };
+                        deadline = Some((
+                            Instant::now() + Duration::from_secs_f64(allowance),
+                            allowance,
+                        ));
                     }
                     Message::StandDown => return Ending::StandDown,
-                    Message::HeaterOff => return Ending::Act("the FMU asked its guardian to turn the heater off".to_owned()),
-                    Message::Unknown(other) => return Ending::Act(format!("the FMU sent the guardian a message it does not know ({other:#04x})")),
+                    Message::HeaterOff => {
+                        return Ending::Act(
+                            "the FMU asked its guardian to turn the heater off".to_owned(),
+                        )
+                    }
+                    Message::Unknown(other) => {
+                        return Ending::Act(format!(
+                            "the FMU sent the guardian a message it does not know ({other:#04x})"
+                        ))
+                    }
                 }
             }
         } else if ready == 0 {
@@ -153,24 +197,41 @@ fn watch(channel: &mut UnixStream, signals: &OwnedFd, parent: libc::pid_t) -> En
 /// A master stopped around its own D/A write finishes that write when it goes on, after
 /// the guardian's 0; held, the heater gets 0 again within the period even if the master
 /// stops again before it hears the news.
-fn hold(channel: &mut UnixStream, signals: &OwnedFd, parent: libc::pid_t, backend: &mut Backend, range: OutputRange) {
+fn hold(
+    channel: &mut UnixStream,
+    signals: &OwnedFd,
+    parent: libc::pid_t,
+    backend: &mut Backend,
+    range: OutputRange,
+) {
     let period = HOLD_PERIOD.as_millis() as i32;
     let mut pending: Vec<u8> = Vec::new();
     loop {
         let mut polled = [
-            libc::pollfd { fd: channel.as_raw_fd(), events: libc::POLLIN, revents: 0 },
-            libc::pollfd { fd: signals.as_raw_fd(), events: libc::POLLIN, revents: 0 },
+            libc::pollfd {
+                fd: channel.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            },
+            libc::pollfd {
+                fd: signals.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            },
         ];
         // SAFETY: poll on two valid pollfds.
         let ready = unsafe { libc::poll(polled.as_mut_ptr(), 2, period) };
-        let failed = ready < 0 && std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted;
+        let failed =
+            ready < 0 && std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted;
         let _ = heater_off(backend, range);
         if failed {
             return;
         }
         if polled[1].revents != 0 {
             // SAFETY: getppid has no preconditions.
-            if next_signal(signals).is_some_and(|signal| signal as i32 != libc::SIGUSR1 || unsafe { libc::getppid() } != parent) {
+            if next_signal(signals).is_some_and(|signal| {
+                signal as i32 != libc::SIGUSR1 || unsafe { libc::getppid() } != parent
+            }) {
                 return;
             }
         }
@@ -206,7 +267,13 @@ fn heater_off(backend: &mut Backend, range: OutputRange) -> Result<(), String> {
 fn syslog(line: &str) {
     if let Ok(text) = std::ffi::CString::new(line.replace('\0', " ")) {
         // SAFETY: a constant format and a NUL-terminated argument.
-        unsafe { libc::syslog(libc::LOG_WARNING | libc::LOG_USER, c"hw-bridge-guardian: %s".as_ptr(), text.as_ptr()) };
+        unsafe {
+            libc::syslog(
+                libc::LOG_WARNING | libc::LOG_USER,
+                c"hw-bridge-guardian: %s".as_ptr(),
+                text.as_ptr(),
+            )
+        };
     }
 }
 
@@ -219,7 +286,9 @@ fn say(channel: &mut UnixStream, line: &str) {
 /// could read in /proc, session number and all).
 fn read_orders(channel: &mut UnixStream) -> Result<String, String> {
     match super::read_line(channel) {
-        Ok(Some(line)) => String::from_utf8(line).map_err(|_| "the orders are not UTF-8".to_owned()),
+        Ok(Some(line)) => {
+            String::from_utf8(line).map_err(|_| "the orders are not UTF-8".to_owned())
+        }
         Ok(None) => Err("the channel closed before the orders came".to_owned()),
         Err(e) => Err(format!("reading the orders: {e}")),
     }
@@ -240,12 +309,18 @@ pub fn run() -> i32 {
     // writing to it (the write fails instead).
     // SAFETY: setting a signal's disposition to SIG_IGN.
     unsafe { libc::signal(libc::SIGTTOU, libc::SIG_IGN) };
-    let opened = read_orders(&mut channel).and_then(|text| serde_json::from_str::<Orders>(&text).map_err(|e| format!("its orders are not understood: {e}"))).and_then(|orders| {
-        let range = OutputRange::from_code(orders.da_range).map_err(|e| e.to_string())?;
-        let signals = signals()?;
-        let backend = Backend::open_real(orders.card.clone(), range, Duration::from_millis(1)).map_err(|e| e.to_string())?;
-        Ok((orders, range, signals, backend))
-    });
+    let opened = read_orders(&mut channel)
+        .and_then(|text| {
+            serde_json::from_str::<Orders>(&text)
+                .map_err(|e| format!("its orders are not understood: {e}"))
+        })
+        .and_then(|orders| {
+            let range = OutputRange::from_code(orders.da_range).map_err(|e| e.to_string())?;
+            let signals = signals()?;
+            let backend = Backend::open_real(orders.card.clone(), range, Duration::from_millis(1))
+                .map_err(|e| e.to_string())?;
+            Ok((orders, range, signals, backend))
+        });
     let (orders, range, signals, mut backend) = match opened {
         Ok(opened) => opened,
         Err(reason) => {
@@ -257,13 +332,20 @@ pub fn run() -> i32 {
     // The master may have died before the parent-death signal was asked for.
     // SAFETY: getppid has no preconditions.
     let ending = if unsafe { libc::getppid() } != parent {
-        Ending::Act(format!("the master (process {parent}) died as its guardian started"))
+        Ending::Act(format!(
+            "the master (process {parent}) died as its guardian started"
+        ))
     } else {
         watch(&mut channel, &signals, parent)
     };
-    let Ending::Act(reason) = ending else { return 0 };
+    let Ending::Act(reason) = ending else {
+        return 0;
+    };
     let outcome = match heater_off(&mut backend, range) {
-        Ok(()) => format!("heater off (0 V written to the D/A by the guardian, process {}): {reason}", std::process::id()),
+        Ok(()) => format!(
+            "heater off (0 V written to the D/A by the guardian, process {}): {reason}",
+            std::process::id()
+        ),
         Err(e) => format!("writing 0 V to the heater FAILED ({e}): {reason}"),
     };
     // The FMU first, at once: a master that goes on must learn of it before anything here

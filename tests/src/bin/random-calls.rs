@@ -12,7 +12,9 @@ use integration_tests::random_calls::run;
 use integration_tests::raw::{packaged, RawFmu};
 
 #[derive(Parser)]
-#[command(about = "Random fmi2 call sequences on the packaged FMUs, checked against the FMI 2.0 state machine")]
+#[command(
+    about = "Random fmi2 call sequences on the packaged FMUs, checked against the FMI 2.0 state machine"
+)]
 struct Cli {
     /// Calls per FMU
     #[arg(long, default_value_t = 10_000_000)]
@@ -34,7 +36,10 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let dist = cli.dist.unwrap_or_else(master::dist);
     let Ok(paths) = packaged(&dist) else {
-        eprintln!("error: cannot read {}: run `cargo xtask package` first", dist.display());
+        eprintln!(
+            "error: cannot read {}: run `cargo xtask package` first",
+            dist.display()
+        );
         return ExitCode::from(2);
     };
     let mut found = 0;
@@ -54,7 +59,12 @@ fn main() -> ExitCode {
         let seconds = start.elapsed().as_secs_f64();
         println!(
             "{:<26} {:>10} calls {:>8} instance lifetimes {:>8.1} s {:>10.0} calls/s {} findings",
-            fmu.name, report.calls, report.lives, seconds, report.calls as f64 / seconds, report.findings.len()
+            fmu.name,
+            report.calls,
+            report.lives,
+            seconds,
+            report.calls as f64 / seconds,
+            report.findings.len()
         );
         for finding in &report.findings {
             println!("{finding}");
