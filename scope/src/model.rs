@@ -20,7 +20,7 @@ use serde::Deserialize;
 
 use crate::http::{Server, ServerSettings, SharedRing};
 use crate::page::{Channel, PageAssets, PageConfig};
-use crate::ring::Ring;
+use crate::ring::{resident, Ring};
 use crate::{Sample, CHANNELS};
 
 /// The default of `step_size`, the communication step the ring buffer is sized for (the loops' T).
@@ -241,10 +241,12 @@ impl Model for Scope {
     }
 
     fn new(_config: &ScopeConfig, resources: &Path) -> ModelResult<Self> {
+        let mut pending = resident(PENDING);
+        pending.clear();
         Ok(Scope {
             assets: PageAssets::load(resources)?,
             live: None,
-            pending: Vec::with_capacity(PENDING),
+            pending,
             warnings: Vec::new(),
         })
     }

@@ -1,5 +1,6 @@
 //! The ring buffer between the master's thread and the server: a fixed capacity allocated
-//! once, so that recording a sample is a copy into a slot, never an allocation. Every
+//! once and written through at once, so that recording a sample is a copy into a slot
+//! already in memory, never an allocation or a page fault. Every
 //! sample gets a sequence number (0, 1, 2, ... in the order pushed); the newest
 //! `capacity` of them are kept, and readers copy them out by sequence number.
 
@@ -15,7 +16,7 @@ impl<T: Copy + Default> Ring<T> {
     /// A ring keeping the newest `capacity` items (at least one).
     pub fn with_capacity(capacity: usize) -> Self {
         Ring {
-            slots: vec![T::default(); capacity.max(1)],
+            slots: resident(capacity.max(1)),
             pushed: 0,
         }
     }
@@ -64,6 +65,17 @@ impl<T: Copy + Default> Ring<T> {
     }
 }
 
+/// `n` default items, each page of them written once. Memory fresh from the allocator is
+/// mapped on first write: a step writing there would take a page fault, and a fault
+/// sleeps while another thread maps or unmaps memory (the server starting or ending a
+/// connection's thread does). `black_box` keeps the compiler from dropping the writes of
+/// zeros into memory it knows `calloc` zeroed.
+pub fn resident<T: Copy + Default>(n: usize) -> Vec<T> {
+    let mut items = Vec::with_capacity(n);
+    items.extend((0..n).map(|_| std::hint::black_box(T::default())));
+    items
+}
+
 /// Locks a shared ring; a panic of another holder leaves its data usable (a push or a
 /// copy cannot leave it half-written in a way that matters to a plot).
 pub fn lock<T>(ring: &Mutex<Ring<T>>) -> MutexGuard<'_, Ring<T>> {
@@ -104,6 +116,40 @@ mod tests {
         out.clear();
         ring.copy_range(6, 100, 10, &mut out);
         assert!(out.is_empty());
+    }
+
+    /// The pages of `items` the kernel reports as in memory (`mincore`), of all they span.
+    #[cfg(unix)]
+    fn resident_pages<T>(items: &[T]) -> (usize, usize) {
+        // SAFETY: sysconf and mincore read nothing but their arguments; the range starts at
+        // a page boundary and ends within the last page of a live allocation.
+        let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) } as usize;
+        let start = items.as_ptr() as usize / page * page;
+        let end = items.as_ptr() as usize + std::mem::size_of_val(items);
+        let mut map = vec![0u8; (end - start).div_ceil(page)];
+        assert_eq!(
+            unsafe { libc::mincore(start as *mut libc::c_void, end - start, map.as_mut_ptr()) },
+            0
+        );
+        (map.iter().filter(|&&m| m & 1 == 1).count(), map.len())
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn every_page_of_a_ring_is_in_memory_before_the_first_push() {
+        // 16 MiB: far above the allocator's threshold for mapping fresh pages, so that
+        // `vec!` of zeros returns pages that are not in memory until written, the contrast
+        // that shows the measure can tell.
+        let n = (16 << 20) / std::mem::size_of::<[f64; 9]>();
+        let ring = Ring::<[f64; 9]>::with_capacity(n);
+        let (kept, all) = resident_pages(&ring.slots);
+        assert_eq!(kept, all, "pages of the ring not in memory");
+        let zeros = vec![[0.0f64; 9]; n];
+        let (kept, all) = resident_pages(&zeros);
+        assert!(
+            kept < all / 2,
+            "a vec! of zeros was in memory ({kept} of {all} pages): the check cannot tell"
+        );
     }
 
     #[test]

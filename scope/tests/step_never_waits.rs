@@ -3,7 +3,10 @@
 //! reconnect over and over (each asks for the whole backlog, which the server copies out of
 //! the ring in chunks under its lock). A step that waited on that lock would sleep in the
 //! kernel: the thread's count of voluntary context switches (`getrusage(RUSAGE_THREAD)`)
-//! taken around every `fmi2DoStep` stays where it was.
+//! taken around every `fmi2DoStep` stays where it was. So does a step that faults on a
+//! page never written before, while a client's thread starts or ends and holds the
+//! process's memory map: the scope writes its buffers through when it makes them (a CI
+//! run once saw one such switch in 5451 steps, before it did).
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
@@ -38,10 +41,14 @@ fn sixteen_reconnecting_clients_never_make_a_step_wait() {
         .map(|k| lib.value_reference("Real", &format!("in{k}")).unwrap())
         .collect();
     let mut t = 0.0;
+    // The switches counted around fmi2DoStep alone.
     let mut step = |scope: &mut Instance, k: usize| {
         scope.set(&inputs, &[k as f64; 8]).unwrap();
+        let before = voluntary_switches();
         assert_eq!(scope.do_step(t, 0.1), 0);
+        let switches = voluntary_switches() - before;
         t += 0.1;
+        switches
     };
     // An hour of samples: each new client's backlog is 36,000 of them.
     for k in 0..36_000 {
@@ -79,9 +86,7 @@ fn sixteen_reconnecting_clients_never_make_a_step_wait() {
     let (mut steps, mut waited) = (0, 0);
     let mut k = 36_000;
     while started.elapsed() < Duration::from_secs(5) {
-        let before = voluntary_switches();
-        step(&mut scope, k);
-        waited += voluntary_switches() - before;
+        waited += step(&mut scope, k);
         steps += 1;
         k += 1;
         std::thread::sleep(Duration::from_micros(500));
