@@ -67,6 +67,7 @@ pub mod vr {
     pub const EMULATOR_CONVERSION_DELAY: u32 = 15;
     pub const EMULATOR_U_START: u32 = 16;
     pub const EMULATOR_V_START: u32 = 17;
+    pub const U_APPLIED: u32 = 18;
     // Integers
     pub const OVERRUNS: u32 = 0;
     pub const BASE_ADDRESS: u32 = 1;
@@ -515,6 +516,7 @@ impl Model for HwBridge {
             V::real_output(vr::Y, "y", "V", "Temperature sensor voltage read on the A/D (1 V per 20 degC)"),
             V::real_output(vr::T, "T", "degC", "Measured temperature, 20 y"),
             V::real_output(vr::V, "v", "V", "Fan voltage read on the A/D"),
+            V::real_output(vr::U_APPLIED, "u_applied", "V", "Heater voltage the D/A holds: the last u written, clamped into the D/A's range and rounded to its code (0 once the heater is off)"),
             V::real_output(vr::LATENESS, "lateness", "s", "How late the last sample was taken after its deadline (wall clock)"),
             V::real_output(vr::LATENESS_MAX, "lateness_max", "s", "The largest lateness since initialisation"),
             V::real_parameter(vr::SAMPLE_TIME, "sample_time", "s", 0.1, "Sample time T of the loop").range(1e-4, 10.0),
@@ -592,6 +594,11 @@ impl Model for HwBridge {
         values.set_real(vr::Y, y);
         values.set_real(vr::T, DEGC_PER_VOLT * y);
         values.set_real(vr::V, v);
+        let applied = self
+            .rig
+            .as_ref()
+            .map_or(0.0, |rig| rig::lock(rig).heater_volts());
+        values.set_real(vr::U_APPLIED, applied);
         values.set_real(vr::LATENESS, self.lateness.last);
         values.set_real(vr::LATENESS_MAX, self.lateness.max);
         values.integers[vr::OVERRUNS as usize] =

@@ -120,6 +120,12 @@ impl Rig {
         written.map(|_| ())
     }
 
+    /// The heater voltage the D/A holds: its code in volts.
+    pub fn heater_volts(&self) -> f64 {
+        self.backend
+            .output_volts(self.heater_code, self.output_range)
+    }
+
     /// Whether the D/A holds a nonzero code.
     pub fn heater_on(&self) -> bool {
         self.heater_code != 0

@@ -12,24 +12,25 @@
 //! its emulated card (the PCL-818HG's register map, its A/D and D/A steps) with the rig
 //! behind it and the rig's sensor noise, every safety path of the FMU on; at real time
 //! off, or paced by `--real-time-factor`. A fault stops the experiment with the heater off
-//! and the completed logs kept. A real card, with the operator's fan knob, is not yet
-//! driven from here. `--from-logs` identifies from logs instead (as `cargo xtask
-//! identify` writes them).
+//! and the completed logs kept. The plan is written first (`out/plan`), so that another
+//! master runs the same experiments (`--write-plan` stops there; `examples/commission.py`
+//! runs it with fmpy), and `--from-logs` identifies from their logs, or from the six that
+//! `cargo xtask identify` reads. A real card, with the operator's fan knob, is not yet
+//! driven from here.
 
-use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use fmu_runtime::{Model, StepOutcome, Values, Variable};
 use hw_bridge::emulator::Fault;
 use hw_bridge::model::{vr, HwBridgeConfig};
-use hw_bridge::ranges::OutputRange;
 use hw_bridge::HwBridge;
-use identification::experiments::{Inputs, SAMPLE_TIME};
-use identification::pipeline::{identify, Experiments, Identification, Setting};
+use identification::experiments::SAMPLE_TIME;
+use identification::pipeline::{identify, Experiments, Identification, Planned, Setting};
 use identification::Experiment;
 use indicatif::{ProgressBar, ProgressStyle};
 use model_description::VariableKind;
+use serde_json::{json, Value};
 use thermal_physics::PlantParameters;
 
 use crate::identified::{read_plant, Design, HEATING_PLANT};
@@ -45,7 +46,8 @@ pub const PACKAGES: [&str; 5] = [
     "mpc-controller-fmu",
 ];
 
-/// The logs `--from-logs` reads, by file name: the full-range estimation and validation
+/// The logs `--from-logs` reads where the whole plan's are not there (as `cargo xtask
+/// identify` reads them), by file name: the full-range estimation and validation
 /// experiments, and one per regime.
 pub const LOGS: [&str; 6] = [
     "estimation.csv",
@@ -69,6 +71,8 @@ pub struct Commission {
     pub factory: PathBuf,
     /// Identify from these logs instead of running the experiments.
     pub from_logs: Option<PathBuf>,
+    /// Write the plan into `out/plan` for another master to run, and stop.
+    pub write_plan: bool,
     /// Design on this multiple model (a NARMAX parameter file identified elsewhere) instead
     /// of identifying one.
     pub from_model: Option<PathBuf>,
@@ -87,8 +91,7 @@ fn read_narmax(path: &Path) -> Result<thermo_models::narmax_plant::NarmaxConfig,
 }
 
 fn read_log(folder: &Path, name: &str) -> Result<Experiment, String> {
-    let path = folder.join(name);
-    Experiment::read_csv(&path).map_err(|e| format!("--from-logs: {}: {e}", path.display()))
+    crate::identify::read_log(&folder.join(name)).map_err(|e| format!("--from-logs: {e}"))
 }
 
 /// How the experiments meet the card: HwBridge's real-time pacing (a factor of rig time
@@ -127,10 +130,7 @@ fn bridge_variables() -> Vec<Variable> {
 /// `value` for the Real variable `name`, within its declared range (as the FMU's
 /// `fmi2SetReal` refuses a parameter outside it); its value reference.
 fn in_range(variables: &[Variable], name: &str, value: f64) -> Result<u32, String> {
-    let variable = variables
-        .iter()
-        .find(|v| v.scalar.name == name)
-        .ok_or_else(|| format!("HwBridge has no variable {name}"))?;
+    let variable = variable(variables, name)?;
     let VariableKind::Real(attributes) = &variable.scalar.kind else {
         return Err(format!("HwBridge's {name} is not a Real"));
     };
@@ -144,6 +144,58 @@ fn in_range(variables: &[Variable], name: &str, value: f64) -> Result<u32, Strin
         ));
     }
     Ok(variable.scalar.value_reference)
+}
+
+fn variable<'a>(variables: &'a [Variable], name: &str) -> Result<&'a Variable, String> {
+    variables
+        .iter()
+        .find(|v| v.scalar.name == name)
+        .ok_or_else(|| format!("HwBridge has no variable {name}"))
+}
+
+/// HwBridge's start values for one experiment, by name, as this command sets them and the
+/// written plan gives them to another master (but `rig_file`, the experiment's own file):
+/// the emulated card, at rest under the first inputs, the fan knob at the first fan
+/// voltage, paced as `card` says. Nothing that waits for the wall clock (real time off)
+/// needs the conversions to either.
+fn start_values(card: &CardRun, planned: &Planned) -> serde_json::Map<String, Value> {
+    let (u, v) = (planned.inputs.0[0], planned.inputs.1[0]);
+    let mut starts = json!({"backend": "emulated", "emulator_fault": card.fault, "real_time": card.real_time_factor.is_some(),
+                            "emulator_u_start": u, "emulator_v_start": v, "u": u, "fan_setting": v});
+    match card.real_time_factor {
+        Some(factor) => starts["real_time_factor"] = factor.into(),
+        None => starts["emulator_conversion_delay"] = 0.0.into(),
+    }
+    let Value::Object(starts) = starts else {
+        unreachable!("a JSON object")
+    };
+    starts
+}
+
+/// Sets start values on HwBridge's variables as a master's `fmi2Set*` would, each of its
+/// variable's type and a Real within its declared range.
+fn set_starts(
+    variables: &[Variable],
+    values: &mut Values,
+    starts: &serde_json::Map<String, Value>,
+) -> Result<(), String> {
+    for (name, value) in starts {
+        let scalar = &variable(variables, name)?.scalar;
+        let reference = scalar.value_reference as usize;
+        let wrong = || format!("HwBridge's {name} cannot be {value}");
+        match (&scalar.kind, value) {
+            (VariableKind::Real(_), Value::Number(x)) => {
+                let x = x.as_f64().ok_or_else(wrong)?;
+                values.reals[in_range(variables, name, x)? as usize] = x;
+            }
+            (VariableKind::Boolean(_), Value::Bool(b)) => values.booleans[reference] = *b,
+            (VariableKind::String(_), Value::String(text)) => {
+                values.strings[reference] = text.clone()
+            }
+            _ => return Err(wrong()),
+        }
+    }
+    Ok(())
 }
 
 /// The rig file of one experiment's physics, with its noise seed: the keys HwBridge's
@@ -180,41 +232,21 @@ fn shut_down(bridge: &mut HwBridge, values: &mut Values) -> Result<(), String> {
 /// experiment's physics and noise seed) behind it, at rest under the first inputs, the fan
 /// knob at each sample's `v` (`fan_setting`), and every safety path of the FMU on:
 /// over-temperature, an implausible sensor, the watchdog, the overrun limit with real time
-/// on. The log holds what the card read and the volts of the D/A code the heater voltage
-/// gives: the identification sees the card's steps. On any stop the heater is turned off,
-/// and the error names the sample, HwBridge's reason, and whether the heater is off.
+/// on. The log holds what the card read and the heater voltage the D/A held (`u_applied`,
+/// the code written, in volts): the identification sees the card's steps. On any stop the
+/// heater is turned off, and the error names the sample, HwBridge's reason, and whether
+/// the heater is off.
 fn through_hw_bridge(
     root: &Path,
     card: &CardRun,
-    plant: &PlantParameters,
-    (u, v): Inputs,
-    rig_path: &Path,
+    planned: &Planned,
+    rig_file: &Path,
 ) -> Result<Experiment, String> {
-    files::replace_atomically(rig_path, rig_file(plant).as_bytes())
-        .map_err(|e| format!("{}: {e}", rig_path.display()))?;
     let variables = bridge_variables();
     let mut values = Values::from_starts(&variables);
-    values.strings[vr::BACKEND as usize] = "emulated".to_owned();
-    values.strings[vr::RIG_FILE as usize] = rig_path.display().to_string();
-    values.strings[vr::EMULATOR_FAULT as usize] = card.fault.clone();
-    values.booleans[vr::REAL_TIME as usize] = card.real_time_factor.is_some();
-    let mut starts = vec![
-        ("emulator_u_start", u[0]),
-        ("emulator_v_start", v[0]),
-        ("u", u[0]),
-        ("fan_setting", v[0]),
-    ];
-    match card.real_time_factor {
-        Some(factor) => starts.push(("real_time_factor", factor)),
-        // Nothing waits for the wall clock: the conversions need not either.
-        None => starts.push(("emulator_conversion_delay", 0.0)),
-    }
-    for (name, value) in starts {
-        values.reals[in_range(&variables, name, value)? as usize] = value;
-    }
-    let output_range = OutputRange::from_code(i64::from(values.integer(vr::DA_RANGE)))
-        .map_err(|e| e.to_string())?
-        .span();
+    let mut starts = start_values(card, planned);
+    starts.insert("rig_file".to_owned(), rig_file.display().to_string().into());
+    set_starts(&variables, &mut values, &starts)?;
     let resources = root
         .join(HEATING_PLANT)
         .parent()
@@ -236,18 +268,15 @@ fn through_hw_bridge(
         return Err(stopped(&mut bridge, &mut values, 0, e.to_string()));
     }
     bridge.calculate_outputs(&mut values);
+    let (u, v) = &planned.inputs;
     let (mut ys, mut vs, mut us) = (
         Vec::with_capacity(u.len()),
         Vec::with_capacity(u.len()),
         Vec::with_capacity(u.len()),
     );
-    for (k, (&heater, &fan)) in u.iter().zip(&v).enumerate() {
+    for (k, (&heater, &fan)) in u.iter().zip(v).enumerate() {
         ys.push(values.real(vr::Y));
         vs.push(values.real(vr::V));
-        let code = output_range
-            .to_code(heater, "u")
-            .map_err(|e| stopped(&mut bridge, &mut values, k, e.to_string()))?;
-        us.push(output_range.to_volts(code));
         values.reals[vr::U as usize] = heater;
         values.reals[vr::FAN_SETTING as usize] = fan;
         let outcome = bridge.do_step(k as f64 * SAMPLE_TIME, SAMPLE_TIME, &mut values);
@@ -261,6 +290,7 @@ fn through_hw_bridge(
             }
             Err(e) => return Err(stopped(&mut bridge, &mut values, k, e.to_string())),
         }
+        us.push(values.real(vr::U_APPLIED));
     }
     shut_down(&mut bridge, &mut values)
         .map_err(|e| format!("HwBridge, at the experiment's end: {e}"))?;
@@ -273,42 +303,77 @@ fn through_hw_bridge(
     })
 }
 
-/// The plan's experiments and samples, counted without running them.
-fn plan(setting: &Setting) -> (usize, usize) {
-    let (count, samples) = (Cell::new(0), Cell::new(0));
-    let _ =
-        Experiments::generate_with(setting, |_, (u, _): Inputs| -> Result<Experiment, String> {
-            count.set(count.get() + 1);
-            samples.set(samples.get() + u.len());
-            Ok(Experiment {
-                time: vec![],
-                u: vec![],
-                v: vec![],
-                y: vec![],
-            })
-        });
-    (count.get(), samples.get())
+/// The file names of a planned experiment: its inputs, its rig file and its log.
+fn inputs_file(planned: &Planned) -> String {
+    format!("{}.inputs.csv", planned.role.name())
 }
 
-/// Runs the plan through HwBridge: prints it and its rig time first, shows the progress,
-/// and keeps each experiment's log in `runs` as it completes (written whole or not at
-/// all), named by its noise seed. A log already there with the experiment's length is read
+fn rig_file_name(planned: &Planned) -> String {
+    format!("{}.rig.json", planned.role.name())
+}
+
+fn log_file(planned: &Planned) -> String {
+    format!("{}.csv", planned.role.name())
+}
+
+/// Writes the plan into `folder` for any master to run, each file whole or not at all:
+/// `plan.json` (each experiment's name, samples, inputs file, rig file and HwBridge start
+/// values, and the log it is to write), `<name>.inputs.csv` (`time,u,v`) and
+/// `<name>.rig.json` (the rig's physics with the experiment's noise seed, HwBridge's
+/// `rig_file`). Returns the plan.
+fn write_plan(card: &CardRun, setting: &Setting, folder: &Path) -> Result<Vec<Planned>, String> {
+    std::fs::create_dir_all(folder).map_err(|e| format!("{}: {e}", folder.display()))?;
+    let write = |name: &str, text: &str| {
+        files::replace_atomically(&folder.join(name), text.as_bytes())
+            .map_err(|e| format!("{}: {e}", folder.join(name).display()))
+    };
+    let plan = Experiments::plan(setting);
+    let mut entries = Vec::new();
+    for planned in &plan {
+        let (u, v) = &planned.inputs;
+        let rows: String = u
+            .iter()
+            .zip(v)
+            .enumerate()
+            .map(|(k, (u, v))| format!("{},{u},{v}\n", k as f64 * SAMPLE_TIME))
+            .collect();
+        write(&inputs_file(planned), &format!("time,u,v\n{rows}"))?;
+        write(&rig_file_name(planned), &rig_file(&planned.plant))?;
+        entries.push(json!({"name": planned.role.name(), "samples": u.len(), "inputs": inputs_file(planned), "rig_file": rig_file_name(planned),
+                            "log": log_file(planned), "start_values": start_values(card, planned)}));
+    }
+    let text =
+        serde_json::to_string_pretty(&json!({"sample_time": SAMPLE_TIME, "experiments": entries}))
+            .map_err(|e| e.to_string())?;
+    write("plan.json", &text)?;
+    Ok(plan)
+}
+
+/// Runs the plan through HwBridge: writes it into `out/plan` and prints it and its rig time
+/// first, shows the progress, and keeps each experiment's log in `logs` as it completes
+/// (written whole or not at all). A log already there with the experiment's length is read
 /// instead of run again, so an interrupted commissioning resumes at the first experiment
 /// not completed, and gives the same files.
 fn run_the_plan(
     root: &Path,
     card: &CardRun,
     setting: &Setting,
-    runs: &Path,
+    out: &Path,
+    logs: &Path,
 ) -> Result<Experiments, String> {
-    std::fs::create_dir_all(runs).map_err(|e| format!("{}: {e}", runs.display()))?;
-    let (count, samples) = plan(setting);
+    let folder = out.join("plan");
+    let plan = write_plan(card, setting, &folder)?;
+    std::fs::create_dir_all(logs).map_err(|e| format!("{}: {e}", logs.display()))?;
+    let (count, samples) = (
+        plan.len(),
+        plan.iter().map(|p| p.inputs.0.len()).sum::<usize>(),
+    );
     let hours = samples as f64 * SAMPLE_TIME / 3600.0;
     let pace = match card.real_time_factor {
         Some(factor) => format!("here at {factor} times real time"),
         None => "here at real time off".to_owned(),
     };
-    println!("plan: {count} experiments, {samples} samples: {hours:.1} h of rig time on a real rig ({pace}); logs in {}", runs.display());
+    println!("plan: {count} experiments, {samples} samples: {hours:.1} h of rig time on a real rig ({pace}); logs in {}", logs.display());
     let bar = ProgressBar::new(samples as u64).with_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {msg}")
             .map_err(|e| e.to_string())?,
@@ -319,16 +384,16 @@ fn run_the_plan(
             (samples as u64 - done) as f64 * SAMPLE_TIME / 3600.0
         )
     };
-    let started = Cell::new(0);
-    let experiments = Experiments::generate_with(setting, |plant, inputs: Inputs| {
-        let path = runs.join(format!("{}.csv", plant.seed));
-        let length = inputs.0.len();
-        started.set(started.get() + 1);
+    let mut started = 0;
+    let experiments = Experiments::generate_with(setting, |planned| {
+        let path = logs.join(log_file(planned));
+        let length = planned.inputs.0.len();
+        started += 1;
         let data = match Experiment::read_csv(&path) {
             Ok(done) if done.len() == length => done,
             _ => {
-                let data = through_hw_bridge(root, card, plant, inputs, &runs.join("rig.json")).map_err(|e| {
-                    format!("experiment {} of {count} (noise seed {}): {e}\nThe logs of the experiments completed are kept in {}: the same command again resumes at this one.", started.get(), plant.seed, runs.display())
+                let data = through_hw_bridge(root, card, planned, &folder.join(rig_file_name(planned))).map_err(|e| {
+                    format!("experiment {started} of {count} ({}): {e}\nThe logs of the experiments completed are kept in {}: the same command again resumes at this one.", planned.role.name(), logs.display())
                 })?;
                 files::replace_atomically(&path, data.to_csv().as_bytes())
                     .map_err(|e| format!("{}: {e}", path.display()))?;
@@ -343,45 +408,62 @@ fn run_the_plan(
     experiments
 }
 
-/// The rig's experiments: from logs, or run through HwBridge on its physics (the paper's
-/// setting; the rig's own sensor noise where its file gives one, else the setting's 0.005 V).
-fn experiments(
-    root: &Path,
-    card: &CardRun,
-    setting: &Setting,
-    from_logs: Option<&Path>,
-    out: &Path,
-) -> Result<Experiments, String> {
-    if let Some(folder) = from_logs {
-        let logs = LOGS
-            .iter()
-            .map(|name| read_log(folder, name))
-            .collect::<Result<Vec<_>, _>>()?;
-        let mut logs = logs.into_iter();
-        let (estimation, validation) = (
-            logs.next().expect("six logs"),
-            logs.next().expect("six logs"),
+/// The experiments from logs: the whole plan's, as this command or `examples/commission.py`
+/// writes them (`<name>.csv`, each of its experiment's length), which give what running
+/// the plan here gives; else the six of [`LOGS`].
+fn from_logs(setting: &Setting, folder: &Path) -> Result<Experiments, String> {
+    let plan = Experiments::plan(setting);
+    let missing: Vec<String> = plan
+        .iter()
+        .map(log_file)
+        .filter(|name| !folder.join(name).is_file())
+        .collect();
+    if missing.is_empty() {
+        println!(
+            "--from-logs {}: the whole plan's {} logs",
+            folder.display(),
+            plan.len()
         );
-        return Ok(Experiments::from_logs(
-            estimation,
-            validation,
-            logs.collect(),
-        ));
+        return Experiments::generate_with(setting, |planned| {
+            let log = read_log(folder, &log_file(planned))?;
+            match log.len() == planned.inputs.0.len() {
+                true => Ok(log),
+                false => Err(format!(
+                    "--from-logs: {}: {} samples, where the plan's experiment has {}",
+                    folder.join(log_file(planned)).display(),
+                    log.len(),
+                    planned.inputs.0.len()
+                )),
+            }
+        });
     }
-    let experiments = run_the_plan(root, card, setting, &out.join("logs").join("runs"))?;
-    let folder = out.join("logs");
-    let regimes = experiments.regimes.iter().zip(LOGS[2..].iter().copied());
-    for (data, name) in [
-        (&experiments.estimation, LOGS[0]),
-        (&experiments.validation, LOGS[1]),
-    ]
-    .into_iter()
-    .chain(regimes)
-    {
-        files::replace_atomically(&folder.join(name), data.to_csv().as_bytes())
-            .map_err(|e| format!("{}: {e}", folder.join(name).display()))?;
-    }
-    Ok(experiments)
+    println!(
+        "--from-logs {}: {} of the plan's {} logs are not there ({}...): identifying from {} alone",
+        folder.display(),
+        missing.len(),
+        plan.len(),
+        missing
+            .iter()
+            .take(3)
+            .cloned()
+            .collect::<Vec<_>>()
+            .join(", "),
+        LOGS.join(", ")
+    );
+    let logs = LOGS
+        .iter()
+        .map(|name| read_log(folder, name))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut logs = logs.into_iter();
+    let (estimation, validation) = (
+        logs.next().expect("six logs"),
+        logs.next().expect("six logs"),
+    );
+    Ok(Experiments::from_logs(
+        estimation,
+        validation,
+        logs.collect(),
+    ))
 }
 
 /// The rig's parameters as the judge's `--rig NAME=VALUE` arguments: each that differs
@@ -582,6 +664,16 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         .map(String::as_str)
         .collect();
     let described = changes.join(" ");
+    if job.write_plan {
+        let plan = write_plan(&job.card, &setting, &job.out.join("plan"))?;
+        println!(
+            "the plan of {} experiments, {} samples, is in {}: run it with examples/commission.py --plan {2}, then this command with --from-logs on its logs",
+            plan.len(),
+            plan.iter().map(|p| p.inputs.0.len()).sum::<usize>(),
+            job.out.join("plan").display()
+        );
+        return Ok(());
+    }
     let (design, found) = match &job.from_model {
         Some(path) => (
             Design::from_model(
@@ -595,13 +687,10 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
             None,
         ),
         None => {
-            let data = experiments(
-                root,
-                &job.card,
-                &setting,
-                job.from_logs.as_deref(),
-                &job.out,
-            )?;
+            let data = match &job.from_logs {
+                Some(folder) => from_logs(&setting, folder)?,
+                None => run_the_plan(root, &job.card, &setting, &job.out, &job.out.join("logs"))?,
+            };
             println!(
                 "identifying ({} estimation samples, {} validation samples, {} regimes)",
                 data.estimation.len(),

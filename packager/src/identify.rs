@@ -62,7 +62,7 @@ pub const MAX_LOG_SAMPLES: usize = 50_000;
 
 /// A log for the identification: read, not empty, at most [`MAX_LOG_SAMPLES`] long, and
 /// sampled every [`SAMPLE_TIME`], the period the models run at.
-fn read_log(path: &Path) -> Result<Experiment, String> {
+pub fn read_log(path: &Path) -> Result<Experiment, String> {
     let log = Experiment::read_csv(path).map_err(|e| e.to_string())?;
     if log.len() == 0 {
         return Err(format!(

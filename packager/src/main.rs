@@ -83,14 +83,20 @@ enum Task {
         /// The factory set measured beside the commissioned one
         #[arg(long, default_value = "dist")]
         factory: PathBuf,
-        /// Identify from the logs in this folder (estimation.csv, validation.csv,
-        /// regime1.csv .. regime4.csv; CSV time,u,v,y) instead of running the experiments
+        /// Identify from the logs in this folder instead of running the experiments: the whole
+        /// plan's (as this command or examples/commission.py writes them; the same files as
+        /// running it here), else estimation.csv, validation.csv and regime1.csv ..
+        /// regime4.csv (CSV time,u,v,y)
         #[arg(long)]
         from_logs: Option<PathBuf>,
         /// Design on this multiple model instead of identifying one: a NARMAX parameter file
         /// (as NarmaxPlant.fmu's resources/parameters.json), identified elsewhere
         #[arg(long, conflicts_with = "from_logs")]
         from_model: Option<PathBuf>,
+        /// Write the plan (each experiment's inputs, rig file and HwBridge start values) into
+        /// --out/plan for another master to run (examples/commission.py), and stop
+        #[arg(long, conflicts_with_all = ["from_logs", "from_model"])]
+        write_plan: bool,
         /// Package the commissioned FMUs for this machine only, not also for win64
         #[arg(long)]
         host_only: bool,
@@ -200,6 +206,7 @@ fn main() -> ExitCode {
             out,
             factory,
             from_logs,
+            write_plan,
             from_model,
             host_only,
             allow_root: _,
@@ -215,6 +222,7 @@ fn main() -> ExitCode {
                 out: absolute(out),
                 factory: absolute(factory),
                 from_logs: from_logs.map(absolute),
+                write_plan,
                 from_model: from_model.map(absolute),
                 targets: targets(host_only),
             };

@@ -2,14 +2,18 @@
 (0.6 times the heat capacity, a 1.2 s sensor, the rig's sensor noise): the rig's FMUs,
 logs and report are written, every parameter file names the rig, the multiple model
 validates at under half the single model's error, the commissioned controllers beat the
-factory's on that rig step by step, the exit code agrees with the report's verdict, and
-the same command from the logs it wrote designs a set again."""
+factory's on that rig step by step, the exit code agrees with the report's verdict, the
+Python driver (examples/commission.py) writes the same logs from the written plan and the
+same command from them designs the same files, and from the six logs of `cargo xtask
+identify` it designs a set."""
 
 import json
 import os
 import subprocess
+import sys
 import zipfile
 
+import numpy as np
 import pytest
 
 from conftest import DIST, ROOT
@@ -90,11 +94,74 @@ def test_the_commissioned_controllers_beat_the_factory_set_on_the_rig(commission
             assert abs(m["step"]["steady_state_error_percent"]) < 0.5, (controller, m)
 
 
-def test_from_its_own_logs_the_command_designs_a_set_again(commissioned):
+def python_driver(plan, logs):
+    return subprocess.run([sys.executable, str(ROOT / "examples" / "commission.py"), "--plan", str(plan), "--logs", str(logs), "--fmu", str(DIST / "HwBridge.fmu")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_the_python_driver_writes_the_same_logs_from_which_the_command_makes_the_same_fmus(commissioned):
+    # The plan written for another master, run by examples/commission.py with fmpy over
+    # HwBridge.fmu, gives every log byte for byte as the command's own run through HwBridge
+    # in its process; from those logs `--from-logs` designs the same parameter files.
     _, out, tmp = commissioned
+    python = tmp / "python"
+    run = commission(tmp, python, "--write-plan")
+    assert run.returncode == 0 and "the plan of 28 experiments, 232000 samples" in run.stdout, run.stdout + run.stderr
+    assert not list(python.glob("*.fmu")) and not (python / "logs").exists()
+    driven = python_driver(python / "plan", python / "logs")
+    assert driven.returncode == 0, driven.stdout + driven.stderr
+    ours = sorted(log.name for log in (out / "logs").glob("*.csv"))
+    assert len(ours) == 28 and sorted(log.name for log in (python / "logs").glob("*.csv")) == ours
+    for name in ours:
+        assert (python / "logs" / name).read_bytes() == (out / "logs" / name).read_bytes(), name
+    # The logged heater voltage is the plan's, rounded to the D/A's 12-bit code of its
+    # 0 to 5 V range (1.221 mV steps): what the card held, not what was asked.
+    planned = np.loadtxt(python / "plan" / "estimation.inputs.csv", delimiter=",", skiprows=1)[:, 1]
+    logged = np.loadtxt(python / "logs" / "estimation.csv", delimiter=",", skiprows=1)[:, 1]
+    lsb = 5.0 / 4095
+    np.testing.assert_allclose(logged, np.round(planned / lsb) * lsb, rtol=0, atol=1e-12)
+    assert np.abs(logged - planned).max() > 1e-5
+    again = commission(tmp, python / "fmus", "--from-logs", str(python / "logs"))
+    assert again.returncode == 0 and "the whole plan's 28 logs" in again.stdout, again.stdout + again.stderr
+    for name in FMUS[1:]:
+        with zipfile.ZipFile(out / f"{name}.fmu") as a, zipfile.ZipFile(python / "fmus" / f"{name}.fmu") as b:
+            assert a.read("resources/parameters.json") == b.read("resources/parameters.json"), name
+
+
+def test_a_fault_stops_the_python_driver_with_the_heater_off_and_the_logs_kept(commissioned):
+    # A plan whose emulated card unplugs the sensor; the logs of all but the last two
+    # experiments already there: the driver runs the first missing one, HwBridge stops it,
+    # and the driver says so, says the heater is off, keeps every log and exits with 1.
+    import shutil
+    _, out, tmp = commissioned
+    faulty = tmp / "faulty"
+    run = commission(tmp, faulty, "--write-plan", "--emulator-fault", "sensor_unplugged")
+    assert run.returncode == 0, run.stdout + run.stderr
+    plan = json.loads((faulty / "plan" / "plan.json").read_text())["experiments"]
+    (faulty / "logs").mkdir()
+    for experiment in plan[:-2]:
+        shutil.copy(out / "logs" / experiment["log"], faulty / "logs")
+    kept = {log.name: log.read_bytes() for log in (faulty / "logs").iterdir()}
+    driven = python_driver(faulty / "plan", faulty / "logs")
+    assert driven.returncode == 1, driven.stdout + driven.stderr
+    assert f"experiment 27 of 28 ({plan[-2]['name']}" in driven.stderr, driven.stderr
+    assert "HwBridge stopped the experiment at sample" in driven.stderr and "the heater is off" in driven.stderr, driven.stderr
+    assert "implausible sensor reading" in driven.stderr and "resumes at this one" in driven.stderr, driven.stderr
+    assert {log.name: log.read_bytes() for log in (faulty / "logs").iterdir()} == kept
+
+
+def test_from_the_six_logs_cargo_xtask_identify_reads_the_command_designs_a_set(commissioned):
+    # Logs other than the whole plan's: the estimation, validation and regime logs alone.
+    import shutil
+    _, out, tmp = commissioned
+    six = tmp / "six"
+    six.mkdir()
+    for name in LOGS:
+        shutil.copy(out / "logs" / name, six)
     again = tmp / "again"
-    run = commission(tmp, again, "--from-logs", str(out / "logs"))
+    run = commission(tmp, again, "--from-logs", str(six))
     assert run.returncode in (0, 1), run.stderr
+    assert "22 of the plan's 28 logs are not there" in run.stdout, run.stdout
     for name in FMUS:
         assert (again / f"{name}.fmu").is_file(), name
     assert not (again / "logs").exists()
@@ -146,7 +213,7 @@ def test_a_fault_stops_an_experiment_and_the_same_command_resumes_to_the_same_fi
     shutil.copytree(out / "logs", resumed / "logs")
     # The two shortest experiments go (6000 samples each), so that the resumed run in real
     # time takes 12 s.
-    runs = sorted((resumed / "logs" / "runs").glob("*.csv"), key=lambda log: (log.stat().st_size, log.name))
+    runs = sorted((resumed / "logs").glob("*.csv"), key=lambda log: (log.stat().st_size, log.name))
     assert len(runs) > 20, runs
     for log in runs[:2]:
         log.unlink()
@@ -156,7 +223,7 @@ def test_a_fault_stops_an_experiment_and_the_same_command_resumes_to_the_same_fi
         assert run.returncode == 1, (fault, run.stdout, run.stderr)
         assert "HwBridge stopped the experiment at sample" in run.stderr and "with the heater turned off" in run.stderr and reason in run.stderr, (fault, run.stderr)
         assert "the same command again resumes at this one" in run.stderr, run.stderr
-        assert {log.name: log.read_bytes() for log in (resumed / "logs" / "runs").glob("*.csv")} == kept, fault
+        assert {log.name: log.read_bytes() for log in (resumed / "logs").glob("*.csv")} == kept, fault
         assert not list(resumed.glob("*.fmu")), fault
     run = commission(tmp, resumed, "--real-time-factor", "100")
     assert "here at 100 times real time" in run.stdout, run.stdout

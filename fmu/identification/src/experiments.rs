@@ -156,6 +156,16 @@ impl Shape {
             Shape::Ramps => "ramps of 30-120 s",
         }
     }
+
+    /// A short name, for file names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Shape::Fig3 => "fig3",
+            Shape::HeldSteps => "held_steps",
+            Shape::FastSteps => "fast_steps",
+            Shape::Ramps => "ramps",
+        }
+    }
 }
 
 impl Fan {

@@ -120,59 +120,141 @@ impl ShapedValidation {
     }
 }
 
+/// What an experiment of the plan is for: where its log goes in [`Experiments`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Role {
+    Estimation,
+    /// Local learning in `PAPER_REGIMES[i]`.
+    Regime(usize),
+    Broadband(usize),
+    Selection,
+    BroadbandSelection,
+    Validation,
+    /// Table 2's validation in `PAPER_REGIMES[i]`.
+    RegimeValidation(usize),
+    Shaped(Shape, Fan),
+}
+
+impl Role {
+    /// The name of its log: `estimation`, `regime1` .. `regime4`, `broadband1` ..,
+    /// `selection`, `broadband_selection`, `validation`, `regime_validation1` ..,
+    /// `shaped_ramps_fan4.75`, `shaped_fig3_fan_random` ..
+    pub fn name(self) -> String {
+        match self {
+            Role::Estimation => "estimation".to_owned(),
+            Role::Regime(i) => format!("regime{}", i + 1),
+            Role::Broadband(i) => format!("broadband{}", i + 1),
+            Role::Selection => "selection".to_owned(),
+            Role::BroadbandSelection => "broadband_selection".to_owned(),
+            Role::Validation => "validation".to_owned(),
+            Role::RegimeValidation(i) => format!("regime_validation{}", i + 1),
+            Role::Shaped(shape, fan) => {
+                let fan = match fan {
+                    Fan::Constant(v) => format!("fan{v}"),
+                    Fan::Random => "fan_random".to_owned(),
+                };
+                format!("shaped_{}_{fan}", shape.name())
+            }
+        }
+    }
+}
+
+/// One experiment of the plan: what it is for, the plant it runs on (the setting's, with
+/// the experiment's own noise seed), and its inputs.
+#[derive(Debug, Clone)]
+pub struct Planned {
+    pub role: Role,
+    pub plant: PlantParameters,
+    pub inputs: Inputs,
+}
+
 impl Experiments {
     /// Generates them on the plant, each with its own seed for excitation and noise.
     pub fn generate(setting: &Setting) -> Result<Self, thermal_physics::PlantError> {
-        Self::generate_with(setting, |plant, (u, v)| run_plant(plant, u, v))
+        Self::generate_with(setting, |planned| {
+            let (u, v) = planned.inputs.clone();
+            run_plant(&planned.plant, u, v)
+        })
     }
 
-    /// The same experiments, each run by `run` on the setting's plant with its own noise
-    /// seed (a rig behind a card, say): `run` gets the plant's parameters and the inputs.
-    pub fn generate_with<E>(
-        setting: &Setting,
-        run: impl Fn(&PlantParameters, Inputs) -> Result<Experiment, E>,
-    ) -> Result<Self, E> {
+    /// Every experiment the identification needs, in the order they run, each with its
+    /// own seed for excitation and noise: the inputs a rig is driven with.
+    pub fn plan(setting: &Setting) -> Vec<Planned> {
         let plant = |seed: u64| PlantParameters {
             seed: setting.plant.seed.wrapping_add(1000 * seed),
             ..setting.plant.clone()
         };
-        let random =
-            |regime, seed: u64| run(&plant(seed), random_inputs(regime, setting.samples, seed));
-        let broadband = |seed: u64| run(&plant(seed), broadband_inputs(setting.samples, seed));
+        let random = |role, regime, seed: u64| Planned {
+            role,
+            plant: plant(seed),
+            inputs: random_inputs(regime, setting.samples, seed),
+        };
+        let broadband = |role, seed: u64| Planned {
+            role,
+            plant: plant(seed),
+            inputs: broadband_inputs(setting.samples, seed),
+        };
+        let regimes = |role: fn(usize) -> Role, first_seed: u64| {
+            PAPER_REGIMES
+                .iter()
+                .zip(first_seed..)
+                .enumerate()
+                .map(move |(i, (regime, seed))| random(role(i), regime, seed))
+        };
+        let mut plan = vec![random(Role::Estimation, &FULL_RANGE, 1)];
+        plan.extend(regimes(Role::Regime, 2));
+        plan.extend((0..setting.broadband).map(|i| broadband(Role::Broadband(i), 30 + i as u64)));
+        plan.push(random(Role::Selection, &FULL_RANGE, 20));
+        if setting.broadband > 0 {
+            plan.push(broadband(Role::BroadbandSelection, 21));
+        }
+        plan.push(random(Role::Validation, &FULL_RANGE, 10));
+        plan.extend(regimes(Role::RegimeValidation, 11));
         let shapes = Shape::ALL
             .iter()
             .flat_map(|&shape| Fan::ALL.iter().map(move |&fan| (shape, fan)));
-        Ok(Experiments {
-            estimation: random(&FULL_RANGE, 1)?,
-            regimes: PAPER_REGIMES
-                .iter()
-                .zip(2..)
-                .map(|(r, seed)| random(r, seed))
-                .collect::<Result<_, _>>()?,
-            broadband: (0..setting.broadband as u64)
-                .map(|i| broadband(30 + i))
-                .collect::<Result<_, _>>()?,
-            selection: random(&FULL_RANGE, 20)?,
-            broadband_selection: (0..setting.broadband.min(1) as u64)
-                .map(|_| broadband(21))
-                .collect::<Result<_, _>>()?,
-            validation: random(&FULL_RANGE, 10)?,
-            regime_validation: PAPER_REGIMES
-                .iter()
-                .zip(11..)
-                .map(|(r, seed)| random(r, seed))
-                .collect::<Result<_, _>>()?,
-            shapes: shapes
-                .zip(60..)
-                .map(|((shape, fan), seed)| {
-                    run(
-                        &plant(seed),
-                        shaped_inputs(shape, fan, setting.shape_samples, seed),
-                    )
-                    .map(|data| ShapedValidation { shape, fan, data })
-                })
-                .collect::<Result<_, _>>()?,
-        })
+        plan.extend(shapes.zip(60..).map(|((shape, fan), seed)| Planned {
+            role: Role::Shaped(shape, fan),
+            plant: plant(seed),
+            inputs: shaped_inputs(shape, fan, setting.shape_samples, seed),
+        }));
+        plan
+    }
+
+    /// The plan's experiments, each run by `run` (on a rig behind a card, say), their logs
+    /// sorted into their roles.
+    pub fn generate_with<E>(
+        setting: &Setting,
+        mut run: impl FnMut(&Planned) -> Result<Experiment, E>,
+    ) -> Result<Self, E> {
+        let mut experiments = Experiments {
+            estimation: Experiment::default(),
+            regimes: vec![],
+            broadband: vec![],
+            selection: Experiment::default(),
+            broadband_selection: vec![],
+            validation: Experiment::default(),
+            regime_validation: vec![],
+            shapes: vec![],
+        };
+        for planned in Self::plan(setting) {
+            let data = run(&planned)?;
+            match planned.role {
+                Role::Estimation => experiments.estimation = data,
+                Role::Regime(_) => experiments.regimes.push(data),
+                Role::Broadband(_) => experiments.broadband.push(data),
+                Role::Selection => experiments.selection = data,
+                Role::BroadbandSelection => experiments.broadband_selection.push(data),
+                Role::Validation => experiments.validation = data,
+                Role::RegimeValidation(_) => experiments.regime_validation.push(data),
+                Role::Shaped(shape, fan) => {
+                    experiments
+                        .shapes
+                        .push(ShapedValidation { shape, fan, data })
+                }
+            }
+        }
+        Ok(experiments)
     }
 }
 
@@ -850,4 +932,77 @@ pub fn identify_split(
         validation_data,
         simulated,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_papers_plan_names_and_seeds_each_experiment_once_and_sorts_their_logs() {
+        // 1 estimation, 4 regimes, 4 broadband, 1 selection, 1 broadband selection,
+        // 1 validation, 4 regime validations and 4 shapes at 3 fan settings: 28; 16 of
+        // 10,000 samples and 12 of 6,000: 232,000.
+        let setting = Setting::paper(PlantParameters::default());
+        let plan = Experiments::plan(&setting);
+        assert_eq!(plan.len(), 28);
+        assert_eq!(
+            plan.iter().map(|p| p.inputs.0.len()).sum::<usize>(),
+            232_000
+        );
+        let mut names: Vec<String> = plan.iter().map(|p| p.role.name()).collect();
+        let mut seeds: Vec<u64> = plan.iter().map(|p| p.plant.seed).collect();
+        assert_eq!(
+            &names[..6],
+            [
+                "estimation",
+                "regime1",
+                "regime2",
+                "regime3",
+                "regime4",
+                "broadband1"
+            ]
+        );
+        assert!(
+            names.contains(&"shaped_fast_steps_fan3.25".to_owned())
+                && names.contains(&"shaped_ramps_fan_random".to_owned()),
+            "{names:?}"
+        );
+        names.sort();
+        names.dedup();
+        seeds.sort_unstable();
+        seeds.dedup();
+        assert_eq!((names.len(), seeds.len()), (28, 28));
+        // Each log carries its experiment's seed: the roles receive them in the plan's order.
+        let tagged = Experiments::generate_with(&setting, |p| {
+            Ok::<_, ()>(Experiment {
+                y: vec![p.plant.seed as f64],
+                ..Experiment::default()
+            })
+        })
+        .unwrap();
+        let seed_of = |role: Role| plan.iter().find(|p| p.role == role).unwrap().plant.seed as f64;
+        assert_eq!(tagged.estimation.y, [seed_of(Role::Estimation)]);
+        assert_eq!(tagged.validation.y, [seed_of(Role::Validation)]);
+        assert_eq!(
+            tagged.regimes.iter().map(|e| e.y[0]).collect::<Vec<_>>(),
+            (0..4).map(|i| seed_of(Role::Regime(i))).collect::<Vec<_>>()
+        );
+        assert_eq!(
+            tagged.regime_validation[3].y,
+            [seed_of(Role::RegimeValidation(3))]
+        );
+        assert_eq!(
+            (
+                tagged.broadband.len(),
+                tagged.broadband_selection.len(),
+                tagged.shapes.len()
+            ),
+            (4, 1, 12)
+        );
+        assert_eq!(
+            tagged.shapes[11].data.y,
+            [seed_of(Role::Shaped(Shape::Ramps, Fan::Random))]
+        );
+    }
 }

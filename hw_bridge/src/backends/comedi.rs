@@ -230,6 +230,12 @@ impl Comedi {
         Ok(unsafe { (self.api.to_phys)(data, table, maxdata) })
     }
 
+    /// The volts of a D/A code, by the output range's own table.
+    pub fn output_volts(&self, code: u16) -> f64 {
+        // SAFETY: `ao_range` is the device's range of the D/A channel, checked at opening.
+        unsafe { (self.api.to_phys)(code.into(), self.ao_range, self.ao_maxdata) }
+    }
+
     pub fn write_volts(&mut self, volts: f64) -> Result<u16, BackendError> {
         if volts.is_nan() {
             return Err(crate::ranges::RangeError::NotANumber {

@@ -196,6 +196,14 @@ impl Backend {
         }
     }
 
+    /// The volts of a D/A code `write_volts` returned.
+    pub fn output_volts(&self, code: u16, range: OutputRange) -> f64 {
+        match self {
+            Backend::Comedi(comedi) => comedi.output_volts(code),
+            _ => range.span().to_volts(code),
+        }
+    }
+
     /// The descriptor open on the card's device node, or `None` for the emulator (its card
     /// is private to the process) and a socket (the process serving it holds the lock).
     #[cfg(unix)]

@@ -1,0 +1,181 @@
+"""The commissioning's experiments with fmpy over HwBridge.fmu, for users who script their
+rigs in Python. `cargo xtask commission --write-plan` writes the plan: each experiment's
+inputs, its rig file and HwBridge's start values. This script drives every experiment
+through HwBridge, one sample per fmi2DoStep. Each step it reads y and v, writes u and
+fan_setting, and logs what the card read and the heater voltage the D/A held
+(`u_applied`). It writes the logs that `cargo xtask commission --from-logs` reads, and they
+give the same FMUs as the command's own run:
+
+    cargo xtask commission --rig rig.json --out OUT --write-plan
+    .venv/bin/python examples/commission.py --plan OUT/plan --logs OUT/logs
+    cargo xtask commission --rig rig.json --from-logs OUT/logs --out OUT/fmus
+
+Each log is written whole when its experiment completes, or not at all. An experiment
+whose log is already there with the planned number of samples is not run again, so the
+same command resumes an interrupted run. When HwBridge stops an experiment (a fault, the
+over-temperature limit, an implausible sensor), the script prints its message and whether
+the heater is off, frees the instance (which turns the heater off), keeps every completed
+log, and exits with 1. Ctrl-C frees the instance too.
+"""
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+import tempfile
+from ctypes import byref
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.logging import addLoggerProxy
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def number(x):
+    """As Rust formats an f64: the shortest digits that read back to it, never an exponent."""
+    return np.format_float_positional(x, trim="-")
+
+
+class Bridge:
+    """One HwBridge instance, its log messages kept."""
+
+    def __init__(self, description, folder):
+        self.messages = []
+        self.vr = {v.name: v for v in description.modelVariables}
+        self.fmu = FMU2Slave(guid=description.guid, unzipDirectory=folder,
+                             modelIdentifier=description.coSimulation.modelIdentifier, instanceName="hw_bridge")
+        # Kept on the instance: the FMU calls it until it is freed.
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(self.log)
+        self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self.callbacks.freeMemory = defaultCallbacks.freeMemory
+        addLoggerProxy(byref(self.callbacks))
+        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
+
+    def start(self, starts):
+        """Sets the start values and opens the card (initialisation)."""
+        self.fmu.setDebugLogging(True, ["logStatusWarning", "logStatusError"])
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        for name, value in starts.items():
+            self.set(name, value)
+        self.fmu.exitInitializationMode()
+        self.inputs = [self.vr["u"].valueReference, self.vr["fan_setting"].valueReference]
+        self.measured = [self.vr["y"].valueReference, self.vr["v"].valueReference]
+        self.applied = [self.vr["u_applied"].valueReference]
+
+    def log(self, _environment, _instance, status, _category, message):
+        if status != 0:  # warnings and errors, not the calls
+            self.messages.append(message.decode(errors="replace"))
+
+    def set(self, name, value):
+        variable = self.vr[name]
+        setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean, "String": self.fmu.setString}[variable.type]
+        setter([variable.valueReference], [value])
+
+    def heater(self):
+        """What HwBridge says of the heater."""
+        try:
+            on = self.fmu.getBoolean([self.vr["heater_on"].valueReference])[0]
+        except FMICallException:
+            return "the heater's state cannot be read (freeing the instance turns it off)"
+        return "the heater may still be on" if on else "the heater is off"
+
+    def free(self):
+        """Frees the instance, which turns the heater off (HwBridge's safe state)."""
+        try:
+            self.fmu.terminate()
+        except FMICallException:
+            pass  # terminate is refused after an error; freeing turns the heater off all the same
+        self.fmu.freeInstance()
+
+
+def run(description, folder, plan_folder, experiment, sample_time):
+    """One experiment through HwBridge; returns the log's text."""
+    # Python's float reads back the very double the plan wrote.
+    lines = (plan_folder / experiment["inputs"]).read_text().splitlines()[1:]
+    inputs = [tuple(map(float, line.split(","))) for line in lines if line.strip()]
+    if len(inputs) != experiment["samples"]:
+        raise SystemExit(f"{plan_folder / experiment['inputs']}: {len(inputs)} samples, the plan says {experiment['samples']}")
+    starts = dict(experiment["start_values"], rig_file=str((plan_folder / experiment["rig_file"]).resolve()))
+    bridge = Bridge(description, folder)
+    rows = ["time,u,v,y"]
+    k = 0
+    try:
+        bridge.start(starts)
+        for k, (_, u, v) in enumerate(inputs):
+            y, measured_v = bridge.fmu.getReal(bridge.measured)
+            bridge.fmu.setReal(bridge.inputs, [u, v])
+            bridge.fmu.doStep(currentCommunicationPoint=k * sample_time, communicationStepSize=sample_time)
+            applied = bridge.fmu.getReal(bridge.applied)[0]
+            rows.append(f"{number(k * sample_time)},{number(applied)},{number(measured_v)},{number(y)}")
+    except FMICallException as error:
+        heater = bridge.heater()
+        reason = "; ".join(bridge.messages) or str(error)
+        bridge.free()
+        raise Stopped(f"HwBridge stopped the experiment at sample {k} ({k * sample_time:.1f} s), {heater}: {reason}") from None
+    except BaseException:
+        bridge.free()
+        raise
+    bridge.free()
+    return "\n".join(rows) + "\n"
+
+
+class Stopped(Exception):
+    pass
+
+
+def completed(path, samples):
+    """Whether a log with the planned number of samples is already there."""
+    try:
+        with open(path) as log:
+            return sum(1 for line in log if line.strip()) == samples + 1
+    except OSError:
+        return False
+
+
+def write_whole(path, text):
+    """Writes the file whole or not at all: a new file of its own name beside it, renamed."""
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", delete=False) as partial:
+        partial.write(text)
+    os.replace(partial.name, path)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--plan", type=pathlib.Path, required=True, help="the folder `cargo xtask commission --write-plan` wrote (OUT/plan)")
+    parser.add_argument("--fmu", type=pathlib.Path, default=ROOT / "dist" / "HwBridge.fmu", help="HwBridge.fmu (default: dist/HwBridge.fmu)")
+    parser.add_argument("--logs", type=pathlib.Path, help="where to write the logs (default: logs beside the plan folder)")
+    args = parser.parse_args()
+    plan = json.loads((args.plan / "plan.json").read_text())
+    logs = args.logs or args.plan.parent / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    description = read_model_description(str(args.fmu))
+    folder = extract(str(args.fmu))
+    experiments = plan["experiments"]
+    for i, experiment in enumerate(experiments, 1):
+        path = logs / experiment["log"]
+        head = f"experiment {i} of {len(experiments)} ({experiment['name']}, {experiment['samples']} samples)"
+        if completed(path, experiment["samples"]):
+            print(f"{head}: its log is there", flush=True)
+            continue
+        try:
+            text = run(description, folder, args.plan, experiment, plan["sample_time"])
+        except Stopped as stop:
+            print(f"{head}: {stop}\nThe logs of the experiments completed are kept in {logs}: the same command again resumes at this one.", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print(f"{head}: interrupted, the instance freed (the heater off). The logs of the experiments completed are kept in {logs}: the same command again resumes at this one.", file=sys.stderr)
+            return 130
+        write_whole(path, text)
+        print(f"{head}: done", flush=True)
+    print(f"every log is in {logs}: `cargo xtask commission --from-logs {logs}` identifies the rig from them")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
