@@ -3,15 +3,26 @@
 //! that less heating warms the air (the shipped set's rest output at `u = 0` lies above
 //! its output at 0.2 V). A controller that believes it chatters between the two sides of
 //! that false minimum, so the MPC's lower bound is put where the model's rest output
-//! starts to rise with the heater voltage at every fan voltage.
+//! starts to rise with the heater voltage at every fan voltage. Rising is not enough:
+//! the heater's power goes as u^2, so a plant's gain vanishes at 0 V, and a blend can rise
+//! there by a hair. Linearised there, the program's sensitivity to the heater is about
+//! zero and changes with the plan; the MPC then chatters from sample to sample (0.01 to
+//! 0.09 V, 2.4 V of total variation within 10 s, on a commissioned rig with the floor at
+//! 0). Every step above the floor rises by at least [`MIN_RISE_SHARE`] of the largest.
 
 use multimodel::{equilibrium, Armax, Validity};
 
 /// The grid of heater voltages searched (V).
 pub const GRID: f64 = 0.05;
 
+/// The least rise of the rest output over one step of the grid above the floor, as a share
+/// of the largest rise at that fan voltage. On a plant whose rest output goes as u^2 from
+/// 0 to 2 V the floor is then 0.15 V, where the heater gives 0.6 % of its largest power.
+pub const MIN_RISE_SHARE: f64 = 0.05;
+
 /// One grid step past the smallest voltage of the grid from 0 to `u_max` above which the
-/// blend's rest output rises with every step of the grid, at each fan voltage of `fans`;
+/// blend's rest output rises with every step of the grid by at least [`MIN_RISE_SHARE`]
+/// of its largest rise, at each fan voltage of `fans`;
 /// `None` when there is none below `u_max` (or the blend has no rest somewhere).
 pub fn rising_floor(
     locals: &[Armax],
@@ -25,7 +36,8 @@ pub fn rising_floor(
         let rest: Vec<f64> = (0..=points)
             .map(|i| equilibrium(locals, validity, [i as f64 * GRID, v]))
             .collect::<Option<_>>()?;
-        let last_fall = rest.windows(2).rposition(|pair| pair[1] <= pair[0]);
+        let largest = rest.windows(2).map(|pair| pair[1] - pair[0]).fold(0.0, f64::max);
+        let last_fall = rest.windows(2).rposition(|pair| pair[1] - pair[0] <= MIN_RISE_SHARE * largest);
         if let Some(i) = last_fall {
             floor = floor.max(i + 1);
         }
@@ -60,11 +72,13 @@ mod tests {
             let w2 = 1.0 / (1.0 + ((0.5 - u) / 0.09).exp());
             2.0 * (2.0 * w2 - 1.0) * u
         };
-        // The oracle: the last grid step on which the closed form does not rise.
+        // The oracle: the last grid step on which the closed form does not rise by 5 % of
+        // its largest rise.
         let grid: Vec<f64> = (0..=40).map(|i| i as f64 * GRID).collect();
+        let largest = grid.windows(2).map(|p| rest(p[1]) - rest(p[0])).fold(0.0, f64::max);
         let expected = grid
             .windows(2)
-            .rposition(|p| rest(p[1]) <= rest(p[0]))
+            .rposition(|p| rest(p[1]) - rest(p[0]) <= 0.05 * largest)
             .map_or(0.0, |i| grid[i + 2]);
         assert!(
             (floor - expected).abs() < 1e-12 && (0.25..0.45).contains(&floor),
@@ -83,5 +97,31 @@ mod tests {
             ),
             Some(0.0)
         );
+    }
+
+    #[test]
+    fn a_rest_output_that_rises_by_a_hair_near_zero_is_below_the_floor() {
+        // Two models, b = 0 at the centre u = 0 and b = 1 at u = 4, sigma_u 1 (v ignored):
+        // the rest is 2 w_2(u) u with w_2 = 1 / (1 + exp(4 (2 - u))), rising everywhere (so
+        // the floor of a rest that merely rises is 0), by 4e-5 over the first step and
+        // 0.244 over the last. By the closed form below, the last step rising by at most
+        // 5 % of that is the one from 1.00 to 1.05 V (0.0100, the next 0.0126): the floor
+        // is 1.1 V.
+        let model = |b: f64| Armax {
+            a: vec![-0.5],
+            b: vec![vec![0.0, b], vec![0.0]],
+            intercept: 0.0,
+        };
+        let validity = Validity {
+            centres: vec![[0.0, 4.0], [4.0, 4.0]],
+            sigma: [1.0, 1e9],
+        };
+        let floor = rising_floor(&[model(0.0), model(1.0)], &validity, 2.0, &[4.0]).unwrap();
+        let rest = |u: f64| 2.0 * u / (1.0 + (4.0 * (2.0 - u)).exp());
+        let grid: Vec<f64> = (0..=40).map(|i| i as f64 * GRID).collect();
+        let rises: Vec<f64> = grid.windows(2).map(|p| rest(p[1]) - rest(p[0])).collect();
+        let largest = rises.iter().copied().fold(0.0, f64::max);
+        let expected = rises.iter().rposition(|&r| r <= 0.05 * largest).map_or(0.0, |i| grid[i + 2]);
+        assert!((floor - expected).abs() < 1e-12 && (floor - 1.1).abs() < 1e-12, "{floor} against {expected}");
     }
 }

@@ -80,7 +80,14 @@ pub struct Commission {
     pub targets: Targets,
     /// How the experiments meet HwBridge's card.
     pub card: CardRun,
+    /// Samples of each experiment of the plan (the paper's 10,000; the shaped validations
+    /// take [`SHAPED_SHARE`] of it).
+    pub samples: usize,
 }
+
+/// The shaped validations' length, as a share of the other experiments' (the paper's
+/// setting: 6,000 of 10,000).
+pub const SHAPED_SHARE: f64 = 0.6;
 
 /// A NARMAX parameter file, read within the runtime's bound and parsed as the FMU parses it.
 fn read_narmax(path: &Path) -> Result<thermo_models::narmax_plant::NarmaxConfig, String> {
@@ -651,6 +658,8 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
     if rig.noise_std > 0.0 {
         setting.plant.noise_std = rig.noise_std;
     }
+    setting.samples = job.samples;
+    setting.shape_samples = (SHAPED_SHARE * job.samples as f64).round() as usize;
     println!(
         "commissioning the rig of {} into {}",
         job.rig.display(),

@@ -431,7 +431,8 @@ pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, S
 
 /// The MPC's settings, chosen on the judge's scenario (docs/control.md), around the
 /// prediction model the NARMAX FMU ships. Its lower bound is a step past where that
-/// model's rest output starts to rise with the heater voltage at every fan voltage
+/// model's rest output starts to rise with the heater voltage, by at least
+/// [`mpc::floor::MIN_RISE_SHARE`] of its largest rise a step, at every fan voltage
 /// ([`mpc::floor`]).
 pub fn mpc_config(design: &Design) -> Result<mpc::model::MpcConfig, String> {
     let model = design.narmax.clone();
@@ -440,9 +441,10 @@ pub fn mpc_config(design: &Design) -> Result<mpc::model::MpcConfig, String> {
         .ok_or_else(|| format!("the identified set's rest output does not rise with the heater voltage anywhere below {MPC_U_MAX} V"))?;
     Ok(mpc::model::MpcConfig {
         source: format!(
-            "The multiple model identified on {} as the prediction model; u_min = {u_min:.2} V, one 0.05 V step past where its rest output starts to rise with u at every fan voltage of {MPC_FLOOR_FANS:?} V; \
+            "The multiple model identified on {} as the prediction model; u_min = {u_min:.2} V, one 0.05 V step past where its rest output starts to rise with u, each step by at least {:.0} % of its largest rise, at every fan voltage of {MPC_FLOOR_FANS:?} V; \
              horizon, blocks, move weight and disturbance filter chosen on the judge's scenario at fan 3.8 V (`cargo run --release -p closed-loop --bin judge`, docs/control.md)",
-            design.origin
+            design.origin,
+            100.0 * mpc::floor::MIN_RISE_SHARE
         ),
         u_min,
         u_max: MPC_U_MAX,

@@ -112,6 +112,11 @@ enum Task {
         /// (its emulator_fault: int_stuck_low, wrong_channel, stuck_bit, sensor_unplugged or overheating)
         #[arg(long, default_value = "none", conflicts_with_all = ["from_logs", "from_model"])]
         emulator_fault: String,
+        /// Samples of each experiment, 1000 to 50000 (the paper's 10000 at 0.1 s: 17 min
+        /// each, 6.4 h of rig time for the plan; the shaped validations take 0.6 of it). A
+        /// shorter plan identifies less well: docs/commissioning.md says how much
+        #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u32).range(1000..=50_000), conflicts_with = "from_model")]
+        samples: u32,
     },
     /// ARX identification on DaISy's dryer.dat (a real PT326 air heater): estimated on the
     /// first half, validated on the second; prints orders, delay, parameters, poles and fit
@@ -212,6 +217,7 @@ fn main() -> ExitCode {
             allow_root: _,
             real_time_factor,
             emulator_fault,
+            samples,
         } => {
             let job = commission::Commission {
                 card: commission::CardRun {
@@ -225,6 +231,7 @@ fn main() -> ExitCode {
                 write_plan,
                 from_model: from_model.map(absolute),
                 targets: targets(host_only),
+                samples: samples as usize,
             };
             commission::run(&root, &job)
         }

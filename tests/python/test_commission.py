@@ -150,6 +150,22 @@ def test_a_fault_stops_the_python_driver_with_the_heater_off_and_the_logs_kept(c
     assert {log.name: log.read_bytes() for log in (faulty / "logs").iterdir()} == kept
 
 
+def test_the_plan_has_the_experiments_length_asked_for(tmp_path):
+    # --samples 2000: the 16 experiments of 10,000 samples and the 12 shaped validations of
+    # 6,000 become 2000 and 1200: 16 x 2000 + 12 x 1200 = 46,400 samples, 1.3 h of rig time
+    # at 0.1 s; outside 1000 to 50,000 the command refuses before its plan.
+    run = commission(tmp_path, tmp_path / "short", "--write-plan", "--samples", "2000")
+    assert run.returncode == 0 and "the plan of 28 experiments, 46400 samples" in run.stdout, run.stdout + run.stderr
+    plan = json.loads((tmp_path / "short" / "plan" / "plan.json").read_text())["experiments"]
+    assert sorted({e["samples"] for e in plan}) == [1200, 2000]
+    rows = (tmp_path / "short" / "plan" / "estimation.inputs.csv").read_text().splitlines()
+    assert rows[0] == "time,u,v" and len(rows) == 2001
+    for samples in ("999", "50001"):
+        run = commission(tmp_path, tmp_path / "refused", "--write-plan", "--samples", samples)
+        assert run.returncode != 0 and "--samples" in run.stderr and "1000..=50000" in run.stderr, run.stderr
+        assert not (tmp_path / "refused").exists()
+
+
 def test_from_the_six_logs_cargo_xtask_identify_reads_the_command_designs_a_set(commissioned):
     # Logs other than the whole plan's: the estimation, validation and regime logs alone.
     import shutil
