@@ -72,6 +72,36 @@ def test_the_rigs_fmus_logs_and_report_are_written_naming_the_rig(commissioned):
     assert "Every target is met." in report and run.returncode == 0, (report, run.stderr)
 
 
+OTHER_RIGS = {
+    # The heater 0.6 times the shipped plant's, the loss 0.7 times, and twice its delay.
+    "weak": {"G": 15.0, "U": 0.7, "tau_u": 0.6, "noise_std": 0.005},
+    # Issue 20's: 1.9 times the heat capacity, a 3 s sensor (2.5 times) and twice the delay.
+    "issue 20's": {"C": 75.0, "G": 19.0, "U": 0.8, "tau_sensor": 3.0, "tau_u": 0.6, "noise_std": 0.004},
+}
+
+
+@pytest.mark.parametrize("name", OTHER_RIGS)
+def test_on_rigs_of_other_physics_the_commissioned_multiple_model_meets_every_target(tmp_path, name):
+    # End to end at real time off, each rig 30 to 90 % off the shipped plant in other
+    # parameters, with its own sensor noise: the multiple model validates at under half the
+    # single model's error and its controller meets every nominal target (the command
+    # names each miss, and none is the multiple model's); the exit code is the verdict.
+    # (The MPC misses on issue 20's rig by the overshoot of one step, docs/commissioning.md.)
+    rig = tmp_path / "rig.json"
+    rig.write_text(json.dumps(OTHER_RIGS[name]))
+    out = tmp_path / "out"
+    run = subprocess.run(["cargo", "xtask", "commission", "--rig", str(rig), "--out", str(out), "--factory", str(DIST), "--host-only", *ROOT_ALLOWED],
+                         cwd=ROOT, capture_output=True, text=True, timeout=900)
+    report = (out / "report.md").read_text()
+    verdict = report.split("## Verdict")[1]
+    assert ("Every target is met." in verdict) == (run.returncode == 0), (run.returncode, verdict)
+    assert "multiple model" not in verdict and "NRMSE" not in verdict, verdict
+    source = parameters(out / "NarmaxPlant.fmu")["source"]
+    multiple = float(source.split("validation NRMSE ")[1].split(" ")[0])
+    single = float(source.split("(single ARMAX: ")[1].split(")")[0])
+    assert multiple <= 0.5 * single, source
+
+
 def test_the_commissioned_multiple_model_validates_at_under_half_the_single_models_error(commissioned):
     _, out, _ = commissioned
     source = parameters(out / "NarmaxPlant.fmu")["source"]
