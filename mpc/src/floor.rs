@@ -36,8 +36,13 @@ pub fn rising_floor(
         let rest: Vec<f64> = (0..=points)
             .map(|i| equilibrium(locals, validity, [i as f64 * GRID, v]))
             .collect::<Option<_>>()?;
-        let largest = rest.windows(2).map(|pair| pair[1] - pair[0]).fold(0.0, f64::max);
-        let last_fall = rest.windows(2).rposition(|pair| pair[1] - pair[0] <= MIN_RISE_SHARE * largest);
+        let largest = rest
+            .windows(2)
+            .map(|pair| pair[1] - pair[0])
+            .fold(0.0, f64::max);
+        let last_fall = rest
+            .windows(2)
+            .rposition(|pair| pair[1] - pair[0] <= MIN_RISE_SHARE * largest);
         if let Some(i) = last_fall {
             floor = floor.max(i + 1);
         }
@@ -50,78 +55,66 @@ pub fn rising_floor(
 mod tests {
     use super::*;
 
-    #[test]
-    fn the_floor_is_past_the_last_fall_of_the_rest_output() {
-        // One first-order model y(k) = 0.5 y(k-1) + b u(k-1) + c rests at y = 2 (b u + c);
-        // two models, centres u = 0 and u = 1 (v ignored by a huge sigma_v), with gains of
-        // opposite sign, blend into a rest output that falls from u = 0 and rises beyond
-        // its minimum. By hand with b = -1 at the first centre, +1 at the second, sigma_u
-        // 0.3: the rest is 2 (w_2(u) - w_1(u)) u, w_2 = 1 / (1 + exp((0.5 - u) / 0.09)),
-        // which falls until about u = 0.30 and then rises: the floor is one step past that.
-        let model = |b: f64| Armax {
+    /// One first-order model y(k) = 0.5 y(k-1) + b u(k-1): it rests at y = 2 b u.
+    fn model(b: f64) -> Armax {
+        Armax {
             a: vec![-0.5],
             b: vec![vec![0.0, b], vec![0.0]],
             intercept: 0.0,
-        };
+        }
+    }
+
+    /// Models of gains `b` at the heater centres `u`, `sigma_u` wide (v ignored by a huge
+    /// sigma_v): their floor.
+    fn floor_of(b: [f64; 2], u: [f64; 2], sigma_u: f64) -> Option<f64> {
         let validity = Validity {
-            centres: vec![[0.0, 4.0], [1.0, 4.0]],
-            sigma: [0.3, 1e9],
+            centres: vec![[u[0], 4.0], [u[1], 4.0]],
+            sigma: [sigma_u, 1e9],
         };
-        let floor = rising_floor(&[model(-1.0), model(1.0)], &validity, 2.0, &[3.0, 5.0]).unwrap();
-        let rest = |u: f64| {
-            let w2 = 1.0 / (1.0 + ((0.5 - u) / 0.09).exp());
-            2.0 * (2.0 * w2 - 1.0) * u
-        };
-        // The oracle: the last grid step on which the closed form does not rise by 5 % of
-        // its largest rise.
+        rising_floor(&[model(b[0]), model(b[1])], &validity, 2.0, &[3.0, 5.0])
+    }
+
+    /// The oracle on a closed form of the rest output: one grid step past the last step of
+    /// 0 to 2 V on which it rises by at most 5 % of its largest rise.
+    fn expected_floor(rest: impl Fn(f64) -> f64) -> f64 {
         let grid: Vec<f64> = (0..=40).map(|i| i as f64 * GRID).collect();
-        let largest = grid.windows(2).map(|p| rest(p[1]) - rest(p[0])).fold(0.0, f64::max);
-        let expected = grid
-            .windows(2)
-            .rposition(|p| rest(p[1]) - rest(p[0]) <= 0.05 * largest)
-            .map_or(0.0, |i| grid[i + 2]);
+        let rises: Vec<f64> = grid.windows(2).map(|p| rest(p[1]) - rest(p[0])).collect();
+        let largest = rises.iter().copied().fold(0.0, f64::max);
+        rises
+            .iter()
+            .rposition(|&r| r <= 0.05 * largest)
+            .map_or(0.0, |i| grid[i + 2])
+    }
+
+    #[test]
+    fn the_floor_is_past_the_last_fall_of_the_rest_output() {
+        // Two models, centres u = 0 and u = 1, with gains of opposite sign, blend into a
+        // rest output that falls from u = 0 and rises beyond its minimum. By hand with
+        // b = -1 at the first centre, +1 at the second, sigma_u 0.3: the rest is
+        // 2 (w_2(u) - w_1(u)) u, w_2 = 1 / (1 + exp((0.5 - u) / 0.09)), which falls until
+        // about u = 0.30 and then rises: the floor is past that.
+        let floor = floor_of([-1.0, 1.0], [0.0, 1.0], 0.3).unwrap();
+        let expected = expected_floor(|u| 2.0 * (2.0 / (1.0 + ((0.5 - u) / 0.09).exp()) - 1.0) * u);
         assert!(
             (floor - expected).abs() < 1e-12 && (0.25..0.45).contains(&floor),
             "{floor} against {expected}"
         );
-        // A model whose rest rises everywhere has its floor at 0.
-        assert_eq!(
-            rising_floor(
-                &[model(1.0)],
-                &Validity {
-                    centres: vec![[0.0, 4.0]],
-                    sigma: [1.0, 1.0]
-                },
-                2.0,
-                &[4.0]
-            ),
-            Some(0.0)
-        );
+        // A model whose rest rises everywhere alike has its floor at 0.
+        assert_eq!(floor_of([1.0, 1.0], [0.0, 1.0], 1.0), Some(0.0));
     }
 
     #[test]
     fn a_rest_output_that_rises_by_a_hair_near_zero_is_below_the_floor() {
-        // Two models, b = 0 at the centre u = 0 and b = 1 at u = 4, sigma_u 1 (v ignored):
-        // the rest is 2 w_2(u) u with w_2 = 1 / (1 + exp(4 (2 - u))), rising everywhere (so
-        // the floor of a rest that merely rises is 0), by 4e-5 over the first step and
-        // 0.244 over the last. By the closed form below, the last step rising by at most
-        // 5 % of that is the one from 1.00 to 1.05 V (0.0100, the next 0.0126): the floor
-        // is 1.1 V.
-        let model = |b: f64| Armax {
-            a: vec![-0.5],
-            b: vec![vec![0.0, b], vec![0.0]],
-            intercept: 0.0,
-        };
-        let validity = Validity {
-            centres: vec![[0.0, 4.0], [4.0, 4.0]],
-            sigma: [1.0, 1e9],
-        };
-        let floor = rising_floor(&[model(0.0), model(1.0)], &validity, 2.0, &[4.0]).unwrap();
-        let rest = |u: f64| 2.0 * u / (1.0 + (4.0 * (2.0 - u)).exp());
-        let grid: Vec<f64> = (0..=40).map(|i| i as f64 * GRID).collect();
-        let rises: Vec<f64> = grid.windows(2).map(|p| rest(p[1]) - rest(p[0])).collect();
-        let largest = rises.iter().copied().fold(0.0, f64::max);
-        let expected = rises.iter().rposition(|&r| r <= 0.05 * largest).map_or(0.0, |i| grid[i + 2]);
-        assert!((floor - expected).abs() < 1e-12 && (floor - 1.1).abs() < 1e-12, "{floor} against {expected}");
+        // b = 0 at the centre u = 0 and b = 1 at u = 4, sigma_u 1: the rest is 2 w_2(u) u
+        // with w_2 = 1 / (1 + exp(4 (2 - u))), rising everywhere (so the floor of a rest
+        // that merely rises is 0), by 4e-5 over the first step and 0.244 over the last. By
+        // the closed form, the last step rising by at most 5 % of that is the one from 1.00
+        // to 1.05 V (0.0100, the next 0.0126): the floor is 1.1 V.
+        let floor = floor_of([0.0, 1.0], [0.0, 4.0], 1.0).unwrap();
+        let expected = expected_floor(|u| 2.0 * u / (1.0 + (4.0 * (2.0 - u)).exp()));
+        assert!(
+            (floor - expected).abs() < 1e-12 && (floor - 1.1).abs() < 1e-12,
+            "{floor} against {expected}"
+        );
     }
 }

@@ -150,9 +150,11 @@ fn watch(channel: &mut UnixStream, signals: &OwnedFd, parent: libc::pid_t) -> En
         if polled[0].revents != 0 {
             let mut buffer = [0u8; 256];
             match std::io::Read::read(channel, &mut buffer) {
-                Ok(0) | Err(_) => return Ending::Act(format!(
+                Ok(0) | Err(_) => {
+                    return Ending::Act(format!(
                     "the master (process {parent}) ended: its end of the guardian's channel closed"
-                )),
+                ))
+                }
                 Ok(n) => pending.extend_from_slice(&buffer[..n]),
             }
             while let Some(message) = next_message(&mut pending) {
