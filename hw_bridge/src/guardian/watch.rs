@@ -151,9 +151,8 @@ fn watch(channel: &mut UnixStream, signals: &OwnedFd, parent: libc::pid_t) -> En
             let mut buffer = [0u8; 256];
             match std::io::Read::read(channel, &mut buffer) {
                 Ok(0) | Err(_) => {
-                    return Ending::Act(format!(
-                    "the master (process {parent}) ended: its end of the guardian's channel closed"
-                ))
+                    let reason = "ended: its end of the guardian's channel closed";
+                    return Ending::Act(format!("the master (process {parent}) {reason}"));
                 }
                 Ok(n) => pending.extend_from_slice(&buffer[..n]),
             }
