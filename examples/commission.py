@@ -15,7 +15,8 @@ whose log is already there with the planned number of samples is not run again, 
 same command resumes an interrupted run. When HwBridge stops an experiment (a fault, the
 over-temperature limit, an implausible sensor), the script prints its message and whether
 the heater is off, frees the instance (which turns the heater off), keeps every completed
-log, and exits with 1. Ctrl-C frees the instance too.
+log, and exits with 1. Ctrl-C ends the run and frees the instance too, says what HwBridge
+then says of the heater, and exits with 130.
 """
 
 import argparse
@@ -86,12 +87,15 @@ class Bridge:
         return "the heater may still be on" if on else "the heater is off"
 
     def free(self):
-        """Frees the instance, which turns the heater off (HwBridge's safe state)."""
+        """Ends the run and frees the instance, which turns the heater off (HwBridge's safe
+        state); returns what HwBridge said of the heater once the run ended."""
         try:
             self.fmu.terminate()
         except FMICallException:
             pass  # terminate is refused after an error; freeing turns the heater off all the same
+        heater = self.heater()
         self.fmu.freeInstance()
+        return heater
 
 
 def run(description, folder, plan_folder, experiment, sample_time):
@@ -118,6 +122,9 @@ def run(description, folder, plan_folder, experiment, sample_time):
         reason = "; ".join(bridge.messages) or str(error)
         bridge.free()
         raise Stopped(f"HwBridge stopped the experiment at sample {k} ({k * sample_time:.1f} s), {heater}: {reason}") from None
+    except KeyboardInterrupt:
+        heater = bridge.free()
+        raise Interrupted(f"interrupted at sample {k} ({k * sample_time:.1f} s), {heater}") from None
     except BaseException:
         bridge.free()
         raise
@@ -126,7 +133,11 @@ def run(description, folder, plan_folder, experiment, sample_time):
 
 
 class Stopped(Exception):
-    pass
+    """HwBridge stopped the experiment."""
+
+
+class Interrupted(Stopped):
+    """Ctrl-C stopped it."""
 
 
 def completed(path, samples):
@@ -167,10 +178,7 @@ def main():
             text = run(description, folder, args.plan, experiment, plan["sample_time"])
         except Stopped as stop:
             print(f"{head}: {stop}\nThe logs of the experiments completed are kept in {logs}: the same command again resumes at this one.", file=sys.stderr)
-            return 1
-        except KeyboardInterrupt:
-            print(f"{head}: interrupted, the instance freed (the heater off). The logs of the experiments completed are kept in {logs}: the same command again resumes at this one.", file=sys.stderr)
-            return 130
+            return 130 if isinstance(stop, Interrupted) else 1
         write_whole(path, text)
         print(f"{head}: done", flush=True)
     print(f"every log is in {logs}: `cargo xtask commission --from-logs {logs}` identifies the rig from them")

@@ -11,6 +11,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 import zipfile
 
 import numpy as np
@@ -194,6 +195,35 @@ def test_the_plan_has_the_experiments_length_asked_for(tmp_path):
         run = commission(tmp_path, tmp_path / "refused", "--write-plan", "--samples", samples)
         assert run.returncode != 0 and "--samples" in run.stderr and "1000..=50000" in run.stderr, run.stderr
         assert not (tmp_path / "refused").exists()
+
+
+def test_ctrl_c_stops_the_python_driver_with_the_heater_off_and_no_partial_log(commissioned):
+    # A plan paced at the rig's own time (10 samples a second), all logs there but the last
+    # two: Ctrl-C during the first missing experiment ends HwBridge's run, which turns the
+    # heater off, and the driver says so, writes no log of that experiment and exits with 130.
+    import shutil
+    import signal
+    _, out, tmp = commissioned
+    paced = tmp / "paced"
+    run = commission(tmp, paced, "--write-plan", "--real-time-factor", "1")
+    assert run.returncode == 0, run.stdout + run.stderr
+    plan = json.loads((paced / "plan" / "plan.json").read_text())["experiments"]
+    (paced / "logs").mkdir()
+    for experiment in plan[:-2]:
+        shutil.copy(out / "logs" / experiment["log"], paced / "logs")
+    kept = {log.name: log.read_bytes() for log in (paced / "logs").iterdir()}
+    driver = subprocess.Popen([sys.executable, str(ROOT / "examples" / "commission.py"), "--plan", str(paced / "plan"), "--logs", str(paced / "logs"),
+                               "--fmu", str(DIST / "HwBridge.fmu")], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # The last log already there is announced just before the paced experiment starts.
+    for line in driver.stdout:
+        if line.startswith(f"experiment 26 of 28 ({plan[-3]['name']}"):
+            break
+    time.sleep(1.5)
+    driver.send_signal(signal.SIGINT)
+    _, stderr = driver.communicate(timeout=60)
+    assert driver.returncode == 130, stderr
+    assert f"experiment 27 of 28 ({plan[-2]['name']}" in stderr and "interrupted at sample" in stderr and "the heater is off" in stderr, stderr
+    assert {log.name: log.read_bytes() for log in (paced / "logs").iterdir()} == kept
 
 
 def test_from_the_six_logs_cargo_xtask_identify_reads_the_command_designs_a_set(commissioned):
