@@ -392,7 +392,7 @@ fn run_the_plan(
         )
     };
     let mut started = 0;
-    let experiments = Experiments::generate_with(setting, |planned| {
+    let experiments = Experiments::run_plan(&plan, |planned| {
         let path = logs.join(log_file(planned));
         let length = planned.inputs.0.len();
         started += 1;
@@ -431,7 +431,7 @@ fn from_logs(setting: &Setting, folder: &Path) -> Result<Experiments, String> {
             folder.display(),
             plan.len()
         );
-        return Experiments::generate_with(setting, |planned| {
+        return Experiments::run_plan(&plan, |planned| {
             let log = read_log(folder, &log_file(planned))?;
             match log.len() == planned.inputs.0.len() {
                 true => Ok(log),

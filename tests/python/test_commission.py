@@ -159,26 +159,33 @@ def test_the_python_driver_writes_the_same_logs_from_which_the_command_makes_the
             assert a.read("resources/parameters.json") == b.read("resources/parameters.json"), name
 
 
+def plan_missing_the_last_two_logs(commissioned, name, *options):
+    """A plan written with `options`, and the commissioned run's logs of all its experiments
+    but the last two: (plan folder, logs folder, its experiments, the logs' bytes by name)."""
+    import shutil
+    _, out, tmp = commissioned
+    folder = tmp / name
+    run = commission(tmp, folder, "--write-plan", *options)
+    assert run.returncode == 0, run.stdout + run.stderr
+    plan = json.loads((folder / "plan" / "plan.json").read_text())["experiments"]
+    (folder / "logs").mkdir()
+    for experiment in plan[:-2]:
+        shutil.copy(out / "logs" / experiment["log"], folder / "logs")
+    kept = {log.name: log.read_bytes() for log in (folder / "logs").iterdir()}
+    return folder / "plan", folder / "logs", plan, kept
+
+
 def test_a_fault_stops_the_python_driver_with_the_heater_off_and_the_logs_kept(commissioned):
     # A plan whose emulated card unplugs the sensor; the logs of all but the last two
     # experiments already there: the driver runs the first missing one, HwBridge stops it,
     # and the driver says so, says the heater is off, keeps every log and exits with 1.
-    import shutil
-    _, out, tmp = commissioned
-    faulty = tmp / "faulty"
-    run = commission(tmp, faulty, "--write-plan", "--emulator-fault", "sensor_unplugged")
-    assert run.returncode == 0, run.stdout + run.stderr
-    plan = json.loads((faulty / "plan" / "plan.json").read_text())["experiments"]
-    (faulty / "logs").mkdir()
-    for experiment in plan[:-2]:
-        shutil.copy(out / "logs" / experiment["log"], faulty / "logs")
-    kept = {log.name: log.read_bytes() for log in (faulty / "logs").iterdir()}
-    driven = python_driver(faulty / "plan", faulty / "logs")
+    plan_folder, logs, plan, kept = plan_missing_the_last_two_logs(commissioned, "faulty", "--emulator-fault", "sensor_unplugged")
+    driven = python_driver(plan_folder, logs)
     assert driven.returncode == 1, driven.stdout + driven.stderr
     assert f"experiment 27 of 28 ({plan[-2]['name']}" in driven.stderr, driven.stderr
     assert "HwBridge stopped the experiment at sample" in driven.stderr and "the heater is off" in driven.stderr, driven.stderr
     assert "implausible sensor reading" in driven.stderr and "resumes at this one" in driven.stderr, driven.stderr
-    assert {log.name: log.read_bytes() for log in (faulty / "logs").iterdir()} == kept
+    assert {log.name: log.read_bytes() for log in logs.iterdir()} == kept
 
 
 def test_the_plan_has_the_experiments_length_asked_for(tmp_path):
@@ -201,18 +208,9 @@ def test_ctrl_c_stops_the_python_driver_with_the_heater_off_and_no_partial_log(c
     # A plan paced at the rig's own time (10 samples a second), all logs there but the last
     # two: Ctrl-C during the first missing experiment ends HwBridge's run, which turns the
     # heater off, and the driver says so, writes no log of that experiment and exits with 130.
-    import shutil
     import signal
-    _, out, tmp = commissioned
-    paced = tmp / "paced"
-    run = commission(tmp, paced, "--write-plan", "--real-time-factor", "1")
-    assert run.returncode == 0, run.stdout + run.stderr
-    plan = json.loads((paced / "plan" / "plan.json").read_text())["experiments"]
-    (paced / "logs").mkdir()
-    for experiment in plan[:-2]:
-        shutil.copy(out / "logs" / experiment["log"], paced / "logs")
-    kept = {log.name: log.read_bytes() for log in (paced / "logs").iterdir()}
-    driver = subprocess.Popen([sys.executable, str(ROOT / "examples" / "commission.py"), "--plan", str(paced / "plan"), "--logs", str(paced / "logs"),
+    plan_folder, logs, plan, kept = plan_missing_the_last_two_logs(commissioned, "paced", "--real-time-factor", "1")
+    driver = subprocess.Popen([sys.executable, str(ROOT / "examples" / "commission.py"), "--plan", str(plan_folder), "--logs", str(logs),
                                "--fmu", str(DIST / "HwBridge.fmu")], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     # The last log already there is announced just before the paced experiment starts.
     for line in driver.stdout:
@@ -223,7 +221,7 @@ def test_ctrl_c_stops_the_python_driver_with_the_heater_off_and_no_partial_log(c
     _, stderr = driver.communicate(timeout=60)
     assert driver.returncode == 130, stderr
     assert f"experiment 27 of 28 ({plan[-2]['name']}" in stderr and "interrupted at sample" in stderr and "the heater is off" in stderr, stderr
-    assert {log.name: log.read_bytes() for log in (paced / "logs").iterdir()} == kept
+    assert {log.name: log.read_bytes() for log in logs.iterdir()} == kept
 
 
 def test_from_the_six_logs_cargo_xtask_identify_reads_the_command_designs_a_set(commissioned):

@@ -225,6 +225,15 @@ impl Experiments {
     /// sorted into their roles.
     pub fn generate_with<E>(
         setting: &Setting,
+        run: impl FnMut(&Planned) -> Result<Experiment, E>,
+    ) -> Result<Self, E> {
+        Self::run_plan(&Self::plan(setting), run)
+    }
+
+    /// The experiments of a plan already made, each run by `run`, their logs sorted into
+    /// their roles.
+    pub fn run_plan<E>(
+        plan: &[Planned],
         mut run: impl FnMut(&Planned) -> Result<Experiment, E>,
     ) -> Result<Self, E> {
         let mut experiments = Experiments {
@@ -237,8 +246,8 @@ impl Experiments {
             regime_validation: vec![],
             shapes: vec![],
         };
-        for planned in Self::plan(setting) {
-            let data = run(&planned)?;
+        for planned in plan {
+            let data = run(planned)?;
             match planned.role {
                 Role::Estimation => experiments.estimation = data,
                 Role::Regime(_) => experiments.regimes.push(data),
