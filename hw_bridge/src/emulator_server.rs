@@ -17,6 +17,7 @@ use std::io::{self, BufReader, Write};
 use std::net::TcpListener;
 use std::os::fd::AsRawFd;
 use std::os::unix::net::{UnixListener, UnixStream};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use crate::emulator::EmulatedRig;
@@ -35,14 +36,33 @@ pub enum Listener {
     Tcp(TcpListener),
 }
 
+/// The rig's fan knob (V), which an operator turns while the rig runs: shared by the
+/// server's clock and whoever turns it.
+#[derive(Clone)]
+pub struct Knob(Arc<AtomicU64>);
+
+impl Knob {
+    pub fn at(volts: f64) -> Knob {
+        Knob(Arc::new(AtomicU64::new(volts.to_bits())))
+    }
+
+    pub fn turn(&self, volts: f64) {
+        self.0.store(volts.to_bits(), Ordering::Relaxed);
+    }
+
+    pub fn volts(&self) -> f64 {
+        f64::from_bits(self.0.load(Ordering::Relaxed))
+    }
+}
+
 /// How the served rig runs.
 pub struct ServerSettings {
     /// Simulated seconds per plant sample.
     pub sample_time: f64,
     /// Simulated seconds per wall-clock second.
     pub factor: f64,
-    /// The fan knob (V).
-    pub fan: f64,
+    /// The fan knob.
+    pub fan: Knob,
     /// The trace file, created by the caller.
     pub trace: Option<File>,
 }
@@ -65,7 +85,6 @@ struct Peer {
 
 struct Card {
     rig: EmulatedRig,
-    fan: f64,
     session: Option<Session>,
     trace: Option<File>,
     clients: usize,
@@ -295,7 +314,6 @@ fn accepted<S>(stream: io::Result<S>) -> Option<S> {
 pub fn serve(listener: Listener, rig: EmulatedRig, settings: ServerSettings) -> io::Result<()> {
     let card = Arc::new(Mutex::new(Card {
         rig,
-        fan: settings.fan,
         session: None,
         trace: settings.trace,
         clients: 0,
@@ -306,15 +324,14 @@ pub fn serve(listener: Listener, rig: EmulatedRig, settings: ServerSettings) -> 
     }
     let clock = Arc::clone(&card);
     let period = settings.sample_time / settings.factor;
+    let knob = settings.fan;
     std::thread::Builder::new()
         .name("hw-rig-emulator clock".to_owned())
         .spawn(move || {
             let pacer = Pacer::starting_now(period);
             for sample in 1.. {
                 pacer.wait_for(sample);
-                let mut card = lock(&clock);
-                let fan = card.fan;
-                card.rig.advance(fan);
+                lock(&clock).rig.advance(knob.volts());
             }
         })?;
     match listener {
@@ -360,7 +377,6 @@ mod tests {
     fn card() -> Card {
         Card {
             rig: EmulatedRig::new(EmulatorSettings::shipped_rig(0.0, 4.0)),
-            fan: 4.0,
             session: None,
             trace: None,
             clients: 0,

@@ -363,7 +363,7 @@ fn any_bytes_sent_to_the_scope_get_an_answer_or_a_close_in_time() {
 #[test]
 fn any_bytes_sent_to_the_card_emulator_get_answers_and_a_close() {
     use hw_bridge::emulator::{EmulatedRig, EmulatorSettings};
-    use hw_bridge::emulator_server::{serve, Listener, ServerSettings};
+    use hw_bridge::emulator_server::{serve, Knob, Listener, ServerSettings};
     use hw_bridge::wire::Request;
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("card.sock");
@@ -379,7 +379,7 @@ fn any_bytes_sent_to_the_card_emulator_get_answers_and_a_close() {
             ServerSettings {
                 sample_time: 0.1,
                 factor: 100.0,
-                fan: 4.0,
+                fan: Knob::at(4.0),
                 trace: None,
             },
         )

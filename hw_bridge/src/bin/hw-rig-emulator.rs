@@ -1,7 +1,8 @@
 //! `hw-rig-emulator`: the PCL-818HG's register-level emulator with the heating plant inside,
 //! as a process of its own, served to the `socket` backend (and its guardian) on a Unix
 //! socket or loopback TCP. The rig runs in real time (or at `--factor`) whatever its clients
-//! do, and `--trace` records every access with the accessing process's pid.
+//! do, and `--trace` records every access with the accessing process's pid. With
+//! `--knob-stdin` each line of standard input turns the fan knob, as an operator turns it.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -10,7 +11,7 @@ use std::time::Duration;
 use clap::Parser;
 use hw_bridge::backends::socket::Address;
 use hw_bridge::emulator::{read_rig, EmulatedRig, EmulatorSettings, Fault, Wiring};
-use hw_bridge::emulator_server::{serve, Listener, ServerSettings};
+use hw_bridge::emulator_server::{serve, Knob, Listener, ServerSettings};
 use hw_bridge::ranges::OutputRange;
 use thermal_physics::{HeatingPlant, PlantParameters};
 
@@ -39,6 +40,10 @@ struct Cli {
     /// The fan knob (V), 3 to 5.
     #[arg(long, default_value_t = 4.0)]
     fan: f64,
+    /// Turn the fan knob to each voltage read from standard input, one a line (3 to 5 V),
+    /// as an operator turns it while the rig runs.
+    #[arg(long)]
+    knob_stdin: bool,
     /// The heater voltage the rig rests under before the start (V).
     #[arg(long, default_value_t = 0.0)]
     u_start: f64,
@@ -54,6 +59,30 @@ struct Cli {
     /// D/A range code: 0 for 0 to 5 V, 1 for 0 to 10 V.
     #[arg(long, default_value_t = 0)]
     da_range: i64,
+}
+
+/// The fan voltage a line of standard input asks for, or why it cannot be.
+fn knob_volts(line: &str) -> Result<f64, String> {
+    match line.trim().parse::<f64>() {
+        Ok(volts) if (3.0..=5.0).contains(&volts) => Ok(volts),
+        _ => Err(format!(
+            "the fan knob turns from 3 to 5 V: {:?} is not such a voltage",
+            line.trim()
+        )),
+    }
+}
+
+/// Turns `knob` to each voltage read from standard input, until it closes.
+fn turn_from_stdin(knob: Knob) {
+    for line in std::io::stdin().lines().map_while(Result::ok) {
+        match knob_volts(&line) {
+            Ok(volts) => {
+                knob.turn(volts);
+                println!("hw-rig-emulator: fan knob at {volts} V");
+            }
+            Err(e) => eprintln!("hw-rig-emulator: {e}"),
+        }
+    }
 }
 
 fn run(cli: Cli) -> Result<(), String> {
@@ -111,13 +140,21 @@ fn run(cli: Cli) -> Result<(), String> {
         }
     };
     println!("hw-rig-emulator: serving {serving}");
+    let knob = Knob::at(cli.fan);
+    if cli.knob_stdin {
+        let turned = knob.clone();
+        std::thread::Builder::new()
+            .name("hw-rig-emulator knob".to_owned())
+            .spawn(move || turn_from_stdin(turned))
+            .map_err(|e| format!("cannot start the knob's thread: {e}"))?;
+    }
     serve(
         listener,
         rig,
         ServerSettings {
             sample_time: cli.sample_time,
             factor: cli.factor,
-            fan: cli.fan,
+            fan: knob,
             trace,
         },
     )
