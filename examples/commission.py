@@ -2,9 +2,11 @@
 rigs in Python. `cargo xtask commission --write-plan` writes the plan: each experiment's
 inputs, its rig file and HwBridge's start values. This script drives every experiment
 through HwBridge, one sample per fmi2DoStep. Each step it reads y and v, writes u and
-fan_setting, and logs what the card read and the heater voltage the D/A held
-(`u_applied`). It writes the logs that `cargo xtask commission --from-logs` reads, and they
-give the same FMUs as the command's own run:
+fan_setting (the emulated card's fan knob), and logs what the card read, the heater voltage
+the D/A held (`u_applied`) and the sample's lateness. It writes the logs that
+`cargo xtask commission --from-logs` reads, and they give the same FMUs as the command's
+own run (on a card whose fan is set by hand, the command's own run asks the operator for
+it; this script does not):
 
     cargo xtask commission --rig rig.json --out OUT --write-plan
     .venv/bin/python examples/commission.py --plan OUT/plan --logs OUT/logs
@@ -67,7 +69,7 @@ class Bridge:
         self.fmu.exitInitializationMode()
         self.inputs = [self.vr["u"].valueReference, self.vr["fan_setting"].valueReference]
         self.measured = [self.vr["y"].valueReference, self.vr["v"].valueReference]
-        self.applied = [self.vr["u_applied"].valueReference]
+        self.applied = [self.vr["u_applied"].valueReference, self.vr["lateness"].valueReference]
 
     def log(self, _environment, _instance, status, _category, message):
         if status != 0:  # warnings and errors, not the calls
@@ -107,7 +109,7 @@ def run(description, folder, plan_folder, experiment, sample_time):
         raise SystemExit(f"{plan_folder / experiment['inputs']}: {len(inputs)} samples, the plan says {experiment['samples']}")
     starts = dict(experiment["start_values"], rig_file=str((plan_folder / experiment["rig_file"]).resolve()))
     bridge = Bridge(description, folder)
-    rows = ["time,u,v,y"]
+    rows = ["time,u,v,y,lateness"]
     k = 0
     try:
         bridge.start(starts)
@@ -115,8 +117,8 @@ def run(description, folder, plan_folder, experiment, sample_time):
             y, measured_v = bridge.fmu.getReal(bridge.measured)
             bridge.fmu.setReal(bridge.inputs, [u, v])
             bridge.fmu.doStep(currentCommunicationPoint=k * sample_time, communicationStepSize=sample_time)
-            applied = bridge.fmu.getReal(bridge.applied)[0]
-            rows.append(f"{number(k * sample_time)},{number(applied)},{number(measured_v)},{number(y)}")
+            applied, late = bridge.fmu.getReal(bridge.applied)
+            rows.append(f"{number(k * sample_time)},{number(applied)},{number(measured_v)},{number(y)},{number(late)}")
     except FMICallException as error:
         heater = bridge.heater()
         reason = "; ".join(bridge.messages) or str(error)

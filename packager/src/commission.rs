@@ -15,11 +15,15 @@
 //! and the completed logs kept. The plan is written first (`out/plan`), so that another
 //! master runs the same experiments (`--write-plan` stops there; `examples/commission.py`
 //! runs it with fmpy), and `--from-logs` identifies from their logs, or from the six that
-//! `cargo xtask identify` reads. A real card, with the operator's fan knob, is not yet
-//! driven from here.
+//! `cargo xtask identify` reads. On a card whose fan is set by hand (`--backend socket`,
+//! `port` or `comedi`, in real time) the operator is asked for each experiment's fan on
+//! standard input, with the heater off and the card's reading shown, and told when the
+//! plan moves it; the acceptance then runs in simulation on the rig file's physics.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
 
 use fmu_runtime::{Model, StepOutcome, Values, Variable};
 use hw_bridge::emulator::Fault;
@@ -101,25 +105,125 @@ fn read_log(folder: &Path, name: &str) -> Result<Experiment, String> {
     crate::identify::read_log(&folder.join(name)).map_err(|e| format!("--from-logs: {e}"))
 }
 
-/// How the experiments meet the card: HwBridge's real-time pacing (a factor of rig time
-/// over wall time; none: as fast as it computes), and a fault for its emulator to inject
-/// (`emulator_fault`, "none" for none).
+/// How the experiments meet the card: HwBridge's backend (`emulated`, its card and the
+/// rig file's physics in this process; or a card it reaches, `socket`, `port` or `comedi`,
+/// whose fan the operator sets by hand), HwBridge's real-time pacing (a factor of rig time
+/// over wall time; none: as fast as it computes, on the emulated card only), a fault for
+/// its emulator to inject (`emulator_fault`, "none" for none), and further start values of
+/// HwBridge's for the backend (`base_address`, `comedi_ao_channel`, ...).
 #[derive(Debug, Clone)]
 pub struct CardRun {
+    pub backend: String,
+    /// HwBridge's `device`: empty for the backend's usual one.
+    pub device: String,
     pub real_time_factor: Option<f64>,
     pub fault: String,
+    /// `NAME=VALUE` start values, each of its variable's type.
+    pub bridge: Vec<String>,
+    /// How near the operator must set the fan to the plan's (V, as the card reads it).
+    pub fan_tolerance: f64,
 }
 
+/// HwBridge's start values the command sets itself, not given by `--bridge`.
+const SET_BY_THE_COMMAND: [&str; 8] = [
+    "backend",
+    "device",
+    "real_time",
+    "real_time_factor",
+    "rig_file",
+    "emulator_fault",
+    "u",
+    "fan_setting",
+];
+
 impl CardRun {
-    /// Refuses, before anything runs, what HwBridge would refuse: a factor outside its
-    /// `real_time_factor` range, a fault it does not know.
-    pub fn check(&self) -> Result<(), String> {
+    /// Whether the card is HwBridge's emulated one, whose fan knob the command turns.
+    pub fn emulated(&self) -> bool {
+        self.backend == "emulated"
+    }
+
+    /// Refuses, before anything runs, what HwBridge would refuse (a factor outside its
+    /// `real_time_factor` range, a fault it does not know, a start value it has not or of
+    /// another type) and what a real card cannot do (real time off, an emulator's fault).
+    /// On a real card, the guardian is the one `cargo xtask package` built, unless
+    /// `--bridge guardian=...` names another.
+    pub fn ready(&self, root: &Path) -> Result<CardRun, String> {
         Fault::parse(&self.fault, 15).map_err(|e| format!("--emulator-fault: {e}"))?;
         if let Some(factor) = self.real_time_factor {
             in_range(&bridge_variables(), "real_time_factor", factor)
                 .map_err(|e| format!("--real-time-factor: {e}"))?;
         }
-        Ok(())
+        let mut card = self.clone();
+        for option in &self.bridge {
+            let (name, _) = bridge_start(option)?;
+            if SET_BY_THE_COMMAND.contains(&name) {
+                return Err(format!("--bridge {option}: the command sets {name} itself (--backend, --device, --real-time-factor)"));
+            }
+        }
+        if !self.emulated() {
+            if self.fault != "none" {
+                return Err(format!("--emulator-fault {}: only the emulated backend injects faults; a real card has its own", self.fault));
+            }
+            let named = self.bridge.iter().any(|o| o.starts_with("guardian="));
+            let guardian = root
+                .join("target/fmu")
+                .join(hw_bridge::guardian::EXECUTABLE);
+            if !named {
+                if !guardian.is_file() {
+                    return Err(format!("the guardian {} is not built: `cargo xtask package` builds it (or name one with --bridge guardian=PATH)", guardian.display()));
+                }
+                card.bridge.push(format!("guardian={}", guardian.display()));
+            }
+            card.real_time_factor = Some(self.real_time_factor.unwrap_or(1.0));
+        }
+        let variables = bridge_variables();
+        let mut values = Values::from_starts(&variables);
+        set_starts(&variables, &mut values, &card.extra_starts()?)?;
+        Ok(card)
+    }
+
+    /// The `--bridge` start values, as JSON of each variable's type.
+    fn extra_starts(&self) -> Result<serde_json::Map<String, Value>, String> {
+        let variables = bridge_variables();
+        self.bridge
+            .iter()
+            .map(|option| {
+                let (name, text) = bridge_start(option)?;
+                let wrong = |kind: &str| {
+                    format!(
+                        "--bridge {option}: HwBridge's {name} is {kind}, and {text:?} is not one"
+                    )
+                };
+                let value = match &variable(&variables, name)?.scalar.kind {
+                    VariableKind::Real(_) => {
+                        json!(text.parse::<f64>().map_err(|_| wrong("a Real"))?)
+                    }
+                    VariableKind::Integer(_) => {
+                        json!(parse_integer(text).ok_or_else(|| wrong("an Integer"))?)
+                    }
+                    VariableKind::Boolean(_) => json!(text
+                        .parse::<bool>()
+                        .map_err(|_| wrong("a Boolean (true or false)"))?),
+                    _ => json!(text),
+                };
+                Ok((name.to_owned(), value))
+            })
+            .collect()
+    }
+}
+
+/// `NAME=VALUE` split.
+fn bridge_start(option: &str) -> Result<(&str, &str), String> {
+    option
+        .split_once('=')
+        .ok_or_else(|| format!("--bridge {option}: NAME=VALUE, a start value of HwBridge's"))
+}
+
+/// A whole number, decimal or `0x` hexadecimal (a card's base address).
+fn parse_integer(text: &str) -> Option<i32> {
+    match text.strip_prefix("0x") {
+        Some(hex) => i32::from_str_radix(hex, 16).ok(),
+        None => text.parse().ok(),
     }
 }
 
@@ -162,21 +266,34 @@ fn variable<'a>(variables: &'a [Variable], name: &str) -> Result<&'a Variable, S
 
 /// HwBridge's start values for one experiment, by name, as this command sets them and the
 /// written plan gives them to another master (but `rig_file`, the experiment's own file):
-/// the emulated card, at rest under the first inputs, the fan knob at the first fan
-/// voltage, paced as `card` says. Nothing that waits for the wall clock (real time off)
-/// needs the conversions to either.
-fn start_values(card: &CardRun, planned: &Planned) -> serde_json::Map<String, Value> {
+/// on the emulated card, the rig at rest under the first inputs and the fan knob at the
+/// first fan voltage, paced as `card` says (nothing that waits for the wall clock, real
+/// time off, needs the conversions to either); on a real card, its backend and device in
+/// real time, the heater off until the operator has set the fan. Then `--bridge`'s.
+fn start_values(
+    card: &CardRun,
+    planned: &Planned,
+) -> Result<serde_json::Map<String, Value>, String> {
     let (u, v) = (planned.inputs.0[0], planned.inputs.1[0]);
-    let mut starts = json!({"backend": "emulated", "emulator_fault": card.fault, "real_time": card.real_time_factor.is_some(),
-                            "emulator_u_start": u, "emulator_v_start": v, "u": u, "fan_setting": v});
+    let mut starts = match card.emulated() {
+        true => {
+            json!({"backend": "emulated", "emulator_fault": card.fault, "real_time": card.real_time_factor.is_some(),
+                       "emulator_u_start": u, "emulator_v_start": v, "u": u, "fan_setting": v})
+        }
+        false => json!({"backend": card.backend, "real_time": true, "u": 0.0}),
+    };
+    if !card.device.is_empty() {
+        starts["device"] = card.device.clone().into();
+    }
     match card.real_time_factor {
         Some(factor) => starts["real_time_factor"] = factor.into(),
         None => starts["emulator_conversion_delay"] = 0.0.into(),
     }
-    let Value::Object(starts) = starts else {
+    let Value::Object(mut starts) = starts else {
         unreachable!("a JSON object")
     };
-    starts
+    starts.extend(card.extra_starts()?);
+    Ok(starts)
 }
 
 /// Sets start values on HwBridge's variables as a master's `fmi2Set*` would, each of its
@@ -194,6 +311,12 @@ fn set_starts(
             (VariableKind::Real(_), Value::Number(x)) => {
                 let x = x.as_f64().ok_or_else(wrong)?;
                 values.reals[in_range(variables, name, x)? as usize] = x;
+            }
+            (VariableKind::Integer(_), Value::Number(x)) => {
+                values.integers[reference] = x
+                    .as_i64()
+                    .and_then(|x| i32::try_from(x).ok())
+                    .ok_or_else(wrong)?
             }
             (VariableKind::Boolean(_), Value::Bool(b)) => values.booleans[reference] = *b,
             (VariableKind::String(_), Value::String(text)) => {
@@ -233,81 +356,202 @@ fn shut_down(bridge: &mut HwBridge, values: &mut Values) -> Result<(), String> {
     Ok(())
 }
 
-/// One experiment through HwBridge, driven in this process as an FMI master drives the FMU
-/// (each start value within its declared range, one sample a step): its emulated card (the
-/// PCL-818HG's register map, its A/D and D/A steps) with the rig (`rig_file`, the
-/// experiment's physics and noise seed) behind it, at rest under the first inputs, the fan
-/// knob at each sample's `v` (`fan_setting`), and every safety path of the FMU on:
-/// over-temperature, an implausible sensor, the watchdog, the overrun limit with real time
-/// on. The log holds what the card read and the heater voltage the D/A held (`u_applied`,
-/// the code written, in volts): the identification sees the card's steps. On any stop the
-/// heater is turned off, and the error names the sample, HwBridge's reason, and whether
-/// the heater is off.
+/// HwBridge driven in this process as an FMI master drives the FMU: one sample a step.
+struct Bridge {
+    hw_bridge: HwBridge,
+    values: Values,
+    /// Samples stepped, the operator's waits among them.
+    samples: usize,
+}
+
+impl Bridge {
+    /// Sets `starts` (each within its declared range) and initialises: the card opened.
+    fn start(root: &Path, starts: &serde_json::Map<String, Value>) -> Result<Bridge, String> {
+        let variables = bridge_variables();
+        let mut values = Values::from_starts(&variables);
+        set_starts(&variables, &mut values, starts)?;
+        let resources = root
+            .join(HEATING_PLANT)
+            .parent()
+            .expect("the plant file is in a folder")
+            .to_owned();
+        let hw_bridge =
+            HwBridge::new(&bridge_config(), &resources).map_err(|e| format!("HwBridge: {e}"))?;
+        let mut bridge = Bridge {
+            hw_bridge,
+            values,
+            samples: 0,
+        };
+        if let Err(e) = bridge.hw_bridge.initialize(0.0, &mut bridge.values) {
+            return Err(bridge.stopped(e.to_string()));
+        }
+        bridge.hw_bridge.calculate_outputs(&mut bridge.values);
+        Ok(bridge)
+    }
+
+    fn real(&self, reference: u32) -> f64 {
+        self.values.real(reference)
+    }
+
+    /// Turns the heater off and says so, with the sample, HwBridge's reason, and whether
+    /// the heater is off.
+    fn stopped(&mut self, reason: String) -> String {
+        let heater = match shut_down(&mut self.hw_bridge, &mut self.values) {
+            Ok(()) => "with the heater turned off".to_owned(),
+            Err(e) => format!("and {e}"),
+        };
+        format!(
+            "HwBridge stopped the experiment at sample {} ({:.1} s), {heater}: {reason}",
+            self.samples,
+            self.samples as f64 * SAMPLE_TIME
+        )
+    }
+
+    /// One sample with the heater at `heater` and the emulated fan knob at `fan`.
+    fn step(&mut self, heater: f64, fan: f64) -> Result<(), String> {
+        self.values.reals[vr::U as usize] = heater;
+        self.values.reals[vr::FAN_SETTING as usize] = fan;
+        let time = self.samples as f64 * SAMPLE_TIME;
+        let outcome = self.hw_bridge.do_step(time, SAMPLE_TIME, &mut self.values);
+        for warning in self.hw_bridge.take_warnings() {
+            eprintln!("HwBridge: {warning}");
+        }
+        match outcome {
+            Ok(StepOutcome::Continue) => {
+                self.hw_bridge.calculate_outputs(&mut self.values);
+                self.samples += 1;
+                Ok(())
+            }
+            Ok(StepOutcome::Terminate(reason)) => Err(self.stopped(reason)),
+            Err(e) => Err(self.stopped(e.to_string())),
+        }
+    }
+
+    /// Turns the heater off at the experiment's end.
+    fn finish(mut self) -> Result<(), String> {
+        shut_down(&mut self.hw_bridge, &mut self.values)
+            .map_err(|e| format!("HwBridge, at the experiment's end: {e}"))
+    }
+}
+
+/// The operator of a real rig, who sets the fan knob by hand (as in the paper) and answers
+/// on standard input: each line read is an Enter pressed.
+struct Operator {
+    answers: mpsc::Receiver<()>,
+    tolerance: f64,
+}
+
+impl Operator {
+    fn on_standard_input(tolerance: f64) -> Result<Operator, String> {
+        let (answer, answers) = mpsc::channel();
+        std::thread::Builder::new()
+            .name("the operator's answers".to_owned())
+            .spawn(move || {
+                for line in std::io::stdin().lines() {
+                    if line.is_err() || answer.send(()).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| format!("cannot read standard input: {e}"))?;
+        Ok(Operator { answers, tolerance })
+    }
+
+    /// Asks for the fan at `target` with the heater off, showing the fan voltage the card
+    /// reads as it moves, and returns once the operator has answered with it within the
+    /// tolerance. Standard input closed ends the experiment with the heater off.
+    fn set_fan(
+        &self,
+        bridge: &mut Bridge,
+        target: f64,
+        say: &dyn Fn(String),
+    ) -> Result<(), String> {
+        let tolerance = self.tolerance;
+        say(format!("set the fan knob to {target:.2} V, then press Enter (the heater is off until then); the card reads v = {:.2} V", bridge.real(vr::V)));
+        let mut shown = (bridge.real(vr::V), Instant::now());
+        loop {
+            bridge.step(0.0, target)?;
+            let v = bridge.real(vr::V);
+            if (v - shown.0).abs() >= 0.05 || shown.1.elapsed() >= Duration::from_secs(10) {
+                say(format!("  the card reads v = {v:.2} V"));
+                shown = (v, Instant::now());
+            }
+            match self.answers.try_recv() {
+                Ok(()) if (v - target).abs() <= tolerance => return Ok(()),
+                Ok(()) => say(format!("v = {v:.2} V is not within {tolerance} V of {target:.2} V: turn the knob, then press Enter again")),
+                Err(mpsc::TryRecvError::Empty) => {}
+                Err(mpsc::TryRecvError::Disconnected) => {
+                    return Err(bridge.stopped(format!("standard input closed while the operator was to set the fan knob to {target:.2} V (the card reads {v:.2} V)")))
+                }
+            }
+        }
+    }
+}
+
+/// One experiment through HwBridge (each start value within its declared range, one sample
+/// a step) with every safety path of the FMU on: over-temperature, an implausible sensor,
+/// the watchdog, the overrun limit with real time on. On the emulated card (the
+/// PCL-818HG's register map, its A/D and D/A steps) the rig (`rig_file`, the experiment's
+/// physics and noise seed) is at rest under the first inputs and the fan knob follows each
+/// sample's `v` (`fan_setting`). On a real card the operator first sets the fan to the
+/// first `v` with the heater off, and is told each time the plan moves it; the log holds
+/// the fan the card read. The log holds what the card read, the heater voltage the D/A
+/// held (`u_applied`, the code written, in volts: the identification sees the card's
+/// steps), and each sample's lateness. On any stop the heater is turned off, and the error
+/// names the sample, HwBridge's reason, and whether the heater is off.
 fn through_hw_bridge(
     root: &Path,
     card: &CardRun,
     planned: &Planned,
     rig_file: &Path,
-) -> Result<Experiment, String> {
-    let variables = bridge_variables();
-    let mut values = Values::from_starts(&variables);
-    let mut starts = start_values(card, planned);
-    starts.insert("rig_file".to_owned(), rig_file.display().to_string().into());
-    set_starts(&variables, &mut values, &starts)?;
-    let resources = root
-        .join(HEATING_PLANT)
-        .parent()
-        .expect("the plant file is in a folder")
-        .to_owned();
-    let mut bridge =
-        HwBridge::new(&bridge_config(), &resources).map_err(|e| format!("HwBridge: {e}"))?;
-    let stopped = |bridge: &mut HwBridge, values: &mut Values, k: usize, reason: String| {
-        let heater = match shut_down(bridge, values) {
-            Ok(()) => "with the heater turned off".to_owned(),
-            Err(e) => format!("and {e}"),
-        };
-        format!(
-            "HwBridge stopped the experiment at sample {k} ({:.1} s), {heater}: {reason}",
-            k as f64 * SAMPLE_TIME
-        )
-    };
-    if let Err(e) = bridge.initialize(0.0, &mut values) {
-        return Err(stopped(&mut bridge, &mut values, 0, e.to_string()));
+    operator: Option<&Operator>,
+    say: &dyn Fn(String),
+) -> Result<(Experiment, Vec<f64>), String> {
+    let mut starts = start_values(card, planned)?;
+    if card.emulated() {
+        starts.insert("rig_file".to_owned(), rig_file.display().to_string().into());
     }
-    bridge.calculate_outputs(&mut values);
+    let mut bridge = Bridge::start(root, &starts)?;
     let (u, v) = &planned.inputs;
-    let (mut ys, mut vs, mut us) = (
-        Vec::with_capacity(u.len()),
-        Vec::with_capacity(u.len()),
-        Vec::with_capacity(u.len()),
+    if let Some(operator) = operator {
+        operator.set_fan(&mut bridge, v[0], say)?;
+    }
+    let n = u.len();
+    let (mut ys, mut vs, mut us, mut lateness) = (
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
+        Vec::with_capacity(n),
     );
     for (k, (&heater, &fan)) in u.iter().zip(v).enumerate() {
-        ys.push(values.real(vr::Y));
-        vs.push(values.real(vr::V));
-        values.reals[vr::U as usize] = heater;
-        values.reals[vr::FAN_SETTING as usize] = fan;
-        let outcome = bridge.do_step(k as f64 * SAMPLE_TIME, SAMPLE_TIME, &mut values);
-        for warning in bridge.take_warnings() {
-            eprintln!("HwBridge: {warning}");
+        if operator.is_some() && k > 0 && fan != v[k - 1] {
+            say(format!("turn the fan knob to {fan:.2} V now"));
         }
-        match outcome {
-            Ok(StepOutcome::Continue) => bridge.calculate_outputs(&mut values),
-            Ok(StepOutcome::Terminate(reason)) => {
-                return Err(stopped(&mut bridge, &mut values, k, reason))
-            }
-            Err(e) => return Err(stopped(&mut bridge, &mut values, k, e.to_string())),
-        }
-        us.push(values.real(vr::U_APPLIED));
+        ys.push(bridge.real(vr::Y));
+        vs.push(bridge.real(vr::V));
+        bridge.step(heater, fan)?;
+        us.push(bridge.real(vr::U_APPLIED));
+        lateness.push(bridge.real(vr::LATENESS));
     }
-    shut_down(&mut bridge, &mut values)
-        .map_err(|e| format!("HwBridge, at the experiment's end: {e}"))?;
-    let time = (0..u.len()).map(|k| k as f64 * SAMPLE_TIME).collect();
-    Ok(Experiment {
+    bridge.finish()?;
+    let time = (0..n).map(|k| k as f64 * SAMPLE_TIME).collect();
+    let data = Experiment {
         time,
         u: us,
         v: vs,
         y: ys,
-    })
+    };
+    Ok((data, lateness))
+}
+
+/// A log: the experiment's `time,u,v,y` and each sample's `lateness` (s, wall clock).
+fn log_text(data: &Experiment, lateness: &[f64]) -> String {
+    let late = std::iter::once("lateness".to_owned()).chain(lateness.iter().map(f64::to_string));
+    data.to_csv()
+        .lines()
+        .zip(late)
+        .map(|(row, late)| format!("{row},{late}\n"))
+        .collect()
 }
 
 /// The file names of a planned experiment: its inputs, its rig file and its log.
@@ -347,7 +591,7 @@ fn write_plan(card: &CardRun, setting: &Setting, folder: &Path) -> Result<Vec<Pl
         write(&inputs_file(planned), &format!("time,u,v\n{rows}"))?;
         write(&rig_file_name(planned), &rig_file(&planned.plant))?;
         entries.push(json!({"name": planned.role.name(), "samples": u.len(), "inputs": inputs_file(planned), "rig_file": rig_file_name(planned),
-                            "log": log_file(planned), "start_values": start_values(card, planned)}));
+                            "log": log_file(planned), "start_values": start_values(card, planned)?}));
     }
     let text =
         serde_json::to_string_pretty(&json!({"sample_time": SAMPLE_TIME, "experiments": entries}))
@@ -380,7 +624,7 @@ fn run_the_plan(
         Some(factor) => format!("here at {factor} times real time"),
         None => "here at real time off".to_owned(),
     };
-    println!("plan: {count} experiments, {samples} samples: {hours:.1} h of rig time on a real rig ({pace}); logs in {}", logs.display());
+    println!("plan: {count} experiments, {samples} samples: {hours:.1} h of rig time on a real rig ({pace}, HwBridge's {} backend); logs in {}", card.backend, logs.display());
     let bar = ProgressBar::new(samples as u64).with_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {msg}")
             .map_err(|e| e.to_string())?,
@@ -391,6 +635,11 @@ fn run_the_plan(
             (samples as u64 - done) as f64 * SAMPLE_TIME / 3600.0
         )
     };
+    let operator = match card.emulated() {
+        true => None,
+        false => Some(Operator::on_standard_input(card.fan_tolerance)?),
+    };
+    let say = |text: String| bar.suspend(|| println!("{text}"));
     let mut started = 0;
     let experiments = Experiments::run_plan(&plan, |planned| {
         let path = logs.join(log_file(planned));
@@ -399,10 +648,24 @@ fn run_the_plan(
         let data = match Experiment::read_csv(&path) {
             Ok(done) if done.len() == length => done,
             _ => {
-                let data = through_hw_bridge(root, card, planned, &folder.join(rig_file_name(planned))).map_err(|e| {
+                if operator.is_some() {
+                    say(format!(
+                        "experiment {started} of {count} ({}, {length} samples)",
+                        planned.role.name()
+                    ));
+                }
+                let run = through_hw_bridge(
+                    root,
+                    card,
+                    planned,
+                    &folder.join(rig_file_name(planned)),
+                    operator.as_ref(),
+                    &say,
+                );
+                let (data, lateness) = run.map_err(|e| {
                     format!("experiment {started} of {count} ({}): {e}\nThe logs of the experiments completed are kept in {}: the same command again resumes at this one.", planned.role.name(), logs.display())
                 })?;
-                files::replace_atomically(&path, data.to_csv().as_bytes())
+                files::replace_atomically(&path, log_text(&data, &lateness).as_bytes())
                     .map_err(|e| format!("{}: {e}", path.display()))?;
                 data
             }
@@ -650,7 +913,7 @@ fn identification_summary(found: &Identification) -> String {
 
 /// Runs the commissioning; `Err` says what failed or what was missed and what to try.
 pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
-    job.card.check()?;
+    let card = job.card.ready(root)?;
     crate::identify::output_folder(&job.out)?;
     let factory = read_plant(&root.join(HEATING_PLANT))?;
     let rig = hw_bridge::emulator::read_rig(&job.rig, &factory)?;
@@ -674,7 +937,7 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         .collect();
     let described = changes.join(" ");
     if job.write_plan {
-        let plan = write_plan(&job.card, &setting, &job.out.join("plan"))?;
+        let plan = write_plan(&card, &setting, &job.out.join("plan"))?;
         println!(
             "the plan of {} experiments, {} samples, is in {}: run it with examples/commission.py --plan {2}, then this command with --from-logs on its logs",
             plan.len(),
@@ -698,7 +961,7 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         None => {
             let data = match &job.from_logs {
                 Some(folder) => from_logs(&setting, folder)?,
-                None => run_the_plan(root, &job.card, &setting, &job.out, &job.out.join("logs"))?,
+                None => run_the_plan(root, &card, &setting, &job.out, &job.out.join("logs"))?,
             };
             println!(
                 "identifying ({} estimation samples, {} validation samples, {} regimes)",
@@ -723,6 +986,17 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         }
     };
     package_these(root, &job.out, &PACKAGES, &design, job.targets).map_err(|e| e.to_string())?;
+    let on_the_card = match card.emulated() {
+        true => String::new(),
+        false => format!(
+            "The experiments ran on the card of HwBridge's {} backend. The acceptance below runs in simulation on the physics of {}, not on the card: \
+             `cargo run --release -p real-time-loop -- --backend {0} --device ... --dist {}` runs a commissioned controller on the card itself.\n\n",
+            card.backend,
+            job.rig.display(),
+            job.out.display()
+        ),
+    };
+    print!("{on_the_card}");
     println!(
         "acceptance: the judge on the rig, the commissioned set, then the factory set of {}",
         job.factory.display()
@@ -762,7 +1036,7 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         )
     };
     let report = format!(
-        "# Commissioning of the rig of {}\n\nRig parameters that differ from the factory plant: {}.\n\n## Identification\n\n{identification}\n## Acceptance on the rig: the commissioned set\n\nThe judge's rows say \"shipped\" for the FMUs of the folder it judges: here this folder's.\n\n![steps](acceptance/steps.png)\n\n{}\n## The factory set on the same rig\n\n![steps](factory/steps.png)\n\n{}\n## Verdict\n\n{verdict}\n",
+        "# Commissioning of the rig of {}\n\nRig parameters that differ from the factory plant: {}.\n\n{on_the_card}## Identification\n\n{identification}\n## Acceptance on the rig: the commissioned set\n\nThe judge's rows say \"shipped\" for the FMUs of the folder it judges: here this folder's.\n\n![steps](acceptance/steps.png)\n\n{}\n## The factory set on the same rig\n\n![steps](factory/steps.png)\n\n{}\n## Verdict\n\n{verdict}\n",
         job.rig.display(),
         changes.join(", "),
         table("acceptance"),
@@ -888,5 +1162,69 @@ mod tests {
             rig_arguments(&rig, &factory),
             ["--rig", "C=75", "--rig", "tau_sensor=3"]
         );
+    }
+
+    fn card(backend: &str, fault: &str, bridge: &[&str]) -> CardRun {
+        CardRun {
+            backend: backend.to_owned(),
+            device: String::new(),
+            real_time_factor: None,
+            fault: fault.to_owned(),
+            bridge: bridge.iter().map(|b| (*b).to_owned()).collect(),
+            fan_tolerance: 0.1,
+        }
+    }
+
+    #[test]
+    fn bridge_start_values_are_typed_by_hw_bridges_variables_and_refused_by_name_and_reason() {
+        let root = Path::new("/nonexistent");
+        let ready = card(
+            "emulated",
+            "none",
+            &[
+                "base_address=0x2a0",
+                "over_temperature=70",
+                "lock_memory=true",
+            ],
+        )
+        .ready(root)
+        .unwrap();
+        // 0x2a0 = 2 * 256 + 10 * 16 = 672.
+        assert_eq!(
+            Value::Object(ready.extra_starts().unwrap()),
+            json!({"base_address": 672, "over_temperature": 70.0, "lock_memory": true})
+        );
+        let refused = |bridge: &[&str]| card("emulated", "none", bridge).ready(root).unwrap_err();
+        assert_eq!(refused(&["backend=port"]), "--bridge backend=port: the command sets backend itself (--backend, --device, --real-time-factor)");
+        assert_eq!(
+            refused(&["over_temperature"]),
+            "--bridge over_temperature: NAME=VALUE, a start value of HwBridge's"
+        );
+        assert_eq!(refused(&["over_temperature=hot"]), "--bridge over_temperature=hot: HwBridge's over_temperature is a Real, and \"hot\" is not one");
+        assert_eq!(refused(&["base_address=0xZZ"]), "--bridge base_address=0xZZ: HwBridge's base_address is an Integer, and \"0xZZ\" is not one");
+        assert_eq!(refused(&["heater=1"]), "HwBridge has no variable heater");
+        // HwBridge's own range: over_temperature has none, sample_time 1e-4 to 10 s.
+        assert_eq!(
+            refused(&["sample_time=0"]),
+            "sample_time = 0 is outside HwBridge's range [0.0001, 10]"
+        );
+    }
+
+    #[test]
+    fn a_real_card_takes_no_emulated_fault_and_needs_the_built_guardian() {
+        let root = Path::new("/nonexistent");
+        assert_eq!(
+            card("socket", "overheating", &[]).ready(root).unwrap_err(),
+            "--emulator-fault overheating: only the emulated backend injects faults; a real card has its own"
+        );
+        assert!(card("port", "none", &[]).ready(root).unwrap_err().starts_with(
+            "the guardian /nonexistent/target/fmu/hw-bridge-guardian is not built: `cargo xtask package` builds it"
+        ));
+        // Named, it is taken as given; real time on at the rig's own pace.
+        let ready = card("comedi", "none", &["guardian=/opt/guardian"])
+            .ready(root)
+            .unwrap();
+        assert_eq!(ready.real_time_factor, Some(1.0));
+        assert_eq!(ready.bridge, ["guardian=/opt/guardian"]);
     }
 }

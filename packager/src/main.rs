@@ -74,7 +74,8 @@ enum Task {
     /// target is missed
     Commission {
         /// The rig's physics: a JSON object of HeatingPlant parameter names and numbers
-        /// ({"C": 62, "G": 21, "noise_std": 0.004}); missing keys keep the shipped values
+        /// ({"C": 62, "G": 21, "noise_std": 0.004}); missing keys keep the shipped values.
+        /// On a real card, what is known of its rig: the acceptance runs on it in simulation
         #[arg(long)]
         rig: PathBuf,
         /// Where to write the FMUs, the logs, the acceptance runs and report.md
@@ -103,9 +104,27 @@ enum Task {
         /// Run as root all the same (refused otherwise: a rig needs only its device node)
         #[arg(long)]
         allow_root: bool,
+        /// HwBridge's backend for the experiments: emulated (its card in this process, the
+        /// rig file's physics behind it), or a card whose fan the operator sets by hand when
+        /// asked (standard input: Enter once the card reads the fan asked for): socket (a card
+        /// served by hw-rig-emulator), port or comedi (a PCL-818HG)
+        #[arg(long, default_value = "emulated", value_parser = ["emulated", "socket", "port", "comedi"], conflicts_with_all = ["from_logs", "from_model"])]
+        backend: String,
+        /// HwBridge's device: empty for the backend's usual one (/dev/port, /dev/comedi0);
+        /// unix:PATH or tcp:127.0.0.1:PORT for socket
+        #[arg(long, default_value = "")]
+        device: String,
+        /// Another start value of HwBridge's for the card, NAME=VALUE (base_address=0x300,
+        /// comedi_ao_channel=1, over_temperature=70, guardian=PATH ...); repeatable
+        #[arg(long, value_name = "NAME=VALUE")]
+        bridge: Vec<String>,
+        /// How near the fan the card reads must be to the plan's before an experiment starts
+        /// on a card whose fan is set by hand (V)
+        #[arg(long, default_value_t = 0.1)]
+        fan_tolerance: f64,
         /// Pace the experiments in real time through HwBridge, this many rig seconds per
         /// wall-clock second, within HwBridge's real_time_factor range (default: real time
-        /// off, as fast as it computes)
+        /// off on the emulated card, as fast as it computes; 1 on a real one)
         #[arg(long, conflicts_with_all = ["from_logs", "from_model"])]
         real_time_factor: Option<f64>,
         /// A fault for HwBridge's emulated card to inject into every experiment run
@@ -215,14 +234,22 @@ fn main() -> ExitCode {
             from_model,
             host_only,
             allow_root: _,
+            backend,
+            device,
+            bridge,
+            fan_tolerance,
             real_time_factor,
             emulator_fault,
             samples,
         } => {
             let job = commission::Commission {
                 card: commission::CardRun {
+                    backend,
+                    device,
                     real_time_factor,
                     fault: emulator_fault,
+                    bridge,
+                    fan_tolerance,
                 },
                 rig: absolute(rig),
                 out: absolute(out),

@@ -25,8 +25,17 @@ class Card:
         self.socket = tmp_path / "card.sock"
         self.trace = tmp_path / "trace.csv"
         self.device = f"unix:{self.socket}"
-        self.process = subprocess.Popen([str(EMULATOR), "--listen", self.device, "--trace", str(self.trace), *options], stdout=subprocess.PIPE, text=True)
+        # With --knob-stdin, the test turns the fan knob through the emulator's standard input.
+        stdin = subprocess.PIPE if "--knob-stdin" in options else None
+        self.process = subprocess.Popen([str(EMULATOR), "--listen", self.device, "--trace", str(self.trace), *options], stdin=stdin, stdout=subprocess.PIPE, text=True)
         assert self.process.stdout.readline().startswith("hw-rig-emulator: serving"), "the emulator did not start"
+
+    def turn_knob(self, volts):
+        """Turns the fan knob (--knob-stdin) and waits until the emulator says it has."""
+        self.process.stdin.write(f"{volts}\n")
+        self.process.stdin.flush()
+        said = self.process.stdout.readline()
+        assert said.startswith("hw-rig-emulator: fan knob at ") and float(said.split(" at ")[1].split(" V")[0]) == float(volts), said
 
     def rows(self):
         return [dict(row, time=float(row["time"]), pid=int(row["pid"])) for row in complete_rows(self.trace)]

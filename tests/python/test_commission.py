@@ -91,7 +91,9 @@ def test_on_rigs_of_other_physics_the_commissioned_multiple_model_meets_every_ta
     rig = tmp_path / "rig.json"
     rig.write_text(json.dumps(OTHER_RIGS[name]))
     out = tmp_path / "out"
-    run = subprocess.run(["cargo", "xtask", "commission", "--rig", str(rig), "--out", str(out), "--factory", str(DIST), "--host-only", *ROOT_ALLOWED],
+    # Half the paper's plan (5,000 samples an experiment), where docs/commissioning.md
+    # measured both rigs meeting every target of the multiple model, in half the time.
+    run = subprocess.run(["cargo", "xtask", "commission", "--rig", str(rig), "--out", str(out), "--factory", str(DIST), "--host-only", "--samples", "5000", *ROOT_ALLOWED],
                          cwd=ROOT, capture_output=True, text=True, timeout=900)
     report = (out / "report.md").read_text()
     verdict = report.split("## Verdict")[1]
@@ -327,3 +329,65 @@ def test_commissioning_refuses_root_unless_told(tmp_path):
     assert run.returncode == 1, run.stdout + run.stderr
     assert "refusing to run as root" in run.stderr and "--allow-root" in run.stderr, run.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the_log_follows_the_knob(tmp_path):
+    # hw-rig-emulator serves the card with the light rig behind it, at 100 times real time,
+    # its fan knob turned through its standard input as an operator turns it. The command
+    # (HwBridge's socket backend) asks on its standard output; the scripted operator
+    # answers on its standard input: Enter before turning the knob is refused with what the
+    # card reads, Enter after it starts the experiment, and each "turn the fan knob" is
+    # followed. At the second experiment's question the operator leaves (standard input
+    # closed): the command stops with the heater off, the first log kept.
+    from emulator_process import Card
+    rig = tmp_path / "rig.json"
+    rig.write_text(json.dumps(RIG))
+    card = Card(tmp_path, "--factor", "20", "--knob-stdin", "--fan", "3", "--rig", str(rig))
+    out = tmp_path / "out"
+    errors = open(tmp_path / "stderr.txt", "w+")
+    command = subprocess.Popen(["cargo", "xtask", "commission", "--backend", "socket", "--device", card.device, "--real-time-factor", "20", "--samples", "1000", "--bridge", "max_lateness=1",
+                                "--rig", str(rig), "--out", str(out), "--factory", str(DIST), "--host-only", *ROOT_ALLOWED],
+                               cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=errors, text=True)
+    said, turned = [], []
+
+    def answer():
+        command.stdin.write("\n")
+        command.stdin.flush()
+
+    try:
+        for line in command.stdout:
+            said.append(line)
+            if line.startswith("set the fan knob to ") and "experiment 2 of 28" in "".join(said):
+                command.stdin.close()
+            elif line.startswith("set the fan knob to "):
+                target = line.split("set the fan knob to ")[1].split(" V")[0]
+                assert "the card reads v = 3.00 V" in line, line
+                answer()
+                refusal = next(command.stdout)
+                said.append(refusal)
+                assert refusal == f"v = 3.00 V is not within 0.1 V of {target} V: turn the knob, then press Enter again\n", refusal
+                card.turn_knob(target)
+                turned.append(float(target))
+                answer()
+            elif line.startswith("turn the fan knob to "):
+                target = line.split("turn the fan knob to ")[1].split(" V")[0]
+                card.turn_knob(target)
+                turned.append(float(target))
+        assert command.wait(timeout=60) == 1
+    finally:
+        command.kill()
+        card.close()
+    errors.seek(0)
+    stderr = errors.read()
+    assert "experiment 2 of 28 (regime1)" in stderr and "standard input closed while the operator was to set the fan knob" in stderr and "with the heater turned off" in stderr, stderr
+    # The heater's last word on the card is 0 V.
+    assert card.da_writes()[-1][2] == 0, card.da_writes()[-3:]
+    # The first experiment's log: what the card read, the fan following the knob as turned
+    # (one sample late at most after each turn), and each sample's lateness.
+    log = np.genfromtxt(out / "logs" / "estimation.csv", delimiter=",", names=True)
+    assert log.dtype.names == ("time", "u", "v", "y", "lateness") and len(log) == 1000
+    plan = np.genfromtxt(out / "plan" / "estimation.inputs.csv", delimiter=",", names=True)
+    assert len(turned) > 5 and np.round(plan["v"][0], 2) == turned[0], (turned, plan["v"][:3])
+    assert np.mean(np.abs(log["v"] - np.round(plan["v"], 2)) < 0.01) > 0.95
+    assert np.all(log["lateness"] >= 0) and np.median(log["lateness"]) < 0.005, log["lateness"].max()
+    assert not (out / "logs" / "regime1.csv").exists()
