@@ -331,39 +331,45 @@ def test_commissioning_refuses_root_unless_told(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the_log_follows_the_knob(tmp_path):
-    # hw-rig-emulator serves the card with the light rig behind it, at 100 times real time,
+@pytest.mark.parametrize("driver", ["command", "python"])
+def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the_log_follows_the_knob(tmp_path, driver):
+    # hw-rig-emulator serves the card with the light rig behind it, at 20 times real time,
     # its fan knob turned through its standard input as an operator turns it. The command
-    # (HwBridge's socket backend) asks on its standard output; the scripted operator
-    # answers on its standard input: Enter before turning the knob is refused with what the
-    # card reads, Enter after it starts the experiment, and each "turn the fan knob" is
-    # followed. At the second experiment's question the operator leaves (standard input
-    # closed): the command stops with the heater off, the first log kept.
+    # (HwBridge's socket backend), or the Python driver on the plan it wrote, asks on its
+    # standard output; the scripted operator answers on its standard input: Enter before
+    # turning the knob is refused with what the card reads, Enter after it starts the
+    # experiment, and each "turn the fan knob" is followed. At the second experiment's
+    # question the operator leaves (standard input closed): the run stops with the heater
+    # off, the first log kept.
     from emulator_process import Card
     rig = tmp_path / "rig.json"
     rig.write_text(json.dumps(RIG))
     card = Card(tmp_path, "--factor", "20", "--knob-stdin", "--fan", "3", "--rig", str(rig))
     out = tmp_path / "out"
+    command = ["cargo", "xtask", "commission", "--backend", "socket", "--device", card.device, "--real-time-factor", "20", "--samples", "1000", "--bridge", "max_lateness=1",
+               "--rig", str(rig), "--out", str(out), "--factory", str(DIST), "--host-only", *ROOT_ALLOWED]
+    if driver == "python":
+        written = subprocess.run([*command, "--write-plan"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+        assert written.returncode == 0, written.stderr
+        command = [sys.executable, str(ROOT / "examples" / "commission.py"), "--plan", str(out / "plan"), "--fmu", str(DIST / "HwBridge.fmu")]
     errors = open(tmp_path / "stderr.txt", "w+")
-    command = subprocess.Popen(["cargo", "xtask", "commission", "--backend", "socket", "--device", card.device, "--real-time-factor", "20", "--samples", "1000", "--bridge", "max_lateness=1",
-                                "--rig", str(rig), "--out", str(out), "--factory", str(DIST), "--host-only", *ROOT_ALLOWED],
-                               cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=errors, text=True)
+    process = subprocess.Popen(command, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=errors, text=True)
     said, turned = [], []
 
     def answer():
-        command.stdin.write("\n")
-        command.stdin.flush()
+        process.stdin.write("\n")
+        process.stdin.flush()
 
     try:
-        for line in command.stdout:
+        for line in process.stdout:
             said.append(line)
             if line.startswith("set the fan knob to ") and "experiment 2 of 28" in "".join(said):
-                command.stdin.close()
+                process.stdin.close()
             elif line.startswith("set the fan knob to "):
                 target = line.split("set the fan knob to ")[1].split(" V")[0]
                 assert "the card reads v = 3.00 V" in line, line
                 answer()
-                refusal = next(command.stdout)
+                refusal = next(process.stdout)
                 said.append(refusal)
                 assert refusal == f"v = 3.00 V is not within 0.1 V of {target} V: turn the knob, then press Enter again\n", refusal
                 card.turn_knob(target)
@@ -373,13 +379,14 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
                 target = line.split("turn the fan knob to ")[1].split(" V")[0]
                 card.turn_knob(target)
                 turned.append(float(target))
-        assert command.wait(timeout=60) == 1
+        assert process.wait(timeout=60) == 1
     finally:
-        command.kill()
+        process.kill()
         card.close()
     errors.seek(0)
     stderr = errors.read()
-    assert "experiment 2 of 28 (regime1)" in stderr and "standard input closed while the operator was to set the fan knob" in stderr and "with the heater turned off" in stderr, stderr
+    heater_off = "with the heater turned off" if driver == "command" else "the heater is off"
+    assert "experiment 2 of 28 (regime1" in stderr and "standard input closed while the operator was to set the fan knob" in stderr and heater_off in stderr, stderr
     # The heater's last word on the card is 0 V.
     assert card.da_writes()[-1][2] == 0, card.da_writes()[-3:]
     # The first experiment's log: what the card read, the fan following the knob as turned
