@@ -18,7 +18,8 @@
 //! `cargo xtask identify` reads. On a card whose fan is set by hand (`--backend socket`,
 //! `port` or `comedi`, in real time) the operator is asked for each experiment's fan on
 //! standard input, with the heater off and the card's reading shown, and told when the
-//! plan moves it; the acceptance then runs in simulation on the rig file's physics.
+//! plan moves it; the judge's runs on the rig file's physics are then the prediction, and
+//! the acceptance runs the commissioned controllers on the card ([`crate::card_acceptance`]).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -37,6 +38,7 @@ use model_description::VariableKind;
 use serde_json::{json, Value};
 use thermal_physics::PlantParameters;
 
+use crate::card_acceptance;
 use crate::identified::{read_plant, Design, HEATING_PLANT};
 use crate::package::{package_these, Targets};
 
@@ -182,6 +184,24 @@ impl CardRun {
         Ok(card)
     }
 
+    /// HwBridge's start values on a real card: its backend and device in real time (the
+    /// factor [`CardRun::ready`] set), the heater off, then `--bridge`'s.
+    pub fn card_starts(&self) -> Result<serde_json::Map<String, Value>, String> {
+        let mut starts = serde_json::Map::new();
+        starts.insert("backend".into(), self.backend.clone().into());
+        starts.insert("real_time".into(), true.into());
+        starts.insert(
+            "real_time_factor".into(),
+            self.real_time_factor.unwrap_or(1.0).into(),
+        );
+        starts.insert("u".into(), 0.0.into());
+        if !self.device.is_empty() {
+            starts.insert("device".into(), self.device.clone().into());
+        }
+        starts.extend(self.extra_starts()?);
+        Ok(starts)
+    }
+
     /// The `--bridge` start values, as JSON of each variable's type.
     fn extra_starts(&self) -> Result<serde_json::Map<String, Value>, String> {
         let variables = bridge_variables();
@@ -274,17 +294,12 @@ fn start_values(
     card: &CardRun,
     planned: &Planned,
 ) -> Result<serde_json::Map<String, Value>, String> {
-    let (u, v) = (planned.inputs.0[0], planned.inputs.1[0]);
-    let mut starts = match card.emulated() {
-        true => {
-            json!({"backend": "emulated", "emulator_fault": card.fault, "real_time": card.real_time_factor.is_some(),
-                       "emulator_u_start": u, "emulator_v_start": v, "u": u, "fan_setting": v})
-        }
-        false => json!({"backend": card.backend, "real_time": true, "u": 0.0}),
-    };
-    if !card.device.is_empty() {
-        starts["device"] = card.device.clone().into();
+    if !card.emulated() {
+        return card.card_starts();
     }
+    let (u, v) = (planned.inputs.0[0], planned.inputs.1[0]);
+    let mut starts = json!({"backend": "emulated", "emulator_fault": card.fault, "real_time": card.real_time_factor.is_some(),
+                            "emulator_u_start": u, "emulator_v_start": v, "u": u, "fan_setting": v});
     match card.real_time_factor {
         Some(factor) => starts["real_time_factor"] = factor.into(),
         None => starts["emulator_conversion_delay"] = 0.0.into(),
@@ -357,7 +372,7 @@ fn shut_down(bridge: &mut HwBridge, values: &mut Values) -> Result<(), String> {
 }
 
 /// HwBridge driven in this process as an FMI master drives the FMU: one sample a step.
-struct Bridge {
+pub struct Bridge {
     hw_bridge: HwBridge,
     values: Values,
     /// Samples stepped, the operator's waits among them.
@@ -366,7 +381,7 @@ struct Bridge {
 
 impl Bridge {
     /// Sets `starts` (each within its declared range) and initialises: the card opened.
-    fn start(root: &Path, starts: &serde_json::Map<String, Value>) -> Result<Bridge, String> {
+    pub fn start(root: &Path, starts: &serde_json::Map<String, Value>) -> Result<Bridge, String> {
         let variables = bridge_variables();
         let mut values = Values::from_starts(&variables);
         set_starts(&variables, &mut values, starts)?;
@@ -389,13 +404,13 @@ impl Bridge {
         Ok(bridge)
     }
 
-    fn real(&self, reference: u32) -> f64 {
+    pub fn real(&self, reference: u32) -> f64 {
         self.values.real(reference)
     }
 
     /// Turns the heater off and says so, with the sample, HwBridge's reason, and whether
     /// the heater is off.
-    fn stopped(&mut self, reason: String) -> String {
+    pub fn stopped(&mut self, reason: String) -> String {
         let heater = match shut_down(&mut self.hw_bridge, &mut self.values) {
             Ok(()) => "with the heater turned off".to_owned(),
             Err(e) => format!("and {e}"),
@@ -408,7 +423,7 @@ impl Bridge {
     }
 
     /// One sample with the heater at `heater` and the emulated fan knob at `fan`.
-    fn step(&mut self, heater: f64, fan: f64) -> Result<(), String> {
+    pub fn step(&mut self, heater: f64, fan: f64) -> Result<(), String> {
         self.values.reals[vr::U as usize] = heater;
         self.values.reals[vr::FAN_SETTING as usize] = fan;
         let time = self.samples as f64 * SAMPLE_TIME;
@@ -428,7 +443,7 @@ impl Bridge {
     }
 
     /// Turns the heater off at the experiment's end.
-    fn finish(mut self) -> Result<(), String> {
+    pub fn finish(mut self) -> Result<(), String> {
         shut_down(&mut self.hw_bridge, &mut self.values)
             .map_err(|e| format!("HwBridge, at the experiment's end: {e}"))
     }
@@ -436,7 +451,7 @@ impl Bridge {
 
 /// The operator of a real rig, who sets the fan knob by hand (as in the paper) and answers
 /// on standard input: each line read is an Enter pressed.
-struct Operator {
+pub struct Operator {
     answers: mpsc::Receiver<()>,
     tolerance: f64,
 }
@@ -460,7 +475,7 @@ impl Operator {
     /// Asks for the fan at `target` with the heater off, showing the fan voltage the card
     /// reads as it moves, and returns once the operator has answered with it within the
     /// tolerance. Standard input closed ends the experiment with the heater off.
-    fn set_fan(
+    pub fn set_fan(
         &self,
         bridge: &mut Bridge,
         target: f64,
@@ -608,6 +623,7 @@ fn write_plan(card: &CardRun, setting: &Setting, folder: &Path) -> Result<Vec<Pl
 fn run_the_plan(
     root: &Path,
     card: &CardRun,
+    operator: Option<&Operator>,
     setting: &Setting,
     out: &Path,
     logs: &Path,
@@ -635,10 +651,6 @@ fn run_the_plan(
             (samples as u64 - done) as f64 * SAMPLE_TIME / 3600.0
         )
     };
-    let operator = match card.emulated() {
-        true => None,
-        false => Some(Operator::on_standard_input(card.fan_tolerance)?),
-    };
     let say = |text: String| bar.suspend(|| println!("{text}"));
     let mut started = 0;
     let experiments = Experiments::run_plan(&plan, |planned| {
@@ -659,7 +671,7 @@ fn run_the_plan(
                     card,
                     planned,
                     &folder.join(rig_file_name(planned)),
-                    operator.as_ref(),
+                    operator,
                     &say,
                 );
                 let (data, lateness) = run.map_err(|e| {
@@ -784,7 +796,7 @@ fn judge(
 }
 
 /// The nominal rows of a judge's report, by controller.
-fn nominal<'a>(
+pub fn nominal<'a>(
     report: &'a serde_json::Value,
     controller: &str,
 ) -> Option<&'a Vec<serde_json::Value>> {
@@ -914,6 +926,12 @@ fn identification_summary(found: &Identification) -> String {
 /// Runs the commissioning; `Err` says what failed or what was missed and what to try.
 pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
     let card = job.card.ready(root)?;
+    // The operator of a card whose fan is set by hand, asked before each experiment and
+    // before each controller's run on the card.
+    let operator = match card.emulated() || job.write_plan {
+        true => None,
+        false => Some(Operator::on_standard_input(card.fan_tolerance)?),
+    };
     crate::identify::output_folder(&job.out)?;
     let factory = read_plant(&root.join(HEATING_PLANT))?;
     let rig = hw_bridge::emulator::read_rig(&job.rig, &factory)?;
@@ -961,7 +979,14 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         None => {
             let data = match &job.from_logs {
                 Some(folder) => from_logs(&setting, folder)?,
-                None => run_the_plan(root, &card, &setting, &job.out, &job.out.join("logs"))?,
+                None => run_the_plan(
+                    root,
+                    &card,
+                    operator.as_ref(),
+                    &setting,
+                    &job.out,
+                    &job.out.join("logs"),
+                )?,
             };
             println!(
                 "identifying ({} estimation samples, {} validation samples, {} regimes)",
@@ -989,11 +1014,10 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
     let on_the_card = match card.emulated() {
         true => String::new(),
         false => format!(
-            "The experiments ran on the card of HwBridge's {} backend. The acceptance below runs in simulation on the physics of {}, not on the card: \
-             `cargo run --release -p real-time-loop -- --backend {0} --device ... --dist {}` runs a commissioned controller on the card itself.\n\n",
+            "The card is HwBridge's {} backend's. The judge's runs below are in simulation on the physics of {}: the prediction, \
+             set beside the acceptance on the card itself (the last section).\n\n",
             card.backend,
             job.rig.display(),
-            job.out.display()
         ),
     };
     print!("{on_the_card}");
@@ -1004,6 +1028,23 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
     let commissioned = judge(root, &job.out, &job.out.join("acceptance"), &arguments)?;
     judge(root, &job.factory, &job.out.join("factory"), &arguments)?;
     let mut missed = misses(&commissioned);
+    let card_section = match &operator {
+        None => String::new(),
+        Some(operator) => {
+            for miss in &mut missed {
+                *miss = format!("in simulation on the rig file: {miss}");
+            }
+            let scenario = card_acceptance::judged_scenario(&commissioned)?;
+            let say = |text: String| println!("{text}");
+            let runs =
+                card_acceptance::on_the_card(root, &card, &job.out, &scenario, operator, &say)?;
+            missed.extend(card_acceptance::misses(&runs));
+            format!(
+                "## Acceptance on the card\n\n{}\n",
+                card_acceptance::markdown(&runs, &commissioned)
+            )
+        }
+    };
     let identification = match &found {
         Some(found) => {
             let ratio = found.multiple_errors.nrmse / found.refined_single_errors.nrmse;
@@ -1036,7 +1077,7 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
         )
     };
     let report = format!(
-        "# Commissioning of the rig of {}\n\nRig parameters that differ from the factory plant: {}.\n\n{on_the_card}## Identification\n\n{identification}\n## Acceptance on the rig: the commissioned set\n\nThe judge's rows say \"shipped\" for the FMUs of the folder it judges: here this folder's.\n\n![steps](acceptance/steps.png)\n\n{}\n## The factory set on the same rig\n\n![steps](factory/steps.png)\n\n{}\n## Verdict\n\n{verdict}\n",
+        "# Commissioning of the rig of {}\n\nRig parameters that differ from the factory plant: {}.\n\n{on_the_card}## Identification\n\n{identification}\n## Acceptance on the rig: the commissioned set\n\nThe judge's rows say \"shipped\" for the FMUs of the folder it judges: here this folder's.\n\n![steps](acceptance/steps.png)\n\n{}\n## The factory set on the same rig\n\n![steps](factory/steps.png)\n\n{}\n{card_section}## Verdict\n\n{verdict}\n",
         job.rig.display(),
         changes.join(", "),
         table("acceptance"),

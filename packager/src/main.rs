@@ -1,5 +1,6 @@
 //! The workspace's task runner, invoked as `cargo xtask <task>`.
 
+mod card_acceptance;
 mod commission;
 mod design_cache;
 mod documentation;
@@ -104,11 +105,12 @@ enum Task {
         /// Run as root all the same (refused otherwise: a rig needs only its device node)
         #[arg(long)]
         allow_root: bool,
-        /// HwBridge's backend for the experiments: emulated (its card in this process, the
-        /// rig file's physics behind it), or a card whose fan the operator sets by hand when
-        /// asked (standard input: Enter once the card reads the fan asked for): socket (a card
-        /// served by hw-rig-emulator), port or comedi (a PCL-818HG)
-        #[arg(long, default_value = "emulated", value_parser = ["emulated", "socket", "port", "comedi"], conflicts_with_all = ["from_logs", "from_model"])]
+        /// HwBridge's backend: emulated (its card in this process, the rig file's physics
+        /// behind it), or a card whose fan the operator sets by hand when asked (standard
+        /// input: Enter once the card reads the fan asked for), on which the experiments and
+        /// the acceptance run (with --from-logs or --from-model, the acceptance alone): socket
+        /// (a card served by hw-rig-emulator), port or comedi (a PCL-818HG)
+        #[arg(long, default_value = "emulated", value_parser = ["emulated", "socket", "port", "comedi"])]
         backend: String,
         /// HwBridge's device: empty for the backend's usual one (/dev/port, /dev/comedi0);
         /// unix:PATH or tcp:127.0.0.1:PORT for socket
@@ -125,7 +127,7 @@ enum Task {
         /// Pace the experiments in real time through HwBridge, this many rig seconds per
         /// wall-clock second, within HwBridge's real_time_factor range (default: real time
         /// off on the emulated card, as fast as it computes; 1 on a real one)
-        #[arg(long, conflicts_with_all = ["from_logs", "from_model"])]
+        #[arg(long)]
         real_time_factor: Option<f64>,
         /// A fault for HwBridge's emulated card to inject into every experiment run
         /// (its emulator_fault: int_stuck_low, wrong_channel, stuck_bit, sensor_unplugged or overheating)

@@ -398,3 +398,54 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
     assert np.mean(np.abs(log["v"] - np.round(plan["v"], 2)) < 0.01) > 0.95
     assert np.all(log["lateness"] >= 0) and np.median(log["lateness"]) < 0.005, log["lateness"].max()
     assert not (out / "logs" / "regime1.csv").exists()
+
+
+def test_on_a_card_the_commissioned_controllers_are_accepted_on_the_card_as_the_judge_predicted(tmp_path):
+    # The factory's model given (--from-model) and a card served by hw-rig-emulator with the
+    # factory plant behind it, at 25 times real time: after the design and the judge's
+    # runs in simulation on the rig file (the factory plant too), each of the multiple-model
+    # controller and the MPC runs in closed loop with the card through HwBridge's socket
+    # backend on the judge's steps, once the scripted operator has set the fan to the
+    # judge's 3.8 V. The rig file's physics are the card's, so the card's measures are the
+    # prediction's but for what a card adds: the A/D's 2.44 mV steps, and the rig's own
+    # clock, which takes the heater voltage up to a sample later than the simulation
+    # does. Three runs at 25 times gave the same measures: settling within 3.3 % of the
+    # prediction (15.6 s for 15.1), overshoot within 0.3 points, IAE within 3.8 %. At 50
+    # times, where the MPC's program and the socket leave less of each 2 ms sample, one run
+    # in three was 36 % slower on a step. Held to 15 %, 1 point and 8 %.
+    from emulator_process import Card
+    model = tmp_path / "narmax_plant.json"
+    model.write_text(json.dumps(parameters(DIST / "NarmaxPlant.fmu")))
+    rig = tmp_path / "factory.json"
+    rig.write_text("{}")
+    card = Card(tmp_path, "--factor", "25", "--knob-stdin", "--fan", "3")
+    out = tmp_path / "out"
+    process = subprocess.Popen(["cargo", "xtask", "commission", "--backend", "socket", "--device", card.device, "--real-time-factor", "25", "--bridge", "max_lateness=1",
+                                "--rig", str(rig), "--from-model", str(model), "--out", str(out), "--factory", str(DIST), "--host-only", *ROOT_ALLOWED],
+                               cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=open(tmp_path / "stderr.txt", "w"), text=True)
+    asked = 0
+    try:
+        for line in process.stdout:
+            if line.startswith("set the fan knob to 3.80 V"):
+                asked += 1
+                if asked == 1:
+                    card.turn_knob("3.8")
+                process.stdin.write("\n")
+                process.stdin.flush()
+        returncode = process.wait(timeout=300)
+    finally:
+        process.kill()
+        card.close()
+    report = (out / "report.md").read_text()
+    verdict = report.split("## Verdict")[1]
+    assert asked == 2 and returncode == (0 if "Every target is met." in verdict else 1), (asked, returncode, verdict)
+    rows = [line.split("|")[1:-1] for line in report.split("## Acceptance on the card")[1].split("## Verdict")[0].splitlines() if line.startswith("| ") and "/" in line and "controller" not in line]
+    assert [(r[0].strip(), int(r[1])) for r in rows] == [(c, s) for c in ("multiple model (shipped)", "MPC (shipped)") for s in (1, 2, 3, 4)], rows
+    for row in rows:
+        (settling, predicted_settling), (overshoot, predicted_overshoot), (iae, predicted_iae) = ([float(x) for x in cell.split("/")] for cell in row[2:5])
+        assert abs(settling - predicted_settling) <= 0.15 * predicted_settling, row
+        assert abs(overshoot - predicted_overshoot) <= 1.0 and abs(iae - predicted_iae) <= 0.08 * predicted_iae, row
+    for name in ("MultipleModelController", "MpcController"):
+        trace = np.genfromtxt(out / "card" / f"{name}.csv", delimiter=",", names=True)
+        assert trace.dtype.names == ("time", "r", "v", "y", "u", "lateness") and len(trace) == 6100 and np.all(np.abs(trace["v"] - 3.8) < 0.01), name
+    assert card.da_writes()[-1][2] == 0, card.da_writes()[-3:]
