@@ -131,6 +131,15 @@ class Operator:
     def set_fan(self, bridge, target, sample_time):
         """Asks for the fan at `target` with the heater off, shows what the card reads as it
         moves, and returns once the operator has answered with it within the tolerance."""
+        # An Enter pressed before the question is not its answer (standard input closed is).
+        while True:
+            try:
+                answered = self.answers.get_nowait()
+            except queue.Empty:
+                break
+            if not answered:
+                self.answers.put(False)
+                break
         v = bridge.fmu.getReal(bridge.measured)[1]
         print(f"set the fan knob to {target:.2f} V, then press Enter (the heater is off until then); the card reads v = {v:.2f} V", flush=True)
         shown = (v, time.monotonic())

@@ -26,10 +26,28 @@ pub const SETTLE: f64 = 150.0;
 /// The steady state of a step is read over its last this many seconds, as the judge does.
 const STEADY_SPAN: f64 = 5.0;
 
-/// The controllers run on the card: the judge's row name and the FMU.
-pub const CONTROLLERS: [(&str, &str); 2] = [
-    ("multiple model (shipped)", "MultipleModelController"),
-    ("MPC (shipped)", "MpcController"),
+/// One controller's closed loop on the card ([`closed_loop`] of its model).
+type Loop = fn(
+    &Path,
+    &CardRun,
+    &Path,
+    &Scenario,
+    &Operator,
+    &dyn Fn(String),
+) -> Result<Vec<[f64; 5]>, String>;
+
+/// The controllers run on the card: the judge's row name, the FMU, and its loop.
+pub const CONTROLLERS: [(&str, &str, Loop); 2] = [
+    (
+        "multiple model (shipped)",
+        "MultipleModelController",
+        closed_loop::<thermo_models::MultipleModelController>,
+    ),
+    (
+        "MPC (shipped)",
+        "MpcController",
+        closed_loop::<mpc::MpcController>,
+    ),
 ];
 
 /// One controller's run on the card.
@@ -68,19 +86,14 @@ pub fn on_the_card(
     let folder = out.join("card");
     std::fs::create_dir_all(&folder).map_err(|e| format!("{}: {e}", folder.display()))?;
     let mut runs = Vec::new();
-    for (row, fmu) in CONTROLLERS {
+    for (row, fmu, closed_loop) in CONTROLLERS {
         say(format!(
             "acceptance on the card: {fmu}, {:.0} s of rig time",
             SETTLE + scenario.samples as f64 * SAMPLE_TIME
         ));
         let path = out.join(format!("{fmu}.fmu"));
-        let trace = match fmu {
-            "MultipleModelController" => closed_loop::<thermo_models::MultipleModelController>(
-                root, card, &path, scenario, operator, say,
-            ),
-            _ => closed_loop::<mpc::MpcController>(root, card, &path, scenario, operator, say),
-        }
-        .map_err(|e| format!("acceptance on the card, {fmu}: {e}"))?;
+        let trace = closed_loop(root, card, &path, scenario, operator, say)
+            .map_err(|e| format!("acceptance on the card, {fmu}: {e}"))?;
         let text: String = std::iter::once("time,r,v,y,u,lateness\n".to_owned())
             .chain(trace.iter().enumerate().map(|(k, [r, v, y, u, late])| {
                 format!("{},{r},{v},{y},{u},{late}\n", k as f64 * SAMPLE_TIME)
@@ -110,6 +123,10 @@ fn closed_loop<M: Model>(
     operator: &Operator,
     say: &dyn Fn(String),
 ) -> Result<Vec<[f64; 5]>, String> {
+    let name = fmu
+        .file_stem()
+        .and_then(|stem| stem.to_str())
+        .unwrap_or("the controller");
     let text = parameter_file(fmu)?;
     let config = fmu_runtime::parse_config::<M>(&text, &fmu.display().to_string())?;
     let variables = M::variables(&config);
@@ -129,8 +146,9 @@ fn closed_loop<M: Model>(
     let mut controller =
         M::new(&config, fmu.parent().unwrap_or(root)).map_err(|e| e.to_string())?;
     let fan = scenario.fan_nominal;
-    let mut bridge = Bridge::start(root, &card.card_starts()?)?;
+    let mut bridge = Bridge::start(root, "the acceptance run", &card.card_starts()?)?;
     operator.set_fan(&mut bridge, fan, say)?;
+    bridge.begin();
     let settle = (SETTLE / SAMPLE_TIME).round() as usize;
     let mut trace = Vec::with_capacity(scenario.samples);
     for k in 0..settle + scenario.samples {
@@ -140,17 +158,17 @@ fn closed_loop<M: Model>(
         values.reals[y] = measured;
         values.reals[v] = fan_read;
         if k == 0 {
-            controller
-                .initialize(0.0, &mut values)
-                .map_err(|e| e.to_string())?;
+            if let Err(e) = controller.initialize(0.0, &mut values) {
+                return Err(bridge.stopped(name, e.to_string()));
+            }
         }
         controller.calculate_outputs(&mut values);
         let heater = values.reals[u];
         let time = k as f64 * SAMPLE_TIME;
         match controller.do_step(time, SAMPLE_TIME, &mut values) {
             Ok(StepOutcome::Continue) => {}
-            Ok(StepOutcome::Terminate(reason)) => return Err(bridge.stopped(reason)),
-            Err(e) => return Err(bridge.stopped(e.to_string())),
+            Ok(StepOutcome::Terminate(reason)) => return Err(bridge.stopped(name, reason)),
+            Err(e) => return Err(bridge.stopped(name, e.to_string())),
         }
         bridge.step(heater, fan)?;
         if k >= settle {
@@ -186,12 +204,12 @@ pub fn misses(runs: &[CardLoop]) -> Vec<String> {
     let mut missed = Vec::new();
     for run in runs {
         for (i, w) in run.windows.iter().enumerate() {
-            if w.step.overshoot_percent > 2.0 {
+            let overshoot = w.step.overshoot_percent;
+            if overshoot.is_nan() || overshoot > 2.0 {
                 missed.push(format!(
-                    "on the card, {}, step {}: overshoot {:.1} % (target at most 2 %)",
+                    "on the card, {}, step {}: overshoot {overshoot:.1} % (target at most 2 %)",
                     run.row,
                     i + 1,
-                    w.step.overshoot_percent
                 ));
             }
             let error = w.step.steady_state_error_percent;

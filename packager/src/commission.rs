@@ -124,18 +124,31 @@ pub struct CardRun {
     pub bridge: Vec<String>,
     /// How near the operator must set the fan to the plan's (V, as the card reads it).
     pub fan_tolerance: f64,
+    /// The guardian of a real card that this command's own runs use, when `--bridge` names
+    /// none: the one `cargo xtask package` built (not written into the plan, whose master
+    /// has HwBridge's own, beside the FMU's library).
+    pub guardian: Option<PathBuf>,
 }
 
-/// HwBridge's start values the command sets itself, not given by `--bridge`.
-const SET_BY_THE_COMMAND: [&str; 8] = [
-    "backend",
-    "device",
-    "real_time",
-    "real_time_factor",
-    "rig_file",
-    "emulator_fault",
-    "u",
-    "fan_setting",
+/// HwBridge's start values the command sets itself, not given by `--bridge`, each with
+/// what sets it.
+const SET_BY_THE_COMMAND: [(&str, &str); 13] = [
+    ("backend", "--backend"),
+    ("device", "--device"),
+    ("real_time", "the backend"),
+    ("real_time_factor", "--real-time-factor"),
+    ("sample_time", "the plan (0.1 s)"),
+    ("rig_file", "--rig"),
+    ("emulator_fault", "--emulator-fault"),
+    ("emulator_u_start", "the plan"),
+    ("emulator_v_start", "the plan"),
+    ("emulator_conversion_delay", "--real-time-factor"),
+    (
+        "trace_file",
+        "nothing: each experiment is a new instance, and a trace file is made once",
+    ),
+    ("u", "the plan"),
+    ("fan_setting", "the plan"),
 ];
 
 impl CardRun {
@@ -158,25 +171,41 @@ impl CardRun {
         let mut card = self.clone();
         for option in &self.bridge {
             let (name, _) = bridge_start(option)?;
-            if SET_BY_THE_COMMAND.contains(&name) {
-                return Err(format!("--bridge {option}: the command sets {name} itself (--backend, --device, --real-time-factor)"));
+            if let Some((_, by)) = SET_BY_THE_COMMAND.iter().find(|(n, _)| *n == name) {
+                return Err(format!(
+                    "--bridge {option}: the command sets {name} itself, from {by}"
+                ));
             }
         }
-        if !self.emulated() {
+        if !(self.fan_tolerance > 0.0 && self.fan_tolerance <= 1.0) {
+            return Err(format!(
+                "--fan-tolerance {}: the fan's tolerance is more than 0 and at most 1 V",
+                self.fan_tolerance
+            ));
+        }
+        if self.emulated() {
+            if !self.device.is_empty() {
+                return Err(format!("--device {}: the emulated card has no device; --backend socket, port or comedi names one", self.device));
+            }
+        } else {
             if self.fault != "none" {
                 return Err(format!("--emulator-fault {}: only the emulated backend injects faults; a real card has its own", self.fault));
             }
-            let named = self.bridge.iter().any(|o| o.starts_with("guardian="));
-            let guardian = root
-                .join("target/fmu")
-                .join(hw_bridge::guardian::EXECUTABLE);
-            if !named {
+            match self.real_time_factor {
+                Some(factor) if factor != 1.0 && self.backend != "socket" => {
+                    return Err(format!("--real-time-factor {factor}: a rig on the {} backend runs in its own time (1); only hw-rig-emulator's, on socket, may run faster", self.backend))
+                }
+                _ => card.real_time_factor = Some(self.real_time_factor.unwrap_or(1.0)),
+            }
+            if !self.bridge.iter().any(|o| o.starts_with("guardian=")) {
+                let guardian = root
+                    .join("target/fmu")
+                    .join(hw_bridge::guardian::EXECUTABLE);
                 if !guardian.is_file() {
                     return Err(format!("the guardian {} is not built: `cargo xtask package` builds it (or name one with --bridge guardian=PATH)", guardian.display()));
                 }
-                card.bridge.push(format!("guardian={}", guardian.display()));
+                card.guardian = Some(guardian);
             }
-            card.real_time_factor = Some(self.real_time_factor.unwrap_or(1.0));
         }
         let variables = bridge_variables();
         let mut values = Values::from_starts(&variables);
@@ -197,6 +226,9 @@ impl CardRun {
         starts.insert("u".into(), 0.0.into());
         if !self.device.is_empty() {
             starts.insert("device".into(), self.device.clone().into());
+        }
+        if let Some(guardian) = &self.guardian {
+            starts.insert("guardian".into(), guardian.display().to_string().into());
         }
         starts.extend(self.extra_starts()?);
         Ok(starts)
@@ -375,13 +407,21 @@ fn shut_down(bridge: &mut HwBridge, values: &mut Values) -> Result<(), String> {
 pub struct Bridge {
     hw_bridge: HwBridge,
     values: Values,
+    /// What it runs, for messages: "the experiment", "the acceptance run".
+    run: &'static str,
     /// Samples stepped, the operator's waits among them.
     samples: usize,
+    /// The sample the run proper began at, after the operator's wait ([`Bridge::begin`]).
+    first: usize,
 }
 
 impl Bridge {
     /// Sets `starts` (each within its declared range) and initialises: the card opened.
-    pub fn start(root: &Path, starts: &serde_json::Map<String, Value>) -> Result<Bridge, String> {
+    pub fn start(
+        root: &Path,
+        run: &'static str,
+        starts: &serde_json::Map<String, Value>,
+    ) -> Result<Bridge, String> {
         let variables = bridge_variables();
         let mut values = Values::from_starts(&variables);
         set_starts(&variables, &mut values, starts)?;
@@ -395,10 +435,12 @@ impl Bridge {
         let mut bridge = Bridge {
             hw_bridge,
             values,
+            run,
             samples: 0,
+            first: 0,
         };
         if let Err(e) = bridge.hw_bridge.initialize(0.0, &mut bridge.values) {
-            return Err(bridge.stopped(e.to_string()));
+            return Err(bridge.stopped("HwBridge", e.to_string()));
         }
         bridge.hw_bridge.calculate_outputs(&mut bridge.values);
         Ok(bridge)
@@ -408,17 +450,23 @@ impl Bridge {
         self.values.real(reference)
     }
 
-    /// Turns the heater off and says so, with the sample, HwBridge's reason, and whether
-    /// the heater is off.
-    pub fn stopped(&mut self, reason: String) -> String {
+    /// The run proper begins here: samples are counted from this one in messages.
+    pub fn begin(&mut self) {
+        self.first = self.samples;
+    }
+
+    /// Turns the heater off and says so: who stopped the run, at which of its samples, why,
+    /// and whether the heater is off.
+    pub fn stopped(&mut self, who: &str, reason: String) -> String {
         let heater = match shut_down(&mut self.hw_bridge, &mut self.values) {
             Ok(()) => "with the heater turned off".to_owned(),
             Err(e) => format!("and {e}"),
         };
+        let k = self.samples - self.first;
         format!(
-            "HwBridge stopped the experiment at sample {} ({:.1} s), {heater}: {reason}",
-            self.samples,
-            self.samples as f64 * SAMPLE_TIME
+            "{who} stopped {} at sample {k} ({:.1} s), {heater}: {reason}",
+            self.run,
+            k as f64 * SAMPLE_TIME
         )
     }
 
@@ -437,8 +485,8 @@ impl Bridge {
                 self.samples += 1;
                 Ok(())
             }
-            Ok(StepOutcome::Terminate(reason)) => Err(self.stopped(reason)),
-            Err(e) => Err(self.stopped(e.to_string())),
+            Ok(StepOutcome::Terminate(reason)) => Err(self.stopped("HwBridge", reason)),
+            Err(e) => Err(self.stopped("HwBridge", e.to_string())),
         }
     }
 
@@ -482,6 +530,8 @@ impl Operator {
         say: &dyn Fn(String),
     ) -> Result<(), String> {
         let tolerance = self.tolerance;
+        // An Enter pressed before the question is not its answer.
+        while self.answers.try_recv().is_ok() {}
         say(format!("set the fan knob to {target:.2} V, then press Enter (the heater is off until then); the card reads v = {:.2} V", bridge.real(vr::V)));
         let mut shown = (bridge.real(vr::V), Instant::now());
         loop {
@@ -496,7 +546,7 @@ impl Operator {
                 Ok(()) => say(format!("v = {v:.2} V is not within {tolerance} V of {target:.2} V: turn the knob, then press Enter again")),
                 Err(mpsc::TryRecvError::Empty) => {}
                 Err(mpsc::TryRecvError::Disconnected) => {
-                    return Err(bridge.stopped(format!("standard input closed while the operator was to set the fan knob to {target:.2} V (the card reads {v:.2} V)")))
+                    return Err(bridge.stopped("the command", format!("standard input closed while the operator was to set the fan knob to {target:.2} V (the card reads {v:.2} V)")))
                 }
             }
         }
@@ -526,10 +576,11 @@ fn through_hw_bridge(
     if card.emulated() {
         starts.insert("rig_file".to_owned(), rig_file.display().to_string().into());
     }
-    let mut bridge = Bridge::start(root, &starts)?;
+    let mut bridge = Bridge::start(root, "the experiment", &starts)?;
     let (u, v) = &planned.inputs;
     if let Some(operator) = operator {
         operator.set_fan(&mut bridge, v[0], say)?;
+        bridge.begin();
     }
     let n = u.len();
     let (mut ys, mut vs, mut us, mut lateness) = (
@@ -588,6 +639,10 @@ fn log_file(planned: &Planned) -> String {
 /// `<name>.rig.json` (the rig's physics with the experiment's noise seed, HwBridge's
 /// `rig_file`). Returns the plan.
 fn write_plan(card: &CardRun, setting: &Setting, folder: &Path) -> Result<Vec<Planned>, String> {
+    let card = &CardRun {
+        guardian: None,
+        ..card.clone()
+    };
     std::fs::create_dir_all(folder).map_err(|e| format!("{}: {e}", folder.display()))?;
     let write = |name: &str, text: &str| {
         files::replace_atomically(&folder.join(name), text.as_bytes())
@@ -631,6 +686,7 @@ fn run_the_plan(
     let folder = out.join("plan");
     let plan = write_plan(card, setting, &folder)?;
     std::fs::create_dir_all(logs).map_err(|e| format!("{}: {e}", logs.display()))?;
+    logs_of_this_card(card, logs)?;
     let (count, samples) = (
         plan.len(),
         plan.iter().map(|p| p.inputs.0.len()).sum::<usize>(),
@@ -688,6 +744,24 @@ fn run_the_plan(
     });
     bar.finish_and_clear();
     experiments
+}
+
+/// Refuses to resume, on one card, logs made on another (a rehearsal's on the emulator are
+/// not the rig's): `logs/card.json` names the backend and the device the logs there came
+/// from, written when the first run into the folder starts.
+fn logs_of_this_card(card: &CardRun, logs: &Path) -> Result<(), String> {
+    let manifest = logs.join("card.json");
+    let this = json!({"backend": card.backend, "device": card.device});
+    match std::fs::read_to_string(&manifest) {
+        Ok(text) if serde_json::from_str::<Value>(&text).ok().as_ref() == Some(&this) => Ok(()),
+        Ok(text) => Err(format!(
+            "{}: the logs there came from the card {}, and this run is on {this}: they are not this rig's (another --out keeps both)",
+            logs.display(),
+            text.trim()
+        )),
+        Err(_) => files::replace_atomically(&manifest, this.to_string().as_bytes())
+            .map_err(|e| format!("{}: {e}", manifest.display())),
+    }
 }
 
 /// The experiments from logs: the whole plan's, as this command or `examples/commission.py`
@@ -1031,18 +1105,28 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
     let card_section = match &operator {
         None => String::new(),
         Some(operator) => {
-            for miss in &mut missed {
-                *miss = format!("in simulation on the rig file: {miss}");
-            }
+            // On a card the simulation on the rig file is the prediction: its misses are
+            // reported, and the card's own measures are judged.
+            let predicted: String = missed.drain(..).map(|m| format!("- {m}\n")).collect();
+            let predicted = match predicted.is_empty() {
+                true => String::new(),
+                false => format!("Predicted in simulation on the rig file, not counted on a card:\n\n{predicted}\n"),
+            };
             let scenario = card_acceptance::judged_scenario(&commissioned)?;
             let say = |text: String| println!("{text}");
-            let runs =
-                card_acceptance::on_the_card(root, &card, &job.out, &scenario, operator, &say)?;
-            missed.extend(card_acceptance::misses(&runs));
-            format!(
-                "## Acceptance on the card\n\n{}\n",
-                card_acceptance::markdown(&runs, &commissioned)
-            )
+            let measured = match card_acceptance::on_the_card(
+                root, &card, &job.out, &scenario, operator, &say,
+            ) {
+                Ok(runs) => {
+                    missed.extend(card_acceptance::misses(&runs));
+                    card_acceptance::markdown(&runs, &commissioned)
+                }
+                Err(e) => {
+                    missed.push(format!("the acceptance on the card did not complete: {e}"));
+                    format!("It did not complete: {e}\n")
+                }
+            };
+            format!("## Acceptance on the card\n\n{predicted}{measured}\n")
         }
     };
     let identification = match &found {
@@ -1213,6 +1297,7 @@ mod tests {
             fault: fault.to_owned(),
             bridge: bridge.iter().map(|b| (*b).to_owned()).collect(),
             fan_tolerance: 0.1,
+            guardian: None,
         }
     }
 
@@ -1236,7 +1321,14 @@ mod tests {
             json!({"base_address": 672, "over_temperature": 70.0, "lock_memory": true})
         );
         let refused = |bridge: &[&str]| card("emulated", "none", bridge).ready(root).unwrap_err();
-        assert_eq!(refused(&["backend=port"]), "--bridge backend=port: the command sets backend itself (--backend, --device, --real-time-factor)");
+        assert_eq!(
+            refused(&["backend=port"]),
+            "--bridge backend=port: the command sets backend itself, from --backend"
+        );
+        assert_eq!(
+            refused(&["sample_time=0.01"]),
+            "--bridge sample_time=0.01: the command sets sample_time itself, from the plan (0.1 s)"
+        );
         assert_eq!(
             refused(&["over_temperature"]),
             "--bridge over_temperature: NAME=VALUE, a start value of HwBridge's"
@@ -1244,10 +1336,10 @@ mod tests {
         assert_eq!(refused(&["over_temperature=hot"]), "--bridge over_temperature=hot: HwBridge's over_temperature is a Real, and \"hot\" is not one");
         assert_eq!(refused(&["base_address=0xZZ"]), "--bridge base_address=0xZZ: HwBridge's base_address is an Integer, and \"0xZZ\" is not one");
         assert_eq!(refused(&["heater=1"]), "HwBridge has no variable heater");
-        // HwBridge's own range: over_temperature has none, sample_time 1e-4 to 10 s.
+        // HwBridge's own range: over_temperature has none, max_lateness 0 to 10 s.
         assert_eq!(
-            refused(&["sample_time=0"]),
-            "sample_time = 0 is outside HwBridge's range [0.0001, 10]"
+            refused(&["max_lateness=11"]),
+            "max_lateness = 11 is outside HwBridge's range [0, 10]"
         );
     }
 
@@ -1267,5 +1359,39 @@ mod tests {
             .unwrap();
         assert_eq!(ready.real_time_factor, Some(1.0));
         assert_eq!(ready.bridge, ["guardian=/opt/guardian"]);
+        assert_eq!(ready.guardian, None);
+        // A PCL-818HG's rig runs in its own time; hw-rig-emulator's may run faster.
+        let faster = |backend: &str| CardRun {
+            real_time_factor: Some(10.0),
+            ..card(backend, "none", &["guardian=/opt/guardian"])
+        };
+        assert_eq!(
+            faster("port").ready(root).unwrap_err(),
+            "--real-time-factor 10: a rig on the port backend runs in its own time (1); only hw-rig-emulator's, on socket, may run faster"
+        );
+        assert_eq!(
+            faster("socket").ready(root).unwrap().real_time_factor,
+            Some(10.0)
+        );
+    }
+
+    #[test]
+    fn the_fan_tolerance_and_the_device_are_refused_where_they_cannot_be() {
+        let root = Path::new("/nonexistent");
+        for tolerance in [0.0, -0.1, f64::NAN, 1.5] {
+            let card = CardRun {
+                fan_tolerance: tolerance,
+                ..card("emulated", "none", &[])
+            };
+            assert!(card
+                .ready(root)
+                .unwrap_err()
+                .starts_with(&format!("--fan-tolerance {tolerance}: ")));
+        }
+        let card = CardRun {
+            device: "/dev/port".into(),
+            ..card("emulated", "none", &[])
+        };
+        assert_eq!(card.ready(root).unwrap_err(), "--device /dev/port: the emulated card has no device; --backend socket, port or comedi names one");
     }
 }

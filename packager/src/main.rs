@@ -252,6 +252,7 @@ fn main() -> ExitCode {
                     fault: emulator_fault,
                     bridge,
                     fan_tolerance,
+                    guardian: None,
                 },
                 rig: absolute(rig),
                 out: absolute(out),

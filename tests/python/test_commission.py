@@ -449,3 +449,19 @@ def test_on_a_card_the_commissioned_controllers_are_accepted_on_the_card_as_the_
         trace = np.genfromtxt(out / "card" / f"{name}.csv", delimiter=",", names=True)
         assert trace.dtype.names == ("time", "r", "v", "y", "u", "lateness") and len(trace) == 6100 and np.all(np.abs(trace["v"] - 3.8) < 0.01), name
     assert card.da_writes()[-1][2] == 0, card.da_writes()[-3:]
+
+
+def test_the_logs_of_one_card_are_not_resumed_on_another(commissioned, tmp_path):
+    # The light rig's logs, made on the emulated card (logs/card.json says so), copied into
+    # a run on a card served by hw-rig-emulator: refused before any experiment, naming both
+    # cards, and the logs are kept as they were.
+    import shutil
+    _, out, _ = commissioned
+    assert json.loads((out / "logs" / "card.json").read_text()) == {"backend": "emulated", "device": ""}
+    other = tmp_path / "other"
+    shutil.copytree(out / "logs", other / "logs")
+    kept = {log.name: log.read_bytes() for log in (other / "logs").iterdir()}
+    run = commission(tmp_path, other, "--backend", "socket", "--device", f"unix:{tmp_path / 'card.sock'}")
+    assert run.returncode == 1, run.stdout + run.stderr
+    assert f"{other / 'logs'}: the logs there came from the card " in run.stderr and '"backend":"emulated"' in run.stderr and '"backend":"socket"' in run.stderr, run.stderr
+    assert {log.name: log.read_bytes() for log in (other / "logs").iterdir()} == kept
