@@ -16,9 +16,10 @@
 //! master runs the same experiments (`--write-plan` stops there; `examples/commission.py`
 //! runs it with fmpy), and `--from-logs` identifies from their logs, or from the six that
 //! `cargo xtask identify` reads. On a card whose fan is set by hand (`--backend socket`,
-//! `port` or `comedi`, in real time) the operator is asked for each experiment's fan on
-//! standard input, with the heater off and the card's reading shown, and told when the
-//! plan moves it; the judge's runs on the rig file's physics are then the prediction, and
+//! `port` or `comedi`, in real time) the plan is the one for a hand (each fan voltage held
+//! a minute at least, [`held_for_a_hand`]), and the operator is asked for each experiment's
+//! fan on standard input, with the heater off and the card's reading shown, and told when
+//! the plan moves it; the judge's runs on the rig file's physics are then the prediction, and
 //! the acceptance runs the commissioned controllers on the card ([`crate::card_acceptance`]).
 
 use std::path::{Path, PathBuf};
@@ -124,6 +125,9 @@ pub struct CardRun {
     pub bridge: Vec<String>,
     /// How near the operator must set the fan to the plan's (V, as the card reads it).
     pub fan_tolerance: f64,
+    /// The plan for a fan knob set by hand ([`held_for_a_hand`]) on the emulated card too,
+    /// to rehearse it (a real card always has it).
+    pub hand_plan: bool,
     /// The guardian of a real card that this command's own runs use, when `--bridge` names
     /// none: the one `cargo xtask package` built (not written into the plan, whose master
     /// has HwBridge's own, beside the FMU's library).
@@ -155,6 +159,11 @@ impl CardRun {
     /// Whether the card is HwBridge's emulated one, whose fan knob the command turns.
     pub fn emulated(&self) -> bool {
         self.backend == "emulated"
+    }
+
+    /// Whether the plan is the one for a fan knob set by hand.
+    pub fn fan_by_hand(&self) -> bool {
+        !self.emulated() || self.hand_plan
     }
 
     /// Refuses, before anything runs, what HwBridge would refuse (a factor outside its
@@ -633,6 +642,25 @@ fn log_file(planned: &Planned) -> String {
     format!("{}.csv", planned.role.name())
 }
 
+/// A fan knob set by hand moves at most once in this long (s).
+pub const HAND_HOLD: f64 = 60.0;
+
+/// The plan's fan for a knob set by hand: each level held at least `hold` samples. A move
+/// the plan makes sooner waits until then, and goes straight to the level the plan has
+/// reached by that time; the heater's excitation is the plan's.
+fn held_for_a_hand(v: &[f64], hold: usize) -> Vec<f64> {
+    let mut held = Vec::with_capacity(v.len());
+    let (mut level, mut since) = (v.first().copied().unwrap_or_default(), 0);
+    for &planned in v {
+        if planned != level && since >= hold {
+            (level, since) = (planned, 0);
+        }
+        held.push(level);
+        since += 1;
+    }
+    held
+}
+
 /// Writes the plan into `folder` for any master to run, each file whole or not at all:
 /// `plan.json` (each experiment's name, samples, inputs file, rig file and HwBridge start
 /// values, and the log it is to write), `<name>.inputs.csv` (`time,u,v`) and
@@ -648,7 +676,13 @@ fn write_plan(card: &CardRun, setting: &Setting, folder: &Path) -> Result<Vec<Pl
         files::replace_atomically(&folder.join(name), text.as_bytes())
             .map_err(|e| format!("{}: {e}", folder.join(name).display()))
     };
-    let plan = Experiments::plan(setting);
+    let mut plan = Experiments::plan(setting);
+    if card.fan_by_hand() {
+        let hold = (HAND_HOLD / SAMPLE_TIME).round() as usize;
+        for planned in &mut plan {
+            planned.inputs.1 = held_for_a_hand(&planned.inputs.1, hold);
+        }
+    }
     let mut entries = Vec::new();
     for planned in &plan {
         let (u, v) = &planned.inputs;
@@ -1298,7 +1332,22 @@ mod tests {
             bridge: bridge.iter().map(|b| (*b).to_owned()).collect(),
             fan_tolerance: 0.1,
             guardian: None,
+            hand_plan: false,
         }
+    }
+
+    #[test]
+    fn a_fan_set_by_hand_holds_each_level_and_then_takes_the_plans_latest() {
+        // Held at least 3 samples: the move to 2 at sample 2 waits until sample 3; the
+        // move to 3 at sample 5 waits until 6, when the plan is at 3 still; its move to 4
+        // at sample 7 and back to 3 at 8 are passed over (the hold has not ended); its move
+        // to 5 at sample 10 is taken.
+        let v = [1.0, 1.0, 2.0, 2.0, 2.0, 3.0, 3.0, 4.0, 3.0, 3.0, 5.0];
+        assert_eq!(
+            held_for_a_hand(&v, 3),
+            [1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 3.0, 3.0, 3.0, 3.0, 5.0]
+        );
+        assert_eq!(held_for_a_hand(&[], 3), Vec::<f64>::new());
     }
 
     #[test]

@@ -120,6 +120,11 @@ enum Task {
         /// comedi_ao_channel=1, over_temperature=70, guardian=PATH ...); repeatable
         #[arg(long, value_name = "NAME=VALUE")]
         bridge: Vec<String>,
+        /// The plan for a fan knob set by hand, each fan voltage held at least 60 s (the
+        /// heater's excitation as planned), on the emulated card too, to rehearse it; a card
+        /// whose fan is set by hand always has it
+        #[arg(long)]
+        hand_plan: bool,
         /// How near the fan the card reads must be to the plan's before an experiment starts
         /// on a card whose fan is set by hand (V)
         #[arg(long, default_value_t = 0.1)]
@@ -240,6 +245,7 @@ fn main() -> ExitCode {
             device,
             bridge,
             fan_tolerance,
+            hand_plan,
             real_time_factor,
             emulator_fault,
             samples,
@@ -253,6 +259,7 @@ fn main() -> ExitCode {
                     bridge,
                     fan_tolerance,
                     guardian: None,
+                    hand_plan,
                 },
                 rig: absolute(rig),
                 out: absolute(out),

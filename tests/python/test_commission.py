@@ -394,7 +394,9 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
     log = np.genfromtxt(out / "logs" / "estimation.csv", delimiter=",", names=True)
     assert log.dtype.names == ("time", "u", "v", "y", "lateness") and len(log) == 1000
     plan = np.genfromtxt(out / "plan" / "estimation.inputs.csv", delimiter=",", names=True)
-    assert len(turned) > 5 and np.round(plan["v"][0], 2) == turned[0], (turned, plan["v"][:3])
+    # The plan for a hand: its moves at least 60 s apart, each one asked for and followed.
+    moves = int(np.count_nonzero(np.diff(plan["v"])))
+    assert moves >= 1 and len(turned) == moves + 1 and np.round(plan["v"][0], 2) == turned[0], (turned, plan["v"][:3])
     assert np.mean(np.abs(log["v"] - np.round(plan["v"], 2)) < 0.01) > 0.95
     assert np.all(log["lateness"] >= 0) and np.median(log["lateness"]) < 0.005, log["lateness"].max()
     assert not (out / "logs" / "regime1.csv").exists()
@@ -465,3 +467,25 @@ def test_the_logs_of_one_card_are_not_resumed_on_another(commissioned, tmp_path)
     assert run.returncode == 1, run.stdout + run.stderr
     assert f"{other / 'logs'}: the logs there came from the card " in run.stderr and '"backend":"emulated"' in run.stderr and '"backend":"socket"' in run.stderr, run.stderr
     assert {log.name: log.read_bytes() for log in (other / "logs").iterdir()} == kept
+
+
+def test_the_plan_for_a_fan_set_by_hand_moves_it_once_a_minute_at_most_and_keeps_the_heaters(tmp_path):
+    # --hand-plan (a card whose fan is set by hand always has it): every fan voltage of every
+    # experiment held at least 60 s (600 samples), each move to a level of the paper's plan,
+    # and the heater's excitation the paper's plan's, sample for sample.
+    def plan(*options):
+        out = tmp_path / "_".join(("plan",) + options).replace("-", "")
+        run = commission(tmp_path, out, "--write-plan", "--samples", "2000", *options)
+        assert run.returncode == 0, run.stderr
+        return {f.name: np.genfromtxt(f, delimiter=",", names=True) for f in sorted((out / "plan").glob("*.inputs.csv"))}
+    paper, hand = plan(), plan("--hand-plan")
+    assert paper.keys() == hand.keys() and len(hand) == 28
+    moves = 0
+    for name, inputs in hand.items():
+        assert np.array_equal(inputs["u"], paper[name]["u"]), name
+        assert set(np.unique(inputs["v"])) <= set(np.unique(paper[name]["v"])), name
+        starts = np.concatenate([[0], np.nonzero(np.diff(inputs["v"]))[0] + 1])
+        assert np.all(np.diff(starts) >= 600), (name, np.diff(starts).min())
+        moves += len(starts) - 1
+    paper_moves = sum(int(np.count_nonzero(np.diff(inputs["v"]))) for inputs in paper.values())
+    assert 0 < moves < paper_moves / 3, (moves, paper_moves)
