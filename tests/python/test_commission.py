@@ -11,6 +11,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 import zipfile
 
@@ -354,7 +355,10 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
         command = [sys.executable, str(ROOT / "examples" / "commission.py"), "--plan", str(out / "plan"), "--fmu", str(DIST / "HwBridge.fmu")]
     errors = open(tmp_path / "stderr.txt", "w+")
     process = subprocess.Popen(command, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=errors, text=True)
-    said, turned = [], []
+    # A run that waits for an answer the script does not give fails here, not in CI's hour.
+    deadline = threading.Timer(180, process.kill)
+    deadline.start()
+    said, turned, reading = [], [], None
 
     def answer():
         process.stdin.write("\n")
@@ -374,13 +378,18 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
                 assert refusal == f"v = 3.00 V is not within 0.1 V of {target} V: turn the knob, then press Enter again\n", refusal
                 card.turn_knob(target)
                 turned.append(float(target))
+                # As an operator does: Enter once the card is seen to read the fan turned to.
+                reading = f"  the card reads v = {target} V\n"
+            elif line == reading:
                 answer()
+                reading = None
             elif line.startswith("turn the fan knob to "):
                 target = line.split("turn the fan knob to ")[1].split(" V")[0]
                 card.turn_knob(target)
                 turned.append(float(target))
         assert process.wait(timeout=60) == 1
     finally:
+        deadline.cancel()
         process.kill()
         card.close()
     errors.seek(0)
@@ -425,17 +434,24 @@ def test_on_a_card_the_commissioned_controllers_are_accepted_on_the_card_as_the_
     process = subprocess.Popen(["cargo", "xtask", "commission", "--backend", "socket", "--device", card.device, "--real-time-factor", "25", "--bridge", "max_lateness=1",
                                 "--rig", str(rig), "--from-model", str(model), "--out", str(out), "--factory", str(DIST), "--host-only", *ROOT_ALLOWED],
                                cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=open(tmp_path / "stderr.txt", "w"), text=True)
+    deadline = threading.Timer(400, process.kill)
+    deadline.start()
     asked = 0
     try:
         for line in process.stdout:
             if line.startswith("set the fan knob to 3.80 V"):
                 asked += 1
                 if asked == 1:
+                    # Turned, then Enter once the card is seen to read it; later, at 3.80 V already.
                     card.turn_knob("3.8")
-                process.stdin.write("\n")
-                process.stdin.flush()
+                    continue
+            elif line != "  the card reads v = 3.80 V\n":
+                continue
+            process.stdin.write("\n")
+            process.stdin.flush()
         returncode = process.wait(timeout=300)
     finally:
+        deadline.cancel()
         process.kill()
         card.close()
     report = (out / "report.md").read_text()
