@@ -1,0 +1,262 @@
+"""examples/sweep.py, the robustness study on Dask: its bound against the Rust judge's and a
+plain bisection, its fast loop against fmpy's own API, and the same rows from a serial run,
+a LocalCluster, a scheduler with two worker processes, and that cluster with a worker
+killed mid-study; a rig the plant refuses is a row with the plant's message."""
+
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from conftest import DIST, ROOT
+
+sys.path.insert(0, str(ROOT / "examples"))
+import closed_loop  # noqa: E402
+import sweep  # noqa: E402
+
+SEED = 7
+# The study the distributed runs are checked on: 12 rigs, 2 scenarios, tasks of 3 pairs.
+# The PID and the multiple-model controller only: the MPC (six times their cost a step) runs
+# in the command's test, and the rows do not depend on which controllers are in the study.
+RIGS, SCENARIOS, CHUNK = 12, 2, 3
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return sweep.plant_defaults(DIST / "HeatingPlant.fmu")
+
+
+@pytest.fixture(scope="module")
+def fmus():
+    every = sweep.controller_fmus(DIST, None)
+    return {name: every[name] for name in ("HeatingPlant", "PidController", "MultipleModelController")}
+
+
+@pytest.fixture(scope="module")
+def serial(fmus, shipped):
+    rigs = sweep.draw_rigs(RIGS, SEED, shipped)
+    rows, _ = sweep.study(fmus, rigs, SCENARIOS, SEED, chunk=CHUNK)
+    return rigs, rows
+
+
+def csv_text(rows, tmp_path, name):
+    path = tmp_path / name
+    sweep.write_results(rows, path)
+    return path.read_text()
+
+
+def test_the_bound_is_the_rust_judges_on_the_shipped_plant_and_a_plain_bisections_on_rigs(tmp_path, fmus, shipped):
+    # The Rust judge's minimum-time bound (fmu/design/src/bound.rs, 30 s free after the
+    # settling sample) of its four steps at 3.8 V over 150 s windows, against the study's
+    # (10 s free): within a sample.
+    subprocess.run(["cargo", "run", "--release", "--quiet", "-p", "closed-loop", "--bin", "judge", "--", "--dist", str(DIST),
+                    "--out", str(tmp_path)], cwd=ROOT, check=True, capture_output=True, timeout=600)
+    report = json.loads((tmp_path / "judge.json").read_text())
+    plant = sweep.loaded("HeatingPlant", fmus["HeatingPlant"])
+
+    def line_and_unit(rig, fan, samples):
+        rest = [sweep.plant_response(plant, rig, fan, u, u, 1)[0] for u in (0.0, sweep.U_MAX)]
+        alpha, beta = rest[0], (rest[1] - rest[0]) / sweep.U_MAX ** 2
+        return alpha, beta, (sweep.plant_response(plant, rig, fan, 0.0, sweep.U_MAX, samples) - alpha) / sweep.U_MAX ** 2
+
+    alpha, beta, unit = line_and_unit({}, report["fan"], 1500)
+    for r0, r1, _, minimum, _ in report["bounds"]:
+        assert abs(sweep.minimum_time(unit, alpha, beta, r0, r1, 1500) - minimum["settling_time"]) <= 1.0001 * sweep.T, (r0, r1)
+
+    # On drawn rigs, the study's search (up from the full heater's entry, a relaxed program
+    # first) against a plain bisection of the whole program over [0, the bang-then-hold's].
+    def plain(unit, r0, r1, samples):
+        p0, p1, p_max, band = (r0 - alpha) / beta, (r1 - alpha) / beta, sweep.U_MAX ** 2, sweep.BAND * abs(r1 - r0)
+        pulse = np.diff(unit[:samples], prepend=0.0)
+
+        def feasible(settle):
+            n = settle + sweep.FREE
+            k = np.arange(settle, samples)
+            lags = k[:, None] - np.arange(n)[None, :]
+            influence = np.where(lags >= 1, pulse[np.clip(lags, 0, samples - 1)], 0.0)
+            level = r0 + np.where(k > n, unit[np.clip(k - n, 0, samples - 1)], 0.0) * (p1 - p0) - influence.sum(axis=1) * p0
+            a, b = np.vstack([influence, -influence]), np.concatenate([r1 + band - level, band - r1 + level])
+            return linprog(np.zeros(n), A_ub=a, b_ub=b, bounds=[(0.0, p_max)] * n, method="highs").status == 0
+
+        low, high = 0, samples - sweep.FREE - 1
+        assert feasible(high)
+        while high - low > 1:
+            middle = (low + high) // 2
+            low, high = (low, middle) if feasible(middle) else (middle, high)
+        return high * sweep.T
+
+    for rig in sweep.draw_rigs(2, SEED, shipped):
+        alpha, beta, unit = line_and_unit(rig, 4.0, 700)
+        for f0, f1 in ((0.2, 0.8), (0.7, 0.4)):
+            r0, r1 = (alpha + beta * (sweep.HEATER_SPAN[0] ** 2 + f * (sweep.HEATER_SPAN[1] ** 2 - sweep.HEATER_SPAN[0] ** 2)) for f in (f0, f1))
+            assert sweep.minimum_time(unit, alpha, beta, r0, r1, 700) == pytest.approx(plain(unit, r0, r1, 700), abs=1e-9), (rig, r0, r1)
+
+
+def test_the_studys_loop_setpoints_and_measures_are_fmpys_and_closed_loops(fmus, shipped):
+    # On the shipped plant (spread 0):
+    rig = sweep.draw_rigs(1, SEED, shipped, spread=0.0)[0]
+    assert rig == {name: shipped[name] for name in sweep.PHYSICAL}
+    fraction, v, windows = sweep.draw_scenario(SEED, 0)
+    fan = v[0]
+    # - its setpoints are fractions of the range the plant holds at rest with 0.3 to 1.9 V
+    #   of heater: y is affine in p = u^2 there, so fraction f of it is held by
+    #   u^2 = 0.3^2 + f (1.9^2 - 0.3^2), by closed_loop's formula from the plant's parameters;
+    rows = sweep.run_pair(fmus, 0, rig, 0, (fraction, v, windows))
+    for row, (_, _, f0, f1) in zip(rows, windows):
+        for r, f in ((row["r0"], f0), (row["r1"], f1)):
+            assert closed_loop.heater_voltage_at_rest(DIST, r, fan) == pytest.approx(np.sqrt(0.09 + f * (3.61 - 0.09)), abs=1e-9)
+    # - its raw-ctypes loop gives the y and u of closed_loop.run_signals (fmpy's FMU2Slave
+    #   API) bit for bit;
+    low = rows[0]["r0"] - windows[0][2] * (rows[0]["r1"] - rows[0]["r0"]) / (windows[0][3] - windows[0][2])
+    span = (rows[0]["r1"] - rows[0]["r0"]) / (windows[0][3] - windows[0][2])
+    r = low + fraction * span
+    volts = [(first, end, low + f0 * span, low + f1 * span) for first, end, f0, f1 in windows]
+    u_start = closed_loop.heater_voltage_at_rest(DIST, r[0], fan)
+    plant = sweep.loaded("HeatingPlant", fmus["HeatingPlant"])
+    for name in ("PidController", "MultipleModelController"):
+        columns = closed_loop.run_signals(DIST, name, r, v, u_start, fan)
+        y, u = sweep.closed_loop_run(plant, sweep.loaded(name, fmus[name]), rig, r, v, u_start)
+        assert np.array_equal(y, columns[:, 3]) and np.array_equal(u, columns[:, 4]), name
+        # - and its step measures are closed_loop.measures' on each step's part before the
+        #   fan pulse, its total variation closed_loop.judge's there.
+        for measured, (first, end, r0, r1) in zip(sweep.judge_steps(y, u, v, volts, [10.0] * len(volts)), volts):
+            pulse = first + int(np.flatnonzero(v[first:end] != fan)[0])
+            m = closed_loop.measures(y[first:pulse], r0, r1, y[pulse - 50:pulse])
+            assert measured["settling"] == pytest.approx(m["settling"], abs=1e-9) and measured["ratio"] == pytest.approx(m["settling"] / 10.0)
+            assert measured["overshoot"] == pytest.approx(m["overshoot"], abs=1e-9)
+            assert measured["iae"] == pytest.approx(m["iae"], rel=1e-12)
+            expected = closed_loop.judge(columns[:pulse], [(first, pulse, r0, r1)])[0]["variation"]
+            assert measured["variation"] == pytest.approx(expected, rel=1e-12)
+            assert measured["pulse_peak"] == pytest.approx(np.max(np.abs(y[pulse:end] - r1)))
+
+
+def test_a_study_on_a_local_cluster_equals_the_serial_run(serial, fmus, tmp_path):
+    rigs, rows = serial
+    assert len(rows) == RIGS * SCENARIOS * 2 * sweep.STEPS and not any(row["error"] for row in rows)
+    client = sweep.connect(None, 2, tmp_path / "scratch")
+    try:
+        distributed, timing = sweep.study(fmus, rigs, SCENARIOS, SEED, client=client, chunk=CHUNK)
+    finally:
+        client.close()
+    assert timing["tasks"] == RIGS * SCENARIOS // CHUNK
+    assert csv_text(distributed, tmp_path, "cluster.csv") == csv_text(rows, tmp_path, "serial.csv")
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    """A `dask scheduler` and two `dask worker` processes on loopback, each started here
+    and stopped at the end: (address, {name: worker process})."""
+    dask = pathlib.Path(sys.executable).parent / "dask"
+    scheduler_file = tmp_path / "scheduler.json"
+    # Each process's scratch space in the test's folder, not Dask's default /tmp/dask-scratch-space.
+    env = dict(os.environ, DASK_TEMPORARY_DIRECTORY=str(tmp_path / "scratch"))
+    processes = {"scheduler": subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                                "--scheduler-file", str(scheduler_file)], cwd=tmp_path, env=env,
+                                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)}
+    deadline = time.monotonic() + 60
+    while not scheduler_file.exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert scheduler_file.exists(), "the scheduler did not start"
+    for name in ("worker1", "worker2"):
+        folder = tmp_path / name
+        folder.mkdir()
+        processes[name] = subprocess.Popen([str(dask), "worker", "--scheduler-file", str(scheduler_file), "--nthreads", "1",
+                                            "--no-nanny", "--no-dashboard", "--host", "127.0.0.1", "--local-directory", str(folder),
+                                            "--name", name], cwd=tmp_path, env=env,
+                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    address = json.loads(scheduler_file.read_text())["address"]
+    from distributed import Client
+    with Client(address) as probe:
+        probe.wait_for_workers(2, timeout=60)
+    yield address, processes
+    for name in ("worker1", "worker2", "scheduler"):  # the workers first: without a scheduler they wait for one
+        process = processes[name]
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGTERM)
+            try:
+                process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait(timeout=20)
+
+
+def test_a_study_through_a_scheduler_and_two_worker_processes_equals_it(serial, fmus, cluster, tmp_path):
+    rigs, rows = serial
+    address, _ = cluster
+    client = sweep.connect(address, None, None)
+    try:
+        assert len(client.scheduler_info()["workers"]) == 2
+        distributed, _ = sweep.study(fmus, rigs, SCENARIOS, SEED, client=client, chunk=CHUNK)
+        # Each worker unpacked each FMU once (the scattered bytes), not once per task.
+        unpacked = client.run(lambda: sorted(name for name, _ in sweep._LOADED))
+    finally:
+        client.close()
+    assert csv_text(distributed, tmp_path, "cluster.csv") == csv_text(rows, tmp_path, "serial.csv")
+    assert all(names == sorted(fmus) for names in unpacked.values()), unpacked
+
+
+def test_a_worker_killed_mid_study_loses_no_result(serial, fmus, cluster, tmp_path):
+    rigs, rows = serial
+    address, processes = cluster
+    killed = []
+
+    def kill_once(done, total):
+        if done == 1 and not killed:
+            os.killpg(processes["worker1"].pid, signal.SIGKILL)
+            killed.append(done)
+
+    client = sweep.connect(address, None, None)
+    try:
+        distributed, _ = sweep.study(fmus, rigs, SCENARIOS, SEED, client=client, chunk=CHUNK, on_result=kill_once)
+        left = len(client.scheduler_info()["workers"])
+    finally:
+        client.close()
+    assert killed and processes["worker1"].wait(timeout=30) == -signal.SIGKILL and left == 1
+    assert csv_text(distributed, tmp_path, "cluster.csv") == csv_text(rows, tmp_path, "serial.csv")
+
+
+def test_a_rig_the_plant_refuses_is_a_failure_with_its_message_and_the_study_goes_on(fmus, shipped):
+    rigs = sweep.draw_rigs(3, SEED, shipped)
+    rigs[1] = dict(rigs[1], C=0.0)
+    rows, _ = sweep.study(fmus, rigs, 1, SEED, chunk=1)
+    refused = [row for row in rows if row["rig"] == 1]
+    assert [row["controller"] for row in refused] == ["PidController", "MultipleModelController"]
+    assert all(row["error"] == "HeatingPlant: fmi2ExitInitializationMode: C = 0: must be positive" for row in refused), refused
+    assert [row["rig"] for row in rows if not row["error"]] == [0] * 2 * sweep.STEPS + [2] * 2 * sweep.STEPS
+
+
+def test_the_command_writes_the_same_results_on_one_worker_and_two_and_a_report_that_counts_them(tmp_path):
+    outputs = []
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        result = subprocess.run([sys.executable, str(ROOT / "examples" / "sweep.py"), "--rigs", "3", "--scenarios", "1", "--seed", "3",
+                                 "--workers", str(workers), "--chunk", "1", "--dist", str(DIST), "--out", str(out)],
+                                cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert result.returncode == 0, result.stdout + result.stderr
+        outputs.append(out)
+    first, second = ((out / "results.csv").read_text() for out in outputs)
+    assert first == second
+    import csv
+    rows = list(csv.DictReader(open(outputs[0] / "results.csv")))
+    assert {row["controller"] for row in rows} == set(sweep.SHIPPED) and len(rows) == 3 * 3 * sweep.STEPS
+    report = (outputs[0] / "report.md").read_text()
+    for name in sweep.SHIPPED:
+        runs = {}
+        for row in rows:
+            if row["controller"] == name:
+                ratio = float(row["ratio"]) if row["ratio"] else np.inf
+                ok = ratio <= sweep.TARGET_RATIO and float(row["overshoot"]) <= sweep.TARGET_OVERSHOOT
+                assert ok == (row["passed"] == "1"), row
+                runs.setdefault(row["rig"], []).append(ok)
+        passed = sum(all(steps) for steps in runs.values())
+        assert f"| {name} | 3 | 0 | {passed} ({100 * passed / 3:.1f} %) |" in report, report
+    for figure in ("ratios.png", "pass_by_parameter.png"):
+        assert (outputs[0] / figure).stat().st_size > 10_000
+    assert not list(tmp_path.glob("**/dask-scratch*"))
