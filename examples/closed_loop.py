@@ -21,6 +21,7 @@ import argparse
 import functools
 import json
 import pathlib
+import sys
 import zipfile
 
 import numpy as np
@@ -73,6 +74,15 @@ def finish_figure(figure, axes, columns, title, path, dpi):
     figure.tight_layout()
     figure.savefig(path, dpi=dpi)
     plt.close(figure)
+
+
+def progress_bar(total, unit, description):
+    """tqdm's bar on standard error: redrawn on a terminal; elsewhere (a log file, CI) about
+    ten updates in all, not one a sample."""
+    from tqdm import tqdm
+    if sys.stderr.isatty():
+        return tqdm(total=total, unit=unit, desc=description)
+    return tqdm(total=total, unit=unit, desc=description, mininterval=0.0, miniters=max(1, total // 10))
 
 
 class Slave:

@@ -106,11 +106,6 @@ def pacing(columns, wall, factor):
                 wall=wall, expected_wall=simulated / factor)
 
 
-def bar(done, total, width=40):
-    filled = width * done // total
-    print(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} samples", end="" if done < total else "\n", flush=True)
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--dist", default="dist")
@@ -126,8 +121,10 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     steps = int(round(args.stop_time / T))
     scope = scope_slave(args.dist, args.scope, "Real-time loop: HwBridge (emulated card), fmpy", SCOPE_CHANNELS) if args.scope else None
-    columns, wall = run(args.dist, args.real_time_factor, steps, bridge_parameters={"max_lateness": args.max_lateness}, progress=bar,
-                        observe=scope and (lambda row: watch(scope, row)), controller_name=args.controller)
+    with closed_loop.progress_bar(steps, "sample", "real-time loop") as bar:
+        columns, wall = run(args.dist, args.real_time_factor, steps, bridge_parameters={"max_lateness": args.max_lateness},
+                            progress=lambda done, total: bar.update(), observe=scope and (lambda row: watch(scope, row)),
+                            controller_name=args.controller)
     if scope:
         scope.close()
     np.savetxt(out / "loop.csv", columns, delimiter=",", header=",".join(columns_of(args.controller)), comments="")

@@ -411,7 +411,7 @@ def study(fmus, rigs, scenarios, seed, client=None, chunk=CHUNK, on_result=None)
     chunks = [pairs[k:k + chunk] for k in range(0, len(pairs), chunk)]
     started = time.perf_counter()
     results = []
-    progress = _progress(len(chunks))
+    progress = closed_loop.progress_bar(len(chunks), "task", "sweep")
     if client is None:
         for pairs_of_task in chunks:
             results.append(run_chunk(fmus, pairs_of_task, rigs, seed))
@@ -433,11 +433,6 @@ def study(fmus, rigs, scenarios, seed, client=None, chunk=CHUNK, on_result=None)
     rows = sorted((row for rows, _ in results for row in rows),
                   key=lambda row: (row["rig"], row["scenario"], order[row["controller"]], -1 if row["step"] == "" else row["step"]))
     return rows, dict(wall=time.perf_counter() - started, tasks=len(chunks), compute=sum(t for _, t in results))
-
-
-def _progress(total):
-    from tqdm import tqdm
-    return tqdm(total=total, unit="task", desc="sweep", mininterval=0.5 if sys.stderr.isatty() else 30.0)
 
 
 def connect(scheduler, workers, scratch):
