@@ -82,7 +82,8 @@ def progress_bar(total, unit, description):
     from tqdm import tqdm
     if sys.stderr.isatty():
         return tqdm(total=total, unit=unit, desc=description)
-    return tqdm(total=total, unit=unit, desc=description, mininterval=0.0, miniters=max(1, total // 10))
+    # (maxinterval: tqdm's monitor thread would otherwise drop miniters to 1 after 10 s)
+    return tqdm(total=total, unit=unit, desc=description, mininterval=0.0, miniters=max(1, total // 10), maxinterval=float("inf"))
 
 
 class Slave:
