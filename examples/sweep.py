@@ -128,8 +128,9 @@ class Fmu:
     after another: `start` instantiates and initialises, `free` frees (the library stays)."""
 
     def __init__(self, name, data):
-        folder = tempfile.mkdtemp(prefix=f"{name}-", dir=_scratch())
-        archive = pathlib.Path(folder) / f"{name}.fmu"
+        stem = name.replace("/", "-")  # commissioned/<Name>
+        folder = tempfile.mkdtemp(prefix=f"{stem}-", dir=_scratch())
+        archive = pathlib.Path(folder) / f"{stem}.fmu"
         archive.write_bytes(data)
         self.md = read_model_description(str(archive))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}

@@ -260,3 +260,20 @@ def test_the_command_writes_the_same_results_on_one_worker_and_two_and_a_report_
     for figure in ("ratios.png", "pass_by_parameter.png"):
         assert (outputs[0] / figure).stat().st_size > 10_000
     assert not list(tmp_path.glob("**/dask-scratch*"))
+
+
+def test_a_commissioned_folder_adds_its_controllers_by_name_and_a_folder_without_any_is_refused(tmp_path, fmus, shipped):
+    import shutil
+
+    folder = tmp_path / "commissioned"
+    folder.mkdir()
+    shutil.copy(DIST / "PidController.fmu", folder)
+    chosen = sweep.controller_fmus(DIST, folder, skip=("MpcController",))
+    assert list(chosen) == ["HeatingPlant", "PidController", "MultipleModelController", "commissioned/PidController"]
+    # The same FMU under two names gives the same rows.
+    rows, _ = sweep.study({name: chosen[name] for name in ("HeatingPlant", "PidController", "commissioned/PidController")},
+                          sweep.draw_rigs(1, SEED, shipped), 1, SEED)
+    strip = lambda name: [{k: v for k, v in row.items() if k != "controller"} for row in rows if row["controller"] == name]
+    assert strip("PidController") == strip("commissioned/PidController") and len(strip("PidController")) == sweep.STEPS
+    with pytest.raises(SystemExit, match="holds none of PidController.fmu, MultipleModelController.fmu, MpcController.fmu"):
+        sweep.controller_fmus(DIST, tmp_path / "empty")
