@@ -11,7 +11,8 @@ uses a cluster of your own (its workers need this environment's fmpy, numpy and 
 the FMUs and this code are sent to them); `--serial` runs it in this process, no Dask.
 
 - Rigs: each physical parameter of the heating plant drawn uniformly within +-`--spread`
-  of the shipped value (delays rounded to whole samples), rig i from seed (S, 0, i).
+  of the shipped value, or of `--rig FILE`'s (delays rounded to whole samples), rig i from
+  seed (S, 0, i).
 - Scenarios: scenario j from seed (S, 1, j), by examples/closed_loop.py's generator: a fan
   voltage in [3.5, 4.5] V, then a first setpoint and `STEPS` steps, each held `HOLD` s, as
   fractions of the rig's own range at that fan (its outputs at rest under 0.3 to 1.9 V of
@@ -31,13 +32,13 @@ import argparse
 import csv
 import ctypes
 import hashlib
-import io
+import json
 import os
 import pathlib
 import sys
 import tempfile
+import threading
 import time
-import zipfile
 
 import numpy as np
 from fmpy import extract, read_model_description
@@ -71,13 +72,14 @@ CHUNK = 4
 MEASURES = ("bound", "settling", "ratio", "overshoot", "iae", "variation", "pulse_peak")
 
 
-def draw_rigs(count, seed, shipped, spread=SPREAD):
+def draw_rigs(count, seed, shipped, spread=SPREAD, fixed=None):
     """`count` rigs: {parameter: value} for every name in PHYSICAL, each the `shipped` value
-    times a factor uniform in [1 - spread, 1 + spread], rig i drawn from seed (seed, 0, i)."""
+    times a factor uniform in [1 - spread, 1 + spread], rig i drawn from seed (seed, 0, i);
+    and the `fixed` values of other parameters, the same for every rig."""
     rigs = []
     for i in range(count):
         rng = np.random.default_rng([seed, 0, i])
-        rig = {name: float(shipped[name] * rng.uniform(1.0 - spread, 1.0 + spread)) for name in PHYSICAL}
+        rig = dict(fixed or {}, **{name: float(shipped[name] * rng.uniform(1.0 - spread, 1.0 + spread)) for name in PHYSICAL})
         for name in DELAYS:
             rig[name] = round(rig[name] / T) / round(1.0 / T)
         rigs.append(rig)
@@ -100,12 +102,20 @@ def draw_scenario(seed, j):
 
 # --- On a worker: the FMUs, loaded once per worker process ----------------------------------
 
+# Per thread (a worker may run tasks on several): the loaded FMUs, and what the FMU being
+# called logged since its last instance started.
 _LOADED = {}
-_MESSAGES = []
+_THREAD = threading.local()
+
+
+def _messages():
+    if not hasattr(_THREAD, "messages"):
+        _THREAD.messages = []
+    return _THREAD.messages
 
 
 def _log(environment, instance, status, category, message):
-    _MESSAGES.append(message.decode("utf-8", "replace") if message else "")
+    _messages().append(message.decode("utf-8", "replace") if message else "")
 
 
 _CALLBACKS = fmi2CallbackFunctions()
@@ -141,7 +151,7 @@ class Fmu:
 
     def start(self, reals):
         """A new instance with the given start values and inputs, initialised."""
-        del _MESSAGES[:]
+        del _messages()[:]
         try:
             self.fmu.instantiate(callbacks=_CALLBACKS)
             self.component = self.fmu.component
@@ -151,7 +161,7 @@ class Fmu:
             self.fmu.exitInitializationMode()
         except Exception as error:
             self.free()
-            raise RunFailed(f"{self.md.modelName}: {'; '.join(_MESSAGES) or error}") from None
+            raise RunFailed(f"{self.md.modelName}: {'; '.join(_messages()) or error}") from None
 
     def port(self, *names):
         """A (value references, values) pair of ctypes arrays for `names`."""
@@ -160,7 +170,7 @@ class Fmu:
     def call(self, function, *args):
         status = self.raw[function](self.component, *args)
         if status > 1:
-            raise RunFailed(f"{self.md.modelName}: {function} returned {status}: {'; '.join(_MESSAGES)}")
+            raise RunFailed(f"{self.md.modelName}: {function} returned {status}: {'; '.join(_messages())}")
 
     def free(self):
         if self.component is not None:
@@ -184,8 +194,8 @@ _PRIVATE = []
 
 
 def loaded(name, data):
-    """The worker's Fmu for these bytes, unpacked the first time they are seen."""
-    key = (name, hashlib.sha256(data).hexdigest())
+    """This thread's Fmu for these bytes, unpacked the first time they are seen."""
+    key = (name, hashlib.sha256(data).hexdigest(), threading.get_ident())
     if key not in _LOADED:
         _LOADED[key] = Fmu(name, data)
     return _LOADED[key]
@@ -439,17 +449,20 @@ def study(fmus, rigs, scenarios, seed, client=None, chunk=CHUNK, on_result=None)
 def connect(scheduler, workers, scratch):
     """A client of the cluster at `scheduler`, or of a new LocalCluster of `workers`
     single-threaded processes whose scratch space is `scratch`; this code sent to each
-    worker (it imports closed_loop, then sweep)."""
+    worker, which imports it as it unpickles the first task."""
     import dask
     from distributed import Client
     if scheduler:
         client = Client(scheduler)
     else:  # the client owns the LocalCluster it starts, and closes it with itself
         with dask.config.set({"temporary-directory": str(scratch)}):  # not Dask's default, /tmp/dask-scratch-space
-            client = Client(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None, local_directory=str(scratch))
+            client = Client(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
+                            local_directory=str(scratch))
+    # Not imported on upload (load=False): a LocalCluster's scheduler runs in this process,
+    # and an import there would reload this module from the scheduler's folder.
     here = pathlib.Path(__file__).resolve().parent
-    client.upload_file(str(here / "closed_loop.py"), load=False)
-    client.upload_file(str(here / "sweep.py"))
+    for module in ("closed_loop.py", "sweep.py"):
+        client.upload_file(str(here / module), load=False)
     return client
 
 
@@ -507,7 +520,7 @@ def summarise(rows, rigs, shipped, timing, args_text):
                      + ", ".join(f"{q(overshoot, p):.1f}" for p in (50, 90, 100)) + " | "
                      + ", ".join(f"{q(variation, p):.2f}" for p in (50, 90)) + " |")
     lines += ["", "A step that does not settle before its pulse counts as an infinite ratio.", "",
-              "## The worst rigs", "", "Per controller, the five runs with the largest settling ratio (parameters as factors of the shipped values):", ""]
+              "## The worst rigs", "", "Per controller, the five runs with the largest settling ratio (parameters as factors of the population's centre):", ""]
     for name in controllers:
         worst = sorted(((max((np.inf if np.isnan(s["ratio"]) else s["ratio"]) for s in r), key) for key, r in runs.items()
                         if key[0] == name and not r[0]["error"]), reverse=True)[:5]
@@ -560,11 +573,32 @@ def figures(rows, rigs, shipped, out):
         axis.grid(True, alpha=0.3)
     axes.flat[-1].axis("off")
     axes.flat[0].legend(fontsize=7)
-    figure.supxlabel("the parameter as a factor of the shipped value")
+    figure.supxlabel("the parameter as a factor of the centre's value")
     figure.supylabel("runs passed")
     figure.tight_layout()
     figure.savefig(out / "pass_by_parameter.png", dpi=90)
     plt.close(figure)
+
+
+def centre(shipped, path, parser):
+    """The shipped values with those of the rig file at `path`, and the file's values of
+    parameters not drawn (say `noise_std`); a file that is not a JSON object of the plant's
+    parameter names and finite numbers is refused, naming what is wrong."""
+    try:
+        rig = json.loads(pathlib.Path(path).read_text())
+    except (OSError, ValueError) as error:
+        parser.error(f"--rig {path}: {error}")
+    if not isinstance(rig, dict):
+        parser.error(f"--rig {path}: not a JSON object")
+    for name, value in rig.items():
+        if name not in shipped:
+            parser.error(f"--rig {path}: {name!r} is not a parameter of HeatingPlant.fmu ({', '.join(sorted(shipped))})")
+        if name in ("u_start", "v_start"):
+            parser.error(f"--rig {path}: {name} is the study's: each loop starts at rest at its first setpoint")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+            parser.error(f"--rig {path}: {name} = {value!r} is not a finite number")
+    values = {name: float(value) for name, value in rig.items()}
+    return dict(shipped, **values), {name: value for name, value in values.items() if name not in PHYSICAL}
 
 
 def main():
@@ -578,7 +612,9 @@ def main():
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="an existing Dask scheduler instead of a LocalCluster")
     parser.add_argument("--workers", type=int, default=os.cpu_count(), help="the LocalCluster's worker processes")
     parser.add_argument("--chunk", type=int, default=CHUNK, help="(rig, scenario) pairs per task")
-    parser.add_argument("--spread", type=float, default=SPREAD, help="each parameter within +- this share of the shipped value")
+    parser.add_argument("--spread", type=float, default=SPREAD, help="each parameter within +- this share of the centre's value")
+    parser.add_argument("--rig", metavar="FILE", help="the population's centre: a JSON object of the heating plant's parameters "
+                        "(commission's --rig file; missing keys keep the shipped values)")
     parser.add_argument("--skip", action="append", default=[], choices=SHIPPED, metavar="NAME",
                         help="leave out this controller (repeatable; the MPC costs six times the others a step)")
     parser.add_argument("--serial", action="store_true", help="in this process, without Dask")
@@ -588,13 +624,15 @@ def main():
             parser.error(f"--{name} must be at least 1")
     if not 0.0 <= args.spread < 1.0:
         parser.error("--spread must be in [0, 1)")
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     if len(set(args.skip)) == len(SHIPPED):
         parser.error("--skip leaves no controller")
     fmus = controller_fmus(args.dist, args.controllers, args.skip)
-    shipped = plant_defaults(pathlib.Path(args.dist) / "HeatingPlant.fmu")
-    rigs = draw_rigs(args.rigs, args.seed, shipped, args.spread)
+    shipped, fixed = plant_defaults(pathlib.Path(args.dist) / "HeatingPlant.fmu"), {}
+    if args.rig:
+        shipped, fixed = centre(shipped, args.rig, parser)
+    rigs = draw_rigs(args.rigs, args.seed, shipped, args.spread, fixed)
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="thermo-sweep-dask-") as scratch:
         client = None if args.serial else connect(args.scheduler, args.workers, scratch)
         try:
@@ -605,7 +643,7 @@ def main():
                 client.close()
     write_results(rows, out / "results.csv")
     where = "serially" if args.serial else (f"on {args.scheduler}" if args.scheduler else f"on a LocalCluster of {args.workers} workers")
-    report = summarise(rows, rigs, shipped, timing, f"{args.scenarios} scenario(s) each, seed {args.seed}, spread {args.spread:g}, {where}")
+    report = summarise(rows, rigs, shipped, timing, f"{args.scenarios} scenario(s) each, seed {args.seed}, spread {args.spread:g} around {args.rig or 'the shipped plant'}, {where}")
     figures(rows, rigs, shipped, out)
     (out / "report.md").write_text(report)
     print(report.split("\n## ")[0])

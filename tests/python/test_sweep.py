@@ -149,10 +149,14 @@ def test_a_study_on_a_local_cluster_equals_the_serial_run(serial, fmus, tmp_path
     assert csv_text(distributed, tmp_path, "cluster.csv") == csv_text(rows, tmp_path, "serial.csv")
 
 
+# The cluster's workers and their threads: the second runs two tasks at once.
+WORKERS = {"worker1": 1, "worker2": 2}
+
+
 @pytest.fixture
 def cluster(tmp_path):
-    """A `dask scheduler` and two `dask worker` processes on loopback, each started here
-    and stopped at the end: (address, {name: worker process})."""
+    """A `dask scheduler` and two `dask worker` processes (WORKERS) on loopback, each started
+    here and stopped at the end: (address, {name: process})."""
     dask = pathlib.Path(sys.executable).parent / "dask"
     scheduler_file = tmp_path / "scheduler.json"
     # Each process's scratch space in the test's folder, not Dask's default /tmp/dask-scratch-space.
@@ -164,10 +168,10 @@ def cluster(tmp_path):
     while not scheduler_file.exists() and time.monotonic() < deadline:
         time.sleep(0.2)
     assert scheduler_file.exists(), "the scheduler did not start"
-    for name in ("worker1", "worker2"):
+    for name, threads in WORKERS.items():
         folder = tmp_path / name
         folder.mkdir()
-        processes[name] = subprocess.Popen([str(dask), "worker", "--scheduler-file", str(scheduler_file), "--nthreads", "1",
+        processes[name] = subprocess.Popen([str(dask), "worker", "--scheduler-file", str(scheduler_file), "--nthreads", str(threads),
                                             "--no-nanny", "--no-dashboard", "--host", "127.0.0.1", "--local-directory", str(folder),
                                             "--name", name], cwd=tmp_path, env=env,
                                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
@@ -194,12 +198,15 @@ def test_a_study_through_a_scheduler_and_two_worker_processes_equals_it(serial, 
     try:
         assert len(client.scheduler_info()["workers"]) == 2
         distributed, _ = sweep.study(fmus, rigs, SCENARIOS, SEED, client=client, chunk=CHUNK)
-        # Each worker unpacked each FMU once (the scattered bytes), not once per task.
-        unpacked = client.run(lambda: sorted(name for name, _ in sweep._LOADED))
+        # Each worker unpacked each FMU once a thread (from the scattered bytes), not once a task.
+        unpacked = client.run(lambda: [key[0] for key in sweep._LOADED])
+        threads = {info["name"]: info["nthreads"] for info in client.scheduler_info()["workers"].values()}
     finally:
         client.close()
     assert csv_text(distributed, tmp_path, "cluster.csv") == csv_text(rows, tmp_path, "serial.csv")
-    assert all(names == sorted(fmus) for names in unpacked.values()), unpacked
+    assert sorted(threads.values()) == [1, 2]
+    for names in unpacked.values():
+        assert set(names) == set(fmus) and all(names.count(name) <= 2 for name in fmus), unpacked
 
 
 def test_a_worker_killed_mid_study_loses_no_result(serial, fmus, cluster, tmp_path):
@@ -277,3 +284,29 @@ def test_a_commissioned_folder_adds_its_controllers_by_name_and_a_folder_without
     assert strip("PidController") == strip("commissioned/PidController") and len(strip("PidController")) == sweep.STEPS
     with pytest.raises(SystemExit, match="holds none of PidController.fmu, MultipleModelController.fmu, MpcController.fmu"):
         sweep.controller_fmus(DIST, tmp_path / "empty")
+
+
+def test_a_rig_file_centres_the_population_and_a_bad_one_is_refused_by_name(tmp_path):
+    # Rig i is the same draw around any centre: its factor of the centre's C is the same.
+    (tmp_path / "light.json").write_text('{"C": 30, "noise_std": 0.004}')
+    outputs = {}
+    for name, extra in (("shipped", []), ("light", ["--rig", str(tmp_path / "light.json")])):
+        out = tmp_path / name
+        result = subprocess.run([sys.executable, str(ROOT / "examples" / "sweep.py"), "--rigs", "2", "--scenarios", "1", "--serial",
+                                 "--skip", "MpcController", "--skip", "MultipleModelController", "--dist", str(DIST), "--out", str(out), *extra],
+                                capture_output=True, text=True, timeout=600)
+        assert result.returncode == 0, result.stderr
+        import csv
+        outputs[name] = list(csv.DictReader(open(out / "results.csv")))
+    shipped = sweep.plant_defaults(DIST / "HeatingPlant.fmu")
+    for a, b in zip(outputs["shipped"], outputs["light"]):
+        assert float(b["C"]) / 30 == pytest.approx(float(a["C"]) / shipped["C"], rel=1e-12)
+        assert b["G"] == a["G"]
+    assert "around" in (tmp_path / "light" / "report.md").read_text().splitlines()[0]
+    for text, message in (('{"C": 30, "Cx": 1}', "'Cx' is not a parameter of HeatingPlant.fmu"), ('{"C": "30"}', "C = '30' is not a finite number"),
+                          ('{"u_start": 1}', "u_start is the study's"), ("[30]", "not a JSON object")):
+        (tmp_path / "bad.json").write_text(text)
+        result = subprocess.run([sys.executable, str(ROOT / "examples" / "sweep.py"), "--rig", str(tmp_path / "bad.json"), "--dist", str(DIST),
+                                 "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and message in result.stderr, (text, result.stderr)
+        assert not (tmp_path / "bad").exists()
