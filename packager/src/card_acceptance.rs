@@ -17,7 +17,7 @@ use hw_bridge::model::vr;
 use identification::experiments::SAMPLE_TIME;
 use serde_json::Value;
 
-use crate::commission::{Bridge, CardRun, Operator};
+use crate::card::{Bridge, CardRun, Operator};
 
 /// Before the judge's scenario the loop holds its first setpoint this long, unmeasured (s),
 /// so that the card's rig starts near rest there, as the judge's simulation starts at rest.

@@ -1,5 +1,6 @@
 //! The workspace's task runner, invoked as `cargo xtask <task>`.
 
+mod card;
 mod card_acceptance;
 mod commission;
 mod design_cache;
@@ -30,7 +31,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Task {
-    /// Build every FMU in release and write dist/<Name>.fmu
+    /// Build every FMU in release and write `dist/<Name>.fmu`
     Package {
         /// Where to write the .fmu files
         #[arg(long, default_value = "dist")]
@@ -251,7 +252,7 @@ fn main() -> ExitCode {
             samples,
         } => {
             let job = commission::Commission {
-                card: commission::CardRun {
+                card: card::CardRun {
                     backend,
                     device,
                     real_time_factor,
