@@ -31,7 +31,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Task {
-    /// Build every FMU in release and write `dist/<Name>.fmu`
+    /// Build every FMU in release and write dist/<Name>.fmu
     Package {
         /// Where to write the .fmu files
         #[arg(long, default_value = "dist")]
