@@ -144,20 +144,25 @@ class Fmu:
         archive.write_bytes(data)
         self.md = read_model_description(str(archive))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.type = {v.name: v.type for v in self.md.modelVariables}
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(str(archive), unzipdir=str(pathlib.Path(folder) / "unzipped")),
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.raw = {f: self.fmu._functions[f] for f in ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep", "fmi2FreeInstance")}
         self.component = None
 
-    def start(self, reals):
-        """A new instance with the given start values and inputs, initialised."""
+    def start(self, values):
+        """A new instance with the given start values and inputs, each set as its variable's
+        type (Real, Integer or Boolean), initialised."""
         del _messages()[:]
         try:
             self.fmu.instantiate(callbacks=_CALLBACKS)
             self.component = self.fmu.component
             self.fmu.setupExperiment(startTime=0.0)
             self.fmu.enterInitializationMode()
-            self.fmu.setReal([self.vr[k] for k in reals], list(reals.values()))
+            for kind, setter in (("Real", self.fmu.setReal), ("Integer", self.fmu.setInteger), ("Boolean", self.fmu.setBoolean)):
+                names = [name for name in values if self.type[name] == kind]
+                if names:
+                    setter([self.vr[name] for name in names], [values[name] for name in names])
             self.fmu.exitInitializationMode()
         except Exception as error:
             self.free()
@@ -513,7 +518,7 @@ def summarise(rows, rigs, shipped, timing, args_text):
         overshoot = np.array([s["overshoot"] for s in steps])
         variation = np.array([s["variation"] for s in steps])
         passed = sum(1 for r in mine if all(s.get("passed") for s in r))
-        q = lambda a, p: np.percentile(a, p) if len(a) else np.nan
+        q = lambda a, p: np.percentile(a, p, method="inverted_cdf") if len(a) else np.nan  # a value of a, inf included
         lines.append(f"| {name} | {len(mine)} | {refused} | {passed} ({100 * passed / len(mine):.1f} %) | "
                      f"{sum(s['passed'] for s in steps)}/{len(steps)} | "
                      + ", ".join(f"{q(ratio, p):.2f}" for p in (50, 90, 99, 100)) + " | "
@@ -597,7 +602,12 @@ def centre(shipped, path, parser):
             parser.error(f"--rig {path}: {name} is the study's: each loop starts at rest at its first setpoint")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
             parser.error(f"--rig {path}: {name} = {value!r} is not a finite number")
-    values = {name: float(value) for name, value in rig.items()}
+    values = {name: value if isinstance(value, int) and name == "seed" else float(value) for name, value in rig.items()}
+    if "seed" in values and not isinstance(values["seed"], int):
+        parser.error(f"--rig {path}: seed = {rig['seed']!r} is not a whole number")
+    if values.pop("noise_std", 0.0):
+        print(f"note: --rig {path}'s noise_std is left out: the study judges the loop without sensor noise (the judge's nominal "
+              "condition), as a 2 % band on a noisy output would measure the noise", file=sys.stderr)
     return dict(shipped, **values), {name: value for name, value in values.items() if name not in PHYSICAL}
 
 

@@ -296,6 +296,8 @@ def test_a_rig_file_centres_the_population_and_a_bad_one_is_refused_by_name(tmp_
                                  "--skip", "MpcController", "--skip", "MultipleModelController", "--dist", str(DIST), "--out", str(out), *extra],
                                 capture_output=True, text=True, timeout=600)
         assert result.returncode == 0, result.stderr
+        # The noise is left out, said so: the study judges the noise-free loop.
+        assert ("noise_std is left out" in result.stderr) == (name == "light"), result.stderr
         import csv
         outputs[name] = list(csv.DictReader(open(out / "results.csv")))
     shipped = sweep.plant_defaults(DIST / "HeatingPlant.fmu")
@@ -304,7 +306,8 @@ def test_a_rig_file_centres_the_population_and_a_bad_one_is_refused_by_name(tmp_
         assert b["G"] == a["G"]
     assert "around" in (tmp_path / "light" / "report.md").read_text().splitlines()[0]
     for text, message in (('{"C": 30, "Cx": 1}', "'Cx' is not a parameter of HeatingPlant.fmu"), ('{"C": "30"}', "C = '30' is not a finite number"),
-                          ('{"u_start": 1}', "u_start is the study's"), ("[30]", "not a JSON object")):
+                          ('{"u_start": 1}', "u_start is the study's"), ("[30]", "not a JSON object"),
+                          ('{"seed": 1.5}', "seed = 1.5 is not a whole number")):
         (tmp_path / "bad.json").write_text(text)
         result = subprocess.run([sys.executable, str(ROOT / "examples" / "sweep.py"), "--rig", str(tmp_path / "bad.json"), "--dist", str(DIST),
                                  "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=60)
