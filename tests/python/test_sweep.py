@@ -313,3 +313,18 @@ def test_a_rig_file_centres_the_population_and_a_bad_one_is_refused_by_name(tmp_
                                  "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=60)
         assert result.returncode == 2 and message in result.stderr, (text, result.stderr)
         assert not (tmp_path / "bad").exists()
+
+
+def test_on_the_shipped_plant_the_multiple_model_controller_settles_random_steps_near_the_bound(fmus, shipped):
+    # Off the judge's four steps, on scenarios no design saw (seed 5: fans 3.5 to 4.5 V,
+    # setpoints across the range): every step of ten scenarios within 2 times the bound, at
+    # most 0.5 % overshoot, and at 1.3 times at the median (docs/control.md measured 1.16 at
+    # p50 and 1.90 at worst over forty; the MPC there went past 2 % overshoot on 24 steps of
+    # 120, which this test does not hold it to).
+    rig = sweep.draw_rigs(1, 5, shipped, spread=0.0)
+    mine = {name: fmus[name] for name in ("HeatingPlant", "MultipleModelController")}
+    rows, _ = sweep.study(mine, rig, 10, 5, chunk=10)
+    assert len(rows) == 10 * sweep.STEPS and not any(row["error"] for row in rows)
+    ratios = np.array([row["ratio"] for row in rows])
+    assert np.all(ratios <= 2.0) and np.median(ratios) <= 1.3, ratios
+    assert max(row["overshoot"] for row in rows) <= 0.5, rows
