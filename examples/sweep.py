@@ -257,12 +257,6 @@ def closed_loop_run(plant, controller, rig, r, v, u_start):
     return y, u
 
 
-def settling_samples(y, r1, band):
-    """Samples from the first to the first after the last one outside r1 +- band (0 if none)."""
-    outside = np.flatnonzero(np.abs(y - r1) > band)
-    return 0 if len(outside) == 0 else outside[-1] + 1
-
-
 def minimum_time(unit, alpha, beta, r0, r1, samples):
     """The minimum-time bound (s) of the step r0 -> r1 over `samples`, on a plant whose rest
     output is alpha + beta p and whose response to a unit step of the heating input p = u^2
@@ -344,15 +338,12 @@ def judge_steps(y, u, v, windows, bounds):
     rows = []
     for (first, end, r0, r1), bound in zip(windows, bounds):
         pulse = pulse_start(v, first, end)
-        part = y[first:pulse]
-        settled = settling_samples(part, r1, BAND * abs(r1 - r0))
-        settling = settled * T if settled < len(part) else np.nan
-        overshoot = 100 * max(((part - r0) / (r1 - r0)).max() - 1.0, 0.0)
-        ratio = settling / bound
-        rows.append(dict(r0=r0, r1=r1, bound=bound, settling=settling, ratio=ratio, overshoot=overshoot,
-                         iae=float(np.sum(np.abs(r1 - part)) * T), variation=float(np.sum(np.abs(np.diff(u[max(first - 1, 0):pulse])))),
+        m = closed_loop.measures(y[first:pulse], r0, r1, tail=y[first:pulse])  # settling nan where it ends outside the band
+        ratio = m["settling"] / bound
+        rows.append(dict(r0=r0, r1=r1, bound=bound, settling=m["settling"], ratio=ratio, overshoot=m["overshoot"],
+                         iae=float(m["iae"]), variation=float(np.sum(np.abs(np.diff(u[max(first - 1, 0):pulse])))),
                          pulse_peak=float(np.max(np.abs(y[pulse:end] - r1))) if pulse < end else 0.0,
-                         passed=bool(np.isfinite(ratio) and ratio <= TARGET_RATIO and overshoot <= TARGET_OVERSHOOT)))
+                         passed=bool(np.isfinite(ratio) and ratio <= TARGET_RATIO and m["overshoot"] <= TARGET_OVERSHOOT)))
     return rows
 
 
