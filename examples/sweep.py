@@ -114,19 +114,23 @@ def _messages():
     return _THREAD.messages
 
 
-def _log(environment, instance, status, category, message):
-    _messages().append(message.decode("utf-8", "replace") if message else "")
+def _log(environment, instance, status, category, message, argument):
+    # This project's FMUs log as printf("%s", text). A ctypes callback cannot take a variadic
+    # argument, but on x86-64 (System V and Windows alike) the first one is passed where a
+    # sixth ordinary argument would be, so the callback declares it, untyped, and reads it
+    # only under that format; any other format is kept as it is.
+    text = ctypes.string_at(argument) if message == b"%s" and argument else message
+    _messages().append(text.decode("utf-8", "replace") if text else "")
 
 
+# Not fmpy's addLoggerProxy: it formats through one logger for the whole process, and
+# would take every other fmpy instance's messages here.
+_LOGGER = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p,
+                           ctypes.c_void_p)(_log)
 _CALLBACKS = fmi2CallbackFunctions()
-_CALLBACKS.logger = fmi2CallbackLoggerTYPE(_log)
+_CALLBACKS.logger = ctypes.cast(_LOGGER, fmi2CallbackLoggerTYPE)
 _CALLBACKS.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
 _CALLBACKS.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-try:
-    from fmpy.logging import addLoggerProxy  # formats the FMU's printf-style messages
-    addLoggerProxy(ctypes.byref(_CALLBACKS))
-except ImportError:
-    pass
 
 
 class RunFailed(Exception):
