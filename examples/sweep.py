@@ -31,6 +31,7 @@ the same results.csv, byte for byte, on any number of workers and in any order.
 import argparse
 import csv
 import ctypes
+import functools
 import hashlib
 import json
 import os
@@ -194,12 +195,12 @@ def _scratch():
         from distributed import get_worker
         return get_worker().local_directory
     except (ImportError, ValueError):
-        if not _PRIVATE:
-            _PRIVATE.append(tempfile.TemporaryDirectory(prefix="thermo-sweep-"))
-        return _PRIVATE[0].name
+        return _private_folder().name
 
 
-_PRIVATE = []
+@functools.cache
+def _private_folder():
+    return tempfile.TemporaryDirectory(prefix="thermo-sweep-")
 
 
 def loaded(name, data):
@@ -226,6 +227,15 @@ def plant_response(plant, rig, fan, u_start, u, samples):
     finally:
         plant.free()
     return y
+
+
+def rest_line_and_unit(plant, rig, fan, samples):
+    """The rig at fan `fan`: its rest output `alpha + beta p` in the heating input p = u^2,
+    and its response to a unit step of p at sample 0, `samples` long (the plant is affine
+    in p at a fixed fan)."""
+    rest = [plant_response(plant, rig, fan, u, u, 1)[0] for u in (0.0, U_MAX)]
+    alpha, beta = rest[0], (rest[1] - rest[0]) / U_MAX ** 2
+    return alpha, beta, (plant_response(plant, rig, fan, 0.0, U_MAX, samples) - alpha) / U_MAX ** 2
 
 
 def closed_loop_run(plant, controller, rig, r, v, u_start):
@@ -358,25 +368,21 @@ def run_pair(fmus, rig_index, rig, scenario_index, scenario):
     key = dict(rig=rig_index, scenario=scenario_index)
     fraction, v, windows = scenario
     fan = float(v[0])
+    controllers = [name for name in fmus if name != "HeatingPlant"]
     try:
-        rest = [plant_response(plant, rig, fan, u, u, 1)[0] for u in (0.0, U_MAX)]
-        alpha, beta = rest[0], (rest[1] - rest[0]) / U_MAX ** 2
+        alpha, beta, unit = rest_line_and_unit(plant, rig, fan, max(end - first for first, end, _, _ in windows))
         low, high = (alpha + beta * u ** 2 for u in HEATER_SPAN)
         on_rig = lambda f: low + f * (high - low)
         r = on_rig(fraction)
         windows = [(first, end, on_rig(f0), on_rig(f1)) for first, end, f0, f1 in windows]
-        samples = max(end - first for first, end, _, _ in windows)
-        unit = (plant_response(plant, rig, fan, 0.0, U_MAX, samples) - alpha) / U_MAX ** 2
         bounds = [minimum_time(unit, alpha, beta, r0, r1, pulse_start(v, first, end) - first) for first, end, r0, r1 in windows]
         u_start = float(np.sqrt(max(r[0] - alpha, 0.0) / beta))
     except RunFailed as error:
-        return [dict(key, controller=name, step="", error=str(error)) for name in fmus if name != "HeatingPlant"]
+        return [dict(key, controller=name, step="", error=str(error)) for name in controllers]
     rows = []
-    for name, data in fmus.items():
-        if name == "HeatingPlant":
-            continue
+    for name in controllers:
         try:
-            y, u = closed_loop_run(plant, loaded(name, data), rig, r, v, u_start)
+            y, u = closed_loop_run(plant, loaded(name, fmus[name]), rig, r, v, u_start)
         except RunFailed as error:
             rows.append(dict(key, controller=name, step="", error=str(error)))
             continue
@@ -421,25 +427,21 @@ def study(fmus, rigs, scenarios, seed, client=None, chunk=CHUNK, on_result=None)
     pairs = [(i, j) for i in range(len(rigs)) for j in range(scenarios)]
     chunks = [pairs[k:k + chunk] for k in range(0, len(pairs), chunk)]
     started = time.perf_counter()
-    results = []
-    progress = closed_loop.progress_bar(len(chunks), "task", "sweep")
     if client is None:
-        for pairs_of_task in chunks:
-            results.append(run_chunk(fmus, pairs_of_task, rigs, seed))
-            progress.update()
-            if on_result:
-                on_result(len(results), len(chunks))
+        arriving = (run_chunk(fmus, pairs_of_task, rigs, seed) for pairs_of_task in chunks)
     else:
         from distributed import as_completed
         shipped = client.scatter(fmus, broadcast=True)
-        futures = [client.submit(run_chunk, shipped, [tuple(p) for p in pairs_of_task], {i: rigs[i] for i, _ in pairs_of_task}, seed,
-                                 pure=False) for pairs_of_task in chunks]
-        for future in as_completed(futures):
-            results.append(future.result())
+        futures = [client.submit(run_chunk, shipped, pairs_of_task, {i: rigs[i] for i, _ in pairs_of_task}, seed, pure=False)
+                   for pairs_of_task in chunks]
+        arriving = (future.result() for future in as_completed(futures))
+    results = []
+    with closed_loop.progress_bar(len(chunks), "task", "sweep") as progress:
+        for result in arriving:
+            results.append(result)
             progress.update()
             if on_result:
                 on_result(len(results), len(chunks))
-    progress.close()
     order = {name: k for k, name in enumerate(fmus)}
     rows = sorted((row for rows, _ in results for row in rows),
                   key=lambda row: (row["rig"], row["scenario"], order[row["controller"]], -1 if row["step"] == "" else row["step"]))

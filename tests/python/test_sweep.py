@@ -61,12 +61,7 @@ def test_the_bound_is_the_rust_judges_on_the_shipped_plant_and_a_plain_bisection
     report = json.loads((tmp_path / "judge.json").read_text())
     plant = sweep.loaded("HeatingPlant", fmus["HeatingPlant"])
 
-    def line_and_unit(rig, fan, samples):
-        rest = [sweep.plant_response(plant, rig, fan, u, u, 1)[0] for u in (0.0, sweep.U_MAX)]
-        alpha, beta = rest[0], (rest[1] - rest[0]) / sweep.U_MAX ** 2
-        return alpha, beta, (sweep.plant_response(plant, rig, fan, 0.0, sweep.U_MAX, samples) - alpha) / sweep.U_MAX ** 2
-
-    alpha, beta, unit = line_and_unit({}, report["fan"], 1500)
+    alpha, beta, unit = sweep.rest_line_and_unit(plant, {}, report["fan"], 1500)
     for r0, r1, _, minimum, _ in report["bounds"]:
         assert abs(sweep.minimum_time(unit, alpha, beta, r0, r1, 1500) - minimum["settling_time"]) <= 1.0001 * sweep.T, (r0, r1)
 
@@ -93,7 +88,7 @@ def test_the_bound_is_the_rust_judges_on_the_shipped_plant_and_a_plain_bisection
         return high * sweep.T
 
     for rig in sweep.draw_rigs(2, SEED, shipped):
-        alpha, beta, unit = line_and_unit(rig, 4.0, 700)
+        alpha, beta, unit = sweep.rest_line_and_unit(plant, rig, 4.0, 700)
         for f0, f1 in ((0.2, 0.8), (0.7, 0.4)):
             r0, r1 = (alpha + beta * (sweep.HEATER_SPAN[0] ** 2 + f * (sweep.HEATER_SPAN[1] ** 2 - sweep.HEATER_SPAN[0] ** 2)) for f in (f0, f1))
             assert sweep.minimum_time(unit, alpha, beta, r0, r1, 700) == pytest.approx(plain(unit, r0, r1, 700), abs=1e-9), (rig, r0, r1)
