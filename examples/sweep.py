@@ -5,6 +5,7 @@ against that rig's minimum-time bound. Writes results.csv, report.md and two fig
     .venv/bin/python examples/sweep.py --rigs 200 --scenarios 2 --seed 1 --out dist/sweep
     .venv/bin/python examples/sweep.py --rigs 200 --controllers dist/commissioned/light --out dist/sweep-light
     .venv/bin/python examples/sweep.py --rigs 10000 --scenarios 1 --scheduler tcp://HOST:8786 --out dist/sweep-big
+    .venv/bin/python examples/sweep.py --rigs 1 --spread 0 --scenarios 40 --skip PidController --set MpcController.move_weight=3
 
 By default a LocalCluster of `--workers` processes (one per core) runs it; `--scheduler`
 uses a cluster of your own (its workers need this environment's fmpy, numpy and scipy:
@@ -20,6 +21,9 @@ the FMUs and this code are sent to them); `--serial` runs it in this process, no
 - Measures, per step, before the pulse: 2 % settling time, the rig's minimum-time bound
   (the linear program of fmu/design/src/bound.rs, on the rig's own step response), their
   ratio, overshoot, IAE, the heater's total variation; after it, the pulse's peak error.
+- Controller settings: `--set NAME.PARAMETER=VALUE` (repeatable) starts every instance of
+  controller NAME (as the results name it) with that parameter, read as its type in the
+  FMU's modelDescription.xml: the same study on another tuning.
 - Target per step (issue 19's robustness target, docs/control.md): settled, within
   `TARGET_RATIO` times the bound, overshoot at most `TARGET_OVERSHOOT` %. A run passes
   when every step does.
@@ -33,6 +37,7 @@ import csv
 import ctypes
 import functools
 import hashlib
+import io
 import json
 import os
 import pathlib
@@ -238,16 +243,17 @@ def rest_line_and_unit(plant, rig, fan, samples):
     return alpha, beta, (plant_response(plant, rig, fan, 0.0, U_MAX, samples) - alpha) / U_MAX ** 2
 
 
-def closed_loop_run(plant, controller, rig, r, v, u_start):
+def closed_loop_run(plant, controller, rig, r, v, u_start, setting=None):
     """The loop as closed_loop.run_signals runs it (u read before the controller steps), on
-    the rig, from rest at (u_start, v[0]). Returns y, u."""
+    the rig, from rest at (u_start, v[0]), the controller started with the parameters of
+    `setting` too. Returns y, u."""
     plant.start(dict(rig, u_start=u_start, v_start=v[0], u=u_start, v=v[0]))
     try:
         y_port, plant_in = plant.port("y"), plant.port("u", "v")
         plant.call("fmi2GetReal", y_port[0], 1, y_port[1])
         scheduled = "v" in controller.vr
         names = ("r", "y", "v") if scheduled else ("r", "y")
-        start = dict(r=r[0], y=y_port[1][0], u_start=u_start, **({"v": v[0]} if scheduled else {}))
+        start = dict(setting or {}, r=r[0], y=y_port[1][0], u_start=u_start, **({"v": v[0]} if scheduled else {}))
         controller.start(start)
         try:
             ctrl_in, u_port = controller.port(*names), controller.port("u")
@@ -361,9 +367,10 @@ def judge_steps(y, u, v, windows, bounds):
     return rows
 
 
-def run_pair(fmus, rig_index, rig, scenario_index, scenario):
-    """Every controller on one rig and one scenario: one row per controller and step (one
-    per controller, with the message, where the plant or the controller refuses)."""
+def run_pair(fmus, rig_index, rig, scenario_index, scenario, settings=None):
+    """Every controller on one rig and one scenario, each with its parameters in `settings`
+    ({name: {parameter: value}}): one row per controller and step (one per controller, with
+    the message, where the plant or the controller refuses)."""
     plant = loaded("HeatingPlant", fmus["HeatingPlant"])
     key = dict(rig=rig_index, scenario=scenario_index)
     fraction, v, windows = scenario
@@ -382,7 +389,7 @@ def run_pair(fmus, rig_index, rig, scenario_index, scenario):
     rows = []
     for name in controllers:
         try:
-            y, u = closed_loop_run(plant, loaded(name, fmus[name]), rig, r, v, u_start)
+            y, u = closed_loop_run(plant, loaded(name, fmus[name]), rig, r, v, u_start, (settings or {}).get(name))
         except RunFailed as error:
             rows.append(dict(key, controller=name, step="", error=str(error)))
             continue
@@ -391,12 +398,12 @@ def run_pair(fmus, rig_index, rig, scenario_index, scenario):
     return rows
 
 
-def run_chunk(fmus, pairs, rigs, seed):
+def run_chunk(fmus, pairs, rigs, seed, settings=None):
     """The rows of the (rig, scenario) pairs of one task, and its compute time (s)."""
     started = time.perf_counter()
     rows = []
     for i, j in pairs:
-        rows.extend(dict(row, **rigs[i]) for row in run_pair(fmus, i, rigs[i], j, draw_scenario(seed, j)))
+        rows.extend(dict(row, **rigs[i]) for row in run_pair(fmus, i, rigs[i], j, draw_scenario(seed, j), settings))
     return rows, time.perf_counter() - started
 
 
@@ -419,20 +426,21 @@ def controller_fmus(dist, controllers, skip=()):
     return fmus
 
 
-def study(fmus, rigs, scenarios, seed, client=None, chunk=CHUNK, on_result=None):
+def study(fmus, rigs, scenarios, seed, client=None, chunk=CHUNK, on_result=None, settings=None):
     """Every (rig, scenario) pair in tasks of `chunk` pairs, on the Dask `client` (serially
-    here without one). Returns the rows sorted by rig, scenario, controller order and step,
-    and the timing: wall time, tasks, the sum of the tasks' own compute time.
-    `on_result(done, total)` is called as each task's result arrives."""
+    here without one), the controllers started with `settings` (as `run_pair`). Returns the
+    rows sorted by rig, scenario, controller order and step, and the timing: wall time,
+    tasks, the sum of the tasks' own compute time. `on_result(done, total)` is called as
+    each task's result arrives."""
     pairs = [(i, j) for i in range(len(rigs)) for j in range(scenarios)]
     chunks = [pairs[k:k + chunk] for k in range(0, len(pairs), chunk)]
     started = time.perf_counter()
     if client is None:
-        arriving = (run_chunk(fmus, pairs_of_task, rigs, seed) for pairs_of_task in chunks)
+        arriving = (run_chunk(fmus, pairs_of_task, rigs, seed, settings) for pairs_of_task in chunks)
     else:
         from distributed import as_completed
         shipped = client.scatter(fmus, broadcast=True)
-        futures = [client.submit(run_chunk, shipped, pairs_of_task, {i: rigs[i] for i, _ in pairs_of_task}, seed, pure=False)
+        futures = [client.submit(run_chunk, shipped, pairs_of_task, {i: rigs[i] for i, _ in pairs_of_task}, seed, settings, pure=False)
                    for pairs_of_task in chunks]
         arriving = (future.result() for future in as_completed(futures))
     results = []
@@ -582,6 +590,40 @@ def figures(rows, rigs, shipped, out):
     plt.close(figure)
 
 
+def controller_settings(texts, fmus, parser):
+    """{name: {parameter: value}} from `--set NAME.PARAMETER=VALUE` texts: NAME a controller
+    of the study, PARAMETER one of its parameters (not u_start, the study's), VALUE read as
+    the parameter's type; anything else is refused, naming what is wrong."""
+    settings = {}
+    for text in texts:
+        target, equals, value = text.partition("=")
+        name, dot, parameter = target.rpartition(".")
+        if not (equals and dot and name and parameter):
+            parser.error(f"--set {text}: not NAME.PARAMETER=VALUE")
+        if name not in fmus or name == "HeatingPlant":
+            parser.error(f"--set {text}: {name!r} is not a controller of this study ({', '.join(n for n in fmus if n != 'HeatingPlant')})")
+        variables = {v.name: v for v in read_model_description(io.BytesIO(fmus[name])).modelVariables if v.causality == "parameter"}
+        if parameter == "u_start":
+            parser.error(f"--set {text}: u_start is the study's: each loop starts at rest at its first setpoint")
+        if parameter not in variables or variables[parameter].type not in ("Real", "Integer", "Boolean"):
+            numeric = sorted(n for n, v in variables.items() if v.type in ("Real", "Integer", "Boolean") and n != "u_start")
+            parser.error(f"--set {text}: {parameter!r} is not a Real, Integer or Boolean parameter of {name} ({', '.join(numeric)})")
+        kind = variables[parameter].type
+        try:
+            if kind == "Boolean":
+                if value not in ("true", "false"):
+                    raise ValueError("not true or false")
+                parsed = value == "true"
+            else:
+                parsed = int(value) if kind == "Integer" else float(value)
+                if not np.isfinite(parsed):
+                    raise ValueError("not finite")
+        except ValueError as error:
+            parser.error(f"--set {text}: {value!r} is not a value of the {kind} parameter {parameter} ({error})")
+        settings.setdefault(name, {})[parameter] = parsed
+    return settings
+
+
 def centre(shipped, path, parser):
     """The shipped values with those of the rig file at `path`, and the file's values of
     parameters not drawn (say `noise_std`); a file that is not a JSON object of the plant's
@@ -624,6 +666,8 @@ def main():
                         "(commission's --rig file; missing keys keep the shipped values)")
     parser.add_argument("--skip", action="append", default=[], choices=SHIPPED, metavar="NAME",
                         help="leave out this controller (repeatable; the MPC costs six times the others a step)")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME.PARAMETER=VALUE", dest="settings",
+                        help="start controller NAME with this parameter (repeatable): MpcController.move_weight=3")
     parser.add_argument("--serial", action="store_true", help="in this process, without Dask")
     args = parser.parse_args()
     for name in ("rigs", "scenarios", "chunk", "workers"):
@@ -634,6 +678,7 @@ def main():
     if len(set(args.skip)) == len(SHIPPED):
         parser.error("--skip leaves no controller")
     fmus = controller_fmus(args.dist, args.controllers, args.skip)
+    settings = controller_settings(args.settings, fmus, parser)
     shipped, fixed = plant_defaults(pathlib.Path(args.dist) / "HeatingPlant.fmu"), {}
     if args.rig:
         shipped, fixed = centre(shipped, args.rig, parser)
@@ -644,13 +689,14 @@ def main():
         client = None if args.serial else connect(args.scheduler, args.workers, scratch)
         try:
             workers = 1 if client is None else len(client.scheduler_info()["workers"])
-            rows, timing = study(fmus, rigs, args.scenarios, args.seed, client=client, chunk=args.chunk)
+            rows, timing = study(fmus, rigs, args.scenarios, args.seed, client=client, chunk=args.chunk, settings=settings)
         finally:
             if client is not None:
                 client.close()
     write_results(rows, out / "results.csv")
     where = "serially" if args.serial else (f"on {args.scheduler}" if args.scheduler else f"on a LocalCluster of {args.workers} workers")
-    report = summarise(rows, rigs, shipped, timing, f"{args.scenarios} scenario(s) each, seed {args.seed}, spread {args.spread:g} around {args.rig or 'the shipped plant'}, {where}")
+    tuned = "".join(f", {name}.{p}={v}" for name, values in settings.items() for p, v in values.items())
+    report = summarise(rows, rigs, shipped, timing, f"{args.scenarios} scenario(s) each, seed {args.seed}, spread {args.spread:g} around {args.rig or 'the shipped plant'}{tuned}, {where}")
     figures(rows, rigs, shipped, out)
     (out / "report.md").write_text(report)
     print(report.split("\n## ")[0])

@@ -130,6 +130,13 @@ def test_the_studys_loop_setpoints_and_measures_are_fmpys_and_closed_loops(fmus,
             expected = closed_loop.judge(columns[:pulse], [(first, pulse, r0, r1)])[0]["variation"]
             assert measured["variation"] == pytest.approx(expected, rel=1e-12)
             assert measured["pulse_peak"] == pytest.approx(np.max(np.abs(y[pulse:end] - r1)))
+    # - a controller's settings (--set) start it as fmpy's API sets them: a Real and an
+    #   Integer parameter, bit for bit; and they reach it (the run differs from the shipped one).
+    name, reals, integers = "MultipleModelController", {"reference_time": 3.0}, {"scheduling": 1}
+    columns = closed_loop.run_signals(DIST, name, r, v, u_start, fan, reals=reals, integers=integers)
+    y, u = sweep.closed_loop_run(plant, sweep.loaded(name, fmus[name]), rig, r, v, u_start, dict(reals, **integers))
+    assert np.array_equal(y, columns[:, 3]) and np.array_equal(u, columns[:, 4])
+    assert not np.array_equal(u, closed_loop.run_signals(DIST, name, r, v, u_start, fan)[:, 4])
 
 
 def test_a_study_on_a_local_cluster_equals_the_serial_run(serial, fmus, tmp_path):
@@ -307,6 +314,15 @@ def test_a_rig_file_centres_the_population_and_a_bad_one_is_refused_by_name(tmp_
         result = subprocess.run([sys.executable, str(ROOT / "examples" / "sweep.py"), "--rig", str(tmp_path / "bad.json"), "--dist", str(DIST),
                                  "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=60)
         assert result.returncode == 2 and message in result.stderr, (text, result.stderr)
+        assert not (tmp_path / "bad").exists()
+    # A controller's setting that is not one is refused the same way, naming it.
+    for setting, message in (("MpcController.nope=1", "'nope' is not a Real, Integer or Boolean parameter of MpcController (disturbance_time_constant, "),
+                             ("MpcController.horizon=2.5", "'2.5' is not a value of the Integer parameter horizon"),
+                             ("PidController.move_weight=1", "'PidController' is not a controller of this study (MultipleModelController, MpcController)"),
+                             ("MpcController.u_start=1", "u_start is the study's")):
+        result = subprocess.run([sys.executable, str(ROOT / "examples" / "sweep.py"), "--skip", "PidController", "--set", setting, "--dist", str(DIST),
+                                 "--out", str(tmp_path / "bad")], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and message in result.stderr, (setting, result.stderr)
         assert not (tmp_path / "bad").exists()
 
 
