@@ -73,14 +73,17 @@ class Bridge:
         for name, value in starts.items():
             self.set(name, value)
         self.fmu.exitInitializationMode()
-        self.inputs = [self.vr["u"].valueReference, self.vr["fan_setting"].valueReference]
+        # A real card's fan is the operator's: its fan_setting is left alone.
+        knob = ["fan_setting"] if starts.get("backend", "emulated") == "emulated" else []
+        self.inputs = [self.vr[name].valueReference for name in ["u", *knob]]
         self.measured = [self.vr["y"].valueReference, self.vr["v"].valueReference]
         self.applied = [self.vr["u_applied"].valueReference, self.vr["lateness"].valueReference]
 
     def step(self, u, fan, sample_time):
-        """One sample: writes u and fan_setting, steps, and returns y and v read before it."""
+        """One sample: writes u (and fan_setting on the emulated card), steps, and returns y
+        and v read before it."""
         y, v = self.fmu.getReal(self.measured)
-        self.fmu.setReal(self.inputs, [u, fan])
+        self.fmu.setReal(self.inputs, [u, fan][:len(self.inputs)])
         self.fmu.doStep(currentCommunicationPoint=self.samples * sample_time, communicationStepSize=sample_time)
         self.samples += 1
         return y, v

@@ -46,6 +46,9 @@ pub struct HwBridgeConfig {
     pub emulated_plant: String,
 }
 
+/// The start value of the input `fan_setting` (V).
+pub const FAN_SETTING_START: f64 = 4.0;
+
 /// Value references, per type.
 pub mod vr {
     // Reals
@@ -220,6 +223,8 @@ pub struct HwBridge {
     instants: Vec<[f64; 2]>,
     /// Warnings for the master, logged by the runtime as `fmi2Warning`.
     warnings: Vec<String>,
+    /// Whether this initialisation has said that a real card ignores `fan_setting`.
+    fan_setting_ignored_said: bool,
     /// The trace file this instance created, which it may write again on a new initialisation.
     trace_created: Option<String>,
 }
@@ -236,6 +241,19 @@ impl HwBridge {
     /// for the master's log, through the runtime.
     fn warn(&mut self, message: String) {
         self.warnings.push(message);
+    }
+
+    /// On a real card, says once per initialisation that `fan_setting` is ignored, when the
+    /// master has moved it from its start value (a master that leaves it hears nothing).
+    fn say_if_fan_setting_ignored(&mut self, values: &Values, fan_channel: u8) {
+        let backend = values.string(vr::BACKEND);
+        if backend != "emulated"
+            && !self.fan_setting_ignored_said
+            && values.real(vr::FAN_SETTING) != FAN_SETTING_START
+        {
+            self.fan_setting_ignored_said = true;
+            self.warn(format!("the input fan_setting = {} is ignored by the {backend} backend: the rig's fan is set by hand and read on A/D channel {fan_channel}", values.real(vr::FAN_SETTING)));
+        }
     }
 
     /// Heater off for `reason`, watchdog stopped, normal scheduling again. The rig stays
@@ -457,10 +475,8 @@ impl HwBridge {
     /// Opens the card, takes the first sample and starts the watchdog.
     fn open_and_check(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
         let settings = Settings::read(values)?;
-        let backend = values.string(vr::BACKEND);
-        if backend != "emulated" {
-            self.warn(format!("the input fan_setting is ignored by the {backend} backend: the rig's fan is set by hand and read on A/D channel {}", settings.fan.0));
-        }
+        self.fan_setting_ignored_said = false;
+        self.say_if_fan_setting_ignored(values, settings.fan.0);
         let rig = Arc::new(Mutex::new(self.open(values, &settings)?));
         self.rig = Some(Arc::clone(&rig));
         if let Some(reason) = self.measure(&mut rig::lock(&rig), &settings)? {
@@ -512,7 +528,7 @@ impl Model for HwBridge {
         use Variable as V;
         vec![
             V::real_input(vr::U, "u", "V", 0.0, "Heater command, written to the D/A (clamped into its range)").range(0.0, 10.0),
-            V::real_input(vr::FAN_SETTING, "fan_setting", "V", 4.0, "The emulated rig's fan knob (emulated backend only; a real rig's fan is set by hand)").range(3.0, 5.0),
+            V::real_input(vr::FAN_SETTING, "fan_setting", "V", FAN_SETTING_START, "The emulated rig's fan knob (emulated backend only; a real rig's fan is set by hand)").range(3.0, 5.0),
             V::real_output(vr::Y, "y", "V", "Temperature sensor voltage read on the A/D (1 V per 20 degC)"),
             V::real_output(vr::T, "T", "degC", "Measured temperature, 20 y"),
             V::real_output(vr::V, "v", "V", "Fan voltage read on the A/D"),
@@ -574,6 +590,7 @@ impl Model for HwBridge {
             measured: (0.0, 0.0),
             instants: Vec::new(),
             warnings: Vec::new(),
+            fan_setting_ignored_said: false,
             trace_created: None,
         })
     }
@@ -617,6 +634,7 @@ impl Model for HwBridge {
         if let Some(reason) = stopped {
             return Ok(StepOutcome::Terminate(reason));
         }
+        self.say_if_fan_setting_ignored(values, settings.fan.0);
         let mut instants = std::mem::take(&mut self.instants);
         instants.clear();
         self.clock.step(

@@ -351,10 +351,13 @@ impl Bridge {
         )
     }
 
-    /// One sample with the heater at `heater` and the emulated fan knob at `fan`.
+    /// One sample with the heater at `heater` and the emulated fan knob at `fan` (a real
+    /// card's fan is the operator's, and its `fan_setting` is left alone).
     pub fn step(&mut self, heater: f64, fan: f64) -> Result<(), String> {
         self.values.reals[vr::U as usize] = heater;
-        self.values.reals[vr::FAN_SETTING as usize] = fan;
+        if self.values.string(vr::BACKEND) == "emulated" {
+            self.values.reals[vr::FAN_SETTING as usize] = fan;
+        }
         let time = self.samples as f64 * SAMPLE_TIME;
         let outcome = self.hw_bridge.do_step(time, SAMPLE_TIME, &mut self.values);
         for warning in self.hw_bridge.take_warnings() {

@@ -396,6 +396,9 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
     stderr = errors.read()
     heater_off = "with the heater turned off" if driver == "command" else "the heater is off"
     assert "experiment 2 of 28 (regime1" in stderr and "standard input closed while the operator was to set the fan knob" in stderr and heater_off in stderr, stderr
+    # The fan is the operator's: neither driver moves HwBridge's fan_setting on the card, so
+    # HwBridge has nothing to say of it.
+    assert "fan_setting" not in stderr + "".join(said), stderr
     # The heater's last word on the card is 0 V.
     assert card.da_writes()[-1][2] == 0, card.da_writes()[-3:]
     # The first experiment's log: what the card read, the fan following the knob as turned

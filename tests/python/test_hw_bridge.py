@@ -424,16 +424,36 @@ def test_each_backend_that_cannot_open_says_which_device_and_why(fmu):
 
 
 def test_the_models_warnings_reach_the_masters_logger(fmu, tmp_path):
-    # The port backend opens an ordinary file as its device (allowed for tests only); the input
-    # fan_setting then means nothing (a real rig's fan is set by hand), which the master hears
-    # as an fmi2Warning, whatever the card then answers.
+    # The port backend opens an ordinary file as its device (allowed for tests only). A real
+    # rig's fan is set by hand, so a fan_setting the master moves from its start (4 V) means
+    # nothing, which the master hears as an fmi2Warning, whatever the card then answers; a
+    # master that leaves it hears nothing.
     device = tmp_path / "port"
     device.write_bytes(bytes(0x400))
-    fmu.messages.clear()
-    c, _ = start(fmu, strings={"backend": "port", "device": str(device)}, booleans={"device_may_be_file": True})
-    warnings = [m for s, _, m in fmu.messages if s == WARNING]
-    assert any("fan_setting is ignored by the port backend" in m for m in warnings), fmu.messages
-    fmu.lib.fmi2FreeInstance(c)
+    ignored = lambda: [m for s, _, m in fmu.messages if s == WARNING and "fan_setting" in m and "is ignored" in m]
+    for reals, expected in (({}, []), ({"fan_setting": 3.5}, ["the input fan_setting = 3.5 is ignored by the port backend"])):
+        fmu.messages.clear()
+        c, _ = start(fmu, reals=reals, strings={"backend": "port", "device": str(device)}, booleans={"device_may_be_file": True})
+        assert [m.split(":")[0] for m in ignored()] == expected, fmu.messages
+        fmu.lib.fmi2FreeInstance(c)
+
+
+def test_a_fan_setting_moved_while_a_real_card_runs_is_said_to_be_ignored_once(fmu, tmp_path):
+    # A card served by hw-rig-emulator: stepping with fan_setting at its start says nothing;
+    # moved twice, it is said once, naming the value and the fan's channel.
+    card = Card(tmp_path)
+    try:
+        c, status = start(fmu, strings={"backend": "socket", "device": card.device})
+        assert status == OK, fmu.log_text()
+        assert run_steps(fmu, c, 5) == (OK, 5)
+        for k, volts in ((5, 3.5), (10, 4.5)):
+            assert fmu.set_real(c, "fan_setting", volts) == OK
+            assert run_steps(fmu, c, 5, first=k) == (OK, k + 5)
+        said = [m for s, _, m in fmu.messages if s == WARNING and "fan_setting" in m]
+        assert said == ["the input fan_setting = 3.5 is ignored by the socket backend: the rig's fan is set by hand and read on A/D channel 1"], fmu.messages
+        fmu.lib.fmi2FreeInstance(c)
+    finally:
+        card.close()
 
 
 def test_an_ordinary_file_is_no_card_and_is_left_as_it_was(fmu, tmp_path):
