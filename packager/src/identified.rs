@@ -8,7 +8,8 @@ use std::sync::OnceLock;
 
 use design::simc::{FirstOrderDelay, Pi};
 use design::two_degrees::{
-    fit_reference, fit_to_logs, local_feedback, Log, ReferenceFit, FIT_FANS, FIT_STEPS, LOCAL_STEP,
+    fit_reference, fit_to_logs, local_feedback, Log, ReferenceFit, ReferencePlant, FIT_FANS,
+    FIT_STEPS, LOCAL_STEP,
 };
 use design::{controller_validity, PlantModel, StepSpec};
 use multimodel::{Armax, Blending, PidFilter, Scheduling, SteadyStateMap};
@@ -429,42 +430,71 @@ pub fn multiple_controller_config(design: &Design) -> Result<ControllerConfig, S
     ))
 }
 
-/// The MPC's settings, chosen on the judge's scenario (docs/control.md), around the
-/// prediction model the NARMAX FMU ships. Its lower bound is a step past where that
-/// model's rest output starts to rise with the heater voltage, by at least
-/// [`mpc::floor::MIN_RISE_SHARE`] of its largest rise a step, at every fan voltage
-/// ([`mpc::floor`]).
+/// The MPC's settings around the prediction model the NARMAX FMU ships. Its horizon,
+/// blocks and disturbance filter were chosen on the judge's scenario (docs/control.md). Its
+/// lower bound is a step past where that model's rest output starts to rise with the
+/// heater voltage, by at least [`mpc::floor::MIN_RISE_SHARE`] of its largest rise a step,
+/// at every fan voltage ([`mpc::floor`]). Its move weight is chosen for the rig on the
+/// reference model fitted to the rig's logs ([`mpc::weight`]).
 pub fn mpc_config(design: &Design) -> Result<mpc::model::MpcConfig, String> {
     let model = design.narmax.clone();
     let (locals, validity, _) = model.blend().map_err(|e| e.to_string())?;
     let u_min = mpc::floor::rising_floor(&locals, &validity, MPC_U_MAX, &MPC_FLOOR_FANS)
         .ok_or_else(|| format!("the identified set's rest output does not rise with the heater voltage anywhere below {MPC_U_MAX} V"))?;
-    Ok(mpc::model::MpcConfig {
-        source: format!(
-            "The multiple model identified on {} as the prediction model; u_min = {u_min:.2} V, one 0.05 V step past where its rest output starts to rise with u, each step by at least {:.0} % of its largest rise, at every fan voltage of {MPC_FLOOR_FANS:?} V; \
-             horizon, blocks, move weight and disturbance filter chosen on the judge's scenario at fan 3.8 V (`cargo run --release -p closed-loop --bin judge`, docs/control.md)",
-            design.origin,
-            100.0 * mpc::floor::MIN_RISE_SHARE
-        ),
+    let mut config = mpc::model::MpcConfig {
+        source: String::new(),
         u_min,
         u_max: MPC_U_MAX,
         horizon: MPC_HORIZON,
         moves: MPC_MOVES,
-        move_weight: MPC_MOVE_WEIGHT,
+        move_weight: mpc::weight::WEIGHTS[0],
         rate_limit: 0.0,
         disturbance_time_constant: MPC_DISTURBANCE_TIME_CONSTANT,
         observer_gain: MPC_OBSERVER_GAIN,
         max_iterations: 100,
         model,
-    })
+    };
+    let reference = design.reference()?;
+    let fan = mpc::weight::FAN;
+    let at_rest = |u: f64| {
+        design.model.steady_state(u, fan).ok_or_else(|| {
+            format!("the identified set has no rest output at u = {u} V, fan {fan} V")
+        })
+    };
+    let range = [at_rest(0.0)?, at_rest(MPC_U_MAX)?];
+    let choice = mpc::weight::choose(
+        &config,
+        range,
+        |y| {
+            design
+                .model
+                .heater_voltage_at_rest(y, fan, [0.0, MPC_U_MAX])
+        },
+        &|at| {
+            ReferencePlant::at_rest(
+                &reference.fit,
+                &reference.map,
+                at,
+                StepSpec::HEATER.sample_time,
+            )
+        },
+    )?;
+    config.move_weight = choice.move_weight;
+    config.source = format!(
+        "The multiple model identified on {} as the prediction model; u_min = {u_min:.2} V, one 0.05 V step past where its rest output starts to rise with u, each step by at least {:.0} % of its largest rise, at every fan voltage of {MPC_FLOOR_FANS:?} V; \
+         horizon, blocks and disturbance filter chosen on the judge's scenario at fan 3.8 V (`cargo run --release -p closed-loop --bin judge`, docs/control.md); {}",
+        design.origin,
+        100.0 * mpc::floor::MIN_RISE_SHARE,
+        choice.describe()
+    );
+    Ok(config)
 }
 
-/// The MPC's shipped heater bound (V), horizon (samples), blocks, move weight and
-/// disturbance filter (s), and the fan voltages its lower bound is checked at (V).
+/// The MPC's shipped heater bound (V), horizon (samples), blocks and disturbance filter
+/// (s), and the fan voltages its lower bound is checked at (V).
 pub const MPC_U_MAX: f64 = 2.0;
 pub const MPC_HORIZON: i32 = 400;
 pub const MPC_MOVES: i32 = 8;
-pub const MPC_MOVE_WEIGHT: f64 = 1.0;
 pub const MPC_DISTURBANCE_TIME_CONSTANT: f64 = 1.0;
 pub const MPC_OBSERVER_GAIN: f64 = 0.0;
 pub const MPC_FLOOR_FANS: [f64; 5] = [3.0, 3.5, 4.0, 4.5, 5.0];

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from conftest import DIST, ROOT
+from reference_rig import overshoot_on_the_reference_rig, parameters, tried_weights
 
 RIG = {"C": 30.0, "tau_sensor": 1.2, "noise_std": 0.005}
 FMUS = ["HeatingPlant", "NarmaxPlant", "PidController", "MultipleModelController", "MpcController"]
@@ -41,11 +42,6 @@ def commissioned(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("commission")
     out = tmp / "light"
     return commission(tmp, out), out, tmp
-
-
-def parameters(fmu):
-    with zipfile.ZipFile(fmu) as archive:
-        return json.loads(archive.read("resources/parameters.json"))
 
 
 def nominal(report, controller):
@@ -83,27 +79,33 @@ OTHER_RIGS = {
 
 
 @pytest.mark.parametrize("name", OTHER_RIGS)
-def test_on_rigs_of_other_physics_the_commissioned_multiple_model_meets_every_target(tmp_path, name):
+def test_on_rigs_of_other_physics_the_commissioned_controllers_meet_every_target(tmp_path, name):
     # End to end at real time off, each rig 30 to 90 % off the shipped plant in other
     # parameters, with its own sensor noise: the multiple model validates at under half the
-    # single model's error and its controller meets every nominal target (the command
-    # names each miss, and none is the multiple model's); the exit code is the verdict.
-    # (The MPC misses on issue 20's rig by the overshoot of one step, docs/commissioning.md.)
+    # single model's error, and the commissioned controllers meet every nominal target on
+    # the rig (the judge on the rig's physics); the exit code is the verdict. On issue 20's
+    # rig the MPC at the factory's move weight overshot step 2 by 2.6 %: the weight is now
+    # chosen on the rig's reference model, and an oracle in numpy and fmpy finds the
+    # overshoots the command says it found for each weight it tried.
     rig = tmp_path / "rig.json"
     rig.write_text(json.dumps(OTHER_RIGS[name]))
     out = tmp_path / "out"
     # Half the paper's plan (5,000 samples an experiment), where docs/commissioning.md
-    # measured both rigs meeting every target of the multiple model, in half the time.
+    # measured both rigs meeting every target, in half the time.
     run = subprocess.run(["cargo", "xtask", "commission", "--rig", str(rig), "--out", str(out), "--factory", str(DIST), "--host-only", "--samples", "5000", *ROOT_ALLOWED],
                          cwd=ROOT, capture_output=True, text=True, timeout=900)
     report = (out / "report.md").read_text()
     verdict = report.split("## Verdict")[1]
-    assert ("Every target is met." in verdict) == (run.returncode == 0), (run.returncode, verdict)
-    assert "multiple model" not in verdict and "NRMSE" not in verdict, verdict
+    assert "Every target is met." in verdict and run.returncode == 0, (run.returncode, verdict)
     source = parameters(out / "NarmaxPlant.fmu")["source"]
     multiple = float(source.split("validation NRMSE ")[1].split(" ")[0])
     single = float(source.split("(single ARMAX: ")[1].split(")")[0])
     assert multiple <= 0.5 * single, source
+    tried = tried_weights(out / "MpcController.fmu")
+    assert tried[-1][0] == parameters(out / "MpcController.fmu")["move_weight"], tried
+    for weight, overshoot in tried:
+        # The source text rounds to 0.1 %.
+        assert abs(overshoot_on_the_reference_rig(out, weight) - overshoot) <= 0.06, (weight, overshoot)
 
 
 def test_the_commissioned_multiple_model_validates_at_under_half_the_single_models_error(commissioned):

@@ -201,3 +201,18 @@ def test_an_unstable_prediction_model_is_refused_naming_it(tmp_path, capfd):
     with pytest.raises(Exception):
         simulate_fmu(str(MPC), stop_time=1.0, start_values={"model_file": str(path)})
     assert "local model 1 (Runaway) is unstable (pole 1.1" in capfd.readouterr().out
+
+
+def test_the_shipped_move_weight_is_the_least_the_reference_model_allows():
+    # The packager chooses the move weight on the factory plant's reference model (the
+    # MultipleModelController's): the least of the ladder whose worst overshoot on the
+    # judge's steps, in closed loop with that model as the rig, is at most 1.5 %. An oracle
+    # of that loop in numpy and fmpy finds each overshoot the source text lists (rounded to
+    # 0.1 %); every weight tried before the last overshoots past 1.5 %, the last does not.
+    from reference_rig import overshoot_on_the_reference_rig, parameters, tried_weights
+    tried = tried_weights(MPC)
+    assert tried[-1][0] == parameters(MPC)["move_weight"], tried
+    for i, (weight, overshoot) in enumerate(tried):
+        found = overshoot_on_the_reference_rig(DIST, weight)
+        assert abs(found - overshoot) <= 0.06, (weight, overshoot, found)
+        assert (found <= 1.5) == (i == len(tried) - 1), tried

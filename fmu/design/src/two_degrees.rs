@@ -3,15 +3,16 @@
 //! fitted through the steady-state map, to the rig's own logged experiments
 //! ([`fit_to_logs`]) or, where there are none, to the identified model's open-loop steps
 //! ([`fit_reference`]); and each local feedback PI by SIMC ([`crate::simc`]) on a
-//! first-order-plus-delay fit of the model's step at that local controller's centre.
-//! Nothing here is tuned in closed loop: the reference model carries the setpoint
+//! first-order-plus-delay fit of the model's step at that local controller's centre; and
+//! the fitted reference model as a plant ([`ReferencePlant`]), a second model of the rig
+//! that other designs check themselves on. Nothing here is tuned in closed loop: the reference model carries the setpoint
 //! response, the feedback only the plant's departure from it, so textbook rules on the
 //! identified model suffice.
 
-use multimodel::{ReferenceModel, SteadyStateMap};
+use multimodel::{ReferenceModel, ReferenceState, SteadyStateMap};
 
 use crate::bound::response;
-use crate::loop_tuning::PlantModel;
+use crate::loop_tuning::{LoopPlant, PlantModel};
 use crate::simc::{simc_pi, step_test, FirstOrderDelay, Pi};
 use crate::tuning::nelder_mead;
 
@@ -272,6 +273,56 @@ pub fn fit_to_logs(
         .expect("at least one delay")
 }
 
+/// The fitted reference model as a plant in a loop: a second model of the rig, of the
+/// rig's own structure, beside the identified blend. Driven, as in the fits, by the heating
+/// input `u^2 + bias`, the bias the one that holds it at rest where it starts, so that the
+/// steady-state map's own error does not enter its dynamics.
+#[derive(Debug, Clone)]
+pub struct ReferencePlant {
+    model: ReferenceModel,
+    map: SteadyStateMap,
+    state: ReferenceState,
+    bias: f64,
+    sample_time: f64,
+}
+
+impl ReferencePlant {
+    /// At rest at output `y` under the heater voltage `u` at fan voltage `v`.
+    pub fn at_rest(
+        fit: &ReferenceFit,
+        map: &SteadyStateMap,
+        [y, u, v]: [f64; 3],
+        sample_time: f64,
+    ) -> Self {
+        let model = ReferenceModel {
+            // The law's response time plays no part in a plant.
+            response_time: 1.0,
+            heat_storage: fit.heat_storage,
+            sensor_time: fit.sensor_time,
+            delay: fit.delay,
+        };
+        ReferencePlant {
+            state: model.at_rest(y),
+            model,
+            map: *map,
+            bias: map.heating(y, v) - u * u,
+            sample_time,
+        }
+    }
+}
+
+impl LoopPlant for ReferencePlant {
+    fn output(&mut self, _v: f64) -> f64 {
+        self.state.sensor
+    }
+
+    fn advance(&mut self, _y: f64, u: f64, v: f64) {
+        let heating = u * u + self.bias;
+        self.model
+            .advance(&mut self.state, &self.map, heating, v, self.sample_time);
+    }
+}
+
 /// How far each local step test moves the heater around its centre (V), and how long it runs (samples).
 pub const LOCAL_STEP: f64 = 0.25;
 pub const LOCAL_STEP_SAMPLES: usize = 2000;
@@ -299,6 +350,36 @@ pub fn local_feedback(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_reference_plant_rests_where_it_starts_and_steps_as_the_heat_balance_says() {
+        // The map p_ss(y, v) = (y - 1)(0.5 + 0.5 v), slope b = 2.5 at v = 4; K_h = 10 V s,
+        // no sensor lag or delay. At rest at y = 1.2 under u = 1 the bias is
+        // p_ss(1.2, 4) - 1 = -0.5, so u = 1 holds it. Under u = 1.2 the heating input is
+        // 1.44 - 0.5 = 0.94: one sample moves y by (0.94 - 0.5)(1 - exp(-0.1 * 2.5 / 10)) / 2.5,
+        // and y comes to rest at 1 + 0.94 / 2.5 = 1.376.
+        let map = SteadyStateMap {
+            c: [-0.5, -0.5, 0.0, 0.5, 0.5],
+        };
+        let fit = ReferenceFit {
+            heat_storage: 10.0,
+            sensor_time: 0.0,
+            delay: 0,
+            rms_error: 0.0,
+        };
+        let mut plant = ReferencePlant::at_rest(&fit, &map, [1.2, 1.0, 4.0], 0.1);
+        for _ in 0..50 {
+            plant.advance(1.2, 1.0, 4.0);
+        }
+        assert!((plant.output(4.0) - 1.2).abs() < 1e-12);
+        plant.advance(1.2, 1.2, 4.0);
+        let one = 1.2 + 0.44 * (1.0 - (-0.025f64).exp()) / 2.5;
+        assert!((plant.output(4.0) - one).abs() < 1e-12, "{}", plant.output(4.0));
+        for _ in 0..5000 {
+            plant.advance(0.0, 1.2, 4.0);
+        }
+        assert!((plant.output(4.0) - 1.376).abs() < 1e-9, "{}", plant.output(4.0));
+    }
 
     #[test]
     fn the_fit_recovers_a_reference_model_from_its_own_steps() {
