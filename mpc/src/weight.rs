@@ -7,7 +7,7 @@
 //! and the least weight of [`WEIGHTS`] whose worst overshoot there is at most
 //! [`OVERSHOOT_LIMIT`] is taken: the heavier the weight, the slower the steps.
 
-use design::judge;
+use design::judge::{self, FAN};
 use design::{window_measures, LoopPlant};
 use fmu_runtime::{Model, Values};
 use thermo_models::SAMPLE_TIME;
@@ -21,9 +21,6 @@ pub const WEIGHTS: [f64; 7] = [1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0];
 /// less a margin for the second model's own error (on four rigs its overshoot came within
 /// 0.4 points of the rig's, docs/commissioning.md).
 pub const OVERSHOOT_LIMIT: f64 = 1.5;
-
-/// The fan voltage of the judge's scenario (V), where the judge and the acceptance run.
-pub const FAN: f64 = 3.8;
 
 /// The weight taken, with the worst overshoot (%) on the second model of each weight tried.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,8 +1,8 @@
 //! The acceptance run on a card (`cargo xtask commission --backend socket|port|comedi`):
 //! the commissioned multiple-model controller and MPC, each in closed loop with the card
-//! through HwBridge in real time, on the judge's setpoint steps over the range the judge
-//! found in simulation on the rig file, the fan held by the operator at the judge's fan
-//! voltage. Each step is measured as the judge measures a simulated one
+//! through HwBridge in real time, on the judge's setpoint steps over the identified
+//! model's range at rest (the rig file's physics may be far from the card's), the fan held
+//! by the operator at the judge's fan voltage. Each step is measured as the judge measures a simulated one
 //! ([`design::window_measures`]), beside the judge's prediction.
 //!
 //! The controllers run in this process as a master drives their FMUs: the model of each,
@@ -54,23 +54,6 @@ pub const CONTROLLERS: [(&str, &str, Loop); 2] = [
 pub struct CardLoop {
     pub row: &'static str,
     pub windows: Vec<WindowMeasures>,
-}
-
-/// The judge's scenario on the range and fan of its run on the rig file (`judge.json`).
-pub fn judged_scenario(predicted: &Value) -> Result<Scenario, String> {
-    let number = |x: &Value| {
-        x.as_f64()
-            .ok_or("the judge's report lacks its range or fan")
-    };
-    let range = predicted["range"]
-        .as_array()
-        .filter(|r| r.len() == 2)
-        .ok_or("the judge's report lacks its range")?;
-    Ok(design::judge::scenario(
-        [number(&range[0])?, number(&range[1])?],
-        number(&predicted["fan"])?,
-        SAMPLE_TIME,
-    ))
 }
 
 /// Runs each of [`CONTROLLERS`] from `out` on the card; writes each trace as
@@ -227,11 +210,17 @@ pub fn misses(runs: &[CardLoop]) -> Vec<String> {
 
 /// The card's runs beside the judge's prediction on the rig file (its nominal rows), step
 /// by step: settling, overshoot, IAE and total variation.
-pub fn markdown(runs: &[CardLoop], predicted: &Value) -> String {
+pub fn markdown(runs: &[CardLoop], predicted: &Value, range: [f64; 2]) -> String {
+    let judged = |end: usize| predicted["range"][end].as_f64().unwrap_or(f64::NAN);
     let mut md = format!(
-        "Each controller in closed loop with the card, the judge's steps after {SETTLE:.0} s at the first setpoint; \
-         the prediction is the judge's nominal run on the rig file. Traces in `card/`.\n\n\
-         | controller | step | 2 % settling (s): card / predicted | overshoot %: card / predicted | IAE (V s): card / predicted | total variation of u (V): card / predicted |\n|---|---|---|---|---|---|\n"
+        "Each controller in closed loop with the card, the judge's steps after {SETTLE:.0} s at the first setpoint, \
+         its fractions of the identified model's range at rest ({:.3} to {:.3} V); \
+         the prediction is the judge's nominal run on the rig file, on the same fractions of that file's range ({:.3} to {:.3} V). Traces in `card/`.\n\n\
+         | controller | step | 2 % settling (s): card / predicted | overshoot %: card / predicted | IAE (V s): card / predicted | total variation of u (V): card / predicted |\n|---|---|---|---|---|---|\n",
+        range[0],
+        range[1],
+        judged(0),
+        judged(1)
     );
     for run in runs {
         let predictions =
@@ -281,25 +270,6 @@ mod tests {
             },
             variation: 1.0,
         }
-    }
-
-    #[test]
-    fn the_judges_scenario_comes_from_its_range_and_fan() {
-        // Fractions 0.3, 0.7, 0.45, 0.85, 0.2 of 1 to 2 V; 10 s, then 150 s each of the four
-        // steps: 6100 samples of 0.1 s, the steps at 10, 160, 310 and 460 s.
-        let scenario = judged_scenario(&json!({"range": [1.0, 2.0], "fan": 3.8})).unwrap();
-        assert_eq!(scenario.samples, 6100);
-        assert_eq!(scenario.fan_nominal, 3.8);
-        let at: Vec<f64> = [0, 100, 1600, 3100, 4600]
-            .map(|k| scenario.setpoint(k))
-            .to_vec();
-        for (found, wanted) in at.iter().zip([1.3, 1.7, 1.45, 1.85, 1.2]) {
-            assert!((found - wanted).abs() < 1e-12, "{at:?}");
-        }
-        assert_eq!(
-            judged_scenario(&json!({"fan": 3.8})).unwrap_err(),
-            "the judge's report lacks its range"
-        );
     }
 
     #[test]

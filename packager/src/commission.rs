@@ -726,14 +726,17 @@ pub fn run(root: &Path, job: &Commission) -> Result<(), String> {
                 true => String::new(),
                 false => format!("Predicted in simulation on the rig file, not counted on a card:\n\n{predicted}\n"),
             };
-            let scenario = card_acceptance::judged_scenario(&commissioned)?;
+            // The card's setpoints from the identified model: a rig file far from the card
+            // could put the judge's highest beyond the card's heater.
+            let range = design.rest_range(design::judge::FAN)?;
+            let scenario = design::judge::scenario(range, design::judge::FAN, SAMPLE_TIME);
             let say = |text: String| println!("{text}");
             let measured = match card_acceptance::on_the_card(
                 root, &card, &job.out, &scenario, operator, &say,
             ) {
                 Ok(runs) => {
                     missed.extend(card_acceptance::misses(&runs));
-                    card_acceptance::markdown(&runs, &commissioned)
+                    card_acceptance::markdown(&runs, &commissioned, range)
                 }
                 Err(e) => {
                     missed.push(format!("the acceptance on the card did not complete: {e}"));

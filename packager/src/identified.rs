@@ -289,6 +289,22 @@ impl Design {
         })
     }
 
+    /// The lowest and highest output the identified model rests at under a heater voltage
+    /// of 0 to [`MPC_U_MAX`] (every 0.05 V) at fan voltage `fan` (V): the range the judge's
+    /// setpoints are fractions of. Not simply its rest under the two bounds: below about
+    /// 0.2 V, where the experiments rarely go, an identified blend's rest output may fall
+    /// as the heater rises ([`mpc::floor`]).
+    pub fn rest_range(&self, fan: f64) -> Result<[f64; 2], String> {
+        let steps = (MPC_U_MAX / 0.05).round() as usize;
+        (0..=steps).try_fold([f64::INFINITY, f64::NEG_INFINITY], |[low, high], i| {
+            let u = MPC_U_MAX * i as f64 / steps as f64;
+            let y = self.model.steady_state(u, fan).ok_or_else(|| {
+                format!("the identified model has no rest output at u = {u} V, fan {fan} V")
+            })?;
+            Ok([low.min(y), high.max(y)])
+        })
+    }
+
     fn reference(&self) -> Result<&ReferenceDesign, String> {
         self.reference
             .get_or_init(|| {
@@ -455,16 +471,10 @@ pub fn mpc_config(design: &Design) -> Result<mpc::model::MpcConfig, String> {
         model,
     };
     let reference = design.reference()?;
-    let fan = mpc::weight::FAN;
-    let at_rest = |u: f64| {
-        design.model.steady_state(u, fan).ok_or_else(|| {
-            format!("the identified set has no rest output at u = {u} V, fan {fan} V")
-        })
-    };
-    let range = [at_rest(0.0)?, at_rest(MPC_U_MAX)?];
+    let fan = design::judge::FAN;
     let choice = mpc::weight::choose(
         &config,
-        range,
+        design.rest_range(fan)?,
         |y| {
             design
                 .model
@@ -482,9 +492,10 @@ pub fn mpc_config(design: &Design) -> Result<mpc::model::MpcConfig, String> {
     config.move_weight = choice.move_weight;
     config.source = format!(
         "The multiple model identified on {} as the prediction model; u_min = {u_min:.2} V, one 0.05 V step past where its rest output starts to rise with u, each step by at least {:.0} % of its largest rise, at every fan voltage of {MPC_FLOOR_FANS:?} V; \
-         horizon, blocks and disturbance filter chosen on the judge's scenario at fan 3.8 V (`cargo run --release -p closed-loop --bin judge`, docs/control.md); {}",
+         horizon, blocks and disturbance filter chosen on the judge's scenario at fan {} V (`cargo run --release -p closed-loop --bin judge`, docs/control.md); {}",
         design.origin,
         100.0 * mpc::floor::MIN_RISE_SHARE,
+        design::judge::FAN,
         choice.describe()
     );
     Ok(config)

@@ -50,13 +50,19 @@ class ReferenceRig:
         self.sensor = x_delayed + (self.sensor - x_delayed) * np.exp(-0.1 / self.sensor_time)
 
 
+def rest_range(narmax, u_max, fan):
+    """The lowest and highest rest output of the blend under a heater of 0 to u_max, every 0.05 V."""
+    rests = [blend_rest(narmax, u, fan) for u in np.linspace(0.0, u_max, round(u_max / 0.05) + 1)]
+    return min(rests), max(rests)
+
+
 def overshoot_on_the_reference_rig(folder, move_weight):
     """The worst overshoot (% of each step) of folder's MpcController.fmu, run by fmpy with
-    `move_weight`, on the judge's steps over its prediction model's range at rest, in closed
+    `move_weight`, on the judge's steps over its prediction model's range at rest (`rest_range`), in closed
     loop with folder's reference model as the rig; the loop at rest at the first setpoint."""
     mpc = parameters(folder / "MpcController.fmu")
     narmax, fan = mpc["model"], JUDGE_FAN
-    low, high = blend_rest(narmax, 0.0, fan), blend_rest(narmax, mpc["u_max"], fan)
+    low, high = rest_range(narmax, mpc["u_max"], fan)
     setpoints = [low + f * (high - low) for f in JUDGE_FRACTIONS]
     a, b = 0.0, mpc["u_max"]
     for _ in range(50):

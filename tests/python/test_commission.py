@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from conftest import DIST, ROOT
-from reference_rig import overshoot_on_the_reference_rig, parameters, tried_weights
+from reference_rig import JUDGE_FAN, JUDGE_FRACTIONS, overshoot_on_the_reference_rig, parameters, rest_range, tried_weights
 
 RIG = {"C": 30.0, "tau_sensor": 1.2, "noise_std": 0.005}
 FMUS = ["HeatingPlant", "NarmaxPlant", "PidController", "MultipleModelController", "MpcController"]
@@ -334,16 +334,11 @@ def test_commissioning_refuses_root_unless_told(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("driver", ["command", "python"])
-def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the_log_follows_the_knob(tmp_path, driver):
-    # hw-rig-emulator serves the card with the light rig behind it, at 20 times real time,
-    # its fan knob turned through its standard input as an operator turns it. The command
-    # (HwBridge's socket backend), or the Python driver on the plan it wrote, asks on its
-    # standard output; the scripted operator answers on its standard input: Enter before
-    # turning the knob is refused with what the card reads, Enter after it starts the
-    # experiment, and each "turn the fan knob" is followed. At the second experiment's
-    # question the operator leaves (standard input closed): the run stops with the heater
-    # off, the first log kept.
+def on_a_hand_fan_card(tmp_path, driver):
+    """hw-rig-emulator serving a card with the light rig behind it at 20 times real time,
+    its fan knob at 3 V and turned through its standard input; and the command (HwBridge's
+    socket backend, plans of 1,000 samples), or the Python driver on the plan the command
+    wrote, started on it in a session of its own, its questions on standard output."""
     from emulator_process import Card
     rig = tmp_path / "rig.json"
     rig.write_text(json.dumps(RIG))
@@ -356,39 +351,70 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
         assert written.returncode == 0, written.stderr
         command = [sys.executable, str(ROOT / "examples" / "commission.py"), "--plan", str(out / "plan"), "--fmu", str(DIST / "HwBridge.fmu")]
     errors = open(tmp_path / "stderr.txt", "w+")
-    process = subprocess.Popen(command, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=errors, text=True)
+    process = subprocess.Popen(command, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=errors, text=True, start_new_session=True)
+    return card, out, process, errors
+
+
+class Operator:
+    """Plays the operator of a hand-set fan: turns the knob as each question asks, and
+    presses Enter once the card is seen to read it."""
+
+    def __init__(self, process, card):
+        self.process, self.card = process, card
+        self.said, self.turned, self.reading = [], [], None
+
+    def answer(self):
+        self.process.stdin.write("\n")
+        self.process.stdin.flush()
+
+    def turn(self, target, then_enter=False):
+        """Turns the knob; with then_enter, Enter once the card reads it."""
+        self.card.turn_knob(target)
+        self.turned.append(float(target))
+        if then_enter:
+            self.reading = f"  the card reads v = {target} V\n"
+
+    def hear(self, line):
+        """Acts on one line; returns the knob setting a question asks for, for the caller."""
+        self.said.append(line)
+        if line.startswith("set the fan knob to "):
+            return line.split("set the fan knob to ")[1].split(" V")[0]
+        if line == self.reading:
+            self.answer()
+            self.reading = None
+        elif line.startswith("turn the fan knob to "):
+            self.turn(line.split("turn the fan knob to ")[1].split(" V")[0])
+        return None
+
+
+@pytest.mark.parametrize("driver", ["command", "python"])
+def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the_log_follows_the_knob(tmp_path, driver):
+    # hw-rig-emulator serves the card with the light rig behind it, at 20 times real time,
+    # its fan knob turned through its standard input as an operator turns it. The command
+    # (HwBridge's socket backend), or the Python driver on the plan it wrote, asks on its
+    # standard output; the scripted operator answers on its standard input: Enter before
+    # turning the knob is refused with what the card reads, Enter after it starts the
+    # experiment, and each "turn the fan knob" is followed. At the second experiment's
+    # question the operator leaves (standard input closed): the run stops with the heater
+    # off, the first log kept.
+    card, out, process, errors = on_a_hand_fan_card(tmp_path, driver)
     # A run that waits for an answer the script does not give fails here, not in CI's hour.
     deadline = threading.Timer(180, process.kill)
     deadline.start()
-    said, turned, reading = [], [], None
-
-    def answer():
-        process.stdin.write("\n")
-        process.stdin.flush()
-
+    operator = Operator(process, card)
     try:
         for line in process.stdout:
-            said.append(line)
-            if line.startswith("set the fan knob to ") and "experiment 2 of 28" in "".join(said):
+            target = operator.hear(line)
+            if target and "experiment 2 of 28" in "".join(operator.said):
                 process.stdin.close()
-            elif line.startswith("set the fan knob to "):
-                target = line.split("set the fan knob to ")[1].split(" V")[0]
+            elif target:
                 assert "the card reads v = 3.00 V" in line, line
-                answer()
+                # Enter before the knob is turned: refused with what the card reads.
+                operator.answer()
                 refusal = next(process.stdout)
-                said.append(refusal)
+                operator.said.append(refusal)
                 assert refusal == f"v = 3.00 V is not within 0.1 V of {target} V: turn the knob, then press Enter again\n", refusal
-                card.turn_knob(target)
-                turned.append(float(target))
-                # As an operator does: Enter once the card is seen to read the fan turned to.
-                reading = f"  the card reads v = {target} V\n"
-            elif line == reading:
-                answer()
-                reading = None
-            elif line.startswith("turn the fan knob to "):
-                target = line.split("turn the fan knob to ")[1].split(" V")[0]
-                card.turn_knob(target)
-                turned.append(float(target))
+                operator.turn(target, then_enter=True)
         assert process.wait(timeout=60) == 1
     finally:
         deadline.cancel()
@@ -400,7 +426,7 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
     assert "experiment 2 of 28 (regime1" in stderr and "standard input closed while the operator was to set the fan knob" in stderr and heater_off in stderr, stderr
     # The fan is the operator's: neither driver moves HwBridge's fan_setting on the card, so
     # HwBridge has nothing to say of it.
-    assert "fan_setting" not in stderr + "".join(said), stderr
+    assert "fan_setting" not in stderr + "".join(operator.said), stderr
     # The heater's last word on the card is 0 V.
     assert card.da_writes()[-1][2] == 0, card.da_writes()[-3:]
     # The first experiment's log: what the card read, the fan following the knob as turned
@@ -410,10 +436,57 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
     plan = np.genfromtxt(out / "plan" / "estimation.inputs.csv", delimiter=",", names=True)
     # The plan for a hand: its moves at least 60 s apart, each one asked for and followed.
     moves = int(np.count_nonzero(np.diff(plan["v"])))
-    assert moves >= 1 and len(turned) == moves + 1 and np.round(plan["v"][0], 2) == turned[0], (turned, plan["v"][:3])
+    assert moves >= 1 and len(operator.turned) == moves + 1 and np.round(plan["v"][0], 2) == operator.turned[0], (operator.turned, plan["v"][:3])
     assert np.mean(np.abs(log["v"] - np.round(plan["v"], 2)) < 0.01) > 0.95
     assert np.all(log["lateness"] >= 0) and np.median(log["lateness"]) < 0.005, log["lateness"].max()
     assert not (out / "logs" / "regime1.csv").exists()
+
+
+@pytest.mark.parametrize("driver", ["command", "python"])
+def test_a_driver_stopped_mid_experiment_has_the_guardian_turn_the_heater_off(tmp_path, driver):
+    # The master that stops calling: 1.5 s into the first experiment on the card, the
+    # driver's process group is stopped as a debugger or a terminal's Ctrl-Z stops it
+    # (SIGSTOP: the kernel discards SIGTSTP for a group without a terminal, as here), and
+    # HwBridge's watchdog thread with it. HwBridge's guardian runs in a process group of its
+    # own, hears no heartbeat, and writes 0 V to the card (1.5 s after the last beat here).
+    # Continued, the driver hears that HwBridge stopped the experiment, says the heater is
+    # off and why, keeps no partial log, and exits 1.
+    import os
+    import signal
+    card, out, process, errors = on_a_hand_fan_card(tmp_path, driver)
+    deadline = threading.Timer(120, process.kill)
+    deadline.start()
+    operator = Operator(process, card)
+    try:
+        for line in process.stdout:
+            target = operator.hear(line)
+            if target:
+                operator.turn(target, then_enter=True)
+            elif operator.reading is None and operator.turned:
+                break
+        time.sleep(1.5)
+        os.killpg(process.pid, signal.SIGSTOP)
+        stopped = time.monotonic()
+        assert card.wait_for_note(3.0), "the guardian wrote no note"
+        writes = card.da_writes()
+        os.killpg(process.pid, signal.SIGCONT)
+        process.stdin.close()
+        assert process.wait(timeout=60) == 1
+    finally:
+        deadline.cancel()
+        process.kill()
+        card.close()
+    # The experiment's writes (time, pid, code) come from the driver's HwBridge; after the
+    # stop the last word is 0 V, from another process: the guardian.
+    master_pid = [w for w in writes if w[0] <= stopped][-1][1]
+    after = [w for w in writes if w[0] > stopped]
+    assert after and after[-1][2] == 0 and after[-1][1] != master_pid, (master_pid, after)
+    errors.seek(0)
+    stderr = errors.read()
+    heater_off = "with the heater turned off" if driver == "command" else "the heater is off"
+    assert "experiment 1 of 28 (estimation" in stderr and "HwBridge stopped the experiment at sample" in stderr and heater_off in stderr, stderr
+    assert "the guardian took over" in stderr, stderr
+    assert not (out / "logs" / "estimation.csv").exists()
 
 
 def test_on_a_card_the_commissioned_controllers_are_accepted_on_the_card_as_the_judge_predicted(tmp_path):
@@ -428,7 +501,9 @@ def test_on_a_card_the_commissioned_controllers_are_accepted_on_the_card_as_the_
     # does. Three runs at 25 times gave the same measures: settling within 3.3 % of the
     # prediction (15.6 s for 15.1), overshoot within 0.3 points, IAE within 3.8 %. At 50
     # times, where the MPC's program and the socket leave less of each 2 ms sample, one run
-    # in three was 36 % slower on a step. Held to 15 %, 1 point and 8 %.
+    # in three was 36 % slower on a step. Held to 15 %, 1 point and 8 %. The card's
+    # setpoints are fractions of the given model's range at rest, the prediction's of the
+    # rig file's: 1.052 to 2.559 V against 1.053 to 2.567 V here, the steps 0.5 % apart.
     from emulator_process import Card
     model = tmp_path / "narmax_plant.json"
     model.write_text(json.dumps(parameters(DIST / "NarmaxPlant.fmu")))
@@ -468,9 +543,13 @@ def test_on_a_card_the_commissioned_controllers_are_accepted_on_the_card_as_the_
         (settling, predicted_settling), (overshoot, predicted_overshoot), (iae, predicted_iae) = ([float(x) for x in cell.split("/")] for cell in row[2:5])
         assert abs(settling - predicted_settling) <= 0.15 * predicted_settling, row
         assert abs(overshoot - predicted_overshoot) <= 1.0 and abs(iae - predicted_iae) <= 0.08 * predicted_iae, row
+    # The card's setpoints are the judge's fractions of the given model's range at rest at
+    # 3.8 V (numpy solves its rest), not of the rig file's, which may be far from the card.
+    low, high = rest_range(json.loads(model.read_text()), 2.0, JUDGE_FAN)
     for name in ("MultipleModelController", "MpcController"):
         trace = np.genfromtxt(out / "card" / f"{name}.csv", delimiter=",", names=True)
         assert trace.dtype.names == ("time", "r", "v", "y", "u", "lateness") and len(trace) == 6100 and np.all(np.abs(trace["v"] - 3.8) < 0.01), name
+        np.testing.assert_allclose(trace["r"][[0, 100, 1600, 3100, 4600]], [low + f * (high - low) for f in JUDGE_FRACTIONS], rtol=0, atol=1e-9)
     assert card.da_writes()[-1][2] == 0, card.da_writes()[-3:]
 
 

@@ -26,6 +26,9 @@ pub const HOLD: f64 = 150.0;
 /// At rest at the first setpoint before the first step (s).
 pub const LEAD_IN: f64 = 10.0;
 
+/// The fan voltage the judge holds unless told another (V).
+pub const FAN: f64 = 3.8;
+
 /// The judge's scenario at fan voltage `v` over the plant's `range` of outputs (V).
 pub fn scenario([low, high]: [f64; 2], v: f64, sample_time: f64) -> Scenario {
     let at = |seconds: f64| (seconds / sample_time).round() as usize;

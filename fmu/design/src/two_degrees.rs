@@ -374,11 +374,19 @@ mod tests {
         assert!((plant.output(4.0) - 1.2).abs() < 1e-12);
         plant.advance(1.2, 1.2, 4.0);
         let one = 1.2 + 0.44 * (1.0 - (-0.025f64).exp()) / 2.5;
-        assert!((plant.output(4.0) - one).abs() < 1e-12, "{}", plant.output(4.0));
+        assert!(
+            (plant.output(4.0) - one).abs() < 1e-12,
+            "{}",
+            plant.output(4.0)
+        );
         for _ in 0..5000 {
             plant.advance(0.0, 1.2, 4.0);
         }
-        assert!((plant.output(4.0) - 1.376).abs() < 1e-9, "{}", plant.output(4.0));
+        assert!(
+            (plant.output(4.0) - 1.376).abs() < 1e-9,
+            "{}",
+            plant.output(4.0)
+        );
     }
 
     #[test]

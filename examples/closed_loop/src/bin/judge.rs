@@ -41,7 +41,7 @@ struct Cli {
     #[arg(long, default_value = "dist/judge")]
     out: PathBuf,
     /// The fan voltage, held (V)
-    #[arg(long, default_value_t = 3.8)]
+    #[arg(long, default_value_t = judge::FAN)]
     fan: f64,
     /// The heater's upper bound (V)
     #[arg(long, default_value_t = 2.0)]
