@@ -602,13 +602,14 @@ def controller_settings(texts, fmus, parser):
             parser.error(f"--set {text}: not NAME.PARAMETER=VALUE")
         if name not in fmus or name == "HeatingPlant":
             parser.error(f"--set {text}: {name!r} is not a controller of this study ({', '.join(n for n in fmus if n != 'HeatingPlant')})")
-        variables = {v.name: v for v in read_model_description(io.BytesIO(fmus[name])).modelVariables if v.causality == "parameter"}
+        settable = {v.name: v for v in read_model_description(io.BytesIO(fmus[name])).modelVariables
+                    if v.causality == "parameter" and v.type in ("Real", "Integer", "Boolean") and v.name != "u_start"}
         if parameter == "u_start":
             parser.error(f"--set {text}: u_start is the study's: each loop starts at rest at its first setpoint")
-        if parameter not in variables or variables[parameter].type not in ("Real", "Integer", "Boolean"):
-            numeric = sorted(n for n, v in variables.items() if v.type in ("Real", "Integer", "Boolean") and n != "u_start")
+        if parameter not in settable:
+            numeric = sorted(settable)
             parser.error(f"--set {text}: {parameter!r} is not a Real, Integer or Boolean parameter of {name} ({', '.join(numeric)})")
-        kind = variables[parameter].type
+        kind = settable[parameter].type
         try:
             if kind == "Boolean":
                 if value not in ("true", "false"):

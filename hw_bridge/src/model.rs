@@ -223,8 +223,9 @@ pub struct HwBridge {
     instants: Vec<[f64; 2]>,
     /// Warnings for the master, logged by the runtime as `fmi2Warning`.
     warnings: Vec<String>,
-    /// Whether this initialisation has said that a real card ignores `fan_setting`.
-    fan_setting_ignored_said: bool,
+    /// Whether a move of `fan_setting` is still to be said to be ignored: on a real card,
+    /// until this initialisation has said it.
+    fan_setting_move_unsaid: bool,
     /// The trace file this instance created, which it may write again on a new initialisation.
     trace_created: Option<String>,
 }
@@ -246,13 +247,9 @@ impl HwBridge {
     /// On a real card, says once per initialisation that `fan_setting` is ignored, when the
     /// master has moved it from its start value (a master that leaves it hears nothing).
     fn say_if_fan_setting_ignored(&mut self, values: &Values, fan_channel: u8) {
-        let backend = values.string(vr::BACKEND);
-        if backend != "emulated"
-            && !self.fan_setting_ignored_said
-            && values.real(vr::FAN_SETTING) != FAN_SETTING_START
-        {
-            self.fan_setting_ignored_said = true;
-            self.warn(format!("the input fan_setting = {} is ignored by the {backend} backend: the rig's fan is set by hand and read on A/D channel {fan_channel}", values.real(vr::FAN_SETTING)));
+        if self.fan_setting_move_unsaid && values.real(vr::FAN_SETTING) != FAN_SETTING_START {
+            self.fan_setting_move_unsaid = false;
+            self.warn(format!("the input fan_setting = {} is ignored by the {} backend: the rig's fan is set by hand and read on A/D channel {fan_channel}", values.real(vr::FAN_SETTING), values.string(vr::BACKEND)));
         }
     }
 
@@ -475,7 +472,7 @@ impl HwBridge {
     /// Opens the card, takes the first sample and starts the watchdog.
     fn open_and_check(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
         let settings = Settings::read(values)?;
-        self.fan_setting_ignored_said = false;
+        self.fan_setting_move_unsaid = values.string(vr::BACKEND) != "emulated";
         self.say_if_fan_setting_ignored(values, settings.fan.0);
         let rig = Arc::new(Mutex::new(self.open(values, &settings)?));
         self.rig = Some(Arc::clone(&rig));
@@ -590,7 +587,7 @@ impl Model for HwBridge {
             measured: (0.0, 0.0),
             instants: Vec::new(),
             warnings: Vec::new(),
-            fan_setting_ignored_said: false,
+            fan_setting_move_unsaid: false,
             trace_created: None,
         })
     }

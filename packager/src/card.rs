@@ -287,6 +287,8 @@ fn shut_down(bridge: &mut HwBridge, values: &mut Values) -> Result<(), String> {
 /// HwBridge driven in this process as an FMI master drives the FMU: one sample a step.
 pub struct Bridge {
     hw_bridge: HwBridge,
+    /// Whether the card is HwBridge's emulated one, whose fan knob is `fan_setting`.
+    emulated: bool,
     values: Values,
     /// What it runs, for messages: "the experiment", "the acceptance run".
     run: &'static str,
@@ -315,6 +317,7 @@ impl Bridge {
             HwBridge::new(&bridge_config(), &resources).map_err(|e| format!("HwBridge: {e}"))?;
         let mut bridge = Bridge {
             hw_bridge,
+            emulated: values.string(vr::BACKEND) == "emulated",
             values,
             run,
             samples: 0,
@@ -355,7 +358,7 @@ impl Bridge {
     /// card's fan is the operator's, and its `fan_setting` is left alone).
     pub fn step(&mut self, heater: f64, fan: f64) -> Result<(), String> {
         self.values.reals[vr::U as usize] = heater;
-        if self.values.string(vr::BACKEND) == "emulated" {
+        if self.emulated {
             self.values.reals[vr::FAN_SETTING as usize] = fan;
         }
         let time = self.samples as f64 * SAMPLE_TIME;

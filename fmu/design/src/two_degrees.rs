@@ -351,16 +351,18 @@ pub fn local_feedback(
 mod tests {
     use super::*;
 
+    /// The map p_ss(y, v) = (y - 1)(0.5 + 0.5 v): slope b = 2.5 at v = 4.
+    const MAP: SteadyStateMap = SteadyStateMap {
+        c: [-0.5, -0.5, 0.0, 0.5, 0.5],
+    };
+
     #[test]
     fn the_reference_plant_rests_where_it_starts_and_steps_as_the_heat_balance_says() {
-        // The map p_ss(y, v) = (y - 1)(0.5 + 0.5 v), slope b = 2.5 at v = 4; K_h = 10 V s,
-        // no sensor lag or delay. At rest at y = 1.2 under u = 1 the bias is
+        // MAP (b = 2.5 at v = 4), K_h = 10 V s, no sensor lag or delay. At rest at y = 1.2 under u = 1 the bias is
         // p_ss(1.2, 4) - 1 = -0.5, so u = 1 holds it. Under u = 1.2 the heating input is
         // 1.44 - 0.5 = 0.94: one sample moves y by (0.94 - 0.5)(1 - exp(-0.1 * 2.5 / 10)) / 2.5,
         // and y comes to rest at 1 + 0.94 / 2.5 = 1.376.
-        let map = SteadyStateMap {
-            c: [-0.5, -0.5, 0.0, 0.5, 0.5],
-        };
+        let map = MAP;
         let fit = ReferenceFit {
             heat_storage: 10.0,
             sensor_time: 0.0,
@@ -394,9 +396,7 @@ mod tests {
         // Steps made by a reference model of K_h = 33 V s, a 1.7 s sensor and 4 samples of
         // delay on the map p_ss(y, v) = (y - 1)(0.5 + 0.5 v) (b = 2.5 at v = 4): the fit
         // finds the same three.
-        let map = SteadyStateMap {
-            c: [-0.5, -0.5, 0.0, 0.5, 0.5],
-        };
+        let map = MAP;
         let truth = ReferenceModel {
             response_time: 1.0,
             heat_storage: 33.0,
@@ -431,9 +431,7 @@ mod tests {
         // delay on random heater and fan levels, with heating inputs 0.04 and -0.03 V^2 off
         // the map the fit is given (the map's error over each log's range): the fit finds
         // the three from a start well away, and its error vanishes.
-        let map = SteadyStateMap {
-            c: [-0.5, -0.5, 0.0, 0.5, 0.5],
-        };
+        let map = MAP;
         let truth = ReferenceModel {
             response_time: 1.0,
             heat_storage: 33.0,
