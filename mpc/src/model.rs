@@ -5,7 +5,10 @@
 //! The prediction model is the set in `resources/parameters.json` (`model`: the NARMAX
 //! plant's set, identified by the same pipeline), or the NARMAX parameter file that
 //! `model_file` names (a file in `resources/` or an absolute path; a commissioned set drops
-//! in as it is). The decision for a sample is computed when its outputs are read (`u`
+//! in as it is). `parameter_file` names a whole MpcController set instead (a commissioned
+//! `MpcController.fmu`'s `resources/parameters.json`, say), which replaces every parameter
+//! but `u_start` at initialisation and brings its own prediction model, as the other
+//! controllers' `parameter_file` does. The decision for a sample is computed when its outputs are read (`u`
 //! depends on all three inputs within the step) and committed when the step passes the
 //! sample. Outputs besides `u`: the predicted `y` at the horizon's end, the interior-point
 //! iterations of the sample's program (0: its unconstrained minimiser was feasible), the
@@ -78,6 +81,7 @@ mod vr {
     pub const FAILURES: u32 = 4;
     // Strings
     pub const MODEL_FILE: u32 = 0;
+    pub const PARAMETER_FILE: u32 = 1;
 }
 
 /// The default of `u_start` (V): mid-range, where the model rests near 29 degC at v = 4 V.
@@ -110,6 +114,11 @@ pub enum MpcError {
     },
     #[error("u_start = {u_start}, v = {v}: the prediction model has no equilibrium there")]
     NoEquilibrium { u_start: f64, v: f64 },
+    #[error("parameter_file {parameter_file} and model_file {model_file} are both set: the parameter file brings its own prediction model; set one of them")]
+    BothFiles {
+        parameter_file: String,
+        model_file: String,
+    },
 }
 
 #[derive(Debug)]
@@ -142,8 +151,43 @@ fn setting(
     }
 }
 
+/// Replaces every parameter but `u_start` with the set `parameter_file` names, if it names one.
+fn load_parameter_file(resources: &Path, values: &mut Values) -> Result<(), MpcError> {
+    let Some((set, path)) =
+        parameter_set::read::<MpcConfig>(resources, values.string(vr::PARAMETER_FILE))?
+    else {
+        return Ok(());
+    };
+    let model_file = values.string(vr::MODEL_FILE);
+    if !model_file.is_empty() {
+        return Err(MpcError::BothFiles {
+            parameter_file: path,
+            model_file: model_file.to_owned(),
+        });
+    }
+    for (vr, value) in [
+        (vr::U_MIN, set.u_min),
+        (vr::U_MAX, set.u_max),
+        (vr::MOVE_WEIGHT, set.move_weight),
+        (vr::RATE_LIMIT, set.rate_limit),
+        (vr::DISTURBANCE_TIME_CONSTANT, set.disturbance_time_constant),
+        (vr::OBSERVER_GAIN, set.observer_gain),
+    ] {
+        values.set_real(vr, value);
+    }
+    for (vr, value) in [
+        (vr::HORIZON, set.horizon),
+        (vr::MOVES, set.moves),
+        (vr::MAX_ITERATIONS, set.max_iterations),
+    ] {
+        values.integers[vr as usize] = value;
+    }
+    Ok(())
+}
+
 /// The law the values describe, at rest under `u_start` and the fan voltage `v`: on the
-/// set `model_file` names (in `resources`), or on `shipped`.
+/// model of the set `parameter_file` names, or the set `model_file` names (in
+/// `resources`), or on `shipped`.
 fn law(shipped: &NarmaxConfig, resources: &Path, values: &Values) -> Result<Mpc, MpcError> {
     let u_min = setting(
         values,
@@ -208,8 +252,13 @@ fn law(shipped: &NarmaxConfig, resources: &Path, values: &Values) -> Result<Mpc,
         values.integer(vr::HORIZON).into(),
         values.integer(vr::MOVES).into(),
     )?;
+    let whole = parameter_set::read::<MpcConfig>(resources, values.string(vr::PARAMETER_FILE))?;
     let loaded = parameter_set::read::<NarmaxConfig>(resources, values.string(vr::MODEL_FILE))?;
-    let set = loaded.as_ref().map_or(shipped, |(set, _)| set);
+    let set = match (&whole, &loaded) {
+        (Some((whole, _)), _) => &whole.model,
+        (None, Some((set, _))) => set,
+        (None, None) => shipped,
+    };
     let (locals, validity, delays) = set.blend().map_err(|e| match e {
         NarmaxError::Unstable {
             index,
@@ -308,6 +357,7 @@ impl Model for MpcController {
             Variable::integer_output(vr::ITERATIONS, "iterations", "Interior-point iterations of the sample's program (0: its unconstrained minimiser met every constraint)"),
             Variable::integer_output(vr::FAILURES, "solver_failures", "Samples since initialisation whose program had no solution (the last plan, shifted, applied)"),
             Variable::string_parameter(vr::MODEL_FILE, "model_file", "", "The prediction model: a NarmaxPlant parameter file in resources/ or an absolute path; empty: the shipped identified set"),
+            Variable::string_parameter(vr::PARAMETER_FILE, "parameter_file", "", "Replace every parameter but u_start at initialisation with this MpcController set, its prediction model included (a commissioned one, say): a file in resources/ or an absolute path; empty: the parameters as set (model_file must then be empty)"),
         ]
     }
 
@@ -324,6 +374,7 @@ impl Model for MpcController {
     }
 
     fn initialize(&mut self, start_time: f64, values: &mut Values) -> ModelResult<()> {
+        load_parameter_file(&self.resources, values)?;
         self.law = law(&self.shipped, &self.resources, values)?;
         self.clock = SampleClock::new(SAMPLE_TIME, start_time);
         self.decided = None;

@@ -7,6 +7,7 @@ Python driver (examples/commission.py) writes the same logs from the written pla
 same command from them designs the same files, and from the six logs of `cargo xtask
 identify` it designs a set."""
 
+import contextlib
 import json
 import os
 import subprocess
@@ -128,6 +129,31 @@ def test_the_commissioned_controllers_beat_the_factory_set_on_the_rig(commission
             assert m["step"]["settling_time"] < f["step"]["settling_time"], (controller, m, f)
             assert m["step"]["overshoot_percent"] <= 2.0, (controller, m)
             assert abs(m["step"]["steady_state_error_percent"]) < 0.5, (controller, m)
+
+
+def test_the_factory_mpc_given_the_commissioned_parameter_file_is_the_commissioned_mpc(commissioned):
+    # A lab that keeps the factory's MpcController.fmu points its parameter_file at the
+    # commissioned set (the commissioned FMU's resources/parameters.json, its rig's move
+    # weight and prediction model in it): on the same inputs it decides, bit for bit, as
+    # the commissioned FMU does, and not as the factory's own set does.
+    from slave import Slave
+    _, out, tmp = commissioned
+    commissioned_set = tmp / "commissioned_mpc.json"
+    commissioned_set.write_text(json.dumps(parameters(out / "MpcController.fmu")))
+
+    def decisions(fmu, strings):
+        c = Slave(fmu, set_inputs=False, strings=strings, reals={"u_start": 0.8, "v": 3.8})
+        us = []
+        for k in range(300):
+            c.set(r=1.6 if k < 150 else 1.4, y=1.3 + 0.001 * k, v=3.8)
+            us.append(c.get("u")[0])
+            c.step(0.1)
+        c.close()
+        return us
+
+    ours = decisions(out / "MpcController.fmu", {})
+    assert decisions(DIST / "MpcController.fmu", {"parameter_file": str(commissioned_set)}) == ours
+    assert decisions(DIST / "MpcController.fmu", {}) != ours
 
 
 def python_driver(plan, logs):
@@ -355,6 +381,21 @@ def on_a_hand_fan_card(tmp_path, driver):
     return card, out, process, errors
 
 
+@contextlib.contextmanager
+def operated(process, card, seconds):
+    """The scripted operator of `process` on `card` ([`Operator`]). A run that waits for an
+    answer the script does not give is killed after `seconds`, failing here, not in CI's
+    hour; the process and the card end with the block."""
+    deadline = threading.Timer(seconds, process.kill)
+    deadline.start()
+    try:
+        yield Operator(process, card)
+    finally:
+        deadline.cancel()
+        process.kill()
+        card.close()
+
+
 class Operator:
     """Plays the operator of a hand-set fan: turns the knob as each question asks, and
     presses Enter once the card is seen to read it."""
@@ -398,11 +439,7 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
     # question the operator leaves (standard input closed): the run stops with the heater
     # off, the first log kept.
     card, out, process, errors = on_a_hand_fan_card(tmp_path, driver)
-    # A run that waits for an answer the script does not give fails here, not in CI's hour.
-    deadline = threading.Timer(180, process.kill)
-    deadline.start()
-    operator = Operator(process, card)
-    try:
+    with operated(process, card, 180) as operator:
         for line in process.stdout:
             target = operator.hear(line)
             if target and "experiment 2 of 28" in "".join(operator.said):
@@ -416,10 +453,6 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
                 assert refusal == f"v = 3.00 V is not within 0.1 V of {target} V: turn the knob, then press Enter again\n", refusal
                 operator.turn(target, then_enter=True)
         assert process.wait(timeout=60) == 1
-    finally:
-        deadline.cancel()
-        process.kill()
-        card.close()
     errors.seek(0)
     stderr = errors.read()
     heater_off = "with the heater turned off" if driver == "command" else "the heater is off"
@@ -451,13 +484,9 @@ def test_a_driver_stopped_mid_experiment_has_the_guardian_turn_the_heater_off(tm
     # own, hears no heartbeat, and writes 0 V to the card (1.5 s after the last beat here).
     # Continued, the driver hears that HwBridge stopped the experiment, says the heater is
     # off and why, keeps no partial log, and exits 1.
-    import os
     import signal
     card, out, process, errors = on_a_hand_fan_card(tmp_path, driver)
-    deadline = threading.Timer(120, process.kill)
-    deadline.start()
-    operator = Operator(process, card)
-    try:
+    with operated(process, card, 120) as operator:
         for line in process.stdout:
             target = operator.hear(line)
             if target:
@@ -472,10 +501,6 @@ def test_a_driver_stopped_mid_experiment_has_the_guardian_turn_the_heater_off(tm
         os.killpg(process.pid, signal.SIGCONT)
         process.stdin.close()
         assert process.wait(timeout=60) == 1
-    finally:
-        deadline.cancel()
-        process.kill()
-        card.close()
     # The experiment's writes (time, pid, code) come from the driver's HwBridge; after the
     # stop the last word is 0 V, from another process: the guardian.
     master_pid = [w for w in writes if w[0] <= stopped][-1][1]

@@ -216,3 +216,40 @@ def test_the_shipped_move_weight_is_the_least_the_reference_model_allows():
         found = overshoot_on_the_reference_rig(DIST, weight)
         assert abs(found - overshoot) <= 0.06, (weight, overshoot, found)
         assert (found <= 1.5) == (i == len(tried) - 1), tried
+
+
+def test_a_parameter_file_replaces_every_parameter_but_u_start_and_brings_its_model(tmp_path, linear_model, capfd):
+    # An MpcController set as a commissioning writes one: the shipped file with other
+    # settings and the one-model LINEAR set as its model. Given as parameter_file it runs
+    # bit for bit as the shipped FMU given the same settings one by one and LINEAR as
+    # model_file, on a plant of another gain; it reads the file's settings back after
+    # initialisation, and keeps the master's u_start. With model_file set as well it is
+    # refused, naming both.
+    from reference_rig import parameters
+    shipped = parameters(MPC)
+    settings = {"u_min": 0.1, "u_max": 1.8, "move_weight": 2.5, "rate_limit": 0.5, "disturbance_time_constant": 2.0, "observer_gain": 0.0}
+    counts = {"horizon": 100, "moves": 5, "max_iterations": 50}
+    whole = tmp_path / "mpc_controller.json"
+    whole.write_text(json.dumps(dict(shipped, **settings, **counts, model=LINEAR, source="test: a commissioned set")))
+
+    def run(c):
+        x, us = 0.5, []
+        for k in range(400):
+            y = 1.0 + x
+            c.set(r=1.3 if k < 200 else 1.7, y=y, v=4.0)
+            us.append(c.get("u")[0])
+            c.step(T)
+            x = 0.9 * x + 0.05 * 1.2 * us[-1]
+        read = c.get(*settings, "u_start") + [integer(c, name) for name in counts]
+        c.close()
+        return us, read
+
+    c = Slave(MPC, set_inputs=False, strings={"parameter_file": str(whole)}, reals={"u_start": 1.0, "v": 4.0, "r": 1.3, "y": 1.5})
+    us_file, read = run(c)
+    assert read == [*settings.values(), 1.0, *counts.values()]
+    us_one_by_one, _ = run(controller(linear_model, u_start=1.0, r=1.3, y=1.5, reals=settings, integers=counts))
+    assert us_file == us_one_by_one and max(us_file) <= 1.8 and us_file[-1] != us_file[199]
+    with pytest.raises(Exception):
+        Slave(MPC, set_inputs=False, strings={"parameter_file": str(whole), "model_file": linear_model})
+    assert f"parameter_file {whole} and model_file {linear_model} are both set" in capfd.readouterr().out
+
