@@ -11,10 +11,16 @@ master's columns time,r,v,y,u as CSV.
 OMSimulator's result file holds every time point twice: once as the step ends, once after
 the inputs of the next step are set. The row kept here is the second, where the
 controller's output is the one it gives for that sample, as in the other masters' traces.
+
+Without PYTHONPATH the script looks for OMSimulator's Python API in the outside judges'
+folder (THERMO_TOOLS_DIR, else ../shared/tools beside the checkout), and says what to set
+when it is not there either.
 """
 
 import argparse
 import csv
+import importlib
+import os
 import pathlib
 import sys
 import tempfile
@@ -23,7 +29,9 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from closed_loop import FAN_NOMINAL, SCENARIOS, T, U_START, fan, setpoint  # noqa: E402
-from OMSimulator import CRef, SSP  # noqa: E402
+
+# Where OMSimulator's Python API lies within the outside judges' folder.
+OMSIMULATOR_PYTHON = "omsimulator/lib/x86_64-linux-gnu"
 
 
 # OMSimulator counts time by adding the step size, so after 150 steps of 0.1 s its clock
@@ -38,8 +46,27 @@ def events(scenario):
     return [k for k in range(1, steps) if (setpoint(scenario, k), fan(scenario, k)) != (setpoint(scenario, k - 1), fan(scenario, k - 1))]
 
 
+def omsimulator_api():
+    """OMSimulator's Python module: as PYTHONPATH has it, else from the outside judges'
+    folder; exits, saying what to set, where neither has it."""
+    try:
+        return importlib.import_module("OMSimulator")
+    except ImportError:
+        pass
+    tools = pathlib.Path(os.environ.get("THERMO_TOOLS_DIR", pathlib.Path(__file__).resolve().parents[2] / "shared" / "tools"))
+    folder = tools / OMSIMULATOR_PYTHON
+    if (folder / "OMSimulator").is_dir():
+        sys.path.insert(0, str(folder))
+        return importlib.import_module("OMSimulator")
+    sys.exit(f"OMSimulator's Python API is not importable and not in {folder}: set PYTHONPATH to the folder "
+             f"that holds its OMSimulator package (in an OpenModelica installation, .../lib/x86_64-linux-gnu), "
+             f"or THERMO_TOOLS_DIR to the outside judges' folder")
+
+
 def run(dist, plant, controller, preset, scenario, workdir):
     """One run of `scenario`; returns the columns t, r, v, y, u."""
+    api = omsimulator_api()
+    CRef, SSP = api.CRef, api.SSP
     dist, workdir = pathlib.Path(dist), pathlib.Path(workdir)
     ssp = SSP(temp_dir=str(workdir / "ssp"))
     ssp.addResource(str(dist / f"{plant}.fmu"), new_name="resources/plant.fmu")

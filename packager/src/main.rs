@@ -43,6 +43,10 @@ enum Task {
         #[arg(long)]
         fresh: bool,
     },
+    /// Make the Python virtual environment .venv with the pinned requirements (fmpy, numpy,
+    /// scipy, matplotlib, tqdm, dask ...) that the Python examples and tests run in, unless
+    /// it has exactly them already
+    Venv,
     /// Set up the test tools (libclang, Python venv) and run the Rust and Python suites
     Test {
         #[arg(long, default_value = "dist")]
@@ -203,6 +207,9 @@ fn main() -> ExitCode {
             fresh,
         } => package::package(&root, &absolute(dist), targets(host_only), fresh)
             .map(|_| ())
+            .map_err(|e| e.to_string()),
+        Task::Venv => test_suite::ensure_venv(&root)
+            .map(|python| println!("{}", python.display()))
             .map_err(|e| e.to_string()),
         Task::Test { dist } => {
             test_suite::run_all(&root, &absolute(dist)).map_err(|e| e.to_string())

@@ -114,8 +114,9 @@ fn bindgen_clang_args() -> Option<String> {
     Path::new(&folder).is_dir().then(|| format!("-I{folder}"))
 }
 
-/// Creates `.venv` with the pinned requirements, unless it already has exactly them.
-fn ensure_venv(root: &Path) -> Result<PathBuf, SetupError> {
+/// Creates `.venv` with the pinned requirements, unless it already has exactly them
+/// (`cargo xtask venv` alone, for the examples); returns its Python.
+pub fn ensure_venv(root: &Path) -> Result<PathBuf, SetupError> {
     let venv = root.join(".venv");
     let python = venv.join("bin/python");
     let requirements = root.join("tests/python/requirements.txt");

@@ -43,3 +43,19 @@ def test_omsimulator_closes_the_loop_as_the_rust_master(rust_closed_loop, tmp_pa
         np.testing.assert_allclose(steady_state_errors(theirs), steady_state_errors(ours), rtol=0, atol=0.025)
     else:
         np.testing.assert_allclose(theirs, ours, rtol=0, atol=1e-9)
+
+
+def test_without_pythonpath_it_finds_the_api_or_says_what_to_set(tmp_path):
+    # --help needs no OMSimulator; a run finds the API in the outside judges' folder, or,
+    # where that has none either, exits non-zero naming PYTHONPATH and where it looked.
+    import os
+    import subprocess
+    script = ROOT / "examples" / "omsimulator_loop.py"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    helped = subprocess.run([sys.executable, str(script), "--help"], env=env, capture_output=True, text=True, timeout=60)
+    assert helped.returncode == 0 and "--controller" in helped.stdout, helped.stderr
+    missing = tmp_path / "no-tools"
+    refused = subprocess.run([sys.executable, str(script), "--dist", str(DIST), "--out", str(tmp_path / "out.csv")],
+                             env=dict(env, THERMO_TOOLS_DIR=str(missing)), capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 1 and "set PYTHONPATH" in refused.stderr and str(missing / "omsimulator") in refused.stderr, refused.stderr
+    assert not (tmp_path / "out.csv").exists()

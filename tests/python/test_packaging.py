@@ -34,3 +34,13 @@ def test_fresh_identifies_and_designs_again_to_the_same_bytes(tmp_path):
     output = package(tmp_path / "fresh", "--fresh")
     assert "identifying the heating plant and designing the controllers" in output, output
     assert_same_files(tmp_path / "fresh")
+
+
+def test_cargo_xtask_venv_leaves_a_venv_that_has_the_pinned_requirements_as_it_is():
+    # The suite runs in the .venv `cargo xtask test` made; `cargo xtask venv` finds it holding
+    # exactly the pinned requirements, installs nothing, and prints its Python.
+    run = subprocess.run(["cargo", "xtask", "venv"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout == f"{ROOT / '.venv' / 'bin' / 'python'}\n", run.stdout
+    assert "==>" not in run.stdout + run.stderr
+    assert (ROOT / ".venv" / "installed-requirements.txt").read_text() == (ROOT / "tests" / "python" / "requirements.txt").read_text()
