@@ -54,3 +54,17 @@ def test_every_shipped_preset_gives_a_stable_loop(case, controller, preset):
         for column, at_rest in ((3, 1e-3), (4, 1e-2)):
             moved, moved_before = np.ptp(last[:, column]), np.ptp(before[:, column])
             assert moved < at_rest or moved < 0.8 * moved_before, (case, end, column, moved, moved_before)
+
+
+def test_the_readmes_fmpy_loop_runs_as_written_and_reaches_its_setpoint():
+    # The README's closed loop in plain fmpy (the python block of "Running the FMUs
+    # elsewhere"), run from the checkout as a user pastes it: it starts at rest, steps the
+    # setpoint 0.3 V up at 10 s, and prints y within 0.5 % of the step of r after 140 s.
+    import re
+    section = (ROOT / "README.md").read_text().split("## Running the FMUs elsewhere")[1]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    code = "\n".join(line[2:] if line.startswith("  ") else line for line in code.splitlines())
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    r, y, _ = (float(x.split(" = ")[1].split(" ")[0]) for x in run.stdout.strip().split(", "))
+    assert abs(y - r) < 0.005 * 0.3, run.stdout
