@@ -208,6 +208,37 @@ def test_hw_bridge_drives_a_card_through_an_inpout_dll_and_leaves_the_heater_off
     assert da[-2:] == [(0x304, 0), (0x305, 0)], da[-6:]
 
 
+def test_a_second_process_is_refused_the_card_while_the_first_holds_it(hw_bridge_fmu, tmp_path, wine, inpout_card):
+    """One process drives a card at a time (the named mutex of its base address). While a
+    first fmusim.exe holds the stand-in card at 0x300 (6 s of rig time at real time), a
+    second on the same card fails at initialisation naming the card and the reason, and
+    writes nothing to the card; once the first has ended, a third opens it."""
+    card = ["--start-value", "backend", "port", "--start-value", "device", windows_path(wine, inpout_card)]
+    fmusim_exe(wine, hw_bridge_fmu, tmp_path, stop=0.1)  # Wine warm
+    (tmp_path / "first").mkdir()
+    (tmp_path / "second").mkdir()
+    (tmp_path / "third").mkdir()
+    first_log, second_log = tmp_path / "first.log", tmp_path / "second.log"
+    first = subprocess.Popen(["wine", tool(FMUSIM_EXE), "--interface-type", "cs", "--output-interval", str(STEP), "--stop-time", "6", *card,
+                              "--output-file", str(tmp_path / "first" / "out.csv"), str(hw_bridge_fmu)],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(wine, INPOUT_CARD_LOG=str(first_log)))
+    try:
+        # The first has the card once it has written its D/A (its first sample).
+        until = time.monotonic() + 30
+        while not (first_log.exists() and first_log.read_text()) and time.monotonic() < until:
+            time.sleep(0.05)
+        assert first_log.exists(), "the first process never wrote to the card"
+        status, log, _ = fmusim_exe(wine, hw_bridge_fmu, tmp_path / "second", *card, stop=0.2, env=dict(wine, INPOUT_CARD_LOG=str(second_log)))
+        assert first.poll() is None, "the first process ended before the second tried the card"
+    finally:
+        out, _ = first.communicate(timeout=60)
+    assert first.returncode == 0, out
+    assert status == 3 and "another process has the card at base 0x300 open" in log, log
+    assert not second_log.exists(), second_log.read_text()
+    status, log, _ = fmusim_exe(wine, hw_bridge_fmu, tmp_path / "third", *card, stop=0.2)
+    assert status == 0, log
+
+
 @pytest.mark.parametrize("backend, device, reason", [
     ("port", "", "cannot open inpoutx64.dll: cannot load the port-I/O DLL"),
     ("comedi", "", "comedi is Linux's"),
