@@ -18,8 +18,9 @@ use crate::model::{MpcConfig, MpcController};
 pub const WEIGHTS: [f64; 7] = [1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0];
 
 /// The largest overshoot taken on the second model (% of the step): the control issue's 2 %
-/// less a margin for the second model's own error (on 13 commissionings of four rigs its
-/// overshoot came 0.0 to 0.3 points under the rig's, docs/commissioning.md).
+/// less a margin for the second model's own error (on the factory plant and on 12
+/// commissionings of three rigs it came 0.0 to 0.3 points under the rig's, 17 pairs:
+/// docs/commissioning.md).
 pub const OVERSHOOT_LIMIT: f64 = 1.5;
 
 /// The weight taken, with the worst overshoot (%) on the second model of each weight tried.
