@@ -438,8 +438,9 @@ class Browser:
         import websocket
 
         self.profile = tempfile.TemporaryDirectory()
+        # In a session of its own, so that close() ends chromium's helper processes with it.
         self.process = subprocess.Popen([chromium_binary(), *CHROMIUM_FLAGS, f"--user-data-dir={self.profile.name}", url],
-                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         active = pathlib.Path(self.profile.name) / "DevToolsActivePort"
         deadline = time.monotonic() + 30
         while not (active.exists() and active.read_text().strip()) and time.monotonic() < deadline:
@@ -482,9 +483,27 @@ class Browser:
         path.write_bytes(base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"]))
 
     def close(self):
+        """Ends chromium and every helper of its session, then removes its profile. A helper
+        still exiting may write into the profile after chromium itself has gone (a CI run
+        once failed on "Directory not empty: 'Default'"), so the removal is tried again
+        for a few seconds."""
+        import signal
         self.ws.close()
-        self.process.terminate()
-        self.process.wait(10)
+        for ending in (signal.SIGTERM, signal.SIGKILL):
+            try:
+                os.killpg(self.process.pid, ending)
+            except ProcessLookupError:
+                break
+            if ending == signal.SIGTERM:
+                self.process.wait(10)
+        for _ in range(50):
+            try:
+                shutil.rmtree(self.profile.name)
+                break
+            except FileNotFoundError:
+                break
+            except OSError:
+                time.sleep(0.1)
         self.profile.cleanup()
 
 
