@@ -66,6 +66,7 @@ fn main() {
             session: port.session(),
         },
         da_range: 0,
+        master: std::process::id(),
     };
     let guardian = Guardian::start(
         std::path::Path::new(env!("CARGO_BIN_EXE_hw-bridge-guardian")),

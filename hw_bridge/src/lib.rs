@@ -15,21 +15,17 @@
 //! - [`guardian`]: the heater goes off when the master's process dies or freezes, from a process of its own;
 //! - [`model`]: the FMU itself, [`HwBridge`].
 //!
-//! On Windows (issue 21) the emulated backend, the pacing (a high-resolution waitable
-//! timer), the watchdog and every safety path of the FMU's own are the same; `port` goes
-//! through inpoutx64's DLL (`backends/inpout.rs`), `comedi` is refused, and the guardian,
-//! the emulator process, the `socket` backend and the lock on a device node are Unix code
-//! that Windows does not build (`guardian/absent.rs` stands in for the guardian).
+//! On Windows the emulated backend, the pacing (a high-resolution waitable timer), the
+//! watchdog, the guardian and every safety path of the FMU's own are the same; `port` goes
+//! through inpoutx64's DLL (`backends/inpout.rs`) and a card is claimed by a named mutex,
+//! `comedi` is refused, and the emulator process, the `socket` backend and the lock on a
+//! device node are Unix code that Windows does not build.
 
 pub mod backends;
 pub mod card;
 pub mod emulator;
 #[cfg(unix)]
 pub mod emulator_server;
-#[cfg(unix)]
-pub mod guardian;
-#[cfg(windows)]
-#[path = "guardian/absent.rs"]
 pub mod guardian;
 #[cfg(unix)]
 pub mod lock;

@@ -24,7 +24,6 @@ use crate::backends::RealCard;
 use crate::backends::{Backend, BackendChoice, ComediSettings};
 use crate::card;
 use crate::emulator::{Access, EmulatorSettings, Fault, Wiring};
-#[cfg(unix)]
 use crate::guardian::{self, Guardian};
 #[cfg(unix)]
 use crate::lock::lock_device;
@@ -325,7 +324,9 @@ impl HwBridge {
     /// and starts the guardian of a real card.
     fn open(&mut self, values: &Values, settings: &Settings) -> ModelResult<Rig> {
         let choice = self.choice(values, settings)?;
-        let (name, device) = (choice.name(), choice.device().to_owned());
+        let name = choice.name();
+        #[cfg(unix)]
+        let device = choice.device().to_owned();
         let real = match &choice {
             BackendChoice::Real(card) => Some(card.clone()),
             BackendChoice::Emulated(_) => None,
@@ -337,9 +338,7 @@ impl HwBridge {
             lock_device(fd, &device, values.boolean(vr::DEVICE_MAY_BE_FILE))
                 .map_err(|reason| format!("backend {name}: cannot open {device}: {reason}"))?;
         }
-        #[cfg_attr(windows, allow(unused_mut))]
         let mut rig = Rig::new(backend, settings.output_range)?;
-        #[cfg(unix)]
         if let Some(card) = real {
             let card = match card {
                 RealCard::Socket { device, .. } => RealCard::Socket {
@@ -357,18 +356,13 @@ impl HwBridge {
             let orders = guardian::Orders {
                 card,
                 da_range: settings.output_range as i64,
+                master: std::process::id(),
             };
-            rig.guard(
-                Guardian::start(&executable, &orders, rig.backend().descriptor())
-                    .map_err(|e| format!("backend {name}: {e}"))?,
-            );
-        }
-        #[cfg(windows)]
-        if real.is_some() {
-            self.warn(format!(
-                "backend {name} on {device}: {}",
-                crate::guardian::ABSENT
-            ));
+            #[cfg(unix)]
+            let guardian = Guardian::start(&executable, &orders, rig.backend().descriptor());
+            #[cfg(windows)]
+            let guardian = Guardian::start(&executable, &orders);
+            rig.guard(guardian.map_err(|e| format!("backend {name}: {e}"))?);
         }
         Ok(rig)
     }

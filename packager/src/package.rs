@@ -137,7 +137,7 @@ pub const EXECUTABLES: [(&str, &str); 2] = [
 ];
 
 /// Builds the FMU libraries for each platform of `targets` with the `fmu` profile, and
-/// [`EXECUTABLES`] for this machine.
+/// [`EXECUTABLES`] for this machine (the guardian for every platform).
 fn build_all<'a>(
     root: &Path,
     fmus: impl IntoIterator<Item = &'a Fmu> + Clone,
@@ -154,7 +154,8 @@ fn build_all<'a>(
 }
 
 /// Builds the FMU libraries with the `fmu` profile for `platform`, and [`EXECUTABLES`] on
-/// this machine's; returns the path of each by library or executable name.
+/// this machine's (the guardian alone on another); returns the path of each by library or
+/// executable name.
 fn build_libraries<'a>(
     root: &Path,
     fmus: impl IntoIterator<Item = &'a Fmu>,
@@ -173,10 +174,13 @@ fn build_libraries<'a>(
         command.args(["--package", fmu.package]);
     }
     match platform.target {
+        // Cross-built for Windows: the guardian, which ships in its FMU; the card's
+        // emulator process is Unix code.
         Some(target) => {
             command.args(["--target", target]);
+            let (package, guardian) = EXECUTABLES[0];
+            command.args(["--package", package, "--bin", guardian]);
         }
-        // The guardian and the card's emulator process are Unix programs.
         None if cfg!(unix) => {
             for (package, executable) in EXECUTABLES {
                 command.args(["--package", package, "--bin", executable]);
@@ -366,7 +370,7 @@ fn package_one(
             std::fs::read(library).map_err(io_error(library))?,
             true,
         ));
-        for executable in fmu.executables.iter().filter(|_| platform.target.is_none()) {
+        for executable in fmu.executables {
             let path = libraries
                 .get(*executable)
                 .ok_or(PackageError::MissingLibrary(executable))?;

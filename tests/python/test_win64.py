@@ -188,6 +188,12 @@ def windows_path(wine, path):
     return subprocess.run(["winepath", "-w", str(path)], env=wine, capture_output=True, text=True, check=True).stdout.strip()
 
 
+def da_writes(log_file):
+    """The stand-in card's D/A writes (base + 4, base + 5): (port, value, Windows process id)."""
+    rows = [line.split() for line in log_file.read_text().splitlines()] if log_file.exists() else []
+    return [(int(port, 16), int(value, 16), int(pid)) for port, value, pid in rows if int(port, 16) in (0x304, 0x305)]
+
+
 def test_hw_bridge_drives_a_card_through_an_inpout_dll_and_leaves_the_heater_off(hw_bridge_fmu, tmp_path, wine, inpout_card):
     """The port backend on Windows: the DLL's Inp32 and Out32 carry the register protocol.
     The stand-in's sensor reads code 410, 410 / 4095 * 10 V = 1.0012 V, its fan 1638 (4.0 V);
@@ -199,11 +205,10 @@ def test_hw_bridge_drives_a_card_through_an_inpout_dll_and_leaves_the_heater_off
     status, log, data = fmusim_exe(wine, hw_bridge_fmu, tmp_path, "--start-value", "backend", "port", "--start-value", "device", windows_path(wine, inpout_card),
                                    "--start-value", "real_time_factor", "10", "--start-value", "max_lateness", "0.1", "--input-file", str(tmp_path / "in.csv"), env=env)
     assert status == 0, log
-    assert "no guardian on Windows yet" in log, log
+    assert "guardian" not in log, log
     np.testing.assert_allclose(data["y"], 410 / 4095 * 10, atol=1e-12)
     np.testing.assert_allclose(data["v"], 1638 / 4095 * 10, atol=1e-12)
-    writes = [tuple(int(x, 16) for x in line.split()) for line in log_file.read_text().splitlines()]
-    da = [(port, value) for port, value in writes if port in (0x304, 0x305)]
+    da = [(port, value) for port, value, _ in da_writes(log_file)]
     assert (0x304, 0x30) in da and (0x305, 0x33) in da, da[:10]
     assert da[-2:] == [(0x304, 0), (0x305, 0)], da[-6:]
 
@@ -237,6 +242,98 @@ def test_a_second_process_is_refused_the_card_while_the_first_holds_it(hw_bridge
     assert not second_log.exists(), second_log.read_text()
     status, log, _ = fmusim_exe(wine, hw_bridge_fmu, tmp_path / "third", *card, stop=0.2)
     assert status == 0, log
+
+
+class HeatedCard:
+    """fmusim.exe driving HwBridge on the stand-in card in real time with u = 1 V (D/A code
+    0x333: high byte 0x33 at base + 5), started and waited for until the heater is on."""
+
+    def __init__(self, wine, fmu, tmp_path, inpout_card):
+        self.log_file = tmp_path / "ports.log"
+        (tmp_path / "in.csv").write_text('"time","u"\n0,1.0\n60,1.0\n')
+        self.process = subprocess.Popen(["wine", tool(FMUSIM_EXE), "--interface-type", "cs", "--output-interval", str(STEP), "--stop-time", "60",
+                                         "--start-value", "backend", "port", "--start-value", "device", windows_path(wine, inpout_card),
+                                         "--input-file", str(tmp_path / "in.csv"), "--output-file", str(tmp_path / "out.csv"), str(fmu)],
+                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(wine, INPOUT_CARD_LOG=str(self.log_file)))
+        until = time.monotonic() + 30
+        while time.monotonic() < until and not any(value == 0x33 for _, value, _ in da_writes(self.log_file)):
+            time.sleep(0.05)
+        on = [pid for _, value, pid in da_writes(self.log_file) if value == 0x33]
+        assert on, "the heater was never turned on"
+        self.master = on[0]
+
+    def guardians_writes(self, within):
+        """The D/A writes of another process than the master, once two have come or
+        `within` s have passed."""
+        until = time.monotonic() + within
+        while time.monotonic() < until and len(self.others()) < 2:
+            time.sleep(0.01)
+        return self.others()
+
+    def others(self):
+        return [write for write in da_writes(self.log_file) if write[2] != self.master]
+
+    def end(self):
+        if self.process.poll() is None:
+            self.process.kill()
+        return self.process.communicate(timeout=60)[0]
+
+
+def test_when_the_master_is_killed_the_guardian_turns_the_heater_off(hw_bridge_fmu, tmp_path, wine, inpout_card):
+    """The guardian on Windows (hw-bridge-guardian.exe beside the DLL): fmusim.exe killed
+    (SIGKILL under Wine, TerminateProcess's equal) while the heater is at 1 V; within a
+    second another process, the guardian, writes D/A code 0 (0x00 to base + 4 and base + 5)."""
+    fmusim_exe(wine, hw_bridge_fmu, tmp_path, stop=0.1)  # Wine warm
+    card = HeatedCard(wine, hw_bridge_fmu, tmp_path, inpout_card)
+    try:
+        card.process.kill()
+        card.process.wait(timeout=30)
+        guardian = card.guardians_writes(within=5)
+    finally:
+        card.end()
+    assert guardian and guardian[:2] == [(0x304, 0, guardian[0][2]), (0x305, 0, guardian[0][2])], guardian
+    assert da_writes(card.log_file)[-2:] == guardian[-2:] and {value for _, value, _ in guardian} == {0}, da_writes(card.log_file)[-6:]
+
+
+def test_when_the_master_freezes_the_guardian_turns_the_heater_off_and_its_next_step_is_discarded(hw_bridge_fmu, tmp_path, wine, inpout_card):
+    """fmusim.exe stopped (SIGSTOP) with the heater at 1 V: no heartbeat comes, and the
+    guardian writes code 0 once the allowance (the watchdog's 1 s) has passed. Let go on
+    (SIGCONT), the master's next step hears that the guardian took over, writes its own 0
+    and is discarded, and the heater is never on again."""
+    import signal
+    fmusim_exe(wine, hw_bridge_fmu, tmp_path, stop=0.1)  # Wine warm
+    card = HeatedCard(wine, hw_bridge_fmu, tmp_path, inpout_card)
+    try:
+        card.process.send_signal(signal.SIGSTOP)
+        stopped = time.monotonic()
+        guardian = card.guardians_writes(within=10)
+        acted = time.monotonic() - stopped
+        card.process.send_signal(signal.SIGCONT)
+        status = card.process.wait(timeout=30)
+    finally:
+        log = card.end()
+    assert guardian and guardian[:2] == [(0x304, 0, guardian[0][2]), (0x305, 0, guardian[0][2])], guardian
+    assert 0.9 < acted < 5, acted
+    # fmusim.exe ends the run at the step's fmi2Discard (its exit status 0).
+    assert status == 0 and "[Discard] fmi2DoStep: the FMU asks to terminate: the guardian took over" in log and "no heartbeat" in log, log
+    # After the guardian's first 0 nothing but 0, the master's own among them (the
+    # guardian holds the heater off until the master, having heard, stands it down), but
+    # for the one D/A write (two registers) a master stopped in the middle of it finishes.
+    writes = da_writes(card.log_file)
+    later = writes[writes.index(guardian[0]):]
+    on = [write for write in later if write[1] != 0]
+    assert len(on) <= 2 and all(pid == card.master for _, _, pid in on), writes[-12:]
+    assert (0x305, 0, card.master) in later and [value for _, value, _ in writes[-2:]] == [0, 0], writes[-12:]
+
+
+def test_without_its_guardian_hw_bridge_drives_no_card_on_windows(hw_bridge_fmu, tmp_path, wine, inpout_card):
+    """A guardian that is not there (the `guardian` parameter names a missing file): the
+    initialisation fails naming it, and the card got nothing but the 0 V written on opening."""
+    log_file = tmp_path / "ports.log"
+    status, log, _ = fmusim_exe(wine, hw_bridge_fmu, tmp_path, "--start-value", "backend", "port", "--start-value", "device", windows_path(wine, inpout_card),
+                                "--start-value", "guardian", "C:\\absent\\hw-bridge-guardian.exe", stop=0.2, env=dict(wine, INPOUT_CARD_LOG=str(log_file)))
+    assert status == 3 and "backend port: the guardian C:\\absent\\hw-bridge-guardian.exe cannot be found" in log, log
+    assert {value for _, value, _ in da_writes(log_file)} == {0}, da_writes(log_file)
 
 
 @pytest.mark.parametrize("backend, device, reason", [

@@ -3,10 +3,12 @@
  * A conversion is always done at once (INT set); the A/D low register names the channel
  * last written to MUX; channel 0 (the sensor) reads code 410 (1.0 V in the 0 to 10 V
  * range), channel 1 (the fan) code 1638 (4.0 V). Every Out32 is appended to the file that
- * INPOUT_CARD_LOG names, as "port value" in hex, so that a test can read back the D/A
- * writes. Built by the test with mingw-w64: x86_64-w64-mingw32-gcc -shared. */
+ * INPOUT_CARD_LOG names, as "port value" in hex and the writing process's id in decimal,
+ * so that a test can read back the D/A writes and tell the FMU's from its guardian's.
+ * Built by the test with mingw-w64: x86_64-w64-mingw32-gcc -shared. */
 #include <stdio.h>
 #include <stdlib.h>
+#include <windows.h>
 
 #define BASE 0x300
 
@@ -23,7 +25,7 @@ __declspec(dllexport) void Out32(short port, short data) {
     if (path) {
         FILE *log = fopen(path, "a");
         if (log) {
-            fprintf(log, "%x %x\n", (unsigned short)port, (unsigned char)data);
+            fprintf(log, "%x %x %lu\n", (unsigned short)port, (unsigned char)data, GetCurrentProcessId());
             fclose(log);
         }
     }

@@ -5,14 +5,16 @@
 //! full path), one byte at `base + offset`. A missing DLL, one without those functions,
 //! or a driver that is not open is refused with the reason. One process at a time drives
 //! a card: a named mutex of its base address (`Global\hw-bridge-port-0x300`) exists while
-//! it is open; a second one is refused.
+//! it is open; a second one is refused. The FMU's guardian opens that mutex beside it
+//! ([`Claim::Master`]), so that the card stays claimed while the guardian holds the heater
+//! off after the master's end.
 
 use windows_sys::Win32::Foundation::{
     CloseHandle, GetLastError, ERROR_ACCESS_DENIED, ERROR_ALREADY_EXISTS, HANDLE,
 };
-use windows_sys::Win32::System::Threading::CreateMutexW;
+use windows_sys::Win32::System::Threading::{CreateMutexW, OpenMutexW, SYNCHRONIZATION_SYNCHRONIZE};
 
-use super::BackendError;
+use super::{BackendError, Claim};
 use crate::ports::{PortError, PortIo};
 
 /// The DLL `device` names when it is empty.
@@ -45,13 +47,18 @@ impl std::fmt::Debug for DevicePort {
     }
 }
 
+/// The name of the card's mutex, NUL-terminated.
+fn mutex_name(base_address: u64) -> Vec<u16> {
+    format!("Global\\hw-bridge-port-{base_address:#x}")
+        .encode_utf16()
+        .chain([0])
+        .collect()
+}
+
 /// The named mutex of the card at `base_address`, made by this process, or why not: it is
 /// the mutex's existence that holds the card, not its ownership.
 fn hold_card(base_address: u64) -> Result<HANDLE, String> {
-    let name: Vec<u16> = format!("Global\\hw-bridge-port-{base_address:#x}")
-        .encode_utf16()
-        .chain([0])
-        .collect();
+    let name = mutex_name(base_address);
     // SAFETY: a NUL-terminated name; the handle and the last error are checked.
     let (mutex, error) = unsafe {
         (
@@ -79,8 +86,24 @@ fn hold_card(base_address: u64) -> Result<HANDLE, String> {
     Ok(mutex)
 }
 
+/// The named mutex of the card at `base_address` that the guardian's master made, opened
+/// beside it, or why not.
+fn join_card(base_address: u64) -> Result<HANDLE, String> {
+    let name = mutex_name(base_address);
+    // SAFETY: a NUL-terminated name; the handle is checked.
+    let mutex = unsafe { OpenMutexW(SYNCHRONIZATION_SYNCHRONIZE, 0, name.as_ptr()) };
+    if mutex.is_null() {
+        // SAFETY: no preconditions.
+        let error = unsafe { GetLastError() };
+        return Err(format!(
+            "the master's claim on the card at base {base_address:#x} is not there (Windows error {error}): the master has let the card go"
+        ));
+    }
+    Ok(mutex)
+}
+
 impl DevicePort {
-    pub fn open(device: &str, base_address: u64) -> Result<DevicePort, BackendError> {
+    pub fn open(device: &str, base_address: u64, claim: Claim) -> Result<DevicePort, BackendError> {
         let refuse = |reason: String| BackendError::Open {
             backend: "port",
             device: device.to_owned(),
@@ -112,7 +135,11 @@ impl DevicePort {
         if unsafe { is_open() } == 0 {
             return Err(refuse("its driver is not open (run the master once as administrator, so that inpoutx64 installs its driver)".to_owned()));
         }
-        let mutex = hold_card(base_address).map_err(refuse)?;
+        let mutex = match claim {
+            Claim::Own => hold_card(base_address),
+            Claim::Master => join_card(base_address),
+        }
+        .map_err(refuse)?;
         Ok(DevicePort {
             inp,
             out,

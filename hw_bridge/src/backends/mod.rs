@@ -64,6 +64,17 @@ pub enum RealCard {
     },
 }
 
+/// Whose the card is once opened: the FMU's own claim (a second process is refused it), or
+/// its master's, held beside it by the guardian. On Windows the claim is a named mutex
+/// that `port` makes, or opens beside the FMU's; on Unix it is the lock on the device
+/// node, which the FMU takes after opening and hands to its guardian as a descriptor, so
+/// opening is the same for both there.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Claim {
+    Own,
+    Master,
+}
+
 /// Which backend to open, with what only it needs.
 #[derive(Debug)]
 pub enum BackendChoice {
@@ -129,7 +140,7 @@ impl Backend {
                 conversion_timeout,
             ))),
             BackendChoice::Real(card) => {
-                Backend::open_real(card, output_range, conversion_timeout)?
+                Backend::open_real(card, output_range, conversion_timeout, Claim::Own)?
             }
         })
     }
@@ -138,15 +149,19 @@ impl Backend {
         card: RealCard,
         output_range: OutputRange,
         conversion_timeout: Duration,
+        #[cfg_attr(unix, allow(unused_variables))] claim: Claim,
     ) -> Result<Backend, BackendError> {
         Ok(match card {
             RealCard::Port {
                 device,
                 base_address,
-            } => Backend::Port(Card::new(
-                DevicePort::open(&device, base_address)?,
-                conversion_timeout,
-            )),
+            } => {
+                #[cfg(unix)]
+                let port = DevicePort::open(&device, base_address)?;
+                #[cfg(windows)]
+                let port = DevicePort::open(&device, base_address, claim)?;
+                Backend::Port(Card::new(port, conversion_timeout))
+            }
             RealCard::Comedi(settings) => Backend::Comedi(Comedi::open(settings, output_range)?),
             #[cfg(unix)]
             RealCard::Socket { device, session } => Backend::Socket(Card::new(
