@@ -1,7 +1,10 @@
-"""Shared fixtures: where the packaged FMUs are, and a ctypes view of their C ABI."""
+"""Shared fixtures: where the packaged FMUs are, the Rust master's closed loops, and a
+Wine prefix for the win64 binaries."""
 
 import os
 import pathlib
+import shutil
+import subprocess
 
 import pytest
 
@@ -46,3 +49,42 @@ def rust_closed_loop(tmp_path_factory):
         return folders[plant]
 
     return run
+
+
+def missing(message):
+    """Skips for what this machine lacks; under CI=true, where everything is installed, fails."""
+    if os.environ.get("CI") == "true":
+        pytest.fail(message + " under CI=true")
+    pytest.skip(message)
+
+
+def fresh_prefix(tmp_path_factory, name):
+    """The environment of a fresh 64-bit Wine prefix, with the ProcessPrng stub Rust's std
+    needs and Wine 8.0 lacks (../shared/tools/win64/stubs/README.md) in its system32."""
+    from judges import tool
+    if shutil.which("wine") is None:
+        missing("wine is not installed (cargo xtask test installs Debian's wine)")
+    stub = tool("win64/stubs/bcryptprimitives.dll")
+    prefix = tmp_path_factory.mktemp(name)
+    env = dict(os.environ, WINEPREFIX=str(prefix), WINEARCH="win64", WINEDEBUG="-all")
+    subprocess.run(["wineboot", "-i"], env=env, capture_output=True, timeout=300, check=True)
+    subprocess.run(["wineserver", "-w"], env=env, timeout=300, check=True)
+    shutil.copy(stub, prefix / "drive_c/windows/system32/")
+    return env
+
+
+@pytest.fixture(scope="session")
+def wine(tmp_path_factory):
+    env = fresh_prefix(tmp_path_factory, "wineprefix")
+    yield env
+    subprocess.run(["wineserver", "-k"], env=env, timeout=60)
+
+
+def mingw_build(tmp_path_factory, source, output, *flags):
+    """tests/win64/<source> built with mingw-w64 into a new folder as <output>."""
+    compiler = shutil.which("x86_64-w64-mingw32-gcc")
+    if compiler is None:
+        missing("x86_64-w64-mingw32-gcc is not installed (cargo xtask package installs Debian's gcc-mingw-w64-x86-64)")
+    path = tmp_path_factory.mktemp(pathlib.Path(output).stem) / output
+    subprocess.run([compiler, "-O2", *flags, "-o", str(path), str(ROOT / "tests/win64" / source)], check=True, timeout=120)
+    return path

@@ -1,5 +1,7 @@
 """The C ABI called directly through ctypes: illegal sequences and bad arguments each
-return fmi2Error with a logged reason, the process survives, and FMU states round-trip."""
+return fmi2Error with a logged reason, the process survives, and FMU states round-trip.
+Every probe runs twice: on the linux64 library, and on the win64 DLL under Wine through
+tests/win64/fmi2_shim.c (fmi2_ctypes.Win64Library), with the same ctypes arguments."""
 
 import ctypes as C
 import json
@@ -11,13 +13,32 @@ import zipfile
 
 import pytest
 
+from conftest import mingw_build
 from fmi2_ctypes import DISCARD, ERROR, OK, Fmu
 
 T = 0.1
 
 
+@pytest.fixture(scope="module")
+def shim(tmp_path_factory):
+    """tests/win64/fmi2_shim.c built with mingw-w64."""
+    return mingw_build(tmp_path_factory, "fmi2_shim.c", "fmi2_shim.exe")
+
+
+@pytest.fixture(autouse=True, params=["linux64", "win64"])
+def platform(request, monkeypatch):
+    """Which binary of each FMU the probes call (fmi2_ctypes reads FMI2_CTYPES_PLATFORM)."""
+    if request.param == "win64":
+        wine = request.getfixturevalue("wine")
+        for name in ("WINEPREFIX", "WINEARCH", "WINEDEBUG"):
+            monkeypatch.setenv(name, wine[name])
+        monkeypatch.setenv("FMI2_SHIM", str(request.getfixturevalue("shim")))
+    monkeypatch.setenv("FMI2_CTYPES_PLATFORM", request.param)
+    return request.param
+
+
 @pytest.fixture
-def fmu(armax_fmu):
+def fmu(armax_fmu, platform):
     f = Fmu(armax_fmu)
     yield f
     f.close()
@@ -422,10 +443,12 @@ for path in sys.argv[1:]:
 """
 
 
-def test_a_parameter_file_that_is_no_file_of_text_is_refused_at_once(tmp_path):
+def test_a_parameter_file_that_is_no_file_of_text_is_refused_at_once(tmp_path, platform):
     # A FIFO (opening it used to wait for a writer for ever), a device that never ends
     # (/dev/zero grew the process by 170 MB/s), a directory, a sparse file of 1 GiB and bytes
     # that are not UTF-8: each refused with its reason, in a child process under a time bound.
+    # A FIFO and /dev/zero are no Windows files: the win64 DLL under Wine refuses them all
+    # the same, with Wine's reason ("Invalid parameter").
     import subprocess
     import sys
     from conftest import fmu_path
@@ -446,7 +469,8 @@ def test_a_parameter_file_that_is_no_file_of_text_is_refused_at_once(tmp_path):
     lines = run.stdout.splitlines()
     assert run.returncode == 0 and len(lines) == len(cases), run.stderr
     for line, (path, reason) in zip(lines, cases):
-        assert line.startswith(f"{ERROR} ") and str(path) in line and reason in line, line
+        unix_only = platform == "win64" and path in (fifo, "/dev/zero")
+        assert line.startswith(f"{ERROR} ") and str(path) in line and (reason in line or unix_only), line
 
 
 def start_with_strings(fmu, strings):
@@ -464,8 +488,9 @@ def start_with_strings(fmu, strings):
 @pytest.mark.parametrize("name, strings, fragments", [
     ("Scenario", {"table": "0 1.3 4; 10 1.7 100"}, ["table row 2: v = 100 V is outside [0, 10] V"]),
     ("Scenario", {"table": "0 1e308 4"}, ["table row 1: r = 1000000000", "V is outside [0, 10] V"]),
+    # (The win64 DLL names the path on the drive its resources are on: Z:/nonexistent/...)
     ("NarmaxPlant", {"parameter_file": "/nonexistent/\x1b[31mred\x1b[0m.json"},
-     ["parameter_file /nonexistent/\\u{1b}[31mred\\u{1b}[0m.json: cannot open it"]),
+     ["parameter_file ", "/nonexistent/\\u{1b}[31mred\\u{1b}[0m.json: cannot open it"]),
 ])
 def test_values_no_plant_can_have_are_refused_and_control_characters_reach_the_log_escaped(name, strings, fragments):
     # A setpoint or fan voltage outside the card's range is refused naming the row; a value a

@@ -16,42 +16,14 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from conftest import DIST, ROOT
+from conftest import DIST, ROOT, fresh_prefix, mingw_build, missing
 from judges import FMUSIM, WALL_CLOCK_OUTPUTS, tool
 from test_judges import AGREEMENT, STEP, real_inputs, random_inputs
 
 FMUSIM_EXE = "win64/bin/fmusim.exe"
-PRNG_STUB = "win64/stubs/bcryptprimitives.dll"
 STOP = 5.0
 
 FMUS = sorted(DIST.glob("*.fmu"))
-
-
-def missing(message):
-    if os.environ.get("CI") == "true":
-        pytest.fail(message + " under CI=true")
-    pytest.skip(message)
-
-
-def fresh_prefix(tmp_path_factory, name):
-    """The environment of a fresh 64-bit Wine prefix, with the ProcessPrng stub Rust's std
-    needs and Wine 8.0 lacks (../shared/tools/win64/stubs/README.md) in its system32."""
-    if shutil.which("wine") is None:
-        missing("wine is not installed (cargo xtask test installs Debian's wine)")
-    stub = tool(PRNG_STUB)
-    prefix = tmp_path_factory.mktemp(name)
-    env = dict(os.environ, WINEPREFIX=str(prefix), WINEARCH="win64", WINEDEBUG="-all")
-    subprocess.run(["wineboot", "-i"], env=env, capture_output=True, timeout=300, check=True)
-    subprocess.run(["wineserver", "-w"], env=env, timeout=300, check=True)
-    shutil.copy(stub, prefix / "drive_c/windows/system32/")
-    return env
-
-
-@pytest.fixture(scope="session")
-def wine(tmp_path_factory):
-    env = fresh_prefix(tmp_path_factory, "wineprefix")
-    yield env
-    subprocess.run(["wineserver", "-k"], env=env, timeout=60)
 
 
 @pytest.fixture(scope="module")
@@ -176,12 +148,7 @@ def test_hw_bridge_keeps_real_time_under_wine(hw_bridge_fmu, tmp_path, wine):
 @pytest.fixture(scope="module")
 def inpout_card(tmp_path_factory):
     """The stand-in for inpoutx64.dll, built with mingw-w64."""
-    compiler = shutil.which("x86_64-w64-mingw32-gcc")
-    if compiler is None:
-        missing("x86_64-w64-mingw32-gcc is not installed (cargo xtask package installs Debian's gcc-mingw-w64-x86-64)")
-    dll = tmp_path_factory.mktemp("inpout") / "inpout_card.dll"
-    subprocess.run([compiler, "-O2", "-shared", "-o", str(dll), str(ROOT / "tests/win64/inpout_card.c")], check=True, timeout=120)
-    return dll
+    return mingw_build(tmp_path_factory, "inpout_card.c", "inpout_card.dll", "-shared")
 
 
 def windows_path(wine, path):

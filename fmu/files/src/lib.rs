@@ -180,9 +180,12 @@ mod platform {
     use std::fs::{FileType, Metadata, OpenOptions};
     use std::os::windows::fs::OpenOptionsExt;
 
-    /// Windows opens no FIFO by a file's name: nothing to add.
+    /// Windows opens no FIFO by a file's name. `FILE_FLAG_BACKUP_SEMANTICS` lets a
+    /// directory be opened too, so that it is refused as a directory, not with "access
+    /// denied" (an ordinary file opens as without it).
     pub fn for_reading(options: &mut OpenOptions) -> &mut OpenOptions {
-        options
+        const FILE_FLAG_BACKUP_SEMANTICS: u32 = 0x0200_0000;
+        options.custom_flags(FILE_FLAG_BACKUP_SEMANTICS)
     }
 
     /// `FILE_FLAG_OPEN_REPARSE_POINT`: a symbolic link (a reparse point) is opened itself,
