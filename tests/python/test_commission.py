@@ -38,11 +38,19 @@ def commission(tmp_path, out, *extra):
                           cwd=ROOT, capture_output=True, text=True, timeout=900)
 
 
+# The light rig's experiments are a quarter of the paper's plan (2,500 samples; the shaped
+# validations 1,500): 16 x 2500 + 12 x 1500 = 58,000 samples. docs/commissioning.md measures
+# this rig there: every target met, the multiple model's validation NRMSE 0.0098 against
+# the single model's 0.0696. The whole plan's length is the command's default, checked by
+# the plan it writes (test_the_plan_has_the_experiments_length_asked_for).
+PLAN = ("--samples", "2500")
+
+
 @pytest.fixture(scope="module")
 def commissioned(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("commission")
     out = tmp / "light"
-    return commission(tmp, out), out, tmp
+    return commission(tmp, out, *PLAN), out, tmp
 
 
 def nominal(report, controller):
@@ -167,8 +175,8 @@ def test_the_python_driver_writes_the_same_logs_from_which_the_command_makes_the
     # in its process; from those logs `--from-logs` designs the same parameter files.
     _, out, tmp = commissioned
     python = tmp / "python"
-    run = commission(tmp, python, "--write-plan")
-    assert run.returncode == 0 and "the plan of 28 experiments, 232000 samples" in run.stdout, run.stdout + run.stderr
+    run = commission(tmp, python, "--write-plan", *PLAN)
+    assert run.returncode == 0 and "the plan of 28 experiments, 58000 samples" in run.stdout, run.stdout + run.stderr
     assert not list(python.glob("*.fmu")) and not (python / "logs").exists()
     driven = python_driver(python / "plan", python / "logs")
     assert driven.returncode == 0, driven.stdout + driven.stderr
@@ -183,7 +191,7 @@ def test_the_python_driver_writes_the_same_logs_from_which_the_command_makes_the
     lsb = 5.0 / 4095
     np.testing.assert_allclose(logged, np.round(planned / lsb) * lsb, rtol=0, atol=1e-12)
     assert np.abs(logged - planned).max() > 1e-5
-    again = commission(tmp, python / "fmus", "--from-logs", str(python / "logs"))
+    again = commission(tmp, python / "fmus", "--from-logs", str(python / "logs"), *PLAN)
     assert again.returncode == 0 and "the whole plan's 28 logs" in again.stdout, again.stdout + again.stderr
     for name in FMUS[1:]:
         with zipfile.ZipFile(out / f"{name}.fmu") as a, zipfile.ZipFile(python / "fmus" / f"{name}.fmu") as b:
@@ -196,7 +204,7 @@ def plan_missing_the_last_two_logs(commissioned, name, *options):
     import shutil
     _, out, tmp = commissioned
     folder = tmp / name
-    run = commission(tmp, folder, "--write-plan", *options)
+    run = commission(tmp, folder, "--write-plan", *PLAN, *options)
     assert run.returncode == 0, run.stdout + run.stderr
     plan = json.loads((folder / "plan" / "plan.json").read_text())["experiments"]
     (folder / "logs").mkdir()
@@ -264,7 +272,7 @@ def test_from_the_six_logs_cargo_xtask_identify_reads_the_command_designs_a_set(
     for name in LOGS:
         shutil.copy(out / "logs" / name, six)
     again = tmp / "again"
-    run = commission(tmp, again, "--from-logs", str(six))
+    run = commission(tmp, again, "--from-logs", str(six), *PLAN)
     assert run.returncode in (0, 1), run.stderr
     assert "22 of the plan's 28 logs are not there" in run.stdout, run.stdout
     for name in FMUS:
@@ -316,21 +324,21 @@ def test_a_fault_stops_an_experiment_and_the_same_command_resumes_to_the_same_fi
     _, out, tmp = commissioned
     resumed = tmp / "resumed"
     shutil.copytree(out / "logs", resumed / "logs")
-    # The two shortest experiments go (6000 samples each), so that the resumed run in real
-    # time takes 12 s.
+    # The two shortest experiments go (1500 samples each), so that the resumed run in real
+    # time takes 3 s.
     runs = sorted((resumed / "logs").glob("*.csv"), key=lambda log: (log.stat().st_size, log.name))
     assert len(runs) > 20, runs
     for log in runs[:2]:
         log.unlink()
     kept = {log.name: log.read_bytes() for log in runs if log.exists()}
     for fault, reason in [("sensor_unplugged", "implausible sensor reading"), ("overheating", "over-temperature")]:
-        run = commission(tmp, resumed, "--emulator-fault", fault)
+        run = commission(tmp, resumed, "--emulator-fault", fault, *PLAN)
         assert run.returncode == 1, (fault, run.stdout, run.stderr)
         assert "HwBridge stopped the experiment at sample" in run.stderr and "with the heater turned off" in run.stderr and reason in run.stderr, (fault, run.stderr)
         assert "the same command again resumes at this one" in run.stderr, run.stderr
         assert {log.name: log.read_bytes() for log in (resumed / "logs").glob("*.csv")} == kept, fault
         assert not list(resumed.glob("*.fmu")), fault
-    run = commission(tmp, resumed, "--real-time-factor", "100")
+    run = commission(tmp, resumed, "--real-time-factor", "100", *PLAN)
     assert "here at 100 times real time" in run.stdout, run.stdout
     assert run.returncode == 0, run.stderr
     assert "plan: " in run.stdout and "h of rig time" in run.stdout, run.stdout
@@ -588,7 +596,7 @@ def test_the_logs_of_one_card_are_not_resumed_on_another(commissioned, tmp_path)
     other = tmp_path / "other"
     shutil.copytree(out / "logs", other / "logs")
     kept = {log.name: log.read_bytes() for log in (other / "logs").iterdir()}
-    run = commission(tmp_path, other, "--backend", "socket", "--device", f"unix:{tmp_path / 'card.sock'}")
+    run = commission(tmp_path, other, "--backend", "socket", "--device", f"unix:{tmp_path / 'card.sock'}", *PLAN)
     assert run.returncode == 1, run.stdout + run.stderr
     assert f"{other / 'logs'}: the logs there came from the card " in run.stderr and '"backend":"emulated"' in run.stderr and '"backend":"socket"' in run.stderr, run.stderr
     assert {log.name: log.read_bytes() for log in (other / "logs").iterdir()} == kept
