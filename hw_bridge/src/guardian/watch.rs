@@ -174,13 +174,8 @@ fn take_orders(watched: &mut Watched) -> Result<(OutputRange, Backend), String> 
         .map_err(|e| format!("its orders are not understood: {e}"))?;
     let range = OutputRange::from_code(orders.da_range).map_err(|e| e.to_string())?;
     watched.watch_master(orders.master)?;
-    let backend = Backend::open_real(
-        orders.card,
-        range,
-        Duration::from_millis(1),
-        Claim::Master,
-    )
-    .map_err(|e| e.to_string())?;
+    let backend = Backend::open_real(orders.card, range, Duration::from_millis(1), Claim::Master)
+        .map_err(|e| e.to_string())?;
     Ok((range, backend))
 }
 

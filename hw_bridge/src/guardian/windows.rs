@@ -47,7 +47,9 @@ pub fn beside_this_library() -> Result<PathBuf, String> {
     if found == 0 {
         // SAFETY: no preconditions.
         let error = unsafe { GetLastError() };
-        return Err(format!("cannot find the file of the FMU's DLL (Windows error {error})"));
+        return Err(format!(
+            "cannot find the file of the FMU's DLL (Windows error {error})"
+        ));
     }
     let mut name = vec![0u16; 32 * 1024];
     // SAFETY: a buffer of the length given.
@@ -218,7 +220,8 @@ impl Watched {
         std::thread::spawn(move || {
             // SAFETY: the process handle opened above, never closed while the guardian lives.
             unsafe { WaitForSingleObject(process as _, INFINITE) };
-            let reason = format!("the master (process {master}) ended (its process handle was signalled)");
+            let reason =
+                format!("the master (process {master}) ended (its process handle was signalled)");
             let _ = on_process.send(Event::MasterGone(reason));
         });
         std::thread::spawn(move || {
@@ -252,7 +255,9 @@ impl Watched {
             return Event::Failed("the guardian does not watch a master".to_owned());
         };
         let event = match wait {
-            Some(wait) => events.recv_timeout(wait).map_err(|e| e == RecvTimeoutError::Timeout),
+            Some(wait) => events
+                .recv_timeout(wait)
+                .map_err(|e| e == RecvTimeoutError::Timeout),
             None => events.recv().map_err(|_| false),
         };
         match event {
