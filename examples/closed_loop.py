@@ -3,6 +3,7 @@ plant FMU in the loop with each controller FMU, the same scenarios and cases as 
 master (examples/closed_loop). Writes <scenario>_<case>.csv, <scenario>.png and table.md.
 
     .venv/bin/python examples/closed_loop.py [--dist dist] [--out dist/closed_loop_fmpy]
+    .venv/bin/python examples/closed_loop.py --dist dist/fmi3   # the same with the FMI 3.0 twins
 
 Also random scenarios (`random_scenario`, drawn here with numpy, independently of the Rust
 generator the tuning uses) run in either master order, judged per step window:
@@ -28,6 +29,7 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
 
 T = 0.1
 FAN_NOMINAL = 4.0
@@ -87,20 +89,29 @@ def progress_bar(total, unit, description):
 
 
 class Slave:
+    """One FMU in initialisation mode, FMI 2.0 or FMI 3.0 as its modelDescription says."""
+
     def __init__(self, fmu_file, name):
         self.md = read_model_description(str(fmu_file))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(str(fmu_file)),
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        fmi3 = self.md.fmiVersion == "3.0"
+        kind = FMU3Slave if fmi3 else FMU2Slave
+        self.fmu = kind(guid=self.md.guid, unzipDirectory=extract(str(fmu_file)),
+                        modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
+        if fmi3:
+            self.fmu.enterInitializationMode(startTime=0.0)
+            self.set_reals, self.get_reals, self.set_integers = self.fmu.setFloat64, self.fmu.getFloat64, self.fmu.setInt32
+        else:
+            self.fmu.setupExperiment(startTime=0.0)
+            self.fmu.enterInitializationMode()
+            self.set_reals, self.get_reals, self.set_integers = self.fmu.setReal, self.fmu.getReal, self.fmu.setInteger
 
     def set(self, **values):
-        self.fmu.setReal([self.vr[k] for k in values], list(values.values()))
+        self.set_reals([self.vr[k] for k in values], list(values.values()))
 
     def get(self, name):
-        return self.fmu.getReal([self.vr[name]])[0]
+        return self.get_reals([self.vr[name]])[0]
 
     def close(self):
         self.fmu.terminate()
@@ -137,7 +148,7 @@ def run_signals(dist, controller_name, r, v, u_start, v_start, order="before", p
     for name, value in (reals or {}).items():
         controller.set(**{name: value})
     for name, value in (integers or {}).items():
-        controller.fmu.setInteger([controller.vr[name]], [value])
+        controller.set_integers([controller.vr[name]], [value])
     for name, value in (booleans or {}).items():
         controller.fmu.setBoolean([controller.vr[name]], [value])
     controller.fmu.exitInitializationMode()
@@ -171,12 +182,12 @@ def scope_slave(dist, port, title, channels):
     the others hidden; prints the page's address. If the scope refuses (a port in use, say),
     exits with status 1 after the scope's own message, which fmpy's logger has printed."""
     scope = Slave(pathlib.Path(dist) / "Scope.fmu", "scope")
-    scope.fmu.setInteger([scope.vr["port"]], [port])
+    scope.set_integers([scope.vr["port"]], [port])
     scope.fmu.setString([scope.vr["title"]], [title])
     for k in range(1, 9):
         label, unit, plot = channels[k - 1] if k <= len(channels) else ("", "", 0)
         scope.fmu.setString([scope.vr[f"label{k}"], scope.vr[f"unit{k}"]], [label, unit])
-        scope.fmu.setInteger([scope.vr[f"plot{k}"]], [plot])
+        scope.set_integers([scope.vr[f"plot{k}"]], [plot])
     try:
         scope.fmu.exitInitializationMode()
     except FMICallException:
@@ -196,8 +207,8 @@ def watch(dist, port, speed):
     started = time.monotonic()
 
     def observe(t, r, v, y, controller):
-        u, *weights = controller.fmu.getReal([controller.vr[name] for name in ("u", "w1", "w2", "w3", "w4")])
-        scope.fmu.setReal(inputs, [r, y, u, v, *weights])
+        u, *weights = controller.get_reals([controller.vr[name] for name in ("u", "w1", "w2", "w3", "w4")])
+        scope.set_reals(inputs, [r, y, u, v, *weights])
         scope.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=T)
         if speed > 0:
             time.sleep(max(0.0, started + (t + T) / speed - time.monotonic()))

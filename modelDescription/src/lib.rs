@@ -1,10 +1,12 @@
-//! FMI 2.0 `modelDescription.xml` for co-simulation FMUs.
+//! FMI 2.0 `modelDescription.xml` for co-simulation FMUs, and its FMI 3.0 form.
 //!
 //! This crate owns the schema types (serde, written and read with quick-xml),
 //! the validation rules that the standard and fmpy apply ([`ModelDescription::validate`]),
-//! and the GUID derived from the interface ([`ModelDescription::derive_guid`]).
+//! and the GUID derived from the interface ([`ModelDescription::derive_guid`]); [`fmi3`]
+//! makes the FMI 3.0 description of the same model from the FMI 2.0 one.
 //! It knows nothing about any model or about the C API.
 
+pub mod fmi3;
 mod guid;
 mod validate;
 mod xml;

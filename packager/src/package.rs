@@ -1,6 +1,8 @@
 //! `cargo xtask package`: build every FMU's library (profile `fmu`: release with LTO), generate and validate
 //! its modelDescription.xml, and zip it with its resources and documentation into
-//! `dist/<modelName>.fmu`. The archive is reproducible: sorted entries, fixed
+//! `dist/<modelName>.fmu`; the same library (which exports both standards' functions)
+//! with the FMI 3.0 description and FMI 3.0's platform folders into
+//! `dist/fmi3/<modelName>.fmu`. The archives are reproducible: sorted entries, fixed
 //! timestamps and permissions.
 
 use std::collections::HashMap;
@@ -63,11 +65,13 @@ pub struct Packaged {
     pub platforms: Vec<&'static str>,
 }
 
-/// A platform the FMUs carry binaries for: its `binaries/` folder (FMI 2.0, section 2.3),
-/// the Rust target that builds them (`None`: this machine's own), and its file names.
+/// A platform the FMUs carry binaries for: its `binaries/` folder (FMI 2.0, section 2.3,
+/// and FMI 3.0's platform tuple, section 2.5.1.1), the Rust target that builds them
+/// (`None`: this machine's own), and its file names.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Platform {
     pub folder: &'static str,
+    pub fmi3_folder: &'static str,
     target: Option<&'static str>,
     library_suffix: &'static str,
     executable_suffix: &'static str,
@@ -76,6 +80,7 @@ pub struct Platform {
 /// 64-bit Windows, cross-built with mingw-w64.
 pub const WIN64: Platform = Platform {
     folder: "win64",
+    fmi3_folder: "x86_64-windows",
     target: Some(crate::setup::WIN64_TARGET),
     library_suffix: ".dll",
     executable_suffix: ".exe",
@@ -84,15 +89,16 @@ pub const WIN64: Platform = Platform {
 impl Platform {
     /// This machine's platform.
     fn host() -> Result<Platform, PackageError> {
-        let folder = match (std::env::consts::OS, std::env::consts::ARCH) {
-            ("linux", "x86_64") => "linux64",
-            ("linux", "x86") => "linux32",
-            ("windows", "x86_64") => "win64",
-            ("macos", "x86_64") => "darwin64",
+        let (folder, fmi3_folder) = match (std::env::consts::OS, std::env::consts::ARCH) {
+            ("linux", "x86_64") => ("linux64", "x86_64-linux"),
+            ("linux", "x86") => ("linux32", "x86-linux"),
+            ("windows", "x86_64") => ("win64", "x86_64-windows"),
+            ("macos", "x86_64") => ("darwin64", "x86_64-darwin"),
             (os, arch) => return Err(PackageError::Platform(format!("{os}/{arch}"))),
         };
         Ok(Platform {
             folder,
+            fmi3_folder,
             target: None,
             library_suffix: std::env::consts::DLL_SUFFIX,
             executable_suffix: std::env::consts::EXE_SUFFIX,
@@ -343,8 +349,9 @@ fn package_one(
             message: e.to_string(),
         })?;
     let identifier = &description.co_simulation.model_identifier;
-    let mut entries = vec![
-        ("modelDescription.xml".to_owned(), xml.into_bytes(), false),
+    // What both standards' archives hold: the resources, the documentation and, by
+    // platform, the library and the executables beside it.
+    let mut shared = vec![
         (
             format!("resources/{}", fmu_runtime::PARAMETER_FILE),
             parameters.clone().into_bytes(),
@@ -356,37 +363,32 @@ fn package_one(
             false,
         ),
     ];
+    let mut binaries = Vec::new();
     let mut platforms = Vec::new();
     for (platform, libraries) in built {
         platforms.push(platform.folder);
         let library = libraries
             .get(fmu.lib_name)
             .ok_or(PackageError::MissingLibrary(fmu.package))?;
-        entries.push((
-            format!(
-                "binaries/{}/{identifier}{}",
-                platform.folder, platform.library_suffix
-            ),
+        binaries.push((
+            *platform,
+            format!("{identifier}{}", platform.library_suffix),
             std::fs::read(library).map_err(io_error(library))?,
-            true,
         ));
         for executable in fmu.executables {
             let path = libraries
                 .get(*executable)
                 .ok_or(PackageError::MissingLibrary(executable))?;
-            entries.push((
-                format!(
-                    "binaries/{}/{executable}{}",
-                    platform.folder, platform.executable_suffix
-                ),
+            binaries.push((
+                *platform,
+                format!("{executable}{}", platform.executable_suffix),
                 std::fs::read(path).map_err(io_error(path))?,
-                true,
             ));
         }
     }
     for (name, file) in fmu.extra_resources {
         let path = root.join(file);
-        entries.push((
+        shared.push((
             format!("resources/{name}"),
             std::fs::read(&path).map_err(io_error(&path))?,
             false,
@@ -394,9 +396,39 @@ fn package_one(
     }
     if let Some(package) = &fmu.vendored {
         for (name, bytes) in package.vendor(&crate::vendor::cache_folder(root))? {
-            entries.push((format!("resources/{name}"), bytes, false));
+            shared.push((format!("resources/{name}"), bytes, false));
         }
     }
+    let archive = |description: String, folder: fn(&Platform) -> &'static str| {
+        let mut entries = vec![(
+            "modelDescription.xml".to_owned(),
+            description.into_bytes(),
+            false,
+        )];
+        entries.extend(shared.iter().cloned());
+        entries.extend(binaries.iter().map(|(platform, file, bytes)| {
+            (
+                format!("binaries/{}/{file}", folder(platform)),
+                bytes.clone(),
+                true,
+            )
+        }));
+        entries
+    };
+    let fmi3 =
+        model_description::fmi3::ModelDescription::from_fmi2(&description).ok_or_else(|| {
+            PackageError::Invalid {
+                name: name.clone(),
+                problems: vec!["an Enumeration variable has no FMI 3.0 form here".to_owned()],
+            }
+        })?;
+    let fmi3_dist = dist.join("fmi3");
+    std::fs::create_dir_all(&fmi3_dist).map_err(io_error(&fmi3_dist))?;
+    write_zip(
+        &fmi3_dist.join(format!("{name}.fmu")),
+        archive(fmi3.to_xml(), |p| p.fmi3_folder),
+    )?;
+    let entries = archive(xml, |p| p.folder);
     let path = dist.join(format!("{name}.fmu"));
     let bytes = write_zip(&path, entries)?;
     Ok(Packaged {
@@ -437,6 +469,10 @@ fn package_built<'a>(
             p.path.display()
         );
     }
+    println!(
+        "and each one's FMI 3.0 twin, the same library, in {}",
+        dist.join("fmi3").display()
+    );
     Ok(packaged)
 }
 

@@ -70,11 +70,18 @@ pub struct CallbackFunctions {
     pub component_environment: *mut c_void,
 }
 
-/// The master's logger, copied out of its callback structure at instantiation.
+/// The master's logger, copied out of its callback structure (FMI 2.0) or the arguments of
+/// instantiation (FMI 3.0).
 #[derive(Clone, Copy)]
-pub(crate) struct Logger {
-    callback: LoggerCallback,
-    environment: *mut c_void,
+pub(crate) enum Logger {
+    Fmi2 {
+        callback: LoggerCallback,
+        environment: *mut c_void,
+    },
+    Fmi3 {
+        callback: crate::ffi3::LogMessageCallback,
+        environment: *mut c_void,
+    },
 }
 
 fn c_string(text: &str) -> CString {
@@ -82,19 +89,35 @@ fn c_string(text: &str) -> CString {
 }
 
 impl Logger {
+    /// Logs `message`; an FMI 3.0 master reads it in FMI 3.0's terms.
     pub(crate) fn emit(&self, instance_name: &CStr, status: Status, category: &str, message: &str) {
-        let (category, message) = (c_string(category), c_string(message));
+        let category = c_string(category);
         // SAFETY: the callback was supplied by the master for exactly this use; every
         // pointer is a valid NUL-terminated string that outlives the call.
         unsafe {
-            (self.callback)(
-                self.environment,
-                instance_name.as_ptr(),
-                status,
-                category.as_ptr(),
-                c"%s".as_ptr(),
-                message.as_ptr(),
-            );
+            match *self {
+                Logger::Fmi2 {
+                    callback,
+                    environment,
+                } => {
+                    let message = c_string(message);
+                    callback(
+                        environment,
+                        instance_name.as_ptr(),
+                        status,
+                        category.as_ptr(),
+                        c"%s".as_ptr(),
+                        message.as_ptr(),
+                    )
+                }
+                Logger::Fmi3 {
+                    callback,
+                    environment,
+                } => {
+                    let message = c_string(&crate::ffi3::in_fmi3_terms(message));
+                    callback(environment, status, category.as_ptr(), message.as_ptr())
+                }
+            }
         }
     }
 }
@@ -258,7 +281,7 @@ fn panic_text(payload: &(dyn std::any::Any + Send)) -> String {
 }
 
 /// Runs one call on an instance: checks, panic guard, error logging.
-unsafe fn call<M: Model>(
+pub(crate) unsafe fn call<M: Model>(
     c: Component,
     function: &'static str,
     body: impl FnOnce(&mut Instance<M>) -> CallResult,
@@ -287,7 +310,7 @@ unsafe fn call<M: Model>(
 }
 
 /// A slice from a C array; `None` when the pointer is NULL but elements were promised.
-unsafe fn slice<'a, T>(ptr: *const T, n: usize) -> Option<&'a [T]> {
+pub(crate) unsafe fn slice<'a, T>(ptr: *const T, n: usize) -> Option<&'a [T]> {
     if n == 0 {
         Some(&[])
     } else if ptr.is_null() {
@@ -297,7 +320,7 @@ unsafe fn slice<'a, T>(ptr: *const T, n: usize) -> Option<&'a [T]> {
     }
 }
 
-unsafe fn slice_mut<'a, T>(ptr: *mut T, n: usize) -> Option<&'a mut [T]> {
+pub(crate) unsafe fn slice_mut<'a, T>(ptr: *mut T, n: usize) -> Option<&'a mut [T]> {
     if n == 0 {
         Some(&mut [])
     } else if ptr.is_null() {
@@ -307,7 +330,7 @@ unsafe fn slice_mut<'a, T>(ptr: *mut T, n: usize) -> Option<&'a mut [T]> {
     }
 }
 
-fn null_argument(function: &'static str, what: &str) -> CallError {
+pub(crate) fn null_argument(function: &'static str, what: &str) -> CallError {
     CallError::BadArgument {
         function,
         message: format!("{what} is NULL"),
@@ -315,7 +338,7 @@ fn null_argument(function: &'static str, what: &str) -> CallError {
 }
 
 /// A C string argument, or `None` for NULL.
-unsafe fn text<'a>(ptr: *const c_char) -> Option<std::borrow::Cow<'a, str>> {
+pub(crate) unsafe fn text<'a>(ptr: *const c_char) -> Option<std::borrow::Cow<'a, str>> {
     (!ptr.is_null()).then(|| CStr::from_ptr(ptr).to_string_lossy())
 }
 
@@ -343,20 +366,52 @@ pub unsafe fn instantiate<M: Model>(
     logging_on: c_int,
 ) -> Component {
     let Some(logger) = functions.as_ref().and_then(|f| {
-        f.logger.map(|callback| Logger {
+        f.logger.map(|callback| Logger::Fmi2 {
             callback,
             environment: f.component_environment,
         })
     }) else {
         return std::ptr::null_mut();
     };
+    create::<M>(
+        "fmi2Instantiate",
+        logger,
+        instance_name,
+        logging_on != 0,
+        || {
+            if fmu_type != CO_SIMULATION {
+                return Err(format!(
+                    "fmuType {fmu_type} requested: this FMU supports co-simulation (1) only"
+                ));
+            }
+            let guid = text(guid).ok_or("fmuGUID is NULL")?.into_owned();
+            let location = text(resource_location).ok_or("fmuResourceLocation is NULL")?;
+            let resources = resource_path(&location).map_err(|e| e.to_string())?;
+            Ok((guid, resources))
+        },
+    )
+}
+
+/// Creates an instance, for `function` (the standard's instantiation function): the
+/// instance name, and from `arguments` the GUID (or instantiation token) and the resources
+/// folder. NULL, with the reason logged, on any failure.
+///
+/// # Safety
+/// `instance_name` NULL or a NUL-terminated string.
+pub(crate) unsafe fn create<M: Model>(
+    function: &'static str,
+    logger: Logger,
+    instance_name: *const c_char,
+    logging_on: bool,
+    arguments: impl FnOnce() -> Result<(String, std::path::PathBuf), String>,
+) -> Component {
     let name = text(instance_name).unwrap_or_default().into_owned();
     let refuse = |message: &str| {
         logger.emit(
             &c_string(&name),
             Status::Error,
             "logStatusError",
-            &crate::instance::printable(&format!("fmi2Instantiate: {message}")),
+            &crate::instance::printable(&format!("{function}: {message}")),
         );
         std::ptr::null_mut()
     };
@@ -364,14 +419,7 @@ pub unsafe fn instantiate<M: Model>(
         if name.is_empty() {
             return Err("instanceName is NULL or empty".to_owned());
         }
-        if fmu_type != CO_SIMULATION {
-            return Err(format!(
-                "fmuType {fmu_type} requested: this FMU supports co-simulation (1) only"
-            ));
-        }
-        let guid = text(guid).ok_or("fmuGUID is NULL")?;
-        let location = text(resource_location).ok_or("fmuResourceLocation is NULL")?;
-        let resources = resource_path(&location).map_err(|e| e.to_string())?;
+        let (guid, resources) = arguments()?;
         if M::INFO.single_instance && SINGLE_INSTANCE_TAKEN.swap(true, Ordering::SeqCst) {
             return Err(format!(
                 "{} allows only one instance per process, and one exists",
@@ -382,7 +430,7 @@ pub unsafe fn instantiate<M: Model>(
             name: &name,
             guid: &guid,
             resources: &resources,
-            logging_on: logging_on != 0,
+            logging_on,
         };
         // A panic while the model is created must release the single-instance flag too.
         let created = catch_unwind(AssertUnwindSafe(|| Instance::<M>::new(args, logger)))

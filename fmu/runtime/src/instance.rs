@@ -350,6 +350,16 @@ impl<M: Model> Instance<M> {
         })
     }
 
+    /// The variable table, in the order of the modelDescription.
+    pub(crate) fn variables(&self) -> &[Variable] {
+        &self.variables
+    }
+
+    /// The FMU's time: the start time, then the end of the last step.
+    pub(crate) fn time(&self) -> f64 {
+        self.time
+    }
+
     // ---- logging -------------------------------------------------------------------------
 
     fn category_enabled(&self, category: &str) -> bool {

@@ -1,11 +1,13 @@
-//! FMI 2.0 co-simulation export runtime.
+//! FMI 2.0 and FMI 3.0 co-simulation export runtime.
 //!
 //! A model implements the safe [`Model`] trait: its variable table, how it
-//! initialises, computes outputs, steps and saves its state. [`export_fmi2!`]
-//! then exports every function of `fmi2Functions.h` from the model's `cdylib`,
-//! unprefixed. Everything between the C ABI and the trait lives here:
+//! initialises, computes outputs, steps and saves its state. [`export_fmi2!`] and
+//! [`export_fmi3!`] then export every function of `fmi2Functions.h` and
+//! `fmi3Functions.h` from the model's `cdylib`, unprefixed: one library, two standards.
+//! Everything between the C ABI and the trait lives here:
 //!
-//! - [`ffi`]: the C types and the generic entry points, the crate's only `unsafe` code;
+//! - [`ffi`]: the C types and the generic entry points of FMI 2.0, the handle tables, the
+//!   panic guard; [`ffi3`]: FMI 3.0's entry points over them; the crate's only `unsafe` code;
 //! - `instance`: the state machine of the standard, logging, checks of every argument;
 //! - [`state`]: the versioned byte format of saved FMU states;
 //! - [`description`]: the modelDescription generated from the variable table;
@@ -15,6 +17,7 @@
 pub mod clock;
 pub mod description;
 pub mod ffi;
+pub mod ffi3;
 mod instance;
 pub mod resources;
 pub mod state;

@@ -1,3 +1,4 @@
-//! The `Scenario` FMU's shared library: [`thermo_models::Scenario`] behind the FMI 2.0 C ABI.
+//! The `Scenario` FMU's shared library: [`thermo_models::Scenario`] behind the FMI 2.0 and FMI 3.0 C ABIs.
 
 fmu_runtime::export_fmi2!(thermo_models::Scenario);
+fmu_runtime::export_fmi3!(thermo_models::Scenario);
