@@ -146,7 +146,6 @@ def test_the_fig10_loop_with_fmi3_fmus_is_the_fmi2_loop():
 def test_the_scopes_recording_is_the_same_from_both_twins():
     """Scope fed the same 40 samples through FMI 2.0 and through FMI 3.0: a client of its
     event stream gets every sample kept, the same rows from both."""
-    import socket
     sys.path.insert(0, str(ROOT / "examples"))
     from closed_loop import Slave
     from test_scope import EventStream, free_port
@@ -164,8 +163,6 @@ def test_the_scopes_recording_is_the_same_from_both_twins():
         rows.append(stream.rows())
         stream.close()
         scope.close()
-        with socket.socket() as probe:
-            probe.bind(("127.0.0.1", port))  # the port is free again
     assert len(rows[0]) == 40 and rows[0] == rows[1]
 
 

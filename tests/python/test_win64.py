@@ -71,19 +71,33 @@ def test_each_fmu_carries_its_linux64_and_win64_binaries():
         assert f"binaries/win64/{identifier}.dll" in found, (fmu.name, found)
 
 
-@pytest.mark.parametrize("fmu", FMUS, ids=lambda f: f.name)
-def test_fmusim_exe_on_the_win64_binary_equals_fmusim_on_the_linux64_one(fmu, tmp_path, wine):
-    exe = tool(FMUSIM_EXE)
+def linux_and_windows_agree(fmu, archive, tmp_path, wine, *options):
+    """fmusim on `archive`'s Linux binary and fmusim.exe on its Windows one, on the random
+    inputs of `fmu` (its FMI 2.0 twin), give the same outputs."""
     if real_inputs(fmu):
         inputs = random_inputs(fmu)
         names = inputs.dtype.names
         np.savetxt(tmp_path / "in.csv", np.column_stack([inputs[n] for n in names]), delimiter=",",
                    header=",".join(f'"{n}"' for n in names), comments="", fmt="%.17g")
-    linux = simulate([tool(FMUSIM)], fmu, tmp_path, "linux64")
-    windows = simulate(["wine", exe], fmu, tmp_path, "win64", env=wine)
+    linux = simulate([tool(FMUSIM), *options], archive, tmp_path, "linux64")
+    windows = simulate(["wine", tool(FMUSIM_EXE), *options], archive, tmp_path, "win64", env=wine)
     np.testing.assert_array_equal(windows["time"], linux["time"])
     for name in outputs(fmu):
         np.testing.assert_allclose(windows[name], linux[name], rtol=0, atol=AGREEMENT.get(fmu.name, 1e-12), err_msg=name)
+
+
+@pytest.mark.parametrize("fmu", FMUS, ids=lambda f: f.name)
+def test_fmusim_exe_on_the_win64_binary_equals_fmusim_on_the_linux64_one(fmu, tmp_path, wine):
+    linux_and_windows_agree(fmu, fmu, tmp_path, wine)
+
+
+@pytest.mark.parametrize("fmu", FMUS, ids=lambda f: f.name)
+def test_the_fmi3_twins_x86_64_windows_binary_equals_its_x86_64_linux_one(fmu, tmp_path, wine):
+    """The same as FMI 3.0 co-simulation (dist/fmi3): fmusim.exe loads x86_64-windows.
+    HwBridge paced at 100 times real time (its outputs but the wall-clock ones are those
+    of any pace)."""
+    options = ["--start-value", "real_time_factor", "100"] if fmu.name == "HwBridge.fmu" else []
+    linux_and_windows_agree(fmu, DIST / "fmi3" / fmu.name, tmp_path, wine, *options)
 
 
 def set_temp_folder(wine, folder):
