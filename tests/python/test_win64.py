@@ -45,11 +45,16 @@ def outputs(fmu):
 
 
 def read_csv(path):
-    """An fmusim or example output CSV (CRLF under Wine) as {name: column}."""
+    """An fmusim or example output CSV (CRLF under Wine) as {name: column}; an FMI 3.0
+    array variable, which fmusim writes as its values apart by spaces in one field, as
+    {name: rows x elements}."""
+    import csv
     with open(path, newline="") as f:
-        header = [n.strip().strip('"') for n in f.readline().split(",")]
-    values = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return {name: values[:, i] for i, name in enumerate(header)}
+        header, *rows = list(csv.reader(f))
+    columns = zip(*rows)
+    return {name.strip().strip('"'): np.array([[float(x) for x in cell.split()] for cell in column]).squeeze(axis=1)
+            if all(len(cell.split()) == 1 for cell in column) else np.array([[float(x) for x in cell.split()] for cell in column])
+            for name, column in zip(header, columns)}
 
 
 def simulate(command, fmu, tmp_path, label, env=None):
@@ -170,8 +175,9 @@ def windows_path(wine, path):
 
 
 def da_writes(log_file):
-    """The stand-in card's D/A writes (base + 4, base + 5): (port, value, Windows process id)."""
-    rows = [line.split() for line in log_file.read_text().splitlines()] if log_file.exists() else []
+    """The stand-in card's D/A writes (base + 4, base + 5): (port, value, Windows process id).
+    A line still being written (no newline yet) is not read."""
+    rows = [line.split() for line in log_file.read_text().split("\n")[:-1]] if log_file.exists() else []
     return [(int(port, 16), int(value, 16), int(pid)) for port, value, pid in rows if int(port, 16) in (0x304, 0x305)]
 
 
