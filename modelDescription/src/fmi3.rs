@@ -8,7 +8,9 @@
 //!   variable's is its 1-based position in the table, which is its FMI 2.0 index, and the
 //!   independent variable `time`, which FMI 3.0 requires, is 0;
 //! - `ModelStructure` lists `Output` and `InitialUnknown` elements whose `dependencies`
-//!   are value references, the same numbers as FMI 2.0's indices.
+//!   are value references, the same numbers as FMI 2.0's indices;
+//! - an FMI 3.0 array variable may stand beside the scalars it gathers
+//!   ([`ModelDescription::add_array`]: the validity weights as one signal `w`).
 
 use std::io::Write;
 
@@ -64,6 +66,8 @@ pub struct Variable {
     pub variability: Variability,
     pub initial: Option<Initial>,
     pub kind: Kind,
+    /// An array variable's number of elements (its `<Dimension start>`); `None`: a scalar.
+    pub dimension: Option<usize>,
 }
 
 /// The variable's type and the attributes only it has.
@@ -113,6 +117,7 @@ impl ModelDescription {
             causality: Causality::Independent,
             variability: Variability::Continuous,
             initial: None,
+            dimension: None,
             kind: Kind::Float64 {
                 unit: fmi2
                     .unit_definitions
@@ -155,6 +160,7 @@ impl ModelDescription {
                 variability: v.variability,
                 initial: v.initial,
                 kind,
+                dimension: None,
             });
         }
         // FMI 2.0's indices are these value references.
@@ -201,6 +207,50 @@ impl ModelDescription {
             outputs: dependencies(&fmi2.model_structure.outputs.unknowns),
             initial_unknowns: dependencies(&fmi2.model_structure.initial_unknowns.unknowns),
         })
+    }
+
+    /// Adds the Float64 output array `name` of the scalar outputs at `elements` (value
+    /// references), after every other variable: its value reference is the next free one,
+    /// its unit the first element's, and it depends on what any element depends on.
+    pub fn add_array(&mut self, name: &str, description: String, elements: &[u32]) {
+        let value_reference = self.variables.len() as u32;
+        let unit = self
+            .variables
+            .iter()
+            .find(|v| Some(&v.value_reference) == elements.first())
+            .and_then(|v| match &v.kind {
+                Kind::Float64 { unit, .. } => unit.clone(),
+                _ => None,
+            });
+        self.variables.push(Variable {
+            name: name.to_owned(),
+            value_reference,
+            description: Some(description),
+            causality: Causality::Output,
+            variability: Variability::Continuous,
+            initial: None,
+            kind: Kind::Float64 {
+                unit,
+                min: None,
+                max: None,
+                nominal: None,
+                start: None,
+            },
+            dimension: Some(elements.len()),
+        });
+        for list in [&mut self.outputs, &mut self.initial_unknowns] {
+            let mut union: Vec<u32> = list
+                .iter()
+                .filter(|d| elements.contains(&d.value_reference))
+                .flat_map(|d| d.dependencies.clone().unwrap_or_default())
+                .collect();
+            union.sort_unstable();
+            union.dedup();
+            list.push(Dependency {
+                value_reference,
+                dependencies: Some(union),
+            });
+        }
     }
 
     /// The XML text, UTF-8, indented by two spaces, ending in a newline.
@@ -388,7 +438,16 @@ fn write_variable<W: Write>(w: &mut quick_xml::Writer<W>, v: &Variable) -> std::
             let e = optional(e, "min", &min.map(number));
             let e = optional(e, "max", &max.map(number));
             let e = optional(e, "nominal", &nominal.map(number));
-            optional(e, "start", &start.map(number)).write_empty()?;
+            let e = optional(e, "start", &start.map(number));
+            match v.dimension {
+                None => drop(e.write_empty()?),
+                Some(n) => drop(e.write_inner_content(|w| {
+                    w.create_element("Dimension")
+                        .with_attribute(("start", n.to_string().as_str()))
+                        .write_empty()
+                        .map(drop)
+                })?),
+            }
         }
         Kind::Int32 { min, max, start } => {
             let e = optional(e, "min", &min.map(|x| x.to_string()));

@@ -4,8 +4,9 @@
 //! `fmu/models/resources/` (or a function that generates it), a `cdylib` crate under
 //! `fmu/` that exports it, and a line in [`FMUS`].
 
-use fmu_runtime::{describe, parse_config, Model};
+use fmu_runtime::{describe, describe_fmi3, parse_config, Model};
 use hw_bridge::HwBridge;
+use model_description::fmi3::ModelDescription as Fmi3Description;
 use model_description::ModelDescription;
 use mpc::MpcController;
 use scope::Scope;
@@ -45,13 +46,19 @@ pub struct Fmu {
     /// Files for `resources/` from an npm package, vendored by `cargo xtask package`
     /// (`vendor.rs`).
     pub vendored: Option<NpmPackage>,
-    /// The description generated from the model's own table for a parameter file.
-    pub describe: fn(&str, &str) -> Result<ModelDescription, String>,
+    /// The FMI 2.0 and FMI 3.0 descriptions generated from the model's own table for a
+    /// parameter file.
+    pub describe: fn(&str, &str) -> Result<Descriptions, String>,
 }
 
-fn describe_model<M: Model>(config_text: &str, origin: &str) -> Result<ModelDescription, String> {
+/// A model's descriptions in both standards.
+pub type Descriptions = (ModelDescription, Fmi3Description);
+
+fn describe_model<M: Model>(config_text: &str, origin: &str) -> Result<Descriptions, String> {
     let config = parse_config::<M>(config_text, origin)?;
-    describe::<M>(&config).map_err(|e| e.to_string())
+    let fmi2 = describe::<M>(&config).map_err(|e| e.to_string())?;
+    let fmi3 = describe_fmi3::<M>(&config).map_err(|e| e.to_string())?;
+    Ok((fmi2, fmi3))
 }
 
 /// A parameter file's text.

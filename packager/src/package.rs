@@ -328,7 +328,7 @@ fn package_one(
     generated: &Generated,
 ) -> Result<Packaged, PackageError> {
     let (parameters, origin) = parameter_text(root, fmu, generated)?;
-    let description =
+    let (description, fmi3) =
         (fmu.describe)(&parameters, &origin).map_err(|message| PackageError::Description {
             file: origin.clone(),
             message,
@@ -415,13 +415,6 @@ fn package_one(
         }));
         entries
     };
-    let fmi3 =
-        model_description::fmi3::ModelDescription::from_fmi2(&description).ok_or_else(|| {
-            PackageError::Invalid {
-                name: name.clone(),
-                problems: vec!["an Enumeration variable has no FMI 3.0 form here".to_owned()],
-            }
-        })?;
     let fmi3_dist = dist.join("fmi3");
     std::fs::create_dir_all(&fmi3_dist).map_err(io_error(&fmi3_dist))?;
     write_zip(

@@ -73,13 +73,23 @@ def test_the_descriptions_agree_on_every_variable(fmu):
     types = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
     time, *variables = three.modelVariables
     assert (time.name, time.valueReference, time.causality) == ("time", 0, "independent")
-    assert len(variables) == len(two.modelVariables)
+    variables, arrays = variables[:len(two.modelVariables)], variables[len(two.modelVariables):]
     for index, (a, b) in enumerate(zip(two.modelVariables, variables), start=1):
-        assert b.valueReference == index and b.type == types[a.type], (a.name, b.name)
+        assert b.valueReference == index and b.type == types[a.type] and not b.dimensions, (a.name, b.name)
         for attribute in ("name", "causality", "variability", "unit", "min", "max", "start"):
             assert getattr(a, attribute) == getattr(b, attribute), (a.name, attribute)
+    # The validity weights w1..wn, and only they, are also the array w (value reference
+    # after the table's), which depends on what they depend on.
+    weights = [v.name for v in two.modelVariables if v.name[0] == "w" and v.name[1:].isdigit()]
+    if weights:
+        (w,) = arrays
+        assert (w.name, w.type, w.causality, w.valueReference) == ("w", "Float64", "output", len(two.modelVariables) + 1)
+        assert [int(d.start) for d in w.dimensions] == [len(weights)]
+    else:
+        assert arrays == []
     outputs = [(o.variable.name, sorted(d.name for d in o.dependencies or [])) for o in two.outputs]
-    assert [(o.variable.name, sorted(d.name for d in o.dependencies or [])) for o in three.outputs] == outputs
+    ours = [(o.variable.name, sorted(d.name for d in o.dependencies or [])) for o in three.outputs]
+    assert ours == outputs + ([("w", outputs[-1][1])] if weights else [])
 
 
 @pytest.mark.parametrize("fmu", [f for f in TWINS if real_outputs(f)], ids=lambda f: f.name)
@@ -106,26 +116,52 @@ def test_fmusim_runs_each_twin_as_fmi3_as_fmpy_does(fmu, tmp_path):
                              "--input-file", tmp_path / "in.csv", "--output-file", tmp_path / "out.csv", twin(fmu)],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
-    with open(tmp_path / "out.csv") as f:
-        header = [n.strip().strip('"') for n in f.readline().split(",")]
-    theirs = np.loadtxt(tmp_path / "out.csv", delimiter=",", skiprows=1, ndmin=2)
+    from test_win64 import read_csv
+    theirs = read_csv(tmp_path / "out.csv")
     ours = simulate_fmu(str(twin(fmu)), stop_time=STOP, output_interval=STEP, input=inputs, output=real_outputs(fmu), start_values=starts)
-    assert theirs.shape[0] == len(ours)
     for name in real_outputs(fmu):
-        np.testing.assert_allclose(theirs[:, header.index(name)], ours[name], rtol=0, atol=AGREEMENT.get(fmu.name, 1e-12), err_msg=name)
+        np.testing.assert_allclose(theirs[name], ours[name], rtol=0, atol=AGREEMENT.get(fmu.name, 1e-12), err_msg=name)
+    if "w" in theirs:  # the array of the weights, as fmusim writes it
+        weights = [n for n in real_outputs(fmu) if n[0] == "w" and n[1:].isdigit()]
+        np.testing.assert_array_equal(theirs["w"], np.column_stack([theirs[n] for n in weights]))
+
+
+# The twins with the array variable w, which OMSimulator here reads as a scalar.
+ARRAY_TWINS = {"NarmaxPlant.fmu": 9, "MultipleModelController.fmu": 4}
 
 
 @pytest.mark.parametrize("fmu", [f for f in TWINS if real_outputs(f)], ids=lambda f: f.name)
 def test_omsimulator_runs_each_twin_as_fmi3_as_fmpy_does(fmu, tmp_path):
+    """OMSimulator (--mode=cs) runs each twin alone as fmpy does, but those with the array
+    w: it asks for one value of it, and the FMU refuses with fmi3Error, saying how many w
+    names, and OMSimulator stops (docs/fmi3.md); their FMI 2.0 twins run there."""
     result = subprocess.run([tool(OMSIMULATOR), "--mode=cs", f"--stopTime={STOP}", f"--stepSize={STEP}", f"--tempDir={tmp_path}",
                              f"--resultFile={tmp_path / 'result.csv'}", twin(fmu)], capture_output=True, text=True, timeout=300)
     output = result.stdout + result.stderr
-    assert result.returncode == 0 and not error_lines(output) and "Loading FMI version 3" in output, output
+    assert "Loading FMI version 3" in output, output
+    if fmu.name in ARRAY_TWINS:
+        refusal = f"fmi3GetFloat64: nValues is 1, but the value references name {ARRAY_TWINS[fmu.name]} values"
+        assert result.returncode != 0 and refusal in output and "failed to fetch variable w" in output, output
+        return
+    assert result.returncode == 0 and not error_lines(output), output
     theirs = read_omsimulator_csv(tmp_path / "result.csv")
     ours = simulate_fmu(str(twin(fmu)), stop_time=STOP, output_interval=STEP, output=real_outputs(fmu), start_values=STARTS.get(fmu.name, {}))
     for name in real_outputs(fmu):
         # OMSimulator writes 12 significant digits.
         np.testing.assert_allclose(theirs[name], ours[name], rtol=1e-11, atol=1e-12, err_msg=name)
+
+
+@pytest.mark.parametrize("name", ["NarmaxPlant", "MultipleModelController"])
+def test_fmpy_reads_the_weights_as_one_array(name):
+    """w, FMI 3.0's array of the validity weights, as fmpy records it: one signal of n
+    columns, each the scalar w1..wn at every sample."""
+    fmu = DIST / f"{name}.fmu"
+    weights = [v.name for v in read_model_description(str(fmu)).modelVariables if v.name[0] == "w" and v.name[1:].isdigit()]
+    result = simulate_fmu(str(twin(fmu)), stop_time=STOP, output_interval=STEP, input=random_inputs(fmu), output=["w", *weights])
+    assert result["w"].shape == (round(STOP / STEP) + 1, len(weights))
+    for k, scalar in enumerate(weights):
+        assert np.array_equal(result["w"][:, k], result[scalar]), scalar
+    assert np.allclose(result["w"].sum(axis=1), 1.0) and result["w"].std() > 0
 
 
 def test_the_fig10_loop_with_fmi3_fmus_is_the_fmi2_loop():
@@ -267,7 +303,7 @@ def test_the_c_abi_refuses_with_a_reason_in_fmi3s_terms(fmi3):
     assert fmi3.lib.fmi3ExitInitializationMode(c) == ERROR
     assert "illegal call sequence: fmi3ExitInitializationMode is not allowed in state StepMode" in fmi3.log(), fmi3.log()
     fmi3.lib.fmi3FreeInstance(c)
-    # An unknown value reference, one of another type, a NaN, nValues of an array, time set.
+    # An unknown value reference, one of another type, NaN and Inf, nValues of an array, time set.
     c = fmi3.initialised()
     refused(fmi3, fmi3.get(c, [999])[0], "fmi3GetFloat64: unknown Float64 value reference 999")
     flag = (C.c_bool * 1)()
@@ -276,9 +312,13 @@ def test_the_c_abi_refuses_with_a_reason_in_fmi3s_terms(fmi3):
     c2 = fmi3.initialised()
     nan = (C.c_double * 1)(math.nan)
     refused(fmi3, fmi3.lib.fmi3SetFloat64(c2, (C.c_uint32 * 1)(fmi3.vr["u"]), 1, nan, 1), "fmi3SetFloat64", '"u"', "NaN")
+    fmi3.lib.fmi3FreeInstance(c2)
+    c2 = fmi3.initialised()
+    inf = (C.c_double * 1)(math.inf)
+    refused(fmi3, fmi3.lib.fmi3SetFloat64(c2, (C.c_uint32 * 1)(fmi3.vr["v"]), 1, inf, 1), "fmi3SetFloat64", '"v"', "inf")
     c3 = fmi3.initialised()
     two = (C.c_double * 2)()
-    refused(fmi3, fmi3.lib.fmi3GetFloat64(c3, (C.c_uint32 * 1)(fmi3.vr["y"]), 1, two, 2), "nValues is 2", "no array variables")
+    refused(fmi3, fmi3.lib.fmi3GetFloat64(c3, (C.c_uint32 * 1)(fmi3.vr["y"]), 1, two, 2), "nValues is 2, but the value references name 1 value")
     c4 = fmi3.initialised()
     refused(fmi3, fmi3.lib.fmi3SetFloat64(c4, (C.c_uint32 * 1)(0), 1, (C.c_double * 1)(1.0), 1), "time (value reference 0)", "cannot be set")
     # A huge step, and functions not provided.

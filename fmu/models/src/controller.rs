@@ -828,7 +828,8 @@ impl<K: ControllerKind> Model for Controller<K> {
                     "1",
                     &description,
                 )
-                .depends_on(&inputs),
+                .depends_on(&inputs)
+                .element_of("w"),
             );
         }
         let mut values = layout.store();

@@ -485,7 +485,8 @@ impl Model for NarmaxPlant {
             let description = format!("Normalised weight of local model {} (eq. 4.2; 0 where the parameter set has fewer models)", i + 1);
             variables.push(
                 Variable::real_output(vr::FIRST_WEIGHT + i as u32, &name, "1", &description)
-                    .depends_on(&inputs),
+                    .depends_on(&inputs)
+                    .element_of("w"),
             );
         }
         let mut values = Values {

@@ -70,6 +70,8 @@ pub enum TableError {
     BadDependency { name: String, vr: u32 },
     #[error(transparent)]
     Xml(#[from] model_description::XmlError),
+    #[error("an Enumeration variable has no FMI 3.0 form here")]
+    NoFmi3Form,
 }
 
 /// Checks that each type's value references are exactly 0..n.
@@ -95,6 +97,30 @@ fn check_dense(variables: &[Variable]) -> Result<(), TableError> {
 pub fn describe<M: Model>(config: &M::Config) -> Result<ModelDescription, TableError> {
     let variables = M::variables(config);
     describe_table(&M::INFO, &variables)
+}
+
+/// The FMI 3.0 description of the same table: the FMI 2.0 one in FMI 3.0's form, and the
+/// table's array variables ([`crate::variables::arrays`]) after every other variable, in
+/// the order the runtime numbers them.
+pub fn describe_fmi3<M: Model>(
+    config: &M::Config,
+) -> Result<model_description::fmi3::ModelDescription, TableError> {
+    let variables = M::variables(config);
+    let fmi2 = describe_table(&M::INFO, &variables)?;
+    let mut description = model_description::fmi3::ModelDescription::from_fmi2(&fmi2)
+        .ok_or(TableError::NoFmi3Form)?;
+    for (name, elements) in crate::variables::arrays(&variables) {
+        let names = |position: usize| &variables[position].scalar.name;
+        let text = format!(
+            "{} to {} as one array",
+            names(elements[0]),
+            names(elements[elements.len() - 1])
+        );
+        // A table variable's FMI 3.0 value reference is its 1-based position.
+        let references: Vec<u32> = elements.iter().map(|&p| p as u32 + 1).collect();
+        description.add_array(name, text, &references);
+    }
+    Ok(description)
 }
 
 pub(crate) fn describe_table(

@@ -6,7 +6,8 @@
 //! - `fmi3EnterInitializationMode` carries `fmi2SetupExperiment`'s arguments;
 //! - value references are one space (`model_description::fmi3`): a variable's is its
 //!   1-based position in the table, translated to its type's FMI 2.0 reference before the
-//!   instance sees it, and 0 is the independent variable `time`;
+//!   instance sees it, 0 is the independent variable `time`, and an array variable (the
+//!   validity weights `w`) after the table's names its elements' values;
 //! - `fmi3Boolean` is a C `bool` of one byte;
 //! - `fmi3DoStep` answers in out-arguments what FMI 2.0 asks with `fmi2Get*Status`.
 //!
@@ -142,9 +143,10 @@ pub unsafe fn enter_initialization_mode<M: Model>(
     }
 }
 
-/// The FMI 2.0 value references of `vrs`, which must name variables of `kind`'s type
-/// (`time` where `time` is given, its places then set to `u32::MAX`); `n_values` must
-/// equal their number, as none of our variables is an array.
+/// The FMI 2.0 value references of the values `vrs` name, which must be variables of
+/// `kind`'s type: a scalar gives its own, an array variable (after the table's, numbered as
+/// [`crate::describe_fmi3`] does) those of its elements, `time` where it is allowed the
+/// place holder `u32::MAX`. `n_values` must be the number of values they name.
 fn references<M: Model>(
     instance: &Instance<M>,
     function: &'static str,
@@ -153,34 +155,44 @@ fn references<M: Model>(
     n_values: usize,
     time_allowed: bool,
 ) -> CallResult<Vec<u32>> {
-    if n_values != vrs.len() {
+    let variables = instance.variables();
+    let unknown = |vr: u32| CallError::BadArgument {
+        function,
+        message: format!("unknown {kind} value reference {vr}"),
+    };
+    let of_kind = |position: usize| {
+        let scalar = &variables[position].scalar;
+        (type_name(&scalar.kind) == kind).then_some(scalar.value_reference)
+    };
+    let mut references = Vec::with_capacity(n_values);
+    for &vr in vrs {
+        let position = vr as usize;
+        if vr == model_description::fmi3::TIME && time_allowed {
+            references.push(u32::MAX);
+        } else if (1..=variables.len()).contains(&position) {
+            references.push(of_kind(position - 1).ok_or_else(|| unknown(vr))?);
+        } else {
+            let arrays = crate::variables::arrays(variables);
+            let (_, elements) = position
+                .checked_sub(variables.len() + 1)
+                .and_then(|index| arrays.get(index))
+                .ok_or_else(|| unknown(vr))?;
+            for &element in elements {
+                references.push(of_kind(element).ok_or_else(|| unknown(vr))?);
+            }
+        }
+    }
+    if references.len() != n_values {
         return Err(CallError::BadArgument {
             function,
             message: format!(
-                "nValues is {n_values}, not nValueReferences ({}): this FMU has no array variables",
-                vrs.len()
+                "nValues is {n_values}, but the value references name {} value{}",
+                references.len(),
+                if references.len() == 1 { "" } else { "s" }
             ),
         });
     }
-    let variables = instance.variables();
-    vrs.iter()
-        .map(|&vr| {
-            if vr == model_description::fmi3::TIME && time_allowed {
-                return Ok(u32::MAX);
-            }
-            let scalar = vr
-                .checked_sub(1)
-                .and_then(|position| variables.get(position as usize))
-                .map(|v| &v.scalar)
-                .filter(|s| type_name(&s.kind) == kind);
-            scalar
-                .map(|s| s.value_reference)
-                .ok_or_else(|| CallError::BadArgument {
-                    function,
-                    message: format!("unknown {kind} value reference {vr}"),
-                })
-        })
-        .collect()
+    Ok(references)
 }
 
 /// FMI 3.0's name of a variable's type.
@@ -210,8 +222,8 @@ unsafe fn get<M: Model, T>(
 ) -> Status {
     call::<M>(c, function, |instance| {
         let vrs = slice(vr, n).ok_or_else(|| null_argument(function, "valueReferences"))?;
-        let out = slice_mut(values, n).ok_or_else(|| null_argument(function, "values"))?;
         let fmi2 = references(instance, function, kind, vrs, n_values, kind == "Float64")?;
+        let out = slice_mut(values, n_values).ok_or_else(|| null_argument(function, "values"))?;
         read(instance, &fmi2, out)
     })
 }
@@ -233,7 +245,6 @@ unsafe fn set<M: Model, T>(
 ) -> Status {
     call::<M>(c, function, |instance| {
         let vrs = slice(vr, n).ok_or_else(|| null_argument(function, "valueReferences"))?;
-        let values = slice(values, n).ok_or_else(|| null_argument(function, "values"))?;
         if kind == "Float64" && vrs.contains(&model_description::fmi3::TIME) {
             return Err(CallError::BadArgument {
                 function,
@@ -242,6 +253,7 @@ unsafe fn set<M: Model, T>(
             });
         }
         let fmi2 = references(instance, function, kind, vrs, n_values, false)?;
+        let values = slice(values, n_values).ok_or_else(|| null_argument(function, "values"))?;
         write(instance, &fmi2, values)
     })
 }

@@ -26,7 +26,7 @@ mod variables;
 use std::path::Path;
 
 pub use clock::SampleClock;
-pub use description::describe;
+pub use description::{describe, describe_fmi3};
 pub use state::{StateError, StateReader, StateWriter};
 pub use variables::{Values, Variable};
 

@@ -16,6 +16,23 @@ pub struct Variable {
     pub scalar: ScalarVariable,
     /// For an output: the Real value references of the inputs it depends on directly.
     pub depends_on: Vec<u32>,
+    /// The FMI 3.0 array variable this Real output is an element of (the validity weights
+    /// `w`), in table order; FMI 2.0 has the scalars only.
+    pub array: Option<&'static str>,
+}
+
+/// The FMI 3.0 array variables of a table, in the order of their first elements: each
+/// name with the table positions of its elements.
+pub fn arrays(variables: &[Variable]) -> Vec<(&'static str, Vec<usize>)> {
+    let mut arrays: Vec<(&'static str, Vec<usize>)> = Vec::new();
+    for (position, variable) in variables.iter().enumerate() {
+        let Some(name) = variable.array else { continue };
+        match arrays.iter_mut().find(|(n, _)| *n == name) {
+            Some((_, elements)) => elements.push(position),
+            None => arrays.push((name, vec![position])),
+        }
+    }
+    arrays
 }
 
 impl Variable {
@@ -38,6 +55,7 @@ impl Variable {
                 kind,
             },
             depends_on: Vec::new(),
+            array: None,
         }
     }
 
@@ -181,6 +199,12 @@ impl Variable {
     }
 
     /// Declares the inputs (Real value references) an output depends on within a step.
+    /// Makes this Real output an element of the FMI 3.0 array variable `name`.
+    pub fn element_of(mut self, name: &'static str) -> Self {
+        self.array = Some(name);
+        self
+    }
+
     pub fn depends_on(mut self, inputs: &[u32]) -> Self {
         self.depends_on = inputs.to_vec();
         self
