@@ -165,18 +165,16 @@ def test_fmpy_reads_the_weights_as_one_array(name):
 
 
 def test_the_fig10_loop_with_fmi3_fmus_is_the_fmi2_loop():
-    """examples/closed_loop.py's loop (HeatingPlant and each controller) on dist/fmi3 gives
-    the columns t, r, v, y, u of the loop on dist, bit for bit, on the paper's scenario."""
+    """examples/closed_loop.py's Fig. 10 (HeatingPlant and each controller, the paper's
+    setpoints and fan steps over 300 s) on dist/fmi3 gives the columns t, r, v, y, u of the
+    loop on dist, bit for bit."""
     sys.path.insert(0, str(ROOT / "examples"))
     import closed_loop
-    # A step of the setpoint from 1.3 V to 1.6 V at 60 s, the fan at 4 V, from rest at 0.6 V.
-    steps = 1200
-    r = np.where(np.arange(steps) < 600, 1.3, 1.6)
-    v = np.full(steps, 4.0)
+    scenario = closed_loop.SCENARIOS["fig10"]
     for controller in ("PidController", "MultipleModelController", "MpcController"):
-        two = closed_loop.run_signals(DIST, controller, r, v, 0.6, 4.0)
-        three = closed_loop.run_signals(FMI3, controller, r, v, 0.6, 4.0)
-        assert np.array_equal(two, three), controller
+        two = closed_loop.run(DIST, controller, None, scenario)
+        three = closed_loop.run(FMI3, controller, None, scenario)
+        assert two.shape == (scenario["steps"], 5) and np.array_equal(two, three), controller
 
 
 def test_the_scopes_recording_is_the_same_from_both_twins():
