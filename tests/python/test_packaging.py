@@ -1,7 +1,8 @@
 """`cargo xtask package` run again, as a user runs it: with nothing changed it takes the
 identified models and the designed controllers from its cache (packager/src/design_cache.rs,
 whose key is unit-tested there: a change of the code or of any input file changes it) and
-writes every FMU and SSP with the same bytes as the suite's own run into dist/; `--fresh`
+writes every FMU and SSP, and every FMI 3.0 twin, with the same bytes as the suite's own
+run into dist/; `--fresh`
 identifies and designs again, and gives the same bytes too (the computation is
 deterministic: fixed seeds)."""
 
@@ -17,11 +18,13 @@ def package(out, *extra):
 
 
 def assert_same_files(folder):
-    shipped = sorted(p.name for p in DIST.iterdir() if p.suffix in (".fmu", ".ssp"))
-    assert len(shipped) >= 10, shipped
-    assert sorted(p.name for p in folder.iterdir() if p.suffix in (".fmu", ".ssp")) == shipped
-    for name in shipped:
-        assert (folder / name).read_bytes() == (DIST / name).read_bytes(), name
+    """The FMUs and SSPs of `folder`, and its FMI 3.0 twins in fmi3/, are dist's, byte for byte."""
+    for ours, theirs in ((folder, DIST), (folder / "fmi3", DIST / "fmi3")):
+        shipped = sorted(p.name for p in theirs.iterdir() if p.suffix in (".fmu", ".ssp"))
+        assert len(shipped) >= 10, shipped
+        assert sorted(p.name for p in ours.iterdir() if p.suffix in (".fmu", ".ssp")) == shipped
+        for name in shipped:
+            assert (ours / name).read_bytes() == (theirs / name).read_bytes(), name
 
 
 def test_with_nothing_changed_the_designs_come_from_the_cache_with_the_same_bytes(tmp_path):

@@ -115,12 +115,15 @@ pub unsafe fn instantiate_other(
         };
         let name = text(instance_name).unwrap_or_default();
         let name = std::ffi::CString::new(name.as_bytes()).unwrap_or_default();
-        logger.emit(
-            &name,
-            Status::Error,
-            "logStatusError",
-            &format!("{function}: this FMU implements co-simulation only"),
-        );
+        // No unwind crosses into the master, even from its own logger's reentry here.
+        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            logger.emit(
+                &name,
+                Status::Error,
+                "logStatusError",
+                &format!("{function}: this FMU implements co-simulation only"),
+            )
+        }));
     }
     std::ptr::null_mut()
 }
