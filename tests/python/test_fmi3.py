@@ -104,7 +104,7 @@ def test_fmpy_as_an_fmi3_master_gives_the_fmi2_outputs_bit_for_bit(fmu):
         assert np.array_equal(two[name], three[name]), name
 
 
-@pytest.mark.parametrize("fmu", [f for f in TWINS if real_outputs(f)], ids=lambda f: f.name)
+@pytest.mark.parametrize("fmu", TWINS, ids=lambda f: f.name)
 def test_fmusim_runs_each_twin_as_fmi3_as_fmpy_does(fmu, tmp_path):
     inputs = random_inputs(fmu)
     columns = inputs.dtype.names
@@ -130,7 +130,7 @@ def test_fmusim_runs_each_twin_as_fmi3_as_fmpy_does(fmu, tmp_path):
 ARRAY_TWINS = {"NarmaxPlant.fmu": 9, "MultipleModelController.fmu": 4}
 
 
-@pytest.mark.parametrize("fmu", [f for f in TWINS if real_outputs(f)], ids=lambda f: f.name)
+@pytest.mark.parametrize("fmu", TWINS, ids=lambda f: f.name)
 def test_omsimulator_runs_each_twin_as_fmi3_as_fmpy_does(fmu, tmp_path):
     """OMSimulator (--mode=cs) runs each twin alone as fmpy does, but those with the array
     w: it asks for one value of it, and the FMU refuses with fmi3Error, saying how many w
