@@ -19,14 +19,11 @@ from fmpy.validation import validate_fmu
 
 from conftest import DIST, ROOT
 from judges import FMUSIM, OMSIMULATOR, error_lines, read_omsimulator_csv, tool
-from test_judges import AGREEMENT, STEP, STOP, random_inputs, real_outputs
+from test_judges import AGREEMENT, STARTS, STEP, STOP, random_inputs, real_outputs
 
 FMI3 = DIST / "fmi3"
 TWINS = sorted(DIST.glob("*.fmu"))
 SCHEMA = "reference-fmus/fmi3/schema/fmi3ModelDescription.xsd"
-# HwBridge on its emulated card, paced at 100 times real time (its outputs but the
-# wall-clock ones are those of any pace).
-STARTS = {"HwBridge.fmu": {"real_time_factor": 100.0}}
 
 
 def twin(fmu):

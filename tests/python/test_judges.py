@@ -64,6 +64,9 @@ def test_compliance_checker_reports_nothing(fmu, tmp_path):
 # interior-point solver, whose answer moves within its tolerance under such a change of its
 # data (6e-12 seen), where every other FMU is smooth in its inputs to 1e-12.
 AGREEMENT = {"MpcController.fmu": 1e-9}
+# HwBridge on its emulated card, paced at 100 times real time where a master can set it
+# (its outputs but the wall-clock ones are those of any pace).
+STARTS = {"HwBridge.fmu": {"real_time_factor": 100.0}}
 
 
 @pytest.mark.parametrize("fmu", [f for f in FMUS if real_inputs(f)], ids=lambda f: f.name)
@@ -73,14 +76,16 @@ def test_fmusim_and_fmpy_agree_on_the_same_inputs(fmu, tmp_path):
     names = inputs.dtype.names
     np.savetxt(tmp_path / "in.csv", np.column_stack([inputs[n] for n in names]), delimiter=",",
                header=",".join(f'"{n}"' for n in names), comments="", fmt="%.17g")
-    result = subprocess.run([fmusim, "--interface-type", "cs", "--output-interval", str(STEP), "--stop-time", str(STOP),
+    starts = STARTS.get(fmu.name, {})
+    options = [item for name, value in starts.items() for item in ("--start-value", name, str(value))]
+    result = subprocess.run([fmusim, "--interface-type", "cs", "--output-interval", str(STEP), "--stop-time", str(STOP), *options,
                              "--input-file", tmp_path / "in.csv", "--output-file", tmp_path / "out.csv", fmu],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
     with open(tmp_path / "out.csv") as f:
         header = [n.strip().strip('"') for n in f.readline().split(",")]
     theirs = np.loadtxt(tmp_path / "out.csv", delimiter=",", skiprows=1, ndmin=2)
-    ours = simulate_fmu(str(fmu), stop_time=STOP, output_interval=STEP, input=inputs, output=real_outputs(fmu))
+    ours = simulate_fmu(str(fmu), stop_time=STOP, output_interval=STEP, input=inputs, output=real_outputs(fmu), start_values=starts)
     assert theirs.shape[0] == len(ours), (theirs.shape, len(ours))
     np.testing.assert_allclose(theirs[:, 0], ours["time"], atol=1e-9)
     for name in real_outputs(fmu):
@@ -95,7 +100,7 @@ def test_omsimulator_runs_it_alone_as_fmpy_does(fmu, tmp_path):
     output = result.stdout + result.stderr
     assert result.returncode == 0 and not error_lines(output), output
     theirs = read_omsimulator_csv(tmp_path / "result.csv")
-    ours = simulate_fmu(str(fmu), stop_time=STOP, output_interval=STEP, output=real_outputs(fmu))
+    ours = simulate_fmu(str(fmu), stop_time=STOP, output_interval=STEP, output=real_outputs(fmu), start_values=STARTS.get(fmu.name, {}))
     np.testing.assert_allclose(theirs["time"], ours["time"], atol=1e-9)
     for name in real_outputs(fmu):
         # OMSimulator writes 12 significant digits.
