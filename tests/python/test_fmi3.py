@@ -18,8 +18,8 @@ from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 from conftest import DIST, ROOT
-from judges import FMUSIM, OMSIMULATOR, error_lines, read_omsimulator_csv, tool
-from test_judges import AGREEMENT, STARTS, STEP, STOP, random_inputs, real_outputs
+from judges import OMSIMULATOR, error_lines, read_omsimulator_csv, tool
+from test_judges import AGREEMENT, STARTS, STEP, STOP, fmusim, random_inputs, real_outputs
 
 FMI3 = DIST / "fmi3"
 TWINS = sorted(DIST.glob("*.fmu"))
@@ -104,15 +104,8 @@ def test_fmpy_as_an_fmi3_master_gives_the_fmi2_outputs_bit_for_bit(fmu):
 @pytest.mark.parametrize("fmu", TWINS, ids=lambda f: f.name)
 def test_fmusim_runs_each_twin_as_fmi3_as_fmpy_does(fmu, tmp_path):
     inputs = random_inputs(fmu)
-    columns = inputs.dtype.names
-    np.savetxt(tmp_path / "in.csv", np.column_stack([inputs[n] for n in columns]), delimiter=",",
-               header=",".join(f'"{n}"' for n in columns), comments="", fmt="%.17g")
     starts = STARTS.get(fmu.name, {})
-    options = [item for name, value in starts.items() for item in ("--start-value", name, str(value))]
-    result = subprocess.run([tool(FMUSIM), "--interface-type", "cs", "--output-interval", str(STEP), "--stop-time", str(STOP), *options,
-                             "--input-file", tmp_path / "in.csv", "--output-file", tmp_path / "out.csv", twin(fmu)],
-                            capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stdout + result.stderr
+    fmusim(twin(fmu), inputs, tmp_path, starts)
     from test_win64 import read_csv
     theirs = read_csv(tmp_path / "out.csv")
     ours = simulate_fmu(str(twin(fmu)), stop_time=STOP, output_interval=STEP, input=inputs, output=real_outputs(fmu), start_values=starts)

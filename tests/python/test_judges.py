@@ -69,19 +69,23 @@ AGREEMENT = {"MpcController.fmu": 1e-9}
 STARTS = {"HwBridge.fmu": {"real_time_factor": 100.0}}
 
 
-@pytest.mark.parametrize("fmu", [f for f in FMUS if real_inputs(f)], ids=lambda f: f.name)
-def test_fmusim_and_fmpy_agree_on_the_same_inputs(fmu, tmp_path):
-    fmusim = tool(FMUSIM)
-    inputs = random_inputs(fmu)
+def fmusim(archive, inputs, tmp_path, starts):
+    """fmusim as co-simulation over `archive` on `inputs` with `starts`; writes out.csv."""
     names = inputs.dtype.names
     np.savetxt(tmp_path / "in.csv", np.column_stack([inputs[n] for n in names]), delimiter=",",
                header=",".join(f'"{n}"' for n in names), comments="", fmt="%.17g")
-    starts = STARTS.get(fmu.name, {})
     options = [item for name, value in starts.items() for item in ("--start-value", name, str(value))]
-    result = subprocess.run([fmusim, "--interface-type", "cs", "--output-interval", str(STEP), "--stop-time", str(STOP), *options,
-                             "--input-file", tmp_path / "in.csv", "--output-file", tmp_path / "out.csv", fmu],
+    result = subprocess.run([tool(FMUSIM), "--interface-type", "cs", "--output-interval", str(STEP), "--stop-time", str(STOP), *options,
+                             "--input-file", tmp_path / "in.csv", "--output-file", tmp_path / "out.csv", archive],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+@pytest.mark.parametrize("fmu", [f for f in FMUS if real_inputs(f)], ids=lambda f: f.name)
+def test_fmusim_and_fmpy_agree_on_the_same_inputs(fmu, tmp_path):
+    inputs = random_inputs(fmu)
+    starts = STARTS.get(fmu.name, {})
+    fmusim(fmu, inputs, tmp_path, starts)
     with open(tmp_path / "out.csv") as f:
         header = [n.strip().strip('"') for n in f.readline().split(",")]
     theirs = np.loadtxt(tmp_path / "out.csv", delimiter=",", skiprows=1, ndmin=2)
