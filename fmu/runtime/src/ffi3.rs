@@ -279,6 +279,10 @@ pub unsafe fn get_float64<M: Model>(
         values,
         n_values,
         |instance, fmi2, out| {
+            // A master's usual call names no `time`: read straight into its array.
+            if !fmi2.contains(&u32::MAX) {
+                return instance.get_real(fmi2, out);
+            }
             let variables: Vec<u32> = fmi2.iter().copied().filter(|&r| r != u32::MAX).collect();
             let mut read = vec![0.0; variables.len()];
             let status = instance.get_real(&variables, &mut read)?;
