@@ -256,7 +256,6 @@ pub fn markdown(runs: &[CardLoop], predicted: &Value, range: [f64; 2]) -> String
 mod tests {
     use super::*;
     use design::StepMeasures;
-    use serde_json::json;
 
     fn window(overshoot_percent: f64, steady_state_error_percent: f64) -> WindowMeasures {
         WindowMeasures {

@@ -7,7 +7,7 @@
 //!    compiler's include folder;
 //! 2. a Python virtual environment `.venv` with the pinned `tests/python/requirements.txt`;
 //! 3. `cargo xtask package`, so the tests load the FMUs that ship;
-//! 4. `cargo test --workspace --release`, then `pytest tests/python`.
+//! 4. `cargo test --workspace --release`, then `pytest tests/python` (see [`pytest`]).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -158,7 +158,7 @@ pub fn run_all(root: &Path, dist: &Path) -> Result<(), TestError> {
     println!("==> cargo xtask package");
     package(root, dist, Targets::HostAndWin64, false)?;
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
-    let mut cargo_test = Command::new(cargo);
+    let mut cargo_test = Command::new(&cargo);
     cargo_test
         .current_dir(root)
         .args(["test", "--workspace", "--release"])
@@ -169,13 +169,87 @@ pub fn run_all(root: &Path, dist: &Path) -> Result<(), TestError> {
         }
     }
     run("cargo test --workspace --release", &mut cargo_test)?;
-    Ok(run(
-        "pytest tests/python",
-        Command::new(&python)
+    let mut win64_build = Command::new(cargo);
+    win64_build.current_dir(root).args([
+        "build",
+        "--release",
+        "--quiet",
+        "--target",
+        "x86_64-pc-windows-gnu",
+    ]);
+    for (package, binary) in WIN64_MASTERS {
+        win64_build.args(["-p", package, "--bin", binary]);
+    }
+    run(
+        "cargo build: the masters test_win64.py runs under Wine, built for win64",
+        &mut win64_build,
+    )?;
+    pytest(root, dist, &python)
+}
+
+/// The Rust masters test_win64.py builds for win64 and runs under Wine, as (package, binary);
+/// its fixture `win64_masters` names the same. Built before the Python tests start, so that
+/// no test on the wall clock waits on cargo's lock while another test builds them.
+const WIN64_MASTERS: [(&str, &str); 3] = [
+    ("closed-loop", "closed-loop"),
+    ("real-time-loop", "real-time-loop"),
+    ("integration-tests", "random-calls"),
+];
+
+/// `pytest tests/python` in two runs at once: the tests marked `wall_clock` (their verdict
+/// follows the wall clock: HwBridge's pacing, the guardian's latency, a live scope) one after
+/// another at normal priority, and all the others on one worker per core (pytest-xdist, a
+/// module to a worker, so that a module's fixtures are made once) under `SCHED_IDLE`, so
+/// that they take only the time the first run leaves. The second run's output is kept in
+/// `target/pytest-on-workers.log` and printed when both have ended.
+fn pytest(root: &Path, dist: &Path, python: &Path) -> Result<(), TestError> {
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .to_string();
+    let log_path = root.join("target/pytest-on-workers.log");
+    let log = std::fs::File::create(&log_path).map_err(|e| io_error(&log_path, e))?;
+    let what = format!("pytest tests/python -m 'not wall_clock' -n {workers}, under SCHED_IDLE");
+    println!(
+        "==> {what} (its output: {}, printed at its end)",
+        log_path.display()
+    );
+    let mut on_workers = Command::new("chrt")
+        .args(["--idle", "0"])
+        .arg(python)
+        .args(["-m", "pytest", "-q", "-n", &workers, "--dist", "loadscope"])
+        .args(["-m", "not wall_clock", "tests/python"])
+        .current_dir(root)
+        .env("THERMO_DIST", dist)
+        .stdout(log.try_clone().map_err(|e| io_error(&log_path, e))?)
+        .stderr(log)
+        .spawn()
+        .map_err(|e| SetupError::Missing(format!("cannot start {what}: {e}")))?;
+    let alone = run(
+        "pytest tests/python -m wall_clock, one test at a time",
+        Command::new(python)
             .current_dir(root)
-            .args(["-m", "pytest", "-q", "tests/python"])
+            .args(["-m", "pytest", "-q", "-m", "wall_clock", "tests/python"])
             .env("THERMO_DIST", dist),
-    )?)
+    );
+    let status = on_workers
+        .wait()
+        .map_err(|e| SetupError::Missing(format!("{what}: {e}")))?;
+    println!("==> the output of {what}");
+    let output = std::fs::read_to_string(&log_path).map_err(|e| io_error(&log_path, e))?;
+    print!("{output}");
+    alone?;
+    if !status.success() {
+        return Err(SetupError::Failed {
+            what,
+            status: status.to_string(),
+        }
+        .into());
+    }
+    Ok(())
+}
+
+fn io_error(path: &Path, error: std::io::Error) -> SetupError {
+    SetupError::Missing(format!("{}: {error}", path.display()))
 }
 
 #[cfg(test)]

@@ -1,5 +1,5 @@
 """Shared fixtures: where the packaged FMUs are, the Rust master's closed loops, and a
-Wine prefix for the win64 binaries."""
+Wine prefix for the win64 binaries; and the `wall_clock` mark."""
 
 import os
 import pathlib
@@ -10,6 +10,19 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 DIST = pathlib.Path(os.environ.get("THERMO_DIST", ROOT / "dist"))
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "wall_clock: its verdict follows the wall clock (HwBridge's pacing, a card "
+                            "emulator's, the guardian's latency, a live scope); `cargo xtask test` runs these alone, "
+                            "after the others have run on one worker per core")
+
+
+def pytest_collection_modifyitems(items):
+    """Every test that runs HwBridge is on the wall clock: its steps keep real time."""
+    for item in items:
+        if "hw_bridge_fmu" in item.fixturenames or "HwBridge" in item.nodeid:
+            item.add_marker(pytest.mark.wall_clock)
 
 
 def fmu_path(name):

@@ -243,6 +243,7 @@ def test_the_plan_has_the_experiments_length_asked_for(tmp_path):
         assert not (tmp_path / "refused").exists()
 
 
+@pytest.mark.wall_clock
 def test_ctrl_c_stops_the_python_driver_with_the_heater_off_and_no_partial_log(commissioned):
     # A plan paced at the rig's own time (10 samples a second), all logs there but the last
     # two: Ctrl-C during the first missing experiment ends HwBridge's run, which turns the
@@ -312,6 +313,7 @@ def test_from_the_factory_model_it_designs_the_factory_controllers(tmp_path):
     assert "None here: the multiple model is" in (out / "report.md").read_text()
 
 
+@pytest.mark.wall_clock
 def test_a_fault_stops_an_experiment_and_the_same_command_resumes_to_the_same_files(commissioned):
     # Each experiment's log is kept as it completes. A commissioning stopped after some of
     # them (here: two logs gone, as if it had been stopped before them, and no FMU yet)
@@ -436,6 +438,7 @@ class Operator:
         return None
 
 
+@pytest.mark.wall_clock
 @pytest.mark.parametrize("driver", ["command", "python"])
 def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the_log_follows_the_knob(tmp_path, driver):
     # hw-rig-emulator serves the card with the light rig behind it, at 20 times real time,
@@ -483,6 +486,7 @@ def test_on_a_card_whose_fan_is_set_by_hand_the_operator_is_asked_for_it_and_the
     assert not (out / "logs" / "regime1.csv").exists()
 
 
+@pytest.mark.wall_clock
 @pytest.mark.parametrize("driver", ["command", "python"])
 def test_a_driver_stopped_mid_experiment_has_the_guardian_turn_the_heater_off(tmp_path, driver):
     # The master that stops calling: 1.5 s into the first experiment on the card, the
@@ -522,6 +526,7 @@ def test_a_driver_stopped_mid_experiment_has_the_guardian_turn_the_heater_off(tm
     assert not (out / "logs" / "estimation.csv").exists()
 
 
+@pytest.mark.wall_clock
 def test_on_a_card_the_commissioned_controllers_are_accepted_on_the_card_as_the_judge_predicted(tmp_path):
     # The factory's model given (--from-model) and a card served by hw-rig-emulator with the
     # factory plant behind it, at 25 times real time: after the design and the judge's

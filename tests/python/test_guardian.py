@@ -17,6 +17,8 @@ import pytest
 from conftest import DIST, ROOT
 from emulator_process import Card
 
+# The guardian's answer is timed on the wall clock.
+pytestmark = pytest.mark.wall_clock
 MASTER = pathlib.Path(__file__).with_name("guarded_master.py")
 # A death is answered within 50 ms, a freeze within watchdog_timeout + 50 ms (issue 26).
 DEATH_BOUND = 0.05

@@ -28,6 +28,8 @@ sys.path.insert(0, str(ROOT / "examples"))
 import closed_loop  # noqa: E402
 import real_time_loop  # noqa: E402
 
+# HwBridge keeps real time (conftest).
+pytestmark = pytest.mark.wall_clock
 T = 0.1
 # One LSB of the sensor channel's 0..10 V range.
 LSB = 10.0 / 4095

@@ -33,6 +33,8 @@ from conftest import DIST, fmu_path
 from fmi2_ctypes import ERROR, OK, Fmu
 from slave import Slave
 
+# The Scope's frames and its clients' stalls are timed on the wall clock.
+pytestmark = pytest.mark.wall_clock
 T = 0.1
 CLOSED_LOOP = dict(label=["r", "y", "u", "v", "w1", "w2", "w3", "w4"], unit=["V", "V", "V", "V", "", "", "", ""],
                    plot=[1, 1, 2, 2, 3, 3, 3, 3])

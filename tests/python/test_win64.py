@@ -338,7 +338,8 @@ def test_hw_bridge_on_windows_refuses_what_it_cannot_open_saying_why(hw_bridge_f
 @pytest.fixture(scope="module")
 def win64_masters():
     """The Rust masters built for win64: the closed loop, the real-time loop and the
-    random-call tester of the C ABI."""
+    random-call tester of the C ABI (`cargo xtask test` builds the same before the suite:
+    WIN64_MASTERS in packager/src/test_suite.rs)."""
     if shutil.which("x86_64-w64-mingw32-gcc") is None:
         missing("x86_64-w64-mingw32-gcc is not installed (cargo xtask package installs Debian's gcc-mingw-w64-x86-64)")
     subprocess.run(["cargo", "build", "--release", "--quiet", "--target", "x86_64-pc-windows-gnu", "-p", "closed-loop", "-p", "real-time-loop",
@@ -369,6 +370,7 @@ def test_the_rust_master_built_for_win64_closes_the_loops_as_on_linux(rust_close
             np.testing.assert_allclose(ours[name], theirs[name], rtol=0, atol=1e-9 if "mpc" in path.name.lower() else 1e-12, err_msg=f"{path.name}: {name}")
 
 
+@pytest.mark.wall_clock
 def test_the_real_time_loop_built_for_win64_keeps_time_with_hw_bridge(win64_masters, tmp_path, wine):
     """examples/real_time_loop built for win64, under Wine: the multiple-model controller and
     HwBridge (emulated card, its win64 DLL paced by the waitable timer) over 60 s of the
@@ -414,6 +416,7 @@ def test_random_call_sequences_on_every_win64_binary_follow_the_state_machine(wi
         assert read_model_description(str(fmu)).modelName in output, output
 
 
+@pytest.mark.wall_clock
 def test_the_scope_serves_its_page_and_events_from_a_win64_master(win64_masters, wine):
     """Scope.fmu's win64 DLL in the Fig. 10 loop of the win64 closed-loop example (`--scope`):
     from Linux, over loopback, its page and its event stream answer while the loop runs."""

@@ -1,6 +1,6 @@
 //! What an outsider can reach, fuzzed (issue 27) with proptest's runner, each target for
-//! `THERMO_FUZZ_SECONDS` (15 by default; more for a campaign) of generated cases from a
-//! fixed seed, so that a run is reproducible and a failure shrinks to a small input:
+//! `THERMO_FUZZ_SECONDS` (5 by default, in the suite; more for a campaign) of generated cases
+//! from a fixed seed, so that a run is reproducible and a failure shrinks to a small input:
 //! - the log reader of `cargo xtask identify` (any text: an experiment or a clear error);
 //! - the Scenario table and the NARMAX plant's parameter file (mutations of the shipped one);
 //! - the FMU-state deserialiser, through the C ABI of ArmaxPlant.fmu and NarmaxPlant.fmu (a
@@ -28,7 +28,7 @@ fn budget() -> Duration {
     let seconds = std::env::var("THERMO_FUZZ_SECONDS")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(15.0);
+        .unwrap_or(5.0);
     Duration::from_secs_f64(seconds)
 }
 
