@@ -64,7 +64,7 @@ pub const MAX_LOG_SAMPLES: usize = 50_000;
 /// sampled every [`SAMPLE_TIME`], the period the models run at.
 pub fn read_log(path: &Path) -> Result<Experiment, String> {
     let log = Experiment::read_csv(path).map_err(|e| e.to_string())?;
-    if log.len() == 0 {
+    if log.is_empty() {
         return Err(format!(
             "{}: the log has its header and no samples",
             path.display()

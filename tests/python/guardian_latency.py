@@ -48,7 +48,7 @@ def main():
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
     random.seed(args.seed)
-    print(f"| master's end | trials | median (ms) | max (ms) | goal (ms) |\n|---|---|---|---|---|")
+    print("| master's end | trials | median (ms) | max (ms) | goal (ms) |\n|---|---|---|---|---|")
     for name, how, goal in [("SIGKILL (death)", signal.SIGKILL, 50.0), ("SIGSTOP (freeze)", signal.SIGSTOP, 1e3 * TIMEOUT + 50.0)]:
         delays = sorted(1e3 * trial(how) for _ in range(args.trials))
         print(f"| {name} | {len(delays)} | {delays[len(delays) // 2]:.1f} | {delays[-1]:.1f} | {goal:.0f} |")

@@ -3,7 +3,6 @@
 tuned presets every setpoint is reached with a steady-state error under 1 % of the step;
 every shipped preset gives a stable loop."""
 
-import pathlib
 import subprocess
 import sys
 

@@ -205,7 +205,7 @@ def test_a_second_master_is_refused_while_the_first_ones_guardian_lives(card):
     try:
         first.wait_for("heating")
         second = fmpy_master(card)
-        line = second.wait_for("init failed")
+        second.wait_for("init failed")
         lines = second.rest()
         assert any(f"backend socket: cannot open {card.device}: the card is in use: held by processes {first.process.pid}, " in l for l in lines), lines
         # Even with the first master killed, its guardian holds the card until it has acted.

@@ -157,7 +157,7 @@ def test_the_loop_is_the_same_bits_in_either_master_order_and_run_after_run():
 
 def test_on_an_unseen_fan_voltage_the_steps_settle_without_overshoot_or_offset():
     trace = run_loop("plant first")
-    r, y = trace[:, 0], trace[:, 1]
+    y = trace[:, 1]
     for start, end, r0, r1 in ((50, 500, trace[0, 0], 1.9), (500, 900, 1.9, 1.5)):
         window = y[start:end]
         overshoot = max(0.0, np.max((window - r1) * np.sign(r1 - r0))) / abs(r1 - r0)

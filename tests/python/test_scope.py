@@ -550,7 +550,7 @@ def test_chromium_plots_the_closed_loop_live_with_the_values_the_master_fed(scop
     browser = Browser(f"http://127.0.0.1:{port}/")
     try:
         browser.wait(lambda s: s["connected"], "a connected stream")
-        first = None
+        previous = None
         for part in range(3):
             # 1000 samples (100 s of the scenario) at about 2 ms each: about 70 frames.
             loop.run(1000, pause=0.002)
@@ -559,9 +559,7 @@ def test_chromium_plots_the_closed_loop_live_with_the_values_the_master_fed(scop
             assert state["plots"] == 3 and [c["label"] for c in state["series"]] == CLOSED_LOOP["label"]
             assert [c["latest"] for c in state["series"]] == values, "exactly the values fed in"
             assert all(c["length"] == state["rows"] for c in state["series"])
-            if first is None:
-                first = state
-            else:
+            if previous is not None:
                 assert state["rows"] > previous["rows"], "the series grow"
             previous = state
         assert 3 * 30 < previous["rows"] < 3000, "decimated to frames, about 30 a second"
