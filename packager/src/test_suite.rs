@@ -5,7 +5,8 @@
 //!    cross build: `crate::setup`), Wine for the win64 binaries' tests and chromium (the
 //!    Scope's page in a real browser), each installed when missing (`crate::setup`), and the
 //!    compiler's include folder;
-//! 2. a Python virtual environment `.venv` with the pinned `tests/python/requirements.txt`;
+//! 2. a Python virtual environment `.venv` with the pinned `tests/python/requirements.txt`,
+//!    made while 3. builds;
 //! 3. `cargo xtask package`, so the tests load the FMUs that ship;
 //! 4. `cargo test --workspace --release`, then `pytest tests/python` (see [`pytest`]).
 
@@ -154,9 +155,16 @@ pub fn ensure_venv(root: &Path) -> Result<PathBuf, SetupError> {
 
 pub fn run_all(root: &Path, dist: &Path) -> Result<(), TestError> {
     ensure_system_packages()?;
-    let python = ensure_venv(root)?;
-    println!("==> cargo xtask package");
-    package(root, dist, Targets::HostAndWin64, false)?;
+    // The virtual environment is made while the FMUs build: pip mostly waits on the network.
+    let python = std::thread::scope(|scope| {
+        let venv = scope.spawn(|| ensure_venv(root));
+        println!("==> cargo xtask package");
+        package(root, dist, Targets::HostAndWin64, false)?;
+        let python = venv
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic))?;
+        Ok::<_, TestError>(python)
+    })?;
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
     let mut cargo_test = Command::new(&cargo);
     cargo_test
@@ -169,32 +177,8 @@ pub fn run_all(root: &Path, dist: &Path) -> Result<(), TestError> {
         }
     }
     run("cargo test --workspace --release", &mut cargo_test)?;
-    let mut win64_build = Command::new(cargo);
-    win64_build.current_dir(root).args([
-        "build",
-        "--release",
-        "--quiet",
-        "--target",
-        "x86_64-pc-windows-gnu",
-    ]);
-    for (package, binary) in WIN64_MASTERS {
-        win64_build.args(["-p", package, "--bin", binary]);
-    }
-    run(
-        "cargo build: the masters test_win64.py runs under Wine, built for win64",
-        &mut win64_build,
-    )?;
     pytest(root, dist, &python)
 }
-
-/// The Rust masters test_win64.py builds for win64 and runs under Wine, as (package, binary);
-/// its fixture `win64_masters` names the same. Built before the Python tests start, so that
-/// no test on the wall clock waits on cargo's lock while another test builds them.
-const WIN64_MASTERS: [(&str, &str); 3] = [
-    ("closed-loop", "closed-loop"),
-    ("real-time-loop", "real-time-loop"),
-    ("integration-tests", "random-calls"),
-];
 
 /// `pytest tests/python` in two runs at once: the tests marked `wall_clock` (their verdict
 /// follows the wall clock: HwBridge's pacing, the guardian's latency, a live scope) one after

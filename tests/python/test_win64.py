@@ -91,18 +91,21 @@ def linux_and_windows_agree(fmu, archive, tmp_path, wine, *options):
         np.testing.assert_allclose(windows[name], linux[name], rtol=0, atol=AGREEMENT.get(fmu.name, 1e-12), err_msg=name)
 
 
+def paced_fast(fmu):
+    """fmusim's options for `fmu`: HwBridge paced at 100 times real time (its outputs but
+    the wall-clock ones are those of any pace)."""
+    return ["--start-value", "real_time_factor", "100"] if fmu.name == "HwBridge.fmu" else []
+
+
 @pytest.mark.parametrize("fmu", FMUS, ids=lambda f: f.name)
 def test_fmusim_exe_on_the_win64_binary_equals_fmusim_on_the_linux64_one(fmu, tmp_path, wine):
-    linux_and_windows_agree(fmu, fmu, tmp_path, wine)
+    linux_and_windows_agree(fmu, fmu, tmp_path, wine, *paced_fast(fmu))
 
 
 @pytest.mark.parametrize("fmu", FMUS, ids=lambda f: f.name)
 def test_the_fmi3_twins_x86_64_windows_binary_equals_its_x86_64_linux_one(fmu, tmp_path, wine):
-    """The same as FMI 3.0 co-simulation (dist/fmi3): fmusim.exe loads x86_64-windows.
-    HwBridge paced at 100 times real time (its outputs but the wall-clock ones are those
-    of any pace)."""
-    options = ["--start-value", "real_time_factor", "100"] if fmu.name == "HwBridge.fmu" else []
-    linux_and_windows_agree(fmu, DIST / "fmi3" / fmu.name, tmp_path, wine, *options)
+    """The same as FMI 3.0 co-simulation (dist/fmi3): fmusim.exe loads x86_64-windows."""
+    linux_and_windows_agree(fmu, DIST / "fmi3" / fmu.name, tmp_path, wine, *paced_fast(fmu))
 
 
 def set_temp_folder(wine, folder):
@@ -338,13 +341,16 @@ def test_hw_bridge_on_windows_refuses_what_it_cannot_open_saying_why(hw_bridge_f
 @pytest.fixture(scope="module")
 def win64_masters():
     """The Rust masters built for win64: the closed loop, the real-time loop and the
-    random-call tester of the C ABI (`cargo xtask test` builds the same before the suite:
-    WIN64_MASTERS in packager/src/test_suite.rs)."""
+    random-call tester of the C ABI. Built in a target folder of their own, so that cargo's
+    lock on target/ is not held while they build: the tests on the wall clock, which
+    `cargo xtask test` runs beside this module, start cargo too."""
     if shutil.which("x86_64-w64-mingw32-gcc") is None:
         missing("x86_64-w64-mingw32-gcc is not installed (cargo xtask package installs Debian's gcc-mingw-w64-x86-64)")
-    subprocess.run(["cargo", "build", "--release", "--quiet", "--target", "x86_64-pc-windows-gnu", "-p", "closed-loop", "-p", "real-time-loop",
-                    "-p", "integration-tests", "--bin", "closed-loop", "--bin", "real-time-loop", "--bin", "random-calls"], cwd=ROOT, check=True, timeout=1800)
-    return ROOT / "target/x86_64-pc-windows-gnu/release"
+    target = ROOT / "target" / "win64-masters"
+    subprocess.run(["cargo", "build", "--release", "--quiet", "--target", "x86_64-pc-windows-gnu", "--target-dir", str(target),
+                    "-p", "closed-loop", "-p", "real-time-loop", "-p", "integration-tests",
+                    "--bin", "closed-loop", "--bin", "real-time-loop", "--bin", "random-calls"], cwd=ROOT, check=True, timeout=1800)
+    return target / "x86_64-pc-windows-gnu" / "release"
 
 
 def font(wine):
