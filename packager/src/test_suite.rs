@@ -8,7 +8,8 @@
 //! 2. a Python virtual environment `.venv` with the pinned `tests/python/requirements.txt`,
 //!    made while 3. builds;
 //! 3. `cargo xtask package`, so the tests load the FMUs that ship;
-//! 4. `cargo test --workspace --release`, then `pytest tests/python` (see [`pytest`]).
+//! 4. `cargo test --workspace --release` (the fmi crate's package alone, after the others),
+//!    then `pytest tests/python` (see [`pytest`]).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -165,19 +166,32 @@ pub fn run_all(root: &Path, dist: &Path) -> Result<(), TestError> {
             .unwrap_or_else(|panic| std::panic::resume_unwind(panic))?;
         Ok::<_, TestError>(python)
     })?;
+    // The fmi crate's package alone: its dependencies' features would rebuild most of the
+    // workspace's (tests/fmi_importer/src/lib.rs).
+    let importer = "fmi-importer-tests";
+    cargo_test(root, dist, &["--workspace", "--exclude", importer])?;
+    cargo_test(root, dist, &["--package", importer])?;
+    pytest(root, dist, &python)
+}
+
+/// `cargo test --release` of `packages`, against the FMUs in `dist`.
+fn cargo_test(root: &Path, dist: &Path, packages: &[&str]) -> Result<(), SetupError> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
-    let mut cargo_test = Command::new(&cargo);
-    cargo_test
+    let mut command = Command::new(cargo);
+    command
         .current_dir(root)
-        .args(["test", "--workspace", "--release"])
+        .args(["test", "--release"])
+        .args(packages)
         .env("THERMO_DIST", dist);
     if std::env::var_os("BINDGEN_EXTRA_CLANG_ARGS").is_none() {
         if let Some(args) = bindgen_clang_args() {
-            cargo_test.env("BINDGEN_EXTRA_CLANG_ARGS", args);
+            command.env("BINDGEN_EXTRA_CLANG_ARGS", args);
         }
     }
-    run("cargo test --workspace --release", &mut cargo_test)?;
-    pytest(root, dist, &python)
+    run(
+        &format!("cargo test --release {}", packages.join(" ")),
+        &mut command,
+    )
 }
 
 /// `pytest tests/python` in two runs at once: the tests marked `wall_clock` (their verdict

@@ -1,10 +1,10 @@
 //! The workspace's cross-crate tests and benchmarks (in `tests/` and `benches/`): the
-//! packaged FMUs loaded by real importers, the `fmi` crate and the libloading master of
-//! `examples/master`, and the random-call tester of the C boundary, whose parts live here:
-//! [`raw`] (every `fmi2*` function, called with raw arguments), [`state_machine`] (the
-//! standard's states and what each allows) and [`random_calls`] (sequences, checks,
-//! shrinking), with [`state_blob`] (crafting serialised states). The Python (fmpy) suite is
-//! in `python/`.
+//! packaged FMUs loaded by a real importer, the libloading master of `examples/master`
+//! (the `fmi` crate's tests are in `fmi_importer/`), and the random-call tester of the C
+//! boundary, whose parts live here: [`raw`] (every `fmi2*` function, called with raw
+//! arguments), [`state_machine`] (the standard's states and what each allows) and
+//! [`random_calls`] (sequences, checks, shrinking), with [`state_blob`] (crafting
+//! serialised states). The Python (fmpy) suite is in `python/`.
 
 pub mod random_calls;
 pub mod raw;

@@ -1,4 +1,4 @@
-//! The packaged ArmaxPlant FMU loaded by an independent importer, the `fmi` crate (rust-fmi).
+//! The packaged ArmaxPlant FMU loaded and stepped by the `fmi` crate, its state saved and restored.
 
 use fmi::fmi2::import::Fmi2Import;
 use fmi::fmi2::instance::{CoSimulation, Common};
