@@ -1,6 +1,7 @@
-"""HwBridge.fmu from outside: fmpy validates it and fmuCheck finds nothing; the C-ABI probes
-the other FMUs face give errors here too; every safety path leaves the D/A at code 0 with
-nothing written after it (read from the emulator's trace file); every backend's refusal
+"""HwBridge.fmu from outside: fmpy validates it (fmuCheck, fmusim and OMSimulator run it in
+test_judges.py, as every FMU); the C-ABI probes the other FMUs face give errors here too;
+every safety path leaves the D/A at code 0 with nothing written after it (read from the
+emulator's trace file); every backend's refusal
 names the backend, the device and the reason; one card per process and per machine; the
 emulated card gives the heating plant's numbers within the A/D quantisation; and the
 closed loop in real time (fmpy, factor 10) tracks the setpoint as the loop with
@@ -121,20 +122,6 @@ def run_steps(fmu, c, n, first=0):
 
 def test_fmpy_validates_it(hw_bridge_fmu):
     assert validate_fmu(str(hw_bridge_fmu)) == []
-
-
-def test_fmu_compliance_checker_finds_nothing(hw_bridge_fmu, tmp_path):
-    tools = pathlib.Path(os.environ.get("THERMO_TOOLS_DIR", ROOT.parent / "shared" / "tools"))
-    checker = tools / "bin" / "fmuCheck.linux64"
-    if not checker.exists():
-        assert os.environ.get("CI") != "true", f"{checker} is missing"
-        pytest.skip(f"{checker} is missing")
-    log = tmp_path / "fmucheck.log"
-    # In real time (the default): 10 s of wall clock.
-    subprocess.run([str(checker), "-k", "cs", "-h", "0.1", "-s", "10", "-o", str(tmp_path / "out.csv"), "-e", str(log), str(hw_bridge_fmu)],
-                   check=True, capture_output=True)
-    summary = log.read_text().splitlines()[-4:]
-    assert "\t0 Warning(s)" in summary and "\t0 Error(s)" in summary, summary
 
 
 # ---- the C-ABI probes ----------------------------------------------------------------------
