@@ -111,6 +111,11 @@ def draw_scenario(seed, j):
 # Per thread (a worker may run tasks on several): the loaded FMUs, and what the FMU being
 # called logged since its last instance started.
 _LOADED = {}
+# Loading is one thread at a time: the first call of _private_folder would make two folders
+# and lose one (its FMUs' files gone), and fmpy validates each model description with lxml,
+# whose schema parsing is not known to be safe from two threads at once (a Dask worker of two
+# threads once failed there with "XMLSchemaParseError: Document is not valid XML Schema").
+_LOADING = threading.Lock()
 _THREAD = threading.local()
 
 
@@ -212,7 +217,8 @@ def loaded(name, data):
     """This thread's Fmu for these bytes, unpacked the first time they are seen."""
     key = (name, hashlib.sha256(data).hexdigest(), threading.get_ident())
     if key not in _LOADED:
-        _LOADED[key] = Fmu(name, data)
+        with _LOADING:
+            _LOADED[key] = Fmu(name, data)
     return _LOADED[key]
 
 

@@ -231,6 +231,37 @@ def test_a_worker_killed_mid_study_loses_no_result(serial, fmus, cluster, tmp_pa
     assert csv_text(distributed, tmp_path, "cluster.csv") == csv_text(rows, tmp_path, "serial.csv")
 
 
+LOADED_BY_THREADS = """
+import pathlib, sys, threading
+sys.path.insert(0, sys.argv[1])
+import sweep
+names = ("HeatingPlant", "PidController", "MultipleModelController", "NarmaxPlant")
+data = {name: pathlib.Path(sys.argv[2], f"{name}.fmu").read_bytes() for name in names}
+start, loaded, failed = threading.Barrier(4), [], []
+def load():
+    start.wait()
+    for name in names:
+        try:
+            loaded.append(sweep.loaded(name, data[name]).md.modelName)
+        except Exception as error:
+            failed.append(repr(error))
+threads = [threading.Thread(target=load) for _ in range(4)]
+[thread.start() for thread in threads]
+[thread.join() for thread in threads]
+print(len(loaded), "loaded", failed)
+"""
+
+
+def test_fmus_loaded_by_several_threads_of_a_fresh_process_at_once_all_load():
+    # A Dask worker runs tasks on several threads, each loading its own instances of the
+    # FMUs (sweep.loaded); in a fresh worker the first loads come at once. Each of 4 threads
+    # loads 4 FMUs: all 16 load. (Before loading was made one thread at a time, 3 of the 16
+    # failed with FileNotFoundError, in each of two runs: the threads' first calls had made
+    # two private folders and let one go, with the FMUs unpacked in it.)
+    run = subprocess.run([sys.executable, "-c", LOADED_BY_THREADS, str(ROOT / "examples"), str(DIST)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and run.stdout == "16 loaded []\n", run.stdout + run.stderr
+
+
 def test_a_rig_the_plant_refuses_is_a_failure_with_its_message_and_the_study_goes_on(fmus, shipped):
     rigs = sweep.draw_rigs(3, SEED, shipped)
     rigs[1] = dict(rigs[1], C=0.0)
