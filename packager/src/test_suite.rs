@@ -215,6 +215,7 @@ fn pytest(root: &Path, dist: &Path, python: &Path) -> Result<(), TestError> {
         .args(["--idle", "0"])
         .arg(python)
         .args(["-m", "pytest", "-q", "-n", &workers, "--dist", "loadscope"])
+        .arg("--no-loadscope-reorder") // conftest's LONGEST modules first
         .args(["-m", "not wall_clock", "tests/python"])
         .current_dir(root)
         .env("THERMO_DIST", dist)

@@ -18,11 +18,21 @@ def pytest_configure(config):
                             "after the others have run on one worker per core")
 
 
+# The modules that take longest, longest first: on pytest-xdist's workers (`cargo xtask test`,
+# with --no-loadscope-reorder) they start first, so that the workers end together.
+# test_win64.py builds its masters for win64 (3 to 4 min under SCHED_IDLE).
+LONGEST = ("test_win64.py", "test_commission.py", "test_sweep.py", "test_packaging.py")
+
+
 def pytest_collection_modifyitems(items):
-    """Every test that runs HwBridge is on the wall clock: its steps keep real time."""
+    """Every test that runs HwBridge is on the wall clock: its steps keep real time. On a
+    pytest-xdist worker, the LONGEST modules first."""
     for item in items:
         if "hw_bridge_fmu" in item.fixturenames or "HwBridge" in item.nodeid:
             item.add_marker(pytest.mark.wall_clock)
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        rank = {name: k for k, name in enumerate(LONGEST)}
+        items.sort(key=lambda item: rank.get(item.path.name, len(LONGEST)))
 
 
 def fmu_path(name):
