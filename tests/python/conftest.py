@@ -14,8 +14,8 @@ DIST = pathlib.Path(os.environ.get("THERMO_DIST", ROOT / "dist"))
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "wall_clock: its verdict follows the wall clock (HwBridge's pacing, a card "
-                            "emulator's, the guardian's latency, a live scope); `cargo xtask test` runs these alone, "
-                            "after the others have run on one worker per core")
+                            "emulator's, the guardian's latency, a live scope); `cargo xtask test` runs these one at a "
+                            "time at normal priority, beside the others on one worker per core under SCHED_IDLE")
 
 
 # The modules that take longest, longest first: on pytest-xdist's workers (`cargo xtask test`,
