@@ -199,14 +199,17 @@ fn cargo_test(root: &Path, dist: &Path, packages: &[&str]) -> Result<(), SetupEr
 /// another at normal priority, and all the others on one worker per core (pytest-xdist, a
 /// module to a worker, so that a module's fixtures are made once) under `SCHED_IDLE`, so
 /// that they take only the time the first run leaves. The second run's output is kept in
-/// `target/pytest-on-workers.log` and printed when both have ended.
+/// `target/pytest-on-workers.log` and printed when both have ended. Then the tests marked
+/// `alone` (they watch the whole machine), with nothing beside them.
 fn pytest(root: &Path, dist: &Path, python: &Path) -> Result<(), TestError> {
     let workers = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .to_string();
     let log_path = root.join("target/pytest-on-workers.log");
     let log = std::fs::File::create(&log_path).map_err(|e| io_error(&log_path, e))?;
-    let what = format!("pytest tests/python -m 'not wall_clock' -n {workers}, under SCHED_IDLE");
+    let what = format!(
+        "pytest tests/python -m 'not wall_clock and not alone' -n {workers}, under SCHED_IDLE"
+    );
     println!(
         "==> {what} (its output: {}, printed at its end)",
         log_path.display()
@@ -216,27 +219,30 @@ fn pytest(root: &Path, dist: &Path, python: &Path) -> Result<(), TestError> {
         .arg(python)
         .args(["-m", "pytest", "-q", "-n", &workers, "--dist", "loadscope"])
         .arg("--no-loadscope-reorder") // conftest's LONGEST modules first
-        .args(["-m", "not wall_clock", "tests/python"])
+        .args(["-m", "not wall_clock and not alone", "tests/python"])
         .current_dir(root)
         .env("THERMO_DIST", dist)
         .stdout(log.try_clone().map_err(|e| io_error(&log_path, e))?)
         .stderr(log)
         .spawn()
         .map_err(|e| SetupError::Missing(format!("cannot start {what}: {e}")))?;
-    let alone = run(
-        "pytest tests/python -m wall_clock, one test at a time",
-        Command::new(python)
-            .current_dir(root)
-            .args(["-m", "pytest", "-q", "-m", "wall_clock", "tests/python"])
-            .env("THERMO_DIST", dist),
-    );
+    let pytest = |marks: &str| {
+        run(
+            &format!("pytest tests/python -m '{marks}', one test at a time"),
+            Command::new(python)
+                .current_dir(root)
+                .args(["-m", "pytest", "-q", "-m", marks, "tests/python"])
+                .env("THERMO_DIST", dist),
+        )
+    };
+    let on_the_wall_clock = pytest("wall_clock and not alone");
     let status = on_workers
         .wait()
         .map_err(|e| SetupError::Missing(format!("{what}: {e}")))?;
     println!("==> the output of {what}");
     let output = std::fs::read_to_string(&log_path).map_err(|e| io_error(&log_path, e))?;
     print!("{output}");
-    alone?;
+    on_the_wall_clock?;
     if !status.success() {
         return Err(SetupError::Failed {
             what,
@@ -244,7 +250,7 @@ fn pytest(root: &Path, dist: &Path, python: &Path) -> Result<(), TestError> {
         }
         .into());
     }
-    Ok(())
+    Ok(pytest("alone")?)
 }
 
 fn io_error(path: &Path, error: std::io::Error) -> SetupError {

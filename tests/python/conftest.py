@@ -16,6 +16,8 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "wall_clock: its verdict follows the wall clock (HwBridge's pacing, a card "
                             "emulator's, the guardian's latency, a live scope); `cargo xtask test` runs these one at a "
                             "time at normal priority, beside the others on one worker per core under SCHED_IDLE")
+    config.addinivalue_line("markers", "alone: it watches the whole machine (every entry of /tmp), so nothing may run "
+                            "beside it; `cargo xtask test` runs these last, after the others")
 
 
 # The modules that take longest, longest first: on pytest-xdist's workers (`cargo xtask test`,

@@ -488,6 +488,7 @@ def test_a_second_process_on_the_same_card_is_refused_naming_the_holder(fmu, tmp
         holder.wait()
 
 
+@pytest.mark.alone
 def test_a_root_master_writes_nothing_through_a_planted_symlink(fmu, tmp_path):
     # The attack of issue 27: an unprivileged user plants symbolic links in /tmp at the lock
     # paths the bridge once used, pointing at a root-owned victim; a master then opens a real

@@ -343,14 +343,17 @@ def win64_masters():
     """The Rust masters built for win64: the closed loop, the real-time loop and the
     random-call tester of the C ABI. Built in a target folder of their own, so that cargo's
     lock on target/ is not held while they build: the tests on the wall clock, which
-    `cargo xtask test` runs beside this module, start cargo too."""
+    `cargo xtask test` runs beside this module, start cargo too. Built unoptimised (cargo's
+    dev profile: 67 s cold here alone, where the release build took 106 to 115 s in the
+    suite); the FMUs they load are the shipped release DLLs either way (Rust's floating point is the same in both: no fast-math, no
+    contraction, so the loops' numbers are too)."""
     if shutil.which("x86_64-w64-mingw32-gcc") is None:
         missing("x86_64-w64-mingw32-gcc is not installed (cargo xtask package installs Debian's gcc-mingw-w64-x86-64)")
     target = ROOT / "target" / "win64-masters"
-    subprocess.run(["cargo", "build", "--release", "--quiet", "--target", "x86_64-pc-windows-gnu", "--target-dir", str(target),
+    subprocess.run(["cargo", "build", "--quiet", "--target", "x86_64-pc-windows-gnu", "--target-dir", str(target),
                     "-p", "closed-loop", "-p", "real-time-loop", "-p", "integration-tests",
                     "--bin", "closed-loop", "--bin", "real-time-loop", "--bin", "random-calls"], cwd=ROOT, check=True, timeout=1800)
-    return target / "x86_64-pc-windows-gnu" / "release"
+    return target / "x86_64-pc-windows-gnu" / "debug"
 
 
 def font(wine):
